@@ -1,0 +1,141 @@
+"""Argument checks shared by every layer.
+
+Each helper raises a ``ValueError`` / ``TypeError`` that names the argument and says what would be
+valid, so a user never meets a silent NaN or a Cholesky traceback deep inside the linear algebra.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+DEFAULT_DTYPE = torch.float64
+
+
+def as_float_tensor(
+    value: Any,
+    name: str,
+    *,
+    dtype: torch.dtype | None = None,
+    device: torch.device | str | None = None,
+    min_dim: int = 0,
+) -> torch.Tensor:
+    """Convert ``value`` to a floating tensor without mutating or aliasing-then-writing it.
+
+    Tensors keep their dtype when it is floating (float64 is the library default for everything
+    else: numpy arrays, lists, integer tensors).
+    """
+    if isinstance(value, torch.Tensor):
+        tensor = value
+        if not tensor.is_floating_point():
+            tensor = tensor.to(dtype or DEFAULT_DTYPE)
+    elif isinstance(value, (np.ndarray, list, tuple, float, int, np.floating, np.integer)):
+        try:
+            tensor = torch.as_tensor(np.asarray(value, dtype=np.float64))
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"{name} must be a numeric array or tensor; got {type(value).__name__}") from exc
+    else:
+        raise TypeError(f"{name} must be a tensor, numpy array or sequence of numbers; got {type(value).__name__}")
+    if dtype is not None or device is not None:
+        tensor = tensor.to(dtype=dtype or tensor.dtype, device=device or tensor.device)
+    if tensor.dim() < min_dim:
+        raise ValueError(f"{name} must have at least {min_dim} dimension(s); got shape {tuple(tensor.shape)}")
+    return tensor
+
+
+def check_finite(tensor: torch.Tensor, name: str) -> torch.Tensor:
+    """Raise ``ValueError`` if ``tensor`` holds NaN or infinity."""
+    if not torch.isfinite(tensor).all():
+        n_bad = int((~torch.isfinite(tensor)).sum())
+        raise ValueError(f"{name} contains {n_bad} NaN or infinite value(s); all entries must be finite")
+    return tensor
+
+
+def check_last_dim(tensor: torch.Tensor, size: int, name: str, what: str = "event size") -> None:
+    if tensor.dim() == 0 or tensor.shape[-1] != size:
+        raise ValueError(
+            f"{name} must have trailing dimension {size} ({what}); got shape {tuple(tensor.shape)}"
+        )
+
+
+def as_index(idx: Any, size: int, name: str = "idx") -> torch.LongTensor:
+    """Validate an index set into ``range(size)``: unique, in range, 1-D; negative indices wrap."""
+    if isinstance(idx, torch.Tensor):
+        if idx.dtype == torch.bool:
+            if idx.shape != (size,):
+                raise ValueError(f"{name} as a boolean mask must have shape ({size},); got {tuple(idx.shape)}")
+            idx = idx.nonzero().flatten()
+        elif idx.is_floating_point():
+            raise TypeError(f"{name} must hold integers; got dtype {idx.dtype}")
+        index = idx.to(torch.long).flatten().cpu()
+    else:
+        if isinstance(idx, (int, np.integer)):
+            idx = [int(idx)]
+        try:
+            array = np.asarray(list(idx) if not isinstance(idx, (range, np.ndarray)) else idx)
+        except TypeError as exc:
+            raise TypeError(f"{name} must be a sequence of integers; got {type(idx).__name__}") from exc
+        if array.size and not np.issubdtype(array.dtype, np.integer):
+            raise TypeError(f"{name} must hold integers; got {array.dtype}")
+        index = torch.as_tensor(array.astype(np.int64).reshape(-1))
+    if index.numel() == 0:
+        raise ValueError(f"{name} must name at least one dimension")
+    if (index < -size).any() or (index >= size).any():
+        raise ValueError(f"{name} has entries out of range for {size} dimensions: valid are -{size} … {size - 1}")
+    index = torch.where(index < 0, index + size, index)
+    if torch.unique(index).numel() != index.numel():
+        raise ValueError(f"{name} has repeated entries; each dimension may appear once")
+    return index
+
+
+def complement_index(idx: torch.Tensor, size: int) -> torch.LongTensor:
+    mask = torch.ones(size, dtype=torch.bool)
+    mask[idx] = False
+    return mask.nonzero().flatten()
+
+
+def safe_cholesky(matrix: torch.Tensor, name: str) -> torch.Tensor:
+    """Cholesky factor with a clear error for matrices that are not positive definite."""
+    factor, info = torch.linalg.cholesky_ex(matrix)
+    if (info != 0).any():
+        raise ValueError(
+            f"{name} is not symmetric positive definite (Cholesky failed for "
+            f"{int((info != 0).sum())} of {info.numel()} matrices); add a small ridge / reg_covar"
+        )
+    return factor
+
+
+def check_scale_tril(scale_tril: torch.Tensor, name: str = "scale_tril") -> None:
+    """A valid Cholesky factor: square, lower triangular, positive finite diagonal."""
+    if scale_tril.dim() < 2 or scale_tril.shape[-1] != scale_tril.shape[-2]:
+        raise ValueError(f"{name} must be a (..., d, d) matrix; got shape {tuple(scale_tril.shape)}")
+    check_finite(scale_tril, name)
+    diag = scale_tril.diagonal(dim1=-2, dim2=-1)
+    if (diag <= 0).any():
+        raise ValueError(f"{name} must have a strictly positive diagonal (a Cholesky factor of a positive-definite scale)")
+    if not torch.equal(scale_tril, scale_tril.tril()):
+        raise ValueError(f"{name} must be lower triangular")
+
+
+def check_positive(value: torch.Tensor, name: str, strict: bool = True, above: float = 0.0) -> None:
+    check_finite(value, name)
+    bad = (value <= above) if strict else (value < above)
+    if bad.any():
+        rel = ">" if strict else ">="
+        raise ValueError(f"{name} must be {rel} {above}; got minimum {float(value.min()):.6g}")
+
+
+def check_probability_vector(weights: torch.Tensor, name: str = "weights", atol: float = 1e-6) -> None:
+    check_finite(weights, name)
+    if (weights < 0).any():
+        raise ValueError(f"{name} must be non-negative")
+    total = weights.sum(-1)
+    if not torch.allclose(total, torch.ones_like(total), atol=atol):
+        raise ValueError(f"{name} must sum to one along the last (component) axis; got sums in "
+                         f"[{float(total.min()):.6g}, {float(total.max()):.6g}]")
+
+
+def broadcast_shapes(*shapes: Sequence[int]) -> torch.Size:
+    return torch.broadcast_shapes(*shapes)
