@@ -96,13 +96,23 @@ def complement_index(idx: torch.Tensor, size: int) -> torch.LongTensor:
     return mask.nonzero().flatten()
 
 
-def safe_cholesky(matrix: torch.Tensor, name: str) -> torch.Tensor:
-    """Cholesky factor with a clear error for matrices that are not positive definite."""
+def safe_cholesky(matrix: torch.Tensor, name: str, rtol: float = 1e-13) -> torch.Tensor:
+    """Cholesky factor with a clear error for matrices that are not (numerically) positive definite.
+
+    Besides a failed factorisation, a pivot whose square is below ``rtol`` times the matching
+    diagonal entry (the matrix is singular up to round-off, e.g. ``A S Aᵀ`` with a rank-deficient
+    ``A``) is rejected: its inverse would be dominated by round-off.
+    """
     factor, info = torch.linalg.cholesky_ex(matrix)
-    if (info != 0).any():
+    failed = info != 0
+    if not failed.any():
+        pivots = factor.diagonal(dim1=-2, dim2=-1).pow(2)
+        scale = matrix.diagonal(dim1=-2, dim2=-1).abs().clamp_min(torch.finfo(matrix.dtype).tiny)
+        failed = (pivots <= rtol * scale).any(-1)
+    if failed.any():
         raise ValueError(
-            f"{name} is not symmetric positive definite (Cholesky failed for "
-            f"{int((info != 0).sum())} of {info.numel()} matrices); add a small ridge / reg_covar"
+            f"{name} is not symmetric positive definite (singular or indefinite in "
+            f"{int(failed.sum())} of {failed.numel()} matrices); add a small ridge / reg_covar"
         )
     return factor
 

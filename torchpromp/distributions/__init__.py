@@ -1,0 +1,7 @@
+"""Distributions in ``torch.distributions`` style: the multivariate Student-t and finite
+Student-t / Gaussian mixtures with closed-form marginals, affine maps and conditionals."""
+
+from .mixture import DELTA_FLOOR, GaussianMixture, StudentTMixture
+from .student_t import MultivariateStudentT
+
+__all__ = ["MultivariateStudentT", "StudentTMixture", "GaussianMixture", "DELTA_FLOOR"]

@@ -1,0 +1,35 @@
+"""Random draws that honour an optional ``torch.Generator``.
+
+``torch.distributions`` samplers take no generator; the library promises "same seed, same result",
+so every draw goes through these helpers.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def standard_normal(shape, like: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    return torch.randn(shape, dtype=like.dtype, device=like.device, generator=generator)
+
+
+def standard_chi2(df: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    """χ²_ν draws of shape ``df.shape``, reparametrised through ``torch._standard_gamma``.
+
+    The gamma sampler has no generator argument, so a seed is drawn from ``generator`` and the draw
+    runs on a forked global RNG: reproducible, and the caller's global RNG state is untouched.
+    """
+    if generator is None:
+        return 2.0 * torch._standard_gamma(0.5 * df)
+    seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=generator.device))
+    devices = [df.device] if df.device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices):
+        torch.manual_seed(seed)
+        return 2.0 * torch._standard_gamma(0.5 * df)
+
+
+def categorical(log_weights: torch.Tensor, n: int, generator: torch.Generator | None) -> torch.Tensor:
+    """``n`` component indices per batch element: log_weights (..., K) -> (n, ...)."""
+    flat = log_weights.reshape(-1, log_weights.shape[-1])
+    idx = torch.multinomial(torch.softmax(flat, -1), n, replacement=True, generator=generator)  # (B, n)
+    return idx.T.reshape(n, *log_weights.shape[:-1])

@@ -1,0 +1,427 @@
+"""Finite mixtures of multivariate Student-t and Gaussian distributions.
+
+Both mixtures store their components on an explicit axis ``K`` that trails the batch dimensions:
+``log_weights (..., K)``, ``loc (..., K, d)``, ``scale_tril (..., K, d, d)`` (and ``df (..., K)``
+for the t-mixture). ``batch_shape`` is ``(...)`` — typically the queries of a conditioning — and
+``event_shape`` is ``(d,)``. Marginals, affine maps and conditionals are closed-form and return
+mixtures of the same family; the t-mixture's conditional can be split into its aleatoric and
+epistemic parts (paper eqs 13–15) and moment-matched to a Gaussian mixture (eq 16).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+from torch.distributions import Distribution, constraints
+from torch.distributions.utils import lazy_property
+
+from .._validation import (as_float_tensor, as_index, check_finite, check_positive, check_probability_vector,
+                           check_scale_tril, complement_index, safe_cholesky)
+from ._linalg import gram, half_logdet, mahalanobis, sub_matrix, tril_solve
+from ._random import categorical, standard_chi2, standard_normal
+from .student_t import student_t_log_density
+
+__all__ = ["StudentTMixture", "GaussianMixture", "DELTA_FLOOR"]
+
+#: Floor on the Mahalanobis distance δ of the epistemic scale ``δ/(ν+d_i)·C`` (DESIGN §3.4): at
+#: ``x = m^i`` the epistemic part vanishes and its log-determinant would be ``-inf``.
+DELTA_FLOOR = 1e-12
+
+Part = Literal["full", "aleatoric", "epistemic"]
+
+
+class _Mixture(Distribution):
+    """Shared machinery: shapes, log_prob, sampling, marginals, affine maps, conditioning.
+
+    Subclasses supply the component family through ``_component_log_prob``,
+    ``_component_noise`` and ``_conditional_scale``, and carry their per-component parameters in
+    ``_params`` (a dict of tensors of shape (..., K)).
+    """
+
+    support = constraints.real_vector
+    has_rsample = False
+    arg_constraints: dict = {}
+
+    def __init__(self, log_weights: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
+                 params: dict[str, torch.Tensor], validate_args: bool | None) -> None:
+        K, d = loc.shape[-2], loc.shape[-1]
+        batch_shape = torch.broadcast_shapes(log_weights.shape[:-1], loc.shape[:-2], scale_tril.shape[:-3],
+                                             *(p.shape[:-1] for p in params.values()))
+        self.log_weights = log_weights.expand(*batch_shape, K)
+        self.loc = loc.expand(*batch_shape, K, d)
+        self.scale_tril = scale_tril.expand(*batch_shape, K, d, d)
+        self._params = {name: p.expand(*batch_shape, K) for name, p in params.items()}
+        for name, p in self._params.items():
+            setattr(self, name, p)
+        super().__init__(batch_shape, torch.Size([d]), validate_args=False)
+
+    # ---------------------------------------------------------------- construction helpers
+    @staticmethod
+    def _check_parts(weights, log_weights, loc, scale_tril, validate: bool):
+        """Normalise the weight parametrisation and validate shapes / values."""
+        if loc.dim() < 2:
+            raise ValueError(f"loc must have shape (..., K, d); got {tuple(loc.shape)}")
+        K, d = loc.shape[-2:]
+        if scale_tril.dim() < 3 or scale_tril.shape[-3:] != (K, d, d):
+            raise ValueError(f"scale_tril must have shape (..., K={K}, d={d}, d={d}) to match loc; "
+                             f"got {tuple(scale_tril.shape)}")
+        if (weights is None) == (log_weights is None):
+            raise ValueError("give exactly one of weights or log_weights")
+        if log_weights is None:
+            weights = as_float_tensor(weights, "weights", dtype=loc.dtype, device=loc.device)
+            if weights.dim() < 1 or weights.shape[-1] != K:
+                raise ValueError(f"weights must have shape (..., K={K}); got {tuple(weights.shape)}")
+            if validate:
+                check_probability_vector(weights, "weights")
+            log_weights = torch.log(weights)
+        else:
+            log_weights = as_float_tensor(log_weights, "log_weights", dtype=loc.dtype, device=loc.device)
+            if log_weights.dim() < 1 or log_weights.shape[-1] != K:
+                raise ValueError(f"log_weights must have shape (..., K={K}); got {tuple(log_weights.shape)}")
+            if validate and torch.isnan(log_weights).any():
+                raise ValueError("log_weights contains NaN")
+            log_weights = torch.log_softmax(log_weights, -1)
+        if validate:
+            check_finite(loc, "loc")
+            check_scale_tril(scale_tril, "scale_tril")
+        return log_weights
+
+    def _new(self, log_weights, loc, scale_tril, params) -> "_Mixture":
+        obj = type(self).__new__(type(self))
+        _Mixture.__init__(obj, log_weights, loc, scale_tril, params, validate_args=False)
+        return obj
+
+    def _select_params(self, fn) -> dict[str, torch.Tensor]:
+        return {k: fn(v) for k, v in self._params.items()}
+
+    # ---------------------------------------------------------------- basic properties
+    @property
+    def weights(self) -> torch.Tensor:
+        """Mixture weights (..., K)."""
+        return self.log_weights.exp()
+
+    @property
+    def n_components(self) -> int:
+        return self.loc.shape[-2]
+
+    @lazy_property
+    def scale(self) -> torch.Tensor:
+        """Component scale matrices (..., K, d, d) (covariances for the Gaussian mixture)."""
+        return gram(self.scale_tril)
+
+    def expand(self, batch_shape, _instance=None):
+        batch_shape = torch.Size(batch_shape)
+        K, d = self.loc.shape[-2:]
+        return self._new(self.log_weights.expand(*batch_shape, K), self.loc.expand(*batch_shape, K, d),
+                         self.scale_tril.expand(*batch_shape, K, d, d),
+                         self._select_params(lambda p: p.expand(*batch_shape, K)))
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(batch_shape={tuple(self.batch_shape)}, K={self.n_components}, "
+                f"d={self.event_shape[0]})")
+
+    @property
+    def mean(self) -> torch.Tensor:
+        """Mixture mean (..., d)."""
+        return (self.weights.unsqueeze(-1) * self.component_mean).sum(-2)
+
+    @property
+    def mixture_covariance(self) -> torch.Tensor:
+        """Covariance of the whole mixture (..., d, d): ``Σ π_k (Σ_k + μ_k μ_kᵀ) - μ μᵀ``.
+
+        (``covariance_matrix`` holds the *component* covariances (..., K, d, d), matching the
+        ``GaussianMixture`` constructor argument of that name.)
+        """
+        mu = self.mean
+        centred = self.component_mean - mu.unsqueeze(-2)
+        w = self.weights[..., None, None]
+        return (w * (self.covariance_matrix + centred.unsqueeze(-1) * centred.unsqueeze(-2))).sum(-3)
+
+    @property
+    def variance(self) -> torch.Tensor:
+        """Marginal variances of the mixture (..., d)."""
+        return self.mixture_covariance.diagonal(dim1=-2, dim2=-1)
+
+    @property
+    def component_mean(self) -> torch.Tensor:
+        return self.loc
+
+    # ---------------------------------------------------------------- densities and samples
+    def component_log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        """Per-component log density, value (..., d) -> (..., K)."""
+        value = as_float_tensor(value, "value", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
+        if value.shape[-1] != self.event_shape[0]:
+            raise ValueError(f"value must have trailing dimension {self.event_shape[0]}; got {tuple(value.shape)}")
+        maha = mahalanobis(self.scale_tril, value.unsqueeze(-2) - self.loc)
+        return self._component_log_prob(maha, half_logdet(self.scale_tril), self.event_shape[0])
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        """Mixture log density, value (..., d) -> (...) (broadcast against ``batch_shape``)."""
+        return torch.logsumexp(self.log_weights + self.component_log_prob(value), -1)
+
+    def sample(self, sample_shape=torch.Size(), generator: torch.Generator | None = None) -> torch.Tensor:
+        """Draws of shape ``(*sample_shape, *batch_shape, d)``, reproducible with ``generator``."""
+        sample_shape = torch.Size(sample_shape)
+        n = max(1, math.prod(sample_shape))
+        with torch.no_grad():
+            comp = categorical(self.log_weights, n, generator)  # (n, ...)
+            K, d = self.loc.shape[-2:]
+            z = standard_normal((n, *self.batch_shape, K, d), self.loc, generator)
+            z = z * self._component_noise((n, *self.batch_shape, K), generator).unsqueeze(-1)
+            draws = self.loc + (self.scale_tril @ z.unsqueeze(-1)).squeeze(-1)  # (n, ..., K, d)
+            index = comp[..., None, None].expand(n, *self.batch_shape, 1, d)
+            out = draws.gather(-2, index).squeeze(-2)
+        return out.reshape(*sample_shape, *self.batch_shape, d)
+
+    # ---------------------------------------------------------------- closed-form transformations
+    def marginal(self, idx) -> "_Mixture":
+        """Mixture over the dimensions ``idx`` (any order; duplicates rejected)."""
+        d = self.event_shape[0]
+        i = as_index(idx, d, "idx").to(self.loc.device)
+        k = i.numel()
+        if torch.equal(i.cpu(), torch.arange(k)):
+            tril = self.scale_tril[..., :k, :k]
+        else:
+            tril = safe_cholesky(sub_matrix(self.scale, i, i), "marginal scale")
+        return self._new(self.log_weights, self.loc.index_select(-1, i), tril, self._params)
+
+    def affine(self, A: torch.Tensor, b: torch.Tensor | None = None, noise: float = 0.0) -> "_Mixture":
+        """Distribution of ``A x + b + ε`` with ``ε ~ N(0, noise · I)`` folded into each scale.
+
+        Parameters
+        ----------
+        A: (k, d) or (..., k, d)
+            Linear map, e.g. a ProMP via-point map stacked with an identity block.
+        b: (k,) or (..., k), optional
+        noise:
+            Variance of isotropic via-point noise added to ``A S Aᵀ`` (default 0); required > 0 when
+            ``A`` does not have full row rank.
+        """
+        d = self.event_shape[0]
+        A = as_float_tensor(A, "A", dtype=self.loc.dtype, device=self.loc.device, min_dim=2)
+        if A.shape[-1] != d:
+            raise ValueError(f"A must have shape (..., k, d={d}); got {tuple(A.shape)}")
+        check_finite(A, "A")
+        if not (noise >= 0 and math.isfinite(noise)):
+            raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
+        A_ = A.unsqueeze(-3)  # (..., 1, k, d)
+        loc = (A_ @ self.loc.unsqueeze(-1)).squeeze(-1)
+        if b is not None:
+            b = as_float_tensor(b, "b", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
+            if b.shape[-1] != A.shape[-2]:
+                raise ValueError(f"b must have trailing dimension {A.shape[-2]} (rows of A); got {tuple(b.shape)}")
+            check_finite(b, "b")
+            loc = loc + b.unsqueeze(-2)
+        scale = gram(A_ @ self.scale_tril)
+        if noise > 0:
+            scale = scale + noise * torch.eye(A.shape[-2], dtype=scale.dtype, device=scale.device)
+        tril = safe_cholesky(scale, "A S Aᵀ (the mapped scale; give A full row rank or noise > 0)")
+        return self._new(self.log_weights, loc, tril, self._params)
+
+    def condition(self, idx, x: torch.Tensor, part: Part = "full", eps: float = DELTA_FLOOR) -> "_Mixture":
+        """Conditional mixture of the remaining dimensions given ``x`` on the dimensions ``idx``.
+
+        Eqs 8–12 (corrected, DESIGN §3.3): per component,
+        ``m^{o|i} = m^o + S^{oi} S^{ii⁻¹}(x - m^i)``, ``C = S^{oo} - S^{oi} S^{ii⁻¹} S^{io}``,
+        weights ``∝ π_k p_k(x | m^i_k, S^{ii}_k)``; the family decides the conditional scale and df.
+
+        Parameters
+        ----------
+        idx:
+            Conditioned (input) dimensions, any subset in any order.
+        x: (..., len(idx))
+            A batch of input values; broadcast against ``batch_shape``.
+        part:
+            ``"full"`` (default), ``"aleatoric"`` or ``"epistemic"`` (Student-t mixtures only).
+        eps:
+            Floor on δ for the epistemic part (see ``DELTA_FLOOR``).
+
+        Returns
+        -------
+        A mixture of the same family over the output dimensions (increasing index order) with
+        batch_shape ``broadcast(x.shape[:-1], batch_shape)``.
+        """
+        d = self.event_shape[0]
+        i = as_index(idx, d, "idx").to(self.loc.device)
+        o = complement_index(i.cpu(), d).to(self.loc.device)
+        if o.numel() == 0:
+            raise ValueError(f"idx must leave at least one output dimension; it covers all {d}")
+        x = as_float_tensor(x, "x", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
+        if x.shape[-1] != i.numel():
+            raise ValueError(f"x must have trailing dimension len(idx)={i.numel()}; got shape {tuple(x.shape)}")
+        check_finite(x, "x")
+        if part not in ("full", "aleatoric", "epistemic"):
+            raise ValueError(f'part must be "full", "aleatoric" or "epistemic"; got {part!r}')
+        S = self.scale
+        tril_i = safe_cholesky(sub_matrix(S, i, i), "input block of the scale")  # (..., K, di, di)
+        gain_t = torch.linalg.solve_triangular(tril_i, sub_matrix(S, i, o), upper=False)  # L_i⁻¹ S_io
+        schur = sub_matrix(S, o, o) - gain_t.transpose(-1, -2) @ gain_t
+        schur_tril = safe_cholesky(0.5 * (schur + schur.transpose(-1, -2)), "conditional scale (Schur complement)")
+        white = tril_solve(tril_i, x.unsqueeze(-2) - self.loc.index_select(-1, i))  # (..., K, di)
+        delta = white.pow(2).sum(-1)  # (..., K)
+        loc = self.loc.index_select(-1, o) + (white.unsqueeze(-2) @ gain_t).squeeze(-2)
+        log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_i), i.numel())
+        factor, params = self._conditional_scale(delta, i.numel(), part, eps)
+        tril = factor.sqrt()[..., None, None] * schur_tril
+        return self._new(torch.log_softmax(log_w, -1), loc, tril, params)
+
+    # ---------------------------------------------------------------- family hooks
+    def _component_log_prob(self, maha, half_logdet_scale, d):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _component_noise(self, shape, generator):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _conditional_scale(self, delta, d_in, part, eps):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def covariance_matrix(self) -> torch.Tensor:  # pragma: no cover - abstract
+        """Component covariances (..., K, d, d)."""
+        raise NotImplementedError
+
+
+class StudentTMixture(_Mixture):
+    r"""Mixture of multivariate Student-t distributions (the BGMM posterior predictive, eq 6).
+
+    Parameters
+    ----------
+    weights: (..., K)
+        Mixture weights (non-negative, summing to one). Alternatively pass ``log_weights``.
+    df: (..., K)
+        Degrees of freedom ``ν_k > 0``.
+    loc: (..., K, d)
+    scale_tril: (..., K, d, d)
+        Cholesky factors of the component *scale* matrices ``S_k`` (``Cov_k = ν_k/(ν_k-2) S_k``).
+    log_weights: (..., K), optional
+        Unnormalised log weights (normalised with ``log_softmax``).
+    validate_args:
+        Check values (probability vector, finite, positive-definite factors); default True.
+
+    Examples
+    --------
+    >>> import torch, torchpromp as tp
+    >>> K, d = 2, 3
+    >>> mix = tp.StudentTMixture(torch.tensor([0.3, 0.7]), torch.tensor([5.0, 8.0]),
+    ...                          torch.zeros(K, d), torch.eye(d).expand(K, d, d))
+    >>> cond = mix.condition([0], torch.randn(10, 1), part="epistemic")  # batch (10,), d_out = 2
+    >>> cond.batch_shape, cond.event_shape
+    (torch.Size([10]), torch.Size([2]))
+    """
+
+    def __init__(self, weights: torch.Tensor | None, df: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
+                 *, log_weights: torch.Tensor | None = None, validate_args: bool | None = None) -> None:
+        validate = validate_args is not False
+        loc = as_float_tensor(loc, "loc")
+        scale_tril = as_float_tensor(scale_tril, "scale_tril", dtype=loc.dtype, device=loc.device)
+        log_weights = self._check_parts(weights, log_weights, loc, scale_tril, validate)
+        df = as_float_tensor(df, "df", dtype=loc.dtype, device=loc.device)
+        if df.dim() < 1 or df.shape[-1] != loc.shape[-2]:
+            raise ValueError(f"df must have shape (..., K={loc.shape[-2]}); got {tuple(df.shape)}")
+        if validate:
+            check_positive(df, "df")
+        super().__init__(log_weights, loc, scale_tril, {"df": df}, validate_args)
+
+    def _component_log_prob(self, maha, half_logdet_scale, d):
+        return student_t_log_density(self.df, maha, half_logdet_scale, d)
+
+    def _component_noise(self, shape, generator):
+        return torch.sqrt(self.df / standard_chi2(self.df.expand(shape), generator))
+
+    def _conditional_scale(self, delta, d_in, part, eps):
+        nu = self.df
+        denom = nu + d_in
+        if part == "full":
+            factor = (nu + delta) / denom
+        elif part == "aleatoric":
+            factor = (nu / denom).expand_as(delta)
+        else:
+            factor = delta.clamp_min(eps) / denom
+        return factor, {"df": denom.expand_as(delta)}
+
+    @property
+    def covariance_matrix(self) -> torch.Tensor:
+        """Component covariances ``ν_k/(ν_k-2) S_k`` (..., K, d, d); inf where ``ν_k ≤ 2``."""
+        nu = self.df
+        factor = torch.where(nu > 2, nu / (nu - 2), torch.full_like(nu, float("inf")))
+        return factor[..., None, None] * self.scale
+
+    @property
+    def component_distribution(self):
+        from .student_t import MultivariateStudentT
+        return MultivariateStudentT(self.df, self.loc, self.scale_tril, validate_args=False)
+
+    def moment_match(self) -> "GaussianMixture":
+        """Gaussian mixture with each component's mean and covariance (eq 16).
+
+        Raises
+        ------
+        ValueError
+            If any ``ν_k ≤ 2`` (the component has no finite covariance).
+        """
+        bad = self.df <= 2
+        if bad.any():
+            raise ValueError(f"moment matching needs df > 2 for every component; got min df "
+                             f"{float(self.df.min()):.4g} (component(s) {sorted(set(bad.nonzero()[:, -1].tolist()))})")
+        factor = torch.sqrt(self.df / (self.df - 2))
+        return GaussianMixture._from_parts(self.log_weights, self.loc, factor[..., None, None] * self.scale_tril)
+
+
+class GaussianMixture(_Mixture):
+    r"""Mixture of multivariate normal distributions.
+
+    Parameters
+    ----------
+    weights: (..., K)
+        Mixture weights; or pass ``log_weights``.
+    loc: (..., K, d)
+    covariance_matrix: (..., K, d, d), optional
+        Component covariances; or pass their Cholesky factors as ``scale_tril``.
+    """
+
+    def __init__(self, weights: torch.Tensor | None, loc: torch.Tensor, covariance_matrix: torch.Tensor | None = None,
+                 *, scale_tril: torch.Tensor | None = None, log_weights: torch.Tensor | None = None,
+                 validate_args: bool | None = None) -> None:
+        validate = validate_args is not False
+        loc = as_float_tensor(loc, "loc")
+        if (covariance_matrix is None) == (scale_tril is None):
+            raise ValueError("give exactly one of covariance_matrix or scale_tril")
+        if scale_tril is None:
+            cov = as_float_tensor(covariance_matrix, "covariance_matrix", dtype=loc.dtype, device=loc.device)
+            if cov.dim() < 3 or cov.shape[-2] != cov.shape[-1]:
+                raise ValueError(f"covariance_matrix must have shape (..., K, d, d); got {tuple(cov.shape)}")
+            check_finite(cov, "covariance_matrix")
+            if not torch.allclose(cov, cov.transpose(-1, -2), rtol=1e-10, atol=1e-12):
+                raise ValueError("covariance_matrix must be symmetric")
+            scale_tril = safe_cholesky(cov, "covariance_matrix")
+        scale_tril = as_float_tensor(scale_tril, "scale_tril", dtype=loc.dtype, device=loc.device)
+        log_weights = self._check_parts(weights, log_weights, loc, scale_tril, validate)
+        super().__init__(log_weights, loc, scale_tril, {}, validate_args)
+
+    @classmethod
+    def _from_parts(cls, log_weights, loc, scale_tril) -> "GaussianMixture":
+        obj = cls.__new__(cls)
+        _Mixture.__init__(obj, log_weights, loc, scale_tril, {}, validate_args=False)
+        return obj
+
+    @property
+    def covariance_matrix(self) -> torch.Tensor:
+        """Component covariances (..., K, d, d)."""
+        return self.scale
+
+    def _component_log_prob(self, maha, half_logdet_scale, d):
+        return -0.5 * (d * math.log(2 * math.pi) + maha) - half_logdet_scale
+
+    def _component_noise(self, shape, generator):
+        return torch.ones(shape, dtype=self.loc.dtype, device=self.loc.device)
+
+    def _conditional_scale(self, delta, d_in, part, eps):
+        if part != "full":
+            raise ValueError(f'a Gaussian mixture has no aleatoric/epistemic split; part must be "full", got {part!r}')
+        return torch.ones_like(delta), {}
+
+    @property
+    def component_distribution(self):
+        return torch.distributions.MultivariateNormal(self.loc, scale_tril=self.scale_tril, validate_args=False)
