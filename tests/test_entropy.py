@@ -1,0 +1,320 @@
+"""Entropy bounds, Monte-Carlo estimate and the fast epistemic bound, against independent references:
+Monte Carlo (bound ordering), closed forms (scipy), numerical integration, finite differences and a
+per-query numpy / scipy conditioning pipeline."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from scipy import integrate, stats
+from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
+
+from torchpromp import entropy as E
+
+F64 = torch.float64
+
+
+def random_spd(n, d, gen, jitter=0.3):
+    A = torch.randn(n, d, d, generator=gen, dtype=F64) / math.sqrt(d)
+    return A @ A.mT + jitter * torch.eye(d, dtype=F64)
+
+
+def random_gmm(K, d, gen, batch=(), spread=0.7):
+    """Overlapping Gaussian mixture in any dimension: covariances a shared random SPD matrix times
+    per-component factors in [0.6, 1.4] plus a small random part, means ~spread std apart."""
+    n = int(np.prod(batch, dtype=int))
+    base = random_spd(1, d, gen)[0]
+    factor = 0.6 + 0.8 * torch.rand(*batch, K, 1, 1, generator=gen, dtype=F64)
+    cov = factor * base + 0.1 * random_spd(n * K, d, gen, jitter=0.0).reshape(*batch, K, d, d)
+    loc = spread * torch.randn(*batch, K, d, generator=gen, dtype=F64) @ torch.linalg.cholesky(base).mT
+    w = torch.rand(*batch, K, generator=gen, dtype=F64) + 0.2
+    return MixtureSameFamily(Categorical(probs=w / w.sum(-1, keepdim=True)), MultivariateNormal(loc, cov))
+
+
+def gaussian_entropy_scipy(cov):
+    return stats.multivariate_normal(cov=cov).entropy()
+
+
+# ----------------------------------------------------------------------------- bounds vs Monte Carlo
+
+@pytest.mark.parametrize("d, K", [(1, 3), (2, 4), (5, 5), (20, 3), (50, 5)])
+def test_lower_le_monte_carlo_le_upper(d, K):
+    gen = torch.Generator().manual_seed(d * 10 + K)
+    gmm = random_gmm(K, d, gen, batch=(3,), spread=1.0 / math.sqrt(d))
+    mc, se = E.monte_carlo(gmm, 20000, torch.Generator().manual_seed(1), return_std_error=True)
+    lower, upper = E.lower_bound(gmm), E.upper_bound(gmm)
+    assert lower.shape == upper.shape == mc.shape == (3,)
+    assert (lower <= mc + 4 * se).all(), (lower, mc, se)
+    assert (mc <= upper + 4 * se).all(), (upper, mc, se)
+    # the pairwise terms matter: both bounds beat the trivial ones by a margin
+    log_w = gmm.mixture_distribution.logits
+    h_comp = (log_w.exp() * gmm.component_distribution.entropy()).sum(-1)
+    h_w = -(log_w.exp() * log_w).sum(-1)
+    assert (upper < h_comp + h_w - 1e-3).all() and (lower > h_comp + 1e-3).all()
+
+
+@pytest.mark.parametrize("alpha", [0.1, 0.3, 0.7, 0.95])
+def test_lower_bound_any_alpha_below_monte_carlo(alpha):
+    gmm = random_gmm(4, 3, torch.Generator().manual_seed(5), batch=(2,), spread=0.6)
+    mc, se = E.monte_carlo(gmm, 20000, torch.Generator().manual_seed(2), return_std_error=True)
+    assert (E.lower_bound(gmm, alpha) <= mc + 4 * se).all()
+
+
+def test_bhattacharyya_is_tightest_for_shared_covariance():
+    gen = torch.Generator().manual_seed(3)
+    cov = random_spd(1, 3, gen)[0]
+    gmm = MixtureSameFamily(Categorical(probs=torch.tensor([0.3, 0.3, 0.4], dtype=F64)),
+                            MultivariateNormal(torch.randn(3, 3, generator=gen, dtype=F64), cov.expand(3, 3, 3)))
+    half = E.lower_bound(gmm, 0.5)
+    for alpha in (0.1, 0.3, 0.7, 0.9):
+        assert E.lower_bound(gmm, alpha) < half
+
+
+# ----------------------------------------------------------------------------- closed forms
+
+def test_one_component_both_bounds_exact():
+    gen = torch.Generator().manual_seed(0)
+    for d in (1, 4, 30):
+        cov = random_spd(2, d, gen).reshape(2, 1, d, d)
+        gmm = MixtureSameFamily(Categorical(probs=torch.ones(2, 1, dtype=F64)),
+                                MultivariateNormal(torch.randn(2, 1, d, generator=gen, dtype=F64), cov))
+        exact = torch.tensor([gaussian_entropy_scipy(c[0].numpy()) for c in cov], dtype=F64)
+        torch.testing.assert_close(E.lower_bound(gmm, 0.3), exact, rtol=0, atol=1e-10)
+        torch.testing.assert_close(E.upper_bound(gmm), exact, rtol=0, atol=1e-10)
+
+
+def test_identical_components_are_one_gaussian():
+    gen = torch.Generator().manual_seed(1)
+    cov = random_spd(1, 5, gen)[0]
+    gmm = MixtureSameFamily(Categorical(probs=torch.tensor([0.1, 0.6, 0.3], dtype=F64)),
+                            MultivariateNormal(torch.ones(3, 5, dtype=F64), cov.expand(3, 5, 5)))
+    exact = gaussian_entropy_scipy(cov.numpy())
+    assert E.lower_bound(gmm).item() == pytest.approx(exact, abs=1e-10)
+    assert E.upper_bound(gmm).item() == pytest.approx(exact, abs=1e-10)
+
+
+def test_separated_homoscedastic_components_add_weight_entropy():
+    cov = torch.diag(torch.tensor([1.0, 2.0], dtype=F64))
+    loc = torch.tensor([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]], dtype=F64)
+    w = torch.tensor([0.2, 0.5, 0.3], dtype=F64)
+    gmm = MixtureSameFamily(Categorical(probs=w), MultivariateNormal(loc, cov.expand(3, 2, 2)))
+    exact = gaussian_entropy_scipy(cov.numpy()) + stats.entropy(w.numpy())
+    assert E.lower_bound(gmm).item() == pytest.approx(exact, abs=1e-10)
+    assert E.upper_bound(gmm).item() == pytest.approx(exact, abs=1e-10)
+
+
+def test_equal_means_scaled_covariances_closed_form():
+    # two components N(0, σ1² I) and N(0, σ2² I): C_α and KL are scalar formulas
+    d, s1, s2, alpha = 3, 0.7, 1.9, 0.3
+    loc = torch.zeros(2, d, dtype=F64)
+    cov = torch.stack([s1**2 * torch.eye(d, dtype=F64), s2**2 * torch.eye(d, dtype=F64)])
+    w = np.array([0.4, 0.6])
+    gmm = MixtureSameFamily(Categorical(probs=torch.tensor(w)), MultivariateNormal(loc, cov))
+    v = np.array([s1**2, s2**2])
+    ch = 0.5 * d * (np.log((1 - alpha) * v[:, None] + alpha * v[None, :])
+                    - (1 - alpha) * np.log(v[:, None]) - alpha * np.log(v[None, :]))
+    klm = 0.5 * d * (v[:, None] / v[None, :] - 1 + np.log(v[None, :] / v[:, None]))
+    h = 0.5 * d * np.log(2 * np.pi * np.e * v)
+
+    def kt(div):
+        return float(np.sum(w * h) - np.sum(w * np.log((w[None, :] * np.exp(-div)).sum(1))))
+
+    assert E.lower_bound(gmm, alpha).item() == pytest.approx(kt(ch), abs=1e-12)
+    assert E.upper_bound(gmm).item() == pytest.approx(kt(klm), abs=1e-12)
+
+
+def _pair_mixture(m, v):
+    cov = torch.as_tensor(v, dtype=F64).reshape(2, 1, 1)
+    return MixtureSameFamily(Categorical(probs=torch.tensor([0.5, 0.5], dtype=F64)),
+                             MultivariateNormal(torch.as_tensor(m, dtype=F64).reshape(2, 1), cov))
+
+
+@pytest.mark.parametrize("alpha", [0.2, 0.5, 0.8])
+def test_chernoff_and_kl_terms_match_numerical_integration(alpha):
+    # 1-D pair (asymmetric variances): the bound's pairwise term is −log ∫ p_i^α p_j^{1−α}
+    m, v = [0.3, -0.5], [0.6, 2.5]
+    p = [stats.norm(m[k], math.sqrt(v[k])) for k in range(2)]
+    coeff = integrate.quad(lambda t: p[0].pdf(t) ** alpha * p[1].pdf(t) ** (1 - alpha), -40, 40, epsabs=1e-13)[0]
+    kl01 = integrate.quad(lambda t: p[0].pdf(t) * (p[0].logpdf(t) - p[1].logpdf(t)), -40, 40, epsabs=1e-13)[0]
+    from torchpromp.entropy._gaussian import chernoff, kl
+    loc = torch.tensor(m, dtype=F64).reshape(2, 1)
+    tril = torch.tensor(v, dtype=F64).sqrt().reshape(2, 1, 1)
+    assert chernoff(loc, tril, alpha)[0, 1].item() == pytest.approx(-math.log(coeff), abs=1e-9)
+    assert kl(loc, tril)[0, 1].item() == pytest.approx(kl01, abs=1e-9)
+    assert chernoff(loc, tril, alpha)[0, 0].item() == pytest.approx(0.0, abs=1e-14)
+
+
+def test_chernoff_term_2d_numerical_integration():
+    gen = torch.Generator().manual_seed(4)
+    cov = random_spd(2, 2, gen, jitter=0.5)
+    loc = 0.5 * torch.randn(2, 2, generator=gen, dtype=F64)
+    alpha = 0.35
+    p = [stats.multivariate_normal(loc[k].numpy(), cov[k].numpy()) for k in range(2)]
+    coeff = integrate.dblquad(lambda b, a: p[0].pdf([a, b]) ** alpha * p[1].pdf([a, b]) ** (1 - alpha),
+                              -12, 12, -12, 12, epsabs=1e-11)[0]
+    from torchpromp.entropy._gaussian import chernoff
+    value = chernoff(loc, torch.linalg.cholesky(cov), alpha)[0, 1].item()
+    assert value == pytest.approx(-math.log(coeff), abs=1e-7)
+
+
+# ----------------------------------------------------------------------------- gradients
+
+def test_bounds_gradcheck():
+    gen = torch.Generator().manual_seed(7)
+    loc = (0.5 * torch.randn(3, 2, generator=gen, dtype=F64)).requires_grad_()
+    raw = (torch.randn(3, 2, 2, generator=gen, dtype=F64) * 0.3).requires_grad_()
+    logits = torch.randn(3, generator=gen, dtype=F64).requires_grad_()
+
+    def make(loc, raw, logits):
+        tril = raw.tril(-1) + torch.diag_embed(raw.diagonal(dim1=-2, dim2=-1).exp())
+        return MixtureSameFamily(Categorical(logits=logits), MultivariateNormal(loc, scale_tril=tril))
+
+    for alpha in (0.5, 0.3):
+        assert torch.autograd.gradcheck(lambda *a: E.lower_bound(make(*a), alpha), (loc, raw, logits))
+    assert torch.autograd.gradcheck(lambda *a: E.upper_bound(make(*a)), (loc, raw, logits))
+
+
+# ----------------------------------------------------------------------------- Monte Carlo
+
+def test_monte_carlo_reproducible_and_matches_closed_form():
+    cov = random_spd(1, 3, torch.Generator().manual_seed(0))
+    gmm = MixtureSameFamily(Categorical(probs=torch.ones(1, dtype=F64)), MultivariateNormal(torch.zeros(1, 3, dtype=F64), cov))
+    a, se = E.monte_carlo(gmm, 5000, torch.Generator().manual_seed(3), return_std_error=True, chunk_size=999)
+    b = E.monte_carlo(gmm, 5000, torch.Generator().manual_seed(3), chunk_size=999)
+    assert torch.equal(a, b)
+    assert abs(a.item() - gaussian_entropy_scipy(cov[0].numpy())) < 4 * se.item()
+    with pytest.raises(ValueError, match="n_samples"):
+        E.monte_carlo(gmm, 1)
+
+
+# ----------------------------------------------------------------------------- fast epistemic path
+
+def random_t_mixture(K, d, gen, batch=(), df_low=3.0):
+    n = int(np.prod(batch, dtype=int))
+    scale = random_spd(n * K, d, gen).reshape(*batch, K, d, d)
+    w = torch.rand(*batch, K, generator=gen, dtype=F64) + 0.2
+    w = w / w.sum(-1, keepdim=True)
+    return SimpleNamespace(weights=w, log_weights=w.log(), df=df_low + 5 * torch.rand(*batch, K, generator=gen, dtype=F64),
+                           loc=0.6 * torch.randn(*batch, K, d, generator=gen, dtype=F64),
+                           scale=scale, scale_tril=torch.linalg.cholesky(scale))
+
+
+def numpy_epistemic_bound(w, df, loc, scale, idx, x, alpha, eps=E.epistemic.DEFAULT_EPS):
+    """Per-query reference: numpy inverses for conditioning, scipy t densities, numpy bound."""
+    d = loc.shape[-1]
+    o = np.setdiff1d(np.arange(d), idx)
+    d_i, d_o, K = len(idx), len(o), len(w)
+    log_pi, mus, covs = np.empty(K), [], []
+    for k in range(K):
+        S = scale[k]
+        inv = np.linalg.inv(S[np.ix_(idx, idx)])
+        gain = S[np.ix_(o, idx)] @ inv
+        r = x - loc[k, idx]
+        delta = r @ inv @ r
+        mus.append(loc[k, o] + gain @ r)
+        covs.append(max(delta, eps) / (df[k] + d_i - 2) * (S[np.ix_(o, o)] - gain @ S[np.ix_(idx, o)]))
+        log_pi[k] = np.log(w[k]) + stats.multivariate_t(loc[k, idx], S[np.ix_(idx, idx)], df=df[k]).logpdf(x)
+    log_pi -= np.logaddexp.reduce(log_pi)
+    pi = np.exp(log_pi)
+    ent = np.array([0.5 * (d_o * np.log(2 * np.pi * np.e) + np.linalg.slogdet(c)[1]) for c in covs])
+    div = np.zeros((K, K))
+    for i in range(K):
+        for j in range(K):
+            ca = (1 - alpha) * covs[i] + alpha * covs[j]
+            diff = mus[i] - mus[j]
+            div[i, j] = (0.5 * alpha * (1 - alpha) * diff @ np.linalg.solve(ca, diff)
+                         + 0.5 * (np.linalg.slogdet(ca)[1] - (1 - alpha) * np.linalg.slogdet(covs[i])[1]
+                                  - alpha * np.linalg.slogdet(covs[j])[1]))
+    inner = np.log((pi[None, :] * np.exp(-div)).sum(1))
+    return float(np.sum(pi * (ent - inner)))
+
+
+def reference_grid(mix, idx, x, alpha):
+    """numpy reference over broadcast batch: mix batch B, x (..., d_i)."""
+    B = mix.weights.shape[:-1]
+    shape = torch.broadcast_shapes(x.shape[:-1], B)
+    xs = x.expand(*shape, x.shape[-1]).reshape(-1, *B, x.shape[-1]).numpy()
+    out = np.empty(xs.shape[:-1])
+    for q in np.ndindex(*out.shape):
+        b = q[1:]
+        out[q] = numpy_epistemic_bound(mix.weights[b].numpy(), mix.df[b].numpy(), mix.loc[b].numpy(),
+                                       mix.scale[b].numpy(), np.asarray(idx), xs[q], alpha)
+    return torch.as_tensor(out).reshape(shape)
+
+
+@pytest.mark.parametrize("K, d, idx, batch, xshape, alpha", [
+    (3, 5, [0, 1], (), (6,), 0.5),
+    (4, 6, [4, 1], (), (2, 3), 0.5),
+    (5, 7, [2], (), (5,), 0.3),
+    (3, 6, [5, 0, 3], (2,), (4, 1), 0.5),
+    (2, 4, [3, 1], (2,), (2,), 0.8),
+    (1, 4, [1], (), (3,), 0.5),
+])
+def test_fast_path_matches_numpy_pipeline(K, d, idx, batch, xshape, alpha):
+    gen = torch.Generator().manual_seed(K * 100 + d)
+    mix = random_t_mixture(K, d, gen, batch)
+    x = 0.8 * torch.randn(*xshape, len(idx), generator=gen, dtype=F64)
+    fast = E.EpistemicLowerBound(mix, idx, alpha, block_size=2)(x)
+    ref = reference_grid(mix, idx, x, alpha)
+    assert fast.shape == ref.shape
+    torch.testing.assert_close(fast, ref, rtol=0, atol=1e-8)
+
+
+def test_fast_path_blocks_and_function_agree():
+    mix = random_t_mixture(4, 8, torch.Generator().manual_seed(11))
+    x = torch.randn(1000, 2, generator=torch.Generator().manual_seed(1), dtype=F64)
+    whole = E.EpistemicLowerBound(mix, [6, 2], block_size=5000)(x)
+    torch.testing.assert_close(E.epistemic_lower_bound(mix, [6, 2], x), whole, rtol=0, atol=1e-12)
+    torch.testing.assert_close(E.EpistemicLowerBound(mix, [6, 2], block_size=7)(x), whole, rtol=0, atol=1e-12)
+
+
+def test_fast_path_gradcheck_in_x():
+    mix = random_t_mixture(3, 5, torch.Generator().manual_seed(2))
+    bound = E.EpistemicLowerBound(mix, [3, 0], alpha=0.4)
+    x = torch.randn(4, 2, generator=torch.Generator().manual_seed(3), dtype=F64).requires_grad_()
+    assert torch.autograd.gradcheck(bound, (x,))
+
+
+def test_fast_path_finite_at_component_input_mean():
+    mix = random_t_mixture(3, 5, torch.Generator().manual_seed(2))
+    idx = [1, 4]
+    x = mix.loc[1, idx].clone().requires_grad_()
+    value = E.EpistemicLowerBound(mix, idx)(x)
+    value.backward()
+    assert torch.isfinite(value) and torch.isfinite(x.grad).all()
+
+
+def test_fast_path_bad_input():
+    mix = random_t_mixture(3, 5, torch.Generator().manual_seed(0))
+    for alpha in (0.0, 1.0, -0.5, float("nan")):
+        with pytest.raises(ValueError, match="alpha"):
+            E.EpistemicLowerBound(mix, [0], alpha)
+    with pytest.raises(TypeError, match="alpha"):
+        E.EpistemicLowerBound(mix, [0], "half")
+    bound = E.EpistemicLowerBound(mix, [0, 2])
+    with pytest.raises(ValueError, match="x must have trailing dimension 2"):
+        bound(torch.zeros(4, 3, dtype=F64))
+    with pytest.raises(ValueError, match="x contains"):
+        bound(torch.tensor([[0.0, float("nan")]], dtype=F64))
+    with pytest.raises(ValueError, match="idx"):
+        E.EpistemicLowerBound(mix, [0, 7])
+    with pytest.raises(ValueError, match="idx"):
+        E.EpistemicLowerBound(mix, [0, 0])
+    with pytest.raises(ValueError, match="output dimension"):
+        E.EpistemicLowerBound(mix, range(5))
+    low = SimpleNamespace(**{**vars(mix), "df": torch.tensor([3.0, 0.5, 4.0], dtype=F64)})
+    with pytest.raises(ValueError, match="component 1 has df 0.5"):
+        E.EpistemicLowerBound(low, [2])
+    E.EpistemicLowerBound(low, [2, 3])  # df + d_i = 2.5 > 2 is fine
+    with pytest.raises(ValueError, match="eps"):
+        E.EpistemicLowerBound(mix, [0], eps=0.0)
+
+
+def test_bounds_bad_input():
+    gmm = random_gmm(2, 2, torch.Generator().manual_seed(0))
+    with pytest.raises(ValueError, match="alpha"):
+        E.lower_bound(gmm, 1.5)
+    with pytest.raises(TypeError, match="gmm"):
+        E.lower_bound(torch.zeros(3))

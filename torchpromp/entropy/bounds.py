@@ -1,0 +1,102 @@
+"""Entropy of Gaussian mixtures: Kolchinsky–Tracey bounds and a Monte-Carlo estimate.
+
+Kolchinsky & Tracey (2017), "Estimating mixture entropy with pairwise distances": for any
+pairwise distance ``D``, ``Ĥ_D = Σ_i w_i H(p_i) − Σ_i w_i log Σ_j w_j exp(−D(p_i, p_j))``;
+``D = C_α`` (Chernoff-α, any α in (0, 1)) gives a lower bound and ``D = KL`` an upper bound of
+the mixture entropy. Both are exact for one component and differentiable in every parameter.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+
+import torch
+
+from ._gaussian import check_alpha, chernoff, gaussian_entropy, kl, kolchinsky_tracey, mixture_parts
+
+__all__ = ["lower_bound", "upper_bound", "monte_carlo"]
+
+
+def lower_bound(gmm, alpha: float = 0.5) -> torch.Tensor:
+    r"""Kolchinsky–Tracey lower bound of the entropy of a Gaussian mixture (DESIGN eq 17–18).
+
+    ``H ≥ Σ_i π_i ½(d log 2πe + log|Σ_i|) − Σ_i π_i log Σ_j π_j exp(−C_α(p_i, p_j))`` with
+    ``C_α(p_i, p_j) = −log ∫ p_i^α p_j^{1−α}``; α = ½ is the Bhattacharyya bound (the tightest
+    member in the symmetric case).
+
+    Parameters
+    ----------
+    gmm:
+        ``torchpromp.GaussianMixture`` or ``torch.distributions.MixtureSameFamily`` of
+        ``MultivariateNormal`` components, batch shape ``(...)``, ``K`` components, ``d`` dims.
+    alpha:
+        Chernoff exponent in (0, 1).
+
+    Returns
+    -------
+    (...)
+        The bound in nats, differentiable in the mixture parameters.
+    """
+    alpha = check_alpha(alpha)
+    log_w, loc, tril = mixture_parts(gmm)
+    return kolchinsky_tracey(log_w, gaussian_entropy(tril), chernoff(loc, tril, alpha))
+
+
+def upper_bound(gmm) -> torch.Tensor:
+    r"""Kolchinsky–Tracey upper bound ``Σ_i π_i H_i − Σ_i π_i log Σ_j π_j exp(−KL(p_i‖p_j))``.
+
+    Never larger than the classic ``Σ_i π_i H_i + H(π)`` bound. ``gmm`` as in :func:`lower_bound`;
+    returns ``(...)``.
+    """
+    log_w, loc, tril = mixture_parts(gmm)
+    return kolchinsky_tracey(log_w, gaussian_entropy(tril), kl(loc, tril))
+
+
+def _draw(dist, n: int, generator: torch.Generator | None) -> torch.Tensor:
+    """``dist.sample((n,), generator)``; for samplers without a generator argument (torch's own),
+    the draw runs on a forked global RNG seeded from ``generator`` (reproducible, global state kept)."""
+    if generator is None:
+        return dist.sample((n,))
+    if "generator" in inspect.signature(dist.sample).parameters:
+        return dist.sample((n,), generator=generator)
+    seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=generator.device))
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return dist.sample((n,))
+
+
+def monte_carlo(dist, n_samples: int, generator: torch.Generator | None = None, *,
+                return_std_error: bool = False, chunk_size: int = 8192):
+    r"""Monte-Carlo entropy estimate ``−mean log p(x_s)``, ``x_s ~ p``.
+
+    Parameters
+    ----------
+    dist:
+        Any distribution with ``sample(sample_shape[, generator])`` and ``log_prob``, batch ``(...)``
+        (Gaussian or Student-t mixtures, torch distributions).
+    n_samples:
+        Number of draws per batch element (≥ 2).
+    generator:
+        Optional ``torch.Generator``: same generator state, same estimate.
+    return_std_error:
+        Also return the standard error ``std(log p) / √n`` of the estimate.
+    chunk_size:
+        Draws processed at a time, to bound memory.
+
+    Returns
+    -------
+    (...) or ((...), (...))
+        The estimate in nats (not differentiable), and its standard error when asked.
+    """
+    if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 2:
+        raise ValueError(f"n_samples must be an integer >= 2; got {n_samples!r}")
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive integer; got {chunk_size!r}")
+    with torch.no_grad():
+        log_p = torch.cat([dist.log_prob(_draw(dist, min(chunk_size, n_samples - start), generator))
+                           for start in range(0, n_samples, chunk_size)])
+    estimate = -log_p.mean(0)
+    if not return_std_error:
+        return estimate
+    return estimate, log_p.std(0) / math.sqrt(n_samples)

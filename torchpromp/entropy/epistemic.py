@@ -1,0 +1,211 @@
+r"""Fast batched epistemic entropy lower bound of a conditional Student-t mixture (DESIGN §3.3–3.5).
+
+Conditioning component k of a Student-t mixture on ``x^i`` (input indices ``idx``, ``d_i`` of them)
+leaves the Schur complement ``C_k = S^{oo} − S^{oi} S^{ii⁻¹} S^{io}`` independent of the query;
+only the scalar ``δ_k(x) = (x − m^i_k)ᵀ S_k^{ii⁻¹} (x − m^i_k)``, the mean and the weight change.
+The moment-matched epistemic part is ``N(μ_k(x), a_k(x) C_k)`` with
+``a_k(x) = δ_k(x) / (ν_k + d_i − 2)``. For a pair (i, j) the generalised eigendecomposition
+``C_j v = λ C_i v`` (computed once) turns ``(1−α) a_i C_i + α a_j C_j`` into a diagonal matrix in a
+fixed basis, so the Chernoff term of each pair costs O(d_o) per query after the mean map, and the
+whole bound O(K² d_o d_i) per query with no per-query factorisation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .._validation import (as_float_tensor, as_index, check_finite, check_last_dim, check_positive,
+                           complement_index, safe_cholesky)
+from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
+from .bounds import lower_bound
+
+__all__ = ["EpistemicLowerBound", "epistemic_lower_bound", "naive_epistemic_lower_bound"]
+
+DEFAULT_EPS = 1e-12
+
+
+def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    return torch.linalg.solve_triangular(tril, rhs, upper=False)
+
+
+def _mixture_tensors(mix):
+    """``log_weights (*B, K), df (*B, K), loc (*B, K, d), scale (*B, K, d, d)`` broadcast to one batch."""
+    for name in ("df", "loc"):
+        if not hasattr(mix, name):
+            raise TypeError(f"mix must be a StudentTMixture (weights, df, loc, scale_tril); it has no '{name}'")
+    log_w = mix.log_weights if hasattr(mix, "log_weights") else torch.log(mix.weights)
+    if hasattr(mix, "scale"):
+        scale = mix.scale
+    else:
+        scale = mix.scale_tril @ mix.scale_tril.mT
+    loc, df = mix.loc, mix.df
+    for tensor, name in ((df, "mix.df"), (loc, "mix.loc"), (scale, "mix.scale")):
+        check_finite(tensor, name)
+    d = loc.shape[-1]
+    batch = torch.broadcast_shapes(log_w.shape, df.shape, loc.shape[:-1], scale.shape[:-2])
+    return (log_w.expand(batch), df.expand(batch).to(loc.dtype), loc.expand(*batch, d),
+            scale.expand(*batch, d, d))
+
+
+def _pair_chernoff(y2: torch.Tensor, log_ai: torch.Tensor, log_bj: torch.Tensor, alpha: float) -> torch.Tensor:
+    r"""Chernoff-α of N(0, diag(a_i)) vs N(y, diag(b_j)), summed over the last-but-one axis.
+
+    ``Σ_m [α(1−α)/2 · y_m² / ((1−α) a_i + α b_jm) + ½ log((1−α) e^{−α t_m} + α e^{(1−α) t_m})]`` with
+    ``t_m = log b_jm − log a_i``; each summand is ≥ 0 and computed without cancellation.
+    """
+    t = log_bj - log_ai
+    log_mix = torch.logaddexp(math.log1p(-alpha) - alpha * t, math.log(alpha) + (1.0 - alpha) * t)
+    # (1−α) a_i + α b_j = a_i · exp(α t + log_mix)
+    maha = (y2 * torch.exp(-(log_ai + alpha * t + log_mix))).sum(-2)
+    return 0.5 * alpha * (1.0 - alpha) * maha + 0.5 * log_mix.sum(-2)
+
+
+class EpistemicLowerBound:
+    r"""Entropy lower bound of the epistemic part of ``mix`` conditioned on ``x^{idx}``, many queries.
+
+    ``EpistemicLowerBound(mix, idx)(x)`` equals
+    ``lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)`` (to ~1e-12),
+    but the per-model work (input Choleskies, gains, Schur complements, pairwise generalised
+    eigendecompositions) is done once here and a query costs O(K² d_o d_i).
+
+    Parameters
+    ----------
+    mix:
+        ``StudentTMixture`` (needs ``log_weights``/``weights``, ``df``, ``loc`` and ``scale`` or
+        ``scale_tril``), batch ``B``, ``K`` components, ``d`` dims.
+    idx:
+        Conditioned (input) dimensions, any order; the outputs are the rest, in increasing order.
+    alpha:
+        Chernoff exponent in (0, 1).
+    eps:
+        Floor on ``δ_k(x)`` in the epistemic scale ``δ/(ν+d_i−2)·C`` (δ = 0 at ``x = m_k^i``, where the
+        epistemic covariance vanishes and its log-determinant would be −∞). ``δ`` is a
+        dimensionless Mahalanobis distance, so the floor is scale-free; the conditional weights use
+        the unfloored δ. Below the floor the bound is constant in x (zero gradient).
+    block_size:
+        Queries processed at a time (≈512 is fastest; bounds memory to O(block·K²·d_o)).
+
+    Raises
+    ------
+    ValueError
+        If some ``ν_k + d_i ≤ 2`` (moment matching the conditional needs df > 2), if ``idx`` is
+        invalid or leaves no output dimension, or if a scale block is not positive definite.
+    """
+
+    def __init__(self, mix, idx, alpha: float = 0.5, eps: float = DEFAULT_EPS, block_size: int = 512) -> None:
+        self.alpha = check_alpha(alpha)
+        if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
+            raise ValueError(f"eps must be a positive finite number (floor on δ); got {eps!r}")
+        if isinstance(block_size, bool) or not isinstance(block_size, int) or block_size < 1:
+            raise ValueError(f"block_size must be a positive integer; got {block_size!r}")
+        self.eps, self.block_size = float(eps), block_size
+        log_w, df, loc, scale = _mixture_tensors(mix)
+        d = loc.shape[-1]
+        self.idx = as_index(idx, d, "idx").to(loc.device)
+        out = complement_index(self.idx.cpu(), d).to(loc.device)
+        if out.numel() == 0:
+            raise ValueError(f"idx must leave at least one output dimension; it names all {d}")
+        self.d_in, self.d_out = self.idx.numel(), out.numel()
+        self._check_df(df)
+        self.batch_shape = log_w.shape[:-1]
+        self._setup(log_w, df, loc, scale, out)
+
+    def _check_df(self, df: torch.Tensor) -> None:
+        bad = (df + self.d_in <= 2).nonzero()
+        if bad.numel():
+            where = tuple(int(i) for i in bad[0])
+            raise ValueError(
+                f"component {where[-1]}" + (f" of batch element {where[:-1]}" if len(where) > 1 else "")
+                + f" has df {float(df[where]):.6g}: moment matching the conditional needs df + len(idx) > 2 "
+                f"(df > {2 - self.d_in} for {self.d_in} conditioned dimension(s))")
+
+    def _setup(self, log_w, df, loc, scale, out) -> None:
+        i, o = self.idx, out
+        s_ii = scale.index_select(-2, i).index_select(-1, i)
+        s_io = scale.index_select(-2, i).index_select(-1, o)
+        s_oo = scale.index_select(-2, o).index_select(-1, o)
+        self.tril_in = safe_cholesky(s_ii, "mix.scale[idx, idx]")                     # (*B, K, d_i, d_i)
+        white = _tri_solve(self.tril_in, s_io)                                       # L_i⁻¹ S^{io}
+        schur = s_oo - white.mT @ white
+        tril_c = safe_cholesky(0.5 * (schur + schur.mT), "conditional scale (Schur complement)")
+        gain = torch.linalg.solve_triangular(self.tril_in.mT, white, upper=True).mT  # S^{oi} S^{ii⁻¹}
+        self.loc_in = loc.index_select(-1, i)                                        # (*B, K, d_i)
+        offset = loc.index_select(-1, o) - (gain @ self.loc_in.unsqueeze(-1)).squeeze(-1)  # μ_k = offset + G x
+        self.df_post = df + self.d_in                                                # ν_k + d_i
+        self.log_w = torch.log_softmax(log_w, -1)
+        self.log_norm = (torch.lgamma(0.5 * self.df_post) - torch.lgamma(0.5 * df)
+                         - 0.5 * self.d_in * torch.log(df * math.pi)
+                         - self.tril_in.diagonal(dim1=-2, dim2=-1).log().sum(-1))
+        self.df = df
+        self.half_logdet_c = tril_c.diagonal(dim1=-2, dim2=-1).log().sum(-1)         # ½ log|C_k|
+        K = log_w.shape[-1]
+        self.pair_i, self.pair_j = torch.triu_indices(K, K, 1, device=loc.device)
+        self._setup_pairs(tril_c, schur, gain, offset)
+
+    def _setup_pairs(self, tril_c, schur, gain, offset) -> None:
+        """Per pair i < j: eigenvalues λ of ``L_i⁻¹ C_j L_i⁻ᵀ = U Λ Uᵀ`` and the mean difference map
+        ``Uᵀ L_i⁻¹ (μ_i(x) − μ_j(x)) = e + F x``."""
+        pi, pj = self.pair_i, self.pair_j
+        tril_i = tril_c.index_select(-3, pi)
+        half = _tri_solve(tril_i, schur.index_select(-3, pj))
+        whitened = _tri_solve(tril_i, half.mT)
+        lam, basis = torch.linalg.eigh(0.5 * (whitened + whitened.mT))
+        check_positive(lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)")
+        self.log_lam = lam.log().unsqueeze(-1)                                        # (*B, P, d_o, 1)
+        rot = basis.mT
+        self.pair_gain = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
+        self.pair_offset = rot @ _tri_solve(tril_i, (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1))
+
+    def _block(self, xt: torch.Tensor) -> torch.Tensor:
+        """Bound for one block of queries laid out as ``xt (*B, d_i, N)`` -> (*B, N)."""
+        resid = xt.unsqueeze(-3) - self.loc_in.unsqueeze(-1)                          # (*B, K, d_i, N)
+        delta = _tri_solve(self.tril_in, resid).pow(2).sum(-2)                       # (*B, K, N)
+        df, df_post = self.df.unsqueeze(-1), self.df_post.unsqueeze(-1)
+        log_pi = torch.log_softmax(self.log_w.unsqueeze(-1) + self.log_norm.unsqueeze(-1)
+                                   - 0.5 * df_post * torch.log1p(delta / df), -2)
+        log_a = torch.log(delta.clamp_min(self.eps)) - torch.log(df_post - 2.0)     # Σ_k = a_k C_k
+        entropy = 0.5 * self.d_out * (LOG_2PI_E + log_a) + self.half_logdet_c.unsqueeze(-1)
+        y2 = (self.pair_offset + self.pair_gain @ xt.unsqueeze(-3)).pow(2)           # (*B, P, d_o, N)
+        log_ai = log_a.index_select(-2, self.pair_i).unsqueeze(-2)                   # (*B, P, 1, N)
+        log_bj = log_a.index_select(-2, self.pair_j).unsqueeze(-2) + self.log_lam    # (*B, P, d_o, N)
+        c_ij = _pair_chernoff(y2, log_ai, log_bj, self.alpha)                        # C_α(p_i, p_j)
+        c_ji = c_ij if self.alpha == 0.5 else _pair_chernoff(y2, log_ai, log_bj, 1.0 - self.alpha)
+        return kolchinsky_tracey(log_pi, entropy, self._pair_matrix(c_ij, c_ji), dim=-2)
+
+    def _pair_matrix(self, c_ij: torch.Tensor, c_ji: torch.Tensor) -> torch.Tensor:
+        """Scatter pair terms (*B, P, N) into the (*B, K, K, N) divergence matrix (zero diagonal)."""
+        K = self.log_w.shape[-1]
+        flat = torch.zeros(*c_ij.shape[:-2], K * K, c_ij.shape[-1], dtype=c_ij.dtype, device=c_ij.device)
+        position = torch.cat([self.pair_i * K + self.pair_j, self.pair_j * K + self.pair_i])
+        flat = flat.index_copy(-2, position, torch.cat([c_ij, c_ji], -2))
+        return flat.unflatten(-2, (K, K))
+
+    def __call__(self, x) -> torch.Tensor:
+        """Bound at queries ``x (..., d_i)`` (``...`` broadcasts with the mixture's batch) -> (...)."""
+        x = as_float_tensor(x, "x", dtype=self.loc_in.dtype, device=self.loc_in.device, min_dim=1)
+        check_finite(x, "x")
+        check_last_dim(x, self.d_in, "x", "number of conditioned dimensions len(idx)")
+        shape = torch.broadcast_shapes(x.shape[:-1], self.batch_shape)
+        flat = x.expand(*shape, self.d_in).reshape(-1, *self.batch_shape, self.d_in)
+        if flat.shape[0] == 0:
+            return torch.empty(shape, dtype=x.dtype, device=x.device)
+        blocks = [self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)]
+        return torch.cat(blocks).reshape(shape)
+
+
+def epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> torch.Tensor:
+    """``EpistemicLowerBound(mix, idx, alpha, eps)(x)``: x (..., len(idx)) -> (...).
+
+    Build the :class:`EpistemicLowerBound` once when evaluating the same model repeatedly.
+    """
+    return EpistemicLowerBound(mix, idx, alpha, eps)(x)
+
+
+def naive_epistemic_lower_bound(mix, idx, x, alpha: float = 0.5) -> torch.Tensor:
+    """Reference path: ``lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)``.
+
+    One Cholesky per query, pair and component; O(K² d_o³) per query. Used to test the fast path.
+    """
+    return lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)
