@@ -1,0 +1,33 @@
+site_name: torchpromp
+site_description: Bayesian probabilistic movement primitives with active learning, in PyTorch
+repo_name: torchpromp
+theme:
+  name: material
+  features: [navigation.sections, content.code.copy]
+markdown_extensions:
+  - admonition
+  - pymdownx.arithmatex:
+      generic: true
+  - pymdownx.superfences
+  - tables
+  - toc:
+      permalink: true
+extra_javascript:
+  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            members_order: source
+            filters: ["!^_"]
+nav:
+  - Home: index.md
+  - Concepts: concepts.md
+  - API reference:
+      - Basis: api/basis.md
+      - Distributions: api/distributions.md
