@@ -1,0 +1,199 @@
+"""Tests of torchpromp.active: objectives vs the naive path and finite differences, PCA plane,
+EER properties, modalities, Alg 3 and the baselines."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.stats
+import torch
+
+import torchpromp.entropy as ent
+from torchpromp import active
+from torchpromp.basis import RBFBasis
+from torchpromp.distributions import StudentTMixture
+
+M, D, N_STEPS = 3, 10, 20
+
+
+class FakeModel:
+    """A fitted-model stand-in over a random Student-t mixture (robot 7·M dims, object 3·M dims)."""
+
+    def __init__(self, seed: int = 0, K: int = 3, N: int = 6):
+        g = torch.Generator().manual_seed(seed)
+        self.basis = RBFBasis(n_basis=M, n_steps=N_STEPS)
+        d = D * M
+        self.weights_ = torch.randn(N, d, generator=g, dtype=torch.float64)
+        loc = self.weights_[:K] + 0.1 * torch.randn(K, d, generator=g, dtype=torch.float64)
+        tril = 0.05 * torch.randn(K, d, d, generator=g, dtype=torch.float64).tril(-1)
+        tril = tril + torch.diag_embed(0.3 + 0.2 * torch.rand(K, d, generator=g, dtype=torch.float64))
+        weights = torch.softmax(torch.randn(K, generator=g, dtype=torch.float64), -1)
+        df = 3.0 + 5 * torch.rand(K, generator=g, dtype=torch.float64)
+        self.predictive_ = StudentTMixture(weights, df, loc, tril)
+
+    def block_index(self, name):
+        return torch.arange(0, 7 * M) if name == "robot" else torch.arange(7 * M, D * M)
+
+    def marginal(self, name):
+        return self.predictive_.marginal(self.block_index(name))
+
+    def goal_joint(self, time=-1, block="object", dims=(0, 1), output="robot"):
+        A_goal = self.basis.via_point_map([time], [7 + d for d in dims], D)
+        A = torch.cat([torch.eye(D * M, dtype=torch.float64)[self.block_index(output)], A_goal])
+        return self.predictive_.affine(A)
+
+    def condition_on_block(self, name, weights, part="full"):
+        return self.predictive_.condition(self.block_index(name), weights, part=part)
+
+    def map_trajectory(self, goal):
+        A = torch.cat([torch.eye(D * M, dtype=torch.float64),
+                       self.basis.via_point_map([-1], [7, 8], D)])
+        cond = self.predictive_.affine(A).condition([D * M, D * M + 1], goal)
+        return self.basis.trajectory(active.most_probable(cond))
+
+    def goal_policy(self, goals):
+        return torch.stack([self.map_trajectory(g)[:, :7] for g in goals])
+
+
+@pytest.fixture(scope="module")
+def model():
+    return FakeModel()
+
+
+GOALS = torch.tensor([[0.5, 0.0], [1.2, -0.2], [0.9, 0.25]], dtype=torch.float64)
+
+
+# ------------------------------------------------------------------------------- search spaces
+
+def test_goal_bounds_layout_and_errors():
+    b = active.goal_bounds(((0.35, 1.5), (-0.3, 0.3)))
+    assert torch.equal(b, torch.tensor([[0.35, -0.3], [1.5, 0.3]], dtype=torch.float64))
+    for bad in [((1.0, 1.0), (0.0, 1.0)), ((0.0, 1.0), (0.5, 0.2)), ((0.0, float("nan")), (0.0, 1.0))]:
+        with pytest.raises(ValueError, match="goal_space"):
+            active.goal_bounds(bad)
+    with pytest.raises(ValueError, match="goal_space"):
+        active.goal_bounds([0.0, 1.0])
+
+
+def test_default_goal_space_equals_simulator():
+    sim = pytest.importorskip("torchpromp.sim")
+    assert active.DEFAULT_GOAL_SPACE == tuple(map(tuple, sim.GOAL_SPACE))
+
+
+def test_goal_grid_covers_corners():
+    grid = active.goal_grid(((0.0, 1.0), (2.0, 4.0)), n=3)
+    assert grid.shape == (9, 2)
+    assert {tuple(r) for r in grid.tolist()} >= {(0.0, 2.0), (1.0, 4.0), (0.0, 4.0), (1.0, 2.0), (0.5, 3.0)}
+
+
+def test_pca_plane_matches_sklearn():
+    from sklearn.decomposition import PCA
+    x = np.random.default_rng(0).normal(size=(12, 6)) * np.array([3, 2, 1, 0.5, 0.2, 0.1])
+    plane = active.pca_plane(torch.as_tensor(x))
+    pca = PCA(2).fit(x)
+    np.testing.assert_allclose(np.abs(pca.components_ @ plane.directions.numpy()), np.eye(2), atol=1e-10)
+    np.testing.assert_allclose(plane.std.numpy(), np.sqrt(pca.explained_variance_), rtol=1e-10)
+    np.testing.assert_allclose(plane.mean.numpy(), x.mean(0), atol=1e-12)
+    z = plane.project(torch.as_tensor(x))
+    np.testing.assert_allclose(np.abs(z.numpy()), np.abs(pca.transform(x)), atol=1e-10)
+    assert torch.allclose(plane.bounds, torch.stack([-3 * plane.std, 3 * plane.std]))
+
+
+def test_pca_plane_two_points_is_orthonormal_with_floored_std():
+    x = torch.tensor([[0.0, 1.0, 2.0, 3.0], [1.0, 1.0, 0.0, 3.0]], dtype=torch.float64)
+    plane = active.pca_plane(x)
+    u = plane.directions
+    assert torch.allclose(u.T @ u, torch.eye(2, dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(u[:, 0].abs(), (x[1] - x[0]).abs() / (x[1] - x[0]).norm())
+    assert plane.std[1] == pytest.approx(0.05 * float(plane.std[0]))
+    assert plane.std[0] == pytest.approx(float((x[1] - x[0]).norm()) / math.sqrt(2))
+
+
+def test_pca_plane_bad_input():
+    with pytest.raises(ValueError, match="N >= 2"):
+        active.pca_plane(torch.zeros(1, 4))
+    with pytest.raises(ValueError, match="zero spread"):
+        active.pca_plane(torch.ones(3, 4))
+
+
+# ------------------------------------------------------------------------------- objectives
+
+def test_imitation_objective_matches_naive_path(model):
+    obj = active.ImitationObjective(model)
+    joint = model.goal_joint()
+    d = joint.event_shape[-1]
+    naive = torch.stack([ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())
+                         for g in GOALS])
+    assert torch.allclose(obj(GOALS), naive, rtol=1e-9, atol=1e-9)
+    assert torch.equal(obj.bounds, active.goal_bounds(active.DEFAULT_GOAL_SPACE))
+
+
+def test_imitation_objective_gradient_matches_finite_differences(model):
+    obj = active.ImitationObjective(model)
+    g = GOALS.clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda x: obj(x), (g,), eps=1e-6, atol=1e-5)
+
+
+def test_intrinsic_objective_entropy_matches_naive_path(model):
+    obj = active.IntrinsicObjective(model, beta=0.0)
+    z = torch.tensor([[0.0, 0.0], [1.0, -0.5], [-2.0, 1.0]], dtype=torch.float64) * obj.plane.std
+    w = obj.plane.mean + z @ obj.plane.directions.T
+    robot = model.block_index("robot")
+    naive = torch.stack([ent.lower_bound(model.predictive_.condition(robot, wi, part="epistemic").moment_match())
+                         for wi in w])
+    assert torch.allclose(obj(z), naive, rtol=1e-9, atol=1e-9)
+
+
+def test_intrinsic_density_term_against_scipy(model):
+    obj = active.IntrinsicObjective(model, beta=1.0)
+    mix = model.marginal("robot")
+    u, mean = obj.plane.directions, obj.plane.mean
+    z = torch.tensor([[0.1, -0.2], [1.0, 0.5]], dtype=torch.float64)
+    ref = np.zeros(len(z))
+    for w, df, loc, tril in zip(mix.weights, mix.df, mix.loc, mix.scale_tril):
+        shape = (u.T @ tril @ tril.T @ u).numpy()
+        ref += float(w) * scipy.stats.multivariate_t(((loc - mean) @ u).numpy(), shape, df=float(df)).pdf(z.numpy())
+    np.testing.assert_allclose(obj.density_term(z).numpy(), np.log(ref), rtol=1e-9)
+    raw = active.IntrinsicObjective(model, density="raw")
+    np.testing.assert_allclose(raw.density_term(z).numpy(), ref, rtol=1e-9)
+
+
+def test_intrinsic_density_rescaled_to_entropy_range(model):
+    obj = active.IntrinsicObjective(model, beta=2.0, grid_size=11)
+    grid = active.box_grid(obj.bounds, 11)
+    h, r = obj.entropy(grid), obj.scale * obj.density_term(grid)
+    assert float(r.max() - r.min()) == pytest.approx(float(h.max() - h.min()), rel=1e-9)
+    assert torch.allclose(obj(grid), h + 2.0 * r)
+
+
+def test_intrinsic_objective_gradient_matches_finite_differences(model):
+    obj = active.IntrinsicObjective(model)
+    z = (torch.tensor([[0.3, -0.4], [-1.0, 1.2]], dtype=torch.float64) * obj.plane.std).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda x: obj(x), (z,), eps=1e-6, atol=1e-5)
+
+
+@pytest.mark.parametrize("kwargs, match", [({"beta": -0.1}, "beta"), ({"density": "linear"}, "density"),
+                                           ({"alpha": 1.5}, "alpha")])
+def test_intrinsic_objective_bad_input(model, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        active.IntrinsicObjective(model, **kwargs)
+
+
+def test_objectives_reject_wrong_query_shape(model):
+    with pytest.raises(ValueError, match="goals"):
+        active.ImitationObjective(model)(torch.zeros(4, 3))
+    with pytest.raises(ValueError, match="goal_space"):
+        active.ImitationObjective(model, goal_space=((0.0, 0.0), (0.0, 1.0)))
+
+
+def test_objectives_work_with_every_optimizer(model):
+    from torchpromp import optim
+    obj = active.ImitationObjective(model)
+    grid = active.box_grid(obj.bounds, 41)
+    best = float(obj(grid).max())
+    x, f = optim.maximize(obj, obj.bounds, method="gradient", seed=0)
+    assert (x >= obj.bounds[0] - 1e-12).all() and (x <= obj.bounds[1] + 1e-12).all()
+    assert f >= best - 1e-6 * abs(best)
+    assert f == pytest.approx(float(obj(x[None])), rel=1e-9)

@@ -1,0 +1,120 @@
+"""Search spaces of the acquisition problems: the goal box of Alg 1 and the PCA plane of Alg 2."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import torch
+
+from .._validation import DEFAULT_DTYPE, as_float_tensor, check_finite
+
+__all__ = ["DEFAULT_GOAL_SPACE", "goal_bounds", "goal_grid", "box_grid", "PCAPlane", "pca_plane"]
+
+#: The goal rectangle of the Panda benchmark, ``((x_min, x_max), (y_min, y_max))`` in metres
+#: (DESIGN §5.1; equal to ``torchpromp.sim.GOAL_SPACE``, which ``active`` does not import).
+DEFAULT_GOAL_SPACE: tuple[tuple[float, float], tuple[float, float]] = ((0.35, 1.5), (-0.3, 0.3))
+
+
+def goal_bounds(goal_space: Sequence[Sequence[float]] | torch.Tensor | None = None,
+                dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
+    """Box ``((x_min, x_max), (y_min, y_max))`` -> bounds tensor ``(2, 2)`` = ``[[x_min, y_min], [x_max, y_max]]``.
+
+    Raises ``ValueError`` for a box of zero (or negative) area or non-finite edges.
+    """
+    space = as_float_tensor(DEFAULT_GOAL_SPACE if goal_space is None else goal_space, "goal_space",
+                            dtype=dtype)
+    if space.shape != (2, 2):
+        raise ValueError("goal_space must be ((x_min, x_max), (y_min, y_max)); "
+                         f"got shape {tuple(space.shape)}")
+    check_finite(space, "goal_space")
+    if not (space[:, 1] > space[:, 0]).all():
+        raise ValueError(f"goal_space must have positive area (x_min < x_max and y_min < y_max); got {space.tolist()}")
+    return space.T.contiguous()
+
+
+def box_grid(bounds: torch.Tensor, n: int) -> torch.Tensor:
+    """Regular ``n × n`` grid over a 2-D box ``bounds (2, 2)`` -> ``(n*n, 2)``, corners included."""
+    if not isinstance(n, int) or n < 2:
+        raise ValueError(f"grid size must be an integer >= 2; got {n!r}")
+    axes = [torch.linspace(float(bounds[0, j]), float(bounds[1, j]), n, dtype=bounds.dtype) for j in range(2)]
+    gx, gy = torch.meshgrid(*axes, indexing="ij")
+    return torch.stack([gx.reshape(-1), gy.reshape(-1)], -1)
+
+
+def goal_grid(goal_space=None, n: int = 10, dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
+    """Regular ``n × n`` grid of goals over the goal space -> ``(n*n, 2)`` (the expectation of eq 20)."""
+    return box_grid(goal_bounds(goal_space, dtype), n)
+
+
+@dataclass(frozen=True)
+class PCAPlane:
+    """Affine 2-D plane through the robot weights: ``w = mean + directions @ z``.
+
+    Attributes
+    ----------
+    mean: (d,) mean of the robot weights.
+    directions: (d, 2) orthonormal columns (first two principal directions).
+    std: (2,) standard deviation of the projected weights (the second floored).
+    n_std: half-width of the search box in units of ``std``.
+    """
+
+    mean: torch.Tensor
+    directions: torch.Tensor
+    std: torch.Tensor
+    n_std: float
+
+    @property
+    def bounds(self) -> torch.Tensor:
+        """Search box ``(2, 2)``: ``±n_std · std`` around the mean."""
+        half = self.n_std * self.std
+        return torch.stack([-half, half])
+
+    def lift(self, z: torch.Tensor) -> torch.Tensor:
+        """Plane coordinates ``z (..., 2)`` -> robot weights ``(..., d)``."""
+        return self.mean + z @ self.directions.T
+
+    def project(self, w: torch.Tensor) -> torch.Tensor:
+        """Robot weights ``w (..., d)`` -> plane coordinates ``(..., 2)``."""
+        return (w - self.mean) @ self.directions
+
+
+def _fix_sign(v: torch.Tensor) -> torch.Tensor:
+    """Make the largest-magnitude entry positive (SVD directions are defined up to sign)."""
+    return v * torch.sign(v[v.abs().argmax()])
+
+
+def pca_plane(weights: torch.Tensor, n_std: float = 3.0, min_std_ratio: float = 0.05) -> PCAPlane:
+    """First two principal directions of ``weights (N, d)`` and the ``±n_std`` search box (DESIGN §4).
+
+    With two data points the second direction is degenerate (zero variance): it is replaced by a
+    deterministic unit vector orthogonal to the first (Gram–Schmidt of the coordinate axis least
+    aligned with it), and every std is floored at ``min_std_ratio`` times the first.
+    """
+    w = check_finite(as_float_tensor(weights, "weights", min_dim=2), "weights")
+    if w.dim() != 2 or w.shape[0] < 2 or w.shape[1] < 2:
+        raise ValueError(f"weights must be (N, d) with N >= 2 data points and d >= 2; got {tuple(w.shape)}")
+    if not (n_std > 0 and math.isfinite(n_std)):
+        raise ValueError(f"n_std must be a finite number > 0; got {n_std!r}")
+    if not 0 < min_std_ratio <= 1:
+        raise ValueError(f"min_std_ratio must lie in (0, 1]; got {min_std_ratio!r}")
+    mean = w.mean(0)
+    centred = w - mean
+    _, sing, vh = torch.linalg.svd(centred, full_matrices=False)
+    std = sing / math.sqrt(w.shape[0] - 1)
+    if std[0] <= 1e-12 * max(1.0, float(mean.abs().max())):
+        raise ValueError("weights has (numerically) zero spread: the PCA plane is undefined; "
+                         "give at least two distinct demonstrations")
+    u1 = _fix_sign(vh[0])
+    if sing.numel() > 1 and std[1] > 1e-8 * std[0]:
+        u2 = _fix_sign(vh[1] - (vh[1] @ u1) * u1)
+        s2 = std[1]
+    else:
+        axis = torch.zeros_like(u1)
+        axis[u1.abs().argmin()] = 1.0
+        u2 = _fix_sign(axis - (axis @ u1) * u1)
+        s2 = torch.zeros_like(std[0])
+    u2 = u2 / u2.norm()
+    stds = torch.stack([std[0], torch.maximum(s2, min_std_ratio * std[0])])
+    return PCAPlane(mean=mean, directions=torch.stack([u1, u2], -1), std=stds, n_std=float(n_std))

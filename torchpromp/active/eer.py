@@ -1,0 +1,71 @@
+"""Expected epistemic entropy (eq 20) and its expected reduction by one new data point (eq 21–24).
+
+Only differences of EER between modalities are meaningful (DESIGN §4: the number of components
+changes with N), and the refit must be deterministic — the augmented model is refitted with the
+same hyper-parameters and the same seed as the current one — or the choice of Alg 3 flips at random.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+
+from .._validation import as_float_tensor, check_finite, check_last_dim
+from ._space import goal_grid as _goal_grid
+from .objectives import ImitationObjective
+
+__all__ = ["expected_entropy", "expected_entropy_reduction", "refit_with"]
+
+
+def expected_entropy(model, goal_grid: torch.Tensor | None = None, goal_space=None,
+                     alpha: float = 0.5, goal_time: int = -1) -> float:
+    """Eq 20: mean over ``goal_grid (G, 2)`` of the Alg-1 objective (default: 10 × 10 goal grid)."""
+    objective = ImitationObjective(model, goal_space=goal_space, goal_time=goal_time, alpha=alpha)
+    grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
+    with torch.no_grad():
+        return float(objective(grid).mean())
+
+
+def refit_with(model, new_weights: torch.Tensor):
+    """The model refitted on its data plus ``new_weights (d,)``: same settings, same seed.
+
+    ``model`` is deep-copied (the caller's model is untouched) and refitted on
+    ``[model.weights_ ; new_weights]`` through ``fit_weights`` when the model has it, else through
+    the trajectories of those weights (the least-squares fit recovers them exactly).
+    """
+    data = torch.cat([model.weights_, new_weights.to(model.weights_)[None]], 0)
+    clone = copy.deepcopy(model)
+    if hasattr(clone, "fit_weights"):
+        return clone.fit_weights(data)
+    return clone.fit(clone.basis.trajectory(data))
+
+
+def expected_entropy_reduction(model, w_new: torch.Tensor, goal_grid: torch.Tensor | None = None,
+                               goal_space=None, alpha: float = 0.5, baseline: float | None = None,
+                               goal_time: int = -1) -> torch.Tensor:
+    """Eq 21: ``EE(W) - EE(W ∪ {w_new})`` for each new data point.
+
+    Parameters
+    ----------
+    model:
+        The fitted ``BayesianProMP`` of the current data ``W``.
+    w_new:
+        ``(d,)`` or ``(B, d)`` full weight vectors (robot + object), e.g. the most probable new
+        data point of a modality (eq 22, footnote 3).
+    goal_grid, goal_space, alpha, goal_time:
+        As for ``expected_entropy``.
+    baseline:
+        ``EE(W)`` if already computed (it is shared by all candidates).
+
+    Returns
+    -------
+    ``()`` or ``(B,)`` tensor of expected entropy reductions (positive = less uncertainty).
+    """
+    w = check_finite(as_float_tensor(w_new, "w_new", dtype=model.weights_.dtype), "w_new")
+    check_last_dim(w, model.weights_.shape[-1], "w_new", "number of ProMP weights of the model")
+    batch = w.reshape(-1, w.shape[-1])
+    grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
+    ee = expected_entropy(model, grid, goal_space, alpha, goal_time) if baseline is None else baseline
+    after = [expected_entropy(refit_with(model, row), grid, goal_space, alpha, goal_time) for row in batch]
+    return (ee - torch.tensor(after, dtype=w.dtype)).reshape(w.shape[:-1])

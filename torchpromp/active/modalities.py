@@ -1,0 +1,294 @@
+"""Learning modalities behind one interface, and Alg 3 (choice of modality by EER, eqs 20–24).
+
+A modality proposes a query from the current model (``propose``), predicts how much that query would
+reduce the expected epistemic entropy (``expected_entropy_reduction``, evaluated at the most probable
+new data point, eq 22 footnote 3) and executes it, returning a new 10-D trajectory (``execute``).
+A new modality only has to implement ``propose`` and ``execute``; ``choose_modality`` (Alg 3) never
+needs to change.
+
+Modalities
+----------
+``ImitationModality``
+    Alg 1 (or the random / minimum-likelihood baselines): a goal; a demonstrator brings the can there.
+``IntrinsicModality``
+    Alg 2 (or the random baseline): a robot movement in the PCA plane, executed in the simulator.
+``GoalFeedbackModality`` (beyond the paper; its "future work" on human feedback)
+    The robot *attempts* the Alg-1 goal with its own MAP movement and the outcome — where the can
+    actually landed — is the only feedback: a cheap "goal label" a person can give with one click
+    instead of a full demonstration (hindsight relabelling). In simulation the measured can
+    trajectory plays the person.
+
+Cost-aware arbitration (beyond the paper): each modality has a ``price`` in nats (default 0 — the
+paper's Alg 3). ``choose_modality`` picks the largest ``EER - price``: a demonstration is asked
+for only when it is expected to remove ``price`` nats more epistemic entropy than a free trial.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Literal, Sequence
+
+import torch
+
+from ..optim import maximize
+from ._space import goal_bounds, goal_grid as _goal_grid
+from .baselines import min_likelihood_goal, random_goal, random_robot_weights, seed_from
+from .eer import expected_entropy, expected_entropy_reduction
+from .objectives import ImitationObjective, IntrinsicObjective
+
+__all__ = ["Proposal", "Modality", "ImitationModality", "IntrinsicModality", "GoalFeedbackModality",
+           "Choice", "choose_modality", "most_probable"]
+
+
+@dataclass
+class Proposal:
+    """What a modality proposes to do next.
+
+    Attributes
+    ----------
+    modality: name of the proposing modality.
+    query: (q,) the acquisition variable (a goal for IL, PCA coordinates for IM).
+    value: acquisition value at ``query`` (NaN for random selection rules).
+    w_new: (d,) most probable new data point under the model (robot + object weights).
+    robot_trajectory: (T, 7) the robot joint trajectory to execute, for modalities that execute one.
+    """
+
+    modality: str
+    query: torch.Tensor
+    value: float
+    w_new: torch.Tensor
+    robot_trajectory: torch.Tensor | None = None
+    info: dict = field(default_factory=dict)
+
+
+def most_probable(mix) -> torch.Tensor:
+    """Approximate mode of a (non-batched) Student-t mixture: the component mean of highest density."""
+    candidates = mix.loc.detach()
+    return candidates[mix.log_prob(candidates).argmax()]
+
+
+def _joint_weights(model, robot_weights: torch.Tensor) -> torch.Tensor:
+    """Full weights: the given robot block and the MAP object block given it."""
+    robot, obj = model.block_index("robot"), model.block_index("object")
+    w = torch.empty(model.weights_.shape[-1], dtype=model.weights_.dtype)
+    w[robot] = robot_weights
+    w[obj] = most_probable(model.condition_on_block("robot", robot_weights, part="full"))
+    return w
+
+
+def _execute_robot(env, robot_traj: torch.Tensor, joint_limits: torch.Tensor | None) -> torch.Tensor:
+    """Clip a robot trajectory ``(T, 7)`` to the joint limits and roll it out -> measured ``(T, 10)``."""
+    if joint_limits is not None:
+        robot_traj = torch.minimum(torch.maximum(robot_traj, joint_limits[0]), joint_limits[1])
+    return torch.as_tensor(env.rollout(robot_traj), dtype=robot_traj.dtype)
+
+
+class Modality(abc.ABC):
+    """One way of getting a new trajectory. Subclasses implement ``propose`` and ``execute``.
+
+    Attributes
+    ----------
+    name: short identifier used in results.
+    price: cost of one query in nats of expected entropy (cost-aware arbitration; 0 = paper).
+    is_demonstration: whether a query costs a human demonstration (counted in the results).
+    """
+
+    name: str = "modality"
+    price: float = 0.0
+    is_demonstration: bool = False
+
+    @abc.abstractmethod
+    def propose(self, model, generator: torch.Generator) -> Proposal:
+        """Choose the next query from the fitted ``model``."""
+
+    @abc.abstractmethod
+    def execute(self, proposal: Proposal) -> torch.Tensor:
+        """Carry the proposal out -> a new trajectory ``(T, 10)`` (7 joints + can xyz)."""
+
+    def expected_entropy_reduction(self, model, proposal: Proposal, goal_grid=None, **kwargs) -> float:
+        """Eq 23/24: EER of the proposal's most probable new data point."""
+        return float(expected_entropy_reduction(model, proposal.w_new, goal_grid=goal_grid, **kwargs))
+
+
+def _check_price(price: float) -> float:
+    if not float(price) >= 0:
+        raise ValueError(f"price must be a number >= 0 (nats); got {price!r}")
+    return float(price)
+
+
+def _check_choice(value: str, name: str, allowed: Sequence[str]) -> str:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}; got {value!r}")
+    return value
+
+
+class ImitationModality(Modality):
+    """Ask a demonstrator for the goal chosen by Alg 1 (or by a baseline rule).
+
+    Parameters
+    ----------
+    oracle:
+        Anything with ``demonstrate(goal (2,)) -> (T, 10)``, e.g. ``sim.DatabaseOracle``.
+    selection:
+        ``"active"`` (Alg 1), ``"random"`` (uniform goal) or ``"min_likelihood"``.
+    goal_space, alpha:
+        Goal box and Chernoff exponent.
+    optimizer:
+        Method of ``torchpromp.optim.maximize`` (``"gradient"``, ``"botorch"``, ``"tpe"``, ``"random"``).
+    price:
+        Price of a demonstration in nats (0 = the paper's Alg 3).
+    """
+
+    name = "imitation"
+    is_demonstration = True
+
+    def __init__(self, oracle, selection: Literal["active", "random", "min_likelihood"] = "active",
+                 goal_space=None, alpha: float = 0.5, optimizer: str = "gradient", price: float = 0.0) -> None:
+        self.oracle = oracle
+        self.selection = _check_choice(selection, "selection", ("active", "random", "min_likelihood"))
+        self.goal_space = goal_space
+        goal_bounds(goal_space)
+        self.alpha, self.optimizer, self.price = alpha, optimizer, _check_price(price)
+
+    def _goal(self, model, generator) -> tuple[torch.Tensor, float]:
+        if self.selection == "random":
+            return random_goal(self.goal_space, generator), float("nan")
+        if self.selection == "min_likelihood":
+            return min_likelihood_goal(model, self.goal_space, self.optimizer, seed_from(generator)), float("nan")
+        objective = ImitationObjective(model, self.goal_space, alpha=self.alpha)
+        goal, value = maximize(objective, objective.bounds, method=self.optimizer, seed=seed_from(generator))
+        return goal.detach(), float(value)
+
+    def propose(self, model, generator: torch.Generator) -> Proposal:
+        goal, value = self._goal(model, generator)
+        w_new = model.basis.fit(model.map_trajectory(goal))
+        return Proposal(self.name, goal, value, w_new.detach())
+
+    def execute(self, proposal: Proposal) -> torch.Tensor:
+        return torch.as_tensor(self.oracle.demonstrate(proposal.query))
+
+
+class IntrinsicModality(Modality):
+    """Execute the robot movement chosen by Alg 2 (or sampled from ``p(w_robot)``) in the simulator.
+
+    The movement is clipped to the joint limits and the *measured* joints and can positions are
+    returned; trials whose can lands off the model's prediction (or outside the goal box) are data,
+    not errors.
+
+    Parameters
+    ----------
+    env:
+        Anything with ``rollout(joint_traj (T, 7)) -> (T, 10)``, e.g. ``sim.PandaThrowEnv()``.
+    selection:
+        ``"active"`` (Alg 2) or ``"random"`` (sample of the marginal robot mixture).
+    beta, density, alpha:
+        Of ``IntrinsicObjective``.
+    optimizer:
+        Method of ``torchpromp.optim.maximize``.
+    joint_limits:
+        ``(2, 7)`` lower / upper joint limits (rad), or None for none.
+    price:
+        Price of a trial in nats.
+    """
+
+    name = "intrinsic"
+
+    def __init__(self, env, selection: Literal["active", "random"] = "active", beta: float = 1.0,
+                 density: Literal["log", "raw"] = "log", alpha: float = 0.5, optimizer: str = "gradient",
+                 joint_limits=None, price: float = 0.0) -> None:
+        self.env = env
+        self.selection = _check_choice(selection, "selection", ("active", "random"))
+        if not float(beta) >= 0:
+            raise ValueError(f"beta must be a number >= 0; got {beta!r}")
+        _check_choice(density, "density", ("log", "raw"))
+        self.beta, self.density, self.alpha, self.optimizer = float(beta), density, alpha, optimizer
+        self.joint_limits = None if joint_limits is None else torch.as_tensor(joint_limits, dtype=torch.float64)
+        self.price = _check_price(price)
+
+    def propose(self, model, generator: torch.Generator) -> Proposal:
+        if self.selection == "random":
+            robot = random_robot_weights(model, generator)
+            query, value = robot.new_full((0,), float("nan")), float("nan")
+        else:
+            objective = IntrinsicObjective(model, beta=self.beta, density=self.density, alpha=self.alpha)
+            query, value = maximize(objective, objective.bounds, method=self.optimizer, seed=seed_from(generator))
+            query = query.detach()
+            robot = objective.robot_weights(query).detach()
+            value = float(value)
+        return Proposal(self.name, query, value, _joint_weights(model, robot).detach(),
+                        model.basis.trajectory(robot).detach())
+
+    def execute(self, proposal: Proposal) -> torch.Tensor:
+        return _execute_robot(self.env, proposal.robot_trajectory, self.joint_limits)
+
+
+class GoalFeedbackModality(IntrinsicModality):
+    """Attempt the Alg-1 goal with the robot's own MAP movement; the landing point is the feedback.
+
+    The proposal is the goal of maximal epistemic entropy (as Alg 1), but instead of a demonstration
+    the robot executes ``model.goal_policy(goal)``; the recorded trajectory carries the *achieved*
+    can position, i.e. the trial is relabelled with the goal it reached (the cheap correction a
+    person gives by pointing at where the can landed). The predicted new data point is the MAP
+    movement with the MAP object trajectory given it.
+    """
+
+    name = "goal_feedback"
+
+    def __init__(self, env, goal_space=None, alpha: float = 0.5, optimizer: str = "gradient",
+                 joint_limits=None, price: float = 0.0) -> None:
+        super().__init__(env, "active", alpha=alpha, optimizer=optimizer, joint_limits=joint_limits, price=price)
+        goal_bounds(goal_space)
+        self.goal_space = goal_space
+
+    def propose(self, model, generator: torch.Generator) -> Proposal:
+        objective = ImitationObjective(model, self.goal_space, alpha=self.alpha)
+        goal, value = maximize(objective, objective.bounds, method=self.optimizer, seed=seed_from(generator))
+        goal = goal.detach()
+        robot_traj = model.goal_policy(goal[None])[0].detach()
+        robot = model.basis.fit(robot_traj)
+        return Proposal(self.name, goal, float(value), _joint_weights(model, robot).detach(), robot_traj)
+
+
+@dataclass
+class Choice:
+    """Result of Alg 3.
+
+    Attributes
+    ----------
+    index, name: the chosen modality.
+    proposals: one ``Proposal`` per modality (same order as given).
+    eers: expected entropy reductions (nats), one per modality.
+    scores: ``eer - price`` per modality (what is compared).
+    margin: best score minus the second best (small = a near tie; report it).
+    expected_entropy: ``EE(W)`` of the current model.
+    """
+
+    index: int
+    name: str
+    proposals: list[Proposal]
+    eers: list[float]
+    scores: list[float]
+    margin: float
+    expected_entropy: float
+
+
+def choose_modality(modalities: Sequence[Modality], model, generator: torch.Generator,
+                    goal_grid: torch.Tensor | None = None, goal_space=None, alpha: float = 0.5) -> Choice:
+    """Alg 3: propose with every modality, compare the EERs of their most probable outcomes.
+
+    ``EE(W)`` is computed once; each proposal's augmented model is refitted with the current
+    model's settings and seed (deterministic refits, DESIGN §4).
+    """
+    if len(modalities) < 1:
+        raise ValueError("modalities must hold at least one Modality")
+    grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
+    proposals = [m.propose(model, generator) for m in modalities]
+    ee = expected_entropy(model, grid, goal_space, alpha)
+    eers = [m.expected_entropy_reduction(model, p, grid, goal_space=goal_space, alpha=alpha, baseline=ee)
+            for m, p in zip(modalities, proposals)]
+    scores = [e - m.price for e, m in zip(eers, modalities)]
+    order = sorted(range(len(scores)), key=lambda i: -scores[i])
+    margin = scores[order[0]] - scores[order[1]] if len(order) > 1 else float("inf")
+    best = order[0]
+    return Choice(best, modalities[best].name, proposals, eers, scores, margin, ee)
