@@ -1,0 +1,303 @@
+"""Shared machinery of the acquisition optimisers: box validation, evaluation tracking, result type,
+and the registry through which a method plugs into :func:`maximize`.
+
+Every method maximises the same objective ``f: (n, q) -> (n,)`` over a box ``bounds (2, q)``
+(row 0 lower, row 1 upper). Methods never return a candidate themselves: every point they look at
+goes through a :class:`TrackedObjective`, which counts evaluations, records the best value against
+the number of evaluations and keeps the best point seen. The result is therefore always a point
+that was actually evaluated, and its value is exactly ``f`` there.
+"""
+
+from __future__ import annotations
+
+import inspect
+import itertools
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Iterator, NamedTuple, Protocol
+
+import numpy as np
+import torch
+
+from .._validation import as_float_tensor, check_finite
+
+__all__ = [
+    "OptimizationResult",
+    "History",
+    "TrackedObjective",
+    "validate_bounds",
+    "box_corners",
+    "register_method",
+    "available_methods",
+    "maximize",
+]
+
+Objective = Callable[[torch.Tensor], torch.Tensor]
+
+#: Largest dimension ``q`` for which the ``2^q`` box corners are evaluated by default.
+MAX_CORNER_DIM = 4
+
+
+class History(NamedTuple):
+    """Best value found against the evaluation count, one entry per call of the objective.
+
+    Attributes
+    ----------
+    evaluations: (m,) int64
+        Cumulative number of evaluated points after each call.
+    values: (m,) float64
+        Best objective value seen so far (``-inf`` until a finite value was seen).
+    seconds: (m,) float64
+        Wall time since the optimiser started.
+    """
+
+    evaluations: torch.Tensor
+    values: torch.Tensor
+    seconds: torch.Tensor
+
+
+@dataclass(frozen=True)
+class OptimizationResult:
+    """Best point found by an acquisition optimiser.
+
+    Unpacks as ``x_best, f_best = result``.
+
+    Attributes
+    ----------
+    x: (q,)
+        The best evaluated point, inside the box.
+    value:
+        ``f(x)`` as a Python float.
+    n_evaluations:
+        Total number of points at which ``f`` was evaluated (gradient evaluations included).
+    history:
+        :class:`History` of the best value against the evaluation count.
+    method:
+        Name of the method that produced the result.
+    """
+
+    x: torch.Tensor
+    value: float
+    n_evaluations: int
+    history: History
+    method: str
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter((self.x, self.value))
+
+    def __len__(self) -> int:
+        return 2
+
+    def __getitem__(self, index: int) -> Any:
+        return (self.x, self.value)[index]
+
+
+def validate_bounds(bounds: Any) -> torch.Tensor:
+    """Check a box and return it as a float64 ``(2, q)`` tensor (row 0 lower, row 1 upper).
+
+    A ``(q, 2)`` table of ``(lower, upper)`` pairs is rejected with a hint to transpose it. For
+    ``q = 2`` the two layouts have the same shape; the ``(2, q)`` reading is the one used, and a pairs
+    table is caught only when that reading gives ``lower >= upper`` (e.g. ``sim.GOAL_SPACE``; pass
+    ``torch.tensor(GOAL_SPACE).T``).
+
+    Raises
+    ------
+    ValueError
+        If the shape is not ``(2, q)`` with ``q >= 1``, an entry is not finite, or
+        ``lower >= upper`` in some dimension.
+    """
+    box = as_float_tensor(bounds, "bounds", dtype=torch.float64)
+    if box.dim() != 2 or box.shape[0] != 2 or box.shape[1] == 0:
+        hint = ""
+        if box.dim() == 2 and box.shape[1] == 2 and box.shape[0] > 0:
+            hint = f"; this looks like a ({box.shape[0]}, 2) table of (lower, upper) pairs: pass bounds.T"
+        raise ValueError(
+            f"bounds must have shape (2, q): row 0 the lower and row 1 the upper limits; "
+            f"got shape {tuple(box.shape)}{hint}"
+        )
+    check_finite(box, "bounds")
+    bad = box[0] >= box[1]
+    if bad.any():
+        dims = bad.nonzero().flatten().tolist()
+        hint = ""
+        if box.shape[1] == 2 and bool((box[:, 0] < box[:, 1]).all()):
+            hint = " (it looks like a (2, 2) table of (lower, upper) pairs: pass bounds.T)"
+        raise ValueError(
+            f"bounds must have lower < upper in every dimension (row 0 lower, row 1 upper); "
+            f"violated in dimension(s) {dims}{hint}"
+        )
+    return box
+
+
+def box_corners(bounds: torch.Tensor) -> torch.Tensor:
+    """All ``2^q`` corners of a validated box ``(2, q)``, as a ``(2^q, q)`` tensor."""
+    q = bounds.shape[1]
+    choice = torch.tensor(list(itertools.product((0, 1), repeat=q)), device=bounds.device)
+    return bounds.gather(0, choice)
+
+
+def corners_enabled(corners: bool | None, q: int) -> bool:
+    """Resolve a ``corners`` option: ``None`` means "when ``q <= MAX_CORNER_DIM``"."""
+    return q <= MAX_CORNER_DIM if corners is None else bool(corners)
+
+
+class TrackedObjective:
+    """Wrap ``f`` so that every evaluation is checked, counted and remembered.
+
+    Calling it with ``x (n, q)`` returns ``f(x) (n,)`` unchanged (gradients flow), after checking
+    the shape and that no value is NaN or ``+inf``; ``-inf`` is allowed and ranks last.
+
+    Parameters
+    ----------
+    f:
+        The objective, ``(n, q) -> (n,)``.
+    bounds: (2, q)
+        The validated box (only its ``q``, dtype and device are used here).
+    """
+
+    def __init__(self, f: Objective, bounds: torch.Tensor) -> None:
+        if not callable(f):
+            raise TypeError(f"f must be callable (n, q) -> (n,); got {type(f).__name__}")
+        self.f = f
+        self.bounds = bounds
+        self.n_evaluations = 0
+        self.best_x: torch.Tensor | None = None
+        self.best_value = -float("inf")
+        self._evaluations: list[int] = []
+        self._values: list[float] = []
+        self._seconds: list[float] = []
+        self._start = time.perf_counter()
+
+    @property
+    def q(self) -> int:
+        return self.bounds.shape[1]
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() != 2 or x.shape[1] != self.q:
+            raise ValueError(f"objective input must have shape (n, {self.q}); got {tuple(x.shape)}")
+        values = self.f(x)
+        if not isinstance(values, torch.Tensor):
+            raise TypeError(f"f must return a torch.Tensor of shape (n,); got {type(values).__name__}")
+        if values.shape != (x.shape[0],):
+            raise ValueError(
+                f"f must map (n, q) -> (n,); for input {tuple(x.shape)} it returned shape "
+                f"{tuple(values.shape)}"
+            )
+        if torch.isnan(values).any() or torch.isposinf(values).any():
+            raise ValueError("f returned NaN or +inf; the objective must be finite (or -inf) in the box")
+        self._record(x.detach(), values.detach())
+        return values
+
+    def _record(self, x: torch.Tensor, values: torch.Tensor) -> None:
+        self.n_evaluations += x.shape[0]
+        if values.numel():
+            best = int(values.argmax())
+            if float(values[best]) > self.best_value or self.best_x is None:
+                self.best_value = float(values[best])
+                self.best_x = x[best].clone()
+        self._evaluations.append(self.n_evaluations)
+        self._values.append(self.best_value)
+        self._seconds.append(time.perf_counter() - self._start)
+
+    def evaluate(self, x: torch.Tensor, *, grad: bool = False) -> torch.Tensor:
+        """Evaluate at ``x (n, q)``, without building a graph unless ``grad`` is true."""
+        with torch.set_grad_enabled(grad):
+            return self(x)
+
+    def history(self) -> History:
+        return History(
+            torch.tensor(self._evaluations, dtype=torch.int64),
+            torch.tensor(self._values, dtype=torch.float64),
+            torch.tensor(self._seconds, dtype=torch.float64),
+        )
+
+
+class Method(Protocol):
+    """An optimiser: evaluates ``objective`` inside ``bounds``; the tracker keeps the best point."""
+
+    def __call__(self, objective: TrackedObjective, bounds: torch.Tensor, *, seed: int,
+                 **options: Any) -> None: ...
+
+
+_METHODS: dict[str, Method] = {}
+
+
+def register_method(name: str) -> Callable[[Method], Method]:
+    """Decorator that makes an optimiser available as ``maximize(..., method=name)``.
+
+    The decorated function has the signature ``fn(objective, bounds, *, seed, **options) -> None``
+    and must evaluate only points inside ``bounds`` and only through ``objective``.
+    """
+
+    def decorator(fn: Method) -> Method:
+        _METHODS[name] = fn
+        return fn
+
+    return decorator
+
+
+def available_methods() -> tuple[str, ...]:
+    """Names accepted by ``maximize(method=...)``."""
+    return tuple(_METHODS)
+
+
+def _check_options(name: str, fn: Method, options: dict[str, Any]) -> None:
+    params = inspect.signature(fn).parameters
+    valid = [p for p, spec in params.items()
+             if spec.kind is inspect.Parameter.KEYWORD_ONLY and p != "seed"]
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise TypeError(f"method {name!r} got unknown option(s) {unknown}; valid options are {valid}")
+
+
+def maximize(f: Objective, bounds: Any, method: str = "gradient", seed: int = 0,
+             **options: Any) -> OptimizationResult:
+    """Maximise ``f: (n, q) -> (n,)`` over the box ``bounds (2, q)``.
+
+    Parameters
+    ----------
+    f:
+        Objective mapping a batch of points ``(n, q)`` to values ``(n,)``; it must be
+        differentiable in torch for ``"gradient"`` and ``"botorch"``. It receives float64 tensors
+        on the device of ``bounds``.
+    bounds: (2, q)
+        Box, row 0 lower and row 1 upper limits (see :func:`validate_bounds`).
+    method:
+        One of :func:`available_methods`: ``"gradient"`` (default, batched multi-start projected
+        gradient ascent), ``"botorch"`` (``botorch.optim.optimize_acqf``), ``"tpe"`` (hyperopt
+        TPE, 100 evaluations as in the paper), ``"random"`` (uniform random search).
+    seed:
+        Seed of every random choice; the same seed gives the same result.
+    **options:
+        Method-specific options (see each method's docstring).
+
+    Returns
+    -------
+    OptimizationResult
+        Unpacks as ``x_best (q,), f_best (float)``.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from torchpromp import optim
+    >>> f = lambda x: -((x - 0.3) ** 2).sum(-1)
+    >>> x_best, f_best = optim.maximize(f, torch.tensor([[0.0, 0.0], [1.0, 1.0]]))
+    >>> torch.allclose(x_best, torch.tensor([0.3, 0.3], dtype=torch.float64), atol=1e-4)
+    True
+    """
+    if method not in _METHODS:
+        raise ValueError(f"unknown method {method!r}; valid methods are {list(_METHODS)}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
+    seed = int(seed)
+    box = validate_bounds(bounds)
+    fn = _METHODS[method]
+    _check_options(method, fn, options)
+    objective = TrackedObjective(f, box)
+    fn(objective, box, seed=seed, **options)
+    if objective.best_x is None:
+        raise RuntimeError(f"method {method!r} evaluated no point")  # a broken plug-in, not the user
+    if objective.best_value == -float("inf"):
+        raise ValueError("f is -inf at every evaluated point; no maximum can be located")
+    return OptimizationResult(objective.best_x, objective.best_value, objective.n_evaluations,
+                              objective.history(), method)

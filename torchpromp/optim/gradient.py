@@ -1,0 +1,113 @@
+"""Batched multi-start projected gradient ascent (the default acquisition optimiser).
+
+Raw points (a scrambled Sobol sequence, plus the box corners when ``q`` is small) are evaluated in
+one batch; the best ``num_restarts`` of them are refined together by projected gradient ascent in
+the unit cube with Barzilai–Borwein step sizes and a per-restart Armijo test (spectral projected
+gradient, Birgin, Martínez & Raydan 2000). Every restart ascends monotonically, and restarts leave
+the batch as they converge. Projection, not a sigmoid reparametrisation, so maxima on the boundary
+of the box are reached exactly (DESIGN §4).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch.quasirandom import SobolEngine
+
+from .base import TrackedObjective, box_corners, corners_enabled, register_method
+
+__all__ = ["gradient_ascent"]
+
+_ARMIJO = 1e-4
+_SHRINK = 0.25
+_MEMORY = 5
+
+
+@register_method("gradient")
+def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int,
+                    raw_samples: int = 256, num_restarts: int = 16, max_iter: int = 100,
+                    xtol: float = 1e-7, ftol: float = 1e-9, corners: bool | None = None) -> None:
+    """Multi-start projected gradient ascent.
+
+    Parameters
+    ----------
+    objective:
+        Tracked objective ``(n, q) -> (n,)``, differentiable in torch.
+    bounds: (2, q)
+        Validated box.
+    seed:
+        Seed of the scrambled Sobol raw samples.
+    raw_samples:
+        Number of Sobol points evaluated (in one batch) to choose the starts from.
+    num_restarts:
+        Number of best raw points refined in one batched ascent.
+    max_iter:
+        Maximum number of ascent iterations (one batched gradient evaluation each).
+    xtol:
+        A restart stops when its step, in units of the box width, is below ``xtol`` ...
+    ftol:
+        ... or when an accepted step gains less than ``ftol * max(1, |f|)``.
+    corners:
+        Also evaluate the ``2^q`` box corners (and allow them as starts); default when ``q <= 4``.
+    """
+    for name, value in (("raw_samples", raw_samples), ("num_restarts", num_restarts)):
+        if int(value) < 1:
+            raise ValueError(f"{name} must be >= 1; got {value}")
+    if int(max_iter) < 0 or not xtol > 0 or not ftol >= 0:
+        raise ValueError(f"need max_iter >= 0, xtol > 0, ftol >= 0; got {max_iter}, {xtol}, {ftol}")
+    q = bounds.shape[1]
+    pool = SobolEngine(q, scramble=True, seed=seed).draw(int(raw_samples), dtype=torch.float64)
+    pool = pool.to(bounds.device)
+    if corners_enabled(corners, q):
+        unit = torch.stack([torch.zeros_like(bounds[0]), torch.ones_like(bounds[0])])
+        pool = torch.cat([pool, box_corners(unit)])
+    values = objective.evaluate(torch.lerp(bounds[0], bounds[1], pool))
+    starts = pool[values.topk(min(int(num_restarts), pool.shape[0])).indices]
+    _projected_ascent(objective, bounds, starts, int(max_iter), float(xtol), float(ftol))
+
+
+def _value_and_grad(objective: TrackedObjective, bounds: torch.Tensor,
+                    u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``f`` and its gradient with respect to unit-cube coordinates ``u (n, q)``."""
+    u = u.detach().requires_grad_(True)
+    with torch.enable_grad():
+        value = objective(torch.lerp(bounds[0], bounds[1], u))
+        if not value.requires_grad:
+            raise TypeError("method 'gradient' needs f to be differentiable in torch (its output "
+                            "has no autograd graph); use method='tpe' or 'random' otherwise")
+        (grad,) = torch.autograd.grad(value.sum(), u, allow_unused=True)
+    grad = torch.zeros_like(u) if grad is None else torch.nan_to_num(grad, nan=0.0, posinf=0.0,
+                                                                       neginf=0.0)
+    return value.detach(), grad
+
+
+def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor,
+                      max_iter: int, xtol: float, ftol: float) -> None:
+    """Spectral projected gradient ascent of all starts ``u (k, q)`` in the unit cube at once."""
+    if max_iter == 0:
+        return
+    f, g = _value_and_grad(objective, bounds, u)
+    tiny = torch.finfo(u.dtype).tiny
+    step = 0.1 / g.abs().amax(-1).clamp_min(tiny)
+    recent = f[:, None].repeat(1, _MEMORY)
+    active = torch.ones(u.shape[0], dtype=torch.bool, device=u.device)
+    for _ in range(max_iter):
+        idx = active.nonzero().flatten()
+        if idx.numel() == 0:
+            break
+        u0, f0, g0, eta = u[idx], f[idx], g[idx], step[idx]
+        trial = (u0 + eta[:, None] * g0).clamp(0.0, 1.0)
+        f1, g1 = _value_and_grad(objective, bounds, trial)
+        s = trial - u0
+        reference = recent[idx].amin(-1)
+        accept = torch.isfinite(f1) & (f1 >= reference + _ARMIJO * (g0 * s).sum(-1))
+        curvature = -(s * (g1 - g0)).sum(-1)
+        bb = torch.where(curvature > 0, (s * s).sum(-1) / curvature.clamp_min(tiny), 4.0 * eta)
+        bb = torch.minimum(bb, 1.0 / g1.abs().amax(-1).clamp_min(tiny))
+        step[idx] = torch.where(accept, bb, _SHRINK * eta)
+        moved = s.abs().amax(-1)
+        stalled = (moved < xtol) | ((f1 - f0).abs() <= ftol * f0.abs().clamp_min(1.0))
+        done = torch.where(accept, stalled, eta * g0.abs().amax(-1) < xtol)
+        keep = idx[accept]
+        u[keep], f[keep], g[keep] = trial[accept], f1[accept], g1[accept]
+        recent[keep] = torch.cat([recent[keep, 1:], f1[accept, None]], -1)
+        active[idx[done]] = False
