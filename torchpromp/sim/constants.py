@@ -1,0 +1,57 @@
+"""Fixed quantities of the Panda can-throwing benchmark (DESIGN §5, §5.1).
+
+Joint limits, velocity limits and efforts are read from the same ``franka_panda/panda.urdf`` of
+``pybullet_data`` that the simulator and the kinematic chain load, so the three never disagree.
+"""
+
+from __future__ import annotations
+
+import os
+import xml.etree.ElementTree as ElementTree
+
+import numpy as np
+import pybullet_data
+
+__all__ = [
+    "URDF_PATH", "N_STEPS", "RELEASE_STEP", "DT", "GOAL_SPACE", "START_POSE", "N_JOINTS",
+    "HAND_LINK", "CAN_RADIUS", "CAN_HEIGHT", "CAN_MASS", "CAN_OFFSET", "GRAVITY",
+    "JOINT_LOWER", "JOINT_UPPER", "VELOCITY_LIMITS", "EFFORTS",
+]
+
+URDF_PATH = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+
+N_STEPS = 639
+"""Steps per movement (the paper's T)."""
+RELEASE_STEP = 280
+"""Step at which the hand lets go of the can, the same for every movement."""
+DT = 1.0 / 240.0
+GRAVITY = -9.81
+GOAL_SPACE = ((0.35, 1.5), (-0.3, 0.3))
+"""Goal rectangle on the floor, ``((x_min, x_max), (y_min, y_max))`` in metres."""
+START_POSE = (0.0, -0.4, 0.0, -0.9, 0.0, 2.4, 0.785)
+N_JOINTS = 7
+HAND_LINK = 8
+"""pybullet link index of ``panda_hand``."""
+
+CAN_RADIUS = 0.033
+CAN_HEIGHT = 0.12
+CAN_MASS = 0.2
+CAN_OFFSET = 0.13
+"""Distance of the can's centre from the hand frame along the hand's z axis (m)."""
+
+
+def _read_limits(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    root = ElementTree.parse(path).getroot()
+    rows = []
+    for joint in root.iter("joint"):
+        if joint.get("type") != "revolute":
+            continue
+        limit = joint.find("limit")
+        rows.append([float(limit.get(k)) for k in ("lower", "upper", "velocity", "effort")])
+    table = np.asarray(rows[:N_JOINTS], dtype=np.float64)
+    return table[:, 0], table[:, 1], table[:, 2], table[:, 3]
+
+
+JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS, EFFORTS = _read_limits(URDF_PATH)
+for _array in (JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS, EFFORTS):
+    _array.setflags(write=False)
