@@ -1,0 +1,41 @@
+"""Tests of the ``torchpromp`` command line."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from torchpromp.cli import app
+
+runner = CliRunner()
+
+
+def test_help_lists_commands():
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    assert "reproduce" in result.output and "demo" in result.output
+
+
+@pytest.mark.parametrize("args, word", [(["reproduce", "fig9"], "figure"),
+                                        (["reproduce", "fig4", "--optimizer", "adam"], "optimizer"),
+                                        (["reproduce", "fig4", "--backend", "dask"], "backend"),
+                                        (["reproduce", "fig4", "--reps", "0"], "reps")])
+def test_reproduce_rejects_bad_names(tmp_path, args, word):
+    result = runner.invoke(app, args + ["--out", str(tmp_path)])
+    assert result.exit_code == 2
+    assert word in result.output.lower()
+    assert not (tmp_path / "fig4.csv").exists()
+
+
+def test_entry_point_declared():
+    from importlib.metadata import entry_points
+    (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "torchpromp"]
+    assert ep.value == "torchpromp.cli:main"
+
+
+def test_demo_synthetic_writes_figure(tmp_path):
+    pytest.importorskip("torchpromp.promp")
+    result = runner.invoke(app, ["demo", "--synthetic", "--iterations", "2", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "demo.png").stat().st_size > 1000
+    assert "mean_epistemic_bound" in result.output

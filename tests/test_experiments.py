@@ -1,0 +1,114 @@
+"""Tests of torchpromp.experiments: settings, resumable parallel runner, summaries, figure runs."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from torchpromp import experiments as ex
+from torchpromp.experiments.figures import _equal_demo_rows, _rows
+from torchpromp.experiments.world import initial_indices, interior_grid
+
+
+def _square(x: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    return {"x": x, "value": x * x + float(rng.normal())}
+
+
+def _tasks(tmp_path, n=4):
+    return [ex.Task(_square, {"x": i, "seed": i}, tmp_path / "runs" / f"rep_{i:03d}.json") for i in range(n)]
+
+
+def test_settings_paper_values_and_quick():
+    s = ex.settings_for("fig4")
+    assert (s.n_reps, s.n_init, s.n_iterations, s.task_grid, s.p_intrinsic) == (20, (2,), 20, 5, 0.36)
+    assert s.strategies == ("il_active", "il_random", "il_min_likelihood")
+    assert ex.settings_for("fig6").n_init == (5, 10)
+    q = ex.settings_for("fig4", quick=True)
+    assert q.quick and q.database == "small" and q.n_reps < s.n_reps and q.n_iterations < s.n_iterations
+    assert ex.settings_for("fig4", n_reps=3, optimizer="tpe").n_reps == 3
+
+
+@pytest.mark.parametrize("kwargs, match", [({"figure": "fig9"}, "figure"),
+                                           ({"figure": "fig4", "optimizer": "adam"}, "optimizer"),
+                                           ({"figure": "fig4", "n_reps": 0}, "reps")])
+def test_settings_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ex.settings_for(**kwargs)
+
+
+def test_run_key_shared_between_fig7_and_fig8_but_not_quick():
+    f7, f8 = ex.settings_for("fig7"), ex.settings_for("fig8")
+    assert f7.run_key("choice", 2) == f8.run_key("choice", 2)
+    assert f7.run_key("choice", 2) != ex.settings_for("fig7", quick=True).run_key("choice", 2)
+    assert f8.run_key("choice", 2) != ex.settings_for("fig8", optimizer="tpe").run_key("choice", 2)
+
+
+def test_runner_checkpoints_and_resumes(tmp_path):
+    tasks = _tasks(tmp_path)
+    with pytest.raises(ex.ExperimentInterrupted, match="resume"):
+        ex.run_tasks(tasks, stop_after=1, progress=False)
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["rep_000.json"]
+    first = json.loads(tasks[0].path.read_text())
+    tasks[0].path.write_text(json.dumps({**first, "marker": True}))   # a finished rep is never rerun
+    results = ex.run_tasks(tasks, progress=False)
+    assert results[0]["marker"] is True
+    fresh = ex.run_tasks(_tasks(tmp_path / "fresh"), progress=False)
+    assert [r["value"] for r in results] == [r["value"] for r in fresh]
+    assert [r["value"] for r in fresh] == [_square(i, i)["value"] for i in range(4)]
+    assert not list((tmp_path / "runs").glob(".*tmp"))
+
+
+def test_runner_parallel_equals_serial(tmp_path):
+    serial = ex.run_tasks(_tasks(tmp_path / "a"), jobs=1, progress=False)
+    parallel = ex.run_tasks(_tasks(tmp_path / "b"), jobs=2, progress=False)
+    assert serial == parallel
+
+
+def test_runner_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="backend"):
+        ex.run_tasks(_tasks(tmp_path), backend="dask")
+    with pytest.raises(ValueError, match="jobs"):
+        ex.run_tasks(_tasks(tmp_path), jobs=0)
+
+
+def test_summarise_mean_and_standard_error():
+    rows = [{"strategy": "a", "n_init": 2, "iteration": 1, "task_cost": v} for v in (1.0, 2.0, 4.0)]
+    (s,) = ex.summarise(rows)
+    assert s["mean"] == pytest.approx(7 / 3)
+    assert s["se"] == pytest.approx(np.std([1, 2, 4], ddof=1) / math.sqrt(3))
+    assert s["n"] == 3
+
+
+def test_equal_demo_baseline_takes_il_cost_at_same_number_of_demos():
+    def rec(it, n_demos, cost, modality="imitation"):
+        return {"iteration": it, "n_demos": n_demos, "n_trials": it - (n_demos - 2), "modality": modality,
+                "task_cost": cost}
+    results = [{"strategy": "il_active", "n_init": 2, "rep": 0, "seed": 1,
+                "records": [rec(i, 2 + i, 10.0 - i) for i in range(4)]},
+               {"strategy": "choice", "n_init": 2, "rep": 0, "seed": 1,
+                "records": [rec(0, 2, 10.0), rec(1, 3, 9.0), rec(2, 3, 8.5, "intrinsic"), rec(3, 4, 7.0)]}]
+    derived = _equal_demo_rows(_rows(results))
+    assert [(r["iteration"], r["task_cost"]) for r in derived] == [(0, 10.0), (1, 9.0), (2, 9.0), (3, 8.0)]
+
+
+def test_initial_indices_paired_and_distinct():
+    a = initial_indices(50, 5, seed=0, rep=3)
+    assert len(set(a.tolist())) == 5 and (a < 50).all()
+    assert np.array_equal(a, initial_indices(50, 5, seed=0, rep=3))
+    assert not np.array_equal(a, initial_indices(50, 5, seed=0, rep=4))
+    with pytest.raises(ValueError, match="database"):
+        initial_indices(3, 5, 0, 0)
+
+
+def test_interior_grid_avoids_edges():
+    g = interior_grid(((0.0, 1.0), (0.0, 2.0)), 2)
+    assert sorted(map(tuple, g.tolist())) == [(0.25, 0.5), (0.25, 1.5), (0.75, 0.5), (0.75, 1.5)]
+
+
+def test_reproduce_unknown_figure(tmp_path):
+    with pytest.raises(ValueError, match="figure"):
+        ex.reproduce("fig0", out=tmp_path)

@@ -1,0 +1,72 @@
+"""Command line: ``torchpromp reproduce figN`` and ``torchpromp demo``.
+
+Examples
+--------
+``torchpromp reproduce fig4 --quick --out results --jobs 2``
+``torchpromp demo --out demo``
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .experiments.settings import FIGURE_NAMES, OPTIMIZERS
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo.")
+
+
+def _check(value: str, valid, what: str) -> str:
+    if value not in valid:
+        raise typer.BadParameter(f"unknown {what} {value!r}; valid: {', '.join(valid)}")
+    return value
+
+
+@app.command()
+def reproduce(
+    figure: str = typer.Argument(..., help=f"one of {', '.join(FIGURE_NAMES)}"),
+    quick: bool = typer.Option(False, "--quick", help="tiny sizes (small database, 2 repetitions) for CI"),
+    out: Path = typer.Option(Path("results"), "--out", help="output folder (checkpoints in OUT/runs)"),
+    reps: Optional[int] = typer.Option(None, "--reps", min=1, help="repetitions (paper: 20)"),
+    jobs: int = typer.Option(1, "--jobs", min=1, help="parallel worker processes"),
+    optimizer: str = typer.Option("gradient", "--optimizer", help=f"one of {', '.join(OPTIMIZERS)}"),
+    backend: str = typer.Option("joblib", "--backend", help="joblib (local) or ray (cluster)"),
+) -> None:
+    """Run (or resume) one experiment of the paper: OUT/figN.csv, OUT/figN.json, OUT/figN.png."""
+    from .experiments import BACKENDS, reproduce as run
+
+    _check(figure, FIGURE_NAMES, "figure")
+    _check(optimizer, OPTIMIZERS, "optimizer")
+    _check(backend, BACKENDS, "backend")
+    result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend)
+    for key in ("csv", "json", "png"):
+        if key in result:
+            typer.echo(f"wrote {result[key]}")
+    for claim, ratio in result.get("claims", {}).items():
+        typer.echo(f"  {claim}: {ratio:.3f}")
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("demo"), "--out", help="folder for demo.png"),
+    iterations: int = typer.Option(4, "--iterations", min=1, help="active-learning iterations"),
+    seed: int = typer.Option(0, "--seed"),
+    synthetic: bool = typer.Option(False, "--synthetic", help="skip the simulator (synthetic data only)"),
+) -> None:
+    """A short active-learning session on the Panda simulator (a few minutes on 2 cores)."""
+    from .experiments.demo import run_demo
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = run_demo(out, iterations=iterations, seed=seed, synthetic=synthetic, echo=typer.echo)
+    typer.echo(f"wrote {path}")
+
+
+def main() -> None:  # pragma: no cover - the console-script entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

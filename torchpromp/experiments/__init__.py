@@ -1,0 +1,14 @@
+"""Reproduction of the paper's experiments (Section V, DESIGN §6–7): one runner per figure.
+
+Example
+-------
+>>> from torchpromp.experiments import reproduce                   # doctest: +SKIP
+>>> reproduce("fig4", out="results", quick=True, jobs=2)           # results/fig4.{csv,json,png}
+"""
+
+from .figures import LABELS, reproduce, summarise
+from .runner import BACKENDS, ExperimentInterrupted, Task, run_tasks, write_json
+from .settings import FIGURE_NAMES, OPTIMIZERS, Settings, settings_for
+
+__all__ = ["LABELS", "reproduce", "summarise", "BACKENDS", "ExperimentInterrupted", "Task", "run_tasks",
+           "write_json", "FIGURE_NAMES", "OPTIMIZERS", "Settings", "settings_for"]

@@ -1,0 +1,275 @@
+"""One runner per paper figure: repetitions -> ``figN.csv`` + ``figN.json`` + ``figN.png``.
+
+``reproduce("fig4", out="results", quick=True)`` runs (or resumes) the repetitions in parallel,
+writes one CSV row per (strategy, n_init, repetition, iteration), a JSON file with every setting
+and the mean ± standard error per iteration, and the figure with mean ± standard-error bands.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from .runner import Task, run_tasks, write_json
+from .settings import FIGURE_NAMES, Settings, settings_for
+from .world import run_repetition
+
+__all__ = ["reproduce", "summarise", "LABELS"]
+
+LABELS = {
+    "il_active": "IL active (Alg 1)", "il_random": "IL random goal", "il_min_likelihood": "IL min. likelihood",
+    "im_active": "IM active (Alg 2)", "im_random": "IM random", "choice": "active choice (Alg 3)",
+    "choice_feedback": "active choice + goal feedback", "random_choice": "random choice p(IM)=0.36",
+    "il_equal_demos": "IL, same #demos as choice", "random_demos": "random demos",
+}
+_SCALARS = ("iteration", "n_demos", "n_trials", "modality", "value", "task_cost", "task_cost_interior",
+            "margin", "expected_entropy")
+
+
+def _rows(results: list[dict]) -> list[dict]:
+    """Flatten repetition results into CSV rows of scalars."""
+    rows = []
+    for res in results:
+        for rec in res["records"]:
+            row = {"strategy": res["strategy"], "n_init": res["n_init"], "rep": res["rep"], "seed": res["seed"]}
+            row.update({k: rec.get(k) for k in _SCALARS})
+            row.update({k: v for k, v in rec.items() if k.startswith("eer_")})
+            for name in ("query", "outcome"):
+                for j, v in enumerate(rec.get(name) or []):
+                    row[f"{name}_{j}"] = v
+            rows.append(row)
+    return rows
+
+
+def _equal_demo_rows(rows: list[dict]) -> list[dict]:
+    """Fig 8's fair baseline: IL-only's cost at the number of demonstrations the choice had used."""
+    il = {(r["rep"], r["n_init"], r["n_demos"]): r for r in rows if r["strategy"] == "il_active"}
+    out = []
+    for r in rows:
+        if r["strategy"] == "choice" and (r["rep"], r["n_init"], r["n_demos"]) in il:
+            src = il[(r["rep"], r["n_init"], r["n_demos"])]
+            out.append({**src, "strategy": "il_equal_demos", "iteration": r["iteration"]})
+    return out
+
+
+def summarise(rows: list[dict], metric: str = "task_cost") -> list[dict]:
+    """Mean, standard error and count of ``metric`` per (strategy, n_init, iteration)."""
+    groups: dict = defaultdict(list)
+    for r in rows:
+        if r.get(metric) is not None:
+            groups[(r["strategy"], r["n_init"], r["iteration"])].append(float(r[metric]))
+    out = []
+    for (strategy, n_init, it), values in sorted(groups.items()):
+        v = np.asarray(values)
+        se = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0
+        out.append({"strategy": strategy, "n_init": n_init, "iteration": it, "metric": metric,
+                    "mean": float(v.mean()), "se": se, "n": len(v)})
+    return out
+
+
+def _modality_share(rows: list[dict]) -> list[dict]:
+    """Fig 7: fraction of repetitions choosing IM at each iteration of the active choice."""
+    groups: dict = defaultdict(list)
+    for r in rows:
+        if r["strategy"] == "choice" and r["modality"] is not None:
+            groups[r["iteration"]].append(r["modality"] != "imitation")
+    return [{"iteration": it, "p_intrinsic": float(np.mean(v)), "n": len(v)} for it, v in sorted(groups.items())]
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(path)
+
+
+# ----------------------------------------------------------------------------------------- plots
+
+def _bands(ax, summary: list[dict], log: bool = False) -> None:
+    curves: dict = defaultdict(list)
+    for s in summary:
+        curves[(s["strategy"], s["n_init"])].append(s)
+    for (strategy, n_init), pts in curves.items():
+        it = np.array([p["iteration"] for p in pts])
+        mean = np.array([p["mean"] for p in pts])
+        se = np.array([p["se"] for p in pts])
+        line, = ax.plot(it, mean, marker="o", ms=3, label=f"{LABELS.get(strategy, strategy)}")
+        ax.fill_between(it, mean - se, mean + se, color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("task cost (m)")
+    if log:
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def _plot(settings: Settings, rows: list[dict], summary: list[dict], extra: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = settings.figure
+    if fig == "fig5":
+        f, ax = plt.subplots(figsize=(5, 4))
+        last = max(s["iteration"] for s in summary)
+        bars = [(f"{settings.n_init[0]} demos", [s for s in summary if s["strategy"] == "im_active" and s["iteration"] == 0]),
+                (f"{settings.n_init[0]} demos + {settings.n_iterations} IM",
+                 [s for s in summary if s["strategy"] == "im_active" and s["iteration"] == last]),
+                (f"{settings.n_init[0] + settings.n_extra_demos} demos",
+                 [s for s in summary if s["strategy"] == "random_demos"])]
+        ax.bar([b[0] for b in bars], [b[1][0]["mean"] for b in bars], yerr=[b[1][0]["se"] for b in bars],
+               capsize=4, color=["tab:grey", "tab:orange", "tab:blue"])
+        ax.set_ylabel("task cost (m)")
+    elif fig == "fig6":
+        f, axes = plt.subplots(1, len(settings.n_init), figsize=(5 * len(settings.n_init), 4), squeeze=False)
+        for ax, n in zip(axes[0], settings.n_init):
+            _bands(ax, [s for s in summary if s["n_init"] == n], log=True)
+            ax.set_title(f"from {n} demonstrations")
+    elif fig == "fig7":
+        f, ax = plt.subplots(figsize=(6, 3.5))
+        share = extra["modality_share"]
+        ax.bar([s["iteration"] for s in share], [s["p_intrinsic"] for s in share], color="tab:orange",
+               label="intrinsic (IM)")
+        ax.bar([s["iteration"] for s in share], [1 - s["p_intrinsic"] for s in share],
+               bottom=[s["p_intrinsic"] for s in share], color="tab:blue", label="imitation (IL)")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("fraction of repetitions")
+        ax.set_title(f"IM chosen {extra['p_intrinsic_overall']:.0%} of the time")
+        ax.legend(fontsize=8)
+    elif fig == "fig3":
+        panels = [r for r in rows if r["iteration"] in settings.panels]
+        f, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3), squeeze=False)
+        for ax, row in zip(axes[0], panels):
+            _goal_panel(ax, extra["states"][row["iteration"]], row, settings)
+    else:
+        f, ax = plt.subplots(figsize=(6, 4))
+        _bands(ax, summary)
+    f.suptitle(f"{fig}" + (" (quick)" if settings.quick else ""))
+    f.tight_layout()
+    f.savefig(path, dpi=120)
+    plt.close(f)
+
+
+def _goal_panel(ax, state: dict, row: dict, settings: Settings) -> None:
+    from matplotlib.patches import Ellipse, Rectangle
+
+    from ..active import DEFAULT_GOAL_SPACE
+    (x0, x1), (y0, y1) = DEFAULT_GOAL_SPACE
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.9", zorder=0))
+    marg = state["goal_marginal"]
+    for w, loc, scale in zip(marg["weights"], marg["loc"], marg["scale"]):
+        vals, vecs = np.linalg.eigh(np.asarray(scale))
+        angle = math.degrees(math.atan2(vecs[1, 1], vecs[0, 1]))
+        width, height = 4 * np.sqrt(np.maximum(vals[::-1], 0))
+        ax.add_patch(Ellipse(loc, width, height, angle=angle, alpha=0.15 + 0.5 * w, color="tab:blue"))
+    goals = np.asarray(state["demo_goals"])
+    ax.scatter(goals[:-1, 0], goals[:-1, 1], marker="*", color="0.4", s=40, label="demonstrations")
+    if row.get("query_0") is not None:
+        ax.scatter([row["query_0"]], [row["query_1"]], marker="*", color="tab:orange", s=120, label="chosen goal")
+    ax.set_xlim(x0 - 0.2, x1 + 0.2)
+    ax.set_ylim(y0 - 0.4, y1 + 0.4)
+    ax.set_aspect("equal")
+    ax.set_title(f"iteration {row['iteration']}")
+    ax.set_xlabel("x (m)")
+
+
+# ----------------------------------------------------------------------------------------- driver
+
+def _tasks(settings: Settings, out: Path) -> list[Task]:
+    params = settings.to_dict()
+    return [Task(run_repetition, dict(settings=params, strategy=s, n_init=n, rep=r),
+                 out / "runs" / settings.run_key(s, n) / f"rep_{r:03d}.json")
+            for s in settings.strategies for n in settings.n_init for r in range(settings.n_reps)]
+
+
+def _claims(settings: Settings, summary: list[dict]) -> dict:
+    """Ratios of mean task cost that the paper states (DESIGN §7), at the iterations it quotes."""
+    mean = {(s["strategy"], s["n_init"], s["iteration"]): s["mean"] for s in summary}
+    pairs = {"fig4": [("il_active", "il_random"), ("il_active", "il_min_likelihood")],
+             "fig6": [("im_active", "im_random")],
+             "fig8": [("choice", "random_choice"), ("choice", "il_active"), ("choice", "il_equal_demos"),
+                      ("choice", "im_active")]}.get(settings.figure, [])
+    out = {}
+    for a, b in pairs:
+        for n in settings.n_init:
+            for it in sorted({k[2] for k in mean}):
+                if (a, n, it) in mean and (b, n, it) in mean and mean[(b, n, it)] > 0:
+                    out[f"{a}/{b} n_init={n} iteration={it}"] = mean[(a, n, it)] / mean[(b, n, it)]
+    return out
+
+
+def _plot_database_figure(figure: str, out: Path, quick: bool) -> dict:
+    from .. import sim
+    from ..sim import figures as sim_figures
+
+    db = sim.load_database("small" if quick else "full")
+    path = out / f"{figure}.png"
+    getattr(sim_figures, f"plot_{figure}")(db, path)
+    write_json(out / f"{figure}.json", {"figure": figure, "database": "small" if quick else "full",
+                                        "quick": quick})
+    return {"png": str(path)}
+
+
+def reproduce(figure: str, out: str | Path = "results", quick: bool = False, reps: int | None = None,
+              jobs: int = 1, optimizer: str | None = None, backend: str = "joblib",
+              stop_after: int | None = None, progress: bool = True, **overrides) -> dict:
+    """Run (or resume) one figure's experiment and write ``figure``.csv/.json/.png under ``out``.
+
+    Parameters
+    ----------
+    figure:
+        ``"fig1"`` … ``"fig8"`` (fig1/fig2 only plot the database).
+    out:
+        Output folder (checkpoints go to ``out/runs``).
+    quick:
+        Tiny sizes (small database, 2 repetitions, 2–3 iterations) for CI and smoke tests.
+    reps, optimizer, **overrides:
+        Override the paper's settings (see ``Settings``).
+    jobs, backend:
+        Worker processes; ``"joblib"`` or ``"ray"``.
+    stop_after:
+        Stop after this many new repetitions (an interruption, for testing resumption).
+
+    Returns
+    -------
+    dict with the output paths and the JSON summary.
+    """
+    if figure not in FIGURE_NAMES:
+        raise ValueError(f"figure must be one of {', '.join(FIGURE_NAMES)}; got {figure!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if figure in ("fig1", "fig2"):
+        return _plot_database_figure(figure, out, quick)
+    settings = settings_for(figure, quick, n_reps=reps, optimizer=optimizer, **overrides)
+    results = run_tasks(_tasks(settings, out), jobs=jobs, backend=backend, desc=figure,
+                        stop_after=stop_after, progress=progress)
+    rows = _rows(results)
+    if settings.figure == "fig8":
+        rows += _equal_demo_rows(rows)
+    summary = summarise(rows) + summarise(rows, "task_cost_interior")
+    extra: dict = {}
+    if figure == "fig7":
+        extra["modality_share"] = _modality_share(rows)
+        chosen = [r for r in rows if r["strategy"] == "choice" and r["modality"] is not None]
+        extra["p_intrinsic_overall"] = float(np.mean([r["modality"] != "imitation" for r in chosen]))
+        extra["median_abs_margin"] = float(np.median([abs(r["margin"]) for r in chosen]))
+    if figure == "fig3":
+        extra["states"] = {rec["iteration"]: {"goal_marginal": rec["goal_marginal"], "demo_goals": rec["demo_goals"]}
+                           for rec in results[0]["records"]}
+    payload = {"settings": settings.to_dict(), "summary": summary, "claims": _claims(settings, summary),
+               "seconds_per_repetition": float(np.mean([r["seconds"] for r in results])), **extra}
+    _write_csv(out / f"{figure}.csv", rows)
+    write_json(out / f"{figure}.json", payload)
+    _plot(settings, rows, [s for s in summary if s["metric"] == "task_cost"], extra, out / f"{figure}.png")
+    return {"csv": str(out / f"{figure}.csv"), "json": str(out / f"{figure}.json"),
+            "png": str(out / f"{figure}.png"), **payload}

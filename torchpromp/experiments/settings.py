@@ -1,0 +1,108 @@
+"""Settings of the paper's experiments (DESIGN §6–7) and their ``--quick`` sizes."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+
+__all__ = ["Settings", "FIGURE_NAMES", "OPTIMIZERS", "settings_for"]
+
+FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
+OPTIMIZERS = ("gradient", "botorch", "tpe", "random")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything that determines an experiment's numbers (all of it is written to ``figN.json``).
+
+    Attributes
+    ----------
+    figure: ``"fig3"`` … ``"fig8"``.
+    strategies: experiment strategies (see ``torchpromp.experiments.world.STRATEGY_NAMES``).
+    n_init: numbers of initial random demonstrations (one curve per value).
+    n_iterations: learning iterations after the initial fit.
+    n_reps: repetitions, each with its own seed ``(seed, rep)``.
+    database: ``"full"`` (200 place + 260 throw) or ``"small"``.
+    optimizer: acquisition maximiser of ``torchpromp.optim``.
+    beta, density: Alg 2 density weight and form (DESIGN §4).
+    alpha: Chernoff exponent of the entropy lower bound.
+    p_intrinsic: probability of IM in the random-strategy baseline (paper 0.36).
+    task_grid: the task-cost grid is ``task_grid × task_grid`` (paper 5); an interior grid of the
+        same size (cells' centres, no box edges) is reported too.
+    ee_grid: the expected entropy of eq 20 averages over ``ee_grid × ee_grid`` goals.
+    n_extra_demos: Fig 5's extra random demonstrations (10 + 20 = 30).
+    exclude_used: the database oracle never returns a demonstration twice.
+    n_basis: RBFs per dimension (paper 30).
+    seed: base seed.
+    panels: Fig 3's iterations shown.
+    """
+
+    figure: str
+    strategies: tuple[str, ...]
+    n_init: tuple[int, ...] = (2,)
+    n_iterations: int = 20
+    n_reps: int = 20
+    database: str = "full"
+    optimizer: str = "gradient"
+    beta: float = 1.0
+    density: str = "log"
+    alpha: float = 0.5
+    p_intrinsic: float = 0.36
+    task_grid: int = 5
+    ee_grid: int = 10
+    n_extra_demos: int = 20
+    exclude_used: bool = False
+    n_basis: int = 30
+    seed: int = 0
+    panels: tuple[int, ...] = (1, 5, 10, 20)
+    quick: bool = False
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def run_key(self, strategy: str, n_init: int) -> str:
+        """Checkpoint folder of one (strategy, n_init) curve: shared by figures with equal settings."""
+        fields = {k: v for k, v in self.to_dict().items() if k not in ("figure", "strategies", "n_init",
+                                                                       "n_reps", "panels", "quick")}
+        if strategy != "random_demos":
+            fields.pop("n_extra_demos")
+        digest = hashlib.sha1(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:10]
+        return f"{strategy}-n{n_init}-{digest}"
+
+
+_FULL = {
+    "fig3": dict(strategies=("il_active",), n_reps=1, n_init=(2,), n_iterations=20),
+    "fig4": dict(strategies=("il_active", "il_random", "il_min_likelihood")),
+    "fig5": dict(strategies=("im_active", "random_demos"), n_init=(10,), n_iterations=20),
+    "fig6": dict(strategies=("im_active", "im_random"), n_init=(5, 10), n_iterations=20),
+    "fig7": dict(strategies=("choice",)),
+    "fig8": dict(strategies=("choice", "random_choice", "il_active", "im_active")),
+}
+
+_QUICK = {
+    "fig3": dict(n_iterations=3, panels=(1, 3), task_grid=3),
+    "fig4": dict(n_reps=2, n_iterations=3),
+    "fig5": dict(n_reps=2, n_init=(4,), n_iterations=2, n_extra_demos=2),
+    "fig6": dict(n_reps=2, n_init=(4,), n_iterations=2),
+    "fig7": dict(n_reps=2, n_iterations=3),
+    "fig8": dict(n_reps=2, n_iterations=3),
+}
+_QUICK_COMMON = dict(database="small", task_grid=3, ee_grid=5, quick=True)
+
+
+def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
+    """The paper's settings of ``figure`` (``quick``: tiny sizes for CI), with ``overrides`` applied."""
+    if figure not in _FULL:
+        valid = ", ".join(FIGURE_NAMES)
+        raise ValueError(f"figure must be one of {valid} (fig1/fig2 need no learning runs); got {figure!r}")
+    params = dict(_FULL[figure])
+    if quick:
+        params.update(_QUICK_COMMON, **_QUICK[figure])
+    params.update({k: v for k, v in overrides.items() if v is not None})
+    if params.get("optimizer", "gradient") not in OPTIMIZERS:
+        raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}; got {params['optimizer']!r}")
+    if int(params.get("n_reps", 20)) < 1:
+        raise ValueError(f"reps must be >= 1; got {params['n_reps']!r}")
+    return Settings(figure=figure, **params)

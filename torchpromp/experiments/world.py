@@ -1,0 +1,123 @@
+"""Glue between the layers for one repetition: database, oracle, simulator, model, task cost.
+
+``run_repetition`` is what a worker process executes; everything it needs is rebuilt from plain
+settings (the simulator world and the database are cached per process).
+"""
+
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+
+import numpy as np
+import torch
+
+from ..active import (GoalFeedbackModality, ImitationModality, IntrinsicModality, goal_grid,
+                      goal_marginal, run_session)
+
+__all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices", "interior_grid"]
+
+#: experiment strategy -> (session strategy, modalities to build)
+STRATEGY_NAMES = {
+    "il_active": ("imitation", {"imitation": "active"}),
+    "il_random": ("imitation", {"imitation": "random"}),
+    "il_min_likelihood": ("imitation", {"imitation": "min_likelihood"}),
+    "im_active": ("intrinsic", {"intrinsic": "active"}),
+    "im_random": ("intrinsic", {"intrinsic": "random"}),
+    "choice": ("active", {"imitation": "active", "intrinsic": "active"}),
+    "choice_feedback": ("active", {"imitation": "active", "intrinsic": "active", "goal_feedback": "active"}),
+    "random_choice": ("random", {"imitation": "active", "intrinsic": "active"}),
+    "random_demos": (None, {}),
+}
+
+
+@lru_cache(maxsize=2)
+def _database(name: str):
+    from .. import sim
+    return sim.load_database(name)
+
+
+@lru_cache(maxsize=1)
+def _env():
+    from .. import sim
+    return sim.PandaThrowEnv()
+
+
+def initial_indices(n_database: int, n: int, seed: int, rep: int) -> np.ndarray:
+    """The repetition's random demonstrations (same for every strategy: paired comparisons)."""
+    if n > n_database:
+        raise ValueError(f"asked for {n} initial demonstrations from a database of {n_database}")
+    return np.random.default_rng([seed, rep]).choice(n_database, size=n, replace=False)
+
+
+def interior_grid(goal_space, n: int) -> torch.Tensor:
+    """Centres of an ``n × n`` partition of the goal box -> ``(n*n, 2)``: no goal on the edges."""
+    bounds = torch.as_tensor(goal_space, dtype=torch.float64).T
+    step = (bounds[1] - bounds[0]) / n
+    inner = torch.stack([bounds[0] + step / 2, bounds[1] - step / 2])
+    return goal_grid(inner.T, n)
+
+
+def _modalities(spec: dict, settings: dict, db, env) -> dict:
+    from .. import sim
+    limits = np.stack([sim.constants.JOINT_LOWER, sim.constants.JOINT_UPPER])
+    common = dict(alpha=settings["alpha"], optimizer=settings["optimizer"])
+    out = {}
+    for name, selection in spec.items():
+        if name == "imitation":
+            oracle = sim.DatabaseOracle(db, exclude_used=settings["exclude_used"])
+            out[name] = ImitationModality(oracle, selection, goal_space=sim.GOAL_SPACE, **common)
+        elif name == "intrinsic":
+            out[name] = IntrinsicModality(env, selection, beta=settings["beta"], density=settings["density"],
+                                          joint_limits=limits, **common)
+        else:
+            out[name] = GoalFeedbackModality(env, goal_space=sim.GOAL_SPACE, joint_limits=limits, **common)
+    return out
+
+
+def _evaluator(settings: dict, record_marginal: bool):
+    from .. import sim
+    n = settings["task_grid"]
+    interior = interior_grid(sim.GOAL_SPACE, n)
+
+    def evaluate(model) -> dict:
+        out = {}
+        if n > 0:
+            out["task_cost"] = float(sim.task_cost(model, grid=n).mean)
+            out["task_cost_interior"] = float(sim.task_cost(model, grid=interior).mean)
+        if record_marginal:
+            marginal = goal_marginal(model)
+            out["goal_marginal"] = {"weights": marginal.weights.tolist(), "loc": marginal.loc.tolist(),
+                                    "scale": marginal.scale.tolist(), "df": marginal.df.tolist()}
+            out["demo_goals"] = model.basis.trajectory(model.weights_)[:, -1, 7:9].tolist()
+        return out
+
+    return evaluate
+
+
+def run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict:
+    """One repetition of one strategy -> ``{"records": [...], "init": [...], "seconds": ...}``."""
+    from .. import sim
+    from ..basis import RBFBasis
+    from ..promp import BayesianProMP
+
+    start = time.perf_counter()
+    db = _database(settings["database"])
+    basis = RBFBasis(n_basis=settings["n_basis"], n_steps=sim.N_STEPS)
+    seed = int(np.random.default_rng([settings["seed"], rep]).integers(2**31 - 1))
+    n_first = n_init + (settings["n_extra_demos"] if strategy == "random_demos" else 0)
+    init = initial_indices(len(db.goals), n_first, settings["seed"], rep)
+    trajs = torch.as_tensor(np.asarray(db.trajectories)[init], dtype=torch.float64)
+
+    def make_model(data):
+        return BayesianProMP(basis, random_state=seed).fit(data)
+
+    session_strategy, spec = STRATEGY_NAMES[strategy]
+    modalities = _modalities(spec, settings, db, _env() if session_strategy not in ("imitation", None) else None)
+    records = run_session(make_model, trajs, modalities, session_strategy or "active",
+                          0 if session_strategy is None else settings["n_iterations"],
+                          evaluate=_evaluator(settings, settings["figure"] == "fig3"), seed=seed,
+                          p_intrinsic=settings["p_intrinsic"],
+                          goal_grid=goal_grid(sim.GOAL_SPACE, settings["ee_grid"]), goal_space=sim.GOAL_SPACE)
+    return {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed, "init": init.tolist(),
+            "records": records, "seconds": time.perf_counter() - start}
