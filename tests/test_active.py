@@ -50,7 +50,7 @@ class FakeModel:
     def map_trajectory(self, goal):
         A = torch.cat([torch.eye(D * M, dtype=torch.float64),
                        self.basis.via_point_map([-1], [7, 8], D)])
-        cond = self.predictive_.affine(A).condition([D * M, D * M + 1], goal)
+        cond = self.predictive_.affine(A, noise=1e-10).condition([D * M, D * M + 1], goal)
         return self.basis.trajectory(active.most_probable(cond))
 
     def goal_policy(self, goals):
@@ -197,3 +197,98 @@ def test_objectives_work_with_every_optimizer(model):
     assert (x >= obj.bounds[0] - 1e-12).all() and (x <= obj.bounds[1] + 1e-12).all()
     assert f >= best - 1e-6 * abs(best)
     assert f == pytest.approx(float(obj(x[None])), rel=1e-9)
+
+
+# ------------------------------------------------------------------------------- modalities, baselines
+
+class RecordingOracle:
+    def __init__(self):
+        self.goals = []
+
+    def demonstrate(self, goal):
+        self.goals.append(torch.as_tensor(goal))
+        return torch.zeros(N_STEPS, D, dtype=torch.float64)
+
+
+class EchoEnv:
+    """Returns the commanded joints and a can resting at (1, 2, 0)."""
+
+    def rollout(self, joint_traj):
+        can = torch.tensor([1.0, 2.0, 0.0], dtype=torch.float64).expand(len(joint_traj), 3)
+        return torch.cat([torch.as_tensor(joint_traj), can], -1)
+
+
+def test_imitation_modality_active_proposes_objective_maximum(model):
+    oracle = RecordingOracle()
+    modality = active.ImitationModality(oracle)
+    proposal = modality.propose(model, torch.Generator().manual_seed(0))
+    obj = active.ImitationObjective(model)
+    grid_best = float(obj(active.box_grid(obj.bounds, 41)).max())
+    assert proposal.value >= grid_best - 1e-6 * abs(grid_best)
+    assert proposal.value == pytest.approx(float(obj(proposal.query[None])), rel=1e-9)
+    assert proposal.w_new.shape == (D * M,)
+    # the predicted demonstration brings the object to the goal (via-point conditioning is exact)
+    assert torch.allclose(model.basis.trajectory(proposal.w_new)[-1, 7:9], proposal.query, atol=1e-8)
+    traj = modality.execute(proposal)
+    assert traj.shape == (N_STEPS, D) and torch.equal(oracle.goals[0], proposal.query)
+
+
+def test_imitation_random_goal_is_uniform_in_box():
+    gen = torch.Generator().manual_seed(1)
+    goals = torch.stack([active.random_goal(((0.0, 2.0), (-1.0, 1.0)), gen) for _ in range(2000)])
+    assert (goals[:, 0] >= 0).all() and (goals[:, 0] <= 2).all() and (goals[:, 1].abs() <= 1).all()
+    for j, (lo, hi) in enumerate([(0.0, 2.0), (-1.0, 1.0)]):
+        assert scipy.stats.kstest(goals[:, j].numpy(), "uniform", args=(lo, hi - lo)).pvalue > 1e-3
+
+
+def test_min_likelihood_goal_minimises_goal_marginal(model):
+    goal = active.min_likelihood_goal(model)
+    marginal = active.goal_marginal(model)
+    grid = active.goal_grid(None, 41)
+    assert float(marginal.log_prob(goal)) <= float(marginal.log_prob(grid).min()) + 1e-6
+    modality = active.ImitationModality(RecordingOracle(), selection="min_likelihood")
+    assert torch.allclose(modality.propose(model, torch.Generator().manual_seed(0)).query, goal, atol=1e-6)
+
+
+def test_random_robot_weights_follow_marginal(model):
+    gen = torch.Generator().manual_seed(0)
+    samples = torch.stack([active.random_robot_weights(model, gen) for _ in range(3000)])
+    marg = model.marginal("robot")
+    se = (marg.variance / 3000).sqrt()
+    assert ((samples.mean(0) - marg.mean).abs() < 5 * se).all()
+
+
+def test_intrinsic_modality_clips_and_records_measured_can(model):
+    limits = torch.tensor([[-0.1] * 7, [0.1] * 7], dtype=torch.float64)
+    modality = active.IntrinsicModality(EchoEnv(), joint_limits=limits)
+    proposal = modality.propose(model, torch.Generator().manual_seed(0))
+    obj = active.IntrinsicObjective(model)
+    assert (proposal.query.abs() <= obj.bounds[1] + 1e-12).all()
+    assert torch.allclose(proposal.w_new[model.block_index("robot")], obj.robot_weights(proposal.query), atol=1e-10)
+    traj = modality.execute(proposal)
+    assert traj.shape == (N_STEPS, D)
+    assert (traj[:, :7].abs() <= 0.1 + 1e-12).all()
+    assert torch.equal(traj[-1, 7:], torch.tensor([1.0, 2.0, 0.0], dtype=torch.float64))
+    random = active.IntrinsicModality(EchoEnv(), selection="random").propose(model, torch.Generator().manual_seed(0))
+    assert random.query.numel() == 0 and math.isnan(random.value)
+
+
+def test_goal_feedback_modality_executes_map_policy(model):
+    modality = active.GoalFeedbackModality(EchoEnv())
+    proposal = modality.propose(model, torch.Generator().manual_seed(0))
+    expected = model.goal_policy(proposal.query[None])[0]
+    assert torch.allclose(proposal.robot_trajectory, expected)
+    assert torch.allclose(modality.execute(proposal)[:, :7], expected)
+    assert not modality.is_demonstration
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: active.ImitationModality(RecordingOracle(), selection="greedy"), "selection"),
+    (lambda: active.IntrinsicModality(EchoEnv(), beta=-1.0), "beta"),
+    (lambda: active.IntrinsicModality(EchoEnv(), density="sqrt"), "density"),
+    (lambda: active.ImitationModality(RecordingOracle(), price=-1.0), "price"),
+    (lambda: active.GoalFeedbackModality(EchoEnv(), goal_space=((0, 1), (1, 1))), "goal_space"),
+])
+def test_modalities_bad_input(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
