@@ -11,6 +11,7 @@ import torch
 from scipy import integrate, stats
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
+from torchpromp.distributions import StudentTMixture
 from torchpromp import entropy as E
 
 F64 = torch.float64
@@ -260,6 +261,69 @@ def test_fast_path_matches_numpy_pipeline(K, d, idx, batch, xshape, alpha):
     ref = reference_grid(mix, idx, x, alpha)
     assert fast.shape == ref.shape
     torch.testing.assert_close(fast, ref, rtol=0, atol=1e-8)
+
+
+def to_student_t_mixture(mix):
+    return StudentTMixture(mix.weights, mix.df, mix.loc, mix.scale_tril)
+
+
+@pytest.mark.parametrize("K, d, idx, batch, xshape, alpha", [
+    (5, 12, [0, 1], (), (20,), 0.5),
+    (4, 10, [9, 3, 5], (), (3, 4), 0.25),
+    (3, 8, [6, 2], (2,), (5, 1), 0.5),
+    (3, 8, [7], (2, 3), (3,), 0.6),
+])
+def test_fast_path_matches_naive_torch_path(K, d, idx, batch, xshape, alpha):
+    gen = torch.Generator().manual_seed(K + d)
+    mix = to_student_t_mixture(random_t_mixture(K, d, gen, batch))
+    x = (0.8 * torch.randn(*xshape, len(idx), generator=gen, dtype=F64)).requires_grad_()
+    fast = E.EpistemicLowerBound(mix, idx, alpha)(x)
+    naive = E.naive_epistemic_lower_bound(mix, idx, x, alpha)
+    torch.testing.assert_close(fast, naive, rtol=0, atol=1e-8)
+    g_fast, = torch.autograd.grad(fast.sum(), x)
+    g_naive, = torch.autograd.grad(naive.sum(), x)
+    torch.testing.assert_close(g_fast, g_naive, rtol=1e-7, atol=1e-8)
+
+
+@pytest.mark.parametrize("alpha", [0.5, 0.3])
+def test_fast_path_many_inputs_matches_naive(alpha):
+    # d_i > 4 takes the plain-tensor pair sums instead of the quadratic-feature kernel
+    gen = torch.Generator().manual_seed(21)
+    mix = to_student_t_mixture(random_t_mixture(4, 11, gen, df_low=0.5))
+    idx = [10, 0, 3, 7, 5, 1]
+    x = (0.5 * torch.randn(6, 6, generator=gen, dtype=F64)).requires_grad_()
+    bound = E.EpistemicLowerBound(mix, idx, alpha)
+    assert not bound.pairs.quadratic
+    fast, naive = bound(x), E.naive_epistemic_lower_bound(mix, idx, x, alpha)
+    torch.testing.assert_close(fast, naive, rtol=0, atol=1e-8)
+    torch.testing.assert_close(torch.autograd.grad(fast.sum(), x)[0], torch.autograd.grad(naive.sum(), x)[0],
+                               rtol=1e-7, atol=1e-8)
+
+
+@pytest.mark.parametrize("alpha", [0.5, 0.2])
+def test_fast_path_extreme_scale_ratios(alpha):
+    # x at a component's input mean with a tiny floor: ratios a_j / a_i ~ 1e40, beyond the chunked
+    # products' safe range, so the log-sum falls back to one log per term
+    gen = torch.Generator().manual_seed(8)
+    mix = to_student_t_mixture(random_t_mixture(3, 7, gen))
+    idx = [2, 5]
+    x = torch.stack([mix.loc[0, idx], mix.loc[1, idx] + 0.3]).requires_grad_()
+    fast = E.EpistemicLowerBound(mix, idx, alpha, eps=1e-40)(x)
+    naive = E.naive_epistemic_lower_bound(mix, idx, x, alpha, eps=1e-40)
+    torch.testing.assert_close(fast, naive, rtol=1e-12, atol=1e-8)
+    torch.testing.assert_close(torch.autograd.grad(fast.sum(), x)[0], torch.autograd.grad(naive.sum(), x)[0],
+                               rtol=1e-7, atol=1e-8)
+
+
+def test_fast_path_after_via_point_affine_map():
+    # the Alg-1 set-up: joint of [w ; A w] (A a via-point map), condition on the via-point values
+    gen = torch.Generator().manual_seed(9)
+    mix = to_student_t_mixture(random_t_mixture(3, 6, gen))
+    A = torch.randn(2, 6, generator=gen, dtype=F64)
+    joint = mix.affine(torch.cat([torch.eye(6, dtype=F64), A]), noise=1e-3)
+    x = torch.randn(7, 2, generator=gen, dtype=F64)
+    torch.testing.assert_close(E.epistemic_lower_bound(joint, [6, 7], x),
+                               E.naive_epistemic_lower_bound(joint, [6, 7], x), rtol=0, atol=1e-8)
 
 
 def test_fast_path_blocks_and_function_agree():

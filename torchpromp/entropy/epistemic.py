@@ -7,7 +7,8 @@ The moment-matched epistemic part is ``N(μ_k(x), a_k(x) C_k)`` with
 ``a_k(x) = δ_k(x) / (ν_k + d_i − 2)``. For a pair (i, j) the generalised eigendecomposition
 ``C_j v = λ C_i v`` (computed once) turns ``(1−α) a_i C_i + α a_j C_j`` into a diagonal matrix in a
 fixed basis, so the Chernoff term of each pair costs O(d_o) per query after the mean map, and the
-whole bound O(K² d_o d_i) per query with no per-query factorisation.
+whole bound O(K² d_o) per query (for few inputs; O(K² d_o d_i) otherwise) with no per-query
+factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`.
 """
 
 from __future__ import annotations
@@ -18,12 +19,15 @@ import torch
 
 from .._validation import (as_float_tensor, as_index, check_finite, check_last_dim, check_positive,
                            complement_index, safe_cholesky)
+from ..distributions import DELTA_FLOOR
 from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
+from ._pairs import PairTerms
 from .bounds import lower_bound
 
 __all__ = ["EpistemicLowerBound", "epistemic_lower_bound", "naive_epistemic_lower_bound"]
 
-DEFAULT_EPS = 1e-12
+#: Default floor on δ, the same as ``StudentTMixture.condition``'s (``DELTA_FLOOR``).
+DEFAULT_EPS = DELTA_FLOOR
 
 
 def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
@@ -45,21 +49,8 @@ def _mixture_tensors(mix):
         check_finite(tensor, name)
     d = loc.shape[-1]
     batch = torch.broadcast_shapes(log_w.shape, df.shape, loc.shape[:-1], scale.shape[:-2])
-    return (log_w.expand(batch), df.expand(batch).to(loc.dtype), loc.expand(*batch, d),
-            scale.expand(*batch, d, d))
-
-
-def _pair_chernoff(y2: torch.Tensor, log_ai: torch.Tensor, log_bj: torch.Tensor, alpha: float) -> torch.Tensor:
-    r"""Chernoff-α of N(0, diag(a_i)) vs N(y, diag(b_j)), summed over the last-but-one axis.
-
-    ``Σ_m [α(1−α)/2 · y_m² / ((1−α) a_i + α b_jm) + ½ log((1−α) e^{−α t_m} + α e^{(1−α) t_m})]`` with
-    ``t_m = log b_jm − log a_i``; each summand is ≥ 0 and computed without cancellation.
-    """
-    t = log_bj - log_ai
-    log_mix = torch.logaddexp(math.log1p(-alpha) - alpha * t, math.log(alpha) + (1.0 - alpha) * t)
-    # (1−α) a_i + α b_j = a_i · exp(α t + log_mix)
-    maha = (y2 * torch.exp(-(log_ai + alpha * t + log_mix))).sum(-2)
-    return 0.5 * alpha * (1.0 - alpha) * maha + 0.5 * log_mix.sum(-2)
+    return tuple(t.detach() for t in (log_w.expand(batch), df.expand(batch).to(loc.dtype), loc.expand(*batch, d),
+                                      scale.expand(*batch, d, d)))
 
 
 class EpistemicLowerBound:
@@ -68,7 +59,9 @@ class EpistemicLowerBound:
     ``EpistemicLowerBound(mix, idx)(x)`` equals
     ``lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)`` (to ~1e-12),
     but the per-model work (input Choleskies, gains, Schur complements, pairwise generalised
-    eigendecompositions) is done once here and a query costs O(K² d_o d_i).
+    eigendecompositions) is done once here and a query costs O(K² d_o) plus the O(K d_o d_i) mean
+    map. The result is differentiable in ``x`` only: the model's tensors are detached here (use
+    :func:`naive_epistemic_lower_bound` for gradients with respect to the mixture's parameters).
 
     Parameters
     ----------
@@ -153,10 +146,10 @@ class EpistemicLowerBound:
         whitened = _tri_solve(tril_i, half.mT)
         lam, basis = torch.linalg.eigh(0.5 * (whitened + whitened.mT))
         check_positive(lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)")
-        self.log_lam = lam.log().unsqueeze(-1)                                        # (*B, P, d_o, 1)
         rot = basis.mT
-        self.pair_gain = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
-        self.pair_offset = rot @ _tri_solve(tril_i, (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1))
+        pair_gain = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
+        diff = (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1)
+        self.pairs = PairTerms(lam, (rot @ _tri_solve(tril_i, diff)).squeeze(-1), pair_gain)
 
     def _block(self, xt: torch.Tensor) -> torch.Tensor:
         """Bound for one block of queries laid out as ``xt (*B, d_i, N)`` -> (*B, N)."""
@@ -167,11 +160,10 @@ class EpistemicLowerBound:
                                    - 0.5 * df_post * torch.log1p(delta / df), -2)
         log_a = torch.log(delta.clamp_min(self.eps)) - torch.log(df_post - 2.0)     # Σ_k = a_k C_k
         entropy = 0.5 * self.d_out * (LOG_2PI_E + log_a) + self.half_logdet_c.unsqueeze(-1)
-        y2 = (self.pair_offset + self.pair_gain @ xt.unsqueeze(-3)).pow(2)           # (*B, P, d_o, N)
-        log_ai = log_a.index_select(-2, self.pair_i).unsqueeze(-2)                   # (*B, P, 1, N)
-        log_bj = log_a.index_select(-2, self.pair_j).unsqueeze(-2) + self.log_lam    # (*B, P, d_o, N)
-        c_ij = _pair_chernoff(y2, log_ai, log_bj, self.alpha)                        # C_α(p_i, p_j)
-        c_ji = c_ij if self.alpha == 0.5 else _pair_chernoff(y2, log_ai, log_bj, 1.0 - self.alpha)
+        log_ai = log_a.index_select(-2, self.pair_i)                                 # (*B, P, N)
+        log_r = log_a.index_select(-2, self.pair_j) - log_ai
+        c_ij = self.pairs.chernoff(xt, log_ai, log_r, self.alpha, self.alpha)        # C_α(p_i, p_j)
+        c_ji = c_ij if self.alpha == 0.5 else self.pairs.chernoff(xt, log_ai, log_r, self.alpha, 1.0 - self.alpha)
         return kolchinsky_tracey(log_pi, entropy, self._pair_matrix(c_ij, c_ji), dim=-2)
 
     def _pair_matrix(self, c_ij: torch.Tensor, c_ji: torch.Tensor) -> torch.Tensor:
@@ -203,9 +195,11 @@ def epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_
     return EpistemicLowerBound(mix, idx, alpha, eps)(x)
 
 
-def naive_epistemic_lower_bound(mix, idx, x, alpha: float = 0.5) -> torch.Tensor:
-    """Reference path: ``lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)``.
+def naive_epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> torch.Tensor:
+    """Reference path: ``lower_bound(mix.condition(idx, x, "epistemic", eps).moment_match(), alpha)``.
 
-    One Cholesky per query, pair and component; O(K² d_o³) per query. Used to test the fast path.
+    One Cholesky per query, pair and component; O(K² d_o³) per query and memory
+    O(batch · K² · d_o²). The slow reference the fast path is tested against; differentiable in
+    every input, the mixture's parameters included.
     """
-    return lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)
+    return lower_bound(mix.condition(idx, x, part="epistemic", eps=eps).moment_match(), alpha)

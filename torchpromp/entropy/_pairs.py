@@ -1,0 +1,120 @@
+r"""Per-query pairwise Chernoff terms of the fast epistemic bound, in the pairs' eigenbases.
+
+For a pair ``i < j`` whitened by ``chol(C_i)`` and rotated by the eigenvectors of
+``L_i⁻¹ C_j L_i⁻ᵀ = U Λ Uᵀ``, the two moment-matched epistemic components are
+``N(0, a_i I)`` and ``N(y(x), a_j Λ)`` with ``y(x) = e + F x``. With ``r = a_j / a_i`` and
+``u_m = (1−β) + β r λ_m`` (β = α for C_α(p_i, p_j), β = 1−α for C_α(p_j, p_i)):
+
+``C = α(1−α)/2 · Σ_m y_m² / (a_i u_m) + ½ [Σ_m log u_m − β (d_o log r + Σ_m log λ_m)]``.
+
+Only the two sums over m cost O(d_o) per query and pair. Two evaluations of them:
+
+- few inputs (d_i ≤ 4): ``y_m² = Q_m · φ(x)`` with quadratic features ``φ(x) = (1, x, x_a x_b)``,
+  so ``Σ_m y_m² / u_m = φ(x) · (Q @ (1/u))`` is a matrix product; ``Σ log u_m`` is the log of
+  products over chunks of 8 (one log per 8 terms). A custom autograd function recomputes ``1/u``
+  in the backward pass instead of storing it, so memory stays O(block · P) with gradients;
+- otherwise: plain tensor operations on ``y(x)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+CHUNK = 8
+#: ``CHUNK · |log u| ≤ LOG_LIMIT`` keeps every chunk product inside float64 range.
+LOG_LIMIT = 600.0
+MAX_QUADRATIC_INPUTS = 4
+
+
+def _log_sum(u: torch.Tensor, log_bound: float) -> torch.Tensor:
+    """``Σ_m log u_m`` over axis -2 (length a multiple of CHUNK), one log per chunk when safe."""
+    if CHUNK * log_bound > LOG_LIMIT:
+        return u.log().sum(-2)
+    return u.unflatten(-2, (-1, CHUNK)).prod(-2).log().sum(-2)
+
+
+class _QuadraticPairSums(torch.autograd.Function):
+    """``(Σ_m log(c + s λ_m), Q @ (1/(c + s λ)))`` differentiable in ``s`` only.
+
+    s (..., P, 1, N), lam (..., P, D, 1), q and q_lam (..., P, F, D) -> (..., P, N), (..., P, F, N).
+    """
+
+    @staticmethod
+    def forward(ctx, s, c: float, lam, lam_max: float, q, q_lam):
+        u = (lam @ s).add_(c)
+        log_bound = max(abs(math.log(c)), math.log(c + float(s.max()) * lam_max)) if s.numel() else 0.0
+        log_sum = _log_sum(u, log_bound)
+        moments = q @ u.reciprocal_()
+        ctx.save_for_backward(s, lam, q_lam)
+        ctx.c = c
+        return log_sum, moments
+
+    @staticmethod
+    def backward(ctx, grad_log_sum, grad_moments):
+        s, lam, q_lam = ctx.saved_tensors
+        w = (lam @ s).add_(ctx.c).reciprocal_()
+        grad_s = grad_log_sum.unsqueeze(-2) * (lam.mT @ w)
+        grad_s = grad_s - (grad_moments * (q_lam @ w.mul_(w))).sum(-2, keepdim=True)
+        return grad_s, None, None, None, None, None
+
+
+def _quadratic_features(xt: torch.Tensor) -> torch.Tensor:
+    """``(1, x, x_a x_b for a ≤ b)``: xt (..., d_i, N) -> (..., F, N)."""
+    a, b = torch.triu_indices(xt.shape[-2], xt.shape[-2], device=xt.device)
+    return torch.cat([torch.ones_like(xt[..., :1, :]), xt, xt[..., a, :] * xt[..., b, :]], -2)
+
+
+class PairTerms:
+    """Fixed data of all pairs and their per-query Chernoff terms.
+
+    Parameters
+    ----------
+    lam: (..., P, d_o)
+        Generalised eigenvalues of each pair (positive).
+    offset, gain: (..., P, d_o), (..., P, d_o, d_i)
+        ``y(x) = offset + gain @ x`` in the pair's eigenbasis.
+    """
+
+    def __init__(self, lam: torch.Tensor, offset: torch.Tensor, gain: torch.Tensor) -> None:
+        self.d_out, d_in = gain.shape[-2], gain.shape[-1]
+        self.sum_log_lam = lam.log().sum(-1).unsqueeze(-1)                            # (..., P, 1)
+        self.quadratic = d_in <= MAX_QUADRATIC_INPUTS
+        if self.quadratic:
+            self._setup_quadratic(lam, offset, gain)
+        else:
+            self.lam, self.offset, self.gain = lam.unsqueeze(-1), offset.unsqueeze(-1), gain
+
+    def _setup_quadratic(self, lam, offset, gain) -> None:
+        d_in = gain.shape[-1]
+        a, b = torch.triu_indices(d_in, d_in, device=gain.device)
+        cross = torch.where(a == b, 1.0, 2.0).to(gain.dtype)
+        q = torch.cat([offset.unsqueeze(-1).square(), 2.0 * offset.unsqueeze(-1) * gain,
+                       cross * gain[..., a] * gain[..., b]], -1)                      # (..., P, d_o, F)
+        self.n_pad = -self.d_out % CHUNK
+        pad = (0, self.n_pad)
+        self.lam = torch.nn.functional.pad(lam, pad).unsqueeze(-1)                    # λ = 0 padding: u = c
+        self.q = torch.nn.functional.pad(q.mT, pad)                                   # zero rows: no moment
+        self.q_lam = self.q * self.lam.mT
+        self.lam_max = float(lam.max()) if lam.numel() else 0.0
+
+    def _sums(self, xt: torch.Tensor, s: torch.Tensor, c: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """``Σ_m log u_m`` and ``Σ_m y_m² / u_m`` with ``u = c + s λ``: s (..., P, 1, N) -> 2 × (..., P, N)."""
+        if self.quadratic:
+            log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam, self.lam_max, self.q, self.q_lam)
+            quad = (_quadratic_features(xt).unsqueeze(-3) * moments).sum(-2)
+            return log_sum - self.n_pad * math.log(c), quad
+        u = self.lam * s + c
+        y2 = (self.offset + self.gain @ xt.unsqueeze(-3)).square()
+        return u.log().sum(-2), (y2 / u).sum(-2)
+
+    def chernoff(self, xt: torch.Tensor, log_ai: torch.Tensor, log_r: torch.Tensor, alpha: float,
+                 beta: float) -> torch.Tensor:
+        """Chernoff-α term of every pair for queries xt (..., d_i, N), in the direction β -> (..., P, N).
+
+        ``log_ai``, ``log_r``: (..., P, N) log scale factor of the first component and log ratio r.
+        """
+        log_sum, quad = self._sums(xt, (beta * log_r.exp()).unsqueeze(-2), 1.0 - beta)
+        return (0.5 * alpha * (1.0 - alpha) * quad * torch.exp(-log_ai)
+                + 0.5 * (log_sum - beta * (self.d_out * log_r + self.sum_log_lam)))
