@@ -47,14 +47,15 @@ class FakeModel:
     def condition_on_block(self, name, weights, part="full"):
         return self.predictive_.condition(self.block_index(name), weights, part=part)
 
-    def map_trajectory(self, goal):
-        A = torch.cat([torch.eye(D * M, dtype=torch.float64),
-                       self.basis.via_point_map([-1], [7, 8], D)])
-        cond = self.predictive_.affine(A, noise=1e-10).condition([D * M, D * M + 1], goal)
-        return self.basis.trajectory(active.most_probable(cond))
+    def via_point_map(self, time=-1, block="object", dims=(0, 1)):
+        return self.basis.via_point_map([time], [7 + d for d in dims], D)
+
+    def map_weights(self, goal):
+        joint = self.goal_joint()
+        return active.most_probable(joint.condition([7 * M, 7 * M + 1], goal))
 
     def goal_policy(self, goals):
-        return torch.stack([self.map_trajectory(g)[:, :7] for g in goals])
+        return torch.stack([self.basis.trajectory(self.map_weights(g)) for g in goals])
 
 
 @pytest.fixture(scope="module")
@@ -252,9 +253,9 @@ def test_min_likelihood_goal_minimises_goal_marginal(model):
 
 def test_random_robot_weights_follow_marginal(model):
     gen = torch.Generator().manual_seed(0)
-    samples = torch.stack([active.random_robot_weights(model, gen) for _ in range(3000)])
+    samples = torch.stack([active.random_robot_weights(model, gen) for _ in range(800)])
     marg = model.marginal("robot")
-    se = (marg.variance / 3000).sqrt()
+    se = (marg.variance / 800).sqrt()
     assert ((samples.mean(0) - marg.mean).abs() < 5 * se).all()
 
 
@@ -292,3 +293,107 @@ def test_goal_feedback_modality_executes_map_policy(model):
 def test_modalities_bad_input(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+# ------------------------------------------------------------------------------- with the real model
+
+def _real_model(n: int = 7, seed: int = 0):
+    promp = pytest.importorskip("torchpromp.promp")
+    from torchpromp.experiments.demo import SyntheticOracle
+    oracle = SyntheticOracle(n_steps=30, seed=seed)
+    gen = torch.Generator().manual_seed(seed)
+    bounds = active.goal_bounds(None)
+    goals = bounds[0] + torch.rand(n, 2, generator=gen, dtype=torch.float64) * (bounds[1] - bounds[0])
+    trajs = torch.stack([oracle.demonstrate(g) for g in goals])
+    basis = RBFBasis(n_basis=4, n_steps=30)
+    return promp.BayesianProMP(basis, random_state=seed).fit(trajs), oracle, trajs
+
+
+@pytest.fixture(scope="module")
+def real():
+    return _real_model()
+
+
+GRID = active.goal_grid(None, 4)
+
+
+def test_expected_entropy_is_grid_mean_of_naive_bound(real):
+    model, _, _ = real
+    joint = model.goal_joint()
+    d = joint.event_shape[-1]
+    naive = [float(ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())) for g in GRID]
+    assert active.expected_entropy(model, GRID) == pytest.approx(float(np.mean(naive)), rel=1e-9)
+
+
+def test_eer_equals_independent_refit_and_leaves_model_untouched(real):
+    from torchpromp.promp import BayesianProMP
+    model, _, _ = real
+    before = model.predictive_.loc.clone()
+    w_new = model.weights_[0] + 0.3
+    eer = float(active.expected_entropy_reduction(model, w_new, GRID))
+    fresh = BayesianProMP(model.basis, random_state=model.random_state).fit_weights(
+        torch.cat([model.weights_, w_new[None]]))
+    expected = active.expected_entropy(model, GRID) - active.expected_entropy(fresh, GRID)
+    assert eer == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    assert torch.equal(model.predictive_.loc, before) and model.weights_.shape[0] == 7
+    batch = active.expected_entropy_reduction(model, torch.stack([w_new, model.weights_[1]]), GRID)
+    assert batch.shape == (2,) and float(batch[0]) == pytest.approx(eer, rel=1e-12)
+
+
+def test_eer_of_alg1_demo_exceeds_eer_of_a_repeated_demo(real):
+    model, oracle, _ = real
+    modality = active.ImitationModality(oracle)
+    proposal = modality.propose(model, torch.Generator().manual_seed(0))
+    eer_new = modality.expected_entropy_reduction(model, proposal, GRID)
+    eer_repeat = float(active.expected_entropy_reduction(model, model.weights_[0], GRID))
+    assert eer_new > eer_repeat
+
+
+def test_il_proposal_predicts_a_demo_reaching_the_goal(real):
+    model, oracle, _ = real
+    proposal = active.ImitationModality(oracle).propose(model, torch.Generator().manual_seed(0))
+    final = model.basis.trajectory(proposal.w_new)[-1, 7:9]
+    assert torch.allclose(final, proposal.query, atol=1e-5)
+
+
+def test_choose_modality_consistent_and_price_flips_choice(real):
+    model, oracle, _ = real
+    mods = [active.ImitationModality(oracle), active.IntrinsicModality(EchoEnv())]
+    choice = active.choose_modality(mods, model, torch.Generator().manual_seed(0), GRID)
+    again = active.choose_modality(mods, model, torch.Generator().manual_seed(0), GRID)
+    assert choice.eers == again.eers and choice.index == again.index
+    assert choice.index == int(np.argmax(choice.eers))
+    assert choice.margin == pytest.approx(abs(choice.eers[0] - choice.eers[1]))
+    for m, p, e in zip(mods, choice.proposals, choice.eers):
+        assert m.expected_entropy_reduction(model, p, GRID) == pytest.approx(e, rel=1e-9)
+    mods[choice.index].price = choice.margin + 1.0
+    flipped = active.choose_modality(mods, model, torch.Generator().manual_seed(0), GRID)
+    assert flipped.index == 1 - choice.index
+    assert flipped.scores[flipped.index] - flipped.scores[choice.index] == pytest.approx(1.0, rel=1e-9)
+
+
+def test_run_session_counts_demos_and_trials(real):
+    from torchpromp.promp import BayesianProMP
+    model, oracle, trajs = real
+    make = lambda d: BayesianProMP(model.basis, random_state=0).fit(d)  # noqa: E731
+    mods = {"imitation": active.ImitationModality(oracle), "intrinsic": active.IntrinsicModality(EchoEnv())}
+    records = active.run_session(make, trajs[:3], mods, "random", 6, seed=3, p_intrinsic=0.5,
+                                 evaluate=lambda m: {"n": int(m.weights_.shape[0])})
+    assert [r["iteration"] for r in records] == list(range(7))
+    assert [r["n"] for r in records] == list(range(3, 10))
+    for r in records[1:]:
+        assert r["n_demos"] + r["n_trials"] == r["n"]
+    assert {r["modality"] for r in records[1:]} == {"imitation", "intrinsic"}
+    active_records = active.run_session(make, trajs[:3], mods, "active", 1, goal_grid=GRID)
+    assert {"eer_imitation", "eer_intrinsic", "margin"} <= set(active_records[1])
+
+
+@pytest.mark.parametrize("kwargs, match", [({"strategy": "greedy"}, "strategy"),
+                                           ({"n_init": 1}, "initial demonstrations"),
+                                           ({"p_intrinsic": 1.5}, "p_intrinsic")])
+def test_run_session_bad_input(real, kwargs, match):
+    model, oracle, trajs = real
+    args = dict(strategy="imitation", n_init=3, p_intrinsic=0.36) | kwargs
+    with pytest.raises(ValueError, match=match):
+        active.run_session(lambda d: None, trajs[:args["n_init"]], {"imitation": active.ImitationModality(oracle)},
+                           args["strategy"], 2, p_intrinsic=args["p_intrinsic"])

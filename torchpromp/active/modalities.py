@@ -77,6 +77,18 @@ def _joint_weights(model, robot_weights: torch.Tensor) -> torch.Tensor:
     return w
 
 
+def _full_given_goal(model, goal: torch.Tensor, noise: float = 1e-9) -> torch.Tensor:
+    """Most probable full weights ``(d,)`` given the final object (x, y) = ``goal`` (eq 22 footnote 3).
+
+    The predictive is pushed through ``[I ; A]`` (weights and the goal via-point) and conditioned on
+    the goal; ``noise`` (a ``1e-9`` jitter on every output) keeps the rank-deficient map invertible.
+    """
+    A = model.via_point_map(-1, "object", (0, 1))
+    d = A.shape[-1]
+    joint = model.predictive_.affine(torch.cat([torch.eye(d, dtype=A.dtype, device=A.device), A]), noise=noise)
+    return most_probable(joint.condition([d, d + 1], goal))
+
+
 def _execute_robot(env, robot_traj: torch.Tensor, joint_limits: torch.Tensor | None) -> torch.Tensor:
     """Clip a robot trajectory ``(T, 7)`` to the joint limits and roll it out -> measured ``(T, 10)``."""
     if joint_limits is not None:
@@ -162,8 +174,7 @@ class ImitationModality(Modality):
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
         goal, value = self._goal(model, generator)
-        w_new = model.basis.fit(model.map_trajectory(goal))
-        return Proposal(self.name, goal, value, w_new.detach())
+        return Proposal(self.name, goal, value, _full_given_goal(model, goal).detach())
 
     def execute(self, proposal: Proposal) -> torch.Tensor:
         return torch.as_tensor(self.oracle.demonstrate(proposal.query))
@@ -245,9 +256,9 @@ class GoalFeedbackModality(IntrinsicModality):
         objective = ImitationObjective(model, self.goal_space, alpha=self.alpha)
         goal, value = maximize(objective, objective.bounds, method=self.optimizer, seed=seed_from(generator))
         goal = goal.detach()
-        robot_traj = model.goal_policy(goal[None])[0].detach()
-        robot = model.basis.fit(robot_traj)
-        return Proposal(self.name, goal, float(value), _joint_weights(model, robot).detach(), robot_traj)
+        robot = model.map_weights(goal).detach()
+        return Proposal(self.name, goal, float(value), _joint_weights(model, robot).detach(),
+                        model.basis.trajectory(robot).detach())
 
 
 @dataclass
