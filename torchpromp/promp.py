@@ -1,0 +1,390 @@
+"""Bayesian probabilistic movement primitive: RBF basis + named state blocks + a BGMM on the weights.
+
+Each demonstration (``T`` steps of ``D`` state dimensions, e.g. 7 robot joints then the can's xyz)
+is reduced to its dimension-major ProMP weights ``w`` (``D·M``, DESIGN §2); a variational Bayesian
+GMM is fitted to the weights with the paper's priors and component rule (DESIGN §6), and its
+posterior predictive (a Student-t mixture, eq 6–7) is the model. Blocks name contiguous state
+dimensions: block ``"robot"`` owns the first ``7·M`` weights, ``"object"`` the next ``3·M``.
+
+Via-point conditioning (DESIGN §3.3): the weights of the output block and the trajectory value
+``A w`` at the via-point (``A`` from :meth:`RBFBasis.via_point_map`) have the joint t-mixture
+obtained by pushing the predictive through ``[I_output ; A]``; conditioning that joint on its last
+``k`` dimensions is conditioning on the via-point.
+
+Example
+-------
+>>> import torch, torchpromp as tp
+>>> basis = tp.RBFBasis(n_basis=5, n_steps=50)
+>>> t = torch.linspace(0, 1, 50, dtype=torch.float64)
+>>> demos = torch.stack([torch.stack([a * t, t ** 2, a * t + 1], -1) for a in (0.5, 1.0, 1.5, 2.0)])
+>>> model = BayesianProMP(basis, blocks={"robot": 1, "object": 2}).fit(demos)
+>>> model.goal_policy(torch.tensor([[1.2, 1.0]])).shape
+torch.Size([1, 50, 1])
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import torch
+
+from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, safe_cholesky
+from .basis import RBFBasis
+from .bgmm import BayesianGMM
+
+__all__ = ["BayesianProMP", "paper_n_components"]
+
+_FORMAT = "torchpromp.BayesianProMP"
+_FORMAT_VERSION = 1
+
+
+def paper_n_components(n_demos: int, max_components: int = 5) -> int:
+    """The paper's rule (DESIGN §6): at most 5 components, strictly fewer than the demos when < 6."""
+    if n_demos < 2:
+        raise ValueError(f"n_demos must be >= 2; got {n_demos}")
+    return min(max_components, n_demos - 1) if n_demos < 6 else max_components
+
+
+def _t_mixture_mode(mix, n_iter: int = 20, tol: float = 1e-10) -> torch.Tensor:
+    r"""A mode of a Student-t mixture, batched: ``(*batch_shape, d)``.
+
+    Starts at the component mean with the highest mixture density and iterates the
+    minorise–maximise (generalised mean-shift) step
+    ``x ← (Σ_k w_k P_k)⁻¹ Σ_k w_k P_k m_k`` with ``w_k = r_k(x) (ν_k + d)/(ν_k + δ_k(x))``,
+    ``P_k = S_k⁻¹`` and ``r_k`` the responsibilities — each step does not decrease the mixture
+    log density, and a fixed point is a stationary point of it. Costs one ``d³`` inverse per
+    component and query, then ``K d²`` per step.
+    """
+    loc, tril, df = mix.loc, mix.scale_tril, mix.df  # (..., K, d), (..., K, d, d), (..., K)
+    d = loc.shape[-1]
+    batch = mix.batch_shape
+    loc, tril, df = (loc.expand(*batch, *loc.shape[-2:]), tril.expand(*batch, *tril.shape[-3:]),
+                     df.expand(*batch, df.shape[-1]))
+    at_means = mix.log_prob(loc.movedim(-2, 0)).movedim(0, -1)  # (..., K): mixture density at each mean
+    best = at_means.argmax(-1)
+    x = loc.gather(-2, best[..., None, None].expand(*batch, 1, d)).squeeze(-2)
+    prec = torch.cholesky_inverse(tril)
+    prec_loc = (prec @ loc.unsqueeze(-1)).squeeze(-1)
+    for _ in range(n_iter):
+        diff = x.unsqueeze(-2) - loc
+        delta = torch.linalg.solve_triangular(tril, diff.unsqueeze(-1), upper=False).squeeze(-1).square().sum(-1)
+        resp = torch.softmax(mix.log_weights + mix.component_log_prob(x), -1)
+        w = resp * (df + d) / (df + delta)
+        hessian = (w[..., None, None] * prec).sum(-3)
+        x_new = torch.cholesky_solve((w[..., None] * prec_loc).sum(-2).unsqueeze(-1),
+                                     safe_cholesky(hessian, "mode-finding curvature")).squeeze(-1)
+        step = (x_new - x).abs().max()
+        x = x_new
+        if float(step) <= tol * (1.0 + float(x.abs().max())):
+            break
+    return x
+
+
+class BayesianProMP:
+    r"""ProMP with a variational Bayesian GMM over its weights (paper Section III).
+
+    Parameters
+    ----------
+    basis:
+        The :class:`RBFBasis` shared by all state dimensions.
+    blocks:
+        Ordered mapping ``name -> number of state dimensions``; the state of a trajectory is the
+        concatenation of the blocks in this order (default ``{"robot": 7, "object": 3}``).
+    n_components:
+        Number of BGMM components; ``None`` applies the paper's rule :func:`paper_n_components`
+        (at most 5, strictly fewer than the demonstrations when there are fewer than 6).
+    covariance_prior, mean_precision_prior:
+        BGMM priors; the paper's 0.1²·I (given as the float 0.01) and 1e-4.
+    random_state:
+        Seed of the BGMM initialisation (k-means): the same seed gives the same fit.
+    **bgmm_options:
+        Any other :class:`BayesianGMM` parameter (``weight_concentration_prior_type``, ``tol``, ``n_init``,
+        ``warm_start``, …); sklearn's defaults otherwise.
+
+    Attributes
+    ----------
+    weights_: (N, D·M)
+        Least-squares ProMP weights of the demonstrations, dimension-major.
+    bgmm_:
+        The fitted :class:`BayesianGMM`.
+    predictive_:
+        Its posterior predictive :class:`~torchpromp.distributions.StudentTMixture` over all ``D·M`` weights.
+    n_components_:
+        Number of components used.
+    """
+
+    def __init__(self, basis: RBFBasis, blocks: Mapping[str, int] | Sequence[tuple[str, int]] | None = None,
+                 n_components: int | None = None, covariance_prior: Any = 0.01, mean_precision_prior: float = 1e-4,
+                 random_state: int | None = 0, **bgmm_options: Any) -> None:
+        if not isinstance(basis, RBFBasis):
+            raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
+        blocks = {"robot": 7, "object": 3} if blocks is None else dict(blocks)
+        if not blocks:
+            raise ValueError("blocks must name at least one block of state dimensions")
+        for name, size in blocks.items():
+            if not isinstance(name, str) or not isinstance(size, int) or isinstance(size, bool) or size < 1:
+                raise ValueError(f"blocks must map names (str) to positive integers; got {name!r}: {size!r}")
+        if n_components is not None and (not isinstance(n_components, int) or n_components < 1):
+            raise ValueError(f"n_components must be None (paper rule) or an integer >= 1; got {n_components!r}")
+        self.basis = basis
+        self.blocks = blocks
+        self.n_components = n_components
+        self.covariance_prior = covariance_prior
+        self.mean_precision_prior = mean_precision_prior
+        self.random_state = random_state
+        self.bgmm_options = dict(bgmm_options)
+        BayesianGMM(**self.bgmm_options)  # unknown option names fail here, not at fit time
+        self._joint_cache: dict = {}
+
+    def __repr__(self) -> str:
+        return (f"BayesianProMP({self.basis!r}, blocks={self.blocks}, n_components={self.n_components}, "
+                f"covariance_prior={self.covariance_prior!r}, mean_precision_prior={self.mean_precision_prior!r}, "
+                f"random_state={self.random_state!r})")
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def n_dims(self) -> int:
+        """Total number of state dimensions ``D``."""
+        return sum(self.blocks.values())
+
+    def _check_block(self, name: str, what: str = "block") -> str:
+        if name not in self.blocks:
+            raise ValueError(f"{what} {name!r} does not exist; valid block names are {list(self.blocks)}")
+        return name
+
+    def block_dims(self, name: str) -> torch.LongTensor:
+        """State dimensions of block ``name`` (e.g. ``robot`` -> 0 … 6)."""
+        self._check_block(name)
+        offset = 0
+        for key, size in self.blocks.items():
+            if key == name:
+                return torch.arange(offset, offset + size)
+            offset += size
+        raise AssertionError  # unreachable
+
+    def block_index(self, name: str) -> torch.LongTensor:
+        """Weight indices of block ``name``: ``dims × M`` contiguous entries (dimension-major layout)."""
+        dims = self.block_dims(name)
+        M = self.basis.n_basis
+        return torch.arange(int(dims[0]) * M, (int(dims[-1]) + 1) * M)
+
+    # ------------------------------------------------------------------ fitting
+    def _check_trajectories(self, trajectories: Any) -> torch.Tensor:
+        if isinstance(trajectories, (list, tuple)) and trajectories and not isinstance(trajectories[0], (int, float)):
+            shapes = {tuple(torch.as_tensor(t).shape) for t in trajectories}
+            if len(shapes) > 1:
+                raise ValueError(f"trajectories must all have the same shape (T, D) (equal lengths); got shapes "
+                                 f"{sorted(shapes)}")
+            trajectories = torch.stack([as_float_tensor(t, "trajectories", dtype=DEFAULT_DTYPE) for t in trajectories])
+        traj = as_float_tensor(trajectories, "trajectories", dtype=self.basis.dtype, device=self.basis.device)
+        if traj.dim() != 3:
+            raise ValueError(f"trajectories must have shape (N, T, D); got {tuple(traj.shape)}")
+        N, T, D = traj.shape
+        if N < 2:
+            raise ValueError(f"trajectories must hold at least 2 demonstrations; got {N}")
+        if T != self.basis.n_steps:
+            raise ValueError(f"trajectories must have T = basis.n_steps = {self.basis.n_steps} steps; got {T}")
+        if D != self.n_dims:
+            raise ValueError(f"trajectories must have D = {self.n_dims} state dimensions (blocks {self.blocks}); got {D}")
+        return check_finite(traj, "trajectories")
+
+    def fit(self, trajectories: Any) -> "BayesianProMP":
+        """Fit the weights of demonstrations ``(N, T, D)`` (a tensor, array or list of equal-length ``(T, D)``)."""
+        return self.fit_weights(self.basis.fit(self._check_trajectories(trajectories)))
+
+    def fit_weights(self, weights: Any) -> "BayesianProMP":
+        """Fit the BGMM to ProMP weights ``(N, D·M)`` directly (e.g. weights of executed movements)."""
+        W = as_float_tensor(weights, "weights", dtype=self.basis.dtype, device=self.basis.device)
+        n_weights = self.n_dims * self.basis.n_basis
+        if W.dim() != 2 or W.shape[-1] != n_weights:
+            raise ValueError(f"weights must have shape (N, {n_weights}); got {tuple(W.shape)}")
+        if W.shape[0] < 2:
+            raise ValueError(f"weights must hold at least 2 demonstrations; got {W.shape[0]}")
+        check_finite(W, "weights")
+        K = paper_n_components(W.shape[0]) if self.n_components is None else self.n_components
+        if K > W.shape[0]:
+            raise ValueError(f"n_components = {K} must be <= the number of demonstrations {W.shape[0]}")
+        previous = getattr(self, "bgmm_", None)
+        if self.bgmm_options.get("warm_start") and previous is not None and previous.n_components == K:
+            bgmm = previous  # continue from the previous fit (Alg 3's refits)
+        else:
+            bgmm = BayesianGMM(n_components=K, covariance_prior=self.covariance_prior,
+                               mean_precision_prior=self.mean_precision_prior, random_state=self.random_state,
+                               **self.bgmm_options)
+        self._set_fit(W.clone(), bgmm.fit(W))
+        return self
+
+    def _set_fit(self, weights: torch.Tensor, bgmm: BayesianGMM) -> None:
+        self.weights_ = weights
+        self.bgmm_ = bgmm
+        self.n_components_ = bgmm.n_components
+        self.predictive_ = bgmm.predictive()
+        self._joint_cache = {}
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "predictive_"):
+            from sklearn.exceptions import NotFittedError
+            raise NotFittedError("This BayesianProMP is not fitted yet; call fit(trajectories) first")
+
+    # ------------------------------------------------------------------ distributions
+    def marginal(self, name: str):
+        """Predictive t-mixture over the weights of block ``name``."""
+        self._check_fitted()
+        return self.predictive_.marginal(self.block_index(name))
+
+    def via_point_map(self, time: int | Sequence[int] = -1, block: str = "object",
+                      dims: Sequence[int] | int = (0, 1)) -> torch.Tensor:
+        """``A (len(time)·len(dims), D·M)``: values of ``dims`` of ``block`` (block-relative) at ``time``."""
+        self._check_block(block)
+        local = as_index(dims, self.blocks[block], "dims")
+        state_dims = self.block_dims(block)[local]
+        times = [time] if isinstance(time, int) else time
+        return self.basis.via_point_map(times, state_dims, self.n_dims)
+
+    def goal_joint(self, time: int | Sequence[int] = -1, block: str = "object", dims: Sequence[int] | int = (0, 1),
+                   output: str = "robot"):
+        """Joint t-mixture of ``[w_output ; A w]``: output-block weights first, the ``k`` via-point values last.
+
+        Conditioning it on its last ``k`` dimensions equals conditioning on the via-point.
+        Cached per argument set until the next fit.
+        """
+        self._check_fitted()
+        self._check_block(output, "output")
+        self._check_block(block)
+        if block == output:
+            raise ValueError(f"block and output must differ (a via-point on the output block {output!r} makes "
+                             f"[I ; A] rank-deficient); valid blocks are {list(self.blocks)}")
+        times = [time] if isinstance(time, int) else list(time)
+        key = (output, block, tuple(as_index(times, self.basis.n_steps, "time").tolist()),
+               tuple(as_index(dims, self.blocks[block], "dims").tolist()))
+        if key not in self._joint_cache:
+            A = self.via_point_map(time, block, dims)
+            select = torch.zeros(self.block_index(output).numel(), A.shape[-1], dtype=A.dtype, device=A.device)
+            select[torch.arange(select.shape[0]), self.block_index(output)] = 1.0
+            self._joint_cache[key] = self.predictive_.affine(torch.cat([select, A], 0))
+        return self._joint_cache[key]
+
+    def condition_on_goal(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
+                          dims: Sequence[int] | int = (0, 1), output: str = "robot", part: str = "full"):
+        """Conditional t-mixture of the ``output`` weights given the via-point value(s).
+
+        Parameters
+        ----------
+        goal: (..., k)
+            Values of ``dims`` of ``block`` at ``time`` (``k = len(time)·len(dims)``), a batch of queries.
+        part:
+            ``"full"``, ``"aleatoric"`` or ``"epistemic"`` (eqs 13–15).
+
+        Returns
+        -------
+        StudentTMixture
+            Over the ``output`` block's weights, batch ``goal.shape[:-1]``.
+        """
+        joint = self.goal_joint(time, block, dims, output)
+        n_out = self.block_index(output).numel()
+        k = joint.event_shape[0] - n_out
+        return joint.condition(torch.arange(n_out, n_out + k), goal, part=part)
+
+    def condition_on_block(self, name: str, weights: Any, output: str | None = None, part: str = "full"):
+        """Conditional t-mixture given the weights ``(..., n_name)`` of block ``name``.
+
+        ``output=None`` returns the mixture over all other blocks' weights (in layout order).
+        """
+        self._check_fitted()
+        in_idx = self.block_index(name)
+        if output is None:
+            return self.predictive_.condition(in_idx, weights, part=part)
+        self._check_block(output, "output")
+        if output == name:
+            raise ValueError(f"output must differ from the conditioned block {name!r}; valid blocks are "
+                             f"{list(self.blocks)}")
+        out_idx = self.block_index(output)
+        mix = self.predictive_.marginal(torch.cat([out_idx, in_idx]))
+        return mix.condition(torch.arange(out_idx.numel(), out_idx.numel() + in_idx.numel()), weights, part=part)
+
+    # ------------------------------------------------------------------ MAP movements
+    def map_weights(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
+                    dims: Sequence[int] | int = (0, 1), output: str = "robot", n_iter: int = 20) -> torch.Tensor:
+        """Most probable ``output`` weights ``(..., n_out)`` given the via-point: the mode of the conditional
+        mixture, from the best component mean refined by monotone (MM / mean-shift) ascent steps."""
+        return _t_mixture_mode(self.condition_on_goal(goal, time, block, dims, output), n_iter=n_iter)
+
+    def map_trajectory(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
+                       dims: Sequence[int] | int = (0, 1), output: str = "robot", n_iter: int = 20) -> torch.Tensor:
+        """Most probable trajectory of the ``output`` block ``(..., T, D_output)`` given the via-point.
+
+        The mode of the conditional weight mixture (:meth:`map_weights`) mapped through the basis; only
+        the ``output`` block's state dimensions are returned (7 joints for ``output="robot"``).
+        """
+        return self.basis.trajectory(self.map_weights(goal, time, block, dims, output, n_iter))
+
+    def goal_policy(self, goals: Any) -> torch.Tensor:
+        """MAP robot joint trajectories ``(n, T, 7)`` for final object positions ``goals (n, 2)`` (x, y)."""
+        g = as_float_tensor(goals, "goals", dtype=self.basis.dtype, device=self.basis.device)
+        if g.dim() != 2 or g.shape[-1] != 2:
+            raise ValueError(f"goals must have shape (n, 2) (final object x, y); got {tuple(g.shape)}")
+        return self.map_trajectory(g)
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the fitted model to a safetensors file (plain tensors + JSON config), atomically."""
+        from safetensors.torch import save_file
+
+        self._check_fitted()
+        bgmm_config, bgmm_tensors = self.bgmm_.get_state()
+        tensors = {f"bgmm.{k}": v.detach().cpu().contiguous() for k, v in bgmm_tensors.items()}
+        tensors["weights"] = self.weights_.detach().cpu().contiguous()
+        tensors["basis.centers"] = self.basis.centers.detach().cpu().contiguous()
+        if not isinstance(self.covariance_prior, (float, int, type(None))):
+            tensors["covariance_prior"] = as_float_tensor(self.covariance_prior, "covariance_prior").contiguous()
+        config = {
+            "format": _FORMAT, "version": _FORMAT_VERSION,
+            "blocks": list(self.blocks.items()),
+            "basis": {"n_basis": self.basis.n_basis, "n_steps": self.basis.n_steps, "width": self.basis.width,
+                      "ridge": self.basis.ridge, "centers_kind": self.basis.centers_kind},
+            "n_components": self.n_components,
+            "covariance_prior": self.covariance_prior if "covariance_prior" not in tensors else "tensor",
+            "mean_precision_prior": self.mean_precision_prior, "random_state": self.random_state,
+            "bgmm_options": self.bgmm_options, "bgmm": bgmm_config,
+        }
+        path = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
+        try:
+            save_file(tensors, tmp, metadata={"config": json.dumps(config)})
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "BayesianProMP":
+        """Read a model written by :meth:`save` (no pickle: safetensors + JSON)."""
+        from safetensors import safe_open
+        from safetensors.torch import load_file
+
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+        if "config" not in meta:
+            raise ValueError(f"{path} is not a saved BayesianProMP (no config metadata)")
+        config = json.loads(meta["config"])
+        if config.get("format") != _FORMAT or config.get("version") != _FORMAT_VERSION:
+            raise ValueError(f"{path} has format {config.get('format')!r} v{config.get('version')}; "
+                             f"expected {_FORMAT!r} v{_FORMAT_VERSION}")
+        tensors = load_file(str(path))
+        b = config["basis"]
+        basis = RBFBasis(b["n_basis"], b["n_steps"], centers=tensors["basis.centers"], width=b["width"],
+                         ridge=b["ridge"])
+        basis.centers_kind = b["centers_kind"]
+        cov_prior = tensors["covariance_prior"] if config["covariance_prior"] == "tensor" else config["covariance_prior"]
+        model = cls(basis, blocks=dict(config["blocks"]), n_components=config["n_components"],
+                    covariance_prior=cov_prior, mean_precision_prior=config["mean_precision_prior"],
+                    random_state=config["random_state"], **config["bgmm_options"])
+        bgmm = BayesianGMM.from_state(config["bgmm"], {k[5:]: v for k, v in tensors.items() if k.startswith("bgmm.")})
+        model._set_fit(tensors["weights"], bgmm)
+        return model
