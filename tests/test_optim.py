@@ -17,7 +17,7 @@ UNIT_2D = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=torch.float64)
 
 
 def quadratic(center: torch.Tensor, hessian: torch.Tensor, top: float = 2.0):
-    """``top - (x - c)ᵀ H (x - c)``: maximum ``top`` at ``c`` (or the box projection when H = I)."""
+    """``top - (x - c)ᵀ H (x - c)``: maximum ``top`` at ``c`` (box projection of c when H = I)."""
     def f(x: torch.Tensor) -> torch.Tensor:
         diff = x - center
         return top - torch.einsum("ni,ij,nj->n", diff, hessian, diff)
@@ -93,7 +93,8 @@ def test_boundary_maximum_is_box_projection(method, center, expected):
     assert f_best <= best_value + 1e-12
     if method in EXACT:
         assert f_best == pytest.approx(best_value, abs=1e-9)
-        torch.testing.assert_close(x_best, torch.tensor(expected, dtype=torch.float64), atol=1e-6, rtol=0)
+        torch.testing.assert_close(x_best, torch.tensor(expected, dtype=torch.float64),
+                                   atol=1e-6, rtol=0)
     else:
         assert f_best >= best_value - 0.05  # no corner evaluation: edges are hard for TPE
 
@@ -105,7 +106,8 @@ def test_gradient_reaches_boundary_exactly_without_corners():
     bounds = torch.stack([torch.zeros(6), torch.ones(6)]).double()
     result = optim.maximize(f, bounds, method="gradient", seed=0)
     expected = c.clamp(0, 1)
-    assert result.x[[0, 1, 4, 5]].tolist() == expected[[0, 1, 4, 5]].tolist()  # exactly on the faces
+    on_faces = [0, 1, 4, 5]
+    assert result.x[on_faces].tolist() == expected[on_faces].tolist()  # exactly, not nearly
     torch.testing.assert_close(result.x, expected, atol=1e-6, rtol=0)
 
 
@@ -210,7 +212,8 @@ def test_registered_method_plugs_in(monkeypatch):
 
 
 def test_box_corners_enumerates_all_vertices():
-    corners = optim.box_corners(torch.tensor([[0.0, -1.0, 2.0], [1.0, 1.0, 3.0]], dtype=torch.float64))
+    box = torch.tensor([[0.0, -1.0, 2.0], [1.0, 1.0, 3.0]], dtype=torch.float64)
+    corners = optim.box_corners(box)
     expected = {(a, b, c) for a in (0.0, 1.0) for b in (-1.0, 1.0) for c in (2.0, 3.0)}
     assert {tuple(row) for row in corners.tolist()} == expected
 

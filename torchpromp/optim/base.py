@@ -96,9 +96,9 @@ def validate_bounds(bounds: Any) -> torch.Tensor:
     """Check a box and return it as a float64 ``(2, q)`` tensor (row 0 lower, row 1 upper).
 
     A ``(q, 2)`` table of ``(lower, upper)`` pairs is rejected with a hint to transpose it. For
-    ``q = 2`` the two layouts have the same shape; the ``(2, q)`` reading is the one used, and a pairs
-    table is caught only when that reading gives ``lower >= upper`` (e.g. ``sim.GOAL_SPACE``; pass
-    ``torch.tensor(GOAL_SPACE).T``).
+    ``q = 2`` the two layouts have the same shape; the ``(2, q)`` reading is the one used, and a
+    pairs table is caught only when that reading gives ``lower >= upper`` (e.g.
+    ``sim.GOAL_SPACE``; pass ``torch.tensor(GOAL_SPACE).T``).
 
     Raises
     ------
@@ -110,7 +110,8 @@ def validate_bounds(bounds: Any) -> torch.Tensor:
     if box.dim() != 2 or box.shape[0] != 2 or box.shape[1] == 0:
         hint = ""
         if box.dim() == 2 and box.shape[1] == 2 and box.shape[0] > 0:
-            hint = f"; this looks like a ({box.shape[0]}, 2) table of (lower, upper) pairs: pass bounds.T"
+            hint = (f"; this looks like a ({box.shape[0]}, 2) table of (lower, upper) pairs: "
+                    "pass bounds.T")
         raise ValueError(
             f"bounds must have shape (2, q): row 0 the lower and row 1 the upper limits; "
             f"got shape {tuple(box.shape)}{hint}"
@@ -177,14 +178,16 @@ class TrackedObjective:
             raise ValueError(f"objective input must have shape (n, {self.q}); got {tuple(x.shape)}")
         values = self.f(x)
         if not isinstance(values, torch.Tensor):
-            raise TypeError(f"f must return a torch.Tensor of shape (n,); got {type(values).__name__}")
+            raise TypeError(f"f must return a torch.Tensor of shape (n,); "
+                            f"got {type(values).__name__}")
         if values.shape != (x.shape[0],):
             raise ValueError(
                 f"f must map (n, q) -> (n,); for input {tuple(x.shape)} it returned shape "
                 f"{tuple(values.shape)}"
             )
         if torch.isnan(values).any() or torch.isposinf(values).any():
-            raise ValueError("f returned NaN or +inf; the objective must be finite (or -inf) in the box")
+            raise ValueError("f returned NaN or +inf; the objective must be finite (or -inf) "
+                             "in the box")
         self._record(x.detach(), values.detach())
         return values
 
@@ -247,7 +250,8 @@ def _check_options(name: str, fn: Method, options: dict[str, Any]) -> None:
              if spec.kind is inspect.Parameter.KEYWORD_ONLY and p != "seed"]
     unknown = sorted(set(options) - set(valid))
     if unknown:
-        raise TypeError(f"method {name!r} got unknown option(s) {unknown}; valid options are {valid}")
+        raise TypeError(f"method {name!r} got unknown option(s) {unknown}; "
+                        f"valid options are {valid}")
 
 
 def maximize(f: Objective, bounds: Any, method: str = "gradient", seed: int = 0,
@@ -296,7 +300,8 @@ def maximize(f: Objective, bounds: Any, method: str = "gradient", seed: int = 0,
     objective = TrackedObjective(f, box)
     fn(objective, box, seed=seed, **options)
     if objective.best_x is None:
-        raise RuntimeError(f"method {method!r} evaluated no point")  # a broken plug-in, not the user
+        # a broken plug-in, not the user's fault
+        raise RuntimeError(f"method {method!r} evaluated no point")
     if objective.best_value == -float("inf"):
         raise ValueError("f is -inf at every evaluated point; no maximum can be located")
     return OptimizationResult(objective.best_x, objective.best_value, objective.n_evaluations,

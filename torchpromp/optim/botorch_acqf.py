@@ -53,7 +53,8 @@ def botorch_optimize(objective: TrackedObjective, bounds: torch.Tensor, *, seed:
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError("method 'botorch' needs botorch: pip install 'torchpromp[bo]'") from exc
     if int(num_restarts) < 1 or int(raw_samples) < int(num_restarts):
-        raise ValueError(f"need 1 <= num_restarts <= raw_samples; got {num_restarts}, {raw_samples}")
+        raise ValueError(f"need 1 <= num_restarts <= raw_samples; "
+                         f"got {num_restarts}, {raw_samples}")
     devices = [bounds.device] if bounds.device.type == "cuda" else []
     with torch.random.fork_rng(devices=devices), warnings.catch_warnings():
         # a restart that stops at maxiter is normal here: the tracker keeps the best point anyway
