@@ -56,7 +56,7 @@ class History(NamedTuple):
     seconds: torch.Tensor
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class OptimizationResult:
     """Best point found by an acquisition optimiser.
 
@@ -81,6 +81,10 @@ class OptimizationResult:
     n_evaluations: int
     history: History
     method: str
+
+    def __repr__(self) -> str:
+        return (f"OptimizationResult(method={self.method!r}, x={self.x.tolist()}, "
+                f"value={self.value!r}, n_evaluations={self.n_evaluations})")
 
     def __iter__(self) -> Iterator[Any]:
         return iter((self.x, self.value))
@@ -185,7 +189,7 @@ class TrackedObjective:
                 f"f must map (n, q) -> (n,); for input {tuple(x.shape)} it returned shape "
                 f"{tuple(values.shape)}"
             )
-        if torch.isnan(values).any() or torch.isposinf(values).any():
+        if not bool((values < float("inf")).all()):  # NaN and +inf both fail the comparison
             raise ValueError("f returned NaN or +inf; the objective must be finite (or -inf) "
                              "in the box")
         self._record(x.detach(), values.detach())
