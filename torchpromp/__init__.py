@@ -1,9 +1,34 @@
-"""torchpromp — Bayesian probabilistic movement primitives with active learning, in PyTorch."""
+"""torchpromp — Bayesian probabilistic movement primitives with active learning, in PyTorch.
 
-from . import distributions
+Layers (DESIGN §1), each usable without the ones above it: :mod:`torchpromp.basis`,
+:mod:`torchpromp.distributions`, :mod:`torchpromp.entropy`, :mod:`torchpromp.bgmm` /
+:mod:`torchpromp.promp`, :mod:`torchpromp.optim`, :mod:`torchpromp.active`, :mod:`torchpromp.sim`
+and :mod:`torchpromp.experiments`. The last three (and ``optim``) are imported on first use, so
+``import torchpromp`` needs neither pybullet nor BoTorch.
+"""
+
+import importlib as _importlib
+
+from . import distributions, entropy
 from ._version import __version__
 from .basis import RBFBasis
+from .bgmm import BayesianGMM
 from .distributions import GaussianMixture, MultivariateStudentT, StudentTMixture
+from .promp import BayesianProMP
+
+_LAZY_SUBMODULES = ("optim", "active", "sim", "experiments", "cli")
 
 __all__ = ["__version__", "RBFBasis", "MultivariateStudentT", "StudentTMixture", "GaussianMixture",
-           "distributions"]
+           "BayesianGMM", "BayesianProMP", "distributions", "entropy", *_LAZY_SUBMODULES]
+
+
+def __getattr__(name: str):
+    if name in _LAZY_SUBMODULES:
+        module = _importlib.import_module(f"{__name__}.{name}")
+        globals()[name] = module
+        return module
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(__all__)
