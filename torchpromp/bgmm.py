@@ -128,12 +128,24 @@ def _mahalanobis_logdet(params: dict, diff: torch.Tensor) -> tuple[torch.Tensor,
     return maha, half_logdet
 
 
-def _dense_covariances(params: dict) -> torch.Tensor:
-    """``covariances_`` = (s I + Vᵀ V)/ν ``(B, K, d, d)`` from the low-rank form."""
-    factor = params["factor"]
+def _dense_covariances(params: dict, b: int | slice = slice(None)) -> torch.Tensor:
+    """``covariances_`` = (s I + Vᵀ V)/ν ``(B, K, d, d)`` (or data set ``b`` of the batch) from the low-rank form."""
+    factor = params["factor"][b]
     cov = factor.mT @ factor
-    cov.diagonal(dim1=-2, dim2=-1).add_(params["shift"][..., None])
-    return cov / params["degrees_of_freedom_"][..., None, None]
+    cov.diagonal(dim1=-2, dim2=-1).add_(params["shift"][b][..., None])
+    cov /= params["degrees_of_freedom_"][b][..., None, None]
+    return cov
+
+
+def _per_data_set(fn, n: int) -> torch.Tensor:
+    """``stack([fn(b) for b in range(n)])`` into one preallocated tensor: data set by data set, the
+    (K, d, d) temporaries stay in cache, where one (B, K, d, d) pass is memory-bound."""
+    first = fn(0)
+    out = first.new_empty((n, *first.shape))
+    out[0] = first
+    for b in range(1, n):
+        out[b] = fn(b)
+    return out
 
 
 def _log_weights(params: dict, dp: bool) -> torch.Tensor:
@@ -617,10 +629,13 @@ class BayesianGMM:
         p = self._params
         if key == "weights_":
             return _expected_weights(p, self._dp)
+        n = p["means_"].shape[0]
         if key == "covariances_":
-            return _dense_covariances(p)
+            return _per_data_set(lambda b: _dense_covariances(p, b), n)
         if key == "covariance_cholesky_":
-            return safe_cholesky(self._get("covariances_"), "covariances_")
+            if "covariances_" in self._cache or "factor" not in p:
+                return safe_cholesky(self._get("covariances_"), "covariances_")
+            return _per_data_set(lambda b: safe_cholesky(_dense_covariances(p, b), "covariances_"), n)
         if key == "precisions_cholesky_":
             chol = self._get("covariance_cholesky_")
             eye = torch.eye(chol.shape[-1], dtype=chol.dtype, device=chol.device)
@@ -761,7 +776,7 @@ class BayesianGMM:
         scale_tril = factor[..., None, None] * self._get("covariance_cholesky_")
         weights = self._get("weights_")
         return StudentTMixture(self._unbatch(weights), self._unbatch(df), self._unbatch(p["means_"]),
-                               self._unbatch(scale_tril))
+                               self._unbatch(scale_tril), validate_args=False)  # valid by construction
 
     # ------------------------------------------------------------------ conversion and state
     @classmethod
