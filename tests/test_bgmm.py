@@ -170,6 +170,17 @@ def test_batched_fit_equals_one_by_one(prior_type, shape, cov_prior):
         torch.testing.assert_close(batched.predict_proba(Y)[b], single.predict_proba(Y), rtol=0, atol=1e-10)
 
 
+def test_batched_n_init_picks_the_best_per_data_set():
+    data = np.stack([clusters(seed=s)[0] for s in range(3)])
+    kw = dict(n_components=4, n_init=3, init_params="random", random_state=0, max_iter=300)
+    batched = BayesianGMM(**kw).fit(data)
+    for b in range(3):
+        sk = BayesianGaussianMixture(**kw).fit(data[b])
+        assert float(batched.lower_bound_[b]) == pytest.approx(sk.lower_bound_, rel=1e-10)
+        assert int(batched.n_iter_[b]) == sk.n_iter_
+        np.testing.assert_allclose(batched.means_[b].numpy(), sk.means_, rtol=1e-8, atol=1e-10)
+
+
 # ----------------------------------------------------------------------------- degenerate data
 @pytest.mark.parametrize("case", ["duplicates", "two_demos_300d", "constant_dims"])
 def test_near_singular_data_stays_finite(case):

@@ -508,13 +508,13 @@ class BayesianGMM:
                             or self._params["means_"].shape[-1] != d):
             raise ValueError("warm_start needs data of the same batch size and dimension as the previous fit; "
                              f"previous means_ {tuple(self.means_.shape)}, got X {tuple(X.shape)}")
-        resp0 = None if init_resp is None else self._check_init_resp(init_resp, B, N, batched)
+        resp0 = None if init_resp is None else self._check_init_resp(init_resp, B, N, batched, Xb.device)
         n_init = self.n_init if do_init and resp0 is None else 1
         rngs = self._rngs(B)
         opts = {"dtype": Xb.dtype, "device": Xb.device}
 
         best: dict | None = None
-        best_lb = torch.full((B,), -math.inf, **opts)
+        best_lb = torch.full((B,), -math.inf, dtype=Xb.dtype)  # bookkeeping lives on the CPU
         best_iter = torch.zeros(B, dtype=torch.long)
         best_conv = torch.zeros(B, dtype=torch.bool)
         best_hist: list[list[float]] = [[] for _ in range(B)]
@@ -525,7 +525,7 @@ class BayesianGMM:
                 resp = resp0 if resp0 is not None else torch.as_tensor(
                     np.stack([self._initial_resp(Xb[b].cpu().numpy(), rngs[b]) for b in range(B)]), **opts)
                 params = _m_step(Xb, resp, priors, self.reg_covar, self._dp, low_rank)
-                lb = torch.full((B,), -math.inf, **opts)
+                lb = torch.full((B,), -math.inf, dtype=Xb.dtype)
             else:
                 params = {k: None if v is None else v.clone() for k, v in self._params.items() if k not in _PRIOR_KEYS}
                 lb = self._lower_bound.clone()
@@ -534,7 +534,8 @@ class BayesianGMM:
             if best is None:
                 best = params
             else:
-                _scatter(best, better.nonzero().flatten(), _select(params, better))
+                chosen = better.nonzero().flatten()
+                _scatter(best, chosen, _select(params, chosen))
             best_lb = torch.where(better, lb, best_lb)
             best_iter = torch.where(better, n_iter, best_iter)
             best_conv = torch.where(better, conv, best_conv)
@@ -548,8 +549,8 @@ class BayesianGMM:
         self._set_fitted(best, priors, batched, best_lb, best_iter, best_conv, best_hist)
         return Xb
 
-    def _check_init_resp(self, init_resp: Any, B: int, N: int, batched: bool) -> torch.Tensor:
-        resp = as_float_tensor(init_resp, "init_resp", dtype=DEFAULT_DTYPE)
+    def _check_init_resp(self, init_resp: Any, B: int, N: int, batched: bool, device: torch.device) -> torch.Tensor:
+        resp = as_float_tensor(init_resp, "init_resp", dtype=DEFAULT_DTYPE, device=device)
         expected = (B, N, self.n_components) if batched else (N, self.n_components)
         if tuple(resp.shape) != expected:
             raise ValueError(f"init_resp must have shape {expected}; got {tuple(resp.shape)}")
@@ -574,7 +575,7 @@ class BayesianGMM:
             Xa = X if everyone else X[active]
             log_resp = _e_step(Xa, params if everyone else _select(params, active), self._dp)
             new = _m_step(Xa, log_resp.exp(), sub_priors, self.reg_covar, self._dp, low_rank)
-            new_lb = _lower_bound(log_resp, new, self._dp)
+            new_lb = _lower_bound(log_resp, new, self._dp).cpu()
             change = new_lb - lb[active]
             if everyone:
                 params = new
@@ -745,7 +746,7 @@ class BayesianGMM:
         labels = torch.multinomial(self._get("weights_"), n_samples, replacement=True, generator=gen).sort(-1).values  # (B, n)
         means, chol = self._get("means_"), self._get("covariance_cholesky_")
         z = torch.randn(*labels.shape, means.shape[-1], 1, dtype=means.dtype, device=means.device, generator=gen)
-        b = torch.arange(labels.shape[0])[:, None]
+        b = torch.arange(labels.shape[0], device=labels.device)[:, None]
         X = means[b, labels] + (chol[b, labels] @ z).squeeze(-1)
         return self._unbatch(X), self._unbatch(labels)
 
