@@ -315,6 +315,29 @@ def test_fast_path_extreme_scale_ratios(alpha):
                                rtol=1e-7, atol=1e-8)
 
 
+@pytest.mark.parametrize("alpha", [0.5, 0.3])
+def test_fast_path_merges_shared_prior_eigenvalues(alpha):
+    # BGMM-predictive-like scales c_k (0.05 I + low-rank scatter): most generalised eigenvalues of a
+    # pair coincide (= c_j / c_i) and are merged; the result must not change
+    gen = torch.Generator().manual_seed(31)
+    K, d = 4, 30
+    z = torch.randn(K, 3, d, generator=gen, dtype=F64)
+    c = 0.5 + torch.rand(K, 1, 1, generator=gen, dtype=F64)
+    scale = c * (0.05 * torch.eye(d, dtype=F64) + z.mT @ z)
+    w = torch.full((K,), 1.0 / K, dtype=F64)
+    mix = StudentTMixture(w, torch.full((K,), 5.0, dtype=F64), torch.randn(K, d, generator=gen, dtype=F64),
+                          torch.linalg.cholesky(scale))
+    idx = [29, 3]
+    bound = E.EpistemicLowerBound(mix, idx, alpha)
+    assert bound.pairs.counts is not None and bound.pairs.lam.shape[-2] < 15
+    x = (2 * torch.randn(9, 2, generator=gen, dtype=F64)).requires_grad_()
+    fast, naive = bound(x), E.naive_epistemic_lower_bound(mix, idx, x, alpha)
+    torch.testing.assert_close(fast, naive, rtol=0, atol=1e-8)
+    torch.testing.assert_close(torch.autograd.grad(fast.sum(), x)[0], torch.autograd.grad(naive.sum(), x)[0],
+                               rtol=1e-7, atol=1e-8)
+    assert torch.autograd.gradcheck(bound, (x[:3].detach().requires_grad_(),))
+
+
 def test_fast_path_after_via_point_affine_map():
     # the Alg-1 set-up: joint of [w ; A w] (A a via-point map), condition on the via-point values
     gen = torch.Generator().manual_seed(9)

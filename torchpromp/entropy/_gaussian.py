@@ -108,5 +108,12 @@ def kolchinsky_tracey(log_weights: torch.Tensor, entropies: torch.Tensor, diverg
     divergence: (..., K, K, ...)
         ``D_ij`` with ``i`` on axis ``dim - 1`` and ``j`` on axis ``dim`` (for ``dim < 0``).
     """
-    inner = torch.logsumexp(log_weights.unsqueeze(dim - 1) - divergence, dim)
+    inner = _logsumexp(log_weights.unsqueeze(dim - 1) - divergence, dim)
     return (log_weights.exp() * (entropies - inner)).sum(dim)
+
+
+def _logsumexp(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """``log Σ exp x`` along ``dim`` with the shifted exponents clamped at −700, so ``exp`` never
+    produces subnormal numbers (≈50× slower on x86; the clamp changes the result by < 1e-300)."""
+    top = x.detach().amax(dim, keepdim=True)
+    return ((x - top).clamp_min(-700.0).exp().sum(dim)).log() + top.squeeze(dim)

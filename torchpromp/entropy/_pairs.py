@@ -12,7 +12,9 @@ Only the two sums over m cost O(d_o) per query and pair. Two evaluations of them
 - few inputs (d_i ≤ 4): ``y_m² = Q_m · φ(x)`` with quadratic features ``φ(x) = (1, x, x_a x_b)``,
   so ``Σ_m y_m² / u_m = φ(x) · (Q @ (1/u))`` is a matrix product; ``Σ log u_m`` is the log of
   products over chunks of 8 (one log per 8 terms). A custom autograd function recomputes ``1/u``
-  in the backward pass instead of storing it, so memory stays O(block · P) with gradients;
+  in the backward pass instead of storing it, so memory stays O(block · P) with gradients.
+  Eigenvalues equal to ~1e-10 (relative) are merged first: Schur complements sharing a prior part
+  (a BGMM predictive: prior + low-rank scatter) leave a few distinct values out of d_o;
 - otherwise: plain tensor operations on ``y(x)``.
 """
 
@@ -20,44 +22,71 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 CHUNK = 8
+#: Generalised eigenvalues within this relative distance are merged (error ≤ d_o · CLUSTER_RTOL
+#: relative in the pair sums; rounding alone is ~1e-13).
+CLUSTER_RTOL = 1e-10
 #: ``CHUNK · |log u| ≤ LOG_LIMIT`` keeps every chunk product inside float64 range.
 LOG_LIMIT = 600.0
 MAX_QUADRATIC_INPUTS = 4
 
 
-def _log_sum(u: torch.Tensor, log_bound: float) -> torch.Tensor:
-    """``Σ_m log u_m`` over axis -2 (length a multiple of CHUNK), one log per chunk when safe."""
+def _log_sum(u: torch.Tensor, counts: torch.Tensor | None, log_bound: float) -> torch.Tensor:
+    """``Σ_m n_m log u_m`` over axis -2: with counts (..., 1, G) a weighted sum of logs; without
+    (all n_m = 1), one log per chunk of CHUNK products when they stay inside float64 range."""
+    if counts is not None:
+        return (counts @ u.log()).squeeze(-2)
     if CHUNK * log_bound > LOG_LIMIT:
         return u.log().sum(-2)
     return u.unflatten(-2, (-1, CHUNK)).prod(-2).log().sum(-2)
 
 
 class _QuadraticPairSums(torch.autograd.Function):
-    """``(Σ_m log(c + s λ_m), Q @ (1/(c + s λ)))`` differentiable in ``s`` only.
+    """``(Σ_m n_m log(c + s λ_m), Q @ (1/(c + s λ)))``, differentiable in ``s`` only.
 
-    s (..., P, 1, N), lam (..., P, D, 1), q and q_lam (..., P, F, D) -> (..., P, N), (..., P, F, N).
+    s (..., P, 1, N), lam (..., P, G, 1), q and q_lam (..., P, F, G), lam_counts (..., P, 1, G)
+    (``n_m λ_m``), counts (..., P, 1, G) or None (all ones) -> (..., P, N), (..., P, F, N).
+    ``1/u`` is recomputed in the backward pass rather than stored.
     """
 
     @staticmethod
-    def forward(ctx, s, c: float, lam, lam_max: float, q, q_lam):
+    def forward(ctx, s, c: float, lam, lam_max: float, q, q_lam, lam_counts, counts):
         u = (lam @ s).add_(c)
         log_bound = max(abs(math.log(c)), math.log(c + float(s.max()) * lam_max)) if s.numel() else 0.0
-        log_sum = _log_sum(u, log_bound)
+        log_sum = _log_sum(u, counts, log_bound)
         moments = q @ u.reciprocal_()
-        ctx.save_for_backward(s, lam, q_lam)
+        ctx.save_for_backward(s, lam, q_lam, lam_counts)
         ctx.c = c
         return log_sum, moments
 
     @staticmethod
     def backward(ctx, grad_log_sum, grad_moments):
-        s, lam, q_lam = ctx.saved_tensors
+        s, lam, q_lam, lam_counts = ctx.saved_tensors
         w = (lam @ s).add_(ctx.c).reciprocal_()
-        grad_s = grad_log_sum.unsqueeze(-2) * (lam.mT @ w)
+        grad_s = grad_log_sum.unsqueeze(-2) * (lam_counts @ w)
         grad_s = grad_s - (grad_moments * (q_lam @ w.mul_(w))).sum(-2, keepdim=True)
-        return grad_s, None, None, None, None, None
+        return grad_s, None, None, None, None, None, None, None
+
+
+def cluster_eigenvalues(lam: torch.Tensor, rtol: float = CLUSTER_RTOL) -> torch.Tensor:
+    """Group index of each ascending eigenvalue (..., d_o) -> (..., d_o) long.
+
+    A group starts at an eigenvalue and takes every following one within ``rtol`` of it
+    (relative). Schur complements that share a prior part (BGMM predictives: prior + low-rank
+    scatter) have generalised eigenvalues equal up to rounding on most directions.
+    """
+    rows = lam.detach().reshape(-1, lam.shape[-1]).cpu().numpy()
+    ids = np.zeros(rows.shape, dtype=np.int64)
+    for r, row in enumerate(rows):
+        group, start = 0, row[0] if row.size else 0.0
+        for m in range(1, row.size):
+            if row[m] > start * (1.0 + rtol):
+                group, start = group + 1, row[m]
+            ids[r, m] = group
+    return torch.as_tensor(ids, device=lam.device).reshape(lam.shape)
 
 
 def _quadratic_features(xt: torch.Tensor) -> torch.Tensor:
@@ -91,18 +120,30 @@ class PairTerms:
         a, b = torch.triu_indices(d_in, d_in, device=gain.device)
         cross = torch.where(a == b, 1.0, 2.0).to(gain.dtype)
         q = torch.cat([offset.unsqueeze(-1).square(), 2.0 * offset.unsqueeze(-1) * gain,
-                       cross * gain[..., a] * gain[..., b]], -1)                      # (..., P, d_o, F)
-        self.n_pad = -self.d_out % CHUNK
-        pad = (0, self.n_pad)
-        self.lam = torch.nn.functional.pad(lam, pad).unsqueeze(-1)                    # λ = 0 padding: u = c
-        self.q = torch.nn.functional.pad(q.mT, pad)                                   # zero rows: no moment
-        self.q_lam = self.q * self.lam.mT
+                       cross * gain[..., a] * gain[..., b]], -1).mT                   # (..., P, F, d_o)
         self.lam_max = float(lam.max()) if lam.numel() else 0.0
+        groups = cluster_eigenvalues(lam)
+        n_groups = int(groups.max()) + 1 if groups.numel() else 0
+        if n_groups < self.d_out:
+            # merged eigenvalues: λ of the group's first member, summed moments, multiplicities
+            lam_g = torch.zeros_like(lam[..., :n_groups]).scatter_reduce(-1, groups, lam, "amin", include_self=False)
+            q_g = torch.zeros_like(q[..., :n_groups]).scatter_add(-1, groups.unsqueeze(-2).expand_as(q), q)
+            counts = torch.zeros_like(lam_g).scatter_add(-1, groups, torch.ones_like(lam))
+            self.n_pad, self.counts = 0, counts.unsqueeze(-2)
+            lam, q = lam_g, q_g
+        else:
+            # no merging: pad to a multiple of CHUNK with λ = 0 (u = c, corrected for) and zero moments
+            self.n_pad, self.counts = -self.d_out % CHUNK, None
+            lam, q = (torch.nn.functional.pad(t, (0, self.n_pad)) for t in (lam, q))
+        self.lam, self.q = lam.unsqueeze(-1), q
+        self.q_lam = q * lam.unsqueeze(-2)
+        self.lam_counts = lam.unsqueeze(-2) if self.counts is None else lam.unsqueeze(-2) * self.counts
 
     def _sums(self, xt: torch.Tensor, s: torch.Tensor, c: float) -> tuple[torch.Tensor, torch.Tensor]:
         """``Σ_m log u_m`` and ``Σ_m y_m² / u_m`` with ``u = c + s λ``: s (..., P, 1, N) -> 2 × (..., P, N)."""
         if self.quadratic:
-            log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam, self.lam_max, self.q, self.q_lam)
+            log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam, self.lam_max, self.q, self.q_lam,
+                                                        self.lam_counts, self.counts)
             quad = (_quadratic_features(xt).unsqueeze(-3) * moments).sum(-2)
             return log_sum - self.n_pad * math.log(c), quad
         u = self.lam * s + c
