@@ -639,11 +639,11 @@ class BayesianGMM:
             return _per_data_set(lambda b: safe_cholesky(_dense_covariances(p, b), "covariances_"), n)
         if key == "precisions_cholesky_":
             chol = self._get("covariance_cholesky_")
-            eye = torch.eye(chol.shape[-1], dtype=chol.dtype, device=chol.device)
-            return torch.linalg.solve_triangular(chol, eye.expand_as(chol), upper=False).mT
+            eye = torch.eye(chol.shape[-1], dtype=chol.dtype, device=chol.device).expand_as(chol[0])
+            return _per_data_set(lambda b: torch.linalg.solve_triangular(chol[b], eye, upper=False).mT, n)
         if key == "precisions_":
             u = self._get("precisions_cholesky_")
-            return u @ u.mT
+            return _per_data_set(lambda b: u[b] @ u[b].mT, n)
         if key == "covariance_prior_":
             m0 = p["mean_prior_"]
             eye = torch.eye(m0.shape[-1], dtype=m0.dtype, device=m0.device)
