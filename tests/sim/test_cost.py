@@ -1,0 +1,76 @@
+"""Task cost: grid, the oracle rated near zero, learned models ordered by their data, bad input."""
+
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from torchpromp.sim import GOAL_SPACE, JointLimitWarning, LiveOracle, TaskCost, goal_grid, load_database, task_cost
+from torchpromp.sim.env import start_trajectory
+
+pytestmark = pytest.mark.sim
+
+
+def test_goal_grids():
+    grid = goal_grid(5)
+    assert grid.shape == (25, 2)
+    (x_lo, x_hi), (y_lo, y_hi) = GOAL_SPACE
+    corners = {(x, y) for x in (x_lo, x_hi) for y in (y_lo, y_hi)}
+    assert corners <= {tuple(g) for g in grid.tolist()}
+    inner = goal_grid(5, interior=True)
+    assert inner.shape == (25, 2)
+    assert (inner[:, 0] > x_lo).all() and (inner[:, 0] < x_hi).all()
+    assert (inner[:, 1] > y_lo).all() and (inner[:, 1] < y_hi).all()
+    np.testing.assert_allclose(inner.mean(0).numpy(), [(x_lo + x_hi) / 2, (y_lo + y_hi) / 2])
+
+
+class OraclePolicy:
+    def __init__(self):
+        self.oracle = LiveOracle(seed=0)
+
+    def goal_policy(self, goals):
+        return torch.stack([torch.from_numpy(self.oracle.plan(g).commands) for g in goals])
+
+
+def test_the_oracle_policy_costs_almost_nothing():
+    result = task_cost(OraclePolicy(), grid=3, n_workers=2)
+    assert isinstance(result, TaskCost) and result.per_goal.shape == (9,)
+    assert result.mean < 0.01
+    # the reported distances are the floor distances of the final positions (independent recomputation)
+    np.testing.assert_allclose(result.per_goal.numpy(),
+                               np.hypot(*(result.final_positions[:, :2] - result.goals).numpy().T))
+
+
+def test_standing_still_costs_a_lot_and_a_callable_works():
+    result = task_cost(lambda goals: torch.from_numpy(start_trajectory()).expand(len(goals), -1, -1),
+                       grid=2, n_workers=1)
+    # the can drops next to the base (x ≈ 0.33): far from every goal of the grid
+    assert result.mean > 0.3 and result.final_positions.shape == (4, 3)
+
+
+def test_bad_policies_are_rejected():
+    with pytest.raises(ValueError, match="goal_policy.*shape"):
+        task_cost(lambda goals: torch.zeros(len(goals), 639, 6), grid=2)
+    with pytest.raises(ValueError, match="goal_policy.*NaN"):
+        task_cost(lambda goals: torch.full((len(goals), 639, 7), float("nan")), grid=2)
+    with pytest.raises(TypeError, match="goal_policy"):
+        task_cost(42)
+    with pytest.raises(ValueError, match="grid"):
+        goal_grid(1)
+
+
+def test_more_demonstrations_give_a_lower_task_cost():
+    promp = pytest.importorskip("torchpromp.promp")
+    from torchpromp.basis import RBFBasis
+
+    db = load_database("small")
+    basis = RBFBasis(n_basis=30, n_steps=639)
+    full = promp.BayesianProMP(basis, random_state=0).fit(db.trajectories)
+    pair = np.random.default_rng(0).choice(len(db), 2, replace=False)
+    two = promp.BayesianProMP(basis, random_state=0).fit(db.trajectories[pair])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", JointLimitWarning)  # model movements may graze the limits
+        cost_full = task_cost(full, grid=5, n_workers=2).mean
+        cost_two = task_cost(two, grid=5, n_workers=2).mean
+    assert cost_full < cost_two

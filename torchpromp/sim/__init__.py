@@ -1,0 +1,21 @@
+"""Simulated Franka Emika Panda can-throwing benchmark (paper Section V.A, DESIGN §5).
+
+pybullet environment, pytorch-kinematics chain of the same URDF, parallel rollouts, a placing /
+throwing oracle, the cached demonstration database and the task cost. Needs the ``sim`` extra
+(``pybullet``, ``pytorch-kinematics``).
+"""
+
+from .constants import GOAL_SPACE, N_STEPS, RELEASE_STEP, START_POSE
+from .cost import TaskCost, goal_grid, task_cost
+from .database import Database, DatabaseError, generate_database, load_database, save_database
+from .env import JointLimitWarning, PandaThrowEnv
+from .kinematics import can_position, can_velocity, hand_pose, panda_chain
+from .oracle import DatabaseOracle, LiveOracle, is_placeable
+from .parallel import rollout_many
+
+__all__ = [
+    "PandaThrowEnv", "JointLimitWarning", "panda_chain", "hand_pose", "can_position", "can_velocity",
+    "rollout_many", "GOAL_SPACE", "N_STEPS", "RELEASE_STEP", "START_POSE", "load_database",
+    "generate_database", "save_database", "Database", "DatabaseError", "DatabaseOracle",
+    "LiveOracle", "is_placeable", "task_cost", "TaskCost", "goal_grid",
+]

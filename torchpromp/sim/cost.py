@@ -1,0 +1,103 @@
+"""Task cost: how close a goal-conditioned policy brings the can to goals on a grid (DESIGN §5).
+
+Example
+-------
+>>> from torchpromp.sim import task_cost
+>>> result = task_cost(model)            # model.goal_policy(goals (n, 2)) -> (n, T, 7)
+>>> result.mean, result.per_goal.shape
+(0.12, torch.Size([25]))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import torch
+
+from .._validation import as_float_tensor, check_finite
+from .constants import GOAL_SPACE, N_JOINTS, N_STEPS
+from .env import PandaThrowEnv
+from .parallel import rollout_many
+
+__all__ = ["TaskCost", "task_cost", "goal_grid"]
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskCost:
+    """Result of :func:`task_cost`.
+
+    Attributes
+    ----------
+    mean:
+        Mean floor distance between final can position and goal (m).
+    per_goal: (n,)
+        Distance for each goal.
+    goals: (n, 2)
+        The evaluation goals.
+    final_positions: (n, 3)
+        Final can xyz for each goal.
+    """
+    mean: float
+    per_goal: torch.Tensor
+    goals: torch.Tensor
+    final_positions: torch.Tensor
+
+
+def goal_grid(grid: int = 5, interior: bool = False) -> torch.Tensor:
+    """(grid², 2) goals over :data:`GOAL_SPACE`, x-major.
+
+    ``interior=False``: ``grid`` evenly spaced values per axis including the edges (the paper's
+    5 x 5 grid, whose corners active learning likes to sample, DESIGN §4); ``interior=True``: the
+    centres of a ``grid`` x ``grid`` partition, none on the boundary.
+    """
+    if isinstance(grid, bool) or not isinstance(grid, int) or grid < 1 or (grid < 2 and not interior):
+        raise ValueError(f"grid must be an integer >= 2 (>= 1 with interior=True); got {grid!r}")
+    axes = []
+    for lo, hi in GOAL_SPACE:
+        if interior:
+            axes.append(lo + (hi - lo) * (torch.arange(grid, dtype=torch.float64) + 0.5) / grid)
+        else:
+            axes.append(torch.linspace(lo, hi, grid, dtype=torch.float64))
+    return torch.cartesian_prod(*axes)
+
+
+def _policy(model: Any) -> Callable[[torch.Tensor], Any]:
+    if hasattr(model, "goal_policy"):
+        return model.goal_policy
+    if callable(model):
+        return model
+    raise TypeError(f"model must have a goal_policy(goals) method or be callable; got {type(model).__name__}")
+
+
+def task_cost(model: Any, grid: int = 5, env: PandaThrowEnv | None = None, interior: bool = False,
+              n_workers: int | None = None) -> TaskCost:
+    """Execute the model's movement for each goal of a grid and measure where the can lands.
+
+    Parameters
+    ----------
+    model:
+        Object with ``goal_policy(goals (n, 2)) -> (n, T, 7)`` (e.g. a fitted ``BayesianProMP``:
+        MAP robot trajectories conditioned on the goals), or such a callable.
+    grid:
+        Points per axis of the goal grid (:func:`goal_grid`).
+    env:
+        Run serially in this environment; by default the rollouts run in the worker pool.
+    interior:
+        Use the interior grid (cell centres) instead of the edge-inclusive one.
+    n_workers:
+        Worker processes for :func:`rollout_many` (ignored with ``env``).
+    """
+    goals = goal_grid(grid, interior)
+    trajs = as_float_tensor(_policy(model)(goals.clone()), "goal_policy(goals)").detach()
+    if trajs.shape != (goals.shape[0], N_STEPS, N_JOINTS):
+        raise ValueError(f"goal_policy(goals) must return shape ({goals.shape[0]}, {N_STEPS}, {N_JOINTS}); "
+                         f"got {tuple(trajs.shape)}")
+    check_finite(trajs, "goal_policy(goals)")
+    if env is not None:
+        states = torch.stack([env.rollout(traj) for traj in trajs])
+    else:
+        states = rollout_many(trajs, n_workers=n_workers)
+    final = states[:, -1, N_JOINTS:]
+    per_goal = (final[:, :2] - goals).norm(dim=-1)
+    return TaskCost(float(per_goal.mean()), per_goal, goals, final)

@@ -1,0 +1,324 @@
+"""The demonstration database: oracle demos generated from a seed, cached on disk (DESIGN §5).
+
+Files are ``.npz`` archives holding the arrays and a JSON header with the format version, the
+generation settings and a SHA-256 checksum of the arrays. They are written to a temporary file
+and moved into place with :func:`os.replace` (a reader never sees a half-written file), and every
+load verifies version and checksum: a corrupt or truncated file raises :class:`DatabaseError`
+(the cached ``"full"`` / ``"small"`` databases are then regenerated with a warning).
+Generation runs in chunks, each checkpointed the same way, so an interrupted run resumes.
+
+Example
+-------
+>>> from torchpromp.sim import load_database
+>>> db = load_database("small")
+>>> db.trajectories.shape[1:], db.goals.shape[1], set(db.kinds)
+(torch.Size([639, 10]), 2, {'place', 'throw'})
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+import time
+import warnings
+import zipfile
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from .constants import GOAL_SPACE
+from .oracle import _place_with_fallback, _shoot, is_placeable, sample_style
+from .parallel import parallel_map, shared_env
+
+__all__ = ["Database", "DatabaseError", "generate_database", "load_database", "save_database",
+           "read_database", "cache_dir", "FORMAT_VERSION", "PRESETS"]
+
+FORMAT_VERSION = 1
+PRESETS = {"full": dict(n_place=200, n_throw=260, seed=0, dtype="float64"),
+           "small": dict(n_place=12, n_throw=12, seed=1, dtype="float32")}
+"""Settings of the named databases (the paper's 200 + 260, and a small one for tests)."""
+_PACKAGED = Path(__file__).resolve().parent / "data"
+_ARRAYS = ("trajectories", "commands", "goals", "targets", "kinds")
+_THROW_TOL, _MAX_SHOTS = 0.005, 8
+
+
+class DatabaseError(ValueError):
+    """A database file is missing, truncated, corrupt or of another format version."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Database:
+    """Oracle demonstrations.
+
+    Attributes
+    ----------
+    trajectories: (N, T, 10) float64
+        Recorded states: 7 joint angles and the can's xyz per step.
+    goals: (N, 2) float64
+        Final can xy of each demo (where it actually landed).
+    kinds: (N,) numpy str array
+        ``"place"`` or ``"throw"``.
+    targets: (N, 2) float64
+        The goals the oracle was asked for (``goals - targets`` is its landing error).
+    commands: (N, T, 7) float64
+        The commanded joint trajectories.
+    seed:
+        Seed it was generated from.
+    meta:
+        Generation record (e.g. ``generation_seconds``, ``n_workers``).
+    """
+    trajectories: torch.Tensor
+    goals: torch.Tensor
+    kinds: np.ndarray
+    targets: torch.Tensor
+    commands: torch.Tensor
+    seed: int = 0
+    meta: dict = dataclasses.field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.trajectories.shape[0])
+
+    @property
+    def errors(self) -> torch.Tensor:
+        """(N,) oracle landing error on the floor (m)."""
+        return (self.goals - self.targets).norm(dim=-1)
+
+    def subset(self, index: Any) -> "Database":
+        """The demonstrations at ``index`` (int sequence, slice or boolean mask)."""
+        index = np.asarray(index) if not isinstance(index, slice) else index
+        return dataclasses.replace(
+            self, trajectories=self.trajectories[index], goals=self.goals[index],
+            kinds=self.kinds[index], targets=self.targets[index], commands=self.commands[index])
+
+
+# ---------------------------------------------------------------------------------- storage
+def cache_dir() -> Path:
+    """``$TORCHPROMP_CACHE`` or ``~/.cache/torchpromp``."""
+    return Path(os.environ.get("TORCHPROMP_CACHE", Path.home() / ".cache" / "torchpromp"))
+
+
+def _checksum(arrays: dict[str, np.ndarray]) -> str:
+    digest = hashlib.sha256()
+    for name in sorted(arrays):
+        array = np.ascontiguousarray(arrays[name])
+        digest.update(f"{name}:{array.dtype.str}:{array.shape}".encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+def _write_npz(path: Path, arrays: dict[str, np.ndarray], header: dict[str, Any]) -> None:
+    """Atomically write ``arrays`` and a JSON header with version and checksum to ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = {**header, "format_version": FORMAT_VERSION, "checksum": _checksum(arrays)}
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez_compressed(handle, header=np.array(json.dumps(header)), **arrays)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Read and verify an archive written by :func:`_write_npz`; raise :class:`DatabaseError`."""
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            header = json.loads(str(archive["header"]))
+            arrays = {name: archive[name] for name in archive.files if name != "header"}
+    except FileNotFoundError as exc:
+        raise DatabaseError(f"no database file at {path}") from exc
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+        raise DatabaseError(f"database file {path} is truncated or corrupt ({exc})") from exc
+    if header.get("format_version") != FORMAT_VERSION:
+        raise DatabaseError(f"database file {path} has format version {header.get('format_version')}; "
+                            f"this torchpromp reads version {FORMAT_VERSION}: regenerate it")
+    if header.get("checksum") != _checksum(arrays):
+        raise DatabaseError(f"database file {path} fails its checksum (corrupt)")
+    return arrays, header
+
+
+def save_database(db: Database, path: str | os.PathLike, dtype: str = "float64") -> Path:
+    """Write ``db`` atomically to ``path`` (``.npz``), floats stored as ``dtype``."""
+    path = Path(path)
+    arrays = {"trajectories": db.trajectories.numpy().astype(dtype), "commands": db.commands.numpy().astype(dtype),
+              "goals": db.goals.numpy().astype(dtype), "targets": db.targets.numpy().astype(dtype),
+              "kinds": np.asarray(db.kinds, dtype="<U5")}
+    _write_npz(path, arrays, {"seed": int(db.seed), "n": len(db), "meta": db.meta})
+    return path
+
+
+def _from_arrays(arrays: dict[str, np.ndarray], header: dict[str, Any]) -> Database:
+    tensor = {k: torch.from_numpy(np.asarray(arrays[k], dtype=np.float64)) for k in _ARRAYS if k != "kinds"}
+    return Database(tensor["trajectories"], tensor["goals"], np.asarray(arrays["kinds"]),
+                    tensor["targets"], tensor["commands"], int(header.get("seed", 0)),
+                    dict(header.get("meta", {})))
+
+
+def read_database(path: str | os.PathLike) -> Database:
+    """Load a database file, verifying format version and checksum (float64 tensors)."""
+    arrays, header = _read_npz(Path(path))
+    missing = [k for k in _ARRAYS if k not in arrays]
+    if missing:
+        raise DatabaseError(f"database file {path} lacks the arrays {missing}")
+    return _from_arrays(arrays, header)
+
+
+# ------------------------------------------------------------------------------- generation
+def sample_goals(n_place: int, n_throw: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Goals drawn uniformly over :data:`GOAL_SPACE`: the first ``n_place`` placeable ones and the
+    first ``n_throw`` others. Returns ``(goals (N, 2), kinds (N,))``, places first."""
+    rng = np.random.default_rng(seed)
+    (x_lo, x_hi), (y_lo, y_hi) = GOAL_SPACE
+    place, throw = [], []
+    while len(place) < n_place or len(throw) < n_throw:
+        batch = np.c_[rng.uniform(x_lo, x_hi, 256), rng.uniform(y_lo, y_hi, 256)]
+        ok = is_placeable(torch.from_numpy(batch)).numpy()
+        place.extend(batch[ok])
+        throw.extend(batch[~ok])
+    goals = np.concatenate([np.reshape(place[:n_place], (-1, 2)), np.reshape(throw[:n_throw], (-1, 2))])
+    return goals, np.array(["place"] * n_place + ["throw"] * n_throw)
+
+
+def _plan_task(seed: int, index: int, goal: np.ndarray, kind: str) -> tuple[str, Any]:
+    """The worker job for one demo. Placing movements are planned here, in the calling process:
+    their IK runs in torch, whose last bits depend on the process's thread set-up, and the
+    database must not depend on ``n_workers``."""
+    style = sample_style(kind, np.random.default_rng([seed, index]), goal)
+    if kind == "place":
+        return "rollout", _place_with_fallback(torch.from_numpy(goal), style)
+    return "throw", (goal, style)
+
+
+def _demo_task(task: tuple[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Worker job: a planned placing movement to roll out, or a throw to shoot.
+    Returns ``(states (T, 10), commands (T, 7))``."""
+    kind, payload = task
+    env = shared_env()
+    if kind == "rollout":
+        return env.rollout_numpy(payload), payload
+    demo = _shoot(env, payload[0], payload[1], _THROW_TOL, _MAX_SHOTS)
+    return demo.states, demo.commands
+
+
+def _check_count(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer; got {value!r}")
+    return int(value)
+
+
+def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: int | None = None,
+                      chunk_size: int = 20, checkpoint_dir: str | os.PathLike | None = None,
+                      progress: bool = True) -> Database:
+    """Generate ``n_place`` placing and ``n_throw`` throwing demonstrations with the oracle.
+
+    Deterministic from ``seed`` (each demo's style is seeded by ``(seed, index)``, so the result
+    does not depend on ``n_workers`` or ``chunk_size``).
+
+    Parameters
+    ----------
+    n_place, n_throw:
+        Number of demonstrations of each kind (placeable goals / the rest of the goal space).
+    seed:
+        Seed of the goal and style draws.
+    n_workers:
+        Worker processes (``None``: one per core; 1: serial).
+    chunk_size:
+        Demonstrations per checkpoint.
+    checkpoint_dir:
+        Folder for chunk checkpoints; chunks already there (same settings, verified) are reused,
+        so an interrupted generation resumes. ``None``: no checkpoints.
+    progress:
+        Show a tqdm progress bar.
+    """
+    started = time.perf_counter()
+    n_place, n_throw = _check_count(n_place, "n_place"), _check_count(n_throw, "n_throw")
+    if n_place + n_throw == 0:
+        raise ValueError("n_place + n_throw must be at least 1")
+    chunk_size = _check_count(chunk_size, "chunk_size") or 1
+    goals, kinds = sample_goals(n_place, n_throw, seed)
+    tasks = list(range(len(goals)))
+    settings = {"seed": seed, "n_place": n_place, "n_throw": n_throw, "chunk_size": chunk_size}
+    states, commands = [], []
+    with tqdm(total=len(tasks), desc="oracle demonstrations", disable=not progress) as bar:
+        for start in range(0, len(tasks), chunk_size):
+            chunk = tasks[start:start + chunk_size]
+            path = Path(checkpoint_dir) / f"chunk_{start // chunk_size:05d}.npz" if checkpoint_dir else None
+            arrays = _load_chunk(path, {**settings, "start": start})
+            if arrays is None:
+                jobs = [_plan_task(seed, i, goals[i], str(kinds[i])) for i in chunk]
+                results = parallel_map(_demo_task, jobs, n_workers)
+                arrays = {"states": np.stack([r[0] for r in results]), "commands": np.stack([r[1] for r in results])}
+                if path is not None:
+                    _write_npz(path, arrays, {**settings, "start": start})
+            states.append(arrays["states"])
+            commands.append(arrays["commands"])
+            bar.update(len(chunk))
+    trajectories = torch.from_numpy(np.concatenate(states))
+    meta = {"generation_seconds": time.perf_counter() - started, "n_workers": n_workers}
+    return Database(trajectories, trajectories[:, -1, 7:9].clone(), kinds, torch.from_numpy(goals),
+                    torch.from_numpy(np.concatenate(commands)), seed, meta)
+
+
+def _load_chunk(path: Path | None, header: dict[str, Any]) -> dict[str, np.ndarray] | None:
+    if path is None or not path.exists():
+        return None
+    try:
+        arrays, stored = _read_npz(path)
+    except DatabaseError:
+        return None  # a damaged checkpoint is simply recomputed
+    return arrays if all(stored.get(k) == v for k, v in header.items()) else None
+
+
+# ---------------------------------------------------------------------------------- loading
+def _cache_path(name: str) -> Path:
+    preset = PRESETS[name]
+    return cache_dir() / f"{name}_v{FORMAT_VERSION}_seed{preset['seed']}.npz"
+
+
+def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = None,
+                  progress: bool = True) -> Database:
+    """Load a named database, generating and caching it on first use, or read a file.
+
+    Parameters
+    ----------
+    name:
+        ``"full"`` (200 place + 260 throw, seed 0, cached in :func:`cache_dir`; generating it
+        takes minutes), ``"small"`` (12 + 12, seed 1, shipped with the package), or the path of
+        a ``.npz`` file written by :func:`save_database` (verified strictly).
+    n_workers, progress:
+        Passed to :func:`generate_database` when the database must be generated.
+    """
+    if isinstance(name, str) and name in PRESETS:
+        problems = []
+        for path in (_PACKAGED / f"{name}.npz", _cache_path(name)):
+            if path.exists():
+                try:
+                    return read_database(path)
+                except DatabaseError as exc:
+                    problems.append(str(exc))
+        if problems:
+            warnings.warn(f"{'; '.join(problems)}; regenerating", RuntimeWarning, stacklevel=2)
+        preset = PRESETS[name]
+        target = _cache_path(name)
+        chunks = target.with_suffix(".chunks")
+        db = generate_database(preset["n_place"], preset["n_throw"], preset["seed"], n_workers=n_workers,
+                               checkpoint_dir=chunks, progress=progress)
+        save_database(db, target, preset["dtype"])
+        for chunk in chunks.glob("chunk_*.npz"):
+            chunk.unlink()
+        chunks.rmdir()
+        return read_database(target)
+    if isinstance(name, str) and not name.endswith(".npz") and os.sep not in name:
+        raise ValueError(f"name must be one of {sorted(PRESETS)} or a path to a .npz file; got {name!r}")
+    return read_database(name)

@@ -1,0 +1,83 @@
+"""The paper's Fig 1 (can trajectories of demonstrations) and Fig 2 (final can positions).
+
+Command line: ``python -m torchpromp.sim.figures [fig1|fig2|both] [--database small|full|PATH]
+[--out DIR]`` writes ``DIR/fig1.png`` / ``DIR/fig2.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from .constants import GOAL_SPACE  # noqa: E402
+from .database import Database, load_database  # noqa: E402
+
+__all__ = ["plot_fig1", "plot_fig2", "main"]
+
+_COLOURS = {"place": "tab:blue", "throw": "tab:orange"}
+
+
+def plot_fig1(db: Database, path: str | Path, n_each: int = 3, seed: int = 0) -> Path:
+    """3-D can trajectories of ``n_each`` random place and throw demonstrations, saved as PNG."""
+    rng = np.random.default_rng(seed)
+    fig = plt.figure(figsize=(7, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    for kind, colour in _COLOURS.items():
+        index = np.flatnonzero(db.kinds == kind)
+        for j, i in enumerate(rng.choice(index, size=min(n_each, index.size), replace=False)):
+            can = db.trajectories[i, :, 7:].numpy()
+            ax.plot(can[:, 0], can[:, 1], can[:, 2], color=colour, label=kind if j == 0 else None)
+            ax.scatter(*can[-1], color=colour, s=15)
+    (x_lo, x_hi), (y_lo, y_hi) = GOAL_SPACE
+    ax.plot([x_lo, x_hi, x_hi, x_lo, x_lo], [y_lo, y_lo, y_hi, y_hi, y_lo], 0, color="grey", lw=0.8)
+    ax.scatter([0], [0], [0], marker="s", color="k", label="robot base")
+    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="Can trajectories of demonstrations")
+    ax.legend(loc="upper left")
+    return _save(fig, path)
+
+
+def plot_fig2(db: Database, path: str | Path) -> Path:
+    """Final can positions of every demonstration over the goal-space rectangle, saved as PNG."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    (x_lo, x_hi), (y_lo, y_hi) = GOAL_SPACE
+    ax.add_patch(Rectangle((x_lo, y_lo), x_hi - x_lo, y_hi - y_lo, fill=False, ec="grey", label="goal space"))
+    goals = db.goals.numpy()
+    for kind, colour in _COLOURS.items():
+        mask = db.kinds == kind
+        ax.scatter(goals[mask, 0], goals[mask, 1], s=10, color=colour, label=f"{kind} ({int(mask.sum())})")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title="Final can positions of the demonstrations", aspect="equal")
+    ax.legend(loc="upper right", fontsize="small")
+    return _save(fig, path)
+
+
+def _save(fig: plt.Figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("figure", choices=["fig1", "fig2", "both"], nargs="?", default="both")
+    parser.add_argument("--database", default="full", help='"small", "full" or the path of a .npz file')
+    parser.add_argument("--out", default=".", help="output folder")
+    args = parser.parse_args(argv)
+    db = load_database(args.database)
+    if args.figure in ("fig1", "both"):
+        print(plot_fig1(db, Path(args.out) / "fig1.png"))
+    if args.figure in ("fig2", "both"):
+        print(plot_fig2(db, Path(args.out) / "fig2.png"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,104 @@
+"""Rollouts of many movements in forked worker processes, one pybullet client each.
+
+Workers are forked once and kept (a pool per worker count, closed at exit); each builds its
+own :class:`PandaThrowEnv` on first use and runs with BLAS/OpenMP limited to one thread
+(DESIGN §4: two OpenMP runtimes on two cores otherwise run 10–130x slower). Results are
+bit-identical to serial rollouts because every rollout restores the same initial world state.
+"""
+
+from __future__ import annotations
+
+import atexit
+import multiprocessing
+import os
+from typing import Any, Callable, Iterable, TypeVar
+
+import numpy as np
+import torch
+
+from .env import PandaThrowEnv, check_joint_trajectory
+
+__all__ = ["rollout_many", "parallel_map", "default_workers", "shared_env"]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+_POOLS: dict[int, Any] = {}
+_ENV: PandaThrowEnv | None = None
+
+
+def shared_env() -> PandaThrowEnv:
+    """This process's reusable environment (built on first use)."""
+    global _ENV
+    if _ENV is None:
+        _ENV = PandaThrowEnv()
+    return _ENV
+
+
+def _init_worker() -> None:
+    global _ENV
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    torch.set_num_threads(1)
+    _ENV = None  # never touch a client inherited from the parent
+
+
+def _rollout_one(joint_traj: np.ndarray) -> np.ndarray:
+    return shared_env().rollout_numpy(joint_traj)
+
+
+def default_workers(n_tasks: int) -> int:
+    """Workers used when ``n_workers=None``: one per available core, at most one per task."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, n_tasks))
+
+
+def _pool(n_workers: int) -> Any:
+    pool = _POOLS.get(n_workers)
+    if pool is None:
+        pool = multiprocessing.get_context("fork").Pool(n_workers, initializer=_init_worker)
+        _POOLS[n_workers] = pool
+    return pool
+
+
+@atexit.register
+def _close_pools() -> None:
+    for pool in _POOLS.values():
+        pool.terminate()
+    _POOLS.clear()
+
+
+def parallel_map(fn: Callable[[T], R], items: Iterable[T], n_workers: int | None = None) -> list[R]:
+    """``[fn(x) for x in items]`` in the forked worker pool (in order); serial for 1 worker.
+
+    ``fn`` must be a module-level function; inside it, :func:`shared_env` is the worker's client.
+    """
+    items = list(items)
+    if n_workers is None:
+        n_workers = default_workers(len(items))
+    if not isinstance(n_workers, int) or n_workers < 1:
+        raise ValueError(f"n_workers must be a positive integer or None; got {n_workers!r}")
+    if n_workers == 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    try:
+        return _pool(n_workers).map(fn, items, chunksize=1)
+    except (OSError, EOFError, BrokenPipeError):  # a dead pool: start a fresh one once
+        _POOLS.pop(n_workers).terminate()
+        return _pool(n_workers).map(fn, items, chunksize=1)
+
+
+def rollout_many(joint_trajs: Any, n_workers: int | None = None) -> torch.Tensor:
+    """Execute several movements: (n, T, 7) -> (n, T, 10) float64, in parallel.
+
+    Parameters
+    ----------
+    joint_trajs: (n, T, 7)
+        Joint trajectories, validated and clipped to the joint limits as in
+        :meth:`PandaThrowEnv.rollout`.
+    n_workers:
+        Worker processes (``None``: one per core, at most ``n``; ``1``: serial in this process).
+    """
+    trajs = check_joint_trajectory(joint_trajs, "joint_trajs", batched=True)
+    states = parallel_map(_rollout_one, list(trajs), n_workers)
+    return torch.from_numpy(np.stack(states)) if states else torch.empty(0, trajs.shape[1], 10, dtype=torch.float64)
