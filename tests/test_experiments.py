@@ -10,7 +10,7 @@ import pytest
 
 from torchpromp import experiments as ex
 from torchpromp.experiments.figures import _equal_demo_rows, _rows
-from torchpromp.experiments.world import initial_indices, interior_grid
+from torchpromp.experiments.world import initial_indices
 
 
 def _square(x: int, seed: int) -> dict:
@@ -104,11 +104,41 @@ def test_initial_indices_paired_and_distinct():
         initial_indices(3, 5, 0, 0)
 
 
-def test_interior_grid_avoids_edges():
-    g = interior_grid(((0.0, 1.0), (0.0, 2.0)), 2)
-    assert sorted(map(tuple, g.tolist())) == [(0.25, 0.5), (0.25, 1.5), (0.75, 0.5), (0.75, 1.5)]
-
-
 def test_reproduce_unknown_figure(tmp_path):
     with pytest.raises(ValueError, match="figure"):
         ex.reproduce("fig0", out=tmp_path)
+
+
+def _tiny(figure, out, **kw):
+    pytest.importorskip("pybullet")
+    pytest.importorskip("torchpromp.promp")
+    return ex.reproduce(figure, out=out, quick=True, progress=False, **kw)
+
+
+def test_quick_run_end_to_end_and_resume_after_interruption(tmp_path):
+    kw = dict(reps=2, n_iterations=1, task_grid=2, strategies=("il_random",))
+    with pytest.raises(ex.ExperimentInterrupted):
+        _tiny("fig4", tmp_path / "a", stop_after=1, **kw)
+    assert len(list((tmp_path / "a" / "runs").rglob("rep_*.json"))) == 1
+    assert not (tmp_path / "a" / "fig4.csv").exists()
+    resumed = _tiny("fig4", tmp_path / "a", **kw)
+    fresh = _tiny("fig4", tmp_path / "b", **kw)
+    assert (tmp_path / "a" / "fig4.csv").read_text() == (tmp_path / "b" / "fig4.csv").read_text()
+    assert resumed["summary"] == fresh["summary"]
+    settings = json.loads((tmp_path / "a" / "fig4.json").read_text())["settings"]
+    assert settings["n_reps"] == 2 and settings["database"] == "small" and settings["quick"] is True
+    assert (tmp_path / "a" / "fig4.png").stat().st_size > 1000
+    rows = list(__import__("csv").DictReader((tmp_path / "a" / "fig4.csv").open()))
+    assert len(rows) == 2 * 2 and all(0 < float(r["task_cost"]) < 3 for r in rows)
+    assert {r["n_demos"] for r in rows if r["iteration"] == "1"} == {"3"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("figure", ["fig3", "fig5", "fig6", "fig7", "fig8"])
+def test_quick_figures_run(tmp_path, figure):
+    result = _tiny(figure, tmp_path, jobs=2)
+    assert (tmp_path / f"{figure}.png").stat().st_size > 1000
+    if figure == "fig7":
+        assert 0.0 <= result["p_intrinsic_overall"] <= 1.0
+    if figure == "fig8":
+        assert {s["strategy"] for s in result["summary"]} >= {"choice", "il_equal_demos", "random_choice"}

@@ -15,7 +15,7 @@ import torch
 from ..active import (GoalFeedbackModality, ImitationModality, IntrinsicModality, goal_grid,
                       goal_marginal, run_session)
 
-__all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices", "interior_grid"]
+__all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices"]
 
 #: experiment strategy -> (session strategy, modalities to build)
 STRATEGY_NAMES = {
@@ -50,14 +50,6 @@ def initial_indices(n_database: int, n: int, seed: int, rep: int) -> np.ndarray:
     return np.random.default_rng([seed, rep]).choice(n_database, size=n, replace=False)
 
 
-def interior_grid(goal_space, n: int) -> torch.Tensor:
-    """Centres of an ``n × n`` partition of the goal box -> ``(n*n, 2)``: no goal on the edges."""
-    bounds = torch.as_tensor(goal_space, dtype=torch.float64).T
-    step = (bounds[1] - bounds[0]) / n
-    inner = torch.stack([bounds[0] + step / 2, bounds[1] - step / 2])
-    return goal_grid(inner.T, n)
-
-
 def _modalities(spec: dict, settings: dict, db, env) -> dict:
     from .. import sim
     limits = np.stack([sim.constants.JOINT_LOWER, sim.constants.JOINT_UPPER])
@@ -78,13 +70,13 @@ def _modalities(spec: dict, settings: dict, db, env) -> dict:
 def _evaluator(settings: dict, record_marginal: bool):
     from .. import sim
     n = settings["task_grid"]
-    interior = interior_grid(sim.GOAL_SPACE, n)
 
     def evaluate(model) -> dict:
+        """Task cost on the n × n grid (paper) and on its interior grid (cell centres, no corners)."""
         out = {}
         if n > 0:
-            out["task_cost"] = float(sim.task_cost(model, grid=n).mean)
-            out["task_cost_interior"] = float(sim.task_cost(model, grid=interior).mean)
+            out["task_cost"] = float(sim.task_cost(model, grid=n, env=_env()).mean)
+            out["task_cost_interior"] = float(sim.task_cost(model, grid=n, env=_env(), interior=True).mean)
         if record_marginal:
             marginal = goal_marginal(model)
             out["goal_marginal"] = {"weights": marginal.weights.tolist(), "loc": marginal.loc.tolist(),
@@ -113,7 +105,7 @@ def run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict
         return BayesianProMP(basis, random_state=seed).fit(data)
 
     session_strategy, spec = STRATEGY_NAMES[strategy]
-    modalities = _modalities(spec, settings, db, _env() if session_strategy not in ("imitation", None) else None)
+    modalities = _modalities(spec, settings, db, _env())
     records = run_session(make_model, trajs, modalities, session_strategy or "active",
                           0 if session_strategy is None else settings["n_iterations"],
                           evaluate=_evaluator(settings, settings["figure"] == "fig3"), seed=seed,
