@@ -637,6 +637,13 @@ class BayesianGMM:
             if "covariances_" in self._cache or "factor" not in p:
                 return safe_cholesky(self._get("covariances_"), "covariances_")
             return _per_data_set(lambda b: safe_cholesky(_dense_covariances(p, b), "covariances_"), n)
+        if key == "predictive_scale_tril":
+            nu, beta = p["degrees_of_freedom_"], p["mean_precision_"]
+            ratio = (1.0 + beta) * nu / ((nu + 1.0 - p["means_"].shape[-1]) * beta)  # S_k = ratio · covariances_
+            if "factor" not in p or "covariance_cholesky_" in self._cache:
+                return ratio.sqrt()[..., None, None] * self._get("covariance_cholesky_")
+            return _per_data_set(lambda b: safe_cholesky(_dense_covariances(p, b).mul_(ratio[b][:, None, None]),
+                                                         "predictive scale"), n)
         if key == "precisions_cholesky_":
             chol = self._get("covariance_cholesky_")
             eye = torch.eye(chol.shape[-1], dtype=chol.dtype, device=chol.device).expand_as(chol[0])
@@ -755,8 +762,9 @@ class BayesianGMM:
 
         Component k has weight E[π_k] (``weights_``), location m_k, degrees of freedom
         ν̂_k = ν_k + 1 − d and scale S_k = (1 + β_k) / (ν̂_k β_k) · W_k⁻¹ (DESIGN §3.2: the paper's L̂_k is
-        the precision S_k⁻¹). Its Cholesky factor is ``sqrt((1+β_k) ν_k / (ν̂_k β_k)) · L_k`` with
-        ``covariances_ = (ν_k W_k)⁻¹ = L_k L_kᵀ``: no inverse is formed.
+        the precision S_k⁻¹). Since S_k = (1+β_k) ν_k / (ν̂_k β_k) · ``covariances_``, its Cholesky factor is
+        that of the scaled ``covariances_`` (``sqrt(ratio) · L_k``): no inverse is formed. Computed once
+        and cached.
 
         A component that holds few points has ν̂_k ≈ N_k + 1 (with the default ν₀ = d): df ≤ 2 means
         an infinite covariance. This is the model, not clipped; ``moment_match`` then refuses it.
@@ -770,14 +778,9 @@ class BayesianGMM:
         from .distributions import StudentTMixture
 
         p = self._params
-        d = p["means_"].shape[-1]
-        nu, beta = p["degrees_of_freedom_"], p["mean_precision_"]
-        df = nu + 1.0 - d
-        factor = torch.sqrt((1.0 + beta) * nu / (df * beta))
-        scale_tril = factor[..., None, None] * self._get("covariance_cholesky_")
-        weights = self._get("weights_")
-        return StudentTMixture(self._unbatch(weights), self._unbatch(df), self._unbatch(p["means_"]),
-                               self._unbatch(scale_tril), validate_args=False)  # valid by construction
+        df = p["degrees_of_freedom_"] + 1.0 - p["means_"].shape[-1]
+        return StudentTMixture(self._unbatch(self._get("weights_")), self._unbatch(df), self._unbatch(p["means_"]),
+                               self._fitted("predictive_scale_tril"), validate_args=False)  # valid by construction
 
     # ------------------------------------------------------------------ conversion and state
     @classmethod
