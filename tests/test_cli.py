@@ -39,3 +39,20 @@ def test_demo_synthetic_writes_figure(tmp_path):
     assert result.exit_code == 0, result.output
     assert (tmp_path / "demo.png").stat().st_size > 1000
     assert "mean_epistemic_bound" in result.output
+
+
+@pytest.mark.parametrize("figure", ["fig1", "fig2"])
+def test_reproduce_database_figures(tmp_path, figure):
+    pytest.importorskip("pybullet")
+    result = runner.invoke(app, ["reproduce", figure, "--quick", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / f"{figure}.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_demo_on_simulator(tmp_path):
+    pytest.importorskip("pybullet")
+    pytest.importorskip("torchpromp.promp")
+    result = runner.invoke(app, ["demo", "--iterations", "2", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "task_cost" in result.output and (tmp_path / "demo.png").exists()

@@ -52,7 +52,7 @@ def reproduce(
 @app.command()
 def demo(
     out: Path = typer.Option(Path("demo"), "--out", help="folder for demo.png"),
-    iterations: int = typer.Option(4, "--iterations", min=1, help="active-learning iterations"),
+    iterations: int = typer.Option(6, "--iterations", min=1, help="active-learning iterations"),
     seed: int = typer.Option(0, "--seed"),
     synthetic: bool = typer.Option(False, "--synthetic", help="skip the simulator (synthetic data only)"),
 ) -> None:

@@ -144,7 +144,7 @@ def _plot(out: Path, records: list[dict], init_goals: np.ndarray, ylabel: str, k
     return path
 
 
-def run_demo(out: str | Path = "demo", iterations: int = 4, seed: int = 0, synthetic: bool = False,
+def run_demo(out: str | Path = "demo", iterations: int = 6, seed: int = 0, synthetic: bool = False,
              echo: Callable[[str], None] = print) -> Path:
     """Run the demo and return the path of ``out/demo.png``."""
     out = Path(out)
