@@ -220,3 +220,22 @@ def test_bad_block_names_list_the_valid_ones(fitted):
         model.goal_joint(block="robot", output="robot")
     with pytest.raises(ValueError, match=r"goals must have shape \(n, 2\)"):
         model.goal_policy(torch.zeros(3))
+    with pytest.raises(ValueError, match=r"goal must have shape \(\.\.\., 2\)"):
+        model.condition_on_goal(torch.zeros(4, 3))
+
+
+def test_warm_start_refit_continues_from_the_previous_fit():
+    traj, _ = demos(n=12, seed=5)
+    model = BayesianProMP(tp.RBFBasis(M, T), n_components=2, warm_start=True).fit(traj[:10])
+    first = model.bgmm_
+    model.fit(traj)
+    assert model.bgmm_ is first and model.weights_.shape[0] == 12
+    # reference: sklearn's warm start on the same weights
+    from sklearn.mixture import BayesianGaussianMixture
+    W = model.weights_.numpy()
+    sk = BayesianGaussianMixture(n_components=2, covariance_prior=0.01 * np.eye(W.shape[1]), mean_precision_prior=1e-4,
+                                 random_state=0, warm_start=True)
+    sk.fit(W[:10])
+    sk.fit(W)
+    ref = tp.BayesianGMM.from_sklearn(sk).predictive().log_prob(model.weights_)
+    torch.testing.assert_close(model.predictive_.log_prob(model.weights_), ref, rtol=1e-8, atol=0)

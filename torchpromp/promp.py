@@ -287,6 +287,10 @@ class BayesianProMP:
         joint = self.goal_joint(time, block, dims, output)
         n_out = self.block_index(output).numel()
         k = joint.event_shape[0] - n_out
+        goal = as_float_tensor(goal, "goal", dtype=joint.loc.dtype, device=joint.loc.device, min_dim=1)
+        if goal.shape[-1] != k:
+            raise ValueError(f"goal must have shape (..., {k}) (len(time)·len(dims) via-point values); "
+                             f"got {tuple(goal.shape)}")
         return joint.condition(torch.arange(n_out, n_out + k), goal, part=part)
 
     def condition_on_block(self, name: str, weights: Any, output: str | None = None, part: str = "full"):
