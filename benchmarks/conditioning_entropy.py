@@ -6,7 +6,8 @@ Kolchinsky–Tracey (Bhattacharyya) lower bound of the moment-matched epistemic 
 a batch of queries by
 
 - ``fast``: :class:`torchpromp.entropy.EpistemicLowerBound` (per-model set-up once, then
-  O(K² d_o) per query), with and without gradients in x;
+  O(K² d_o) per query), with and without gradients in x; also on a mixture with random SPD scales
+  (no shared prior, so no generalised eigenvalues to merge: the fast path's worst case);
 - ``naive torch``: ``mix.condition(idx, x, "epistemic").moment_match()`` then ``lower_bound``
   (per-query Choleskies of every pair), in blocks of 8 queries to bound memory;
 - ``numpy loop``: one query at a time as gmr / pbdlib do it: per component ``np.linalg.inv`` of
@@ -61,6 +62,19 @@ def realistic_mixture(seed: int = 0, device: str = "cpu", n_demos: int = 8) -> S
                           torch.stack(locs), torch.linalg.cholesky(torch.stack(scales)))
     return mix if device == "cpu" else StudentTMixture(mix.weights.to(device), mix.df.to(device),
                                                        mix.loc.to(device), mix.scale_tril.to(device))
+
+
+def random_spd_mixture(seed: int = 0, device: str = "cpu") -> StudentTMixture:
+    """No shared structure: scales ``A Aᵀ / d + 0.1 I`` with Gaussian ``A``, df 9 (no generalised
+    eigenvalues coincide, so the fast path does the full O(K² d_o) work per query)."""
+    g = torch.Generator().manual_seed(seed)
+    f64 = torch.float64
+    a = torch.randn(K, D, D, generator=g, dtype=f64) / math.sqrt(D)
+    scale = a @ a.mT + 0.1 * torch.eye(D, dtype=f64)
+    weights = torch.rand(K, generator=g, dtype=f64) + 0.5
+    return StudentTMixture((weights / weights.sum()).to(device), torch.full((K,), 9.0, dtype=f64, device=device),
+                           torch.randn(K, D, generator=g, dtype=f64).to(device),
+                           torch.linalg.cholesky(scale).to(device))
 
 
 def queries(mix: StudentTMixture, n: int, seed: int = 1) -> torch.Tensor:
@@ -140,13 +154,17 @@ def main() -> None:
         setup = timed(lambda: EpistemicLowerBound(mix, IDX, ALPHA), args.device, 3)
         bound = EpistemicLowerBound(mix, IDX, ALPHA)
         x_all = queries(mix, max(fast_n))
-        times: dict[str, dict[int, float]] = {"fast": {}, "fast + grad": {}, "naive torch": {},
+        random_mix = random_spd_mixture(device=args.device)
+        random_bound = EpistemicLowerBound(random_mix, IDX, ALPHA)
+        x_random = queries(random_mix, max(fast_n))
+        times: dict[str, dict[int, float]] = {"fast": {}, "fast + grad": {}, "fast, random SPD": {},
+                                              "fast + grad, random SPD": {}, "naive torch": {},
                                               "naive torch + grad": {}, "numpy loop": {}}
         for n in fast_n:
-            x = x_all[:n]
-            with torch.no_grad():
-                times["fast"][n] = timed(lambda: bound(x), args.device, 3)
-            times["fast + grad"][n] = timed(lambda: with_grad(bound, x), args.device, 3)
+            for name, bnd, xs in (("fast", bound, x_all), ("fast, random SPD", random_bound, x_random)):
+                with torch.no_grad():
+                    times[name][n] = timed(lambda: bnd(xs[:n]), args.device, 3)
+                times[name.replace("fast", "fast + grad")][n] = timed(lambda: with_grad(bnd, xs[:n]), args.device, 3)
         for n in naive_n:
             x = x_all[:n]
             with torch.no_grad():
@@ -158,6 +176,9 @@ def main() -> None:
         for n in numpy_n:
             xs = x_all[:n].cpu().numpy()
             times["numpy loop"][n] = best_time(lambda: numpy_loop(*np_parts, np.asarray(IDX), xs), repeat=1)
+        np_random = [t.detach().cpu().numpy() for t in (random_mix.weights, random_mix.df, random_mix.loc, random_mix.scale)]
+        numpy_random_rate = numpy_n[0] / best_time(
+            lambda: numpy_loop(*np_random, np.asarray(IDX), x_random[:numpy_n[0]].cpu().numpy()), repeat=1)
         # accuracy on the references' queries
         n_cmp = max(numpy_n)
         with torch.no_grad():
@@ -165,6 +186,9 @@ def main() -> None:
             naive_vals = naive_torch(mix, x_all[:max(naive_n)]).cpu()
         numpy_vals = numpy_loop(*np_parts, np.asarray(IDX), x_all[:n_cmp].cpu().numpy())
         err_numpy = float(np.abs(fast_vals[:n_cmp].numpy() - numpy_vals).max())
+        with torch.no_grad():
+            err_random = float((random_bound(x_random[:naive_n[0]])
+                                - naive_torch(random_mix, x_random[:naive_n[0]])).abs().max())
         err_naive = float((fast_vals - naive_vals).abs().max())
         grad_fast = with_grad(bound, x_all[:naive_n[0]])
         grad_naive = with_grad(lambda z: naive_torch(mix, z), x_all[:naive_n[0]])
@@ -181,6 +205,7 @@ def main() -> None:
     ref_rate = {m: max(r.values()) for m, r in rate.items() if r}
     ref_n = 10_000 if 10_000 in rate["fast"] else max(rate["fast"])
     fast_rate, fast_grad_rate = rate["fast"][ref_n], rate["fast + grad"][ref_n]
+    random_rate, random_grad_rate = rate["fast, random SPD"][ref_n], rate["fast + grad, random SPD"][ref_n]
     rows = [[m, n, t * 1e3, n / t, fast_rate / (n / t) if not m.startswith("fast") else ""]
             for m, ts in times.items() for n, t in ts.items()]
     table = markdown_table(["method", "queries", "time (ms)", "queries/s", f"fast rate at {ref_n} / this rate"], rows)
@@ -195,12 +220,20 @@ def main() -> None:
         f"{ratio_numpy:.0f}× the numpy loop's best rate ({ref_rate['numpy loop']:.3g}/s) and "
         f"{ratio_naive:.0f}× naive torch ({ref_rate['naive torch']:.3g}/s)."
         + (f" With 2 threads: {10_000 / two_threads:.3g} queries/s." if two_threads else ""),
+        f"The BGMM-like model's Schur complements share their prior part, so most generalised "
+        f"eigenvalues of a pair coincide and are merged ({bound.pairs.n_values} distinct values "
+        f"of {D - len(IDX)}). Without that structure (random SPD scales) the fast path runs "
+        f"{random_rate:.3g} queries/s ({random_grad_rate:.3g} with gradients), "
+        f"{random_rate / numpy_random_rate:.0f}× the numpy loop on that model ({numpy_random_rate:.3g}/s "
+        f"over {numpy_n[0]} queries).",
         "",
-        f"Targets: ≥ 1e5 queries/s at 10,000 queries — {'met' if met_rate else 'NOT met'}; "
+        f"Targets: ≥ 1e5 queries/s at 10,000 queries — {'met' if met_rate else 'NOT met'} "
+        f"(random SPD: {'met' if random_rate >= 1e5 else 'NOT met'}); "
         f"≥ 50× the numpy loop — {'met' if met_ratio else 'NOT met'}.",
         "",
         f"Agreement: max |fast − numpy loop| = {err_numpy:.2g} over {n_cmp} queries, "
-        f"max |fast − naive torch| = {err_naive:.2g} over {max(naive_n)} queries; gradients in x: "
+        f"max |fast − naive torch| = {err_naive:.2g} over {max(naive_n)} queries "
+        f"(random SPD: {err_random:.2g} over {naive_n[0]}); gradients in x: "
         f"max relative difference to naive torch autograd {err_grad:.2g}.",
         "", "Time vs number of queries (log-log): `results/conditioning_entropy.png`. "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s.",
@@ -214,7 +247,7 @@ def plot(times: dict[str, dict[int, float]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4.2))
-    for (method, ts), marker in zip(times.items(), "osD^v"):
+    for (method, ts), marker in zip(times.items(), "os<>D^v"):
         if ts:
             ax.loglog(list(ts), [t for t in ts.values()], marker=marker, label=method)
     ax.set_xlabel("number of queries")

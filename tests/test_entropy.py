@@ -329,7 +329,7 @@ def test_fast_path_merges_shared_prior_eigenvalues(alpha):
                           torch.linalg.cholesky(scale))
     idx = [29, 3]
     bound = E.EpistemicLowerBound(mix, idx, alpha)
-    assert bound.pairs.counts is not None and bound.pairs.lam.shape[-2] < 15
+    assert bound.pairs.counts is not None and bound.pairs.n_values < 15
     x = (2 * torch.randn(9, 2, generator=gen, dtype=F64)).requires_grad_()
     fast, naive = bound(x), E.naive_epistemic_lower_bound(mix, idx, x, alpha)
     torch.testing.assert_close(fast, naive, rtol=0, atol=1e-8)

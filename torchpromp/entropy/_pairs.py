@@ -47,25 +47,30 @@ def _log_sum(u: torch.Tensor, counts: torch.Tensor | None, log_bound: float) -> 
 class _QuadraticPairSums(torch.autograd.Function):
     """``(Σ_m n_m log(c + s λ_m), Q @ (1/(c + s λ)))``, differentiable in ``s`` only.
 
-    s (..., P, 1, N), lam (..., P, G, 1), q and q_lam (..., P, F, G), lam_counts (..., P, 1, G)
-    (``n_m λ_m``), counts (..., P, 1, G) or None (all ones) -> (..., P, N), (..., P, F, N).
+    s (..., P, 1, N), lam_one (..., P, G, 2) (``[λ, 1]``, so that ``u = [λ, 1] @ [s; c]`` is one
+    product), q and q_lam (..., P, F, G), lam_counts (..., P, 1, G) (``n_m λ_m``), counts
+    (..., P, 1, G) or None (all ones) -> (..., P, N), (..., P, F, N).
     ``1/u`` is recomputed in the backward pass rather than stored.
     """
 
     @staticmethod
-    def forward(ctx, s, c: float, lam, lam_max: float, q, q_lam, lam_counts, counts):
-        u = (lam @ s).add_(c)
+    def _u(lam_one, s, c):
+        return lam_one @ torch.cat([s, torch.full_like(s, c)], -2)
+
+    @staticmethod
+    def forward(ctx, s, c: float, lam_one, lam_max: float, q, q_lam, lam_counts, counts):
+        u = _QuadraticPairSums._u(lam_one, s, c)
         log_bound = max(abs(math.log(c)), math.log(c + float(s.max()) * lam_max)) if s.numel() else 0.0
         log_sum = _log_sum(u, counts, log_bound)
         moments = q @ u.reciprocal_()
-        ctx.save_for_backward(s, lam, q_lam, lam_counts)
+        ctx.save_for_backward(s, lam_one, q_lam, lam_counts)
         ctx.c = c
         return log_sum, moments
 
     @staticmethod
     def backward(ctx, grad_log_sum, grad_moments):
-        s, lam, q_lam, lam_counts = ctx.saved_tensors
-        w = (lam @ s).add_(ctx.c).reciprocal_()
+        s, lam_one, q_lam, lam_counts = ctx.saved_tensors
+        w = _QuadraticPairSums._u(lam_one, s, ctx.c).reciprocal_()
         grad_s = grad_log_sum.unsqueeze(-2) * (lam_counts @ w)
         grad_s = grad_s - (grad_moments * (q_lam @ w.mul_(w))).sum(-2, keepdim=True)
         return grad_s, None, None, None, None, None, None, None
@@ -114,6 +119,7 @@ class PairTerms:
             self._setup_quadratic(lam, offset, gain)
         else:
             self.lam, self.offset, self.gain = lam.unsqueeze(-1), offset.unsqueeze(-1), gain
+            self.n_values = self.d_out
 
     def _setup_quadratic(self, lam, offset, gain) -> None:
         d_in = gain.shape[-1]
@@ -135,14 +141,15 @@ class PairTerms:
             # no merging: pad to a multiple of CHUNK with λ = 0 (u = c, corrected for) and zero moments
             self.n_pad, self.counts = -self.d_out % CHUNK, None
             lam, q = (torch.nn.functional.pad(t, (0, self.n_pad)) for t in (lam, q))
-        self.lam, self.q = lam.unsqueeze(-1), q
+        self.q, self.n_values = q, n_groups
+        self.lam_one = torch.stack([lam, torch.ones_like(lam)], -1)
         self.q_lam = q * lam.unsqueeze(-2)
         self.lam_counts = lam.unsqueeze(-2) if self.counts is None else lam.unsqueeze(-2) * self.counts
 
     def _sums(self, xt: torch.Tensor, s: torch.Tensor, c: float) -> tuple[torch.Tensor, torch.Tensor]:
         """``Σ_m log u_m`` and ``Σ_m y_m² / u_m`` with ``u = c + s λ``: s (..., P, 1, N) -> 2 × (..., P, N)."""
         if self.quadratic:
-            log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam, self.lam_max, self.q, self.q_lam,
+            log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam_one, self.lam_max, self.q, self.q_lam,
                                                         self.lam_counts, self.counts)
             quad = (_quadratic_features(xt).unsqueeze(-3) * moments).sum(-2)
             return log_sum - self.n_pad * math.log(c), quad
