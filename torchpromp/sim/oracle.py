@@ -3,9 +3,12 @@
 * **Placing** (goals inside the reachable workspace, :func:`is_placeable`): the hand points down
   and moves through an approach via-point 8–25 cm above the release pose (straight over it, or
   6–15 cm to its left or right) to a release pose 5–20 mm above the floor, holds still around
-  :data:`RELEASE_STEP`, then lifts off vertically. Key poses come from a Gauss–Newton IK on the pytorch-kinematics chain;
-  segments are smooth (half-cosine speed ramps) in joint space and time-scaled so every joint stays within
-  ``VELOCITY_SAFETY`` x the URDF velocity limit.
+  :data:`RELEASE_STEP`, then lifts off vertically. Key poses come from a Gauss–Newton IK on the
+  pytorch-kinematics chain; segments are smooth (half-cosine speed ramps) in joint space and
+  time-scaled so every joint stays within ``VELOCITY_SAFETY`` x the URDF velocity limit
+  (pybullet does not enforce them). With the release step fixed, that limit — not the arm's reach —
+  bounds placing near the base: the placeable region is x ≈ 0.49–0.78 m at y = 0 and
+  0.39–0.72 m at |y| = 0.3 (24 % of the goal space); the rest is thrown.
 * **Throwing** (the rest of the goal space): base yaw ``atan2(y, x)`` and a 0.5 s swing of joints
   2, 4, 6 whose velocity (a cos² bump) peaks at the release step, from one of three release poses
   ("high", "mid", "low"). The swing amplitude starts from a 9-point range table and is refined by

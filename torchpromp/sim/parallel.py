@@ -70,7 +70,8 @@ def _close_pools() -> None:
 
 
 def parallel_map(fn: Callable[[T], R], items: Iterable[T], n_workers: int | None = None) -> list[R]:
-    """``[fn(x) for x in items]`` in the forked worker pool (in order); serial for 1 worker.
+    """``[fn(x) for x in items]`` in the forked worker pool (in order); serial for 1 worker or
+    inside a daemonic worker process.
 
     ``fn`` must be a module-level function; inside it, :func:`shared_env` is the worker's client.
     """
@@ -79,8 +80,8 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], n_workers: int | None
         n_workers = default_workers(len(items))
     if not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"n_workers must be a positive integer or None; got {n_workers!r}")
-    if n_workers == 1 or len(items) <= 1:
-        return [fn(x) for x in items]
+    if n_workers == 1 or len(items) <= 1 or multiprocessing.current_process().daemon:
+        return [fn(x) for x in items]  # (a daemonic pool worker may not fork workers of its own)
     try:
         return _pool(n_workers).map(fn, items, chunksize=1)
     except (OSError, EOFError, BrokenPipeError):  # a dead pool: start a fresh one once
