@@ -44,6 +44,8 @@ def botorch_optimize(objective: TrackedObjective, bounds: torch.Tensor, *, seed:
     corners:
         Also evaluate the ``2^q`` box corners; default when ``q <= 4``.
 
+    Notes
+    -----
     The global torch RNG is seeded with ``seed`` inside a ``fork_rng`` block (BoTorch draws its
     raw samples from it), so the caller's random state is left untouched.
     """
