@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 
 import numpy as np
@@ -146,7 +147,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--quick", action="store_true", help="fewer queries (smoke run)")
     args = parser.parse_args()
-    start = time.perf_counter()
+    start, load_start = time.perf_counter(), os.getloadavg()[0]
     torch.set_num_threads(args.threads)
     fast_n, naive_n, numpy_n = (FAST_N[:3], NAIVE_N[:1], NUMPY_N[:1]) if args.quick else (FAST_N, NAIVE_N, NUMPY_N)
     with threadpool_limits(args.threads):
@@ -213,7 +214,9 @@ def main() -> None:
     met_rate, met_ratio = fast_rate >= 1e5, ratio_numpy >= 50
     body = [
         f"K = {K}, d = {D}, conditioning on {len(IDX)} input dims (d_o = {D - len(IDX)}), α = {ALPHA}, "
-        f"device {args.device}, {args.threads} thread(s); best of 3 runs (slow references: 1 run). "
+        f"device {args.device}, {args.threads} thread(s); best of 3 runs (slow references: 1 run); "
+        f"1-minute load average {load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end "
+        f"(the machine is shared: rates scale with the free CPU). "
         f"Fast path set-up (once per model): {setup * 1e3:.1f} ms.",
         "", table, "",
         f"At {ref_n} queries the fast path runs {fast_rate:.3g} queries/s ({fast_grad_rate:.3g} with gradients), "
@@ -254,7 +257,8 @@ def plot(times: dict[str, dict[int, float]]) -> None:
     ax.set_ylabel("wall time (s)")
     ax.set_title(f"Epistemic entropy bound, K = {K}, d = {D}, 2-D input")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.legend(loc="upper left", fontsize=7, ncol=2)
+    ax.set_ylim(top=100)
     fig.tight_layout()
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     fig.savefig(RESULTS_DIR / "conditioning_entropy.png", dpi=120)

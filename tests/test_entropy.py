@@ -8,6 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import integrate, stats
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
@@ -158,6 +160,32 @@ def test_chernoff_term_2d_numerical_integration():
     from torchpromp.entropy._gaussian import chernoff
     value = chernoff(loc, torch.linalg.cholesky(cov), alpha)[0, 1].item()
     assert value == pytest.approx(-math.log(coeff), abs=1e-7)
+
+
+@settings(max_examples=30, deadline=None)
+@given(K=st.integers(1, 4), d=st.integers(1, 6), alpha=st.floats(0.05, 0.95), seed=st.integers(0, 2**31))
+def test_pairwise_term_properties(K, d, alpha, seed):
+    # C_α(p_i, p_j) = C_{1−α}(p_j, p_i); Bhattacharyya is symmetric; 0 ≤ C_α ≤ (1−α) KL (Rényi ≤ KL),
+    # hence lower bound ≤ upper bound for every mixture
+    from torchpromp.entropy._gaussian import chernoff, kl
+    gmm = random_gmm(K, d, torch.Generator().manual_seed(seed), spread=1.5)
+    loc, tril = gmm.component_distribution.loc, gmm.component_distribution.scale_tril
+    c = chernoff(loc, tril, alpha)
+    torch.testing.assert_close(c, chernoff(loc, tril, 1 - alpha).mT, rtol=1e-10, atol=1e-12)
+    bhat = chernoff(loc, tril, 0.5)
+    torch.testing.assert_close(bhat, bhat.mT, rtol=1e-10, atol=1e-12)
+    assert (c >= -1e-12).all() and (c <= (1 - alpha) * kl(loc, tril) + 1e-10).all()
+    assert E.lower_bound(gmm, alpha) <= E.upper_bound(gmm) + 1e-10
+
+
+def test_monte_carlo_student_t_mixture_with_generator():
+    # generator-aware sampler of torchpromp's mixtures; one component: scipy's t entropy
+    tril = torch.linalg.cholesky(random_spd(1, 3, torch.Generator().manual_seed(2)))
+    mix = StudentTMixture(torch.ones(1, dtype=F64), torch.tensor([4.0], dtype=F64), torch.zeros(1, 3, dtype=F64), tril)
+    est, se = E.monte_carlo(mix, 20000, torch.Generator().manual_seed(0), return_std_error=True)
+    assert torch.equal(est, E.monte_carlo(mix, 20000, torch.Generator().manual_seed(0)))
+    exact = stats.multivariate_t(np.zeros(3), (tril[0] @ tril[0].T).numpy(), df=4.0).entropy()
+    assert abs(est - exact) < 4 * se
 
 
 # ----------------------------------------------------------------------------- gradients
