@@ -397,3 +397,13 @@ def test_run_session_bad_input(real, kwargs, match):
     with pytest.raises(ValueError, match=match):
         active.run_session(lambda d: None, trajs[:args["n_init"]], {"imitation": active.ImitationModality(oracle)},
                            args["strategy"], 2, p_intrinsic=args["p_intrinsic"])
+
+
+@pytest.mark.parametrize("n", [3, 7])
+def test_batched_refits_equal_one_by_one(n):
+    model, _, _ = _real_model(n)
+    w_new = torch.stack([model.weights_[0] + 0.3, model.weights_[2] - 0.2, model.weights_.mean(0)])
+    batched = active.expected_entropy_reduction(model, w_new, GRID)
+    ee = active.expected_entropy(model, GRID)
+    loop = [ee - active.expected_entropy(active.refit_with(model, w), GRID) for w in w_new]
+    assert torch.allclose(batched, torch.tensor(loop, dtype=torch.float64), rtol=1e-8, atol=1e-8)

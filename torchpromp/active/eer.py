@@ -12,6 +12,7 @@ import copy
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim
+from ..entropy import EpistemicLowerBound
 from ._space import goal_grid as _goal_grid
 from .objectives import ImitationObjective
 
@@ -41,6 +42,34 @@ def refit_with(model, new_weights: torch.Tensor):
     return clone.fit(clone.basis.trajectory(data))
 
 
+def _batched_refit_entropies(model, data: torch.Tensor, grid: torch.Tensor, goal_space, alpha: float,
+                             goal_time: int) -> torch.Tensor | None:
+    """EE of ``B`` refits ``data (B, N, d)`` in one batched BGMM fit, or None where that is not possible.
+
+    Same hyper-parameters and seed as ``model.fit_weights`` (the batched fit equals fits one by one);
+    models without ``bgmm_`` or with ``warm_start`` (whose refits continue from the current fit)
+    take the one-by-one path.
+    """
+    bgmm = getattr(model, "bgmm_", None)
+    if bgmm is None or getattr(model, "bgmm_options", {}).get("warm_start") or data.shape[0] < 2:
+        return None
+    from ..promp import paper_n_components
+
+    params = bgmm.get_params()
+    n = data.shape[1]
+    params["n_components"] = paper_n_components(n) if model.n_components is None else model.n_components
+    mix = type(bgmm)(**params).fit(data).predictive()                    # batch (B,)
+    robot = model.block_index("robot")
+    via = model.via_point_map(goal_time, "object", (0, 1))
+    select = torch.zeros(robot.numel(), via.shape[-1], dtype=via.dtype, device=via.device)
+    select[torch.arange(robot.numel()), robot] = 1.0
+    joint = mix.affine(torch.cat([select, via]))
+    goal_index = [robot.numel(), robot.numel() + 1]
+    bound = EpistemicLowerBound(joint, goal_index, alpha=alpha)
+    with torch.no_grad():
+        return bound(grid[:, None, :].expand(-1, data.shape[0], -1)).mean(0)
+
+
 def expected_entropy_reduction(model, w_new: torch.Tensor, goal_grid: torch.Tensor | None = None,
                                goal_space=None, alpha: float = 0.5, baseline: float | None = None,
                                goal_time: int = -1) -> torch.Tensor:
@@ -67,5 +96,9 @@ def expected_entropy_reduction(model, w_new: torch.Tensor, goal_grid: torch.Tens
     batch = w.reshape(-1, w.shape[-1])
     grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
     ee = expected_entropy(model, grid, goal_space, alpha, goal_time) if baseline is None else baseline
-    after = [expected_entropy(refit_with(model, row), grid, goal_space, alpha, goal_time) for row in batch]
-    return (ee - torch.tensor(after, dtype=w.dtype)).reshape(w.shape[:-1])
+    data = torch.cat([model.weights_.expand(batch.shape[0], -1, -1), batch[:, None, :]], 1)
+    after = _batched_refit_entropies(model, data, grid, goal_space, alpha, goal_time)
+    if after is None:
+        after = torch.tensor([expected_entropy(refit_with(model, row), grid, goal_space, alpha, goal_time)
+                              for row in batch], dtype=w.dtype)
+    return (ee - after).reshape(w.shape[:-1])

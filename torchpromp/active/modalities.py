@@ -284,20 +284,37 @@ class Choice:
     expected_entropy: float
 
 
+def _eers(modalities, proposals, model, grid, goal_space, alpha, ee) -> list[float]:
+    """EER per proposal; modalities keeping the default EER share one batched refit."""
+    default = [i for i, m in enumerate(modalities)
+               if type(m).expected_entropy_reduction is Modality.expected_entropy_reduction]
+    eers = [0.0] * len(modalities)
+    if default:
+        batch = torch.stack([proposals[i].w_new for i in default])
+        values = expected_entropy_reduction(model, batch, grid, goal_space, alpha, baseline=ee)
+        for i, v in zip(default, values.tolist()):
+            eers[i] = v
+    for i, (m, p) in enumerate(zip(modalities, proposals)):
+        if i not in default:
+            eers[i] = float(m.expected_entropy_reduction(model, p, grid, goal_space=goal_space, alpha=alpha,
+                                                         baseline=ee))
+    return eers
+
+
 def choose_modality(modalities: Sequence[Modality], model, generator: torch.Generator,
                     goal_grid: torch.Tensor | None = None, goal_space=None, alpha: float = 0.5) -> Choice:
     """Alg 3: propose with every modality, compare the EERs of their most probable outcomes.
 
     ``EE(W)`` is computed once; each proposal's augmented model is refitted with the current
-    model's settings and seed (deterministic refits, DESIGN §4).
+    model's settings and seed (deterministic refits, DESIGN §4), in one batched BGMM fit for the
+    modalities that keep the default ``expected_entropy_reduction``.
     """
     if len(modalities) < 1:
         raise ValueError("modalities must hold at least one Modality")
     grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
     proposals = [m.propose(model, generator) for m in modalities]
     ee = expected_entropy(model, grid, goal_space, alpha)
-    eers = [m.expected_entropy_reduction(model, p, grid, goal_space=goal_space, alpha=alpha, baseline=ee)
-            for m, p in zip(modalities, proposals)]
+    eers = _eers(modalities, proposals, model, grid, goal_space, alpha, ee)
     scores = [e - m.price for e, m in zip(eers, modalities)]
     order = sorted(range(len(scores)), key=lambda i: -scores[i])
     margin = scores[order[0]] - scores[order[1]] if len(order) > 1 else float("inf")
