@@ -185,7 +185,7 @@ def test_monte_carlo_student_t_mixture_with_generator():
     est, se = E.monte_carlo(mix, 20000, torch.Generator().manual_seed(0), return_std_error=True)
     assert torch.equal(est, E.monte_carlo(mix, 20000, torch.Generator().manual_seed(0)))
     exact = stats.multivariate_t(np.zeros(3), (tril[0] @ tril[0].T).numpy(), df=4.0).entropy()
-    assert abs(est - exact) < 4 * se
+    assert abs(est.item() - exact) < 4 * se.item()
 
 
 # ----------------------------------------------------------------------------- gradients
