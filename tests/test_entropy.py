@@ -366,6 +366,20 @@ def test_fast_path_merges_shared_prior_eigenvalues(alpha):
     assert torch.autograd.gradcheck(bound, (x[:3].detach().requires_grad_(),))
 
 
+def test_fast_path_on_bgmm_predictive():
+    # a genuine BGMM posterior predictive (prior + scatter of 6 points per component in 40-D)
+    from torchpromp.bgmm import BayesianGMM
+    gen = torch.Generator().manual_seed(0)
+    X = torch.cat([0.3 * torch.randn(6, 40, generator=gen, dtype=F64) + 2.0 * k for k in range(3)])
+    mix = BayesianGMM(n_components=3, covariance_prior=0.01, mean_precision_prior=1e-4,
+                      random_state=0).fit(X).predictive()
+    for idx in ([39, 5], [0, 7, 9, 11, 20, 30]):
+        bound = E.EpistemicLowerBound(mix, idx)
+        x = X[:, idx] + 0.3
+        torch.testing.assert_close(bound(x), E.naive_epistemic_lower_bound(mix, idx, x), rtol=0, atol=1e-8)
+    assert E.EpistemicLowerBound(mix, [39, 5]).pairs.n_values < 20  # 38 outputs, mostly merged
+
+
 def test_fast_path_after_via_point_affine_map():
     # the Alg-1 set-up: joint of [w ; A w] (A a via-point map), condition on the via-point values
     gen = torch.Generator().manual_seed(9)
