@@ -100,6 +100,7 @@ def test_initial_indices_paired_and_distinct():
     assert len(set(a.tolist())) == 5 and (a < 50).all()
     assert np.array_equal(a, initial_indices(50, 5, seed=0, rep=3))
     assert not np.array_equal(a, initial_indices(50, 5, seed=0, rep=4))
+    assert np.array_equal(initial_indices(50, 12, seed=0, rep=3)[:5], a)   # nested: Fig 5's 10 ⊂ 30
     with pytest.raises(ValueError, match="database"):
         initial_indices(3, 5, 0, 0)
 

@@ -44,10 +44,14 @@ def _env():
 
 
 def initial_indices(n_database: int, n: int, seed: int, rep: int) -> np.ndarray:
-    """The repetition's random demonstrations (same for every strategy: paired comparisons)."""
+    """The repetition's random demonstrations: a prefix of a seeded permutation of the database.
+
+    The same for every strategy (paired comparisons), and nested: the first 10 of 30 are the 10
+    (Fig 5 compares 10 demos + 20 trials with those 10 + 20 more demos).
+    """
     if n > n_database:
         raise ValueError(f"asked for {n} initial demonstrations from a database of {n_database}")
-    return np.random.default_rng([seed, rep]).choice(n_database, size=n, replace=False)
+    return np.random.default_rng([seed, rep]).permutation(n_database)[:n]
 
 
 def _modalities(spec: dict, settings: dict, db, env) -> dict:
@@ -106,6 +110,8 @@ def run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict
 
     session_strategy, spec = STRATEGY_NAMES[strategy]
     modalities = _modalities(spec, settings, db, _env())
+    if "imitation" in modalities:
+        modalities["imitation"].oracle.used.extend(init.tolist())  # only matters with exclude_used
     records = run_session(make_model, trajs, modalities, session_strategy or "active",
                           0 if session_strategy is None else settings["n_iterations"],
                           evaluate=_evaluator(settings, settings["figure"] == "fig3"), seed=seed,
