@@ -28,6 +28,19 @@ plugins:
 nav:
   - Home: index.md
   - Concepts: concepts.md
+  - User guide:
+      - Active learning: active_learning.md
+      - Simulator: simulator.md
+      - Running the experiments: experiments.md
+      - Design choices: design_choices.md
   - API reference:
       - Basis: api/basis.md
       - Distributions: api/distributions.md
+      - Entropy: api/entropy.md
+      - Bayesian GMM: api/bgmm.md
+      - Bayesian ProMP: api/promp.md
+      - Optimisers: api/optim.md
+      - Active learning: api/active.md
+      - Simulator: api/sim.md
+      - Experiments: api/experiments.md
+      - Command line: api/cli.md
