@@ -407,3 +407,25 @@ def test_batched_refits_equal_one_by_one(n):
     ee = active.expected_entropy(model, GRID)
     loop = [ee - active.expected_entropy(active.refit_with(model, w), GRID) for w in w_new]
     assert torch.allclose(batched, torch.tensor(loop, dtype=torch.float64), rtol=1e-8, atol=1e-8)
+
+
+def test_rate_limit_respects_step_and_keeps_slow_trajectories():
+    t = torch.linspace(0, 1, 200, dtype=torch.float64)[:, None]
+    slow = torch.cat([0.1 * t, -0.2 * t], -1)
+    limit = torch.tensor([0.01, 0.01], dtype=torch.float64)
+    assert torch.equal(active.rate_limit(slow, limit), slow)
+    fast = torch.cat([torch.sin(20 * t), (t > 0.5).double()], -1)
+    out = active.rate_limit(fast, limit)
+    assert (out.diff(dim=0).abs() <= limit + 1e-15).all()
+    assert torch.equal(out[0], fast[0])
+    # the follower lags behind a step and then reaches it (101 steps at 0.01 per step)
+    assert float(out[-1, 1]) == pytest.approx(1.0)
+
+
+def test_intrinsic_modality_rate_limits_execution(model):
+    modality = active.IntrinsicModality(EchoEnv(), velocity_limits=[0.24] * 7, dt=1 / 240)
+    proposal = modality.propose(model, torch.Generator().manual_seed(0))
+    traj = modality.execute(proposal)
+    assert (traj[:, :7].diff(dim=0).abs() <= 1e-3 + 1e-12).all()
+    with pytest.raises(ValueError, match="velocity_limits"):
+        active.IntrinsicModality(EchoEnv(), velocity_limits=[0.0] * 7)

@@ -14,7 +14,7 @@ from ._space import DEFAULT_GOAL_SPACE, PCAPlane, box_grid, goal_bounds, goal_gr
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights
 from .eer import expected_entropy, expected_entropy_reduction, refit_with
 from .modalities import (Choice, GoalFeedbackModality, ImitationModality, IntrinsicModality, Modality,
-                         Proposal, choose_modality, most_probable)
+                         Proposal, choose_modality, most_probable, rate_limit)
 from .objectives import ImitationObjective, IntrinsicObjective, goal_marginal
 from .session import STRATEGIES, run_session
 
@@ -23,7 +23,7 @@ __all__ = [
     "min_likelihood_goal", "random_goal", "random_robot_weights",
     "expected_entropy", "expected_entropy_reduction", "refit_with",
     "Choice", "GoalFeedbackModality", "ImitationModality", "IntrinsicModality", "Modality", "Proposal",
-    "choose_modality", "most_probable",
+    "choose_modality", "most_probable", "rate_limit",
     "ImitationObjective", "IntrinsicObjective", "goal_marginal",
     "STRATEGIES", "run_session",
 ]

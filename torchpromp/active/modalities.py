@@ -26,7 +26,7 @@ for only when it is expected to remove ``price`` nats more epistemic entropy tha
 from __future__ import annotations
 
 import abc
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal, Sequence
 
 import torch
@@ -38,7 +38,7 @@ from .eer import expected_entropy, expected_entropy_reduction
 from .objectives import ImitationObjective, IntrinsicObjective
 
 __all__ = ["Proposal", "Modality", "ImitationModality", "IntrinsicModality", "GoalFeedbackModality",
-           "Choice", "choose_modality", "most_probable"]
+           "Choice", "choose_modality", "most_probable", "rate_limit"]
 
 
 @dataclass
@@ -59,7 +59,6 @@ class Proposal:
     value: float
     w_new: torch.Tensor
     robot_trajectory: torch.Tensor | None = None
-    info: dict = field(default_factory=dict)
 
 
 def most_probable(mix) -> torch.Tensor:
@@ -89,10 +88,25 @@ def _full_given_goal(model, goal: torch.Tensor, noise: float = 1e-9) -> torch.Te
     return most_probable(joint.condition([d, d + 1], goal))
 
 
-def _execute_robot(env, robot_traj: torch.Tensor, joint_limits: torch.Tensor | None) -> torch.Tensor:
-    """Clip a robot trajectory ``(T, 7)`` to the joint limits and roll it out -> measured ``(T, 10)``."""
+def rate_limit(traj: torch.Tensor, max_step: torch.Tensor) -> torch.Tensor:
+    """Follow ``traj (T, n)`` with steps no larger than ``max_step (n,)`` (velocity limit × dt).
+
+    Where the trajectory is slow enough it is returned unchanged; where it is too fast the
+    follower lags and catches up. The time of every step (and so the release step) is kept.
+    """
+    out = traj.clone()
+    for t in range(1, traj.shape[0]):
+        out[t] = out[t - 1] + (traj[t] - out[t - 1]).clamp(-max_step, max_step)
+    return out
+
+
+def _execute_robot(env, robot_traj: torch.Tensor, joint_limits: torch.Tensor | None,
+                   max_step: torch.Tensor | None) -> torch.Tensor:
+    """Clip ``(T, 7)`` to the joint limits, rate-limit it, roll it out -> measured ``(T, 10)``."""
     if joint_limits is not None:
         robot_traj = torch.minimum(torch.maximum(robot_traj, joint_limits[0]), joint_limits[1])
+    if max_step is not None:
+        robot_traj = rate_limit(robot_traj, max_step)
     return torch.as_tensor(env.rollout(robot_traj), dtype=robot_traj.dtype)
 
 
@@ -199,6 +213,9 @@ class IntrinsicModality(Modality):
         Method of ``torchpromp.optim.maximize``.
     joint_limits:
         ``(2, 7)`` lower / upper joint limits (rad), or None for none.
+    velocity_limits, dt:
+        ``(7,)`` joint velocity limits (rad/s) and the time step (s): the movement is rate-limited
+        to them (pybullet does not enforce URDF velocity limits, DESIGN §5.1); None for none.
     price:
         Price of a trial in nats.
     """
@@ -207,7 +224,7 @@ class IntrinsicModality(Modality):
 
     def __init__(self, env, selection: Literal["active", "random"] = "active", beta: float = 1.0,
                  density: Literal["log", "raw"] = "log", alpha: float = 0.5, optimizer: str = "gradient",
-                 joint_limits=None, price: float = 0.0) -> None:
+                 joint_limits=None, velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
         self.env = env
         self.selection = _check_choice(selection, "selection", ("active", "random"))
         if not float(beta) >= 0:
@@ -215,6 +232,9 @@ class IntrinsicModality(Modality):
         _check_choice(density, "density", ("log", "raw"))
         self.beta, self.density, self.alpha, self.optimizer = float(beta), density, alpha, optimizer
         self.joint_limits = None if joint_limits is None else torch.as_tensor(joint_limits, dtype=torch.float64)
+        self.max_step = None if velocity_limits is None else torch.as_tensor(velocity_limits, dtype=torch.float64) * dt
+        if self.max_step is not None and not (self.max_step > 0).all():
+            raise ValueError("velocity_limits and dt must be positive")
         self.price = _check_price(price)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
@@ -231,7 +251,7 @@ class IntrinsicModality(Modality):
                         model.basis.trajectory(robot).detach())
 
     def execute(self, proposal: Proposal) -> torch.Tensor:
-        return _execute_robot(self.env, proposal.robot_trajectory, self.joint_limits)
+        return _execute_robot(self.env, proposal.robot_trajectory, self.joint_limits, self.max_step)
 
 
 class GoalFeedbackModality(IntrinsicModality):
@@ -247,8 +267,9 @@ class GoalFeedbackModality(IntrinsicModality):
     name = "goal_feedback"
 
     def __init__(self, env, goal_space=None, alpha: float = 0.5, optimizer: str = "gradient",
-                 joint_limits=None, price: float = 0.0) -> None:
-        super().__init__(env, "active", alpha=alpha, optimizer=optimizer, joint_limits=joint_limits, price=price)
+                 joint_limits=None, velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
+        super().__init__(env, "active", alpha=alpha, optimizer=optimizer, joint_limits=joint_limits,
+                         velocity_limits=velocity_limits, dt=dt, price=price)
         goal_bounds(goal_space)
         self.goal_space = goal_space
 

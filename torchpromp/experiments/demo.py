@@ -73,7 +73,8 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo) -> Path:
     env = sim.PandaThrowEnv()
     limits = np.stack([sim.constants.JOINT_LOWER, sim.constants.JOINT_UPPER])
     modalities = {"imitation": ImitationModality(sim.DatabaseOracle(db), goal_space=sim.GOAL_SPACE),
-                  "intrinsic": IntrinsicModality(env, joint_limits=limits)}
+                  "intrinsic": IntrinsicModality(env, joint_limits=limits, velocity_limits=sim.constants.VELOCITY_LIMITS,
+                                                 dt=sim.constants.DT)}
 
     def evaluate(model) -> dict:
         return {"task_cost": float(sim.task_cost(model, grid=5).mean)}

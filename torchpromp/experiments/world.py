@@ -58,6 +58,7 @@ def _modalities(spec: dict, settings: dict, db, env) -> dict:
     from .. import sim
     limits = np.stack([sim.constants.JOINT_LOWER, sim.constants.JOINT_UPPER])
     common = dict(alpha=settings["alpha"], optimizer=settings["optimizer"])
+    robot = dict(joint_limits=limits, velocity_limits=sim.constants.VELOCITY_LIMITS, dt=sim.constants.DT)
     out = {}
     for name, selection in spec.items():
         if name == "imitation":
@@ -65,9 +66,9 @@ def _modalities(spec: dict, settings: dict, db, env) -> dict:
             out[name] = ImitationModality(oracle, selection, goal_space=sim.GOAL_SPACE, **common)
         elif name == "intrinsic":
             out[name] = IntrinsicModality(env, selection, beta=settings["beta"], density=settings["density"],
-                                          joint_limits=limits, **common)
+                                          **robot, **common)
         else:
-            out[name] = GoalFeedbackModality(env, goal_space=sim.GOAL_SPACE, joint_limits=limits, **common)
+            out[name] = GoalFeedbackModality(env, goal_space=sim.GOAL_SPACE, **robot, **common)
     return out
 
 
