@@ -194,13 +194,6 @@ def main() -> None:
         grad_fast = with_grad(bound, x_all[:naive_n[0]])
         grad_naive = with_grad(lambda z: naive_torch(mix, z), x_all[:naive_n[0]])
         err_grad = float((grad_fast - grad_naive).abs().max() / grad_naive.abs().max())
-        if args.threads == 1 and args.device == "cpu" and not args.quick:
-            torch.set_num_threads(2)
-            with torch.no_grad():
-                two_threads = timed(lambda: bound(x_all[:10_000]), args.device, 3)
-            torch.set_num_threads(1)
-        else:
-            two_threads = None
 
     rate = {m: {n: n / t for n, t in ts.items()} for m, ts in times.items()}
     ref_rate = {m: max(r.values()) for m, r in rate.items() if r}
@@ -221,8 +214,7 @@ def main() -> None:
         "", table, "",
         f"At {ref_n} queries the fast path runs {fast_rate:.3g} queries/s ({fast_grad_rate:.3g} with gradients), "
         f"{ratio_numpy:.0f}× the numpy loop's best rate ({ref_rate['numpy loop']:.3g}/s) and "
-        f"{ratio_naive:.0f}× naive torch ({ref_rate['naive torch']:.3g}/s)."
-        + (f" With 2 threads: {10_000 / two_threads:.3g} queries/s." if two_threads else ""),
+        f"{ratio_naive:.0f}× naive torch ({ref_rate['naive torch']:.3g}/s).",
         f"The BGMM-like model's Schur complements share their prior part, so most generalised "
         f"eigenvalues of a pair coincide and are merged ({bound.pairs.n_values} distinct values "
         f"of {D - len(IDX)}). Without that structure (random SPD scales) the fast path runs "
