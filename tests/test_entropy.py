@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy import integrate, stats
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
-from torchpromp.distributions import StudentTMixture
+from torchpromp.distributions import GaussianMixture, StudentTMixture
 from torchpromp import entropy as E
 
 F64 = torch.float64
@@ -447,3 +447,17 @@ def test_bounds_bad_input():
         E.lower_bound(gmm, 1.5)
     with pytest.raises(TypeError, match="gmm"):
         E.lower_bound(torch.zeros(3))
+    bad = GaussianMixture(torch.tensor([0.5, 0.5], dtype=F64), torch.tensor([[0.0, float("nan")], [1.0, 1.0]], dtype=F64),
+                          torch.eye(2, dtype=F64).expand(2, 2, 2), validate_args=False)
+    with pytest.raises(ValueError, match="gmm.loc contains"):
+        E.upper_bound(bad)
+
+
+def test_zero_weight_component_drops_out():
+    gmm = random_gmm(3, 4, torch.Generator().manual_seed(6))
+    comp = gmm.component_distribution
+    loc, cov = comp.loc, comp.covariance_matrix
+    with_zero = GaussianMixture(torch.tensor([0.4, 0.0, 0.6], dtype=F64), loc, cov)
+    without = GaussianMixture(torch.tensor([0.4, 0.6], dtype=F64), loc[[0, 2]], cov[[0, 2]])
+    for fn in (E.lower_bound, E.upper_bound):
+        torch.testing.assert_close(fn(with_zero), fn(without), rtol=0, atol=1e-12)
