@@ -60,7 +60,8 @@ class EpistemicLowerBound:
     ``lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)`` (to ~1e-12),
     but the per-model work (input Choleskies, gains, Schur complements, pairwise generalised
     eigendecompositions) is done once here and a query costs O(K² d_o) plus the O(K d_o d_i) mean
-    map. The result is differentiable in ``x`` only: the model's tensors are detached here (use
+    map — O(K² G) with G ≤ d_o the number of distinct generalised eigenvalues of a pair, which is
+    small for BGMM predictives (shared prior part; equal eigenvalues are merged, see ``_pairs``). The result is differentiable in ``x`` only: the model's tensors are detached here (use
     :func:`naive_epistemic_lower_bound` for gradients with respect to the mixture's parameters).
 
     Parameters
