@@ -177,7 +177,8 @@ plt.show()
 
 # %% [markdown]
 # Alg 1 goes for the corners and edges of the goal space first (the epistemic uncertainty grows
-# away from the data, so its maxima lie on the boundary), and for the throwing region it has not
-# seen. With a database oracle the demonstration received is the nearest one in the database,
-# so requested and received goals differ. With 2 repetitions of 5 iterations the comparison is
-# anecdotal; `torchpromp reproduce fig4` runs the paper's 20 repetitions of 20 iterations.
+# away from the data, so its maxima lie on the boundary), then into the parts of the goal space
+# that no demonstration covers yet. With a database oracle the demonstration received is the
+# nearest one in the database, so requested and received goals differ. One run of 5 iterations
+# per strategy is an anecdote; `torchpromp reproduce fig4` runs the paper's 20 repetitions of 20
+# iterations.
