@@ -380,6 +380,17 @@ def test_fast_path_on_bgmm_predictive():
     assert E.EpistemicLowerBound(mix, [39, 5]).pairs.n_values < 20  # 38 outputs, mostly merged
 
 
+def test_fast_path_inputs_far_from_origin():
+    # inputs around 1e4: the quadratic expansion is centred inside the data, so no cancellation
+    gen = torch.Generator().manual_seed(3)
+    raw = random_t_mixture(3, 8, gen)
+    raw.loc = raw.loc + torch.zeros(8, dtype=F64).index_fill(0, torch.tensor([1, 6]), 1e4)
+    mix = to_student_t_mixture(raw)
+    x = mix.loc[0, [1, 6]] + 0.5 * torch.randn(20, 2, generator=gen, dtype=F64)
+    torch.testing.assert_close(E.EpistemicLowerBound(mix, [1, 6])(x), E.naive_epistemic_lower_bound(mix, [1, 6], x),
+                               rtol=0, atol=1e-11)
+
+
 def test_fast_path_after_via_point_affine_map():
     # the Alg-1 set-up: joint of [w ; A w] (A a via-point map), condition on the via-point values
     gen = torch.Generator().manual_seed(9)

@@ -126,7 +126,10 @@ class EpistemicLowerBound:
         tril_c = safe_cholesky(0.5 * (schur + schur.mT), "conditional scale (Schur complement)")
         gain = torch.linalg.solve_triangular(self.tril_in.mT, white, upper=True).mT  # S^{oi} S^{ii⁻¹}
         self.loc_in = loc.index_select(-1, i)                                        # (*B, K, d_i)
-        offset = loc.index_select(-1, o) - (gain @ self.loc_in.unsqueeze(-1)).squeeze(-1)  # μ_k = offset + G x
+        # μ_k(x) = offset_k + G_k (x − centre): the pair sums expand squares in x − centre, so a
+        # centre inside the data keeps them free of cancellation when inputs sit far from the origin
+        self.centre = self.loc_in.mean(-2)                                           # (*B, d_i)
+        offset = loc.index_select(-1, o) + (gain @ (self.centre.unsqueeze(-2) - self.loc_in).unsqueeze(-1)).squeeze(-1)
         self.df_post = df + self.d_in                                                # ν_k + d_i
         self.log_w = torch.log_softmax(log_w, -1)
         self.log_norm = (torch.lgamma(0.5 * self.df_post) - torch.lgamma(0.5 * df)
@@ -163,8 +166,9 @@ class EpistemicLowerBound:
         entropy = 0.5 * self.d_out * (LOG_2PI_E + log_a) + self.half_logdet_c.unsqueeze(-1)
         log_ai = log_a.index_select(-2, self.pair_i)                                 # (*B, P, N)
         log_r = log_a.index_select(-2, self.pair_j) - log_ai
-        c_ij = self.pairs.chernoff(xt, log_ai, log_r, self.alpha, self.alpha)        # C_α(p_i, p_j)
-        c_ji = c_ij if self.alpha == 0.5 else self.pairs.chernoff(xt, log_ai, log_r, self.alpha, 1.0 - self.alpha)
+        xc = xt - self.centre.unsqueeze(-1)
+        c_ij = self.pairs.chernoff(xc, log_ai, log_r, self.alpha, self.alpha)        # C_α(p_i, p_j)
+        c_ji = c_ij if self.alpha == 0.5 else self.pairs.chernoff(xc, log_ai, log_r, self.alpha, 1.0 - self.alpha)
         return kolchinsky_tracey(log_pi, entropy, self._pair_matrix(c_ij, c_ji), dim=-2)
 
     def _pair_matrix(self, c_ij: torch.Tensor, c_ji: torch.Tensor) -> torch.Tensor:
