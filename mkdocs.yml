@@ -14,12 +14,16 @@ markdown_extensions:
       permalink: true
 extra_javascript:
   - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+exclude_docs: |
+  _griffe/
 plugins:
   - search
   - mkdocstrings:
       handlers:
         python:
           options:
+            extensions:
+              - docs/_griffe/numpydoc_fixes.py:NumpydocFixes
             docstring_style: numpy
             show_source: false
             show_root_heading: true
