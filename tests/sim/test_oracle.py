@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from torchpromp.sim import DatabaseOracle, LiveOracle, is_placeable, load_database
-from torchpromp.sim.constants import DT, JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS
+from torchpromp.sim.constants import DT, JOINT_LOWER, JOINT_UPPER, RELEASE_STEP, VELOCITY_LIMITS
+from torchpromp.sim.kinematics import hand_pose
 from torchpromp.sim.oracle import PlaceStyle, ThrowStyle, check_goals, place_trajectory, throw_trajectory
 
 pytestmark = pytest.mark.sim
@@ -92,3 +93,23 @@ def test_database_oracle_can_exclude_used_demos():
         oracle.demonstrate([0.5, 0.0])
     oracle.reset()
     assert oracle.nearest(corner) == first
+
+
+def test_demonstrations_are_multimodal_yet_all_land(oracle):
+    goal = torch.tensor([0.62, 0.05])
+    left = oracle.plan(goal, "place", PlaceStyle(0.1, 0.14, 0.01))
+    right = oracle.plan(goal, "place", PlaceStyle(0.1, -0.14, 0.01))
+    above = oracle.plan(goal, "place", PlaceStyle(0.25, 0.0, 0.01))
+    for demo in (left, right, above):
+        assert demo.error < 0.02
+        # the hand points straight down when it lets go
+        z_axis = hand_pose(torch.from_numpy(demo.states[RELEASE_STEP, :7]))[:3, 2]
+        assert float(z_axis[2]) < -0.99
+    # different approach paths: the base yaw swings to opposite sides on the way
+    assert (left.commands[:, 0] - right.commands[:, 0]).max() > 0.1
+    assert (left.commands[:, 0] - right.commands[:, 0]).min() > -1e-9
+    far = torch.tensor([1.0, -0.1])
+    high = oracle.plan(far, "throw", ThrowStyle("high"))
+    low = oracle.plan(far, "throw", ThrowStyle("low"))
+    assert high.error < 0.02 and low.error < 0.02
+    assert np.abs(high.commands[RELEASE_STEP] - low.commands[RELEASE_STEP]).max() > 0.3

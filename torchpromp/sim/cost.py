@@ -2,10 +2,11 @@
 
 Example
 -------
->>> from torchpromp.sim import task_cost
->>> result = task_cost(model)            # model.goal_policy(goals (n, 2)) -> (n, T, 7)
->>> result.mean, result.per_goal.shape
-(0.12, torch.Size([25]))
+With a fitted model (anything with ``goal_policy(goals (n, 2)) -> (n, T, 7)``)::
+
+    result = task_cost(model)                  # 5 x 5 grid, rollouts in the worker pool
+    result.mean, result.per_goal.shape         # (float in metres, torch.Size([25]))
+    task_cost(model, interior=True).mean       # the interior grid (no corners)
 """
 
 from __future__ import annotations

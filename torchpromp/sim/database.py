@@ -11,8 +11,8 @@ Example
 -------
 >>> from torchpromp.sim import load_database
 >>> db = load_database("small")
->>> db.trajectories.shape[1:], db.goals.shape[1], set(db.kinds)
-(torch.Size([639, 10]), 2, {'place', 'throw'})
+>>> db.trajectories.shape[1:], db.goals.shape[1], sorted(set(db.kinds.tolist()))
+(torch.Size([639, 10]), 2, ['place', 'throw'])
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 import time
 import warnings
@@ -315,9 +316,7 @@ def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = N
         db = generate_database(preset["n_place"], preset["n_throw"], preset["seed"], n_workers=n_workers,
                                checkpoint_dir=chunks, progress=progress)
         save_database(db, target, preset["dtype"])
-        for chunk in chunks.glob("chunk_*.npz"):
-            chunk.unlink()
-        chunks.rmdir()
+        shutil.rmtree(chunks, ignore_errors=True)  # another process may be tidying up too
         return read_database(target)
     if isinstance(name, str) and not name.endswith(".npz") and os.sep not in name:
         raise ValueError(f"name must be one of {sorted(PRESETS)} or a path to a .npz file; got {name!r}")

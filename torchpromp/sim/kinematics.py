@@ -85,7 +85,8 @@ def can_velocity(q: Any, qd: Any) -> torch.Tensor:
     -------
     (..., 3) world-frame velocity (m/s).
     """
-    q, qd = torch.broadcast_tensors(_joints(q), _joints(qd, "qd").to(_joints(q).dtype))
+    q = _joints(q)
+    q, qd = torch.broadcast_tensors(q, _joints(qd, "qd").to(q.dtype))
     flat = q.reshape(-1, N_JOINTS)
     point = torch.tensor([0.0, 0.0, CAN_OFFSET], dtype=q.dtype, device=q.device).expand(flat.shape[0], 3)
     jac = panda_chain(q.dtype, q.device).jacobian(flat, locations=point)  # (n, 6, 7)

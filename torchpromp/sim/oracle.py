@@ -77,6 +77,23 @@ def check_goals(goal: Any, name: str = "goal") -> torch.Tensor:
 
 
 # -------------------------------------------------------------------------------------- IK
+def _solve_normal_equations(jac: torch.Tensor, residual: torch.Tensor) -> torch.Tensor:
+    """Least-squares step ``argmin |J x - r|`` for J (n, 6, 3), r (n, 6), by the 3 x 3 normal
+    equations and Cramer's rule. Elementwise torch only: LAPACK's ``gelsy`` (``torch.linalg.lstsq``)
+    changed its last bit from call to call after pybullet had run, and demonstrations must be
+    bit-reproducible."""
+    a = (jac.unsqueeze(-1) * jac.unsqueeze(-2)).sum(-3) + 1e-12 * torch.eye(3, dtype=jac.dtype)
+    b = (jac * residual.unsqueeze(-1)).sum(-2)                   # (n, 3)
+    columns = a.unbind(-1)
+
+    def det(c0: torch.Tensor, c1: torch.Tensor, c2: torch.Tensor) -> torch.Tensor:
+        return (c0 * torch.linalg.cross(c1, c2, dim=-1)).sum(-1)
+
+    d = det(*columns)
+    return torch.stack([det(b, columns[1], columns[2]), det(columns[0], b, columns[2]),
+                        det(columns[0], columns[1], b)], -1) / d.unsqueeze(-1)
+
+
 def _down_ik(hand_xyz: torch.Tensor, iters: int = 30) -> tuple[torch.Tensor, torch.Tensor]:
     """Joint angles putting the hand at ``hand_xyz`` (n, 3) pointing straight down.
 
@@ -94,7 +111,7 @@ def _down_ik(hand_xyz: torch.Tensor, iters: int = 30) -> tuple[torch.Tensor, tor
         pose = chain.forward_kinematics(q).get_matrix()
         residual = torch.cat([hand_xyz - pose[:, :3, 3], torch.linalg.cross(pose[:, :3, 2], down.expand(n, 3))], -1)
         jac = chain.jacobian(q)[:, :, _PLANAR]                     # (n, 6, 3)
-        step = torch.linalg.lstsq(jac, residual.unsqueeze(-1)).solution.squeeze(-1)
+        step = _solve_normal_equations(jac, residual)
         q[:, _PLANAR] = torch.minimum(torch.maximum(q[:, _PLANAR] + step, lower[_PLANAR]), upper[_PLANAR])
     pose = chain.forward_kinematics(q).get_matrix()
     error = torch.cat([hand_xyz - pose[:, :3, 3], pose[:, :3, 2] - down], -1).norm(dim=-1)
