@@ -26,8 +26,9 @@ import numpy as np
 import torch
 
 CHUNK = 8
-#: Generalised eigenvalues within this relative distance are merged (error ≤ d_o · CLUSTER_RTOL
-#: relative in the pair sums; rounding alone is ~1e-13).
+#: Generalised eigenvalues within this relative distance of a group's first are merged; each term
+#: of ``Σ y²/u`` then moves by at most that (relative) and ``Σ log u`` only to second order.
+#: Rounding spreads equal eigenvalues of a 300-D pair by ~1e-11.
 CLUSTER_RTOL = 1e-10
 #: ``CHUNK · |log u| ≤ LOG_LIMIT`` keeps every chunk product inside float64 range.
 LOG_LIMIT = 600.0
@@ -131,10 +132,11 @@ class PairTerms:
         groups = cluster_eigenvalues(lam)
         n_groups = int(groups.max()) + 1 if groups.numel() else 0
         if n_groups < self.d_out:
-            # merged eigenvalues: λ of the group's first member, summed moments, multiplicities
-            lam_g = torch.zeros_like(lam[..., :n_groups]).scatter_reduce(-1, groups, lam, "amin", include_self=False)
+            # merged eigenvalues: the group's mean λ (first-order exact for Σ log u), summed moments,
+            # multiplicities; groups a pair does not use keep λ = 0, no moments and count 0
+            counts = torch.zeros_like(lam[..., :n_groups]).scatter_add(-1, groups, torch.ones_like(lam))
+            lam_g = torch.zeros_like(counts).scatter_add(-1, groups, lam) / counts.clamp_min(1.0)
             q_g = torch.zeros_like(q[..., :n_groups]).scatter_add(-1, groups.unsqueeze(-2).expand_as(q), q)
-            counts = torch.zeros_like(lam_g).scatter_add(-1, groups, torch.ones_like(lam))
             self.n_pad, self.counts = 0, counts.unsqueeze(-2)
             lam, q = lam_g, q_g
         else:
