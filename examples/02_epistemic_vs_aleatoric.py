@@ -96,7 +96,9 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# The aleatoric standard deviation stays at the noise level of whichever cluster explains $x$;
+# The aleatoric standard deviation does not depend on how far $x$ is from the data: it is constant
+# wherever one cluster explains $x$ (higher for the noisier right-hand cluster; the BGMM's prior
+# and the Student-t tails make it larger than the raw noise) and switches where the clusters meet;
 # the epistemic one is near zero in the middle of each cluster and grows linearly with the
 # distance from the data. (Since variances add, full² = aleatoric² + epistemic² within a
 # component.)
