@@ -26,3 +26,16 @@ def test_bad_inputs():
         rollout_many(np.zeros((639, 7)))
     with pytest.raises(ValueError, match="n_workers"):
         rollout_many(np.stack([start_trajectory()] * 2), n_workers=0)
+
+
+def test_a_dead_worker_is_replaced():
+    import os
+    import signal
+
+    from torchpromp.sim import parallel
+
+    trajs = np.stack([start_trajectory()] * 3)
+    reference = rollout_many(trajs, n_workers=2)
+    victim = next(iter(parallel._POOLS[2]._processes))
+    os.kill(victim, signal.SIGKILL)
+    assert torch.equal(rollout_many(trajs, n_workers=2), reference)

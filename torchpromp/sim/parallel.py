@@ -1,7 +1,8 @@
 """Rollouts of many movements in forked worker processes, one pybullet client each.
 
-Workers are forked once and kept (a pool per worker count, closed at exit); each builds its
-own :class:`PandaThrowEnv` on first use and runs with BLAS/OpenMP limited to one thread
+Workers are forked once and kept (a ``ProcessPoolExecutor`` per worker count, closed at exit; a
+pool with a dead worker is replaced); each builds its own :class:`PandaThrowEnv` on first use
+and runs with BLAS/OpenMP limited to one thread
 (DESIGN §4: two OpenMP runtimes on two cores otherwise run 10–130x slower). Results are
 bit-identical to serial rollouts because every rollout restores the same initial world state.
 """
@@ -11,6 +12,8 @@ from __future__ import annotations
 import atexit
 import multiprocessing
 import os
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Iterable, TypeVar
 
 import numpy as np
@@ -23,7 +26,7 @@ __all__ = ["rollout_many", "parallel_map", "default_workers", "shared_env"]
 T = TypeVar("T")
 R = TypeVar("R")
 
-_POOLS: dict[int, Any] = {}
+_POOLS: dict[int, ProcessPoolExecutor] = {}
 _ENV: PandaThrowEnv | None = None
 
 
@@ -54,10 +57,11 @@ def default_workers(n_tasks: int) -> int:
     return max(1, min(cores, n_tasks))
 
 
-def _pool(n_workers: int) -> Any:
+def _pool(n_workers: int) -> ProcessPoolExecutor:
     pool = _POOLS.get(n_workers)
     if pool is None:
-        pool = multiprocessing.get_context("fork").Pool(n_workers, initializer=_init_worker)
+        pool = ProcessPoolExecutor(n_workers, mp_context=multiprocessing.get_context("fork"),
+                                   initializer=_init_worker)
         _POOLS[n_workers] = pool
     return pool
 
@@ -65,28 +69,28 @@ def _pool(n_workers: int) -> Any:
 @atexit.register
 def _close_pools() -> None:
     for pool in _POOLS.values():
-        pool.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
     _POOLS.clear()
 
 
 def parallel_map(fn: Callable[[T], R], items: Iterable[T], n_workers: int | None = None) -> list[R]:
-    """``[fn(x) for x in items]`` in the forked worker pool (in order); serial for 1 worker or
-    inside a daemonic worker process.
+    """``[fn(x) for x in items]`` in the forked worker pool (in order); serial for 1 worker.
 
     ``fn`` must be a module-level function; inside it, :func:`shared_env` is the worker's client.
+    A pool whose worker died (crash, OOM kill) is replaced and the batch rerun once.
     """
     items = list(items)
     if n_workers is None:
         n_workers = default_workers(len(items))
-    if not isinstance(n_workers, int) or n_workers < 1:
+    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"n_workers must be a positive integer or None; got {n_workers!r}")
-    if n_workers == 1 or len(items) <= 1 or multiprocessing.current_process().daemon:
-        return [fn(x) for x in items]  # (a daemonic pool worker may not fork workers of its own)
+    if n_workers == 1 or len(items) <= 1:
+        return [fn(x) for x in items]
     try:
-        return _pool(n_workers).map(fn, items, chunksize=1)
-    except (OSError, EOFError, BrokenPipeError):  # a dead pool: start a fresh one once
-        _POOLS.pop(n_workers).terminate()
-        return _pool(n_workers).map(fn, items, chunksize=1)
+        return list(_pool(n_workers).map(fn, items))
+    except BrokenProcessPool:
+        _POOLS.pop(n_workers).shutdown(wait=False, cancel_futures=True)
+        return list(_pool(n_workers).map(fn, items))
 
 
 def rollout_many(joint_trajs: Any, n_workers: int | None = None) -> torch.Tensor:
