@@ -113,7 +113,9 @@ def kolchinsky_tracey(log_weights: torch.Tensor, entropies: torch.Tensor, diverg
 
 
 def _logsumexp(x: torch.Tensor, dim: int) -> torch.Tensor:
-    """``log Σ exp x`` along ``dim`` with the shifted exponents clamped at −700, so ``exp`` never
-    produces subnormal numbers (≈50× slower on x86; the clamp changes the result by < 1e-300)."""
+    """``log Σ exp x`` along ``dim`` with the shifted exponents clamped just above log(finfo.tiny)
+    (−694 in float64), so ``exp`` never produces subnormal numbers (≈50× slower on x86); the clamp
+    changes the result by less than the dtype's resolution."""
     top = x.detach().amax(dim, keepdim=True)
-    return ((x - top).clamp_min(-700.0).exp().sum(dim)).log() + top.squeeze(dim)
+    floor = 0.98 * math.log(torch.finfo(x.dtype).tiny)
+    return ((x - top).clamp_min(floor).exp().sum(dim)).log() + top.squeeze(dim)

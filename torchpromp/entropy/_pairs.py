@@ -30,8 +30,8 @@ CHUNK = 8
 #: of ``Σ y²/u`` then moves by at most that (relative) and ``Σ log u`` only to second order.
 #: Rounding spreads equal eigenvalues of a 300-D pair by ~1e-11.
 CLUSTER_RTOL = 1e-10
-#: ``CHUNK · |log u| ≤ LOG_LIMIT`` keeps every chunk product inside float64 range.
-LOG_LIMIT = 600.0
+#: Chunk products are used while ``CHUNK · |log u|`` stays below this fraction of log(finfo.max).
+LOG_MARGIN = 0.8
 MAX_QUADRATIC_INPUTS = 4
 
 
@@ -40,7 +40,7 @@ def _log_sum(u: torch.Tensor, counts: torch.Tensor | None, log_bound: float) -> 
     (all n_m = 1), one log per chunk of CHUNK products when they stay inside float64 range."""
     if counts is not None:
         return (counts @ u.log()).squeeze(-2)
-    if CHUNK * log_bound > LOG_LIMIT:
+    if CHUNK * log_bound > LOG_MARGIN * math.log(torch.finfo(u.dtype).max):
         return u.log().sum(-2)
     return u.unflatten(-2, (-1, CHUNK)).prod(-2).log().sum(-2)
 
