@@ -78,7 +78,7 @@ def monte_carlo(dist, n_samples: int, generator: torch.Generator | None = None, 
     n_samples:
         Number of draws per batch element (≥ 2).
     generator:
-        Optional ``torch.Generator``: same generator state, same estimate.
+        Optional ``torch.Generator``: same generator state and ``chunk_size``, same estimate.
     return_std_error:
         Also return the standard error ``std(log p) / √n`` of the estimate.
     chunk_size:
