@@ -143,3 +143,24 @@ def test_quick_figures_run(tmp_path, figure):
         assert 0.0 <= result["p_intrinsic_overall"] <= 1.0
     if figure == "fig8":
         assert {s["strategy"] for s in result["summary"]} >= {"choice", "il_equal_demos", "random_choice"}
+
+
+def test_ray_backend_missing_dependency_is_a_clear_error(tmp_path):
+    try:
+        import ray  # noqa: F401
+        pytest.skip("ray is installed")
+    except ImportError:
+        pass
+    with pytest.raises(ValueError, match="ray"):
+        ex.run_tasks(_tasks(tmp_path), backend="ray", progress=False)
+
+
+def test_serial_runner_restores_torch_threads(tmp_path):
+    import torch
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        ex.run_tasks(_tasks(tmp_path, 1), progress=False)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -126,12 +126,15 @@ class IntrinsicObjective:
         self._bound = EpistemicLowerBound(mix, robot, alpha=self.alpha)
         u = self.plane.directions
         self._plane_density = mix.marginal(robot).affine(u.T, b=-(self.plane.mean @ u))
-        grid = box_grid(self.bounds, grid_size)
+        self.scale = self._range_ratio(box_grid(self.bounds, grid_size)) if beta > 0 else 0.0
+
+    def _range_ratio(self, grid: torch.Tensor) -> float:
+        """``c = range(H_lower) / range(ρ)`` over ``grid (G, 2)`` (0 for a flat density)."""
         with torch.no_grad():
             h_range = self.entropy(grid).aminmax()
             r_range = self.density_term(grid).aminmax()
         spread = float(r_range.max - r_range.min)
-        self.scale = float(h_range.max - h_range.min) / spread if spread > 0 else 0.0
+        return float(h_range.max - h_range.min) / spread if spread > 0 else 0.0
 
     def robot_weights(self, z: torch.Tensor) -> torch.Tensor:
         """Plane coordinates ``z (..., 2)`` -> robot weights ``(..., 7 M)``."""

@@ -47,9 +47,13 @@ def _execute(task: Task) -> dict:
     import torch
     from threadpoolctl import threadpool_limits
 
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    with threadpool_limits(1):
-        result = task.fn(**task.kwargs)
+    try:
+        with threadpool_limits(1):
+            result = task.fn(**task.kwargs)
+    finally:
+        torch.set_num_threads(threads)
     write_json(task.path, result)
     return result
 
