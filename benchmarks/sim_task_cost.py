@@ -10,9 +10,9 @@ import time
 
 import numpy as np
 import torch
+from _common import best_time, markdown_table, write_result
 from threadpoolctl import threadpool_limits
 
-from _common import best_time, markdown_table, write_result
 from torchpromp.sim import PandaThrowEnv, generate_database, goal_grid, load_database, task_cost
 from torchpromp.sim.oracle import DatabaseOracle
 

@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from torchpromp.sim import GOAL_SPACE, JointLimitWarning, LiveOracle, TaskCost, goal_grid, load_database, task_cost
+from torchpromp.sim import (
+    GOAL_SPACE,
+    JointLimitWarning,
+    LiveOracle,
+    TaskCost,
+    goal_grid,
+    load_database,
+    task_cost,
+)
 from torchpromp.sim.env import start_trajectory
 
 pytestmark = pytest.mark.sim

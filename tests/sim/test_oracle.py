@@ -7,7 +7,13 @@ import torch
 from torchpromp.sim import DatabaseOracle, LiveOracle, is_placeable, load_database
 from torchpromp.sim.constants import DT, JOINT_LOWER, JOINT_UPPER, RELEASE_STEP, VELOCITY_LIMITS
 from torchpromp.sim.kinematics import hand_pose
-from torchpromp.sim.oracle import PlaceStyle, ThrowStyle, check_goals, place_trajectory, throw_trajectory
+from torchpromp.sim.oracle import (
+    PlaceStyle,
+    ThrowStyle,
+    check_goals,
+    place_trajectory,
+    throw_trajectory,
+)
 
 pytestmark = pytest.mark.sim
 

@@ -7,15 +7,29 @@ Joint limits, velocity limits and efforts are read from the same ``franka_panda/
 from __future__ import annotations
 
 import os
-import xml.etree.ElementTree as ElementTree
+from xml.etree import ElementTree
 
 import numpy as np
 import pybullet_data
 
 __all__ = [
-    "URDF_PATH", "N_STEPS", "RELEASE_STEP", "DT", "GOAL_SPACE", "START_POSE", "N_JOINTS",
-    "HAND_LINK", "CAN_RADIUS", "CAN_HEIGHT", "CAN_MASS", "CAN_OFFSET", "GRAVITY",
-    "JOINT_LOWER", "JOINT_UPPER", "VELOCITY_LIMITS", "EFFORTS",
+    "CAN_HEIGHT",
+    "CAN_MASS",
+    "CAN_OFFSET",
+    "CAN_RADIUS",
+    "DT",
+    "EFFORTS",
+    "GOAL_SPACE",
+    "GRAVITY",
+    "HAND_LINK",
+    "JOINT_LOWER",
+    "JOINT_UPPER",
+    "N_JOINTS",
+    "N_STEPS",
+    "RELEASE_STEP",
+    "START_POSE",
+    "URDF_PATH",
+    "VELOCITY_LIMITS",
 ]
 
 URDF_PATH = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")

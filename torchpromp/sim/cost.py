@@ -12,7 +12,8 @@ With a fitted model (anything with ``goal_policy(goals (n, 2)) -> (n, T, 7)``)::
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import torch
 
@@ -21,7 +22,7 @@ from .constants import GOAL_SPACE, N_JOINTS, N_STEPS
 from .env import PandaThrowEnv
 from .parallel import rollout_many
 
-__all__ = ["TaskCost", "task_cost", "goal_grid"]
+__all__ = ["TaskCost", "goal_grid", "task_cost"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -27,7 +27,7 @@ import time
 import warnings
 import zipfile
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -37,12 +37,21 @@ from .constants import GOAL_SPACE
 from .oracle import _place_with_fallback, _shoot, is_placeable, sample_style
 from .parallel import parallel_map, shared_env
 
-__all__ = ["Database", "DatabaseError", "generate_database", "load_database", "save_database",
-           "read_database", "cache_dir", "FORMAT_VERSION", "PRESETS"]
+__all__ = [
+    "FORMAT_VERSION",
+    "PRESETS",
+    "Database",
+    "DatabaseError",
+    "cache_dir",
+    "generate_database",
+    "load_database",
+    "read_database",
+    "save_database",
+]
 
 FORMAT_VERSION = 1
-PRESETS = {"full": dict(n_place=200, n_throw=260, seed=0, dtype="float64"),
-           "small": dict(n_place=12, n_throw=12, seed=1, dtype="float32")}
+PRESETS = {"full": {"n_place": 200, "n_throw": 260, "seed": 0, "dtype": "float64"},
+           "small": {"n_place": 12, "n_throw": 12, "seed": 1, "dtype": "float32"}}
 """Settings of the named databases (the paper's 200 + 260, and a small one for tests)."""
 _PACKAGED = Path(__file__).resolve().parent / "data"
 _ARRAYS = ("trajectories", "commands", "goals", "targets", "kinds")
@@ -90,7 +99,7 @@ class Database:
         """(N,) oracle landing error on the floor (m)."""
         return (self.goals - self.targets).norm(dim=-1)
 
-    def subset(self, index: Any) -> "Database":
+    def subset(self, index: Any) -> Database:
         """The demonstrations at ``index`` (int sequence, slice or boolean mask)."""
         index = np.asarray(index) if not isinstance(index, slice) else index
         return dataclasses.replace(

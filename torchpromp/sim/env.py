@@ -25,11 +25,24 @@ from pybullet_utils import bullet_client
 
 from .._validation import as_float_tensor, check_finite
 from .constants import (
-    CAN_HEIGHT, CAN_MASS, CAN_OFFSET, CAN_RADIUS, DT, EFFORTS, GRAVITY, HAND_LINK, JOINT_LOWER,
-    JOINT_UPPER, N_JOINTS, N_STEPS, RELEASE_STEP, START_POSE, URDF_PATH,
+    CAN_HEIGHT,
+    CAN_MASS,
+    CAN_OFFSET,
+    CAN_RADIUS,
+    DT,
+    EFFORTS,
+    GRAVITY,
+    HAND_LINK,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    N_JOINTS,
+    N_STEPS,
+    RELEASE_STEP,
+    START_POSE,
+    URDF_PATH,
 )
 
-__all__ = ["PandaThrowEnv", "JointLimitWarning", "check_joint_trajectory"]
+__all__ = ["JointLimitWarning", "PandaThrowEnv", "check_joint_trajectory"]
 
 _FINGER_JOINTS = (9, 10)
 _FINGER_OPENING = 0.04
@@ -129,7 +142,7 @@ class PandaThrowEnv:
             self._client.disconnect()
         self._client = None
 
-    def __enter__(self) -> "PandaThrowEnv":
+    def __enter__(self) -> PandaThrowEnv:
         return self
 
     def __exit__(self, *exc: object) -> None:

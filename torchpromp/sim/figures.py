@@ -12,14 +12,14 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Rectangle
 
-from .constants import GOAL_SPACE  # noqa: E402
-from .database import Database, load_database  # noqa: E402
+from .constants import GOAL_SPACE
+from .database import Database, load_database
 
-__all__ = ["plot_fig1", "plot_fig2", "main"]
+__all__ = ["main", "plot_fig1", "plot_fig2"]
 
 _COLOURS = {"place": "tab:blue", "throw": "tab:orange"}
 

@@ -21,7 +21,7 @@ import torch
 from .._validation import as_float_tensor, check_finite, check_last_dim
 from .constants import CAN_OFFSET, N_JOINTS, URDF_PATH
 
-__all__ = ["panda_chain", "hand_pose", "can_position", "can_velocity"]
+__all__ = ["can_position", "can_velocity", "hand_pose", "panda_chain"]
 
 
 @functools.lru_cache(maxsize=8)

@@ -31,15 +31,31 @@ import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim
 from .constants import (
-    CAN_HEIGHT, CAN_OFFSET, DT, GOAL_SPACE, JOINT_LOWER, JOINT_UPPER, N_JOINTS, N_STEPS,
-    RELEASE_STEP, START_POSE, VELOCITY_LIMITS,
+    CAN_HEIGHT,
+    CAN_OFFSET,
+    DT,
+    GOAL_SPACE,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    N_JOINTS,
+    N_STEPS,
+    RELEASE_STEP,
+    START_POSE,
+    VELOCITY_LIMITS,
 )
 from .env import PandaThrowEnv
-from .kinematics import hand_pose, panda_chain
+from .kinematics import panda_chain
 
 __all__ = [
-    "check_goals", "is_placeable", "place_trajectory", "throw_trajectory", "sample_style",
-    "Demonstration", "LiveOracle", "DatabaseOracle", "VELOCITY_SAFETY",
+    "VELOCITY_SAFETY",
+    "DatabaseOracle",
+    "Demonstration",
+    "LiveOracle",
+    "check_goals",
+    "is_placeable",
+    "place_trajectory",
+    "sample_style",
+    "throw_trajectory",
 ]
 
 VELOCITY_SAFETY = 0.95
@@ -183,14 +199,14 @@ def _keyframe_trajectory(keys: list[np.ndarray], windows: list[tuple[int, int, l
     cursor = 0
     traj[0] = keys[0]
     for start, stop, idx in windows:
-        traj[cursor:start + 1] = keys[idx[0] - 1] if idx[0] > 0 else keys[0]
+        traj[cursor:start + 1] = keys[idx[0] - 1]
         needs = [max(_min_steps(keys[i - 1], keys[i]), 1.0) for i in idx]
         if sum(needs) > stop - start:
             raise ValueError("the movement cannot reach its key poses within the joint velocity limits")
         scale = (stop - start) / sum(needs)
         t = start
         for i, need in zip(idx, needs):
-            n = max(int(round(need * scale)), 1) if i != idx[-1] else stop - t
+            n = max(round(need * scale), 1) if i != idx[-1] else stop - t
             traj[t:t + n + 1] = _segment(keys[i - 1], keys[i], n)
             t += n
         cursor = stop
@@ -217,6 +233,7 @@ _DIRECT = PlaceStyle()
 
 @dataclasses.dataclass(frozen=True)
 class ThrowStyle:
+    """Which release pose a throw swings through (its height and range), and a small jitter."""
     pose: Literal["high", "mid", "low"] = "mid"
     jitter: tuple[float, float] = (0.0, 0.0)  # offsets of joints 2 and 4 at release (rad)
 
@@ -235,8 +252,8 @@ def _place_keys(goals: torch.Tensor, style: PlaceStyle) -> tuple[torch.Tensor, t
     return q.reshape(3, n, N_JOINTS).transpose(0, 1), error.reshape(3, n).T
 
 
-def _place_windows() -> list[tuple[int, int, list[int]]]:
-    return [(0, _HOLD_START, [1, 2]), (_HOLD_END, N_STEPS - 80, [3])]
+_PLACE_WINDOWS = [(0, _HOLD_START, [1, 2]), (_HOLD_END, N_STEPS - 80, [3])]
+"""Start -> via -> release before the hold around the release step, then release -> lift-off."""
 
 
 def place_trajectory(goal: Any, style: PlaceStyle = _DIRECT) -> np.ndarray:
@@ -251,7 +268,7 @@ def place_trajectory(goal: Any, style: PlaceStyle = _DIRECT) -> np.ndarray:
     if (error > 1e-4).any():
         raise ValueError(f"goal {goal[0].tolist()} is out of reach for placing (IK error "
                          f"{float(error.max()):.3g}); throw instead")
-    return _keyframe_trajectory([np.asarray(START_POSE), *q[0].numpy()], _place_windows())
+    return _keyframe_trajectory([np.asarray(START_POSE), *q[0].numpy()], _PLACE_WINDOWS)
 
 
 def throw_trajectory(yaw: float, amplitude: float, style: ThrowStyle = ThrowStyle()) -> np.ndarray:
@@ -290,7 +307,7 @@ def sample_style(kind: str, rng: np.random.Generator, goal: Any = None) -> Place
 
 
 # --------------------------------------------------------------------------------- shooting
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _range_table(pose: str) -> tuple[np.ndarray, np.ndarray]:
     """Landing distance of 9 swing amplitudes from a release pose (monotonic part kept)."""
     env = PandaThrowEnv()

@@ -12,16 +12,17 @@ from __future__ import annotations
 import atexit
 import multiprocessing
 import os
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Callable, Iterable, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
 
 from .env import PandaThrowEnv, check_joint_trajectory
 
-__all__ = ["rollout_many", "parallel_map", "default_workers", "shared_env"]
+__all__ = ["default_workers", "parallel_map", "rollout_many", "shared_env"]
 
 T = TypeVar("T")
 R = TypeVar("R")
