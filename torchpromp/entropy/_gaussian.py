@@ -13,6 +13,7 @@ import torch
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
 from .._validation import check_finite, safe_cholesky
+from ..distributions._linalg import half_logdet
 
 LOG_2PI_E = math.log(2.0 * math.pi) + 1.0
 
@@ -53,11 +54,6 @@ def mixture_parts(gmm) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     d = loc.shape[-1]
     batch = torch.broadcast_shapes(log_w.shape, loc.shape[:-1], tril.shape[:-2])
     return log_w.expand(batch), loc.expand(*batch, d), tril.expand(*batch, d, d)
-
-
-def half_logdet(scale_tril: torch.Tensor) -> torch.Tensor:
-    """``½ log|L Lᵀ|`` -> (...)."""
-    return scale_tril.diagonal(dim1=-2, dim2=-1).log().sum(-1)
 
 
 def gaussian_entropy(scale_tril: torch.Tensor) -> torch.Tensor:

@@ -13,6 +13,7 @@ import math
 
 import torch
 
+from ..distributions._random import run_seeded
 from ._gaussian import check_alpha, chernoff, gaussian_entropy, kl, kolchinsky_tracey, mixture_parts
 
 __all__ = ["lower_bound", "upper_bound", "monte_carlo"]
@@ -54,16 +55,11 @@ def upper_bound(gmm) -> torch.Tensor:
 
 
 def _draw(dist, n: int, generator: torch.Generator | None) -> torch.Tensor:
-    """``dist.sample((n,), generator)``; for samplers without a generator argument (torch's own),
-    the draw runs on a forked global RNG seeded from ``generator`` (reproducible, global state kept)."""
-    if generator is None:
-        return dist.sample((n,))
-    if "generator" in inspect.signature(dist.sample).parameters:
+    """``dist.sample((n,), generator)``; samplers without a generator argument (torch's own) run
+    through :func:`~torchpromp.distributions._random.run_seeded` (reproducible, global state kept)."""
+    if generator is not None and "generator" in inspect.signature(dist.sample).parameters:
         return dist.sample((n,), generator=generator)
-    seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=generator.device))
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        return dist.sample((n,))
+    return run_seeded(generator, lambda: dist.sample((n,)))
 
 
 def monte_carlo(dist, n_samples: int, generator: torch.Generator | None = None, *,

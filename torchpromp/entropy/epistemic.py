@@ -20,7 +20,7 @@ import torch
 from .._validation import (as_float_tensor, as_index, check_finite, check_last_dim, check_positive,
                            complement_index, safe_cholesky)
 from ..distributions import DELTA_FLOOR
-from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
+from ._gaussian import LOG_2PI_E, check_alpha, half_logdet, kolchinsky_tracey
 from ._pairs import PairTerms
 from .bounds import lower_bound
 
@@ -136,7 +136,7 @@ class EpistemicLowerBound:
                          - 0.5 * self.d_in * torch.log(df * math.pi)
                          - self.tril_in.diagonal(dim1=-2, dim2=-1).log().sum(-1))
         self.df = df
-        self.half_logdet_c = tril_c.diagonal(dim1=-2, dim2=-1).log().sum(-1)         # ½ log|C_k|
+        self.half_logdet_c = half_logdet(tril_c)         # ½ log|C_k|
         K = log_w.shape[-1]
         self.pair_i, self.pair_j = torch.triu_indices(K, K, 1, device=loc.device)
         self._setup_pairs(tril_c, schur, gain, offset)
