@@ -164,3 +164,22 @@ def test_serial_runner_restores_torch_threads(tmp_path):
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_repetition_records_joint_limit_warnings_instead_of_printing(monkeypatch):
+    pytest.importorskip("pybullet")
+    import warnings
+    from torchpromp.experiments import world
+    from torchpromp.sim import JointLimitWarning
+
+    def fake(settings, strategy, n_init, rep):
+        for _ in range(3):
+            warnings.warn("clipped", JointLimitWarning)
+        warnings.warn("other", UserWarning)
+        return {"records": []}
+
+    monkeypatch.setattr(world, "_run_repetition", fake)
+    with pytest.warns(UserWarning, match="other") as caught:
+        result = world.run_repetition({}, "il_random", 2, 0)
+    assert result["joint_limit_warnings"] == 3
+    assert not [w for w in caught if issubclass(w.category, JointLimitWarning)]

@@ -267,7 +267,8 @@ def reproduce(figure: str, out: str | Path = "results", quick: bool = False, rep
         extra["states"] = {rec["iteration"]: {"goal_marginal": rec["goal_marginal"], "demo_goals": rec["demo_goals"]}
                            for rec in results[0]["records"]}
     payload = {"settings": settings.to_dict(), "summary": summary, "claims": _claims(settings, summary),
-               "seconds_per_repetition": float(np.mean([r["seconds"] for r in results])), **extra}
+               "seconds_per_repetition": float(np.mean([r["seconds"] for r in results])),
+               "joint_limit_warnings": int(sum(r.get("joint_limit_warnings", 0) for r in results)), **extra}
     _write_csv(out / f"{figure}.csv", rows)
     write_json(out / f"{figure}.json", payload)
     _plot(settings, rows, [s for s in summary if s["metric"] == "task_cost"], extra, out / f"{figure}.png")

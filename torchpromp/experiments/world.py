@@ -7,6 +7,7 @@ settings (the simulator world and the database are cached per process).
 from __future__ import annotations
 
 import time
+import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -93,7 +94,24 @@ def _evaluator(settings: dict, record_marginal: bool):
 
 
 def run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict:
-    """One repetition of one strategy -> ``{"records": [...], "init": [...], "seconds": ...}``."""
+    """One repetition of one strategy -> ``{"records": [...], "init": [...], "seconds": ...}``.
+
+    Movements leaving the joint limits are clipped by the simulator; instead of printing its
+    warnings, their number is recorded (``joint_limit_warnings``): such movements are data.
+    """
+    from ..sim import JointLimitWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", JointLimitWarning)
+        result = _run_repetition(settings, strategy, n_init, rep)
+    result["joint_limit_warnings"] = sum(issubclass(w.category, JointLimitWarning) for w in caught)
+    for w in caught:
+        if not issubclass(w.category, JointLimitWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return result
+
+
+def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict:
     from .. import sim
     from ..basis import RBFBasis
     from ..promp import BayesianProMP
