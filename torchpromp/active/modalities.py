@@ -70,7 +70,7 @@ def most_probable(mix) -> torch.Tensor:
 def _joint_weights(model, robot_weights: torch.Tensor) -> torch.Tensor:
     """Full weights: the given robot block and the MAP object block given it."""
     robot, obj = model.block_index("robot"), model.block_index("object")
-    w = torch.empty(model.weights_.shape[-1], dtype=model.weights_.dtype)
+    w = model.weights_.new_empty(model.weights_.shape[-1])
     w[robot] = robot_weights
     w[obj] = most_probable(model.condition_on_block("robot", robot_weights, part="full"))
     return w
