@@ -183,3 +183,13 @@ def test_repetition_records_joint_limit_warnings_instead_of_printing(monkeypatch
         result = world.run_repetition({}, "il_random", 2, 0)
     assert result["joint_limit_warnings"] == 3
     assert not [w for w in caught if issubclass(w.category, JointLimitWarning)]
+
+
+def test_claims_are_ratios_per_metric():
+    from torchpromp.experiments.figures import _claims
+    summary = [{"strategy": s, "n_init": 2, "iteration": 5, "metric": m, "mean": v}
+               for s, m, v in [("il_active", "task_cost", 1.0), ("il_random", "task_cost", 4.0),
+                               ("il_active", "task_cost_interior", 3.0), ("il_random", "task_cost_interior", 2.0)]]
+    claims = _claims(ex.settings_for("fig4"), summary)
+    assert claims["il_active/il_random n_init=2 iteration=5"] == 0.25
+    assert claims["il_active/il_random n_init=2 iteration=5 (interior grid)"] == 1.5

@@ -194,17 +194,20 @@ def _tasks(settings: Settings, out: Path) -> list[Task]:
 
 def _claims(settings: Settings, summary: list[dict]) -> dict:
     """Ratios of mean task cost that the paper states (DESIGN §7), at the iterations it quotes."""
-    mean = {(s["strategy"], s["n_init"], s["iteration"]): s["mean"] for s in summary}
+    mean = {(s["strategy"], s["n_init"], s["iteration"], s["metric"]): s["mean"] for s in summary}
     pairs = {"fig4": [("il_active", "il_random"), ("il_active", "il_min_likelihood")],
              "fig6": [("im_active", "im_random")],
              "fig8": [("choice", "random_choice"), ("choice", "il_active"), ("choice", "il_equal_demos"),
                       ("choice", "im_active")]}.get(settings.figure, [])
     out = {}
-    for a, b in pairs:
-        for n in settings.n_init:
-            for it in sorted({k[2] for k in mean}):
-                if (a, n, it) in mean and (b, n, it) in mean and mean[(b, n, it)] > 0:
-                    out[f"{a}/{b} n_init={n} iteration={it}"] = mean[(a, n, it)] / mean[(b, n, it)]
+    for metric in ("task_cost", "task_cost_interior"):
+        suffix = "" if metric == "task_cost" else " (interior grid)"
+        for a, b in pairs:
+            for n in settings.n_init:
+                for it in sorted({k[2] for k in mean}):
+                    num, den = mean.get((a, n, it, metric)), mean.get((b, n, it, metric))
+                    if num is not None and den:
+                        out[f"{a}/{b} n_init={n} iteration={it}{suffix}"] = num / den
     return out
 
 
