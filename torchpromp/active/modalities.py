@@ -29,6 +29,7 @@ import abc
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
+import numpy as np
 import torch
 
 from ..optim import maximize
@@ -137,6 +138,13 @@ class Modality(abc.ABC):
         return float(expected_entropy_reduction(model, proposal.w_new, goal_grid=goal_grid, **kwargs))
 
 
+def _float64_copy(value) -> torch.Tensor:
+    """A float64 tensor copy of a tensor, array (read-only ones included) or sequence."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().to(torch.float64).clone()
+    return torch.from_numpy(np.array(value, dtype=np.float64))
+
+
 def _check_price(price: float) -> float:
     if not float(price) >= 0:
         raise ValueError(f"price must be a number >= 0 (nats); got {price!r}")
@@ -231,8 +239,8 @@ class IntrinsicModality(Modality):
             raise ValueError(f"beta must be a number >= 0; got {beta!r}")
         _check_choice(density, "density", ("log", "raw"))
         self.beta, self.density, self.alpha, self.optimizer = float(beta), density, alpha, optimizer
-        self.joint_limits = None if joint_limits is None else torch.as_tensor(joint_limits, dtype=torch.float64)
-        self.max_step = None if velocity_limits is None else torch.as_tensor(velocity_limits, dtype=torch.float64) * dt
+        self.joint_limits = None if joint_limits is None else _float64_copy(joint_limits)
+        self.max_step = None if velocity_limits is None else _float64_copy(velocity_limits) * dt
         if self.max_step is not None and not (self.max_step > 0).all():
             raise ValueError("velocity_limits and dt must be positive")
         self.price = _check_price(price)
