@@ -126,7 +126,9 @@ def test_quick_run_end_to_end_and_resume_after_interruption(tmp_path):
     fresh = _tiny("fig4", tmp_path / "b", **kw)
     assert (tmp_path / "a" / "fig4.csv").read_text() == (tmp_path / "b" / "fig4.csv").read_text()
     assert resumed["summary"] == fresh["summary"]
-    settings = json.loads((tmp_path / "a" / "fig4.json").read_text())["settings"]
+    payload = json.loads((tmp_path / "a" / "fig4.json").read_text())
+    assert len(payload["code_versions"]) == 1
+    settings = payload["settings"]
     assert settings["n_reps"] == 2 and settings["database"] == "small" and settings["quick"] is True
     assert (tmp_path / "a" / "fig4.png").stat().st_size > 1000
     rows = list(__import__("csv").DictReader((tmp_path / "a" / "fig4.csv").open()))
@@ -193,3 +195,13 @@ def test_claims_are_ratios_per_metric():
     claims = _claims(ex.settings_for("fig4"), summary)
     assert claims["il_active/il_random n_init=2 iteration=5"] == 0.25
     assert claims["il_active/il_random n_init=2 iteration=5 (interior grid)"] == 1.5
+
+
+def test_mixed_code_versions_warn(tmp_path):
+    kw = dict(reps=2, n_iterations=0, task_grid=2, strategies=("il_random",))
+    _tiny("fig4", tmp_path, **kw)
+    first = next((tmp_path / "runs").rglob("rep_000.json"))
+    first.write_text(json.dumps({**json.loads(first.read_text()), "code_version": "0.0.0+old"}))
+    with pytest.warns(RuntimeWarning, match="2 code versions"):
+        result = _tiny("fig4", tmp_path, **kw)
+    assert "0.0.0+old" in result["code_versions"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import warnings
 from collections import defaultdict
 from pathlib import Path
 
@@ -269,7 +270,13 @@ def reproduce(figure: str, out: str | Path = "results", quick: bool = False, rep
     if figure == "fig3":
         extra["states"] = {rec["iteration"]: {"goal_marginal": rec["goal_marginal"], "demo_goals": rec["demo_goals"]}
                            for rec in results[0]["records"]}
-    payload = {"settings": settings.to_dict(), "summary": summary, "claims": _claims(settings, summary),
+    versions = sorted({str(r.get("code_version")) for r in results})
+    if len(versions) > 1:
+        warnings.warn(f"{figure}: the checkpoints in {out / 'runs'} come from {len(versions)} code versions "
+                      f"({', '.join(versions)}); use a fresh --out folder for numbers from one version",
+                      RuntimeWarning, stacklevel=2)
+    payload = {"settings": settings.to_dict(), "code_versions": versions, "summary": summary,
+               "claims": _claims(settings, summary),
                "seconds_per_repetition": float(np.mean([r["seconds"] for r in results])),
                "joint_limit_warnings": int(sum(r.get("joint_limit_warnings", 0) for r in results)), **extra}
     _write_csv(out / f"{figure}.csv", rows)

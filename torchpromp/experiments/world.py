@@ -16,7 +16,7 @@ import torch
 from ..active import (GoalFeedbackModality, ImitationModality, IntrinsicModality, goal_grid,
                       goal_marginal, run_session)
 
-__all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices"]
+__all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices", "code_version"]
 
 #: experiment strategy -> (session strategy, modalities to build)
 STRATEGY_NAMES = {
@@ -111,6 +111,24 @@ def run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict
     return result
 
 
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """``torchpromp`` version and, in a git checkout, the commit (``+dirty`` with local changes)."""
+    import subprocess
+    from pathlib import Path
+
+    from .._version import __version__
+    root = Path(__file__).resolve().parents[2]
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--",
+                                "torchpromp"], capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return __version__
+    return f"{__version__}+{commit}" + ("-dirty" if dirty else "")
+
+
 def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict:
     from .. import sim
     from ..basis import RBFBasis
@@ -137,4 +155,4 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
                           p_intrinsic=settings["p_intrinsic"],
                           goal_grid=goal_grid(sim.GOAL_SPACE, settings["ee_grid"]), goal_space=sim.GOAL_SPACE)
     return {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed, "init": init.tolist(),
-            "records": records, "seconds": time.perf_counter() - start}
+            "records": records, "seconds": time.perf_counter() - start, "code_version": code_version()}
