@@ -34,6 +34,8 @@ def reproduce(
     jobs: int = typer.Option(1, "--jobs", min=1, help="parallel worker processes"),
     optimizer: str = typer.Option("gradient", "--optimizer", help=f"one of {', '.join(OPTIMIZERS)}"),
     backend: str = typer.Option("joblib", "--backend", help="joblib (local) or ray (cluster)"),
+    eval_every: Optional[int] = typer.Option(None, "--eval-every", min=1,
+                                             help="measure the task cost every N iterations (default 1)"),
 ) -> None:
     """Run (or resume) one experiment of the paper: OUT/figN.csv, OUT/figN.json, OUT/figN.png."""
     from .experiments import BACKENDS, reproduce as run
@@ -41,7 +43,8 @@ def reproduce(
     _check(figure, FIGURE_NAMES, "figure")
     _check(optimizer, OPTIMIZERS, "optimizer")
     _check(backend, BACKENDS, "backend")
-    result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend)
+    result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend,
+                 eval_every=eval_every)
     for key in ("csv", "json", "png"):
         if key in result:
             typer.echo(f"wrote {result[key]}")

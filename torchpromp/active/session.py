@@ -26,7 +26,8 @@ def run_session(make_model: Callable[[torch.Tensor], object], trajectories: torc
                 modalities: Mapping[str, Modality], strategy: str, n_iterations: int,
                 evaluate: Callable[[object], dict] | None = None, seed: int = 0,
                 p_intrinsic: float = 0.36, goal_grid: torch.Tensor | None = None, goal_space=None,
-                min_demos: int = 2, callback: Callable[[dict], None] | None = None) -> list[dict]:
+                min_demos: int = 2, callback: Callable[[dict], None] | None = None,
+                evaluate_every: int = 1) -> list[dict]:
     """Run ``n_iterations`` of a learning strategy from initial ``trajectories (N0, T, 10)``.
 
     Parameters
@@ -40,13 +41,16 @@ def run_session(make_model: Callable[[torch.Tensor], object], trajectories: torc
         ``p_intrinsic``, else ``"imitation"``; the paper's 0.36 baseline) or a modality name (always
         that modality: IL only, IM only, …).
     evaluate:
-        ``model -> dict`` of metrics (e.g. task cost), recorded at every iteration including 0.
+        ``model -> dict`` of metrics (e.g. task cost), recorded at iteration 0, at every
+        ``evaluate_every``-th iteration and at the last one.
     seed:
         Seeds the generator of the random choices and of the optimisers.
     min_demos:
         Fewer initial trajectories raise ``ValueError``.
     callback:
         Called with each iteration's record (progress bars).
+    evaluate_every:
+        Evaluate every this many iterations (1 = all); the task cost dominates an iteration's time.
 
     Returns
     -------
@@ -59,6 +63,8 @@ def run_session(make_model: Callable[[torch.Tensor], object], trajectories: torc
         raise ValueError(f"p_intrinsic must lie in [0, 1]; got {p_intrinsic!r}")
     if not isinstance(n_iterations, int) or n_iterations < 0:
         raise ValueError(f"n_iterations must be an integer >= 0; got {n_iterations!r}")
+    if not isinstance(evaluate_every, int) or evaluate_every < 1:
+        raise ValueError(f"evaluate_every must be an integer >= 1; got {evaluate_every!r}")
     trajs = torch.as_tensor(trajectories, dtype=torch.float64)
     if trajs.dim() != 3 or trajs.shape[0] < min_demos:
         raise ValueError(f"trajectories must be (N, T, D) with N >= {min_demos} initial demonstrations for "
@@ -71,7 +77,7 @@ def run_session(make_model: Callable[[torch.Tensor], object], trajectories: torc
 
     def record(iteration: int, extra: dict) -> None:
         rec = {"iteration": iteration, "n_demos": n_demos, "n_trials": n_trials, **extra}
-        if evaluate is not None:
+        if evaluate is not None and (iteration % evaluate_every == 0 or iteration == n_iterations):
             rec.update(evaluate(model))
         records.append(rec)
         if callback is not None:

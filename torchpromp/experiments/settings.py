@@ -32,6 +32,9 @@ class Settings:
     task_grid: the task-cost grid is ``task_grid × task_grid`` (paper 5); an interior grid of the
         same size (cells' centres, no box edges) is reported too.
     ee_grid: the expected entropy of eq 20 averages over ``ee_grid × ee_grid`` goals.
+    eval_every: the task cost is measured at iteration 0, every ``eval_every``-th iteration and the
+        last (1 = every iteration; 5 gives the paper's iterations 5/10/15/20 at a quarter of the
+        simulation time).
     n_extra_demos: Fig 5's extra random demonstrations (10 + 20 = 30).
     exclude_used: the database oracle never returns a demonstration twice.
     n_basis: RBFs per dimension (paper 30).
@@ -52,6 +55,7 @@ class Settings:
     p_intrinsic: float = 0.36
     task_grid: int = 5
     ee_grid: int = 10
+    eval_every: int = 1
     n_extra_demos: int = 20
     exclude_used: bool = False
     n_basis: int = 30
@@ -105,4 +109,6 @@ def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
         raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}; got {params['optimizer']!r}")
     if int(params.get("n_reps", 20)) < 1:
         raise ValueError(f"reps must be >= 1; got {params['n_reps']!r}")
+    if int(params.get("eval_every", 1)) < 1:
+        raise ValueError(f"eval_every must be >= 1; got {params['eval_every']!r}")
     return Settings(figure=figure, **params)

@@ -153,6 +153,7 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
                           0 if session_strategy is None else settings["n_iterations"],
                           evaluate=_evaluator(settings, settings["figure"] == "fig3"), seed=seed,
                           p_intrinsic=settings["p_intrinsic"],
-                          goal_grid=goal_grid(sim.GOAL_SPACE, settings["ee_grid"]), goal_space=sim.GOAL_SPACE)
+                          goal_grid=goal_grid(sim.GOAL_SPACE, settings["ee_grid"]), goal_space=sim.GOAL_SPACE,
+                          evaluate_every=settings.get("eval_every", 1))
     return {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed, "init": init.tolist(),
             "records": records, "seconds": time.perf_counter() - start, "code_version": code_version()}
