@@ -6,6 +6,7 @@ The reference for the speed ratio is the serial task cost measured in the same r
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -18,6 +19,7 @@ from torchpromp.sim.oracle import DatabaseOracle
 
 
 def main() -> None:
+    load = os.getloadavg()[0]
     torch.set_num_threads(1)
     with threadpool_limits(1):
         db = load_database("full")
@@ -59,7 +61,9 @@ def main() -> None:
     rows.append(["both (fresh 10 + 10, this run)", int(small_errors.size), float(np.median(small_errors)),
                  float(np.percentile(small_errors, 95)), float(small_errors.max())])
     landing = markdown_table(["kind", "demos", "median (mm)", "95th percentile (mm)", "max (mm)"], rows)
-    body = (f"{speed}\n\nOracle landing error on the full database (final can xy vs requested goal):\n\n"
+    body = (f"Machine load average (1 min) at the start: {load:.1f} on {os.cpu_count()} cores "
+            f"(the 2-worker speed-up needs a free core).\n\n{speed}\n\n"
+            "Oracle landing error on the full database (final can xy vs requested goal):\n\n"
             f"{landing}\n\nPolicy used for the timings: replay the full-database demo nearest to each goal "
             f"(no model cost). Its task cost, i.e. how far the {len(goal_grid(5))} grid goals lie from the "
             f"nearest demo: {edge * 100:.1f} cm on the 5x5 grid, {interior * 100:.1f} cm on the interior grid.")

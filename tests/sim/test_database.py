@@ -10,7 +10,7 @@ import torch
 
 from torchpromp.sim import Database, DatabaseError, generate_database, load_database, save_database
 from torchpromp.sim import database as dbmod
-from torchpromp.sim.constants import GOAL_SPACE
+from torchpromp.sim.constants import DT, GOAL_SPACE, JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS
 
 pytestmark = pytest.mark.sim
 
@@ -36,6 +36,15 @@ def test_small_database_is_shipped_and_consistent(small):
     assert ((small.targets[:, 0] >= x_lo) & (small.targets[:, 0] <= x_hi)).all()
     assert ((small.targets[:, 1] >= y_lo) & (small.targets[:, 1] <= y_hi)).all()
     assert (dbmod._PACKAGED / "small.npz").stat().st_size < 2_000_000
+
+
+def test_every_demo_respects_the_urdf_joint_limits(small):
+    commands = small.commands.numpy()
+    speed = np.abs(np.diff(commands, axis=1)) / DT                     # (N, T - 1, 7) rad/s
+    assert (speed <= VELOCITY_LIMITS * (1 + 1e-6)).all()               # float32 storage slack
+    assert (commands >= JOINT_LOWER - 1e-6).all() and (commands <= JOINT_UPPER + 1e-6).all()
+    recorded = np.abs(np.diff(small.trajectories[:, :, :7].numpy(), axis=1)) / DT
+    assert (recorded <= VELOCITY_LIMITS).all()                         # what the robot really did
 
 
 def test_replaying_the_commands_reproduces_the_demos(tiny):
@@ -143,6 +152,8 @@ def test_full_database():
     db = load_database("full")
     assert len(db) == 460 and (db.kinds == "place").sum() == 200
     assert float(db.errors.max()) < 0.02
+    assert (np.abs(np.diff(db.commands.numpy(), axis=1)) / DT <= VELOCITY_LIMITS).all()
+    assert (np.abs(np.diff(db.trajectories[:, :, :7].numpy(), axis=1)) / DT <= VELOCITY_LIMITS).all()
     index = np.random.default_rng(0).choice(len(db), 6, replace=False)
     from torchpromp.sim import rollout_many
     assert torch.equal(rollout_many(db.commands[index]), db.trajectories[index])

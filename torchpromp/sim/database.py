@@ -191,11 +191,15 @@ def sample_goals(n_place: int, n_throw: int, seed: int) -> tuple[np.ndarray, np.
     rng = np.random.default_rng(seed)
     (x_lo, x_hi), (y_lo, y_hi) = GOAL_SPACE
     place, throw = [], []
-    while len(place) < n_place or len(throw) < n_throw:
+    for _ in range(1000):
+        if len(place) >= n_place and len(throw) >= n_throw:
+            break
         batch = np.c_[rng.uniform(x_lo, x_hi, 256), rng.uniform(y_lo, y_hi, 256)]
         ok = is_placeable(torch.from_numpy(batch)).numpy()
         place.extend(batch[ok])
         throw.extend(batch[~ok])
+    else:
+        raise RuntimeError(f"found only {len(place)} placeable / {len(throw)} other goals in 256000 draws")
     goals = np.concatenate([np.reshape(place[:n_place], (-1, 2)), np.reshape(throw[:n_throw], (-1, 2))])
     return goals, np.array(["place"] * n_place + ["throw"] * n_throw)
 

@@ -7,8 +7,9 @@
   pytorch-kinematics chain; segments are smooth (half-cosine speed ramps) in joint space and
   time-scaled so every joint stays within ``VELOCITY_SAFETY`` x the URDF velocity limit
   (pybullet does not enforce them). With the release step fixed, that limit — not the arm's reach —
-  bounds placing near the base: the placeable region is x ≈ 0.49–0.78 m at y = 0 and
-  0.39–0.72 m at |y| = 0.3 (24 % of the goal space); the rest is thrown.
+  bounds placing near the base: the placeable region is x ≈ 0.54–0.78 m at y = 0 and
+  0.45–0.72 m at |y| = 0.3 (22 % of the goal space); the rest is thrown. Recorded joint speeds
+  stay below 0.92 x the limits.
 * **Throwing** (the rest of the goal space): base yaw ``atan2(y, x)`` and a 0.5 s swing of joints
   2, 4, 6 whose velocity (a cos² bump) peaks at the release step, from one of three release poses
   ("high", "mid", "low"). The swing amplitude starts from a 9-point range table and is refined by
@@ -47,6 +48,7 @@ from .env import PandaThrowEnv
 from .kinematics import panda_chain
 
 __all__ = [
+    "SWING_SAFETY",
     "VELOCITY_SAFETY",
     "DatabaseOracle",
     "Demonstration",
@@ -58,8 +60,12 @@ __all__ = [
     "throw_trajectory",
 ]
 
-VELOCITY_SAFETY = 0.95
-"""Oracle movements keep every joint below this fraction of its URDF velocity limit."""
+VELOCITY_SAFETY = 0.9
+"""Smooth oracle segments command at most this fraction of each URDF joint velocity limit; the
+tracking controller overshoots by up to ≈7 %, so the *recorded* speeds stay within the limits."""
+SWING_SAFETY = 0.95
+"""Peak speed of a throwing swing as a fraction of the limits (a single smooth bump: the
+recorded speeds stay within 0.94 of the limits)."""
 _PLANAR = [1, 3, 5]          # joints 2, 4, 6: the arm's plane; joints 3 and 5 stay at 0
 _WRIST = START_POSE[6]
 _HOLD_START, _HOLD_END = RELEASE_STEP - 12, RELEASE_STEP + 20  # the hand is still in between
@@ -162,6 +168,10 @@ def is_placeable(goals: Any) -> torch.Tensor:
 
 # ------------------------------------------------------------------------------ trajectories
 _BLEND = 0.25  # fraction of a segment spent accelerating (and decelerating)
+_MIN_SEGMENT_STEPS = 45
+"""Shortest segment (0.19 s): quicker stops overshoot against the torque limits (a 25-step
+descent overshot 2 cm, pushed the can into the floor before release and jolted the recorded
+joint speeds to 1.1 x the limits)."""
 _PEAK = 1.0 / (1.0 - _BLEND)  # peak speed of a segment relative to its mean speed
 
 
@@ -183,8 +193,10 @@ def _segment(start: np.ndarray, end: np.ndarray, n: int) -> np.ndarray:
 
 
 def _min_steps(start: np.ndarray, end: np.ndarray) -> float:
-    """Fewest steps of a :func:`_segment` from ``start`` to ``end`` within the velocity limits."""
-    return float(np.max(_PEAK * np.abs(end - start) / (VELOCITY_SAFETY * VELOCITY_LIMITS)) / DT)
+    """Fewest steps of a :func:`_segment` from ``start`` to ``end``: within the velocity limits
+    and no shorter than ``_MIN_SEGMENT_STEPS``."""
+    by_speed = np.max(_PEAK * np.abs(end - start) / (VELOCITY_SAFETY * VELOCITY_LIMITS)) / DT
+    return float(max(by_speed, _MIN_SEGMENT_STEPS))
 
 
 def _keyframe_trajectory(keys: list[np.ndarray], windows: list[tuple[int, int, list[int]]]) -> np.ndarray:
@@ -200,7 +212,7 @@ def _keyframe_trajectory(keys: list[np.ndarray], windows: list[tuple[int, int, l
     traj[0] = keys[0]
     for start, stop, idx in windows:
         traj[cursor:start + 1] = keys[idx[0] - 1]
-        needs = [max(_min_steps(keys[i - 1], keys[i]), 1.0) for i in idx]
+        needs = [_min_steps(keys[i - 1], keys[i]) for i in idx]
         if sum(needs) > stop - start:
             raise ValueError("the movement cannot reach its key poses within the joint velocity limits")
         scale = (stop - start) / sum(needs)
@@ -274,12 +286,12 @@ def place_trajectory(goal: Any, style: PlaceStyle = _DIRECT) -> np.ndarray:
 def throw_trajectory(yaw: float, amplitude: float, style: ThrowStyle = ThrowStyle()) -> np.ndarray:
     """(T, 7) throwing movement: yaw the base, then swing joints 2, 4, 6 peaking at release.
 
-    ``amplitude`` in (0, 1] scales the peak joint speeds relative to ``VELOCITY_SAFETY`` x limits.
+    ``amplitude`` in (0, 1] scales the peak joint speeds relative to ``SWING_SAFETY`` x limits.
     """
     release = np.asarray([yaw, 0.0, 0.0, 0.0, 0.0, 0.0, _WRIST])
     release[_PLANAR] = np.asarray(_RELEASE_POSES[style.pose]) + np.array([*style.jitter, 0.0])
     peak = np.zeros(N_JOINTS)
-    peak[_PLANAR] = amplitude * VELOCITY_SAFETY * VELOCITY_LIMITS[_PLANAR] * _SWING_SIGNS
+    peak[_PLANAR] = amplitude * SWING_SAFETY * VELOCITY_LIMITS[_PLANAR] * _SWING_SIGNS
     duration = _SWING_STEPS * DT
     s = np.clip((np.arange(N_STEPS) - RELEASE_STEP) / _SWING_STEPS, -0.5, 0.5)[:, None]
     traj = release + peak * duration * (s / 2 + np.sin(2 * np.pi * s) / (4 * np.pi))
