@@ -31,18 +31,15 @@ def expected_entropy(model, goal_grid: torch.Tensor | None = None, goal_space=No
 def refit_with(model, new_weights: torch.Tensor):
     """The model refitted on its data plus ``new_weights (d,)``: same settings, same seed.
 
-    ``model`` is deep-copied (the caller's model is untouched) and refitted on
-    ``[model.weights_ ; new_weights]`` through ``fit_weights`` when the model has it, else through
-    the trajectories of those weights (the least-squares fit recovers them exactly).
+    ``model`` (a ``BayesianProMP``) is deep-copied — the caller's model is untouched — and the copy
+    is refitted with ``fit_weights([model.weights_ ; new_weights])``; with ``warm_start`` in its BGMM
+    options the refit continues from the current fit.
     """
     data = torch.cat([model.weights_, new_weights.to(model.weights_)[None]], 0)
-    clone = copy.deepcopy(model)
-    if hasattr(clone, "fit_weights"):
-        return clone.fit_weights(data)
-    return clone.fit(clone.basis.trajectory(data))
+    return copy.deepcopy(model).fit_weights(data)
 
 
-def _batched_refit_entropies(model, data: torch.Tensor, grid: torch.Tensor, goal_space, alpha: float,
+def _batched_refit_entropies(model, data: torch.Tensor, grid: torch.Tensor, alpha: float,
                              goal_time: int) -> torch.Tensor | None:
     """EE of ``B`` refits ``data (B, N, d)`` in one batched BGMM fit, or None where that is not possible.
 
@@ -97,7 +94,7 @@ def expected_entropy_reduction(model, w_new: torch.Tensor, goal_grid: torch.Tens
     grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
     ee = expected_entropy(model, grid, goal_space, alpha, goal_time) if baseline is None else baseline
     data = torch.cat([model.weights_.expand(batch.shape[0], -1, -1), batch[:, None, :]], 1)
-    after = _batched_refit_entropies(model, data, grid, goal_space, alpha, goal_time)
+    after = _batched_refit_entropies(model, data, grid, alpha, goal_time)
     if after is None:
         after = torch.tensor([expected_entropy(refit_with(model, row), grid, goal_space, alpha, goal_time)
                               for row in batch], dtype=w.dtype)
