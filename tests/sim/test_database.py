@@ -157,3 +157,16 @@ def test_full_database():
     index = np.random.default_rng(0).choice(len(db), 6, replace=False)
     from torchpromp.sim import rollout_many
     assert torch.equal(rollout_many(db.commands[index]), db.trajectories[index])
+
+
+def test_a_database_from_another_oracle_version_is_regenerated(tmp_path, monkeypatch, tiny):
+    import dataclasses
+    monkeypatch.setenv("TORCHPROMP_CACHE", str(tmp_path))
+    monkeypatch.setattr(dbmod, "_PACKAGED", tmp_path / "nothing")
+    monkeypatch.setitem(dbmod.PRESETS, "small", {"n_place": 1, "n_throw": 2, "seed": 11, "dtype": "float64"})
+    stale = dataclasses.replace(tiny, trajectories=tiny.trajectories + 1.0,
+                                meta={**tiny.meta, "oracle_version": dbmod.ORACLE_VERSION - 1})
+    save_database(stale, dbmod._cache_path("small"))
+    with pytest.warns(RuntimeWarning, match="oracle version"):
+        fresh = load_database("small", n_workers=1, progress=False)
+    assert torch.equal(fresh.trajectories, tiny.trajectories)

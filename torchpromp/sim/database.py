@@ -34,7 +34,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .constants import GOAL_SPACE
-from .oracle import _place_with_fallback, _shoot, is_placeable, sample_style
+from .oracle import ORACLE_VERSION, _place_with_fallback, _shoot, is_placeable, sample_style
 from .parallel import parallel_map, shared_env
 
 __all__ = [
@@ -262,7 +262,8 @@ def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: i
     chunk_size = _check_count(chunk_size, "chunk_size") or 1
     goals, kinds = sample_goals(n_place, n_throw, seed)
     tasks = list(range(len(goals)))
-    settings = {"seed": seed, "n_place": n_place, "n_throw": n_throw, "chunk_size": chunk_size}
+    settings = {"seed": seed, "n_place": n_place, "n_throw": n_throw, "chunk_size": chunk_size,
+                "oracle_version": ORACLE_VERSION}
     states, commands = [], []
     with tqdm(total=len(tasks), desc="oracle demonstrations", disable=not progress) as bar:
         for start in range(0, len(tasks), chunk_size):
@@ -279,7 +280,8 @@ def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: i
             commands.append(arrays["commands"])
             bar.update(len(chunk))
     trajectories = torch.from_numpy(np.concatenate(states))
-    meta = {"generation_seconds": time.perf_counter() - started, "n_workers": n_workers}
+    meta = {"generation_seconds": time.perf_counter() - started, "n_workers": n_workers,
+            "oracle_version": ORACLE_VERSION}
     return Database(trajectories, trajectories[:, -1, 7:9].clone(), kinds, torch.from_numpy(goals),
                     torch.from_numpy(np.concatenate(commands)), seed, meta)
 
@@ -309,7 +311,8 @@ def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = N
     name:
         ``"full"`` (200 place + 260 throw, seed 0, cached in :func:`cache_dir`; generating it
         takes minutes), ``"small"`` (12 + 12, seed 1, shipped with the package), or the path of
-        a ``.npz`` file written by :func:`save_database` (verified strictly).
+        a ``.npz`` file written by :func:`save_database` (verified strictly). A named database
+        made by another ``ORACLE_VERSION`` is regenerated.
     n_workers, progress:
         Passed to :func:`generate_database` when the database must be generated.
     """
@@ -318,9 +321,14 @@ def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = N
         for path in (_PACKAGED / f"{name}.npz", _cache_path(name)):
             if path.exists():
                 try:
-                    return read_database(path)
+                    db = read_database(path)
                 except DatabaseError as exc:
                     problems.append(str(exc))
+                    continue
+                if db.meta.get("oracle_version") == ORACLE_VERSION:
+                    return db
+                problems.append(f"{path} was made by oracle version {db.meta.get('oracle_version')}, "
+                                f"not {ORACLE_VERSION}")
         if problems:
             warnings.warn(f"{'; '.join(problems)}; regenerating", RuntimeWarning, stacklevel=2)
         preset = PRESETS[name]

@@ -48,6 +48,7 @@ from .env import PandaThrowEnv
 from .kinematics import panda_chain
 
 __all__ = [
+    "ORACLE_VERSION",
     "SWING_SAFETY",
     "VELOCITY_SAFETY",
     "DatabaseOracle",
@@ -60,6 +61,9 @@ __all__ = [
     "throw_trajectory",
 ]
 
+ORACLE_VERSION = 1
+"""Bumped whenever a change alters the demonstrations: cached databases of another version are
+regenerated."""
 VELOCITY_SAFETY = 0.9
 """Smooth oracle segments command at most this fraction of each URDF joint velocity limit; the
 tracking controller overshoots by up to ≈7 %, so the *recorded* speeds stay within the limits."""
