@@ -31,11 +31,13 @@ def main() -> None:
         env = PandaThrowEnv()
         build = best_time(lambda: PandaThrowEnv().close(), repeat=3)
         rollout = best_time(lambda: env.rollout(db.commands[0]), repeat=5)
-        serial = best_time(lambda: task_cost(policy, grid=5, env=env), repeat=3)
         start = time.perf_counter()
         task_cost(policy, grid=5, n_workers=2)          # forks the pool
         cold = time.perf_counter() - start
-        parallel = best_time(lambda: task_cost(policy, grid=5, n_workers=2), repeat=3)
+        serial, parallel = float("inf"), float("inf")
+        for _ in range(5):  # interleaved, best of 5: the shared machine's load drifts
+            serial = min(serial, best_time(lambda: task_cost(policy, grid=5, env=env), repeat=1))
+            parallel = min(parallel, best_time(lambda: task_cost(policy, grid=5, n_workers=2), repeat=1))
         start = time.perf_counter()
         small = generate_database(10, 10, seed=123, n_workers=2, progress=False)
         generation = time.perf_counter() - start
@@ -50,8 +52,8 @@ def main() -> None:
          ["one 639-step rollout", rollout, ""],
          ["building a world (client + URDFs)", build, ""],
          ["generate_database(10 place, 10 throw), 2 workers", generation, ""],
-         [f"generating the full database ({len(db)} demos, recorded at generation, "
-          f"{db.meta.get('n_workers')} workers)", float(db.meta.get("generation_seconds", float("nan"))), ""]])
+         [(f"generating the full database ({len(db)} demos, recorded at generation, "
+           f"{db.meta.get('n_workers')} workers)"), float(db.meta.get("generation_seconds", float("nan"))), ""]])
     rows = []
     for kind in ("place", "throw"):
         errors = db.errors[torch.from_numpy(db.kinds == kind)].numpy() * 1000
