@@ -58,12 +58,13 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> s
     return "\n".join(lines)
 
 
-def write_result(name: str, title: str, body: str) -> Path:
-    """Write one benchmark's section (atomically) and print it."""
+def write_result(name: str, title: str, body: str, command: str | None = None) -> Path:
+    """Write one benchmark's section (atomically) and print it; ``command`` reproduces it
+    (default ``python benchmarks/<name>.py``)."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     stamp = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
     text = (f"## {title}\n\n_Run {stamp} on {machine_description()}; {versions()}._\n\n"
-            f"Command: `python benchmarks/{name}.py`\n\n{body}\n")
+            f"Command: `{command or f'python benchmarks/{name}.py'}`\n\n{body}\n")
     path = RESULTS_DIR / f"{name}.md"
     tmp = path.with_suffix(".md.tmp")
     tmp.write_text(text)

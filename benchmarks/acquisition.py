@@ -8,11 +8,12 @@ Reported per method: median gap to it, fraction within 1e-3, median wall time an
 per-problem ratio of wall time to TPE's. A value-vs-evaluations plot goes to
 ``benchmarks/results/acquisition.png``.
 
-Objectives come from a factory ``seed -> Problem`` chosen by ``--objective``; ``standin`` (the only
-one so far) mimics the paper's epistemic-entropy objectives (DESIGN §4); register real Alg 1 / Alg 2
-objectives in :data:`OBJECTIVES`.
+Objectives come from a factory ``seed -> Problem`` chosen by ``--objective``: ``standin`` mimics the
+paper's epistemic-entropy objectives in closed form (DESIGN §4); ``alg1`` and ``alg2`` are the real
+Alg 1 / Alg 2 objectives of BayesianProMP models fitted on 2–10 random demonstrations of the
+simulator's small database (one model per seed).
 
-Run: ``python benchmarks/acquisition.py [--objective standin] [--seeds 20] [--device cpu]``.
+Run: ``python benchmarks/acquisition.py [--objective standin|alg1|alg2] [--seeds 20] [--device cpu]``.
 """
 
 from __future__ import annotations
@@ -86,8 +87,38 @@ def standin_problem(seed: int, device: str = "cpu", n_components: int = 5, scale
     return Problem(f, torch.stack([lower, upper]).to(device))
 
 
+def _fitted_model(seed: int, device: str):
+    """A BayesianProMP fitted on 2–10 random demonstrations of the shipped small database — the
+    models the paper's learning loops see in their first iterations."""
+    from torchpromp import BayesianProMP, RBFBasis, sim
+
+    db = sim.load_database("small")
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 11))
+    idx = rng.choice(len(db.goals), size=n, replace=False)
+    trajs = torch.as_tensor(np.asarray(db.trajectories)[idx], dtype=torch.float64, device=device)
+    return BayesianProMP(RBFBasis(30, sim.N_STEPS, device=device), random_state=seed).fit(trajs)
+
+
+def alg1_problem(seed: int, device: str = "cpu") -> Problem:
+    """Alg 1: epistemic entropy lower bound of p(w_robot | final can xy = g) over the goal box."""
+    from torchpromp.active import ImitationObjective
+
+    objective = ImitationObjective(_fitted_model(seed, device))
+    return Problem(objective, objective.bounds)
+
+
+def alg2_problem(seed: int, device: str = "cpu") -> Problem:
+    """Alg 2: H_lower(p_ep(w_obj | w_robot(z))) + β·c·log p(z) over the robot-weight PCA box."""
+    from torchpromp.active import IntrinsicObjective
+
+    objective = IntrinsicObjective(_fitted_model(seed, device))
+    return Problem(objective, objective.bounds)
+
+
 #: ``--objective`` name -> factory ``(seed, device) -> Problem``.
-OBJECTIVES: dict[str, Callable[..., Problem]] = {"standin": standin_problem}
+OBJECTIVES: dict[str, Callable[..., Problem]] = {"standin": standin_problem, "alg1": alg1_problem,
+                                                 "alg2": alg2_problem}
 
 #: label -> (method, options)
 METHODS: dict[str, tuple[str, dict]] = {
@@ -192,10 +223,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--objective", choices=sorted(OBJECTIVES), default="standin")
     parser.add_argument("--seeds", type=int, default=20)
-    parser.add_argument("--grid", type=int, default=1001, help="dense-grid points per dimension")
+    parser.add_argument("--grid", type=int, default=None,
+                        help="dense-grid points per dimension (default 1001; 201 for alg2, whose 210-D "
+                             "conditioning costs ~30 µs a point)")
     parser.add_argument("--repeat", type=int, default=3, help="timing repetitions (best of)")
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
+    if args.grid is None:
+        args.grid = 201 if args.objective == "alg2" else 1001
     torch.set_num_threads(1)
     start = time.perf_counter()
     with threadpool_limits(1):
@@ -205,7 +240,8 @@ def main() -> None:
     ratio = stats["gradient"]["times"] / stats[REFERENCE]["times"]
     reached = stats["gradient"]["values"] >= stats[REFERENCE]["values"]
     met = bool(reached.all() and np.median(ratio) <= 0.1)
-    png = RESULTS_DIR / "acquisition.png"
+    name = "acquisition" if args.objective == "standin" else f"acquisition_{args.objective}"
+    png = RESULTS_DIR / f"{name}.png"
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     plot_curves(data, png)
     body = (
@@ -220,7 +256,8 @@ def main() -> None:
         f"Value vs evaluations: `results/{png.name}`. Benchmark wall time "
         f"{time.perf_counter() - start:.0f} s."
     )
-    write_result("acquisition", "Acquisition optimisers (benchmark 1)", body)
+    write_result(name, f"Acquisition optimisers (benchmark 1, objective {args.objective})", body,
+                 command=f"python benchmarks/acquisition.py --objective {args.objective}")
 
 
 if __name__ == "__main__":
