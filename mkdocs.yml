@@ -16,6 +16,7 @@ extra_javascript:
   - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
 exclude_docs: |
   _griffe/
+  _tools/
 plugins:
   - search
   - mkdocstrings:
