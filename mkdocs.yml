@@ -38,6 +38,7 @@ nav:
       - Simulator: simulator.md
       - Running the experiments: experiments.md
       - Design choices: design_choices.md
+      - Reproduction report: reproduction.md
   - API reference:
       - Basis: api/basis.md
       - Distributions: api/distributions.md

@@ -33,6 +33,8 @@ def main() -> None:
     results = Path(sys.argv[1] if len(sys.argv) > 1 else "results")
     for path in sorted(results.glob("fig*.json")):
         data = json.loads(path.read_text())
+        if "summary" not in data:  # fig1 / fig2 only plot the database
+            continue
         s = data["settings"]
         print(f"### {path.stem}: {s['n_reps']} repetitions, {s['n_iterations']} iterations, "
               f"database {s['database']}, eval every {s.get('eval_every', 1)}, code {data.get('code_versions')}\n")
