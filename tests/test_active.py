@@ -287,6 +287,11 @@ def test_goal_feedback_modality_executes_map_policy(model):
     (lambda: active.ImitationModality(RecordingOracle(), selection="greedy"), "selection"),
     (lambda: active.IntrinsicModality(EchoEnv(), beta=-1.0), "beta"),
     (lambda: active.IntrinsicModality(EchoEnv(), density="sqrt"), "density"),
+    (lambda: active.IntrinsicModality(EchoEnv(), beta=float("inf")), "beta"),
+    (lambda: active.IntrinsicModality(EchoEnv(), optimizer="adam"), "optimizer"),
+    (lambda: active.ImitationModality(RecordingOracle(), optimizer="adam"), "optimizer"),
+    (lambda: active.ImitationModality(RecordingOracle(), alpha=1.0), "alpha"),
+    (lambda: active.GoalFeedbackModality(EchoEnv(), alpha=0.0), "alpha"),
     (lambda: active.ImitationModality(RecordingOracle(), price=-1.0), "price"),
     (lambda: active.GoalFeedbackModality(EchoEnv(), goal_space=((0, 1), (1, 1))), "goal_space"),
 ])

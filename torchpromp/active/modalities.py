@@ -32,11 +32,11 @@ from typing import Literal, Sequence
 import numpy as np
 import torch
 
-from ..optim import maximize
+from ..optim import available_methods, maximize
 from ._space import goal_bounds, goal_grid as _goal_grid
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights, seed_from
 from .eer import expected_entropy, expected_entropy_reduction
-from .objectives import ImitationObjective, IntrinsicObjective
+from .objectives import ImitationObjective, IntrinsicObjective, _check_alpha, _check_beta, _check_density
 
 __all__ = ["Proposal", "Modality", "ImitationModality", "IntrinsicModality", "GoalFeedbackModality",
            "Choice", "choose_modality", "most_probable", "rate_limit"]
@@ -157,6 +157,10 @@ def _check_choice(value: str, name: str, allowed: Sequence[str]) -> str:
     return value
 
 
+def _check_optimizer(optimizer: str) -> str:
+    return _check_choice(optimizer, "optimizer", available_methods())
+
+
 class ImitationModality(Modality):
     """Ask a demonstrator for the goal chosen by Alg 1 (or by a baseline rule).
 
@@ -183,7 +187,7 @@ class ImitationModality(Modality):
         self.selection = _check_choice(selection, "selection", ("active", "random", "min_likelihood"))
         self.goal_space = goal_space
         goal_bounds(goal_space)
-        self.alpha, self.optimizer, self.price = alpha, optimizer, _check_price(price)
+        self.alpha, self.optimizer, self.price = _check_alpha(alpha), _check_optimizer(optimizer), _check_price(price)
 
     def _goal(self, model, generator) -> tuple[torch.Tensor, float]:
         if self.selection == "random":
@@ -235,10 +239,8 @@ class IntrinsicModality(Modality):
                  joint_limits=None, velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
         self.env = env
         self.selection = _check_choice(selection, "selection", ("active", "random"))
-        if not float(beta) >= 0:
-            raise ValueError(f"beta must be a number >= 0; got {beta!r}")
-        _check_choice(density, "density", ("log", "raw"))
-        self.beta, self.density, self.alpha, self.optimizer = float(beta), density, alpha, optimizer
+        self.beta, self.density = _check_beta(beta), _check_density(density)
+        self.alpha, self.optimizer = _check_alpha(alpha), _check_optimizer(optimizer)
         self.joint_limits = None if joint_limits is None else _float64_copy(joint_limits)
         self.max_step = None if velocity_limits is None else _float64_copy(velocity_limits) * dt
         if self.max_step is not None and not (self.max_step > 0).all():

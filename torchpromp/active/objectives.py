@@ -30,6 +30,19 @@ def _check_alpha(alpha: float) -> float:
     return float(alpha)
 
 
+def _check_beta(beta: float) -> float:
+    beta = float(beta)
+    if not 0.0 <= beta < float("inf"):
+        raise ValueError(f"beta must be a finite number >= 0; got {beta!r}")
+    return beta
+
+
+def _check_density(density: str) -> str:
+    if density not in ("log", "raw"):
+        raise ValueError(f"density must be 'log' or 'raw'; got {density!r}")
+    return density
+
+
 def _as_queries(x, q: int, name: str, like: torch.Tensor) -> torch.Tensor:
     x = as_float_tensor(x, name, dtype=like.dtype, device=like.device)
     check_last_dim(x, q, name, "query dimension")
@@ -113,12 +126,7 @@ class IntrinsicObjective:
     def __init__(self, model, beta: float = 1.0, density: Literal["log", "raw"] = "log",
                  alpha: float = 0.5, n_std: float = 3.0, min_std_ratio: float = 0.05,
                  grid_size: int = 31) -> None:
-        beta = float(beta)
-        if not beta >= 0 or beta == float("inf"):
-            raise ValueError(f"beta must be a finite number >= 0; got {beta!r}")
-        if density not in ("log", "raw"):
-            raise ValueError(f"density must be 'log' or 'raw'; got {density!r}")
-        self.beta, self.density, self.alpha = beta, density, _check_alpha(alpha)
+        self.beta, self.density, self.alpha = _check_beta(beta), _check_density(density), _check_alpha(alpha)
         robot = model.block_index("robot")
         mix = model.predictive_
         self.plane: PCAPlane = pca_plane(model.weights_[:, robot], n_std=n_std, min_std_ratio=min_std_ratio)
