@@ -43,6 +43,7 @@ import torch
 from sklearn.exceptions import ConvergenceWarning, NotFittedError
 
 from ._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, safe_cholesky
+from .distributions._linalg import half_logdet
 
 __all__ = ["BayesianGMM"]
 
@@ -113,19 +114,23 @@ def _m_step(X: torch.Tensor, resp: torch.Tensor, priors: dict, reg_covar: float,
     return out
 
 
-def _mahalanobis_logdet(params: dict, diff: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``uᵀ Σ_k⁻¹ u`` ``(B, K, N)`` for ``diff`` u ``(B, K, N, d)`` and ``½ log det Σ_k`` ``(B, K)``, Σ_k = ``covariances_``."""
+def _half_logdet(params: dict) -> torch.Tensor:
+    """``½ log det Σ_k`` ``(B, K)``, Σ_k = ``covariances_`` (dense, or by the matrix determinant lemma)."""
     if "covariance_cholesky_" in params:
-        chol = params["covariance_cholesky_"]
-        z = torch.linalg.solve_triangular(chol, diff.mT, upper=False)     # (B, K, d, N)
-        return z.square().sum(-2), _log_det_chol(chol)
-    shift, factor, cap_chol = params["shift"], params["factor"], params["capacitance_cholesky"]
-    nu = params["degrees_of_freedom_"]
+        return half_logdet(params["covariance_cholesky_"])
+    shift, factor, nu = params["shift"], params["factor"], params["degrees_of_freedom_"]
     d, r = factor.shape[-1], factor.shape[-2]
-    z = torch.linalg.solve_triangular(cap_chol, factor @ diff.mT, upper=False)  # (B, K, R, N)
-    maha = nu[..., None] * (diff.square().sum(-1) - z.square().sum(-2)) / shift[..., None]
-    half_logdet = 0.5 * ((d - r) * torch.log(shift) - d * torch.log(nu)) + _log_det_chol(cap_chol)
-    return maha, half_logdet
+    return 0.5 * ((d - r) * torch.log(shift) - d * torch.log(nu)) + half_logdet(params["capacitance_cholesky"])
+
+
+def _mahalanobis(params: dict, diff: torch.Tensor) -> torch.Tensor:
+    """``uᵀ Σ_k⁻¹ u`` ``(B, K, N)`` for ``diff`` u ``(B, K, N, d)``, Σ_k = ``covariances_`` (dense or Woodbury)."""
+    if "covariance_cholesky_" in params:
+        z = torch.linalg.solve_triangular(params["covariance_cholesky_"], diff.mT, upper=False)  # (B, K, d, N)
+        return z.square().sum(-2)
+    shift, factor, nu = params["shift"], params["factor"], params["degrees_of_freedom_"]
+    z = torch.linalg.solve_triangular(params["capacitance_cholesky"], factor @ diff.mT, upper=False)  # (B, K, R, N)
+    return nu[..., None] * (diff.square().sum(-1) - z.square().sum(-2)) / shift[..., None]
 
 
 def _dense_covariances(params: dict, b: int | slice = slice(None)) -> torch.Tensor:
@@ -159,17 +164,12 @@ def _log_weights(params: dict, dp: bool) -> torch.Tensor:
     return torch.digamma(a) - dsum + torch.cat([torch.zeros_like(cum[..., :1]), cum[..., :-1]], -1)
 
 
-def _log_det_chol(chol: torch.Tensor) -> torch.Tensor:
-    """``sum log diag`` of Cholesky factors ``(..., d, d) -> (...)``."""
-    return chol.diagonal(dim1=-2, dim2=-1).log().sum(-1)
-
-
 def _log_prob(X: torch.Tensor, params: dict) -> torch.Tensor:
     """E[log N(x | μ_k, Λ_k⁻¹)] up to sklearn's constants ``(B, N, K)`` (Bishop 10.64–10.65)."""
     d = X.shape[-1]
     nu, beta = params["degrees_of_freedom_"], params["mean_precision_"]
-    maha, half_logdet = _mahalanobis_logdet(params, X[:, None, :, :] - params["means_"][:, :, None, :])
-    log_gauss = -0.5 * (d * math.log(2 * math.pi) + maha) - (half_logdet + 0.5 * d * torch.log(nu))[..., None]
+    maha = _mahalanobis(params, X[:, None, :, :] - params["means_"][:, :, None, :])
+    log_gauss = -0.5 * (d * math.log(2 * math.pi) + maha) - (_half_logdet(params) + 0.5 * d * torch.log(nu))[..., None]
     i = torch.arange(d, dtype=nu.dtype, device=nu.device)
     log_lambda = d * math.log(2.0) + torch.digamma(0.5 * (nu[..., None] - i)).sum(-1)
     return (log_gauss + 0.5 * (log_lambda - d / beta)[..., None]).mT
@@ -189,8 +189,7 @@ def _lower_bound(log_resp: torch.Tensor, params: dict, dp: bool) -> torch.Tensor
     """sklearn's variational lower bound (Bishop 10.70–10.77 up to constants) ``(B,)``."""
     nu, beta = params["degrees_of_freedom_"], params["mean_precision_"]
     d = params["means_"].shape[-1]
-    half_logdet = _mahalanobis_logdet(params, params["means_"][..., None, :])[1]
-    log_det_prec_chol = -half_logdet - 0.5 * d * torch.log(nu)
+    log_det_prec_chol = -_half_logdet(params) - 0.5 * d * torch.log(nu)
     i = torch.arange(d, dtype=nu.dtype, device=nu.device)
     log_wishart = -(nu * log_det_prec_chol + nu * d * 0.5 * math.log(2.0)
                     + torch.lgamma(0.5 * (nu[..., None] - i)).sum(-1)).sum(-1)
