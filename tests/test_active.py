@@ -404,6 +404,14 @@ def test_run_session_bad_input(real, kwargs, match):
                            args["strategy"], 2, p_intrinsic=args["p_intrinsic"])
 
 
+def test_run_session_rejects_nan_trajectories(real):
+    model, oracle, trajs = real
+    bad = trajs[:3].clone()
+    bad[1, 5, 2] = float("nan")
+    with pytest.raises(ValueError, match="trajectories"):
+        active.run_session(lambda d: None, bad, {"imitation": active.ImitationModality(oracle)}, "imitation", 2)
+
+
 @pytest.mark.parametrize("n", [3, 7])
 def test_batched_refits_equal_one_by_one(n):
     model, _, _ = _real_model(n)

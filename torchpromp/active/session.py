@@ -6,6 +6,7 @@ from typing import Callable, Mapping
 
 import torch
 
+from .._validation import as_float_tensor, check_finite
 from .modalities import Modality, choose_modality
 
 __all__ = ["STRATEGIES", "run_session"]
@@ -65,7 +66,7 @@ def run_session(make_model: Callable[[torch.Tensor], object], trajectories: torc
         raise ValueError(f"n_iterations must be an integer >= 0; got {n_iterations!r}")
     if not isinstance(evaluate_every, int) or evaluate_every < 1:
         raise ValueError(f"evaluate_every must be an integer >= 1; got {evaluate_every!r}")
-    trajs = torch.as_tensor(trajectories, dtype=torch.float64)
+    trajs = check_finite(as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories")
     if trajs.dim() != 3 or trajs.shape[0] < min_demos:
         raise ValueError(f"trajectories must be (N, T, D) with N >= {min_demos} initial demonstrations for "
                          f"strategy {strategy!r}; got shape {tuple(trajs.shape)}")
