@@ -269,6 +269,8 @@ def test_not_fitted():
     (np.random.randn(5, 2), {"init_params": "spectral"}, "init_params"),
     (np.random.randn(5, 2), {"weight_concentration_prior_type": "pitman_yor"}, "weight_concentration_prior_type"),
     (np.random.randn(5, 2), {"degrees_of_freedom_prior": 0.5}, "degrees_of_freedom_prior"),
+    (np.random.randn(5, 2), {"degrees_of_freedom_prior": np.inf}, "degrees_of_freedom_prior"),
+    (np.random.randn(5, 2), {"degrees_of_freedom_prior": np.nan}, "degrees_of_freedom_prior"),
     (np.random.randn(5, 2), {"covariance_prior": -1.0}, "covariance_prior"),
     (np.random.randn(5, 2), {"covariance_prior": np.eye(3)}, "covariance_prior"),
     (np.random.randn(5, 2), {"mean_prior": np.zeros(3)}, "mean_prior"),

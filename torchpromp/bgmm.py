@@ -412,10 +412,11 @@ class BayesianGMM:
             m0 = m0.expand(B, d)
         if self.degrees_of_freedom_prior is None:
             nu0 = float(d)
-        elif isinstance(self.degrees_of_freedom_prior, numbers.Real) and self.degrees_of_freedom_prior > d - 1.0:
+        elif (isinstance(self.degrees_of_freedom_prior, numbers.Real) and self.degrees_of_freedom_prior > d - 1.0
+              and math.isfinite(self.degrees_of_freedom_prior)):
             nu0 = float(self.degrees_of_freedom_prior)
         else:
-            raise ValueError(f"degrees_of_freedom_prior must be > n_features - 1 = {d - 1}; "
+            raise ValueError(f"degrees_of_freedom_prior must be a finite number > n_features - 1 = {d - 1}; "
                              f"got {self.degrees_of_freedom_prior!r}")
         c0 = self.covariance_prior
         if c0 is None:
