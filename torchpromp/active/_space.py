@@ -48,6 +48,11 @@ def goal_grid(goal_space=None, n: int = 10, dtype: torch.dtype = DEFAULT_DTYPE) 
     return box_grid(goal_bounds(goal_space, dtype), n)
 
 
+def ee_grid(grid: torch.Tensor | None, goal_space=None) -> torch.Tensor:
+    """The goals of the expectation of eq 20: ``grid (G, 2)``, by default the 10 × 10 goal grid."""
+    return goal_grid(goal_space, 10) if grid is None else grid
+
+
 @dataclass(frozen=True)
 class PCAPlane:
     """Affine 2-D plane through the robot weights: ``w = mean + directions @ z``.

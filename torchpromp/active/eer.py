@@ -13,7 +13,7 @@ import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim
 from ..entropy import EpistemicLowerBound
-from ._space import goal_grid as _goal_grid
+from ._space import ee_grid
 from .objectives import ImitationObjective
 
 __all__ = ["expected_entropy", "expected_entropy_reduction", "refit_with"]
@@ -23,7 +23,7 @@ def expected_entropy(model, goal_grid: torch.Tensor | None = None, goal_space=No
                      alpha: float = 0.5, goal_time: int = -1) -> float:
     """Eq 20: mean over ``goal_grid (G, 2)`` of the Alg-1 objective (default: 10 × 10 goal grid)."""
     objective = ImitationObjective(model, goal_space=goal_space, goal_time=goal_time, alpha=alpha)
-    grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
+    grid = ee_grid(goal_grid, goal_space)
     with torch.no_grad():
         return float(objective(grid).mean())
 
@@ -91,7 +91,7 @@ def expected_entropy_reduction(model, w_new: torch.Tensor, goal_grid: torch.Tens
     w = check_finite(as_float_tensor(w_new, "w_new", dtype=model.weights_.dtype), "w_new")
     check_last_dim(w, model.weights_.shape[-1], "w_new", "number of ProMP weights of the model")
     batch = w.reshape(-1, w.shape[-1])
-    grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
+    grid = ee_grid(goal_grid, goal_space)
     ee = expected_entropy(model, grid, goal_space, alpha, goal_time) if baseline is None else baseline
     data = torch.cat([model.weights_.expand(batch.shape[0], -1, -1), batch[:, None, :]], 1)
     after = _batched_refit_entropies(model, data, grid, alpha, goal_time)

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from ..optim import available_methods, maximize
-from ._space import goal_bounds, goal_grid as _goal_grid
+from ._space import ee_grid, goal_bounds
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights, seed_from
 from .eer import expected_entropy, expected_entropy_reduction
 from .objectives import ImitationObjective, IntrinsicObjective, _check_alpha, _check_beta, _check_density
@@ -342,7 +342,7 @@ def choose_modality(modalities: Sequence[Modality], model, generator: torch.Gene
     """
     if len(modalities) < 1:
         raise ValueError("modalities must hold at least one Modality")
-    grid = _goal_grid(goal_space, 10) if goal_grid is None else goal_grid
+    grid = ee_grid(goal_grid, goal_space)
     proposals = [m.propose(model, generator) for m in modalities]
     ee = expected_entropy(model, grid, goal_space, alpha)
     eers = _eers(modalities, proposals, model, grid, goal_space, alpha, ee)
