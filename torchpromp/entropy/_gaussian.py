@@ -13,7 +13,7 @@ import torch
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
 from .._validation import check_finite, safe_cholesky
-from ..distributions._linalg import half_logdet
+from ..distributions._linalg import half_logdet, mahalanobis
 
 LOG_2PI_E = math.log(2.0 * math.pi) + 1.0
 
@@ -77,9 +77,8 @@ def chernoff(loc: torch.Tensor, scale_tril: torch.Tensor, alpha: float) -> torch
     cov_i, cov_j = tril_i @ tril_i.mT, tril_j @ tril_j.mT
     cov_alpha = (1.0 - alpha) * cov_i + alpha * cov_j
     tril_alpha = safe_cholesky(0.5 * (cov_alpha + cov_alpha.mT), "pairwise Chernoff covariance")
-    white = torch.linalg.solve_triangular(tril_alpha, diff.unsqueeze(-1), upper=False).squeeze(-1)
     log_ratio = half_logdet(tril_alpha) - (1.0 - alpha) * half_logdet(tril_i) - alpha * half_logdet(tril_j)
-    return 0.5 * alpha * (1.0 - alpha) * white.pow(2).sum(-1) + log_ratio
+    return 0.5 * alpha * (1.0 - alpha) * mahalanobis(tril_alpha, diff) + log_ratio
 
 
 def kl(loc: torch.Tensor, scale_tril: torch.Tensor) -> torch.Tensor:
@@ -88,9 +87,8 @@ def kl(loc: torch.Tensor, scale_tril: torch.Tensor) -> torch.Tensor:
     shape = torch.broadcast_shapes(tril_i.shape, tril_j.shape)
     tril_j = tril_j.expand(shape)
     trace = torch.linalg.solve_triangular(tril_j, tril_i.expand(shape), upper=False).pow(2).sum((-2, -1))
-    maha = torch.linalg.solve_triangular(tril_j, diff.unsqueeze(-1), upper=False).squeeze(-1).pow(2).sum(-1)
     d = loc.shape[-1]
-    return 0.5 * (trace + maha - d) + half_logdet(tril_j) - half_logdet(tril_i)
+    return 0.5 * (trace + mahalanobis(tril_j, diff) - d) + half_logdet(tril_j) - half_logdet(tril_i)
 
 
 def kolchinsky_tracey(log_weights: torch.Tensor, entropies: torch.Tensor, divergence: torch.Tensor,

@@ -20,7 +20,9 @@ import torch
 from .._validation import (as_float_tensor, as_index, check_finite, check_last_dim, check_positive,
                            complement_index, safe_cholesky)
 from ..distributions import DELTA_FLOOR
-from ._gaussian import LOG_2PI_E, check_alpha, half_logdet, kolchinsky_tracey
+from ..distributions._linalg import half_logdet, sub_matrix
+from ..distributions.student_t import student_t_log_density
+from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
 from .bounds import lower_bound
 
@@ -117,12 +119,9 @@ class EpistemicLowerBound:
 
     def _setup(self, log_w, df, loc, scale, out) -> None:
         i, o = self.idx, out
-        s_ii = scale.index_select(-2, i).index_select(-1, i)
-        s_io = scale.index_select(-2, i).index_select(-1, o)
-        s_oo = scale.index_select(-2, o).index_select(-1, o)
-        self.tril_in = safe_cholesky(s_ii, "mix.scale[idx, idx]")                     # (*B, K, d_i, d_i)
-        white = _tri_solve(self.tril_in, s_io)                                       # L_i⁻¹ S^{io}
-        schur = s_oo - white.mT @ white
+        self.tril_in = safe_cholesky(sub_matrix(scale, i, i), "mix.scale[idx, idx]")                     # (*B, K, d_i, d_i)
+        white = _tri_solve(self.tril_in, sub_matrix(scale, i, o))                    # L_i⁻¹ S^{io}
+        schur = sub_matrix(scale, o, o) - white.mT @ white
         tril_c = safe_cholesky(0.5 * (schur + schur.mT), "conditional scale (Schur complement)")
         gain = torch.linalg.solve_triangular(self.tril_in.mT, white, upper=True).mT  # S^{oi} S^{ii⁻¹}
         self.loc_in = loc.index_select(-1, i)                                        # (*B, K, d_i)
@@ -132,9 +131,8 @@ class EpistemicLowerBound:
         offset = loc.index_select(-1, o) + (gain @ (self.centre.unsqueeze(-2) - self.loc_in).unsqueeze(-1)).squeeze(-1)
         self.df_post = df + self.d_in                                                # ν_k + d_i
         self.log_w = torch.log_softmax(log_w, -1)
-        self.log_norm = (torch.lgamma(0.5 * self.df_post) - torch.lgamma(0.5 * df)
-                         - 0.5 * self.d_in * torch.log(df * math.pi)
-                         - self.tril_in.diagonal(dim1=-2, dim2=-1).log().sum(-1))
+        # the input marginal's log density at δ = 0; a query adds −½ (ν + d_i) log1p(δ/ν)
+        self.log_norm = student_t_log_density(df, torch.zeros_like(df), half_logdet(self.tril_in), self.d_in)
         self.df = df
         self.half_logdet_c = half_logdet(tril_c)         # ½ log|C_k|
         K = log_w.shape[-1]
