@@ -21,7 +21,7 @@ from .._validation import (as_float_tensor, as_index, check_finite, check_positi
                            check_scale_tril, complement_index, safe_cholesky)
 from ._linalg import gram, half_logdet, mahalanobis, sub_matrix, tril_solve
 from ._random import categorical, standard_chi2, standard_normal
-from .student_t import student_t_log_density
+from .student_t import student_t_log_density, t_covariance_factor
 
 __all__ = ["StudentTMixture", "GaussianMixture", "DELTA_FLOOR"]
 
@@ -88,8 +88,10 @@ class _Mixture(Distribution):
             check_scale_tril(scale_tril, "scale_tril")
         return log_weights
 
-    def _new(self, log_weights, loc, scale_tril, params) -> "_Mixture":
-        obj = type(self).__new__(type(self))
+    @classmethod
+    def _from_parts(cls, log_weights, loc, scale_tril, params) -> "_Mixture":
+        """An instance from already validated, normalised parts (no checks)."""
+        obj = cls.__new__(cls)
         _Mixture.__init__(obj, log_weights, loc, scale_tril, params, validate_args=False)
         return obj
 
@@ -114,7 +116,7 @@ class _Mixture(Distribution):
     def expand(self, batch_shape, _instance=None):
         batch_shape = torch.Size(batch_shape)
         K, d = self.loc.shape[-2:]
-        return self._new(self.log_weights.expand(*batch_shape, K), self.loc.expand(*batch_shape, K, d),
+        return self._from_parts(self.log_weights.expand(*batch_shape, K), self.loc.expand(*batch_shape, K, d),
                          self.scale_tril.expand(*batch_shape, K, d, d),
                          self._select_params(lambda p: p.expand(*batch_shape, K)))
 
@@ -185,7 +187,7 @@ class _Mixture(Distribution):
             tril = self.scale_tril[..., :k, :k]
         else:
             tril = safe_cholesky(sub_matrix(self.scale, i, i), "marginal scale")
-        return self._new(self.log_weights, self.loc.index_select(-1, i), tril, self._params)
+        return self._from_parts(self.log_weights, self.loc.index_select(-1, i), tril, self._params)
 
     def affine(self, A: torch.Tensor, b: torch.Tensor | None = None, noise: float = 0.0) -> "_Mixture":
         """Distribution of ``A x + b + ε`` with ``ε ~ N(0, noise · I)`` folded into each scale.
@@ -218,7 +220,7 @@ class _Mixture(Distribution):
         if noise > 0:
             scale = scale + noise * torch.eye(A.shape[-2], dtype=scale.dtype, device=scale.device)
         tril = safe_cholesky(scale, "A S Aᵀ (the mapped scale; give A full row rank or noise > 0)")
-        return self._new(self.log_weights, loc, tril, self._params)
+        return self._from_parts(self.log_weights, loc, tril, self._params)
 
     def condition(self, idx, x: torch.Tensor, part: Part = "full", eps: float = DELTA_FLOOR) -> "_Mixture":
         """Conditional mixture of the remaining dimensions given ``x`` on the dimensions ``idx``.
@@ -265,7 +267,7 @@ class _Mixture(Distribution):
         log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_i), i.numel())
         factor, params = self._conditional_scale(delta, i.numel(), part, eps)
         tril = factor.sqrt()[..., None, None] * schur_tril
-        return self._new(torch.log_softmax(log_w, -1), loc, tril, params)
+        return self._from_parts(torch.log_softmax(log_w, -1), loc, tril, params)
 
     # ---------------------------------------------------------------- family hooks
     def _component_log_prob(self, maha, half_logdet_scale, d):  # pragma: no cover - abstract
@@ -344,9 +346,7 @@ class StudentTMixture(_Mixture):
     @property
     def covariance_matrix(self) -> torch.Tensor:
         """Component covariances ``ν_k/(ν_k-2) S_k`` (..., K, d, d); inf where ``ν_k ≤ 2``."""
-        nu = self.df
-        factor = torch.where(nu > 2, nu / (nu - 2), torch.full_like(nu, float("inf")))
-        return factor[..., None, None] * self.scale
+        return t_covariance_factor(self.df)[..., None, None] * self.scale
 
     @property
     def component_distribution(self):
@@ -366,7 +366,7 @@ class StudentTMixture(_Mixture):
             raise ValueError(f"moment matching needs df > 2 for every component; got min df "
                              f"{float(self.df.min()):.4g} (component(s) {sorted(set(bad.nonzero()[:, -1].tolist()))})")
         factor = torch.sqrt(self.df / (self.df - 2))
-        return GaussianMixture._from_parts(self.log_weights, self.loc, factor[..., None, None] * self.scale_tril)
+        return GaussianMixture._from_parts(self.log_weights, self.loc, factor[..., None, None] * self.scale_tril, {})
 
 
 class GaussianMixture(_Mixture):
@@ -399,12 +399,6 @@ class GaussianMixture(_Mixture):
         scale_tril = as_float_tensor(scale_tril, "scale_tril", dtype=loc.dtype, device=loc.device)
         log_weights = self._check_parts(weights, log_weights, loc, scale_tril, validate)
         super().__init__(log_weights, loc, scale_tril, {}, validate_args)
-
-    @classmethod
-    def _from_parts(cls, log_weights, loc, scale_tril) -> "GaussianMixture":
-        obj = cls.__new__(cls)
-        _Mixture.__init__(obj, log_weights, loc, scale_tril, {}, validate_args=False)
-        return obj
 
     @property
     def covariance_matrix(self) -> torch.Tensor:

@@ -21,6 +21,11 @@ def student_t_log_density(df: torch.Tensor, maha: torch.Tensor, half_logdet_scal
             - half_logdet_scale - 0.5 * (df + d) * torch.log1p(maha / df))
 
 
+def t_covariance_factor(df: torch.Tensor) -> torch.Tensor:
+    """``ν/(ν-2)``, the ratio of a t's covariance to its scale, ``inf`` where ``ν ≤ 2``: df (...) -> (...)."""
+    return torch.where(df > 2, df / (df - 2), torch.full_like(df, float("inf")))
+
+
 class MultivariateStudentT(Distribution):
     r"""Multivariate Student-t ``t(x | loc, S, ν)`` with ``S = scale_tril @ scale_tril.T``.
 
@@ -84,8 +89,7 @@ class MultivariateStudentT(Distribution):
     @property
     def covariance_matrix(self) -> torch.Tensor:
         """``ν/(ν-2) · S`` for ``ν > 2``, ``inf`` otherwise (as ``torch.distributions.StudentT``)."""
-        factor = torch.where(self.df > 2, self.df / (self.df - 2), torch.full_like(self.df, float("inf")))
-        return factor[..., None, None] * self.scale
+        return t_covariance_factor(self.df)[..., None, None] * self.scale
 
     @property
     def variance(self) -> torch.Tensor:
