@@ -34,7 +34,12 @@ def test_settings_paper_values_and_quick():
 
 @pytest.mark.parametrize("kwargs, match", [({"figure": "fig9"}, "figure"),
                                            ({"figure": "fig4", "optimizer": "adam"}, "optimizer"),
-                                           ({"figure": "fig4", "n_reps": 0}, "reps")])
+                                           ({"figure": "fig4", "n_reps": 0}, "reps"),
+                                           ({"figure": "fig4", "strategies": ("il_greedy",)}, "strategies"),
+                                           ({"figure": "fig6", "beta": -1.0}, "beta"),
+                                           ({"figure": "fig6", "density": "sqrt"}, "density"),
+                                           ({"figure": "fig4", "alpha": 1.0}, "alpha"),
+                                           ({"figure": "fig8", "p_intrinsic": 1.5}, "p_intrinsic")])
 def test_settings_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ex.settings_for(**kwargs)

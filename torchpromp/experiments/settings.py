@@ -111,4 +111,21 @@ def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
         raise ValueError(f"reps must be >= 1; got {params['n_reps']!r}")
     if int(params.get("eval_every", 1)) < 1:
         raise ValueError(f"eval_every must be >= 1; got {params['eval_every']!r}")
-    return Settings(figure=figure, **params)
+    settings = Settings(figure=figure, **params)
+    _check_learning_settings(settings)
+    return settings
+
+
+def _check_learning_settings(settings: Settings) -> None:
+    """Reject bad strategies / Alg-2 settings here, not later inside every worker process."""
+    from ..active.objectives import _check_alpha, _check_beta, _check_density
+    from .world import STRATEGY_NAMES
+
+    unknown = [s for s in settings.strategies if s not in STRATEGY_NAMES]
+    if unknown:
+        raise ValueError(f"strategies must be among {', '.join(STRATEGY_NAMES)}; got unknown {unknown}")
+    _check_beta(settings.beta)
+    _check_density(settings.density)
+    _check_alpha(settings.alpha)
+    if not 0.0 <= settings.p_intrinsic <= 1.0:
+        raise ValueError(f"p_intrinsic must lie in [0, 1]; got {settings.p_intrinsic!r}")
