@@ -34,6 +34,8 @@ import torch
 
 from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, safe_cholesky
 from .basis import RBFBasis
+from .distributions._linalg import half_logdet, mahalanobis
+from .distributions.student_t import student_t_log_density
 from .bgmm import BayesianGMM
 
 __all__ = ["BayesianProMP", "paper_n_components"]
@@ -69,10 +71,10 @@ def _t_mixture_mode(mix, n_iter: int = 20, tol: float = 1e-10) -> torch.Tensor:
     x = loc.gather(-2, best[..., None, None].expand(*batch, 1, d)).squeeze(-2)
     prec = torch.cholesky_inverse(tril)
     prec_loc = (prec @ loc.unsqueeze(-1)).squeeze(-1)
+    half_logdet_scale = half_logdet(tril)
     for _ in range(n_iter):
-        diff = x.unsqueeze(-2) - loc
-        delta = torch.linalg.solve_triangular(tril, diff.unsqueeze(-1), upper=False).squeeze(-1).square().sum(-1)
-        resp = torch.softmax(mix.log_weights + mix.component_log_prob(x), -1)
+        delta = mahalanobis(tril, x.unsqueeze(-2) - loc)  # (..., K), shared by the responsibilities
+        resp = torch.softmax(mix.log_weights + student_t_log_density(df, delta, half_logdet_scale, d), -1)
         w = resp * (df + d) / (df + delta)
         hessian = (w[..., None, None] * prec).sum(-3)
         x_new = torch.cholesky_solve((w[..., None] * prec_loc).sum(-2).unsqueeze(-1),
