@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..active import (DEFAULT_GOAL_SPACE, ImitationModality, ImitationObjective, IntrinsicModality,
-                      box_grid, goal_grid, run_session)
+                      box_grid, goal_bounds, goal_grid, run_session)
 
 __all__ = ["run_demo", "SyntheticOracle"]
 
@@ -95,7 +95,7 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo) -> Path:
     oracle = SyntheticOracle(seed=seed)
     basis = RBFBasis(n_basis=8, n_steps=100)
     gen = torch.Generator().manual_seed(seed)
-    bounds = torch.tensor(DEFAULT_GOAL_SPACE, dtype=torch.float64).T
+    bounds = goal_bounds()
     init = bounds[0] + torch.rand(3, 2, generator=gen, dtype=torch.float64) * (bounds[1] - bounds[0])
     trajs = torch.stack([oracle.demonstrate(g) for g in init])
 
