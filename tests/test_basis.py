@@ -73,7 +73,8 @@ def test_via_point_map_matches_trajectory():
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(n_basis=0), "n_basis"), (dict(n_steps=1), "n_steps"), (dict(ridge=-1.0), "ridge"),
-    (dict(centers="middle"), "centers"),
+    (dict(centers="middle"), "centers"), (dict(width=0.0), "width"), (dict(width=float("inf")), "width"),
+    (dict(width=float("nan")), "width"),
 ])
 def test_bad_constructor_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -94,3 +95,5 @@ def test_bad_inputs_name_the_argument():
         basis.via_point_map([0], [0, 0], 2)
     with pytest.raises(ValueError, match="weights"):
         basis.trajectory(torch.zeros(7))
+    with pytest.raises(ValueError, match="weights contains"):
+        basis.trajectory(torch.full((10,), float("inf")))

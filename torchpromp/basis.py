@@ -71,8 +71,8 @@ class RBFBasis:
         self.n_steps = n_steps
         self.ridge = float(ridge)
         self.width = float(((n_steps - 1) / n_basis) ** 2 if width is None else width)
-        if not self.width > 0:
-            raise ValueError(f"width must be > 0; got {width!r}")
+        if not (self.width > 0 and math.isfinite(self.width)):
+            raise ValueError(f"width must be a finite number > 0; got {width!r}")
         h = self.width
         if isinstance(centers, str):
             if centers == "margin":
@@ -149,6 +149,7 @@ class RBFBasis:
         if w.shape[-1] % self.n_basis:
             raise ValueError(f"weights must have a last dimension that is a multiple of n_basis={self.n_basis}; "
                              f"got shape {tuple(w.shape)}")
+        check_finite(w, "weights")
         w = w.reshape(*w.shape[:-1], -1, self.n_basis)  # (..., D, M)
         return (w @ self.matrix.T).transpose(-1, -2)
 
