@@ -222,6 +222,12 @@ def test_bad_block_names_list_the_valid_ones(fitted):
         model.goal_policy(torch.zeros(3))
     with pytest.raises(ValueError, match=r"goal must have shape \(\.\.\., 2\)"):
         model.condition_on_goal(torch.zeros(4, 3))
+    with pytest.raises(ValueError, match="goal contains"):
+        model.condition_on_goal(torch.tensor([[0.0, float("nan")]]))
+    with pytest.raises(ValueError, match="weights must have trailing dimension"):
+        model.condition_on_block("object", torch.zeros(3 * M + 1))
+    with pytest.raises(ValueError, match="weights contains"):
+        model.condition_on_block("object", torch.full((3 * M,), float("inf")))
 
 
 def test_warm_start_refit_continues_from_the_previous_fit():

@@ -32,7 +32,7 @@ from typing import Any, Mapping, Sequence
 
 import torch
 
-from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, safe_cholesky
+from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_last_dim, safe_cholesky
 from .basis import RBFBasis
 from .distributions._linalg import half_logdet, mahalanobis
 from .distributions.student_t import student_t_log_density
@@ -293,6 +293,7 @@ class BayesianProMP:
         if goal.shape[-1] != k:
             raise ValueError(f"goal must have shape (..., {k}) (len(time)·len(dims) via-point values); "
                              f"got {tuple(goal.shape)}")
+        check_finite(goal, "goal")
         return joint.condition(torch.arange(n_out, n_out + k), goal, part=part)
 
     def condition_on_block(self, name: str, weights: Any, output: str | None = None, part: str = "full"):
@@ -302,6 +303,10 @@ class BayesianProMP:
         """
         self._check_fitted()
         in_idx = self.block_index(name)
+        loc = self.predictive_.loc
+        weights = as_float_tensor(weights, "weights", dtype=loc.dtype, device=loc.device, min_dim=1)
+        check_last_dim(weights, in_idx.numel(), "weights", f"number of weights of block {name!r}")
+        check_finite(weights, "weights")
         if output is None:
             return self.predictive_.condition(in_idx, weights, part=part)
         self._check_block(output, "output")
