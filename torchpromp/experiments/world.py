@@ -38,10 +38,10 @@ def _database(name: str):
     return sim.load_database(name)
 
 
-@lru_cache(maxsize=1)
 def _env():
-    from .. import sim
-    return sim.PandaThrowEnv()
+    """This process's simulator (the one ``sim`` reuses for its own serial rollouts)."""
+    from ..sim.parallel import shared_env
+    return shared_env()
 
 
 def initial_indices(n_database: int, n: int, seed: int, rep: int) -> np.ndarray:
