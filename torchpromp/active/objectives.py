@@ -49,11 +49,17 @@ def _as_queries(x, q: int, name: str, like: torch.Tensor) -> torch.Tensor:
     return check_finite(x, name)
 
 
-def goal_marginal(model, goal_time: int = -1):
-    """Marginal predictive ``StudentTMixture`` of the final object (x, y) position, event ``(2,)``."""
+def _goal_joint(model, goal_time: int):
+    """Predictive over ``[w_robot ; object (x, y) at goal_time]`` and the index ``(2,)`` of the goal dims."""
     joint = model.goal_joint(time=goal_time, block="object", dims=(0, 1), output="robot")
     d = joint.event_shape[-1]
-    return joint.marginal([d - 2, d - 1])
+    return joint, torch.tensor([d - 2, d - 1])
+
+
+def goal_marginal(model, goal_time: int = -1):
+    """Marginal predictive ``StudentTMixture`` of the final object (x, y) position, event ``(2,)``."""
+    joint, goal_index = _goal_joint(model, goal_time)
+    return joint.marginal(goal_index.tolist())
 
 
 class ImitationObjective:
@@ -77,9 +83,7 @@ class ImitationObjective:
     """
 
     def __init__(self, model, goal_space=None, goal_time: int = -1, alpha: float = 0.5) -> None:
-        joint = model.goal_joint(time=goal_time, block="object", dims=(0, 1), output="robot")
-        d = joint.event_shape[-1]
-        self.goal_index = torch.tensor([d - 2, d - 1])
+        joint, self.goal_index = _goal_joint(model, goal_time)
         self.alpha = _check_alpha(alpha)
         self.bounds = goal_bounds(goal_space, dtype=joint.loc.dtype).to(joint.loc.device)
         self._bound = EpistemicLowerBound(joint, self.goal_index, alpha=self.alpha)
