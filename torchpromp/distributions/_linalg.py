@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import torch
 
+from .._validation import safe_cholesky
+
 
 def tril_solve(scale_tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     """``L^{-1} rhs`` for a batch of vectors.
@@ -52,3 +54,29 @@ def gram(factor: torch.Tensor) -> torch.Tensor:
 def sub_matrix(matrix: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
     """``matrix[..., rows, :][..., :, cols]`` for index tensors."""
     return matrix.index_select(-2, rows).index_select(-1, cols)
+
+
+def schur_blocks(scale: torch.Tensor, i: torch.Tensor, o: torch.Tensor, name: str = "input block of the scale"):
+    """The query-independent pieces of conditioning a scale on the dimensions ``i`` (outputs ``o``).
+
+    Parameters
+    ----------
+    scale: (..., d, d)
+    i, o: index tensors of the input and output dimensions
+    name:
+        How an input block that is not positive definite is named in the error.
+
+    Returns
+    -------
+    tril_i: (..., d_i, d_i)
+        Cholesky factor ``L_i`` of ``S^{ii}``.
+    white: (..., d_i, d_o)
+        ``L_i⁻¹ S^{io}``.
+    schur, schur_tril: (..., d_o, d_o)
+        The Schur complement ``S^{oo} − S^{oi} S^{ii⁻¹} S^{io}`` and the Cholesky factor of its symmetrised form.
+    """
+    tril_i = safe_cholesky(sub_matrix(scale, i, i), name)
+    white = torch.linalg.solve_triangular(tril_i, sub_matrix(scale, i, o), upper=False)
+    schur = sub_matrix(scale, o, o) - white.mT @ white
+    schur_tril = safe_cholesky(0.5 * (schur + schur.mT), "conditional scale (Schur complement)")
+    return tril_i, white, schur, schur_tril

@@ -19,7 +19,7 @@ from torch.distributions.utils import lazy_property
 
 from .._validation import (as_float_tensor, as_index, check_finite, check_positive, check_probability_vector,
                            check_scale_tril, complement_index, safe_cholesky)
-from ._linalg import gram, half_logdet, mahalanobis, sub_matrix, tril_solve
+from ._linalg import gram, half_logdet, mahalanobis, schur_blocks, sub_matrix, tril_solve
 from ._random import categorical, standard_chi2, standard_normal
 from .student_t import student_t_log_density, t_covariance_factor
 
@@ -256,11 +256,7 @@ class _Mixture(Distribution):
         check_finite(x, "x")
         if part not in ("full", "aleatoric", "epistemic"):
             raise ValueError(f'part must be "full", "aleatoric" or "epistemic"; got {part!r}')
-        S = self.scale
-        tril_i = safe_cholesky(sub_matrix(S, i, i), "input block of the scale")  # (..., K, di, di)
-        gain_t = torch.linalg.solve_triangular(tril_i, sub_matrix(S, i, o), upper=False)  # L_i⁻¹ S_io
-        schur = sub_matrix(S, o, o) - gain_t.transpose(-1, -2) @ gain_t
-        schur_tril = safe_cholesky(0.5 * (schur + schur.transpose(-1, -2)), "conditional scale (Schur complement)")
+        tril_i, gain_t, _, schur_tril = schur_blocks(self.scale, i, o)  # gain_t = L_i⁻¹ S_io
         white = tril_solve(tril_i, x.unsqueeze(-2) - self.loc.index_select(-1, i))  # (..., K, di)
         delta = white.pow(2).sum(-1)  # (..., K)
         loc = self.loc.index_select(-1, o) + (white.unsqueeze(-2) @ gain_t).squeeze(-2)

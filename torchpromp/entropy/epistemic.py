@@ -18,9 +18,9 @@ import math
 import torch
 
 from .._validation import (as_float_tensor, as_index, check_finite, check_last_dim, check_positive,
-                           complement_index, safe_cholesky)
+                           complement_index)
 from ..distributions import DELTA_FLOOR
-from ..distributions._linalg import half_logdet, sub_matrix
+from ..distributions._linalg import half_logdet, schur_blocks
 from ..distributions.student_t import student_t_log_density
 from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
@@ -119,10 +119,7 @@ class EpistemicLowerBound:
 
     def _setup(self, log_w, df, loc, scale, out) -> None:
         i, o = self.idx, out
-        self.tril_in = safe_cholesky(sub_matrix(scale, i, i), "mix.scale[idx, idx]")                     # (*B, K, d_i, d_i)
-        white = _tri_solve(self.tril_in, sub_matrix(scale, i, o))                    # L_i⁻¹ S^{io}
-        schur = sub_matrix(scale, o, o) - white.mT @ white
-        tril_c = safe_cholesky(0.5 * (schur + schur.mT), "conditional scale (Schur complement)")
+        self.tril_in, white, schur, tril_c = schur_blocks(scale, i, o, "mix.scale[idx, idx]")  # white = L_i⁻¹ S^{io}
         gain = torch.linalg.solve_triangular(self.tril_in.mT, white, upper=True).mT  # S^{oi} S^{ii⁻¹}
         self.loc_in = loc.index_select(-1, i)                                        # (*B, K, d_i)
         # μ_k(x) = offset_k + G_k (x − centre): the pair sums expand squares in x − centre, so a
