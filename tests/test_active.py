@@ -442,3 +442,10 @@ def test_intrinsic_modality_rate_limits_execution(model):
     assert (traj[:, :7].diff(dim=0).abs() <= 1e-3 + 1e-12).all()
     with pytest.raises(ValueError, match="velocity_limits"):
         active.IntrinsicModality(EchoEnv(), velocity_limits=[0.0] * 7)
+
+
+@pytest.mark.parametrize("grid", [torch.zeros(4, 3, dtype=torch.float64), torch.zeros(4, dtype=torch.float64),
+                                  torch.tensor([[0.5, float("nan")]], dtype=torch.float64)])
+def test_goal_grid_argument_is_validated(model, grid):
+    with pytest.raises(ValueError, match="goal_grid"):
+        active.expected_entropy(model, grid)

@@ -50,7 +50,12 @@ def goal_grid(goal_space=None, n: int = 10, dtype: torch.dtype = DEFAULT_DTYPE) 
 
 def ee_grid(grid: torch.Tensor | None, goal_space=None) -> torch.Tensor:
     """The goals of the expectation of eq 20: ``grid (G, 2)``, by default the 10 × 10 goal grid."""
-    return goal_grid(goal_space, 10) if grid is None else grid
+    if grid is None:
+        return goal_grid(goal_space, 10)
+    grid = check_finite(as_float_tensor(grid, "goal_grid"), "goal_grid")
+    if grid.dim() != 2 or grid.shape[0] == 0 or grid.shape[1] != 2:
+        raise ValueError(f"goal_grid must be (G, 2) with G >= 1 goals; got shape {tuple(grid.shape)}")
+    return grid
 
 
 @dataclass(frozen=True)
