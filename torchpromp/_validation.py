@@ -6,7 +6,7 @@ valid, so a user never meets a silent NaN or a Cholesky traceback deep inside th
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -145,7 +145,3 @@ def check_probability_vector(weights: torch.Tensor, name: str = "weights", atol:
     if not torch.allclose(total, torch.ones_like(total), atol=atol):
         raise ValueError(f"{name} must sum to one along the last (component) axis; got sums in "
                          f"[{float(total.min()):.6g}, {float(total.max()):.6g}]")
-
-
-def broadcast_shapes(*shapes: Sequence[int]) -> torch.Size:
-    return torch.broadcast_shapes(*shapes)

@@ -36,7 +36,7 @@ import inspect
 import math
 import numbers
 import warnings
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 import torch
