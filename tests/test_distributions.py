@@ -84,6 +84,10 @@ def test_student_t_validation():
         MultivariateStudentT(torch.tensor(3.0), torch.zeros(3), torch.eye(2))
     with pytest.raises(ValueError):
         MultivariateStudentT(torch.tensor(-1.0), torch.zeros(2), torch.eye(2), validate_args=True)
+    with pytest.raises(ValueError, match="df"):
+        MultivariateStudentT(torch.tensor(float("inf")), torch.zeros(2), torch.eye(2))
+    with pytest.raises(ValueError, match="loc"):
+        MultivariateStudentT(torch.tensor(3.0), torch.tensor([0.0, float("-inf")]), torch.eye(2))
 
 
 # ------------------------------------------------------------------ mixtures: densities

@@ -9,6 +9,7 @@ import torch
 from torch.distributions import Distribution, constraints
 from torch.distributions.utils import lazy_property
 
+from .._validation import check_finite, check_positive
 from ._linalg import gram, half_logdet, mahalanobis
 from ._random import standard_chi2, standard_normal
 
@@ -59,6 +60,9 @@ class MultivariateStudentT(Distribution):
             raise ValueError(f"scale_tril must have shape (..., {loc.shape[-1]}, {loc.shape[-1]}) to match loc; "
                              f"got {tuple(scale_tril.shape)}")
         df = torch.as_tensor(df, dtype=loc.dtype, device=loc.device)
+        if validate_args is not False:  # torch's constraints let infinite df and loc through
+            check_positive(df, "df")
+            check_finite(loc, "loc")
         batch_shape = torch.broadcast_shapes(df.shape, loc.shape[:-1], scale_tril.shape[:-2])
         d = loc.shape[-1]
         self.df = df.expand(batch_shape)
