@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import torch
 
+from ._io import atomic_write
 from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_last_dim, safe_cholesky
 from .basis import RBFBasis
 from .distributions._linalg import half_logdet, mahalanobis
@@ -343,7 +343,7 @@ class BayesianProMP:
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:
         """Write the fitted model to a safetensors file (plain tensors + JSON config), atomically."""
-        from safetensors.torch import save_file
+        from safetensors.torch import save
 
         self._check_fitted()
         bgmm_config, bgmm_tensors = self.bgmm_.get_state()
@@ -363,14 +363,8 @@ class BayesianProMP:
             "bgmm_options": self.bgmm_options, "bgmm": bgmm_config,
         }
         path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            save_file(tensors, tmp, metadata={"config": json.dumps(config)})
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        with atomic_write(path, "wb") as handle:
+            handle.write(save(tensors, metadata={"config": json.dumps(config)}))
         return path
 
     @classmethod

@@ -8,7 +8,6 @@ and the mean ± standard error per iteration, and the figure with mean ± standa
 from __future__ import annotations
 
 import csv
-import json
 import math
 import warnings
 from collections import defaultdict
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._io import atomic_write
 from .runner import Task, run_tasks, write_json
 from .settings import FIGURE_NAMES, Settings, settings_for
 from .world import run_repetition
@@ -86,12 +86,10 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as fh:
+    with atomic_write(path, newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    tmp.replace(path)
 
 
 # ----------------------------------------------------------------------------------------- plots

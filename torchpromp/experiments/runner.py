@@ -8,12 +8,13 @@ an interrupted run loses at most the repetitions in flight and a rerun skips eve
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
 from tqdm.auto import tqdm
+
+from .._io import atomic_write
 
 __all__ = ["Task", "ExperimentInterrupted", "run_tasks", "write_json", "BACKENDS"]
 
@@ -35,11 +36,8 @@ class Task:
 
 def write_json(path: Path, payload) -> None:
     """Write ``payload`` as JSON atomically (temporary file in the same folder + ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(payload, indent=1, allow_nan=True))
-    os.replace(tmp, path)
+    with atomic_write(path) as handle:
+        handle.write(json.dumps(payload, indent=1, allow_nan=True))
 
 
 def _execute(task: Task) -> dict:

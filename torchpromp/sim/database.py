@@ -22,7 +22,6 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 import time
 import warnings
 import zipfile
@@ -33,6 +32,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from .._io import atomic_write
 from .constants import GOAL_SPACE
 from .oracle import ORACLE_VERSION, _place_with_fallback, _shoot, is_placeable, sample_style
 from .parallel import parallel_map, shared_env
@@ -124,20 +124,9 @@ def _checksum(arrays: dict[str, np.ndarray]) -> str:
 
 def _write_npz(path: Path, arrays: dict[str, np.ndarray], header: dict[str, Any]) -> None:
     """Atomically write ``arrays`` and a JSON header with version and checksum to ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     header = {**header, "format_version": FORMAT_VERSION, "checksum": _checksum(arrays)}
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez_compressed(handle, header=np.array(json.dumps(header)), **arrays)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path, "wb") as handle:
+        np.savez_compressed(handle, header=np.array(json.dumps(header)), **arrays)
 
 
 def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
