@@ -6,6 +6,7 @@ valid, so a user never meets a silent NaN or a Cholesky traceback deep inside th
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,17 @@ def as_float_tensor(
     if tensor.dim() < min_dim:
         raise ValueError(f"{name} must have at least {min_dim} dimension(s); got shape {tuple(tensor.shape)}")
     return tensor
+
+
+def check_int(value: Any, name: str, minimum: int = 0) -> int:
+    """``value`` as a Python ``int`` if it is an integer ``>= minimum``, else a ``ValueError``.
+
+    Any ``numbers.Integral`` (``int``, numpy integers) is accepted; ``bool`` is not, so a stray
+    ``True`` is never read as a count of one.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    return int(value)
 
 
 def check_finite(tensor: torch.Tensor, name: str) -> torch.Tensor:

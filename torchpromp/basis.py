@@ -21,7 +21,7 @@ from typing import Literal, Sequence
 
 import torch
 
-from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite
+from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int
 
 __all__ = ["RBFBasis"]
 
@@ -61,10 +61,7 @@ class RBFBasis:
         dtype: torch.dtype = DEFAULT_DTYPE,
         device: torch.device | str | None = None,
     ) -> None:
-        if not isinstance(n_basis, int) or n_basis < 1:
-            raise ValueError(f"n_basis must be a positive integer; got {n_basis!r}")
-        if not isinstance(n_steps, int) or n_steps < 2:
-            raise ValueError(f"n_steps must be an integer >= 2; got {n_steps!r}")
+        n_basis, n_steps = check_int(n_basis, "n_basis", 1), check_int(n_steps, "n_steps", 2)
         if ridge < 0 or not math.isfinite(ridge):
             raise ValueError(f"ridge must be a finite number >= 0; got {ridge!r}")
         self.n_basis = n_basis
@@ -172,8 +169,7 @@ class RBFBasis:
             Rows ordered time-major: row ``i * len(dims) + j`` gives dimension ``dims[j]`` at
             ``times[i]``, so ``A @ w == basis.trajectory(w)[times][:, dims].flatten()``.
         """
-        if not isinstance(n_dims, int) or n_dims < 1:
-            raise ValueError(f"n_dims must be a positive integer; got {n_dims!r}")
+        n_dims = check_int(n_dims, "n_dims", 1)
         t_idx = as_index(times, self.n_steps, "times")
         d_idx = as_index(dims, n_dims, "dims")
         rows = self.matrix[t_idx.to(self.device)]  # (n_t, M)

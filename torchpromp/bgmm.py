@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from sklearn.exceptions import ConvergenceWarning, NotFittedError
 
-from ._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, safe_cholesky
+from ._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_int, safe_cholesky
 from .distributions._linalg import half_logdet
 
 __all__ = ["BayesianGMM"]
@@ -364,21 +364,15 @@ class BayesianGMM:
         return self.weight_concentration_prior_type == "dirichlet_process"
 
     def _check_hyperparameters(self) -> None:
-        def is_int(v: Any) -> bool:
-            return isinstance(v, numbers.Integral) and not isinstance(v, bool)
-
-        if not is_int(self.n_components) or self.n_components < 1:
-            raise ValueError(f"n_components must be an integer >= 1; got {self.n_components!r}")
+        check_int(self.n_components, "n_components", 1)
         if self.covariance_type != "full":
             raise ValueError(f'covariance_type must be "full" (the only one implemented); got {self.covariance_type!r}')
         for name in ("tol", "reg_covar"):
             v = getattr(self, name)
             if not isinstance(v, numbers.Real) or not v >= 0 or not math.isfinite(v):
                 raise ValueError(f"{name} must be a finite number >= 0; got {v!r}")
-        if not is_int(self.max_iter) or self.max_iter < 0:
-            raise ValueError(f"max_iter must be an integer >= 0; got {self.max_iter!r}")
-        if not is_int(self.n_init) or self.n_init < 1:
-            raise ValueError(f"n_init must be an integer >= 1; got {self.n_init!r}")
+        check_int(self.max_iter, "max_iter", 0)
+        check_int(self.n_init, "n_init", 1)
         if self.init_params not in _INIT_PARAMS:
             raise ValueError(f"init_params must be one of {_INIT_PARAMS}; got {self.init_params!r}")
         if self.weight_concentration_prior_type not in _PRIOR_TYPES:
@@ -742,8 +736,7 @@ class BayesianGMM:
             Their components.
         """
         self._check_is_fitted()
-        if not isinstance(n_samples, numbers.Integral) or n_samples < 1:
-            raise ValueError(f"n_samples must be an integer >= 1; got {n_samples!r}")
+        n_samples = check_int(n_samples, "n_samples", 1)
         seed = random_state if random_state is not None else self.random_state
         gen = torch.Generator(device=self._params["means_"].device)
         if isinstance(seed, numbers.Integral):

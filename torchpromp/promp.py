@@ -32,7 +32,7 @@ from typing import Any, Mapping, Sequence
 import torch
 
 from ._io import atomic_write
-from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_last_dim, safe_cholesky
+from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int, check_last_dim, safe_cholesky
 from .basis import RBFBasis
 from .distributions._linalg import half_logdet, mahalanobis
 from .distributions.student_t import student_t_log_density
@@ -128,10 +128,11 @@ class BayesianProMP:
         if not blocks:
             raise ValueError("blocks must name at least one block of state dimensions")
         for name, size in blocks.items():
-            if not isinstance(name, str) or not isinstance(size, int) or isinstance(size, bool) or size < 1:
-                raise ValueError(f"blocks must map names (str) to positive integers; got {name!r}: {size!r}")
-        if n_components is not None and (not isinstance(n_components, int) or n_components < 1):
-            raise ValueError(f"n_components must be None (paper rule) or an integer >= 1; got {n_components!r}")
+            if not isinstance(name, str):
+                raise ValueError(f"blocks must map names (str) to sizes; got the key {name!r}")
+            blocks[name] = check_int(size, f"blocks[{name!r}]", 1)
+        if n_components is not None:
+            n_components = check_int(n_components, "n_components (None for the paper's rule)", 1)
         self.basis = basis
         self.blocks = blocks
         self.n_components = n_components

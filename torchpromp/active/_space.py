@@ -8,7 +8,7 @@ from typing import Sequence
 
 import torch
 
-from .._validation import DEFAULT_DTYPE, as_float_tensor, check_finite
+from .._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_int
 
 __all__ = ["DEFAULT_GOAL_SPACE", "goal_bounds", "goal_grid", "box_grid", "PCAPlane", "pca_plane"]
 
@@ -34,13 +34,21 @@ def goal_bounds(goal_space: Sequence[Sequence[float]] | torch.Tensor | None = No
     return space.T.contiguous()
 
 
-def box_grid(bounds: torch.Tensor, n: int) -> torch.Tensor:
-    """Regular ``n × n`` grid over a 2-D box ``bounds (2, 2)`` -> ``(n*n, 2)``, corners included."""
-    if not isinstance(n, int) or n < 2:
-        raise ValueError(f"grid size must be an integer >= 2; got {n!r}")
-    axes = [torch.linspace(float(bounds[0, j]), float(bounds[1, j]), n, dtype=bounds.dtype) for j in range(2)]
-    gx, gy = torch.meshgrid(*axes, indexing="ij")
-    return torch.stack([gx.reshape(-1), gy.reshape(-1)], -1)
+def box_grid(bounds: torch.Tensor, n: int, interior: bool = False) -> torch.Tensor:
+    """Regular ``n × n`` grid over a 2-D box ``bounds (2, 2)`` -> ``(n*n, 2)``, x-major.
+
+    ``interior=False``: ``n >= 2`` evenly spaced values per axis, edges and corners included;
+    ``interior=True``: the centres of an ``n × n`` partition of the box (``n >= 1``), none on the
+    boundary.
+    """
+    n = check_int(n, "grid size", 1 if interior else 2)
+    lo, hi = bounds[0], bounds[1]
+    if interior:
+        offsets = torch.arange(n, dtype=bounds.dtype, device=bounds.device) + 0.5
+        axes = [lo[j] + (hi[j] - lo[j]) * offsets / n for j in range(2)]
+    else:
+        axes = [torch.linspace(float(lo[j]), float(hi[j]), n, dtype=bounds.dtype) for j in range(2)]
+    return torch.cartesian_prod(*axes)
 
 
 def goal_grid(goal_space=None, n: int = 10, dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:

@@ -6,7 +6,7 @@ from typing import Callable, Mapping
 
 import torch
 
-from .._validation import as_float_tensor, check_finite
+from .._validation import as_float_tensor, check_finite, check_int
 from .modalities import Modality, choose_modality
 
 __all__ = ["STRATEGIES", "run_session"]
@@ -62,10 +62,8 @@ def run_session(make_model: Callable[[torch.Tensor], object], trajectories: torc
     _check_strategy(strategy, modalities)
     if not 0.0 <= p_intrinsic <= 1.0:
         raise ValueError(f"p_intrinsic must lie in [0, 1]; got {p_intrinsic!r}")
-    if not isinstance(n_iterations, int) or n_iterations < 0:
-        raise ValueError(f"n_iterations must be an integer >= 0; got {n_iterations!r}")
-    if not isinstance(evaluate_every, int) or evaluate_every < 1:
-        raise ValueError(f"evaluate_every must be an integer >= 1; got {evaluate_every!r}")
+    n_iterations = check_int(n_iterations, "n_iterations", 0)
+    evaluate_every = check_int(evaluate_every, "evaluate_every", 1)
     trajs = check_finite(as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories")
     if trajs.dim() != 3 or trajs.shape[0] < min_demos:
         raise ValueError(f"trajectories must be (N, T, D) with N >= {min_demos} initial demonstrations for "

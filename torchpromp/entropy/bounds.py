@@ -13,6 +13,7 @@ import math
 
 import torch
 
+from .._validation import check_int
 from ..distributions._random import run_seeded
 from ._gaussian import check_alpha, chernoff, gaussian_entropy, kl, kolchinsky_tracey, mixture_parts
 
@@ -85,10 +86,7 @@ def monte_carlo(dist, n_samples: int, generator: torch.Generator | None = None, 
     (...) or ((...), (...))
         The estimate in nats (not differentiable), and its standard error when asked.
     """
-    if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 2:
-        raise ValueError(f"n_samples must be an integer >= 2; got {n_samples!r}")
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size must be a positive integer; got {chunk_size!r}")
+    n_samples, chunk_size = check_int(n_samples, "n_samples", 2), check_int(chunk_size, "chunk_size", 1)
     with torch.no_grad():
         log_p = torch.cat([dist.log_prob(_draw(dist, min(chunk_size, n_samples - start), generator))
                            for start in range(0, n_samples, chunk_size)])

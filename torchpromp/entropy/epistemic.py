@@ -17,8 +17,8 @@ import math
 
 import torch
 
-from .._validation import (as_float_tensor, as_index, check_finite, check_last_dim, check_positive,
-                           complement_index)
+from .._validation import (as_float_tensor, as_index, check_finite, check_int, check_last_dim,
+                           check_positive, complement_index)
 from ..distributions import DELTA_FLOOR
 from ..distributions._linalg import half_logdet, schur_blocks
 from ..distributions.student_t import student_t_log_density
@@ -94,9 +94,7 @@ class EpistemicLowerBound:
         self.alpha = check_alpha(alpha)
         if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
             raise ValueError(f"eps must be a positive finite number (floor on δ); got {eps!r}")
-        if isinstance(block_size, bool) or not isinstance(block_size, int) or block_size < 1:
-            raise ValueError(f"block_size must be a positive integer; got {block_size!r}")
-        self.eps, self.block_size = float(eps), block_size
+        self.eps, self.block_size = float(eps), check_int(block_size, "block_size", 1)
         log_w, df, loc, scale = _mixture_tensors(mix)
         d = loc.shape[-1]
         self.idx = as_index(idx, d, "idx").to(loc.device)

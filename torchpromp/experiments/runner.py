@@ -15,6 +15,7 @@ from typing import Callable, Sequence
 from tqdm.auto import tqdm
 
 from .._io import atomic_write
+from .._validation import check_int
 
 __all__ = ["Task", "ExperimentInterrupted", "run_tasks", "write_json", "BACKENDS"]
 
@@ -101,8 +102,7 @@ def run_tasks(tasks: Sequence[Task], jobs: int = 1, backend: str = "joblib", des
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {backend!r}")
-    if not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs must be an integer >= 1; got {jobs!r}")
+    jobs = check_int(jobs, "jobs", 1)
     todo = [t for t in tasks if not Path(t.path).exists()]
     if stop_after is not None:
         todo = todo[:stop_after]

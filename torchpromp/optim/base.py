@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterator, NamedTuple, Protocol
 import numpy as np
 import torch
 
-from .._validation import as_float_tensor, check_finite
+from .._validation import as_float_tensor, check_finite, check_int
 
 __all__ = [
     "OptimizationResult",
@@ -295,9 +295,7 @@ def maximize(f: Objective, bounds: Any, method: str = "gradient", seed: int = 0,
     """
     if method not in _METHODS:
         raise ValueError(f"unknown method {method!r}; valid methods are {list(_METHODS)}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
-    seed = int(seed)
+    seed = check_int(seed, "seed")
     box = validate_bounds(bounds)
     fn = _METHODS[method]
     _check_options(method, fn, options)

@@ -17,7 +17,8 @@ from typing import Any
 
 import torch
 
-from .._validation import as_float_tensor, check_finite
+from .._validation import as_float_tensor, check_finite, check_int
+from ..active._space import box_grid, goal_bounds
 from .constants import GOAL_SPACE, N_JOINTS, N_STEPS
 from .env import PandaThrowEnv
 from .parallel import rollout_many
@@ -53,15 +54,7 @@ def goal_grid(grid: int = 5, interior: bool = False) -> torch.Tensor:
     5 x 5 grid, whose corners active learning likes to sample, DESIGN §4); ``interior=True``: the
     centres of a ``grid`` x ``grid`` partition, none on the boundary.
     """
-    if isinstance(grid, bool) or not isinstance(grid, int) or grid < 1 or (grid < 2 and not interior):
-        raise ValueError(f"grid must be an integer >= 2 (>= 1 with interior=True); got {grid!r}")
-    axes = []
-    for lo, hi in GOAL_SPACE:
-        if interior:
-            axes.append(lo + (hi - lo) * (torch.arange(grid, dtype=torch.float64) + 0.5) / grid)
-        else:
-            axes.append(torch.linspace(lo, hi, grid, dtype=torch.float64))
-    return torch.cartesian_prod(*axes)
+    return box_grid(goal_bounds(GOAL_SPACE), check_int(grid, "grid", 1 if interior else 2), interior)
 
 
 def _policy(model: Any) -> Callable[[torch.Tensor], Any]:

@@ -33,6 +33,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .._io import atomic_write
+from .._validation import check_int
 from .constants import GOAL_SPACE
 from .oracle import ORACLE_VERSION, _place_with_fallback, _shoot, is_placeable, sample_style
 from .parallel import parallel_map, shared_env
@@ -214,12 +215,6 @@ def _demo_task(task: tuple[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return demo.states, demo.commands
 
 
-def _check_count(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"{name} must be a non-negative integer; got {value!r}")
-    return int(value)
-
-
 def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: int | None = None,
                       chunk_size: int = 20, checkpoint_dir: str | os.PathLike | None = None,
                       progress: bool = True) -> Database:
@@ -245,10 +240,10 @@ def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: i
         Show a tqdm progress bar.
     """
     started = time.perf_counter()
-    n_place, n_throw = _check_count(n_place, "n_place"), _check_count(n_throw, "n_throw")
+    n_place, n_throw = check_int(n_place, "n_place"), check_int(n_throw, "n_throw")
     if n_place + n_throw == 0:
         raise ValueError("n_place + n_throw must be at least 1")
-    chunk_size = _check_count(chunk_size, "chunk_size") or 1
+    chunk_size = check_int(chunk_size, "chunk_size") or 1
     goals, kinds = sample_goals(n_place, n_throw, seed)
     tasks = list(range(len(goals)))
     settings = {"seed": seed, "n_place": n_place, "n_throw": n_throw, "chunk_size": chunk_size,

@@ -20,6 +20,7 @@ from typing import Any, TypeVar
 import numpy as np
 import torch
 
+from .._validation import check_int
 from .env import PandaThrowEnv, check_joint_trajectory
 
 __all__ = ["default_workers", "parallel_map", "rollout_many", "shared_env"]
@@ -83,8 +84,7 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], n_workers: int | None
     items = list(items)
     if n_workers is None:
         n_workers = default_workers(len(items))
-    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
-        raise ValueError(f"n_workers must be a positive integer or None; got {n_workers!r}")
+    n_workers = check_int(n_workers, "n_workers", 1)
     if n_workers == 1 or len(items) <= 1:
         return [fn(x) for x in items]
     try:

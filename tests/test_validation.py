@@ -1,0 +1,42 @@
+"""Integer arguments: one rule everywhere (``check_int``), seen through the public entry points."""
+
+import numpy as np
+import pytest
+import torch
+
+from torchpromp import RBFBasis, active
+from torchpromp._validation import check_int
+from torchpromp.bgmm import BayesianGMM
+
+
+@pytest.mark.parametrize("value", [3, np.int64(3), np.int32(3), torch.tensor(3).item()])
+def test_integral_values_are_accepted_and_returned_as_int(value):
+    out = check_int(value, "n", 1)
+    assert out == 3 and type(out) is int
+
+
+@pytest.mark.parametrize("value", [True, False, 2.0, "3", None, 0])
+def test_bools_floats_strings_and_small_values_are_rejected_by_name(value):
+    with pytest.raises(ValueError, match=r"n_things must be an integer >= 1"):
+        check_int(value, "n_things", 1)
+
+
+def test_public_entry_points_share_the_rule():
+    # A bool is never a count, a numpy integer always is.
+    with pytest.raises(ValueError, match="n_basis"):
+        RBFBasis(n_basis=True, n_steps=100)
+    assert RBFBasis(n_basis=np.int64(5), n_steps=np.int64(50)).matrix.shape == (50, 5)
+    with pytest.raises(ValueError, match="n_components"):
+        BayesianGMM(n_components=True).fit(torch.randn(20, 2, dtype=torch.float64))
+    with pytest.raises(ValueError, match="grid size"):
+        active.goal_grid(None, True)
+
+
+def test_interior_grid_is_the_cell_centres():
+    bounds = torch.tensor([[0.0, -1.0], [2.0, 1.0]], dtype=torch.float64)
+    grid = active.box_grid(bounds, 2, interior=True)
+    expected = torch.tensor([[0.5, -0.5], [0.5, 0.5], [1.5, -0.5], [1.5, 0.5]], dtype=torch.float64)
+    torch.testing.assert_close(grid, expected, rtol=0, atol=1e-15)
+    assert active.box_grid(bounds, 1, interior=True).tolist() == [[1.0, 0.0]]
+    with pytest.raises(ValueError, match="grid size"):
+        active.box_grid(bounds, 1)
