@@ -240,7 +240,6 @@ def test_moment_match_covariance_monte_carlo():
 
 
 def test_moment_match_rejects_small_df():
-    gen = torch.Generator().manual_seed(15)
     mix = StudentTMixture(torch.tensor([0.5, 0.5], dtype=DT), torch.tensor([2.0, 5.0], dtype=DT),
                           torch.zeros(2, 3, dtype=DT), torch.eye(3, dtype=DT).expand(2, 3, 3))
     with pytest.raises(ValueError, match="df > 2"):

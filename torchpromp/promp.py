@@ -129,7 +129,7 @@ class BayesianProMP:
             raise ValueError("blocks must name at least one block of state dimensions")
         for name, size in blocks.items():
             if not isinstance(name, str):
-                raise ValueError(f"blocks must map names (str) to sizes; got the key {name!r}")
+                raise TypeError(f"blocks must map names (str) to sizes; got the key {name!r}")
             blocks[name] = check_int(size, f"blocks[{name!r}]", 1)
         if n_components is not None:
             n_components = check_int(n_components, "n_components (None for the paper's rule)", 1)

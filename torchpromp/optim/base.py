@@ -16,7 +16,6 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, NamedTuple, Protocol
 
-import numpy as np
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_int
