@@ -426,6 +426,66 @@ def test_fast_path_finite_at_component_input_mean():
     assert torch.isfinite(value) and torch.isfinite(x.grad).all()
 
 
+@pytest.mark.parametrize("K, d, n_in, q, batch, alpha", [
+    (4, 14, 8, 2, (), 0.5),      # many inputs, a plane: the pairs switch to the quadratic path
+    (3, 10, 6, 1, (), 0.3),      # a line
+    (3, 9, 5, 3, (2,), 0.5),     # batched mixture, batched planes
+    (2, 7, 3, 5, (), 0.6),       # more directions than inputs (rank-deficient map)
+])
+def test_affine_restriction_matches_naive_path_at_lifted_points(K, d, n_in, q, batch, alpha):
+    gen = torch.Generator().manual_seed(K * 10 + d)
+    mix = to_student_t_mixture(random_t_mixture(K, d, gen, batch))
+    idx = torch.randperm(d, generator=gen)[:n_in].tolist()
+    offset = 0.3 * torch.randn(*batch, n_in, generator=gen, dtype=F64)
+    directions = torch.randn(*batch, n_in, q, generator=gen, dtype=F64)
+    bound = E.EpistemicLowerBound(mix, idx, alpha)
+    plane = bound.on_affine_inputs(offset, directions)
+    z = (0.4 * torch.randn(6, *batch, q, generator=gen, dtype=F64)).requires_grad_()
+    x = offset + (directions @ z.unsqueeze(-1)).squeeze(-1)
+    fast, naive = plane(z), E.naive_epistemic_lower_bound(mix, idx, x, alpha)
+    torch.testing.assert_close(fast, naive, rtol=0, atol=1e-8)
+    torch.testing.assert_close(torch.autograd.grad(fast.sum(), z)[0], torch.autograd.grad(naive.sum(), z)[0],
+                               rtol=1e-7, atol=1e-8)
+    assert plane.pairs.quadratic == (q <= 4)
+    torch.testing.assert_close(bound(x.detach()), naive.detach(), rtol=0, atol=1e-8)  # the original is unchanged
+
+
+def test_affine_restriction_on_bgmm_predictive_plane_far_from_origin():
+    # Alg 2's set-up: a BGMM predictive in 60-D, conditioned on 40 "robot" dims moved to ~1e3,
+    # searched along a PCA plane of the data; eigenvalues merge and nothing cancels
+    from torchpromp.bgmm import BayesianGMM
+    gen = torch.Generator().manual_seed(5)
+    X = torch.cat([0.3 * torch.randn(7, 60, generator=gen, dtype=F64) + 1.5 * k for k in range(3)]) + 1e3
+    mix = BayesianGMM(n_components=3, covariance_prior=0.01, mean_precision_prior=1e-4,
+                      random_state=0).fit(X).predictive()
+    robot = list(range(40))
+    mean = X[:, robot].mean(0)
+    directions = torch.linalg.svd(X[:, robot] - mean, full_matrices=False).Vh[:2].T
+    plane = E.EpistemicLowerBound(mix, robot).on_affine_inputs(mean, directions)
+    assert plane.pairs.n_values < 20
+    z = 0.5 * torch.randn(12, 2, generator=gen, dtype=F64)
+    x = mean + z @ directions.T
+    torch.testing.assert_close(plane(z), E.naive_epistemic_lower_bound(mix, robot, x), rtol=0, atol=1e-7)
+
+
+def test_affine_restriction_gradcheck_and_bad_input():
+    mix = to_student_t_mixture(random_t_mixture(3, 8, torch.Generator().manual_seed(2)))
+    bound = E.EpistemicLowerBound(mix, [0, 2, 4, 6, 7])
+    plane = bound.on_affine_inputs(torch.zeros(5, dtype=F64), torch.eye(5, 2, dtype=F64))
+    z = torch.tensor([[0.3, -0.2], [0.1, 0.4]], dtype=F64, requires_grad=True)
+    assert torch.autograd.gradcheck(plane, (z,))
+    with pytest.raises(ValueError, match="x must have trailing dimension 2 .number of directions"):
+        plane(torch.zeros(3, 5, dtype=F64))
+    with pytest.raises(ValueError, match="offset must have trailing dimension 5"):
+        bound.on_affine_inputs(torch.zeros(4, dtype=F64), torch.eye(5, 2, dtype=F64))
+    with pytest.raises(ValueError, match="directions must be"):
+        bound.on_affine_inputs(torch.zeros(5, dtype=F64), torch.eye(4, 2, dtype=F64))
+    with pytest.raises(ValueError, match="directions contains"):
+        bound.on_affine_inputs(torch.zeros(5, dtype=F64), torch.full((5, 2), float("nan"), dtype=F64))
+    with pytest.raises(ValueError, match="already restricted"):
+        plane.on_affine_inputs(torch.zeros(2, dtype=F64), torch.eye(2, 1, dtype=F64))
+
+
 def test_fast_path_bad_input():
     mix = random_t_mixture(3, 5, torch.Generator().manual_seed(0))
     for alpha in (0.0, 1.0, -0.5, float("nan")):

@@ -135,7 +135,9 @@ class IntrinsicObjective:
         mix = model.predictive_
         self.plane: PCAPlane = pca_plane(model.weights_[:, robot], n_std=n_std, min_std_ratio=min_std_ratio)
         self.bounds = self.plane.bounds
-        self._bound = EpistemicLowerBound(mix, robot, alpha=self.alpha)
+        # the bound restricted to the plane: a query costs O(K² q²), not O(K d_i² + K² d_o d_i)
+        self._bound = EpistemicLowerBound(mix, robot, alpha=self.alpha).on_affine_inputs(
+            self.plane.mean, self.plane.directions)
         u = self.plane.directions
         self._plane_density = mix.marginal(robot).affine(u.T, b=-(self.plane.mean @ u))
         self.scale = self._range_ratio(box_grid(self.bounds, grid_size)) if beta > 0 else 0.0
@@ -154,7 +156,7 @@ class IntrinsicObjective:
 
     def entropy(self, z: torch.Tensor) -> torch.Tensor:
         """``H_lower(p_ep(w_obj | w_robot(z)))`` -> ``(...)``."""
-        return self._bound(self.robot_weights(z))
+        return self._bound(_as_queries(z, 2, "z", self.bounds))
 
     def density_term(self, z: torch.Tensor) -> torch.Tensor:
         """Log (or raw) density of the robot marginal in the plane at ``z (..., 2)`` -> ``(...)``."""

@@ -13,6 +13,7 @@ factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import torch
@@ -102,6 +103,8 @@ class EpistemicLowerBound:
         if out.numel() == 0:
             raise ValueError(f"idx must leave at least one output dimension; it names all {d}")
         self.d_in, self.d_out = self.idx.numel(), out.numel()
+        self.d_query = self.d_in
+        self._plane = None
         self._check_df(df)
         self.batch_shape = log_w.shape[:-1]
         self._setup(log_w, df, loc, scale, out)
@@ -146,12 +149,69 @@ class EpistemicLowerBound:
         rot = basis.mT
         pair_gain = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
         diff = (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1)
-        self.pairs = PairTerms(lam, (rot @ _tri_solve(tril_i, diff)).squeeze(-1), pair_gain)
+        self._pair_data = (lam, (rot @ _tri_solve(tril_i, diff)).squeeze(-1), pair_gain)
+        self.pairs = PairTerms(*self._pair_data)
+
+    def on_affine_inputs(self, offset, directions) -> "EpistemicLowerBound":
+        r"""The bound along the affine input set ``x = offset + directions @ z``, as a bound of ``z``.
+
+        Equal to ``self(offset + z @ directions.T)`` (to rounding), but a query costs O(K q²) for
+        the Mahalanobis distances and O(K² G q²) for the pairs instead of O(K d_i²) and
+        O(K² d_o d_i): ``δ_k`` is a quadratic and every mean an affine function of ``z``, whose
+        coefficients are computed here once. This is Alg 2's search in the PCA plane of the
+        robot weights (``d_i = 7 M``, ``q = 2``).
+
+        Parameters
+        ----------
+        offset: (d_i,) or (*B, d_i)
+            A point of the input set.
+        directions: (d_i, q) or (*B, d_i, q)
+            Its directions (any rank; ``q <= 4`` takes the quadratic pair path).
+
+        Returns
+        -------
+        EpistemicLowerBound
+            A bound whose queries are ``z (..., q)``; this one is unchanged.
+        """
+        if self._plane is not None:
+            raise ValueError("this bound is already restricted to an affine input set; restrict the original")
+        like = self.loc_in
+        b = check_finite(as_float_tensor(offset, "offset", dtype=like.dtype, device=like.device, min_dim=1), "offset")
+        a = check_finite(as_float_tensor(directions, "directions", dtype=like.dtype, device=like.device,
+                                         min_dim=2), "directions")
+        check_last_dim(b, self.d_in, "offset", "number of conditioned dimensions len(idx)")
+        if a.shape[-2] != self.d_in or a.shape[-1] < 1:
+            raise ValueError(f"directions must be (..., {self.d_in}, q) with q >= 1 (one column per direction); "
+                             f"got shape {tuple(a.shape)}")
+        b = b.expand(*self.batch_shape, self.d_in)
+        a = a.expand(*self.batch_shape, *a.shape[-2:])
+        # δ_k(z) = ‖L_k⁻¹(b − m_k) + L_k⁻¹ A z‖² = c_k + ‖Qᵀ L_k⁻¹(b − m_k) + T z‖²  with  L_k⁻¹ A = Q T
+        white_b = _tri_solve(self.tril_in, (b.unsqueeze(-2) - self.loc_in).unsqueeze(-1))   # (*B, K, d_i, 1)
+        q_factor, t_factor = torch.linalg.qr(_tri_solve(self.tril_in, a.unsqueeze(-3)))     # (*B, K, d_i, q), (…, q, q)
+        projected = q_factor.mT @ white_b                                                  # (*B, K, q, 1)
+        rest = (white_b - q_factor @ projected).squeeze(-1).pow(2).sum(-1)                 # (*B, K)
+        # pairs: y = e + F (x − centre) = e + F (b + A z_c − centre) + F A (z − z_c), z_c the input
+        # means' least-squares point in the plane (keeps the pair sums free of cancellation)
+        z_centre = torch.linalg.lstsq(a, (self.centre - b).unsqueeze(-1)).solution.squeeze(-1)   # (*B, q)
+        lam, e, gain = self._pair_data
+        shift = (b + (a @ z_centre.unsqueeze(-1)).squeeze(-1) - self.centre).unsqueeze(-2).unsqueeze(-1)
+        restricted = copy.copy(self)
+        restricted.d_query, restricted.centre = a.shape[-1], z_centre
+        restricted._plane = (rest, projected.squeeze(-1), t_factor)
+        restricted.pairs = PairTerms(lam, e + (gain @ shift).squeeze(-1), gain @ a.unsqueeze(-3))
+        return restricted
+
+    def _delta(self, xt: torch.Tensor) -> torch.Tensor:
+        """Mahalanobis distances ``δ_k`` of queries ``xt (*B, d_q, N)`` to the input means -> (*B, K, N)."""
+        if self._plane is None:
+            resid = xt.unsqueeze(-3) - self.loc_in.unsqueeze(-1)                      # (*B, K, d_i, N)
+            return _tri_solve(self.tril_in, resid).pow(2).sum(-2)
+        rest, projected, t_factor = self._plane
+        return rest.unsqueeze(-1) + (projected.unsqueeze(-1) + t_factor @ xt.unsqueeze(-3)).pow(2).sum(-2)
 
     def _block(self, xt: torch.Tensor) -> torch.Tensor:
-        """Bound for one block of queries laid out as ``xt (*B, d_i, N)`` -> (*B, N)."""
-        resid = xt.unsqueeze(-3) - self.loc_in.unsqueeze(-1)                          # (*B, K, d_i, N)
-        delta = _tri_solve(self.tril_in, resid).pow(2).sum(-2)                       # (*B, K, N)
+        """Bound for one block of queries laid out as ``xt (*B, d_q, N)`` -> (*B, N)."""
+        delta = self._delta(xt)                                                       # (*B, K, N)
         df, df_post = self.df.unsqueeze(-1), self.df_post.unsqueeze(-1)
         log_pi = torch.log_softmax(self.log_w.unsqueeze(-1) + self.log_norm.unsqueeze(-1)
                                    - 0.5 * df_post * torch.log1p(delta / df), -2)
@@ -173,12 +233,14 @@ class EpistemicLowerBound:
         return flat.unflatten(-2, (K, K))
 
     def __call__(self, x) -> torch.Tensor:
-        """Bound at queries ``x (..., d_i)`` (``...`` broadcasts with the mixture's batch) -> (...)."""
+        """Bound at queries ``x (..., d_i)`` (``(..., q)`` after ``on_affine_inputs``; ``...``
+        broadcasts with the mixture's batch) -> (...)."""
         x = as_float_tensor(x, "x", dtype=self.loc_in.dtype, device=self.loc_in.device, min_dim=1)
         check_finite(x, "x")
-        check_last_dim(x, self.d_in, "x", "number of conditioned dimensions len(idx)")
+        what = "number of conditioned dimensions len(idx)" if self._plane is None else "number of directions q"
+        check_last_dim(x, self.d_query, "x", what)
         shape = torch.broadcast_shapes(x.shape[:-1], self.batch_shape)
-        flat = x.expand(*shape, self.d_in).reshape(-1, *self.batch_shape, self.d_in)
+        flat = x.expand(*shape, self.d_query).reshape(-1, *self.batch_shape, self.d_query)
         if flat.shape[0] == 0:
             return torch.empty(shape, dtype=x.dtype, device=x.device)
         blocks = [self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)]
