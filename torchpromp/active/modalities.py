@@ -161,6 +161,14 @@ def _check_optimizer(optimizer: str) -> str:
     return _check_choice(optimizer, "optimizer", available_methods())
 
 
+def _alg1_goal(model, goal_space, alpha: float, optimizer: str,
+               generator: torch.Generator) -> tuple[torch.Tensor, float]:
+    """Alg 1: the goal ``(2,)`` of maximal epistemic entropy lower bound, and that maximum."""
+    objective = ImitationObjective(model, goal_space, alpha=alpha)
+    goal, value = maximize(objective, objective.bounds, method=optimizer, seed=seed_from(generator))
+    return goal.detach(), float(value)
+
+
 class ImitationModality(Modality):
     """Ask a demonstrator for the goal chosen by Alg 1 (or by a baseline rule).
 
@@ -194,9 +202,7 @@ class ImitationModality(Modality):
             return random_goal(self.goal_space, generator), float("nan")
         if self.selection == "min_likelihood":
             return min_likelihood_goal(model, self.goal_space, self.optimizer, seed_from(generator)), float("nan")
-        objective = ImitationObjective(model, self.goal_space, alpha=self.alpha)
-        goal, value = maximize(objective, objective.bounds, method=self.optimizer, seed=seed_from(generator))
-        return goal.detach(), float(value)
+        return _alg1_goal(model, self.goal_space, self.alpha, self.optimizer, generator)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
         goal, value = self._goal(model, generator)
@@ -206,21 +212,19 @@ class ImitationModality(Modality):
         return torch.as_tensor(self.oracle.demonstrate(proposal.query))
 
 
-class IntrinsicModality(Modality):
-    """Execute the robot movement chosen by Alg 2 (or sampled from ``p(w_robot)``) in the simulator.
+class _RobotTrialModality(Modality):
+    """Base of the modalities whose query the robot executes itself (no demonstrator).
 
-    The movement is clipped to the joint limits and the *measured* joints and can positions are
-    returned; trials whose can lands off the model's prediction (or outside the goal box) are data,
-    not errors.
+    The movement is clipped to the joint limits, rate-limited, and the *measured* joints and can
+    positions are returned; trials whose can lands off the model's prediction (or outside the goal
+    box) are data, not errors.
 
     Parameters
     ----------
     env:
         Anything with ``rollout(joint_traj (T, 7)) -> (T, 10)``, e.g. ``sim.PandaThrowEnv()``.
-    selection:
-        ``"active"`` (Alg 2) or ``"random"`` (sample of the marginal robot mixture).
-    beta, density, alpha:
-        Of ``IntrinsicObjective``.
+    alpha:
+        Chernoff exponent of the acquisition's lower bound.
     optimizer:
         Method of ``torchpromp.optim.maximize``.
     joint_limits:
@@ -232,20 +236,45 @@ class IntrinsicModality(Modality):
         Price of a trial in nats.
     """
 
-    name = "intrinsic"
-
-    def __init__(self, env, selection: Literal["active", "random"] = "active", beta: float = 1.0,
-                 density: Literal["log", "raw"] = "log", alpha: float = 0.5, optimizer: str = "gradient",
-                 joint_limits=None, velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
+    def __init__(self, env, alpha: float = 0.5, optimizer: str = "gradient", joint_limits=None,
+                 velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
         self.env = env
-        self.selection = _check_choice(selection, "selection", ("active", "random"))
-        self.beta, self.density = _check_beta(beta), _check_density(density)
         self.alpha, self.optimizer = _check_alpha(alpha), _check_optimizer(optimizer)
         self.joint_limits = None if joint_limits is None else _float64_copy(joint_limits)
         self.max_step = None if velocity_limits is None else _float64_copy(velocity_limits) * dt
         if self.max_step is not None and not (self.max_step > 0).all():
             raise ValueError("velocity_limits and dt must be positive")
         self.price = _check_price(price)
+
+    def execute(self, proposal: Proposal) -> torch.Tensor:
+        return _execute_robot(self.env, proposal.robot_trajectory, self.joint_limits, self.max_step)
+
+
+class IntrinsicModality(_RobotTrialModality):
+    """Execute the robot movement chosen by Alg 2 (or sampled from ``p(w_robot)``) in the simulator.
+
+    Parameters
+    ----------
+    env:
+        Anything with ``rollout(joint_traj (T, 7)) -> (T, 10)``, e.g. ``sim.PandaThrowEnv()``.
+    selection:
+        ``"active"`` (Alg 2) or ``"random"`` (sample of the marginal robot mixture).
+    beta, density, alpha:
+        Of ``IntrinsicObjective``.
+    optimizer, joint_limits, velocity_limits, dt, price:
+        As for every robot-trial modality: the acquisition optimiser, the ``(2, 7)`` joint limits
+        (rad), the ``(7,)`` velocity limits (rad/s) and time step (s) of the rate limit (None for
+        none), and the price of a trial in nats.
+    """
+
+    name = "intrinsic"
+
+    def __init__(self, env, selection: Literal["active", "random"] = "active", beta: float = 1.0,
+                 density: Literal["log", "raw"] = "log", alpha: float = 0.5, optimizer: str = "gradient",
+                 joint_limits=None, velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
+        super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price)
+        self.selection = _check_choice(selection, "selection", ("active", "random"))
+        self.beta, self.density = _check_beta(beta), _check_density(density)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
         if self.selection == "random":
@@ -260,11 +289,8 @@ class IntrinsicModality(Modality):
         return Proposal(self.name, query, value, _joint_weights(model, robot).detach(),
                         model.basis.trajectory(robot).detach())
 
-    def execute(self, proposal: Proposal) -> torch.Tensor:
-        return _execute_robot(self.env, proposal.robot_trajectory, self.joint_limits, self.max_step)
 
-
-class GoalFeedbackModality(IntrinsicModality):
+class GoalFeedbackModality(_RobotTrialModality):
     """Attempt the Alg-1 goal with the robot's own MAP movement; the landing point is the feedback.
 
     The proposal is the goal of maximal epistemic entropy (as Alg 1), but instead of a demonstration
@@ -272,23 +298,27 @@ class GoalFeedbackModality(IntrinsicModality):
     can position, i.e. the trial is relabelled with the goal it reached (the cheap correction a
     person gives by pointing at where the can landed). The predicted new data point is the MAP
     movement with the MAP object trajectory given it.
+
+    Parameters
+    ----------
+    env, alpha, optimizer, joint_limits, velocity_limits, dt, price:
+        As for ``IntrinsicModality``.
+    goal_space:
+        Goal box of the Alg-1 search; defaults to the benchmark's goal rectangle.
     """
 
     name = "goal_feedback"
 
     def __init__(self, env, goal_space=None, alpha: float = 0.5, optimizer: str = "gradient",
                  joint_limits=None, velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
-        super().__init__(env, "active", alpha=alpha, optimizer=optimizer, joint_limits=joint_limits,
-                         velocity_limits=velocity_limits, dt=dt, price=price)
+        super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price)
         goal_bounds(goal_space)
         self.goal_space = goal_space
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
-        objective = ImitationObjective(model, self.goal_space, alpha=self.alpha)
-        goal, value = maximize(objective, objective.bounds, method=self.optimizer, seed=seed_from(generator))
-        goal = goal.detach()
+        goal, value = _alg1_goal(model, self.goal_space, self.alpha, self.optimizer, generator)
         robot = model.map_weights(goal).detach()
-        return Proposal(self.name, goal, float(value), _joint_weights(model, robot).detach(),
+        return Proposal(self.name, goal, value, _joint_weights(model, robot).detach(),
                         model.basis.trajectory(robot).detach())
 
 
