@@ -39,6 +39,12 @@ def standard_chi2(df: torch.Tensor, generator: torch.Generator | None) -> torch.
     return run_seeded(generator, lambda: 2.0 * torch._standard_gamma(0.5 * df), df.device)
 
 
+def student_t_mixing(df: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    """``sqrt(ν / χ²_ν)`` draws of shape ``df.shape``: a Student-t draw is ``loc + L z`` times this
+    (z standard normal), reparametrised in ``df``."""
+    return torch.sqrt(df / standard_chi2(df, generator))
+
+
 def categorical(log_weights: torch.Tensor, n: int, generator: torch.Generator | None) -> torch.Tensor:
     """``n`` component indices per batch element: log_weights (..., K) -> (n, ...)."""
     flat = log_weights.reshape(-1, log_weights.shape[-1])

@@ -20,7 +20,7 @@ from torch.distributions.utils import lazy_property
 from .._validation import (as_float_tensor, as_index, check_finite, check_positive, check_probability_vector,
                            check_scale_tril, complement_index, safe_cholesky)
 from ._linalg import gram, half_logdet, mahalanobis, schur_blocks, sub_matrix, tril_solve
-from ._random import categorical, standard_chi2, standard_normal
+from ._random import categorical, standard_normal, student_t_mixing
 from .student_t import student_t_log_density, t_covariance_factor
 
 __all__ = ["StudentTMixture", "GaussianMixture", "DELTA_FLOOR"]
@@ -326,7 +326,7 @@ class StudentTMixture(_Mixture):
         return student_t_log_density(self.df, maha, half_logdet_scale, d)
 
     def _component_noise(self, shape, generator):
-        return torch.sqrt(self.df / standard_chi2(self.df.expand(shape), generator))
+        return student_t_mixing(self.df.expand(shape), generator)
 
     def _conditional_scale(self, delta, d_in, part, eps):
         nu = self.df

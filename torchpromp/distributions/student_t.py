@@ -11,7 +11,7 @@ from torch.distributions.utils import lazy_property
 
 from .._validation import check_finite, check_positive
 from ._linalg import gram, half_logdet, mahalanobis
-from ._random import standard_chi2, standard_normal
+from ._random import standard_normal, student_t_mixing
 
 __all__ = ["MultivariateStudentT"]
 
@@ -110,8 +110,8 @@ class MultivariateStudentT(Distribution):
         """Reparametrised draw ``loc + L z · sqrt(ν / χ²_ν)``; ``generator`` makes it reproducible."""
         shape = self._extended_shape(sample_shape)
         z = standard_normal(shape, self.loc, generator)
-        chi2 = standard_chi2(self.df.expand(shape[:-1]), generator)
-        return self.loc + (self.scale_tril @ z.unsqueeze(-1)).squeeze(-1) * torch.sqrt(self.df / chi2).unsqueeze(-1)
+        mixing = student_t_mixing(self.df.expand(shape[:-1]), generator)
+        return self.loc + (self.scale_tril @ z.unsqueeze(-1)).squeeze(-1) * mixing.unsqueeze(-1)
 
     def sample(self, sample_shape=torch.Size(), generator: torch.Generator | None = None) -> torch.Tensor:
         with torch.no_grad():
