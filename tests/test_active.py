@@ -330,6 +330,22 @@ def test_expected_entropy_is_grid_mean_of_naive_bound(real):
     assert active.expected_entropy(model, GRID) == pytest.approx(float(np.mean(naive)), rel=1e-9)
 
 
+def test_alg1_bound_is_built_once_per_fit_and_rebuilt_after_a_refit():
+    model, _, trajs = _real_model(n=6, seed=3)
+    first = active.ImitationObjective(model)
+    again = active.ImitationObjective(model, goal_space=((0.4, 1.0), (-0.2, 0.2)))
+    assert again._bound is first._bound                      # shared: Alg 3's proposal and EE(W)
+    assert again.bounds.tolist() == [[0.4, -0.2], [1.0, 0.2]]  # the box is the caller's, not cached
+    assert active.ImitationObjective(model, alpha=0.3)._bound is not first._bound
+    before = first(GRID)
+    model.fit(trajs[:5])                                       # a refit replaces predictive_
+    refit = active.ImitationObjective(model)
+    assert refit._bound is not first._bound
+    fresh = active.ImitationObjective(type(model)(model.basis, random_state=3).fit(trajs[:5]))
+    torch.testing.assert_close(refit(GRID), fresh(GRID), rtol=0, atol=0)
+    assert not torch.equal(refit(GRID), before)
+
+
 def test_eer_equals_independent_refit_and_leaves_model_untouched(real):
     from torchpromp.promp import BayesianProMP
     model, _, _ = real

@@ -13,6 +13,7 @@ Example
 
 from __future__ import annotations
 
+import weakref
 from typing import Literal
 
 import torch
@@ -56,6 +57,24 @@ def _goal_joint(model, goal_time: int):
     return joint, torch.tensor([d - 2, d - 1])
 
 
+#: Alg-1 bounds per fitted predictive (weak keys: freed with the model, new on every refit), so
+#: that Alg 3 builds the bound once for the Alg-1 proposal and for EE(W) (eq 20).
+_GOAL_BOUNDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _goal_bound(model, goal_time, alpha: float) -> tuple[EpistemicLowerBound, torch.Tensor]:
+    """``EpistemicLowerBound`` of ``p(w_robot | goal)`` and the goal index, cached per ``model.predictive_``."""
+    key = (goal_time if isinstance(goal_time, int) else tuple(goal_time), alpha)
+    try:
+        cache = _GOAL_BOUNDS.setdefault(model.predictive_, {})
+    except (AttributeError, TypeError):   # duck-typed models without a (weak-referenceable) predictive_
+        cache = {}
+    if key not in cache:
+        joint, goal_index = _goal_joint(model, goal_time)
+        cache[key] = (EpistemicLowerBound(joint, goal_index, alpha=alpha), goal_index)
+    return cache[key]
+
+
 def goal_marginal(model, goal_time: int = -1):
     """Marginal predictive ``StudentTMixture`` of the final object (x, y) position, event ``(2,)``."""
     joint, goal_index = _goal_joint(model, goal_time)
@@ -83,10 +102,10 @@ class ImitationObjective:
     """
 
     def __init__(self, model, goal_space=None, goal_time: int = -1, alpha: float = 0.5) -> None:
-        joint, self.goal_index = _goal_joint(model, goal_time)
         self.alpha = _check_alpha(alpha)
-        self.bounds = goal_bounds(goal_space, dtype=joint.loc.dtype).to(joint.loc.device)
-        self._bound = EpistemicLowerBound(joint, self.goal_index, alpha=self.alpha)
+        self._bound, self.goal_index = _goal_bound(model, goal_time, self.alpha)
+        like = self._bound.loc_in
+        self.bounds = goal_bounds(goal_space, dtype=like.dtype).to(like.device)
 
     def __call__(self, goals: torch.Tensor) -> torch.Tensor:
         """Epistemic entropy lower bound at ``goals (..., 2)`` -> ``(...)``, differentiable."""
