@@ -98,6 +98,23 @@ def test_equal_demo_baseline_takes_il_cost_at_same_number_of_demos():
                 "records": [rec(0, 2, 10.0), rec(1, 3, 9.0), rec(2, 3, 8.5, "intrinsic"), rec(3, 4, 7.0)]}]
     derived = _equal_demo_rows(_rows(results))
     assert [(r["iteration"], r["task_cost"]) for r in derived] == [(0, 10.0), (1, 9.0), (2, 9.0), (3, 8.0)]
+    assert not any(r["interpolated"] for r in derived)
+
+
+def test_equal_demo_baseline_interpolates_between_measured_demo_counts():
+    # eval_every = 2: IL-only measured at 2, 4, 6 demos; the choice at iterations 0, 2, 4 with 2, 3, 6 demos
+    def rec(it, n_demos, cost):
+        return {"iteration": it, "n_demos": n_demos, "n_trials": it - (n_demos - 2), "modality": "imitation",
+                "task_cost": cost, "task_cost_interior": None if cost is None else cost / 2}
+    il = [rec(i, 2 + i, 10.0 - i if i % 2 == 0 else None) for i in range(5)]
+    results = [{"strategy": "il_active", "n_init": 2, "rep": 0, "seed": 1, "records": il},
+               {"strategy": "choice", "n_init": 2, "rep": 0, "seed": 1,
+                "records": [rec(0, 2, 10.0), rec(1, 3, None), rec(2, 3, 8.5), rec(3, 4, None), rec(4, 6, 7.0)]}]
+    derived = _equal_demo_rows(_rows(results))
+    # 3 demos lies half-way between IL's 2 (cost 10) and 4 (cost 8); 6 demos is beyond IL's last count
+    assert [(r["iteration"], r["task_cost"], r["interpolated"]) for r in derived] == [
+        (0, 10.0, False), (2, 9.0, True), (4, 6.0, False)]
+    assert derived[1]["task_cost_interior"] == pytest.approx(4.5)
 
 
 def test_initial_indices_paired_and_distinct():

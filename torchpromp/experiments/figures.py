@@ -48,14 +48,46 @@ def _rows(results: list[dict]) -> list[dict]:
 
 
 def _equal_demo_rows(rows: list[dict]) -> list[dict]:
-    """Fig 8's fair baseline: IL-only's cost at the number of demonstrations the choice had used."""
-    il = {(r["rep"], r["n_init"], r["n_demos"]): r for r in rows if r["strategy"] == "il_active"}
+    """Fig 8's fair baseline: IL-only's cost at the number of demonstrations the choice had used.
+
+    With ``eval_every > 1`` IL-only is measured at every ``eval_every``-th demo count only; a count
+    in between takes the linear interpolation of the same repetition's neighbouring measurements
+    (``interpolated`` is then True), so that every measured iteration of the choice gets a value
+    and the mean does not drop the repetitions whose count has the wrong parity.
+    """
+    il: dict = defaultdict(dict)
+    for r in rows:
+        if r["strategy"] == "il_active":
+            il[(r["rep"], r["n_init"])][r["n_demos"]] = r
     out = []
     for r in rows:
-        if r["strategy"] == "choice" and (r["rep"], r["n_init"], r["n_demos"]) in il:
-            src = il[(r["rep"], r["n_init"], r["n_demos"])]
-            out.append({**src, "strategy": "il_equal_demos", "iteration": r["iteration"]})
+        if r["strategy"] != "choice" or r.get("task_cost") is None:
+            continue
+        by_demos = il.get((r["rep"], r["n_init"]), {})
+        src = by_demos.get(r["n_demos"])
+        if src is not None and src.get("task_cost") is not None:
+            out.append({**src, "strategy": "il_equal_demos", "iteration": r["iteration"], "interpolated": False})
+            continue
+        row = _interpolated(by_demos, r["n_demos"])
+        if row is not None:
+            out.append({**row, "strategy": "il_equal_demos", "iteration": r["iteration"], "interpolated": True})
     return out
+
+
+def _interpolated(by_demos: dict, n_demos: int) -> dict | None:
+    """Linear interpolation of the measured metrics of ``{n_demos: row}`` at ``n_demos`` (None outside)."""
+    measured = sorted(n for n, row in by_demos.items() if row.get("task_cost") is not None)
+    below, above = [n for n in measured if n < n_demos], [n for n in measured if n > n_demos]
+    if not below or not above:
+        return None
+    lo, hi = by_demos[below[-1]], by_demos[above[0]]
+    t = (n_demos - below[-1]) / (above[0] - below[-1])
+    row = {k: v for k, v in lo.items() if k in ("rep", "seed", "n_init")}
+    row["n_demos"] = n_demos
+    for metric in ("task_cost", "task_cost_interior"):
+        if lo.get(metric) is not None and hi.get(metric) is not None:
+            row[metric] = (1.0 - t) * float(lo[metric]) + t * float(hi[metric])
+    return row
 
 
 def summarise(rows: list[dict], metric: str = "task_cost") -> list[dict]:
