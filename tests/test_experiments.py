@@ -73,6 +73,24 @@ def test_runner_parallel_equals_serial(tmp_path):
     assert serial == parallel
 
 
+def test_runner_ray_backend_equals_serial_and_resumes(tmp_path):
+    # runs where the optional dependency is installed (pip install 'torchpromp[ray]'); a local
+    # two-CPU Ray instance stands in for a cluster
+    ray = pytest.importorskip("ray")
+    import sys
+
+    from ray import cloudpickle
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # workers cannot import tests/
+    serial = ex.run_tasks(_tasks(tmp_path / "a"), jobs=1, progress=False)
+    try:
+        with pytest.raises(ex.ExperimentInterrupted):
+            ex.run_tasks(_tasks(tmp_path / "b"), jobs=2, backend="ray", stop_after=1, progress=False)
+        assert len(list((tmp_path / "b" / "runs").glob("rep_*.json"))) == 1
+        assert ex.run_tasks(_tasks(tmp_path / "b"), jobs=2, backend="ray", progress=False) == serial
+    finally:
+        ray.shutdown()
+
+
 def test_runner_bad_input(tmp_path):
     with pytest.raises(ValueError, match="backend"):
         ex.run_tasks(_tasks(tmp_path), backend="dask")
