@@ -123,6 +123,7 @@ OBJECTIVES: dict[str, Callable[..., Problem]] = {"standin": standin_problem, "al
 #: label -> (method, options)
 METHODS: dict[str, tuple[str, dict]] = {
     "gradient": ("gradient", {}),
+    "gradient, no pruning": ("gradient", {"prune": False}),
     "botorch": ("botorch", {}),
     "tpe-100": ("tpe", {"max_evals": 100}),
     "random-1000": ("random", {"n_samples": 1000, "batch_size": 100}),  # 10 calls: a curve
@@ -240,6 +241,8 @@ def main() -> None:
     ratio = stats["gradient"]["times"] / stats[REFERENCE]["times"]
     reached = stats["gradient"]["values"] >= stats[REFERENCE]["values"]
     met = bool(reached.all() and np.median(ratio) <= 0.1)
+    same = sum(a.value == b.value for (a, _), (b, _) in zip(data["records"]["gradient"],
+                                                             data["records"]["gradient, no pruning"]))
     name = "acquisition" if args.objective == "standin" else f"acquisition_{args.objective}"
     png = RESULTS_DIR / f"{name}.png"
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
@@ -252,7 +255,9 @@ def main() -> None:
         f"{'met' if met else 'NOT met'} — gradient ≥ {REFERENCE} on {int(reached.sum())}/"
         f"{len(reached)} problems, full-run time ratio median {np.median(ratio):.3g} "
         f"(max {ratio.max():.3g}); time until gradient first matched {REFERENCE}'s final value, "
-        f"over {REFERENCE}'s time: median {np.median(reach):.3g} (max {reach.max():.3g}).\n\n"
+        f"over {REFERENCE}'s time: median {np.median(reach):.3g} (max {reach.max():.3g}). "
+        f"Pruning trailing restarts (the default) left the maximum found unchanged on "
+        f"{same}/{len(reached)} problems.\n\n"
         f"Value vs evaluations: `results/{png.name}`. Benchmark wall time "
         f"{time.perf_counter() - start:.0f} s."
     )

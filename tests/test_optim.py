@@ -130,6 +130,25 @@ def test_multimodal_bumps_reach_grid_maximum(bump_problems, method, tol):
         assert result.value >= grid_max - tol - 1e-9, (seed, result.value, grid_max)
 
 
+def test_pruning_trailing_restarts_keeps_the_result_and_saves_evaluations():
+    # many bumps in 3-D: the restarts land in different basins at different speeds
+    totals = {True: 0, False: 0}
+    for seed in range(8):
+        g = torch.Generator().manual_seed(100 + seed)
+        loc, width = torch.rand(12, 3, generator=g, dtype=torch.float64), 0.05 + 0.2 * torch.rand(12, generator=g)
+
+        def f(x):
+            return torch.exp(-((x[:, None, :] - loc) ** 2).sum(-1) / (2 * width.double() ** 2)).sum(-1)
+
+        bounds = torch.tensor([[0.0] * 3, [1.0] * 3], dtype=torch.float64)
+        runs = {p: optim.maximize(f, bounds, method="gradient", seed=seed, prune=p) for p in (True, False)}
+        assert runs[True].value == runs[False].value, seed
+        assert torch.equal(runs[True].x, runs[False].x), seed
+        for p in totals:
+            totals[p] += runs[p].n_evaluations
+    assert totals[True] < totals[False]
+
+
 def test_gradient_at_least_tpe_on_multimodal(bump_problems):
     for seed, f, _, _ in bump_problems:
         gradient = optim.maximize(f, UNIT_2D, method="gradient", seed=seed)

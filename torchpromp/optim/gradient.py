@@ -4,8 +4,10 @@ Raw points (a scrambled Sobol sequence, plus the box corners when ``q`` is small
 one batch; the best ``num_restarts`` of them are refined together by projected gradient ascent in
 the unit cube with Barzilai–Borwein step sizes and a per-restart Armijo test (spectral projected
 gradient, Birgin, Martínez & Raydan 2000). Every restart ascends monotonically, and restarts leave
-the batch as they converge. Projection, not a sigmoid reparametrisation, so maxima on the boundary
-of the box are reached exactly (DESIGN §4).
+the batch as they converge — or, with ``prune``, as soon as they cannot catch up: a restart whose
+value plus its largest recent gain times the iterations left stays below the best restart's value
+would need to speed up to matter, and only the best restart is returned. Projection, not a sigmoid
+reparametrisation, so maxima on the boundary of the box are reached exactly (DESIGN §4).
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ _MEMORY = 5
 @register_method("gradient")
 def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int,
                     raw_samples: int = 256, num_restarts: int = 16, max_iter: int = 100,
-                    xtol: float = 1e-7, ftol: float = 1e-9, corners: bool | None = None) -> None:
+                    xtol: float = 1e-7, ftol: float = 1e-9, corners: bool | None = None,
+                    prune: bool = True) -> None:
     """Multi-start projected gradient ascent.
 
     Parameters
@@ -48,6 +51,12 @@ def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: 
         ... or when an accepted step gains less than ``ftol * max(1, |f|)``.
     corners:
         Also evaluate the ``2^q`` box corners (and allow them as starts); default when ``q <= 4``.
+    prune:
+        Stop restarts that cannot catch up with the best one at their current rate of ascent
+        (the largest of their last 5 accepted gains, kept up over the iterations left). Restarts
+        slow down as they converge, so the extrapolation is optimistic: the result equals the
+        unpruned one unless a trailing restart would have accelerated past the leader. ``False``
+        refines every restart to convergence.
     """
     for name, value in (("raw_samples", raw_samples), ("num_restarts", num_restarts)):
         if int(value) < 1:
@@ -62,7 +71,7 @@ def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: 
         pool = torch.cat([pool, box_corners(unit)])
     values = objective.evaluate(torch.lerp(bounds[0], bounds[1], pool))
     starts = pool[values.topk(min(int(num_restarts), pool.shape[0])).indices]
-    _projected_ascent(objective, bounds, starts, int(max_iter), float(xtol), float(ftol))
+    _projected_ascent(objective, bounds, starts, int(max_iter), float(xtol), float(ftol), bool(prune))
 
 
 def _value_and_grad(objective: TrackedObjective, bounds: torch.Tensor,
@@ -81,7 +90,7 @@ def _value_and_grad(objective: TrackedObjective, bounds: torch.Tensor,
 
 
 def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor,
-                      max_iter: int, xtol: float, ftol: float) -> None:
+                      max_iter: int, xtol: float, ftol: float, prune: bool) -> None:
     """Spectral projected gradient ascent of all starts ``u (k, q)`` in the unit cube at once."""
     if max_iter == 0:
         return
@@ -90,7 +99,8 @@ def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torc
     step = 0.1 / g.abs().amax(-1).clamp_min(tiny)
     recent = f[:, None].repeat(1, _MEMORY)
     active = torch.ones(u.shape[0], dtype=torch.bool, device=u.device)
-    for _ in range(max_iter):
+    gains = torch.full_like(recent, float("inf"))   # last _MEMORY accepted gains (inf: not yet seen)
+    for it in range(max_iter):
         idx = active.nonzero().flatten()
         if idx.numel() == 0:
             break
@@ -108,6 +118,10 @@ def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torc
         stalled = (moved < xtol) | ((f1 - f0).abs() <= ftol * f0.abs().clamp_min(1.0))
         done = torch.where(accept, stalled, eta * g0.abs().amax(-1) < xtol)
         keep = idx[accept]
+        gains[keep] = torch.cat([gains[keep, 1:], (f1 - f0)[accept, None]], -1)
         u[keep], f[keep], g[keep] = trial[accept], f1[accept], g1[accept]
         recent[keep] = torch.cat([recent[keep, 1:], f1[accept, None]], -1)
         active[idx[done]] = False
+        if prune:   # the fastest of the recent gains, kept up for every iteration left
+            pace = gains.amax(-1).clamp_min(0.0)
+            active &= ~(f + (max_iter - it - 1) * pace < f.max())
