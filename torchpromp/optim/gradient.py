@@ -55,8 +55,9 @@ def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: 
         Stop restarts that cannot catch up with the best one at their current rate of ascent
         (the largest of their last 5 accepted gains, kept up over the iterations left). Restarts
         slow down as they converge, so the extrapolation is optimistic: the result equals the
-        unpruned one unless a trailing restart would have accelerated past the leader. ``False``
-        refines every restart to convergence.
+        unpruned one to the convergence tolerance (a pruned restart in the leader's basin could
+        have ended a rounding error above it) unless a trailing restart would have accelerated
+        past the leader. ``False`` refines every restart to convergence.
     """
     for name, value in (("raw_samples", raw_samples), ("num_restarts", num_restarts)):
         if int(value) < 1:
