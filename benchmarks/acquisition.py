@@ -241,8 +241,9 @@ def main() -> None:
     ratio = stats["gradient"]["times"] / stats[REFERENCE]["times"]
     reached = stats["gradient"]["values"] >= stats[REFERENCE]["values"]
     met = bool(reached.all() and np.median(ratio) <= 0.1)
-    same = sum(a.value == b.value for (a, _), (b, _) in zip(data["records"]["gradient"],
-                                                             data["records"]["gradient, no pruning"]))
+    pairs = list(zip(data["records"]["gradient"], data["records"]["gradient, no pruning"]))
+    same = sum(a.value == b.value for (a, _), (b, _) in pairs)
+    moved = max(abs(a.value - b.value) for (a, _), (b, _) in pairs)
     name = "acquisition" if args.objective == "standin" else f"acquisition_{args.objective}"
     png = RESULTS_DIR / f"{name}.png"
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
@@ -256,8 +257,9 @@ def main() -> None:
         f"{len(reached)} problems, full-run time ratio median {np.median(ratio):.3g} "
         f"(max {ratio.max():.3g}); time until gradient first matched {REFERENCE}'s final value, "
         f"over {REFERENCE}'s time: median {np.median(reach):.3g} (max {reach.max():.3g}). "
-        f"Pruning trailing restarts (the default) left the maximum found unchanged on "
-        f"{same}/{len(reached)} problems.\n\n"
+        f"Pruning trailing restarts (the default) left the maximum found bit-identical on "
+        f"{same}/{len(reached)} problems"
+        + (f" and moved it by at most {moved:.2g} on the others" if same < len(pairs) else "") + ".\n\n"
         f"Value vs evaluations: `results/{png.name}`. Benchmark wall time "
         f"{time.perf_counter() - start:.0f} s."
     )
