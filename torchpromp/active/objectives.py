@@ -103,7 +103,8 @@ class ImitationObjective:
 
     def __init__(self, model, goal_space=None, goal_time: int = -1, alpha: float = 0.5) -> None:
         self.alpha = _check_alpha(alpha)
-        self._bound, self.goal_index = _goal_bound(model, goal_time, self.alpha)
+        self._bound, goal_index = _goal_bound(model, goal_time, self.alpha)
+        self.goal_index = goal_index.clone()    # the cached one stays the cache's
         like = self._bound.loc_in
         self.bounds = goal_bounds(goal_space, dtype=like.dtype).to(like.device)
 
