@@ -56,3 +56,19 @@ def test_demo_on_simulator(tmp_path):
     result = runner.invoke(app, ["demo", "--iterations", "2", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert "task_cost" in result.output and (tmp_path / "demo.png").exists()
+
+
+
+def test_reproduce_passes_seed_and_it_changes_the_sample(tmp_path, monkeypatch):
+    """--seed reaches the settings (a new sample of initial demonstrations and repetition seeds)."""
+    import torchpromp.experiments as ex
+    from torchpromp.experiments.world import initial_indices
+
+    seen = {}
+    monkeypatch.setattr(ex, "reproduce", lambda figure, **kw: seen.update(kw) or {})
+    result = runner.invoke(app, ["reproduce", "fig4", "--quick", "--seed", "7", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert seen["seed"] == 7
+    assert ex.settings_for("fig4", quick=True, seed=seen["seed"]).seed == 7
+    assert not (initial_indices(460, 2, 0, 0) == initial_indices(460, 2, 7, 0)).all()
+    assert runner.invoke(app, ["reproduce", "fig4", "--seed", "-1", "--out", str(tmp_path)]).exit_code == 2

@@ -36,6 +36,8 @@ def reproduce(
     backend: str = typer.Option("joblib", "--backend", help="joblib (local) or ray (cluster)"),
     eval_every: Optional[int] = typer.Option(None, "--eval-every", min=1,
                                              help="measure the task cost every N iterations (default 1)"),
+    seed: Optional[int] = typer.Option(None, "--seed", min=0,
+                                       help="base seed of the repetitions (default 0); a new seed is a new sample"),
 ) -> None:
     """Run (or resume) one experiment of the paper: OUT/figN.csv, OUT/figN.json, OUT/figN.png."""
     from .experiments import BACKENDS, reproduce as run
@@ -44,7 +46,7 @@ def reproduce(
     _check(optimizer, OPTIMIZERS, "optimizer")
     _check(backend, BACKENDS, "backend")
     result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend,
-                 eval_every=eval_every)
+                 eval_every=eval_every, seed=seed)
     for key in ("csv", "json", "png"):
         if key in result:
             typer.echo(f"wrote {result[key]}")

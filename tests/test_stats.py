@@ -1,0 +1,118 @@
+"""Tests of the paired statistics and the claims table (torchpromp.experiments.stats / report)."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from torchpromp.experiments import report, stats
+
+
+def test_paired_difference_matches_scipy_t_interval():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(1.0, 1.0, 12), rng.normal(1.3, 1.0, 12)
+    d = a - b
+    low, high = sps.t.interval(0.95, d.size - 1, loc=d.mean(), scale=sps.sem(d))
+    iv = stats.paired_difference(a, b)
+    assert iv.estimate == pytest.approx(d.mean(), rel=1e-12)
+    assert (iv.low, iv.high) == pytest.approx((low, high), rel=1e-12)
+    assert iv.n == 12 and iv.method == "t"
+
+
+def test_paired_interval_covers_the_truth_at_its_level():
+    """Monte Carlo coverage of the paired t interval: 95 % ± 3 binomial SE over 2000 trials."""
+    rng = np.random.default_rng(1)
+    shared = rng.normal(0.0, 5.0, (2000, 10))          # a large per-repetition effect that pairing removes
+    a = shared + rng.normal(0.2, 1.0, (2000, 10))
+    b = shared + rng.normal(0.0, 1.0, (2000, 10))
+    hits = [(iv.low <= 0.2 <= iv.high) for iv in (stats.paired_difference(x, y) for x, y in zip(a, b))]
+    se = np.sqrt(0.95 * 0.05 / 2000)
+    assert abs(np.mean(hits) - 0.95) < 3 * se
+
+
+def test_bootstrap_interval_close_to_t_for_the_mean_and_reproducible():
+    rng = np.random.default_rng(2)
+    d = rng.normal(0.5, 1.0, 40)
+    boot = stats.bootstrap_interval(np.mean, d, n_resamples=4000, seed=3)
+    t = sps.t.interval(0.95, d.size - 1, loc=d.mean(), scale=sps.sem(d))
+    assert boot.estimate == pytest.approx(d.mean())
+    assert boot.low == pytest.approx(t[0], abs=0.1) and boot.high == pytest.approx(t[1], abs=0.1)
+    assert stats.bootstrap_interval(np.mean, d, seed=3) == stats.bootstrap_interval(np.mean, d, seed=3)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: stats.paired_difference([1.0, 2.0], [1.0]), "pair"),
+    (lambda: stats.paired_difference([1.0], [2.0]), "at least 2"),
+    (lambda: stats.paired_difference([1.0, np.nan], [2.0, 1.0]), "finite"),
+    (lambda: stats.paired_difference([[1.0, 2.0]], [[2.0, 1.0]]), "one-dimensional"),
+    (lambda: stats.paired_difference([1.0, 2.0], [2.0, 1.0], level=1.5), "level"),
+    (lambda: stats.bootstrap_interval(np.mean, [1.0, 2.0], n_resamples=5), "n_resamples"),
+    (lambda: stats.bootstrap_interval(np.mean, [1.0, 2.0], [1.0]), "first"),
+    (lambda: stats.read_rows("/nonexistent/fig4.csv"), "fig4.csv"),
+    (lambda: report.claims_table([]), "samples"),
+    (lambda: report.claims_table(["/nonexistent/folder"]), "not found"),
+])
+def test_bad_input_is_named(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def _write_fig4(folder, effect: float, n_reps: int = 10, seed: int = 0):
+    """Synthetic fig4.csv: active = random + effect (m) per repetition, min-likelihood = random."""
+    rng = np.random.default_rng(seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for rep in range(n_reps):
+        for it in (0, 5, 10, 15, 20):
+            base = 0.3 / (1 + it) + rng.normal(0, 0.01)
+            noise = rng.normal(0, 0.002, 3)
+            for s, c in (("il_active", base + (effect if it else 0.0) + noise[0]),
+                         ("il_random", base + noise[1]), ("il_min_likelihood", base + noise[2])):
+                rows.append({"strategy": s, "n_init": 2, "rep": rep, "seed": 7, "iteration": it,
+                             "modality": "imitation" if it else "", "task_cost": c, "task_cost_interior": c})
+    with (folder / "fig4.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def test_better_claim_holds_only_for_a_real_effect(tmp_path):
+    _write_fig4(tmp_path / "s0", effect=-0.02)
+    rows = stats.read_rows(tmp_path / "s0" / "fig4.csv")
+    vs_random = [c for c in stats.PAPER_CLAIMS if c.figure == "fig4" and c.b == "il_random"]
+    assert all(stats.evaluate_claim(c, rows).holds for c in vs_random)
+    _write_fig4(tmp_path / "s1", effect=0.0)
+    rows = stats.read_rows(tmp_path / "s1" / "fig4.csv")
+    results = [stats.evaluate_claim(c, rows) for c in vs_random]
+    assert not any(r.holds for r in results)
+    assert all(r.interval.low < 0 < r.interval.high for r in results)
+
+
+def test_verdict_needs_every_sample(tmp_path):
+    _write_fig4(tmp_path / "a", effect=-0.02)
+    _write_fig4(tmp_path / "b", effect=0.0, seed=1)
+    claim = next(c for c in stats.PAPER_CLAIMS if c.figure == "fig4" and c.b == "il_random")
+    res = [stats.evaluate_claim(claim, stats.read_rows(tmp_path / s / "fig4.csv")) for s in "ab"]
+    assert stats.verdict(res) == "partly"
+    assert stats.verdict(res[:1]) == "reproduced" and stats.verdict(res[1:]) == "no"
+    table = report.claims_table([tmp_path / "a", tmp_path / "b"])
+    line = next(ln for ln in table.splitlines() if "random goals at iteration 5" in ln and "5 × 5" in ln)
+    assert line.rstrip().endswith("partly |")
+    assert "cm" in line
+    assert "not run" in table          # figures without a CSV are marked, not dropped silently
+
+
+def test_value_claim_for_im_share_contains_paper_value(tmp_path):
+    counts = [5, 9, 7, 8, 6, 7, 8, 7, 6, 9, 7, 8, 6, 7, 8, 7, 6, 8, 7, 8]    # 144 of 400 = 36 % IM
+    rows = [{"strategy": "choice", "n_init": 2.0, "rep": float(rep), "iteration": float(it),
+             "modality": "intrinsic" if it <= k else "imitation"}
+            for rep, k in enumerate(counts) for it in range(1, 21)]
+    claim = next(c for c in stats.PAPER_CLAIMS if c.statistic == "im_share")
+    result = stats.evaluate_claim(claim, rows)
+    assert result.interval.low < 0.36 < result.interval.high and result.holds
+    for r in rows:
+        r["modality"] = "imitation"
+    assert not stats.evaluate_claim(claim, rows).holds

@@ -1,0 +1,102 @@
+"""The claims table of the reproduction report, recomputed from per-repetition CSVs.
+
+Each sample of repetition seeds is a folder written by ``torchpromp reproduce figN --seed S --out
+DIR`` (``DIR/figN.csv``, one row per strategy, repetition and iteration). :func:`claims_table`
+judges every claim of :data:`~torchpromp.experiments.stats.PAPER_CLAIMS` on every sample with its
+fixed criterion and writes one Markdown table: per sample the estimate and its 95 % interval
+(task-cost differences in centimetres), whether the criterion holds, and the verdict over all samples.
+
+Example
+-------
+``python -m torchpromp.experiments.report docs/figures/seed0 docs/figures/seed1 --out tables.md``
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Sequence
+
+from .stats import PAPER_CLAIMS, Claim, ClaimResult, evaluate_claim, read_rows, verdict
+
+__all__ = ["claims_table", "main"]
+
+_METRICS = {"task_cost": "5 × 5 grid", "task_cost_interior": "interior grid"}
+_SINGLE = ("im_share",)   # statistics that do not depend on the task-cost grid
+
+
+def _format(result: ClaimResult) -> str:
+    iv = result.interval
+    scale = 100.0 if result.claim.statistic == "difference" else 1.0   # differences in cm
+    unit = " cm" if scale == 100.0 else ""
+    mark = "✓" if result.holds else "✗"
+    return f"{iv.estimate * scale:+.2f}{unit} [{iv.low * scale:+.2f}, {iv.high * scale:+.2f}] {mark}"
+
+
+def _criterion(claim: Claim) -> str:
+    if claim.kind == "better":
+        return "CI < 0"
+    if claim.kind == "on_par":
+        return "CI within ±10 % of baseline"
+    return f"CI ∋ {claim.paper_value:g}"
+
+
+def claims_table(samples: Sequence[str | Path], claims: Sequence[Claim] = PAPER_CLAIMS) -> str:
+    """Markdown table of every claim judged on every sample folder (``figN.csv`` inside each).
+
+    Claims whose figure has no CSV in a sample are left out of that sample (shown as "—") and do
+    not count towards the verdict.
+    """
+    folders = [Path(s) for s in samples]
+    if not folders:
+        raise ValueError("samples must name at least one folder of figN.csv files")
+    missing = [str(f) for f in folders if not f.is_dir()]
+    if missing:
+        raise ValueError(f"samples must be folders written by `torchpromp reproduce --out`; not found: {missing}")
+    rows_cache: dict = {}
+
+    def rows(folder: Path, figure: str):
+        key = (folder, figure)
+        if key not in rows_cache:
+            path = folder / f"{figure}.csv"
+            rows_cache[key] = read_rows(path) if path.is_file() else None
+        return rows_cache[key]
+
+    header = ["claim", "grid", "criterion", *[f.name for f in folders], "verdict"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for claim in claims:
+        metrics = ["task_cost"] if claim.statistic in _SINGLE else list(_METRICS)
+        for metric in metrics:
+            cells, results = [], []
+            for folder in folders:
+                data = rows(folder, claim.figure)
+                if data is None:
+                    cells.append("—")
+                    continue
+                result = evaluate_claim(claim, data, metric)
+                results.append(result)
+                cells.append(_format(result))
+            grid = "—" if claim.statistic in _SINGLE else _METRICS[metric]
+            outcome = verdict(results) if results else "not run"
+            lines.append(f"| {claim.figure}: {claim.text} | {grid} | {_criterion(claim)} | "
+                         + " | ".join(cells) + f" | {outcome} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m torchpromp.experiments.report SAMPLE_DIR... [--out FILE]``."""
+    parser = argparse.ArgumentParser(description="Judge the paper's claims on samples of repetitions.")
+    parser.add_argument("samples", nargs="+", help="folders written by `torchpromp reproduce --out`")
+    parser.add_argument("--out", help="write the Markdown table here (default: print it)")
+    args = parser.parse_args(argv)
+    table = claims_table(args.samples)
+    if args.out:
+        from .._io import atomic_write
+        with atomic_write(Path(args.out)) as fh:
+            fh.write(table)
+    else:
+        print(table, end="")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
