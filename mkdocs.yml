@@ -35,6 +35,7 @@ nav:
   - Concepts: concepts.md
   - User guide:
       - Active learning: active_learning.md
+      - Bring your own task: your_own_task.md
       - Simulator: simulator.md
       - Running the experiments: experiments.md
       - Design choices: design_choices.md
@@ -45,6 +46,7 @@ nav:
       - Entropy: api/entropy.md
       - Bayesian GMM: api/bgmm.md
       - Bayesian ProMP: api/promp.md
+      - Task: api/task.md
       - Optimisers: api/optim.md
       - Active learning: api/active.md
       - Simulator: api/sim.md

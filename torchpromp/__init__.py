@@ -15,11 +15,12 @@ from .basis import RBFBasis
 from .bgmm import BayesianGMM
 from .distributions import GaussianMixture, MultivariateStudentT, StudentTMixture
 from .promp import BayesianProMP
+from .task import Task
 
 _LAZY_SUBMODULES = ("optim", "active", "sim", "experiments", "cli")
 
 __all__ = ["__version__", "RBFBasis", "MultivariateStudentT", "StudentTMixture", "GaussianMixture",
-           "BayesianGMM", "BayesianProMP", "distributions", "entropy", *_LAZY_SUBMODULES]
+           "BayesianGMM", "BayesianProMP", "Task", "distributions", "entropy", *_LAZY_SUBMODULES]
 
 
 def __getattr__(name: str):

@@ -82,3 +82,23 @@ def test_more_demonstrations_give_a_lower_task_cost():
         cost_full = task_cost(full, grid=5, n_workers=2).mean
         cost_two = task_cost(two, grid=5, n_workers=2).mean
     assert cost_full < cost_two
+
+
+def test_panda_throw_task_layout_matches_the_simulator():
+    import numpy as np
+
+    from torchpromp import sim
+    from torchpromp.sim import constants
+
+    task = sim.panda_throw_task(demonstrator=None, env=None, cost_grid=None)
+    assert task.blocks == {"robot": 7, "object": 3} and task.robot == "robot"
+    assert task.goal == ("object", (0, 1)) and task.n_steps == sim.N_STEPS and task.dt == constants.DT
+    (x0, x1), (y0, y1) = sim.GOAL_SPACE
+    assert task.goal_bounds.tolist() == [[x0, y0], [x1, y1]]
+    np.testing.assert_array_equal(task.joint_limits.numpy(), np.stack([constants.JOINT_LOWER, constants.JOINT_UPPER]))
+    assert torch.equal(task.grid(5), goal_grid(5))
+    db = sim.load_database("small")
+    full = sim.panda_throw_task(demonstrator=db, env=None, cost_grid=None)
+    demo = full.run_demonstrate(torch.as_tensor(db.goals[3]))
+    assert torch.equal(demo, torch.as_tensor(db.trajectories[3], dtype=torch.float64))
+    assert torch.allclose(full.goal_of(demo), torch.as_tensor(db.goals[3], dtype=torch.float64), atol=0.05)

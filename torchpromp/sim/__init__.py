@@ -5,16 +5,19 @@ throwing oracle, the cached demonstration database and the task cost. Needs the 
 (``pybullet``, ``pytorch-kinematics``).
 """
 
-from .constants import GOAL_SPACE, N_STEPS, RELEASE_STEP, START_POSE
+from .constants import GOAL_BOUNDS, GOAL_SPACE, N_STEPS, RELEASE_STEP, START_POSE
 from .cost import TaskCost, goal_grid, task_cost
 from .database import Database, DatabaseError, generate_database, load_database, save_database
 from .env import JointLimitWarning, PandaThrowEnv
 from .kinematics import can_position, can_velocity, hand_pose, panda_chain
 from .oracle import DatabaseOracle, LiveOracle, is_placeable
+from .panda_task import PANDA_BLOCKS, panda_throw_task
 from .parallel import rollout_many
 
 __all__ = [
+    "GOAL_BOUNDS",
     "GOAL_SPACE",
+    "PANDA_BLOCKS",
     "N_STEPS",
     "RELEASE_STEP",
     "START_POSE",
@@ -33,6 +36,7 @@ __all__ = [
     "is_placeable",
     "load_database",
     "panda_chain",
+    "panda_throw_task",
     "rollout_many",
     "save_database",
     "task_cost",

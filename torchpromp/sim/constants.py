@@ -19,6 +19,7 @@ __all__ = [
     "CAN_RADIUS",
     "DT",
     "EFFORTS",
+    "GOAL_BOUNDS",
     "GOAL_SPACE",
     "GRAVITY",
     "HAND_LINK",
@@ -41,7 +42,10 @@ RELEASE_STEP = 280
 DT = 1.0 / 240.0
 GRAVITY = -9.81
 GOAL_SPACE = ((0.35, 1.5), (-0.3, 0.3))
-"""Goal rectangle on the floor, ``((x_min, x_max), (y_min, y_max))`` in metres."""
+"""Goal rectangle on the floor, ``((x_min, x_max), (y_min, y_max))`` in metres (the pairs form)."""
+GOAL_BOUNDS = np.array(GOAL_SPACE, dtype=np.float64).T.copy()
+"""The same goal rectangle as a ``(2, 2)`` box: row 0 ``(x_min, y_min)``, row 1 ``(x_max, y_max)``."""
+GOAL_BOUNDS.setflags(write=False)
 START_POSE = (0.0, -0.4, 0.0, -0.9, 0.0, 2.4, 0.785)
 N_JOINTS = 7
 HAND_LINK = 8

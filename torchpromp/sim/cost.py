@@ -18,8 +18,8 @@ from typing import Any
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_int
-from ..active._space import box_grid, goal_bounds
-from .constants import GOAL_SPACE, N_JOINTS, N_STEPS
+from ..task import box_grid
+from .constants import GOAL_BOUNDS, N_JOINTS, N_STEPS
 from .env import PandaThrowEnv
 from .parallel import rollout_many
 
@@ -48,13 +48,14 @@ class TaskCost:
 
 
 def goal_grid(grid: int = 5, interior: bool = False) -> torch.Tensor:
-    """(grid², 2) goals over :data:`GOAL_SPACE`, x-major.
+    """(grid², 2) goals over the Panda's goal box :data:`GOAL_BOUNDS`, x-major (:func:`torchpromp.task.box_grid`).
 
     ``interior=False``: ``grid`` evenly spaced values per axis including the edges (the paper's
     5 x 5 grid, whose corners active learning likes to sample, DESIGN §4); ``interior=True``: the
     centres of a ``grid`` x ``grid`` partition, none on the boundary.
     """
-    return box_grid(goal_bounds(GOAL_SPACE), check_int(grid, "grid", 1 if interior else 2), interior)
+    bounds = torch.tensor(GOAL_BOUNDS, dtype=torch.float64)
+    return box_grid(bounds, check_int(grid, "grid", 1 if interior else 2), interior)
 
 
 def _policy(model: Any) -> Callable[[torch.Tensor], Any]:

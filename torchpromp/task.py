@@ -1,0 +1,405 @@
+"""A learning task: the layout of its trajectories, its goal box, its limits and where data comes from.
+
+A :class:`Task` is data. The active-learning layer (:mod:`torchpromp.active`) and the experiments read
+everything task-specific from it — the ordered state blocks of a recorded trajectory, which block the
+robot commands, which dimensions of which block at which time step are the goal, the goal box, the
+number of steps, the step duration and the robot's limits — and never name a block or a column.
+The optional callables say how new data is obtained: ``demonstrate(goal)`` (a person, an oracle, a
+database), ``execute(robot_trajectory)`` (a robot or a simulator) and ``cost(model)`` (evaluation).
+
+Boxes are ``(2, q)`` tensors everywhere in the package: row 0 the lower corner, row 1 the upper
+corner (the layout of :func:`torchpromp.optim.maximize`'s ``bounds``).
+
+Example
+-------
+>>> import torch, torchpromp as tp
+>>> task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
+...                goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=50)
+>>> task.goal_size, task.n_dims, task.goal_columns.tolist()
+(2, 4, [2, 3])
+>>> box_grid(task.goal_bounds, 3).shape
+torch.Size([9, 2])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Literal
+
+import torch
+
+from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int
+
+__all__ = ["Task", "TaskError", "as_box", "box_from_pairs", "box_grid", "goal_set"]
+
+
+class TaskError(ValueError):
+    """A task's callable failed or returned something unusable; the data gathered so far is attached.
+
+    Attributes
+    ----------
+    partial:
+        Whatever the raising code had gathered before the failure (e.g. a
+        :class:`torchpromp.active.LearningResult`), or None.
+    """
+
+    def __init__(self, message: str, partial: Any = None) -> None:
+        super().__init__(message)
+        self.partial = partial
+
+
+# ----------------------------------------------------------------------------------------- boxes
+
+def as_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
+    """Validate a box ``(2, q)``: row 0 the lower corner, row 1 the upper corner -> float tensor copy.
+
+    Raises ``ValueError`` naming ``name`` for another shape, non-finite entries or a lower edge that
+    is not strictly below the upper one.
+    """
+    box = as_float_tensor(bounds, name, dtype=dtype)
+    if box.dim() != 2 or box.shape[0] != 2 or box.shape[1] < 1:
+        raise ValueError(f"{name} must be a (2, q) tensor (row 0 lower corner, row 1 upper corner, q >= 1); "
+                         f"got shape {tuple(box.shape)}")
+    check_finite(box, name)
+    bad = (box[0] >= box[1]).nonzero().flatten().tolist()
+    if bad:
+        raise ValueError(f"{name} must have lower < upper in every dimension (row 0 < row 1); not so in "
+                         f"dimension(s) {bad}: {box.tolist()}")
+    return box.clone()
+
+
+def box_from_pairs(pairs: Any, name: str = "goal_space", dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
+    """``((lo_0, hi_0), (lo_1, hi_1), …)`` -> the ``(2, q)`` box ``[[lo_0, lo_1, …], [hi_0, hi_1, …]]``.
+
+    The pairs form is the older convention (kept for one release, see
+    :func:`torchpromp.active.goal_bounds`); errors name ``name``.
+    """
+    pairs_t = as_float_tensor(pairs, name, dtype=dtype)
+    if pairs_t.dim() != 2 or pairs_t.shape[1] != 2 or pairs_t.shape[0] < 1:
+        raise ValueError(f"{name} must be ((lo, hi), ...) pairs, one per goal dimension; "
+                         f"got shape {tuple(pairs_t.shape)}")
+    check_finite(pairs_t, name)
+    if not (pairs_t[:, 1] > pairs_t[:, 0]).all():
+        raise ValueError(f"{name} must have positive extent (lo < hi in every pair); got {pairs_t.tolist()}")
+    return pairs_t.T.contiguous()
+
+
+def box_grid(bounds: torch.Tensor, n: int, interior: bool = False) -> torch.Tensor:
+    """Regular grid of ``n`` points per axis over a box ``bounds (2, q)`` -> ``(n**q, q)``, first axis major.
+
+    ``interior=False``: ``n >= 2`` evenly spaced values per axis, edges and corners included;
+    ``interior=True``: the centres of an ``n**q`` partition of the box (``n >= 1``), none on the
+    boundary.
+    """
+    bounds = as_box(bounds, "bounds", dtype=bounds.dtype if isinstance(bounds, torch.Tensor) and
+                    bounds.is_floating_point() else DEFAULT_DTYPE)
+    n = check_int(n, "grid size", 1 if interior else 2)
+    lo, hi = bounds[0], bounds[1]
+    q = bounds.shape[1]
+    if interior:
+        offsets = torch.arange(n, dtype=bounds.dtype, device=bounds.device) + 0.5
+        axes = [lo[j] + (hi[j] - lo[j]) * offsets / n for j in range(q)]
+    else:
+        axes = [torch.linspace(float(lo[j]), float(hi[j]), n, dtype=bounds.dtype) for j in range(q)]
+    return torch.cartesian_prod(*axes).reshape(-1, q)
+
+
+def goal_set(bounds: torch.Tensor, n: int, kind: Literal["grid", "interior", "sobol"] = "grid",
+             seed: int = 0) -> torch.Tensor:
+    """Evaluation or expectation goals over a box ``bounds (2, q)`` -> ``(G, q)``, for any ``q``.
+
+    ``kind="grid"``: :func:`box_grid` with ``n`` points per axis (``G = n**q``, edges included);
+    ``"interior"``: the cell centres of that grid; ``"sobol"``: a fixed-size set of ``G = n``
+    scrambled Sobol points (seeded, so the same set every call) — for large ``q``, where ``n**q``
+    grows too fast.
+    """
+    if kind in ("grid", "interior"):
+        return box_grid(bounds, n, interior=kind == "interior")
+    if kind != "sobol":
+        raise ValueError(f"kind must be 'grid', 'interior' or 'sobol'; got {kind!r}")
+    box = as_box(bounds, "bounds")
+    n = check_int(n, "number of goals", 1)
+    engine = torch.quasirandom.SobolEngine(box.shape[1], scramble=True, seed=check_int(seed, "seed"))
+    u = engine.draw(n, dtype=box.dtype)
+    return box[0] + u * (box[1] - box[0])
+
+
+# ----------------------------------------------------------------------------------------- task
+
+def _check_callable(value: Any, name: str) -> Any:
+    if value is not None and not callable(value):
+        raise TypeError(f"Task.{name} must be a callable or None; got {type(value).__name__}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Task:
+    """Description of a learning task (validated on construction; fields are read-only).
+
+    Parameters
+    ----------
+    blocks:
+        Ordered mapping ``name -> width``: a recorded trajectory ``(n_steps, D)`` is the
+        concatenation of the blocks' state dimensions in this order (``D = sum of widths``).
+    robot:
+        The block the robot commands (its joint positions); ``execute`` takes a trajectory of it.
+    goal:
+        ``(block, dims)``: the goal is the value of these (block-relative) dims of ``block`` at
+        step ``goal_time``; ``q = len(dims)``. The block must differ from ``robot``.
+    goal_bounds:
+        ``(2, q)`` goal box: row 0 the lower corner, row 1 the upper corner.
+    n_steps:
+        Steps per trajectory ``T`` (>= 2).
+    goal_time:
+        Step at which the goal is read (negative counts from the end; default ``-1``, the last).
+    dt:
+        Step duration in seconds (sets the velocity limit per step).
+    joint_limits:
+        ``(2, n_robot)`` lower / upper joint position limits of the robot block, or None.
+    velocity_limits:
+        ``(n_robot,)`` joint speed limits (units per second, > 0), or None.
+    demonstrate:
+        ``goal (q,) -> trajectory (n_steps, D)``: a demonstrator (imitation needs it).
+    execute:
+        ``robot_trajectory (n_steps, n_robot) -> trajectory (n_steps, D)``: the robot or a
+        simulator, returning what was measured (intrinsic motivation and goal feedback need it).
+    cost:
+        ``model -> dict`` of metrics (floats), recorded while learning.
+    name:
+        A short name for results and messages.
+
+    Raises
+    ------
+    ValueError
+        Naming the field: an unknown block, goal dims outside their block, a box of another
+        shape or with lower >= upper, limits of the wrong shape, a bad ``goal_time`` / ``dt``.
+    TypeError
+        A callable field that is not callable.
+    """
+
+    blocks: Mapping[str, int]
+    robot: str
+    goal: tuple[str, Sequence[int]]
+    goal_bounds: torch.Tensor
+    n_steps: int
+    goal_time: int = -1
+    dt: float = 1.0
+    joint_limits: torch.Tensor | None = None
+    velocity_limits: torch.Tensor | None = None
+    demonstrate: Callable[[torch.Tensor], Any] | None = None
+    execute: Callable[[torch.Tensor], Any] | None = None
+    cost: Callable[[Any], Mapping[str, float]] | None = None
+    name: str = "task"
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        if not isinstance(self.blocks, Mapping) or not self.blocks:
+            raise ValueError(f"Task.blocks must be a non-empty mapping name -> width; got {self.blocks!r}")
+        blocks = {}
+        for key, width in self.blocks.items():
+            if not isinstance(key, str):
+                raise TypeError(f"Task.blocks must map names (str) to widths; got the key {key!r}")
+            blocks[key] = check_int(width, f"Task.blocks[{key!r}]", 1)
+        put(self, "blocks", blocks)
+        if self.robot not in blocks:
+            raise ValueError(f"Task.robot must name one of the blocks {list(blocks)}; got {self.robot!r}")
+        if not (isinstance(self.goal, (tuple, list)) and len(self.goal) == 2):
+            raise ValueError(f"Task.goal must be (block, dims), e.g. ('object', (0, 1)); got {self.goal!r}")
+        block, dims = self.goal
+        if block not in blocks:
+            raise ValueError(f"Task.goal block must be one of the blocks {list(blocks)}; got {block!r}")
+        if block == self.robot:
+            raise ValueError(f"Task.goal block must differ from the robot block {self.robot!r}")
+        try:
+            index = as_index(dims, blocks[block], f"Task.goal dims of block {block!r} (width {blocks[block]})")
+        except TypeError as exc:
+            raise ValueError(str(exc)) from exc
+        put(self, "goal", (block, tuple(index.tolist())))
+        q = len(self.goal[1])
+        put(self, "goal_bounds", as_box(self.goal_bounds, "Task.goal_bounds"))
+        if self.goal_bounds.shape[1] != q:
+            raise ValueError(f"Task.goal_bounds must be (2, {q}) for the {q} goal dims; "
+                             f"got shape {tuple(self.goal_bounds.shape)}")
+        put(self, "n_steps", check_int(self.n_steps, "Task.n_steps", 2))
+        goal_time = self.goal_time
+        if isinstance(goal_time, bool) or not isinstance(goal_time, numbers.Integral) or not (
+                -self.n_steps <= goal_time < self.n_steps):
+            raise ValueError(f"Task.goal_time must be an integer step in [-{self.n_steps}, {self.n_steps}); "
+                             f"got {goal_time!r}")
+        put(self, "goal_time", int(goal_time))
+        if isinstance(self.dt, bool) or not (isinstance(self.dt, numbers.Real) and math.isfinite(self.dt)
+                                             and self.dt > 0):
+            raise ValueError(f"Task.dt must be a finite number of seconds > 0; got {self.dt!r}")
+        put(self, "dt", float(self.dt))
+        n_robot = blocks[self.robot]
+        if self.joint_limits is not None:
+            limits = as_float_tensor(self.joint_limits, "Task.joint_limits", dtype=DEFAULT_DTYPE)
+            if limits.shape != (2, n_robot):
+                raise ValueError(f"Task.joint_limits must be (2, {n_robot}) (lower row, upper row) for the "
+                                 f"robot block {self.robot!r}; got shape {tuple(limits.shape)}")
+            put(self, "joint_limits", as_box(limits, "Task.joint_limits"))
+        if self.velocity_limits is not None:
+            vel = as_float_tensor(self.velocity_limits, "Task.velocity_limits", dtype=DEFAULT_DTYPE).clone()
+            if vel.shape != (n_robot,):
+                raise ValueError(f"Task.velocity_limits must be ({n_robot},) for the robot block "
+                                 f"{self.robot!r}; got shape {tuple(vel.shape)}")
+            if not (torch.isfinite(vel).all() and (vel > 0).all()):
+                raise ValueError(f"Task.velocity_limits must be finite and > 0; got {vel.tolist()}")
+            put(self, "velocity_limits", vel)
+        for field in ("demonstrate", "execute", "cost"):
+            _check_callable(getattr(self, field), field)
+        if not isinstance(self.name, str):
+            raise TypeError(f"Task.name must be a str; got {type(self.name).__name__}")
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def n_dims(self) -> int:
+        """State dimensions ``D`` of a recorded trajectory."""
+        return sum(self.blocks.values())
+
+    @property
+    def goal_block(self) -> str:
+        """Name of the block the goal is read from."""
+        return self.goal[0]
+
+    @property
+    def goal_dims(self) -> tuple[int, ...]:
+        """Block-relative dims of the goal (``q`` of them)."""
+        return self.goal[1]
+
+    @property
+    def goal_size(self) -> int:
+        """Goal dimension ``q``."""
+        return len(self.goal[1])
+
+    @property
+    def robot_size(self) -> int:
+        """Width of the robot block (number of joints)."""
+        return self.blocks[self.robot]
+
+    def columns(self, block: str) -> torch.LongTensor:
+        """State columns of ``block`` in a trajectory ``(n_steps, D)``."""
+        if block not in self.blocks:
+            raise ValueError(f"block must be one of {list(self.blocks)}; got {block!r}")
+        offset = 0
+        for key, width in self.blocks.items():
+            if key == block:
+                return torch.arange(offset, offset + width)
+            offset += width
+        raise AssertionError  # unreachable
+
+    @property
+    def goal_columns(self) -> torch.LongTensor:
+        """State columns of the goal dims ``(q,)``."""
+        return self.columns(self.goal_block)[list(self.goal_dims)]
+
+    @property
+    def max_step(self) -> torch.Tensor | None:
+        """Largest joint change per step ``velocity_limits · dt`` ``(n_robot,)``, or None."""
+        return None if self.velocity_limits is None else self.velocity_limits * self.dt
+
+    def via_point(self) -> dict:
+        """``time``, ``block``, ``dims`` and ``output`` keyword arguments of the model's goal methods.
+
+        E.g. ``model.condition_on_goal(goal, **task.via_point())``.
+        """
+        return {"time": self.goal_time, "block": self.goal_block, "dims": self.goal_dims, "output": self.robot}
+
+    def goal_of(self, trajectories: torch.Tensor) -> torch.Tensor:
+        """The goal reached by ``trajectories (..., n_steps, D)`` -> ``(..., q)``."""
+        return trajectories[..., self.goal_time, self.goal_columns]
+
+    def outcome(self, trajectory: torch.Tensor) -> torch.Tensor:
+        """The whole goal block at the goal step of ``trajectory (..., n_steps, D)`` -> ``(..., width)``."""
+        return trajectory[..., self.goal_time, self.columns(self.goal_block)]
+
+    def robot_part(self, trajectories: torch.Tensor) -> torch.Tensor:
+        """The robot block of ``trajectories (..., n_steps, D)`` -> ``(..., n_steps, n_robot)``."""
+        return trajectories[..., self.columns(self.robot)]
+
+    def grid(self, n: int, interior: bool = False) -> torch.Tensor:
+        """Regular goal grid ``(n**q, q)`` over the goal box (see :func:`box_grid`)."""
+        return box_grid(self.goal_bounds, n, interior)
+
+    # ------------------------------------------------------------------ checked data
+    def check_trajectory(self, trajectory: Any, name: str = "trajectory") -> torch.Tensor:
+        """``trajectory`` as a float64 ``(n_steps, D)`` tensor, or ``ValueError`` naming ``name``."""
+        try:
+            traj = as_float_tensor(trajectory, name, dtype=DEFAULT_DTYPE)
+        except TypeError as exc:
+            raise ValueError(str(exc)) from exc
+        if traj.shape != (self.n_steps, self.n_dims):
+            raise ValueError(f"{name} must have shape (n_steps, D) = ({self.n_steps}, {self.n_dims}) "
+                             f"(blocks {self.blocks}); got {tuple(traj.shape)}")
+        check_finite(traj, name)
+        return traj.detach().clone()
+
+    def check_trajectories(self, trajectories: Any, name: str = "trajectories") -> torch.Tensor:
+        """``trajectories`` as float64 ``(N, n_steps, D)`` (a tensor or a list of ``(n_steps, D)``)."""
+        if isinstance(trajectories, (list, tuple)):
+            if not trajectories:
+                raise ValueError(f"{name} must hold at least one trajectory")
+            return torch.stack([self.check_trajectory(t, f"{name}[{i}]") for i, t in enumerate(trajectories)])
+        trajs = as_float_tensor(trajectories, name, dtype=DEFAULT_DTYPE)
+        if trajs.dim() != 3 or trajs.shape[1:] != (self.n_steps, self.n_dims):
+            raise ValueError(f"{name} must have shape (N, n_steps, D) = (N, {self.n_steps}, {self.n_dims}); "
+                             f"got {tuple(trajs.shape)}")
+        return check_finite(trajs, name).detach().clone()
+
+    def check_goal(self, goal: Any, name: str = "goal") -> torch.Tensor:
+        """``goal`` as a float64 ``(q,)`` tensor, or ``ValueError`` naming ``name``."""
+        g = as_float_tensor(goal, name, dtype=DEFAULT_DTYPE)
+        if g.shape != (self.goal_size,):
+            raise ValueError(f"{name} must have shape ({self.goal_size},) (goal dims {self.goal_dims} of "
+                             f"block {self.goal_block!r}); got {tuple(g.shape)}")
+        return check_finite(g, name)
+
+    def run_demonstrate(self, goal: Any) -> torch.Tensor:
+        """Call ``demonstrate(goal (q,))`` and check its output ``(n_steps, D)``.
+
+        Raises ``ValueError`` when the task has no demonstrator or the demonstrator returns
+        another shape or a NaN; exceptions of the demonstrator itself pass through unchanged.
+        """
+        if self.demonstrate is None:
+            raise ValueError(f"task {self.name!r} has no demonstrate callable (Task.demonstrate is None)")
+        goal = self.check_goal(goal)
+        return self.check_trajectory(self.demonstrate(goal.clone()), "Task.demonstrate(goal)")
+
+    def run_execute(self, robot_trajectory: Any) -> torch.Tensor:
+        """Call ``execute(robot_trajectory (n_steps, n_robot))`` and check its output ``(n_steps, D)``."""
+        if self.execute is None:
+            raise ValueError(f"task {self.name!r} has no execute callable (Task.execute is None)")
+        robot = as_float_tensor(robot_trajectory, "robot_trajectory", dtype=DEFAULT_DTYPE)
+        if robot.shape != (self.n_steps, self.robot_size):
+            raise ValueError(f"robot_trajectory must have shape ({self.n_steps}, {self.robot_size}); "
+                             f"got {tuple(robot.shape)}")
+        return self.check_trajectory(self.execute(robot.detach().clone()), "Task.execute(robot_trajectory)")
+
+    def run_cost(self, model: Any) -> dict:
+        """Call ``cost(model)`` and check that it returns a mapping (``TypeError`` otherwise)."""
+        if self.cost is None:
+            return {}
+        result = self.cost(model)
+        if not isinstance(result, Mapping):
+            raise TypeError(f"Task.cost(model) must return a dict of metrics; got {type(result).__name__}")
+        return dict(result)
+
+    # ------------------------------------------------------------------ model
+    def make_model(self, n_basis: int = 30, random_state: int | None = 0, **options: Any):
+        """An unfitted :class:`~torchpromp.BayesianProMP` for this task's blocks and steps.
+
+        ``n_basis`` RBFs per dimension (paper 30) and the paper's BGMM priors unless ``options``
+        (any :class:`~torchpromp.BayesianProMP` keyword) say otherwise.
+        """
+        from .basis import RBFBasis
+        from .promp import BayesianProMP
+
+        return BayesianProMP(RBFBasis(n_basis=n_basis, n_steps=self.n_steps), blocks=dict(self.blocks),
+                             random_state=random_state, **options)
+
+    def replace(self, **changes: Any) -> Task:
+        """A copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
