@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from typing import Callable, NamedTuple
 
@@ -126,9 +127,13 @@ METHODS: dict[str, tuple[str, dict]] = {
     "gradient, no pruning": ("gradient", {"prune": False}),
     "botorch": ("botorch", {}),
     "tpe-100": ("tpe", {"max_evals": 100}),
+    "gp-bo": ("gp-bo", {}),
     "random-1000": ("random", {"n_samples": 1000, "batch_size": 100}),  # 10 calls: a curve
 }
 REFERENCE = "tpe-100"
+#: methods too slow to time on every problem (a GP step costs ~0.2 s): run once, on the first
+#: ``--gp-bo-problems`` problems only
+SPARSE = ("gp-bo",)
 
 
 def grid_maximum(problem: Problem, n: int, chunk: int = 65536) -> float:
@@ -141,7 +146,8 @@ def grid_maximum(problem: Problem, n: int, chunk: int = 65536) -> float:
                    for part in unit.split(chunk))
 
 
-def run(objective: str, n_seeds: int, grid: int, repeat: int, device: str) -> dict:
+def run(objective: str, n_seeds: int, grid: int, repeat: int, device: str,
+        n_sparse: int = 3) -> dict:
     factory = OBJECTIVES[objective]
     records = {label: [] for label in METHODS}
     best_known = []
@@ -149,9 +155,15 @@ def run(objective: str, n_seeds: int, grid: int, repeat: int, device: str) -> di
         problem = factory(seed, device=device)
         best = grid_maximum(problem, grid)
         for label, (method, options) in METHODS.items():
+            if label in SPARSE and seed >= n_sparse:
+                continue
+            start = time.perf_counter()
             result = optim.maximize(problem.f, problem.bounds, method=method, seed=seed, **options)
-            seconds = best_time(lambda: optim.maximize(problem.f, problem.bounds, method=method,
-                                                       seed=seed, **options), repeat=repeat)
+            seconds = time.perf_counter() - start
+            if label not in SPARSE:
+                seconds = min(seconds, best_time(
+                    lambda: optim.maximize(problem.f, problem.bounds, method=method, seed=seed,
+                                           **options), repeat=repeat - 1))
             records[label].append((result, seconds))
             best = max(best, result.value)
         best_known.append(best)
@@ -166,13 +178,14 @@ def summarise(data: dict) -> tuple[str, dict]:
     for label, recs in records.items():
         values = np.array([r.value for r, _ in recs])
         times = np.array([t for _, t in recs])
-        gaps = best - values
+        n = len(recs)  # a sparse method ran on the first n problems only
+        gaps = best[:n] - values
         stats[label] = {"times": times, "values": values}
         rows.append([label, float(np.median(gaps)), float(gaps.max()),
-                     f"{int((gaps <= WITHIN).sum())}/{len(gaps)}",
-                     f"{int((values >= ref_values).sum())}/{len(values)}",
+                     f"{int((gaps <= WITHIN).sum())}/{n}",
+                     f"{int((values >= ref_values[:n]).sum())}/{n}",
                      float(np.median([r.n_evaluations for r, _ in recs])),
-                     float(np.median(times)) * 1e3, float(np.median(times / ref_times))])
+                     float(np.median(times)) * 1e3, float(np.median(times / ref_times[:n]))])
     header = ["method", "median gap", "max gap", f"within {WITHIN:g}", f"≥ {REFERENCE} value",
               "median evaluations", "median time (ms)", f"time / {REFERENCE} (median)"]
     return markdown_table(header, rows), stats
@@ -229,13 +242,16 @@ def main() -> None:
                              "conditioning costs ~30 µs a point)")
     parser.add_argument("--repeat", type=int, default=3, help="timing repetitions (best of)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--gp-bo-problems", type=int, default=3,
+                        help="problems on which gp-bo runs (once, not best of --repeat)")
     args = parser.parse_args()
     if args.grid is None:
         args.grid = 201 if args.objective == "alg2" else 1001
     torch.set_num_threads(1)
-    start = time.perf_counter()
+    start, load_start = time.perf_counter(), os.getloadavg()[0]
     with threadpool_limits(1):
-        data = run(args.objective, args.seeds, args.grid, args.repeat, args.device)
+        data = run(args.objective, args.seeds, args.grid, args.repeat, args.device,
+                   args.gp_bo_problems)
     table, stats = summarise(data)
     reach = time_to_reach_reference(data)
     ratio = stats["gradient"]["times"] / stats[REFERENCE]["times"]
@@ -250,7 +266,9 @@ def main() -> None:
     plot_curves(data, png)
     body = (
         f"Objective `{args.objective}`, {args.seeds} problems, device {args.device}, "
-        f"dense grid {args.grid} per dimension; times are the best of {args.repeat} runs. "
+        f"dense grid {args.grid} per dimension; times are the best of {args.repeat} runs "
+        f"({', '.join(SPARSE)}: one run, on the first {args.gp_bo_problems} problems only — "
+        f"a GP step costs ~0.2 s; its ratios are over those problems). "
         f"Gap = best-known maximum (grid and all methods) − value reached.\n\n{table}\n\n"
         f"Target (gradient reaches {REFERENCE}'s value in ≤ 1/10 of its time): "
         f"{'met' if met else 'NOT met'} — gradient ≥ {REFERENCE} on {int(reached.sum())}/"
@@ -261,7 +279,9 @@ def main() -> None:
         f"{same}/{len(reached)} problems"
         + (f" and moved it by at most {moved:.2g} on the others" if same < len(pairs) else "") + ".\n\n"
         f"Value vs evaluations: `results/{png.name}`. Benchmark wall time "
-        f"{time.perf_counter() - start:.0f} s."
+        f"{time.perf_counter() - start:.0f} s; 1-minute load average {load_start:.1f} at the "
+        f"start and {os.getloadavg()[0]:.1f} at the end on {os.cpu_count()} cores (the machine "
+        f"is shared: absolute times are noisy, ratios are measured in the same run)."
     )
     write_result(name, f"Acquisition optimisers (benchmark 1, objective {args.objective})", body,
                  command=f"python benchmarks/acquisition.py --objective {args.objective}")

@@ -181,7 +181,8 @@ class ImitationModality(Modality):
     goal_space, alpha:
         Goal box and Chernoff exponent.
     optimizer:
-        Method of ``torchpromp.optim.maximize`` (``"gradient"``, ``"botorch"``, ``"tpe"``, ``"random"``).
+        Method of ``torchpromp.optim.maximize`` (``"gradient"``, ``"botorch"``, ``"tpe"``, ``"gp-bo"``,
+        ``"random"``).
     price:
         Price of a demonstration in nats (0 = the paper's Alg 3).
     """

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 __all__ = ["Settings", "FIGURE_NAMES", "OPTIMIZERS", "settings_for"]
 
 FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
-OPTIMIZERS = ("gradient", "botorch", "tpe", "random")
+OPTIMIZERS = ("gradient", "botorch", "tpe", "gp-bo", "random")
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,8 @@
 * ``"gradient"`` (default) — batched multi-start projected gradient ascent in torch;
 * ``"botorch"`` — BoTorch ``optimize_acqf`` on ``f`` wrapped as an acquisition function;
 * ``"tpe"`` — hyperopt TPE with 100 evaluations, as in the paper;
+* ``"gp-bo"`` — BoTorch GP-based Bayesian optimisation (``SingleTaskGP`` + log expected
+  improvement), black-box, TPE-100's budget;
 * ``"random"`` — uniform random search (1000 points).
 
 A new method plugs in with :func:`register_method`. Optimisers know nothing of where the objective
@@ -15,6 +17,7 @@ comes from (DESIGN §1).
 from . import gradient as _gradient  # noqa: F401 - registers "gradient"
 from . import botorch_acqf as _botorch_acqf  # noqa: F401 - registers "botorch"
 from . import tpe as _tpe  # noqa: F401 - registers "tpe"
+from . import gp_bo as _gp_bo  # noqa: F401 - registers "gp-bo"
 from . import random_search as _random_search  # noqa: F401 - registers "random"
 from .base import (
     History,

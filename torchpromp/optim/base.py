@@ -272,7 +272,8 @@ def maximize(f: Objective, bounds: Any, method: str = "gradient", seed: int = 0,
     method:
         One of :func:`available_methods`: ``"gradient"`` (default, batched multi-start projected
         gradient ascent), ``"botorch"`` (``botorch.optim.optimize_acqf``), ``"tpe"`` (hyperopt
-        TPE, 100 evaluations as in the paper), ``"random"`` (uniform random search).
+        TPE, 100 evaluations as in the paper), ``"gp-bo"`` (BoTorch GP + log expected
+        improvement, black-box, 100 evaluations), ``"random"`` (uniform random search).
     seed:
         Seed of every random choice; the same seed gives the same result.
     **options:
