@@ -6,6 +6,13 @@ for the t-mixture). ``batch_shape`` is ``(...)`` — typically the queries of a 
 ``event_shape`` is ``(d,)``. Marginals, affine maps and conditionals are closed-form and return
 mixtures of the same family; the t-mixture's conditional can be split into its aleatoric and
 epistemic parts (paper eqs 13–15) and moment-matched to a Gaussian mixture (eq 16).
+
+A conditional keeps its scales factored: every component's conditional scale is a per-query
+scalar times a query-independent matrix (the Schur complement, eqs 10–12), so a conditioned
+mixture stores one shared Cholesky factor per component and one scalar per query and component
+(``scale_tril_factors``), O(K·d_o² + M·K·d_o) memory for M queries. ``log_prob``, ``sample``,
+``marginal``, ``affine``, ``condition`` and ``moment_match`` work on the factored form; the dense
+per-query ``scale_tril`` (..., K, d, d) is formed only when it is read.
 """
 
 from __future__ import annotations
@@ -45,13 +52,20 @@ class _Mixture(Distribution):
     arg_constraints: dict = {}
 
     def __init__(self, log_weights: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
-                 params: dict[str, torch.Tensor], validate_args: bool | None) -> None:
+                 params: dict[str, torch.Tensor], validate_args: bool | None,
+                 tril_root: torch.Tensor | None = None) -> None:
         K, d = loc.shape[-2], loc.shape[-1]
-        batch_shape = torch.broadcast_shapes(log_weights.shape[:-1], loc.shape[:-2], scale_tril.shape[:-3],
-                                             *(p.shape[:-1] for p in params.values()))
+        shapes = [log_weights.shape[:-1], loc.shape[:-2], scale_tril.shape[:-3],
+                  *(p.shape[:-1] for p in params.values())]
+        if tril_root is not None:
+            shapes.append(tril_root.shape[:-1])
+        batch_shape = torch.broadcast_shapes(*shapes)
         self.log_weights = log_weights.expand(*batch_shape, K)
         self.loc = loc.expand(*batch_shape, K, d)
-        self.scale_tril = scale_tril.expand(*batch_shape, K, d, d)
+        # the component scale factors are ``tril_root[..., None, None] * _tril``: ``_tril`` keeps
+        # its own (broadcastable) batch shape, shared by the queries; ``scale_tril`` is lazy
+        self._tril = scale_tril
+        self._tril_root = None if tril_root is None else tril_root.expand(*batch_shape, K)
         self._params = {name: p.expand(*batch_shape, K) for name, p in params.items()}
         for name, p in self._params.items():
             setattr(self, name, p)
@@ -89,11 +103,17 @@ class _Mixture(Distribution):
         return log_weights
 
     @classmethod
-    def _from_parts(cls, log_weights, loc, scale_tril, params) -> "_Mixture":
-        """An instance from already validated, normalised parts (no checks)."""
+    def _from_parts(cls, log_weights, loc, scale_tril, params, tril_root=None) -> "_Mixture":
+        """An instance from already validated, normalised parts (no checks); with ``tril_root``
+        (..., K) the component factors are ``tril_root[..., None, None] * scale_tril``."""
         obj = cls.__new__(cls)
-        _Mixture.__init__(obj, log_weights, loc, scale_tril, params, validate_args=False)
+        _Mixture.__init__(obj, log_weights, loc, scale_tril, params, validate_args=False,
+                          tril_root=tril_root)
         return obj
+
+    def _root_times(self, factor: torch.Tensor) -> torch.Tensor:
+        """``factor`` (..., K) times the per-query scalar of the factored scales (if any)."""
+        return factor if self._tril_root is None else self._tril_root * factor
 
     def _select_params(self, fn) -> dict[str, torch.Tensor]:
         return {k: fn(v) for k, v in self._params.items()}
@@ -108,17 +128,45 @@ class _Mixture(Distribution):
     def n_components(self) -> int:
         return self.loc.shape[-2]
 
+    @property
+    def scale_tril_factors(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The factored component scales: ``(shared (..., K, d, d), root (..., K) or None)``.
+
+        ``scale_tril == root[..., None, None] * shared``. ``shared`` has its own batch shape,
+        broadcastable to ``batch_shape`` (for a conditional: that of the unconditioned mixture,
+        not the queries'); ``root`` is None when the scales are not factored (root 1).
+        """
+        return self._tril, self._tril_root
+
+    @lazy_property
+    def scale_tril(self) -> torch.Tensor:
+        """Cholesky factors of the component scales (..., K, d, d), formed from
+        ``scale_tril_factors`` on first access (a dense per-query tensor for a conditional)."""
+        K, d = self.loc.shape[-2:]
+        if self._tril_root is None:
+            return self._tril.expand(*self.batch_shape, K, d, d)
+        return self._tril_root[..., None, None] * self._tril
+
+    @lazy_property
+    def _shared_scale(self) -> torch.Tensor:
+        """``gram`` of the shared factors (batch shape of ``_tril``), computed once."""
+        return gram(self._tril)
+
     @lazy_property
     def scale(self) -> torch.Tensor:
         """Component scale matrices (..., K, d, d) (covariances for the Gaussian mixture)."""
-        return gram(self.scale_tril)
+        shared = self._shared_scale
+        if self._tril_root is None:
+            return shared.expand(*self.batch_shape, *shared.shape[-3:])
+        return self._tril_root.square()[..., None, None] * shared
 
     def expand(self, batch_shape, _instance=None):
         batch_shape = torch.Size(batch_shape)
         K, d = self.loc.shape[-2:]
+        root = None if self._tril_root is None else self._tril_root.expand(*batch_shape, K)
         return self._from_parts(self.log_weights.expand(*batch_shape, K), self.loc.expand(*batch_shape, K, d),
-                         self.scale_tril.expand(*batch_shape, K, d, d),
-                         self._select_params(lambda p: p.expand(*batch_shape, K)))
+                                self._tril, self._select_params(lambda p: p.expand(*batch_shape, K)),
+                                root)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(batch_shape={tuple(self.batch_shape)}, K={self.n_components}, "
@@ -156,8 +204,13 @@ class _Mixture(Distribution):
         value = as_float_tensor(value, "value", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
         if value.shape[-1] != self.event_shape[0]:
             raise ValueError(f"value must have trailing dimension {self.event_shape[0]}; got {tuple(value.shape)}")
-        maha = mahalanobis(self.scale_tril, value.unsqueeze(-2) - self.loc)
-        return self._component_log_prob(maha, half_logdet(self.scale_tril), self.event_shape[0])
+        d = self.event_shape[0]
+        maha = mahalanobis(self._tril, value.unsqueeze(-2) - self.loc)
+        half_logdet_scale = half_logdet(self._tril)
+        if self._tril_root is not None:
+            maha = maha / self._tril_root.square()
+            half_logdet_scale = half_logdet_scale + d * torch.log(self._tril_root)
+        return self._component_log_prob(maha, half_logdet_scale, d)
 
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
         """Mixture log density, value (..., d) -> (...) (broadcast against ``batch_shape``)."""
@@ -171,8 +224,9 @@ class _Mixture(Distribution):
             comp = categorical(self.log_weights, n, generator)  # (n, ...)
             K, d = self.loc.shape[-2:]
             z = standard_normal((n, *self.batch_shape, K, d), self.loc, generator)
-            z = z * self._component_noise((n, *self.batch_shape, K), generator).unsqueeze(-1)
-            draws = self.loc + (self.scale_tril @ z.unsqueeze(-1)).squeeze(-1)  # (n, ..., K, d)
+            noise = self._component_noise((n, *self.batch_shape, K), generator)
+            z = z * self._root_times(noise).unsqueeze(-1)
+            draws = self.loc + (self._tril @ z.unsqueeze(-1)).squeeze(-1)  # (n, ..., K, d)
             index = comp[..., None, None].expand(n, *self.batch_shape, 1, d)
             out = draws.gather(-2, index).squeeze(-2)
         return out.reshape(*sample_shape, *self.batch_shape, d)
@@ -184,10 +238,11 @@ class _Mixture(Distribution):
         i = as_index(idx, d, "idx").to(self.loc.device)
         k = i.numel()
         if torch.equal(i.cpu(), torch.arange(k)):
-            tril = self.scale_tril[..., :k, :k]
+            tril = self._tril[..., :k, :k]
         else:
-            tril = safe_cholesky(sub_matrix(self.scale, i, i), "marginal scale")
-        return self._from_parts(self.log_weights, self.loc.index_select(-1, i), tril, self._params)
+            tril = safe_cholesky(sub_matrix(self._shared_scale, i, i), "marginal scale")
+        return self._from_parts(self.log_weights, self.loc.index_select(-1, i), tril, self._params,
+                                self._tril_root)
 
     def affine(self, A: torch.Tensor, b: torch.Tensor | None = None, noise: float = 0.0) -> "_Mixture":
         """Distribution of ``A x + b + ε`` with ``ε ~ N(0, noise · I)`` folded into each scale.
@@ -216,11 +271,14 @@ class _Mixture(Distribution):
                 raise ValueError(f"b must have trailing dimension {A.shape[-2]} (rows of A); got {tuple(b.shape)}")
             check_finite(b, "b")
             loc = loc + b.unsqueeze(-2)
-        scale = gram(A_ @ self.scale_tril)
+        scale = gram(A_ @ self._tril)
+        root = self._tril_root
         if noise > 0:
+            if root is not None:  # root² A S Aᵀ + noise I is not a scalar times one matrix
+                scale, root = root.square()[..., None, None] * scale, None
             scale = scale + noise * torch.eye(A.shape[-2], dtype=scale.dtype, device=scale.device)
         tril = safe_cholesky(scale, "A S Aᵀ (the mapped scale; give A full row rank or noise > 0)")
-        return self._from_parts(self.log_weights, loc, tril, self._params)
+        return self._from_parts(self.log_weights, loc, tril, self._params, root)
 
     def condition(self, idx, x: torch.Tensor, part: Part = "full", eps: float = DELTA_FLOOR) -> "_Mixture":
         """Conditional mixture of the remaining dimensions given ``x`` on the dimensions ``idx``.
@@ -243,7 +301,9 @@ class _Mixture(Distribution):
         Returns
         -------
         A mixture of the same family over the output dimensions (increasing index order) with
-        batch_shape ``broadcast(x.shape[:-1], batch_shape)``.
+        batch_shape ``broadcast(x.shape[:-1], batch_shape)``. Its scales stay factored (see
+        ``scale_tril_factors``): one Schur-complement factor per component, shared by the queries,
+        and one scalar per query and component; the dense ``scale_tril`` is formed only if read.
         """
         d = self.event_shape[0]
         i = as_index(idx, d, "idx").to(self.loc.device)
@@ -256,14 +316,20 @@ class _Mixture(Distribution):
         check_finite(x, "x")
         if part not in ("full", "aleatoric", "epistemic"):
             raise ValueError(f'part must be "full", "aleatoric" or "epistemic"; got {part!r}')
-        tril_i, gain_t, _, schur_tril = schur_blocks(self.scale, i, o)  # gain_t = L_i⁻¹ S_io
+        # on the shared factors: with S = c·B (c the squared root of factored scales), the gain
+        # S_oi S_ii⁻¹ = B_oi B_ii⁻¹ does not depend on c, δ is δ_B / c and the Schur complement c·C_B
+        tril_i, gain_t, _, schur_tril = schur_blocks(self._shared_scale, i, o)  # gain_t = L_i⁻¹ S_io
         white = tril_solve(tril_i, x.unsqueeze(-2) - self.loc.index_select(-1, i))  # (..., K, di)
         delta = white.pow(2).sum(-1)  # (..., K)
         loc = self.loc.index_select(-1, o) + (white.unsqueeze(-2) @ gain_t).squeeze(-2)
-        log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_i), i.numel())
+        half_logdet_i = half_logdet(tril_i)
+        if self._tril_root is not None:
+            delta = delta / self._tril_root.square()
+            half_logdet_i = half_logdet_i + i.numel() * torch.log(self._tril_root)
+        log_w = self.log_weights + self._component_log_prob(delta, half_logdet_i, i.numel())
         factor, params = self._conditional_scale(delta, i.numel(), part, eps)
-        tril = factor.sqrt()[..., None, None] * schur_tril
-        return self._from_parts(torch.log_softmax(log_w, -1), loc, tril, params)
+        root = self._root_times(factor.sqrt())
+        return self._from_parts(torch.log_softmax(log_w, -1), loc, schur_tril, params, root)
 
     # ---------------------------------------------------------------- family hooks
     def _component_log_prob(self, maha, half_logdet_scale, d):  # pragma: no cover - abstract
@@ -362,7 +428,8 @@ class StudentTMixture(_Mixture):
             raise ValueError(f"moment matching needs df > 2 for every component; got min df "
                              f"{float(self.df.min()):.4g} (component(s) {sorted(set(bad.nonzero()[:, -1].tolist()))})")
         factor = torch.sqrt(self.df / (self.df - 2))
-        return GaussianMixture._from_parts(self.log_weights, self.loc, factor[..., None, None] * self.scale_tril, {})
+        return GaussianMixture._from_parts(self.log_weights, self.loc, self._tril, {},
+                                           self._root_times(factor))
 
 
 class GaussianMixture(_Mixture):
