@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import torch
 
 from .._validation import safe_cholesky
@@ -38,6 +41,65 @@ def tril_solve(scale_tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
 def mahalanobis(scale_tril: torch.Tensor, diff: torch.Tensor) -> torch.Tensor:
     """Squared Mahalanobis distance ``diffᵀ (L Lᵀ)^{-1} diff`` -> (*Q, *B)."""
     return tril_solve(scale_tril, diff).pow(2).sum(-1)
+
+
+#: Inputs whose largest entry exceeds ``2**SAFE_EXPONENT`` are scaled by an exact power of two
+#: before squares are formed, so Mahalanobis terms of any finite input never overflow into NaN.
+SAFE_EXPONENT = 64
+
+
+class Whitened(NamedTuple):
+    """``L⁻¹(x − loc)`` with its squared norm, overflow-safe (see :func:`whiten`)."""
+
+    white: torch.Tensor             #: ``2^-k L⁻¹(x − loc)`` (*Q, *B, d)
+    exponent: torch.Tensor | None   #: ``k`` (*Q, *B), None where no input needed scaling
+    maha: torch.Tensor              #: ``δ = ‖L⁻¹(x − loc)‖²`` (*Q, *B); ``inf`` where δ overflows
+    log_maha: torch.Tensor          #: ``log δ`` (*Q, *B), finite wherever δ > 0 and L⁻¹x is finite
+
+
+def scale_exponent(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """Binary exponent ``k >= 0`` that brings the entries of ``x`` along ``dim`` to ``≤ 2^64``."""
+    exponent = torch.frexp(x.detach().abs().amax(dim)).exponent
+    return (exponent - SAFE_EXPONENT).clamp_min(0)
+
+
+def whiten(scale_tril: torch.Tensor, x: torch.Tensor, loc: torch.Tensor) -> Whitened:
+    """Whitened residuals and squared Mahalanobis distances of ``x`` (*Q, *B, d) to ``loc`` (*B, d).
+
+    While ``δ`` is finite this is ``tril_solve(L, x − loc)``; otherwise ``x`` and ``loc`` are scaled
+    by ``2^-k`` (exact) before the solve, so that ``log δ`` and ``2^k`` times the whitened vector
+    stay representable for any finite input.
+    """
+    white = tril_solve(scale_tril, x - loc)
+    maha = white.pow(2).sum(-1)
+    finite = torch.isfinite(maha)
+    if bool(finite.all()):
+        return Whitened(white, None, maha, maha.clamp_min(torch.finfo(maha.dtype).tiny).log())
+    k = torch.maximum(scale_exponent(x), scale_exponent(loc)).expand(maha.shape)
+    k = torch.where(finite, 0, k)
+    t = torch.ldexp(torch.ones_like(maha), -k).unsqueeze(-1)
+    white = torch.where(finite.unsqueeze(-1), white, tril_solve(scale_tril, x * t - loc * t))
+    tiny = torch.finfo(maha.dtype).tiny
+    log_maha = white.pow(2).sum(-1).clamp_min(tiny).log() + (2.0 * math.log(2.0)) * k.to(maha.dtype)
+    return Whitened(white, k, torch.where(finite, maha, exp_or_inf(log_maha)), log_maha)
+
+
+def exp_or_inf(log_x: torch.Tensor) -> torch.Tensor:
+    """``exp(log_x)``, a constant ``inf`` where it overflows (so its gradient stays finite)."""
+    safe = log_x < math.log(torch.finfo(log_x.dtype).max)
+    value = torch.where(safe, log_x, 0.0).exp()
+    return torch.where(safe, value, torch.full_like(value, math.inf))
+
+
+def log1p_ratio(maha: torch.Tensor, log_maha: torch.Tensor, df: torch.Tensor) -> torch.Tensor:
+    """``log(1 + δ/ν)``, also where ``δ`` or ``δ/ν`` overflows (then from ``log δ − log ν``)."""
+    ratio = maha / df
+    finite = torch.isfinite(ratio)
+    if bool(finite.all()):
+        return torch.log1p(ratio)
+    big = torch.where(finite, 0.0, log_maha - torch.log(df))  # safe values in the unused branch
+    return torch.where(finite, torch.log1p(torch.where(finite, ratio, 0.0)),
+                       torch.logaddexp(torch.zeros_like(big), big))
 
 
 def half_logdet(scale_tril: torch.Tensor) -> torch.Tensor:

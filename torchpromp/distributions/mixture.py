@@ -26,7 +26,7 @@ from torch.distributions.utils import lazy_property
 
 from .._validation import (as_float_tensor, as_index, check_finite, check_positive, check_probability_vector,
                            check_scale_tril, complement_index, safe_cholesky)
-from ._linalg import gram, half_logdet, mahalanobis, schur_blocks, sub_matrix, tril_solve
+from ._linalg import exp_or_inf, gram, half_logdet, mahalanobis, schur_blocks, sub_matrix, whiten
 from ._random import categorical, standard_normal, student_t_mixing
 from .student_t import student_t_log_density, t_covariance_factor
 
@@ -316,29 +316,44 @@ class _Mixture(Distribution):
         check_finite(x, "x")
         if part not in ("full", "aleatoric", "epistemic"):
             raise ValueError(f'part must be "full", "aleatoric" or "epistemic"; got {part!r}')
+        if isinstance(eps, bool) or not isinstance(eps, (int, float)) \
+                or not (math.isfinite(eps) and eps > 0):
+            raise ValueError(f"eps must be a positive finite number (the floor on δ); got {eps!r}")
         # on the shared factors: with S = c·B (c the squared root of factored scales), the gain
         # S_oi S_ii⁻¹ = B_oi B_ii⁻¹ does not depend on c, δ is δ_B / c and the Schur complement c·C_B
         tril_i, gain_t, _, schur_tril = schur_blocks(self._shared_scale, i, o)  # gain_t = L_i⁻¹ S_io
-        white = tril_solve(tril_i, x.unsqueeze(-2) - self.loc.index_select(-1, i))  # (..., K, di)
-        delta = white.pow(2).sum(-1)  # (..., K)
-        loc = self.loc.index_select(-1, o) + (white.unsqueeze(-2) @ gain_t).squeeze(-2)
-        half_logdet_i = half_logdet(tril_i)
+        # overflow-safe: for inputs so far out that δ overflows, white is 2^-k L_i⁻¹(x − m^i)
+        w = whiten(tril_i, x.unsqueeze(-2), self.loc.index_select(-1, i))  # (..., K, di)
+        shift = (w.white.unsqueeze(-2) @ gain_t).squeeze(-2)
+        if w.exponent is not None:
+            shift = torch.ldexp(shift, w.exponent.unsqueeze(-1))
+        loc = self.loc.index_select(-1, o) + shift
+        delta, log_delta, half_logdet_i = w.maha, w.log_maha, half_logdet(tril_i)
         if self._tril_root is not None:
             delta = delta / self._tril_root.square()
+            log_delta = log_delta - 2.0 * torch.log(self._tril_root)
             half_logdet_i = half_logdet_i + i.numel() * torch.log(self._tril_root)
-        log_w = self.log_weights + self._component_log_prob(delta, half_logdet_i, i.numel())
-        factor, params = self._conditional_scale(delta, i.numel(), part, eps)
-        root = self._root_times(factor.sqrt())
-        return self._from_parts(torch.log_softmax(log_w, -1), loc, schur_tril, params, root)
+        log_w = self.log_weights + self._component_log_prob(delta, half_logdet_i, i.numel(),
+                                                            log_delta)
+        log_w = torch.log_softmax(log_w, -1)
+        if w.exponent is not None and bool(torch.isnan(log_w).any()):
+            # every component density underflowed (a Gaussian at an input beyond float range): the
+            # nearest components take all the weight, the limit of the exact weights
+            nearest = log_delta == log_delta.amin(-1, keepdim=True)
+            limit = torch.where(nearest, self.log_weights - half_logdet_i, -math.inf)
+            log_w = torch.where(torch.isnan(log_w), torch.log_softmax(limit, -1), log_w)
+        root, params = self._conditional_scale(delta, log_delta, i.numel(), part, eps)
+        return self._from_parts(log_w, loc, schur_tril, params, self._root_times(root))
 
     # ---------------------------------------------------------------- family hooks
-    def _component_log_prob(self, maha, half_logdet_scale, d):  # pragma: no cover - abstract
+    def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):  # pragma: no cover
         raise NotImplementedError
 
     def _component_noise(self, shape, generator):  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _conditional_scale(self, delta, d_in, part, eps):  # pragma: no cover - abstract
+    def _conditional_scale(self, delta, log_delta, d_in, part, eps):  # pragma: no cover - abstract
+        """``(sqrt of the scale factor (..., K), conditional params)``."""
         raise NotImplementedError
 
     @property
@@ -388,13 +403,13 @@ class StudentTMixture(_Mixture):
             check_positive(df, "df")
         super().__init__(log_weights, loc, scale_tril, {"df": df}, validate_args)
 
-    def _component_log_prob(self, maha, half_logdet_scale, d):
-        return student_t_log_density(self.df, maha, half_logdet_scale, d)
+    def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):
+        return student_t_log_density(self.df, maha, half_logdet_scale, d, log_maha)
 
     def _component_noise(self, shape, generator):
         return student_t_mixing(self.df.expand(shape), generator)
 
-    def _conditional_scale(self, delta, d_in, part, eps):
+    def _conditional_scale(self, delta, log_delta, d_in, part, eps):
         nu = self.df
         denom = nu + d_in
         if part == "full":
@@ -403,7 +418,16 @@ class StudentTMixture(_Mixture):
             factor = (nu / denom).expand_as(delta)
         else:
             factor = delta.clamp_min(eps) / denom
-        return factor, {"df": denom.expand_as(delta)}
+        root = factor.sqrt()
+        finite = torch.isfinite(factor)
+        if not bool(finite.all()):  # δ overflowed: the same factor from log δ
+            if part == "full":
+                log_factor = torch.logaddexp(torch.log(nu).expand_as(log_delta), log_delta)
+            else:
+                log_factor = log_delta.clamp_min(math.log(eps))
+            log_factor = torch.where(finite, 0.0, log_factor - torch.log(denom))
+            root = torch.where(finite, root, exp_or_inf(0.5 * log_factor))
+        return root, {"df": denom.expand_as(delta)}
 
     @property
     def covariance_matrix(self) -> torch.Tensor:
@@ -468,13 +492,13 @@ class GaussianMixture(_Mixture):
         """Component covariances (..., K, d, d)."""
         return self.scale
 
-    def _component_log_prob(self, maha, half_logdet_scale, d):
+    def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):
         return -0.5 * (d * math.log(2 * math.pi) + maha) - half_logdet_scale
 
     def _component_noise(self, shape, generator):
         return torch.ones(shape, dtype=self.loc.dtype, device=self.loc.device)
 
-    def _conditional_scale(self, delta, d_in, part, eps):
+    def _conditional_scale(self, delta, log_delta, d_in, part, eps):
         if part != "full":
             raise ValueError(f'a Gaussian mixture has no aleatoric/epistemic split; part must be "full", got {part!r}')
         return torch.ones_like(delta), {}

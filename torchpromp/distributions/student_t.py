@@ -10,16 +10,20 @@ from torch.distributions import Distribution, constraints
 from torch.distributions.utils import lazy_property
 
 from .._validation import check_finite, check_positive
-from ._linalg import gram, half_logdet, mahalanobis
+from ._linalg import gram, half_logdet, log1p_ratio, mahalanobis
 from ._random import standard_normal, student_t_mixing
 
 __all__ = ["MultivariateStudentT"]
 
 
-def student_t_log_density(df: torch.Tensor, maha: torch.Tensor, half_logdet_scale: torch.Tensor, d: int) -> torch.Tensor:
-    """Log density of a d-variate t from its squared Mahalanobis distance and ``½ log|S|``."""
+def student_t_log_density(df: torch.Tensor, maha: torch.Tensor, half_logdet_scale: torch.Tensor,
+                          d: int, log_maha: torch.Tensor | None = None) -> torch.Tensor:
+    """Log density of a d-variate t from its squared Mahalanobis distance and ``½ log|S|``;
+    ``log_maha`` (``log δ``, see :func:`~torchpromp.distributions._linalg.whiten`) keeps it finite
+    where δ overflows."""
+    log1p = torch.log1p(maha / df) if log_maha is None else log1p_ratio(maha, log_maha, df)
     return (torch.lgamma(0.5 * (df + d)) - torch.lgamma(0.5 * df) - 0.5 * d * torch.log(df * math.pi)
-            - half_logdet_scale - 0.5 * (df + d) * torch.log1p(maha / df))
+            - half_logdet_scale - 0.5 * (df + d) * log1p)
 
 
 def t_covariance_factor(df: torch.Tensor) -> torch.Tensor:

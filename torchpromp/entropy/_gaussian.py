@@ -13,7 +13,7 @@ import torch
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
 from .._validation import check_finite, safe_cholesky
-from ..distributions._linalg import half_logdet, mahalanobis
+from ..distributions._linalg import half_logdet, whiten
 
 LOG_2PI_E = math.log(2.0 * math.pi) + 1.0
 
@@ -56,6 +56,25 @@ def mixture_parts(gmm) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     return log_w.expand(batch), loc.expand(*batch, d), tril.expand(*batch, d, d)
 
 
+#: Mixtures whose largest scale entry lies outside ``2^±SCALE_LIMIT`` are rescaled before their
+#: covariances are formed (which would overflow or underflow).
+SCALE_LIMIT = 64
+
+
+def rescaled(loc: torch.Tensor, scale_tril: torch.Tensor):
+    """``(loc / s, scale_tril / s, d log s)`` with ``s`` a power of two per mixture (..., K, d, d),
+    chosen so that no covariance ``L Lᵀ`` overflows or underflows; entropies of the rescaled mixture
+    plus ``d log s`` are those of the original (exactly, for any affine-equivariant quantity).
+    ``s = 1`` (tensors returned unchanged, offset 0) for scales within ``2^±64``."""
+    exponent = torch.frexp(scale_tril.detach().abs().amax((-3, -2, -1))).exponent
+    if not bool((exponent.abs() > SCALE_LIMIT).any()):
+        return loc, scale_tril, 0.0
+    exponent = torch.where(exponent.abs() > SCALE_LIMIT, exponent, 0)
+    t = torch.ldexp(torch.ones_like(scale_tril[..., 0, 0, 0]), -exponent)
+    offset = (scale_tril.shape[-1] * math.log(2.0)) * exponent.to(scale_tril.dtype)
+    return loc * t[..., None, None], scale_tril * t[..., None, None, None], offset
+
+
 def gaussian_entropy(scale_tril: torch.Tensor) -> torch.Tensor:
     """Entropy ``½ (d log 2πe + log|Σ|)`` of N(·, L Lᵀ): scale_tril (..., d, d) -> (...)."""
     return 0.5 * scale_tril.shape[-1] * LOG_2PI_E + half_logdet(scale_tril)
@@ -73,12 +92,18 @@ def chernoff(loc: torch.Tensor, scale_tril: torch.Tensor, alpha: float) -> torch
     With ``Σ_α = (1−α) Σ_i + α Σ_j`` (α weights Σ_j while the exponent α sits on p_i, DESIGN §3.5):
     ``C_α = α(1−α)/2 · Δᵀ Σ_α⁻¹ Δ + ½ log(|Σ_α| / (|Σ_i|^{1−α} |Σ_j|^α))``.
     """
-    diff, tril_i, tril_j = _pairs(loc, scale_tril)
+    _, tril_i, tril_j = _pairs(loc, scale_tril)
     cov_i, cov_j = tril_i @ tril_i.mT, tril_j @ tril_j.mT
     cov_alpha = (1.0 - alpha) * cov_i + alpha * cov_j
     tril_alpha = safe_cholesky(0.5 * (cov_alpha + cov_alpha.mT), "pairwise Chernoff covariance")
     log_ratio = half_logdet(tril_alpha) - (1.0 - alpha) * half_logdet(tril_i) - alpha * half_logdet(tril_j)
-    return 0.5 * alpha * (1.0 - alpha) * mahalanobis(tril_alpha, diff) + log_ratio
+    return 0.5 * alpha * (1.0 - alpha) * _pair_mahalanobis(tril_alpha, loc) + log_ratio
+
+
+def _pair_mahalanobis(scale_tril: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
+    """``(μ_i − μ_j)ᵀ (L Lᵀ)⁻¹ (μ_i − μ_j)`` of all pairs -> (..., K, K); ``inf`` (never NaN)
+    where it overflows."""
+    return whiten(scale_tril, loc.unsqueeze(-2), loc.unsqueeze(-3)).maha
 
 
 def kl(loc: torch.Tensor, scale_tril: torch.Tensor) -> torch.Tensor:
@@ -88,7 +113,8 @@ def kl(loc: torch.Tensor, scale_tril: torch.Tensor) -> torch.Tensor:
     tril_j = tril_j.expand(shape)
     trace = torch.linalg.solve_triangular(tril_j, tril_i.expand(shape), upper=False).pow(2).sum((-2, -1))
     d = loc.shape[-1]
-    return 0.5 * (trace + mahalanobis(tril_j, diff) - d) + half_logdet(tril_j) - half_logdet(tril_i)
+    maha = _pair_mahalanobis(tril_j.expand(*diff.shape, d), loc)
+    return 0.5 * (trace + maha - d) + half_logdet(tril_j) - half_logdet(tril_i)
 
 
 def kolchinsky_tracey(log_weights: torch.Tensor, entropies: torch.Tensor, divergence: torch.Tensor,

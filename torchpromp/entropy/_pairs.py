@@ -95,10 +95,12 @@ def cluster_eigenvalues(lam: torch.Tensor, rtol: float = CLUSTER_RTOL) -> torch.
     return torch.as_tensor(ids, device=lam.device).reshape(lam.shape)
 
 
-def _quadratic_features(xt: torch.Tensor) -> torch.Tensor:
-    """``(1, x, x_a x_b for a ≤ b)``: xt (..., d_i, N) -> (..., F, N)."""
+def _quadratic_features(xt: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+    """``(1, x, x_a x_b for a ≤ b)``: xt (..., d_i, N) -> (..., F, N); with a query scale
+    ``t (..., 1, N)`` (queries given as ``t x``) those of ``t y(x)``: ``(t², t · t x, …)``."""
     a, b = torch.triu_indices(xt.shape[-2], xt.shape[-2], device=xt.device)
-    return torch.cat([torch.ones_like(xt[..., :1, :]), xt, xt[..., a, :] * xt[..., b, :]], -2)
+    one, linear = (torch.ones_like(xt[..., :1, :]), xt) if t is None else (t.square(), xt * t)
+    return torch.cat([one, linear, xt[..., a, :] * xt[..., b, :]], -2)
 
 
 class PairTerms:
@@ -148,23 +150,31 @@ class PairTerms:
         self.q_lam = q * lam.unsqueeze(-2)
         self.lam_counts = lam.unsqueeze(-2) if self.counts is None else lam.unsqueeze(-2) * self.counts
 
-    def _sums(self, xt: torch.Tensor, s: torch.Tensor, c: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """``Σ_m log u_m`` and ``Σ_m y_m² / u_m`` with ``u = c + s λ``: s (..., P, 1, N) -> 2 × (..., P, N)."""
+    def _sums(self, xt: torch.Tensor, s: torch.Tensor, c: float,
+              t: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``Σ_m log u_m`` and ``Σ_m y_m² / u_m`` with ``u = c + s λ``:
+        s (..., P, 1, N) -> 2 × (..., P, N).
+
+        With a query scale ``t`` (..., 1, N) the queries are ``t x`` and the second sum is that of
+        ``(t y_m)²`` (overflow-safe for huge queries)."""
         if self.quadratic:
             log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam_one, self.lam_max, self.q, self.q_lam,
                                                         self.lam_counts, self.counts)
-            quad = (_quadratic_features(xt).unsqueeze(-3) * moments).sum(-2)
+            quad = (_quadratic_features(xt, t).unsqueeze(-3) * moments).sum(-2)
             return log_sum - self.n_pad * math.log(c), quad
         u = self.lam * s + c
-        y2 = (self.offset + self.gain @ xt.unsqueeze(-3)).square()
+        offset = self.offset if t is None else self.offset * t.unsqueeze(-3)
+        y2 = (offset + self.gain @ xt.unsqueeze(-3)).square()
         return u.log().sum(-2), (y2 / u).sum(-2)
 
     def chernoff(self, xt: torch.Tensor, log_ai: torch.Tensor, log_r: torch.Tensor, alpha: float,
-                 beta: float) -> torch.Tensor:
+                 beta: float, t: torch.Tensor | None = None) -> torch.Tensor:
         """Chernoff-α term of every pair for queries xt (..., d_i, N), in the direction β -> (..., P, N).
 
         ``log_ai``, ``log_r``: (..., P, N) log scale factor of the first component and log ratio r.
+        ``t`` (..., 1, N): optional query scale (queries given as ``t x``; ``log_ai`` then that of
+        ``t² a_i``), see :meth:`_sums`.
         """
-        log_sum, quad = self._sums(xt, (beta * log_r.exp()).unsqueeze(-2), 1.0 - beta)
+        log_sum, quad = self._sums(xt, (beta * log_r.exp()).unsqueeze(-2), 1.0 - beta, t)
         return (0.5 * alpha * (1.0 - alpha) * quad * torch.exp(-log_ai)
                 + 0.5 * (log_sum - beta * (self.d_out * log_r + self.sum_log_lam)))

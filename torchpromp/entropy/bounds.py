@@ -15,7 +15,8 @@ import torch
 
 from .._validation import check_int
 from ..distributions._random import run_seeded
-from ._gaussian import check_alpha, chernoff, gaussian_entropy, kl, kolchinsky_tracey, mixture_parts
+from ._gaussian import (check_alpha, chernoff, gaussian_entropy, kl, kolchinsky_tracey,
+                        mixture_parts, rescaled)
 
 __all__ = ["lower_bound", "upper_bound", "monte_carlo"]
 
@@ -42,7 +43,8 @@ def lower_bound(gmm, alpha: float = 0.5) -> torch.Tensor:
     """
     alpha = check_alpha(alpha)
     log_w, loc, tril = mixture_parts(gmm)
-    return kolchinsky_tracey(log_w, gaussian_entropy(tril), chernoff(loc, tril, alpha))
+    loc, tril, offset = rescaled(loc, tril)
+    return kolchinsky_tracey(log_w, gaussian_entropy(tril), chernoff(loc, tril, alpha)) + offset
 
 
 def upper_bound(gmm) -> torch.Tensor:
@@ -52,7 +54,8 @@ def upper_bound(gmm) -> torch.Tensor:
     returns ``(...)``.
     """
     log_w, loc, tril = mixture_parts(gmm)
-    return kolchinsky_tracey(log_w, gaussian_entropy(tril), kl(loc, tril))
+    loc, tril, offset = rescaled(loc, tril)
+    return kolchinsky_tracey(log_w, gaussian_entropy(tril), kl(loc, tril)) + offset
 
 
 def _draw(dist, n: int, generator: torch.Generator | None) -> torch.Tensor:

@@ -21,7 +21,8 @@ import torch
 from .._validation import (as_float_tensor, as_index, check_finite, check_int, check_last_dim,
                            check_positive, complement_index)
 from ..distributions import DELTA_FLOOR
-from ..distributions._linalg import half_logdet, schur_blocks
+from ..distributions._linalg import (exp_or_inf, half_logdet, log1p_ratio, scale_exponent,
+                                   schur_blocks)
 from ..distributions.student_t import student_t_log_density
 from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
@@ -201,27 +202,50 @@ class EpistemicLowerBound:
         restricted.pairs = PairTerms(lam, e + (gain @ shift).squeeze(-1), gain @ a.unsqueeze(-3))
         return restricted
 
-    def _delta(self, xt: torch.Tensor) -> torch.Tensor:
-        """Mahalanobis distances ``δ_k`` of queries ``xt (*B, d_q, N)`` to the input means -> (*B, K, N)."""
+    def _delta(self, xt: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        """Mahalanobis distances ``δ_k`` of queries ``xt (*B, d_q, N)`` to the input means
+        -> (*B, K, N); with a query scale ``t (*B, 1, N)`` the queries are ``t x`` and the
+        result is ``t² δ_k``."""
         if self._plane is None:
-            resid = xt.unsqueeze(-3) - self.loc_in.unsqueeze(-1)                      # (*B, K, d_i, N)
+            loc = self.loc_in.unsqueeze(-1)
+            if t is not None:
+                loc = loc * t.unsqueeze(-3)
+            resid = xt.unsqueeze(-3) - loc                                  # (*B, K, d_i, N)
             return _tri_solve(self.tril_in, resid).pow(2).sum(-2)
         rest, projected, t_factor = self._plane
-        return rest.unsqueeze(-1) + (projected.unsqueeze(-1) + t_factor @ xt.unsqueeze(-3)).pow(2).sum(-2)
+        rest, projected = rest.unsqueeze(-1), projected.unsqueeze(-1)
+        if t is not None:
+            rest, projected = rest * t.square(), projected * t.unsqueeze(-3)
+        return rest + (projected + t_factor @ xt.unsqueeze(-3)).pow(2).sum(-2)
 
     def _block(self, xt: torch.Tensor) -> torch.Tensor:
         """Bound for one block of queries laid out as ``xt (*B, d_q, N)`` -> (*B, N)."""
-        delta = self._delta(xt)                                                       # (*B, K, N)
+        # queries beyond 2^64 are scaled by t = 2^-k (exact), so no square overflows: δ, the means'
+        # differences and the scales a_k all grow as x², the Chernoff quadratic terms stay finite
+        k = scale_exponent(xt, -2).unsqueeze(-2)                                      # (*B, 1, N)
+        t = torch.ldexp(torch.ones_like(xt[..., :1, :]), -k) if bool((k > 0).any()) else None
+        if t is not None:
+            xt = xt * t
+        delta = self._delta(xt, t)                                                    # (*B, K, N)
+        log_delta = delta.clamp_min(torch.finfo(delta.dtype).tiny).log()  # finite, safe grad
+        if t is not None:
+            log_delta = log_delta + (2.0 * math.log(2.0)) * k.to(delta.dtype)
+        if t is not None:
+            delta = exp_or_inf(log_delta)                                             # may be inf
         df, df_post = self.df.unsqueeze(-1), self.df_post.unsqueeze(-1)
         log_pi = torch.log_softmax(self.log_w.unsqueeze(-1) + self.log_norm.unsqueeze(-1)
-                                   - 0.5 * df_post * torch.log1p(delta / df), -2)
-        log_a = torch.log(delta.clamp_min(self.eps)) - torch.log(df_post - 2.0)     # Σ_k = a_k C_k
+                                   - 0.5 * df_post * log1p_ratio(delta, log_delta, df), -2)
+        log_a = log_delta.clamp_min(math.log(self.eps)) - torch.log(df_post - 2.0)   # Σ_k = a_k C_k
         entropy = 0.5 * self.d_out * (LOG_2PI_E + log_a) + self.half_logdet_c.unsqueeze(-1)
         log_ai = log_a.index_select(-2, self.pair_i)                                 # (*B, P, N)
         log_r = log_a.index_select(-2, self.pair_j) - log_ai
-        xc = xt - self.centre.unsqueeze(-1)
-        c_ij = self.pairs.chernoff(xc, log_ai, log_r, self.alpha, self.alpha)        # C_α(p_i, p_j)
-        c_ji = c_ij if self.alpha == 0.5 else self.pairs.chernoff(xc, log_ai, log_r, self.alpha, 1.0 - self.alpha)
+        centre = self.centre.unsqueeze(-1)
+        xc = xt - (centre if t is None else centre * t)
+        if t is not None:
+            log_ai = log_ai - (2.0 * math.log(2.0)) * k.to(delta.dtype)  # that of t² a_i
+        c_ij = self.pairs.chernoff(xc, log_ai, log_r, self.alpha, self.alpha, t)     # C_α(p_i, p_j)
+        c_ji = c_ij if self.alpha == 0.5 else self.pairs.chernoff(xc, log_ai, log_r, self.alpha,
+                                                                    1.0 - self.alpha, t)
         return kolchinsky_tracey(log_pi, entropy, self._pair_matrix(c_ij, c_ji), dim=-2)
 
     def _pair_matrix(self, c_ij: torch.Tensor, c_ji: torch.Tensor) -> torch.Tensor:
