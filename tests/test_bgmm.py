@@ -65,10 +65,10 @@ def test_same_init_matches_sklearn(prior_type, init_params):
     np.testing.assert_allclose(ours.precisions_cholesky_.numpy(), sk.precisions_cholesky_, atol=1e-9)
     np.testing.assert_allclose(ours.precisions_.numpy(), sk.precisions_, rtol=1e-8, atol=1e-9)
     np.testing.assert_allclose(ours.covariances_.numpy(), sk.covariances_, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(ours.score_samples(Y).numpy(), sk.score_samples(Y), rtol=1e-9)
-    np.testing.assert_allclose(ours.predict_proba(Y).numpy(), sk.predict_proba(Y), atol=1e-9)
+    np.testing.assert_allclose(ours.score_samples(Y), sk.score_samples(Y), rtol=1e-9)
+    np.testing.assert_allclose(ours.predict_proba(Y), sk.predict_proba(Y), atol=1e-9)
     assert ours.score(Y) == pytest.approx(sk.score(Y), rel=1e-9)
-    np.testing.assert_array_equal(ours.predict(Y).numpy(), sk.predict(Y))
+    np.testing.assert_array_equal(ours.predict(Y), sk.predict(Y))
     assert_matches_sklearn(ours, sk, Y, rtol=1e-6)
 
 
@@ -83,7 +83,7 @@ def test_given_responsibilities_low_rank_path_matches_sklearn(prior_type):
     sk.resp0 = resp0
     sk.fit(X)
     ours = BayesianGMM(covariance_prior=0.01, **kw).fit(X, init_resp=resp0)
-    assert "factor" in ours._params  # the low-rank representation was used
+    assert ours._params["covariance"].kind == "low_rank"  # the low-rank representation was used
     assert ours.n_iter_ == sk.n_iter_
     np.testing.assert_allclose(ours.lower_bound_, sk.lower_bound_, rtol=1e-9)
     np.testing.assert_allclose(ours.precisions_cholesky_.numpy(), sk.precisions_cholesky_, rtol=1e-6, atol=1e-8)
@@ -107,7 +107,7 @@ def test_from_sklearn_predictive_is_bishop_10_81(prior_type):
                                  random_state=0).fit(X)
     ours = BayesianGMM.from_sklearn(sk)
     assert_matches_sklearn(ours, sk, Y, rtol=1e-10)
-    np.testing.assert_allclose(ours.score_samples(Y).numpy(), sk.score_samples(Y), rtol=1e-10)
+    np.testing.assert_allclose(ours.score_samples(Y), sk.score_samples(Y), rtol=1e-10)
     assert ours.predictive().df.tolist() == pytest.approx(list(sk.degrees_of_freedom_ + 1 - X.shape[1]))
 
 
@@ -138,7 +138,7 @@ def test_low_rank_and_dense_paths_agree():
     kw = dict(n_components=3, mean_precision_prior=1e-4, random_state=0)
     low = BayesianGMM(covariance_prior=0.01, **kw).fit(X)
     dense = BayesianGMM(covariance_prior=0.01 * np.eye(40), **kw).fit(X)
-    assert "factor" in low._params and "factor" not in dense._params
+    assert low._params["covariance"].kind == "low_rank" and dense._params["covariance"].kind == "dense"
     torch.testing.assert_close(low.covariances_, dense.covariances_, rtol=1e-10, atol=1e-13)
     torch.testing.assert_close(low.predictive().log_prob(torch.as_tensor(Y)),
                                dense.predictive().log_prob(torch.as_tensor(Y)), rtol=1e-10, atol=0)
@@ -154,7 +154,7 @@ def test_batched_fit_equals_one_by_one(prior_type, shape, cov_prior):
     kw = dict(n_components=3, weight_concentration_prior_type=prior_type, covariance_prior=cov_prior,
               random_state=0, tol=1e-6)
     batched = BayesianGMM(**kw).fit(torch.as_tensor(data))
-    assert ("factor" in batched._params) == (cov_prior is not None)  # both W⁻¹ representations
+    assert (batched._params["covariance"].kind == "low_rank") == (cov_prior is not None)  # both W⁻¹ representations
     Y = torch.as_tensor(clusters(n_per=n_per, d=d, spread=4.0, seed=9)[1])
     pred = batched.predictive()
     assert pred.batch_shape == (3,) and batched.means_.shape == (3, 3, d)
@@ -218,7 +218,7 @@ def test_two_demos_predictive_df_is_three():
 # ----------------------------------------------------------------------------- other API
 def test_sample_is_deterministic_and_matches_the_mixture_mean():
     X, _ = clusters(seed=7)
-    model = BayesianGMM(n_components=3, random_state=0).fit(X)
+    model = BayesianGMM(n_components=3, random_state=0).fit(torch.as_tensor(X))  # tensor in, tensors out
     s1, y1 = model.sample(20000, random_state=5)
     s2, _ = model.sample(20000, random_state=5)
     assert torch.equal(s1, s2) and s1.shape == (20000, 4) and y1.shape == (20000,)
@@ -260,9 +260,9 @@ def test_not_fitted():
 
 
 @pytest.mark.parametrize("X,kw,match", [
-    (np.zeros((1, 3)), {}, "at least 2 samples"),
-    (np.array([[0.0, 1.0], [np.nan, 2.0], [1.0, 1.0]]), {}, "X contains"),
-    (np.zeros(5), {}, r"X must have shape \(N, d\)"),
+    (np.zeros((1, 3)), {}, "1 sample"),
+    (np.array([[0.0, 1.0], [np.nan, 2.0], [1.0, 1.0]]), {}, "X contains NaN"),
+    (np.zeros(5), {}, "Expected 2D array, got 1D array"),
     (np.zeros((2, 2, 2, 2)), {}, r"X must have shape \(N, d\)"),
     (np.random.randn(5, 2), {"n_components": 0}, "n_components"),
     (np.random.randn(5, 2), {"n_components": 6}, "n_components"),
@@ -283,7 +283,7 @@ def test_bad_input_names_the_argument(X, kw, match):
 
 def test_bad_query_shape():
     model = BayesianGMM(n_components=2, random_state=0).fit(np.random.RandomState(0).randn(10, 3))
-    with pytest.raises(ValueError, match=r"X must have shape \(n, 3\)"):
+    with pytest.raises(ValueError, match="X has 2 features, but BayesianGMM is expecting 3 features"):
         model.score_samples(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="init_resp"):
         BayesianGMM(n_components=2).fit(np.zeros((10, 3)) + np.arange(3), init_resp=np.ones((10, 2)))

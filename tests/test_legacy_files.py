@@ -18,17 +18,31 @@ DATA = Path(__file__).resolve().parent / "data"
 @pytest.mark.parametrize("name", ["legacy_low_rank", "legacy_dense"])
 def test_legacy_file_loads_as_the_model_it_was_fitted_as(name):
     loaded = BayesianProMP.load(DATA / f"{name}.safetensors")
-    refit = BayesianProMP(loaded.basis, blocks=loaded.blocks, n_components=loaded.n_components,
-                          covariance_prior=loaded.covariance_prior,
-                          mean_precision_prior=loaded.mean_precision_prior,
-                          random_state=loaded.random_state, **loaded.bgmm_options).fit_weights(loaded.weights_)
+    refit = BayesianProMP(
+        loaded.basis,
+        blocks=loaded.blocks,
+        n_components=loaded.n_components,
+        covariance_prior=loaded.covariance_prior,
+        mean_precision_prior=loaded.mean_precision_prior,
+        random_state=loaded.random_state,
+        **loaded.bgmm_options,
+    ).fit_weights(loaded.weights_)
     queries = loaded.weights_ + 0.05
-    torch.testing.assert_close(loaded.predictive_.log_prob(queries), refit.predictive_.log_prob(queries),
-                               rtol=1e-10, atol=0)
+    torch.testing.assert_close(
+        loaded.predictive_.log_prob(queries),
+        refit.predictive_.log_prob(queries),
+        rtol=1e-10,
+        atol=0,
+    )
     for attr in ("means_", "covariances_", "weights_", "degrees_of_freedom_", "mean_precision_"):
-        torch.testing.assert_close(getattr(loaded.bgmm_, attr), getattr(refit.bgmm_, attr), rtol=1e-10,
-                                   atol=1e-13)
+        torch.testing.assert_close(
+            getattr(loaded.bgmm_, attr), getattr(refit.bgmm_, attr), rtol=1e-10, atol=1e-13
+        )
     assert loaded.bgmm_.lower_bound_ == pytest.approx(refit.bgmm_.lower_bound_, rel=1e-12)
     goals = loaded.weights_.new_tensor([[0.2, 0.5], [0.4, 0.9]])
-    torch.testing.assert_close(loaded.map_trajectory(goals, block="object", output="robot"),
-                               refit.map_trajectory(goals, block="object", output="robot"), rtol=1e-8, atol=1e-10)
+    torch.testing.assert_close(
+        loaded.map_trajectory(goals, block="object", output="robot"),
+        refit.map_trajectory(goals, block="object", output="robot"),
+        rtol=1e-8,
+        atol=1e-10,
+    )

@@ -4,7 +4,8 @@ Layers (DESIGN §1), each usable without the ones above it: :mod:`torchpromp.bas
 :mod:`torchpromp.distributions`, :mod:`torchpromp.entropy`, :mod:`torchpromp.bgmm` /
 :mod:`torchpromp.promp`, :mod:`torchpromp.optim`, :mod:`torchpromp.active`, :mod:`torchpromp.sim`
 and :mod:`torchpromp.experiments`. The last three (and ``optim``) are imported on first use, so
-``import torchpromp`` needs neither pybullet nor BoTorch.
+``import torchpromp`` needs neither pybullet nor BoTorch; :class:`BayesianGMM` (and with it
+scikit-learn) is also loaded on first use.
 """
 
 import importlib as _importlib
@@ -12,18 +13,22 @@ import importlib as _importlib
 from . import distributions, entropy
 from ._version import __version__
 from .basis import RBFBasis
-from .bgmm import BayesianGMM
 from .distributions import GaussianMixture, MultivariateStudentT, StudentTMixture
 from .promp import BayesianProMP
 from .task import Task
 
-_LAZY_SUBMODULES = ("optim", "active", "sim", "experiments", "cli")
+_LAZY_SUBMODULES = ("bgmm", "optim", "active", "sim", "experiments", "cli")
 
 __all__ = ["__version__", "RBFBasis", "MultivariateStudentT", "StudentTMixture", "GaussianMixture",
            "BayesianGMM", "BayesianProMP", "Task", "distributions", "entropy", *_LAZY_SUBMODULES]
 
 
 def __getattr__(name: str):
+    if name == "BayesianGMM":  # a scikit-learn estimator: importing it imports scikit-learn
+        from .bgmm import BayesianGMM
+
+        globals()[name] = BayesianGMM
+        return BayesianGMM
     if name in _LAZY_SUBMODULES:
         module = _importlib.import_module(f"{__name__}.{name}")
         globals()[name] = module

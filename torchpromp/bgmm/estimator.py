@@ -1,0 +1,773 @@
+"""The :class:`BayesianGMM` estimator: scikit-learn's API over the batched VB updates."""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+from numbers import Integral, Real
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from sklearn.base import BaseEstimator, DensityMixin
+from sklearn.exceptions import ConvergenceWarning, NotFittedError
+from sklearn.utils._param_validation import Interval, StrOptions
+
+from .._validation import (
+    DEFAULT_DTYPE,
+    as_float_tensor,
+    check_device,
+    check_finite,
+    check_float_dtype,
+    check_int,
+)
+from . import state as _state
+from . import vb
+from .covariance import per_data_set
+from .initialisation import INIT_PARAMS, initial_resp, random_states
+
+__all__ = ["BayesianGMM"]
+
+# Above this many components' worth of rank (rows of V per dimension), W⁻¹ is stored dense.
+_LOW_RANK_RATIO = 0.5
+_PRIOR_KEYS = ("mean_prior_", "covariance_prior_")
+_POSITIVE = Interval(Real, 0.0, None, closed="neither")
+# integer parameters and their minimum: declared here once, for the constraints and the bool check
+_COUNTS = {"n_components": 1, "max_iter": 0, "n_init": 1, "verbose_interval": 1}
+
+
+def _select(params: dict, idx: torch.Tensor) -> dict:
+    return {k: (None if v is None else v[idx]) for k, v in params.items()}
+
+
+def _scatter(target: dict, idx: torch.Tensor, source: dict) -> None:
+    for k, v in source.items():
+        if v is not None:
+            target[k][idx] = v
+
+
+class BayesianGMM(DensityMixin, BaseEstimator):
+    r"""Variational Bayesian Gaussian mixture with full covariances (Bishop §10.2), in torch.
+
+    A scikit-learn estimator (``clone``, ``Pipeline``, ``GridSearchCV`` and
+    ``sklearn.utils.estimator_checks.check_estimator`` work) with the parameters and defaults of
+    :class:`sklearn.mixture.BayesianGaussianMixture`; only ``covariance_type="full"`` is
+    implemented.
+    Results of :meth:`predict`, :meth:`predict_proba`, :meth:`score_samples`, :meth:`score`,
+    :meth:`fit_predict` are numpy arrays for numpy (or list / DataFrame) input and tensors for
+    tensor input; :meth:`sample` follows the type of the data of the last fit. Fitted attributes are
+    tensors.
+
+    Parameters
+    ----------
+    n_components:
+        Maximum number of components ``K``.
+    covariance_type:
+        Must be ``"full"``.
+    tol:
+        Convergence threshold on the change of the lower bound between iterations.
+    reg_covar:
+        Added to the diagonal of each component's empirical covariance.
+    max_iter:
+        Maximum number of VB-EM iterations per initialisation.
+    n_init:
+        Number of initialisations; the one with the largest lower bound is kept.
+    init_params:
+        ``"kmeans"`` (sklearn's ``KMeans(n_clusters=K, n_init=1, random_state=...)``),
+        ``"k-means++"``, ``"random"`` or ``"random_from_data"`` — the same draws as sklearn.
+    weight_concentration_prior_type:
+        ``"dirichlet_process"`` (stick-breaking, default) or ``"dirichlet_distribution"``.
+    weight_concentration_prior:
+        Dirichlet (process) concentration; ``None`` means ``1 / n_components``.
+    mean_precision_prior:
+        β₀; ``None`` means 1.
+    mean_prior:
+        m₀ ``(d,)`` (or ``(B, d)`` for batched data); ``None`` means the data mean.
+    degrees_of_freedom_prior:
+        ν₀ > d − 1; ``None`` means ``d``.
+    covariance_prior:
+        W₀⁻¹: a ``(d, d)`` (or ``(B, d, d)``) matrix, a positive float ``c`` meaning ``c·I``
+        (the paper: 0.1² = 0.01), or ``None`` for the empirical covariance of the data.
+    random_state:
+        Seed (int), ``numpy.random.RandomState`` or ``None``. With an int every data set of a batch
+        gets its own ``RandomState(seed)``, so a batched fit equals fits one by one.
+    warm_start:
+        If true, a second ``fit`` starts from the previous solution (one initialisation).
+    verbose, verbose_interval:
+        Progress printing as in sklearn (every ``verbose_interval >= 1`` iterations).
+
+    Attributes
+    ----------
+    weights_: (..., K)
+        E[π_k] (stick-breaking expectation for the Dirichlet process).
+    weight_concentration_: (..., K) or tuple of two (..., K)
+        α_k, or the Beta parameters of the sticks.
+    mean_precision_: (..., K)
+        β_k.
+    means_: (..., K, d)
+        m_k.
+    degrees_of_freedom_: (..., K)
+        ν_k.
+    covariances_, precisions_, precisions_cholesky_: (..., K, d, d)
+        (ν_k W_k)⁻¹, ν_k W_k and its upper-triangular factor ``U`` with ``precisions_ = U Uᵀ``
+        (sklearn's convention); computed on first access where the fit stored a low-rank form.
+    weight_concentration_prior_, mean_precision_prior_, mean_prior_, degrees_of_freedom_prior_,
+    covariance_prior_:
+        The priors actually used.
+    lower_bound_, lower_bounds_, converged_, n_iter_:
+        Final lower bound, its history over the iterations of the best initialisation, convergence
+        flag and number of iterations — Python scalars for one data set, tensors ``(B,)`` (and a
+        list of lists for ``lower_bounds_``) for a batch.
+    n_features_in_:
+        ``d``.
+
+    Notes
+    -----
+    Batched fitting: ``fit(X)`` with ``X`` of shape ``(B, N, d)`` fits ``B`` independent data sets
+    in one call (every fitted tensor gets a leading ``B``), equal to fitting them one by one.
+
+    On ~30 points in ~300 dimensions the k-means responsibilities are already 0/1 and the bound
+    stops moving after two iterations: the initialisation decides the fit, so it is deterministic
+    from ``random_state``.
+
+    Example
+    -------
+    Choosing ``n_components`` by cross-validated :meth:`score`:
+
+    >>> import numpy as np
+    >>> from sklearn.model_selection import GridSearchCV
+    >>> X = np.random.RandomState(0).randn(60, 2) + np.repeat([[0.0, 0.0], [6.0, 6.0]], 30, 0)
+    >>> search = GridSearchCV(BayesianGMM(random_state=0), {"n_components": [1, 2, 3]}, cv=3).fit(X)
+    >>> search.best_params_["n_components"] >= 2
+    True
+    """
+
+    _parameter_constraints: ClassVar[dict] = {
+        **{name: [Interval(Integral, low, None, closed="left")] for name, low in _COUNTS.items()},
+        "covariance_type": [StrOptions({"full"})],
+        "tol": [Interval(Real, 0.0, None, closed="left")],
+        "reg_covar": [Interval(Real, 0.0, None, closed="left")],
+        "init_params": [StrOptions(set(INIT_PARAMS))],
+        "weight_concentration_prior_type": [
+            StrOptions({"dirichlet_process", "dirichlet_distribution"})
+        ],
+        "weight_concentration_prior": [None, _POSITIVE],
+        "mean_precision_prior": [None, _POSITIVE],
+        "mean_prior": [None, "array-like"],
+        "degrees_of_freedom_prior": [None, _POSITIVE],
+        "covariance_prior": [None, "array-like", _POSITIVE],
+        "random_state": ["random_state"],
+        "warm_start": ["boolean"],
+        "verbose": ["verbose"],
+    }
+
+    def __init__(
+        self,
+        n_components: int = 1,
+        *,
+        covariance_type: str = "full",
+        tol: float = 1e-3,
+        reg_covar: float = 1e-6,
+        max_iter: int = 100,
+        n_init: int = 1,
+        init_params: str = "kmeans",
+        weight_concentration_prior_type: str = "dirichlet_process",
+        weight_concentration_prior: float | None = None,
+        mean_precision_prior: float | None = None,
+        mean_prior: Any = None,
+        degrees_of_freedom_prior: float | None = None,
+        covariance_prior: Any = None,
+        random_state: int | np.random.RandomState | None = None,
+        warm_start: bool = False,
+        verbose: int = 0,
+        verbose_interval: int = 10,
+    ) -> None:
+        self.n_components = n_components
+        self.covariance_type = covariance_type
+        self.tol = tol
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.init_params = init_params
+        self.weight_concentration_prior_type = weight_concentration_prior_type
+        self.weight_concentration_prior = weight_concentration_prior
+        self.mean_precision_prior = mean_precision_prior
+        self.mean_prior = mean_prior
+        self.degrees_of_freedom_prior = degrees_of_freedom_prior
+        self.covariance_prior = covariance_prior
+        self.random_state = random_state
+        self.warm_start = warm_start
+        self.verbose = verbose
+        self.verbose_interval = verbose_interval
+
+    # ------------------------------------------------------------------ checks
+    @property
+    def _dp(self) -> bool:
+        return self.weight_concentration_prior_type == "dirichlet_process"
+
+    def _check_hyperparameters(self) -> None:
+        """The declared constraints (sklearn's ``InvalidParameterError``, a ``ValueError``), plus
+        finiteness and no ``bool`` as a count."""
+        self._validate_params()
+        for name, low in _COUNTS.items():
+            check_int(getattr(self, name), name, low)
+        for name in ("tol", "reg_covar", "weight_concentration_prior", "mean_precision_prior"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise ValueError(f"{name} must be finite; got {value!r}")
+
+    def _input(self, X: Any, *, reset: bool) -> tuple[torch.Tensor, bool]:
+        """``X`` as a tensor and whether it came as numpy (results then go back as numpy).
+
+        Tensors are detached (``requires_grad`` inputs are fitted as data) and checked here;
+        anything else goes through sklearn's ``validate_data`` / ``check_array`` (sparse, complex,
+        object, 1-D, empty and non-finite input raise the errors sklearn's checks expect).
+        """
+        if isinstance(X, torch.Tensor):
+            if X.layout != torch.strided:
+                raise TypeError(
+                    "Sparse data was passed for X, but dense data is required; use X.to_dense()"
+                )
+            if X.is_complex():
+                raise ValueError("Complex data not supported: X must be real")
+            return as_float_tensor(X.detach(), "X", dtype=DEFAULT_DTYPE if reset else None), False
+        from sklearn.utils.validation import check_array, validate_data
+
+        if getattr(X, "ndim", 2) > 3:
+            raise ValueError(f"X must have shape (N, d) or (B, N, d); got shape {tuple(X.shape)}")
+        if getattr(X, "ndim", None) == 3 and not hasattr(X, "tocsr"):
+            array = check_array(X, dtype=np.float64, allow_nd=True, ensure_min_samples=1)
+            if reset and hasattr(self, "feature_names_in_"):
+                del self.feature_names_in_
+        else:
+            array = validate_data(
+                self, X, dtype=np.float64, reset=reset, ensure_min_samples=2 if reset else 1
+            )
+        if not array.flags.writeable:  # torch shares memory with the array and wants it writable
+            array = array.copy()
+        return torch.from_numpy(array), True
+
+    @staticmethod
+    def _output(t: torch.Tensor, numpy: bool) -> torch.Tensor | np.ndarray:
+        return t.detach().cpu().numpy() if numpy else t
+
+    def _priors(self, X: torch.Tensor) -> dict:
+        """Priors for batched data ``X (B, N, d)``, defaults as sklearn's ``_check_parameters``."""
+        B, N, d = X.shape
+        opts = {"dtype": X.dtype, "device": X.device}
+        wcp = (
+            1.0 / self.n_components
+            if self.weight_concentration_prior is None
+            else float(self.weight_concentration_prior)
+        )
+        beta0 = 1.0 if self.mean_precision_prior is None else float(self.mean_precision_prior)
+        if self.mean_prior is None:
+            m0 = X.mean(-2)
+        else:
+            m0 = as_float_tensor(self.mean_prior, "mean_prior", **opts)
+            if m0.shape not in ((d,), (B, d)):
+                raise ValueError(
+                    f"mean_prior must have shape ({d},) or ({B}, {d}); got {tuple(m0.shape)}"
+                )
+            check_finite(m0, "mean_prior")
+            m0 = m0.expand(B, d)
+        if self.degrees_of_freedom_prior is None:
+            nu0 = float(d)
+        elif self.degrees_of_freedom_prior > d - 1.0 and math.isfinite(
+            self.degrees_of_freedom_prior
+        ):
+            nu0 = float(self.degrees_of_freedom_prior)
+        else:
+            raise ValueError(
+                f"degrees_of_freedom_prior must be a finite number > n_features - 1 = {d - 1}; "
+                f"got {self.degrees_of_freedom_prior!r}"
+            )
+        c0 = self.covariance_prior
+        if c0 is None:
+            centred = X - X.mean(-2, keepdim=True)
+            cov0 = centred.mT @ centred / (N - 1)
+        elif isinstance(c0, numbers.Real):
+            if not c0 > 0 or not math.isfinite(c0):
+                raise ValueError(f"covariance_prior as a number must be finite and > 0; got {c0!r}")
+            cov0 = float(c0)
+        else:
+            cov0 = as_float_tensor(c0, "covariance_prior", **opts)
+            if cov0.shape not in ((d, d), (B, d, d)):
+                raise ValueError(
+                    f"covariance_prior must be a number or have shape ({d}, {d}) or "
+                    f"({B}, {d}, {d}); got {tuple(cov0.shape)}"
+                )
+            check_finite(cov0, "covariance_prior")
+            if not torch.allclose(cov0, cov0.mT) or (torch.linalg.cholesky_ex(cov0)[1] != 0).any():
+                raise ValueError("covariance_prior must be symmetric positive definite")
+            cov0 = cov0.expand(B, d, d)
+        return {
+            "weight_concentration": wcp,
+            "mean_precision": beta0,
+            "mean": m0,
+            "degrees_of_freedom": nu0,
+            "covariance": cov0,
+        }
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, X: Any, y: Any = None, *, init_resp: Any = None) -> BayesianGMM:
+        """Fit by variational EM.
+
+        Parameters
+        ----------
+        X: (N, d) or (B, N, d)
+            Data (numpy, array-like or tensor; not modified). A leading ``B`` fits ``B`` independent
+            data sets.
+        y:
+            Ignored (sklearn API).
+        init_resp: (N, K) or (B, N, K), optional
+            Initial responsibilities, used instead of ``init_params`` (each row sums to one).
+
+        Returns
+        -------
+        BayesianGMM
+            ``self``.
+        """
+        self._fit(X, init_resp)
+        return self
+
+    def fit_predict(
+        self, X: Any, y: Any = None, *, init_resp: Any = None
+    ) -> torch.Tensor | np.ndarray:
+        """Fit and return the labels ``(N,)`` / ``(B, N)`` of the training data (final E-step)."""
+        Xb, numpy = self._fit(X, init_resp)
+        return self._output(self._unbatch(vb.e_step(Xb, self._params, self._dp).argmax(-1)), numpy)
+
+    def _fit(self, X: Any, init_resp: Any) -> tuple[torch.Tensor, bool]:
+        self._check_hyperparameters()
+        X, numpy = self._input(X, reset=True)
+        if X.dim() not in (2, 3):
+            raise ValueError(f"X must have shape (N, d) or (B, N, d); got shape {tuple(X.shape)}")
+        check_finite(X, "X")
+        batched = X.dim() == 3
+        Xb = X if batched else X[None]
+        B, N, d = Xb.shape
+        K = self.n_components
+        if N < 2:
+            raise ValueError(f"X must hold at least 2 samples (axis -2); got n_samples = {N}")
+        if d < 1:
+            raise ValueError(f"X must have at least 1 feature; got shape {tuple(X.shape)}")
+        if N < K:
+            raise ValueError(f"n_components = {K} must be <= the number of samples n_samples = {N}")
+        priors = self._priors(Xb)
+        low_rank = isinstance(priors["covariance"], float) and N + 1 <= _LOW_RANK_RATIO * d
+        do_init = not (self.warm_start and hasattr(self, "_params"))
+        if not do_init and (
+            self._batched != batched
+            or self._params["means_"].shape[0] != B
+            or self._params["means_"].shape[-1] != d
+        ):
+            raise ValueError(
+                "warm_start needs data of the same batch size and dimension as the previous fit; "
+                f"previous means_ {tuple(self.means_.shape)}, got X {tuple(X.shape)}"
+            )
+        resp0 = (
+            None
+            if init_resp is None
+            else self._check_init_resp(init_resp, B, N, batched, Xb.device)
+        )
+        n_init = self.n_init if do_init and resp0 is None else 1
+        rngs = random_states(self.random_state, B)
+        opts = {"dtype": Xb.dtype, "device": Xb.device}
+
+        best: dict | None = None
+        best_lb = torch.full((B,), -math.inf, dtype=Xb.dtype)  # bookkeeping lives on the CPU
+        best_iter = torch.zeros(B, dtype=torch.long)
+        best_conv = torch.zeros(B, dtype=torch.bool)
+        best_hist: list[list[float]] = [[] for _ in range(B)]
+        for init in range(n_init):
+            if self.verbose:
+                print(f"Initialization {init}")
+            if do_init:
+                resp = (
+                    resp0
+                    if resp0 is not None
+                    else torch.as_tensor(
+                        np.stack(
+                            [
+                                initial_resp(Xb[b].cpu().numpy(), K, self.init_params, rngs[b])
+                                for b in range(B)
+                            ]
+                        ),
+                        **opts,
+                    )
+                )
+                params = vb.m_step(Xb, resp, priors, self.reg_covar, self._dp, low_rank)
+                lb = torch.full((B,), -math.inf, dtype=Xb.dtype)
+            else:
+                params = {
+                    k: None if v is None else v.clone()
+                    for k, v in self._params.items()
+                    if k not in _PRIOR_KEYS
+                }
+                lb = self._lower_bound.clone()
+            params, lb, n_iter, conv, hist = self._run_em(Xb, params, priors, lb, low_rank)
+            better = (lb > best_lb) | torch.isinf(best_lb)
+            if best is None:
+                best = params
+            else:
+                chosen = better.nonzero().flatten()
+                _scatter(best, chosen, _select(params, chosen))
+            best_lb = torch.where(better, lb, best_lb)
+            best_iter = torch.where(better, n_iter, best_iter)
+            best_conv = torch.where(better, conv, best_conv)
+            best_hist = [h if bool(better[b]) else best_hist[b] for b, h in enumerate(hist)]
+        if self.max_iter > 0 and not bool(best_conv.all()):
+            warnings.warn(
+                "Best performing initialization did not converge. Try different init parameters, "
+                "or increase max_iter, tol, or check for degenerate data.",
+                ConvergenceWarning,
+            )
+        best["mean_prior_"] = priors["mean"].clone()
+        if isinstance(priors["covariance"], torch.Tensor):
+            best["covariance_prior_"] = priors["covariance"].clone()
+        self._set_fitted(best, priors, batched, best_lb, best_iter, best_conv, best_hist)
+        self._numpy_io = numpy
+        return Xb, numpy
+
+    def _check_init_resp(
+        self, init_resp: Any, B: int, N: int, batched: bool, device: torch.device
+    ) -> torch.Tensor:
+        resp = as_float_tensor(init_resp, "init_resp", dtype=DEFAULT_DTYPE, device=device)
+        expected = (B, N, self.n_components) if batched else (N, self.n_components)
+        if tuple(resp.shape) != expected:
+            raise ValueError(f"init_resp must have shape {expected}; got {tuple(resp.shape)}")
+        check_finite(resp, "init_resp")
+        if (resp < 0).any() or not torch.allclose(resp.sum(-1), torch.ones((), dtype=resp.dtype)):
+            raise ValueError("init_resp must be non-negative with rows summing to one")
+        return resp if batched else resp[None]
+
+    def _run_em(
+        self, X: torch.Tensor, params: dict, priors: dict, lb: torch.Tensor, low_rank: bool
+    ):
+        """VB-EM from ``params``; converged data sets are frozen (so batched == one by one)."""
+        B = X.shape[0]
+        n_iter = torch.zeros(B, dtype=torch.long)
+        conv = torch.zeros(B, dtype=torch.bool)
+        hist: list[list[float]] = [[] for _ in range(B)]
+        for it in range(1, self.max_iter + 1):
+            active = (~conv).nonzero().flatten()
+            if active.numel() == 0:
+                break
+            everyone = active.numel() == B
+            sub_priors = (
+                priors
+                if everyone
+                else {
+                    k: (v[active] if isinstance(v, torch.Tensor) else v) for k, v in priors.items()
+                }
+            )
+            Xa = X if everyone else X[active]
+            log_resp = vb.e_step(Xa, params if everyone else _select(params, active), self._dp)
+            new = vb.m_step(Xa, log_resp.exp(), sub_priors, self.reg_covar, self._dp, low_rank)
+            new_lb = vb.lower_bound(log_resp, new, self._dp).cpu()
+            change = new_lb - lb[active]
+            if everyone:
+                params = new
+            else:
+                _scatter(params, active, new)
+            lb[active] = new_lb
+            n_iter[active] = it
+            for j, b in enumerate(active.tolist()):
+                hist[b].append(float(new_lb[j]))
+            conv[active] = change.abs() < self.tol
+            if self.verbose and it % self.verbose_interval == 0:
+                print(f"  Iteration {it}: {active.numel()} data set(s) still running")
+        return params, lb, n_iter, conv, hist
+
+    def _set_fitted(
+        self,
+        params: dict,
+        priors: dict,
+        batched: bool,
+        lb: torch.Tensor,
+        n_iter: torch.Tensor,
+        conv: torch.Tensor,
+        hist: list,
+    ) -> None:
+        self._params = params
+        self._batched = batched
+        self._lower_bound = lb
+        self._cache: dict = {}
+        self.weight_concentration_prior_ = priors["weight_concentration"]
+        self.mean_precision_prior_ = priors["mean_precision"]
+        self.degrees_of_freedom_prior_ = priors["degrees_of_freedom"]
+        cov0 = priors.get("covariance")
+        self._covariance_prior_scalar = cov0 if isinstance(cov0, float) else None
+        self.n_features_in_ = int(params["means_"].shape[-1])
+        if batched:
+            self.lower_bound_, self.n_iter_, self.converged_, self.lower_bounds_ = (
+                lb,
+                n_iter,
+                conv,
+                hist,
+            )
+        else:
+            self.lower_bound_, self.n_iter_ = float(lb[0]), int(n_iter[0])
+            self.converged_, self.lower_bounds_ = bool(conv[0]), hist[0]
+
+    # ------------------------------------------------------------------ fitted attributes
+    def __sklearn_is_fitted__(self) -> bool:
+        return hasattr(self, "_params")
+
+    def _check_is_fitted(self) -> None:
+        if not hasattr(self, "_params"):
+            raise NotFittedError(
+                "This BayesianGMM instance is not fitted yet. Call 'fit' with appropriate "
+                "arguments before using this estimator."
+            )
+
+    def _unbatch(self, t: torch.Tensor) -> torch.Tensor:
+        return t if self._batched else t[0]
+
+    def _get(self, key: str) -> torch.Tensor:
+        """A fitted tensor with its batch axis: stored, or derived once and cached."""
+        self._check_is_fitted()
+        value = self._params.get(key)
+        if value is not None:
+            return value
+        if key not in self._cache:
+            self._cache[key] = self._derive(key)
+        return self._cache[key]
+
+    def _derive(self, key: str) -> torch.Tensor:
+        p = self._params
+        cov = p["covariance"]
+        if key == "weights_":
+            return vb.expected_weights(p, self._dp)
+        if key == "covariances_":
+            return cov.matrix()
+        if key == "covariance_cholesky_":
+            return cov.cholesky()
+        n = p["means_"].shape[0]
+        if key == "predictive_scale_tril":
+            nu, beta = p["degrees_of_freedom_"], p["mean_precision_"]
+            ratio = (
+                (1.0 + beta) * nu / ((nu + 1.0 - p["means_"].shape[-1]) * beta)
+            )  # S_k = ratio · Σ_k
+            return cov.scaled_cholesky(ratio, "predictive scale")
+        if key == "precisions_cholesky_":
+            chol = self._get("covariance_cholesky_")
+            eye = torch.eye(chol.shape[-1], dtype=chol.dtype, device=chol.device).expand_as(chol[0])
+            return per_data_set(
+                lambda b: torch.linalg.solve_triangular(chol[b], eye, upper=False).mT, n
+            )
+        if key == "precisions_":
+            u = self._get("precisions_cholesky_")
+            return per_data_set(lambda b: u[b] @ u[b].mT, n)
+        if key == "covariance_prior_":
+            m0 = p["mean_prior_"]
+            eye = torch.eye(m0.shape[-1], dtype=m0.dtype, device=m0.device)
+            return (self._covariance_prior_scalar * eye).expand(m0.shape[0], -1, -1)
+        raise KeyError(key)
+
+    def _fitted(self, key: str) -> torch.Tensor:
+        return self._unbatch(self._get(key))
+
+    @property
+    def is_batched(self) -> bool:
+        """Whether the model was fitted on a batch ``(B, N, d)`` of data sets."""
+        self._check_is_fitted()
+        return self._batched
+
+    means_ = property(lambda self: self._fitted("means_"), doc="m_k ``(..., K, d)``.")
+    covariances_ = property(
+        lambda self: self._fitted("covariances_"), doc="(ν_k W_k)⁻¹ ``(..., K, d, d)``."
+    )
+    mean_precision_ = property(
+        lambda self: self._fitted("mean_precision_"), doc="β_k ``(..., K)``."
+    )
+    degrees_of_freedom_ = property(
+        lambda self: self._fitted("degrees_of_freedom_"), doc="ν_k ``(..., K)``."
+    )
+    mean_prior_ = property(lambda self: self._fitted("mean_prior_"), doc="m₀ ``(..., d)``.")
+    covariance_prior_ = property(
+        lambda self: self._fitted("covariance_prior_"), doc="W₀⁻¹ ``(..., d, d)``."
+    )
+    weights_ = property(lambda self: self._fitted("weights_"), doc="E[π_k] ``(..., K)``.")
+    precisions_ = property(
+        lambda self: self._fitted("precisions_"), doc="ν_k W_k ``(..., K, d, d)``."
+    )
+    precisions_cholesky_ = property(
+        lambda self: self._fitted("precisions_cholesky_"),
+        doc="Upper-triangular ``U = L⁻ᵀ`` with ``covariances_ = L Lᵀ``, ``precisions_ = U Uᵀ`` "
+        "(sklearn's convention).",
+    )
+
+    @property
+    def weight_concentration_(self) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """α_k ``(..., K)``, or the stick-breaking Beta parameters ``(γ_k1, γ_k2)``."""
+        a = self._fitted("weight_concentration_a")
+        return (a, self._fitted("weight_concentration_b")) if self._dp else a
+
+    # ------------------------------------------------------------------ devices
+    def to(
+        self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> BayesianGMM:
+        """Move the fitted tensors to ``device`` and / or cast them to ``dtype``, in place (as
+        ``torch.nn.Module.to``); returns ``self``.
+
+        Queries are then converted to that device and dtype, results come back there (numpy results
+        via the CPU); a later ``fit`` runs where its data lies. ``device="cuda"`` without CUDA
+        raises a ``ValueError``.
+        """
+        device, dtype = check_device(device), check_float_dtype(dtype)
+        if not hasattr(self, "_params"):
+            return self
+
+        def move(v):
+            return None if v is None else v.to(device=device, dtype=dtype)
+
+        self._params = {k: move(v) for k, v in self._params.items()}
+        self._cache = {k: move(v) for k, v in self._cache.items()}
+        return self
+
+    # ------------------------------------------------------------------ inference
+    def _check_query(self, X: Any, name: str = "X") -> tuple[torch.Tensor, bool]:
+        """Queries as ``(B, n, d)``: from ``(n, d)`` for one model, ``(B, n, d)`` or ``(n, d)``
+        for a batch."""
+        self._check_is_fitted()
+        means = self._params["means_"]
+        X, numpy = self._input(X, reset=False)
+        X = X.to(dtype=means.dtype, device=means.device)
+        d, B = means.shape[-1], means.shape[0]
+        if X.dim() >= 1 and X.shape[-1] != d and X.dim() in (2, 3):
+            raise ValueError(
+                f"X has {X.shape[-1]} features, but BayesianGMM is expecting {d} features as input"
+            )
+        ok = X.dim() == 2 or (self._batched and X.dim() == 3 and X.shape[0] == B)
+        if not ok:
+            expected = f"(n, {d})" + (f" or ({B}, n, {d})" if self._batched else "")
+            raise ValueError(f"{name} must have shape {expected}; got {tuple(X.shape)}")
+        check_finite(X, name)
+        return (X.expand(B, *X.shape[-2:]) if X.dim() == 2 else X), numpy
+
+    def score_samples(self, X: Any) -> torch.Tensor | np.ndarray:
+        """sklearn's per-sample score ``logsumexp_k(E[log π_k] + E[log N(x | μ_k, Λ_k⁻¹)])``.
+
+        Shape ``(n,)``, or ``(B, n)`` for a batch.
+
+        This is the variational quantity sklearn reports, not the posterior predictive density:
+        use ``predictive().log_prob(x)`` for that.
+        """
+        Xb, numpy = self._check_query(X)
+        return self._output(
+            self._unbatch(torch.logsumexp(vb.weighted_log_prob(Xb, self._params, self._dp), -1)),
+            numpy,
+        )
+
+    def score(self, X: Any, y: Any = None) -> float | torch.Tensor | np.ndarray:
+        """Mean of :meth:`score_samples`: a float, or ``(B,)`` for a batch."""
+        s = self.score_samples(X).mean(-1)
+        return s if self._batched else float(s)
+
+    def predict_proba(self, X: Any) -> torch.Tensor | np.ndarray:
+        """Responsibilities ``(n, K)`` / ``(B, n, K)``."""
+        Xb, numpy = self._check_query(X)
+        return self._output(self._unbatch(vb.e_step(Xb, self._params, self._dp).exp()), numpy)
+
+    def predict(self, X: Any) -> torch.Tensor | np.ndarray:
+        """Most responsible component ``(n,)`` / ``(B, n)``."""
+        Xb, numpy = self._check_query(X)
+        return self._output(
+            self._unbatch(vb.weighted_log_prob(Xb, self._params, self._dp).argmax(-1)), numpy
+        )
+
+    def sample(self, n_samples: int = 1, random_state: int | None = None):
+        """Samples of the point-estimate mixture (``weights_``, ``means_``, ``covariances_``), as
+        sklearn's ``sample``.
+
+        Parameters
+        ----------
+        n_samples:
+            Number of samples ``n >= 1``.
+        random_state:
+            Seed of a ``torch.Generator``; ``None`` uses ``self.random_state`` when it is an int.
+
+        Returns
+        -------
+        X: (n, d) or (B, n, d)
+            Samples, grouped by component as sklearn does (numpy if the model was fitted on numpy).
+        labels: (n,) or (B, n)
+            Their components.
+        """
+        self._check_is_fitted()
+        n_samples = check_int(n_samples, "n_samples", 1)
+        seed = random_state if random_state is not None else self.random_state
+        gen = torch.Generator(device=self._params["means_"].device)
+        if isinstance(seed, numbers.Integral):
+            gen.manual_seed(int(seed))
+        else:
+            gen.seed()
+        labels = (
+            torch.multinomial(self._get("weights_"), n_samples, replacement=True, generator=gen)
+            .sort(-1)
+            .values
+        )  # (B, n)
+        means, chol = self._get("means_"), self._get("covariance_cholesky_")
+        z = torch.randn(
+            *labels.shape, means.shape[-1], 1, dtype=means.dtype, device=means.device, generator=gen
+        )
+        b = torch.arange(labels.shape[0], device=labels.device)[:, None]
+        X = means[b, labels] + (chol[b, labels] @ z).squeeze(-1)
+        numpy = getattr(self, "_numpy_io", False)
+        return self._output(self._unbatch(X), numpy), self._output(self._unbatch(labels), numpy)
+
+    def predictive(self):
+        r"""Posterior predictive: a mixture of multivariate Student-t (Bishop 10.81, paper eq 6–7).
+
+        Component k has weight E[π_k] (``weights_``), location m_k, degrees of freedom
+        ν̂_k = ν_k + 1 − d and scale S_k = (1 + β_k) / (ν̂_k β_k) · W_k⁻¹ (the paper's L̂_k is the
+        precision S_k⁻¹). Since S_k = (1+β_k) ν_k / (ν̂_k β_k) · ``covariances_``, its Cholesky
+        factor is that of the scaled ``covariances_`` (``sqrt(ratio) · L_k``): no inverse is formed.
+        Computed once and cached.
+
+        A component that holds few points has ν̂_k ≈ N_k + 1 (with the default ν₀ = d): df ≤ 2 means
+        an infinite covariance. This is the model, not clipped; ``moment_match`` then refuses it.
+
+        Returns
+        -------
+        StudentTMixture
+            ``batch_shape`` ``()`` or ``(B,)``, ``event_shape`` ``(d,)``.
+        """
+        self._check_is_fitted()
+        from ..distributions import StudentTMixture
+
+        p = self._params
+        df = p["degrees_of_freedom_"] + 1.0 - p["means_"].shape[-1]
+        return StudentTMixture(
+            self._unbatch(self._get("weights_")),
+            self._unbatch(df),
+            self._unbatch(p["means_"]),
+            self._fitted("predictive_scale_tril"),
+            validate_args=False,
+        )  # valid by construction
+
+    # ------------------------------------------------------------------ conversion and state
+    @classmethod
+    def from_sklearn(cls, model: Any) -> BayesianGMM:
+        """Convert ``sklearn.mixture.BayesianGaussianMixture`` (``covariance_type="full"``).
+
+        The covariance factor is recovered from ``precisions_cholesky_`` by a triangular solve
+        (``L = U⁻ᵀ``), the same factor sklearn used internally.
+        """
+        return _state.from_sklearn(cls, model)
+
+    def get_state(self) -> tuple[dict, dict[str, torch.Tensor]]:
+        """``(config, tensors)``: JSON-able hyper-parameters / scalars and the fitted tensors.
+
+        An exact round trip through :meth:`from_state`; ``BayesianProMP.save`` stores them.
+        """
+        self._check_is_fitted()
+        return _state.get_state(self)
+
+    @classmethod
+    def from_state(cls, config: dict, tensors: dict[str, torch.Tensor]) -> BayesianGMM:
+        """Inverse of :meth:`get_state` (also reads the states saved by earlier versions)."""
+        return _state.from_state(cls, config, tensors)
