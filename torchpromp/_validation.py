@@ -157,3 +157,36 @@ def check_probability_vector(weights: torch.Tensor, name: str = "weights", atol:
     if not torch.allclose(total, torch.ones_like(total), atol=atol):
         raise ValueError(f"{name} must sum to one along the last (component) axis; got sums in "
                          f"[{float(total.min()):.6g}, {float(total.max()):.6g}]")
+
+
+def check_device(device: Any, name: str = "device") -> torch.device | None:
+    """``device`` as a ``torch.device`` (``None`` stays ``None``), with a clear error where it does not exist.
+
+    ``"cuda"`` without a CUDA build or GPU (and ``"mps"`` without Metal) raises a ``ValueError``
+    that says so, instead of torch's assertion deep inside a tensor operation.
+    """
+    if device is None:
+        return None
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"{name} must be a torch.device or a string such as 'cpu' or 'cuda:0'; "
+                         f"got {device!r}") from exc
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"{name}={device!r} needs CUDA, but torch.cuda.is_available() is False "
+                             "(no GPU, or a CPU-only torch build); use 'cpu'")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"{name}={device!r}: only {torch.cuda.device_count()} CUDA device(s) exist")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"{name}={device!r} needs Apple's Metal (MPS), which is not available; use 'cpu'")
+    return dev
+
+
+def check_float_dtype(dtype: Any, name: str = "dtype") -> torch.dtype | None:
+    """A floating ``torch.dtype`` (``None`` stays ``None``), else a ``TypeError``."""
+    if dtype is None:
+        return None
+    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+        raise TypeError(f"{name} must be a floating torch.dtype such as torch.float64; got {dtype!r}")
+    return dtype

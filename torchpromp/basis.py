@@ -16,12 +16,14 @@ torch.Size([639, 2])
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Literal, Sequence
 
 import torch
 
-from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int
+from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_device, check_finite, check_float_dtype,
+                          check_int)
 
 __all__ = ["RBFBasis"]
 
@@ -62,6 +64,7 @@ class RBFBasis:
         device: torch.device | str | None = None,
     ) -> None:
         n_basis, n_steps = check_int(n_basis, "n_basis", 1), check_int(n_steps, "n_steps", 2)
+        device = check_device(device)
         if ridge < 0 or not math.isfinite(ridge):
             raise ValueError(f"ridge must be a finite number >= 0; got {ridge!r}")
         self.n_basis = n_basis
@@ -99,6 +102,14 @@ class RBFBasis:
     def __repr__(self) -> str:
         return (f"RBFBasis(n_basis={self.n_basis}, n_steps={self.n_steps}, centers={self.centers_kind!r}, "
                 f"width={self.width:.6g}, ridge={self.ridge:g})")
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> RBFBasis:
+        """A copy on ``device`` and / or in ``dtype`` (the same tensors moved, not recomputed)."""
+        device, dtype = check_device(device), check_float_dtype(dtype)
+        new = copy.copy(self)
+        for name in ("centers", "matrix", "_gram_chol"):
+            setattr(new, name, getattr(self, name).to(device=device, dtype=dtype))
+        return new
 
     @property
     def dtype(self) -> torch.dtype:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import torch
 
@@ -36,7 +36,9 @@ from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite,
 from .basis import RBFBasis
 from .distributions._linalg import half_logdet, mahalanobis
 from .distributions.student_t import student_t_log_density
-from .bgmm import BayesianGMM
+
+if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
+    from .bgmm import BayesianGMM
 
 __all__ = ["BayesianProMP", "paper_n_components"]
 
@@ -140,6 +142,8 @@ class BayesianProMP:
         self.mean_precision_prior = mean_precision_prior
         self.random_state = random_state
         self.bgmm_options = dict(bgmm_options)
+        from .bgmm import BayesianGMM
+
         BayesianGMM(**self.bgmm_options)  # unknown option names fail here, not at fit time
         self._joint_cache: dict = {}
 
@@ -215,6 +219,8 @@ class BayesianProMP:
         if self.bgmm_options.get("warm_start") and previous is not None and previous.n_components == K:
             bgmm = previous  # continue from the previous fit (Alg 3's refits)
         else:
+            from .bgmm import BayesianGMM
+
             bgmm = BayesianGMM(n_components=K, covariance_prior=self.covariance_prior,
                                mean_precision_prior=self.mean_precision_prior, random_state=self.random_state,
                                **self.bgmm_options)
@@ -232,6 +238,21 @@ class BayesianProMP:
         if not hasattr(self, "predictive_"):
             from sklearn.exceptions import NotFittedError
             raise NotFittedError("This BayesianProMP is not fitted yet; call fit(trajectories) first")
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> BayesianProMP:
+        """Move the basis and the fit to ``device`` and / or ``dtype``, in place (as ``torch.nn.Module.to``).
+
+        The basis is replaced by a moved copy, the BGMM is moved (:meth:`BayesianGMM.to`) and the
+        predictive rebuilt from it; conditioning caches are cleared. ``device="cuda"`` without CUDA
+        raises a ``ValueError``. Returns ``self``.
+        """
+        self.basis = self.basis.to(device, dtype)
+        if hasattr(self, "predictive_"):
+            self.weights_ = self.weights_.to(device=self.basis.device, dtype=self.basis.dtype)
+            self.bgmm_.to(self.basis.device, self.basis.dtype)
+            self.predictive_ = self.bgmm_.predictive()
+        self._joint_cache = {}
+        return self
 
     # ------------------------------------------------------------------ distributions
     def marginal(self, name: str):
@@ -391,6 +412,8 @@ class BayesianProMP:
         model = cls(basis, blocks=dict(config["blocks"]), n_components=config["n_components"],
                     covariance_prior=cov_prior, mean_precision_prior=config["mean_precision_prior"],
                     random_state=config["random_state"], **config["bgmm_options"])
+        from .bgmm import BayesianGMM
+
         bgmm = BayesianGMM.from_state(config["bgmm"], {k[5:]: v for k, v in tensors.items() if k.startswith("bgmm.")})
         model._set_fit(tensors["weights"], bgmm)
         return model
