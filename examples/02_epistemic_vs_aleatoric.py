@@ -184,3 +184,19 @@ plt.xlabel("$x_1$")
 plt.ylabel("$x_2$")
 plt.title("the bound grows away from the data")
 plt.show()
+
+# %% [markdown]
+# ## Choosing the number of components with scikit-learn
+#
+# `BayesianGMM` is a scikit-learn estimator, so `GridSearchCV` can pick `n_components` by the
+# cross-validated `score` (the mean variational log-likelihood bound per point, as for sklearn's
+# mixtures). Numpy input gives numpy results; the two blobs above call for two components.
+
+# %%
+from sklearn.model_selection import GridSearchCV
+
+search = GridSearchCV(tp.BayesianGMM(random_state=0), {"n_components": [1, 2, 3, 4]}, cv=5)
+search.fit(data2.numpy())
+for k, s in zip(search.cv_results_["param_n_components"], search.cv_results_["mean_test_score"]):
+    print(f"n_components = {k}: mean held-out score {s:.3f}")
+print("chosen:", search.best_params_)
