@@ -27,6 +27,26 @@ def test_reproduce_rejects_bad_names(tmp_path, args, word):
     assert not (tmp_path / "fig4.csv").exists()
 
 
+def test_version():
+    import torchpromp
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert result.output.strip() == f"torchpromp {torchpromp.__version__}"
+
+
+def test_static_option_lists_match_the_registries():
+    """The CLI lists names statically (fast --help); they must equal what the library accepts."""
+    from torchpromp import cli
+    from torchpromp.experiments import BACKENDS
+    from torchpromp.experiments.settings import FIGURE_NAMES, OPTIMIZERS
+    from torchpromp.optim import available_methods
+
+    assert set(cli.OPTIMIZERS) == set(available_methods()) == set(OPTIMIZERS)
+    assert tuple(cli.FIGURE_NAMES) == tuple(FIGURE_NAMES)
+    assert tuple(cli.BACKENDS) == tuple(BACKENDS)
+
+
 def test_entry_point_declared():
     from importlib.metadata import entry_points
     (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "torchpromp"]

@@ -1,40 +1,67 @@
 """torchpromp — Bayesian probabilistic movement primitives with active learning, in PyTorch.
 
-Layers (DESIGN §1), each usable without the ones above it: :mod:`torchpromp.basis`,
-:mod:`torchpromp.distributions`, :mod:`torchpromp.entropy`, :mod:`torchpromp.bgmm` /
-:mod:`torchpromp.promp`, :mod:`torchpromp.optim`, :mod:`torchpromp.active`, :mod:`torchpromp.sim`
-and :mod:`torchpromp.experiments`. The last three (and ``optim``) are imported on first use, so
-``import torchpromp`` needs neither pybullet nor BoTorch; :class:`BayesianGMM` (and with it
-scikit-learn) is also loaded on first use.
+Layers (see the docs' *Concepts* page), each usable without the ones above it:
+:mod:`torchpromp.basis`, :mod:`torchpromp.distributions`, :mod:`torchpromp.entropy`,
+:mod:`torchpromp.bgmm` / :mod:`torchpromp.promp`, :mod:`torchpromp.optim`,
+:mod:`torchpromp.active`, :mod:`torchpromp.sim` and :mod:`torchpromp.experiments`.
+
+Every public name is loaded on first use (PEP 562 module ``__getattr__``), so ``import torchpromp``
+imports neither torch nor scikit-learn, pybullet, BoTorch or matplotlib; ``torchpromp.RBFBasis``
+imports :mod:`torchpromp.basis` (and torch) the first time it is read.
 """
 
+from __future__ import annotations
+
 import importlib as _importlib
+from typing import TYPE_CHECKING
 
-from . import distributions, entropy
 from ._version import __version__
-from .basis import RBFBasis
-from .distributions import GaussianMixture, MultivariateStudentT, StudentTMixture
-from .promp import BayesianProMP
-from .task import Task
 
-_LAZY_SUBMODULES = ("bgmm", "optim", "active", "sim", "experiments", "cli")
+# Public name -> module that defines it (relative to this package). A submodule maps to itself.
+# To export a new name lazily, add ONE line here; `__all__`, `dir()` and attribute access follow.
+_LAZY: dict[str, str] = {
+    "RBFBasis": ".basis",
+    "MultivariateStudentT": ".distributions",
+    "StudentTMixture": ".distributions",
+    "GaussianMixture": ".distributions",
+    "BayesianGMM": ".bgmm",
+    "BayesianProMP": ".promp",
+    "Task": ".task",
+    # submodules
+    "basis": ".basis",
+    "distributions": ".distributions",
+    "entropy": ".entropy",
+    "bgmm": ".bgmm",
+    "promp": ".promp",
+    "task": ".task",
+    "optim": ".optim",
+    "active": ".active",
+    "sim": ".sim",
+    "experiments": ".experiments",
+    "cli": ".cli",
+}
 
-__all__ = ["__version__", "RBFBasis", "MultivariateStudentT", "StudentTMixture", "GaussianMixture",
-           "BayesianGMM", "BayesianProMP", "Task", "distributions", "entropy", *_LAZY_SUBMODULES]
+__all__ = ["__version__", *_LAZY]
+
+if TYPE_CHECKING:  # static analysers and IDEs see the eager imports
+    from . import active, cli, distributions, entropy, experiments, optim, sim  # noqa: F401
+    from .basis import RBFBasis  # noqa: F401
+    from .bgmm import BayesianGMM  # noqa: F401
+    from .distributions import GaussianMixture, MultivariateStudentT, StudentTMixture  # noqa: F401
+    from .promp import BayesianProMP  # noqa: F401
+    from .task import Task  # noqa: F401
 
 
 def __getattr__(name: str):
-    if name == "BayesianGMM":  # a scikit-learn estimator: importing it imports scikit-learn
-        from .bgmm import BayesianGMM
-
-        globals()[name] = BayesianGMM
-        return BayesianGMM
-    if name in _LAZY_SUBMODULES:
-        module = _importlib.import_module(f"{__name__}.{name}")
-        globals()[name] = module
-        return module
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    try:
+        target = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    module = _importlib.import_module(target, __name__)
+    value = module if target.lstrip(".") == name else getattr(module, name)
+    globals()[name] = value  # later reads skip __getattr__
+    return value
 
 
-def __dir__():
-    return sorted(__all__)
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -13,10 +13,31 @@ from typing import Optional
 
 import typer
 
-from .experiments.settings import FIGURE_NAMES, OPTIMIZERS
+from ._version import __version__
+
+# Static copies, so that `--help` and argument errors need neither torch nor scikit-learn;
+# tests/test_cli.py checks them against the optimiser registry, the experiments' figure names and
+# the runner's backends.
+FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
+OPTIMIZERS = ("gradient", "botorch", "tpe", "random")
+BACKENDS = ("joblib", "ray")
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo.")
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"torchpromp {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="print the version and exit"),
+) -> None:
+    """Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo."""
 
 
 def _check(value: str, valid, what: str) -> str:
@@ -40,11 +61,10 @@ def reproduce(
                                        help="base seed of the repetitions (default 0); a new seed is a new sample"),
 ) -> None:
     """Run (or resume) one experiment of the paper: OUT/figN.csv, OUT/figN.json, OUT/figN.png."""
-    from .experiments import BACKENDS, reproduce as run
-
     _check(figure, FIGURE_NAMES, "figure")
     _check(optimizer, OPTIMIZERS, "optimizer")
     _check(backend, BACKENDS, "backend")
+    from .experiments import reproduce as run
     result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend,
                  eval_every=eval_every, seed=seed)
     for key in ("csv", "json", "png"):
