@@ -58,7 +58,7 @@ def test_demo_synthetic_writes_figure(tmp_path):
     result = runner.invoke(app, ["demo", "--synthetic", "--iterations", "2", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "demo.png").stat().st_size > 1000
-    assert "mean_epistemic_bound" in result.output
+    assert "mean bound (nats)" in result.output and "None" not in result.output
 
 
 @pytest.mark.parametrize("figure", ["fig1", "fig2"])
@@ -75,8 +75,8 @@ def test_demo_on_simulator(tmp_path):
     pytest.importorskip("torchpromp.promp")
     result = runner.invoke(app, ["demo", "--iterations", "2", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
-    assert "task_cost" in result.output and (tmp_path / "demo.png").exists()
-
+    assert "task cost (cm)" in result.output and (tmp_path / "demo.png").exists()
+    assert "None" not in result.output and "argv[0]" not in result.output
 
 
 def test_reproduce_passes_seed_and_it_changes_the_sample(tmp_path, monkeypatch):

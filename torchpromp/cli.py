@@ -40,6 +40,14 @@ def _main(
     """Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo."""
 
 
+def _loading(what: str):
+    """A ticking bar while the heavy imports of a command load (seconds on a busy machine)."""
+    from ._progress import Progress
+
+    typer.echo(f"loading {what} …", err=True)
+    return Progress(None, desc="loading", unit="s", leave=False)
+
+
 def _check(value: str, valid, what: str) -> str:
     if value not in valid:
         raise typer.BadParameter(f"unknown {what} {value!r}; valid: {', '.join(valid)}")
@@ -82,7 +90,8 @@ def demo(
     synthetic: bool = typer.Option(False, "--synthetic", help="skip the simulator (synthetic data only)"),
 ) -> None:
     """A short active-learning session on the Panda simulator (a few minutes on 2 cores)."""
-    from .experiments.demo import run_demo
+    with _loading("torch and the demo"):
+        from .experiments.demo import run_demo
 
     out.mkdir(parents=True, exist_ok=True)
     path = run_demo(out, iterations=iterations, seed=seed, synthetic=synthetic, echo=typer.echo)

@@ -44,51 +44,115 @@ class SyntheticOracle:
         return torch.cat([joints, start + s * (end - start)], -1)
 
 
-def _table(records: list[dict], columns: list[str], echo: Callable[[str], None]) -> None:
-    echo(" | ".join(f"{c:>14}" for c in columns))
-    for rec in records:
-        cells = []
-        for c in columns:
-            v = rec.get(c)
-            cells.append(f"{v:>14.4g}" if isinstance(v, float) else f"{str(v):>14}")
-        echo(" | ".join(cells))
+#: (record key, column header with unit, width, number format, scale) of the printed tables.
+_SIM_COLUMNS = [("iteration", "iteration", 9, "d", 1), ("modality", "modality", 9, "", 1),
+                ("eer_imitation", "EER IL (nats)", 13, ".3f", 1),
+                ("eer_intrinsic", "EER IM (nats)", 13, ".3f", 1),
+                ("margin", "margin (nats)", 13, ".3f", 1),
+                ("task_cost", "task cost (cm)", 14, ".2f", 100), ("elapsed", "time (s)", 8, ".0f", 1)]
+_SYNTHETIC_COLUMNS = [("iteration", "iteration", 9, "d", 1), ("n_demos", "demos", 5, "d", 1),
+                      ("bound_at_goal", "bound at query (nats)", 21, ".3f", 1),
+                      ("mean_epistemic_bound", "mean bound (nats)", 17, ".3f", 1),
+                      ("elapsed", "time (s)", 8, ".0f", 1)]
 
 
-def _simulator():
+def _header(columns) -> str:
+    return " | ".join(title.rjust(width) for _, title, width, _, _ in columns)
+
+
+def _row(record: dict, columns) -> str:
+    from .._progress import format_cell
+
+    cells = []
+    for key, _, width, spec, scale in columns:
+        value = record.get(key)
+        if key == "modality" and value is None:
+            value = "initial"
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and scale != 1:
+            value = float(value) * scale
+        if spec == "d" and isinstance(value, float):
+            spec = ".0f"
+        cells.append(format_cell(value, width, spec) if spec else format_cell(value, width))
+    return " | ".join(cells)
+
+
+def _simulator(echo):
+    """The simulator subpackage, or ``None`` (with the reason printed) when it cannot load."""
+    from .._quiet import silenced_fds
+
     try:
+        with silenced_fds(2):  # pybullet prints a build-time banner on import
+            import pybullet  # noqa: F401
         from .. import sim
-        sim.load_database, sim.task_cost, sim.PandaThrowEnv  # noqa: B018 - the pieces the demo needs
-    except (ImportError, AttributeError):
+    except ImportError as exc:
+        echo(f"The Panda simulator needs pybullet and pytorch-kinematics ({exc}); install them with "
+             "`pip install 'torchpromp[sim]'`. Running the synthetic demo instead.")
         return None
     return sim
 
 
-def _run_sim(sim, out: Path, iterations: int, seed: int, echo) -> Path:
+class _Session:
+    """Progress of a demo session: a ticking bar, the current stage and a row per iteration."""
+
+    def __init__(self, progress, columns, iterations: int) -> None:
+        import time
+
+        self.progress, self.columns, self.iterations = progress, columns, iterations
+        self._clock, self._start = time.perf_counter, time.perf_counter()
+        self._next = 0
+
+    def fit(self, fit):
+        def wrapped(data):
+            self.progress.stage(f"iteration {self._next}: refitting the ProMP on {len(data)} trajectories")
+            return fit(data)
+        return wrapped
+
+    def evaluate(self, evaluate, what: str):
+        def wrapped(model):
+            self.progress.stage(f"iteration {self._next}: {what}")
+            return evaluate(model)
+        return wrapped
+
+    def callback(self, record: dict) -> None:
+        record["elapsed"] = self._clock() - self._start
+        self.progress.row(_row(record, self.columns))
+        self.progress.advance()
+        self._next = record["iteration"] + 1
+        self.progress.stage(f"iteration {self._next}: choosing the next query"
+                            if self._next <= self.iterations else "drawing demo.png")
+
+
+def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path:
     from ..basis import RBFBasis
     from ..promp import BayesianProMP
 
+    progress.stage("loading the demonstration database")
     db = sim.load_database("small")
     basis = RBFBasis(n_basis=30, n_steps=sim.N_STEPS)
     init = np.random.default_rng(seed).choice(len(db.goals), 2, replace=False)
+    progress.stage("starting pybullet")
     env = sim.PandaThrowEnv()
     limits = np.stack([sim.constants.JOINT_LOWER, sim.constants.JOINT_UPPER])
     modalities = {"imitation": ImitationModality(sim.DatabaseOracle(db), goal_space=sim.GOAL_SPACE),
-                  "intrinsic": IntrinsicModality(env, joint_limits=limits, velocity_limits=sim.constants.VELOCITY_LIMITS,
+                  "intrinsic": IntrinsicModality(env, joint_limits=limits,
+                                                 velocity_limits=sim.constants.VELOCITY_LIMITS,
                                                  dt=sim.constants.DT)}
 
     def evaluate(model) -> dict:
         return {"task_cost": float(sim.task_cost(model, grid=5).mean)}
 
-    echo(f"Active choice of modality (Alg 3) on the Panda simulator, {iterations} iterations from 2 demos")
-    records = run_session(lambda d: BayesianProMP(basis, random_state=seed).fit(d),
-                          torch.as_tensor(np.asarray(db.trajectories)[init]), modalities, "active", iterations,
-                          evaluate=evaluate, seed=seed, goal_grid=goal_grid(sim.GOAL_SPACE, 6),
-                          goal_space=sim.GOAL_SPACE)
-    _table(records, ["iteration", "modality", "eer_imitation", "eer_intrinsic", "margin", "task_cost"], echo)
-    return _plot(out, records, np.asarray(db.goals)[init], "task cost (m)", "task_cost")
+    session = _Session(progress, _SIM_COLUMNS, iterations)
+    progress.row(_header(_SIM_COLUMNS))
+    records = run_session(session.fit(lambda d: BayesianProMP(basis, random_state=seed).fit(d)),
+                          torch.as_tensor(np.asarray(db.trajectories)[init]), modalities, "active",
+                          iterations, evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
+                          seed=seed, goal_grid=goal_grid(sim.GOAL_SPACE, 6),
+                          goal_space=sim.GOAL_SPACE, callback=session.callback)
+    return _plot(out, records, np.asarray(db.goals)[init], "task cost (cm)", "task_cost", 100.0,
+                 "Task cost on the 5 × 5 goal grid")
 
 
-def _run_synthetic(out: Path, iterations: int, seed: int, echo) -> Path:
+def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Path:
     from ..basis import RBFBasis
     from ..promp import BayesianProMP
 
@@ -104,53 +168,99 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo) -> Path:
         with torch.no_grad():
             return {"mean_epistemic_bound": float(objective(box_grid(objective.bounds, 8)).mean())}
 
-    echo(f"Synthetic ProMP data (no simulator): active imitation (Alg 1), {iterations} iterations from 3 demos")
-    records = run_session(lambda d: BayesianProMP(basis, random_state=seed).fit(d), trajs,
+    session = _Session(progress, _SYNTHETIC_COLUMNS, iterations)
+
+    def callback(record: dict) -> None:
+        record["bound_at_goal"] = record.get("value")
+        session.callback(record)
+
+    progress.row(_header(_SYNTHETIC_COLUMNS))
+    records = run_session(session.fit(lambda d: BayesianProMP(basis, random_state=seed).fit(d)), trajs,
                           {"imitation": ImitationModality(oracle)}, "imitation", iterations,
-                          evaluate=evaluate, seed=seed)
-    for rec in records:
-        rec["bound_at_goal"] = rec.get("value")
-    _table(records, ["iteration", "n_demos", "bound_at_goal", "mean_epistemic_bound"], echo)
-    return _plot(out, records, init.numpy(), "mean epistemic lower bound (nats)", "mean_epistemic_bound")
+                          evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
+                          seed=seed, callback=callback)
+    return _plot(out, records, init.numpy(), "mean epistemic lower bound (nats)",
+                 "mean_epistemic_bound", 1.0, "Epistemic entropy lower bound over the goal space")
 
 
-def _plot(out: Path, records: list[dict], init_goals: np.ndarray, ylabel: str, key: str) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
+def _plot(out: Path, records: list[dict], init_goals: np.ndarray, ylabel: str, key: str,
+          scale: float, title: str) -> Path:
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
-    ax1.plot([r["iteration"] for r in records], [r[key] for r in records], marker="o")
-    ax1.set_xlabel("iteration")
-    ax1.set_ylabel(ylabel)
-    ax1.grid(alpha=0.3)
-    (x0, x1), (y0, y1) = DEFAULT_GOAL_SPACE
-    ax2.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.9"))
-    ax2.scatter(init_goals[:, 0], init_goals[:, 1], marker="*", s=80, color="0.4", label="initial demos")
-    for r in records[1:]:
-        marker = "o" if r["modality"] == "imitation" else "^"
-        outcome = r["outcome"]
-        ax2.scatter(outcome[0], outcome[1], marker=marker, color="tab:orange" if marker == "o" else "tab:green")
-        ax2.annotate(str(r["iteration"]), (outcome[0], outcome[1]), fontsize=8)
-    ax2.set_title("new data: final object position (o = IL, ^ = IM)")
-    ax2.set_aspect("equal")
-    ax2.set_xlim(x0 - 0.3, x1 + 0.3)
-    ax2.set_ylim(y0 - math.fabs(y1 - y0), y1 + math.fabs(y1 - y0))
-    ax2.legend(fontsize=8)
-    fig.tight_layout()
+    fig = _figure(records, init_goals, ylabel, key, scale, title)
     path = Path(out) / "demo.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
+def _figure(records: list[dict], init_goals: np.ndarray, ylabel: str, key: str, scale: float,
+            title: str):
+    """Left: the metric per iteration; right: the goal space (cm) and where new data ended."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Rectangle
+
+    from .._plotting import CM as cm
+    from .._plotting import integer_ticks, legend
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4), layout="constrained")
+    points = [(r["iteration"], r[key] * scale) for r in records if r.get(key) is not None]
+    ax1.plot(*zip(*points), marker="o", color="tab:blue", label=ylabel.split(" (")[0])
+    ax1.set_title(title)
+    ax1.set_xlabel("iteration")
+    ax1.set_ylabel(ylabel)
+    integer_ticks(ax1.xaxis)
+    ax1.grid(alpha=0.3)
+    legend(ax1)
+    (x0, x1), (y0, y1) = DEFAULT_GOAL_SPACE
+    ax2.add_patch(Rectangle((x0 * cm, y0 * cm), (x1 - x0) * cm, (y1 - y0) * cm, color="0.9",
+                            label="goal space"))
+    ax2.scatter(init_goals[:, 0] * cm, init_goals[:, 1] * cm, marker="*", s=120, color="0.3",
+                label="initial demonstrations (goal)", zorder=3)
+    styles = {"imitation": ("o", "tab:orange", "demonstration (IL): final object position"),
+              "intrinsic": ("^", "tab:green", "trial (IM): final object position")}
+    for r in records[1:]:
+        marker, color, label = styles.get(r["modality"], styles["imitation"])
+        x, y = r["outcome"][0] * cm, r["outcome"][1] * cm
+        ax2.scatter(x, y, marker=marker, color=color, zorder=3, label=label)
+        ax2.annotate(str(r["iteration"]), (x, y), xytext=(4, 4), textcoords="offset points", fontsize=8)
+    ax2.set_title("New data per iteration (floor plane)")
+    ax2.set_xlabel("x (cm)")
+    ax2.set_ylabel("y (cm)")
+    ax2.set_aspect("equal")
+    ax2.set_xlim((x0 - 0.3) * cm, (x1 + 0.3) * cm)
+    ax2.set_ylim((y0 - math.fabs(y1 - y0)) * cm, (y1 + math.fabs(y1 - y0)) * cm)
+    annotation = Line2D([], [], ls="", marker="$n$", color="k", label="n = iteration of the query")
+    legend(ax2, extra=[annotation], fontsize=7, loc="upper right")
+    return fig
+
+
 def run_demo(out: str | Path = "demo", iterations: int = 6, seed: int = 0, synthetic: bool = False,
-             echo: Callable[[str], None] = print) -> Path:
-    """Run the demo and return the path of ``out/demo.png``."""
+             echo: Callable[[str], None] = print, progress: bool = True) -> Path:
+    """Run the demo and return the path of ``out/demo.png``.
+
+    Rows of the table (units in the headers; task cost in cm) are printed as each iteration ends,
+    below a progress bar on stderr with the elapsed time, the ETA and the current stage.
+    Without pybullet (and ``synthetic=False``) the reason is printed and the synthetic demo runs.
+    """
+    from .._progress import Progress
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    sim = None if synthetic else _simulator()
+    sim = None if synthetic else _simulator(echo)
     if sim is None:
-        return _run_synthetic(out, iterations, seed, echo)
-    return _run_sim(sim, out, iterations, seed, echo)
+        echo(f"Synthetic ProMP data (no simulator): active imitation (Alg 1), {iterations} iterations "
+             "from 3 demonstrations")
+    else:
+        echo(f"Active choice of modality (Alg 3) on the Panda simulator: {iterations} iterations from "
+             "2 demonstrations; each iteration measures the task cost on 25 goals")
+    with Progress(iterations + 1, desc="demo", unit="iteration", echo=echo,
+                  disable=not progress) as bar:
+        if sim is None:
+            path = _run_synthetic(out, iterations, seed, echo, bar)
+        else:
+            path = _run_sim(sim, out, iterations, seed, echo, bar)
+    return path

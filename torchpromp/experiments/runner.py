@@ -12,9 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from tqdm.auto import tqdm
-
 from .._io import atomic_write
+from .._progress import Progress
 from .._validation import check_int
 
 __all__ = ["Task", "ExperimentInterrupted", "run_tasks", "write_json", "BACKENDS"]
@@ -98,7 +97,7 @@ def run_tasks(tasks: Sequence[Task], jobs: int = 1, backend: str = "joblib", des
         Stop after this many *new* repetitions finished (simulates an interruption; raises
         ``ExperimentInterrupted`` with the finished checkpoints on disk).
     progress:
-        Show a tqdm bar.
+        Show a progress bar with ETA (refreshed every second, also between repetitions).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {backend!r}")
@@ -108,10 +107,11 @@ def run_tasks(tasks: Sequence[Task], jobs: int = 1, backend: str = "joblib", des
         todo = todo[:stop_after]
     if todo:
         runner = _run_joblib if backend == "joblib" else _run_ray
-        bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, disable=not progress)
-        for _ in runner(todo, jobs):
-            bar.update(1)
-        bar.close()
+        with Progress(len(tasks), desc=desc, unit="repetition", disable=not progress,
+                      initial=len(tasks) - len(todo)) as bar:  # ticks between repetitions too
+            bar.stage(f"{len(todo)} to run on {jobs} worker(s)")
+            for _ in runner(todo, jobs):
+                bar.advance()
     missing = [t for t in tasks if not Path(t.path).exists()]
     if missing:
         raise ExperimentInterrupted(f"stopped with {len(missing)} of {len(tasks)} repetitions left; "

@@ -23,6 +23,7 @@ import pybullet_data
 import torch
 from pybullet_utils import bullet_client
 
+from .._quiet import silenced_fds
 from .._validation import as_float_tensor, check_finite
 from .constants import (
     CAN_HEIGHT,
@@ -111,7 +112,8 @@ class PandaThrowEnv:
     # ----------------------------------------------------------------------------------- world
     def _build(self) -> None:
         mode = pybullet.GUI if self.gui else pybullet.DIRECT
-        client = bullet_client.BulletClient(connection_mode=mode)
+        with silenced_fds(1):  # pybullet prints "argv[0]=" to the C-level stdout on connecting
+            client = bullet_client.BulletClient(connection_mode=mode)
         client.setAdditionalSearchPath(pybullet_data.getDataPath())
         client.setGravity(0.0, 0.0, GRAVITY)
         client.setTimeStep(DT)
