@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_write
+from .._plotting import CM, integer_ticks, legend
 from .runner import Task, run_tasks, write_json
 from .settings import FIGURE_NAMES, Settings, settings_for
 from .world import run_repetition
@@ -126,67 +127,108 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 
 # ----------------------------------------------------------------------------------------- plots
 
+_TITLES = {"fig4": "Imitation: active goal choice (Alg 1) vs baselines",
+           "fig5": "Intrinsic motivation adds information demonstrations lack",
+           "fig8": "Active choice of modality (Alg 3) vs baselines"}
+_BAND = "shaded: mean ± 1 standard error"
+
+
 def _bands(ax, summary: list[dict], log: bool = False) -> None:
     curves: dict = defaultdict(list)
     for s in summary:
         curves[(s["strategy"], s["n_init"])].append(s)
-    for (strategy, n_init), pts in curves.items():
+    for (strategy, _n_init), pts in curves.items():
         it = np.array([p["iteration"] for p in pts])
-        mean = np.array([p["mean"] for p in pts])
-        se = np.array([p["se"] for p in pts])
+        mean = np.array([p["mean"] for p in pts]) * CM
+        se = np.array([p["se"] for p in pts]) * CM
         line, = ax.plot(it, mean, marker="o", ms=3, label=f"{LABELS.get(strategy, strategy)}")
-        ax.fill_between(it, mean - se, mean + se, color=line.get_color(), alpha=0.2)
+        ax.fill_between(it, mean - se, mean + se, color=line.get_color(), alpha=0.2, label=_BAND)
     ax.set_xlabel("iteration")
-    ax.set_ylabel("task cost (m)")
+    ax.set_ylabel("task cost (cm)")
+    integer_ticks(ax.xaxis)
     if log:
+        from matplotlib.ticker import FuncFormatter
+
         ax.set_yscale("log")
+        plain = FuncFormatter(lambda v, _: f"{v:g}")
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_formatter(plain)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    from matplotlib.patches import Patch
+
+    legend(ax, extra=[Patch(color="0.5", alpha=0.3, label=_BAND)])
 
 
-def _plot(settings: Settings, rows: list[dict], summary: list[dict], extra: dict, path: Path) -> None:
+def _figure(settings: Settings, rows: list[dict], summary: list[dict], extra: dict):
+    """The matplotlib figure of one experiment (lengths in cm; ``summary`` in metres)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig = settings.figure
     if fig == "fig5":
-        f, ax = plt.subplots(figsize=(5, 4))
+        f, ax = plt.subplots(figsize=(6, 4.2), layout="constrained")
         last = max(s["iteration"] for s in summary)
-        bars = [(f"{settings.n_init[0]} demos", [s for s in summary if s["strategy"] == "im_active" and s["iteration"] == 0]),
-                (f"{settings.n_init[0]} demos + {settings.n_iterations} IM",
+        bars = [(f"{settings.n_init[0]} demos",
+                 [s for s in summary if s["strategy"] == "im_active" and s["iteration"] == 0]),
+                (f"{settings.n_init[0]} demos\n+ {settings.n_iterations} IM trials",
                  [s for s in summary if s["strategy"] == "im_active" and s["iteration"] == last]),
                 (f"{settings.n_init[0] + settings.n_extra_demos} demos",
                  [s for s in summary if s["strategy"] == "random_demos"])]
-        ax.bar([b[0] for b in bars], [b[1][0]["mean"] for b in bars], yerr=[b[1][0]["se"] for b in bars],
-               capsize=4, color=["tab:grey", "tab:orange", "tab:blue"])
-        ax.set_ylabel("task cost (m)")
+        names = [b[0] for b in bars]
+        means = [b[1][0]["mean"] * CM for b in bars]
+        ses = [b[1][0]["se"] * CM for b in bars]
+        ax.bar(names, means, color=["tab:grey", "tab:orange", "tab:blue"], label="mean task cost")
+        ax.errorbar(names, means, yerr=ses, fmt="none", ecolor="k", capsize=4,
+                    label="± 1 standard error")
+        ax.set_xlabel("training data")
+        ax.set_ylabel("task cost (cm)")
+        ax.set_title(_TITLES[fig])
+        legend(ax)
     elif fig == "fig6":
-        f, axes = plt.subplots(1, len(settings.n_init), figsize=(5 * len(settings.n_init), 4), squeeze=False)
+        f, axes = plt.subplots(1, len(settings.n_init), figsize=(5.5 * len(settings.n_init), 4.2),
+                               squeeze=False, layout="constrained")
         for ax, n in zip(axes[0], settings.n_init):
             _bands(ax, [s for s in summary if s["n_init"] == n], log=True)
-            ax.set_title(f"from {n} demonstrations")
+            ax.set_title(f"Intrinsic motivation from {n} demonstrations")
     elif fig == "fig7":
-        f, ax = plt.subplots(figsize=(6, 3.5))
+        f, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
         share = extra["modality_share"]
-        ax.bar([s["iteration"] for s in share], [s["p_intrinsic"] for s in share], color="tab:orange",
-               label="intrinsic (IM)")
-        ax.bar([s["iteration"] for s in share], [1 - s["p_intrinsic"] for s in share],
-               bottom=[s["p_intrinsic"] for s in share], color="tab:blue", label="imitation (IL)")
+        it = [s["iteration"] for s in share]
+        im = [100 * s["p_intrinsic"] for s in share]
+        ax.bar(it, im, color="tab:orange", label="intrinsic motivation (IM)")
+        ax.bar(it, [100 - v for v in im], bottom=im, color="tab:blue", label="imitation (IL)")
         ax.set_xlabel("iteration")
-        ax.set_ylabel("fraction of repetitions")
-        ax.set_title(f"IM chosen {extra['p_intrinsic_overall']:.0%} of the time")
-        ax.legend(fontsize=8)
+        ax.set_ylabel("share of repetitions (%)")
+        integer_ticks(ax.xaxis)
+        ax.set_title(f"Modality chosen by Alg 3 (IM {extra['p_intrinsic_overall']:.0%} of the time)")
+        legend(ax, loc="lower right")
     elif fig == "fig3":
         panels = [r for r in rows if r["iteration"] in settings.panels]
-        f, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3), squeeze=False)
+        f, axes = plt.subplots(1, len(panels), figsize=(3.4 * len(panels), 3.6), squeeze=False,
+                               layout="constrained")
         for ax, row in zip(axes[0], panels):
             _goal_panel(ax, extra["states"][row["iteration"]], row, settings)
+        handles, labels = [], []
+        for ax in axes[0]:
+            for h, lab in zip(*ax.get_legend_handles_labels()):
+                if lab not in labels:
+                    handles.append(h)
+                    labels.append(lab)
+        f.legend(handles, labels, loc="outside lower center", ncols=2 if len(panels) < 4 else 4,
+                 fontsize=8)
     else:
-        f, ax = plt.subplots(figsize=(6, 4))
+        f, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
         _bands(ax, summary)
-    f.suptitle(f"{fig}" + (" (quick)" if settings.quick else ""))
-    f.tight_layout()
+        ax.set_title(_TITLES.get(fig, fig))
+    f.suptitle(f"{fig}" + (" (quick sizes)" if settings.quick else ""))
+    return f
+
+
+def _plot(settings: Settings, rows: list[dict], summary: list[dict], extra: dict, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    f = _figure(settings, rows, summary, extra)
     f.savefig(path, dpi=120)
     plt.close(f)
 
@@ -195,23 +237,26 @@ def _goal_panel(ax, state: dict, row: dict, settings: Settings) -> None:
     from matplotlib.patches import Ellipse, Rectangle
 
     from ..active import DEFAULT_GOAL_SPACE
-    (x0, x1), (y0, y1) = DEFAULT_GOAL_SPACE
-    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.9", zorder=0))
+    (x0, x1), (y0, y1) = np.asarray(DEFAULT_GOAL_SPACE) * CM
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.9", zorder=0, label="goal space"))
     marg = state["goal_marginal"]
     for w, loc, scale in zip(marg["weights"], marg["loc"], marg["scale"]):
         vals, vecs = np.linalg.eigh(np.asarray(scale))
         angle = math.degrees(math.atan2(vecs[1, 1], vecs[0, 1]))
-        width, height = 4 * np.sqrt(np.maximum(vals[::-1], 0))
-        ax.add_patch(Ellipse(loc, width, height, angle=angle, alpha=0.15 + 0.5 * w, color="tab:blue"))
-    goals = np.asarray(state["demo_goals"])
-    ax.scatter(goals[:-1, 0], goals[:-1, 1], marker="*", color="0.4", s=40, label="demonstrations")
+        width, height = 4 * np.sqrt(np.maximum(vals[::-1], 0)) * CM
+        ax.add_patch(Ellipse(np.asarray(loc) * CM, width, height, angle=angle, alpha=0.15 + 0.5 * w,
+                             color="tab:blue", label="goal mixture: 2σ ellipses (opacity = weight)"))
+    goals = np.asarray(state["demo_goals"]) * CM
+    ax.scatter(goals[:-1, 0], goals[:-1, 1], marker="*", color="0.4", s=40, label="demonstrated goals")
     if row.get("query_0") is not None:
-        ax.scatter([row["query_0"]], [row["query_1"]], marker="*", color="tab:orange", s=120, label="chosen goal")
-    ax.set_xlim(x0 - 0.2, x1 + 0.2)
-    ax.set_ylim(y0 - 0.4, y1 + 0.4)
+        ax.scatter([row["query_0"] * CM], [row["query_1"] * CM], marker="*", color="tab:orange", s=120,
+                   label="goal chosen at this iteration")
+    ax.set_xlim(x0 - 20, x1 + 20)
+    ax.set_ylim(y0 - 40, y1 + 40)
     ax.set_aspect("equal")
     ax.set_title(f"iteration {row['iteration']}")
-    ax.set_xlabel("x (m)")
+    ax.set_xlabel("x (cm)")
+    ax.set_ylabel("y (cm)")
 
 
 # ----------------------------------------------------------------------------------------- driver

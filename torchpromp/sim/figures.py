@@ -16,52 +16,65 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Rectangle
 
+from .._plotting import CM, legend
 from .constants import GOAL_SPACE
 from .database import Database, load_database
 
-__all__ = ["main", "plot_fig1", "plot_fig2"]
+__all__ = ["main", "plot_fig1", "plot_fig2", "figure_fig1", "figure_fig2"]
 
 _COLOURS = {"place": "tab:blue", "throw": "tab:orange"}
 
 
-def plot_fig1(db: Database, path: str | Path, n_each: int = 3, seed: int = 0) -> Path:
-    """3-D can trajectories of ``n_each`` random place and throw demonstrations, saved as PNG."""
+def figure_fig1(db: Database, n_each: int = 3, seed: int = 0) -> plt.Figure:
+    """3-D can trajectories (cm) of ``n_each`` random place and throw demonstrations."""
     rng = np.random.default_rng(seed)
-    fig = plt.figure(figsize=(7, 5.5))
+    fig = plt.figure(figsize=(7.5, 6))
     ax = fig.add_subplot(projection="3d")
     for kind, colour in _COLOURS.items():
         index = np.flatnonzero(db.kinds == kind)
-        for j, i in enumerate(rng.choice(index, size=min(n_each, index.size), replace=False)):
-            can = db.trajectories[i, :, 7:].numpy()
-            ax.plot(can[:, 0], can[:, 1], can[:, 2], color=colour, label=kind if j == 0 else None)
-            ax.scatter(*can[-1], color=colour, s=15)
-    (x_lo, x_hi), (y_lo, y_hi) = GOAL_SPACE
-    ax.plot([x_lo, x_hi, x_hi, x_lo, x_lo], [y_lo, y_lo, y_hi, y_hi, y_lo], 0, color="grey", lw=0.8)
+        for i in rng.choice(index, size=min(n_each, index.size), replace=False):
+            can = db.trajectories[i, :, 7:].numpy() * CM
+            ax.plot(can[:, 0], can[:, 1], can[:, 2], color=colour, label=f"{kind}: can trajectory")
+            ax.scatter(*can[-1], color=colour, s=15, label=f"{kind}: final can position")
+    (x_lo, x_hi), (y_lo, y_hi) = np.asarray(GOAL_SPACE) * CM
+    ax.plot([x_lo, x_hi, x_hi, x_lo, x_lo], [y_lo, y_lo, y_hi, y_hi, y_lo], 0, color="grey", lw=0.8,
+            label="goal space (floor)")
     ax.scatter([0], [0], [0], marker="s", color="k", label="robot base")
-    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="Can trajectories of demonstrations")
-    ax.legend(loc="upper left")
-    return _save(fig, path)
+    ax.set(xlabel="x (cm)", ylabel="y (cm)", zlabel="z (cm)", title="Can trajectories of demonstrations")
+    legend(ax, loc="upper left")
+    return fig
 
 
-def plot_fig2(db: Database, path: str | Path) -> Path:
-    """Final can positions of every demonstration over the goal-space rectangle, saved as PNG."""
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    (x_lo, x_hi), (y_lo, y_hi) = GOAL_SPACE
+def figure_fig2(db: Database) -> plt.Figure:
+    """Final can positions (cm) of every demonstration over the goal-space rectangle."""
+    fig, ax = plt.subplots(figsize=(8.2, 4.5), layout="constrained")
+    (x_lo, x_hi), (y_lo, y_hi) = np.asarray(GOAL_SPACE) * CM
     ax.add_patch(Rectangle((x_lo, y_lo), x_hi - x_lo, y_hi - y_lo, fill=False, ec="grey", label="goal space"))
-    goals = db.goals.numpy()
+    goals = db.goals.numpy() * CM
     for kind, colour in _COLOURS.items():
         mask = db.kinds == kind
         ax.scatter(goals[mask, 0], goals[mask, 1], s=10, color=colour, label=f"{kind} ({int(mask.sum())})")
-    ax.set(xlabel="x (m)", ylabel="y (m)", title="Final can positions of the demonstrations", aspect="equal")
-    ax.legend(loc="upper right", fontsize="small")
-    return _save(fig, path)
+    ax.set(xlabel="x (cm)", ylabel="y (cm)", title="Final can positions of the demonstrations", aspect="equal")
+    legend(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    return fig
+
+
+def plot_fig1(db: Database, path: str | Path, n_each: int = 3, seed: int = 0) -> Path:
+    """:func:`figure_fig1` saved as PNG at ``path``."""
+    return _save(figure_fig1(db, n_each, seed), path)
+
+
+def plot_fig2(db: Database, path: str | Path) -> Path:
+    """:func:`figure_fig2` saved as PNG at ``path``."""
+    return _save(figure_fig2(db), path)
 
 
 def _save(fig: plt.Figure, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
+    fig.savefig(path, dpi=120, bbox_inches="tight", pad_inches=0.15)
     plt.close(fig)
     return path
 
