@@ -3,6 +3,7 @@ site_description: Bayesian probabilistic movement primitives with active learnin
 repo_name: torchpromp
 theme:
   name: material
+  font: false  # system fonts: no request to a font service (the docs work offline)
   features: [navigation.sections, content.code.copy]
 markdown_extensions:
   - admonition
@@ -12,13 +13,21 @@ markdown_extensions:
   - tables
   - toc:
       permalink: true
+hooks:
+  - docs/_hooks/mathjax.py  # MathJax is served from the site: equations render offline
 extra_javascript:
-  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+  - javascripts/mathjax-config.js
+  - javascripts/mathjax/tex-svg-full.js
 exclude_docs: |
   _griffe/
+  _hooks/
   _tools/
 plugins:
   - search
+  - mkdocs-jupyter:
+      execute: false          # outputs are stored in examples/*.ipynb (README there: regenerate)
+      include_source: true
+      include_requirejs: false
   - mkdocstrings:
       handlers:
         python:
@@ -40,6 +49,12 @@ nav:
       - Running the experiments: experiments.md
       - Design choices: design_choices.md
       - Reproduction report: reproduction.md
+      - Reproduction tables: figures/full/tables.md
+  - Notebooks:
+      - ProMP basics: notebooks/01_promp_basics.ipynb
+      - Epistemic vs aleatoric: notebooks/02_epistemic_vs_aleatoric.ipynb
+      - Active imitation on the Panda: notebooks/03_active_imitation_panda.ipynb
+      - Gradient vs TPE: notebooks/04_gradient_vs_tpe.ipynb
   - API reference:
       - Basis: api/basis.md
       - Distributions: api/distributions.md
