@@ -1,4 +1,5 @@
-"""Normalised radial-basis-function ProMP basis (paper eq 1–2, footnote 4; DESIGN §3.1).
+"""Normalised radial-basis-function ProMP basis (paper eq 1–2, footnote 4;
+docs/concepts.md#promp-basis).
 
 A trajectory ``tau`` of ``T`` steps and ``D`` dimensions is ``tau[:, j] = Phi1d @ w_j`` for each
 dimension ``j``; the weight vector stacks the per-dimension weights **dimension-major**,
@@ -41,7 +42,8 @@ class RBFBasis:
     n_steps:
         Number of time steps ``T`` (the paper uses 639).
     centers:
-        ``"margin"`` (default, DESIGN §3.1): centres evenly spaced in ``[-2 sqrt(h), T - 1 + 2 sqrt(h)]``,
+        ``"margin"`` (default, docs/concepts.md#promp-basis): centres evenly spaced in
+        ``[-2 sqrt(h), T - 1 + 2 sqrt(h)]``,
         a well-conditioned basis of full rank. ``"paper"``: the paper's literal
         ``[-2h, T + 2h]``, which is **degenerate** (rank 12 of 30 for T = 639) and kept only for
         fidelity studies. A 1-D tensor of ``n_basis`` explicit centres is also accepted.

@@ -1,12 +1,15 @@
 """Bayesian probabilistic movement primitive: RBF basis + named state blocks + a BGMM on the weights.
 
 Each demonstration (``T`` steps of ``D`` state dimensions, e.g. 7 robot joints then the can's xyz)
-is reduced to its dimension-major ProMP weights ``w`` (``D·M``, DESIGN §2); a variational Bayesian
-GMM is fitted to the weights with the paper's priors and component rule (DESIGN §6), and its
+is reduced to its dimension-major ProMP weights ``w`` (``D·M``, docs/concepts.md#promp-basis); a
+variational Bayesian
+GMM is fitted to the weights with the paper's priors and component rule
+(docs/design_choices.md#model), and its
 posterior predictive (a Student-t mixture, eq 6–7) is the model. Blocks name contiguous state
 dimensions: block ``"robot"`` owns the first ``7·M`` weights, ``"object"`` the next ``3·M``.
 
-Via-point conditioning (DESIGN §3.3): the weights of the output block and the trajectory value
+Via-point conditioning (docs/concepts.md#conditioning-a-t-mixture): the weights of the output block
+and the trajectory value
 ``A w`` at the via-point (``A`` from :meth:`RBFBasis.via_point_map`) have the joint t-mixture
 obtained by pushing the predictive through ``[I_output ; A]``; conditioning that joint on its last
 ``k`` dimensions is conditioning on the via-point.
@@ -47,7 +50,8 @@ _FORMAT_VERSION = 1
 
 
 def paper_n_components(n_demos: int, max_components: int = 5) -> int:
-    """The paper's rule (DESIGN §6): at most 5 components, strictly fewer than the demos when < 6."""
+    """The paper's rule (docs/design_choices.md#model): at most 5 components, strictly fewer than
+    the demos when < 6."""
     if n_demos < 2:
         raise ValueError(f"n_demos must be >= 2; got {n_demos}")
     return min(max_components, n_demos - 1) if n_demos < 6 else max_components

@@ -1,4 +1,5 @@
-"""Active learning (paper Section IV, DESIGN §4): Alg 1, Alg 2, Alg 3, baselines, modalities.
+"""Active learning (paper Section IV, docs/active_learning.md): Alg 1, Alg 2, Alg 3, baselines,
+modalities.
 
 Example
 -------

@@ -13,7 +13,8 @@ from .._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_in
 __all__ = ["DEFAULT_GOAL_SPACE", "goal_bounds", "goal_grid", "box_grid", "PCAPlane", "pca_plane"]
 
 #: The goal rectangle of the Panda benchmark, ``((x_min, x_max), (y_min, y_max))`` in metres
-#: (DESIGN §5.1; equal to ``torchpromp.sim.GOAL_SPACE``, which ``active`` does not import).
+#: (docs/simulator.md#the-world; equal to ``torchpromp.sim.GOAL_SPACE``, which ``active`` does not
+#: import).
 DEFAULT_GOAL_SPACE: tuple[tuple[float, float], tuple[float, float]] = ((0.35, 1.5), (-0.3, 0.3))
 
 
@@ -104,7 +105,8 @@ def _fix_sign(v: torch.Tensor) -> torch.Tensor:
 
 
 def pca_plane(weights: torch.Tensor, n_std: float = 3.0, min_std_ratio: float = 0.05) -> PCAPlane:
-    """First two principal directions of ``weights (N, d)`` and the ``±n_std`` search box (DESIGN §4).
+    """First two principal directions of ``weights (N, d)`` and the ``±n_std`` search box
+    (docs/active_learning.md#alg-2-active-intrinsic-motivation).
 
     With two data points the second direction is degenerate (zero variance): it is replaced by a
     deterministic unit vector orthogonal to the first (Gram–Schmidt of the coordinate axis least

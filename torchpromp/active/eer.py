@@ -1,6 +1,7 @@
 """Expected epistemic entropy (eq 20) and its expected reduction by one new data point (eq 21–24).
 
-Only differences of EER between modalities are meaningful (DESIGN §4: the number of components
+Only differences of EER between modalities are meaningful (docs/design_choices.md#active-learning:
+the number of components
 changes with N), and the refit must be deterministic — the augmented model is refitted with the
 same hyper-parameters and the same seed as the current one — or the choice of Alg 3 flips at random.
 """

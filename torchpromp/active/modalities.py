@@ -232,7 +232,8 @@ class _RobotTrialModality(Modality):
         ``(2, 7)`` lower / upper joint limits (rad), or None for none.
     velocity_limits, dt:
         ``(7,)`` joint velocity limits (rad/s) and the time step (s): the movement is rate-limited
-        to them (pybullet does not enforce URDF velocity limits, DESIGN §5.1); None for none.
+        to them (pybullet does not enforce URDF velocity limits, docs/design_choices.md#simulator);
+        None for none.
     price:
         Price of a trial in nats.
     """
@@ -368,7 +369,8 @@ def choose_modality(modalities: Sequence[Modality], model, generator: torch.Gene
     """Alg 3: propose with every modality, compare the EERs of their most probable outcomes.
 
     ``EE(W)`` is computed once; each proposal's augmented model is refitted with the current
-    model's settings and seed (deterministic refits, DESIGN §4), in one batched BGMM fit for the
+    model's settings and seed (deterministic refits, docs/design_choices.md#active-learning), in
+    one batched BGMM fit for the
     modalities that keep the default ``expected_entropy_reduction``.
     """
     if len(modalities) < 1:

@@ -118,7 +118,8 @@ class IntrinsicObjective:
 
     ``w_robot = mean + U₂ z`` with ``U₂`` the first two principal directions of the robot weights
     of the fitted data; the search box is ``±n_std`` standard deviations of the projected weights.
-    The density term ``ρ`` is (DESIGN §4, the paper is silent) the **log** density of the marginal
+    The density term ``ρ`` is (docs/design_choices.md#active-learning, the paper is silent) the
+    **log** density of the marginal
     robot mixture pushed to the plane (``density="log"``, default) or that density itself
     (``density="raw"``, the paper's literal eq 19 — its peaks are ≈0.07 std wide and the optimum
     jumps between a box corner and a data point: unstable, kept for fidelity). It is rescaled by

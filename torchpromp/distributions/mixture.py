@@ -32,7 +32,8 @@ from .student_t import student_t_log_density, t_covariance_factor
 
 __all__ = ["StudentTMixture", "GaussianMixture", "DELTA_FLOOR"]
 
-#: Floor on the Mahalanobis distance δ of the epistemic scale ``δ/(ν+d_i)·C`` (DESIGN §3.4): at
+#: Floor on the Mahalanobis distance δ of the epistemic scale ``δ/(ν+d_i)·C``
+#: (docs/concepts.md#aleatoric-and-epistemic-parts): at
 #: ``x = m^i`` the epistemic part vanishes and its log-determinant would be ``-inf``.
 DELTA_FLOOR = 1e-12
 
@@ -283,7 +284,7 @@ class _Mixture(Distribution):
     def condition(self, idx, x: torch.Tensor, part: Part = "full", eps: float = DELTA_FLOOR) -> "_Mixture":
         """Conditional mixture of the remaining dimensions given ``x`` on the dimensions ``idx``.
 
-        Eqs 8–12 (corrected, DESIGN §3.3): per component,
+        Eqs 8–12 (corrected, docs/concepts.md#conditioning-a-t-mixture): per component,
         ``m^{o|i} = m^o + S^{oi} S^{ii⁻¹}(x - m^i)``, ``C = S^{oo} - S^{oi} S^{ii⁻¹} S^{io}``,
         weights ``∝ π_k p_k(x | m^i_k, S^{ii}_k)``; the family decides the conditional scale and df.
 

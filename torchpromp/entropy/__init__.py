@@ -1,4 +1,5 @@
-"""Entropy of Gaussian mixtures and the fast epistemic acquisition bound (DESIGN §3.5).
+"""Entropy of Gaussian mixtures and the fast epistemic acquisition bound
+(docs/concepts.md#moment-matching-and-entropy-bounds).
 
 - :func:`lower_bound` / :func:`upper_bound`: Kolchinsky–Tracey bounds (Chernoff-α / KL).
 - :func:`monte_carlo`: ``−mean log p`` over samples, with an optional standard error.

@@ -89,7 +89,8 @@ def _pairs(loc: torch.Tensor, scale_tril: torch.Tensor):
 def chernoff(loc: torch.Tensor, scale_tril: torch.Tensor, alpha: float) -> torch.Tensor:
     r"""Chernoff-α divergence ``C_α(p_i, p_j) = −log ∫ p_i^α p_j^{1−α}`` of all pairs -> (..., K, K).
 
-    With ``Σ_α = (1−α) Σ_i + α Σ_j`` (α weights Σ_j while the exponent α sits on p_i, DESIGN §3.5):
+    With ``Σ_α = (1−α) Σ_i + α Σ_j`` (α weights Σ_j while the exponent α sits on p_i,
+    docs/concepts.md#moment-matching-and-entropy-bounds):
     ``C_α = α(1−α)/2 · Δᵀ Σ_α⁻¹ Δ + ½ log(|Σ_α| / (|Σ_i|^{1−α} |Σ_j|^α))``.
     """
     _, tril_i, tril_j = _pairs(loc, scale_tril)

@@ -22,7 +22,7 @@ __all__ = ["lower_bound", "upper_bound", "monte_carlo"]
 
 
 def lower_bound(gmm, alpha: float = 0.5) -> torch.Tensor:
-    r"""Kolchinsky–Tracey lower bound of the entropy of a Gaussian mixture (DESIGN eq 17–18).
+    r"""Kolchinsky–Tracey lower bound of the entropy of a Gaussian mixture (paper eq 17–18).
 
     ``H ≥ Σ_i π_i ½(d log 2πe + log|Σ_i|) − Σ_i π_i log Σ_j π_j exp(−C_α(p_i, p_j))`` with
     ``C_α(p_i, p_j) = −log ∫ p_i^α p_j^{1−α}``; α = ½ is the Bhattacharyya bound (the tightest

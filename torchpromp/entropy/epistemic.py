@@ -1,4 +1,5 @@
-r"""Fast batched epistemic entropy lower bound of a conditional Student-t mixture (DESIGN §3.3–3.5).
+r"""Fast batched epistemic entropy lower bound of a conditional Student-t mixture
+(docs/concepts.md#conditioning-a-t-mixture).
 
 Conditioning component k of a Student-t mixture on ``x^i`` (input indices ``idx``, ``d_i`` of them)
 leaves the Schur complement ``C_k = S^{oo} − S^{oi} S^{ii⁻¹} S^{io}`` independent of the query;

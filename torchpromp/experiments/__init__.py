@@ -1,4 +1,4 @@
-"""Reproduction of the paper's experiments (Section V, DESIGN §6–7): one runner per figure.
+"""Reproduction of the paper's experiments (Section V, docs/experiments.md): one runner per figure.
 
 Example
 -------

@@ -269,7 +269,8 @@ def _tasks(settings: Settings, out: Path) -> list[Task]:
 
 
 def _claims(settings: Settings, summary: list[dict]) -> dict:
-    """Ratios of mean task cost that the paper states (DESIGN §7), at the iterations it quotes."""
+    """Ratios of mean task cost that the paper states (docs/reproduction.md), at the iterations it
+    quotes."""
     mean = {(s["strategy"], s["n_init"], s["iteration"], s["metric"]): s["mean"] for s in summary}
     pairs = {"fig4": [("il_active", "il_random"), ("il_active", "il_min_likelihood")],
              "fig6": [("im_active", "im_random")],

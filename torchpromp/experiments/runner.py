@@ -41,7 +41,8 @@ def write_json(path: Path, payload) -> None:
 
 
 def _execute(task: Task) -> dict:
-    """Worker body: one BLAS / torch thread (two OpenMP runtimes fight otherwise, DESIGN §4)."""
+    """Worker body: one BLAS / torch thread (two OpenMP runtimes fight otherwise,
+    docs/design_choices.md#engineering)."""
     import torch
     from threadpoolctl import threadpool_limits
 

@@ -1,4 +1,4 @@
-"""Settings of the paper's experiments (DESIGN §6–7) and their ``--quick`` sizes."""
+"""Settings of the paper's experiments (docs/experiments.md) and their ``--quick`` sizes."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ class Settings:
     n_reps: repetitions, each with its own seed ``(seed, rep)``.
     database: ``"full"`` (200 place + 260 throw) or ``"small"``.
     optimizer: acquisition maximiser of ``torchpromp.optim``.
-    beta, density: Alg 2 density weight and form (DESIGN §4).
+    beta, density: Alg 2 density weight and form (docs/design_choices.md#active-learning).
     alpha: Chernoff exponent of the entropy lower bound.
     p_intrinsic: probability of IM in the random-strategy baseline (paper 0.36).
     task_grid: the task-cost grid is ``task_grid × task_grid`` (paper 5); an interior grid of the

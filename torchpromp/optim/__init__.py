@@ -10,7 +10,7 @@
 * ``"random"`` — uniform random search (1000 points).
 
 A new method plugs in with :func:`register_method`. Optimisers know nothing of where the objective
-comes from (DESIGN §1).
+comes from (docs/index.md).
 """
 
 # registration order = the order methods are listed in error messages

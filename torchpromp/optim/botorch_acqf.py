@@ -23,7 +23,8 @@ def _acquisition(objective: TrackedObjective):
 
         @t_batch_mode_transform(expected_q=1)
         def forward(self, X: torch.Tensor) -> torch.Tensor:  # noqa: N803 - BoTorch's name
-            # shape b, not b x 1: BoTorch 0.18 fails later on the latter (DESIGN §4)
+            # shape b, not b x 1: BoTorch 0.18 fails later on the latter
+            # (docs/design_choices.md#engineering)
             return objective(X.squeeze(-2))
 
     return ObjectiveAcquisition()

@@ -7,7 +7,8 @@ gradient, Birgin, Martínez & Raydan 2000). Every restart ascends monotonically,
 the batch as they converge — or, with ``prune``, as soon as they cannot catch up: a restart whose
 value plus its largest recent gain times the iterations left stays below the best restart's value
 would need to speed up to matter, and only the best restart is returned. Projection, not a sigmoid
-reparametrisation, so maxima on the boundary of the box are reached exactly (DESIGN §4).
+reparametrisation, so maxima on the boundary of the box are reached exactly
+(docs/design_choices.md#active-learning).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Simulated Franka Emika Panda can-throwing benchmark (paper Section V.A, DESIGN §5).
+"""Simulated Franka Emika Panda can-throwing benchmark (paper Section V.A, docs/simulator.md).
 
 pybullet environment, pytorch-kinematics chain of the same URDF, parallel rollouts, a placing /
 throwing oracle, the cached demonstration database and the task cost. Needs the ``sim`` extra

@@ -1,4 +1,4 @@
-"""Fixed quantities of the Panda can-throwing benchmark (DESIGN §5, §5.1).
+"""Fixed quantities of the Panda can-throwing benchmark (docs/simulator.md#the-world).
 
 Joint limits, velocity limits and efforts are read from the same ``franka_panda/panda.urdf`` of
 ``pybullet_data`` that the simulator and the kinematic chain load, so the three never disagree.

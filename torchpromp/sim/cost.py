@@ -1,4 +1,5 @@
-"""Task cost: how close a goal-conditioned policy brings the can to goals on a grid (DESIGN §5).
+"""Task cost: how close a goal-conditioned policy brings the can to goals on a grid
+(docs/simulator.md#task-cost).
 
 Example
 -------
@@ -51,7 +52,8 @@ def goal_grid(grid: int = 5, interior: bool = False) -> torch.Tensor:
     """(grid², 2) goals over the Panda's goal box :data:`GOAL_BOUNDS`, x-major (:func:`torchpromp.task.box_grid`).
 
     ``interior=False``: ``grid`` evenly spaced values per axis including the edges (the paper's
-    5 x 5 grid, whose corners active learning likes to sample, DESIGN §4); ``interior=True``: the
+    5 x 5 grid, whose corners active learning likes to sample, docs/design_choices.md#simulator);
+    ``interior=True``: the
     centres of a ``grid`` x ``grid`` partition, none on the boundary.
     """
     bounds = torch.tensor(GOAL_BOUNDS, dtype=torch.float64)

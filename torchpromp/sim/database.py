@@ -1,4 +1,5 @@
-"""The demonstration database: oracle demos generated from a seed, cached on disk (DESIGN §5).
+"""The demonstration database: oracle demos generated from a seed, cached on disk
+(docs/simulator.md#the-demonstration-database).
 
 Files are ``.npz`` archives holding the arrays and a JSON header with the format version, the
 generation settings and a SHA-256 checksum of the arrays. They are written to a temporary file

@@ -1,4 +1,4 @@
-"""The pybullet Panda can-throwing environment (DESIGN §5, §5.1).
+"""The pybullet Panda can-throwing environment (docs/simulator.md#the-world).
 
 A Franka Emika Panda on a fixed base holds a can by a fixed constraint from ``panda_hand`` (link 8)
 and follows a 7-joint trajectory under position control; the constraint is removed at
@@ -69,7 +69,7 @@ def check_joint_trajectory(joint_traj: Any, name: str = "joint_traj", *, batched
     -------
     numpy float64 array of the same shape, clipped to ``[JOINT_LOWER, JOINT_UPPER]``; a
     :class:`JointLimitWarning` says how far the input went outside (clipping, not rejection, because
-    model-generated movements legitimately graze the limits, DESIGN §4).
+    model-generated movements legitimately graze the limits, docs/design_choices.md#simulator).
 
     Raises
     ------

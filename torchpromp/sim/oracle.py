@@ -1,4 +1,5 @@
-"""Oracle demonstrator: placing by inverse kinematics, throwing by a shooting swing (DESIGN §5).
+"""Oracle demonstrator: placing by inverse kinematics, throwing by a shooting swing
+(docs/simulator.md#the-oracle-demonstrator).
 
 * **Placing** (goals inside the reachable workspace, :func:`is_placeable`): the hand points down
   and moves through an approach via-point 8–25 cm above the release pose (straight over it, or
@@ -439,7 +440,8 @@ class DatabaseOracle:
         A :class:`~torchpromp.sim.database.Database` (anything with ``.trajectories (N, T, 10)`` and
         ``.goals (N, 2)``).
     exclude_used:
-        Never return the same demonstration twice (DESIGN §4: otherwise the demo nearest to a
+        Never return the same demonstration twice (docs/design_choices.md#active-learning:
+        otherwise the demo nearest to a
         corner keeps coming back); :meth:`reset` forgets the used ones.
     """
 

@@ -3,7 +3,8 @@
 Workers are forked once and kept (a ``ProcessPoolExecutor`` per worker count, closed at exit; a
 pool with a dead worker is replaced); each builds its own :class:`PandaThrowEnv` on first use
 and runs with BLAS/OpenMP limited to one thread
-(DESIGN §4: two OpenMP runtimes on two cores otherwise run 10–130x slower). Results are
+(docs/design_choices.md#engineering: two OpenMP runtimes on two cores otherwise run 10–130x
+slower). Results are
 bit-identical to serial rollouts because every rollout restores the same initial world state.
 """
 
