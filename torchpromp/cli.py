@@ -19,7 +19,7 @@ from ._version import __version__
 # tests/test_cli.py checks them against the optimiser registry, the experiments' figure names and
 # the runner's backends.
 FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
-OPTIMIZERS = ("gradient", "botorch", "tpe", "random")
+OPTIMIZERS = ("gradient", "botorch", "tpe", "gp-bo", "random")
 BACKENDS = ("joblib", "ray")
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
