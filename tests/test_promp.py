@@ -194,8 +194,8 @@ def test_bad_trajectories():
     traj, _ = demos(n=3)
     with pytest.raises(ValueError, match="at least 2 demonstrations"):
         model.fit(traj[:1])
-    with pytest.raises(ValueError, match="equal lengths"):
-        model.fit([traj[0], traj[1, :-1]])
+    with pytest.raises(ValueError, match=r"demos\[1\] has 9 columns"):  # lists of any lengths fit, same width
+        model.fit([traj[0], traj[1, :-1, :9]])
     bad = traj.clone()
     bad[1, 3, 2] = float("nan")
     with pytest.raises(ValueError, match="trajectories contains"):

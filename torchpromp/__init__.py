@@ -27,6 +27,9 @@ _LAZY: dict[str, str] = {
     "BayesianGMM": ".bgmm",
     "BayesianProMP": ".promp",
     "Task": ".task",
+    "ViaPoint": ".viapoints",
+    "TrajectoryDistribution": ".trajectory",
+    "TrajectoryMoments": ".trajectory",
     # submodules
     "basis": ".basis",
     "distributions": ".distributions",
@@ -34,6 +37,8 @@ _LAZY: dict[str, str] = {
     "bgmm": ".bgmm",
     "promp": ".promp",
     "task": ".task",
+    "trajectory": ".trajectory",
+    "viapoints": ".viapoints",
     "optim": ".optim",
     "active": ".active",
     "sim": ".sim",
@@ -50,6 +55,8 @@ if TYPE_CHECKING:  # static analysers and IDEs see the eager imports
     from .distributions import GaussianMixture, MultivariateStudentT, StudentTMixture  # noqa: F401
     from .promp import BayesianProMP  # noqa: F401
     from .task import Task  # noqa: F401
+    from .trajectory import TrajectoryDistribution, TrajectoryMoments  # noqa: F401
+    from .viapoints import ViaPoint  # noqa: F401
 
 
 def __getattr__(name: str):

@@ -13,20 +13,55 @@ Example
 >>> w = basis.fit(traj)             # (60,)
 >>> basis.trajectory(w).shape
 torch.Size([639, 2])
+
+Phase and derivatives
+---------------------
+The step grid is the phase grid ``s = t / (T - 1)`` in ``[0, 1]``; :meth:`RBFBasis.evaluate` gives the
+basis (and its first and second derivatives, w.r.t. phase or, for a duration, w.r.t. time in
+seconds) at any phases, so demonstrations of any length and time stamps fit
+(:meth:`RBFBasis.fit_demos`) and velocities / accelerations follow from the weights
+(:meth:`RBFBasis.trajectory_at`).
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Any, Literal
 
+import numpy as np
 import torch
 
 from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_device, check_finite, check_float_dtype,
                           check_int)
 
-__all__ = ["RBFBasis"]
+__all__ = ["RBFBasis", "normalised_phases"]
+
+Derivative = Literal[0, 1, 2]
+
+
+def normalised_phases(times: Any, name: str = "times") -> torch.Tensor:
+    """Phases ``(t - t_0) / (t_end - t_0)`` in ``[0, 1]`` of strictly increasing time stamps ``(T,)``.
+
+    Raises ``ValueError`` (naming ``name``) for fewer than 2 stamps, non-finite or non-increasing ones.
+    """
+    t = as_float_tensor(times, name, dtype=DEFAULT_DTYPE)
+    if t.dim() != 1 or t.numel() < 2:
+        raise ValueError(
+            f"{name} must be a 1-D array of at least 2 time stamps; got shape {tuple(t.shape)}"
+        )
+    check_finite(t, name)
+    steps = t[1:] - t[:-1]
+    if (steps <= 0).any():
+        first = int((steps <= 0).nonzero()[0])
+        raise ValueError(
+            f"{name} must be strictly increasing; entry {first + 1} ({float(t[first + 1]):.6g}) "
+            f"does not exceed entry {first} ({float(t[first]):.6g})"
+        )
+    phase = (t - t[0]) / (t[-1] - t[0])
+    phase[-1] = 1.0  # exact end point despite round-off
+    return phase
 
 
 class RBFBasis:
@@ -98,12 +133,16 @@ class RBFBasis:
         self.matrix = torch.softmax(log_phi, dim=-1)  # (T, M)
         gram = self.matrix.T @ self.matrix
         lam = self.ridge * torch.diagonal(gram).sum() / n_basis
-        self._gram_chol = torch.linalg.cholesky(gram + lam * torch.eye(n_basis, dtype=dtype, device=device))
+        self._gram_chol = torch.linalg.cholesky(
+            gram + lam * torch.eye(n_basis, dtype=dtype, device=device)
+        )
 
     # ------------------------------------------------------------------ helpers
     def __repr__(self) -> str:
-        return (f"RBFBasis(n_basis={self.n_basis}, n_steps={self.n_steps}, centers={self.centers_kind!r}, "
-                f"width={self.width:.6g}, ridge={self.ridge:g})")
+        return (
+            f"RBFBasis(n_basis={self.n_basis}, n_steps={self.n_steps}, centers={self.centers_kind!r}, "
+            f"width={self.width:.6g}, ridge={self.ridge:g})"
+        )
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> RBFBasis:
         """A copy on ``device`` and / or in ``dtype`` (the same tensors moved, not recomputed)."""
@@ -142,7 +181,9 @@ class RBFBasis:
         torch.Tensor: (..., D * M)
             Dimension-major weights, differentiable with respect to ``trajectories``.
         """
-        traj = as_float_tensor(trajectories, "trajectories", dtype=self.dtype, device=self.device, min_dim=2)
+        traj = as_float_tensor(
+            trajectories, "trajectories", dtype=self.dtype, device=self.device, min_dim=2
+        )
         if traj.shape[-2] != self.n_steps:
             raise ValueError(
                 f"trajectories must have {self.n_steps} time steps on axis -2 (shape (..., T, D)); "
@@ -150,21 +191,29 @@ class RBFBasis:
             )
         check_finite(traj, "trajectories")
         rhs = self.matrix.T @ traj  # (..., M, D)
-        w = torch.cholesky_solve(rhs, self._gram_chol.expand(*rhs.shape[:-2], -1, -1))  # (..., M, D)
+        w = torch.cholesky_solve(
+            rhs, self._gram_chol.expand(*rhs.shape[:-2], -1, -1)
+        )  # (..., M, D)
         return w.transpose(-1, -2).reshape(*traj.shape[:-2], -1)
 
     def trajectory(self, weights: torch.Tensor) -> torch.Tensor:
         """Trajectories from dimension-major weights ``(..., D * M) -> (..., T, D)``."""
         w = as_float_tensor(weights, "weights", dtype=self.dtype, device=self.device, min_dim=1)
         if w.shape[-1] % self.n_basis:
-            raise ValueError(f"weights must have a last dimension that is a multiple of n_basis={self.n_basis}; "
-                             f"got shape {tuple(w.shape)}")
+            raise ValueError(
+                f"weights must have a last dimension that is a multiple of n_basis={self.n_basis}; "
+                f"got shape {tuple(w.shape)}"
+            )
         check_finite(w, "weights")
         w = w.reshape(*w.shape[:-1], -1, self.n_basis)  # (..., D, M)
         return (w @ self.matrix.T).transpose(-1, -2)
 
-    def via_point_map(self, times: Sequence[int] | torch.Tensor | int, dims: Sequence[int] | torch.Tensor | int,
-                      n_dims: int) -> torch.Tensor:
+    def via_point_map(
+        self,
+        times: Sequence[int] | torch.Tensor | int,
+        dims: Sequence[int] | torch.Tensor | int,
+        n_dims: int,
+    ) -> torch.Tensor:
         """Linear map ``A`` from weights to trajectory values at chosen times and dimensions.
 
         Parameters
@@ -186,7 +235,230 @@ class RBFBasis:
         t_idx = as_index(times, self.n_steps, "times")
         d_idx = as_index(dims, n_dims, "dims")
         rows = self.matrix[t_idx.to(self.device)]  # (n_t, M)
-        A = torch.zeros(t_idx.numel(), d_idx.numel(), n_dims, self.n_basis, dtype=self.dtype, device=self.device)
+        A = torch.zeros(
+            t_idx.numel(), d_idx.numel(), n_dims, self.n_basis, dtype=self.dtype, device=self.device
+        )
         A[:, torch.arange(d_idx.numel()), d_idx.to(self.device), :] = rows[:, None, :]
         return A.reshape(t_idx.numel() * d_idx.numel(), n_dims * self.n_basis)
 
+    # ------------------------------------------------------------------ arbitrary phases
+    def _check_phase(self, phase: Any) -> torch.Tensor:
+        s = as_float_tensor(phase, "phase", dtype=self.dtype, device=self.device)
+        s = s.reshape(-1) if s.dim() == 0 else s
+        check_finite(s, "phase")
+        if (s < 0).any() or (s > 1).any():
+            raise ValueError(
+                f"phase must lie in [0, 1] (0 = first step, 1 = last step); got values in "
+                f"[{float(s.min()):.6g}, {float(s.max()):.6g}]"
+            )
+        return s
+
+    def _time_scale(self, duration: float | None) -> float:
+        """d(step)/d(variable): ``T - 1`` per unit phase, ``(T - 1) / duration`` per second."""
+        if duration is None:
+            return float(self.n_steps - 1)
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+            raise ValueError(
+                f"duration must be a finite number of seconds > 0 (or None for phase "
+                f"derivatives); got {duration!r}"
+            )
+        return (self.n_steps - 1) / float(duration)
+
+    def evaluate(
+        self, phase: Any, derivative: Derivative = 0, duration: float | None = None
+    ) -> torch.Tensor:
+        r"""The normalised basis, or a derivative of it, at arbitrary phases.
+
+        The phase ``s`` in ``[0, 1]`` maps to the continuous step ``t = s (T - 1)``; with
+        ``a_m = -(t - c_m)^2 / (2h)``, ``b_m = da_m/dt = -(t - c_m)/h`` and ``Φ = softmax(a)``:
+        ``dΦ_m/dt = Φ_m (b_m - b̄)`` and ``d²Φ_m/dt² = Φ_m ((b_m - b̄)² - Var_Φ(b))`` with
+        ``b̄ = Σ_n Φ_n b_n`` (the ``-1/h`` of ``d b_m/dt`` cancels). The chain rule scales the
+        ``r``-th derivative by ``(T - 1)^r`` per unit phase or ``((T - 1)/duration)^r`` per second.
+
+        Parameters
+        ----------
+        phase: (n,)
+            Phases in ``[0, 1]`` (a scalar is read as one phase). At ``arange(T) / (T - 1)`` the
+            value equals :attr:`matrix` (to round-off in ``s (T - 1)``); see :meth:`evaluate_steps`
+            for the exact step grid.
+        derivative:
+            0 (value), 1 or 2.
+        duration:
+            Movement duration in seconds: derivatives are per second (``None``: per unit phase).
+
+        Returns
+        -------
+        torch.Tensor: (n, M)
+        """
+        scale = self._time_scale(duration)
+        return self._at_steps(self._check_phase(phase) * (self.n_steps - 1), derivative, scale)
+
+    def evaluate_steps(
+        self, steps: Any, derivative: Derivative = 0, duration: float | None = None
+    ) -> torch.Tensor:
+        """:meth:`evaluate` at continuous step coordinates ``t`` in ``[0, T - 1]``: ``(n,) -> (n, M)``.
+
+        ``evaluate_steps(arange(T))`` reproduces :attr:`matrix` exactly.
+        """
+        t = as_float_tensor(steps, "steps", dtype=self.dtype, device=self.device)
+        t = t.reshape(-1) if t.dim() == 0 else t
+        check_finite(t, "steps")
+        if (t < 0).any() or (t > self.n_steps - 1).any():
+            raise ValueError(
+                f"steps must lie in [0, T - 1 = {self.n_steps - 1}]; got values in "
+                f"[{float(t.min()):.6g}, {float(t.max()):.6g}]"
+            )
+        return self._at_steps(t, derivative, self._time_scale(duration))
+
+    def _at_steps(self, t: torch.Tensor, derivative: int, scale: float) -> torch.Tensor:
+        if derivative not in (0, 1, 2):
+            raise ValueError(
+                f"derivative must be 0 (position), 1 (velocity) or 2 (acceleration); got {derivative!r}"
+            )
+        diff = t[..., None] - self.centers  # (n, M)
+        phi = torch.softmax(-(diff**2) / (2.0 * self.width), dim=-1)
+        if derivative == 0:
+            return phi
+        b = -diff / self.width
+        centred = b - (phi * b).sum(-1, keepdim=True)
+        if derivative == 1:
+            return scale * phi * centred
+        var = (phi * centred**2).sum(-1, keepdim=True)
+        return scale**2 * phi * (centred**2 - var)
+
+    def phase_map(
+        self,
+        phase: Any,
+        dims: Sequence[int] | torch.Tensor | int,
+        n_dims: int,
+        derivative: Derivative = 0,
+        duration: float | None = None,
+    ) -> torch.Tensor:
+        """Linear map from weights to (derivatives of) trajectory values at arbitrary phases.
+
+        The phase generalisation of :meth:`via_point_map`, with the same row order.
+
+        Returns
+        -------
+        torch.Tensor: (len(phase) * len(dims), n_dims * M)
+            Row ``i * len(dims) + j`` gives dimension ``dims[j]`` at ``phase[i]``.
+        """
+        n_dims = check_int(n_dims, "n_dims", 1)
+        d_idx = as_index(dims, n_dims, "dims").to(self.device)
+        rows = self.evaluate(phase, derivative, duration)  # (n, M)
+        A = torch.zeros(
+            rows.shape[0], d_idx.numel(), n_dims, self.n_basis, dtype=self.dtype, device=self.device
+        )
+        A[:, torch.arange(d_idx.numel()), d_idx, :] = rows[:, None, :]
+        return A.reshape(rows.shape[0] * d_idx.numel(), n_dims * self.n_basis)
+
+    def trajectory_at(
+        self,
+        weights: torch.Tensor,
+        phase: Any,
+        derivative: Derivative = 0,
+        duration: float | None = None,
+    ) -> torch.Tensor:
+        """Position, velocity or acceleration of trajectories from weights at arbitrary phases.
+
+        Parameters
+        ----------
+        weights: (..., D * M)
+            Dimension-major weights.
+        phase: (n,)
+            Phases in ``[0, 1]``.
+        derivative, duration:
+            As in :meth:`evaluate` (velocity per second when ``duration`` is given).
+
+        Returns
+        -------
+        torch.Tensor: (..., n, D)
+        """
+        w = as_float_tensor(weights, "weights", dtype=self.dtype, device=self.device, min_dim=1)
+        if w.shape[-1] % self.n_basis:
+            raise ValueError(
+                f"weights must have a last dimension that is a multiple of n_basis={self.n_basis}; "
+                f"got shape {tuple(w.shape)}"
+            )
+        rows = self.evaluate(phase, derivative, duration)
+        w = w.reshape(*w.shape[:-1], -1, self.n_basis)  # (..., D, M)
+        return (w @ rows.T).transpose(-1, -2)
+
+    def fit_demos(self, demos: Sequence[Any], times: Sequence[Any] | None = None) -> torch.Tensor:
+        """Least-squares weights of demonstrations of any lengths and time stamps.
+
+        Each demo's time stamps (seconds, or phases — anything strictly increasing) are normalised
+        to phases in ``[0, 1]`` by its own start and end (:func:`normalised_phases`); without
+        ``times`` a demo of ``T_i`` samples is spread uniformly over ``[0, 1]``. Demo ``i`` is fitted
+        by ``w_i = (Φ_iᵀ Φ_i + λ I)⁻¹ Φ_iᵀ τ_i`` with ``Φ_i`` the basis at its phases and the
+        same relative ridge as :meth:`fit`.
+
+        Parameters
+        ----------
+        demos:
+            ``N`` arrays ``(T_i, D)``, all with the same ``D``.
+        times:
+            ``None`` or ``N`` arrays ``(T_i,)`` of time stamps.
+
+        Returns
+        -------
+        torch.Tensor: (N, D * M)
+            Dimension-major weights.
+
+        Raises
+        ------
+        ValueError
+            Naming the demo's index: fewer than 2 samples, NaN / infinite values, a different width
+            ``D`` from demo 0, time stamps of the wrong length or not strictly increasing, or (with
+            ``ridge=0``) fewer samples than needed to determine the weights.
+        """
+        if isinstance(demos, (torch.Tensor, np.ndarray)) and demos.ndim == 3:
+            demos = list(demos)
+        if not isinstance(demos, (list, tuple)) or not demos:
+            raise TypeError(
+                f"demos must be a non-empty list of (T_i, D) arrays; got {type(demos).__name__}"
+            )
+        if times is not None and (not isinstance(times, (list, tuple)) or len(times) != len(demos)):
+            raise ValueError(
+                f"times must be None or a list of {len(demos)} arrays (one per demo); got "
+                f"{type(times).__name__} of length {len(times) if hasattr(times, '__len__') else '?'}"
+            )
+        weights, width = [], None
+        for i, demo in enumerate(demos):
+            traj = as_float_tensor(demo, f"demos[{i}]", dtype=self.dtype, device=self.device)
+            if traj.dim() != 2:
+                raise ValueError(f"demos[{i}] must have shape (T_i, D); got {tuple(traj.shape)}")
+            if traj.shape[0] < 2:
+                raise ValueError(f"demos[{i}] must have at least 2 samples; got {traj.shape[0]}")
+            width = traj.shape[1] if width is None else width
+            if traj.shape[1] != width:
+                raise ValueError(
+                    f"demos[{i}] has {traj.shape[1]} columns but demos[0] has {width}; every demo "
+                    f"needs the same state width D"
+                )
+            check_finite(traj, f"demos[{i}]")
+            if times is None:
+                phase = torch.linspace(
+                    0.0, 1.0, traj.shape[0], dtype=self.dtype, device=self.device
+                )
+            else:
+                phase = normalised_phases(times[i], f"times[{i}]").to(self.dtype).to(self.device)
+                if phase.numel() != traj.shape[0]:
+                    raise ValueError(
+                        f"times[{i}] has {phase.numel()} stamps but demos[{i}] has {traj.shape[0]} "
+                        f"samples"
+                    )
+            rows = self.evaluate(phase)  # (T_i, M)
+            gram = rows.T @ rows
+            lam = self.ridge * torch.diagonal(gram).sum() / self.n_basis
+            chol, info = torch.linalg.cholesky_ex(
+                gram + lam * torch.eye(self.n_basis, dtype=self.dtype, device=self.device)
+            )
+            if int(info) != 0:
+                raise ValueError(
+                    f"demos[{i}]: its {traj.shape[0]} samples do not determine the {self.n_basis} "
+                    f"weights per dimension; use ridge > 0 or more samples"
+                )
+            w = torch.cholesky_solve(rows.T @ traj, chol)  # (M, D)
+            weights.append(w.T.reshape(-1))
+        return torch.stack(weights)

@@ -39,11 +39,13 @@ from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite,
 from .basis import RBFBasis
 from .distributions._linalg import half_logdet, mahalanobis
 from .distributions.student_t import student_t_log_density
+from .trajectory import TrajectoryDistribution, TrajectoryMoments
+from .viapoints import ViaPoint, condition_linear, stack_via_points
 
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
 
-__all__ = ["BayesianProMP", "paper_n_components"]
+__all__ = ["BayesianProMP", "paper_n_components", "bic_n_components"]
 
 _FORMAT = "torchpromp.BayesianProMP"
 _FORMAT_VERSION = 1
@@ -55,6 +57,47 @@ def paper_n_components(n_demos: int, max_components: int = 5) -> int:
     if n_demos < 2:
         raise ValueError(f"n_demos must be >= 2; got {n_demos}")
     return min(max_components, n_demos - 1) if n_demos < 6 else max_components
+
+
+def bic_n_components(weights: Any, max_components: int = 5, n_dims: int = 3,
+                     random_state: int | None = 0) -> int:
+    """Number of components chosen from the data: BIC of Gaussian mixtures on principal components.
+
+    The rule (named "pca-bic" in the docs): project the ``N`` weight vectors on their first
+    ``q = min(n_dims, N - 2)`` principal components, fit full-covariance Gaussian mixtures
+    (``sklearn.mixture.GaussianMixture``, 3 k-means initialisations, seeded) with
+    ``K = 1 … min(max_components, N - 1)`` components and return the ``K`` of lowest BIC
+    (ties: the smaller). In the full ``D·M``-dimensional weight space a BIC is meaningless with
+    few demos (a covariance has ``d(d+1)/2`` parameters); the projection keeps the
+    between-cluster directions, where separate movement styles show. With 2 or 3 demos it is 1.
+
+    Parameters
+    ----------
+    weights: (N, d)
+        ProMP weights of the demonstrations.
+    """
+    from sklearn.mixture import GaussianMixture
+
+    W = as_float_tensor(weights, "weights", dtype=DEFAULT_DTYPE)
+    if W.dim() != 2 or W.shape[0] < 2:
+        raise ValueError(f"weights must have shape (N >= 2, d); got {tuple(W.shape)}")
+    N = W.shape[0]
+    q = min(n_dims, N - 2, W.shape[1])
+    if q < 1 or N < 4:
+        return 1
+    X = W - W.mean(0)
+    _, S, Vh = torch.linalg.svd(X, full_matrices=False)
+    if float(S[0]) <= 1e-12 * max(1.0, float(W.abs().max())):
+        return 1  # all demos equal
+    Z = (X @ Vh[:q].T).numpy()
+    best, best_bic = 1, float("inf")
+    for K in range(1, min(max_components, N - 1) + 1):
+        gm = GaussianMixture(K, covariance_type="full", reg_covar=1e-6 * float(S[0] ** 2 / N), n_init=3,
+                             random_state=random_state).fit(Z)
+        bic = gm.bic(Z)
+        if bic < best_bic - 1e-9:
+            best, best_bic = K, bic
+    return best
 
 
 def _t_mixture_mode(mix, n_iter: int = 20, tol: float = 1e-10) -> torch.Tensor:
@@ -101,10 +144,12 @@ class BayesianProMP:
         The :class:`RBFBasis` shared by all state dimensions.
     blocks:
         Ordered mapping ``name -> number of state dimensions``; the state of a trajectory is the
-        concatenation of the blocks in this order (default ``{"robot": 7, "object": 3}``).
+        concatenation of the blocks in this order. Without it the paper's ``{"robot": 7, "object": 3}``
+        is assumed, and fitting data of any other width raises a ``ValueError`` asking for blocks.
     n_components:
         Number of BGMM components; ``None`` applies the paper's rule :func:`paper_n_components`
-        (at most 5, strictly fewer than the demonstrations when there are fewer than 6).
+        (at most 5, strictly fewer than the demonstrations when there are fewer than 6);
+        ``"bic"`` chooses it from the data by :func:`bic_n_components` (for your own tasks).
     covariance_prior, mean_precision_prior:
         BGMM priors; the paper's 0.1²·I (given as the float 0.01) and 1e-4.
     random_state:
@@ -130,6 +175,7 @@ class BayesianProMP:
                  random_state: int | None = 0, **bgmm_options: Any) -> None:
         if not isinstance(basis, RBFBasis):
             raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
+        self._blocks_given = blocks is not None
         blocks = {"robot": 7, "object": 3} if blocks is None else dict(blocks)
         if not blocks:
             raise ValueError("blocks must name at least one block of state dimensions")
@@ -137,8 +183,9 @@ class BayesianProMP:
             if not isinstance(name, str):
                 raise TypeError(f"blocks must map names (str) to sizes; got the key {name!r}")
             blocks[name] = check_int(size, f"blocks[{name!r}]", 1)
-        if n_components is not None:
-            n_components = check_int(n_components, "n_components (None for the paper's rule)", 1)
+        if n_components is not None and n_components != "bic":
+            n_components = check_int(n_components, 'n_components (None for the paper\'s rule, "bic" for the data\'s)',
+                                     1)
         self.basis = basis
         self.blocks = blocks
         self.n_components = n_components
@@ -198,14 +245,71 @@ class BayesianProMP:
         if N < 2:
             raise ValueError(f"trajectories must hold at least 2 demonstrations; got {N}")
         if T != self.basis.n_steps:
-            raise ValueError(f"trajectories must have T = basis.n_steps = {self.basis.n_steps} steps; got {T}")
+            raise ValueError(f"trajectories must have T = basis.n_steps = {self.basis.n_steps} steps; got {T} (to "
+                             f"fit demos of other lengths pass a list of (T_i, D) arrays, and times=… if stamped)")
         if D != self.n_dims:
             raise ValueError(f"trajectories must have D = {self.n_dims} state dimensions (blocks {self.blocks}); got {D}")
         return check_finite(traj, "trajectories")
 
-    def fit(self, trajectories: Any) -> "BayesianProMP":
-        """Fit the weights of demonstrations ``(N, T, D)`` (a tensor, array or list of equal-length ``(T, D)``)."""
-        return self.fit_weights(self.basis.fit(self._check_trajectories(trajectories)))
+    def fit(self, trajectories: Any, times: Sequence[Any] | None = None) -> "BayesianProMP":
+        """Fit demonstrations: equal-length ``(N, T, D)`` on the basis's step grid, or as recorded.
+
+        Parameters
+        ----------
+        trajectories:
+            A tensor / array ``(N, n_steps, D)`` (fitted on the step grid, as before), or a list of
+            ``N`` arrays ``(T_i, D)`` of any lengths (each spread over phase ``[0, 1]``).
+        times:
+            Optional list of ``N`` arrays ``(T_i,)`` of strictly increasing time stamps, in seconds or
+            as phases; each demo's are normalised to ``[0, 1]`` by its own start and end
+            (:meth:`RBFBasis.fit_demos`), and their spans are kept as :attr:`durations_`.
+
+        Raises
+        ------
+        ValueError
+            Naming the demo's index for a demo with NaN, fewer than 2 samples, the wrong width or
+            non-increasing time stamps.
+        """
+        self._check_width(trajectories)
+        if times is None and not self._is_recorded(trajectories):
+            weights = self.basis.fit(self._check_trajectories(trajectories))
+            durations = None
+        else:
+            demos = list(trajectories)
+            if len(demos) < 2:
+                raise ValueError(f"trajectories must hold at least 2 demonstrations; got {len(demos)}")
+            weights = self.basis.fit_demos(demos, times)
+            durations = None if times is None else torch.tensor(
+                [float(as_float_tensor(t, "times")[-1] - as_float_tensor(t, "times")[0]) for t in times],
+                dtype=self.basis.dtype)
+        self.fit_weights(weights)
+        self.durations_ = durations
+        return self
+
+    def _is_recorded(self, trajectories: Any) -> bool:
+        """True for a list of demos that are not all ``(n_steps, D)`` (lengths differ or are not the grid's)."""
+        if not isinstance(trajectories, (list, tuple)) or not trajectories:
+            return False
+        shapes = {tuple(getattr(t, "shape", None) or torch.as_tensor(t).shape) for t in trajectories}
+        return len(shapes) > 1 or any(len(sh) == 2 and sh[0] != self.basis.n_steps for sh in shapes)
+
+    def _check_width(self, trajectories: Any) -> None:
+        """Without blocks, only the paper's 10-wide state is assumed: ask for blocks otherwise."""
+        if self._blocks_given:
+            return
+        first = trajectories[0] if isinstance(trajectories, (list, tuple)) and trajectories else trajectories
+        shape = getattr(first, "shape", None)
+        if shape is not None and len(shape) >= 1 and shape[-1] != self.n_dims:
+            raise ValueError(f"blocks were not given, and the default (the paper's robot 7 + object 3, D = 10 "
+                             f"state dimensions) does not match the data's {shape[-1]}: pass "
+                             f"blocks={{name: n_dims, ...}} in state order, e.g. blocks={{'state': {shape[-1]}}}, "
+                             f"or load named columns with torchpromp.demos")
+
+    @property
+    def duration_(self) -> float | None:
+        """Mean demonstration duration (s) when fitted with time stamps, else ``None`` (phase units)."""
+        durations = getattr(self, "durations_", None)
+        return None if durations is None else float(durations.mean())
 
     def fit_weights(self, weights: Any) -> "BayesianProMP":
         """Fit the BGMM to ProMP weights ``(N, D·M)`` directly (e.g. weights of executed movements)."""
@@ -216,7 +320,12 @@ class BayesianProMP:
         if W.shape[0] < 2:
             raise ValueError(f"weights must hold at least 2 demonstrations; got {W.shape[0]}")
         check_finite(W, "weights")
-        K = paper_n_components(W.shape[0]) if self.n_components is None else self.n_components
+        if self.n_components is None:
+            K = paper_n_components(W.shape[0])
+        elif self.n_components == "bic":
+            K = bic_n_components(W, random_state=self.random_state)
+        else:
+            K = self.n_components
         if K > W.shape[0]:
             raise ValueError(f"n_components = {K} must be <= the number of demonstrations {W.shape[0]}")
         previous = getattr(self, "bgmm_", None)
@@ -236,6 +345,7 @@ class BayesianProMP:
         self.bgmm_ = bgmm
         self.n_components_ = bgmm.n_components
         self.predictive_ = bgmm.predictive()
+        self.durations_ = None
         self._joint_cache = {}
 
     def _check_fitted(self) -> None:
@@ -285,7 +395,8 @@ class BayesianProMP:
         self._check_block(block)
         if block == output:
             raise ValueError(f"block and output must differ (a via-point on the output block {output!r} makes "
-                             f"[I ; A] rank-deficient); valid blocks are {list(self.blocks)}")
+                             f"[I ; A] rank-deficient; condition_on_via_points handles that case); valid blocks "
+                             f"are {list(self.blocks)}")
         times = [time] if isinstance(time, int) else list(time)
         key = (output, block, tuple(as_index(times, self.basis.n_steps, "time").tolist()),
                tuple(as_index(dims, self.blocks[block], "dims").tolist()))
@@ -342,6 +453,76 @@ class BayesianProMP:
         out_idx = self.block_index(output)
         mix = self.predictive_.marginal(torch.cat([out_idx, in_idx]))
         return mix.condition(torch.arange(out_idx.numel(), out_idx.numel() + in_idx.numel()), weights, part=part)
+
+    # ------------------------------------------------------------------ trajectories and via points
+    def trajectory_distribution(self) -> TrajectoryDistribution:
+        """The predictive over all weights as a :class:`~torchpromp.trajectory.TrajectoryDistribution`.
+
+        Its :meth:`~torchpromp.trajectory.TrajectoryDistribution.moments` give mean and covariance of
+        position, velocity and acceleration at any phase.
+        """
+        self._check_fitted()
+        return TrajectoryDistribution(self.predictive_, self.basis, self.blocks)
+
+    def trajectory_moments(self, phase: Any, derivative: int = 0, duration: float | None = None,
+                           block: str | None = None, min_weight: float = 0.0) -> TrajectoryMoments:
+        """Mean and covariance of ``q`` / ``q̇`` / ``q̈`` ``(n, D)`` / ``(n, D, D)`` at phases ``(n,)``.
+
+        ``duration`` (s) makes derivatives per second; it defaults to :attr:`duration_` when the
+        model was fitted with time stamps. See :meth:`TrajectoryDistribution.moments`.
+        """
+        duration = self.duration_ if duration is None else duration
+        return self.trajectory_distribution().moments(phase, derivative, duration, block, min_weight)
+
+    def condition_on_via_points(self, via_points: Sequence[ViaPoint] | ViaPoint,
+                                duration: float | None = None) -> TrajectoryDistribution:
+        """Condition on any list of via points at once (any blocks, exact by default), batched.
+
+        Parameters
+        ----------
+        via_points:
+            :class:`~torchpromp.viapoints.ViaPoint` s; their ``value`` s may carry a common leading
+            batch of value sets ``(...)``.
+        duration:
+            Seconds for via points given by ``time`` or velocity / acceleration via points
+            (default :attr:`duration_`).
+
+        Returns
+        -------
+        TrajectoryDistribution
+            Over all weights, batch ``(...)``; exact via points hold with probability one. Use
+            ``.moments(...)``, ``.sample_trajectories(...)``, ``.mode_weights()`` or
+            ``.weights_mixture(block)``.
+
+        Examples
+        --------
+        >>> import torch, torchpromp as tp
+        >>> basis = tp.RBFBasis(n_basis=8, n_steps=50)
+        >>> t = torch.linspace(0, 1, 50, dtype=torch.float64)
+        >>> demos = [torch.stack([a * t, torch.sin(3 * t) + a], -1) for a in (0.5, 1.0, 1.5, 2.0, 2.5)]
+        >>> model = tp.BayesianProMP(basis, blocks={"xy": 2}, n_components=1).fit(demos)
+        >>> cond = model.condition_on_via_points([tp.ViaPoint("xy", [1.0, 2.0], phase=0.5)])
+        >>> mean = cond.moments(torch.tensor([0.5])).mean
+        >>> torch.allclose(mean, torch.tensor([[1.0, 2.0]], dtype=torch.float64))
+        True
+        """
+        self._check_fitted()
+        duration = self.duration_ if duration is None else duration
+        mix = self.predictive_
+
+        def rows_of(vp: ViaPoint):
+            self._check_block(vp.block)
+            local = torch.arange(self.blocks[vp.block]) if vp.dims is None else as_index(
+                vp.dims, self.blocks[vp.block], "ViaPoint.dims")
+            phase = vp.resolve_phase(self.basis.n_steps, duration)
+            deriv_duration = duration if vp.derivative else None
+            A = self.basis.phase_map(torch.tensor([phase], dtype=self.basis.dtype), self.block_dims(vp.block)[local],
+                                     self.n_dims, vp.derivative, deriv_duration)
+            return A, local.numel()
+
+        A, y, var = stack_via_points(via_points, rows_of, mix.loc.dtype, mix.loc.device)
+        cond, B, offset = condition_linear(mix, A, y, var)
+        return TrajectoryDistribution(cond, self.basis, self.blocks, B=B, offset=offset)
 
     # ------------------------------------------------------------------ MAP movements
     def map_weights(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",

@@ -1,0 +1,212 @@
+"""Via points in one call, and moments of q, q̇, q̈ — against closed forms, Monte Carlo and movement_primitives."""
+
+import numpy as np
+import pytest
+import scipy.stats
+import torch
+
+import torchpromp as tp
+from torchpromp.viapoints import condition_linear
+
+
+def random_mixture(d, K=2, seed=0, df=(6.0, 9.0)):
+    gen = torch.Generator().manual_seed(seed)
+    loc = torch.randn(K, d, generator=gen, dtype=torch.float64)
+    F = torch.randn(K, d, d, generator=gen, dtype=torch.float64)
+    scale = F @ F.mT / d + 0.1 * torch.eye(d, dtype=torch.float64)
+    return tp.StudentTMixture(
+        torch.tensor([0.35, 0.65][:K], dtype=torch.float64),
+        torch.tensor(df[:K], dtype=torch.float64),
+        loc,
+        torch.linalg.cholesky(scale),
+    )
+
+
+def closed_form(mix, A, y, var):
+    """Independent numpy conditioning of each t-component on A w + ε = y (pseudo-inverse form)."""
+    A, y = A.numpy(), y.numpy()
+    means, covs, logw = [], [], []
+    k = A.shape[0]
+    for j in range(mix.n_components):
+        m, S, nu = mix.loc[j].numpy(), mix.scale[j].numpy(), float(mix.df[j])
+        G = A @ S @ A.T + np.diag(var)
+        gain = S @ A.T @ np.linalg.inv(G)
+        r = y - A @ m
+        delta = r @ np.linalg.solve(G, r)
+        means.append(m + gain @ r)
+        nu_c = nu + k
+        covs.append(nu_c / (nu_c - 2) * (nu + delta) / (nu + k) * (S - gain @ A @ S))
+        logw.append(
+            np.log(float(mix.weights[j])) + scipy.stats.multivariate_t(A @ m, G, df=nu).logpdf(y)
+        )
+    w = np.exp(np.array(logw) - np.logaddexp.reduce(logw))
+    mean = sum(wi * mi for wi, mi in zip(w, means))
+    cov = sum(wi * (Ci + np.outer(mi - mean, mi - mean)) for wi, mi, Ci in zip(w, means, covs))
+    return mean, cov
+
+
+@pytest.mark.parametrize("variance", [None, "mixed"])
+def test_linear_conditioning_matches_the_closed_form(variance):
+    d = 12
+    mix = random_mixture(d)
+    gen = torch.Generator().manual_seed(5)
+    A = torch.randn(3, d, generator=gen, dtype=torch.float64)
+    y = torch.randn(3, generator=gen, dtype=torch.float64)
+    var = (
+        torch.zeros(3, dtype=torch.float64)
+        if variance is None
+        else torch.tensor([0.0, 0.2, 0.05], dtype=torch.float64)
+    )
+    cond, B, offset = condition_linear(mix, A, y, var)
+    mean = offset + B @ cond.mean
+    cov = B @ cond.mixture_covariance @ B.T
+    ref_mean, ref_cov = closed_form(mix, A, y, var.numpy())
+    np.testing.assert_allclose(mean.numpy(), ref_mean, atol=1e-10)
+    np.testing.assert_allclose(cov.numpy(), ref_cov, atol=1e-10)
+    if variance is None:  # exact: every draw satisfies A w = y
+        draws = offset + cond.sample((200,), generator=torch.Generator().manual_seed(0)) @ B.T
+        assert (draws @ A.T - y).abs().max() < 1e-10
+
+
+def small_model(n=8, T=60, M=8, K=1, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, T)
+    demos = [
+        np.stack(
+            [np.sin(2 * t * (1 + 0.3 * a)) + 0.2 * a, a * t + np.cos(3 * t), 0.5 * a * t**2], -1
+        )
+        for a in rng.normal(size=n)
+    ]
+    basis = tp.RBFBasis(M, T)
+    model = tp.BayesianProMP(basis, blocks={"arm": 2, "object": 1}, n_components=K).fit(demos)
+    return model, np.stack(demos)
+
+
+def test_via_points_on_the_predicted_block_and_another_block_in_one_call():
+    model, _ = small_model(K=2)
+    values = torch.tensor(
+        [[0.4, 0.9], [0.1, 1.2], [0.7, 0.8], [0.2, 1.0]], dtype=torch.float64
+    )  # 4 value sets
+    vps = [
+        tp.ViaPoint("arm", values, phase=0.3),
+        tp.ViaPoint("object", torch.full((4, 1), 0.25, dtype=torch.float64), step=-1),
+        tp.ViaPoint("arm", 0.5, phase=0.8, dims=[1], variance=1e-3),
+    ]
+    cond = model.condition_on_via_points(vps)
+    assert cond.batch_shape == (4,)
+    pos = cond.moments(torch.tensor([0.3, 1.0], dtype=torch.float64))
+    torch.testing.assert_close(pos.mean[:, 0, :2], values, atol=1e-9, rtol=0)
+    torch.testing.assert_close(
+        pos.mean[:, 1, 2], torch.full((4,), 0.25, dtype=torch.float64), atol=1e-9, rtol=0
+    )
+    assert pos.covariance[:, 0, :2, :2].abs().max() < 1e-9  # exact: no spread left there
+    draws = cond.sample_trajectories(50, [0.3], generator=torch.Generator().manual_seed(0))
+    assert draws.shape == (50, 4, 1, 3)
+    assert (draws[..., 0, :2] - values).abs().max() < 1e-8
+    # the exactly constrained block has no full-rank weight mixture; an unconstrained one does
+    with pytest.raises(ValueError, match="exactly constrained"):
+        cond.weights_mixture("arm")
+    robot_given_goal = model.condition_on_via_points([tp.ViaPoint("object", [[0.25]], step=-1)])
+    old = model.condition_on_goal([[0.25]], block="object", dims=[0], output="arm")
+    new = robot_given_goal.weights_mixture("arm")
+    torch.testing.assert_close(new.mean, old.mean, atol=1e-9, rtol=1e-9)
+    torch.testing.assert_close(new.mixture_covariance, old.mixture_covariance, atol=1e-9, rtol=1e-7)
+
+
+def test_via_point_errors():
+    model, _ = small_model()
+    with pytest.raises(ValueError, match="linearly dependent"):
+        model.condition_on_via_points(
+            [
+                tp.ViaPoint("arm", [0.0, 0.0], phase=0.5),
+                tp.ViaPoint("arm", [0.0], phase=0.5, dims=[0]),
+            ]
+        )
+    with pytest.raises(ValueError, match="exactly one of phase, time or step"):
+        model.condition_on_via_points([tp.ViaPoint("arm", [0.0, 0.0], phase=0.5, step=3)])
+    with pytest.raises(ValueError, match="needs a duration"):
+        model.condition_on_via_points([tp.ViaPoint("arm", [0.0, 0.0], time=0.5)])
+    with pytest.raises(ValueError, match="trailing size 2"):
+        model.condition_on_via_points([tp.ViaPoint("arm", [0.0, 0.0, 1.0], phase=0.5)])
+    with pytest.raises(ValueError, match="valid block names"):
+        model.condition_on_via_points([tp.ViaPoint("gripper", [0.0], phase=0.5)])
+
+
+def test_moments_match_monte_carlo_for_position_velocity_acceleration():
+    model, _ = small_model(n=30, K=1)
+    dist = model.trajectory_distribution()
+    phase = torch.tensor([0.2, 0.55, 0.9], dtype=torch.float64)
+    dur = 3.0
+    w = dist.sample_weights(100_000, generator=torch.Generator().manual_seed(0))
+    h = 1e-4
+    q = lambda s: model.basis.trajectory_at(w, s)
+    samples = {
+        0: q(phase),
+        1: (q(phase + h) - q(phase - h)) / (2 * h * dur),
+        2: (q(phase + h) - 2 * q(phase) + q(phase - h)) / (h * dur) ** 2,
+    }
+    for r, x in samples.items():
+        mom = dist.moments(phase, derivative=r, duration=dur)
+        assert bool(mom.finite)
+        ref_mean = x.mean(0)
+        centred = x - ref_mean
+        ref_cov = torch.einsum("snd,sne->nde", centred, centred) / (x.shape[0] - 1)
+        sd = ref_cov.diagonal(dim1=-2, dim2=-1).sqrt()
+        assert ((mom.mean - ref_mean).abs() / sd).max() < 0.03
+        rel = (mom.covariance - ref_cov).abs() / (sd[..., :, None] * sd[..., None, :])
+        assert rel.max() < 0.05, (r, float(rel.max()))
+
+
+def test_infinite_covariance_is_flagged_never_nan():
+    model, _ = small_model()
+    mix = random_mixture(model.n_dims * model.basis.n_basis, K=2, df=(1.5, 7.0))
+    dist = tp.TrajectoryDistribution(mix, model.basis, model.blocks)
+    mom = dist.moments([0.5], derivative=1, duration=2.0)
+    assert not bool(mom.finite) and bool(mom.finite_mean)
+    assert torch.isinf(mom.covariance).all() and not torch.isnan(mom.covariance).any()
+    assert mom.infinite_components.tolist() == [True, False]
+    dropped = dist.moments([0.5], min_weight=0.4)  # component 0 has weight 0.35
+    assert bool(dropped.finite) and torch.isfinite(dropped.covariance).all()
+
+
+def test_side_by_side_task_agrees_with_movement_primitives():
+    promp = pytest.importorskip("movement_primitives.promp")
+    T, M = 101, 10
+    t = np.linspace(0, 1, T)
+    rng = np.random.default_rng(0)
+    demos = [
+        np.stack([np.sin(2 * t * (1 + 0.2 * a)) + 0.1 * a, t * a + np.cos(3 * t)], -1)
+        for a in rng.normal(size=6)
+    ]
+    mp = promp.ProMP(n_dims=2, n_weights_per_dim=M)
+    # the same basis: movement_primitives' centres linspace(0, 1, M) and width in phase units
+    h = -1.0 / (8.0 * M**2 * np.log(0.7))
+    basis = tp.RBFBasis(
+        M,
+        T,
+        centers=torch.linspace(0, 1, M, dtype=torch.float64) * (T - 1),
+        width=h * (T - 1) ** 2,
+        ridge=0.0,
+    )
+    W_mp = np.stack([mp.weights(t.copy(), Y, lmbda=0.0) for Y in demos])
+    # one fit call (one component, negligible priors) ...
+    reg, prior = 1e-6, 1e-8
+    model = tp.BayesianProMP(
+        basis,
+        blocks={"xy": 2},
+        n_components=1,
+        covariance_prior=prior,
+        mean_precision_prior=1e-8,
+        reg_covar=reg,
+    ).fit(demos)
+    np.testing.assert_allclose(model.weights_.numpy(), W_mp, atol=1e-9)
+    # ... and one conditioning call, against movement_primitives' Gaussian with the same covariance
+    y = np.array([0.5, 0.3])
+    cond = model.condition_on_via_points([tp.ViaPoint("xy", y, step=50)])
+    mp.from_weight_distribution(
+        W_mp.mean(0), np.cov(W_mp.T, ddof=0) + (reg + prior / 6) * np.eye(2 * M)
+    )
+    mp_cond = mp.condition_position(y, t=50 / (T - 1))
+    ours = cond.moments(torch.tensor(t)).mean.numpy()
+    theirs = mp_cond.mean_trajectory(t.copy())
+    assert np.abs(ours - theirs).max() < 1e-3 * np.ptp(np.stack(demos))

@@ -1,0 +1,325 @@
+"""Distributions over trajectories: weights ``w = offset + B z`` with ``z`` a Student-t mixture.
+
+A fitted :class:`~torchpromp.BayesianProMP` has a t-mixture over all its ``D·M`` weights
+(``B = I``, ``offset = 0``). Conditioning it *exactly* on via points confines the weights to an
+affine subspace, where no full-rank mixture over ``w`` exists; :class:`TrajectoryDistribution`
+keeps the conditioned mixture over the free coordinates ``z`` and the map back to the weights,
+so means, covariances, samples and modes stay exact. Positions, velocities and accelerations at
+any phase follow from the basis derivatives (:meth:`~torchpromp.RBFBasis.phase_map`).
+
+Moments of a t-mixture (moment matching)
+----------------------------------------
+For a component with df ``ν``, location ``m`` and scale ``S``, the mean of ``Ψ w`` is ``Ψ m``
+(defined for ``ν > 1``) and its covariance ``ν/(ν-2) Ψ S Ψᵀ`` (finite only for ``ν > 2``); the
+mixture's are ``Σ π_k μ_k`` and ``Σ π_k (Σ_k + μ_k μ_kᵀ) - μ μᵀ``. Where a component has
+``ν ≤ 2`` the covariance is infinite: :class:`TrajectoryMoments` then holds ``inf`` covariance
+entries and ``finite = False`` — never NaN.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from ._validation import as_index, check_int
+from .basis import Derivative, RBFBasis
+from .distributions import StudentTMixture
+
+__all__ = ["TrajectoryDistribution", "TrajectoryMoments"]
+
+
+@dataclass(frozen=True)
+class TrajectoryMoments:
+    """Mean and covariance of position, velocity or acceleration at a set of phases.
+
+    Attributes
+    ----------
+    mean: (..., n, D)
+        Mean at each of the ``n`` phases for the ``D`` selected state dimensions.
+    covariance: (..., n, D, D)
+        Covariance between the dimensions at each phase; ``inf`` everywhere in a batch entry
+        whose ``finite`` is False.
+    finite: (...)
+        False where a component with non-negligible weight has ``df ≤ 2`` (infinite covariance).
+    finite_mean: (...)
+        False where such a component has ``df ≤ 1``: the mean does not exist and ``mean`` holds
+        the weighted component locations instead.
+    infinite_components: (..., K)
+        Which components have an infinite covariance (``df ≤ 2``) and weight above the threshold.
+    derivative:
+        0 (position), 1 (velocity) or 2 (acceleration).
+    duration:
+        Seconds per phase unit of the derivatives (``None``: per unit phase).
+    """
+
+    mean: torch.Tensor
+    covariance: torch.Tensor
+    finite: torch.Tensor
+    finite_mean: torch.Tensor
+    infinite_components: torch.Tensor
+    derivative: int
+    duration: float | None
+
+    @property
+    def std(self) -> torch.Tensor:
+        """Standard deviations ``(..., n, D)`` (``inf`` where the covariance is infinite)."""
+        return self.covariance.diagonal(dim1=-2, dim2=-1).clamp_min(0.0).sqrt()
+
+
+class TrajectoryDistribution:
+    r"""Distribution over ProMP weights ``w = offset + B z`` with ``z`` a Student-t mixture.
+
+    Parameters
+    ----------
+    mixture:
+        Student-t mixture over ``z``, ``batch_shape (...)``, event ``(q,)``.
+    basis:
+        The basis mapping weights to trajectories.
+    blocks:
+        Ordered ``name -> number of state dimensions``; ``D = sum(blocks.values())``.
+    B: (D·M, q), optional
+        Injective map from ``z`` to the weights (``None``: identity, ``q = D·M``).
+    offset: (..., D·M), optional
+        Offset of the weights (``None``: zero).
+
+    Examples
+    --------
+    >>> import torch, torchpromp as tp
+    >>> basis = tp.RBFBasis(n_basis=6, n_steps=40)
+    >>> t = torch.linspace(0, 1, 40, dtype=torch.float64)
+    >>> demos = torch.stack([torch.stack([a * t, a * t ** 2], -1) for a in (0.5, 1.0, 1.5, 2.0)])
+    >>> model = tp.BayesianProMP(basis, blocks={"arm": 2}, n_components=1).fit(demos)
+    >>> dist = model.trajectory_distribution()
+    >>> dist.moments(torch.linspace(0, 1, 5), derivative=1).mean.shape
+    torch.Size([5, 2])
+    """
+
+    def __init__(
+        self,
+        mixture: StudentTMixture,
+        basis: RBFBasis,
+        blocks: Mapping[str, int],
+        B: torch.Tensor | None = None,
+        offset: torch.Tensor | None = None,
+    ) -> None:
+        if not isinstance(mixture, StudentTMixture):
+            raise TypeError(f"mixture must be a StudentTMixture; got {type(mixture).__name__}")
+        if not isinstance(basis, RBFBasis):
+            raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
+        self.mixture = mixture
+        self.basis = basis
+        self.blocks = {
+            name: check_int(size, f"blocks[{name!r}]", 1) for name, size in dict(blocks).items()
+        }
+        n_w = self.n_dims * basis.n_basis
+        q = mixture.event_shape[0]
+        if B is None and q != n_w:
+            raise ValueError(
+                f"without B the mixture must be over all {n_w} weights; got event size {q}"
+            )
+        if B is not None and tuple(B.shape) != (n_w, q):
+            raise ValueError(f"B must have shape (D·M = {n_w}, q = {q}); got {tuple(B.shape)}")
+        if offset is not None and offset.shape[-1] != n_w:
+            raise ValueError(f"offset must have shape (..., {n_w}); got {tuple(offset.shape)}")
+        self.B = B
+        self.offset = offset
+
+    def __repr__(self) -> str:
+        return (
+            f"TrajectoryDistribution(blocks={self.blocks}, batch_shape={tuple(self.batch_shape)}, "
+            f"free_dims={self.mixture.event_shape[0]}, K={self.mixture.n_components})"
+        )
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def n_dims(self) -> int:
+        return sum(self.blocks.values())
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        if self.offset is None:
+            return self.mixture.batch_shape
+        return torch.broadcast_shapes(self.mixture.batch_shape, self.offset.shape[:-1])
+
+    def _dims(self, block: str | None) -> torch.Tensor:
+        if block is None:
+            return torch.arange(self.n_dims)
+        if block not in self.blocks:
+            raise ValueError(
+                f"block {block!r} does not exist; valid block names are {list(self.blocks)} "
+                f"(or None for all)"
+            )
+        start = 0
+        for name, size in self.blocks.items():
+            if name == block:
+                return torch.arange(start, start + size)
+            start += size
+        raise AssertionError  # unreachable
+
+    def _to_weights(self, z: torch.Tensor) -> torch.Tensor:
+        w = z if self.B is None else z @ self.B.mT
+        return w if self.offset is None else w + self.offset
+
+    def _map(self, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """For trajectory rows ``Ψ (r, D·M)``: ``Ψ B (r, q)`` and ``Ψ offset (..., r)``."""
+        G = rows if self.B is None else rows @ self.B
+        off = None if self.offset is None else self.offset @ rows.mT
+        return G, off
+
+    # ------------------------------------------------------------------ weights
+    @property
+    def mean_weights(self) -> torch.Tensor:
+        """Mean of the weights ``(..., D·M)`` (the weighted component locations)."""
+        return self._to_weights(self.mixture.mean)
+
+    def mode_weights(self, n_iter: int = 20) -> torch.Tensor:
+        """Most probable weights ``(..., D·M)``: the mixture mode over ``z`` mapped by ``offset + B z``.
+
+        ``B`` is injective, so the mode of the density on the affine subspace is the image of the mode.
+        """
+        from .promp import _t_mixture_mode  # same package; avoids an import cycle
+
+        return self._to_weights(_t_mixture_mode(self.mixture, n_iter=n_iter))
+
+    def sample_weights(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Weight draws ``(n, ..., D·M)``, reproducible with ``generator``."""
+        n = check_int(n, "n", 1)
+        return self._to_weights(self.mixture.sample((n,), generator=generator))
+
+    def sample_trajectories(
+        self,
+        n: int,
+        phase: Any,
+        derivative: Derivative = 0,
+        duration: float | None = None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Trajectory draws ``(n, ..., len(phase), D)`` (positions or derivatives)."""
+        return self.basis.trajectory_at(
+            self.sample_weights(n, generator), phase, derivative, duration
+        )
+
+    def weights_mixture(self, block: str | None = None, jitter: float = 0.0) -> StudentTMixture:
+        """The t-mixture over the weights of ``block`` (``None``: all), batch ``(...)``.
+
+        Where exact via points constrain these weights (the map from ``z`` is rank-deficient)
+        no full-rank mixture exists and a ``ValueError`` says so; ``jitter > 0`` adds
+        ``jitter · I`` to each component scale instead.
+        """
+        dims = self._dims(block)
+        M = self.basis.n_basis
+        idx = (dims[:, None] * M + torch.arange(M)).reshape(-1).to(self.mixture.loc.device)
+        if self.B is None and self.offset is None:
+            if jitter == 0:
+                return self.mixture.marginal(idx)
+            B = torch.eye(self.mixture.event_shape[0], dtype=self.mixture.loc.dtype)[idx]
+            return self.mixture.affine(B, noise=jitter)
+        B = (
+            torch.eye(
+                self.mixture.event_shape[0],
+                dtype=self.mixture.loc.dtype,
+                device=self.mixture.loc.device,
+            )
+            if self.B is None
+            else self.B
+        )[idx]
+        off = None if self.offset is None else self.offset[..., idx]
+        try:
+            return self.mixture.affine(B, off, noise=jitter)
+        except ValueError as exc:
+            raise ValueError(
+                f"the weights of block {block!r} are exactly constrained by the via points "
+                f"(their scale is singular); use moments()/sample_weights() of this "
+                f"distribution, give the via points a variance, or pass jitter > 0"
+            ) from exc
+
+    # ------------------------------------------------------------------ trajectories
+    def mean_trajectory(
+        self,
+        phase: Any,
+        derivative: Derivative = 0,
+        duration: float | None = None,
+        block: str | None = None,
+    ) -> torch.Tensor:
+        """Mean position / velocity / acceleration ``(..., n, D_block)`` at the phases."""
+        return self.moments(phase, derivative, duration, block).mean
+
+    def moments(
+        self,
+        phase: Any,
+        derivative: Derivative = 0,
+        duration: float | None = None,
+        block: str | None = None,
+        min_weight: float = 0.0,
+    ) -> TrajectoryMoments:
+        """Mean and per-phase covariance of position, velocity or acceleration.
+
+        Parameters
+        ----------
+        phase: (n,)
+            Phases in ``[0, 1]``.
+        derivative:
+            0 (position ``q``), 1 (velocity ``q̇``) or 2 (acceleration ``q̈``).
+        duration:
+            Seconds of the movement: derivatives per second (``None``: per unit phase).
+        block:
+            Restrict to the state dimensions of one block (``None``: all ``D``).
+        min_weight:
+            Components with mixture weight at or below this are left out of the moments (and the
+            rest renormalised); the default 0 keeps every component, so one with ``df ≤ 2``
+            makes the covariance infinite.
+
+        Returns
+        -------
+        TrajectoryMoments
+            ``mean (..., n, D_block)``, ``covariance (..., n, D_block, D_block)`` and the flags.
+        """
+        if not (0.0 <= min_weight < 1.0):
+            raise ValueError(f"min_weight must lie in [0, 1); got {min_weight!r}")
+        dims = self._dims(block)
+        rows = self.basis.phase_map(phase, dims, self.n_dims, derivative, duration)  # (n·Db, D·M)
+        n, Db = rows.shape[0] // dims.numel(), dims.numel()
+        G, off = self._map(rows)
+        mix = self.mixture
+        loc = mix.loc @ G.mT  # (..., K, n·Db)
+        if off is not None:
+            loc = loc + off.unsqueeze(-2)
+        weights = mix.weights
+        keep = weights > min_weight
+        weights = torch.where(keep, weights, torch.zeros_like(weights))
+        weights = weights / weights.sum(-1, keepdim=True)
+        df = mix.df
+        infinite = keep & (df <= 2)
+        no_mean = keep & (df <= 1)
+        mean = (weights.unsqueeze(-1) * loc).sum(-2)  # (..., n·Db)
+        H = (G @ mix.scale_tril).reshape(
+            *mix.scale_tril.shape[:-2], n, Db, -1
+        )  # (..., K, n, Db, q)
+        factor = torch.where(df > 2, df / (df - 2).clamp_min(1e-300), torch.zeros_like(df))
+        comp_cov = factor[..., None, None, None] * (H @ H.mT)  # (..., K, n, Db, Db)
+        centred = (loc - mean.unsqueeze(-2)).reshape(*loc.shape[:-1], n, Db)
+        second = comp_cov + centred.unsqueeze(-1) * centred.unsqueeze(-2)
+        cov = (weights[..., None, None, None] * second).sum(-4)  # (..., n, Db, Db)
+        finite = ~infinite.any(-1)
+        cov = torch.where(finite[..., None, None, None], cov, torch.full_like(cov, float("inf")))
+        return TrajectoryMoments(
+            mean=mean.reshape(*mean.shape[:-1], n, Db),
+            covariance=cov,
+            finite=finite,
+            finite_mean=~no_mean.any(-1),
+            infinite_components=infinite,
+            derivative=int(derivative),
+            duration=duration,
+        )
+
+    def block_index(self, block: str) -> torch.Tensor:
+        """Weight indices of ``block`` (dimension-major)."""
+        dims = self._dims(block)
+        return as_index(
+            (dims[:, None] * self.basis.n_basis + torch.arange(self.basis.n_basis)).reshape(-1),
+            self.n_dims * self.basis.n_basis,
+            "block",
+        )
