@@ -5,6 +5,7 @@ import pytest
 import torch
 
 import torchpromp as tp
+from torchpromp.promp import bic_n_components
 
 
 def numpy_basis(phase, centers, width, T):
@@ -156,3 +157,23 @@ def test_missing_blocks_get_a_clear_message():
     basis = tp.RBFBasis(5, 20)
     with pytest.raises(ValueError, match="blocks were not given"):
         tp.BayesianProMP(basis).fit(torch.zeros(4, 20, 3))
+
+
+def test_bic_rule_finds_separate_styles_and_stays_small_otherwise():
+    rng = np.random.default_rng(0)
+    one_style = rng.normal(size=(12, 40)) * 0.1
+    assert bic_n_components(one_style) == 1
+    two_styles = np.concatenate([rng.normal(size=(10, 40)) * 0.1, 3.0 + rng.normal(size=(10, 40)) * 0.1])
+    assert bic_n_components(two_styles) == 2
+    three = np.concatenate([c + rng.normal(size=(8, 40)) * 0.1 for c in (0.0, 3.0, -3.0)])
+    assert bic_n_components(three) == 3
+    assert bic_n_components(two_styles[:3]) == 1  # too few demos to tell
+
+
+def test_bic_rule_is_used_by_the_model():
+    basis = tp.RBFBasis(5, 30)
+    rng = np.random.default_rng(1)
+    t = np.linspace(0, 1, 30)
+    demos = [np.stack([c * t + 0.02 * rng.normal(size=30)], -1) for c in [0.0] * 6 + [2.0] * 6]
+    model = tp.BayesianProMP(basis, blocks={"q": 1}, n_components="bic").fit(demos)
+    assert model.n_components_ == 2

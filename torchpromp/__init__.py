@@ -39,6 +39,7 @@ _LAZY: dict[str, str] = {
     "task": ".task",
     "trajectory": ".trajectory",
     "viapoints": ".viapoints",
+    "demos": ".demos",
     "optim": ".optim",
     "active": ".active",
     "sim": ".sim",

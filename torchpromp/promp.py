@@ -59,17 +59,24 @@ def paper_n_components(n_demos: int, max_components: int = 5) -> int:
     return min(max_components, n_demos - 1) if n_demos < 6 else max_components
 
 
-def bic_n_components(weights: Any, max_components: int = 5, n_dims: int = 3,
+def bic_n_components(weights: Any, max_components: int = 5, n_dims: int = 2,
                      random_state: int | None = 0) -> int:
     """Number of components chosen from the data: BIC of Gaussian mixtures on principal components.
 
-    The rule (named "pca-bic" in the docs): project the ``N`` weight vectors on their first
-    ``q = min(n_dims, N - 2)`` principal components, fit full-covariance Gaussian mixtures
-    (``sklearn.mixture.GaussianMixture``, 3 k-means initialisations, seeded) with
-    ``K = 1 … min(max_components, N - 1)`` components and return the ``K`` of lowest BIC
-    (ties: the smaller). In the full ``D·M``-dimensional weight space a BIC is meaningless with
-    few demos (a covariance has ``d(d+1)/2`` parameters); the projection keeps the
-    between-cluster directions, where separate movement styles show. With 2 or 3 demos it is 1.
+    The rule (named "pca-bic" in the docs):
+
+    1. project the ``N`` centred weight vectors on their first ``q = min(n_dims, N - 2)`` principal
+       components (default ``q = 2``);
+    2. fit full-covariance Gaussian mixtures there (``sklearn.mixture.GaussianMixture``, 3 k-means
+       initialisations, seeded) with ``K = 1 … K_max``,
+       ``K_max = min(max_components, N - 1, N // (q + 1))`` (every component keeps ``q + 1`` demos
+       to estimate a covariance from), each covariance floored at 0.3 times the mean variance per
+       direction of the weights (the level of structure-free scatter);
+    3. return the ``K`` of lowest BIC (ties: the smaller). Fewer than 4 demos give 1.
+
+    In the full ``D·M``-dimensional weight space a BIC is meaningless with few demos (a covariance
+    has ``d(d+1)/2`` parameters); the projection keeps the directions where separate movement
+    styles show, and the floor stops a few demos in a small cluster from faking a component.
 
     Parameters
     ----------
@@ -90,9 +97,10 @@ def bic_n_components(weights: Any, max_components: int = 5, n_dims: int = 3,
     if float(S[0]) <= 1e-12 * max(1.0, float(W.abs().max())):
         return 1  # all demos equal
     Z = (X @ Vh[:q].T).numpy()
+    floor = 0.3 * float((S**2).sum() / N / min(W.shape))
     best, best_bic = 1, float("inf")
-    for K in range(1, min(max_components, N - 1) + 1):
-        gm = GaussianMixture(K, covariance_type="full", reg_covar=1e-6 * float(S[0] ** 2 / N), n_init=3,
+    for K in range(1, max(1, min(max_components, N - 1, N // (q + 1))) + 1):
+        gm = GaussianMixture(K, covariance_type="full", reg_covar=floor, n_init=3,
                              random_state=random_state).fit(Z)
         bic = gm.bic(Z)
         if bic < best_bic - 1e-9:

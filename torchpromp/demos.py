@@ -1,0 +1,308 @@
+"""Reading and writing recorded demonstrations: a folder of CSV files, or one ``.npz`` file.
+
+A demonstration is a table: one row per sample, a time column (seconds, strictly increasing) and
+one column per state dimension. Column names ``block.index`` (``arm.0``, ``arm.1``, ``cup.0``)
+name the blocks, in order; other names need ``blocks=`` to be given.
+
+CSV folder layout (one file per demonstration, read in sorted file-name order)::
+
+    time,arm.0,arm.1,cup.0
+    0.00,0.10,0.20,0.50
+    0.01,0.11,0.21,0.50
+
+Example
+-------
+>>> import numpy as np, tempfile, torchpromp as tp
+>>> demos = tp.demos.Demonstrations([np.zeros((5, 2)), np.ones((7, 2))],
+...                                 [np.linspace(0, 1, 5), np.linspace(0, 2, 7)], ["arm.0", "arm.1"])
+>>> folder = tempfile.mkdtemp()
+>>> _ = tp.demos.save_csv_folder(folder, demos)
+>>> back = tp.demos.load_csv_folder(folder)
+>>> back.blocks, [t.shape for t in back.trajectories]
+({'arm': 2}, [(5, 2), (7, 2)])
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._io import atomic_write
+
+__all__ = [
+    "Demonstrations",
+    "blocks_from_columns",
+    "load_csv",
+    "load_csv_folder",
+    "load_npz",
+    "save_csv_folder",
+    "save_npz",
+]
+
+_NPZ_FORMAT = "torchpromp.demos/1"
+
+
+def blocks_from_columns(columns: Sequence[str]) -> dict[str, int]:
+    """Blocks ``{name: size}`` from column names ``name.index`` (contiguous, indices 0, 1, …).
+
+    Raises ``ValueError`` naming the first column that does not fit, with the fix (pass ``blocks=``).
+    """
+    blocks: dict[str, int] = {}
+    previous = None
+    for j, column in enumerate(columns):
+        name, dot, index = column.rpartition(".")
+        if not dot or not name or not index.isdigit():
+            raise ValueError(f"cannot infer blocks from column {j} {column!r}: name columns 'block.index' "
+                             f"(e.g. 'arm.0', 'arm.1', 'cup.0') or pass blocks={{name: size, ...}}")
+        if name != previous and name in blocks:
+            raise ValueError(f"columns of block {name!r} are not contiguous (column {j} {column!r}); keep each "
+                             f"block's columns together or pass blocks=")
+        expected = blocks.get(name, 0)
+        if int(index) != expected:
+            raise ValueError(f"column {j} {column!r}: expected index {expected} of block {name!r}")
+        blocks[name] = expected + 1
+        previous = name
+    if not blocks:
+        raise ValueError("no state columns: a demonstration needs at least one column besides time")
+    return blocks
+
+
+def _check_blocks(blocks: Mapping[str, int], width: int) -> dict[str, int]:
+    blocks = dict(blocks)
+    if not blocks or any(not isinstance(k, str) or not isinstance(v, int) or v < 1 for k, v in blocks.items()):
+        raise ValueError(f"blocks must map names to sizes >= 1; got {blocks!r}")
+    if sum(blocks.values()) != width:
+        raise ValueError(f"blocks {blocks} have {sum(blocks.values())} dimensions but the demonstrations have "
+                         f"{width} state columns")
+    return blocks
+
+
+@dataclass
+class Demonstrations:
+    """Recorded demonstrations: ``N`` tables of possibly different lengths.
+
+    Attributes
+    ----------
+    trajectories:
+        ``N`` float64 arrays ``(T_i, D)``.
+    times:
+        ``N`` strictly increasing arrays ``(T_i,)`` (seconds), or ``None``.
+    columns:
+        ``D`` state column names.
+    blocks:
+        Ordered ``{name: size}`` summing to ``D``; inferred from ``columns`` when not given.
+    names:
+        One identifier per demonstration (the file name for CSV folders).
+    """
+
+    trajectories: list[np.ndarray]
+    times: list[np.ndarray] | None
+    columns: list[str]
+    blocks: dict[str, int] = field(default_factory=dict)
+    names: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.trajectories = [np.asarray(t, dtype=np.float64) for t in self.trajectories]
+        self.columns = [str(c) for c in self.columns]
+        for i, traj in enumerate(self.trajectories):
+            if traj.ndim != 2 or traj.shape[1] != len(self.columns):
+                raise ValueError(f"trajectories[{i}] must have shape (T_i, {len(self.columns)}) (one column per "
+                                 f"name in columns); got {traj.shape}")
+        if self.times is not None:
+            self.times = [np.asarray(t, dtype=np.float64) for t in self.times]
+            if len(self.times) != len(self.trajectories):
+                raise ValueError(f"times must hold one array per demonstration ({len(self.trajectories)}); got "
+                                 f"{len(self.times)}")
+            for i, (t, traj) in enumerate(zip(self.times, self.trajectories)):
+                if t.shape != (traj.shape[0],):
+                    raise ValueError(f"times[{i}] must have shape ({traj.shape[0]},); got {t.shape}")
+        self.blocks = (blocks_from_columns(self.columns) if not self.blocks
+                       else _check_blocks(self.blocks, len(self.columns)))
+        if not self.names:
+            self.names = [f"demo_{i:03d}" for i in range(len(self.trajectories))]
+        if len(self.names) != len(self.trajectories):
+            raise ValueError(f"names must hold one name per demonstration; got {len(self.names)}")
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    @property
+    def n_dims(self) -> int:
+        return len(self.columns)
+
+
+# ---------------------------------------------------------------------- CSV
+def load_csv(path: str | os.PathLike, time_column: str = "time") -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """One demonstration from a CSV file: ``(times (T,), values (T, D), columns)``.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and line: no header / time column, a row of the wrong length, a value
+        that is not a finite number, time stamps that do not increase, fewer than 2 rows.
+    """
+    path = Path(path)
+    with open(path, newline="") as handle:
+        reader = csv.reader(handle)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise ValueError(f"{path}: the file is empty; line 1 must be a header such as "
+                             f"'{time_column},arm.0,arm.1'") from None
+        if time_column not in header:
+            raise ValueError(f"{path}, line 1: no {time_column!r} column in the header {header}")
+        if len(set(header)) != len(header):
+            raise ValueError(f"{path}, line 1: repeated column names in the header {header}")
+        t_col = header.index(time_column)
+        columns = [h for j, h in enumerate(header) if j != t_col]
+        rows, stamps = [], []
+        for line_no, row in enumerate(reader, start=2):
+            if not row or all(not cell.strip() for cell in row):
+                continue  # blank lines are allowed
+            if len(row) != len(header):
+                raise ValueError(f"{path}, line {line_no}: {len(row)} fields, but the header has {len(header)}")
+            values = []
+            for j, cell in enumerate(row):
+                try:
+                    value = float(cell)
+                except ValueError:
+                    raise ValueError(f"{path}, line {line_no}: column {header[j]!r} holds {cell.strip()!r}, "
+                                     f"which is not a number") from None
+                if not math.isfinite(value):
+                    raise ValueError(f"{path}, line {line_no}: column {header[j]!r} is {cell.strip()!r}; "
+                                     f"values must be finite")
+                values.append(value)
+            t = values.pop(t_col)
+            if stamps and t <= stamps[-1]:
+                raise ValueError(f"{path}, line {line_no}: time {t!r} does not exceed the previous row's "
+                                 f"{stamps[-1]!r}; time stamps must be strictly increasing")
+            stamps.append(t)
+            rows.append(values)
+    if len(rows) < 2:
+        raise ValueError(f"{path}: {len(rows)} data row(s); a demonstration needs at least 2")
+    return np.asarray(stamps), np.asarray(rows, dtype=np.float64).reshape(len(rows), len(columns)), columns
+
+
+def load_csv_folder(folder: str | os.PathLike, time_column: str = "time", blocks: Mapping[str, int] | None = None,
+                    pattern: str = "*.csv") -> Demonstrations:
+    """All demonstrations of a folder, one CSV file each, in sorted file-name order.
+
+    Parameters
+    ----------
+    folder:
+        Directory holding the files.
+    time_column:
+        Name of the time column (seconds).
+    blocks:
+        ``{name: size}`` in column order; inferred from ``block.index`` column names when omitted.
+    pattern:
+        Glob of the files to read.
+
+    Raises
+    ------
+    ValueError
+        No files; a bad file (its name and line, see :func:`load_csv`); columns that differ from the
+        first file's.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"{folder} is not a directory")
+    files = sorted(folder.glob(pattern))
+    if not files:
+        raise ValueError(f"{folder} holds no files matching {pattern!r}")
+    times, trajs, columns = [], [], None
+    for path in files:
+        t, values, cols = load_csv(path, time_column)
+        if columns is None:
+            columns = cols
+        elif cols != columns:
+            raise ValueError(f"{path}, line 1: columns {cols} differ from {files[0].name}'s {columns}")
+        times.append(t)
+        trajs.append(values)
+    return Demonstrations(trajs, times, columns, dict(blocks or {}), [p.name for p in files])
+
+
+def _format(value: float) -> str:
+    return repr(float(value))  # shortest round-trip representation
+
+
+def save_csv_folder(folder: str | os.PathLike, demos: Demonstrations, time_column: str = "time",
+                    prefix: str = "demo_") -> list[Path]:
+    """Write one CSV file per demonstration (``prefix000.csv`` …, atomically); values round-trip exactly.
+
+    Without ``demos.times`` each demo is stamped ``0, 1, …, T_i - 1``.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i, traj in enumerate(demos.trajectories):
+        t = np.arange(traj.shape[0], dtype=np.float64) if demos.times is None else demos.times[i]
+        path = folder / f"{prefix}{i:03d}.csv"
+        with atomic_write(path, "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow([time_column, *demos.columns])
+            for stamp, row in zip(t, traj):
+                writer.writerow([_format(stamp), *(_format(v) for v in row)])
+        paths.append(path)
+    return paths
+
+
+# ---------------------------------------------------------------------- NPZ
+def save_npz(path: str | os.PathLike, demos: Demonstrations) -> Path:
+    """Write demonstrations to one ``.npz`` file (plain arrays, no pickle), atomically."""
+    path = Path(path)
+    arrays: dict[str, np.ndarray] = {
+        "format": np.array(_NPZ_FORMAT),
+        "columns": np.array(demos.columns, dtype=str),
+        "block_names": np.array(list(demos.blocks), dtype=str),
+        "block_sizes": np.array(list(demos.blocks.values()), dtype=np.int64),
+        "names": np.array(demos.names, dtype=str),
+        "has_times": np.array(demos.times is not None),
+    }
+    for i, traj in enumerate(demos.trajectories):
+        arrays[f"demo_{i}"] = traj
+        if demos.times is not None:
+            arrays[f"time_{i}"] = demos.times[i]
+    with atomic_write(path, "wb") as handle:
+        np.savez(handle, **arrays)
+    return path
+
+
+def load_npz(path: str | os.PathLike) -> Demonstrations:
+    """Read demonstrations written by :func:`save_npz`; a bad file raises ``ValueError`` naming it and the key."""
+    path = Path(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable .npz file ({exc})") from exc
+    with data:
+        keys = set(data.files)
+        for key in ("format", "columns", "block_names", "block_sizes", "names", "has_times"):
+            if key not in keys:
+                raise ValueError(f"{path}: missing array {key!r}; not a demonstrations file written by save_npz")
+        if str(data["format"]) != _NPZ_FORMAT:
+            raise ValueError(f"{path}: format {str(data['format'])!r}, expected {_NPZ_FORMAT!r}")
+        names = [str(n) for n in data["names"]]
+        has_times = bool(data["has_times"])
+        trajs, times = [], []
+        for i in range(len(names)):
+            if f"demo_{i}" not in keys or (has_times and f"time_{i}" not in keys):
+                raise ValueError(f"{path}: missing array 'demo_{i}' or 'time_{i}' of demonstration {i} ({names[i]})")
+            trajs.append(data[f"demo_{i}"])
+            if has_times:
+                t = data[f"time_{i}"]
+                if t.shape[0] > 1 and not (np.diff(t) > 0).all():
+                    raise ValueError(f"{path}: 'time_{i}' ({names[i]}) is not strictly increasing")
+                times.append(t)
+        blocks = {str(n): int(s) for n, s in zip(data["block_names"], data["block_sizes"])}
+        columns = [str(c) for c in data["columns"]]
+    for i, traj in enumerate(trajs):
+        if not np.isfinite(traj).all():
+            raise ValueError(f"{path}: 'demo_{i}' ({names[i]}) contains NaN or infinite values")
+    return Demonstrations(trajs, times if has_times else None, columns, blocks, names)
