@@ -45,6 +45,7 @@ nav:
   - User guide:
       - Active learning: active_learning.md
       - Bring your own task: your_own_task.md
+      - Bring your own data: your_data.md
       - Simulator: simulator.md
       - Running the experiments: experiments.md
       - Design choices: design_choices.md
@@ -61,6 +62,8 @@ nav:
       - Entropy: api/entropy.md
       - Bayesian GMM: api/bgmm.md
       - Bayesian ProMP: api/promp.md
+      - Trajectories and via points: api/trajectory.md
+      - Demonstration files: api/demos.md
       - Task: api/task.md
       - Optimisers: api/optim.md
       - Active learning: api/active.md

@@ -18,6 +18,7 @@ entries and ``finite = False`` — never NaN.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -205,36 +206,32 @@ class TrajectoryDistribution:
     def weights_mixture(self, block: str | None = None, jitter: float = 0.0) -> StudentTMixture:
         """The t-mixture over the weights of ``block`` (``None``: all), batch ``(...)``.
 
-        Where exact via points constrain these weights (the map from ``z`` is rank-deficient)
-        no full-rank mixture exists and a ``ValueError`` says so; ``jitter > 0`` adds
-        ``jitter · I`` to each component scale instead.
+        Where exact via points constrain these weights (the map from ``z`` to them has a
+        singular value below ``1e-8``: ``B`` has orthonormal columns, so constrained directions
+        have singular value 0) no full-rank mixture exists and a ``ValueError`` says so;
+        ``jitter > 0`` adds ``jitter · I`` to each component scale instead.
         """
+        if not (jitter >= 0 and math.isfinite(jitter)):
+            raise ValueError(f"jitter must be a finite variance >= 0; got {jitter!r}")
         dims = self._dims(block)
         M = self.basis.n_basis
-        idx = (dims[:, None] * M + torch.arange(M)).reshape(-1).to(self.mixture.loc.device)
-        if self.B is None and self.offset is None:
-            if jitter == 0:
-                return self.mixture.marginal(idx)
-            B = torch.eye(self.mixture.event_shape[0], dtype=self.mixture.loc.dtype)[idx]
-            return self.mixture.affine(B, noise=jitter)
-        B = (
-            torch.eye(
-                self.mixture.event_shape[0],
-                dtype=self.mixture.loc.dtype,
-                device=self.mixture.loc.device,
-            )
-            if self.B is None
-            else self.B
-        )[idx]
-        off = None if self.offset is None else self.offset[..., idx]
-        try:
-            return self.mixture.affine(B, off, noise=jitter)
-        except ValueError as exc:
+        loc = self.mixture.loc
+        idx = (dims[:, None] * M + torch.arange(M)).reshape(-1).to(loc.device)
+        if self.B is None and self.offset is None and jitter == 0:
+            return self.mixture.marginal(idx)
+        eye = torch.eye(self.mixture.event_shape[0], dtype=loc.dtype, device=loc.device)
+        B = (eye if self.B is None else self.B)[idx]
+        singular = self.B is not None and (
+            idx.numel() > B.shape[-1] or float(torch.linalg.svdvals(B).min()) < 1e-8
+        )
+        if jitter == 0 and singular:
             raise ValueError(
                 f"the weights of block {block!r} are exactly constrained by the via points "
                 f"(their scale is singular); use moments()/sample_weights() of this "
                 f"distribution, give the via points a variance, or pass jitter > 0"
-            ) from exc
+            )
+        off = None if self.offset is None else self.offset[..., idx]
+        return self.mixture.affine(B, off, noise=jitter)
 
     # ------------------------------------------------------------------ trajectories
     def mean_trajectory(
