@@ -19,8 +19,12 @@ def make_mix(d=4, K=3, seed=0):
     A = torch.randn(K, d, d, generator=gen, dtype=F64)
     tril = torch.linalg.cholesky(A @ A.mT + torch.eye(d, dtype=F64))
     loc = torch.randn(K, d, generator=gen, dtype=F64)
-    return StudentTMixture(torch.tensor([0.3, 0.3, 0.4], dtype=F64),
-                           torch.tensor([5.0, 6.0, 7.0], dtype=F64), loc, tril)
+    return StudentTMixture(
+        torch.tensor([0.3, 0.3, 0.4], dtype=F64),
+        torch.tensor([5.0, 6.0, 7.0], dtype=F64),
+        loc,
+        tril,
+    )
 
 
 def mp_dominant_epistemic_entropy(mix, idx, x):

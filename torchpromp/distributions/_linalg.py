@@ -75,6 +75,8 @@ def whiten(scale_tril: torch.Tensor, x: torch.Tensor, loc: torch.Tensor) -> Whit
     finite = torch.isfinite(maha)
     if bool(finite.all()):
         return Whitened(white, None, maha, maha.clamp_min(torch.finfo(maha.dtype).tiny).log())
+    # rescale where δ overflowed from finite inputs; a NaN / infinite input keeps its result
+    finite = finite | ~(torch.isfinite(x).all(-1) & torch.isfinite(loc).all(-1))
     k = torch.maximum(scale_exponent(x), scale_exponent(loc)).expand(maha.shape)
     k = torch.where(finite, 0, k)
     t = torch.ldexp(torch.ones_like(maha), -k).unsqueeze(-1)
@@ -86,7 +88,7 @@ def whiten(scale_tril: torch.Tensor, x: torch.Tensor, loc: torch.Tensor) -> Whit
 
 def exp_or_inf(log_x: torch.Tensor) -> torch.Tensor:
     """``exp(log_x)``, a constant ``inf`` where it overflows (so its gradient stays finite)."""
-    safe = log_x < math.log(torch.finfo(log_x.dtype).max)
+    safe = ~(log_x >= math.log(torch.finfo(log_x.dtype).max))  # NaN stays NaN
     value = torch.where(safe, log_x, 0.0).exp()
     return torch.where(safe, value, torch.full_like(value, math.inf))
 

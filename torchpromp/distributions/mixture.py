@@ -24,11 +24,13 @@ import torch
 from torch.distributions import Distribution, constraints
 from torch.distributions.utils import lazy_property
 
-from .._validation import (as_float_tensor, as_index, check_finite, check_positive, check_probability_vector,
+from .._validation import (as_float_tensor, as_index, check_finite, check_probability_vector,
                            check_scale_tril, complement_index, safe_cholesky)
-from ._linalg import exp_or_inf, gram, half_logdet, mahalanobis, schur_blocks, sub_matrix, whiten
+from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
+                        split_infinite)
+from ._linalg import exp_or_inf, gram, half_logdet, schur_blocks, sub_matrix, whiten
 from ._random import categorical, standard_normal, student_t_mixing
-from .student_t import student_t_log_density, t_covariance_factor
+from .student_t import student_t_log_density, t_covariance
 
 __all__ = ["StudentTMixture", "GaussianMixture", "DELTA_FLOOR"]
 
@@ -50,7 +52,8 @@ class _Mixture(Distribution):
 
     support = constraints.real_vector
     has_rsample = False
-    arg_constraints: dict = {}
+    arg_constraints = {"log_weights": constraints.real_vector, "loc": constraints.real_vector,
+                       "scale_tril": constraints.lower_cholesky}
 
     def __init__(self, log_weights: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
                  params: dict[str, torch.Tensor], validate_args: bool | None,
@@ -60,7 +63,12 @@ class _Mixture(Distribution):
                   *(p.shape[:-1] for p in params.values())]
         if tril_root is not None:
             shapes.append(tril_root.shape[:-1])
-        batch_shape = torch.broadcast_shapes(*shapes)
+        try:
+            batch_shape = torch.broadcast_shapes(*shapes)
+        except RuntimeError as exc:
+            raise ValueError("the weights, loc, scale_tril (and df) do not broadcast to one batch "
+                             f"shape: {tuple(log_weights.shape)}, {tuple(loc.shape)}, "
+                             f"{tuple(scale_tril.shape)}") from exc
         self.log_weights = log_weights.expand(*batch_shape, K)
         self.loc = loc.expand(*batch_shape, K, d)
         # the component scale factors are ``tril_root[..., None, None] * _tril``: ``_tril`` keeps
@@ -71,6 +79,7 @@ class _Mixture(Distribution):
         for name, p in self._params.items():
             setattr(self, name, p)
         super().__init__(batch_shape, torch.Size([d]), validate_args=False)
+        self._validate_args = resolve_validate(validate_args)
 
     # ---------------------------------------------------------------- construction helpers
     @staticmethod
@@ -104,11 +113,13 @@ class _Mixture(Distribution):
         return log_weights
 
     @classmethod
-    def _from_parts(cls, log_weights, loc, scale_tril, params, tril_root=None) -> "_Mixture":
-        """An instance from already validated, normalised parts (no checks); with ``tril_root``
-        (..., K) the component factors are ``tril_root[..., None, None] * scale_tril``."""
+    def _from_parts(cls, log_weights, loc, scale_tril, params, tril_root=None,
+                    validate_args: bool = False) -> "_Mixture":
+        """An instance from already validated, normalised parts (no parameter checks); with
+        ``tril_root`` (..., K) the component factors are ``tril_root[..., None, None] * scale_tril``;
+        ``validate_args`` only sets whether ``log_prob`` validates its values."""
         obj = cls.__new__(cls)
-        _Mixture.__init__(obj, log_weights, loc, scale_tril, params, validate_args=False,
+        _Mixture.__init__(obj, log_weights, loc, scale_tril, params, validate_args=bool(validate_args),
                           tril_root=tril_root)
         return obj
 
@@ -162,12 +173,25 @@ class _Mixture(Distribution):
         return self._tril_root.square()[..., None, None] * shared
 
     def expand(self, batch_shape, _instance=None):
+        """The same mixture broadcast to ``batch_shape`` (subclass and validation kept)."""
         batch_shape = torch.Size(batch_shape)
         K, d = self.loc.shape[-2:]
         root = None if self._tril_root is None else self._tril_root.expand(*batch_shape, K)
         return self._from_parts(self.log_weights.expand(*batch_shape, K), self.loc.expand(*batch_shape, K, d),
                                 self._tril, self._select_params(lambda p: p.expand(*batch_shape, K)),
-                                root)
+                                root, validate_args=self._validate_args)
+
+    def to(self, *args, **kwargs):
+        """A copy on another device and/or dtype, arguments as ``torch.Tensor.to``
+        (e.g. ``mix.to("cuda", torch.float32)``); an unavailable CUDA device is a ValueError."""
+        device, dtype = parse_to(*args, **kwargs)
+
+        def move(t):
+            return None if t is None else t.to(device=device, dtype=dtype)
+
+        return self._from_parts(move(self.log_weights), move(self.loc), move(self._tril),
+                                self._select_params(move), move(self._tril_root),
+                                validate_args=self._validate_args)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(batch_shape={tuple(self.batch_shape)}, K={self.n_components}, "
@@ -188,7 +212,8 @@ class _Mixture(Distribution):
         mu = self.mean
         centred = self.component_mean - mu.unsqueeze(-2)
         w = self.weights[..., None, None]
-        return (w * (self.covariance_matrix + centred.unsqueeze(-1) * centred.unsqueeze(-2))).sum(-3)
+        terms = w * (self.covariance_matrix + centred.unsqueeze(-1) * centred.unsqueeze(-2))
+        return torch.where(w > 0, terms, 0.0).sum(-3)  # a zero-weight component adds nothing
 
     @property
     def variance(self) -> torch.Tensor:
@@ -201,26 +226,30 @@ class _Mixture(Distribution):
 
     # ---------------------------------------------------------------- densities and samples
     def component_log_prob(self, value: torch.Tensor) -> torch.Tensor:
-        """Per-component log density, value (..., d) -> (..., K)."""
-        value = as_float_tensor(value, "value", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
-        if value.shape[-1] != self.event_shape[0]:
-            raise ValueError(f"value must have trailing dimension {self.event_shape[0]}; got {tuple(value.shape)}")
+        """Per-component log density, value (..., d) -> (..., K): ``−inf`` at infinite values,
+        finite at every finite one (t components); NaN values are a ValueError when validating."""
+        value, infinite = split_infinite(check_value(self, value, self.loc))
         d = self.event_shape[0]
-        maha = mahalanobis(self._tril, value.unsqueeze(-2) - self.loc)
-        half_logdet_scale = half_logdet(self._tril)
+        w = whiten(self._tril, value.unsqueeze(-2), self.loc)
+        maha, log_maha, half_logdet_scale = w.maha, w.log_maha, half_logdet(self._tril)
         if self._tril_root is not None:
             maha = maha / self._tril_root.square()
+            log_maha = log_maha - 2.0 * torch.log(self._tril_root)
             half_logdet_scale = half_logdet_scale + d * torch.log(self._tril_root)
-        return self._component_log_prob(maha, half_logdet_scale, d)
+        out = self._component_log_prob(maha, half_logdet_scale, d, log_maha)
+        return out if infinite is None else torch.where(infinite.unsqueeze(-1), -math.inf, out)
 
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
-        """Mixture log density, value (..., d) -> (...) (broadcast against ``batch_shape``)."""
+        """Mixture log density, value (..., d) -> (...) (broadcast against ``batch_shape``);
+        ``−inf`` at infinite values, ValueError for NaN values when validating."""
         return torch.logsumexp(self.log_weights + self.component_log_prob(value), -1)
 
     def sample(self, sample_shape=torch.Size(), generator: torch.Generator | None = None) -> torch.Tensor:
         """Draws of shape ``(*sample_shape, *batch_shape, d)``, reproducible with ``generator``."""
-        sample_shape = torch.Size(sample_shape)
-        n = max(1, math.prod(sample_shape))
+        sample_shape = check_sample_shape(sample_shape)
+        n = math.prod(sample_shape)
+        if n == 0:
+            return self.loc.new_empty((*sample_shape, *self.batch_shape, self.event_shape[0]))
         with torch.no_grad():
             comp = categorical(self.log_weights, n, generator)  # (n, ...)
             K, d = self.loc.shape[-2:]
@@ -243,7 +272,7 @@ class _Mixture(Distribution):
         else:
             tril = safe_cholesky(sub_matrix(self._shared_scale, i, i), "marginal scale")
         return self._from_parts(self.log_weights, self.loc.index_select(-1, i), tril, self._params,
-                                self._tril_root)
+                                self._tril_root, validate_args=self._validate_args)
 
     def affine(self, A: torch.Tensor, b: torch.Tensor | None = None, noise: float = 0.0) -> "_Mixture":
         """Distribution of ``A x + b + ε`` with ``ε ~ N(0, noise · I)`` folded into each scale.
@@ -279,7 +308,8 @@ class _Mixture(Distribution):
                 scale, root = root.square()[..., None, None] * scale, None
             scale = scale + noise * torch.eye(A.shape[-2], dtype=scale.dtype, device=scale.device)
         tril = safe_cholesky(scale, "A S Aᵀ (the mapped scale; give A full row rank or noise > 0)")
-        return self._from_parts(self.log_weights, loc, tril, self._params, root)
+        return self._from_parts(self.log_weights, loc, tril, self._params, root,
+                                validate_args=self._validate_args)
 
     def condition(self, idx, x: torch.Tensor, part: Part = "full", eps: float = DELTA_FLOOR) -> "_Mixture":
         """Conditional mixture of the remaining dimensions given ``x`` on the dimensions ``idx``.
@@ -344,7 +374,8 @@ class _Mixture(Distribution):
             limit = torch.where(nearest, self.log_weights - half_logdet_i, -math.inf)
             log_w = torch.where(torch.isnan(log_w), torch.log_softmax(limit, -1), log_w)
         root, params = self._conditional_scale(delta, log_delta, i.numel(), part, eps)
-        return self._from_parts(log_w, loc, schur_tril, params, self._root_times(root))
+        return self._from_parts(log_w, loc, schur_tril, params, self._root_times(root),
+                                validate_args=self._validate_args)
 
     # ---------------------------------------------------------------- family hooks
     def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):  # pragma: no cover
@@ -391,9 +422,11 @@ class StudentTMixture(_Mixture):
     (torch.Size([10]), torch.Size([2]))
     """
 
+    arg_constraints = {**_Mixture.arg_constraints, "df": constraints.positive}
+
     def __init__(self, weights: torch.Tensor | None, df: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
                  *, log_weights: torch.Tensor | None = None, validate_args: bool | None = None) -> None:
-        validate = validate_args is not False
+        validate = resolve_validate(validate_args)
         loc = as_float_tensor(loc, "loc")
         scale_tril = as_float_tensor(scale_tril, "scale_tril", dtype=loc.dtype, device=loc.device)
         log_weights = self._check_parts(weights, log_weights, loc, scale_tril, validate)
@@ -401,8 +434,8 @@ class StudentTMixture(_Mixture):
         if df.dim() < 1 or df.shape[-1] != loc.shape[-2]:
             raise ValueError(f"df must have shape (..., K={loc.shape[-2]}); got {tuple(df.shape)}")
         if validate:
-            check_positive(df, "df")
-        super().__init__(log_weights, loc, scale_tril, {"df": df}, validate_args)
+            check_df(df, "df")
+        super().__init__(log_weights, loc, scale_tril, {"df": df}, validate)
 
     def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):
         return student_t_log_density(self.df, maha, half_logdet_scale, d, log_maha)
@@ -432,13 +465,16 @@ class StudentTMixture(_Mixture):
 
     @property
     def covariance_matrix(self) -> torch.Tensor:
-        """Component covariances ``ν_k/(ν_k-2) S_k`` (..., K, d, d); inf where ``ν_k ≤ 2``."""
-        return t_covariance_factor(self.df)[..., None, None] * self.scale
+        """Component covariances ``ν_k/(ν_k-2) S_k`` (..., K, d, d); every entry ``inf`` where
+        ``ν_k ≤ 2`` (the covariance does not exist)."""
+        return t_covariance(self.df, self.scale)
 
     @property
     def component_distribution(self):
         from .student_t import MultivariateStudentT
-        return MultivariateStudentT(self.df, self.loc, self.scale_tril, validate_args=False)
+        comp = MultivariateStudentT(self.df, self.loc, self.scale_tril, validate_args=False)
+        comp._validate_args = self._validate_args
+        return comp
 
     def moment_match(self) -> "GaussianMixture":
         """Gaussian mixture with each component's mean and covariance (eq 16).
@@ -454,7 +490,7 @@ class StudentTMixture(_Mixture):
                              f"{float(self.df.min()):.4g} (component(s) {sorted(set(bad.nonzero()[:, -1].tolist()))})")
         factor = torch.sqrt(self.df / (self.df - 2))
         return GaussianMixture._from_parts(self.log_weights, self.loc, self._tril, {},
-                                           self._root_times(factor))
+                                           self._root_times(factor), validate_args=self._validate_args)
 
 
 class GaussianMixture(_Mixture):
@@ -472,7 +508,7 @@ class GaussianMixture(_Mixture):
     def __init__(self, weights: torch.Tensor | None, loc: torch.Tensor, covariance_matrix: torch.Tensor | None = None,
                  *, scale_tril: torch.Tensor | None = None, log_weights: torch.Tensor | None = None,
                  validate_args: bool | None = None) -> None:
-        validate = validate_args is not False
+        validate = resolve_validate(validate_args)
         loc = as_float_tensor(loc, "loc")
         if (covariance_matrix is None) == (scale_tril is None):
             raise ValueError("give exactly one of covariance_matrix or scale_tril")
@@ -486,7 +522,7 @@ class GaussianMixture(_Mixture):
             scale_tril = safe_cholesky(cov, "covariance_matrix")
         scale_tril = as_float_tensor(scale_tril, "scale_tril", dtype=loc.dtype, device=loc.device)
         log_weights = self._check_parts(weights, log_weights, loc, scale_tril, validate)
-        super().__init__(log_weights, loc, scale_tril, {}, validate_args)
+        super().__init__(log_weights, loc, scale_tril, {}, validate)
 
     @property
     def covariance_matrix(self) -> torch.Tensor:
@@ -506,4 +542,7 @@ class GaussianMixture(_Mixture):
 
     @property
     def component_distribution(self):
-        return torch.distributions.MultivariateNormal(self.loc, scale_tril=self.scale_tril, validate_args=False)
+        comp = torch.distributions.MultivariateNormal(self.loc, scale_tril=self.scale_tril,
+                                                      validate_args=False)
+        comp._validate_args = self._validate_args
+        return comp

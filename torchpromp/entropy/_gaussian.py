@@ -13,6 +13,7 @@ import torch
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
 from .._validation import check_finite, safe_cholesky
+from ..distributions import MultivariateStudentT
 from ..distributions._linalg import half_logdet, whiten
 
 LOG_2PI_E = math.log(2.0 * math.pi) + 1.0
@@ -37,12 +38,22 @@ def mixture_parts(gmm) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
 
     Accepts ``torchpromp.GaussianMixture`` (anything with ``log_weights``, ``loc`` and
     ``scale_tril``) and ``torch.distributions.MixtureSameFamily(Categorical, MultivariateNormal)``.
-    The three tensors are broadcast to one batch shape.
+    The three tensors are broadcast to one batch shape. Student-t mixtures (anything with ``df``)
+    are a ``TypeError`` that says to ``moment_match()`` first.
     """
+    components = getattr(gmm, "component_distribution", None)
+    if hasattr(gmm, "df") or isinstance(components, MultivariateStudentT):
+        raise TypeError(
+            f"gmm is a {type(gmm).__name__} with Student-t components; the Kolchinsky–Tracey "
+            "bounds here are for Gaussian components and would ignore df (an 'upper bound' can "
+            "then lie below the entropy). Bound the moment-matched mixture instead: "
+            "lower_bound(mix.moment_match()), or estimate the t mixture's entropy with "
+            "monte_carlo(mix, n)")
     if isinstance(gmm, MixtureSameFamily):
         comp = gmm.component_distribution
         if not isinstance(comp, MultivariateNormal) or not isinstance(gmm.mixture_distribution, Categorical):
-            raise TypeError("gmm must be a mixture of MultivariateNormal components with Categorical weights")
+            raise TypeError("gmm must be a mixture of MultivariateNormal components with "
+                            f"Categorical weights; got components {type(comp).__name__}")
         log_w, loc, tril = gmm.mixture_distribution.logits, comp.loc, comp.scale_tril
     elif all(hasattr(gmm, name) for name in ("log_weights", "loc", "scale_tril")):
         log_w, loc, tril = gmm.log_weights, gmm.loc, gmm.scale_tril

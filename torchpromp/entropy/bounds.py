@@ -33,6 +33,9 @@ def lower_bound(gmm, alpha: float = 0.5) -> torch.Tensor:
     gmm:
         ``torchpromp.GaussianMixture`` or ``torch.distributions.MixtureSameFamily`` of
         ``MultivariateNormal`` components, batch shape ``(...)``, ``K`` components, ``d`` dims.
+        A ``StudentTMixture`` is a ``TypeError``: the bound would ignore ``df`` (at df = 3 the
+        "upper" bound lies below the entropy); bound ``mix.moment_match()`` instead, as the
+        paper's acquisitions do (eq 16–17).
     alpha:
         Chernoff exponent in (0, 1).
 
@@ -50,8 +53,8 @@ def lower_bound(gmm, alpha: float = 0.5) -> torch.Tensor:
 def upper_bound(gmm) -> torch.Tensor:
     r"""Kolchinsky–Tracey upper bound ``Σ_i π_i H_i − Σ_i π_i log Σ_j π_j exp(−KL(p_i‖p_j))``.
 
-    Never larger than the classic ``Σ_i π_i H_i + H(π)`` bound. ``gmm`` as in :func:`lower_bound`;
-    returns ``(...)``.
+    Never larger than the classic ``Σ_i π_i H_i + H(π)`` bound. ``gmm`` as in :func:`lower_bound`
+    (Gaussian components only: a ``StudentTMixture`` is a ``TypeError``); returns ``(...)``.
     """
     log_w, loc, tril = mixture_parts(gmm)
     loc, tril, offset = rescaled(loc, tril)
