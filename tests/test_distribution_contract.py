@@ -7,6 +7,7 @@ when one is missing), after which it gets every check here."""
 
 from __future__ import annotations
 
+import copy
 import inspect
 import math
 
@@ -61,6 +62,32 @@ def _g_mixture(batch):
 EXAMPLES = {MultivariateStudentT: _mvt, StudentTMixture: _t_mixture, GaussianMixture: _g_mixture}
 
 
+def _conditioned(family):
+    """A mixture of ``family`` on 3 dims conditioned on dim 1 at one query per batch element:
+    the factored (shared Schur factor × per-query scalar) form conditionals are stored in."""
+
+    def make(batch):
+        gen = torch.Generator().manual_seed(4)
+        weights = torch.tensor([0.4, 0.6], dtype=F64)
+        loc = torch.randn(2, 3, generator=gen, dtype=F64)
+        tril = _spd_tril(gen, 2, d=3)
+        if family is StudentTMixture:
+            joint = StudentTMixture(weights, torch.tensor([5.0, 8.0], dtype=F64), loc, tril)
+        else:
+            joint = GaussianMixture(weights, loc, scale_tril=tril)
+        x = torch.tensor([[0.3], [-0.8]], dtype=F64)[: max(1, math.prod(batch))].reshape(*batch, 1)
+        return joint.condition([1], x)
+
+    return make
+
+
+#: further instances of the same classes in other internal representations
+VARIANTS = {
+    "StudentTMixture-conditioned": _conditioned(StudentTMixture),
+    "GaussianMixture-conditioned": _conditioned(GaussianMixture),
+}
+
+
 def discovered_classes():
     return sorted(
         {
@@ -91,12 +118,16 @@ def test_every_distribution_class_has_an_example():
     assert not missing, f"add an example factory to EXAMPLES for {missing}"
 
 
-@pytest.fixture(
-    params=[(c, b) for c in CLASSES for b in BATCHES], ids=lambda p: f"{p[0].__name__}-{p[1]}"
-)
+CASES = {
+    **{f"{c.__name__}-{b}": (EXAMPLES[c], b) for c in CLASSES if c in EXAMPLES for b in BATCHES},
+    **{f"{name}-{b}": (make, b) for name, make in VARIANTS.items() for b in BATCHES},
+}
+
+
+@pytest.fixture(params=list(CASES))
 def dist(request):
-    cls, batch = request.param
-    return EXAMPLES[cls](batch)
+    make, batch = CASES[request.param]
+    return make(batch)
 
 
 # ------------------------------------------------------------------ declarations and shapes
@@ -129,7 +160,7 @@ def test_expand_keeps_subclass_validation_and_density(dist):
     class Sub(type(dist)):
         pass
 
-    sub = EXAMPLES[type(dist)](tuple(dist.batch_shape))
+    sub = copy.copy(dist)
     sub.__class__ = Sub
     sub._validate_args = False
     new_batch = (4, *dist.batch_shape)
@@ -440,3 +471,19 @@ def test_on_cuda_matches_cpu(dist):
         cond, ref = gpu.condition([0], xi.cuda()), dist.condition([0], xi)
         torch.testing.assert_close(cond.loc.cpu(), ref.loc, rtol=1e-10, atol=1e-10)
         torch.testing.assert_close(cond.scale_tril.cpu(), ref.scale_tril, rtol=1e-10, atol=1e-10)
+
+
+def test_constructor_shape_errors_are_value_errors():
+    eye = torch.eye(2, dtype=F64)
+    with pytest.raises(ValueError, match="broadcast"):
+        MultivariateStudentT(torch.ones(3, dtype=F64) * 5, torch.zeros(2, 2, dtype=F64), eye)
+    with pytest.raises(ValueError, match="scale_tril"):
+        MultivariateStudentT(5.0, torch.zeros(2, dtype=F64), torch.eye(3, dtype=F64))
+    w = torch.full((3, 2), 0.5, dtype=F64)
+    with pytest.raises(ValueError, match="broadcast"):
+        StudentTMixture(w, torch.full((2,), 5.0, dtype=F64), torch.zeros(2, 2, 2, dtype=F64),
+                        eye.expand(2, 2, 2, 2))
+    with pytest.raises(ValueError, match="broadcast"):
+        GaussianMixture(w, torch.zeros(2, 2, 2, dtype=F64), scale_tril=eye.expand(2, 2, 2, 2))
+    with pytest.raises(TypeError, match="validate_args"):
+        MultivariateStudentT(5.0, torch.zeros(2, dtype=F64), eye, validate_args="yes")
