@@ -64,6 +64,7 @@ nav:
       - Bayesian ProMP: api/promp.md
       - Trajectories and via points: api/trajectory.md
       - Demonstration files: api/demos.md
+      - Teaching sessions: api/teach.md
       - Task: api/task.md
       - Optimisers: api/optim.md
       - Active learning: api/active.md

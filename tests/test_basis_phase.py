@@ -163,7 +163,9 @@ def test_bic_rule_finds_separate_styles_and_stays_small_otherwise():
     rng = np.random.default_rng(0)
     one_style = rng.normal(size=(12, 40)) * 0.1
     assert bic_n_components(one_style) == 1
-    two_styles = np.concatenate([rng.normal(size=(10, 40)) * 0.1, 3.0 + rng.normal(size=(10, 40)) * 0.1])
+    two_styles = np.concatenate(
+        [rng.normal(size=(10, 40)) * 0.1, 3.0 + rng.normal(size=(10, 40)) * 0.1]
+    )
     assert bic_n_components(two_styles) == 2
     three = np.concatenate([c + rng.normal(size=(8, 40)) * 0.1 for c in (0.0, 3.0, -3.0)])
     assert bic_n_components(three) == 3

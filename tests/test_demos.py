@@ -50,15 +50,18 @@ def write(path, text):
     return path
 
 
-@pytest.mark.parametrize("text, message", [
-    ("", "the file is empty"),
-    ("t,arm.0\n0,1\n1,2\n", "line 1: no 'time' column"),
-    ("time,arm.0\n0,1\n1,2,3\n", "line 3: 3 fields, but the header has 2"),
-    ("time,arm.0\n0,1\n1,abc\n", "line 3: column 'arm.0' holds 'abc', which is not a number"),
-    ("time,arm.0\n0,1\n1,nan\n", "line 3: column 'arm.0' is 'nan'"),
-    ("time,arm.0\n0,1\n0.5,2\n0.5,3\n", "line 4: time 0.5 does not exceed"),
-    ("time,arm.0\n0,1\n", "1 data row"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("", "the file is empty"),
+        ("t,arm.0\n0,1\n1,2\n", "line 1: no 'time' column"),
+        ("time,arm.0\n0,1\n1,2,3\n", "line 3: 3 fields, but the header has 2"),
+        ("time,arm.0\n0,1\n1,abc\n", "line 3: column 'arm.0' holds 'abc', which is not a number"),
+        ("time,arm.0\n0,1\n1,nan\n", "line 3: column 'arm.0' is 'nan'"),
+        ("time,arm.0\n0,1\n0.5,2\n0.5,3\n", "line 4: time 0.5 does not exceed"),
+        ("time,arm.0\n0,1\n", "1 data row"),
+    ],
+)
 def test_bad_csv_names_the_file_and_line(tmp_path, text, message):
     path = write(tmp_path / "bad.csv", text)
     with pytest.raises(ValueError, match="bad.csv") as info:
@@ -104,6 +107,8 @@ def test_loaded_demos_fit_a_model(tmp_path):
     dm.save_csv_folder(tmp_path, demos)
     back = dm.load_csv_folder(tmp_path)
     basis = tp.RBFBasis(4, 30)
-    model = tp.BayesianProMP(basis, blocks=back.blocks, n_components=1).fit(back.trajectories, times=back.times)
+    model = tp.BayesianProMP(basis, blocks=back.blocks, n_components=1).fit(
+        back.trajectories, times=back.times
+    )
     assert model.weights_.shape == (4, 12)
     np.testing.assert_allclose(model.durations_.numpy(), [t[-1] - t[0] for t in demos.times])

@@ -1,4 +1,4 @@
-"""Via points in one call, and moments of q, q̇, q̈ — against closed forms, Monte Carlo and movement_primitives."""
+"""Via points in one call, moments of q, q̇, q̈: closed forms, Monte Carlo, movement_primitives."""
 
 import numpy as np
 import pytest

@@ -16,9 +16,9 @@ torch.Size([639, 2])
 
 Phase and derivatives
 ---------------------
-The step grid is the phase grid ``s = t / (T - 1)`` in ``[0, 1]``; :meth:`RBFBasis.evaluate` gives the
-basis (and its first and second derivatives, w.r.t. phase or, for a duration, w.r.t. time in
-seconds) at any phases, so demonstrations of any length and time stamps fit
+The step grid is the phase grid ``s = t / (T - 1)`` in ``[0, 1]``; :meth:`RBFBasis.evaluate`
+gives the basis (and its first and second derivatives, w.r.t. phase or, for a duration, w.r.t.
+time in seconds) at any phases, so demonstrations of any length and time stamps fit
 (:meth:`RBFBasis.fit_demos`) and velocities / accelerations follow from the weights
 (:meth:`RBFBasis.trajectory_at`).
 """
@@ -42,9 +42,10 @@ Derivative = Literal[0, 1, 2]
 
 
 def normalised_phases(times: Any, name: str = "times") -> torch.Tensor:
-    """Phases ``(t - t_0) / (t_end - t_0)`` in ``[0, 1]`` of strictly increasing time stamps ``(T,)``.
+    """Phases ``(t - t_0) / (t_end - t_0)`` in ``[0, 1]`` of strictly increasing stamps ``(T,)``.
 
-    Raises ``ValueError`` (naming ``name``) for fewer than 2 stamps, non-finite or non-increasing ones.
+    Raises ``ValueError`` (naming ``name``) for fewer than 2 stamps or non-finite or
+    non-increasing ones.
     """
     t = as_float_tensor(times, name, dtype=DEFAULT_DTYPE)
     if t.dim() != 1 or t.numel() < 2:
@@ -296,7 +297,7 @@ class RBFBasis:
     def evaluate_steps(
         self, steps: Any, derivative: Derivative = 0, duration: float | None = None
     ) -> torch.Tensor:
-        """:meth:`evaluate` at continuous step coordinates ``t`` in ``[0, T - 1]``: ``(n,) -> (n, M)``.
+        """:meth:`evaluate` at continuous steps ``t`` in ``[0, T - 1]``: ``(n,) -> (n, M)``.
 
         ``evaluate_steps(arange(T))`` reproduces :attr:`matrix` exactly.
         """
@@ -313,7 +314,8 @@ class RBFBasis:
     def _at_steps(self, t: torch.Tensor, derivative: int, scale: float) -> torch.Tensor:
         if derivative not in (0, 1, 2):
             raise ValueError(
-                f"derivative must be 0 (position), 1 (velocity) or 2 (acceleration); got {derivative!r}"
+                f"derivative must be 0 (position), 1 (velocity) or 2 (acceleration); "
+                f"got {derivative!r}"
             )
         diff = t[..., None] - self.centers  # (n, M)
         phi = torch.softmax(-(diff**2) / (2.0 * self.width), dim=-1)
@@ -389,8 +391,8 @@ class RBFBasis:
 
         Each demo's time stamps (seconds, or phases — anything strictly increasing) are normalised
         to phases in ``[0, 1]`` by its own start and end (:func:`normalised_phases`); without
-        ``times`` a demo of ``T_i`` samples is spread uniformly over ``[0, 1]``. Demo ``i`` is fitted
-        by ``w_i = (Φ_iᵀ Φ_i + λ I)⁻¹ Φ_iᵀ τ_i`` with ``Φ_i`` the basis at its phases and the
+        ``times`` a demo of ``T_i`` samples is spread uniformly over ``[0, 1]``. Demo ``i`` is
+        fitted by ``w_i = (Φ_iᵀ Φ_i + λ I)⁻¹ Φ_iᵀ τ_i`` with ``Φ_i`` the basis at its phases and the
         same relative ridge as :meth:`fit`.
 
         Parameters
@@ -421,7 +423,7 @@ class RBFBasis:
         if times is not None and (not isinstance(times, (list, tuple)) or len(times) != len(demos)):
             raise ValueError(
                 f"times must be None or a list of {len(demos)} arrays (one per demo); got "
-                f"{type(times).__name__} of length {len(times) if hasattr(times, '__len__') else '?'}"
+                f"{type(times).__name__} of length {getattr(times, '__len__', lambda: '?')()}"
             )
         weights, width = [], None
         for i, demo in enumerate(demos):

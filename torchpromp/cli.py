@@ -1,9 +1,10 @@
-"""Command line: ``torchpromp reproduce figN`` and ``torchpromp demo``.
+"""Command line: ``torchpromp reproduce figN``, ``torchpromp demo``, ``torchpromp teach FOLDER``.
 
 Examples
 --------
 ``torchpromp reproduce fig4 --quick --out results --jobs 2``
 ``torchpromp demo --out demo``
+``torchpromp teach my_session --once``
 """
 
 from __future__ import annotations
@@ -96,6 +97,32 @@ def demo(
     out.mkdir(parents=True, exist_ok=True)
     path = run_demo(out, iterations=iterations, seed=seed, synthetic=synthetic, echo=typer.echo)
     typer.echo(f"wrote {path}")
+
+
+@app.command()
+def teach(
+    folder: Path = typer.Argument(..., help="session folder: task.toml (or task.json) + recorded CSV demos"),
+    once: bool = typer.Option(False, "--once", help="propose one step and exit (for scripts)"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="show the proposal / movement, execute nothing"),
+    poll: float = typer.Option(0.5, "--poll", min=0.01, help="seconds between looks for a new CSV file"),
+) -> None:
+    """Active imitation with a person: each step fits, proposes the next goal, and waits for the demo.
+
+    Stop any time (Ctrl-C); run again to continue from the files in FOLDER.
+    """
+    from .teach import teach_step
+
+    try:
+        while True:
+            record = teach_step(folder, once=once, dry_run=dry_run, poll_s=poll, echo=typer.echo)
+            if once or dry_run or record.get("stop"):
+                break
+    except KeyboardInterrupt:
+        typer.echo("stopped; nothing is lost: run `torchpromp teach FOLDER` again to continue")
+        raise typer.Exit(130) from None
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
 
 
 def main() -> None:  # pragma: no cover - the console-script entry point

@@ -14,7 +14,8 @@ Example
 -------
 >>> import numpy as np, tempfile, torchpromp as tp
 >>> demos = tp.demos.Demonstrations([np.zeros((5, 2)), np.ones((7, 2))],
-...                                 [np.linspace(0, 1, 5), np.linspace(0, 2, 7)], ["arm.0", "arm.1"])
+...                                 [np.linspace(0, 1, 5), np.linspace(0, 2, 7)],
+...                                 ["arm.0", "arm.1"])
 >>> folder = tempfile.mkdtemp()
 >>> _ = tp.demos.save_csv_folder(folder, demos)
 >>> back = tp.demos.load_csv_folder(folder)
@@ -51,18 +52,23 @@ _NPZ_FORMAT = "torchpromp.demos/1"
 def blocks_from_columns(columns: Sequence[str]) -> dict[str, int]:
     """Blocks ``{name: size}`` from column names ``name.index`` (contiguous, indices 0, 1, …).
 
-    Raises ``ValueError`` naming the first column that does not fit, with the fix (pass ``blocks=``).
+    Raises ``ValueError`` naming the first column that does not fit, with the fix (pass
+    ``blocks=``).
     """
     blocks: dict[str, int] = {}
     previous = None
     for j, column in enumerate(columns):
         name, dot, index = column.rpartition(".")
         if not dot or not name or not index.isdigit():
-            raise ValueError(f"cannot infer blocks from column {j} {column!r}: name columns 'block.index' "
-                             f"(e.g. 'arm.0', 'arm.1', 'cup.0') or pass blocks={{name: size, ...}}")
+            raise ValueError(
+                f"cannot infer blocks from column {j} {column!r}: name columns 'block.index' "
+                f"(e.g. 'arm.0', 'arm.1', 'cup.0') or pass blocks={{name: size, ...}}"
+            )
         if name != previous and name in blocks:
-            raise ValueError(f"columns of block {name!r} are not contiguous (column {j} {column!r}); keep each "
-                             f"block's columns together or pass blocks=")
+            raise ValueError(
+                f"columns of block {name!r} are not contiguous (column {j} {column!r}); keep each "
+                f"block's columns together or pass blocks="
+            )
         expected = blocks.get(name, 0)
         if int(index) != expected:
             raise ValueError(f"column {j} {column!r}: expected index {expected} of block {name!r}")
@@ -75,11 +81,15 @@ def blocks_from_columns(columns: Sequence[str]) -> dict[str, int]:
 
 def _check_blocks(blocks: Mapping[str, int], width: int) -> dict[str, int]:
     blocks = dict(blocks)
-    if not blocks or any(not isinstance(k, str) or not isinstance(v, int) or v < 1 for k, v in blocks.items()):
+    if not blocks or any(
+        not isinstance(k, str) or not isinstance(v, int) or v < 1 for k, v in blocks.items()
+    ):
         raise ValueError(f"blocks must map names to sizes >= 1; got {blocks!r}")
     if sum(blocks.values()) != width:
-        raise ValueError(f"blocks {blocks} have {sum(blocks.values())} dimensions but the demonstrations have "
-                         f"{width} state columns")
+        raise ValueError(
+            f"blocks {blocks} have {sum(blocks.values())} dimensions but the demonstrations have "
+            f"{width} state columns"
+        )
     return blocks
 
 
@@ -112,18 +122,27 @@ class Demonstrations:
         self.columns = [str(c) for c in self.columns]
         for i, traj in enumerate(self.trajectories):
             if traj.ndim != 2 or traj.shape[1] != len(self.columns):
-                raise ValueError(f"trajectories[{i}] must have shape (T_i, {len(self.columns)}) (one column per "
-                                 f"name in columns); got {traj.shape}")
+                raise ValueError(
+                    f"trajectories[{i}] must have shape (T_i, {len(self.columns)}) (one column per "
+                    f"name in columns); got {traj.shape}"
+                )
         if self.times is not None:
             self.times = [np.asarray(t, dtype=np.float64) for t in self.times]
             if len(self.times) != len(self.trajectories):
-                raise ValueError(f"times must hold one array per demonstration ({len(self.trajectories)}); got "
-                                 f"{len(self.times)}")
+                raise ValueError(
+                    f"times must hold one array per demonstration ({len(self.trajectories)}); got "
+                    f"{len(self.times)}"
+                )
             for i, (t, traj) in enumerate(zip(self.times, self.trajectories)):
                 if t.shape != (traj.shape[0],):
-                    raise ValueError(f"times[{i}] must have shape ({traj.shape[0]},); got {t.shape}")
-        self.blocks = (blocks_from_columns(self.columns) if not self.blocks
-                       else _check_blocks(self.blocks, len(self.columns)))
+                    raise ValueError(
+                        f"times[{i}] must have shape ({traj.shape[0]},); got {t.shape}"
+                    )
+        self.blocks = (
+            blocks_from_columns(self.columns)
+            if not self.blocks
+            else _check_blocks(self.blocks, len(self.columns))
+        )
         if not self.names:
             self.names = [f"demo_{i:03d}" for i in range(len(self.trajectories))]
         if len(self.names) != len(self.trajectories):
@@ -138,7 +157,9 @@ class Demonstrations:
 
 
 # ---------------------------------------------------------------------- CSV
-def load_csv(path: str | os.PathLike, time_column: str = "time") -> tuple[np.ndarray, np.ndarray, list[str]]:
+def load_csv(
+    path: str | os.PathLike, time_column: str = "time"
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """One demonstration from a CSV file: ``(times (T,), values (T, D), columns)``.
 
     Raises
@@ -153,8 +174,10 @@ def load_csv(path: str | os.PathLike, time_column: str = "time") -> tuple[np.nda
         try:
             header = [h.strip() for h in next(reader)]
         except StopIteration:
-            raise ValueError(f"{path}: the file is empty; line 1 must be a header such as "
-                             f"'{time_column},arm.0,arm.1'") from None
+            raise ValueError(
+                f"{path}: the file is empty; line 1 must be a header such as "
+                f"'{time_column},arm.0,arm.1'"
+            ) from None
         if time_column not in header:
             raise ValueError(f"{path}, line 1: no {time_column!r} column in the header {header}")
         if len(set(header)) != len(header):
@@ -166,31 +189,47 @@ def load_csv(path: str | os.PathLike, time_column: str = "time") -> tuple[np.nda
             if not row or all(not cell.strip() for cell in row):
                 continue  # blank lines are allowed
             if len(row) != len(header):
-                raise ValueError(f"{path}, line {line_no}: {len(row)} fields, but the header has {len(header)}")
+                raise ValueError(
+                    f"{path}, line {line_no}: {len(row)} fields, but the header has {len(header)}"
+                )
             values = []
             for j, cell in enumerate(row):
                 try:
                     value = float(cell)
                 except ValueError:
-                    raise ValueError(f"{path}, line {line_no}: column {header[j]!r} holds {cell.strip()!r}, "
-                                     f"which is not a number") from None
+                    raise ValueError(
+                        f"{path}, line {line_no}: column {header[j]!r} holds {cell.strip()!r}, "
+                        f"which is not a number"
+                    ) from None
                 if not math.isfinite(value):
-                    raise ValueError(f"{path}, line {line_no}: column {header[j]!r} is {cell.strip()!r}; "
-                                     f"values must be finite")
+                    raise ValueError(
+                        f"{path}, line {line_no}: column {header[j]!r} is {cell.strip()!r}; "
+                        f"values must be finite"
+                    )
                 values.append(value)
             t = values.pop(t_col)
             if stamps and t <= stamps[-1]:
-                raise ValueError(f"{path}, line {line_no}: time {t!r} does not exceed the previous row's "
-                                 f"{stamps[-1]!r}; time stamps must be strictly increasing")
+                raise ValueError(
+                    f"{path}, line {line_no}: time {t!r} does not exceed the previous row's "
+                    f"{stamps[-1]!r}; time stamps must be strictly increasing"
+                )
             stamps.append(t)
             rows.append(values)
     if len(rows) < 2:
         raise ValueError(f"{path}: {len(rows)} data row(s); a demonstration needs at least 2")
-    return np.asarray(stamps), np.asarray(rows, dtype=np.float64).reshape(len(rows), len(columns)), columns
+    return (
+        np.asarray(stamps),
+        np.asarray(rows, dtype=np.float64).reshape(len(rows), len(columns)),
+        columns,
+    )
 
 
-def load_csv_folder(folder: str | os.PathLike, time_column: str = "time", blocks: Mapping[str, int] | None = None,
-                    pattern: str = "*.csv") -> Demonstrations:
+def load_csv_folder(
+    folder: str | os.PathLike,
+    time_column: str = "time",
+    blocks: Mapping[str, int] | None = None,
+    pattern: str = "*.csv",
+) -> Demonstrations:
     """All demonstrations of a folder, one CSV file each, in sorted file-name order.
 
     Parameters
@@ -222,7 +261,9 @@ def load_csv_folder(folder: str | os.PathLike, time_column: str = "time", blocks
         if columns is None:
             columns = cols
         elif cols != columns:
-            raise ValueError(f"{path}, line 1: columns {cols} differ from {files[0].name}'s {columns}")
+            raise ValueError(
+                f"{path}, line 1: columns {cols} differ from {files[0].name}'s {columns}"
+            )
         times.append(t)
         trajs.append(values)
     return Demonstrations(trajs, times, columns, dict(blocks or {}), [p.name for p in files])
@@ -232,9 +273,14 @@ def _format(value: float) -> str:
     return repr(float(value))  # shortest round-trip representation
 
 
-def save_csv_folder(folder: str | os.PathLike, demos: Demonstrations, time_column: str = "time",
-                    prefix: str = "demo_") -> list[Path]:
-    """Write one CSV file per demonstration (``prefix000.csv`` …, atomically); values round-trip exactly.
+def save_csv_folder(
+    folder: str | os.PathLike,
+    demos: Demonstrations,
+    time_column: str = "time",
+    prefix: str = "demo_",
+) -> list[Path]:
+    """Write one CSV file per demonstration (``prefix000.csv`` …, atomically); values round-trip
+    exactly.
 
     Without ``demos.times`` each demo is stamped ``0, 1, …, T_i - 1``.
     """
@@ -275,7 +321,8 @@ def save_npz(path: str | os.PathLike, demos: Demonstrations) -> Path:
 
 
 def load_npz(path: str | os.PathLike) -> Demonstrations:
-    """Read demonstrations written by :func:`save_npz`; a bad file raises ``ValueError`` naming it and the key."""
+    """Read demonstrations written by :func:`save_npz`; a bad file raises ``ValueError`` naming it
+    and the key."""
     path = Path(path)
     try:
         data = np.load(path, allow_pickle=False)
@@ -285,7 +332,9 @@ def load_npz(path: str | os.PathLike) -> Demonstrations:
         keys = set(data.files)
         for key in ("format", "columns", "block_names", "block_sizes", "names", "has_times"):
             if key not in keys:
-                raise ValueError(f"{path}: missing array {key!r}; not a demonstrations file written by save_npz")
+                raise ValueError(
+                    f"{path}: missing array {key!r}; not a demonstrations file written by save_npz"
+                )
         if str(data["format"]) != _NPZ_FORMAT:
             raise ValueError(f"{path}: format {str(data['format'])!r}, expected {_NPZ_FORMAT!r}")
         names = [str(n) for n in data["names"]]
@@ -293,7 +342,10 @@ def load_npz(path: str | os.PathLike) -> Demonstrations:
         trajs, times = [], []
         for i in range(len(names)):
             if f"demo_{i}" not in keys or (has_times and f"time_{i}" not in keys):
-                raise ValueError(f"{path}: missing array 'demo_{i}' or 'time_{i}' of demonstration {i} ({names[i]})")
+                raise ValueError(
+                    f"{path}: missing array 'demo_{i}' or 'time_{i}' of demonstration {i} "
+                    f"({names[i]})"
+                )
             trajs.append(data[f"demo_{i}"])
             if has_times:
                 t = data[f"time_{i}"]

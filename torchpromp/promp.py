@@ -152,8 +152,9 @@ class BayesianProMP:
         The :class:`RBFBasis` shared by all state dimensions.
     blocks:
         Ordered mapping ``name -> number of state dimensions``; the state of a trajectory is the
-        concatenation of the blocks in this order. Without it the paper's ``{"robot": 7, "object": 3}``
-        is assumed, and fitting data of any other width raises a ``ValueError`` asking for blocks.
+        concatenation of the blocks in this order. Without it the paper's
+        ``{"robot": 7, "object": 3}`` is assumed, and fitting data of any other width raises a
+        ``ValueError`` asking for blocks.
     n_components:
         Number of BGMM components; ``None`` applies the paper's rule :func:`paper_n_components`
         (at most 5, strictly fewer than the demonstrations when there are fewer than 6);
@@ -192,8 +193,8 @@ class BayesianProMP:
                 raise TypeError(f"blocks must map names (str) to sizes; got the key {name!r}")
             blocks[name] = check_int(size, f"blocks[{name!r}]", 1)
         if n_components is not None and n_components != "bic":
-            n_components = check_int(n_components, 'n_components (None for the paper\'s rule, "bic" for the data\'s)',
-                                     1)
+            what = 'n_components (None for the paper\'s rule, "bic" for the data\'s)'
+            n_components = check_int(n_components, what, 1)
         self.basis = basis
         self.blocks = blocks
         self.n_components = n_components
@@ -253,8 +254,10 @@ class BayesianProMP:
         if N < 2:
             raise ValueError(f"trajectories must hold at least 2 demonstrations; got {N}")
         if T != self.basis.n_steps:
-            raise ValueError(f"trajectories must have T = basis.n_steps = {self.basis.n_steps} steps; got {T} (to "
-                             f"fit demos of other lengths pass a list of (T_i, D) arrays, and times=… if stamped)")
+            raise ValueError(f"trajectories must have T = basis.n_steps = {self.basis.n_steps} "
+                             f"steps; "
+                             f"got {T} (to fit demos of other lengths pass a list of (T_i, D) "
+                             f"arrays, and times=… if stamped)")
         if D != self.n_dims:
             raise ValueError(f"trajectories must have D = {self.n_dims} state dimensions (blocks {self.blocks}); got {D}")
         return check_finite(traj, "trajectories")
@@ -268,8 +271,8 @@ class BayesianProMP:
             A tensor / array ``(N, n_steps, D)`` (fitted on the step grid, as before), or a list of
             ``N`` arrays ``(T_i, D)`` of any lengths (each spread over phase ``[0, 1]``).
         times:
-            Optional list of ``N`` arrays ``(T_i,)`` of strictly increasing time stamps, in seconds or
-            as phases; each demo's are normalised to ``[0, 1]`` by its own start and end
+            Optional list of ``N`` arrays ``(T_i,)`` of strictly increasing time stamps, in seconds
+            or as phases; each demo's are normalised to ``[0, 1]`` by its own start and end
             (:meth:`RBFBasis.fit_demos`), and their spans are kept as :attr:`durations_`.
 
         Raises
@@ -285,37 +288,42 @@ class BayesianProMP:
         else:
             demos = list(trajectories)
             if len(demos) < 2:
-                raise ValueError(f"trajectories must hold at least 2 demonstrations; got {len(demos)}")
+                raise ValueError(
+                    f"trajectories must hold at least 2 demonstrations; got {len(demos)}")
             weights = self.basis.fit_demos(demos, times)
-            durations = None if times is None else torch.tensor(
-                [float(as_float_tensor(t, "times")[-1] - as_float_tensor(t, "times")[0]) for t in times],
-                dtype=self.basis.dtype)
+            spans = [as_float_tensor(t, "times") for t in times] if times is not None else None
+            durations = None if spans is None else torch.tensor(
+                [float(t[-1] - t[0]) for t in spans], dtype=self.basis.dtype)
         self.fit_weights(weights)
         self.durations_ = durations
         return self
 
     def _is_recorded(self, trajectories: Any) -> bool:
-        """True for a list of demos that are not all ``(n_steps, D)`` (lengths differ or are not the grid's)."""
+        """True for a list of demos that are not all ``(n_steps, D)`` (other or unequal lengths)."""
         if not isinstance(trajectories, (list, tuple)) or not trajectories:
             return False
-        shapes = {tuple(getattr(t, "shape", None) or torch.as_tensor(t).shape) for t in trajectories}
+        shapes = {tuple(getattr(t, "shape", None) or torch.as_tensor(t).shape)
+                  for t in trajectories}
         return len(shapes) > 1 or any(len(sh) == 2 and sh[0] != self.basis.n_steps for sh in shapes)
 
     def _check_width(self, trajectories: Any) -> None:
         """Without blocks, only the paper's 10-wide state is assumed: ask for blocks otherwise."""
         if self._blocks_given:
             return
-        first = trajectories[0] if isinstance(trajectories, (list, tuple)) and trajectories else trajectories
+        listed = isinstance(trajectories, (list, tuple)) and trajectories
+        first = trajectories[0] if listed else trajectories
         shape = getattr(first, "shape", None)
         if shape is not None and len(shape) >= 1 and shape[-1] != self.n_dims:
-            raise ValueError(f"blocks were not given, and the default (the paper's robot 7 + object 3, D = 10 "
+            raise ValueError(f"blocks were not given, and the default (the paper's robot 7 + "
+                             f"object 3, D = 10 "
                              f"state dimensions) does not match the data's {shape[-1]}: pass "
-                             f"blocks={{name: n_dims, ...}} in state order, e.g. blocks={{'state': {shape[-1]}}}, "
+                             f"blocks={{name: n_dims, ...}} in state order, e.g. "
+                             f"blocks={{'state': {shape[-1]}}}, "
                              f"or load named columns with torchpromp.demos")
 
     @property
     def duration_(self) -> float | None:
-        """Mean demonstration duration (s) when fitted with time stamps, else ``None`` (phase units)."""
+        """Mean demo duration (s) when fitted with time stamps, else ``None`` (phase units)."""
         durations = getattr(self, "durations_", None)
         return None if durations is None else float(durations.mean())
 
@@ -403,8 +411,8 @@ class BayesianProMP:
         self._check_block(block)
         if block == output:
             raise ValueError(f"block and output must differ (a via-point on the output block {output!r} makes "
-                             f"[I ; A] rank-deficient; condition_on_via_points handles that case); valid blocks "
-                             f"are {list(self.blocks)}")
+                             f"[I ; A] rank-deficient; condition_on_via_points handles that case); "
+                             f"valid blocks are {list(self.blocks)}")
         times = [time] if isinstance(time, int) else list(time)
         key = (output, block, tuple(as_index(times, self.basis.n_steps, "time").tolist()),
                tuple(as_index(dims, self.blocks[block], "dims").tolist()))
@@ -464,9 +472,9 @@ class BayesianProMP:
 
     # ------------------------------------------------------------------ trajectories and via points
     def trajectory_distribution(self) -> TrajectoryDistribution:
-        """The predictive over all weights as a :class:`~torchpromp.trajectory.TrajectoryDistribution`.
+        """The predictive over all weights as a :class:`~torchpromp.TrajectoryDistribution`.
 
-        Its :meth:`~torchpromp.trajectory.TrajectoryDistribution.moments` give mean and covariance of
+        Its :meth:`~torchpromp.TrajectoryDistribution.moments` give mean and covariance of
         position, velocity and acceleration at any phase.
         """
         self._check_fitted()
@@ -474,13 +482,15 @@ class BayesianProMP:
 
     def trajectory_moments(self, phase: Any, derivative: int = 0, duration: float | None = None,
                            block: str | None = None, min_weight: float = 0.0) -> TrajectoryMoments:
-        """Mean and covariance of ``q`` / ``q̇`` / ``q̈`` ``(n, D)`` / ``(n, D, D)`` at phases ``(n,)``.
+        """Mean ``(n, D)`` and covariance ``(n, D, D)`` of ``q``, ``q̇`` or ``q̈`` at phases.
 
-        ``duration`` (s) makes derivatives per second; it defaults to :attr:`duration_` when the
-        model was fitted with time stamps. See :meth:`TrajectoryDistribution.moments`.
+        ``phase (n,)`` in ``[0, 1]``; ``duration`` (s) makes derivatives per second; it defaults
+        to :attr:`duration_` when the model was fitted with time stamps. See
+        :meth:`TrajectoryDistribution.moments`.
         """
         duration = self.duration_ if duration is None else duration
-        return self.trajectory_distribution().moments(phase, derivative, duration, block, min_weight)
+        dist = self.trajectory_distribution()
+        return dist.moments(phase, derivative, duration, block, min_weight)
 
     def condition_on_via_points(self, via_points: Sequence[ViaPoint] | ViaPoint,
                                 duration: float | None = None) -> TrajectoryDistribution:
@@ -507,7 +517,8 @@ class BayesianProMP:
         >>> import torch, torchpromp as tp
         >>> basis = tp.RBFBasis(n_basis=8, n_steps=50)
         >>> t = torch.linspace(0, 1, 50, dtype=torch.float64)
-        >>> demos = [torch.stack([a * t, torch.sin(3 * t) + a], -1) for a in (0.5, 1.0, 1.5, 2.0, 2.5)]
+        >>> demos = [torch.stack([a * t, torch.sin(3 * t) + a], -1)
+        ...          for a in (0.5, 1.0, 1.5, 2.0, 2.5)]
         >>> model = tp.BayesianProMP(basis, blocks={"xy": 2}, n_components=1).fit(demos)
         >>> cond = model.condition_on_via_points([tp.ViaPoint("xy", [1.0, 2.0], phase=0.5)])
         >>> mean = cond.moments(torch.tensor([0.5])).mean
@@ -524,8 +535,9 @@ class BayesianProMP:
                 vp.dims, self.blocks[vp.block], "ViaPoint.dims")
             phase = vp.resolve_phase(self.basis.n_steps, duration)
             deriv_duration = duration if vp.derivative else None
-            A = self.basis.phase_map(torch.tensor([phase], dtype=self.basis.dtype), self.block_dims(vp.block)[local],
-                                     self.n_dims, vp.derivative, deriv_duration)
+            A = self.basis.phase_map(torch.tensor([phase], dtype=self.basis.dtype),
+                                     self.block_dims(vp.block)[local], self.n_dims, vp.derivative,
+                                     deriv_duration)
             return A, local.numel()
 
         A, y, var = stack_via_points(via_points, rows_of, mix.loc.dtype, mix.loc.device)

@@ -177,9 +177,10 @@ class TrajectoryDistribution:
         return self._to_weights(self.mixture.mean)
 
     def mode_weights(self, n_iter: int = 20) -> torch.Tensor:
-        """Most probable weights ``(..., D·M)``: the mixture mode over ``z`` mapped by ``offset + B z``.
+        """Most probable weights ``(..., D·M)``: the mode over ``z`` mapped by ``offset + B z``.
 
-        ``B`` is injective, so the mode of the density on the affine subspace is the image of the mode.
+        ``B`` is injective, so the mode of the density on the affine subspace is the image of the
+        mode.
         """
         from .promp import _t_mixture_mode  # same package; avoids an import cycle
 

@@ -4,10 +4,11 @@ A via point fixes (a derivative of) some state dimensions at one phase: with ``A
 basis map there (:meth:`~torchpromp.RBFBasis.phase_map`), it observes ``y = A w + ε``. For each
 Student-t component (df ``ν``, location ``m``, scale ``S``) the conditional is again a t with
 
-``m' = m + S Aᵀ G⁻¹ (y - A m)``, ``S' = (ν + δ)/(ν + k) (S - S Aᵀ G⁻¹ A S)``, ``ν' = ν + k``,
-``G = A S Aᵀ + Σ_y``, ``δ = (y - A m)ᵀ G⁻¹ (y - A m)``, and the weights ``∝ π_k t(y | A m_k, G_k, ν_k)``
-(the paper's eqs 8–12 with ``[I; A]``). A via-point variance ``Σ_y`` enters the scale, i.e. the noise
-shares the component's t mixing variable, as in ``StudentTMixture.affine(noise=…)``.
+``m' = m + S Aᵀ G⁻¹ (y - A m)``, ``S' = (ν + δ)/(ν + k) (S - S Aᵀ G⁻¹ A S)``,
+``ν' = ν + k``, ``G = A S Aᵀ + Σ_y``, ``δ = (y - A m)ᵀ G⁻¹ (y - A m)``, and the weights
+``∝ π_k t(y | A m_k, G_k, ν_k)`` (the paper's eqs 8–12 with ``[I; A]``). A via-point variance
+``Σ_y`` enters the scale, i.e. the noise shares the component's t mixing variable, as in
+``StudentTMixture.affine(noise=…)``.
 
 With ``Σ_y = 0`` (exact, the default) ``S'`` is singular: the weights lie on the affine subspace
 ``A w = y``. The computation therefore never forms ``[I; A]``: an orthogonal change of coordinates
@@ -202,7 +203,8 @@ def stack_via_points(
         )
         if not torch.isfinite(var).all() or (var < 0).any():
             raise ValueError(
-                f"via_points[{j}].variance must be finite and >= 0 (None or 0 = exact); got {vp.variance!r}"
+                f"via_points[{j}].variance must be finite and >= 0 (None or 0 = exact); "
+                f"got {vp.variance!r}"
             )
         rows.append(A_j)
         values.append(value)

@@ -1,0 +1,226 @@
+"""``torchpromp teach``: a scripted person, a kill between steps, limit checks, task-file errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from torchpromp.cli import app
+from torchpromp.teach import check_motion, goal_space_figure, load_teaching_task, teach_step
+
+runner = CliRunner()
+
+TASK = """
+name = "reach and place"
+duration = 2.0
+n_steps = 40
+n_basis = 6
+robot = "arm"
+
+[blocks]
+arm = 2
+cup = 2
+
+[goal]
+block = "cup"
+dims = [0, 1]
+low = [0.0, 0.0]
+high = [1.0, 1.0]
+units = "m"
+"""
+
+
+def person(folder: Path, goal, index: int) -> Path:
+    """The demonstrator: reaches towards the goal, recorded at its own length and uneven times."""
+    rng = np.random.default_rng(100 + index)
+    n = int(rng.integers(35, 70))
+    stamps = np.cumsum(rng.uniform(0.02, 0.05, n))
+    s = (stamps - stamps[0]) / (stamps[-1] - stamps[0])
+    ease = 3 * s**2 - 2 * s**3
+    g = np.asarray(goal, dtype=float)
+    arm = np.stack([0.8 * g[0] * ease, 0.8 * g[1] * ease + 0.1 * np.sin(np.pi * s)], -1)
+    cup = g[None, :] * ease[:, None] + 0.002 * rng.normal(size=(n, 2))
+    path = folder / f"person_{index:03d}.csv"
+    tmp = (
+        folder / f".{path.name}.part"
+    )  # written elsewhere, then moved in: the driver never reads half a file
+    lines = ["time,arm.0,arm.1,cup.0,cup.1"] + [
+        ",".join(repr(float(v)) for v in (t, *a, *c)) for t, a, c in zip(stamps, arm, cup)
+    ]
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.rename(path)
+    return path
+
+
+def proposal(folder: Path) -> dict:
+    return json.loads((folder / "teach" / "proposal.json").read_text())
+
+
+@pytest.fixture()
+def session(tmp_path):
+    (tmp_path / "task.toml").write_text(TASK)
+    person(tmp_path, [0.2, 0.3], 0)
+    person(tmp_path, [0.8, 0.6], 1)
+    return tmp_path
+
+
+def test_five_scripted_steps_survive_a_kill_between_steps(session):
+    goals = []
+    for k in range(5):
+        n_before = len(list(session.glob("*.csv")))
+        if k == 2:
+            # run without --once: it proposes, then waits for the person; kill it while it waits
+            env = dict(
+                os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]), OMP_NUM_THREADS="1"
+            )
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "torchpromp.cli", "teach", str(session)],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+            )
+            deadline = time.monotonic() + 300
+            while time.monotonic() < deadline:
+                path = session / "teach" / "proposal.json"
+                if path.exists() and proposal(session)["step"] == n_before and proc.poll() is None:
+                    break
+                assert proc.poll() is None, proc.stdout.read().decode()
+                time.sleep(0.5)
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(30)
+        else:
+            result = runner.invoke(app, ["teach", str(session), "--once"])
+            assert result.exit_code == 0, result.output
+            assert "please demonstrate goal" in result.output
+        rec = proposal(session)
+        assert rec["step"] == n_before and rec["modality"] == "imitation" and rec["rule"] == "Alg 1"
+        assert rec["n_components"] >= 1
+        goal = np.asarray(rec["goal"])
+        assert ((goal >= -1e-9) & (goal <= 1 + 1e-9)).all()  # inside the goal box
+        assert Path(rec["picture"]).exists()
+        goals.append(goal)
+        person(session, goal, 10 + k)
+    assert len(list(session.glob("*.csv"))) == 7
+    log = [json.loads(line) for line in (session / "teach" / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log] == [2, 3, 5, 6]  # the killed step 4 was never logged ...
+    assert not np.allclose(goals[0], goals[1])
+    # ... and a restart continues from the files: the same files give the same proposal
+    first = runner.invoke(app, ["teach", str(session), "--once"])
+    again = runner.invoke(app, ["teach", str(session), "--once"])
+    assert first.exit_code == again.exit_code == 0
+    assert proposal(session)["step"] == 7
+    assert first.output.split("picture")[0] == again.output.split("picture")[0]
+
+
+def test_picture_is_readable(session):
+    from torchpromp.promp import BayesianProMP  # noqa: F401  (the model comes from a step)
+
+    record = teach_step(session, once=True, echo=lambda s: None)
+    tt = load_teaching_task(session)
+    from torchpromp.teach import _make_model, _recorded
+
+    _, data = _recorded(session, tt)
+    fig = goal_space_figure(
+        tt,
+        tt.task.goal_of(data).numpy(),
+        np.asarray(record["goal"]),
+        _make_model(tt)(data),
+        "title",
+    )
+    ax = fig.axes[0]
+    assert ax.get_title() == "title"
+    assert ax.get_xlabel() == "cup.0 (m)" and ax.get_ylabel() == "cup.1 (m)"
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert (
+        "proposed next goal" in labels
+        and "goal box" in labels
+        and "model's goal marginal" in labels
+    )
+    assert any("demonstrations" in label for label in labels)
+
+
+def test_a_fresh_folder_asks_for_seeded_demonstrations_first(tmp_path):
+    (tmp_path / "task.toml").write_text(TASK)
+    rec = teach_step(tmp_path, once=True, echo=lambda s: None)
+    assert rec["step"] == 0 and rec["rule"].startswith("uniform")
+    assert rec == teach_step(tmp_path, once=True, echo=lambda s: None)
+
+
+def test_motion_checks_refuse_or_time_scale_never_clip():
+    t = np.linspace(0, 1, 51)
+    q = np.stack(
+        [np.sin(2 * np.pi * t), 0.5 * t], -1
+    )  # peak speed 2π/s·(1/dt) at dt = 0.02 s -> 6.28 rad/s
+    ok = check_motion(q, 0.02, np.array([[-2.0, -1.0], [2.0, 1.0]]), np.array([10.0, 10.0]))
+    assert ok.ok and ok.time_scale == 1.0 and np.array_equal(ok.trajectory, q)
+    slow = check_motion(q, 0.02, None, np.array([3.0, 10.0]))
+    assert slow.ok and slow.time_scale > 2.0 and "time-scaled" in slow.message
+    speed = np.abs(np.diff(slow.trajectory, axis=0)) / 0.02
+    assert (speed <= np.array([3.0, 10.0])).all()
+    assert np.allclose(slow.trajectory[[0, -1]], q[[0, -1]])  # the same path, slower
+    assert (
+        np.abs(slow.trajectory).max() <= np.abs(q).max() + 1e-12
+    )  # nothing pushed outside the path
+    refused = check_motion(q, 0.02, np.array([[-0.5, -1.0], [0.5, 1.0]]), None)
+    assert not refused.ok and "refused: joint 0" in refused.message
+
+
+def test_task_file_errors_name_the_file_and_key(tmp_path):
+    with pytest.raises(ValueError, match="no task file"):
+        load_teaching_task(tmp_path)
+    (tmp_path / "task.toml").write_text(TASK.replace('robot = "arm"', ""))
+    with pytest.raises(ValueError, match=r"task.toml: missing key 'robot'"):
+        load_teaching_task(tmp_path)
+    (tmp_path / "task.toml").write_text(TASK.replace("low = [0.0, 0.0]", "low = [0.0]"))
+    with pytest.raises(ValueError, match=r"task.toml"):
+        load_teaching_task(tmp_path)
+    (tmp_path / "task.toml").unlink()
+    (tmp_path / "task.json").write_text('{"blocks": {"arm": 2},\n "robot": }')
+    with pytest.raises(ValueError, match=r"task.json, line 2"):
+        load_teaching_task(tmp_path)
+    result = runner.invoke(app, ["teach", str(tmp_path), "--once"])
+    assert result.exit_code == 2 and "task.json, line 2" in result.output
+
+
+def toy_execute(robot_trajectory, dt):
+    """A stand-in robot: the cup follows the arm, 1.25 times as far."""
+    q = np.asarray(robot_trajectory)
+    return np.concatenate([q, 1.25 * q], -1)
+
+
+def test_with_an_executor_robot_trials_are_checked_shown_and_saved(session):
+    from torchpromp import active
+
+    if not hasattr(active, "Learner"):
+        pytest.skip("torchpromp.active.Learner (Alg 3) is not available")
+    text = TASK.replace('robot = "arm"', 'robot = "arm"\nexecutor = "test_teach:toy_execute"')
+    text += "\n[limits]\nvelocity = [0.4, 0.4]\n"
+    (session / "task.toml").write_text(text)
+    for k in range(4):
+        rec = teach_step(session, once=True, echo=lambda s: None)
+        assert rec["rule"] == "Alg 3"
+        if rec["modality"] == "intrinsic":
+            break
+        person(session, rec["goal"], 20 + k)
+    else:
+        pytest.skip("Alg 3 chose imitation four times running")
+    assert rec["modality"] == "intrinsic" and Path(rec["motion_picture"]).exists()
+    dry = teach_step(session, dry_run=True, echo=lambda s: None)  # shows, executes nothing
+    assert "new_file" not in dry and not list(session.glob("trial_*.csv"))
+    done = teach_step(session, echo=lambda s: None)  # a robot trial needs no person: it runs
+    trial = session / done["new_file"]
+    assert trial.name.startswith("trial_") and trial.exists()
+    if done["time_scale"] > 1:  # slowed down, never clipped: every speed within its limit
+        assert "time-scaled" in done["motion"]
+    t, states, _ = __import__("torchpromp.demos", fromlist=["load_csv"]).load_csv(trial)
+    speed = np.abs(np.diff(states[:, :2], axis=0)) / np.diff(t)[:, None]
+    assert (speed <= 0.4 + 1e-9).all()
