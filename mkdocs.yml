@@ -47,6 +47,7 @@ nav:
       - Bring your own task: your_own_task.md
       - Bring your own data: your_data.md
       - Simulator: simulator.md
+      - Second task (xArm reach): second_task.md
       - Running the experiments: experiments.md
       - Design choices: design_choices.md
       - Reproduction report: reproduction.md

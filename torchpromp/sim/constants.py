@@ -7,10 +7,11 @@ Joint limits, velocity limits and efforts are read from the same ``franka_panda/
 from __future__ import annotations
 
 import os
-from xml.etree import ElementTree
 
 import numpy as np
 import pybullet_data
+
+from .urdf import read_joint_limits
 
 __all__ = [
     "CAN_HEIGHT",
@@ -58,18 +59,4 @@ CAN_OFFSET = 0.13
 """Distance of the can's centre from the hand frame along the hand's z axis (m)."""
 
 
-def _read_limits(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    root = ElementTree.parse(path).getroot()
-    rows = []
-    for joint in root.iter("joint"):
-        if joint.get("type") != "revolute":
-            continue
-        limit = joint.find("limit")
-        rows.append([float(limit.get(k)) for k in ("lower", "upper", "velocity", "effort")])
-    table = np.asarray(rows[:N_JOINTS], dtype=np.float64)
-    return table[:, 0], table[:, 1], table[:, 2], table[:, 3]
-
-
-JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS, EFFORTS = _read_limits(URDF_PATH)
-for _array in (JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS, EFFORTS):
-    _array.setflags(write=False)
+JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS, EFFORTS = read_joint_limits(URDF_PATH, N_JOINTS)

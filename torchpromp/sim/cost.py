@@ -24,23 +24,25 @@ from .constants import GOAL_BOUNDS, N_JOINTS, N_STEPS
 from .env import PandaThrowEnv
 from .parallel import rollout_many
 
-__all__ = ["TaskCost", "goal_grid", "task_cost"]
+__all__ = ["TaskCost", "goal_grid", "policy_movements", "task_cost"]
 
 
 @dataclasses.dataclass(frozen=True)
 class TaskCost:
-    """Result of :func:`task_cost`.
+    """Result of :func:`task_cost` (and of the xArm's
+    :func:`~torchpromp.sim.xarm_cost.reach_cost`).
 
     Attributes
     ----------
     mean:
-        Mean floor distance between final can position and goal (m).
+        Mean distance between the final outcome and the goal (m): on the floor for the Panda
+        throw, in 3-D for the xArm reach.
     per_goal: (n,)
         Distance for each goal.
-    goals: (n, 2)
+    goals: (n, q)
         The evaluation goals.
     final_positions: (n, 3)
-        Final can xyz for each goal.
+        Final can (or tool point) xyz for each goal.
     """
     mean: float
     per_goal: torch.Tensor
@@ -68,6 +70,19 @@ def _policy(model: Any) -> Callable[[torch.Tensor], Any]:
     raise TypeError(f"model must have a goal_policy(goals) method or be callable; got {type(model).__name__}")
 
 
+def policy_movements(model: Any, goals: torch.Tensor, n_steps: int, n_joints: int) -> torch.Tensor:
+    """The model's joint trajectories for ``goals (G, q)``, validated: ``(G, n_steps, n_joints)``.
+
+    ``model`` has ``goal_policy(goals)`` or is such a callable; a wrong shape or a non-finite entry
+    raises ``ValueError``.
+    """
+    trajs = as_float_tensor(_policy(model)(goals.clone()), "goal_policy(goals)").detach()
+    if trajs.shape != (goals.shape[0], n_steps, n_joints):
+        raise ValueError(f"goal_policy(goals) must return shape ({goals.shape[0]}, {n_steps}, {n_joints}); "
+                         f"got {tuple(trajs.shape)}")
+    return check_finite(trajs, "goal_policy(goals)")
+
+
 def task_cost(model: Any, grid: int = 5, env: PandaThrowEnv | None = None, interior: bool = False,
               n_workers: int | None = None) -> TaskCost:
     """Execute the model's movement for each goal of a grid and measure where the can lands.
@@ -87,11 +102,7 @@ def task_cost(model: Any, grid: int = 5, env: PandaThrowEnv | None = None, inter
         Worker processes for :func:`rollout_many` (ignored with ``env``).
     """
     goals = goal_grid(grid, interior)
-    trajs = as_float_tensor(_policy(model)(goals.clone()), "goal_policy(goals)").detach()
-    if trajs.shape != (goals.shape[0], N_STEPS, N_JOINTS):
-        raise ValueError(f"goal_policy(goals) must return shape ({goals.shape[0]}, {N_STEPS}, {N_JOINTS}); "
-                         f"got {tuple(trajs.shape)}")
-    check_finite(trajs, "goal_policy(goals)")
+    trajs = policy_movements(model, goals, N_STEPS, N_JOINTS)
     if env is not None:
         states = torch.stack([env.rollout(traj) for traj in trajs])
     else:

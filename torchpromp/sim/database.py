@@ -26,6 +26,7 @@ import shutil
 import time
 import warnings
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,9 @@ __all__ = [
     "Database",
     "DatabaseError",
     "cache_dir",
+    "cached_database",
     "generate_database",
+    "generate_in_chunks",
     "load_database",
     "read_database",
     "save_database",
@@ -66,19 +69,21 @@ class DatabaseError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Database:
-    """Oracle demonstrations.
+    """Oracle demonstrations of a task (the Panda throw, or the xArm reach of
+    :mod:`torchpromp.sim.xarm_database`).
 
     Attributes
     ----------
-    trajectories: (N, T, 10) float64
-        Recorded states: 7 joint angles and the can's xyz per step.
-    goals: (N, 2) float64
-        Final can xy of each demo (where it actually landed).
+    trajectories: (N, T, D) float64
+        Recorded states per step (Panda: 7 joint angles and the can's xyz; xArm: 6 joint angles
+        and the tool point's xyz).
+    goals: (N, q) float64
+        The outcome each demo reached (Panda: final can xy; xArm: final tool xyz).
     kinds: (N,) numpy str array
-        ``"place"`` or ``"throw"``.
-    targets: (N, 2) float64
-        The goals the oracle was asked for (``goals - targets`` is its landing error).
-    commands: (N, T, 7) float64
+        The oracle's kind of movement (``"place"`` / ``"throw"``; ``"reach"``).
+    targets: (N, q) float64
+        The goals the oracle was asked for (``goals - targets`` is its error).
+    commands: (N, T, J) float64
         The commanded joint trajectories.
     seed:
         Seed it was generated from.
@@ -98,7 +103,7 @@ class Database:
 
     @property
     def errors(self) -> torch.Tensor:
-        """(N,) oracle landing error on the floor (m)."""
+        """(N,) oracle error: distance between reached and asked goals (m)."""
         return (self.goals - self.targets).norm(dim=-1)
 
     def subset(self, index: Any) -> Database:
@@ -246,29 +251,47 @@ def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: i
         raise ValueError("n_place + n_throw must be at least 1")
     chunk_size = check_int(chunk_size, "chunk_size") or 1
     goals, kinds = sample_goals(n_place, n_throw, seed)
-    tasks = list(range(len(goals)))
     settings = {"seed": seed, "n_place": n_place, "n_throw": n_throw, "chunk_size": chunk_size,
                 "oracle_version": ORACLE_VERSION}
-    states, commands = [], []
-    with tqdm(total=len(tasks), desc="oracle demonstrations", disable=not progress) as bar:
-        for start in range(0, len(tasks), chunk_size):
-            chunk = tasks[start:start + chunk_size]
-            path = Path(checkpoint_dir) / f"chunk_{start // chunk_size:05d}.npz" if checkpoint_dir else None
-            arrays = _load_chunk(path, {**settings, "start": start})
-            if arrays is None:
-                jobs = [_plan_task(seed, i, goals[i], str(kinds[i])) for i in chunk]
-                results = parallel_map(_demo_task, jobs, n_workers)
-                arrays = {"states": np.stack([r[0] for r in results]), "commands": np.stack([r[1] for r in results])}
-                if path is not None:
-                    _write_npz(path, arrays, {**settings, "start": start})
-            states.append(arrays["states"])
-            commands.append(arrays["commands"])
-            bar.update(len(chunk))
-    trajectories = torch.from_numpy(np.concatenate(states))
+
+    def make_chunk(chunk: list[int]) -> dict[str, np.ndarray]:
+        jobs = [_plan_task(seed, i, goals[i], str(kinds[i])) for i in chunk]
+        results = parallel_map(_demo_task, jobs, n_workers)
+        return {"states": np.stack([r[0] for r in results]), "commands": np.stack([r[1] for r in results])}
+
+    arrays = generate_in_chunks(len(goals), make_chunk, settings, chunk_size=chunk_size,
+                                checkpoint_dir=checkpoint_dir, progress=progress)
+    trajectories = torch.from_numpy(arrays["states"])
     meta = {"generation_seconds": time.perf_counter() - started, "n_workers": n_workers,
             "oracle_version": ORACLE_VERSION}
     return Database(trajectories, trajectories[:, -1, 7:9].clone(), kinds, torch.from_numpy(goals),
-                    torch.from_numpy(np.concatenate(commands)), seed, meta)
+                    torch.from_numpy(arrays["commands"]), seed, meta)
+
+
+def generate_in_chunks(n: int, make_chunk: Callable[[list[int]], dict[str, np.ndarray]],
+                       settings: dict[str, Any], *, chunk_size: int = 20,
+                       checkpoint_dir: str | os.PathLike | None = None, progress: bool = True,
+                       desc: str = "oracle demonstrations") -> dict[str, np.ndarray]:
+    """Run ``make_chunk(indices)`` over ``range(n)`` in chunks and concatenate its arrays.
+
+    Each chunk's arrays are checkpointed atomically in ``checkpoint_dir`` (if given) with
+    ``settings`` in the header; a checkpoint with the same settings is reused, so an interrupted
+    generation resumes. ``progress`` shows a tqdm bar.
+    """
+    chunk_size = check_int(chunk_size, "chunk_size") or 1
+    parts: list[dict[str, np.ndarray]] = []
+    with tqdm(total=n, desc=desc, disable=not progress) as bar:
+        for start in range(0, n, chunk_size):
+            chunk = list(range(start, min(n, start + chunk_size)))
+            path = Path(checkpoint_dir) / f"chunk_{start // chunk_size:05d}.npz" if checkpoint_dir else None
+            arrays = _load_chunk(path, {**settings, "start": start})
+            if arrays is None:
+                arrays = make_chunk(chunk)
+                if path is not None:
+                    _write_npz(path, arrays, {**settings, "start": start})
+            parts.append(arrays)
+            bar.update(len(chunk))
+    return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
 
 
 def _load_chunk(path: Path | None, header: dict[str, Any]) -> dict[str, np.ndarray] | None:
@@ -302,28 +325,46 @@ def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = N
         Passed to :func:`generate_database` when the database must be generated.
     """
     if isinstance(name, str) and name in PRESETS:
-        problems = []
-        for path in (_PACKAGED / f"{name}.npz", _cache_path(name)):
-            if path.exists():
-                try:
-                    db = read_database(path)
-                except DatabaseError as exc:
-                    problems.append(str(exc))
-                    continue
-                if db.meta.get("oracle_version") == ORACLE_VERSION:
-                    return db
-                problems.append(f"{path} was made by oracle version {db.meta.get('oracle_version')}, "
-                                f"not {ORACLE_VERSION}")
-        if problems:
-            warnings.warn(f"{'; '.join(problems)}; regenerating", RuntimeWarning, stacklevel=2)
         preset = PRESETS[name]
         target = _cache_path(name)
-        chunks = target.with_suffix(".chunks")
-        db = generate_database(preset["n_place"], preset["n_throw"], preset["seed"], n_workers=n_workers,
-                               checkpoint_dir=chunks, progress=progress)
-        save_database(db, target, preset["dtype"])
-        shutil.rmtree(chunks, ignore_errors=True)  # another process may be tidying up too
-        return read_database(target)
+
+        def generate() -> Database:
+            return generate_database(preset["n_place"], preset["n_throw"], preset["seed"],
+                                     n_workers=n_workers, checkpoint_dir=target.with_suffix(".chunks"),
+                                     progress=progress)
+
+        return cached_database((_PACKAGED / f"{name}.npz", target), ORACLE_VERSION, generate,
+                               preset["dtype"])
     if isinstance(name, str) and not name.endswith(".npz") and os.sep not in name:
         raise ValueError(f"name must be one of {sorted(PRESETS)} or a path to a .npz file; got {name!r}")
     return read_database(name)
+
+
+def cached_database(paths: tuple[Path, ...], oracle_version: int, generate: Callable[[], Database],
+                    dtype: str = "float64") -> Database:
+    """The first of ``paths`` that holds a valid database of ``oracle_version``, else a new one.
+
+    A new database comes from ``generate()`` (which may checkpoint into ``paths[-1]`` with the
+    suffix ``.chunks``), is written atomically to ``paths[-1]`` with floats as ``dtype`` and read
+    back. Files that fail to load or come from another oracle version are named in a
+    ``RuntimeWarning`` before regenerating.
+    """
+    problems = []
+    for path in paths:
+        if path.exists():
+            try:
+                db = read_database(path)
+            except DatabaseError as exc:
+                problems.append(str(exc))
+                continue
+            if db.meta.get("oracle_version") == oracle_version:
+                return db
+            problems.append(f"{path} was made by oracle version {db.meta.get('oracle_version')}, "
+                            f"not {oracle_version}")
+    if problems:
+        warnings.warn(f"{'; '.join(problems)}; regenerating", RuntimeWarning, stacklevel=3)
+    target = paths[-1]
+    db = generate()
+    save_database(db, target, dtype)
+    shutil.rmtree(target.with_suffix(".chunks"), ignore_errors=True)  # another process may tidy up too
+    return read_database(target)

@@ -14,17 +14,14 @@ Example
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
 import pybullet
-import pybullet_data
 import torch
 from pybullet_utils import bullet_client
 
-from .._quiet import silenced_fds
-from .._validation import as_float_tensor, check_finite
+from .bullet import BulletEnv, JointLimitWarning, clip_joint_trajectory
 from .constants import (
     CAN_HEIGHT,
     CAN_MASS,
@@ -43,7 +40,7 @@ from .constants import (
     URDF_PATH,
 )
 
-__all__ = ["JointLimitWarning", "PandaThrowEnv", "check_joint_trajectory"]
+__all__ = ["JointLimitWarning", "PandaThrowEnv", "check_joint_trajectory"]  # JointLimitWarning: re-export
 
 _FINGER_JOINTS = (9, 10)
 _FINGER_OPENING = 0.04
@@ -53,45 +50,14 @@ _FRICTION = {"lateralFriction": 1.0, "rollingFriction": 0.03, "spinningFriction"
              "restitution": 0.0}
 
 
-class JointLimitWarning(UserWarning):
-    """A joint trajectory left the URDF joint limits and was clipped to them."""
-
-
 def check_joint_trajectory(joint_traj: Any, name: str = "joint_traj", *, batched: bool = False) -> np.ndarray:
-    """Validate a joint trajectory and clip it to the URDF joint limits.
-
-    Parameters
-    ----------
-    joint_traj: (T, 7), or (n, T, 7) when ``batched``
-        Joint angles in radians, one row per step, ``T = N_STEPS``.
-
-    Returns
-    -------
-    numpy float64 array of the same shape, clipped to ``[JOINT_LOWER, JOINT_UPPER]``; a
-    :class:`JointLimitWarning` says how far the input went outside (clipping, not rejection, because
-    model-generated movements legitimately graze the limits, docs/design_choices.md#simulator).
-
-    Raises
-    ------
-    ValueError
-        On a wrong shape or a NaN / infinite entry.
-    """
-    tensor = as_float_tensor(joint_traj, name)
-    expected = ("n", N_STEPS, N_JOINTS) if batched else (N_STEPS, N_JOINTS)
-    if tensor.dim() != len(expected) or tuple(tensor.shape[-2:]) != (N_STEPS, N_JOINTS):
-        raise ValueError(f"{name} must have shape {expected} (steps x Panda joints); "
-                         f"got {tuple(tensor.shape)}")
-    check_finite(tensor, name)
-    array = tensor.detach().cpu().numpy().astype(np.float64)
-    clipped = np.clip(array, JOINT_LOWER, JOINT_UPPER)
-    excess = float(np.abs(clipped - array).max(initial=0.0))
-    if excess > 0.0:
-        warnings.warn(f"{name} exceeds the Panda joint limits by up to {excess:.3g} rad; "
-                      "clipped to the URDF limits", JointLimitWarning, stacklevel=3)
-    return clipped
+    """Validate a Panda joint trajectory ``(T, 7)`` (``(n, T, 7)`` when ``batched``, ``T = N_STEPS``)
+    and clip it to the URDF joint limits: :func:`~torchpromp.sim.bullet.clip_joint_trajectory`."""
+    return clip_joint_trajectory(joint_traj, JOINT_LOWER, JOINT_UPPER, N_STEPS, name, batched=batched,
+                                 robot="Panda")
 
 
-class PandaThrowEnv:
+class PandaThrowEnv(BulletEnv):
     """Panda + can + ground plane in a pybullet client (DIRECT by default), 240 Hz.
 
     The world is built once and every :meth:`rollout` restores the saved initial state, so rollouts
@@ -104,17 +70,7 @@ class PandaThrowEnv:
         Open the pybullet GUI instead of a DIRECT (headless) client.
     """
 
-    def __init__(self, gui: bool = False) -> None:
-        self.gui = bool(gui)
-        self._client: bullet_client.BulletClient | None = None
-        self._build()
-
-    # ----------------------------------------------------------------------------------- world
-    def _build(self) -> None:
-        mode = pybullet.GUI if self.gui else pybullet.DIRECT
-        with silenced_fds(1):  # pybullet prints "argv[0]=" to the C-level stdout on connecting
-            client = bullet_client.BulletClient(connection_mode=mode)
-        client.setAdditionalSearchPath(pybullet_data.getDataPath())
+    def _populate(self, client: bullet_client.BulletClient) -> None:
         client.setGravity(0.0, 0.0, GRAVITY)
         client.setTimeStep(DT)
         self.plane = client.loadURDF("plane.urdf")
@@ -129,26 +85,6 @@ class PandaThrowEnv:
             client.resetJointState(self.robot, joint, _FINGER_OPENING)
         client.setJointMotorControlArray(self.robot, list(_FINGER_JOINTS), pybullet.POSITION_CONTROL,
                                          targetPositions=[_FINGER_OPENING] * 2, forces=[20.0, 20.0])
-        self._client = client
-        self._state = client.saveState()
-
-    def _ensure_connected(self) -> bullet_client.BulletClient:
-        client = self._client
-        if client is None or not client.isConnected():
-            self._build()
-        return self._client
-
-    def close(self) -> None:
-        """Disconnect the pybullet client (a later rollout reconnects)."""
-        if self._client is not None and self._client.isConnected():
-            self._client.disconnect()
-        self._client = None
-
-    def __enter__(self) -> PandaThrowEnv:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     # -------------------------------------------------------------------------------- rollouts
     def _reset(self, client: bullet_client.BulletClient, q0: np.ndarray) -> int:
@@ -183,17 +119,6 @@ class PandaThrowEnv:
             states[t, :N_JOINTS] = [s[0] for s in client.getJointStates(self.robot, joints)]
             states[t, N_JOINTS:] = client.getBasePositionAndOrientation(self.can)[0]
         return states
-
-    def rollout_numpy(self, joint_traj: np.ndarray) -> np.ndarray:
-        """:meth:`rollout` on an already validated (T, 7) float64 array; returns a numpy array."""
-        client = self._ensure_connected()
-        try:
-            return self._simulate(client, joint_traj)
-        except pybullet.error:
-            if client.isConnected():
-                raise
-            self._build()  # the physics server died mid-rollout: rebuild once and rerun
-            return self._simulate(self._client, joint_traj)
 
     def rollout(self, joint_traj: Any) -> torch.Tensor:
         """Execute a joint trajectory and record the arm and the can at every step.
