@@ -158,6 +158,16 @@ def test_bad_parameters_raise_a_value_error_naming_them(kw, match):
         BayesianGMM(**kw).fit(blobs())
 
 
+def test_parameters_changed_after_a_fit_are_checked_again():
+    model = BayesianGMM(n_components=2, random_state=0).fit(blobs())
+    model.set_params(verbose_interval=0)
+    with pytest.raises(ValueError, match="verbose_interval"):
+        model.fit(blobs())
+    model.set_params(verbose_interval=10, random_state="abc")
+    with pytest.raises(ValueError, match="random_state"):
+        model.fit(blobs())
+
+
 def test_sparse_and_complex_tensors_are_refused_like_sklearn():
     X = torch.as_tensor(blobs())
     with pytest.raises(TypeError, match="Sparse data"):

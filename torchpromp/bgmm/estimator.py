@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from sklearn.base import BaseEstimator, DensityMixin
 from sklearn.exceptions import ConvergenceWarning, NotFittedError
-from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils._param_validation import Interval, StrOptions, validate_parameter_constraints
 
 from .._validation import (
     DEFAULT_DTYPE,
@@ -35,6 +35,7 @@ _PRIOR_KEYS = ("mean_prior_", "covariance_prior_")
 _POSITIVE = Interval(Real, 0.0, None, closed="neither")
 # integer parameters and their minimum: declared here once, for the constraints and the bool check
 _COUNTS = {"n_components": 1, "max_iter": 0, "n_init": 1, "verbose_interval": 1}
+_VALIDATED: set = set()  # hyper-parameter settings (scalars only) that passed the checks
 
 
 def _select(params: dict, idx: torch.Tensor) -> dict:
@@ -208,14 +209,27 @@ class BayesianGMM(DensityMixin, BaseEstimator):
 
     def _check_hyperparameters(self) -> None:
         """The declared constraints (sklearn's ``InvalidParameterError``, a ``ValueError``), plus
-        finiteness and no ``bool`` as a count."""
-        self._validate_params()
+        finiteness and no ``bool`` as a count.
+
+        sklearn's validation costs ~0.1–0.5 ms, a tenth of a small fit: settings made only of
+        scalars, strings and ``None`` that passed once are remembered (per class) and not re-checked.
+        """
+        params = {name: getattr(self, name) for name in self._parameter_constraints}
+        key = None
+        if all(v is None or type(v) in (int, float, str, bool) for v in params.values()):
+            key = (type(self), tuple((k, type(v), v) for k, v in params.items()))
+        if key is None or key not in _VALIDATED:
+            validate_parameter_constraints(self._parameter_constraints, params, type(self).__name__)
         for name, low in _COUNTS.items():
             check_int(getattr(self, name), name, low)
         for name in ("tol", "reg_covar", "weight_concentration_prior", "mean_precision_prior"):
             value = getattr(self, name)
             if value is not None and not math.isfinite(value):
                 raise ValueError(f"{name} must be finite; got {value!r}")
+        if key is not None:
+            if len(_VALIDATED) >= 256:
+                _VALIDATED.clear()
+            _VALIDATED.add(key)
 
     def _input(self, X: Any, *, reset: bool) -> tuple[torch.Tensor, bool]:
         """``X`` as a tensor and whether it came as numpy (results then go back as numpy).
