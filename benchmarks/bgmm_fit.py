@@ -11,6 +11,8 @@ Targets: one fit no slower than sklearn; 20 fits batched at least 5× faster tha
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import torch
 from sklearn.mixture import BayesianGaussianMixture
@@ -75,6 +77,7 @@ def main() -> None:
         [f"{B} fits", f"BayesianGMM, {B} fits in a loop", t_loop20, t_sk20 / t_loop20],
     ]
     n_iter = sorted({int(i) for i in ours_batched.n_iter_})
+    load = os.getloadavg()[0]  # the machine may be shared: ratios are only comparable at similar load
     body = (markdown_table(["task", "implementation", "seconds", "speed-up vs sklearn"], rows)
             + f"\n\nN = {N}, d = {D}, K = {K}, Dirichlet process, covariance prior 0.01·I, mean precision prior 1e-4, "
             f"k-means init (random_state = 0) for both; both single-threaded. VB-EM iterations: {n_iter} "
@@ -83,7 +86,8 @@ def main() -> None:
             f"{pred_gap:.1e}. Times include the k-means init (≈2 ms per data set, sklearn's KMeans in both). "
             "`predictive()` forms the dense (d, d) scale factors, which the low-rank fit defers; "
             "sklearn forms its precision factors inside every iteration.\n"
-            "Targets: 1 fit no slower than sklearn; 20 batched fits ≥ 5× faster than 20 sklearn fits.")
+            "Targets: 1 fit no slower than sklearn; 20 batched fits ≥ 5× faster than 20 sklearn fits.\n"
+            f"Load average (1 min) at the end of the run: {load:.1f} on {os.cpu_count()} cores.")
     write_result("bgmm_fit", "BGMM fitting vs scikit-learn (N = 30, d = 300, K = 5)", body)
 
 
