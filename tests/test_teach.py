@@ -15,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from torchpromp.cli import app
+from torchpromp.demos import load_csv
 from torchpromp.teach import check_motion, goal_space_figure, load_teaching_task, teach_step
 
 runner = CliRunner()
@@ -202,25 +203,32 @@ def test_with_an_executor_robot_trials_are_checked_shown_and_saved(session):
 
     if not hasattr(active, "Learner"):
         pytest.skip("torchpromp.active.Learner (Alg 3) is not available")
-    text = TASK.replace('robot = "arm"', 'robot = "arm"\nexecutor = "test_teach:toy_execute"')
-    text += "\n[limits]\nvelocity = [0.4, 0.4]\n"
-    (session / "task.toml").write_text(text)
-    for k in range(4):
-        rec = teach_step(session, once=True, echo=lambda s: None)
-        assert rec["rule"] == "Alg 3"
-        if rec["modality"] == "intrinsic":
-            break
-        person(session, rec["goal"], 20 + k)
-    else:
-        pytest.skip("Alg 3 chose imitation four times running")
-    assert rec["modality"] == "intrinsic" and Path(rec["motion_picture"]).exists()
+    base = TASK.replace('robot = "arm"', 'robot = "arm"\nexecutor = "test_teach:toy_execute"')
+    limits = "\n[limits]\nvelocity = [0.4, 0.4]\n"
+    (session / "task.toml").write_text(base + limits)
+    rec = teach_step(session, once=True, echo=lambda s: None)  # Alg 3 chooses a modality
+    assert rec["rule"] == "Alg 3" and rec["modality"] in ("imitation", "intrinsic")
+    # robot trials only: the movement is checked, shown, and (not in a dry run) executed
+    (session / "task.toml").write_text(
+        base.replace('name = "reach and place"', 'name = "reach and place"\nstrategy = "intrinsic"')
+        + limits
+    )
     dry = teach_step(session, dry_run=True, echo=lambda s: None)  # shows, executes nothing
-    assert "new_file" not in dry and not list(session.glob("trial_*.csv"))
+    assert dry["modality"] == "intrinsic" and dry["rule"] == "Alg 2"
+    assert Path(dry["motion_picture"]).exists() and "new_file" not in dry
+    assert not list(session.glob("trial_*.csv"))
     done = teach_step(session, echo=lambda s: None)  # a robot trial needs no person: it runs
     trial = session / done["new_file"]
     assert trial.name.startswith("trial_") and trial.exists()
-    if done["time_scale"] > 1:  # slowed down, never clipped: every speed within its limit
+    if done["time_scale"] > 1:  # slowed down, never clipped
         assert "time-scaled" in done["motion"]
-    t, states, _ = __import__("torchpromp.demos", fromlist=["load_csv"]).load_csv(trial)
+    t, states, _ = load_csv(trial)
     speed = np.abs(np.diff(states[:, :2], axis=0)) / np.diff(t)[:, None]
-    assert (speed <= 0.4 + 1e-9).all()
+    assert (speed <= 0.4 + 1e-9).all()  # every speed within its limit
+    refused = base.replace('robot = "arm"', 'robot = "arm"\nstrategy = "intrinsic"')
+    (session / "task.toml").write_text(
+        refused + "\n[limits]\nposition_low = [-1e-3, -1e-3]\nposition_high = [1e-3, 1e-3]\n"
+    )
+    stop = teach_step(session, echo=lambda s: None)
+    assert stop["refused"] and stop["stop"] and "refused" in stop["motion"]
+    assert len(list(session.glob("trial_*.csv"))) == 1  # nothing was executed

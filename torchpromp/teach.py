@@ -85,6 +85,11 @@ class TeachingTask:
         ``"module:function"`` of ``f(robot_trajectory (n, n_robot), dt) -> states (n, D)``, or None.
     path:
         The task file.
+    columns:
+        The CSV state columns ``block.index`` in order.
+    strategy:
+        ``"active"`` (Alg 3; the default with an executor), ``"imitation"`` (Alg 1; the default
+        without) or ``"intrinsic"`` (robot trials only, Alg 2).
     """
 
     task: Task
@@ -97,6 +102,7 @@ class TeachingTask:
     executor: str | None = None
     path: Path | None = None
     columns: list[str] = field(default_factory=list)
+    strategy: str = "imitation"
 
     def load_executor(self) -> Callable[[np.ndarray, float], Any] | None:
         if self.executor is None:
@@ -205,6 +211,13 @@ def load_teaching_task(folder: str | Path) -> TeachingTask:
         executor = raw.get("executor")
         if executor is not None and (not isinstance(executor, str) or ":" not in executor):
             raise ValueError(f"{path}: 'executor' must be 'module:function'; got {executor!r}")
+        strategy = raw.get("strategy", "active" if executor is not None else "imitation")
+        valid = ("active", "imitation", "intrinsic") if executor is not None else ("imitation",)
+        if strategy not in valid:
+            raise ValueError(
+                f"{path}: 'strategy' must be one of {valid} (robot trials need an "
+                f"executor); got {strategy!r}"
+            )
     except (TypeError, ValueError) as exc:
         if str(path) in str(exc):
             raise
@@ -221,6 +234,7 @@ def load_teaching_task(folder: str | Path) -> TeachingTask:
         executor,
         path,
         columns,
+        strategy,
     )
 
 
@@ -696,13 +710,14 @@ def teach_step(
             task = tt.task.replace(
                 demonstrate=ctx.demonstrate, execute=ctx.execute if executor is not None else None
             )
-            strategy = "active" if executor is not None else "imitation"
-            ctx.record["rule"] = "Alg 3" if executor is not None else "Alg 1"
+            ctx.record["rule"] = {"active": "Alg 3", "imitation": "Alg 1", "intrinsic": "Alg 2"}[
+                tt.strategy
+            ]
             ctx.learner = Learner(
                 task,
                 data,
                 task_modalities(task),
-                strategy,
+                tt.strategy,
                 make_model=_make_model(tt),
                 seed=tt.seed + n,
             )
