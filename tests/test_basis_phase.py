@@ -179,3 +179,14 @@ def test_bic_rule_is_used_by_the_model():
     demos = [np.stack([c * t + 0.02 * rng.normal(size=30)], -1) for c in [0.0] * 6 + [2.0] * 6]
     model = tp.BayesianProMP(basis, blocks={"q": 1}, n_components="bic").fit(demos)
     assert model.n_components_ == 2
+
+
+def test_durations_survive_save_and_load(tmp_path):
+    basis = tp.RBFBasis(5, 30)
+    t = np.linspace(0, 1, 20)
+    demos = [np.stack([a * t], -1) for a in (0.5, 1.0, 1.5)]
+    times = [np.linspace(0.0, d, 20) for d in (1.0, 2.0, 3.0)]
+    model = tp.BayesianProMP(basis, blocks={"q": 1}, n_components=1).fit(demos, times=times)
+    back = tp.BayesianProMP.load(model.save(tmp_path / "m.safetensors"))
+    np.testing.assert_allclose(back.durations_.numpy(), [1.0, 2.0, 3.0])
+    assert back.duration_ == pytest.approx(2.0)

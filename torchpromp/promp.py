@@ -576,6 +576,8 @@ class BayesianProMP:
         bgmm_config, bgmm_tensors = self.bgmm_.get_state()
         tensors = {f"bgmm.{k}": v.detach().cpu().contiguous() for k, v in bgmm_tensors.items()}
         tensors["weights"] = self.weights_.detach().cpu().contiguous()
+        if getattr(self, "durations_", None) is not None:
+            tensors["durations"] = self.durations_.detach().cpu().contiguous()
         tensors["basis.centers"] = self.basis.centers.detach().cpu().contiguous()
         if not isinstance(self.covariance_prior, (float, int, type(None))):
             tensors["covariance_prior"] = as_float_tensor(self.covariance_prior, "covariance_prior").contiguous()
@@ -621,4 +623,5 @@ class BayesianProMP:
 
         bgmm = BayesianGMM.from_state(config["bgmm"], {k[5:]: v for k, v in tensors.items() if k.startswith("bgmm.")})
         model._set_fit(tensors["weights"], bgmm)
+        model.durations_ = tensors.get("durations")
         return model
