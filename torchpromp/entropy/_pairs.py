@@ -14,8 +14,11 @@ Only the two sums over m cost O(d_o) per query and pair. Two evaluations of them
   products over chunks of 8 (one log per 8 terms). A custom autograd function recomputes ``1/u``
   in the backward pass instead of storing it, so memory stays O(block · P) with gradients.
   Eigenvalues equal to ~1e-10 (relative) are merged first: Schur complements sharing a prior part
-  (a BGMM predictive: prior + low-rank scatter) leave a few distinct values out of d_o;
-- otherwise: plain tensor operations on ``y(x)``.
+  (a BGMM predictive: prior + low-rank scatter) leave a few distinct values out of d_o. Where
+  many distinct values remain (general scales), both sums, functions of the one scalar
+  ``t = s / c`` per pair and query, are compressed once per model into a few poles (see
+  :class:`RationalFit`), validated to ``RATIONAL_RTOL``;
+- otherwise (many inputs and many distinct values): plain tensor operations on ``y(x)``.
 """
 
 from __future__ import annotations
@@ -33,6 +36,86 @@ CLUSTER_RTOL = 1e-10
 #: Chunk products are used while ``CHUNK · |log u|`` stays below this fraction of log(finfo.max).
 LOG_MARGIN = 0.8
 MAX_QUADRATIC_INPUTS = 4
+#: Pairs with more distinct eigenvalues than this are compressed to a few poles.
+RATIONAL_MIN_VALUES = 64
+#: Numbers of poles tried, in order; the first that meets ``RATIONAL_RTOL`` is kept.
+RATIONAL_POLES = (24, 32, 40, 48)
+#: Largest error of a compressed sum allowed on the validation grid, relative to the sum of the
+#: absolute values of its terms (``Σ_m |q_m| / u_m``; ``Σ_m log u_m`` for the log sum) — the scale
+#: of the rounding error of the uncompressed sums themselves.
+RATIONAL_RTOL = 1e-12
+#: The fit covers ``t`` from ``10^-DECADES / λ_max`` to ``10^DECADES / λ_min``; beyond, both the
+#: sums and their compressions reduce to their (matched) leading asymptotic terms.
+RATIONAL_DECADES = 8.0
+RATIONAL_GRID = 300
+
+
+def _log_t_grid(lam_lo: torch.Tensor, lam_hi: torch.Tensor, w: torch.Tensor,
+                decades: float) -> torch.Tensor:
+    """``t`` at relative positions ``w (n,)`` of the fitted log range: (B, 1) -> (B, n)."""
+    start = -torch.log(lam_hi) - decades * math.log(10.0)
+    stop = -torch.log(lam_lo) + decades * math.log(10.0)
+    return torch.exp(start + w * (stop - start))
+
+
+def _terms(t: torch.Tensor, lam: torch.Tensor):
+    """``1/(1 + tλ)`` and ``log(1 + tλ)``: t (B, n), lam (B, G) -> 2 × (B, n, G)."""
+    tl = t.unsqueeze(-1) * lam.unsqueeze(-2)
+    return (1.0 + tl).reciprocal(), torch.log1p(tl)
+
+
+class RationalFit:
+    r"""Few-pole compression of ``Σ_m q_fm / (1 + t λ_m)`` and ``Σ_m log(1 + t λ_m)``, all ``t > 0``.
+
+    Both are Stieltjes-type functions of ``t`` with poles at ``−1/λ_m`` on the negative axis, so
+    a few poles ``μ_j`` (Chebyshev-spaced in ``log λ`` over ``[λ_min, λ_max]``) with residues
+    fitted by weighted least squares on a log-spaced grid of ``t`` approximate them to near
+    rounding: ``Σ_j ρ_fj / (1 + t μ_j)`` and ``Σ_j ρ^log_j log(1 + t μ_j)``. The exact sums on the
+    fit and validation grids are computed once here; :meth:`fit` tries a number of poles.
+
+    Parameters
+    ----------
+    lam: (B, G)
+        Positive eigenvalues of each pair.
+    q: (B, F, G)
+        Numerators.
+    """
+
+    def __init__(self, lam: torch.Tensor, q: torch.Tensor) -> None:
+        f64 = torch.float64
+        self.lam, self.q = lam.to("cpu", f64), q.to("cpu", f64)
+        self.lo, self.hi = self.lam.amin(-1, keepdim=True), self.lam.amax(-1, keepdim=True)
+        self.grids = []
+        for w in (torch.linspace(0.0, 1.0, RATIONAL_GRID, dtype=f64),
+                  # validation: between and beyond the fitted points
+                  torch.linspace(-0.05, 1.05, 2 * RATIONAL_GRID + 1, dtype=f64)):
+            t = _log_t_grid(self.lo, self.hi, w, RATIONAL_DECADES)
+            inv, logs = _terms(t, self.lam)                                          # (B, T, G)
+            self.grids.append((t, (inv @ self.q.mT).mT, (inv @ self.q.abs().mT).mT,  # (B, F, T)
+                               logs.sum(-1)))                                        # (B, T)
+
+    def fit(self, n_poles: int):
+        """``mu (B, n), rho (B, F, n), rho_log (B, n), error``: ``error`` is the largest error on
+        the validation grid relative to the sum of the absolute values of the terms, over every
+        function and pair (with the rounding amplification of the residues)."""
+        v = torch.sin(0.5 * math.pi * torch.linspace(-1.0, 1.0, n_poles, dtype=torch.float64))
+        mu = torch.exp(torch.log(self.lo) + 0.5 * (v + 1.0) * torch.log(self.hi / self.lo))
+        t, value, scale, log_sum = self.grids[0]
+        basis_inv, basis_log = _terms(t, mu)                                         # (B, T, n)
+        weight = scale.reciprocal().unsqueeze(-1)                                    # (B, F, T, 1)
+        rho = torch.linalg.lstsq(basis_inv.unsqueeze(-3) * weight, value.unsqueeze(-1) * weight,
+                                 driver="gelsd").solution.squeeze(-1)                # (B, F, n)
+        rho_log = torch.linalg.lstsq(basis_log / log_sum.unsqueeze(-1),
+                                     torch.ones_like(log_sum).unsqueeze(-1),
+                                     driver="gelsd").solution.squeeze(-1)            # (B, n)
+        t, value, scale, log_sum = self.grids[1]
+        basis_inv, basis_log = _terms(t, mu)
+        err_inv = ((rho @ basis_inv.mT - value).abs() / scale).amax()
+        err_log = ((basis_log @ rho_log.unsqueeze(-1)).squeeze(-1) - log_sum).abs() / log_sum
+        # rounding in the compressed sums: residues much larger than the terms would amplify it
+        amp = ((rho.abs() @ basis_inv.mT) / scale).amax()
+        error = max(float(err_inv), float(err_log.amax()), float(amp) * torch.finfo(torch.float64).eps)
+        return mu, rho, rho_log, error
 
 
 def _log_sum(u: torch.Tensor, counts: torch.Tensor | None, log_bound: float) -> torch.Tensor:
@@ -117,22 +200,34 @@ class PairTerms:
     def __init__(self, lam: torch.Tensor, offset: torch.Tensor, gain: torch.Tensor) -> None:
         self.d_out, d_in = gain.shape[-2], gain.shape[-1]
         self.sum_log_lam = lam.log().sum(-1).unsqueeze(-1)                            # (..., P, 1)
-        self.quadratic = d_in <= MAX_QUADRATIC_INPUTS
+        self.compressed = False
+        groups = cluster_eigenvalues(lam)
+        n_groups = int(groups.max()) + 1 if groups.numel() else 0
+        if n_groups > RATIONAL_MIN_VALUES:
+            n_groups = min(n_groups, RATIONAL_POLES[0])  # the cost if compression succeeds
+        n_features = 1 + d_in + d_in * (d_in + 1) // 2
+        # quadratic features pay off with few inputs, or (many inputs) with few distinct values:
+        # per query and pair it costs ~n_groups (F + 3), the plain path d_o (d_i + 3)
+        self.quadratic = (d_in <= MAX_QUADRATIC_INPUTS
+                          or n_groups * (n_features + 3) < self.d_out * (d_in + 3))
         if self.quadratic:
-            self._setup_quadratic(lam, offset, gain)
+            self._setup_quadratic(lam, offset, gain, groups)
         else:
             self.lam, self.offset, self.gain = lam.unsqueeze(-1), offset.unsqueeze(-1), gain
             self.n_values = self.d_out
 
-    def _setup_quadratic(self, lam, offset, gain) -> None:
+    def _setup_quadratic(self, lam, offset, gain, groups) -> None:
         d_in = gain.shape[-1]
         a, b = torch.triu_indices(d_in, d_in, device=gain.device)
         cross = torch.where(a == b, 1.0, 2.0).to(gain.dtype)
         q = torch.cat([offset.unsqueeze(-1).square(), 2.0 * offset.unsqueeze(-1) * gain,
                        cross * gain[..., a] * gain[..., b]], -1).mT                   # (..., P, F, d_o)
         self.lam_max = float(lam.max()) if lam.numel() else 0.0
-        groups = cluster_eigenvalues(lam)
         n_groups = int(groups.max()) + 1 if groups.numel() else 0
+        #: coefficient of log c in Σ log u that the stored poles leave out (padding, compression)
+        self.log_c_coef: float | torch.Tensor = 0.0
+        if n_groups > RATIONAL_MIN_VALUES and self._setup_rational(lam, q):
+            return
         if n_groups < self.d_out:
             # merged eigenvalues: the group's mean λ (first-order exact for Σ log u), summed moments,
             # multiplicities; groups a pair does not use keep λ = 0, no moments and count 0
@@ -144,8 +239,31 @@ class PairTerms:
         else:
             # no merging: pad to a multiple of CHUNK with λ = 0 (u = c, corrected for) and zero moments
             self.n_pad, self.counts = -self.d_out % CHUNK, None
+            self.log_c_coef = -float(self.n_pad)
             lam, q = (torch.nn.functional.pad(t, (0, self.n_pad)) for t in (lam, q))
-        self.q, self.n_values = q, n_groups
+        self._store(lam, q, n_groups)
+
+    def _setup_rational(self, lam, q) -> bool:
+        """Compress every pair's sums to a few poles (:class:`RationalFit`); False (and
+        nothing set) if no pole count in ``RATIONAL_POLES`` meets ``RATIONAL_RTOL``."""
+        batch, G, F = lam.shape[:-1], lam.shape[-1], q.shape[-2]
+        fit = RationalFit(lam.reshape(-1, G), q.reshape(-1, F, G))
+        for n in (n for n in RATIONAL_POLES if 2 * n <= G):  # worth it only with far fewer poles
+            mu, rho, rho_log, error = fit.fit(n)
+            if error <= RATIONAL_RTOL:
+                break
+        else:
+            return False
+        mu, rho, rho_log = (t.to(dtype=lam.dtype, device=lam.device) for t in (mu, rho, rho_log))
+        self.compressed, self.rational_error = True, error
+        # Σ_m log u_m = d_o log c + Σ_m log(1 + tλ_m) ≈ Σ_j ρ_j log(c + sμ_j) + (d_o − Σ_j ρ_j) log c
+        self.n_pad, self.counts = 0, rho_log.reshape(*batch, 1, n)
+        self.log_c_coef = self.d_out - self.counts.sum(-1)                             # (..., P, 1)
+        self._store(mu.reshape(*batch, n), rho.reshape(*batch, F, n), n)
+        return True
+
+    def _store(self, lam, q, n_values) -> None:
+        self.q, self.n_values = q, n_values
         self.lam_one = torch.stack([lam, torch.ones_like(lam)], -1)
         self.q_lam = q * lam.unsqueeze(-2)
         self.lam_counts = lam.unsqueeze(-2) if self.counts is None else lam.unsqueeze(-2) * self.counts
@@ -161,7 +279,7 @@ class PairTerms:
             log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam_one, self.lam_max, self.q, self.q_lam,
                                                         self.lam_counts, self.counts)
             quad = (_quadratic_features(xt, t).unsqueeze(-3) * moments).sum(-2)
-            return log_sum - self.n_pad * math.log(c), quad
+            return log_sum + self.log_c_coef * math.log(c), quad
         u = self.lam * s + c
         offset = self.offset if t is None else self.offset * t.unsqueeze(-3)
         y2 = (offset + self.gain @ xt.unsqueeze(-3)).square()

@@ -33,6 +33,9 @@ __all__ = ["EpistemicLowerBound", "epistemic_lower_bound", "naive_epistemic_lowe
 
 #: Default floor on δ, the same as ``StudentTMixture.condition``'s (``DELTA_FLOOR``).
 DEFAULT_EPS = DELTA_FLOOR
+#: Target size (numbers) of a block's per-pair work tensors when ``block_size`` is not given:
+#: ≈512 queries at K = 5, d_o = 298 (fastest there), ≈128 at K = 10 or d_o = 1000.
+BLOCK_ELEMENTS = 1_600_000
 
 
 def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
@@ -84,7 +87,10 @@ class EpistemicLowerBound:
         dimensionless Mahalanobis distance, so the floor is scale-free; the conditional weights use
         the unfloored δ. Below the floor the bound is constant in x (zero gradient).
     block_size:
-        Queries processed at a time (≈512 is fastest; bounds memory to O(block·K²·d_o)).
+        Queries processed at a time; default (None) chosen from the problem size so that a
+        block's per-pair work tensors hold about ``BLOCK_ELEMENTS`` numbers (≈512 queries at
+        K = 5 and 300 outputs, fewer for more components or outputs, more where the pair sums
+        were merged or compressed). Memory is O(block · K² · G).
 
     Raises
     ------
@@ -93,11 +99,13 @@ class EpistemicLowerBound:
         invalid or leaves no output dimension, or if a scale block is not positive definite.
     """
 
-    def __init__(self, mix, idx, alpha: float = 0.5, eps: float = DEFAULT_EPS, block_size: int = 512) -> None:
+    def __init__(self, mix, idx, alpha: float = 0.5, eps: float = DEFAULT_EPS,
+                 block_size: int | None = None) -> None:
         self.alpha = check_alpha(alpha)
         if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
             raise ValueError(f"eps must be a positive finite number (floor on δ); got {eps!r}")
-        self.eps, self.block_size = float(eps), check_int(block_size, "block_size", 1)
+        self.eps = float(eps)
+        self._block_size = None if block_size is None else check_int(block_size, "block_size", 1)
         log_w, df, loc, scale = _mixture_tensors(mix)
         d = loc.shape[-1]
         self.idx = as_index(idx, d, "idx").to(loc.device)
@@ -138,6 +146,16 @@ class EpistemicLowerBound:
         K = log_w.shape[-1]
         self.pair_i, self.pair_j = torch.triu_indices(K, K, 1, device=loc.device)
         self._setup_pairs(tril_c, schur, gain, offset)
+
+    @property
+    def block_size(self) -> int:
+        """Queries per block: the ``block_size`` given, else about ``BLOCK_ELEMENTS`` numbers in
+        a block's per-pair tensors (pairs × values per pair × queries), within [64, 8192]."""
+        if self._block_size is not None:
+            return self._block_size
+        per_query = max(1, math.prod(self.batch_shape) * self.pair_i.numel()
+                        * (self.pairs.n_values + 8))
+        return min(8192, max(64, BLOCK_ELEMENTS // per_query))
 
     def _setup_pairs(self, tril_c, schur, gain, offset) -> None:
         """Per pair i < j: eigenvalues λ of ``L_i⁻¹ C_j L_i⁻ᵀ = U Λ Uᵀ`` and the mean difference map
