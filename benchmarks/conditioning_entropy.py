@@ -6,8 +6,10 @@ Kolchinsky–Tracey (Bhattacharyya) lower bound of the moment-matched epistemic 
 a batch of queries by
 
 - ``fast``: :class:`torchpromp.entropy.EpistemicLowerBound` (per-model set-up once, then
-  O(K² d_o) per query), with and without gradients in x; also on a mixture with random SPD scales
-  (no shared prior, so no generalised eigenvalues to merge: the fast path's worst case);
+  O(K² d_o) per query), with and without gradients in x; also on general mixtures: random SPD
+  scales (no shared prior, so no generalised eigenvalues to merge: each pair's sums are
+  compressed to a few poles once per model; also timed with the compression switched off, the
+  previous path) and different low-rank-plus-ridge scales (rank 40 + 0.01 I);
 - ``naive torch``: ``mix.condition(idx, x, "epistemic").moment_match()`` then ``lower_bound``
   (per-query Choleskies of every pair), in blocks of 8 queries to bound memory;
 - ``numpy loop``: one query at a time as gmr / pbdlib do it: per component ``np.linalg.inv`` of
@@ -76,6 +78,29 @@ def random_spd_mixture(seed: int = 0, device: str = "cpu") -> StudentTMixture:
     return StudentTMixture((weights / weights.sum()).to(device), torch.full((K,), 9.0, dtype=f64, device=device),
                            torch.randn(K, D, generator=g, dtype=f64).to(device),
                            torch.linalg.cholesky(scale).to(device))
+
+
+def lowrank_mixture(seed: int = 0, device: str = "cpu", rank: int = 40) -> StudentTMixture:
+    """Different low-rank-plus-ridge scales ``A Aᵀ / rank + 0.01 I`` per component, df 9: a pair's
+    generalised eigenvalues coincide only on the directions both ridges share."""
+    g = torch.Generator().manual_seed(seed)
+    f64 = torch.float64
+    a = torch.randn(K, D, rank, generator=g, dtype=f64) / math.sqrt(rank)
+    scale = a @ a.mT + 0.01 * torch.eye(D, dtype=f64)
+    weights = torch.rand(K, generator=g, dtype=f64) + 0.5
+    return StudentTMixture((weights / weights.sum()).to(device), torch.full((K,), 9.0, dtype=f64, device=device),
+                           torch.randn(K, D, generator=g, dtype=f64).to(device),
+                           torch.linalg.cholesky(scale).to(device))
+
+
+def uncompressed_bound(mix) -> EpistemicLowerBound:
+    """The bound with the pole compression of the pair sums switched off (the previous path)."""
+    from torchpromp.entropy import _pairs
+    saved, _pairs.RATIONAL_MIN_VALUES = _pairs.RATIONAL_MIN_VALUES, 10**9
+    try:
+        return EpistemicLowerBound(mix, IDX, ALPHA)
+    finally:
+        _pairs.RATIONAL_MIN_VALUES = saved
 
 
 def queries(mix: StudentTMixture, n: int, seed: int = 1) -> torch.Tensor:
@@ -156,16 +181,28 @@ def main() -> None:
         bound = EpistemicLowerBound(mix, IDX, ALPHA)
         x_all = queries(mix, max(fast_n))
         random_mix = random_spd_mixture(device=args.device)
+        random_setup = timed(lambda: EpistemicLowerBound(random_mix, IDX, ALPHA), args.device, 3)
         random_bound = EpistemicLowerBound(random_mix, IDX, ALPHA)
+        random_plain = uncompressed_bound(random_mix)
         x_random = queries(random_mix, max(fast_n))
-        times: dict[str, dict[int, float]] = {"fast": {}, "fast + grad": {}, "fast, random SPD": {},
-                                              "fast + grad, random SPD": {}, "naive torch": {},
-                                              "naive torch + grad": {}, "numpy loop": {}}
+        lowrank_mix = lowrank_mixture(device=args.device)
+        lowrank_bound = EpistemicLowerBound(lowrank_mix, IDX, ALPHA)
+        x_lowrank = queries(lowrank_mix, max(fast_n))
+        times: dict[str, dict[int, float]] = {
+            "fast": {}, "fast + grad": {}, "fast, random SPD": {}, "fast + grad, random SPD": {},
+            "fast, random SPD, uncompressed": {}, "fast, low-rank + ridge": {},
+            "fast + grad, low-rank + ridge": {}, "naive torch": {}, "naive torch + grad": {},
+            "numpy loop": {}}
+        cases = (("fast", bound, x_all), ("fast, random SPD", random_bound, x_random),
+                 ("fast, random SPD, uncompressed", random_plain, x_random),
+                 ("fast, low-rank + ridge", lowrank_bound, x_lowrank))
         for n in fast_n:
-            for name, bnd, xs in (("fast", bound, x_all), ("fast, random SPD", random_bound, x_random)):
+            for name, bnd, xs in cases:
                 with torch.no_grad():
                     times[name][n] = timed(lambda: bnd(xs[:n]), args.device, 3)
-                times[name.replace("fast", "fast + grad")][n] = timed(lambda: with_grad(bnd, xs[:n]), args.device, 3)
+                if name.replace("fast", "fast + grad") in times:
+                    times[name.replace("fast", "fast + grad")][n] = timed(
+                        lambda: with_grad(bnd, xs[:n]), args.device, 3)
         for n in naive_n:
             x = x_all[:n]
             with torch.no_grad():
@@ -188,8 +225,12 @@ def main() -> None:
         numpy_vals = numpy_loop(*np_parts, np.asarray(IDX), x_all[:n_cmp].cpu().numpy())
         err_numpy = float(np.abs(fast_vals[:n_cmp].numpy() - numpy_vals).max())
         with torch.no_grad():
-            err_random = float((random_bound(x_random[:naive_n[0]])
-                                - naive_torch(random_mix, x_random[:naive_n[0]])).abs().max())
+            random_ref = naive_torch(random_mix, x_random[:naive_n[0]])
+            err_random = float(((random_bound(x_random[:naive_n[0]]) - random_ref) / random_ref).abs().max())
+            plain = random_plain(x_random)
+            err_compressed = float(((random_bound(x_random) - plain) / plain).abs().max())
+            lowrank_ref = naive_torch(lowrank_mix, x_lowrank[:naive_n[0]])
+            err_lowrank = float(((lowrank_bound(x_lowrank[:naive_n[0]]) - lowrank_ref) / lowrank_ref).abs().max())
         err_naive = float((fast_vals - naive_vals).abs().max())
         grad_fast = with_grad(bound, x_all[:naive_n[0]])
         grad_naive = with_grad(lambda z: naive_torch(mix, z), x_all[:naive_n[0]])
@@ -200,6 +241,10 @@ def main() -> None:
     ref_n = 10_000 if 10_000 in rate["fast"] else max(rate["fast"])
     fast_rate, fast_grad_rate = rate["fast"][ref_n], rate["fast + grad"][ref_n]
     random_rate, random_grad_rate = rate["fast, random SPD"][ref_n], rate["fast + grad, random SPD"][ref_n]
+    general = [n for n in fast_n if n >= 1000]
+    general_rates = {name: min(rate[name][n] for n in general) if general else float("nan")
+                     for name in ("fast, random SPD", "fast, low-rank + ridge")}
+    speedup = [rate["fast, random SPD"][n] / rate["fast, random SPD, uncompressed"][n] for n in fast_n]
     rows = [[m, n, t * 1e3, n / t, fast_rate / (n / t) if not m.startswith("fast") else ""]
             for m, ts in times.items() for n, t in ts.items()]
     table = markdown_table(["method", "queries", "time (ms)", "queries/s", f"fast rate at {ref_n} / this rate"], rows)
@@ -220,7 +265,20 @@ def main() -> None:
         f"of {D - len(IDX)}). Without that structure (random SPD scales) the fast path runs "
         f"{random_rate:.3g} queries/s ({random_grad_rate:.3g} with gradients), "
         f"{random_rate / numpy_random_rate:.0f}× the numpy loop on that model ({numpy_random_rate:.3g}/s "
-        f"over {numpy_n[0]} queries).",
+        f"over {numpy_n[0]} queries). There each pair's two sums over the d_o eigenvalues, functions "
+        f"of one scalar per query (the scale ratio), are compressed once per model to "
+        f"{random_bound.pairs.n_values} poles (validated to {random_bound.pairs.rational_error:.1g} "
+        f"relative to the sums of absolute terms; set-up {random_setup * 1e3:.0f} ms): "
+        f"{min(speedup):.2g}–{max(speedup):.2g}× the uncompressed sums in the same run. "
+        f"The low-rank-plus-ridge model merges to {lowrank_bound.pairs.n_values} values per pair "
+        f"(the directions both ridges share). Block size, chosen from the problem size: "
+        f"{bound.block_size} (BGMM-like), {random_bound.block_size} (random SPD), "
+        f"{random_plain.block_size} (uncompressed).",
+        "",
+        f"General models (random SPD, low-rank + ridge), slowest rate over {general[0] if general else '-'}–"
+        f"{general[-1] if general else '-'} queries: "
+        + ", ".join(f"{name[6:]} {r:.3g}/s" for name, r in general_rates.items())
+        + f" — target ≥ 1e5 at every size: {'met' if min(general_rates.values()) >= 1e5 else 'NOT met'}.",
         "",
         f"Targets: ≥ 1e5 queries/s at 10,000 queries — {'met' if met_rate else 'NOT met'} "
         f"(random SPD: {'met' if random_rate >= 1e5 else 'NOT met'}); "
@@ -228,7 +286,9 @@ def main() -> None:
         "",
         f"Agreement: max |fast − numpy loop| = {err_numpy:.2g} over {n_cmp} queries, "
         f"max |fast − naive torch| = {err_naive:.2g} over {max(naive_n)} queries "
-        f"(random SPD: {err_random:.2g} over {naive_n[0]}); gradients in x: "
+        f"(random SPD, compressed: {err_random:.2g} relative over {naive_n[0]}, {err_compressed:.2g} "
+        f"relative to the uncompressed sums over {len(x_random)}; low-rank + ridge: {err_lowrank:.2g} "
+        f"relative over {naive_n[0]}); gradients in x: "
         f"max relative difference to naive torch autograd {err_grad:.2g}.",
         "", "Time vs number of queries (log-log): `results/conditioning_entropy.png`. "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s.",
@@ -242,7 +302,7 @@ def plot(times: dict[str, dict[int, float]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4.2))
-    for (method, ts), marker in zip(times.items(), "os<>D^v"):
+    for (method, ts), marker in zip(times.items(), "os<>D^vxP*"):
         if ts:
             ax.loglog(list(ts), [t for t in ts.values()], marker=marker, label=method)
     ax.set_xlabel("number of queries")

@@ -120,7 +120,8 @@ def sub_matrix(matrix: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> 
     return matrix.index_select(-2, rows).index_select(-1, cols)
 
 
-def schur_blocks(scale: torch.Tensor, i: torch.Tensor, o: torch.Tensor, name: str = "input block of the scale"):
+def schur_blocks(scale: torch.Tensor, i: torch.Tensor, o: torch.Tensor, name: str = "input block of the scale",
+                 factor: bool = True):
     """The query-independent pieces of conditioning a scale on the dimensions ``i`` (outputs ``o``).
 
     Parameters
@@ -129,6 +130,8 @@ def schur_blocks(scale: torch.Tensor, i: torch.Tensor, o: torch.Tensor, name: st
     i, o: index tensors of the input and output dimensions
     name:
         How an input block that is not positive definite is named in the error.
+    factor:
+        Also factor the Schur complement (``schur_tril`` is None otherwise).
 
     Returns
     -------
@@ -142,5 +145,7 @@ def schur_blocks(scale: torch.Tensor, i: torch.Tensor, o: torch.Tensor, name: st
     tril_i = safe_cholesky(sub_matrix(scale, i, i), name)
     white = torch.linalg.solve_triangular(tril_i, sub_matrix(scale, i, o), upper=False)
     schur = sub_matrix(scale, o, o) - white.mT @ white
+    if not factor:
+        return tril_i, white, schur, None
     schur_tril = safe_cholesky(0.5 * (schur + schur.mT), "conditional scale (Schur complement)")
     return tril_i, white, schur, schur_tril

@@ -42,6 +42,21 @@ DELTA_FLOOR = 1e-12
 Part = Literal["full", "aleatoric", "epistemic"]
 
 
+class _PendingCholesky:
+    """A symmetric positive-definite matrix (..., d, d) whose Cholesky factor is taken only when
+    first needed (a conditional's Schur complements: its mean and weights never need them)."""
+
+    def __init__(self, matrix: torch.Tensor, name: str) -> None:
+        self.matrix, self.name = 0.5 * (matrix + matrix.mT), name
+
+    @property
+    def shape(self) -> torch.Size:
+        return self.matrix.shape
+
+    def factor(self) -> torch.Tensor:
+        return safe_cholesky(self.matrix, self.name)
+
+
 class _Mixture(Distribution):
     """Shared machinery: shapes, log_prob, sampling, marginals, affine maps, conditioning.
 
@@ -72,8 +87,9 @@ class _Mixture(Distribution):
         self.log_weights = log_weights.expand(*batch_shape, K)
         self.loc = loc.expand(*batch_shape, K, d)
         # the component scale factors are ``tril_root[..., None, None] * _tril``: ``_tril`` keeps
-        # its own (broadcastable) batch shape, shared by the queries; ``scale_tril`` is lazy
-        self._tril = scale_tril
+        # its own (broadcastable) batch shape, shared by the queries; ``scale_tril`` is lazy, and
+        # ``_tril`` itself may be pending (a _PendingCholesky of the shared scale)
+        self._tril_value = scale_tril
         self._tril_root = None if tril_root is None else tril_root.expand(*batch_shape, K)
         self._params = {name: p.expand(*batch_shape, K) for name, p in params.items()}
         for name, p in self._params.items():
@@ -123,6 +139,14 @@ class _Mixture(Distribution):
                           tril_root=tril_root)
         return obj
 
+    @property
+    def _tril(self) -> torch.Tensor:
+        """The shared Cholesky factors (batch shape of their own, broadcastable), factored on
+        first use when pending."""
+        if isinstance(self._tril_value, _PendingCholesky):
+            self._tril_value = self._tril_value.factor()
+        return self._tril_value
+
     def _root_times(self, factor: torch.Tensor) -> torch.Tensor:
         """``factor`` (..., K) times the per-query scalar of the factored scales (if any)."""
         return factor if self._tril_root is None else self._tril_root * factor
@@ -162,6 +186,8 @@ class _Mixture(Distribution):
     @lazy_property
     def _shared_scale(self) -> torch.Tensor:
         """``gram`` of the shared factors (batch shape of ``_tril``), computed once."""
+        if isinstance(self._tril_value, _PendingCholesky):
+            return self._tril_value.matrix
         return gram(self._tril)
 
     @lazy_property
@@ -178,7 +204,7 @@ class _Mixture(Distribution):
         K, d = self.loc.shape[-2:]
         root = None if self._tril_root is None else self._tril_root.expand(*batch_shape, K)
         return self._from_parts(self.log_weights.expand(*batch_shape, K), self.loc.expand(*batch_shape, K, d),
-                                self._tril, self._select_params(lambda p: p.expand(*batch_shape, K)),
+                                self._tril_value, self._select_params(lambda p: p.expand(*batch_shape, K)),
                                 root, validate_args=self._validate_args)
 
     def to(self, *args, **kwargs):
@@ -267,7 +293,9 @@ class _Mixture(Distribution):
         d = self.event_shape[0]
         i = as_index(idx, d, "idx").to(self.loc.device)
         k = i.numel()
-        if torch.equal(i.cpu(), torch.arange(k)):
+        if isinstance(self._tril_value, _PendingCholesky):
+            tril = _PendingCholesky(sub_matrix(self._tril_value.matrix, i, i), "marginal scale")
+        elif torch.equal(i.cpu(), torch.arange(k)):
             tril = self._tril[..., :k, :k]
         else:
             tril = safe_cholesky(sub_matrix(self._shared_scale, i, i), "marginal scale")
@@ -301,7 +329,11 @@ class _Mixture(Distribution):
                 raise ValueError(f"b must have trailing dimension {A.shape[-2]} (rows of A); got {tuple(b.shape)}")
             check_finite(b, "b")
             loc = loc + b.unsqueeze(-2)
-        scale = gram(A_ @ self._tril)
+        if isinstance(self._tril_value, _PendingCholesky):  # A S Aᵀ without factoring S
+            scale = A_ @ self._tril_value.matrix @ A_.mT
+            scale = 0.5 * (scale + scale.mT)
+        else:
+            scale = gram(A_ @ self._tril)
         root = self._tril_root
         if noise > 0:
             if root is not None:  # root² A S Aᵀ + noise I is not a scalar times one matrix
@@ -352,7 +384,7 @@ class _Mixture(Distribution):
             raise ValueError(f"eps must be a positive finite number (the floor on δ); got {eps!r}")
         # on the shared factors: with S = c·B (c the squared root of factored scales), the gain
         # S_oi S_ii⁻¹ = B_oi B_ii⁻¹ does not depend on c, δ is δ_B / c and the Schur complement c·C_B
-        tril_i, gain_t, _, schur_tril = schur_blocks(self._shared_scale, i, o)  # gain_t = L_i⁻¹ S_io
+        tril_i, gain_t, schur, _ = schur_blocks(self._shared_scale, i, o, factor=False)  # L_i⁻¹ S_io
         # overflow-safe: for inputs so far out that δ overflows, white is 2^-k L_i⁻¹(x − m^i)
         w = whiten(tril_i, x.unsqueeze(-2), self.loc.index_select(-1, i))  # (..., K, di)
         shift = (w.white.unsqueeze(-2) @ gain_t).squeeze(-2)
@@ -374,7 +406,8 @@ class _Mixture(Distribution):
             limit = torch.where(nearest, self.log_weights - half_logdet_i, -math.inf)
             log_w = torch.where(torch.isnan(log_w), torch.log_softmax(limit, -1), log_w)
         root, params = self._conditional_scale(delta, log_delta, i.numel(), part, eps)
-        return self._from_parts(log_w, loc, schur_tril, params, self._root_times(root),
+        schur = _PendingCholesky(schur, "conditional scale (Schur complement)")
+        return self._from_parts(log_w, loc, schur, params, self._root_times(root),
                                 validate_args=self._validate_args)
 
     # ---------------------------------------------------------------- family hooks
@@ -489,7 +522,7 @@ class StudentTMixture(_Mixture):
             raise ValueError(f"moment matching needs df > 2 for every component; got min df "
                              f"{float(self.df.min()):.4g} (component(s) {sorted(set(bad.nonzero()[:, -1].tolist()))})")
         factor = torch.sqrt(self.df / (self.df - 2))
-        return GaussianMixture._from_parts(self.log_weights, self.loc, self._tril, {},
+        return GaussianMixture._from_parts(self.log_weights, self.loc, self._tril_value, {},
                                            self._root_times(factor), validate_args=self._validate_args)
 
 
