@@ -38,6 +38,33 @@ def tril_solve(scale_tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     return out.movedim(-1, 0).reshape(*lead, *rhs.shape[n_lead:])
 
 
+def add_rowvec_matmul(base: torch.Tensor, rows: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """``base + rows @ matrix`` for a batch of row vectors, in one pass.
+
+    Parameters
+    ----------
+    base: (*B, m)
+    rows: (*Q, *B, n)
+    matrix: (*B, n, m)
+        Extra leading (query) dimensions ``Q`` of ``rows`` become the rows of one matrix product
+        per ``B`` element (a strided view of the result is returned), instead of one
+        vector-matrix product per query.
+
+    Returns
+    -------
+    torch.Tensor: (*Q, *B, m)
+    """
+    batch = matrix.shape[:-2]
+    rows_batch = rows.shape[:-1]
+    n_lead = len(rows_batch) - len(batch)
+    if n_lead < 0 or rows_batch[n_lead:] != batch or base.shape[:-1] != batch:
+        return base + (rows.unsqueeze(-2) @ matrix).squeeze(-2)
+    lead, (n, m) = rows_batch[:n_lead], matrix.shape[-2:]
+    stacked = rows.reshape(-1, *rows.shape[n_lead:]).movedim(0, -2).reshape(-1, rows.shape[:n_lead].numel(), n)
+    out = torch.baddbmm(base.reshape(-1, 1, m), stacked, matrix.reshape(-1, n, m))  # (B, Q, m)
+    return out.reshape(*batch, -1, m).movedim(-2, 0).reshape(*lead, *batch, m)
+
+
 def mahalanobis(scale_tril: torch.Tensor, diff: torch.Tensor) -> torch.Tensor:
     """Squared Mahalanobis distance ``diffᵀ (L Lᵀ)^{-1} diff`` -> (*Q, *B)."""
     return tril_solve(scale_tril, diff).pow(2).sum(-1)

@@ -28,7 +28,7 @@ from .._validation import (as_float_tensor, as_index, check_finite, check_probab
                            check_scale_tril, complement_index, safe_cholesky)
 from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
                         split_infinite)
-from ._linalg import exp_or_inf, gram, half_logdet, schur_blocks, sub_matrix, whiten
+from ._linalg import add_rowvec_matmul, exp_or_inf, gram, half_logdet, sub_matrix, whiten
 from ._random import categorical, standard_normal, student_t_mixing
 from .student_t import student_t_log_density, t_covariance
 
@@ -43,15 +43,24 @@ Part = Literal["full", "aleatoric", "epistemic"]
 
 
 class _PendingCholesky:
-    """A symmetric positive-definite matrix (..., d, d) whose Cholesky factor is taken only when
-    first needed (a conditional's Schur complements: its mean and weights never need them)."""
+    """A symmetric positive-definite matrix (..., d, d) — or a function computing it — whose
+    Cholesky factor is taken only when first needed (a conditional's Schur complements: its mean
+    and weights never need them). ``shape`` is known without computing the matrix."""
 
-    def __init__(self, matrix: torch.Tensor, name: str) -> None:
-        self.matrix, self.name = 0.5 * (matrix + matrix.mT), name
+    def __init__(self, matrix, name: str, shape: torch.Size | None = None) -> None:
+        self._matrix, self.name = matrix, name
+        self._shape = matrix.shape if shape is None else shape
 
     @property
     def shape(self) -> torch.Size:
-        return self.matrix.shape
+        return self._shape
+
+    @property
+    def matrix(self) -> torch.Tensor:
+        if callable(self._matrix):
+            matrix = self._matrix()
+            self._matrix = 0.5 * (matrix + matrix.mT)
+        return self._matrix
 
     def factor(self) -> torch.Tensor:
         return safe_cholesky(self.matrix, self.name)
@@ -294,7 +303,9 @@ class _Mixture(Distribution):
         i = as_index(idx, d, "idx").to(self.loc.device)
         k = i.numel()
         if isinstance(self._tril_value, _PendingCholesky):
-            tril = _PendingCholesky(sub_matrix(self._tril_value.matrix, i, i), "marginal scale")
+            pending = self._tril_value
+            tril = _PendingCholesky(lambda: sub_matrix(pending.matrix, i, i), "marginal scale",
+                                    torch.Size((*pending.shape[:-2], k, k)))
         elif torch.equal(i.cpu(), torch.arange(k)):
             tril = self._tril[..., :k, :k]
         else:
@@ -384,13 +395,16 @@ class _Mixture(Distribution):
             raise ValueError(f"eps must be a positive finite number (the floor on δ); got {eps!r}")
         # on the shared factors: with S = c·B (c the squared root of factored scales), the gain
         # S_oi S_ii⁻¹ = B_oi B_ii⁻¹ does not depend on c, δ is δ_B / c and the Schur complement c·C_B
-        tril_i, gain_t, schur, _ = schur_blocks(self._shared_scale, i, o, factor=False)  # L_i⁻¹ S_io
+        scale = self._shared_scale
+        tril_i = safe_cholesky(sub_matrix(scale, i, i), "input block of the scale")
+        gain_t = torch.linalg.solve_triangular(tril_i, sub_matrix(scale, i, o), upper=False)  # L_i⁻¹ S_io
         # overflow-safe: for inputs so far out that δ overflows, white is 2^-k L_i⁻¹(x − m^i)
         w = whiten(tril_i, x.unsqueeze(-2), self.loc.index_select(-1, i))  # (..., K, di)
-        shift = (w.white.unsqueeze(-2) @ gain_t).squeeze(-2)
-        if w.exponent is not None:
-            shift = torch.ldexp(shift, w.exponent.unsqueeze(-1))
-        loc = self.loc.index_select(-1, o) + shift
+        if w.exponent is None:
+            loc = add_rowvec_matmul(self.loc.index_select(-1, o), w.white, gain_t)
+        else:
+            shift = torch.ldexp((w.white.unsqueeze(-2) @ gain_t).squeeze(-2), w.exponent.unsqueeze(-1))
+            loc = self.loc.index_select(-1, o) + shift
         delta, log_delta, half_logdet_i = w.maha, w.log_maha, half_logdet(tril_i)
         if self._tril_root is not None:
             delta = delta / self._tril_root.square()
@@ -406,7 +420,10 @@ class _Mixture(Distribution):
             limit = torch.where(nearest, self.log_weights - half_logdet_i, -math.inf)
             log_w = torch.where(torch.isnan(log_w), torch.log_softmax(limit, -1), log_w)
         root, params = self._conditional_scale(delta, log_delta, i.numel(), part, eps)
-        schur = _PendingCholesky(schur, "conditional scale (Schur complement)")
+        # the Schur complement S_oo − S_oi S_ii⁻¹ S_io and its factor: formed on first use only
+        schur = _PendingCholesky(lambda: sub_matrix(scale, o, o) - gain_t.mT @ gain_t,
+                                 "conditional scale (Schur complement)",
+                                 torch.Size((*scale.shape[:-2], o.numel(), o.numel())))
         return self._from_parts(log_w, loc, schur, params, self._root_times(root),
                                 validate_args=self._validate_args)
 

@@ -150,12 +150,12 @@ class EpistemicLowerBound:
     @property
     def block_size(self) -> int:
         """Queries per block: the ``block_size`` given, else about ``BLOCK_ELEMENTS`` numbers in
-        a block's per-pair tensors (pairs × values per pair × queries), within [64, 8192]."""
+        a block's per-pair tensors (pairs × values per pair × queries), within [64, 2048]."""
         if self._block_size is not None:
             return self._block_size
         per_query = max(1, math.prod(self.batch_shape) * self.pair_i.numel()
                         * (self.pairs.n_values + 8))
-        return min(8192, max(64, BLOCK_ELEMENTS // per_query))
+        return min(2048, max(64, BLOCK_ELEMENTS // per_query))
 
     def _setup_pairs(self, tril_c, schur, gain, offset) -> None:
         """Per pair i < j: eigenvalues λ of ``L_i⁻¹ C_j L_i⁻ᵀ = U Λ Uᵀ`` and the mean difference map
