@@ -116,9 +116,9 @@ def test_many_inputs_take_the_quadratic_path_when_values_merge():
                                torch.autograd.grad(naive.sum(), x)[0], rtol=1e-8, atol=1e-10)
 
 
-def test_block_size_is_chosen_from_the_problem_size():
+def test_block_size_is_chosen_from_the_problem_size(monkeypatch):
     small = E.EpistemicLowerBound(general_mixture("spd", K=3, d=10), [0, 1])
-    large = E.EpistemicLowerBound(general_mixture("spd", K=6, d=150, seed=2), [0, 1])
+    large = uncompressed(monkeypatch, general_mixture("spd", K=6, d=150, seed=2), [0, 1], 0.5)
     assert small.block_size > large.block_size >= 64
     assert E.EpistemicLowerBound(general_mixture("spd", K=3, d=10), [0, 1],
                                  block_size=7).block_size == 7
