@@ -23,7 +23,8 @@
 # uncertainty about the robot movement is largest. Here the demonstrator is the
 # `DatabaseOracle`: it answers with the pre-computed demonstration nearest to the requested goal
 # (as the paper does). We run a few iterations from 2 demonstrations and compare with goals drawn
-# at random. Needs the `sim` extra (pybullet, pytorch-kinematics); about a minute on 2 cores.
+# at random. Needs the `sim` extra (pybullet, pytorch-kinematics); about 1.5 minutes on 2 free
+# cores (63 s of CPU time), several minutes when the cores are busy.
 
 # %%
 # %matplotlib inline

@@ -222,11 +222,14 @@ def _figure(records: list[dict], init_goals: np.ndarray, ylabel: str, key: str, 
                 label="initial demonstrations (goal)", zorder=3)
     styles = {"imitation": ("o", "tab:orange", "demonstration (IL): final object position"),
               "intrinsic": ("^", "tab:green", "trial (IM): final object position")}
+    at: dict = {}  # iterations whose new data landed at the same spot share one annotation
     for r in records[1:]:
         marker, color, label = styles.get(r["modality"], styles["imitation"])
         x, y = r["outcome"][0] * cm, r["outcome"][1] * cm
         ax2.scatter(x, y, marker=marker, color=color, zorder=3, label=label)
-        ax2.annotate(str(r["iteration"]), (x, y), xytext=(4, 4), textcoords="offset points", fontsize=8)
+        at.setdefault((round(x, 1), round(y, 1)), []).append(str(r["iteration"]))
+    for (x, y), its in at.items():
+        ax2.annotate(", ".join(its), (x, y), xytext=(4, 4), textcoords="offset points", fontsize=8)
     ax2.set_title("New data per iteration (floor plane)")
     ax2.set_xlabel("x (cm)")
     ax2.set_ylabel("y (cm)")
@@ -250,17 +253,16 @@ def run_demo(out: str | Path = "demo", iterations: int = 6, seed: int = 0, synth
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    sim = None if synthetic else _simulator(echo)
-    if sim is None:
-        echo(f"Synthetic ProMP data (no simulator): active imitation (Alg 1), {iterations} iterations "
-             "from 3 demonstrations")
-    else:
-        echo(f"Active choice of modality (Alg 3) on the Panda simulator: {iterations} iterations from "
-             "2 demonstrations; each iteration measures the task cost on 25 goals")
     with Progress(iterations + 1, desc="demo", unit="iteration", echo=echo,
                   disable=not progress) as bar:
+        sim = None
+        if not synthetic:
+            bar.stage("loading the simulator (pybullet, pytorch-kinematics)")
+            sim = _simulator(bar.row)
         if sim is None:
-            path = _run_synthetic(out, iterations, seed, echo, bar)
-        else:
-            path = _run_sim(sim, out, iterations, seed, echo, bar)
-    return path
+            bar.row(f"Synthetic ProMP data (no simulator): active imitation (Alg 1), {iterations} "
+                    "iterations from 3 demonstrations")
+            return _run_synthetic(out, iterations, seed, echo, bar)
+        bar.row(f"Active choice of modality (Alg 3) on the Panda simulator: {iterations} iterations "
+                "from 2 demonstrations; each iteration measures the task cost on 25 goals")
+        return _run_sim(sim, out, iterations, seed, echo, bar)

@@ -128,7 +128,7 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 # ----------------------------------------------------------------------------------------- plots
 
 _TITLES = {"fig4": "Imitation: active goal choice (Alg 1) vs baselines",
-           "fig5": "Intrinsic motivation adds information demonstrations lack",
+           "fig5": "More demonstrations vs intrinsically-motivated trials",
            "fig8": "Active choice of modality (Alg 3) vs baselines"}
 _BAND = "shaded: mean ± 1 standard error"
 
@@ -189,7 +189,8 @@ def _figure(settings: Settings, rows: list[dict], summary: list[dict], extra: di
         f, axes = plt.subplots(1, len(settings.n_init), figsize=(5.5 * len(settings.n_init), 4.2),
                                squeeze=False, layout="constrained")
         for ax, n in zip(axes[0], settings.n_init):
-            _bands(ax, [s for s in summary if s["n_init"] == n], log=True)
+            # linear axis: the curves span less than a decade, where a log axis has 1–2 labels
+            _bands(ax, [s for s in summary if s["n_init"] == n])
             ax.set_title(f"Intrinsic motivation from {n} demonstrations")
     elif fig == "fig7":
         f, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
