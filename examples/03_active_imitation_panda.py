@@ -50,10 +50,11 @@ SEED, N_ITER = 0, 5
 db = sim.load_database("small")
 kinds, counts = np.unique(db.kinds, return_counts=True)
 print(len(db), "demonstrations:", tuple(db.trajectories.shape), " kinds:", dict(zip(kinds.tolist(), counts.tolist())))
-print("goal space ((x_min, x_max), (y_min, y_max)) =", sim.GOAL_SPACE, " release step:", sim.RELEASE_STEP)
+task = sim.panda_throw_task(demonstrator=db, env=None, cost_grid=None)   # the benchmark as a tp.Task
+print("goal box (row 0 lower, row 1 upper) =", task.goal_bounds.tolist(), " release step:", sim.RELEASE_STEP)
 print(f"oracle landing error: median {1000 * float(db.errors.median()):.1f} mm")
 
-(x0, x1), (y0, y1) = sim.GOAL_SPACE
+(x0, y0), (x1, y1) = task.goal_bounds.tolist()
 
 
 def goal_space_axes(ax):
@@ -106,13 +107,13 @@ print("initial demonstrations:", db.kinds[init], db.goals[init].numpy().round(2)
 # %% [markdown]
 # ## The Alg 1 objective
 #
-# `active.ImitationObjective(model)` maps goals `(n, 2)` to the entropy lower bound of the
+# `active.ImitationObjective(model, task)` maps goals `(n, 2)` to the entropy lower bound of the
 # epistemic part of $p(w_{robot} \mid \text{final can } xy = g)$; `torchpromp.optim.maximize`
 # finds its maximum over the goal box (gradient ascent from many starts plus the box corners).
 
 # %%
 model0 = make_model(initial)
-objective = active.ImitationObjective(model0, sim.GOAL_SPACE)
+objective = active.ImitationObjective(model0, task)
 goal, value = tp.optim.maximize(objective, objective.bounds, method="gradient", seed=SEED)
 print(f"Alg 1 asks for goal {goal.numpy().round(3)} (bound {value:.1f} nats)")
 
@@ -135,16 +136,16 @@ plt.show()
 # ## A few iterations: active vs random goals
 #
 # `active.run_session` runs the loop: propose a query with the modality, ask the oracle, refit,
-# evaluate. `ImitationModality(oracle, selection="active")` is Alg 1; `selection="random"` is the
+# evaluate. `ImitationModality(oracle, selection="active", task=task)` is Alg 1; `selection="random"` is the
 # paper's random-goal baseline. Both start from the same two demonstrations.
 
 # %%
 records = {}
 for selection in ("active", "random"):
     oracle = sim.DatabaseOracle(db)
-    modality = active.ImitationModality(oracle, selection=selection, goal_space=sim.GOAL_SPACE)
+    modality = active.ImitationModality(oracle, selection=selection, task=task)
     records[selection] = active.run_session(make_model, initial, {"imitation": modality}, "imitation",
-                                            N_ITER, evaluate=evaluate, seed=SEED)
+                                            N_ITER, evaluate=evaluate, seed=SEED, task=task)
 
 print("iteration | task cost active | task cost random   (m)")
 for a, r in zip(records["active"], records["random"]):

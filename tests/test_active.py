@@ -4,12 +4,14 @@ EER properties, modalities, Alg 3 and the baselines."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
 import scipy.stats
 import torch
 
+import torchpromp as tp
 import torchpromp.entropy as ent
 from torchpromp import active
 from torchpromp.basis import RBFBasis
@@ -39,10 +41,13 @@ class FakeModel:
     def marginal(self, name):
         return self.predictive_.marginal(self.block_index(name))
 
-    def goal_joint(self, time=-1, block="object", dims=(0, 1), output="robot"):
+    def goal_map(self, time=-1, block="object", dims=(0, 1), output="robot"):
         A_goal = self.basis.via_point_map([time], [7 + d for d in dims], D)
-        A = torch.cat([torch.eye(D * M, dtype=torch.float64)[self.block_index(output)], A_goal])
-        return self.predictive_.affine(A)
+        eye = torch.eye(D * M, dtype=torch.float64)
+        return torch.cat([eye if output is None else eye[self.block_index(output)], A_goal])
+
+    def goal_joint(self, time=-1, block="object", dims=(0, 1), output="robot", noise=0.0):
+        return self.predictive_.affine(self.goal_map(time, block, dims, output), noise=noise)
 
     def condition_on_block(self, name, weights, part="full"):
         return self.predictive_.condition(self.block_index(name), weights, part=part)
@@ -50,9 +55,10 @@ class FakeModel:
     def via_point_map(self, time=-1, block="object", dims=(0, 1)):
         return self.basis.via_point_map([time], [7 + d for d in dims], D)
 
-    def map_weights(self, goal):
-        joint = self.goal_joint()
-        return active.most_probable(joint.condition([7 * M, 7 * M + 1], goal))
+    def map_weights(self, goal, time=-1, block="object", dims=(0, 1), output="robot"):
+        joint = self.goal_joint(time, block, dims, output)
+        n = joint.event_shape[-1] - len(dims)
+        return joint.condition(list(range(n, n + len(dims))), goal).mode()
 
     def goal_policy(self, goals):
         return torch.stack([self.basis.trajectory(self.map_weights(g)) for g in goals])
@@ -68,23 +74,27 @@ GOALS = torch.tensor([[0.5, 0.0], [1.2, -0.2], [0.9, 0.25]], dtype=torch.float64
 
 # ------------------------------------------------------------------------------- search spaces
 
-def test_goal_bounds_layout_and_errors():
-    b = active.goal_bounds(((0.35, 1.5), (-0.3, 0.3)))
+def test_goal_bounds_layout_and_errors_of_the_deprecated_pairs_form():
+    with pytest.warns(DeprecationWarning, match="goal_space"):
+        b = active.goal_bounds(((0.35, 1.5), (-0.3, 0.3)))
     assert torch.equal(b, torch.tensor([[0.35, -0.3], [1.5, 0.3]], dtype=torch.float64))
     for bad in [((1.0, 1.0), (0.0, 1.0)), ((0.0, 1.0), (0.5, 0.2)), ((0.0, float("nan")), (0.0, 1.0))]:
-        with pytest.raises(ValueError, match="goal_space"):
+        with pytest.raises(ValueError, match="goal_space"), pytest.warns(DeprecationWarning):
             active.goal_bounds(bad)
-    with pytest.raises(ValueError, match="goal_space"):
+    with pytest.raises(ValueError, match="goal_space"), pytest.warns(DeprecationWarning):
         active.goal_bounds([0.0, 1.0])
 
 
 def test_default_goal_space_equals_simulator():
     sim = pytest.importorskip("torchpromp.sim")
-    assert active.DEFAULT_GOAL_SPACE == tuple(map(tuple, sim.GOAL_SPACE))
+    with pytest.warns(DeprecationWarning, match="DEFAULT_GOAL_SPACE"):
+        assert active.DEFAULT_GOAL_SPACE == tuple(map(tuple, sim.GOAL_SPACE))
+    assert torch.equal(tp.promp.default_task().goal_bounds, sim.panda_throw_task(None, None, None).goal_bounds)
 
 
 def test_goal_grid_covers_corners():
-    grid = active.goal_grid(((0.0, 1.0), (2.0, 4.0)), n=3)
+    with pytest.warns(DeprecationWarning):
+        grid = active.goal_grid(((0.0, 1.0), (2.0, 4.0)), n=3)
     assert grid.shape == (9, 2)
     assert {tuple(r) for r in grid.tolist()} >= {(0.0, 2.0), (1.0, 4.0), (0.0, 4.0), (1.0, 2.0), (0.5, 3.0)}
 
@@ -128,7 +138,7 @@ def test_imitation_objective_matches_naive_path(model):
     naive = torch.stack([ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())
                          for g in GOALS])
     assert torch.allclose(obj(GOALS), naive, rtol=1e-9, atol=1e-9)
-    assert torch.equal(obj.bounds, active.goal_bounds(active.DEFAULT_GOAL_SPACE))
+    assert torch.equal(obj.bounds, tp.promp.default_task().goal_bounds)
 
 
 def test_imitation_objective_gradient_matches_finite_differences(model):
@@ -185,7 +195,7 @@ def test_intrinsic_objective_bad_input(model, kwargs, match):
 def test_objectives_reject_wrong_query_shape(model):
     with pytest.raises(ValueError, match="goals"):
         active.ImitationObjective(model)(torch.zeros(4, 3))
-    with pytest.raises(ValueError, match="goal_space"):
+    with pytest.raises(ValueError, match="goal_space"), pytest.warns(DeprecationWarning):
         active.ImitationObjective(model, goal_space=((0.0, 0.0), (0.0, 1.0)))
 
 
@@ -236,7 +246,8 @@ def test_imitation_modality_active_proposes_objective_maximum(model):
 
 def test_imitation_random_goal_is_uniform_in_box():
     gen = torch.Generator().manual_seed(1)
-    goals = torch.stack([active.random_goal(((0.0, 2.0), (-1.0, 1.0)), gen) for _ in range(2000)])
+    task = tp.promp.default_task().replace(goal_bounds=torch.tensor([[0.0, -1.0], [2.0, 1.0]]))
+    goals = torch.stack([active.random_goal(task, gen) for _ in range(2000)])
     assert (goals[:, 0] >= 0).all() and (goals[:, 0] <= 2).all() and (goals[:, 1].abs() <= 1).all()
     for j, (lo, hi) in enumerate([(0.0, 2.0), (-1.0, 1.0)]):
         assert scipy.stats.kstest(goals[:, j].numpy(), "uniform", args=(lo, hi - lo)).pvalue > 1e-3
@@ -245,7 +256,7 @@ def test_imitation_random_goal_is_uniform_in_box():
 def test_min_likelihood_goal_minimises_goal_marginal(model):
     goal = active.min_likelihood_goal(model)
     marginal = active.goal_marginal(model)
-    grid = active.goal_grid(None, 41)
+    grid = tp.promp.default_task().grid(41)
     assert float(marginal.log_prob(goal)) <= float(marginal.log_prob(grid).min()) + 1e-6
     modality = active.ImitationModality(RecordingOracle(), selection="min_likelihood")
     assert torch.allclose(modality.propose(model, torch.Generator().manual_seed(0)).query, goal, atol=1e-6)
@@ -296,7 +307,8 @@ def test_goal_feedback_modality_executes_map_policy(model):
     (lambda: active.GoalFeedbackModality(EchoEnv(), goal_space=((0, 1), (1, 1))), "goal_space"),
 ])
 def test_modalities_bad_input(make, match):
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(ValueError, match=match), warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
         make()
 
 
@@ -333,7 +345,8 @@ def test_expected_entropy_is_grid_mean_of_naive_bound(real):
 def test_alg1_bound_is_built_once_per_fit_and_rebuilt_after_a_refit():
     model, _, trajs = _real_model(n=6, seed=3)
     first = active.ImitationObjective(model)
-    again = active.ImitationObjective(model, goal_space=((0.4, 1.0), (-0.2, 0.2)))
+    box = torch.tensor([[0.4, -0.2], [1.0, 0.2]], dtype=torch.float64)
+    again = active.ImitationObjective(model, tp.promp.default_task(model).replace(goal_bounds=box))
     assert again._bound is first._bound                      # shared: Alg 3's proposal and EE(W)
     assert again.bounds.tolist() == [[0.4, -0.2], [1.0, 0.2]]  # the box is the caller's, not cached
     assert active.ImitationObjective(model, alpha=0.3)._bound is not first._bound

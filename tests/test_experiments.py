@@ -19,7 +19,7 @@ def _square(x: int, seed: int) -> dict:
 
 
 def _tasks(tmp_path, n=4):
-    return [ex.Task(_square, {"x": i, "seed": i}, tmp_path / "runs" / f"rep_{i:03d}.json") for i in range(n)]
+    return [ex.Job(_square, {"x": i, "seed": i}, tmp_path / "runs" / f"rep_{i:03d}.json") for i in range(n)]
 
 
 def test_settings_paper_values_and_quick():
@@ -245,3 +245,16 @@ def test_mixed_code_versions_warn(tmp_path):
     with pytest.warns(RuntimeWarning, match="2 code versions"):
         result = _tiny("fig4", tmp_path, **kw)
     assert "0.0.0+old" in result["code_versions"]
+
+
+def test_optimizer_list_is_the_registry():
+    from torchpromp import optim
+    assert ex.OPTIMIZERS == optim.available_methods()
+
+
+def test_runner_task_is_a_deprecated_alias_of_job():
+    from torchpromp.experiments import runner
+    with pytest.warns(DeprecationWarning, match="Job"):
+        assert runner.Task is ex.Job
+    with pytest.warns(DeprecationWarning):
+        assert ex.Task is ex.Job

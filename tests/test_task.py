@@ -15,8 +15,13 @@ BOX = torch.tensor([[-1.0, -2.0], [1.0, 2.0]], dtype=torch.float64)
 
 
 def make(**changes):
-    fields = {"blocks": {"arm": 3, "ball": 2, "extra": 1}, "robot": "arm", "goal": ("ball", (0, 1)),
-              "goal_bounds": BOX, "n_steps": 20}
+    fields = {
+        "blocks": {"arm": 3, "ball": 2, "extra": 1},
+        "robot": "arm",
+        "goal": ("ball", (0, 1)),
+        "goal_bounds": BOX,
+        "n_steps": 20,
+    }
     fields.update(changes)
     return tp.Task(**fields)
 
@@ -46,30 +51,33 @@ def test_fields_are_copied_and_read_only():
     assert task.replace(n_steps=30).n_steps == 30 and task.n_steps == 20
 
 
-@pytest.mark.parametrize("changes, match", [
-    ({"blocks": {}}, "Task.blocks"),
-    ({"blocks": {"arm": 0, "ball": 2}}, r"Task.blocks\['arm'\]"),
-    ({"robot": "hand"}, "Task.robot"),
-    ({"goal": ("cup", (0,))}, "Task.goal block"),
-    ({"goal": ("arm", (0,))}, "differ from the robot block"),
-    ({"goal": ("ball", (0, 2))}, "Task.goal dims"),
-    ({"goal": ("ball", (0, 0))}, "Task.goal dims"),
-    ({"goal": "ball"}, r"Task.goal must be \(block, dims\)"),
-    ({"goal_bounds": torch.tensor([[1.0, -2.0], [1.0, 2.0]])}, "lower < upper"),
-    ({"goal_bounds": torch.tensor([[0.0, 3.0], [1.0, 2.0]])}, "lower < upper"),
-    ({"goal_bounds": torch.tensor([[0.0, float("nan")], [1.0, 2.0]])}, "Task.goal_bounds"),
-    ({"goal_bounds": torch.tensor([[0.0], [1.0]])}, r"\(2, 2\) for the 2 goal dims"),
-    ({"goal_bounds": torch.zeros(3, 2)}, r"Task.goal_bounds must be a \(2, q\)"),
-    ({"n_steps": 1}, "Task.n_steps"),
-    ({"goal_time": 20}, "Task.goal_time"),
-    ({"goal_time": -21}, "Task.goal_time"),
-    ({"dt": 0.0}, "Task.dt"),
-    ({"dt": float("inf")}, "Task.dt"),
-    ({"joint_limits": torch.zeros(2, 2)}, r"Task.joint_limits must be \(2, 3\)"),
-    ({"joint_limits": torch.tensor([[0.0, 0, 0], [1.0, -1.0, 1]])}, "Task.joint_limits"),
-    ({"velocity_limits": torch.ones(2)}, r"Task.velocity_limits must be \(3,\)"),
-    ({"velocity_limits": torch.tensor([1.0, 0.0, 1.0])}, "Task.velocity_limits"),
-])
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        ({"blocks": {}}, "Task.blocks"),
+        ({"blocks": {"arm": 0, "ball": 2}}, r"Task.blocks\['arm'\]"),
+        ({"robot": "hand"}, "Task.robot"),
+        ({"goal": ("cup", (0,))}, "Task.goal block"),
+        ({"goal": ("arm", (0,))}, "differ from the robot block"),
+        ({"goal": ("ball", (0, 2))}, "Task.goal dims"),
+        ({"goal": ("ball", (0, 0))}, "Task.goal dims"),
+        ({"goal": "ball"}, r"Task.goal must be \(block, dims\)"),
+        ({"goal_bounds": torch.tensor([[1.0, -2.0], [1.0, 2.0]])}, "lower < upper"),
+        ({"goal_bounds": torch.tensor([[0.0, 3.0], [1.0, 2.0]])}, "lower < upper"),
+        ({"goal_bounds": torch.tensor([[0.0, float("nan")], [1.0, 2.0]])}, "Task.goal_bounds"),
+        ({"goal_bounds": torch.tensor([[0.0], [1.0]])}, r"\(2, 2\) for the 2 goal dims"),
+        ({"goal_bounds": torch.zeros(3, 2)}, r"Task.goal_bounds must be a \(2, q\)"),
+        ({"n_steps": 1}, "Task.n_steps"),
+        ({"goal_time": 20}, "Task.goal_time"),
+        ({"goal_time": -21}, "Task.goal_time"),
+        ({"dt": 0.0}, "Task.dt"),
+        ({"dt": float("inf")}, "Task.dt"),
+        ({"joint_limits": torch.zeros(2, 2)}, r"Task.joint_limits must be \(2, 3\)"),
+        ({"joint_limits": torch.tensor([[0.0, 0, 0], [1.0, -1.0, 1]])}, "Task.joint_limits"),
+        ({"velocity_limits": torch.ones(2)}, r"Task.velocity_limits must be \(3,\)"),
+        ({"velocity_limits": torch.tensor([1.0, 0.0, 1.0])}, "Task.velocity_limits"),
+    ],
+)
 def test_bad_fields_raise_value_error_naming_the_field(changes, match):
     with pytest.raises(ValueError, match=match):
         make(**changes)
@@ -84,11 +92,17 @@ def _demo(goal):
     return torch.zeros(20, 6)
 
 
-@pytest.mark.parametrize("output, match", [
-    (torch.zeros(19, 6), r"Task.demonstrate\(goal\) must have shape \(n_steps, D\) = \(20, 6\)"),
-    (torch.full((20, 6), float("nan")), r"Task.demonstrate\(goal\) contains 120 NaN"),
-    ("hello", r"Task.demonstrate\(goal\) must be"),
-])
+@pytest.mark.parametrize(
+    "output, match",
+    [
+        (
+            torch.zeros(19, 6),
+            r"Task.demonstrate\(goal\) must have shape \(n_steps, D\) = \(20, 6\)",
+        ),
+        (torch.full((20, 6), float("nan")), r"Task.demonstrate\(goal\) contains 120 NaN"),
+        ("hello", r"Task.demonstrate\(goal\) must be"),
+    ],
+)
 def test_demonstrator_output_is_checked(output, match):
     task = make(demonstrate=lambda goal: output)
     with pytest.raises(ValueError, match=match):
@@ -112,7 +126,7 @@ def test_callables_are_called_with_checked_copies():
 
     def demo(goal):
         seen.append(goal)
-        goal += 1.0       # a careless demonstrator must not alter the caller's goal
+        goal += 1.0  # a careless demonstrator must not alter the caller's goal
         return np.ones((20, 6))
 
     task = make(demonstrate=demo)
@@ -124,16 +138,21 @@ def test_callables_are_called_with_checked_copies():
 def test_make_model_fits_the_task_layout():
     task = make()
     t = torch.linspace(0, 1, 20, dtype=torch.float64)
-    trajs = torch.stack([torch.stack([a * t, t, -t, a * t ** 2, t + a, t * 0 + a], -1) for a in (0.5, 1, 1.5, 2)])
+    trajs = torch.stack(
+        [torch.stack([a * t, t, -t, a * t**2, t + a, t * 0 + a], -1) for a in (0.5, 1, 1.5, 2)]
+    )
     model = task.make_model(n_basis=4).fit(trajs)
     assert model.blocks == task.blocks and model.basis.n_steps == 20
 
 
 # ----------------------------------------------------------------------------------------- boxes
 
+
 def test_as_box_and_pairs():
-    assert torch.equal(box_from_pairs(((0.35, 1.5), (-0.3, 0.3))),
-                       torch.tensor([[0.35, -0.3], [1.5, 0.3]], dtype=torch.float64))
+    assert torch.equal(
+        box_from_pairs(((0.35, 1.5), (-0.3, 0.3))),
+        torch.tensor([[0.35, -0.3], [1.5, 0.3]], dtype=torch.float64),
+    )
     with pytest.raises(ValueError, match="goal_space"):
         box_from_pairs(((1.0, 1.0), (0.0, 1.0)))
     with pytest.raises(ValueError, match="my_box"):
@@ -146,10 +165,14 @@ def test_box_grid_any_dimension_equals_itertools_product(q):
     bounds = torch.tensor(np.stack([lo, hi]))
     grid = box_grid(bounds, 3)
     axes = [np.linspace(lo[j], hi[j], 3) for j in range(q)]
-    np.testing.assert_allclose(grid.numpy(), np.array(list(itertools.product(*axes))), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        grid.numpy(), np.array(list(itertools.product(*axes))), rtol=0, atol=1e-15
+    )
     inner = box_grid(bounds, 2, interior=True)
     centres = [lo[j] + (hi[j] - lo[j]) * np.array([0.25, 0.75]) for j in range(q)]
-    np.testing.assert_allclose(inner.numpy(), np.array(list(itertools.product(*centres))), atol=1e-15)
+    np.testing.assert_allclose(
+        inner.numpy(), np.array(list(itertools.product(*centres))), atol=1e-15
+    )
 
 
 def test_goal_set_sobol_is_fixed_size_inside_the_box_and_reproducible():

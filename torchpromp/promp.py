@@ -35,17 +35,21 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import torch
 
 from ._io import atomic_write
-from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int, check_last_dim, safe_cholesky
+from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int,
+                          check_last_dim)
 from .basis import RBFBasis
-from .distributions._linalg import half_logdet, mahalanobis
-from .distributions.student_t import student_t_log_density
 from .trajectory import TrajectoryDistribution, TrajectoryMoments
 from .viapoints import ViaPoint, condition_linear, stack_via_points
 
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
 
-__all__ = ["BayesianProMP", "paper_n_components", "bic_n_components"]
+__all__ = ["BayesianProMP", "DEFAULT_BLOCKS", "default_task", "paper_n_components", "bic_n_components"]
+
+#: The default layout of a :class:`BayesianProMP`: the paper's Panda throw (7 joints, then can xyz).
+DEFAULT_BLOCKS = {"robot": 7, "object": 3}
+_DEFAULT_GOAL = ("object", (0, 1))
+_DEFAULT_GOAL_BOUNDS = ((0.35, -0.3), (1.5, 0.3))  # the Panda throw's goal rectangle, (2, 2)
 
 _FORMAT = "torchpromp.BayesianProMP"
 _FORMAT_VERSION = 1
@@ -108,39 +112,26 @@ def bic_n_components(weights: Any, max_components: int = 5, n_dims: int = 2,
     return best
 
 
-def _t_mixture_mode(mix, n_iter: int = 20, tol: float = 1e-10) -> torch.Tensor:
-    r"""A mode of a Student-t mixture, batched: ``(*batch_shape, d)``.
+def default_task(model: Any = None):
+    """The :class:`~torchpromp.Task` that the defaults of :class:`BayesianProMP` were made for.
 
-    Starts at the component mean with the highest mixture density and iterates the
-    minorise–maximise (generalised mean-shift) step
-    ``x ← (Σ_k w_k P_k)⁻¹ Σ_k w_k P_k m_k`` with ``w_k = r_k(x) (ν_k + d)/(ν_k + δ_k(x))``,
-    ``P_k = S_k⁻¹`` and ``r_k`` the responsibilities — each step does not decrease the mixture
-    log density, and a fixed point is a stationary point of it. Costs one ``d³`` inverse per
-    component and query, then ``K d²`` per step.
+    The paper's Panda throw (``torchpromp.sim.panda_throw_task()`` has the same layout, with its
+    limits and data sources): robot block ``"robot"``, goal the final ``(x, y)`` of block
+    ``"object"`` in the goal rectangle ``[[0.35, -0.3], [1.5, 0.3]]`` (m), with the blocks and steps
+    of ``model`` (a fitted or unfitted model; by default 7 + 3 dims and 639 steps). The active
+    layer uses it when it is given no task; a new task should build its own
+    :class:`~torchpromp.Task`.
     """
-    loc, tril, df = mix.loc, mix.scale_tril, mix.df  # (..., K, d), (..., K, d, d), (..., K)
-    d = loc.shape[-1]
-    batch = mix.batch_shape
-    loc, tril, df = (loc.expand(*batch, *loc.shape[-2:]), tril.expand(*batch, *tril.shape[-3:]),
-                     df.expand(*batch, df.shape[-1]))
-    at_means = mix.log_prob(loc.movedim(-2, 0)).movedim(0, -1)  # (..., K): mixture density at each mean
-    best = at_means.argmax(-1)
-    x = loc.gather(-2, best[..., None, None].expand(*batch, 1, d)).squeeze(-2)
-    prec = torch.cholesky_inverse(tril)
-    prec_loc = (prec @ loc.unsqueeze(-1)).squeeze(-1)
-    half_logdet_scale = half_logdet(tril)
-    for _ in range(n_iter):
-        delta = mahalanobis(tril, x.unsqueeze(-2) - loc)  # (..., K), shared by the responsibilities
-        resp = torch.softmax(mix.log_weights + student_t_log_density(df, delta, half_logdet_scale, d), -1)
-        w = resp * (df + d) / (df + delta)
-        hessian = (w[..., None, None] * prec).sum(-3)
-        x_new = torch.cholesky_solve((w[..., None] * prec_loc).sum(-2).unsqueeze(-1),
-                                     safe_cholesky(hessian, "mode-finding curvature")).squeeze(-1)
-        step = (x_new - x).abs().max()
-        x = x_new
-        if float(step) <= tol * (1.0 + float(x.abs().max())):
-            break
-    return x
+    from .task import Task
+
+    blocks = dict(getattr(model, "blocks", DEFAULT_BLOCKS))
+    basis = getattr(model, "basis", None)
+    n_steps = 639 if basis is None else basis.n_steps
+    if _DEFAULT_GOAL[0] not in blocks or "robot" not in blocks:
+        raise ValueError(f"the model's blocks {list(blocks)} are not the default layout "
+                         "(robot, object): pass task=torchpromp.Task(...) describing them")
+    box = torch.tensor(_DEFAULT_GOAL_BOUNDS, dtype=DEFAULT_DTYPE)
+    return Task(blocks=blocks, robot="robot", goal=_DEFAULT_GOAL, goal_bounds=box, n_steps=n_steps)
 
 
 class BayesianProMP:
@@ -185,7 +176,7 @@ class BayesianProMP:
         if not isinstance(basis, RBFBasis):
             raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
         self._blocks_given = blocks is not None
-        blocks = {"robot": 7, "object": 3} if blocks is None else dict(blocks)
+        blocks = dict(DEFAULT_BLOCKS) if blocks is None else dict(blocks)
         if not blocks:
             raise ValueError("blocks must name at least one block of state dimensions")
         for name, size in blocks.items():
@@ -348,13 +339,45 @@ class BayesianProMP:
         if self.bgmm_options.get("warm_start") and previous is not None and previous.n_components == K:
             bgmm = previous  # continue from the previous fit (Alg 3's refits)
         else:
-            from .bgmm import BayesianGMM
-
-            bgmm = BayesianGMM(n_components=K, covariance_prior=self.covariance_prior,
-                               mean_precision_prior=self.mean_precision_prior, random_state=self.random_state,
-                               **self.bgmm_options)
+            bgmm = self._new_bgmm(K)
         self._set_fit(W.clone(), bgmm.fit(W))
         return self
+
+    def _new_bgmm(self, n_components: int, **options: Any) -> BayesianGMM:
+        from .bgmm import BayesianGMM
+
+        options = {**self.bgmm_options, **options}
+        return BayesianGMM(n_components=n_components, covariance_prior=self.covariance_prior,
+                           mean_precision_prior=self.mean_precision_prior,
+                           random_state=self.random_state, **options)
+
+    def refit_predictive(self, weights: Any):
+        """Predictive of BGMMs fitted to ``weights (..., N, D·M)`` with this model's settings, seed.
+
+        The fit :meth:`fit_weights` would make (same priors, options, seed and component rule) for
+        each batch entry — in one batched fit — without changing this model: what Alg 3 needs to
+        score many hypothetical data sets ``W ∪ {w_new}``. ``warm_start`` is not applied (each fit
+        starts afresh).
+
+        Returns
+        -------
+        StudentTMixture
+            Over all ``D·M`` weights, batch ``weights.shape[:-2]``.
+        """
+        W = as_float_tensor(weights, "weights", dtype=self.basis.dtype, device=self.basis.device)
+        n_weights = self.n_dims * self.basis.n_basis
+        if W.dim() < 2 or W.shape[-1] != n_weights or W.shape[-2] < 2:
+            raise ValueError(f"weights must have shape (..., N, {n_weights}) with N >= 2; "
+                             f"got {tuple(W.shape)}")
+        check_finite(W, "weights")
+        n = W.shape[-2]
+        K = paper_n_components(n) if self.n_components is None else self.n_components
+        if not isinstance(K, int):
+            raise ValueError(f"refit_predictive needs a fixed or the paper's component rule; "
+                             f"got n_components={self.n_components!r}")
+        if K > n:
+            raise ValueError(f"n_components = {K} must be <= the number of data points {n}")
+        return self._new_bgmm(K, warm_start=False).fit(W).predictive()
 
     def _set_fit(self, weights: torch.Tensor, bgmm: BayesianGMM) -> None:
         self.weights_ = weights
@@ -399,28 +422,50 @@ class BayesianProMP:
         times = [time] if isinstance(time, int) else time
         return self.basis.via_point_map(times, state_dims, self.n_dims)
 
-    def goal_joint(self, time: int | Sequence[int] = -1, block: str = "object", dims: Sequence[int] | int = (0, 1),
-                   output: str = "robot"):
-        """Joint t-mixture of ``[w_output ; A w]``: output-block weights first, the ``k`` via-point values last.
+    def goal_map(self, time: int | Sequence[int] = -1, block: str = "object",
+                 dims: Sequence[int] | int = (0, 1), output: str | None = "robot") -> torch.Tensor:
+        """The goal-conditioning map ``[I_output ; A]`` ``(n_out + k, D·M)``.
 
-        Conditioning it on its last ``k`` dimensions equals conditioning on the via-point.
-        Cached per argument set until the next fit.
+        Rows ``I_output`` select the ``output`` block's weights (all ``D·M`` weights for
+        ``output=None``), rows ``A`` (:meth:`via_point_map`) give the ``k`` via-point values of
+        ``dims`` of ``block`` at ``time``. Pushing a weight distribution through it gives the joint
+        whose conditioning on its last ``k`` dimensions is conditioning on the via-point.
+        """
+        self._check_block(block)
+        A = self.via_point_map(time, block, dims)
+        if output is None:
+            return torch.cat([torch.eye(A.shape[-1], dtype=A.dtype, device=A.device), A], 0)
+        self._check_block(output, "output")
+        if block == output:
+            raise ValueError(f"block and output must differ (a via-point on the output block {output!r} "
+                             "makes [I ; A] rank-deficient; condition_on_via_points handles that case); "
+                             f"valid blocks are {list(self.blocks)}")
+        index = self.block_index(output)
+        select = torch.zeros(index.numel(), A.shape[-1], dtype=A.dtype, device=A.device)
+        select[torch.arange(select.shape[0]), index] = 1.0
+        return torch.cat([select, A], 0)
+
+    def goal_joint(self, time: int | Sequence[int] = -1, block: str = "object",
+                   dims: Sequence[int] | int = (0, 1), output: str | None = "robot", noise: float = 0.0):
+        """Joint t-mixture of ``[w_output ; A w]``: output-block weights first, the ``k`` via-point
+        values last.
+
+        The predictive pushed through :meth:`goal_map`; conditioning it on its last ``k``
+        dimensions equals conditioning on the via-point. ``output=None`` keeps all weights — then
+        the map is rank-deficient and needs a ``noise > 0`` variance on every output. Cached per
+        argument set until the next fit.
         """
         self._check_fitted()
-        self._check_block(output, "output")
-        self._check_block(block)
-        if block == output:
-            raise ValueError(f"block and output must differ (a via-point on the output block {output!r} makes "
-                             f"[I ; A] rank-deficient; condition_on_via_points handles that case); "
-                             f"valid blocks are {list(self.blocks)}")
+        if output is None and not noise > 0:
+            raise ValueError("output=None (all weights) needs noise > 0 (the map [I ; A] is "
+                             f"rank-deficient); got noise={noise!r}")
         times = [time] if isinstance(time, int) else list(time)
+        self._check_block(block)
         key = (output, block, tuple(as_index(times, self.basis.n_steps, "time").tolist()),
-               tuple(as_index(dims, self.blocks[block], "dims").tolist()))
+               tuple(as_index(dims, self.blocks[block], "dims").tolist()), float(noise))
         if key not in self._joint_cache:
-            A = self.via_point_map(time, block, dims)
-            select = torch.zeros(self.block_index(output).numel(), A.shape[-1], dtype=A.dtype, device=A.device)
-            select[torch.arange(select.shape[0]), self.block_index(output)] = 1.0
-            self._joint_cache[key] = self.predictive_.affine(torch.cat([select, A], 0))
+            G = self.goal_map(time, block, dims, output)
+            self._joint_cache[key] = self.predictive_.affine(G, noise=noise)
         return self._joint_cache[key]
 
     def condition_on_goal(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
@@ -549,7 +594,7 @@ class BayesianProMP:
                     dims: Sequence[int] | int = (0, 1), output: str = "robot", n_iter: int = 20) -> torch.Tensor:
         """Most probable ``output`` weights ``(..., n_out)`` given the via-point: the mode of the conditional
         mixture, from the best component mean refined by monotone (MM / mean-shift) ascent steps."""
-        return _t_mixture_mode(self.condition_on_goal(goal, time, block, dims, output), n_iter=n_iter)
+        return self.condition_on_goal(goal, time, block, dims, output).mode(n_iter=n_iter)
 
     def map_trajectory(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
                        dims: Sequence[int] | int = (0, 1), output: str = "robot", n_iter: int = 20) -> torch.Tensor:
@@ -560,12 +605,20 @@ class BayesianProMP:
         """
         return self.basis.trajectory(self.map_weights(goal, time, block, dims, output, n_iter))
 
-    def goal_policy(self, goals: Any) -> torch.Tensor:
-        """MAP robot joint trajectories ``(n, T, 7)`` for final object positions ``goals (n, 2)`` (x, y)."""
+    def goal_policy(self, goals: Any, time: int | Sequence[int] = -1, block: str = "object",
+                    dims: Sequence[int] | int = (0, 1), output: str = "robot") -> torch.Tensor:
+        """MAP ``output`` trajectories ``(n, T, D_output)`` for goals ``(n, q)``, ``q = len(dims)``.
+
+        The goal is the value of ``dims`` of ``block`` at ``time``; the defaults are the Panda
+        throw's final object (x, y) and its 7 joints (a :class:`~torchpromp.Task` gives its own:
+        ``model.goal_policy(goals, **task.via_point())``).
+        """
         g = as_float_tensor(goals, "goals", dtype=self.basis.dtype, device=self.basis.device)
-        if g.dim() != 2 or g.shape[-1] != 2:
-            raise ValueError(f"goals must have shape (n, 2) (final object x, y); got {tuple(g.shape)}")
-        return self.map_trajectory(g)
+        q = len(as_index(dims, self.blocks[self._check_block(block)], "dims"))
+        if g.dim() != 2 or g.shape[-1] != q:
+            raise ValueError(f"goals must have shape (n, {q}) (dims {dims} of block {block!r}); "
+                             f"got {tuple(g.shape)}")
+        return self.map_trajectory(g, time, block, dims, output)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:

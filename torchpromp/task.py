@@ -33,25 +33,11 @@ import torch
 
 from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int
 
-__all__ = ["Task", "TaskError", "as_box", "box_from_pairs", "box_grid", "goal_set"]
-
-
-class TaskError(ValueError):
-    """A task's callable failed or returned something unusable; the data gathered so far is attached.
-
-    Attributes
-    ----------
-    partial:
-        Whatever the raising code had gathered before the failure (e.g. a
-        :class:`torchpromp.active.LearningResult`), or None.
-    """
-
-    def __init__(self, message: str, partial: Any = None) -> None:
-        super().__init__(message)
-        self.partial = partial
+__all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "goal_set"]
 
 
 # ----------------------------------------------------------------------------------------- boxes
+
 
 def as_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
     """Validate a box ``(2, q)``: row 0 the lower corner, row 1 the upper corner -> float tensor copy.
@@ -61,17 +47,23 @@ def as_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE
     """
     box = as_float_tensor(bounds, name, dtype=dtype)
     if box.dim() != 2 or box.shape[0] != 2 or box.shape[1] < 1:
-        raise ValueError(f"{name} must be a (2, q) tensor (row 0 lower corner, row 1 upper corner, q >= 1); "
-                         f"got shape {tuple(box.shape)}")
+        raise ValueError(
+            f"{name} must be a (2, q) tensor (row 0 lower corner, row 1 upper corner, q >= 1); "
+            f"got shape {tuple(box.shape)}"
+        )
     check_finite(box, name)
     bad = (box[0] >= box[1]).nonzero().flatten().tolist()
     if bad:
-        raise ValueError(f"{name} must have lower < upper in every dimension (row 0 < row 1); not so in "
-                         f"dimension(s) {bad}: {box.tolist()}")
+        raise ValueError(
+            f"{name} must have lower < upper in every dimension (row 0 < row 1); not so in "
+            f"dimension(s) {bad}: {box.tolist()}"
+        )
     return box.clone()
 
 
-def box_from_pairs(pairs: Any, name: str = "goal_space", dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
+def box_from_pairs(
+    pairs: Any, name: str = "goal_space", dtype: torch.dtype = DEFAULT_DTYPE
+) -> torch.Tensor:
     """``((lo_0, hi_0), (lo_1, hi_1), …)`` -> the ``(2, q)`` box ``[[lo_0, lo_1, …], [hi_0, hi_1, …]]``.
 
     The pairs form is the older convention (kept for one release, see
@@ -79,11 +71,15 @@ def box_from_pairs(pairs: Any, name: str = "goal_space", dtype: torch.dtype = DE
     """
     pairs_t = as_float_tensor(pairs, name, dtype=dtype)
     if pairs_t.dim() != 2 or pairs_t.shape[1] != 2 or pairs_t.shape[0] < 1:
-        raise ValueError(f"{name} must be ((lo, hi), ...) pairs, one per goal dimension; "
-                         f"got shape {tuple(pairs_t.shape)}")
+        raise ValueError(
+            f"{name} must be ((lo, hi), ...) pairs, one per goal dimension; "
+            f"got shape {tuple(pairs_t.shape)}"
+        )
     check_finite(pairs_t, name)
     if not (pairs_t[:, 1] > pairs_t[:, 0]).all():
-        raise ValueError(f"{name} must have positive extent (lo < hi in every pair); got {pairs_t.tolist()}")
+        raise ValueError(
+            f"{name} must have positive extent (lo < hi in every pair); got {pairs_t.tolist()}"
+        )
     return pairs_t.T.contiguous()
 
 
@@ -94,8 +90,13 @@ def box_grid(bounds: torch.Tensor, n: int, interior: bool = False) -> torch.Tens
     ``interior=True``: the centres of an ``n**q`` partition of the box (``n >= 1``), none on the
     boundary.
     """
-    bounds = as_box(bounds, "bounds", dtype=bounds.dtype if isinstance(bounds, torch.Tensor) and
-                    bounds.is_floating_point() else DEFAULT_DTYPE)
+    bounds = as_box(
+        bounds,
+        "bounds",
+        dtype=bounds.dtype
+        if isinstance(bounds, torch.Tensor) and bounds.is_floating_point()
+        else DEFAULT_DTYPE,
+    )
     n = check_int(n, "grid size", 1 if interior else 2)
     lo, hi = bounds[0], bounds[1]
     q = bounds.shape[1]
@@ -107,8 +108,9 @@ def box_grid(bounds: torch.Tensor, n: int, interior: bool = False) -> torch.Tens
     return torch.cartesian_prod(*axes).reshape(-1, q)
 
 
-def goal_set(bounds: torch.Tensor, n: int, kind: Literal["grid", "interior", "sobol"] = "grid",
-             seed: int = 0) -> torch.Tensor:
+def goal_set(
+    bounds: torch.Tensor, n: int, kind: Literal["grid", "interior", "sobol"] = "grid", seed: int = 0
+) -> torch.Tensor:
     """Evaluation or expectation goals over a box ``bounds (2, q)`` -> ``(G, q)``, for any ``q``.
 
     ``kind="grid"``: :func:`box_grid` with ``n`` points per axis (``G = n**q``, edges included);
@@ -122,12 +124,15 @@ def goal_set(bounds: torch.Tensor, n: int, kind: Literal["grid", "interior", "so
         raise ValueError(f"kind must be 'grid', 'interior' or 'sobol'; got {kind!r}")
     box = as_box(bounds, "bounds")
     n = check_int(n, "number of goals", 1)
-    engine = torch.quasirandom.SobolEngine(box.shape[1], scramble=True, seed=check_int(seed, "seed"))
+    engine = torch.quasirandom.SobolEngine(
+        box.shape[1], scramble=True, seed=check_int(seed, "seed")
+    )
     u = engine.draw(n, dtype=box.dtype)
     return box[0] + u * (box[1] - box[0])
 
 
 # ----------------------------------------------------------------------------------------- task
+
 
 def _check_callable(value: Any, name: str) -> Any:
     if value is not None and not callable(value):
@@ -197,7 +202,9 @@ class Task:
     def __post_init__(self) -> None:
         put = object.__setattr__
         if not isinstance(self.blocks, Mapping) or not self.blocks:
-            raise ValueError(f"Task.blocks must be a non-empty mapping name -> width; got {self.blocks!r}")
+            raise ValueError(
+                f"Task.blocks must be a non-empty mapping name -> width; got {self.blocks!r}"
+            )
         blocks = {}
         for key, width in self.blocks.items():
             if not isinstance(key, str):
@@ -205,47 +212,69 @@ class Task:
             blocks[key] = check_int(width, f"Task.blocks[{key!r}]", 1)
         put(self, "blocks", blocks)
         if self.robot not in blocks:
-            raise ValueError(f"Task.robot must name one of the blocks {list(blocks)}; got {self.robot!r}")
+            raise ValueError(
+                f"Task.robot must name one of the blocks {list(blocks)}; got {self.robot!r}"
+            )
         if not (isinstance(self.goal, (tuple, list)) and len(self.goal) == 2):
-            raise ValueError(f"Task.goal must be (block, dims), e.g. ('object', (0, 1)); got {self.goal!r}")
+            raise ValueError(
+                f"Task.goal must be (block, dims), e.g. ('object', (0, 1)); got {self.goal!r}"
+            )
         block, dims = self.goal
         if block not in blocks:
-            raise ValueError(f"Task.goal block must be one of the blocks {list(blocks)}; got {block!r}")
+            raise ValueError(
+                f"Task.goal block must be one of the blocks {list(blocks)}; got {block!r}"
+            )
         if block == self.robot:
             raise ValueError(f"Task.goal block must differ from the robot block {self.robot!r}")
         try:
-            index = as_index(dims, blocks[block], f"Task.goal dims of block {block!r} (width {blocks[block]})")
+            index = as_index(
+                dims, blocks[block], f"Task.goal dims of block {block!r} (width {blocks[block]})"
+            )
         except TypeError as exc:
             raise ValueError(str(exc)) from exc
         put(self, "goal", (block, tuple(index.tolist())))
         q = len(self.goal[1])
         put(self, "goal_bounds", as_box(self.goal_bounds, "Task.goal_bounds"))
         if self.goal_bounds.shape[1] != q:
-            raise ValueError(f"Task.goal_bounds must be (2, {q}) for the {q} goal dims; "
-                             f"got shape {tuple(self.goal_bounds.shape)}")
+            raise ValueError(
+                f"Task.goal_bounds must be (2, {q}) for the {q} goal dims; "
+                f"got shape {tuple(self.goal_bounds.shape)}"
+            )
         put(self, "n_steps", check_int(self.n_steps, "Task.n_steps", 2))
         goal_time = self.goal_time
-        if isinstance(goal_time, bool) or not isinstance(goal_time, numbers.Integral) or not (
-                -self.n_steps <= goal_time < self.n_steps):
-            raise ValueError(f"Task.goal_time must be an integer step in [-{self.n_steps}, {self.n_steps}); "
-                             f"got {goal_time!r}")
+        if (
+            isinstance(goal_time, bool)
+            or not isinstance(goal_time, numbers.Integral)
+            or not (-self.n_steps <= goal_time < self.n_steps)
+        ):
+            raise ValueError(
+                f"Task.goal_time must be an integer step in [-{self.n_steps}, {self.n_steps}); "
+                f"got {goal_time!r}"
+            )
         put(self, "goal_time", int(goal_time))
-        if isinstance(self.dt, bool) or not (isinstance(self.dt, numbers.Real) and math.isfinite(self.dt)
-                                             and self.dt > 0):
+        if isinstance(self.dt, bool) or not (
+            isinstance(self.dt, numbers.Real) and math.isfinite(self.dt) and self.dt > 0
+        ):
             raise ValueError(f"Task.dt must be a finite number of seconds > 0; got {self.dt!r}")
         put(self, "dt", float(self.dt))
         n_robot = blocks[self.robot]
         if self.joint_limits is not None:
             limits = as_float_tensor(self.joint_limits, "Task.joint_limits", dtype=DEFAULT_DTYPE)
             if limits.shape != (2, n_robot):
-                raise ValueError(f"Task.joint_limits must be (2, {n_robot}) (lower row, upper row) for the "
-                                 f"robot block {self.robot!r}; got shape {tuple(limits.shape)}")
+                raise ValueError(
+                    f"Task.joint_limits must be (2, {n_robot}) (lower row, upper row) for the "
+                    f"robot block {self.robot!r}; got shape {tuple(limits.shape)}"
+                )
             put(self, "joint_limits", as_box(limits, "Task.joint_limits"))
         if self.velocity_limits is not None:
-            vel = as_float_tensor(self.velocity_limits, "Task.velocity_limits", dtype=DEFAULT_DTYPE).clone()
+            vel = as_float_tensor(
+                self.velocity_limits, "Task.velocity_limits", dtype=DEFAULT_DTYPE
+            ).clone()
             if vel.shape != (n_robot,):
-                raise ValueError(f"Task.velocity_limits must be ({n_robot},) for the robot block "
-                                 f"{self.robot!r}; got shape {tuple(vel.shape)}")
+                raise ValueError(
+                    f"Task.velocity_limits must be ({n_robot},) for the robot block "
+                    f"{self.robot!r}; got shape {tuple(vel.shape)}"
+                )
             if not (torch.isfinite(vel).all() and (vel > 0).all()):
                 raise ValueError(f"Task.velocity_limits must be finite and > 0; got {vel.tolist()}")
             put(self, "velocity_limits", vel)
@@ -306,7 +335,12 @@ class Task:
 
         E.g. ``model.condition_on_goal(goal, **task.via_point())``.
         """
-        return {"time": self.goal_time, "block": self.goal_block, "dims": self.goal_dims, "output": self.robot}
+        return {
+            "time": self.goal_time,
+            "block": self.goal_block,
+            "dims": self.goal_dims,
+            "output": self.robot,
+        }
 
     def goal_of(self, trajectories: torch.Tensor) -> torch.Tensor:
         """The goal reached by ``trajectories (..., n_steps, D)`` -> ``(..., q)``."""
@@ -332,8 +366,10 @@ class Task:
         except TypeError as exc:
             raise ValueError(str(exc)) from exc
         if traj.shape != (self.n_steps, self.n_dims):
-            raise ValueError(f"{name} must have shape (n_steps, D) = ({self.n_steps}, {self.n_dims}) "
-                             f"(blocks {self.blocks}); got {tuple(traj.shape)}")
+            raise ValueError(
+                f"{name} must have shape (n_steps, D) = ({self.n_steps}, {self.n_dims}) "
+                f"(blocks {self.blocks}); got {tuple(traj.shape)}"
+            )
         check_finite(traj, name)
         return traj.detach().clone()
 
@@ -342,19 +378,25 @@ class Task:
         if isinstance(trajectories, (list, tuple)):
             if not trajectories:
                 raise ValueError(f"{name} must hold at least one trajectory")
-            return torch.stack([self.check_trajectory(t, f"{name}[{i}]") for i, t in enumerate(trajectories)])
+            return torch.stack(
+                [self.check_trajectory(t, f"{name}[{i}]") for i, t in enumerate(trajectories)]
+            )
         trajs = as_float_tensor(trajectories, name, dtype=DEFAULT_DTYPE)
         if trajs.dim() != 3 or trajs.shape[1:] != (self.n_steps, self.n_dims):
-            raise ValueError(f"{name} must have shape (N, n_steps, D) = (N, {self.n_steps}, {self.n_dims}); "
-                             f"got {tuple(trajs.shape)}")
+            raise ValueError(
+                f"{name} must have shape (N, n_steps, D) = (N, {self.n_steps}, {self.n_dims}); "
+                f"got {tuple(trajs.shape)}"
+            )
         return check_finite(trajs, name).detach().clone()
 
     def check_goal(self, goal: Any, name: str = "goal") -> torch.Tensor:
         """``goal`` as a float64 ``(q,)`` tensor, or ``ValueError`` naming ``name``."""
         g = as_float_tensor(goal, name, dtype=DEFAULT_DTYPE)
         if g.shape != (self.goal_size,):
-            raise ValueError(f"{name} must have shape ({self.goal_size},) (goal dims {self.goal_dims} of "
-                             f"block {self.goal_block!r}); got {tuple(g.shape)}")
+            raise ValueError(
+                f"{name} must have shape ({self.goal_size},) (goal dims {self.goal_dims} of "
+                f"block {self.goal_block!r}); got {tuple(g.shape)}"
+            )
         return check_finite(g, name)
 
     def run_demonstrate(self, goal: Any) -> torch.Tensor:
@@ -364,7 +406,9 @@ class Task:
         another shape or a NaN; exceptions of the demonstrator itself pass through unchanged.
         """
         if self.demonstrate is None:
-            raise ValueError(f"task {self.name!r} has no demonstrate callable (Task.demonstrate is None)")
+            raise ValueError(
+                f"task {self.name!r} has no demonstrate callable (Task.demonstrate is None)"
+            )
         goal = self.check_goal(goal)
         return self.check_trajectory(self.demonstrate(goal.clone()), "Task.demonstrate(goal)")
 
@@ -374,9 +418,13 @@ class Task:
             raise ValueError(f"task {self.name!r} has no execute callable (Task.execute is None)")
         robot = as_float_tensor(robot_trajectory, "robot_trajectory", dtype=DEFAULT_DTYPE)
         if robot.shape != (self.n_steps, self.robot_size):
-            raise ValueError(f"robot_trajectory must have shape ({self.n_steps}, {self.robot_size}); "
-                             f"got {tuple(robot.shape)}")
-        return self.check_trajectory(self.execute(robot.detach().clone()), "Task.execute(robot_trajectory)")
+            raise ValueError(
+                f"robot_trajectory must have shape ({self.n_steps}, {self.robot_size}); "
+                f"got {tuple(robot.shape)}"
+            )
+        return self.check_trajectory(
+            self.execute(robot.detach().clone()), "Task.execute(robot_trajectory)"
+        )
 
     def run_cost(self, model: Any) -> dict:
         """Call ``cost(model)`` and check that it returns a mapping (``TypeError`` otherwise)."""
@@ -384,7 +432,9 @@ class Task:
             return {}
         result = self.cost(model)
         if not isinstance(result, Mapping):
-            raise TypeError(f"Task.cost(model) must return a dict of metrics; got {type(result).__name__}")
+            raise TypeError(
+                f"Task.cost(model) must return a dict of metrics; got {type(result).__name__}"
+            )
         return dict(result)
 
     # ------------------------------------------------------------------ model
@@ -397,8 +447,12 @@ class Task:
         from .basis import RBFBasis
         from .promp import BayesianProMP
 
-        return BayesianProMP(RBFBasis(n_basis=n_basis, n_steps=self.n_steps), blocks=dict(self.blocks),
-                             random_state=random_state, **options)
+        return BayesianProMP(
+            RBFBasis(n_basis=n_basis, n_steps=self.n_steps),
+            blocks=dict(self.blocks),
+            random_state=random_state,
+            **options,
+        )
 
     def replace(self, **changes: Any) -> Task:
         """A copy with ``changes`` applied (validated again)."""

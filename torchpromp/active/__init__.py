@@ -1,30 +1,89 @@
-"""Active learning (paper Section IV, docs/active_learning.md): Alg 1, Alg 2, Alg 3, baselines,
-modalities.
+"""Active learning (paper Section IV): Alg 1, Alg 2, Alg 3, baselines, modalities, the learning loop.
+
+Everything task-specific — blocks, robot block, goal, goal box, limits, step duration, where data
+comes from — is read from a :class:`torchpromp.Task`.
 
 Example
 -------
->>> from torchpromp import active, optim                                  # doctest: +SKIP
->>> obj = active.ImitationObjective(model)                                # Alg 1 objective
->>> goal, h = optim.maximize(obj, obj.bounds, method="gradient")
->>> modalities = [active.ImitationModality(oracle), active.IntrinsicModality(env)]
->>> choice = active.choose_modality(modalities, model, torch.Generator().manual_seed(0))  # Alg 3
->>> choice.name, choice.eers, choice.margin
+>>> import torchpromp as tp                                                  # doctest: +SKIP
+>>> result = tp.active.learn(task, demos, strategy="active", n_iterations=5)  # Alg 3, task-first
+>>> obj = tp.active.ImitationObjective(result.model, task)                   # Alg 1 objective
+>>> goal, h = tp.optim.maximize(obj, obj.bounds, method="gradient")
 """
 
-from ._space import DEFAULT_GOAL_SPACE, PCAPlane, box_grid, goal_bounds, goal_grid, pca_plane
+import warnings as _warnings
+
+from ._space import PCAPlane, box_grid, default_ee_grid, goal_bounds, goal_grid, pca_plane
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights
 from .eer import expected_entropy, expected_entropy_reduction, refit_with
-from .modalities import (Choice, GoalFeedbackModality, ImitationModality, IntrinsicModality, Modality,
-                         Proposal, choose_modality, most_probable, rate_limit)
-from .objectives import ImitationObjective, IntrinsicObjective, goal_marginal
-from .session import STRATEGIES, run_session
+from .modalities import (
+    MODALITIES,
+    Choice,
+    GoalFeedbackModality,
+    ImitationModality,
+    IntrinsicModality,
+    Modality,
+    Proposal,
+    choose_modality,
+    make_modality,
+    most_probable,
+    rate_limit,
+)
+from .objectives import (
+    ImitationObjective,
+    IntrinsicObjective,
+    check_acquisition_options,
+    goal_marginal,
+)
+from .session import STRATEGIES, Learner, LearningResult, learn, run_session, task_modalities
 
 __all__ = [
-    "DEFAULT_GOAL_SPACE", "PCAPlane", "box_grid", "goal_bounds", "goal_grid", "pca_plane",
-    "min_likelihood_goal", "random_goal", "random_robot_weights",
-    "expected_entropy", "expected_entropy_reduction", "refit_with",
-    "Choice", "GoalFeedbackModality", "ImitationModality", "IntrinsicModality", "Modality", "Proposal",
-    "choose_modality", "most_probable", "rate_limit",
-    "ImitationObjective", "IntrinsicObjective", "goal_marginal",
-    "STRATEGIES", "run_session",
+    "PCAPlane",
+    "box_grid",
+    "default_ee_grid",
+    "goal_bounds",
+    "goal_grid",
+    "pca_plane",
+    "min_likelihood_goal",
+    "random_goal",
+    "random_robot_weights",
+    "expected_entropy",
+    "expected_entropy_reduction",
+    "refit_with",
+    "MODALITIES",
+    "Choice",
+    "GoalFeedbackModality",
+    "ImitationModality",
+    "IntrinsicModality",
+    "Modality",
+    "Proposal",
+    "choose_modality",
+    "make_modality",
+    "most_probable",
+    "rate_limit",
+    "ImitationObjective",
+    "IntrinsicObjective",
+    "check_acquisition_options",
+    "goal_marginal",
+    "STRATEGIES",
+    "Learner",
+    "LearningResult",
+    "learn",
+    "run_session",
+    "task_modalities",
 ]
+
+
+def __getattr__(name: str):
+    if name == "DEFAULT_GOAL_SPACE":
+        _warnings.warn(
+            "torchpromp.active.DEFAULT_GOAL_SPACE is deprecated; use a Task's goal_bounds "
+            "(e.g. torchpromp.sim.panda_throw_task().goal_bounds, a (2, q) box)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        from ..promp import default_task
+
+        box = default_task().goal_bounds
+        return tuple((float(box[0, j]), float(box[1, j])) for j in range(box.shape[1]))
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

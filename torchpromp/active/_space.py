@@ -9,61 +9,58 @@ from typing import Sequence
 import torch
 
 from .._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_int
+from ..promp import default_task
+from ..task import Task, box_from_pairs, box_grid, goal_set
+from ._layout import warn_goal_space
 
-__all__ = ["DEFAULT_GOAL_SPACE", "goal_bounds", "goal_grid", "box_grid", "PCAPlane", "pca_plane"]
-
-#: The goal rectangle of the Panda benchmark, ``((x_min, x_max), (y_min, y_max))`` in metres
-#: (docs/simulator.md#the-world; equal to ``torchpromp.sim.GOAL_SPACE``, which ``active`` does not
-#: import).
-DEFAULT_GOAL_SPACE: tuple[tuple[float, float], tuple[float, float]] = ((0.35, 1.5), (-0.3, 0.3))
+__all__ = ["goal_bounds", "goal_grid", "box_grid", "default_ee_grid", "PCAPlane", "pca_plane"]
 
 
-def goal_bounds(goal_space: Sequence[Sequence[float]] | torch.Tensor | None = None,
-                dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
-    """Box ``((x_min, x_max), (y_min, y_max))`` -> bounds tensor ``(2, 2)`` = ``[[x_min, y_min], [x_max, y_max]]``.
+def goal_bounds(
+    goal_space: Sequence[Sequence[float]] | torch.Tensor | None = None,
+    dtype: torch.dtype = DEFAULT_DTYPE,
+) -> torch.Tensor:
+    """Deprecated: ``((lo_0, hi_0), (lo_1, hi_1), …)`` -> the ``(2, q)`` box; use a ``Task``'s ``goal_bounds``.
 
-    Raises ``ValueError`` for a box of zero (or negative) area or non-finite edges.
+    ``None`` gives the box of :func:`torchpromp.promp.default_task`. Raises ``ValueError`` for a box
+    of zero (or negative) extent or non-finite edges.
     """
-    space = as_float_tensor(DEFAULT_GOAL_SPACE if goal_space is None else goal_space, "goal_space",
-                            dtype=dtype)
-    if space.shape != (2, 2):
-        raise ValueError("goal_space must be ((x_min, x_max), (y_min, y_max)); "
-                         f"got shape {tuple(space.shape)}")
-    check_finite(space, "goal_space")
-    if not (space[:, 1] > space[:, 0]).all():
-        raise ValueError(f"goal_space must have positive area (x_min < x_max and y_min < y_max); got {space.tolist()}")
-    return space.T.contiguous()
-
-
-def box_grid(bounds: torch.Tensor, n: int, interior: bool = False) -> torch.Tensor:
-    """Regular ``n × n`` grid over a 2-D box ``bounds (2, 2)`` -> ``(n*n, 2)``, x-major.
-
-    ``interior=False``: ``n >= 2`` evenly spaced values per axis, edges and corners included;
-    ``interior=True``: the centres of an ``n × n`` partition of the box (``n >= 1``), none on the
-    boundary.
-    """
-    n = check_int(n, "grid size", 1 if interior else 2)
-    lo, hi = bounds[0], bounds[1]
-    if interior:
-        offsets = torch.arange(n, dtype=bounds.dtype, device=bounds.device) + 0.5
-        axes = [lo[j] + (hi[j] - lo[j]) * offsets / n for j in range(2)]
-    else:
-        axes = [torch.linspace(float(lo[j]), float(hi[j]), n, dtype=bounds.dtype) for j in range(2)]
-    return torch.cartesian_prod(*axes)
+    if goal_space is None:
+        return default_task().goal_bounds.to(dtype)
+    warn_goal_space("goal_bounds", stacklevel=3)
+    return box_from_pairs(goal_space, "goal_space", dtype=dtype)
 
 
 def goal_grid(goal_space=None, n: int = 10, dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
-    """Regular ``n × n`` grid of goals over the goal space -> ``(n*n, 2)`` (the expectation of eq 20)."""
-    return box_grid(goal_bounds(goal_space, dtype), n)
+    """Deprecated: a regular ``n`` per axis grid over a ``((lo, hi), …)`` goal space; use ``task.grid(n)``."""
+    n = check_int(n, "grid size", 2)
+    if goal_space is None:
+        return box_grid(default_task().goal_bounds.to(dtype), n)
+    warn_goal_space("goal_grid", stacklevel=3)
+    return box_grid(box_from_pairs(goal_space, "goal_space", dtype=dtype), n)
 
 
-def ee_grid(grid: torch.Tensor | None, goal_space=None) -> torch.Tensor:
-    """The goals of the expectation of eq 20: ``grid (G, 2)``, by default the 10 × 10 goal grid."""
+def default_ee_grid(task: Task) -> torch.Tensor:
+    """The goals of the expectation of eq 20 when none are given: ``(G, q)``.
+
+    A 10-per-axis grid over the goal box for ``q <= 2`` (the paper's 10 × 10), a fixed set of 100
+    scrambled Sobol points (seed 0) for ``q > 2``, where a grid would grow as ``10**q``.
+    """
+    if task.goal_size <= 2:
+        return task.grid(10)
+    return goal_set(task.goal_bounds, 100, "sobol", seed=0)
+
+
+def ee_grid(grid: torch.Tensor | None, task: Task) -> torch.Tensor:
+    """The goals of the expectation of eq 20: ``grid (G, q)``, by default :func:`default_ee_grid`."""
     if grid is None:
-        return goal_grid(goal_space, 10)
+        return default_ee_grid(task)
     grid = check_finite(as_float_tensor(grid, "goal_grid"), "goal_grid")
-    if grid.dim() != 2 or grid.shape[0] == 0 or grid.shape[1] != 2:
-        raise ValueError(f"goal_grid must be (G, 2) with G >= 1 goals; got shape {tuple(grid.shape)}")
+    q = task.goal_size
+    if grid.dim() != 2 or grid.shape[0] == 0 or grid.shape[1] != q:
+        raise ValueError(
+            f"goal_grid must be (G, {q}) with G >= 1 goals; got shape {tuple(grid.shape)}"
+        )
     return grid
 
 
@@ -114,7 +111,9 @@ def pca_plane(weights: torch.Tensor, n_std: float = 3.0, min_std_ratio: float = 
     """
     w = check_finite(as_float_tensor(weights, "weights", min_dim=2), "weights")
     if w.dim() != 2 or w.shape[0] < 2 or w.shape[1] < 2:
-        raise ValueError(f"weights must be (N, d) with N >= 2 data points and d >= 2; got {tuple(w.shape)}")
+        raise ValueError(
+            f"weights must be (N, d) with N >= 2 data points and d >= 2; got {tuple(w.shape)}"
+        )
     if not (n_std > 0 and math.isfinite(n_std)):
         raise ValueError(f"n_std must be a finite number > 0; got {n_std!r}")
     if not 0 < min_std_ratio <= 1:
@@ -124,8 +123,10 @@ def pca_plane(weights: torch.Tensor, n_std: float = 3.0, min_std_ratio: float = 
     _, sing, vh = torch.linalg.svd(centred, full_matrices=False)
     std = sing / math.sqrt(w.shape[0] - 1)
     if std[0] <= 1e-12 * max(1.0, float(mean.abs().max())):
-        raise ValueError("weights has (numerically) zero spread: the PCA plane is undefined; "
-                         "give at least two distinct demonstrations")
+        raise ValueError(
+            "weights has (numerically) zero spread: the PCA plane is undefined; "
+            "give at least two distinct demonstrations"
+        )
     u1 = _fix_sign(vh[0])
     if sing.numel() > 1 and std[1] > 1e-8 * std[0]:
         u2 = _fix_sign(vh[1] - (vh[1] @ u1) * u1)

@@ -1,9 +1,8 @@
 """Expected epistemic entropy (eq 20) and its expected reduction by one new data point (eq 21–24).
 
-Only differences of EER between modalities are meaningful (docs/design_choices.md#active-learning:
-the number of components
-changes with N), and the refit must be deterministic — the augmented model is refitted with the
-same hyper-parameters and the same seed as the current one — or the choice of Alg 3 flips at random.
+Only differences of EER between modalities are meaningful (the number of components changes with
+N), and the refit must be deterministic — the augmented model is refitted with the same
+hyper-parameters and the same seed as the current one — or the choice of Alg 3 flips at random.
 """
 
 from __future__ import annotations
@@ -14,17 +13,34 @@ import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim
 from ..entropy import EpistemicLowerBound
+from ..task import Task
+from ._layout import resolve_task
 from ._space import ee_grid
 from .objectives import ImitationObjective
 
 __all__ = ["expected_entropy", "expected_entropy_reduction", "refit_with"]
 
 
-def expected_entropy(model, goal_grid: torch.Tensor | None = None, goal_space=None,
-                     alpha: float = 0.5, goal_time: int = -1) -> float:
-    """Eq 20: mean over ``goal_grid (G, 2)`` of the Alg-1 objective (default: 10 × 10 goal grid)."""
-    objective = ImitationObjective(model, goal_space=goal_space, goal_time=goal_time, alpha=alpha)
-    grid = ee_grid(goal_grid, goal_space)
+def expected_entropy(
+    model,
+    goal_grid: torch.Tensor | None = None,
+    task: Task | None = None,
+    alpha: float = 0.5,
+    *,
+    goal_space=None,
+    goal_time: int | None = None,
+) -> float:
+    """Eq 20: mean over ``goal_grid (G, q)`` of the Alg-1 objective.
+
+    ``goal_grid`` defaults to :func:`~torchpromp.active.default_ee_grid` of the task (10 × 10 for a
+    2-D goal); ``task=None`` is the layout of :func:`torchpromp.promp.default_task`;
+    ``goal_space`` / ``goal_time`` are the deprecated older arguments.
+    """
+    task = resolve_task(
+        task, model, goal_space=goal_space, goal_time=goal_time, caller="expected_entropy"
+    )
+    objective = ImitationObjective(model, task, alpha=alpha)
+    grid = ee_grid(goal_grid, task)
     with torch.no_grad():
         return float(objective(grid).mean())
 
@@ -40,37 +56,39 @@ def refit_with(model, new_weights: torch.Tensor):
     return copy.deepcopy(model).fit_weights(data)
 
 
-def _batched_refit_entropies(model, data: torch.Tensor, grid: torch.Tensor, alpha: float,
-                             goal_time: int) -> torch.Tensor | None:
+def _batched_refit_entropies(
+    model, data: torch.Tensor, grid: torch.Tensor, alpha: float, task: Task
+) -> torch.Tensor | None:
     """EE of ``B`` refits ``data (B, N, d)`` in one batched BGMM fit, or None where that is not possible.
 
-    Same hyper-parameters and seed as ``model.fit_weights`` (the batched fit equals fits one by one);
-    models without ``bgmm_`` or with ``warm_start`` (whose refits continue from the current fit)
-    take the one-by-one path.
+    ``model.refit_predictive`` fits with the same hyper-parameters and seed as
+    ``model.fit_weights`` (the batched fit equals fits one by one); models without it or with
+    ``warm_start`` (whose refits continue from the current fit) take the one-by-one path.
     """
-    bgmm = getattr(model, "bgmm_", None)
-    if bgmm is None or getattr(model, "bgmm_options", {}).get("warm_start") or data.shape[0] < 2:
+    refit = getattr(model, "refit_predictive", None)
+    if refit is None or getattr(model, "bgmm_options", {}).get("warm_start") or data.shape[0] < 2:
         return None
-    from ..promp import paper_n_components
-
-    params = bgmm.get_params()
-    n = data.shape[1]
-    params["n_components"] = paper_n_components(n) if model.n_components is None else model.n_components
-    mix = type(bgmm)(**params).fit(data).predictive()                    # batch (B,)
-    robot = model.block_index("robot")
-    via = model.via_point_map(goal_time, "object", (0, 1))
-    select = torch.zeros(robot.numel(), via.shape[-1], dtype=via.dtype, device=via.device)
-    select[torch.arange(robot.numel()), robot] = 1.0
-    joint = mix.affine(torch.cat([select, via]))
-    goal_index = [robot.numel(), robot.numel() + 1]
-    bound = EpistemicLowerBound(joint, goal_index, alpha=alpha)
+    if getattr(model, "n_components", None) == "bic":  # each data set may choose its own K
+        return None
+    mix = refit(data)  # batch (B,)
+    joint = mix.affine(model.goal_map(**task.via_point()))
+    d = joint.event_shape[-1]
+    bound = EpistemicLowerBound(joint, list(range(d - task.goal_size, d)), alpha=alpha)
     with torch.no_grad():
         return bound(grid[:, None, :].expand(-1, data.shape[0], -1)).mean(0)
 
 
-def expected_entropy_reduction(model, w_new: torch.Tensor, goal_grid: torch.Tensor | None = None,
-                               goal_space=None, alpha: float = 0.5, baseline: float | None = None,
-                               goal_time: int = -1) -> torch.Tensor:
+def expected_entropy_reduction(
+    model,
+    w_new: torch.Tensor,
+    goal_grid: torch.Tensor | None = None,
+    task: Task | None = None,
+    alpha: float = 0.5,
+    baseline: float | None = None,
+    *,
+    goal_space=None,
+    goal_time: int | None = None,
+) -> torch.Tensor:
     """Eq 21: ``EE(W) - EE(W ∪ {w_new})`` for each new data point.
 
     Parameters
@@ -78,25 +96,32 @@ def expected_entropy_reduction(model, w_new: torch.Tensor, goal_grid: torch.Tens
     model:
         The fitted ``BayesianProMP`` of the current data ``W``.
     w_new:
-        ``(d,)`` or ``(B, d)`` full weight vectors (robot + object), e.g. the most probable new
-        data point of a modality (eq 22, footnote 3).
-    goal_grid, goal_space, alpha, goal_time:
+        ``(d,)`` or ``(B, d)`` full weight vectors (all blocks), e.g. the most probable new data
+        point of a modality (eq 22, footnote 3).
+    goal_grid, task, alpha:
         As for ``expected_entropy``.
     baseline:
         ``EE(W)`` if already computed (it is shared by all candidates).
+    goal_space, goal_time:
+        Deprecated older arguments (no task).
 
     Returns
     -------
     ``()`` or ``(B,)`` tensor of expected entropy reductions (positive = less uncertainty).
     """
+    task = resolve_task(
+        task, model, goal_space=goal_space, goal_time=goal_time, caller="expected_entropy_reduction"
+    )
     w = check_finite(as_float_tensor(w_new, "w_new", dtype=model.weights_.dtype), "w_new")
     check_last_dim(w, model.weights_.shape[-1], "w_new", "number of ProMP weights of the model")
     batch = w.reshape(-1, w.shape[-1])
-    grid = ee_grid(goal_grid, goal_space)
-    ee = expected_entropy(model, grid, goal_space, alpha, goal_time) if baseline is None else baseline
+    grid = ee_grid(goal_grid, task)
+    ee = expected_entropy(model, grid, task, alpha) if baseline is None else baseline
     data = torch.cat([model.weights_.expand(batch.shape[0], -1, -1), batch[:, None, :]], 1)
-    after = _batched_refit_entropies(model, data, grid, alpha, goal_time)
+    after = _batched_refit_entropies(model, data, grid, alpha, task)
     if after is None:
-        after = torch.tensor([expected_entropy(refit_with(model, row), grid, goal_space, alpha, goal_time)
-                              for row in batch], dtype=w.dtype)
+        after = torch.tensor(
+            [expected_entropy(refit_with(model, row), grid, task, alpha) for row in batch],
+            dtype=w.dtype,
+        )
     return (ee - after).reshape(w.shape[:-1])

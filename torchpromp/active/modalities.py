@@ -2,21 +2,23 @@
 
 A modality proposes a query from the current model (``propose``), predicts how much that query would
 reduce the expected epistemic entropy (``expected_entropy_reduction``, evaluated at the most probable
-new data point, eq 22 footnote 3) and executes it, returning a new 10-D trajectory (``execute``).
+new data point, eq 22 footnote 3) and executes it, returning a new trajectory ``(n_steps, D)`` of the
+task (``execute``). Every modality takes its layout — robot block, goal, goal box, limits, step
+duration, demonstrator and executor — from a :class:`~torchpromp.Task`.
 A new modality only has to implement ``propose`` and ``execute``; ``choose_modality`` (Alg 3) never
 needs to change.
 
 Modalities
 ----------
 ``ImitationModality``
-    Alg 1 (or the random / minimum-likelihood baselines): a goal; a demonstrator brings the can there.
+    Alg 1 (or the random / minimum-likelihood baselines): a goal; a demonstrator reaches it.
 ``IntrinsicModality``
     Alg 2 (or the random baseline): a robot movement in the PCA plane, executed in the simulator.
 ``GoalFeedbackModality`` (beyond the paper; its "future work" on human feedback)
-    The robot *attempts* the Alg-1 goal with its own MAP movement and the outcome — where the can
-    actually landed — is the only feedback: a cheap "goal label" a person can give with one click
-    instead of a full demonstration (hindsight relabelling). In simulation the measured can
-    trajectory plays the person.
+    The robot *attempts* the Alg-1 goal with its own MAP movement and the outcome — the goal it
+    actually reached — is the only feedback: a cheap "goal label" a person can give with one click
+    instead of a full demonstration (hindsight relabelling). In simulation the measured trajectory
+    plays the person.
 
 Cost-aware arbitration (beyond the paper): each modality has a ``price`` in nats (default 0 — the
 paper's Alg 3). ``choose_modality`` picks the largest ``EER - price``: a demonstration is asked
@@ -26,6 +28,7 @@ for only when it is expected to remove ``price`` nats more epistemic entropy tha
 from __future__ import annotations
 
 import abc
+import warnings
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
@@ -33,13 +36,32 @@ import numpy as np
 import torch
 
 from ..optim import available_methods, maximize
-from ._space import ee_grid, goal_bounds
+from ..task import Task
+from ._layout import LayoutMixin, resolve_task
+from ._space import ee_grid
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights, seed_from
 from .eer import expected_entropy, expected_entropy_reduction
-from .objectives import ImitationObjective, IntrinsicObjective, _check_alpha, _check_beta, _check_density
+from .objectives import (
+    ImitationObjective,
+    IntrinsicObjective,
+    _check_alpha,
+    _check_beta,
+    _check_density,
+)
 
-__all__ = ["Proposal", "Modality", "ImitationModality", "IntrinsicModality", "GoalFeedbackModality",
-           "Choice", "choose_modality", "most_probable", "rate_limit"]
+__all__ = [
+    "Proposal",
+    "Modality",
+    "ImitationModality",
+    "IntrinsicModality",
+    "GoalFeedbackModality",
+    "MODALITIES",
+    "make_modality",
+    "Choice",
+    "choose_modality",
+    "most_probable",
+    "rate_limit",
+]
 
 
 @dataclass
@@ -51,8 +73,8 @@ class Proposal:
     modality: name of the proposing modality.
     query: (q,) the acquisition variable (a goal for IL, PCA coordinates for IM).
     value: acquisition value at ``query`` (NaN for random selection rules).
-    w_new: (d,) most probable new data point under the model (robot + object weights).
-    robot_trajectory: (T, 7) the robot joint trajectory to execute, for modalities that execute one.
+    w_new: (d,) most probable new data point under the model (the weights of all blocks).
+    robot_trajectory: (T, n_robot) the robot trajectory to execute, for modalities that execute one.
     """
 
     modality: str
@@ -63,30 +85,44 @@ class Proposal:
 
 
 def most_probable(mix) -> torch.Tensor:
-    """Approximate mode of a (non-batched) Student-t mixture: the component mean of highest density."""
+    """Deprecated: the component mean of highest mixture density; use ``mix.mode()``.
+
+    ``StudentTMixture.mode`` refines that mean to a mode of the mixture (mean-shift steps); it is
+    the one mode the package uses.
+    """
+    warnings.warn(
+        "most_probable(mix) is deprecated; use mix.mode() (a mode of the mixture, refined from the "
+        "best component mean)",
+        DeprecationWarning,
+        stacklevel=2,
+    )
     candidates = mix.loc.detach()
     return candidates[mix.log_prob(candidates).argmax()]
 
 
-def _joint_weights(model, robot_weights: torch.Tensor) -> torch.Tensor:
-    """Full weights: the given robot block and the MAP object block given it."""
-    robot, obj = model.block_index("robot"), model.block_index("object")
+def _joint_weights(model, robot_weights: torch.Tensor, task: Task) -> torch.Tensor:
+    """Full weights: the given robot block and the most probable other blocks given it."""
+    robot = model.block_index(task.robot)
+    rest = torch.ones(model.weights_.shape[-1], dtype=torch.bool)
+    rest[robot] = False
     w = model.weights_.new_empty(model.weights_.shape[-1])
     w[robot] = robot_weights
-    w[obj] = most_probable(model.condition_on_block("robot", robot_weights, part="full"))
+    w[rest] = model.condition_on_block(task.robot, robot_weights, part="full").mode()
     return w
 
 
-def _full_given_goal(model, goal: torch.Tensor, noise: float = 1e-9) -> torch.Tensor:
-    """Most probable full weights ``(d,)`` given the final object (x, y) = ``goal`` (eq 22 footnote 3).
+def _full_given_goal(model, goal: torch.Tensor, task: Task, noise: float = 1e-9) -> torch.Tensor:
+    """Most probable full weights ``(d,)`` given the task's goal (eq 22 footnote 3).
 
-    The predictive is pushed through ``[I ; A]`` (weights and the goal via-point) and conditioned on
-    the goal; ``noise`` (a ``1e-9`` jitter on every output) keeps the rank-deficient map invertible.
+    The predictive is pushed through ``[I ; A]`` (all weights and the goal via-point,
+    ``model.goal_joint(output=None)``) and conditioned on the goal; ``noise`` (a ``1e-9`` jitter on
+    every output) keeps the rank-deficient map invertible.
     """
-    A = model.via_point_map(-1, "object", (0, 1))
-    d = A.shape[-1]
-    joint = model.predictive_.affine(torch.cat([torch.eye(d, dtype=A.dtype, device=A.device), A]), noise=noise)
-    return most_probable(joint.condition([d, d + 1], goal))
+    via = task.via_point()
+    via["output"] = None
+    joint = model.goal_joint(**via, noise=noise)
+    d = joint.event_shape[-1] - task.goal_size
+    return joint.condition(list(range(d, d + task.goal_size)), goal).mode()
 
 
 def rate_limit(traj: torch.Tensor, max_step: torch.Tensor) -> torch.Tensor:
@@ -99,16 +135,6 @@ def rate_limit(traj: torch.Tensor, max_step: torch.Tensor) -> torch.Tensor:
     for t in range(1, traj.shape[0]):
         out[t] = out[t - 1] + (traj[t] - out[t - 1]).clamp(-max_step, max_step)
     return out
-
-
-def _execute_robot(env, robot_traj: torch.Tensor, joint_limits: torch.Tensor | None,
-                   max_step: torch.Tensor | None) -> torch.Tensor:
-    """Clip ``(T, 7)`` to the joint limits, rate-limit it, roll it out -> measured ``(T, 10)``."""
-    if joint_limits is not None:
-        robot_traj = torch.minimum(torch.maximum(robot_traj, joint_limits[0]), joint_limits[1])
-    if max_step is not None:
-        robot_traj = rate_limit(robot_traj, max_step)
-    return torch.as_tensor(env.rollout(robot_traj), dtype=robot_traj.dtype)
 
 
 class Modality(abc.ABC):
@@ -131,11 +157,15 @@ class Modality(abc.ABC):
 
     @abc.abstractmethod
     def execute(self, proposal: Proposal) -> torch.Tensor:
-        """Carry the proposal out -> a new trajectory ``(T, 10)`` (7 joints + can xyz)."""
+        """Carry the proposal out -> a new trajectory ``(n_steps, D)`` of the task."""
 
-    def expected_entropy_reduction(self, model, proposal: Proposal, goal_grid=None, **kwargs) -> float:
+    def expected_entropy_reduction(
+        self, model, proposal: Proposal, goal_grid=None, **kwargs
+    ) -> float:
         """Eq 23/24: EER of the proposal's most probable new data point."""
-        return float(expected_entropy_reduction(model, proposal.w_new, goal_grid=goal_grid, **kwargs))
+        return float(
+            expected_entropy_reduction(model, proposal.w_new, goal_grid=goal_grid, **kwargs)
+        )
 
 
 def _float64_copy(value) -> torch.Tensor:
@@ -161,167 +191,340 @@ def _check_optimizer(optimizer: str) -> str:
     return _check_choice(optimizer, "optimizer", available_methods())
 
 
-def _alg1_goal(model, goal_space, alpha: float, optimizer: str,
-               generator: torch.Generator) -> tuple[torch.Tensor, float]:
-    """Alg 1: the goal ``(2,)`` of maximal epistemic entropy lower bound, and that maximum."""
-    objective = ImitationObjective(model, goal_space, alpha=alpha)
+def _alg1_goal(
+    model, task: Task, alpha: float, optimizer: str, generator: torch.Generator
+) -> tuple[torch.Tensor, float]:
+    """Alg 1: the goal ``(q,)`` of maximal epistemic entropy lower bound, and that maximum."""
+    objective = ImitationObjective(model, task, alpha=alpha)
     goal, value = maximize(objective, objective.bounds, method=optimizer, seed=seed_from(generator))
     return goal.detach(), float(value)
 
 
-class ImitationModality(Modality):
+def _demonstrator(oracle, task: Task | None):
+    """``goal -> trajectory``: the oracle's ``demonstrate`` (or the oracle itself), else the task's."""
+    if oracle is not None:
+        if hasattr(oracle, "demonstrate"):
+            return oracle.demonstrate
+        if callable(oracle):
+            return oracle
+        raise TypeError(
+            f"oracle must have demonstrate(goal) or be callable; got {type(oracle).__name__}"
+        )
+    if task is None or task.demonstrate is None:
+        raise ValueError(
+            "ImitationModality needs a demonstrator: an oracle, or a task with demonstrate"
+        )
+    return None
+
+
+class ImitationModality(LayoutMixin, Modality):
     """Ask a demonstrator for the goal chosen by Alg 1 (or by a baseline rule).
 
     Parameters
     ----------
     oracle:
-        Anything with ``demonstrate(goal (2,)) -> (T, 10)``, e.g. ``sim.DatabaseOracle``.
+        Anything with ``demonstrate(goal (q,)) -> (n_steps, D)`` (e.g. ``sim.DatabaseOracle``) or
+        such a callable; None: the task's ``demonstrate``.
     selection:
         ``"active"`` (Alg 1), ``"random"`` (uniform goal) or ``"min_likelihood"``.
-    goal_space, alpha:
-        Goal box and Chernoff exponent.
+    goal_space:
+        Deprecated ``((lo, hi), …)`` goal box (without a task).
+    alpha:
+        Chernoff exponent.
     optimizer:
         Method of ``torchpromp.optim.maximize`` (``"gradient"``, ``"botorch"``, ``"tpe"``, ``"gp-bo"``,
         ``"random"``).
     price:
         Price of a demonstration in nats (0 = the paper's Alg 3).
+    task:
+        The :class:`~torchpromp.Task` (goal, box, demonstrator; outputs are checked against its
+        layout). None: the layout of :func:`torchpromp.promp.default_task`.
     """
 
     name = "imitation"
     is_demonstration = True
 
-    def __init__(self, oracle, selection: Literal["active", "random", "min_likelihood"] = "active",
-                 goal_space=None, alpha: float = 0.5, optimizer: str = "gradient", price: float = 0.0) -> None:
+    def __init__(
+        self,
+        oracle=None,
+        selection: Literal["active", "random", "min_likelihood"] = "active",
+        goal_space=None,
+        alpha: float = 0.5,
+        optimizer: str = "gradient",
+        price: float = 0.0,
+        *,
+        task: Task | None = None,
+    ) -> None:
+        self._demonstrate = _demonstrator(oracle, task)
         self.oracle = oracle
-        self.selection = _check_choice(selection, "selection", ("active", "random", "min_likelihood"))
-        self.goal_space = goal_space
-        goal_bounds(goal_space)
-        self.alpha, self.optimizer, self.price = _check_alpha(alpha), _check_optimizer(optimizer), _check_price(price)
+        self.selection = _check_choice(
+            selection, "selection", ("active", "random", "min_likelihood")
+        )
+        self._init_layout(task, goal_space, "ImitationModality")
+        self.alpha, self.optimizer, self.price = (
+            _check_alpha(alpha),
+            _check_optimizer(optimizer),
+            _check_price(price),
+        )
 
-    def _goal(self, model, generator) -> tuple[torch.Tensor, float]:
+    def _goal(self, model, task, generator) -> tuple[torch.Tensor, float]:
         if self.selection == "random":
-            return random_goal(self.goal_space, generator), float("nan")
+            return random_goal(task, generator), float("nan")
         if self.selection == "min_likelihood":
-            return min_likelihood_goal(model, self.goal_space, self.optimizer, seed_from(generator)), float("nan")
-        return _alg1_goal(model, self.goal_space, self.alpha, self.optimizer, generator)
+            return min_likelihood_goal(model, task, self.optimizer, seed_from(generator)), float(
+                "nan"
+            )
+        return _alg1_goal(model, task, self.alpha, self.optimizer, generator)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
-        goal, value = self._goal(model, generator)
-        return Proposal(self.name, goal, value, _full_given_goal(model, goal).detach())
+        task = self._task_for(model)
+        goal, value = self._goal(model, task, generator)
+        return Proposal(self.name, goal, value, _full_given_goal(model, goal, task).detach())
 
     def execute(self, proposal: Proposal) -> torch.Tensor:
-        return torch.as_tensor(self.oracle.demonstrate(proposal.query))
+        if self._demonstrate is None:
+            return self.task.run_demonstrate(proposal.query)
+        out = self._demonstrate(proposal.query)
+        if self.task is None:
+            return torch.as_tensor(out)
+        return self.task.check_trajectory(out, "oracle.demonstrate(goal)")
 
 
-class _RobotTrialModality(Modality):
+def _executor(env, task: Task | None):
+    if env is not None:
+        if hasattr(env, "rollout"):
+            return env.rollout
+        if callable(env):
+            return env
+        raise TypeError(
+            f"env must have rollout(robot_trajectory) or be callable; got {type(env).__name__}"
+        )
+    if task is None or task.execute is None:
+        raise ValueError("a robot-trial modality needs an executor: an env, or a task with execute")
+    return None
+
+
+class _RobotTrialModality(LayoutMixin, Modality):
     """Base of the modalities whose query the robot executes itself (no demonstrator).
 
-    The movement is clipped to the joint limits, rate-limited, and the *measured* joints and can
-    positions are returned; trials whose can lands off the model's prediction (or outside the goal
-    box) are data, not errors.
+    The movement is clipped to the joint limits, rate-limited, and the *measured* trajectory is
+    returned; trials that miss the model's prediction (or leave the goal box) are data, not errors.
 
     Parameters
     ----------
     env:
-        Anything with ``rollout(joint_traj (T, 7)) -> (T, 10)``, e.g. ``sim.PandaThrowEnv()``.
+        Anything with ``rollout(robot_trajectory (n_steps, n_robot)) -> (n_steps, D)`` (e.g.
+        ``sim.PandaThrowEnv()``) or such a callable; None: the task's ``execute``.
     alpha:
         Chernoff exponent of the acquisition's lower bound.
     optimizer:
         Method of ``torchpromp.optim.maximize``.
     joint_limits:
-        ``(2, 7)`` lower / upper joint limits (rad), or None for none.
+        ``(2, n_robot)`` lower / upper joint limits, or None: the task's (none without a task).
     velocity_limits, dt:
-        ``(7,)`` joint velocity limits (rad/s) and the time step (s): the movement is rate-limited
-        to them (pybullet does not enforce URDF velocity limits, docs/design_choices.md#simulator);
-        None for none.
+        ``(n_robot,)`` joint velocity limits (per second) and the step duration (s): the movement is
+        rate-limited to ``velocity_limits · dt`` per step; None: the task's.
     price:
         Price of a trial in nats.
+    task:
+        The :class:`~torchpromp.Task`; None: the layout of :func:`torchpromp.promp.default_task`.
     """
 
-    def __init__(self, env, alpha: float = 0.5, optimizer: str = "gradient", joint_limits=None,
-                 velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
+    def __init__(
+        self,
+        env=None,
+        alpha: float = 0.5,
+        optimizer: str = "gradient",
+        joint_limits=None,
+        velocity_limits=None,
+        dt: float | None = None,
+        price: float = 0.0,
+        *,
+        task: Task | None = None,
+        goal_space=None,
+    ) -> None:
+        self._rollout = _executor(env, task)
         self.env = env
+        self._init_layout(task, goal_space, type(self).__name__)
         self.alpha, self.optimizer = _check_alpha(alpha), _check_optimizer(optimizer)
+        if joint_limits is None and task is not None:
+            joint_limits = task.joint_limits
         self.joint_limits = None if joint_limits is None else _float64_copy(joint_limits)
+        if velocity_limits is None and task is not None:
+            velocity_limits = task.velocity_limits
+        if dt is None and velocity_limits is not None:
+            if task is None:
+                raise ValueError(
+                    "velocity_limits needs dt (the step duration in seconds), or pass a task"
+                )
+            dt = task.dt
         self.max_step = None if velocity_limits is None else _float64_copy(velocity_limits) * dt
         if self.max_step is not None and not (self.max_step > 0).all():
             raise ValueError("velocity_limits and dt must be positive")
         self.price = _check_price(price)
 
     def execute(self, proposal: Proposal) -> torch.Tensor:
-        return _execute_robot(self.env, proposal.robot_trajectory, self.joint_limits, self.max_step)
+        robot_traj = proposal.robot_trajectory
+        if self.joint_limits is not None:
+            robot_traj = torch.minimum(
+                torch.maximum(robot_traj, self.joint_limits[0]), self.joint_limits[1]
+            )
+        if self.max_step is not None:
+            robot_traj = rate_limit(robot_traj, self.max_step)
+        if self._rollout is None:
+            return self.task.run_execute(robot_traj)
+        out = self._rollout(robot_traj)
+        if self.task is None:
+            return torch.as_tensor(out, dtype=robot_traj.dtype)
+        return self.task.check_trajectory(out, "env.rollout(robot_trajectory)")
 
 
 class IntrinsicModality(_RobotTrialModality):
-    """Execute the robot movement chosen by Alg 2 (or sampled from ``p(w_robot)``) in the simulator.
+    """Execute the robot movement chosen by Alg 2 (or sampled from ``p(w_robot)``).
 
     Parameters
     ----------
     env:
-        Anything with ``rollout(joint_traj (T, 7)) -> (T, 10)``, e.g. ``sim.PandaThrowEnv()``.
+        Anything with ``rollout(robot_trajectory (n_steps, n_robot)) -> (n_steps, D)`` (e.g.
+        ``sim.PandaThrowEnv()``) or such a callable; None: the task's ``execute``.
     selection:
         ``"active"`` (Alg 2) or ``"random"`` (sample of the marginal robot mixture).
     beta, density, alpha:
         Of ``IntrinsicObjective``.
-    optimizer, joint_limits, velocity_limits, dt, price:
-        As for every robot-trial modality: the acquisition optimiser, the ``(2, 7)`` joint limits
-        (rad), the ``(7,)`` velocity limits (rad/s) and time step (s) of the rate limit (None for
-        none), and the price of a trial in nats.
+    optimizer, joint_limits, velocity_limits, dt, price, task:
+        As for every robot-trial modality: the acquisition optimiser, the ``(2, n_robot)`` joint
+        limits, the ``(n_robot,)`` velocity limits (per second) and step duration (s) of the rate
+        limit (None: the task's), the price of a trial in nats, and the
+        :class:`~torchpromp.Task`.
     """
 
     name = "intrinsic"
 
-    def __init__(self, env, selection: Literal["active", "random"] = "active", beta: float = 1.0,
-                 density: Literal["log", "raw"] = "log", alpha: float = 0.5, optimizer: str = "gradient",
-                 joint_limits=None, velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
-        super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price)
+    def __init__(
+        self,
+        env=None,
+        selection: Literal["active", "random"] = "active",
+        beta: float = 1.0,
+        density: Literal["log", "raw"] = "log",
+        alpha: float = 0.5,
+        optimizer: str = "gradient",
+        joint_limits=None,
+        velocity_limits=None,
+        dt: float | None = None,
+        price: float = 0.0,
+        *,
+        task: Task | None = None,
+    ) -> None:
+        super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task=task)
         self.selection = _check_choice(selection, "selection", ("active", "random"))
         self.beta, self.density = _check_beta(beta), _check_density(density)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
+        task = self._task_for(model)
         if self.selection == "random":
-            robot = random_robot_weights(model, generator)
+            robot = random_robot_weights(model, generator, task)
             query, value = robot.new_full((0,), float("nan")), float("nan")
         else:
-            objective = IntrinsicObjective(model, beta=self.beta, density=self.density, alpha=self.alpha)
-            query, value = maximize(objective, objective.bounds, method=self.optimizer, seed=seed_from(generator))
+            objective = IntrinsicObjective(
+                model, beta=self.beta, density=self.density, alpha=self.alpha, task=task
+            )
+            query, value = maximize(
+                objective, objective.bounds, method=self.optimizer, seed=seed_from(generator)
+            )
             query = query.detach()
             robot = objective.robot_weights(query).detach()
             value = float(value)
-        return Proposal(self.name, query, value, _joint_weights(model, robot).detach(),
-                        model.basis.trajectory(robot).detach())
+        return Proposal(
+            self.name,
+            query,
+            value,
+            _joint_weights(model, robot, task).detach(),
+            model.basis.trajectory(robot).detach(),
+        )
 
 
 class GoalFeedbackModality(_RobotTrialModality):
-    """Attempt the Alg-1 goal with the robot's own MAP movement; the landing point is the feedback.
+    """Attempt the Alg-1 goal with the robot's own MAP movement; the goal reached is the feedback.
 
     The proposal is the goal of maximal epistemic entropy (as Alg 1), but instead of a demonstration
-    the robot executes ``model.goal_policy(goal)``; the recorded trajectory carries the *achieved*
-    can position, i.e. the trial is relabelled with the goal it reached (the cheap correction a
-    person gives by pointing at where the can landed). The predicted new data point is the MAP
-    movement with the MAP object trajectory given it.
+    the robot executes the MAP movement for that goal; the recorded trajectory carries the
+    *achieved* goal, i.e. the trial is relabelled with the goal it reached (the cheap correction a
+    person gives by pointing at where the object ended up). The predicted new data point is the
+    MAP movement with the most probable other blocks given it.
 
     Parameters
     ----------
-    env, alpha, optimizer, joint_limits, velocity_limits, dt, price:
+    env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task:
         As for ``IntrinsicModality``.
     goal_space:
-        Goal box of the Alg-1 search; defaults to the benchmark's goal rectangle.
+        Deprecated ``((lo, hi), …)`` goal box of the Alg-1 search (without a task).
     """
 
     name = "goal_feedback"
 
-    def __init__(self, env, goal_space=None, alpha: float = 0.5, optimizer: str = "gradient",
-                 joint_limits=None, velocity_limits=None, dt: float = 1.0 / 240.0, price: float = 0.0) -> None:
-        super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price)
-        goal_bounds(goal_space)
-        self.goal_space = goal_space
+    def __init__(
+        self,
+        env=None,
+        goal_space=None,
+        alpha: float = 0.5,
+        optimizer: str = "gradient",
+        joint_limits=None,
+        velocity_limits=None,
+        dt: float | None = None,
+        price: float = 0.0,
+        *,
+        task: Task | None = None,
+    ) -> None:
+        super().__init__(
+            env,
+            alpha,
+            optimizer,
+            joint_limits,
+            velocity_limits,
+            dt,
+            price,
+            task=task,
+            goal_space=goal_space,
+        )
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
-        goal, value = _alg1_goal(model, self.goal_space, self.alpha, self.optimizer, generator)
-        robot = model.map_weights(goal).detach()
-        return Proposal(self.name, goal, value, _joint_weights(model, robot).detach(),
-                        model.basis.trajectory(robot).detach())
+        task = self._task_for(model)
+        goal, value = _alg1_goal(model, task, self.alpha, self.optimizer, generator)
+        robot = model.map_weights(goal, **task.via_point()).detach()
+        return Proposal(
+            self.name,
+            goal,
+            value,
+            _joint_weights(model, robot, task).detach(),
+            model.basis.trajectory(robot).detach(),
+        )
+
+
+#: Modality name -> class; :func:`make_modality` builds one from a task.
+MODALITIES: dict[str, type[Modality]] = {
+    "imitation": ImitationModality,
+    "intrinsic": IntrinsicModality,
+    "goal_feedback": GoalFeedbackModality,
+}
+
+
+def make_modality(name: str, task: Task, selection: str = "active", **options) -> Modality:
+    """The modality ``name`` (a key of :data:`MODALITIES`) for ``task``, its data from the task's callables.
+
+    ``options`` are keyword arguments of the modality (``alpha``, ``optimizer``, ``price``, and
+    ``beta`` / ``density`` for ``"intrinsic"``); ``selection`` is ignored by ``"goal_feedback"``.
+    A demonstrator or executor other than the task's may be given as ``oracle=`` / ``env=``.
+    """
+    if name not in MODALITIES:
+        raise ValueError(
+            f"modality must be one of {', '.join(map(repr, MODALITIES))}; got {name!r}"
+        )
+    if not isinstance(task, Task):
+        raise TypeError(f"task must be a torchpromp.Task; got {type(task).__name__}")
+    cls = MODALITIES[name]
+    if cls is not GoalFeedbackModality:
+        options["selection"] = selection
+    return cls(task=task, **options)
 
 
 @dataclass
@@ -347,38 +550,61 @@ class Choice:
     expected_entropy: float
 
 
-def _eers(modalities, proposals, model, grid, goal_space, alpha, ee) -> list[float]:
+def _eers(modalities, proposals, model, grid, task, alpha, ee) -> list[float]:
     """EER per proposal; modalities keeping the default EER share one batched refit."""
-    default = [i for i, m in enumerate(modalities)
-               if type(m).expected_entropy_reduction is Modality.expected_entropy_reduction]
+    default = [
+        i
+        for i, m in enumerate(modalities)
+        if type(m).expected_entropy_reduction is Modality.expected_entropy_reduction
+    ]
     eers = [0.0] * len(modalities)
     if default:
         batch = torch.stack([proposals[i].w_new for i in default])
-        values = expected_entropy_reduction(model, batch, grid, goal_space, alpha, baseline=ee)
+        values = expected_entropy_reduction(model, batch, grid, task, alpha, baseline=ee)
         for i, v in zip(default, values.tolist()):
             eers[i] = v
     for i, (m, p) in enumerate(zip(modalities, proposals)):
         if i not in default:
-            eers[i] = float(m.expected_entropy_reduction(model, p, grid, goal_space=goal_space, alpha=alpha,
-                                                         baseline=ee))
+            eers[i] = float(
+                m.expected_entropy_reduction(model, p, grid, task=task, alpha=alpha, baseline=ee)
+            )
     return eers
 
 
-def choose_modality(modalities: Sequence[Modality], model, generator: torch.Generator,
-                    goal_grid: torch.Tensor | None = None, goal_space=None, alpha: float = 0.5) -> Choice:
+def _session_task(task, modalities, model, goal_space=None) -> Task:
+    """The task of an Alg-3 call: ``task``, else the first modality's, else the model's default."""
+    if task is None and goal_space is None:
+        for m in modalities:
+            if isinstance(m, LayoutMixin):
+                return m._task_for(model)
+    return resolve_task(task, model, goal_space=goal_space, caller="choose_modality")
+
+
+def choose_modality(
+    modalities: Sequence[Modality],
+    model,
+    generator: torch.Generator,
+    goal_grid: torch.Tensor | None = None,
+    task: Task | None = None,
+    alpha: float = 0.5,
+    *,
+    goal_space=None,
+) -> Choice:
     """Alg 3: propose with every modality, compare the EERs of their most probable outcomes.
 
-    ``EE(W)`` is computed once; each proposal's augmented model is refitted with the current
-    model's settings and seed (deterministic refits, docs/design_choices.md#active-learning), in
-    one batched BGMM fit for the
-    modalities that keep the default ``expected_entropy_reduction``.
+    ``EE(W)`` is computed once (over ``goal_grid (G, q)``, by default the task's
+    :func:`~torchpromp.active.default_ee_grid`); each proposal's augmented model is refitted with
+    the current model's settings and seed (deterministic refits), in one batched BGMM fit for the
+    modalities that keep the default ``expected_entropy_reduction``. ``task=None``: the first
+    modality's task.
     """
     if len(modalities) < 1:
         raise ValueError("modalities must hold at least one Modality")
-    grid = ee_grid(goal_grid, goal_space)
+    task = _session_task(task, modalities, model, goal_space)
+    grid = ee_grid(goal_grid, task)
     proposals = [m.propose(model, generator) for m in modalities]
-    ee = expected_entropy(model, grid, goal_space, alpha)
-    eers = _eers(modalities, proposals, model, grid, goal_space, alpha, ee)
+    ee = expected_entropy(model, grid, task, alpha)
+    eers = _eers(modalities, proposals, model, grid, task, alpha, ee)
     scores = [e - m.price for e, m in zip(eers, modalities)]
     order = sorted(range(len(scores)), key=lambda i: -scores[i])
     margin = scores[order[0]] - scores[order[1]] if len(order) > 1 else float("inf")

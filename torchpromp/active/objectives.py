@@ -20,9 +20,11 @@ import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim
 from ..entropy import EpistemicLowerBound
-from ._space import PCAPlane, box_grid, goal_bounds, pca_plane
+from ..task import Task, box_grid
+from ._layout import resolve_task
+from ._space import PCAPlane, pca_plane
 
-__all__ = ["ImitationObjective", "IntrinsicObjective", "goal_marginal"]
+__all__ = ["ImitationObjective", "IntrinsicObjective", "goal_marginal", "check_acquisition_options"]
 
 
 def _check_alpha(alpha: float) -> float:
@@ -44,17 +46,27 @@ def _check_density(density: str) -> str:
     return density
 
 
+def check_acquisition_options(alpha: float = 0.5, beta: float = 1.0, density: str = "log") -> None:
+    """Raise ``ValueError`` for an ``alpha`` outside (0, 1), a ``beta`` < 0 or a ``density`` not 'log' / 'raw'.
+
+    The checks the objectives make, for callers that validate settings before building any.
+    """
+    _check_alpha(alpha)
+    _check_beta(beta)
+    _check_density(density)
+
+
 def _as_queries(x, q: int, name: str, like: torch.Tensor) -> torch.Tensor:
     x = as_float_tensor(x, name, dtype=like.dtype, device=like.device)
     check_last_dim(x, q, name, "query dimension")
     return check_finite(x, name)
 
 
-def _goal_joint(model, goal_time: int):
-    """Predictive over ``[w_robot ; object (x, y) at goal_time]`` and the index ``(2,)`` of the goal dims."""
-    joint = model.goal_joint(time=goal_time, block="object", dims=(0, 1), output="robot")
+def _goal_joint(model, task: Task):
+    """Predictive over ``[w_robot ; goal at goal_time]`` and the index ``(q,)`` of the goal dims (last)."""
+    joint = model.goal_joint(**task.via_point())
     d = joint.event_shape[-1]
-    return joint, torch.tensor([d - 2, d - 1])
+    return joint, torch.arange(d - task.goal_size, d)
 
 
 #: Alg-1 bounds per fitted predictive (weak keys: freed with the model, new on every refit), so
@@ -62,59 +74,82 @@ def _goal_joint(model, goal_time: int):
 _GOAL_BOUNDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _goal_bound(model, goal_time, alpha: float) -> tuple[EpistemicLowerBound, torch.Tensor]:
+def _goal_bound(model, task: Task, alpha: float) -> tuple[EpistemicLowerBound, torch.Tensor]:
     """``EpistemicLowerBound`` of ``p(w_robot | goal)`` and the goal index, cached per ``model.predictive_``."""
-    key = (goal_time if isinstance(goal_time, int) else tuple(goal_time), alpha)
+    key = (task.goal_time, task.goal_block, task.goal_dims, task.robot, alpha)
     try:
         cache = _GOAL_BOUNDS.setdefault(model.predictive_, {})
-    except (AttributeError, TypeError):   # duck-typed models without a (weak-referenceable) predictive_
+    except (
+        AttributeError,
+        TypeError,
+    ):  # duck-typed models without a (weak-referenceable) predictive_
         cache = {}
     if key not in cache:
-        joint, goal_index = _goal_joint(model, goal_time)
+        joint, goal_index = _goal_joint(model, task)
         cache[key] = (EpistemicLowerBound(joint, goal_index, alpha=alpha), goal_index)
     return cache[key]
 
 
-def goal_marginal(model, goal_time: int = -1):
-    """Marginal predictive ``StudentTMixture`` of the final object (x, y) position, event ``(2,)``."""
-    joint, goal_index = _goal_joint(model, goal_time)
+def goal_marginal(model, task: Task | None = None, *, goal_time: int | None = None):
+    """Marginal predictive ``StudentTMixture`` of the goal (the task's goal dims at its goal step), event ``(q,)``.
+
+    ``task=None``: the layout of :func:`torchpromp.promp.default_task`. An integer in place of
+    ``task`` is the older ``goal_time`` argument.
+    """
+    if isinstance(task, int) and not isinstance(task, bool):
+        task, goal_time = None, task
+    task = resolve_task(task, model, goal_time=goal_time, caller="goal_marginal")
+    joint, goal_index = _goal_joint(model, task)
     return joint.marginal(goal_index.tolist())
 
 
 class ImitationObjective:
-    """Alg 1: ``g (n, 2) -> H_lower(p_ep(w_robot | final can xy = g))`` (eqs 8–18).
+    """Alg 1: ``g (n, q) -> H_lower(p_ep(w_robot | goal = g))`` (eqs 8–18).
 
     Parameters
     ----------
     model:
         A fitted ``BayesianProMP`` (anything with ``goal_joint(time, block, dims, output)``
         returning a ``StudentTMixture`` over ``[w_robot ; goal]``, goal dims last).
-    goal_space:
-        ``((x_min, x_max), (y_min, y_max))``; defaults to the benchmark's goal rectangle.
-    goal_time:
-        Time step at which the object position is the goal (``-1`` = final step).
+    task:
+        The :class:`~torchpromp.Task`: robot block, goal (block, dims, step) and goal box. None:
+        the layout of :func:`torchpromp.promp.default_task`.
     alpha:
         Chernoff exponent of the Kolchinsky–Tracey lower bound (½ = Bhattacharyya).
+    goal_space, goal_time:
+        Deprecated (no task): a ``((lo, hi), …)`` goal box and the goal step.
 
     Attributes
     ----------
-    bounds: (2, 2) the goal box, ``[[x_min, y_min], [x_max, y_max]]``.
+    bounds: (2, q) the goal box, row 0 lower, row 1 upper.
+    task: the task.
     """
 
-    def __init__(self, model, goal_space=None, goal_time: int = -1, alpha: float = 0.5) -> None:
+    def __init__(
+        self,
+        model,
+        task: Task | None = None,
+        alpha: float = 0.5,
+        *,
+        goal_space=None,
+        goal_time: int | None = None,
+    ) -> None:
         self.alpha = _check_alpha(alpha)
-        self._bound, goal_index = _goal_bound(model, goal_time, self.alpha)
-        self.goal_index = goal_index.clone()    # the cached one stays the cache's
+        self.task = resolve_task(
+            task, model, goal_space=goal_space, goal_time=goal_time, caller="ImitationObjective"
+        )
+        self._bound, goal_index = _goal_bound(model, self.task, self.alpha)
+        self.goal_index = goal_index.clone()  # the cached one stays the cache's
         like = self._bound.loc_in
-        self.bounds = goal_bounds(goal_space, dtype=like.dtype).to(like.device)
+        self.bounds = self.task.goal_bounds.to(dtype=like.dtype, device=like.device).clone()
 
     def __call__(self, goals: torch.Tensor) -> torch.Tensor:
-        """Epistemic entropy lower bound at ``goals (..., 2)`` -> ``(...)``, differentiable."""
-        return self._bound(_as_queries(goals, 2, "goals", self.bounds))
+        """Epistemic entropy lower bound at ``goals (..., q)`` -> ``(...)``, differentiable."""
+        return self._bound(_as_queries(goals, self.task.goal_size, "goals", self.bounds))
 
 
 class IntrinsicObjective:
-    r"""Alg 2 / eq 19 in the PCA plane: ``z (n, 2) -> H_lower(p_ep(w_obj | w_robot)) + β c ρ(z)``.
+    r"""Alg 2 / eq 19 in the PCA plane: ``z (n, 2) -> H_lower(p_ep(w_rest | w_robot)) + β c ρ(z)``.
 
     ``w_robot = mean + U₂ z`` with ``U₂`` the first two principal directions of the robot weights
     of the fitted data; the search box is ``±n_std`` standard deviations of the projected weights.
@@ -130,6 +165,9 @@ class IntrinsicObjective:
     ----------
     model:
         A fitted ``BayesianProMP`` (``predictive_``, ``weights_``, ``block_index``).
+    task:
+        The :class:`~torchpromp.Task` (its robot block is searched); None: the layout of
+        :func:`torchpromp.promp.default_task`.
     beta:
         Weight ``β >= 0`` of the density term (1 is the measured sweet spot; 0 = pure entropy).
     density:
@@ -148,17 +186,34 @@ class IntrinsicObjective:
     scale: the rescaling ``c`` (float).
     """
 
-    def __init__(self, model, beta: float = 1.0, density: Literal["log", "raw"] = "log",
-                 alpha: float = 0.5, n_std: float = 3.0, min_std_ratio: float = 0.05,
-                 grid_size: int = 31) -> None:
-        self.beta, self.density, self.alpha = _check_beta(beta), _check_density(density), _check_alpha(alpha)
-        robot = model.block_index("robot")
+    def __init__(
+        self,
+        model,
+        beta: float = 1.0,
+        density: Literal["log", "raw"] = "log",
+        alpha: float = 0.5,
+        n_std: float = 3.0,
+        min_std_ratio: float = 0.05,
+        grid_size: int = 31,
+        *,
+        task: Task | None = None,
+    ) -> None:
+        self.beta, self.density, self.alpha = (
+            _check_beta(beta),
+            _check_density(density),
+            _check_alpha(alpha),
+        )
+        self.task = resolve_task(task, model, caller="IntrinsicObjective")
+        robot = model.block_index(self.task.robot)
         mix = model.predictive_
-        self.plane: PCAPlane = pca_plane(model.weights_[:, robot], n_std=n_std, min_std_ratio=min_std_ratio)
+        self.plane: PCAPlane = pca_plane(
+            model.weights_[:, robot], n_std=n_std, min_std_ratio=min_std_ratio
+        )
         self.bounds = self.plane.bounds
         # the bound restricted to the plane: a query costs O(K² q²), not O(K d_i² + K² d_o d_i)
         self._bound = EpistemicLowerBound(mix, robot, alpha=self.alpha).on_affine_inputs(
-            self.plane.mean, self.plane.directions)
+            self.plane.mean, self.plane.directions
+        )
         u = self.plane.directions
         self._plane_density = mix.marginal(robot).affine(u.T, b=-(self.plane.mean @ u))
         self.scale = self._range_ratio(box_grid(self.bounds, grid_size)) if beta > 0 else 0.0
@@ -172,7 +227,7 @@ class IntrinsicObjective:
         return float(h_range.max - h_range.min) / spread if spread > 0 else 0.0
 
     def robot_weights(self, z: torch.Tensor) -> torch.Tensor:
-        """Plane coordinates ``z (..., 2)`` -> robot weights ``(..., 7 M)``."""
+        """Plane coordinates ``z (..., 2)`` -> robot weights ``(..., n_robot · M)``."""
         return self.plane.lift(_as_queries(z, 2, "z", self.bounds))
 
     def entropy(self, z: torch.Tensor) -> torch.Tensor:

@@ -1,15 +1,29 @@
-"""The learning loop shared by every experiment: choose a modality, query, refit, evaluate."""
+"""The learning loop shared by every experiment: choose a modality, query, refit, evaluate.
+
+:class:`Learner` runs it one iteration at a time (``step()``), so that an interactive front end
+can drive it; :func:`learn` is the task-first entry point that builds everything from a
+:class:`~torchpromp.Task` and runs a whole session; :func:`run_session` is the older entry point
+with explicit modalities and model factory.
+
+Example
+-------
+>>> result = tp.active.learn(task, demos, strategy="active", n_iterations=5, seed=0)  # doctest: +SKIP
+>>> result.records[-1]["modality"], result.model, result.trajectories.shape          # doctest: +SKIP
+"""
 
 from __future__ import annotations
 
-from typing import Callable, Mapping
+import dataclasses
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_int
-from .modalities import Modality, choose_modality
+from ..task import Task
+from .modalities import MODALITIES, Modality, _session_task, choose_modality, make_modality
 
-__all__ = ["STRATEGIES", "run_session"]
+__all__ = ["STRATEGIES", "Learner", "LearningResult", "learn", "run_session", "task_modalities"]
 
 #: Strategy names; any modality name also works and means "always that modality".
 STRATEGIES = ("active", "random")
@@ -23,87 +37,421 @@ def _check_strategy(strategy: str, modalities: Mapping[str, Modality]) -> None:
         raise ValueError("strategy 'random' needs modalities named 'imitation' and 'intrinsic'")
 
 
-def run_session(make_model: Callable[[torch.Tensor], object], trajectories: torch.Tensor,
-                modalities: Mapping[str, Modality], strategy: str, n_iterations: int,
-                evaluate: Callable[[object], dict] | None = None, seed: int = 0,
-                p_intrinsic: float = 0.36, goal_grid: torch.Tensor | None = None, goal_space=None,
-                min_demos: int = 2, callback: Callable[[dict], None] | None = None,
-                evaluate_every: int = 1) -> list[dict]:
-    """Run ``n_iterations`` of a learning strategy from initial ``trajectories (N0, T, 10)``.
+@dataclasses.dataclass
+class LearningResult:
+    """What a learning session produced.
+
+    Attributes
+    ----------
+    records:
+        One dict of plain Python values per iteration ``0 … n``: ``iteration``, ``n_demos``,
+        ``n_trials``, ``modality``, ``query``, ``value``, ``outcome`` (the goal block at the goal
+        step of the new trajectory), EERs and margin (``active`` only), and the metrics of the
+        evaluation.
+    model:
+        The model fitted to all trajectories (a ``BayesianProMP``).
+    trajectories: (N0 + n, n_steps, D)
+        The initial demonstrations, then every trajectory gathered, in order.
+    error:
+        The exception that stopped the session early, or None.
+    """
+
+    records: list[dict]
+    model: Any
+    trajectories: torch.Tensor
+    error: BaseException | None = None
+
+
+class Learner:
+    """A learning session run one iteration at a time.
 
     Parameters
     ----------
-    make_model:
-        ``trajectories (N, T, 10) -> fitted model`` (fixed settings and seed: deterministic refits).
+    task:
+        The :class:`~torchpromp.Task` (None only for the older :func:`run_session` path: then the
+        modalities' task, or the model's default layout).
+    trajectories: (N0, n_steps, D)
+        Initial demonstrations (at least ``min_demos``).
     modalities:
-        Name -> ``Modality``.
+        Name -> :class:`~torchpromp.active.Modality`.
     strategy:
         ``"active"`` (Alg 3 over all modalities), ``"random"`` (``"intrinsic"`` with probability
-        ``p_intrinsic``, else ``"imitation"``; the paper's 0.36 baseline) or a modality name (always
-        that modality: IL only, IM only, …).
+        ``p_intrinsic``, else ``"imitation"``; the paper's 0.36 baseline) or a modality name.
+    make_model:
+        ``trajectories (N, n_steps, D) -> fitted model`` (fixed settings and seed: deterministic
+        refits).
     evaluate:
-        ``model -> dict`` of metrics (e.g. task cost), recorded at iteration 0, at every
-        ``evaluate_every``-th iteration and at the last one.
+        ``model -> dict`` of metrics, recorded at iteration 0, every ``evaluate_every``-th
+        iteration and at iteration ``n_iterations`` (when given); None for none.
     seed:
         Seeds the generator of the random choices and of the optimisers.
-    min_demos:
-        Fewer initial trajectories raise ``ValueError``.
-    callback:
-        Called with each iteration's record (progress bars).
-    evaluate_every:
-        Evaluate every this many iterations (1 = all); the task cost dominates an iteration's time.
+    p_intrinsic, goal_grid:
+        Probability of IM of ``"random"``; goals ``(G, q)`` of the expected entropy of Alg 3.
+    n_iterations:
+        Planned number of iterations (for the last evaluation; :meth:`run`'s default).
+    evaluate_every, min_demos, callback:
+        Evaluation period; fewest initial trajectories; called with each new record.
+
+    Attributes
+    ----------
+    model, records, iteration, task:
+        The current fit, the records so far, the number of iterations done, the task.
+
+    A demonstrator or executor (or anything else in a step) that raises stops the step with that
+    same exception; before it propagates, the data gathered so far is attached to it as
+    ``exc.partial_result`` (a :class:`LearningResult`) and the learner keeps it too
+    (:meth:`result`): nothing is lost.
+    """
+
+    def __init__(
+        self,
+        task: Task | None,
+        trajectories: Any,
+        modalities: Mapping[str, Modality],
+        strategy: str = "active",
+        *,
+        make_model: Callable[[torch.Tensor], Any],
+        evaluate: Callable[[Any], dict] | None = None,
+        seed: int = 0,
+        p_intrinsic: float = 0.36,
+        goal_grid: torch.Tensor | None = None,
+        n_iterations: int | None = None,
+        evaluate_every: int = 1,
+        min_demos: int = 2,
+        callback: Callable[[dict], None] | None = None,
+        goal_space: Any = None,
+    ) -> None:
+        if task is not None and not isinstance(task, Task):
+            raise TypeError(f"task must be a torchpromp.Task; got {type(task).__name__}")
+        if not isinstance(modalities, Mapping) or not all(
+            isinstance(m, Modality) for m in modalities.values()
+        ):
+            raise TypeError("modalities must map names to torchpromp.active.Modality instances")
+        _check_strategy(strategy, modalities)
+        if not 0.0 <= p_intrinsic <= 1.0:
+            raise ValueError(f"p_intrinsic must lie in [0, 1]; got {p_intrinsic!r}")
+        self.n_iterations = (
+            None if n_iterations is None else check_int(n_iterations, "n_iterations", 0)
+        )
+        self.evaluate_every = check_int(evaluate_every, "evaluate_every", 1)
+        if task is not None:
+            trajs = task.check_trajectories(trajectories)
+        else:
+            trajs = check_finite(
+                as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories"
+            )
+        if trajs.dim() != 3 or trajs.shape[0] < min_demos:
+            raise ValueError(
+                f"trajectories must be (N, T, D) with N >= {min_demos} initial demonstrations for "
+                f"strategy {strategy!r}; got shape {tuple(trajs.shape)}"
+            )
+        self.strategy, self.modalities, self.p_intrinsic = (
+            strategy,
+            dict(modalities),
+            float(p_intrinsic),
+        )
+        self.make_model, self.evaluate, self.callback = make_model, evaluate, callback
+        self.goal_grid = goal_grid
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self._data = list(trajs)
+        self.n_demos, self.n_trials, self.iteration = len(self._data), 0, 0
+        self.records: list[dict] = []
+        self.error: BaseException | None = None
+        self.model = make_model(trajs)
+        self.task = (
+            task
+            if task is not None
+            else _session_task(None, list(self.modalities.values()), self.model, goal_space)
+        )
+        self._guarded(lambda: self._record(0, {"modality": None}))
+
+    # ------------------------------------------------------------------ state
+    @property
+    def trajectories(self) -> torch.Tensor:
+        """All trajectories so far ``(N, n_steps, D)``: the initial ones, then the gathered ones."""
+        return torch.stack(self._data)
+
+    def result(self) -> LearningResult:
+        """The records, the current model and all trajectories so far."""
+        return LearningResult(list(self.records), self.model, self.trajectories, self.error)
+
+    def _record(self, iteration: int, extra: dict) -> dict:
+        rec = {"iteration": iteration, "n_demos": self.n_demos, "n_trials": self.n_trials, **extra}
+        due = iteration % self.evaluate_every == 0 or iteration == self.n_iterations
+        if self.evaluate is not None and due:
+            rec.update(self.evaluate(self.model))
+        self.records.append(rec)
+        if self.callback is not None:
+            self.callback(rec)
+        return rec
+
+    def _guarded(self, fn: Callable[[], Any]) -> Any:
+        try:
+            return fn()
+        except Exception as exc:
+            self.error = exc
+            exc.partial_result = self.result()
+            exc.add_note(
+                f"torchpromp: the learning session stopped during iteration {self.iteration + 1}; the "
+                f"{len(self._data)} trajectories and {len(self.records)} records gathered so far are "
+                "in exc.partial_result (a LearningResult)"
+            )
+            raise
+
+    # ------------------------------------------------------------------ the loop
+    def _choose(self) -> tuple[str, Any, dict]:
+        extra: dict = {}
+        if self.strategy == "active":
+            names = list(self.modalities)
+            choice = choose_modality(
+                [self.modalities[n] for n in names],
+                self.model,
+                self.generator,
+                self.goal_grid,
+                self.task,
+            )
+            name, proposal = choice.name, choice.proposals[choice.index]
+            extra.update(
+                {f"eer_{n}": e for n, e in zip(names, choice.eers)},
+                margin=choice.margin,
+                expected_entropy=choice.expected_entropy,
+            )
+        else:
+            if self.strategy == "random":
+                draw = float(torch.rand((), generator=self.generator))
+                name = "intrinsic" if draw < self.p_intrinsic else "imitation"
+            else:
+                name = self.strategy
+            proposal = self.modalities[name].propose(self.model, self.generator)
+        return name, proposal, extra
+
+    def _step(self) -> dict:
+        name, proposal, extra = self._choose()
+        modality = self.modalities[name]
+        new = modality.execute(proposal)
+        self._data.append(torch.as_tensor(new, dtype=torch.float64))
+        self.n_demos += int(modality.is_demonstration)
+        self.n_trials += int(not modality.is_demonstration)
+        self.model = self.make_model(torch.stack(self._data))
+        self.iteration += 1
+        extra.update(
+            modality=name,
+            query=proposal.query.tolist(),
+            value=proposal.value,
+            outcome=self.task.outcome(self._data[-1]).tolist(),
+        )
+        return self._record(self.iteration, extra)
+
+    def step(self) -> dict:
+        """One iteration: choose (Alg 3 or the strategy), query, refit, evaluate -> its record."""
+        return self._guarded(self._step)
+
+    def run(self, n_iterations: int | None = None) -> LearningResult:
+        """Step until ``n_iterations`` iterations are done (default: the planned number)."""
+        target = (
+            self.n_iterations
+            if n_iterations is None
+            else check_int(n_iterations, "n_iterations", 0)
+        )
+        if target is None:
+            raise ValueError("n_iterations must be given (here or when the Learner is built)")
+        while self.iteration < target:
+            self.step()
+        return self.result()
+
+
+# ------------------------------------------------------------------------- task-first entry point
+
+
+def task_modalities(
+    task: Task, names: Sequence[str] | None = None, **options: Any
+) -> dict[str, Modality]:
+    """The modalities ``names`` for ``task`` (default: those of ``imitation`` / ``intrinsic`` it supports).
+
+    Imitation needs ``task.demonstrate``; intrinsic motivation and goal feedback need
+    ``task.execute``. ``options`` (``alpha``, ``optimizer``, ``beta``, ``density``, ``price``) go
+    to the modalities that take them.
+    """
+    needs = {"imitation": "demonstrate", "intrinsic": "execute", "goal_feedback": "execute"}
+    if names is None:
+        names = [n for n in ("imitation", "intrinsic") if getattr(task, needs[n]) is not None]
+        if not names:
+            raise ValueError(
+                f"task {task.name!r} has neither demonstrate nor execute: nothing to learn from"
+            )
+    out = {}
+    for name in names:
+        if name not in MODALITIES:
+            raise ValueError(
+                f"modality must be one of {', '.join(map(repr, MODALITIES))}; got {name!r}"
+            )
+        if getattr(task, needs[name]) is None:
+            raise ValueError(
+                f"modality {name!r} needs Task.{needs[name]}, which task {task.name!r} does not have"
+            )
+        kwargs = {
+            k: v
+            for k, v in options.items()
+            if k in ("alpha", "optimizer", "price")
+            or (name == "intrinsic" and k in ("beta", "density"))
+        }
+        out[name] = make_modality(name, task, **kwargs)
+    return out
+
+
+def learn(
+    task: Task,
+    trajectories: Any,
+    strategy: str = "active",
+    n_iterations: int = 5,
+    seed: int = 0,
+    *,
+    modalities: Mapping[str, Modality] | Sequence[str] | None = None,
+    n_basis: int = 30,
+    make_model: Callable[[torch.Tensor], Any] | None = None,
+    evaluate: Callable[[Any], dict] | None = None,
+    goal_grid: torch.Tensor | None = None,
+    p_intrinsic: float = 0.36,
+    evaluate_every: int = 1,
+    alpha: float = 0.5,
+    optimizer: str = "gradient",
+    beta: float = 1.0,
+    density: str = "log",
+    callback: Callable[[dict], None] | None = None,
+    model_options: Mapping[str, Any] | None = None,
+) -> LearningResult:
+    """Learn ``task`` from demonstrations ``trajectories (N0, n_steps, D)`` by active learning.
+
+    Builds a :class:`~torchpromp.BayesianProMP` for the task's blocks (``n_basis`` RBFs per
+    dimension and the paper's BGMM priors, seeded with ``seed``), the modalities the task supports
+    (imitation needs ``task.demonstrate``, intrinsic motivation ``task.execute``), runs
+    ``n_iterations`` of ``strategy`` and returns the records, the final model and all trajectories.
+
+    Parameters
+    ----------
+    task:
+        The :class:`~torchpromp.Task`.
+    trajectories: (N0, n_steps, D)
+        Initial demonstrations (N0 >= 2), a tensor or a list of ``(n_steps, D)``.
+    strategy:
+        ``"active"`` (Alg 3), ``"random"`` (IM with probability ``p_intrinsic``) or a modality
+        name: ``"imitation"`` (Alg 1), ``"intrinsic"`` (Alg 2), ``"goal_feedback"``.
+    n_iterations, seed:
+        Iterations to run; the seed of the model and of every random choice (same seed, same result).
+    modalities:
+        Name -> :class:`~torchpromp.active.Modality`, or names for :func:`task_modalities`;
+        default: what the task supports (plus ``strategy`` if it names another modality).
+    n_basis, make_model, model_options:
+        RBFs per dimension; or a ``trajectories -> fitted model`` factory of one's own; extra
+        :class:`~torchpromp.BayesianProMP` keywords (``n_components``, priors, BGMM options).
+    evaluate:
+        ``model -> dict`` of metrics per iteration (default ``task.cost``, if any).
+    goal_grid:
+        ``(G, q)`` goals of Alg 3's expected entropy (default
+        :func:`~torchpromp.active.default_ee_grid`).
+    p_intrinsic, evaluate_every, callback:
+        As for :class:`Learner`.
+    alpha, optimizer, beta, density:
+        Acquisition settings of the modalities (Chernoff exponent, maximiser of
+        ``torchpromp.optim``, Alg 2's density weight and form).
+
+    Returns
+    -------
+    LearningResult
+        ``records`` (one per iteration 0 … n_iterations), ``model``, ``trajectories``
+        ``(N0 + n_iterations, n_steps, D)``.
+
+    Raises
+    ------
+    ValueError
+        For a bad task / trajectories / strategy; an exception of the task's callables stops the
+        session and carries the data gathered so far as ``exc.partial_result``.
+    """
+    if not isinstance(task, Task):
+        raise TypeError(f"task must be a torchpromp.Task; got {type(task).__name__}")
+    options = {"alpha": alpha, "optimizer": optimizer, "beta": beta, "density": density}
+    if modalities is None or not isinstance(modalities, Mapping):
+        names = None if modalities is None else list(modalities)
+        if names is None and strategy not in STRATEGIES and strategy in MODALITIES:
+            names = [strategy]
+        modalities = task_modalities(task, names, **options)
+    if make_model is None:
+        from ..basis import RBFBasis
+        from ..promp import BayesianProMP
+
+        basis = RBFBasis(n_basis=check_int(n_basis, "n_basis", 1), n_steps=task.n_steps)
+        extra = dict(model_options or {})
+        extra.setdefault("random_state", int(seed))
+
+        def make_model(data: torch.Tensor):
+            return BayesianProMP(basis, blocks=dict(task.blocks), **extra).fit(data)
+
+    if evaluate is None and task.cost is not None:
+        evaluate = task.run_cost
+    learner = Learner(
+        task,
+        trajectories,
+        modalities,
+        strategy,
+        make_model=make_model,
+        evaluate=evaluate,
+        seed=seed,
+        p_intrinsic=p_intrinsic,
+        goal_grid=goal_grid,
+        n_iterations=n_iterations,
+        evaluate_every=evaluate_every,
+        callback=callback,
+    )
+    return learner.run()
+
+
+# ------------------------------------------------------------------------- older entry point
+
+
+def run_session(
+    make_model: Callable[[torch.Tensor], object],
+    trajectories: torch.Tensor,
+    modalities: Mapping[str, Modality],
+    strategy: str,
+    n_iterations: int,
+    evaluate: Callable[[object], dict] | None = None,
+    seed: int = 0,
+    p_intrinsic: float = 0.36,
+    goal_grid: torch.Tensor | None = None,
+    goal_space=None,
+    min_demos: int = 2,
+    callback: Callable[[dict], None] | None = None,
+    evaluate_every: int = 1,
+    *,
+    task: Task | None = None,
+) -> list[dict]:
+    """Run ``n_iterations`` of a learning strategy from initial ``trajectories (N0, T, D)`` -> the records.
+
+    The :class:`Learner` loop with explicit modalities and model factory. ``task`` (default: the
+    modalities' task, else the model's default layout) gives the goal layout; ``goal_space`` is
+    the deprecated ``((lo, hi), …)`` box. The other parameters are those of :class:`Learner`.
 
     Returns
     -------
     One record (dict of plain Python values) per iteration ``0 … n_iterations``: ``iteration``,
-    ``n_demos``, ``n_trials``, ``modality``, ``query``, ``value``, EERs and margin (``active``
-    only), and the metrics of ``evaluate``.
+    ``n_demos``, ``n_trials``, ``modality``, ``query``, ``value``, ``outcome``, EERs and margin
+    (``active`` only), and the metrics of ``evaluate``.
     """
-    _check_strategy(strategy, modalities)
-    if not 0.0 <= p_intrinsic <= 1.0:
-        raise ValueError(f"p_intrinsic must lie in [0, 1]; got {p_intrinsic!r}")
     n_iterations = check_int(n_iterations, "n_iterations", 0)
-    evaluate_every = check_int(evaluate_every, "evaluate_every", 1)
-    trajs = check_finite(as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories")
-    if trajs.dim() != 3 or trajs.shape[0] < min_demos:
-        raise ValueError(f"trajectories must be (N, T, D) with N >= {min_demos} initial demonstrations for "
-                         f"strategy {strategy!r}; got shape {tuple(trajs.shape)}")
-    generator = torch.Generator().manual_seed(int(seed))
-    data = list(trajs)
-    n_demos, n_trials = len(data), 0
-    model = make_model(trajs)
-    records = []
-
-    def record(iteration: int, extra: dict) -> None:
-        rec = {"iteration": iteration, "n_demos": n_demos, "n_trials": n_trials, **extra}
-        if evaluate is not None and (iteration % evaluate_every == 0 or iteration == n_iterations):
-            rec.update(evaluate(model))
-        records.append(rec)
-        if callback is not None:
-            callback(rec)
-
-    record(0, {"modality": None})
-    names = list(modalities)
-    for it in range(1, n_iterations + 1):
-        extra: dict = {}
-        if strategy == "active":
-            choice = choose_modality([modalities[n] for n in names], model, generator, goal_grid, goal_space)
-            name, proposal = choice.name, choice.proposals[choice.index]
-            extra.update({f"eer_{n}": e for n, e in zip(names, choice.eers)},
-                         margin=choice.margin, expected_entropy=choice.expected_entropy)
-        else:
-            if strategy == "random":
-                name = "intrinsic" if float(torch.rand((), generator=generator)) < p_intrinsic else "imitation"
-            else:
-                name = strategy
-            proposal = modalities[name].propose(model, generator)
-        modality = modalities[name]
-        new = modality.execute(proposal)
-        data.append(torch.as_tensor(new, dtype=torch.float64))
-        n_demos += int(modality.is_demonstration)
-        n_trials += int(not modality.is_demonstration)
-        model = make_model(torch.stack(data))
-        extra.update(modality=name, query=proposal.query.tolist(), value=proposal.value,
-                     outcome=data[-1][-1, -3:].tolist())
-        record(it, extra)
-    return records
+    learner = Learner(
+        task,
+        trajectories,
+        modalities,
+        strategy,
+        make_model=make_model,
+        evaluate=evaluate,
+        seed=seed,
+        p_intrinsic=p_intrinsic,
+        goal_grid=goal_grid,
+        n_iterations=n_iterations,
+        evaluate_every=evaluate_every,
+        min_demos=min_demos,
+        callback=callback,
+        goal_space=goal_space,
+    )
+    return learner.run().records

@@ -526,6 +526,42 @@ class StudentTMixture(_Mixture):
         comp._validate_args = self._validate_args
         return comp
 
+    def mode(self, n_iter: int = 20, tol: float = 1e-10) -> torch.Tensor:
+        r"""A mode (most probable point) of the mixture, batched: ``(*batch_shape, d)``.
+
+        Starts at the component mean with the highest mixture density and iterates the
+        minorise–maximise (generalised mean-shift) step
+        ``x ← (Σ_k w_k P_k)⁻¹ Σ_k w_k P_k m_k`` with
+        ``w_k = r_k(x) (ν_k + d)/(ν_k + δ_k(x))``, ``P_k = S_k⁻¹`` and ``r_k`` the
+        responsibilities — each step does not decrease the mixture log density, and a fixed point is a stationary point of it. Costs one ``d³`` inverse per
+        component and query, then ``K d²`` per step; stops after ``n_iter`` steps or when a step
+        moves no coordinate by more than ``tol · (1 + max |x|)``.
+        """
+        loc, tril, df = self.loc, self.scale_tril, self.df  # (..., K, d), (..., K, d, d), (..., K)
+        d = loc.shape[-1]
+        batch = self.batch_shape
+        loc, tril, df = (loc.expand(*batch, *loc.shape[-2:]), tril.expand(*batch, *tril.shape[-3:]),
+                         df.expand(*batch, df.shape[-1]))
+        at_means = self.log_prob(loc.movedim(-2, 0)).movedim(0, -1)  # (..., K): at each mean
+        best = at_means.argmax(-1)
+        x = loc.gather(-2, best[..., None, None].expand(*batch, 1, d)).squeeze(-2)
+        prec = torch.cholesky_inverse(tril)
+        prec_loc = (prec @ loc.unsqueeze(-1)).squeeze(-1)
+        half_logdet_scale = half_logdet(tril)
+        for _ in range(n_iter):
+            delta = mahalanobis(tril, x.unsqueeze(-2) - loc)  # (..., K), shared below
+            log_comp = student_t_log_density(df, delta, half_logdet_scale, d)
+            resp = torch.softmax(self.log_weights + log_comp, -1)
+            w = resp * (df + d) / (df + delta)
+            hessian = (w[..., None, None] * prec).sum(-3)
+            chol = safe_cholesky(hessian, "mode-finding curvature")
+            x_new = torch.cholesky_solve((w[..., None] * prec_loc).sum(-2).unsqueeze(-1), chol).squeeze(-1)
+            step = (x_new - x).abs().max()
+            x = x_new
+            if float(step) <= tol * (1.0 + float(x.abs().max())):
+                break
+        return x
+
     def moment_match(self) -> "GaussianMixture":
         """Gaussian mixture with each component's mean and covariance (eq 16).
 

@@ -7,8 +7,16 @@ Example
 """
 
 from .figures import LABELS, reproduce, summarise
-from .runner import BACKENDS, ExperimentInterrupted, Task, run_tasks, write_json
+from .runner import BACKENDS, ExperimentInterrupted, Job, run_tasks, write_json
 from .settings import FIGURE_NAMES, OPTIMIZERS, Settings, settings_for
 
-__all__ = ["LABELS", "reproduce", "summarise", "BACKENDS", "ExperimentInterrupted", "Task", "run_tasks",
-           "write_json", "FIGURE_NAMES", "OPTIMIZERS", "Settings", "settings_for"]
+__all__ = ["LABELS", "reproduce", "summarise", "BACKENDS", "ExperimentInterrupted", "Job",
+           "run_tasks", "write_json", "FIGURE_NAMES", "OPTIMIZERS", "Settings", "settings_for"]
+
+
+def __getattr__(name: str):
+    if name == "Task":
+        from . import runner
+
+        return runner.__getattr__("Task")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

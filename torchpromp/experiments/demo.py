@@ -15,10 +15,13 @@ from typing import Callable
 import numpy as np
 import torch
 
-from ..active import (DEFAULT_GOAL_SPACE, ImitationModality, ImitationObjective, IntrinsicModality,
-                      box_grid, goal_bounds, goal_grid, run_session)
+from ..active import ImitationModality, ImitationObjective, run_session, task_modalities
+from ..task import Task, box_grid
 
-__all__ = ["run_demo", "SyntheticOracle"]
+#: The synthetic task's goal box: the Panda throw's floor rectangle (m), so both demos look alike.
+_SYNTHETIC_BOX = ((0.35, -0.3), (1.5, 0.3))
+
+__all__ = ["run_demo", "SyntheticOracle", "synthetic_task"]
 
 
 class SyntheticOracle:
@@ -42,6 +45,15 @@ class SyntheticOracle:
         start = torch.tensor([0.3, 0.0, 0.5], dtype=torch.float64)
         end = torch.cat([goal, goal.new_zeros(1)])
         return torch.cat([joints, start + s * (end - start)], -1)
+
+
+def synthetic_task(oracle: SyntheticOracle) -> Task:
+    """The synthetic demo as a :class:`~torchpromp.Task`: 7 "joints", an "object" whose final
+    (x, y) is the goal."""
+    box = torch.tensor(_SYNTHETIC_BOX, dtype=torch.float64)
+    return Task(blocks={"robot": 7, "object": 3}, robot="robot", goal=("object", (0, 1)),
+                goal_bounds=box, n_steps=oracle.profile.numel(), demonstrate=oracle.demonstrate,
+                name="synthetic")
 
 
 #: (record key, column header with unit, width, number format, scale) of the printed tables.
@@ -131,23 +143,19 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path
     basis = RBFBasis(n_basis=30, n_steps=sim.N_STEPS)
     init = np.random.default_rng(seed).choice(len(db.goals), 2, replace=False)
     progress.stage("starting pybullet")
-    env = sim.PandaThrowEnv()
-    limits = np.stack([sim.constants.JOINT_LOWER, sim.constants.JOINT_UPPER])
-    modalities = {"imitation": ImitationModality(sim.DatabaseOracle(db), goal_space=sim.GOAL_SPACE),
-                  "intrinsic": IntrinsicModality(env, joint_limits=limits,
-                                                 velocity_limits=sim.constants.VELOCITY_LIMITS,
-                                                 dt=sim.constants.DT)}
+    task = sim.panda_throw_task(demonstrator=db, env=sim.PandaThrowEnv(), cost_grid=None)
+    modalities = task_modalities(task)
 
     def evaluate(model) -> dict:
         return {"task_cost": float(sim.task_cost(model, grid=5).mean)}
 
     session = _Session(progress, _SIM_COLUMNS, iterations)
     progress.row(_header(_SIM_COLUMNS))
-    records = run_session(session.fit(lambda d: BayesianProMP(basis, random_state=seed).fit(d)),
+    records = run_session(session.fit(lambda d: BayesianProMP(basis, blocks=task.blocks,
+                                                              random_state=seed).fit(d)),
                           torch.as_tensor(np.asarray(db.trajectories)[init]), modalities, "active",
                           iterations, evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
-                          seed=seed, goal_grid=goal_grid(sim.GOAL_SPACE, 6),
-                          goal_space=sim.GOAL_SPACE, callback=session.callback)
+                          seed=seed, goal_grid=task.grid(6), callback=session.callback, task=task)
     return _plot(out, records, np.asarray(db.goals)[init], "task cost (cm)", "task_cost", 100.0,
                  "Task cost on the 5 × 5 goal grid")
 
@@ -159,12 +167,13 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Pat
     oracle = SyntheticOracle(seed=seed)
     basis = RBFBasis(n_basis=8, n_steps=100)
     gen = torch.Generator().manual_seed(seed)
-    bounds = goal_bounds()
+    task = synthetic_task(oracle)
+    bounds = task.goal_bounds
     init = bounds[0] + torch.rand(3, 2, generator=gen, dtype=torch.float64) * (bounds[1] - bounds[0])
     trajs = torch.stack([oracle.demonstrate(g) for g in init])
 
     def evaluate(model) -> dict:
-        objective = ImitationObjective(model)
+        objective = ImitationObjective(model, task)
         with torch.no_grad():
             return {"mean_epistemic_bound": float(objective(box_grid(objective.bounds, 8)).mean())}
 
@@ -175,8 +184,9 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Pat
         session.callback(record)
 
     progress.row(_header(_SYNTHETIC_COLUMNS))
-    records = run_session(session.fit(lambda d: BayesianProMP(basis, random_state=seed).fit(d)), trajs,
-                          {"imitation": ImitationModality(oracle)}, "imitation", iterations,
+    records = run_session(session.fit(lambda d: BayesianProMP(basis, blocks=task.blocks,
+                                                              random_state=seed).fit(d)), trajs,
+                          {"imitation": ImitationModality(task=task)}, "imitation", iterations,
                           evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
                           seed=seed, callback=callback)
     return _plot(out, records, init.numpy(), "mean epistemic lower bound (nats)",
@@ -215,7 +225,7 @@ def _figure(records: list[dict], init_goals: np.ndarray, ylabel: str, key: str, 
     integer_ticks(ax1.xaxis)
     ax1.grid(alpha=0.3)
     legend(ax1)
-    (x0, x1), (y0, y1) = DEFAULT_GOAL_SPACE
+    (x0, y0), (x1, y1) = _SYNTHETIC_BOX
     ax2.add_patch(Rectangle((x0 * cm, y0 * cm), (x1 - x0) * cm, (y1 - y0) * cm, color="0.9",
                             label="goal space"))
     ax2.scatter(init_goals[:, 0] * cm, init_goals[:, 1] * cm, marker="*", s=120, color="0.3",

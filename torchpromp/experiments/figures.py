@@ -17,7 +17,7 @@ import numpy as np
 
 from .._io import atomic_write
 from .._plotting import CM, integer_ticks, legend
-from .runner import Task, run_tasks, write_json
+from .runner import Job, run_tasks, write_json
 from .settings import FIGURE_NAMES, Settings, settings_for
 from .world import run_repetition
 
@@ -237,8 +237,8 @@ def _plot(settings: Settings, rows: list[dict], summary: list[dict], extra: dict
 def _goal_panel(ax, state: dict, row: dict, settings: Settings) -> None:
     from matplotlib.patches import Ellipse, Rectangle
 
-    from ..active import DEFAULT_GOAL_SPACE
-    (x0, x1), (y0, y1) = np.asarray(DEFAULT_GOAL_SPACE) * CM
+    from ..sim import GOAL_BOUNDS
+    (x0, y0), (x1, y1) = (np.asarray(GOAL_BOUNDS) * CM).tolist()
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.9", zorder=0, label="goal space"))
     marg = state["goal_marginal"]
     for w, loc, scale in zip(marg["weights"], marg["loc"], marg["scale"]):
@@ -262,10 +262,10 @@ def _goal_panel(ax, state: dict, row: dict, settings: Settings) -> None:
 
 # ----------------------------------------------------------------------------------------- driver
 
-def _tasks(settings: Settings, out: Path) -> list[Task]:
+def _tasks(settings: Settings, out: Path) -> list[Job]:
     params = settings.to_dict()
-    return [Task(run_repetition, dict(settings=params, strategy=s, n_init=n, rep=r),
-                 out / "runs" / settings.run_key(s, n) / f"rep_{r:03d}.json")
+    return [Job(run_repetition, dict(settings=params, strategy=s, n_init=n, rep=r),
+                out / "runs" / settings.run_key(s, n) / f"rep_{r:03d}.json")
             for s in settings.strategies for n in settings.n_init for r in range(settings.n_reps)]
 
 

@@ -1,7 +1,7 @@
 """Parallel, resumable repetitions: one JSON checkpoint per finished repetition.
 
-A ``Task`` names a function and its keyword arguments; its result (a JSON-serialisable dict) is
-written atomically (temporary file + ``os.replace``) to ``Task.path`` by the worker that ran it, so
+A ``Job`` names a function and its keyword arguments; its result (a JSON-serialisable dict) is
+written atomically (temporary file + ``os.replace``) to ``Job.path`` by the worker that ran it, so
 an interrupted run loses at most the repetitions in flight and a rerun skips every finished one.
 """
 
@@ -16,7 +16,7 @@ from .._io import atomic_write
 from .._progress import Progress
 from .._validation import check_int
 
-__all__ = ["Task", "ExperimentInterrupted", "run_tasks", "write_json", "BACKENDS"]
+__all__ = ["Job", "ExperimentInterrupted", "run_tasks", "write_json", "BACKENDS"]
 
 BACKENDS = ("joblib", "ray")
 
@@ -26,12 +26,16 @@ class ExperimentInterrupted(RuntimeError):
 
 
 @dataclass(frozen=True)
-class Task:
-    """One repetition: ``fn(**kwargs)`` -> JSON-serialisable dict, checkpointed at ``path``."""
+class Job:
+    """One repetition: ``fn(**kwargs)`` -> JSON-serialisable dict, checkpointed at ``path``.
+
+    (Called ``Task`` before; that name is a deprecated alias — a :class:`torchpromp.Task`
+    describes a learning task.)
+    """
 
     fn: Callable[..., dict]
     kwargs: dict = field(default_factory=dict)
-    path: Path = Path("task.json")
+    path: Path = Path("job.json")
 
 
 def write_json(path: Path, payload) -> None:
@@ -40,7 +44,7 @@ def write_json(path: Path, payload) -> None:
         handle.write(json.dumps(payload, indent=1, allow_nan=True))
 
 
-def _execute(task: Task) -> dict:
+def _execute(task: Job) -> dict:
     """Worker body: one BLAS / torch thread (two OpenMP runtimes fight otherwise,
     docs/design_choices.md#engineering)."""
     import torch
@@ -61,7 +65,7 @@ def _load(path: Path) -> dict:
     return json.loads(Path(path).read_text())
 
 
-def _run_joblib(tasks: Sequence[Task], jobs: int):
+def _run_joblib(tasks: Sequence[Job], jobs: int):
     from joblib import Parallel, delayed
 
     if jobs == 1:
@@ -69,7 +73,7 @@ def _run_joblib(tasks: Sequence[Task], jobs: int):
     return Parallel(n_jobs=jobs, return_as="generator_unordered")(delayed(_execute)(t) for t in tasks)
 
 
-def _run_ray(tasks: Sequence[Task], jobs: int):
+def _run_ray(tasks: Sequence[Job], jobs: int):
     try:
         import ray
     except ImportError as exc:
@@ -82,7 +86,7 @@ def _run_ray(tasks: Sequence[Task], jobs: int):
         yield ray.get(done[0])
 
 
-def run_tasks(tasks: Sequence[Task], jobs: int = 1, backend: str = "joblib", desc: str = "repetitions",
+def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc: str = "repetitions",
               stop_after: int | None = None, progress: bool = True) -> list[dict]:
     """Run every task whose checkpoint is missing; return all results in task order.
 
@@ -118,3 +122,14 @@ def run_tasks(tasks: Sequence[Task], jobs: int = 1, backend: str = "joblib", des
         raise ExperimentInterrupted(f"stopped with {len(missing)} of {len(tasks)} repetitions left; "
                                     "rerun the same command to resume")
     return [_load(t.path) for t in tasks]
+
+
+def __getattr__(name: str):
+    if name == "Task":
+        import warnings
+
+        warnings.warn("torchpromp.experiments.runner.Task is deprecated; it is now called Job "
+                      "(torchpromp.Task describes a learning task)", DeprecationWarning,
+                      stacklevel=2)
+        return Job
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

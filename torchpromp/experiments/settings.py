@@ -10,6 +10,8 @@ from dataclasses import dataclass
 __all__ = ["Settings", "FIGURE_NAMES", "OPTIMIZERS", "settings_for"]
 
 FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
+#: Acquisition maximisers, a static copy of ``torchpromp.optim.available_methods()`` (so the command
+#: line starts without importing the optimisers; a test keeps the two equal).
 OPTIMIZERS = ("gradient", "botorch", "tpe", "gp-bo", "random")
 
 
@@ -105,8 +107,10 @@ def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
     if quick:
         params.update(_QUICK_COMMON, **_QUICK[figure])
     params.update({k: v for k, v in overrides.items() if v is not None})
-    if params.get("optimizer", "gradient") not in OPTIMIZERS:
-        raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}; got {params['optimizer']!r}")
+    from ..optim import available_methods
+    if params.get("optimizer", "gradient") not in available_methods():
+        raise ValueError(f"optimizer must be one of {', '.join(available_methods())}; "
+                         f"got {params['optimizer']!r}")
     if int(params.get("n_reps", 20)) < 1:
         raise ValueError(f"reps must be >= 1; got {params['n_reps']!r}")
     if int(params.get("eval_every", 1)) < 1:
@@ -118,14 +122,12 @@ def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
 
 def _check_learning_settings(settings: Settings) -> None:
     """Reject bad strategies / Alg-2 settings here, not later inside every worker process."""
-    from ..active.objectives import _check_alpha, _check_beta, _check_density
+    from ..active import check_acquisition_options
     from .world import STRATEGY_NAMES
 
     unknown = [s for s in settings.strategies if s not in STRATEGY_NAMES]
     if unknown:
         raise ValueError(f"strategies must be among {', '.join(STRATEGY_NAMES)}; got unknown {unknown}")
-    _check_beta(settings.beta)
-    _check_density(settings.density)
-    _check_alpha(settings.alpha)
+    check_acquisition_options(alpha=settings.alpha, beta=settings.beta, density=settings.density)
     if not 0.0 <= settings.p_intrinsic <= 1.0:
         raise ValueError(f"p_intrinsic must lie in [0, 1]; got {settings.p_intrinsic!r}")

@@ -13,8 +13,7 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-from ..active import (GoalFeedbackModality, ImitationModality, IntrinsicModality, goal_grid,
-                      goal_marginal, run_session)
+from ..active import goal_marginal, make_modality, run_session
 
 __all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices", "code_version"]
 
@@ -55,25 +54,28 @@ def initial_indices(n_database: int, n: int, seed: int, rep: int) -> np.ndarray:
     return np.random.default_rng([seed, rep]).permutation(n_database)[:n]
 
 
-def _modalities(spec: dict, settings: dict, db, env) -> dict:
+def _task(settings: dict, db, env):
+    """The Panda throw answered by the database oracle and this process's simulator; the oracle."""
     from .. import sim
-    limits = np.stack([sim.constants.JOINT_LOWER, sim.constants.JOINT_UPPER])
-    common = dict(alpha=settings["alpha"], optimizer=settings["optimizer"])
-    robot = dict(joint_limits=limits, velocity_limits=sim.constants.VELOCITY_LIMITS, dt=sim.constants.DT)
+    oracle = sim.DatabaseOracle(db, exclude_used=settings["exclude_used"])
+    return sim.panda_throw_task(demonstrator=oracle, env=env, cost_grid=None), oracle
+
+
+#: settings that only some modalities take
+_MODALITY_SETTINGS = {"intrinsic": ("beta", "density")}
+
+
+def _modalities(spec: dict, settings: dict, task) -> dict:
+    """Modality name -> selection rule  ==>  modality name -> Modality for ``task``."""
     out = {}
     for name, selection in spec.items():
-        if name == "imitation":
-            oracle = sim.DatabaseOracle(db, exclude_used=settings["exclude_used"])
-            out[name] = ImitationModality(oracle, selection, goal_space=sim.GOAL_SPACE, **common)
-        elif name == "intrinsic":
-            out[name] = IntrinsicModality(env, selection, beta=settings["beta"], density=settings["density"],
-                                          **robot, **common)
-        else:
-            out[name] = GoalFeedbackModality(env, goal_space=sim.GOAL_SPACE, **robot, **common)
+        options = {"alpha": settings["alpha"], "optimizer": settings["optimizer"]}
+        options.update({k: settings[k] for k in _MODALITY_SETTINGS.get(name, ())})
+        out[name] = make_modality(name, task, selection, **options)
     return out
 
 
-def _evaluator(settings: dict, record_marginal: bool):
+def _evaluator(settings: dict, record_marginal: bool, task):
     from .. import sim
     n = settings["task_grid"]
 
@@ -84,10 +86,10 @@ def _evaluator(settings: dict, record_marginal: bool):
             out["task_cost"] = float(sim.task_cost(model, grid=n, env=_env()).mean)
             out["task_cost_interior"] = float(sim.task_cost(model, grid=n, env=_env(), interior=True).mean)
         if record_marginal:
-            marginal = goal_marginal(model)
+            marginal = goal_marginal(model, task)
             out["goal_marginal"] = {"weights": marginal.weights.tolist(), "loc": marginal.loc.tolist(),
                                     "scale": marginal.scale.tolist(), "df": marginal.df.tolist()}
-            out["demo_goals"] = model.basis.trajectory(model.weights_)[:, -1, 7:9].tolist()
+            out["demo_goals"] = task.goal_of(model.basis.trajectory(model.weights_)).tolist()
         return out
 
     return evaluate
@@ -130,30 +132,29 @@ def code_version() -> str:
 
 
 def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict:
-    from .. import sim
     from ..basis import RBFBasis
     from ..promp import BayesianProMP
 
     start = time.perf_counter()
     db = _database(settings["database"])
-    basis = RBFBasis(n_basis=settings["n_basis"], n_steps=sim.N_STEPS)
+    task, oracle = _task(settings, db, _env())
+    basis = RBFBasis(n_basis=settings["n_basis"], n_steps=task.n_steps)
     seed = int(np.random.default_rng([settings["seed"], rep]).integers(2**31 - 1))
     n_first = n_init + (settings["n_extra_demos"] if strategy == "random_demos" else 0)
     init = initial_indices(len(db.goals), n_first, settings["seed"], rep)
     trajs = torch.as_tensor(np.asarray(db.trajectories)[init], dtype=torch.float64)
 
     def make_model(data):
-        return BayesianProMP(basis, random_state=seed).fit(data)
+        return BayesianProMP(basis, blocks=dict(task.blocks), random_state=seed).fit(data)
 
     session_strategy, spec = STRATEGY_NAMES[strategy]
-    modalities = _modalities(spec, settings, db, _env())
-    if "imitation" in modalities:
-        modalities["imitation"].oracle.used.extend(init.tolist())  # only matters with exclude_used
+    modalities = _modalities(spec, settings, task)
+    oracle.used.extend(init.tolist())  # only matters with exclude_used
     records = run_session(make_model, trajs, modalities, session_strategy or "active",
                           0 if session_strategy is None else settings["n_iterations"],
-                          evaluate=_evaluator(settings, settings["figure"] == "fig3"), seed=seed,
-                          p_intrinsic=settings["p_intrinsic"],
-                          goal_grid=goal_grid(sim.GOAL_SPACE, settings["ee_grid"]), goal_space=sim.GOAL_SPACE,
-                          evaluate_every=settings.get("eval_every", 1))
+                          evaluate=_evaluator(settings, settings["figure"] == "fig3", task),
+                          seed=seed, p_intrinsic=settings["p_intrinsic"],
+                          goal_grid=task.grid(settings["ee_grid"]),
+                          evaluate_every=settings.get("eval_every", 1), task=task)
     return {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed, "init": init.tolist(),
             "records": records, "seconds": time.perf_counter() - start, "code_version": code_version()}

@@ -30,8 +30,10 @@ def _demonstrator(demonstrator: Any):
         return DatabaseOracle(demonstrator).demonstrate
     if callable(demonstrator):
         return demonstrator
-    raise TypeError("demonstrator must be a database name, a Database, an oracle with demonstrate(goal), "
-                    f"a callable or None; got {type(demonstrator).__name__}")
+    raise TypeError(
+        "demonstrator must be a database name, a Database, an oracle with demonstrate(goal), "
+        f"a callable or None; got {type(demonstrator).__name__}"
+    )
 
 
 def _executor(env: Any):
@@ -43,7 +45,10 @@ def _executor(env: Any):
         return lambda robot_trajectory: shared_env().rollout(robot_trajectory)
     if hasattr(env, "rollout"):
         return env.rollout
-    raise TypeError(f"env must be 'shared', an environment with rollout(joint_traj) or None; got {type(env).__name__}")
+    raise TypeError(
+        "env must be 'shared', an environment with rollout(joint_traj) or None; "
+        f"got {type(env).__name__}"
+    )
 
 
 def _cost(grid: int):
@@ -52,13 +57,19 @@ def _cost(grid: int):
 
     def cost(model) -> dict:
         """Task cost on the ``grid × grid`` goal grid and on its interior grid (serial rollouts)."""
-        return {"task_cost": float(task_cost(model, grid=grid, env=shared_env()).mean),
-                "task_cost_interior": float(task_cost(model, grid=grid, env=shared_env(), interior=True).mean)}
+        return {
+            "task_cost": float(task_cost(model, grid=grid, env=shared_env()).mean),
+            "task_cost_interior": float(
+                task_cost(model, grid=grid, env=shared_env(), interior=True).mean
+            ),
+        }
 
     return cost
 
 
-def panda_throw_task(demonstrator: Any = "small", env: Any = "shared", cost_grid: int | None = 5) -> Task:
+def panda_throw_task(
+    demonstrator: Any = "small", env: Any = "shared", cost_grid: int | None = 5
+) -> Task:
     """The paper's benchmark as a :class:`~torchpromp.Task`.
 
     Blocks ``robot`` (7 joints) and ``object`` (can xyz); the goal is the can's final floor position
@@ -80,9 +91,18 @@ def panda_throw_task(demonstrator: Any = "small", env: Any = "shared", cost_grid
         the records), or None for no cost.
     """
     limits = torch.as_tensor(np.stack([JOINT_LOWER, JOINT_UPPER]), dtype=torch.float64)
-    return Task(blocks=dict(PANDA_BLOCKS), robot="robot", goal=("object", (0, 1)),
-                goal_bounds=torch.tensor(GOAL_BOUNDS),
-                n_steps=N_STEPS, goal_time=-1, dt=DT, joint_limits=limits,
-                velocity_limits=torch.as_tensor(np.array(VELOCITY_LIMITS), dtype=torch.float64),
-                demonstrate=_demonstrator(demonstrator), execute=_executor(env),
-                cost=None if cost_grid is None else _cost(cost_grid), name="panda_throw")
+    return Task(
+        blocks=dict(PANDA_BLOCKS),
+        robot="robot",
+        goal=("object", (0, 1)),
+        goal_bounds=torch.tensor(GOAL_BOUNDS),
+        n_steps=N_STEPS,
+        goal_time=-1,
+        dt=DT,
+        joint_limits=limits,
+        velocity_limits=torch.as_tensor(np.array(VELOCITY_LIMITS), dtype=torch.float64),
+        demonstrate=_demonstrator(demonstrator),
+        execute=_executor(env),
+        cost=None if cost_grid is None else _cost(cost_grid),
+        name="panda_throw",
+    )

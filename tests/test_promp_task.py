@@ -1,0 +1,102 @@
+"""BayesianProMP's task-facing methods: the goal map, the batched refit, goal policies for any q."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import torchpromp as tp
+
+M, T = 4, 25
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    g = torch.Generator().manual_seed(0)
+    t = torch.linspace(0, 1, T, dtype=torch.float64)
+    demos = []
+    for _ in range(7):
+        a = torch.randn(5, generator=g, dtype=torch.float64)
+        demos.append(
+            torch.stack([a[0] * t, a[1] * t**2, a[2] * t + a[3], a[4] * t, t * a[0] * a[1]], -1)
+        )
+    demos = torch.stack(demos)
+    model = tp.BayesianProMP(tp.RBFBasis(M, T), blocks={"arm": 2, "thing": 3}, random_state=0).fit(
+        demos
+    )
+    return model, demos
+
+
+def test_goal_map_selects_the_output_weights_and_reads_the_via_point(fitted):
+    model, demos = fitted
+    G = model.goal_map(time=-1, block="thing", dims=(0, 2), output="arm")
+    w = model.weights_
+    assert G.shape == (2 * M + 2, 5 * M)
+    torch.testing.assert_close(w @ G[: 2 * M].T, w[:, : 2 * M], rtol=0, atol=0)
+    # the via-point rows give the fitted trajectory's value (independently: basis rows times weights)
+    traj = model.basis.trajectory(w)
+    torch.testing.assert_close(w @ G[2 * M :].T, traj[:, -1, [2, 4]], rtol=1e-12, atol=1e-12)
+    full = model.goal_map(block="thing", dims=(1,), output=None)
+    torch.testing.assert_close(full[: 5 * M], torch.eye(5 * M, dtype=torch.float64))
+
+
+def test_goal_joint_for_all_weights_needs_noise(fitted):
+    model, _ = fitted
+    with pytest.raises(ValueError, match="noise"):
+        model.goal_joint(block="thing", dims=(0,), output=None)
+    joint = model.goal_joint(block="thing", dims=(0,), output=None, noise=1e-9)
+    assert joint.event_shape == (5 * M + 1,)
+
+
+def test_refit_predictive_equals_fitting_each_data_set(fitted):
+    model, _ = fitted
+    g = torch.Generator().manual_seed(1)
+    data = model.weights_.expand(3, -1, -1).clone()
+    data = torch.cat(
+        [
+            data,
+            model.weights_[:3, None, :]
+            + 0.1 * torch.randn(3, 1, 5 * M, generator=g, dtype=torch.float64),
+        ],
+        1,
+    )
+    batched = model.refit_predictive(data)
+    assert batched.batch_shape == (3,)
+    for b in range(3):
+        one = (
+            tp.BayesianProMP(model.basis, blocks=model.blocks, random_state=0)
+            .fit_weights(data[b])
+            .predictive_
+        )
+        torch.testing.assert_close(batched.loc[b], one.loc, rtol=1e-8, atol=1e-8)
+        torch.testing.assert_close(batched.weights[b], one.weights, rtol=1e-8, atol=1e-8)
+    with pytest.raises(ValueError, match="weights"):
+        model.refit_predictive(data[:, :1])
+
+
+def test_goal_policy_takes_goals_of_the_task_dimension(fitted):
+    model, _ = fitted
+    task = tp.Task(
+        blocks=model.blocks,
+        robot="arm",
+        goal=("thing", (0, 1, 2)),
+        goal_bounds=torch.tensor([[-1.0] * 3, [1.0] * 3]),
+        n_steps=T,
+    )
+    goals = task.grid(2)
+    policy = model.goal_policy(goals, **task.via_point())
+    assert policy.shape == (8, T, 2)
+    torch.testing.assert_close(policy, model.map_trajectory(goals, **task.via_point()))
+    with pytest.raises(ValueError, match=r"goals must have shape \(n, 3\)"):
+        model.goal_policy(goals[:, :2], **task.via_point())
+
+
+def test_default_task_is_the_default_layout():
+    task = tp.promp.default_task()
+    assert (
+        task.blocks == tp.promp.DEFAULT_BLOCKS
+        and task.goal == ("object", (0, 1))
+        and task.n_steps == 639
+    )
+    with pytest.raises(ValueError, match="pass task"):
+        tp.promp.default_task(tp.BayesianProMP(tp.RBFBasis(3, 10), blocks={"a": 1, "b": 1}))
