@@ -89,7 +89,7 @@ task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", 
                goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=T, dt=0.05,
                velocity_limits=torch.tensor([30.0, 30.0]),
                demonstrate=demonstrate, execute=execute, cost=cost, name="point_mass")
-task
+print(task.name, task.blocks, "goal:", task.goal, "q =", task.goal_size)
 
 # %% [markdown]
 # Bad input is caught with a message that names the field:
