@@ -11,9 +11,11 @@ per-problem ratio of wall time to TPE's. A value-vs-evaluations plot goes to
 Objectives come from a factory ``seed -> Problem`` chosen by ``--objective``: ``standin`` mimics the
 paper's epistemic-entropy objectives in closed form (DESIGN §4); ``alg1`` and ``alg2`` are the real
 Alg 1 / Alg 2 objectives of BayesianProMP models fitted on 2–10 random demonstrations of the
-simulator's small database (one model per seed).
+simulator's small database (one model per seed); ``alg1_xarm`` is Alg 1 over the 3-D goal box of
+the xArm reaching task (models fitted on 2–10 random demonstrations of its small database).
 
-Run: ``python benchmarks/acquisition.py [--objective standin|alg1|alg2] [--seeds 20] [--device cpu]``.
+Run: ``python benchmarks/acquisition.py [--objective standin|alg1|alg2|alg1_xarm] [--seeds 20]
+[--device cpu]``.
 """
 
 from __future__ import annotations
@@ -117,9 +119,25 @@ def alg2_problem(seed: int, device: str = "cpu") -> Problem:
     return Problem(objective, objective.bounds)
 
 
+def alg1_xarm_problem(seed: int, device: str = "cpu") -> Problem:
+    """Alg 1 on the xArm reach: epistemic entropy lower bound of p(w_joints | final tool xyz = g)
+    over the task's 3-D goal box, for a model fitted on 2–10 random demonstrations of its small
+    database."""
+    from torchpromp import sim
+    from torchpromp.active import ImitationObjective
+
+    task = sim.xarm_reach_task(demonstrator=None, env=None, cost_grid=None)
+    db = sim.load_xarm_database("small")
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(db), size=int(rng.integers(2, 11)), replace=False)
+    trajs = torch.as_tensor(np.asarray(db.trajectories)[idx], dtype=torch.float64, device=device)
+    objective = ImitationObjective(task.make_model(random_state=seed).fit(trajs), task)
+    return Problem(objective, objective.bounds)
+
+
 #: ``--objective`` name -> factory ``(seed, device) -> Problem``.
 OBJECTIVES: dict[str, Callable[..., Problem]] = {"standin": standin_problem, "alg1": alg1_problem,
-                                                 "alg2": alg2_problem}
+                                                 "alg2": alg2_problem, "alg1_xarm": alg1_xarm_problem}
 
 #: label -> (method, options)
 METHODS: dict[str, tuple[str, dict]] = {
@@ -239,14 +257,14 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--grid", type=int, default=None,
                         help="dense-grid points per dimension (default 1001; 201 for alg2, whose 210-D "
-                             "conditioning costs ~30 µs a point)")
+                             "conditioning costs ~30 µs a point; 61 for the 3-D alg1_xarm)")
     parser.add_argument("--repeat", type=int, default=3, help="timing repetitions (best of)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--gp-bo-problems", type=int, default=3,
                         help="problems on which gp-bo runs (once, not best of --repeat)")
     args = parser.parse_args()
     if args.grid is None:
-        args.grid = 201 if args.objective == "alg2" else 1001
+        args.grid = {"alg2": 201, "alg1_xarm": 61}.get(args.objective, 1001)
     torch.set_num_threads(1)
     start, load_start = time.perf_counter(), os.getloadavg()[0]
     with threadpool_limits(1):

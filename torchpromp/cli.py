@@ -1,8 +1,10 @@
-"""Command line: ``torchpromp reproduce figN``, ``torchpromp demo``, ``torchpromp teach FOLDER``.
+"""Command line: ``torchpromp reproduce figN``, ``torchpromp run --task NAME``, ``torchpromp demo``,
+``torchpromp teach FOLDER``.
 
 Examples
 --------
 ``torchpromp reproduce fig4 --quick --out results --jobs 2``
+``torchpromp run --task xarm-reach --strategy il_active --strategy il_random --reps 5 --out results``
 ``torchpromp demo --out demo``
 ``torchpromp teach my_session --once``
 """
@@ -81,6 +83,39 @@ def reproduce(
             typer.echo(f"wrote {result[key]}")
     for claim, ratio in result.get("claims", {}).items():
         typer.echo(f"  {claim}: {ratio:.3f}")
+
+
+@app.command()
+def run(
+    task: str = typer.Option("xarm-reach", "--task", help="a registered task: xarm-reach, panda-throw"),
+    strategy: list[str] = typer.Option(
+        ["il_active", "il_random"], "--strategy",
+        help="repeatable; il_active, il_random, il_min_likelihood, im_active, im_random, choice, "
+             "random_choice (the JSON reports the paired difference of the first two)"),
+    reps: int = typer.Option(5, "--reps", min=1, help="paired repetitions"),
+    iterations: int = typer.Option(8, "--iterations", min=1, help="learning iterations per repetition"),
+    n_init: int = typer.Option(2, "--n-init", min=2, help="initial demonstrations per repetition"),
+    seed: int = typer.Option(0, "--seed", min=0, help="base seed (repetition r learns with seed + r)"),
+    eval_every: int = typer.Option(1, "--eval-every", min=1, help="measure the task cost every N iterations"),
+    cost_grid: Optional[int] = typer.Option(None, "--cost-grid", min=2,
+                                            help="points per axis of the task-cost grids (task default)"),
+    out: Path = typer.Option(Path("results"), "--out", help="output folder (checkpoints in OUT/runs)"),
+) -> None:
+    """Compare strategies on a task through ``tp.active.learn``: OUT/TASK.csv, OUT/TASK.json, OUT/TASK.png."""
+    from .experiments.task_runs import TASK_STRATEGIES, TASKS, run_task
+
+    _check(task, list(TASKS), "task")
+    for name in strategy:
+        _check(name, list(TASK_STRATEGIES), "strategy")
+    result = run_task(task, strategy, reps=reps, n_iterations=iterations, n_init=n_init, seed=seed, out=out,
+                      evaluate_every=eval_every,
+                      task_options=None if cost_grid is None else {"cost_grid": cost_grid})
+    for key in ("csv", "json", "png"):
+        typer.echo(f"wrote {result[key]}")
+    for metric, final in result["final"].items():
+        if final and "paired_difference" in final:
+            d = final["paired_difference"]
+            typer.echo(f"  {metric} {d['of']}: {d['mean']:+.4f} m, 95% CI [{d['low']:+.4f}, {d['high']:+.4f}]")
 
 
 @app.command()

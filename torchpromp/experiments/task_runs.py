@@ -1,0 +1,202 @@
+"""Active vs baseline strategies on any registered :class:`~torchpromp.Task`: repetitions ->
+``TASK.csv`` + ``TASK.json`` + ``TASK.png`` (what ``torchpromp run`` writes).
+
+Each repetition draws its initial goals uniformly over the task's goal box (seeded by the base
+seed and the repetition), asks the task's demonstrator for them, and runs every strategy from
+those same demonstrations with the same seed through :func:`torchpromp.active.learn`, so the
+strategies are compared in pairs. A finished (repetition, strategy) is checkpointed in
+``OUT/runs`` and reused when the run is resumed with the same settings.
+
+Example
+-------
+``run_task("xarm-reach", strategies=("il_active", "il_random"), reps=5, n_iterations=8)``
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from .._validation import check_int
+from .figures import LABELS, _bands, _rows, _write_csv, summarise
+from .runner import write_json
+from .stats import paired_difference
+
+__all__ = ["TASKS", "TASK_STRATEGIES", "make_task", "run_task"]
+
+TASKS: dict[str, tuple[str, str] | Callable[..., Any]] = {
+    "xarm-reach": ("torchpromp.sim.xarm_task", "xarm_reach_task"),
+    "panda-throw": ("torchpromp.sim.panda_task", "panda_throw_task"),
+}
+"""Task name -> ``(module, factory)`` (imported on use) or a factory, of the tasks ``torchpromp run``
+knows; a new task is one more entry."""
+
+TASK_STRATEGIES: dict[str, tuple[str, str | None, str | None]] = {
+    "il_active": ("imitation", "imitation", "active"),
+    "il_random": ("imitation", "imitation", "random"),
+    "il_min_likelihood": ("imitation", "imitation", "min_likelihood"),
+    "im_active": ("intrinsic", "intrinsic", "active"),
+    "im_random": ("intrinsic", "intrinsic", "random"),
+    "choice": ("active", None, None),
+    "random_choice": ("random", None, None),
+}
+"""Strategy name (as in the figures) -> (``learn`` strategy, its one modality, that modality's
+selection); ``None``: the modalities the task supports, chosen by Alg 3 or at random."""
+
+_METRICS = ("task_cost", "task_cost_interior", "task_cost_sobol")
+
+
+def make_task(name: str, **options: Any):
+    """The registered task ``name`` (a key of :data:`TASKS`), built with ``options``."""
+    import importlib
+
+    if name not in TASKS:
+        raise ValueError(f"task must be one of {', '.join(TASKS)}; got {name!r}")
+    entry = TASKS[name]
+    factory = entry if callable(entry) else getattr(importlib.import_module(entry[0]), entry[1])
+    return factory(**options)
+
+
+def _initial(task, n_init: int, seed: int, rep: int) -> torch.Tensor:
+    rng = np.random.default_rng([seed, rep])
+    box = task.goal_bounds.numpy()
+    goals = rng.uniform(box[0], box[1], size=(n_init, task.goal_size))
+    return torch.stack([task.run_demonstrate(torch.from_numpy(g)) for g in goals])
+
+
+def _learn(task, strategy: str, demos: torch.Tensor, n_iterations: int, seed: int, evaluate_every: int,
+           callback: Callable[[dict], None]) -> list[dict]:
+    from ..active import learn, make_modality
+
+    learn_strategy, modality, selection = TASK_STRATEGIES[strategy]
+    modalities = None if modality is None else {modality: make_modality(modality, task, selection)}
+    result = learn(task, demos, strategy=learn_strategy, n_iterations=n_iterations, seed=seed,
+                   modalities=modalities, evaluate_every=evaluate_every, callback=callback)
+    return result.records
+
+
+def _final(rows: list[dict], strategies: Sequence[str], metric: str) -> dict | None:
+    last = max(r["iteration"] for r in rows if r.get(metric) is not None) if any(
+        r.get(metric) is not None for r in rows) else None
+    if last is None:
+        return None
+    per = {s: {r["rep"]: float(r[metric]) for r in rows if r["strategy"] == s and r["iteration"] == last
+               and r.get(metric) is not None} for s in strategies}
+    out: dict[str, Any] = {"iteration": last}
+    for s, values in per.items():
+        v = np.array(list(values.values()))
+        out[s] = {"mean": float(v.mean()), "se": float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else 0.0,
+                  "n": int(v.size)}
+    if len(strategies) >= 2:
+        a, b = strategies[0], strategies[1]
+        reps = sorted(set(per[a]) & set(per[b]))
+        if len(reps) >= 2:
+            interval = paired_difference([per[a][r] for r in reps], [per[b][r] for r in reps])
+            out["paired_difference"] = {"of": f"{a} - {b}", "mean": interval.estimate, "low": interval.low,
+                                        "high": interval.high, "n": interval.n, "level": interval.level}
+    return out
+
+
+def _plot(rows: list[dict], metrics: list[str], title: str, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.8), squeeze=False)
+    for ax, metric in zip(axes[0], metrics):
+        _bands(ax, summarise(rows, metric))
+        ax.set_title(metric.replace("_", " "))
+        ax.set_xlabel("iteration")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), reps: int = 5,
+             n_iterations: int = 8, n_init: int = 2, seed: int = 0, out: str | Path = "results",
+             evaluate_every: int = 1, progress: bool = True, task_options: dict | None = None) -> dict:
+    """Run ``reps`` paired repetitions of each strategy on a registered task and write the results.
+
+    Parameters
+    ----------
+    task:
+        A key of :data:`TASKS` (e.g. ``"xarm-reach"``).
+    strategies:
+        Keys of :data:`TASK_STRATEGIES`; the JSON reports the paired difference of the first two.
+    reps, n_iterations, n_init, seed:
+        Repetitions, learning iterations each, initial demonstrations each, base seed
+        (repetition ``r`` learns with seed ``seed + r``).
+    out:
+        Folder of ``TASK.csv`` (one row per strategy, repetition and iteration), ``TASK.json``
+        (settings, mean ± standard error per iteration, the final costs and their paired
+        difference with a 95 % Student-t interval) and ``TASK.png``; checkpoints in ``out/runs``.
+    evaluate_every:
+        Measure the task cost every that many iterations (and at the last).
+    progress:
+        Show a tqdm progress bar over all iterations.
+    task_options:
+        Keyword arguments of the task's factory.
+
+    Returns
+    -------
+    dict with the paths (``csv``, ``json``, ``png``) and ``final`` (the final-cost summary).
+    """
+    for s in strategies:
+        if s not in TASK_STRATEGIES:
+            raise ValueError(f"strategies must be keys of {', '.join(TASK_STRATEGIES)}; got {s!r}")
+    if not strategies:
+        raise ValueError("strategies must name at least one strategy")
+    reps, n_iterations = check_int(reps, "reps", 1), check_int(n_iterations, "n_iterations", 1)
+    n_init, seed = check_int(n_init, "n_init", 2), check_int(seed, "seed")
+    the_task = make_task(task, **dict(task_options or {}))
+    out = Path(out)
+    settings = {"task": task, "strategies": list(strategies), "reps": reps, "n_iterations": n_iterations,
+                "n_init": n_init, "seed": seed, "evaluate_every": evaluate_every,
+                "task_options": dict(task_options or {})}
+    started = time.perf_counter()
+    results = []
+    with tqdm(total=reps * len(strategies) * n_iterations, desc=f"{task} iterations",
+              disable=not progress) as bar:
+        for rep in range(reps):
+            demos = None
+            for strategy in strategies:
+                path = out / "runs" / f"{task}_{strategy}_rep{rep:03d}.json"
+                unit = {**{k: v for k, v in settings.items() if k != "reps"}, "strategy": strategy,
+                        "rep": rep}  # more repetitions reuse the ones already run
+                if path.exists():
+                    stored = json.loads(path.read_text())
+                    if stored.get("unit") == unit:
+                        results.append(stored["result"])
+                        bar.update(n_iterations)
+                        continue
+                if demos is None:
+                    demos = _initial(the_task, n_init, seed, rep)
+                records = _learn(the_task, strategy, demos, n_iterations, seed + rep, evaluate_every,
+                                 lambda record: bar.update(1) if record["iteration"] > 0 else None)
+                result = {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed + rep,
+                          "records": records}
+                write_json(path, {"unit": unit, "result": result})
+                results.append(result)
+    rows = _rows(results)
+    records = [rec for res in results for rec in res["records"]]  # _rows keeps the figures' scalars
+    for row, rec in zip(rows, records):
+        row.update({metric: rec.get(metric) for metric in _METRICS})
+    metrics = [m for m in _METRICS if any(r.get(m) is not None for r in rows)]
+    final = {m: _final(rows, list(strategies), m) for m in metrics}
+    summary = [s for m in metrics for s in summarise(rows, m)]
+    csv_path, json_path, png_path = out / f"{task}.csv", out / f"{task}.json", out / f"{task}.png"
+    _write_csv(csv_path, rows)
+    write_json(json_path, {"settings": settings, "labels": {s: LABELS.get(s, s) for s in strategies},
+                           "summary": summary, "final": final,
+                           "seconds": time.perf_counter() - started})
+    _plot(rows, metrics or ["task_cost"], f"{task}: {', '.join(strategies)} ({reps} repetitions)", png_path)
+    return {"csv": csv_path, "json": json_path, "png": png_path, "final": final}
