@@ -36,6 +36,8 @@ from .objectives import (
     goal_marginal,
 )
 from .session import STRATEGIES, Learner, LearningResult, learn, run_session, task_modalities
+from .lookahead import lookahead_goal
+from .gp_baseline import GPGoalPolicy, GPImitationModality, gp_query_objective
 
 __all__ = [
     "PCAPlane",
@@ -71,6 +73,10 @@ __all__ = [
     "learn",
     "run_session",
     "task_modalities",
+    "lookahead_goal",
+    "GPGoalPolicy",
+    "GPImitationModality",
+    "gp_query_objective",
 ]
 
 

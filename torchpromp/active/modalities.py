@@ -226,7 +226,9 @@ class ImitationModality(LayoutMixin, Modality):
         Anything with ``demonstrate(goal (q,)) -> (n_steps, D)`` (e.g. ``sim.DatabaseOracle``) or
         such a callable; None: the task's ``demonstrate``.
     selection:
-        ``"active"`` (Alg 1), ``"random"`` (uniform goal) or ``"min_likelihood"``.
+        ``"active"`` (Alg 1), ``"random"`` (uniform goal), ``"min_likelihood"`` or ``"lookahead"``
+        (beyond the paper: the goal of largest expected entropy reduction over the interior goal
+        grid among screened candidates, :func:`~torchpromp.active.lookahead_goal`).
     goal_space:
         Deprecated ``((lo, hi), …)`` goal box (without a task).
     alpha:
@@ -247,7 +249,7 @@ class ImitationModality(LayoutMixin, Modality):
     def __init__(
         self,
         oracle=None,
-        selection: Literal["active", "random", "min_likelihood"] = "active",
+        selection: Literal["active", "random", "min_likelihood", "lookahead"] = "active",
         goal_space=None,
         alpha: float = 0.5,
         optimizer: str = "gradient",
@@ -258,7 +260,7 @@ class ImitationModality(LayoutMixin, Modality):
         self._demonstrate = _demonstrator(oracle, task)
         self.oracle = oracle
         self.selection = _check_choice(
-            selection, "selection", ("active", "random", "min_likelihood")
+            selection, "selection", ("active", "random", "min_likelihood", "lookahead")
         )
         self._init_layout(task, goal_space, "ImitationModality")
         self.alpha, self.optimizer, self.price = (
@@ -274,7 +276,12 @@ class ImitationModality(LayoutMixin, Modality):
             return min_likelihood_goal(model, task, self.optimizer, seed_from(generator)), float(
                 "nan"
             )
-        return _alg1_goal(model, task, self.alpha, self.optimizer, generator)
+        goal, value = _alg1_goal(model, task, self.alpha, self.optimizer, generator)
+        if self.selection == "lookahead":
+            from .lookahead import lookahead_goal
+
+            return lookahead_goal(model, task, alpha=self.alpha, include=goal, seed=seed_from(generator))
+        return goal, value
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
         task = self._task_for(model)

@@ -28,6 +28,8 @@ LABELS = {
     "im_active": "IM active (Alg 2)", "im_random": "IM random", "choice": "active choice (Alg 3)",
     "choice_feedback": "active choice + goal feedback", "random_choice": "random choice p(IM)=0.36",
     "il_equal_demos": "IL, same #demos as choice", "random_demos": "random demos",
+    "il_lookahead": "IL look-ahead (EER)", "il_gp_variance": "GP, max variance",
+    "il_gp_nipv": "GP, integrated variance (qNIPV)",
 }
 _SCALARS = ("iteration", "n_demos", "n_trials", "modality", "value", "task_cost", "task_cost_interior",
             "margin", "expected_entropy")

@@ -28,7 +28,14 @@ STRATEGY_NAMES = {
     "choice_feedback": ("active", {"imitation": "active", "intrinsic": "active", "goal_feedback": "active"}),
     "random_choice": ("random", {"imitation": "active", "intrinsic": "active"}),
     "random_demos": (None, {}),
+    # beyond the paper: Alg 3's look-ahead as an IL rule, and the GP baselines of related work [30]
+    "il_lookahead": ("imitation", {"imitation": "lookahead"}),
+    "il_gp_variance": ("imitation", {"imitation": "gp_variance"}),
+    "il_gp_nipv": ("imitation", {"imitation": "gp_nipv"}),
 }
+
+#: GP strategies -> query rule of ``GPImitationModality`` (their model is a ``GPGoalPolicy``)
+_GP_RULES = {"il_gp_variance": "variance", "il_gp_nipv": "nipv"}
 
 
 @lru_cache(maxsize=2)
@@ -148,7 +155,16 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
         return BayesianProMP(basis, blocks=dict(task.blocks), random_state=seed).fit(data)
 
     session_strategy, spec = STRATEGY_NAMES[strategy]
-    modalities = _modalities(spec, settings, task)
+    if strategy in _GP_RULES:
+        from ..active import GPGoalPolicy, GPImitationModality
+
+        def make_model(data):  # noqa: F811 - the GP baselines regress goal -> weights instead
+            return GPGoalPolicy(basis, task.blocks, task.robot, task.goal, task.goal_time, seed=seed).fit(data)
+
+        modalities = {"imitation": GPImitationModality(oracle, task.goal_bounds, _GP_RULES[strategy],
+                                                       settings["optimizer"])}
+    else:
+        modalities = _modalities(spec, settings, task)
     oracle.used.extend(init.tolist())  # only matters with exclude_used
     records = run_session(make_model, trajs, modalities, session_strategy or "active",
                           0 if session_strategy is None else settings["n_iterations"],
