@@ -258,3 +258,19 @@ def test_runner_task_is_a_deprecated_alias_of_job():
         assert runner.Task is ex.Job
     with pytest.warns(DeprecationWarning):
         assert ex.Task is ex.Job
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("strategy", ["il_lookahead", "il_gp_variance", "il_gp_nipv"])
+def test_beyond_paper_strategies_run_a_quick_repetition(strategy):
+    """The look-ahead and GP strategies run through the experiment runner (one quick iteration)."""
+    pytest.importorskip("pybullet")
+    from torchpromp.experiments.world import run_repetition
+
+    s = ex.settings_for("fig4", quick=True, n_iterations=1, strategies=(strategy,), task_grid=2)
+    result = run_repetition(s.to_dict(), strategy, 2, 0)
+    first, last = result["records"]
+    assert last["modality"] == "imitation" and last["n_demos"] == 3
+    lo, hi = (0.35, -0.3), (1.5, 0.3)                       # the Panda task's goal box (m)
+    assert all(a <= g <= b for g, a, b in zip(last["query"], lo, hi))
+    assert math.isfinite(first["task_cost"]) and math.isfinite(last["task_cost"])
