@@ -92,3 +92,14 @@ def test_reproduce_passes_seed_and_it_changes_the_sample(tmp_path, monkeypatch):
     assert ex.settings_for("fig4", quick=True, seed=seen["seed"]).seed == 7
     assert not (initial_indices(460, 2, 0, 0) == initial_indices(460, 2, 7, 0)).all()
     assert runner.invoke(app, ["reproduce", "fig4", "--seed", "-1", "--out", str(tmp_path)]).exit_code == 2
+
+
+def test_reproduce_passes_strategies(tmp_path, monkeypatch):
+    import torchpromp.experiments as ex
+
+    seen = {}
+    monkeypatch.setattr(ex, "reproduce", lambda figure, **kw: seen.update(kw) or {})
+    args = ["reproduce", "fig4", "--strategies", "il_active, il_lookahead,il_gp_nipv", "--out", str(tmp_path)]
+    assert runner.invoke(app, args).exit_code == 0
+    assert seen["strategies"] == ("il_active", "il_lookahead", "il_gp_nipv")
+    assert ex.settings_for("fig4", strategies=seen["strategies"]).strategies == seen["strategies"]

@@ -57,6 +57,11 @@ def _check(value: str, valid, what: str) -> str:
     return value
 
 
+def _names(text: Optional[str]) -> Optional[tuple[str, ...]]:
+    """``"a, b,c"`` -> ``("a", "b", "c")``; None stays None."""
+    return None if text is None else tuple(x.strip() for x in text.split(",") if x.strip())
+
+
 @app.command()
 def reproduce(
     figure: str = typer.Argument(..., help=f"one of {', '.join(FIGURE_NAMES)}"),
@@ -70,6 +75,9 @@ def reproduce(
                                              help="measure the task cost every N iterations (default 1)"),
     seed: Optional[int] = typer.Option(None, "--seed", min=0,
                                        help="base seed of the repetitions (default 0); a new seed is a new sample"),
+    strategies: Optional[str] = typer.Option(
+        None, "--strategies", help="comma-separated strategies instead of the figure's, e.g. "
+        "il_active,il_lookahead,il_gp_variance,il_gp_nipv (see the experiments docs)"),
 ) -> None:
     """Run (or resume) one experiment of the paper: OUT/figN.csv, OUT/figN.json, OUT/figN.png."""
     _check(figure, FIGURE_NAMES, "figure")
@@ -77,7 +85,7 @@ def reproduce(
     _check(backend, BACKENDS, "backend")
     from .experiments import reproduce as run
     result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend,
-                 eval_every=eval_every, seed=seed)
+                 eval_every=eval_every, seed=seed, strategies=_names(strategies))
     for key in ("csv", "json", "png"):
         if key in result:
             typer.echo(f"wrote {result[key]}")
