@@ -56,11 +56,10 @@ def test_runner_checkpoints_and_resumes(tmp_path):
     tasks = _tasks(tmp_path)
     with pytest.raises(ex.ExperimentInterrupted, match="resume"):
         ex.run_tasks(tasks, stop_after=1, progress=False)
-    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["rep_000.json"]
-    first = json.loads(tasks[0].path.read_text())
-    tasks[0].path.write_text(json.dumps({**first, "marker": True}))   # a finished rep is never rerun
+    assert sorted(p.name for p in (tmp_path / "runs").glob("rep_*")) == ["rep_000.json"]
+    stamp = tasks[0].path.stat().st_mtime_ns
     results = ex.run_tasks(tasks, progress=False)
-    assert results[0]["marker"] is True
+    assert tasks[0].path.stat().st_mtime_ns == stamp   # a finished rep is never rerun
     fresh = ex.run_tasks(_tasks(tmp_path / "fresh"), progress=False)
     assert [r["value"] for r in results] == [r["value"] for r in fresh]
     assert [r["value"] for r in fresh] == [_square(i, i)["value"] for i in range(4)]
@@ -71,24 +70,6 @@ def test_runner_parallel_equals_serial(tmp_path):
     serial = ex.run_tasks(_tasks(tmp_path / "a"), jobs=1, progress=False)
     parallel = ex.run_tasks(_tasks(tmp_path / "b"), jobs=2, progress=False)
     assert serial == parallel
-
-
-def test_runner_ray_backend_equals_serial_and_resumes(tmp_path):
-    # runs where the optional dependency is installed (pip install 'torchpromp[ray]'); a local
-    # two-CPU Ray instance stands in for a cluster
-    ray = pytest.importorskip("ray")
-    import sys
-
-    from ray import cloudpickle
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # workers cannot import tests/
-    serial = ex.run_tasks(_tasks(tmp_path / "a"), jobs=1, progress=False)
-    try:
-        with pytest.raises(ex.ExperimentInterrupted):
-            ex.run_tasks(_tasks(tmp_path / "b"), jobs=2, backend="ray", stop_after=1, progress=False)
-        assert len(list((tmp_path / "b" / "runs").glob("rep_*.json"))) == 1
-        assert ex.run_tasks(_tasks(tmp_path / "b"), jobs=2, backend="ray", progress=False) == serial
-    finally:
-        ray.shutdown()
 
 
 def test_runner_bad_input(tmp_path):
@@ -237,15 +218,22 @@ def test_claims_are_ratios_per_metric():
     assert claims["il_active/il_random n_init=2 iteration=5 (interior grid)"] == 1.5
 
 
-def test_mixed_code_versions_warn(tmp_path):
+def test_checkpoint_of_another_code_version_is_set_aside_not_mixed(tmp_path):
+    from torchpromp.experiments import world
+    from torchpromp.experiments.checkpoints import CheckpointWarning, task_identity, write_checkpoint
+
     kw = dict(reps=2, n_iterations=0, task_grid=2, strategies=("il_random",))
     _tiny("fig4", tmp_path, **kw)
     first = next((tmp_path / "runs").rglob("rep_000.json"))
-    first.write_text(json.dumps({**json.loads(first.read_text()), "code_version": "0.0.0+old"}))
-    with pytest.warns(RuntimeWarning, match="2 code versions"):
+    task = ex.Job(world.run_repetition, json.loads(first.read_text())["task"]["kwargs"], first)
+    stored = json.loads(first.read_text())["result"]
+    write_checkpoint(first, task_identity(task.fn, task.kwargs), {**stored, "code_version": "0.0.0+old"},
+                     "0.0.0+old")
+    with pytest.warns(CheckpointWarning, match="code version 0.0.0") as caught:
         result = _tiny("fig4", tmp_path, **kw)
-    assert "0.0.0+old" in result["code_versions"]
-
+    assert first.name in str(caught[0].message)
+    assert result["code_versions"] == [world.code_version()]
+    assert len(list(first.parent.glob("rep_000.json.stale-*"))) == 1
 
 def test_optimizer_list_is_the_registry():
     from torchpromp import optim

@@ -120,22 +120,11 @@ def run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict
     return result
 
 
-@lru_cache(maxsize=1)
 def code_version() -> str:
-    """``torchpromp`` version and, in a git checkout, the commit (``+dirty`` with local changes)."""
-    import subprocess
-    from pathlib import Path
+    """Package version + hash of the package's files (see ``experiments.checkpoints.code_version``)."""
+    from .checkpoints import code_version as _code_version
 
-    from .._version import __version__
-    root = Path(__file__).resolve().parents[2]
-    try:
-        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--",
-                                "torchpromp"], capture_output=True, text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return __version__
-    return f"{__version__}+{commit}" + ("-dirty" if dirty else "")
+    return _code_version()
 
 
 def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict:
