@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from filelock import FileLock
 from tqdm.auto import tqdm
 
 from .._io import atomic_write
@@ -109,6 +110,16 @@ class Database:
     def subset(self, index: Any) -> Database:
         """The demonstrations at ``index`` (int sequence, slice or boolean mask)."""
         index = np.asarray(index) if not isinstance(index, slice) else index
+        if isinstance(index, np.ndarray):
+            n = len(self)
+            if index.dtype == bool:
+                if index.shape != (n,):
+                    raise ValueError(f"index as a boolean mask must have shape ({n},); got {index.shape}")
+            elif index.size and not np.issubdtype(index.dtype, np.integer):
+                raise TypeError(f"index must hold integers, a slice or a boolean mask; got {index.dtype}")
+            elif index.size and (index.min() < -n or index.max() >= n):
+                raise ValueError(f"index has entries out of range for a database of {n} "
+                                 f"demonstrations: valid are -{n} … {n - 1}")
         return dataclasses.replace(
             self, trajectories=self.trajectories[index], goals=self.goals[index],
             kinds=self.kinds[index], targets=self.targets[index], commands=self.commands[index])
@@ -116,8 +127,31 @@ class Database:
 
 # ---------------------------------------------------------------------------------- storage
 def cache_dir() -> Path:
-    """``$TORCHPROMP_CACHE`` or ``~/.cache/torchpromp``."""
-    return Path(os.environ.get("TORCHPROMP_CACHE", Path.home() / ".cache" / "torchpromp"))
+    """``$TORCHPROMP_CACHE`` or ``~/.cache/torchpromp``; a set but empty variable is an error."""
+    value = os.environ.get("TORCHPROMP_CACHE")
+    if value is None:
+        return Path.home() / ".cache" / "torchpromp"
+    if not value.strip():
+        raise ValueError("TORCHPROMP_CACHE is set but empty; unset it (default ~/.cache/torchpromp) "
+                         "or name a writable folder")
+    return Path(value)
+
+
+def _writable_cache() -> Path:
+    """:func:`cache_dir`, created if needed; a clear error before any work if it is not writable."""
+    return _writable_folder(cache_dir())
+
+
+def _writable_folder(folder: Path) -> Path:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise DatabaseError(f"the database cache {folder} (TORCHPROMP_CACHE) is not a writable folder "
+                            f"({exc.strerror or exc}); set TORCHPROMP_CACHE to one") from exc
+    return folder
 
 
 def _checksum(arrays: dict[str, np.ndarray]) -> str:
@@ -136,13 +170,20 @@ def _write_npz(path: Path, arrays: dict[str, np.ndarray], header: dict[str, Any]
         np.savez_compressed(handle, header=np.array(json.dumps(header)), **arrays)
 
 
+def _starts_like_zip(path: Path) -> bool:
+    with open(path, "rb") as handle:
+        return handle.read(4) == b"PK\x03\x04"
+
+
 def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read and verify an archive written by :func:`_write_npz`; raise :class:`DatabaseError`."""
+    if Path(path).is_file() and not _starts_like_zip(Path(path)):
+        raise DatabaseError(f"{path} is not a database file (not a .npz archive written by save_database)")
     try:
         with np.load(path, allow_pickle=False) as archive:
             header = json.loads(str(archive["header"]))
             arrays = {name: archive[name] for name in archive.files if name != "header"}
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, IsADirectoryError) as exc:
         raise DatabaseError(f"no database file at {path}") from exc
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
         raise DatabaseError(f"database file {path} is truncated or corrupt ({exc})") from exc
@@ -171,12 +212,33 @@ def _from_arrays(arrays: dict[str, np.ndarray], header: dict[str, Any]) -> Datab
                     dict(header.get("meta", {})))
 
 
+def _check_arrays(path: Any, arrays: dict[str, np.ndarray]) -> None:
+    """Shapes consistent across the arrays (N demos of T steps), finite floats."""
+    traj, commands = arrays["trajectories"], arrays["commands"]
+    n = traj.shape[0] if traj.ndim else -1
+    t = traj.shape[1] if traj.ndim > 1 else -1
+    q = arrays["goals"].shape[-1] if arrays["goals"].ndim == 2 else -1
+    expected = {"trajectories": (n, t, traj.shape[-1] if traj.ndim == 3 else -1),
+                "commands": (n, t, commands.shape[-1] if commands.ndim == 3 else -1),
+                "goals": (n, q), "targets": (n, q), "kinds": (n,)}
+    for name, shape in expected.items():
+        if arrays[name].shape != shape or -1 in shape or t < 2:
+            raise DatabaseError(f"database file {path}: {name} has shape {arrays[name].shape}; expected "
+                                f"{shape} (trajectories fix N = {n} demos of T = {t} >= 2 steps)")
+        if name != "kinds" and not (np.issubdtype(arrays[name].dtype, np.floating)
+                                    and np.isfinite(arrays[name]).all()):
+            raise DatabaseError(f"database file {path}: {name} holds NaN, infinite or non-float values")
+
+
 def read_database(path: str | os.PathLike) -> Database:
-    """Load a database file, verifying format version and checksum (float64 tensors)."""
+    """Load a database file, verifying format version, checksum, shapes and finiteness."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a str or os.PathLike; got {type(path).__name__}")
     arrays, header = _read_npz(Path(path))
     missing = [k for k in _ARRAYS if k not in arrays]
     if missing:
         raise DatabaseError(f"database file {path} lacks the arrays {missing}")
+    _check_arrays(path, arrays)
     return _from_arrays(arrays, header)
 
 
@@ -284,11 +346,11 @@ def generate_in_chunks(n: int, make_chunk: Callable[[list[int]], dict[str, np.nd
         for start in range(0, n, chunk_size):
             chunk = list(range(start, min(n, start + chunk_size)))
             path = Path(checkpoint_dir) / f"chunk_{start // chunk_size:05d}.npz" if checkpoint_dir else None
-            arrays = _load_chunk(path, {**settings, "start": start})
+            arrays = _load_chunk(path, {**settings, "start": start, "chunk": len(chunk)})
             if arrays is None:
                 arrays = make_chunk(chunk)
                 if path is not None:
-                    _write_npz(path, arrays, {**settings, "start": start})
+                    _write_npz(path, arrays, {**settings, "start": start, "chunk": len(chunk)})
             parts.append(arrays)
             bar.update(len(chunk))
     return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
@@ -301,13 +363,16 @@ def _load_chunk(path: Path | None, header: dict[str, Any]) -> dict[str, np.ndarr
         arrays, stored = _read_npz(path)
     except DatabaseError:
         return None  # a damaged checkpoint is simply recomputed
-    return arrays if all(stored.get(k) == v for k, v in header.items()) else None
+    n = header["chunk"]
+    ok = bool(arrays) and all(a.ndim >= 1 and a.shape[0] == n for a in arrays.values()) and all(
+        np.isfinite(a).all() for a in arrays.values() if np.issubdtype(a.dtype, np.floating))
+    return arrays if ok and all(stored.get(k) == v for k, v in header.items()) else None
 
 
 # ---------------------------------------------------------------------------------- loading
-def _cache_path(name: str) -> Path:
+def _cache_path(name: str, folder: Path | None = None) -> Path:
     preset = PRESETS[name]
-    return cache_dir() / f"{name}_v{FORMAT_VERSION}_seed{preset['seed']}.npz"
+    return (folder or cache_dir()) / f"{name}_v{FORMAT_VERSION}_seed{preset['seed']}.npz"
 
 
 def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = None,
@@ -324,6 +389,9 @@ def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = N
     n_workers, progress:
         Passed to :func:`generate_database` when the database must be generated.
     """
+    if not isinstance(name, (str, os.PathLike)):
+        raise TypeError(f"name must be one of {sorted(PRESETS)} or the path of a .npz file; got "
+                        f"{type(name).__name__}")
     if isinstance(name, str) and name in PRESETS:
         preset = PRESETS[name]
         target = _cache_path(name)
@@ -349,7 +417,26 @@ def cached_database(paths: tuple[Path, ...], oracle_version: int, generate: Call
     back. Files that fail to load or come from another oracle version are named in a
     ``RuntimeWarning`` before regenerating.
     """
-    problems = []
+    problems: list[str] = []
+    db = _first_valid(paths, oracle_version, problems)
+    if db is not None:
+        return db
+    target = paths[-1]
+    _writable_folder(target.parent)
+    # one process builds, the others wait for it: no double build, no shared chunks deleted
+    with FileLock(target.with_name(f".{target.name}.lock")):
+        db = _first_valid((target,), oracle_version, [])
+        if db is not None:
+            return db
+        if problems:
+            warnings.warn(f"{'; '.join(problems)}; regenerating", RuntimeWarning, stacklevel=3)
+        db = generate()
+        save_database(db, target, dtype)
+        shutil.rmtree(target.with_suffix(".chunks"), ignore_errors=True)
+        return read_database(target)
+
+
+def _first_valid(paths, oracle_version: int, problems: list[str]) -> Database | None:
     for path in paths:
         if path.exists():
             try:
@@ -361,10 +448,4 @@ def cached_database(paths: tuple[Path, ...], oracle_version: int, generate: Call
                 return db
             problems.append(f"{path} was made by oracle version {db.meta.get('oracle_version')}, "
                             f"not {oracle_version}")
-    if problems:
-        warnings.warn(f"{'; '.join(problems)}; regenerating", RuntimeWarning, stacklevel=3)
-    target = paths[-1]
-    db = generate()
-    save_database(db, target, dtype)
-    shutil.rmtree(target.with_suffix(".chunks"), ignore_errors=True)  # another process may tidy up too
-    return read_database(target)
+    return None
