@@ -32,7 +32,8 @@ def saved(tmp_path_factory):
 
 def _parts(path: Path):
     with safe_open(str(path), framework="pt") as f:
-        return dict(f.metadata()), {k: f.get_tensor(k) for k in f.keys()}
+        names = list(f.keys())  # a safetensors handle
+        return dict(f.metadata()), {k: f.get_tensor(k) for k in names}
 
 
 def _write(path: Path, meta: dict, tensors: dict, rehash: bool = False) -> Path:

@@ -16,8 +16,15 @@ import torch
 
 from torchpromp import experiments as ex
 from torchpromp.experiments import world
-from torchpromp.experiments.checkpoints import (CheckpointProblem, CheckpointWarning, code_version, read_checkpoint,
-                                                source_hash, task_identity, write_checkpoint)
+from torchpromp.experiments.checkpoints import (
+    CheckpointProblem,
+    CheckpointWarning,
+    code_version,
+    read_checkpoint,
+    source_hash,
+    task_identity,
+    write_checkpoint,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -207,7 +214,14 @@ def ray_cluster():
     from ray import cloudpickle
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])   # workers cannot import tests/
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    for attempt in range(2):   # an overloaded machine can miss Ray's fixed 30 s node start-up wait
+        try:
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+            break
+        except Exception:
+            ray.shutdown()
+            if attempt:
+                raise
     yield ray
     ray.shutdown()
 

@@ -28,8 +28,15 @@ def as_float_tensor(
     Tensors keep their dtype when it is floating (float64 is the library default for everything
     else: numpy arrays, lists, integer tensors).
     """
+    if _is_boolean(value):
+        raise TypeError(f"{name} must hold numbers, not booleans; got a boolean "
+                        f"{type(value).__name__}")
+    if device is not None:
+        device = check_device(device)
     if isinstance(value, torch.Tensor):
         tensor = value
+        if tensor.is_complex():
+            raise TypeError(f"{name} must be real; got dtype {tensor.dtype}")
         if not tensor.is_floating_point():
             tensor = tensor.to(dtype or DEFAULT_DTYPE)
     elif isinstance(value, (np.ndarray, list, tuple, float, int, np.floating, np.integer)):
@@ -44,6 +51,39 @@ def as_float_tensor(
     if tensor.dim() < min_dim:
         raise ValueError(f"{name} must have at least {min_dim} dimension(s); got shape {tuple(tensor.shape)}")
     return tensor
+
+
+def _is_boolean(value: Any) -> bool:
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, torch.Tensor):
+        return value.dtype == torch.bool
+    if isinstance(value, np.ndarray):
+        return value.dtype == np.bool_
+    if isinstance(value, (list, tuple)) and value:
+        return all(isinstance(v, (bool, np.bool_)) for v in np.asarray(value, dtype=object).reshape(-1))
+    return False
+
+
+def check_real(value: Any, name: str, low: float = -np.inf, high: float = np.inf, *,
+               low_open: bool = False, high_open: bool = False) -> float:
+    """``value`` as a finite Python ``float`` within ``[low, high]`` (ends open when asked).
+
+    ``bool`` and non-numbers raise a ``TypeError`` naming ``name``; NaN, infinity and values out
+    of range a ``ValueError`` naming it and the valid range.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        if isinstance(value, torch.Tensor) and value.numel() == 1 and value.dtype != torch.bool:
+            value = value.item()
+        else:
+            raise TypeError(f"{name} must be a real number; got {type(value).__name__} {value!r}")
+    value = float(value)
+    lo_ok = value > low if low_open else value >= low
+    hi_ok = value < high if high_open else value <= high
+    if not (np.isfinite(value) and lo_ok and hi_ok):
+        lo_b, hi_b = ("(" if low_open else "["), (")" if high_open else "]")
+        raise ValueError(f"{name} must be a finite number in {lo_b}{low:g}, {high:g}{hi_b}; got {value!r}")
+    return value
 
 
 def check_int(value: Any, name: str, minimum: int = 0) -> int:
@@ -83,6 +123,8 @@ def as_index(idx: Any, size: int, name: str = "idx") -> torch.LongTensor:
             raise TypeError(f"{name} must hold integers; got dtype {idx.dtype}")
         index = idx.to(torch.long).flatten().cpu()
     else:
+        if isinstance(idx, (bool, np.bool_)):
+            raise TypeError(f"{name} must be an integer index or a sequence of them, not a boolean")
         if isinstance(idx, (int, np.integer)):
             idx = [int(idx)]
         try:

@@ -33,8 +33,16 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_device, check_finite, check_float_dtype,
-                          check_int)
+from ._validation import (
+    DEFAULT_DTYPE,
+    as_float_tensor,
+    as_index,
+    check_device,
+    check_finite,
+    check_float_dtype,
+    check_int,
+    check_real,
+)
 
 __all__ = ["RBFBasis", "normalised_phases"]
 
@@ -103,8 +111,10 @@ class RBFBasis:
     ) -> None:
         n_basis, n_steps = check_int(n_basis, "n_basis", 1), check_int(n_steps, "n_steps", 2)
         device = check_device(device)
-        if ridge < 0 or not math.isfinite(ridge):
-            raise ValueError(f"ridge must be a finite number >= 0; got {ridge!r}")
+        ridge = check_real(ridge, "ridge", 0.0)
+        dtype = check_float_dtype(dtype) or DEFAULT_DTYPE
+        if width is not None:
+            width = check_real(width, "width", 0.0, low_open=True)
         self.n_basis = n_basis
         self.n_steps = n_steps
         self.ridge = float(ridge)
@@ -134,9 +144,12 @@ class RBFBasis:
         self.matrix = torch.softmax(log_phi, dim=-1)  # (T, M)
         gram = self.matrix.T @ self.matrix
         lam = self.ridge * torch.diagonal(gram).sum() / n_basis
-        self._gram_chol = torch.linalg.cholesky(
-            gram + lam * torch.eye(n_basis, dtype=dtype, device=device)
-        )
+        chol, info = torch.linalg.cholesky_ex(gram + lam * torch.eye(n_basis, dtype=dtype, device=device))
+        if int(info) != 0:
+            raise ValueError(f"the basis Gram matrix is singular (centres coincide or lie far outside "
+                             f"the {n_steps} steps); use ridge > 0 (got ridge={self.ridge:g}) or "
+                             "distinct centers")
+        self._gram_chol = chol
 
     # ------------------------------------------------------------------ helpers
     def __repr__(self) -> str:
@@ -191,6 +204,9 @@ class RBFBasis:
                 f"got shape {tuple(traj.shape)}"
             )
         check_finite(traj, "trajectories")
+        if traj.numel() == 0:
+            raise ValueError(f"trajectories is empty (shape {tuple(traj.shape)}); pass at least one "
+                             "trajectory with at least one dimension")
         rhs = self.matrix.T @ traj  # (..., M, D)
         w = torch.cholesky_solve(
             rhs, self._gram_chol.expand(*rhs.shape[:-2], -1, -1)

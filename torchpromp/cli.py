@@ -11,10 +11,13 @@ Examples
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 from typing import Optional
 
 import typer
+from typer.core import TyperGroup
 
 from ._version import __version__
 
@@ -25,7 +28,50 @@ FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
 OPTIMIZERS = ("gradient", "botorch", "tpe", "gp-bo", "random")
 BACKENDS = ("joblib", "ray")
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+_EXTRAS = {"pybullet": "sim", "pytorch_kinematics": "sim", "botorch": "bo", "gpytorch": "bo",
+           "hyperopt": "bo", "ray": "ray"}
+_USER_ERRORS = (ValueError, TypeError, OSError, ImportError)
+
+
+def _one_line(exc: BaseException) -> str:
+    """A user mistake as one line: a missing optional dependency names the extra to install."""
+    if isinstance(exc, ImportError):
+        root = (exc.name or "").split(".")[0]
+        if root in _EXTRAS:
+            return (f"this needs the optional dependency {root}: "
+                    f"pip install 'torchpromp[{_EXTRAS[root]}]'")
+    if isinstance(exc, typer.TyperException):
+        return exc.format_message().replace("\n", " ")
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return f"{exc.strerror or exc}: {exc.filename}"
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+class _OneLineErrors(TyperGroup):
+    """User mistakes print one line on stderr and exit 2 instead of a usage box or a traceback
+    (``TORCHPROMP_TRACEBACK=1`` shows the traceback)."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except typer.Abort:
+            typer.echo("torchpromp: aborted", err=True)
+            sys.exit(130)
+        except (typer.TyperException, *_USER_ERRORS) as exc:
+            if type(exc).__name__ == "NoArgsIsHelpError":
+                exc.show()  # the overview of the commands
+                sys.exit(2)
+            if os.environ.get("TORCHPROMP_TRACEBACK") and not isinstance(exc, typer.TyperException):
+                raise
+            typer.echo(f"torchpromp: error: {_one_line(exc)}", err=True)
+            sys.exit(2)
+        if standalone_mode:
+            sys.exit(code if isinstance(code, int) else 0)
+        return code
+
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
+                  pretty_exceptions_enable=False,
                   help="Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo.")
 
 
@@ -49,6 +95,21 @@ def _loading(what: str):
 
     typer.echo(f"loading {what} …", err=True)
     return Progress(None, desc="loading", unit="s", leave=False)
+
+
+def _output_folder(out: Path) -> Path:
+    """``--out`` as an existing or new writable folder, or a one-line error naming it."""
+    if out.exists() and not out.is_dir():
+        raise typer.BadParameter(f"{out} is an existing file; name a folder", param_hint="'--out'")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".torchpromp-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise typer.BadParameter(f"cannot create or write the folder {out} ({exc.strerror or exc})",
+                                 param_hint="'--out'") from None
+    return out
 
 
 def _check(value: str, valid, what: str) -> str:
@@ -84,6 +145,7 @@ def reproduce(
     _check(optimizer, OPTIMIZERS, "optimizer")
     _check(backend, BACKENDS, "backend")
     from .experiments import reproduce as run
+    _output_folder(out)
     result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend,
                  eval_every=eval_every, seed=seed, strategies=_names(strategies))
     for key in ("csv", "json", "png"):
@@ -137,7 +199,7 @@ def demo(
     with _loading("torch and the demo"):
         from .experiments.demo import run_demo
 
-    out.mkdir(parents=True, exist_ok=True)
+    _output_folder(out)
     path = run_demo(out, iterations=iterations, seed=seed, synthetic=synthetic, echo=typer.echo)
     typer.echo(f"wrote {path}")
 

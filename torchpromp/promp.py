@@ -28,10 +28,12 @@ torch.Size([1, 50, 1])
 from __future__ import annotations
 
 import json
+import numbers
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
+import numpy as np
 import torch
 
 from ._io import atomic_write
@@ -53,6 +55,22 @@ _DEFAULT_GOAL_BOUNDS = ((0.35, -0.3), (1.5, 0.3))  # the Panda throw's goal rect
 
 _FORMAT = "torchpromp.BayesianProMP"
 _FORMAT_VERSION = 1
+
+
+def _time_list(time: Any) -> list:
+    """``time`` (a step index or a sequence of them) as a list; floats and booleans are errors."""
+    if isinstance(time, torch.Tensor) and time.dim() == 0 and not time.is_floating_point():
+        time = time.item()
+    if isinstance(time, (bool, np.bool_)) or not isinstance(time, numbers.Integral) and isinstance(
+            time, (numbers.Number, torch.Tensor)) and not (isinstance(time, torch.Tensor) and time.dim()):
+        raise TypeError(f"time must be an integer step index or a sequence of them; got {time!r}")
+    if isinstance(time, numbers.Integral):
+        return [int(time)]
+    try:
+        return list(time)
+    except TypeError:
+        raise TypeError(f"time must be an integer step index or a sequence of them; got "
+                        f"{type(time).__name__}") from None
 
 
 def paper_n_components(n_demos: int, max_components: int = 5) -> int:
@@ -424,8 +442,7 @@ class BayesianProMP:
         self._check_block(block)
         local = as_index(dims, self.blocks[block], "dims")
         state_dims = self.block_dims(block)[local]
-        times = [time] if isinstance(time, int) else time
-        return self.basis.via_point_map(times, state_dims, self.n_dims)
+        return self.basis.via_point_map(_time_list(time), state_dims, self.n_dims)
 
     def goal_map(self, time: int | Sequence[int] = -1, block: str = "object",
                  dims: Sequence[int] | int = (0, 1), output: str | None = "robot") -> torch.Tensor:
@@ -464,7 +481,7 @@ class BayesianProMP:
         if output is None and not noise > 0:
             raise ValueError("output=None (all weights) needs noise > 0 (the map [I ; A] is "
                              f"rank-deficient); got noise={noise!r}")
-        times = [time] if isinstance(time, int) else list(time)
+        times = _time_list(time)
         self._check_block(block)
         key = (output, block, tuple(as_index(times, self.basis.n_steps, "time").tolist()),
                tuple(as_index(dims, self.blocks[block], "dims").tolist()), float(noise))
@@ -496,6 +513,8 @@ class BayesianProMP:
         if goal.shape[-1] != k:
             raise ValueError(f"goal must have shape (..., {k}) (len(time)·len(dims) via-point values); "
                              f"got {tuple(goal.shape)}")
+        if goal.numel() == 0:
+            raise ValueError(f"goal is an empty batch (shape {tuple(goal.shape)}); pass at least one")
         check_finite(goal, "goal")
         return joint.condition(torch.arange(n_out, n_out + k), goal, part=part)
 
@@ -599,6 +618,7 @@ class BayesianProMP:
                     dims: Sequence[int] | int = (0, 1), output: str = "robot", n_iter: int = 20) -> torch.Tensor:
         """Most probable ``output`` weights ``(..., n_out)`` given the via-point: the mode of the conditional
         mixture, from the best component mean refined by monotone (MM / mean-shift) ascent steps."""
+        n_iter = check_int(n_iter, "n_iter", 1)
         return self.condition_on_goal(goal, time, block, dims, output).mode(n_iter=n_iter)
 
     def map_trajectory(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
@@ -746,7 +766,8 @@ def _read_model_file(path: Path) -> tuple[dict, dict[str, torch.Tensor]]:
     try:
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
-            tensors = {name: f.get_tensor(name) for name in f.keys()}
+            names = list(f.keys())  # a safetensors handle, not a dict
+            tensors = {name: f.get_tensor(name) for name in names}
     except Exception as exc:  # safetensors raises its own SafetensorError / OSError types
         raise ValueError(f"{path} is not a readable safetensors model file (truncated or corrupt: "
                          f"{exc})") from exc
@@ -758,7 +779,7 @@ def _read_model_file(path: Path) -> tuple[dict, dict[str, torch.Tensor]]:
         raise ValueError(f"{path}: the config metadata is not valid JSON ({exc.msg} at character "
                          f"{exc.pos})") from exc
     if not isinstance(config, dict):
-        raise ValueError(f"{path}: the config metadata must be a JSON object")
+        raise ValueError(f"{path}: the config metadata must be a JSON object")  # noqa: TRY004
     if config.get("format") != _FORMAT or config.get("version") != _FORMAT_VERSION:
         raise ValueError(f"{path} has format {config.get('format')!r} v{config.get('version')}; "
                          f"expected {_FORMAT!r} v{_FORMAT_VERSION}")

@@ -93,6 +93,8 @@ def monte_carlo(dist, n_samples: int, generator: torch.Generator | None = None, 
         The estimate in nats (not differentiable), and its standard error when asked.
     """
     n_samples, chunk_size = check_int(n_samples, "n_samples", 2), check_int(chunk_size, "chunk_size", 1)
+    if not (callable(getattr(dist, "sample", None)) and callable(getattr(dist, "log_prob", None))):
+        raise TypeError(f"dist must be a distribution with sample() and log_prob(); got {type(dist).__name__}")
     with torch.no_grad():
         log_p = torch.cat([dist.log_prob(_draw(dist, min(chunk_size, n_samples - start), generator))
                            for start in range(0, n_samples, chunk_size)])

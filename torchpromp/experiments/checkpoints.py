@@ -24,9 +24,10 @@ import json
 import os
 import time
 import warnings
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from .._io import atomic_write
 

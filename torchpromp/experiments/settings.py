@@ -7,6 +7,8 @@ import hashlib
 import json
 from dataclasses import dataclass
 
+from .._validation import check_int
+
 __all__ = ["Settings", "FIGURE_NAMES", "OPTIMIZERS", "settings_for"]
 
 FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
@@ -111,10 +113,10 @@ def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
     if params.get("optimizer", "gradient") not in available_methods():
         raise ValueError(f"optimizer must be one of {', '.join(available_methods())}; "
                          f"got {params['optimizer']!r}")
-    if int(params.get("n_reps", 20)) < 1:
-        raise ValueError(f"reps must be >= 1; got {params['n_reps']!r}")
-    if int(params.get("eval_every", 1)) < 1:
-        raise ValueError(f"eval_every must be >= 1; got {params['eval_every']!r}")
+    for key, low in (("n_reps", 1), ("n_iterations", 0), ("task_grid", 1), ("ee_grid", 1), ("eval_every", 1),
+                     ("n_extra_demos", 0), ("n_basis", 1), ("seed", 0)):
+        if key in params:  # counts and seeds: integers (2.5 repetitions or seed -1 mean nothing)
+            params[key] = check_int(params[key], key, low)
     settings = Settings(figure=figure, **params)
     _check_learning_settings(settings)
     return settings
