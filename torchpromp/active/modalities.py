@@ -35,6 +35,7 @@ from typing import Literal, Sequence
 import numpy as np
 import torch
 
+from .._validation import as_float_tensor
 from ..optim import available_methods, maximize
 from ..task import Task
 from ._layout import LayoutMixin, resolve_task
@@ -131,6 +132,9 @@ def rate_limit(traj: torch.Tensor, max_step: torch.Tensor) -> torch.Tensor:
     Where the trajectory is slow enough it is returned unchanged; where it is too fast the
     follower lags and catches up. The time of every step (and so the release step) is kept.
     """
+    max_step = as_float_tensor(max_step, "max_step", dtype=traj.dtype)
+    if not bool((max_step > 0).all()) or not bool(torch.isfinite(max_step).all()):
+        raise ValueError(f"max_step must be finite and > 0 in every joint; got {max_step.tolist()}")
     out = traj.clone()
     for t in range(1, traj.shape[0]):
         out[t] = out[t - 1] + (traj[t] - out[t - 1]).clamp(-max_step, max_step)

@@ -18,7 +18,7 @@ from typing import Literal
 
 import torch
 
-from .._validation import as_float_tensor, check_finite, check_last_dim
+from .._validation import as_float_tensor, check_finite, check_last_dim, check_real
 from ..entropy import EpistemicLowerBound
 from ..task import Task, box_grid
 from ._layout import resolve_task
@@ -28,7 +28,7 @@ __all__ = ["ImitationObjective", "IntrinsicObjective", "goal_marginal", "check_a
 
 
 def _check_alpha(alpha: float) -> float:
-    if not 0.0 < float(alpha) < 1.0:
+    if not 0.0 < check_real(alpha, "alpha (Chernoff exponent)") < 1.0:
         raise ValueError(f"alpha (Chernoff exponent) must lie in (0, 1); got {alpha!r}")
     return float(alpha)
 

@@ -1,0 +1,464 @@
+"""Table of bad inputs across the public API and the CLI.
+
+Every row gives a call with one bad input, the exception type it must raise and a regular
+expression the message must match — the argument's name (and, where it matters, what is valid).
+CLI rows run the Typer app in-process (``CliRunner``) and require exit code 2 and a single line
+of output, never a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+import torchpromp as tp
+from torchpromp import active, entropy, optim
+from torchpromp import experiments as ex
+from torchpromp.cli import app
+
+DATA = Path(__file__).resolve().parent / "data"
+F64 = torch.float64
+
+
+# ------------------------------------------------------------------------------ shared objects
+@lru_cache(maxsize=None)
+def basis() -> tp.RBFBasis:
+    return tp.RBFBasis(5, 50)
+
+
+@lru_cache(maxsize=None)
+def demos() -> torch.Tensor:
+    t = torch.linspace(0, 1, 50, dtype=F64)
+    return torch.stack([torch.stack([a * t, t ** 2 + 0.1 * a, a * t + 1], -1)
+                        for a in (0.5, 1.0, 1.5, 2.0, 2.5)])
+
+
+@lru_cache(maxsize=None)
+def model() -> tp.BayesianProMP:
+    return tp.BayesianProMP(basis(), blocks={"robot": 1, "object": 2}).fit(demos())
+
+
+@lru_cache(maxsize=None)
+def student() -> tp.MultivariateStudentT:
+    return tp.MultivariateStudentT(torch.tensor(5.0, dtype=F64), torch.zeros(3, dtype=F64),
+                                   torch.eye(3, dtype=F64))
+
+
+@lru_cache(maxsize=None)
+def mixture() -> tp.StudentTMixture:
+    return tp.StudentTMixture(torch.tensor([0.4, 0.6], dtype=F64), torch.tensor([5.0, 7.0], dtype=F64),
+                              torch.zeros(2, 3, dtype=F64), torch.eye(3, dtype=F64).expand(2, 3, 3))
+
+
+@lru_cache(maxsize=None)
+def gmm() -> tp.GaussianMixture:
+    return tp.GaussianMixture(torch.tensor([0.5, 0.5], dtype=F64), torch.zeros(2, 3, dtype=F64),
+                              torch.eye(3, dtype=F64).expand(2, 3, 3))
+
+
+@lru_cache(maxsize=None)
+def small_db():
+    return _sim().load_database("small")
+
+
+def _sphere(x):
+    return -(x ** 2).sum(-1)
+
+
+BOX = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=F64)
+GOAL = torch.tensor([[1.2, 1.0]], dtype=F64)
+
+ROWS: list[tuple[str, object, type, str]] = []
+
+
+def row(name: str, call, exc: type, pattern: str) -> None:
+    ROWS.append((name, call, exc, pattern))
+
+
+# ---------------------------------------------------------------------------------- RBFBasis
+for v in (0, -1, 2.5, "5", None, True, float("nan")):
+    row(f"RBFBasis(n_basis={v!r})", lambda v=v: tp.RBFBasis(v, 50), ValueError, "n_basis")
+for v in (1, 0, -5, 2.5, "x", None, True):
+    row(f"RBFBasis(n_steps={v!r})", lambda v=v: tp.RBFBasis(5, v), ValueError, "n_steps")
+for v, e in ((-1.0, ValueError), (float("nan"), ValueError), (float("inf"), ValueError),
+             ("a", TypeError), (None, TypeError), (True, TypeError), ([1e-3], TypeError)):
+    row(f"RBFBasis(ridge={v!r})", lambda v=v: tp.RBFBasis(5, 50, ridge=v), e, "ridge")
+for v, e in ((0.0, ValueError), (-1.0, ValueError), (float("nan"), ValueError), (float("inf"), ValueError),
+             ("w", TypeError), (True, TypeError)):
+    row(f"RBFBasis(width={v!r})", lambda v=v: tp.RBFBasis(5, 50, width=v), e, "width")
+for v in (torch.int64, torch.int32, torch.bool, torch.complex128, "float64", np.float64, None):
+    row(f"RBFBasis(dtype={v!r})", lambda v=v: tp.RBFBasis(5, 50, dtype=v), TypeError, "dtype")
+if not torch.cuda.is_available():
+    for v in ("cuda", "cuda:0", torch.device("cuda")):
+        row(f"RBFBasis(device={v!r})", lambda v=v: tp.RBFBasis(5, 50, device=v), ValueError, "device.*CUDA")
+for v in ("nonsense", "gpu", 3.5):
+    row(f"RBFBasis(device={v!r})", lambda v=v: tp.RBFBasis(5, 50, device=v), ValueError, "device")
+for v, e, p in (("middle", ValueError, "centers"), (torch.zeros(4, dtype=F64), ValueError, "centers"),
+                (torch.full((5,), float("nan"), dtype=F64), ValueError, "centers"),
+                (torch.zeros(5, 2, dtype=F64), ValueError, "centers"), (["a"] * 5, TypeError, "centers"),
+                (torch.zeros(5, dtype=torch.bool), TypeError, "centers")):
+    row(f"RBFBasis(centers={type(v).__name__}:{getattr(v, 'shape', v)!r})",
+        lambda v=v: tp.RBFBasis(5, 50, centers=v), e, p)
+row("RBFBasis(ridge=0, coincident centres)",
+    lambda: tp.RBFBasis(5, 50, ridge=0, centers=torch.zeros(5, dtype=F64)), ValueError, "ridge")
+row("RBFBasis(ridge=0, centres far away)",
+    lambda: tp.RBFBasis(5, 50, ridge=0, centers=torch.full((5,), 1e6, dtype=F64) + torch.arange(5.)),
+    ValueError, "ridge")
+
+for v, e, p in ((torch.zeros(50), ValueError, "trajectories"), (torch.zeros(2, 49, 3), ValueError, "50 time steps"),
+                (torch.zeros(0, 50, 3), ValueError, "trajectories.*empty"),
+                (torch.zeros(2, 50, 0), ValueError, "trajectories.*empty"),
+                (torch.full((2, 50, 3), float("nan")), ValueError, "trajectories.*NaN"),
+                (torch.full((2, 50, 3), float("inf")), ValueError, "trajectories.*infinite"),
+                ("traj", TypeError, "trajectories"), (None, TypeError, "trajectories"),
+                (torch.zeros(2, 50, 3, dtype=torch.bool), TypeError, "trajectories"),
+                (torch.zeros(2, 50, 3, dtype=torch.complex128), TypeError, "trajectories"),
+                ([[["a"]]], TypeError, "trajectories")):
+    row(f"basis.fit({getattr(v, 'shape', v)!r}:{getattr(v, 'dtype', '')})", lambda v=v: basis().fit(v), e, p)
+for v, e, p in ((torch.zeros(7), ValueError, "weights.*multiple of n_basis"), ("w", TypeError, "weights"),
+                (None, TypeError, "weights"), (torch.zeros(10, dtype=torch.bool), TypeError, "weights")):
+    row(f"basis.trajectory({getattr(v, 'shape', v)!r})", lambda v=v: basis().trajectory(v), e, p)
+for kwargs, e, p in ((dict(times=True, dims=[0], n_dims=3), TypeError, "times"),
+                     (dict(times=1.5, dims=[0], n_dims=3), TypeError, "times"),
+                     (dict(times=[50], dims=[0], n_dims=3), ValueError, "times"),
+                     (dict(times=[1, 1], dims=[0], n_dims=3), ValueError, "times"),
+                     (dict(times=[], dims=[0], n_dims=3), ValueError, "times"),
+                     (dict(times=[-1], dims=[3], n_dims=3), ValueError, "dims"),
+                     (dict(times=[-1], dims=True, n_dims=3), TypeError, "dims"),
+                     (dict(times=[-1], dims=[0.5], n_dims=3), TypeError, "dims"),
+                     (dict(times=[-1], dims=[0], n_dims=0), ValueError, "n_dims"),
+                     (dict(times=[-1], dims=[0], n_dims=2.5), ValueError, "n_dims")):
+    row(f"basis.via_point_map({kwargs})", lambda k=kwargs: basis().via_point_map(**k), e, p)
+
+
+# ------------------------------------------------------------------------------ BayesianProMP
+def promp(**kwargs):
+    return tp.BayesianProMP(kwargs.pop("basis", basis()), **kwargs)
+
+
+for v, e, p in (([("robot", 7), ("object", 3), ("robot", 2)], ValueError, "blocks.*repeated.*robot"),
+                ([("a", 1), ("a", 1)], ValueError, "blocks.*repeated"),
+                ({}, ValueError, "blocks"), ({"robot": 0}, ValueError, "blocks"),
+                ({"robot": -2}, ValueError, "blocks"), ({"robot": 2.5}, ValueError, "blocks"),
+                ({"robot": True}, ValueError, "blocks"), ({1: 3}, TypeError, "blocks"),
+                ({"robot": "7"}, ValueError, "blocks")):
+    row(f"BayesianProMP(blocks={v!r})", lambda v=v: promp(blocks=v), e, p)
+for v in (0, -1, 2.5, "3", True):
+    row(f"BayesianProMP(n_components={v!r})", lambda v=v: promp(n_components=v), ValueError, "n_components")
+for v in (None, "basis", 5, np.zeros(3)):
+    row(f"BayesianProMP(basis={type(v).__name__})", lambda v=v: tp.BayesianProMP(v), TypeError, "basis")
+row("BayesianProMP(unknown bgmm option)", lambda: promp(not_an_option=1), TypeError, "not_an_option")
+
+for v, e, p in ((torch.zeros(4, 50, 2), ValueError, "trajectories|dimensions|blocks"),
+                (torch.zeros(4, 49, 3), ValueError, "trajectories.*50"),
+                (torch.full((4, 50, 3), float("nan")), ValueError, "trajectories.*NaN"),
+                ("demos", TypeError, "trajectories"), (None, TypeError, "trajectories")):
+    row(f"BayesianProMP.fit({getattr(v, 'shape', v)!r})",
+        lambda v=v: promp(blocks={"robot": 1, "object": 2}).fit(v), e, p)
+row("BayesianProMP.goal_policy before fit",
+    lambda: promp(blocks={"robot": 1, "object": 2}).goal_policy(GOAL), Exception, "fit")
+
+for v, e in ((1.5, TypeError), (True, TypeError), ("end", TypeError), (None, TypeError),
+             (10**6, ValueError), ([10**6], ValueError), ([1, 1], ValueError), ([], ValueError),
+             ([0.5], TypeError), (-51, ValueError)):
+    row(f"condition_on_goal(time={v!r})", lambda v=v: model().condition_on_goal(GOAL, time=v), e, "time")
+for kwargs, e, p in ((dict(block="can"), ValueError, "block 'can'.*valid"),
+                     (dict(output="arm"), ValueError, "output 'arm'.*valid"),
+                     (dict(block="robot", output="robot"), ValueError, "block and output must differ"),
+                     (dict(dims=(0, 5)), ValueError, "dims"), (dict(dims=(0, 0)), ValueError, "dims"),
+                     (dict(dims=True), TypeError, "dims"), (dict(dims=()), ValueError, "dims"),
+                     (dict(part="most"), ValueError, "part")):
+    row(f"condition_on_goal({kwargs})", lambda k=kwargs: model().condition_on_goal(GOAL, **k), e, p)
+for v, e, p in ((torch.zeros(1, 3, dtype=F64), ValueError, r"goal must have shape \(\.\.\., 2\)"),
+                (torch.zeros(0, 2, dtype=F64), ValueError, "goal.*empty"),
+                (torch.tensor([[float("nan"), 0.0]]), ValueError, "goal.*NaN"),
+                (torch.tensor([[float("inf"), 0.0]]), ValueError, "goal.*infinite"),
+                ("here", TypeError, "goal"), (None, TypeError, "goal"), (object(), TypeError, "goal"),
+                (torch.tensor([[True, False]]), TypeError, "goal"),
+                (torch.zeros((), dtype=F64), ValueError, "goal")):
+    row(f"condition_on_goal(goal={getattr(v, 'shape', v)!r})", lambda v=v: model().condition_on_goal(v), e, p)
+for v in (-1, 0, 2.5, True, "20", None):
+    row(f"map_weights(n_iter={v!r})", lambda v=v: model().map_weights(GOAL, n_iter=v), ValueError, "n_iter")
+    row(f"map_trajectory(n_iter={v!r})", lambda v=v: model().map_trajectory(GOAL, n_iter=v), ValueError,
+        "n_iter")
+for v, e, p in ((torch.zeros(0, 2, dtype=F64), ValueError, "goals.*n >= 1"),
+                (torch.zeros(2, dtype=F64), ValueError, r"goals must have shape \(n, 2\)"),
+                (torch.zeros(2, 3, dtype=F64), ValueError, r"goals must have shape \(n, 2\)"),
+                (torch.zeros(1, 1, 2, dtype=F64), ValueError, r"goals must have shape \(n, 2\)"),
+                (torch.tensor([[float("nan"), 0.0]], dtype=F64), ValueError, "goal.*NaN"),
+                ("xy", TypeError, "goals"), (None, TypeError, "goals"),
+                (torch.tensor([[True, True]]), TypeError, "goals")):
+    row(f"goal_policy({getattr(v, 'shape', v)!r})", lambda v=v: model().goal_policy(v), e, p)
+for v in ("can", "", 3):
+    row(f"marginal({v!r})", lambda v=v: model().marginal(v), ValueError, "block")
+
+
+def _load(path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return tp.BayesianProMP.load(path)
+
+
+for v, e, p in ((123, TypeError, "path"), (None, TypeError, "path"), (["a"], TypeError, "path"),
+                ("/nonexistent/model.safetensors", FileNotFoundError, "no model file.*nonexistent"),
+                (DATA, ValueError, "folder")):
+    row(f"BayesianProMP.load({v!r})", lambda v=v: _load(v), e, p)
+
+
+def _damaged_model(tmp: Path, how: str) -> Path:
+    data = (DATA / "promp_written_before_hashes.safetensors").read_bytes()
+    path = tmp / f"{how}.safetensors"
+    if how == "empty":
+        path.write_bytes(b"")
+    elif how == "text":
+        path.write_text("not a model")
+    elif how.startswith("cut"):
+        path.write_bytes(data[: int(how[3:])])
+    elif how == "huge_header":
+        path.write_bytes((2**40).to_bytes(8, "little") + data[8:])
+    return path
+
+
+for how in ("empty", "text", "cut4", "cut8", "cut100", "cut2000", "cut7000", "huge_header"):
+    row(f"BayesianProMP.load(<{how}>)", lambda how=how: ("tmp", _damaged_model, how),
+        ValueError, f"{how}.safetensors")
+
+
+# ----------------------------------------------------------------------------- distributions
+row("MultivariateStudentT(5., np.zeros(3), np.eye(3)) works or names",
+    lambda: tp.MultivariateStudentT(5.0, np.zeros(3), np.eye(3)).log_prob(torch.zeros(3, dtype=F64))
+    + float("nan"), "ok_or_named", "")
+for kwargs, e, p in ((dict(df=-1.0), ValueError, "df"), (dict(df=0.0), ValueError, "df"),
+                     (dict(df=float("nan")), ValueError, "df"),
+                     (dict(loc=torch.zeros(2, dtype=F64)), ValueError, "loc|scale_tril"),
+                     (dict(scale_tril=-torch.eye(3, dtype=F64)), ValueError, "scale_tril"),
+                     (dict(scale_tril=torch.ones(3, 3, dtype=F64)), ValueError, "scale_tril"),
+                     (dict(scale_tril=torch.zeros(3, 3, dtype=F64)), ValueError, "scale_tril"),
+                     (dict(scale_tril=torch.eye(3, dtype=F64) * float("nan")), ValueError, "scale_tril"),
+                     (dict(loc="x"), TypeError, "loc"), (dict(scale_tril="x"), TypeError, "scale_tril")):
+    def _st(k=kwargs):
+        args = dict(df=torch.tensor(5.0, dtype=F64), loc=torch.zeros(3, dtype=F64),
+                    scale_tril=torch.eye(3, dtype=F64))
+        args.update(k)
+        return tp.MultivariateStudentT(args["df"], args["loc"], args["scale_tril"])
+    row(f"MultivariateStudentT({kwargs})", _st, e, p)
+for v, e, p in ((torch.zeros(2, dtype=F64), ValueError, "value|event|3"),
+                ("x", (TypeError, ValueError), "value")):
+    row(f"MultivariateStudentT.log_prob({getattr(v, 'shape', v)!r})", lambda v=v: student().log_prob(v), e, p)
+for kwargs, e, p in ((dict(weights=torch.tensor([0.5, 0.6], dtype=F64)), ValueError, "weights"),
+                     (dict(weights=torch.tensor([-0.5, 1.5], dtype=F64)), ValueError, "weights"),
+                     (dict(weights=torch.tensor([0.5, float("nan")], dtype=F64)), ValueError, "weights"),
+                     (dict(df=torch.tensor([5.0, -1.0], dtype=F64)), ValueError, "df"),
+                     (dict(loc=torch.zeros(3, 3, dtype=F64)), ValueError, "loc|components|shape"),
+                     (dict(scale_tril=torch.ones(2, 3, 3, dtype=F64)), ValueError, "scale_tril")):
+    def _mix(k=kwargs):
+        args = dict(weights=torch.tensor([0.4, 0.6], dtype=F64), df=torch.tensor([5.0, 7.0], dtype=F64),
+                    loc=torch.zeros(2, 3, dtype=F64), scale_tril=torch.eye(3, dtype=F64).expand(2, 3, 3))
+        args.update(k)
+        return tp.StudentTMixture(args["weights"], args["df"], args["loc"], args["scale_tril"])
+    row(f"StudentTMixture({list(kwargs)})", _mix, e, p)
+for v, e in (("x", TypeError), (-1.0, ValueError), (float("nan"), ValueError), (float("inf"), ValueError),
+             (None, TypeError)):
+    row(f"mixture.affine(noise={v!r})", lambda v=v: mixture().affine(torch.eye(3, dtype=F64), noise=v), e,
+        "noise")
+for v, e, p in ((torch.zeros(2, 4, dtype=F64), ValueError, "A"), ("A", TypeError, "A"),
+                (torch.full((2, 3), float("nan"), dtype=F64), ValueError, "A")):
+    row(f"mixture.affine(A={getattr(v, 'shape', v)!r})", lambda v=v: mixture().affine(v), e, p)
+for idx, e in (([3], ValueError), ([0, 0], ValueError), ([], ValueError), ([0.5], TypeError),
+               (True, TypeError)):
+    row(f"mixture.marginal({idx!r})", lambda i=idx: mixture().marginal(i), e, "idx|dims|index")
+row("mixture.condition(value wrong size)",
+    lambda: mixture().condition([2], torch.zeros(2, dtype=F64)), ValueError, "value|shape|x")
+
+
+# ----------------------------------------------------------------------------------- entropy
+for v in (object(), "dist", None, 3.0):
+    row(f"entropy.monte_carlo({type(v).__name__})", lambda v=v: entropy.monte_carlo(v, 100), TypeError, "dist")
+for v in (1, 0, -3, 2.5, True, "100"):
+    row(f"entropy.monte_carlo(n_samples={v!r})", lambda v=v: entropy.monte_carlo(gmm(), v), ValueError,
+        "n_samples")
+for v in (0, -1, 1.5):
+    row(f"entropy.monte_carlo(chunk_size={v!r})", lambda v=v: entropy.monte_carlo(gmm(), 10, chunk_size=v),
+        ValueError, "chunk_size")
+for v in (0.0, 1.0, -0.5, 1.5, float("nan")):
+    row(f"entropy.lower_bound(alpha={v!r})", lambda v=v: entropy.lower_bound(gmm(), alpha=v), ValueError, "alpha")
+row("entropy.lower_bound(alpha='x')", lambda: entropy.lower_bound(gmm(), alpha="x"), (TypeError, ValueError),
+    "alpha")
+
+
+# ------------------------------------------------------------------------------------- optim
+for v, e, p in ((torch.tensor([[False, False], [True, True]]), TypeError, "bounds.*boolean"),
+                (np.array([[False, False], [True, True]]), TypeError, "bounds.*boolean"),
+                ([[False, False], [True, True]], TypeError, "bounds.*boolean"),
+                (torch.zeros(3, 2, dtype=F64), ValueError, "bounds"),
+                (torch.tensor([[1.0, 1.0], [0.0, 0.0]], dtype=F64), ValueError, "bounds"),
+                (torch.tensor([[0.0, float("nan")], [1.0, 1.0]], dtype=F64), ValueError, "bounds"),
+                (torch.zeros(2, 0, dtype=F64), ValueError, "bounds"), ("box", TypeError, "bounds"),
+                (None, TypeError, "bounds"), (torch.zeros(2, dtype=F64), ValueError, "bounds")):
+    row(f"optim.maximize(bounds={getattr(v, 'shape', v)!r}:{getattr(v, 'dtype', type(v).__name__)})",
+        lambda v=v: optim.maximize(_sphere, v), e, p)
+for v in ("adam", "", None):
+    row(f"optim.maximize(method={v!r})", lambda v=v: optim.maximize(_sphere, BOX, method=v), ValueError, "method")
+for v in (-1, 2.5, "0", True):
+    row(f"optim.maximize(seed={v!r})", lambda v=v: optim.maximize(_sphere, BOX, seed=v), ValueError, "seed")
+row("optim.maximize(unknown option)", lambda: optim.maximize(_sphere, BOX, n_restart=3), TypeError, "n_restart")
+
+
+# ------------------------------------------------------------------------------------ active
+for v, e in ((torch.full((1,), -1.0, dtype=F64), ValueError), (torch.zeros(1, dtype=F64), ValueError),
+             (torch.full((1,), float("nan"), dtype=F64), ValueError), ("fast", TypeError)):
+    row(f"active.rate_limit(max_step={getattr(v, 'tolist', lambda: v)()!r})",
+        lambda v=v: active.rate_limit(torch.zeros(5, 1, dtype=F64), v), e, "max_step")
+for v, e in (("x", (TypeError, ValueError)), (0.0, ValueError), (1.0, ValueError), (-1.0, ValueError),
+             (float("nan"), ValueError)):
+    row(f"ImitationObjective(alpha={v!r})", lambda v=v: active.ImitationObjective(model(), alpha=v), e, "alpha")
+
+
+# ------------------------------------------------------------------------------- experiments
+def settings(**kw):
+    return ex.settings_for(kw.pop("figure", "fig4"), **kw)
+
+
+for key, values in {"n_reps": (0, -1, 2.5, True, "3"), "task_grid": (0, -2, 2.5, "5"),
+                    "ee_grid": (0, 1.5), "seed": (-1, 1.5, "0", True), "eval_every": (0, 2.5),
+                    "n_iterations": (-1, 2.5), "n_basis": (0, 2.5), "n_extra_demos": (-1, 0.5)}.items():
+    for v in values:
+        row(f"settings_for({key}={v!r})", lambda k=key, v=v: settings(**{k: v}), ValueError, key)
+for kwargs, p in ((dict(figure="fig9"), "figure"), (dict(figure="fig1"), "figure"),
+                  (dict(optimizer="adam"), "optimizer"), (dict(strategies=("il_greedy",)), "strategies"),
+                  (dict(beta=-1.0), "beta"), (dict(density="sqrt"), "density"), (dict(alpha=1.0), "alpha"),
+                  (dict(alpha=0.0), "alpha"), (dict(p_intrinsic=1.5), "p_intrinsic"),
+                  (dict(p_intrinsic=-0.1), "p_intrinsic")):
+    row(f"settings_for({kwargs})", lambda k=kwargs: settings(**k), ValueError, p)
+for kwargs, e, p in ((dict(backend="dask"), ValueError, "backend"), (dict(jobs=0), ValueError, "jobs"),
+                     (dict(jobs=1.5), ValueError, "jobs"), (dict(jobs="2"), ValueError, "jobs"),
+                     (dict(stop_after=-1), ValueError, "stop_after"), (dict(stop_after=0.5), ValueError,
+                                                                       "stop_after"),
+                     (dict(isolate="yes"), TypeError, "isolate")):
+    row(f"run_tasks({kwargs})", lambda k=kwargs: ex.run_tasks([], **k), e, p)
+for v in ("fig0", "fig9", "", "FIG4"):
+    row(f"reproduce({v!r})", lambda v=v: ex.reproduce(v, out="unused-out-folder"), ValueError, "figure")
+
+
+# ------------------------------------------------------------------------------------- sim
+def _sim():
+    pytest.importorskip("pybullet")
+    import torchpromp.sim as sim
+    return sim
+
+
+for v, e, p in ((123, TypeError, "name"), (None, TypeError, "name"), (1.5, TypeError, "name"),
+                (b"small", TypeError, "name"), ("medium", ValueError, "name.*full"),
+                ("/nonexistent/db.npz", ValueError, "no database file")):
+    row(f"load_database({v!r})", lambda v=v: _sim().load_database(v), e, p)
+for v, e, p in (([100], ValueError, "index.*out of range"), ([-25], ValueError, "index.*out of range"),
+                (np.ones(3, dtype=bool), ValueError, "index.*mask"), ([0.5], TypeError, "index")):
+    row(f"db.subset({v!r})", lambda v=v: small_db().subset(v), e, p)
+for kwargs, p in ((dict(n_place=-1, n_throw=1), "n_place"), (dict(n_place=1, n_throw=1.5), "n_throw"),
+                  (dict(n_place=0, n_throw=0), "at least 1"), (dict(n_place=1, n_throw=1, chunk_size=-1),
+                                                              "chunk_size")):
+    row(f"generate_database({kwargs})", lambda k=kwargs: _sim().generate_database(**k, progress=False),
+        ValueError, p)
+for v, p in ((np.zeros((3, 7)), "joint_trajs"), (np.zeros((2, 3, 6)), "joint_trajs"),
+             (np.full((1, 3, 7), np.nan), "joint_trajs")):
+    row(f"rollout_many({v.shape})", lambda v=v: _sim().rollout_many(v, n_workers=1), ValueError, p)
+row("rollout_many(n_workers=0)", lambda: _sim().rollout_many(np.zeros((1, 639, 7)), n_workers=0), ValueError,
+    "n_workers")
+
+
+# ------------------------------------------------------------------------------------- run
+@pytest.mark.parametrize("name, call, exc, pattern", ROWS, ids=[r[0] for r in ROWS])
+def test_bad_input_is_named(name, call, exc, pattern, tmp_path):
+    if exc == "ok_or_named":   # accepted (numpy inputs converted) or rejected with a named error
+        try:
+            call()
+        except (TypeError, ValueError) as err:
+            assert re.search("loc|scale_tril|df", str(err)), err
+        return
+    if name.startswith("BayesianProMP.load(<"):   # rows that need a damaged file
+        _, make, how = call()
+        with pytest.raises(exc) as info:
+            _load(make(tmp_path, how))
+    else:
+        with pytest.raises(exc) as info:
+            call()
+    assert re.search(pattern, str(info.value)), f"{type(info.value).__name__}: {info.value}"
+
+
+# ---------------------------------------------------------------------------------------- CLI
+CLI_ROWS = [
+    (["reproduce", "fig9"], "figure"), (["reproduce", "fig0"], "figure"), (["reproduce", "FIG4"], "figure"),
+    (["reproduce", ""], "figure"), (["reproduce"], "figure"),
+    (["reproduce", "fig4", "--optimizer", "adam"], "optimizer"),
+    (["reproduce", "fig4", "--optimizer", ""], "optimizer"),
+    (["reproduce", "fig4", "--backend", "dask"], "backend"),
+    (["reproduce", "fig4", "--backend", "RAY"], "backend"),
+    (["reproduce", "fig4", "--reps", "0"], "--reps"), (["reproduce", "fig4", "--reps", "-3"], "--reps"),
+    (["reproduce", "fig4", "--reps", "x"], "--reps"), (["reproduce", "fig4", "--reps", "2.5"], "--reps"),
+    (["reproduce", "fig4", "--jobs", "0"], "--jobs"), (["reproduce", "fig4", "--jobs", "many"], "--jobs"),
+    (["reproduce", "fig4", "--eval-every", "0"], "--eval-every"),
+    (["reproduce", "fig4", "--eval-every", "x"], "--eval-every"),
+    (["reproduce", "fig4", "--seed", "-1"], "--seed"), (["reproduce", "fig4", "--seed", "x"], "--seed"),
+    (["reproduce", "fig4", "--bogus"], "--bogus"), (["reproduce", "fig4", "--reps"], "--reps"),
+    (["reproduce", "fig4", "extra"], "extra"), (["reproduce", "fig4", "--quick=maybe"], "quick"),
+    (["reprodcue", "fig4"], "reprodcue"), (["--bogus"], "--bogus"),
+    (["demo", "--iterations", "0"], "--iterations"), (["demo", "--iterations", "x"], "--iterations"),
+    (["demo", "--seed", "x"], "--seed"), (["demo", "--bogus"], "--bogus"),
+]
+
+
+@pytest.mark.parametrize("args, word", CLI_ROWS, ids=[" ".join(a) or "<none>" for a, _ in CLI_ROWS])
+def test_cli_mistake_is_one_line_exit_2(args, word, tmp_path):
+    out = [] if "--out" in args or args[:1] not in (["reproduce"], ["demo"]) else ["--out", str(tmp_path)]
+    result = CliRunner().invoke(app, args + out)
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert result.exit_code == 2, result.output
+    assert len(lines) == 1 and "Traceback" not in result.output, result.output
+    assert word.lower() in lines[0].lower(), lines[0]
+
+
+@pytest.mark.parametrize("command", ["reproduce fig4", "demo --synthetic"])
+@pytest.mark.parametrize("where", ["existing_file", "under_a_file"])
+def test_cli_out_that_cannot_be_a_folder(tmp_path, command, where):
+    target = tmp_path / "taken"
+    target.write_text("a file")
+    out = target if where == "existing_file" else target / "sub"
+    result = CliRunner().invoke(app, command.split() + ["--out", str(out)])
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert result.exit_code == 2 and len(lines) == 1, result.output
+    assert "--out" in lines[0] and str(out) in lines[0]
+
+
+def test_cli_missing_optional_dependency_names_the_extra(monkeypatch):
+    import torchpromp.experiments as experiments
+
+    def needs_pybullet(*args, **kwargs):
+        raise ModuleNotFoundError("No module named 'pybullet'", name="pybullet")
+
+    monkeypatch.setattr(experiments, "reproduce", needs_pybullet)
+    result = CliRunner().invoke(app, ["reproduce", "fig1", "--quick", "--out", "unused-out"])
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert result.exit_code == 2 and lines == ["torchpromp: error: this needs the optional dependency "
+                                               "pybullet: pip install 'torchpromp[sim]'"], result.output
+
+
+def test_cli_console_script_prints_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "torchpromp.cli", "reproduce", "fig9"], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 2
+    assert done.stdout == "" and done.stderr.strip().count("\n") == 0 and "figure" in done.stderr
+
+
+def test_table_size():
+    assert len(ROWS) + len(CLI_ROWS) + 4 + 1 >= 300, len(ROWS) + len(CLI_ROWS)
