@@ -94,7 +94,7 @@ for v, e in ((-1.0, ValueError), (float("nan"), ValueError), (float("inf"), Valu
 for v, e in ((0.0, ValueError), (-1.0, ValueError), (float("nan"), ValueError), (float("inf"), ValueError),
              ("w", TypeError), (True, TypeError)):
     row(f"RBFBasis(width={v!r})", lambda v=v: tp.RBFBasis(5, 50, width=v), e, "width")
-for v in (torch.int64, torch.int32, torch.bool, torch.complex128, "float64", np.float64, None):
+for v in (torch.int64, torch.int32, torch.bool, torch.complex128, "float64", np.float64, 64):
     row(f"RBFBasis(dtype={v!r})", lambda v=v: tp.RBFBasis(5, 50, dtype=v), TypeError, "dtype")
 if not torch.cuda.is_available():
     for v in ("cuda", "cuda:0", torch.device("cuda")):
