@@ -196,10 +196,10 @@ def demo(
     synthetic: bool = typer.Option(False, "--synthetic", help="skip the simulator (synthetic data only)"),
 ) -> None:
     """A short active-learning session on the Panda simulator (a few minutes on 2 cores)."""
+    _output_folder(out)
     with _loading("torch and the demo"):
         from .experiments.demo import run_demo
 
-    _output_folder(out)
     path = run_demo(out, iterations=iterations, seed=seed, synthetic=synthetic, echo=typer.echo)
     typer.echo(f"wrote {path}")
 
