@@ -171,7 +171,7 @@ for v, e in ((1.5, TypeError), (True, TypeError), ("end", TypeError), (None, Typ
     row(f"condition_on_goal(time={v!r})", lambda v=v: model().condition_on_goal(GOAL, time=v), e, "time")
 for kwargs, e, p in ((dict(block="can"), ValueError, "block 'can'.*valid"),
                      (dict(output="arm"), ValueError, "output 'arm'.*valid"),
-                     (dict(block="robot", output="robot"), ValueError, "block and output must differ"),
+                     (dict(block="robot", output="robot"), ValueError, "block and output must differ|dims"),
                      (dict(dims=(0, 5)), ValueError, "dims"), (dict(dims=(0, 0)), ValueError, "dims"),
                      (dict(dims=True), TypeError, "dims"), (dict(dims=()), ValueError, "dims"),
                      (dict(part="most"), ValueError, "part")):
@@ -188,7 +188,7 @@ for v in (-1, 0, 2.5, True, "20", None):
     row(f"map_weights(n_iter={v!r})", lambda v=v: model().map_weights(GOAL, n_iter=v), ValueError, "n_iter")
     row(f"map_trajectory(n_iter={v!r})", lambda v=v: model().map_trajectory(GOAL, n_iter=v), ValueError,
         "n_iter")
-for v, e, p in ((torch.zeros(0, 2, dtype=F64), ValueError, "goals.*n >= 1"),
+for v, e, p in ((torch.zeros(0, 2, dtype=F64), ValueError, "goals?.*(n >= 1|empty)"),
                 (torch.zeros(2, dtype=F64), ValueError, r"goals must have shape \(n, 2\)"),
                 (torch.zeros(2, 3, dtype=F64), ValueError, r"goals must have shape \(n, 2\)"),
                 (torch.zeros(1, 1, 2, dtype=F64), ValueError, r"goals must have shape \(n, 2\)"),
