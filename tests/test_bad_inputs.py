@@ -268,9 +268,6 @@ for v, e in (("x", TypeError), (-1.0, ValueError), (float("nan"), ValueError), (
              (None, TypeError)):
     row(f"mixture.affine(noise={v!r})", lambda v=v: mixture().affine(torch.eye(3, dtype=F64), noise=v), e,
         "noise")
-# distributions/ belongs to the distribution-contract issue; its type check of noise had not landed
-# by 09:10, so these two rows are expected failures (strict=False: they pass once it lands)
-XFAIL = {"mixture.affine(noise='x')", "mixture.affine(noise=None)"}
 for v, e, p in ((torch.zeros(2, 4, dtype=F64), ValueError, "A"), ("A", TypeError, "A"),
                 (torch.full((2, 3), float("nan"), dtype=F64), ValueError, "A")):
     row(f"mixture.affine(A={getattr(v, 'shape', v)!r})", lambda v=v: mixture().affine(v), e, p)
@@ -380,8 +377,6 @@ row("rollout_many(n_workers=0)", lambda: _sim().rollout_many(np.zeros((1, 639, 7
 @pytest.mark.parametrize("name, call, exc, pattern", ROWS,
                          ids=[re.sub(r" at 0x[0-9a-fA-F]+", "", r[0]) for r in ROWS])
 def test_bad_input_is_named(name, call, exc, pattern, tmp_path):
-    if name in XFAIL:
-        pytest.xfail("affine(noise=<non-number>) is checked in distributions/ (other issue)")
     if exc == "ok_or_named":   # accepted (numpy inputs converted) or rejected with a named error
         try:
             call()

@@ -18,6 +18,7 @@ per-query ``scale_tril`` (..., K, d, d) is formed only when it is read.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Literal
 
 import torch
@@ -331,6 +332,8 @@ class _Mixture(Distribution):
         if A.shape[-1] != d:
             raise ValueError(f"A must have shape (..., k, d={d}); got {tuple(A.shape)}")
         check_finite(A, "A")
+        if isinstance(noise, bool) or not isinstance(noise, numbers.Real):
+            raise TypeError(f"noise must be a real number (a variance >= 0); got {type(noise).__name__}")
         if not (noise >= 0 and math.isfinite(noise)):
             raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
         A_ = A.unsqueeze(-3)  # (..., 1, k, d)
