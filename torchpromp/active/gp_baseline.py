@@ -24,7 +24,8 @@ from typing import Literal, Mapping, Sequence
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_int
-from .modalities import Modality, Proposal
+from .baselines import seed_from
+from .modalities import Modality, Proposal, _check_optimizer
 
 __all__ = ["GPGoalPolicy", "GPImitationModality", "gp_query_objective"]
 
@@ -200,13 +201,11 @@ class GPImitationModality(Modality):
 
     def __init__(self, oracle, bounds, rule: Literal["variance", "nipv"] = "variance",
                  optimizer: str = "gradient") -> None:
-        from ..optim import available_methods, validate_bounds
+        from ..optim import validate_bounds
 
         if rule not in ("variance", "nipv"):
             raise ValueError(f"rule must be 'variance' or 'nipv'; got {rule!r}")
-        if optimizer not in available_methods():
-            raise ValueError(f"optimizer must be one of {', '.join(available_methods())}; got {optimizer!r}")
-        self.oracle, self.rule, self.optimizer = oracle, rule, optimizer
+        self.oracle, self.rule, self.optimizer = oracle, rule, _check_optimizer(optimizer)
         self.bounds = validate_bounds(as_float_tensor(bounds, "bounds", dtype=torch.float64))
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
@@ -214,9 +213,8 @@ class GPImitationModality(Modality):
 
         if not isinstance(model, GPGoalPolicy):
             raise TypeError(f"model must be a fitted GPGoalPolicy; got {type(model).__name__}")
-        seed = int(torch.randint(0, 2**31 - 1, (1,), generator=generator))
         goal, value = maximize(gp_query_objective(model, self.bounds, self.rule), self.bounds,
-                               method=self.optimizer, seed=seed)
+                               method=self.optimizer, seed=seed_from(generator))
         return Proposal(self.name, goal.detach(), float(value), self.bounds.new_empty(0))
 
     def execute(self, proposal: Proposal) -> torch.Tensor:
