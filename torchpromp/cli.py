@@ -123,6 +123,18 @@ def _names(text: Optional[str]) -> Optional[tuple[str, ...]]:
     return None if text is None else tuple(x.strip() for x in text.split(",") if x.strip())
 
 
+def _iterations(text: Optional[str]) -> Optional[tuple[int, ...]]:
+    """``"4, 10,12"`` -> ``(4, 10, 12)``; None stays None; a non-integer is a ``BadParameter``."""
+    names = _names(text)
+    if names is None:
+        return None
+    try:
+        return tuple(int(x) for x in names)
+    except ValueError:
+        raise typer.BadParameter(f"--eval-at must be comma-separated iteration numbers, e.g. 4,10,12,20; "
+                                 f"got {text!r}") from None
+
+
 @app.command()
 def reproduce(
     figure: str = typer.Argument(..., help=f"one of {', '.join(FIGURE_NAMES)}"),
@@ -139,6 +151,11 @@ def reproduce(
     strategies: Optional[str] = typer.Option(
         None, "--strategies", help="comma-separated strategies instead of the figure's, e.g. "
         "il_active,il_lookahead,il_gp_variance,il_gp_nipv (see the experiments docs)"),
+    eval_at: Optional[str] = typer.Option(
+        None, "--eval-at", help="comma-separated iterations at which to measure the task cost instead "
+        "of --eval-every, e.g. 4,10,12,20 (iteration 0 is always measured)"),
+    heldout: Optional[int] = typer.Option(None, "--heldout", min=0,
+                                          help="also measure the cost on N held-out random goals"),
 ) -> None:
     """Run (or resume) one experiment of the paper: OUT/figN.csv, OUT/figN.json, OUT/figN.png."""
     _check(figure, FIGURE_NAMES, "figure")
@@ -147,7 +164,8 @@ def reproduce(
     from .experiments import reproduce as run
     _output_folder(out)
     result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend,
-                 eval_every=eval_every, seed=seed, strategies=_names(strategies))
+                 eval_every=eval_every, seed=seed, strategies=_names(strategies),
+                 eval_at=_iterations(eval_at), heldout_goals=heldout)
     for key in ("csv", "json", "png"):
         if key in result:
             typer.echo(f"wrote {result[key]}")

@@ -14,7 +14,7 @@ Example
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from typing import Any
 
 import torch
@@ -27,6 +27,16 @@ __all__ = ["STRATEGIES", "Learner", "LearningResult", "learn", "run_session", "t
 
 #: Strategy names; any modality name also works and means "always that modality".
 STRATEGIES = ("active", "random")
+
+
+def _check_iterations(evaluate_at: Collection[int] | None) -> frozenset[int] | None:
+    """``evaluate_at`` as a set of iteration numbers >= 1 (None stays None)."""
+    if evaluate_at is None:
+        return None
+    if isinstance(evaluate_at, (str, bytes)) or not isinstance(evaluate_at, Collection):
+        raise TypeError(f"evaluate_at must be a collection of iteration numbers, e.g. (5, 10); "
+                        f"got {type(evaluate_at).__name__}")
+    return frozenset(check_int(it, "evaluate_at entries", 1) for it in evaluate_at)
 
 
 def _check_strategy(strategy: str, modalities: Mapping[str, Modality]) -> None:
@@ -82,7 +92,8 @@ class Learner:
         refits).
     evaluate:
         ``model -> dict`` of metrics, recorded at iteration 0, every ``evaluate_every``-th
-        iteration and at iteration ``n_iterations`` (when given); None for none.
+        iteration and at iteration ``n_iterations`` (when given), or at iteration 0 and the
+        iterations of ``evaluate_at``; None for none.
     seed:
         Seeds the generator of the random choices and of the optimisers.
     p_intrinsic, goal_grid:
@@ -91,6 +102,9 @@ class Learner:
         Planned number of iterations (for the last evaluation; :meth:`run`'s default).
     evaluate_every, min_demos, callback:
         Evaluation period; fewest initial trajectories; called with each new record.
+    evaluate_at:
+        Iterations to evaluate at (besides iteration 0) instead of the period, e.g.
+        ``(4, 10, 12, 20)``: an expensive ``evaluate`` measured only where it is compared.
 
     Attributes
     ----------
@@ -120,6 +134,7 @@ class Learner:
         min_demos: int = 2,
         callback: Callable[[dict], None] | None = None,
         goal_space: Any = None,
+        evaluate_at: Collection[int] | None = None,
     ) -> None:
         if task is not None and not isinstance(task, Task):
             raise TypeError(f"task must be a torchpromp.Task; got {type(task).__name__}")
@@ -134,6 +149,7 @@ class Learner:
             None if n_iterations is None else check_int(n_iterations, "n_iterations", 0)
         )
         self.evaluate_every = check_int(evaluate_every, "evaluate_every", 1)
+        self.evaluate_at = _check_iterations(evaluate_at)
         if task is not None:
             trajs = task.check_trajectories(trajectories)
         else:
@@ -177,7 +193,10 @@ class Learner:
 
     def _record(self, iteration: int, extra: dict) -> dict:
         rec = {"iteration": iteration, "n_demos": self.n_demos, "n_trials": self.n_trials, **extra}
-        due = iteration % self.evaluate_every == 0 or iteration == self.n_iterations
+        if self.evaluate_at is not None:
+            due = iteration == 0 or iteration in self.evaluate_at
+        else:
+            due = iteration % self.evaluate_every == 0 or iteration == self.n_iterations
         if self.evaluate is not None and due:
             rec.update(self.evaluate(self.model))
         self.records.append(rec)
@@ -319,6 +338,7 @@ def learn(
     density: str = "log",
     callback: Callable[[dict], None] | None = None,
     model_options: Mapping[str, Any] | None = None,
+    evaluate_at: Collection[int] | None = None,
 ) -> LearningResult:
     """Learn ``task`` from demonstrations ``trajectories (N0, n_steps, D)`` by active learning.
 
@@ -349,7 +369,7 @@ def learn(
     goal_grid:
         ``(G, q)`` goals of Alg 3's expected entropy (default
         :func:`~torchpromp.active.default_ee_grid`).
-    p_intrinsic, evaluate_every, callback:
+    p_intrinsic, evaluate_every, evaluate_at, callback:
         As for :class:`Learner`.
     alpha, optimizer, beta, density:
         Acquisition settings of the modalities (Chernoff exponent, maximiser of
@@ -400,6 +420,7 @@ def learn(
         goal_grid=goal_grid,
         n_iterations=n_iterations,
         evaluate_every=evaluate_every,
+        evaluate_at=evaluate_at,
         callback=callback,
     )
     return learner.run()
@@ -424,6 +445,7 @@ def run_session(
     evaluate_every: int = 1,
     *,
     task: Task | None = None,
+    evaluate_at: Collection[int] | None = None,
 ) -> list[dict]:
     """Run ``n_iterations`` of a learning strategy from initial ``trajectories (N0, T, D)`` -> the records.
 
@@ -453,5 +475,6 @@ def run_session(
         min_demos=min_demos,
         callback=callback,
         goal_space=goal_space,
+        evaluate_at=evaluate_at,
     )
     return learner.run().records

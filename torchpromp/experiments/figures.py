@@ -31,8 +31,10 @@ LABELS = {
     "il_lookahead": "IL look-ahead (EER)", "il_gp_variance": "GP, max variance",
     "il_gp_nipv": "GP, integrated variance (qNIPV)",
 }
-_SCALARS = ("iteration", "n_demos", "n_trials", "modality", "value", "task_cost", "task_cost_interior",
-            "margin", "expected_entropy")
+#: task-cost metrics: the paper's 5 × 5 grid, its interior grid, the held-out random goals
+COST_METRICS = {"task_cost": "", "task_cost_interior": " (interior grid)",
+                "task_cost_heldout": " (held-out random goals)"}
+_SCALARS = ("iteration", "n_demos", "n_trials", "modality", "value", *COST_METRICS, "margin", "expected_entropy")
 
 
 def _rows(results: list[dict]) -> list[dict]:
@@ -87,7 +89,7 @@ def _interpolated(by_demos: dict, n_demos: int) -> dict | None:
     t = (n_demos - below[-1]) / (above[0] - below[-1])
     row = {k: v for k, v in lo.items() if k in ("rep", "seed", "n_init")}
     row["n_demos"] = n_demos
-    for metric in ("task_cost", "task_cost_interior"):
+    for metric in COST_METRICS:
         if lo.get(metric) is not None and hi.get(metric) is not None:
             row[metric] = (1.0 - t) * float(lo[metric]) + t * float(hi[metric])
     return row
@@ -275,13 +277,14 @@ def _claims(settings: Settings, summary: list[dict]) -> dict:
     """Ratios of mean task cost that the paper states (docs/reproduction.md), at the iterations it
     quotes."""
     mean = {(s["strategy"], s["n_init"], s["iteration"], s["metric"]): s["mean"] for s in summary}
-    pairs = {"fig4": [("il_active", "il_random"), ("il_active", "il_min_likelihood")],
+    pairs = {"fig4": [("il_active", "il_random"), ("il_active", "il_min_likelihood"),
+                      ("il_lookahead", "il_active"), ("il_lookahead", "il_random"),
+                      ("il_gp_variance", "il_active"), ("il_gp_nipv", "il_active")],
              "fig6": [("im_active", "im_random")],
              "fig8": [("choice", "random_choice"), ("choice", "il_active"), ("choice", "il_equal_demos"),
                       ("choice", "im_active")]}.get(settings.figure, [])
     out = {}
-    for metric in ("task_cost", "task_cost_interior"):
-        suffix = "" if metric == "task_cost" else " (interior grid)"
+    for metric, suffix in COST_METRICS.items():
         for a, b in pairs:
             for n in settings.n_init:
                 for it in sorted({k[2] for k in mean}):
@@ -339,7 +342,7 @@ def reproduce(figure: str, out: str | Path = "results", quick: bool = False, rep
     rows = _rows(results)
     if settings.figure == "fig8":
         rows += _equal_demo_rows(rows)
-    summary = summarise(rows) + summarise(rows, "task_cost_interior")
+    summary = [s for metric in COST_METRICS for s in summarise(rows, metric)]
     extra: dict = {}
     if figure == "fig7":
         extra["modality_share"] = _modality_share(rows)

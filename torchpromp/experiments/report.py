@@ -17,11 +17,12 @@ import argparse
 from pathlib import Path
 from typing import Sequence
 
-from .stats import PAPER_CLAIMS, Claim, ClaimResult, evaluate_claim, read_rows, verdict
+from .stats import BEYOND_CLAIMS, PAPER_CLAIMS, Claim, ClaimResult, MissingData, evaluate_claim, read_rows, verdict
 
 __all__ = ["claims_table", "main"]
 
-_METRICS = {"task_cost": "5 × 5 grid", "task_cost_interior": "interior grid"}
+_METRICS = {"task_cost": "5 × 5 grid", "task_cost_interior": "interior grid",
+            "task_cost_heldout": "held-out random goals"}
 _SINGLE = ("im_share",)   # statistics that do not depend on the task-cost grid
 
 
@@ -38,14 +39,17 @@ def _criterion(claim: Claim) -> str:
         return "CI < 0"
     if claim.kind == "on_par":
         return "CI within ±10 % of baseline"
+    if claim.kind == "below":
+        return f"CI < {claim.paper_value:g}"
     return f"CI ∋ {claim.paper_value:g}"
 
 
 def claims_table(samples: Sequence[str | Path], claims: Sequence[Claim] = PAPER_CLAIMS) -> str:
     """Markdown table of every claim judged on every sample folder (``figN.csv`` inside each).
 
-    Claims whose figure has no CSV in a sample are left out of that sample (shown as "—") and do
-    not count towards the verdict.
+    Claims whose figure has no CSV in a sample, or whose strategies, iteration or metric that
+    sample did not measure, are left out of it (shown as "—") and do not count towards the
+    verdict; an extra goal set (interior, held-out) that no sample measured gets no row.
     """
     folders = [Path(s) for s in samples]
     if not folders:
@@ -70,12 +74,17 @@ def claims_table(samples: Sequence[str | Path], claims: Sequence[Claim] = PAPER_
             cells, results = [], []
             for folder in folders:
                 data = rows(folder, claim.figure)
-                if data is None:
+                try:
+                    result = None if data is None else evaluate_claim(claim, data, metric)
+                except MissingData:
+                    result = None
+                if result is None:
                     cells.append("—")
                     continue
-                result = evaluate_claim(claim, data, metric)
                 results.append(result)
                 cells.append(_format(result))
+            if not results and metric != "task_cost":
+                continue   # an extra goal set no sample measured
             grid = "—" if claim.statistic in _SINGLE else _METRICS[metric]
             outcome = verdict(results) if results else "not run"
             lines.append(f"| {claim.figure}: {claim.text} | {grid} | {_criterion(claim)} | "
@@ -89,7 +98,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("samples", nargs="+", help="folders written by `torchpromp reproduce --out`")
     parser.add_argument("--out", help="write the Markdown table here (default: print it)")
     args = parser.parse_args(argv)
-    table = claims_table(args.samples)
+    table = (claims_table(args.samples) + "\n**Beyond the paper** (look-ahead acquisition, GP baselines)\n\n"
+             + claims_table(args.samples, BEYOND_CLAIMS))
     if args.out:
         from .._io import atomic_write
         with atomic_write(Path(args.out)) as fh:

@@ -60,6 +60,8 @@ class Settings:
     task_grid: int = 5
     ee_grid: int = 10
     eval_every: int = 1
+    eval_at: tuple[int, ...] | None = None
+    heldout_goals: int = 0
     n_extra_demos: int = 20
     exclude_used: bool = False
     n_basis: int = 30
@@ -114,9 +116,13 @@ def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
         raise ValueError(f"optimizer must be one of {', '.join(available_methods())}; "
                          f"got {params['optimizer']!r}")
     for key, low in (("n_reps", 1), ("n_iterations", 0), ("task_grid", 1), ("ee_grid", 1), ("eval_every", 1),
-                     ("n_extra_demos", 0), ("n_basis", 1), ("seed", 0)):
+                     ("n_extra_demos", 0), ("n_basis", 1), ("seed", 0), ("heldout_goals", 0)):
         if key in params:  # counts and seeds: integers (2.5 repetitions or seed -1 mean nothing)
             params[key] = check_int(params[key], key, low)
+    if params.get("eval_at") is not None:
+        params["eval_at"] = tuple(sorted({check_int(it, "eval_at entries", 1) for it in params["eval_at"]}))
+        if not params["eval_at"]:
+            raise ValueError("eval_at must name at least one iteration >= 1, e.g. (5, 10, 15, 20)")
     settings = Settings(figure=figure, **params)
     _check_learning_settings(settings)
     return settings

@@ -12,6 +12,12 @@ the per-repetition *paired* differences ``A_r - B_r``. Each claim has a criterio
     The 95 % interval of the mean paired difference lies within ±10 % of the baseline's mean.
 ``"value"``
     A share or a ratio ("≈ 36 %", "about half") whose 95 % interval contains the paper's value.
+``"below"``
+    A ratio of mean costs whose whole 95 % interval lies below a threshold (a target such as
+    "at least 10 % lower": below 0.9; "no worse than 5 % higher": below 1.05).
+
+Beyond the paper, :data:`BEYOND_CLAIMS` holds the targets of the look-ahead acquisition and the
+comparison with the Gaussian-process baselines, with their criteria fixed the same way.
 
 A claim counts as *reproduced* only where its criterion holds in every independent sample of
 repetition seeds (:func:`verdict`); "partly" where it holds in some, "no" where it holds in none.
@@ -35,8 +41,8 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
-__all__ = ["Interval", "Claim", "ClaimResult", "PAPER_CLAIMS", "paired_difference", "bootstrap_interval",
-           "evaluate_claim", "verdict", "read_rows"]
+__all__ = ["Interval", "Claim", "ClaimResult", "MissingData", "PAPER_CLAIMS", "BEYOND_CLAIMS",
+           "paired_difference", "bootstrap_interval", "evaluate_claim", "verdict", "read_rows"]
 
 
 @dataclass(frozen=True)
@@ -138,7 +144,11 @@ def bootstrap_interval(statistic: Callable[..., float], *samples, level: float =
 
 # ------------------------------------------------------------------------------------ claims
 
-Kind = Literal["better", "on_par", "value"]
+Kind = Literal["better", "on_par", "value", "below"]
+
+
+class MissingData(ValueError):
+    """The rows lack what a claim compares (a strategy, an iteration or a metric not measured)."""
 
 
 @dataclass(frozen=True)
@@ -152,11 +162,13 @@ class Claim:
     kind: ``"better"``, ``"on_par"`` or ``"value"`` (see the module docstring).
     statistic: ``"difference"`` (``a - b`` of ``metric`` at ``iteration``), ``"gain_share"``
         (Fig 5's ``(c_0 - c_IM) / (c_0 - c_demos)``), ``"ratio_to_start"`` (``c_it / c_0`` of
-        strategy ``a``) or ``"im_share"`` (fraction of IM choices over ``iterations``).
+        strategy ``a``), ``"ratio"`` (``mean c_a / mean c_b`` at ``iteration``, paired bootstrap) or
+        ``"im_share"`` (fraction of IM choices over ``iterations``).
     a, b: strategies (``b`` the baseline; unused for single-strategy statistics).
     iteration: the iteration compared (``iterations`` for ``"im_share"``).
     n_init: the curve's number of initial demonstrations.
-    paper_value: the value a ``"value"`` claim's interval must contain.
+    paper_value: the value a ``"value"`` claim's interval must contain, or the threshold a
+        ``"below"`` claim's interval must lie under.
     """
 
     figure: str
@@ -204,6 +216,24 @@ def _paper_claims() -> tuple[Claim, ...]:
 PAPER_CLAIMS: tuple[Claim, ...] = _paper_claims()
 
 
+def _beyond_claims() -> tuple[Claim, ...]:
+    claims = []
+    for baseline, name in (("il_active", "active IL (Alg 1)"), ("il_random", "random goals")):
+        claims.append(Claim("fig4", f"look-ahead IL costs at least 10 % less than {name} at iteration 4",
+                            "below", "ratio", "il_lookahead", baseline, 4, paper_value=0.9))
+    claims.append(Claim("fig4", "look-ahead IL is no worse than active IL (Alg 1) at iteration 12 (ratio ≤ 1.05)",
+                        "below", "ratio", "il_lookahead", "il_active", 12, paper_value=1.05))
+    for gp in ("il_gp_variance", "il_gp_nipv"):
+        for it in (10, 20):
+            claims.append(Claim("fig4", f"active IL (Bayesian ProMP) beats {gp} at iteration {it}", "better",
+                                "difference", "il_active", gp, it))
+    return tuple(claims)
+
+
+#: Targets beyond the paper (look-ahead acquisition, GP baselines), criteria fixed before any run.
+BEYOND_CLAIMS: tuple[Claim, ...] = _beyond_claims()
+
+
 @dataclass(frozen=True)
 class ClaimResult:
     """A claim judged on one sample: the interval and whether the criterion holds."""
@@ -242,7 +272,7 @@ def _per_rep(rows: Sequence[dict], strategy: str, n_init: int, iteration: int, m
 def _paired(x: dict, y: dict, what: str) -> tuple[np.ndarray, np.ndarray]:
     reps = sorted(set(x) & set(y))
     if len(reps) < 2:
-        raise ValueError(f"{what}: fewer than 2 paired repetitions in the rows (have {len(reps)})")
+        raise MissingData(f"{what}: fewer than 2 paired repetitions in the rows (have {len(reps)})")
     return np.array([x[r] for r in reps]), np.array([y[r] for r in reps])
 
 
@@ -260,13 +290,17 @@ def _interval(claim: Claim, rows: Sequence[dict], metric: str, level: float) -> 
         x, y = _paired(_per_rep(rows, c.a, c.n_init, c.iteration, metric),
                        _per_rep(rows, c.a, c.n_init, 0, metric), c.text)
         return bootstrap_interval(lambda u, v: u.mean() / v.mean(), x, y, level=level)
+    if c.statistic == "ratio":
+        x, y = _paired(_per_rep(rows, c.a, c.n_init, c.iteration, metric),
+                       _per_rep(rows, c.b, c.n_init, c.iteration, metric), c.text)
+        return bootstrap_interval(lambda u, v: u.mean() / v.mean(), x, y, level=level)
     if c.statistic == "gain_share":
         start = _per_rep(rows, c.a, c.n_init, 0, metric)
         im = _per_rep(rows, c.a, c.n_init, c.iteration, metric)
         demos = _per_rep(rows, c.b, c.n_init, 0, metric)
         reps = sorted(set(start) & set(im) & set(demos))
         if len(reps) < 2:
-            raise ValueError(f"{c.text}: fewer than 2 paired repetitions in the rows (have {len(reps)})")
+            raise MissingData(f"{c.text}: fewer than 2 paired repetitions in the rows (have {len(reps)})")
         s, i, d = (np.array([m[r] for r in reps]) for m in (start, im, demos))
         return bootstrap_interval(lambda u, v, w: (u - v).mean() / (u - w).mean(), s, i, d, level=level)
     if c.statistic == "im_share":
@@ -276,11 +310,11 @@ def _interval(claim: Claim, rows: Sequence[dict], metric: str, level: float) -> 
                     and int(r["iteration"]) in c.iterations):
                 chosen[int(r["rep"])].append(r["modality"] != "imitation")
         if len(chosen) < 2:
-            raise ValueError(f"{c.text}: fewer than 2 repetitions with choices in the rows")
+            raise MissingData(f"{c.text}: fewer than 2 repetitions with choices in the rows")
         counts = np.array([[sum(v), len(v)] for _, v in sorted(chosen.items())], dtype=np.float64)
         return bootstrap_interval(lambda m: m[:, 0].sum() / m[:, 1].sum(), counts, level=level)
-    raise ValueError(f"claim statistic must be one of 'difference', 'ratio_to_start', 'gain_share', 'im_share'; "
-                     f"got {c.statistic!r}")
+    raise ValueError("claim statistic must be one of 'difference', 'ratio', 'ratio_to_start', 'gain_share', "
+                     f"'im_share'; got {c.statistic!r}")
 
 
 def evaluate_claim(claim: Claim, rows: Sequence[dict], metric: str = "task_cost",
@@ -295,8 +329,10 @@ def evaluate_claim(claim: Claim, rows: Sequence[dict], metric: str = "task_cost"
         holds = -tolerance < iv.low and iv.high < tolerance
     elif claim.kind == "value":
         holds = iv.low <= claim.paper_value <= iv.high
+    elif claim.kind == "below":
+        holds = iv.high < claim.paper_value
     else:
-        raise ValueError(f"claim kind must be 'better', 'on_par' or 'value'; got {claim.kind!r}")
+        raise ValueError(f"claim kind must be 'better', 'on_par', 'value' or 'below'; got {claim.kind!r}")
     return ClaimResult(claim, iv, bool(holds), metric)
 
 

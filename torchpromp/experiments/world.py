@@ -15,7 +15,7 @@ import torch
 
 from ..active import goal_marginal, make_modality, run_session
 
-__all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices", "code_version"]
+__all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices", "heldout_goals", "code_version"]
 
 #: experiment strategy -> (session strategy, modalities to build)
 STRATEGY_NAMES = {
@@ -82,16 +82,32 @@ def _modalities(spec: dict, settings: dict, task) -> dict:
     return out
 
 
+def heldout_goals(task, n: int, seed: int) -> torch.Tensor:
+    """``n`` goals drawn uniformly from the task's goal box, ``(n, q)``: a held-out evaluation set.
+
+    Seeded by the sample's ``seed`` through a stream of its own, so no learner's random or Sobol
+    goal coincides with it by construction.
+    """
+    box = task.goal_bounds.numpy()
+    u = np.random.default_rng([int(seed), 0x4E1D]).random((n, box.shape[1]))
+    return torch.as_tensor(box[0] + u * (box[1] - box[0]), dtype=torch.float64)
+
+
 def _evaluator(settings: dict, record_marginal: bool, task):
     from .. import sim
     n = settings["task_grid"]
+    n_heldout = settings.get("heldout_goals", 0)
+    heldout = heldout_goals(task, n_heldout, settings["seed"]) if n_heldout else None
 
     def evaluate(model) -> dict:
-        """Task cost on the n × n grid (paper) and on its interior grid (cell centres, no corners)."""
+        """Task cost on the n × n grid (paper), on its interior grid (cell centres, no corners) and on
+        the held-out random goals (if any)."""
         out = {}
         if n > 0:
             out["task_cost"] = float(sim.task_cost(model, grid=n, env=_env()).mean)
             out["task_cost_interior"] = float(sim.task_cost(model, grid=n, env=_env(), interior=True).mean)
+        if heldout is not None:
+            out["task_cost_heldout"] = float(sim.task_cost(model, env=_env(), goals=heldout).mean)
         if record_marginal:
             marginal = goal_marginal(model, task)
             out["goal_marginal"] = {"weights": marginal.weights.tolist(), "loc": marginal.loc.tolist(),
@@ -160,6 +176,7 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
                           evaluate=_evaluator(settings, settings["figure"] == "fig3", task),
                           seed=seed, p_intrinsic=settings["p_intrinsic"],
                           goal_grid=task.grid(settings["ee_grid"]),
-                          evaluate_every=settings.get("eval_every", 1), task=task)
+                          evaluate_every=settings.get("eval_every", 1), task=task,
+                          evaluate_at=settings.get("eval_at"))
     return {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed, "init": init.tolist(),
             "records": records, "seconds": time.perf_counter() - start, "code_version": code_version()}

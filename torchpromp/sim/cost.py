@@ -84,7 +84,7 @@ def policy_movements(model: Any, goals: torch.Tensor, n_steps: int, n_joints: in
 
 
 def task_cost(model: Any, grid: int = 5, env: PandaThrowEnv | None = None, interior: bool = False,
-              n_workers: int | None = None) -> TaskCost:
+              n_workers: int | None = None, goals: Any = None) -> TaskCost:
     """Execute the model's movement for each goal of a grid and measure where the can lands.
 
     Parameters
@@ -100,8 +100,15 @@ def task_cost(model: Any, grid: int = 5, env: PandaThrowEnv | None = None, inter
         Use the interior grid (cell centres) instead of the edge-inclusive one.
     n_workers:
         Worker processes for :func:`rollout_many` (ignored with ``env``).
+    goals: (G, 2)
+        Goals of one's own (e.g. a held-out random set) instead of the grid.
     """
-    goals = goal_grid(grid, interior)
+    if goals is None:
+        goals = goal_grid(grid, interior)
+    else:
+        goals = check_finite(as_float_tensor(goals, "goals", dtype=torch.float64), "goals")
+        if goals.dim() != 2 or goals.shape[-1] != 2 or goals.shape[0] == 0:
+            raise ValueError(f"goals must have shape (G, 2) with G >= 1; got {tuple(goals.shape)}")
     trajs = policy_movements(model, goals, N_STEPS, N_JOINTS)
     if env is not None:
         states = torch.stack([env.rollout(traj) for traj in trajs])
