@@ -129,12 +129,12 @@ def test_picture_is_readable(session):
     tt = load_teaching_task(session)
     from torchpromp.teach import _make_model, _recorded
 
-    _, data = _recorded(session, tt)
+    _, recorded, data = _recorded(session, tt)
     fig = goal_space_figure(
         tt,
         tt.task.goal_of(data).numpy(),
         np.asarray(record["goal"]),
-        _make_model(tt)(data),
+        _make_model(tt, recorded)(data),
         "title",
     )
     ax = fig.axes[0]
@@ -147,6 +147,31 @@ def test_picture_is_readable(session):
         and "model's goal marginal" in labels
     )
     assert any("demonstrations" in label for label in labels)
+
+
+def test_the_model_fits_the_demonstrations_as_recorded(session):
+    """The learner's model is the fit of the CSV files with their own time stamps and lengths
+    (an independent fit through ``torchpromp.demos``), not of copies resampled to the step grid."""
+    import torch
+
+    from torchpromp import BayesianProMP, RBFBasis
+    from torchpromp.demos import load_csv_folder
+    from torchpromp.teach import _make_model, _recorded, resample
+
+    person(session, [0.5, 0.9], 2)
+    tt = load_teaching_task(session)
+    _, recorded, data = _recorded(session, tt)
+    model = _make_model(tt, recorded)(data)
+    demos = load_csv_folder(session, blocks={"arm": 2, "cup": 2})
+
+    def fit(trajectories, times=None):
+        return BayesianProMP(RBFBasis(n_basis=6, n_steps=40), blocks={"arm": 2, "cup": 2},
+                             n_components="bic", random_state=0).fit(trajectories, times=times)
+
+    as_recorded = fit(demos.trajectories, demos.times)
+    torch.testing.assert_close(model.weights_, as_recorded.weights_, rtol=0, atol=1e-12)
+    resampled = fit(torch.tensor(np.stack([resample(t, x, 40) for t, x in zip(demos.times, demos.trajectories)])))
+    assert (model.weights_ - resampled.weights_).abs().max() > 1e-6  # the two fits do differ
 
 
 def test_a_fresh_folder_asks_for_seeded_demonstrations_first(tmp_path):

@@ -210,3 +210,32 @@ def test_side_by_side_task_agrees_with_movement_primitives():
     ours = cond.moments(torch.tensor(t)).mean.numpy()
     theirs = mp_cond.mean_trajectory(t.copy())
     assert np.abs(ours - theirs).max() < 1e-3 * np.ptp(np.stack(demos))
+
+
+@pytest.mark.parametrize("derivative", [1, 2])
+def test_velocity_and_acceleration_via_points_match_a_finite_difference_closed_form(derivative):
+    """A derivative via point is the linear constraint (d^r Φ / dt^r) w = y: its rows are built here
+    by central differences of the *position* basis, independently of the analytic derivatives, and
+    the conditional weight mixture is compared with the numpy closed form."""
+    model, _ = small_model(K=1)
+    M, duration, phase = model.basis.n_basis, 2.0, 0.4
+    h = 1e-4 if derivative == 1 else 1e-3
+    at = [model.basis.evaluate(torch.tensor([phase + k * h], dtype=torch.float64))[0] for k in (-1, 0, 1)]
+    rows = (at[2] - at[0]) / (2 * h) if derivative == 1 else (at[2] - 2 * at[1] + at[0]) / h**2
+    rows = rows / duration**derivative   # per second: phase = time / duration
+    A = torch.zeros(2, 3 * M, dtype=torch.float64)
+    A[0, :M], A[1, M:2 * M] = rows, rows   # the arm's two dims, dimension-major weights
+    y = torch.tensor([0.7, -1.3], dtype=torch.float64)
+    var = np.array([1e-3, 2e-3])
+    cond = model.condition_on_via_points(
+        [tp.ViaPoint("arm", y, phase=phase, derivative=derivative, variance=torch.tensor(var))],
+        duration=duration)
+    mean, cov = closed_form(model.predictive_, A, y, var)
+    got = cond.weights_mixture()
+    scale = np.abs(mean).max()
+    np.testing.assert_allclose(got.mean.numpy(), mean, rtol=0, atol=1e-5 * scale)
+    np.testing.assert_allclose(got.mixture_covariance.numpy(), cov, rtol=0, atol=1e-5 * np.abs(cov).max())
+    exact = model.condition_on_via_points(
+        [tp.ViaPoint("arm", y, phase=phase, derivative=derivative)], duration=duration)
+    held = exact.moments(torch.tensor([phase], dtype=torch.float64), derivative=derivative, duration=duration)
+    torch.testing.assert_close(held.mean[0, :2], y, atol=1e-8, rtol=0)  # an exact via point holds

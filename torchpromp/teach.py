@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from ._io import atomic_write
+from .active import Learner, task_modalities
 from .demos import load_csv, load_csv_folder
 from .task import Task
 
@@ -247,19 +248,23 @@ def resample(times: np.ndarray, values: np.ndarray, n_steps: int) -> np.ndarray:
     return np.stack([np.interp(grid, phase, values[:, j]) for j in range(values.shape[1])], -1)
 
 
-def _recorded(folder: Path, tt: TeachingTask) -> tuple[list[str], torch.Tensor | None]:
-    """File names and ``(N, n_steps, D)`` demos of the folder (resampled), checked against the
-    task."""
+def _recorded(
+    folder: Path, tt: TeachingTask
+) -> tuple[list[str], list[tuple[np.ndarray, np.ndarray]], torch.Tensor | None]:
+    """File names, the demos as recorded ``[(times (T_i,), values (T_i, D))]`` and the same demos
+    resampled onto the task's step grid ``(N, n_steps, D)`` (for goals and pictures), checked
+    against the task."""
     if not list(folder.glob("*.csv")):
-        return [], None
+        return [], [], None
     demos = load_csv_folder(folder, blocks=dict(tt.task.blocks))
     if demos.columns != tt.columns:
         raise ValueError(
             f"{folder / demos.names[0]}, line 1: columns {demos.columns}; the task "
             f"{tt.path.name} expects {tt.columns}"
         )
-    trajs = [resample(t, x, tt.task.n_steps) for t, x in zip(demos.times, demos.trajectories)]
-    return demos.names, torch.tensor(np.stack(trajs))
+    recorded = list(zip(demos.times, demos.trajectories))
+    trajs = [resample(t, x, tt.task.n_steps) for t, x in recorded]
+    return demos.names, recorded, torch.tensor(np.stack(trajs))
 
 
 # ------------------------------------------------------------------------------------ motions
@@ -445,46 +450,27 @@ def _goal_marginal(model, task: Task):
 
 
 # ------------------------------------------------------------------------------------ one step
-def _make_model(tt: TeachingTask):
+def _make_model(tt: TeachingTask, recorded: list[tuple[np.ndarray, np.ndarray]]):
+    """The learner's model factory: a ``BayesianProMP`` fitted to the first ``N`` demos *as recorded*
+    (their own time stamps and lengths, ``recorded`` in file order, which the step extends with the
+    person's new file) — the learner's ``(N, n_steps, D)`` data only says how many there are."""
     from .basis import RBFBasis
     from .promp import BayesianProMP
 
     basis = RBFBasis(n_basis=tt.n_basis, n_steps=tt.task.n_steps)
 
     def make(data: torch.Tensor):
+        demos = recorded[: data.shape[0]]
         return BayesianProMP(
             basis, blocks=dict(tt.task.blocks), n_components="bic", random_state=tt.seed
-        ).fit(data)
+        ).fit([values for _, values in demos], times=[times for times, _ in demos])
 
     return make
-
-
-def _alg1(model, task: Task, seed: int) -> tuple[torch.Tensor, float]:
-    """Alg 1 on the task's goal: maximise the epistemic entropy lower bound over the goal box."""
-    from .entropy import EpistemicLowerBound
-    from .optim import maximize
-
-    joint = model.goal_joint(
-        time=task.goal_time, block=task.goal_block, dims=task.goal_dims, output=task.robot
-    )
-    d = joint.event_shape[0]
-    bound = EpistemicLowerBound(joint, torch.arange(d - task.goal_size, d))
-    goal, value = maximize(bound, task.goal_bounds, method="gradient", seed=seed)
-    return goal.detach(), float(value)
 
 
 def _write_json(path: Path, payload: dict) -> None:
     with atomic_write(path, "w") as handle:
         json.dump(payload, handle, indent=2)
-
-
-def _learner_api():
-    """``(Learner, task_modalities)`` of :mod:`torchpromp.active`, or None where it lacks them."""
-    try:
-        from .active import Learner, task_modalities
-    except ImportError:
-        return None
-    return Learner, task_modalities
 
 
 def motion_figure(tt: TeachingTask, check: MotionCheck, proposed: np.ndarray, title: str = ""):
@@ -537,6 +523,7 @@ class _Step:
         tt: TeachingTask,
         data,
         names,
+        recorded,
         once: bool,
         dry_run: bool,
         poll_s: float,
@@ -544,6 +531,7 @@ class _Step:
         echo,
     ) -> None:
         self.folder, self.tt, self.data, self.names = folder, tt, data, names
+        self.recorded = recorded  # (times, values) per file, as the model fits them
         self.once, self.dry_run, self.poll_s, self.timeout_s, self.echo = (
             once,
             dry_run,
@@ -553,12 +541,11 @@ class _Step:
         )
         self.step = len(names)
         self.record: dict[str, Any] = {"step": self.step, "n_data": self.step, "files": list(names)}
-        self.model = None
         self.learner = None
 
     @property
     def current_model(self):
-        return self.learner.model if self.learner is not None else self.model
+        return self.learner.model if self.learner is not None else None
 
     def _picture(self, marker: np.ndarray | None, what: str) -> Path:
         import matplotlib.pyplot as plt
@@ -594,6 +581,7 @@ class _Step:
         self.record["new_file"] = new
         self.echo(f"step {self.step}: got {new}")
         t, values, _ = load_csv(self.folder / new)
+        self.recorded.append((t, values))
         return torch.tensor(resample(t, values, task.n_steps))
 
     def execute(self, robot_trajectory: torch.Tensor) -> torch.Tensor:
@@ -651,6 +639,7 @@ class _Step:
                 handle.write(",".join(repr(float(v)) for v in (t, *row)) + "\n")
         self.record["new_file"] = trial.name
         self.echo(f"step {self.step}: executed; measured states saved as {trial.name}")
+        self.recorded.append((stamps, states))
         return torch.tensor(resample(stamps, states, task.n_steps))
 
 
@@ -668,9 +657,9 @@ def teach_step(
     The step is one :meth:`torchpromp.active.Learner.step` of a learner rebuilt from the folder's
     files (seed ``task seed + number of files``), with the task's ``demonstrate`` showing the
     proposal and waiting for the person's file, and its ``execute`` checking and running robot
-    trials. With fewer than 2 files there is no model yet: the goal is drawn uniformly from the
-    goal box (seeded). Where :mod:`torchpromp.active` has no ``Learner``, Alg 1 is run directly
-    (the epistemic entropy lower bound maximised by :func:`torchpromp.optim.maximize`).
+    trials. The model is fitted to the demonstrations as recorded (each with its own time stamps
+    and length). With fewer than 2 files there is no model yet: the goal is drawn uniformly from
+    the goal box (seeded).
 
     Parameters
     ----------
@@ -694,10 +683,9 @@ def teach_step(
     folder = Path(folder)
     tt = load_teaching_task(folder)
     (folder / OUT_DIR).mkdir(exist_ok=True)
-    names, data = _recorded(folder, tt)
+    names, recorded, data = _recorded(folder, tt)
     n = len(names)
-    ctx = _Step(folder, tt, data, names, once, dry_run, poll_s, timeout_s, echo)
-    executor = tt.load_executor()
+    ctx = _Step(folder, tt, data, names, recorded, once, dry_run, poll_s, timeout_s, echo)
     try:
         if n < 2:
             gen = torch.Generator().manual_seed(tt.seed + n)
@@ -705,8 +693,8 @@ def teach_step(
             u = torch.rand(tt.task.goal_size, generator=gen, dtype=torch.float64)
             ctx.record["rule"] = "uniform (fewer than 2 recorded)"
             ctx.demonstrate(box[0] + (box[1] - box[0]) * u)
-        elif (api := _learner_api()) is not None:
-            Learner, task_modalities = api
+        else:
+            executor = tt.load_executor()
             task = tt.task.replace(
                 demonstrate=ctx.demonstrate, execute=ctx.execute if executor is not None else None
             )
@@ -718,22 +706,11 @@ def teach_step(
                 data,
                 task_modalities(task),
                 tt.strategy,
-                make_model=_make_model(tt),
+                make_model=_make_model(tt, recorded),
                 seed=tt.seed + n,
             )
             ctx.record["n_components"] = ctx.learner.model.n_components_
             ctx.learner.step()
-        else:
-            if executor is not None:
-                raise ValueError(
-                    f"{tt.path}: an executor needs torchpromp.active.Learner (Alg 3), which "
-                    f"this installation lacks; remove 'executor' to teach by demonstration"
-                )
-            ctx.model = _make_model(tt)(data)
-            ctx.record["n_components"] = ctx.model.n_components_
-            goal, value = _alg1(ctx.model, tt.task, tt.seed + n)
-            ctx.record["value"] = value
-            ctx.demonstrate(goal)
     except Pending:
         pass
     record = ctx.record
