@@ -116,3 +116,51 @@ def test_value_claim_for_im_share_contains_paper_value(tmp_path):
     for r in rows:
         r["modality"] = "imitation"
     assert not stats.evaluate_claim(claim, rows).holds
+
+
+def _write_lookahead(folder, ratio_at_4: float, ratio_at_12: float, n_reps: int = 12, seed: int = 0):
+    """Synthetic fig4.csv for the look-ahead targets: look-ahead = ratio × Alg 1 (± 1 % noise)."""
+    rng = np.random.default_rng(seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for rep in range(n_reps):
+        for it, ratio in ((0, 1.0), (4, ratio_at_4), (12, ratio_at_12)):
+            base = 0.2 / (1 + it) * rng.uniform(0.8, 1.2)
+            for s, c in (("il_active", base), ("il_random", base * 1.05),
+                         ("il_lookahead", base * ratio * rng.uniform(0.99, 1.01))):
+                rows.append({"strategy": s, "n_init": 2, "rep": rep, "seed": 7, "iteration": it,
+                             "modality": "imitation" if it else "", "task_cost": c, "task_cost_interior": c})
+    with (folder / "fig4.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def test_ratio_targets_hold_only_below_their_thresholds(tmp_path):
+    by_text = {c.text: c for c in stats.BEYOND_CLAIMS}
+    at4 = by_text["look-ahead IL costs at least 10 % less than active IL (Alg 1) at iteration 4"]
+    at12 = by_text["look-ahead IL is no worse than active IL (Alg 1) at iteration 12 (ratio ≤ 1.05)"]
+    _write_lookahead(tmp_path / "good", 0.8, 1.0)
+    rows = stats.read_rows(tmp_path / "good" / "fig4.csv")
+    r4, r12 = stats.evaluate_claim(at4, rows), stats.evaluate_claim(at12, rows)
+    a = np.array([r["task_cost"] for r in rows if r["strategy"] == "il_lookahead" and r["iteration"] == 4])
+    b = np.array([r["task_cost"] for r in rows if r["strategy"] == "il_active" and r["iteration"] == 4])
+    assert r4.interval.estimate == pytest.approx(a.mean() / b.mean(), rel=1e-12)
+    assert r4.interval.low < r4.interval.estimate < r4.interval.high
+    assert r4.holds and r12.holds
+    _write_lookahead(tmp_path / "bad", 0.95, 1.2)
+    rows = stats.read_rows(tmp_path / "bad" / "fig4.csv")
+    assert not stats.evaluate_claim(at4, rows).holds and not stats.evaluate_claim(at12, rows).holds
+
+
+def test_claims_table_marks_unmeasured_iterations_and_strategies(tmp_path):
+    _write_lookahead(tmp_path / "s", 0.8, 1.0)
+    with pytest.raises(stats.MissingData, match="fewer than 2 paired"):
+        stats.evaluate_claim(next(c for c in stats.PAPER_CLAIMS if c.figure == "fig4"),
+                             stats.read_rows(tmp_path / "s" / "fig4.csv"))   # iteration 5 not measured
+    table = report.claims_table([tmp_path / "s"], stats.BEYOND_CLAIMS)
+    line = next(ln for ln in table.splitlines() if "than active IL (Alg 1) at iteration 4" in ln and "5 × 5" in ln)
+    assert line.rstrip().endswith("reproduced |") and "CI < 0.9" in line
+    gp = next(ln for ln in table.splitlines() if "il_gp_variance at iteration 10" in ln)
+    assert gp.rstrip().endswith("not run |")            # no GP strategy in this sample
+    assert "held-out" not in table                       # a goal set no sample measured has no row

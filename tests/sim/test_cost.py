@@ -102,3 +102,22 @@ def test_panda_throw_task_layout_matches_the_simulator():
     demo = full.run_demonstrate(torch.as_tensor(db.goals[3]))
     assert torch.equal(demo, torch.as_tensor(db.trajectories[3], dtype=torch.float64))
     assert torch.allclose(full.goal_of(demo), torch.as_tensor(db.goals[3], dtype=torch.float64), atol=0.05)
+
+
+def test_task_cost_on_goals_of_ones_own():
+    """Given goals are executed and measured like a grid's (the oracle lands on them), checked."""
+    goals = torch.tensor([[0.6, 0.1], [1.2, -0.2], [0.9, 0.25]], dtype=torch.float64)
+    result = task_cost(OraclePolicy(), goals=goals, n_workers=1)
+    torch.testing.assert_close(result.goals, goals)
+    assert result.per_goal.shape == (3,) and result.mean < 0.01
+
+    def per_goal_oracle(goals):   # each goal planned by its own seeded oracle: order-independent
+        return torch.stack([torch.from_numpy(LiveOracle(seed=0).plan(g).commands) for g in goals])
+
+    grid = task_cost(per_goal_oracle, grid=2, n_workers=1)
+    again = task_cost(per_goal_oracle, goals=grid.goals.flip(0), n_workers=1)
+    torch.testing.assert_close(again.per_goal, grid.per_goal.flip(0), rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match=r"goals must have shape \(G, 2\)"):
+        task_cost(OraclePolicy(), goals=torch.zeros(3))
+    with pytest.raises(ValueError, match="goals"):
+        task_cost(OraclePolicy(), goals=[[float("nan"), 0.0]])
