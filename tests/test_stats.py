@@ -164,3 +164,16 @@ def test_claims_table_marks_unmeasured_iterations_and_strategies(tmp_path):
     gp = next(ln for ln in table.splitlines() if "il_gp_variance at iteration 10" in ln)
     assert gp.rstrip().endswith("not run |")            # no GP strategy in this sample
     assert "held-out" not in table                       # a goal set no sample measured has no row
+
+
+def test_forest_plot_draws_each_sample_with_the_criterion_line(tmp_path):
+    import matplotlib.image
+
+    _write_lookahead(tmp_path / "s0", 0.8, 1.0)
+    _write_lookahead(tmp_path / "s1", 0.95, 1.2, seed=1)
+    png = report.forest_plot([tmp_path / "s0", tmp_path / "s1"], stats.PAPER_CLAIMS + stats.BEYOND_CLAIMS,
+                             tmp_path / "claims.png", title="two samples")
+    assert matplotlib.image.imread(png).shape[0] > 100
+    with pytest.raises(ValueError, match="nothing to plot"):
+        report.forest_plot([tmp_path / "s0"], [c for c in stats.PAPER_CLAIMS if c.figure == "fig6"],
+                           tmp_path / "none.png")

@@ -19,7 +19,7 @@ from typing import Sequence
 
 from .stats import BEYOND_CLAIMS, PAPER_CLAIMS, Claim, ClaimResult, MissingData, evaluate_claim, read_rows, verdict
 
-__all__ = ["claims_table", "main"]
+__all__ = ["claims_table", "forest_plot", "main"]
 
 _METRICS = {"task_cost": "5 × 5 grid", "task_cost_interior": "interior grid",
             "task_cost_heldout": "held-out random goals"}
@@ -92,12 +92,82 @@ def claims_table(samples: Sequence[str | Path], claims: Sequence[Claim] = PAPER_
     return "\n".join(lines) + "\n"
 
 
+def forest_plot(samples: Sequence[str | Path], claims: Sequence[Claim], path: str | Path,
+                title: str = "") -> Path:
+    """One row per (claim, goal set): each sample's estimate with its 95 % interval, and the line the
+    criterion compares with (0 for a paired difference in cm, the threshold of a ratio).
+
+    Only the claims with a ``"difference"`` or ``"ratio"`` statistic that some sample measured are
+    drawn. Returns the path of the PNG.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    folders = [Path(s) for s in samples]
+    entries = []   # (label, statistic, reference, [(sample index, interval, holds)])
+    for claim in claims:
+        if claim.statistic not in ("difference", "ratio"):
+            continue
+        for metric, where in _METRICS.items():
+            found = []
+            for i, folder in enumerate(folders):
+                csv_path = folder / f"{claim.figure}.csv"
+                if not csv_path.is_file():
+                    continue
+                try:
+                    result = evaluate_claim(claim, read_rows(csv_path), metric)
+                except MissingData:
+                    continue
+                found.append((i, result.interval, result.holds))
+            if found:
+                reference = 0.0 if claim.statistic == "difference" else claim.paper_value
+                entries.append((f"{claim.text} — {where}", claim.statistic, reference, found))
+    if not entries:
+        raise ValueError("none of the claims is measured in the samples: nothing to plot")
+    panels = [k for k in ("difference", "ratio") if any(e[1] == k for e in entries)]
+    heights = [sum(e[1] == k for e in entries) for k in panels]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(11, 1.2 + 0.42 * sum(heights)),
+                             gridspec_kw={"height_ratios": heights}, squeeze=False)
+    colours = plt.get_cmap("tab10")
+    for ax, kind in zip(axes[:, 0], panels):
+        rows = [e for e in entries if e[1] == kind]
+        scale = 100.0 if kind == "difference" else 1.0
+        labelled: set[int] = set()
+        for y, (label, _, reference, found) in enumerate(rows):
+            for i, iv, holds in found:
+                offset = (i - (len(folders) - 1) / 2) * 0.25
+                ax.errorbar(iv.estimate * scale, y + offset,
+                            xerr=[[(iv.estimate - iv.low) * scale], [(iv.high - iv.estimate) * scale]],
+                            fmt="o" if holds else "x", color=colours(i), capsize=3,
+                            label=None if i in labelled else f"{folders[i].name} (o: criterion holds, x: not)")
+                labelled.add(i)
+            ax.plot([reference * scale] * 2, [y - 0.4, y + 0.4], color="k", lw=1.2)
+        ax.set_yticks(range(len(rows)), [e[0] for e in rows], fontsize=7)
+        ax.invert_yaxis()
+        ax.set_xlabel("paired difference of task cost (cm), 95 % t interval; criterion: interval left of the bar"
+                      if kind == "difference" else
+                      "ratio of mean task costs, 95 % paired bootstrap interval; criterion: interval left of the bar")
+        ax.grid(axis="x", alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    axes[0, 0].set_title(title or "Claims judged per sample of repetition seeds")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m torchpromp.experiments.report SAMPLE_DIR... [--out FILE]``."""
+    """``python -m torchpromp.experiments.report SAMPLE_DIR... [--out FILE] [--figure PNG]``."""
     parser = argparse.ArgumentParser(description="Judge the paper's claims on samples of repetitions.")
     parser.add_argument("samples", nargs="+", help="folders written by `torchpromp reproduce --out`")
     parser.add_argument("--out", help="write the Markdown table here (default: print it)")
+    parser.add_argument("--figure", help="also draw the measured claims' intervals per sample (PNG)")
     args = parser.parse_args(argv)
+    if args.figure:
+        forest_plot(args.samples, PAPER_CLAIMS + BEYOND_CLAIMS, args.figure)
     table = (claims_table(args.samples) + "\n**Beyond the paper** (look-ahead acquisition, GP baselines)\n\n"
              + claims_table(args.samples, BEYOND_CLAIMS))
     if args.out:
