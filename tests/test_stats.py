@@ -177,3 +177,19 @@ def test_forest_plot_draws_each_sample_with_the_criterion_line(tmp_path):
     with pytest.raises(ValueError, match="nothing to plot"):
         report.forest_plot([tmp_path / "s0"], [c for c in stats.PAPER_CLAIMS if c.figure == "fig6"],
                            tmp_path / "none.png")
+
+
+def test_identical_queries_counts_shared_requests_until_the_first_difference():
+    rows = []
+    for rep in range(3):
+        for it in (1, 2, 3):
+            q = (0.1 * it, 0.2)
+            other = q if (rep == 0 or it == 1 or (rep == 1 and it == 3)) else (0.9, 0.2)
+            for s, query in (("il_active", q), ("il_min_likelihood", other)):
+                rows.append({"strategy": s, "n_init": 2.0, "rep": float(rep), "iteration": float(it),
+                             "query_0": query[0], "query_1": query[1]})
+    table = stats.identical_queries(rows, "il_active", "il_min_likelihood")
+    assert [(t["iteration"], t["same"], t["n"], t["same_so_far"]) for t in table] == [
+        (1, 3, 3, 3), (2, 1, 3, 1), (3, 2, 3, 1)]
+    with pytest.raises(stats.MissingData, match="no repetition"):
+        stats.identical_queries(rows, "il_active", "il_random")

@@ -42,7 +42,8 @@ from typing import Callable, Literal, Sequence
 import numpy as np
 
 __all__ = ["Interval", "Claim", "ClaimResult", "MissingData", "PAPER_CLAIMS", "BEYOND_CLAIMS",
-           "paired_difference", "bootstrap_interval", "evaluate_claim", "verdict", "read_rows"]
+           "paired_difference", "bootstrap_interval", "evaluate_claim", "verdict", "read_rows",
+           "identical_queries"]
 
 
 @dataclass(frozen=True)
@@ -342,3 +343,48 @@ def verdict(results: Sequence[ClaimResult]) -> str:
         raise ValueError("results must hold the claim's result on at least one sample")
     held = sum(r.holds for r in results)
     return "reproduced" if held == len(results) else ("partly" if held else "no")
+
+
+def identical_queries(rows: Sequence[dict], a: str, b: str, n_init: int = 2, atol: float = 1e-6) -> list[dict]:
+    """Per iteration, how many repetitions had strategies ``a`` and ``b`` ask for the same query.
+
+    Two strategies that start from the same demonstrations and make the same requests see the
+    same data (the oracle answers a goal deterministically), so their costs tie by construction
+    until the first differing request; this counts it. Queries are compared coordinate-wise to
+    ``atol`` (``query_0``, ``query_1``, … of the rows).
+
+    Returns
+    -------
+    ``[{"iteration": i, "same": s, "n": n, "same_so_far": t}]``: ``s`` of the ``n`` repetitions
+    measured at iteration ``i`` asked for the same query there, and ``t`` asked for the same
+    queries at every iteration up to ``i``.
+    """
+    def queries(strategy: str) -> dict:
+        out: dict = {}
+        for r in rows:
+            if r["strategy"] == strategy and int(r["n_init"]) == n_init and r.get("query_0") is not None:
+                keys = sorted((int(k[6:]), k) for k in r if str(k).startswith("query_") and r[k] is not None)
+                q = [float(r[k]) for _, k in keys]
+                out[(int(r["rep"]), int(r["iteration"]))] = np.array(q)
+        return out
+
+    qa, qb = queries(a), queries(b)
+    common = sorted(set(qa) & set(qb))
+    if not common:
+        raise MissingData(f"no repetition has queries of both {a!r} and {b!r} (n_init={n_init})")
+    reps = sorted({rep for rep, _ in common})
+    iterations = sorted({it for _, it in common})
+    together = {rep: True for rep in reps}
+    table = []
+    for it in iterations:
+        same = n = 0
+        for rep in reps:
+            if (rep, it) not in qa or (rep, it) not in qb:
+                together[rep] = False
+                continue
+            x, y = qa[(rep, it)], qb[(rep, it)]
+            equal = x.shape == y.shape and bool(np.all(np.abs(x - y) <= atol))
+            same, n = same + equal, n + 1
+            together[rep] = together[rep] and equal
+        table.append({"iteration": it, "same": same, "n": n, "same_so_far": sum(together.values())})
+    return table
