@@ -135,7 +135,7 @@ def forest_plot(samples: Sequence[str | Path], claims: Sequence[Claim], path: st
         rows = [e for e in entries if e[1] == kind]
         scale = 100.0 if kind == "difference" else 1.0
         labelled: set[int] = set()
-        for y, (label, _, reference, found) in enumerate(rows):
+        for y, (_, _, reference, found) in enumerate(rows):
             for i, iv, holds in found:
                 offset = (i - (len(folders) - 1) / 2) * 0.25
                 ax.errorbar(iv.estimate * scale, y + offset,
