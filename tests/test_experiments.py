@@ -249,7 +249,8 @@ def test_runner_task_is_a_deprecated_alias_of_job():
 
 
 @pytest.mark.sim
-@pytest.mark.parametrize("strategy", ["il_lookahead", "il_gp_variance", "il_gp_nipv"])
+@pytest.mark.parametrize("strategy", ["il_lookahead", "il_gp_variance", "il_gp_nipv", "im_lookahead",
+                                      "choice_lookahead"])
 def test_beyond_paper_strategies_run_a_quick_repetition(strategy):
     """The look-ahead and GP strategies run through the experiment runner (one quick iteration)."""
     pytest.importorskip("pybullet")
@@ -258,7 +259,13 @@ def test_beyond_paper_strategies_run_a_quick_repetition(strategy):
     s = ex.settings_for("fig4", quick=True, n_iterations=1, strategies=(strategy,), task_grid=2)
     result = run_repetition(s.to_dict(), strategy, 2, 0)
     first, last = result["records"]
+    assert math.isfinite(first["task_cost"]) and math.isfinite(last["task_cost"])
+    if strategy == "im_lookahead":
+        assert last["modality"] == "intrinsic" and last["n_trials"] == 1
+        return
+    if strategy == "choice_lookahead":
+        assert last["modality"] in ("imitation", "intrinsic") and "margin" in last
+        return
     assert last["modality"] == "imitation" and last["n_demos"] == 3
     lo, hi = (0.35, -0.3), (1.5, 0.3)                       # the Panda task's goal box (m)
     assert all(a <= g <= b for g, a, b in zip(last["query"], lo, hi))
-    assert math.isfinite(first["task_cost"]) and math.isfinite(last["task_cost"])

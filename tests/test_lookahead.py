@@ -43,3 +43,34 @@ def test_lookahead_modality_runs_in_a_session_and_is_reproducible():
     assert [r.get("query") for r in runs[0].records] == [r.get("query") for r in runs[1].records]
     assert runs[0].trajectories.shape == (6, task.n_steps, task.n_dims)
     assert all(r["modality"] == "imitation" for r in runs[0].records[1:])
+
+
+def test_movement_lookahead_picks_the_largest_one_by_one_reduction():
+    """IM look-ahead: EE(W) - EE(refit(W + w_new(z))) per candidate movement, each refit alone."""
+    from torchpromp.active.modalities import _joint_weights
+
+    task, model = _fitted()
+    grid = box_grid(task.goal_bounds, 4, interior=True)
+    objective = active.IntrinsicObjective(model, task=task)
+    lo, hi = objective.bounds
+    include = torch.stack([lo + 0.25 * (hi - lo), lo + 0.8 * (hi - lo)])
+    z, eer = active.lookahead_movement(model, task, objective, n_pool=8, n_candidates=2, grid=grid,
+                                       include=include)
+    assert ((z >= lo) & (z <= hi)).all()
+    before = expected_entropy(model, grid, task)
+
+    def reduction(q):
+        w_new = _joint_weights(model, objective.robot_weights(q).detach(), task)
+        return before - expected_entropy(refit_with(model, w_new), grid, task)
+
+    assert eer >= max(reduction(q) for q in include) - 1e-9 * (1 + abs(eer))
+    assert abs(reduction(z) - eer) <= 1e-8 * (1 + abs(eer))   # batched refit == one-by-one refit
+
+
+def test_movement_lookahead_modality_in_a_session():
+    task = make_task()
+    demos = initial_demos(task, n=4)
+    modality = active.make_modality("intrinsic", task, "lookahead")
+    result = active.learn(task, demos, strategy="intrinsic", n_iterations=1, seed=2, n_basis=6,
+                          modalities={"intrinsic": modality})
+    assert result.records[1]["modality"] == "intrinsic" and result.trajectories.shape[0] == 5

@@ -36,7 +36,7 @@ from .objectives import (
     goal_marginal,
 )
 from .session import STRATEGIES, Learner, LearningResult, learn, run_session, task_modalities
-from .lookahead import lookahead_goal
+from .lookahead import lookahead_goal, lookahead_movement
 from .gp_baseline import GPGoalPolicy, GPImitationModality, gp_query_objective
 
 __all__ = [
@@ -74,6 +74,7 @@ __all__ = [
     "run_session",
     "task_modalities",
     "lookahead_goal",
+    "lookahead_movement",
     "GPGoalPolicy",
     "GPImitationModality",
     "gp_query_objective",

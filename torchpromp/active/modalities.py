@@ -399,7 +399,10 @@ class IntrinsicModality(_RobotTrialModality):
         Anything with ``rollout(robot_trajectory (n_steps, n_robot)) -> (n_steps, D)`` (e.g.
         ``sim.PandaThrowEnv()``) or such a callable; None: the task's ``execute``.
     selection:
-        ``"active"`` (Alg 2) or ``"random"`` (sample of the marginal robot mixture).
+        ``"active"`` (Alg 2), ``"random"`` (sample of the marginal robot mixture) or
+        ``"lookahead"`` (beyond the paper: among Alg 2's maximiser and Sobol candidates screened
+        by its objective, the movement of largest expected entropy reduction over the goal space,
+        :func:`~torchpromp.active.lookahead_movement`).
     beta, density, alpha:
         Of ``IntrinsicObjective``.
     optimizer, joint_limits, velocity_limits, dt, price, task:
@@ -414,7 +417,7 @@ class IntrinsicModality(_RobotTrialModality):
     def __init__(
         self,
         env=None,
-        selection: Literal["active", "random"] = "active",
+        selection: Literal["active", "random", "lookahead"] = "active",
         beta: float = 1.0,
         density: Literal["log", "raw"] = "log",
         alpha: float = 0.5,
@@ -427,7 +430,7 @@ class IntrinsicModality(_RobotTrialModality):
         task: Task | None = None,
     ) -> None:
         super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task=task)
-        self.selection = _check_choice(selection, "selection", ("active", "random"))
+        self.selection = _check_choice(selection, "selection", ("active", "random", "lookahead"))
         self.beta, self.density = _check_beta(beta), _check_density(density)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
@@ -442,9 +445,14 @@ class IntrinsicModality(_RobotTrialModality):
             query, value = maximize(
                 objective, objective.bounds, method=self.optimizer, seed=seed_from(generator)
             )
-            query = query.detach()
+            query, value = query.detach(), float(value)
+            if self.selection == "lookahead":
+                from .lookahead import lookahead_movement
+
+                query, value = lookahead_movement(
+                    model, task, objective, alpha=self.alpha, include=query, seed=seed_from(generator)
+                )
             robot = objective.robot_weights(query).detach()
-            value = float(value)
         return Proposal(
             self.name,
             query,

@@ -28,8 +28,10 @@ STRATEGY_NAMES = {
     "choice_feedback": ("active", {"imitation": "active", "intrinsic": "active", "goal_feedback": "active"}),
     "random_choice": ("random", {"imitation": "active", "intrinsic": "active"}),
     "random_demos": (None, {}),
-    # beyond the paper: Alg 3's look-ahead as an IL rule, and the GP baselines of related work [30]
+    # beyond the paper: Alg 3's look-ahead as the IL / IM rule (and in Alg 3), and the GP baselines of [30]
     "il_lookahead": ("imitation", {"imitation": "lookahead"}),
+    "im_lookahead": ("intrinsic", {"intrinsic": "lookahead"}),
+    "choice_lookahead": ("active", {"imitation": "lookahead", "intrinsic": "lookahead"}),
     "il_gp_variance": ("imitation", {"imitation": "gp_variance"}),
     "il_gp_nipv": ("imitation", {"imitation": "gp_nipv"}),
 }
