@@ -193,3 +193,19 @@ def test_identical_queries_counts_shared_requests_until_the_first_difference():
         (1, 3, 3, 3), (2, 1, 3, 1), (3, 2, 3, 1)]
     with pytest.raises(stats.MissingData, match="no repetition"):
         stats.identical_queries(rows, "il_active", "il_random")
+
+
+def test_identical_requests_table_from_a_sample_folder(tmp_path):
+    folder = tmp_path / "seed0"
+    folder.mkdir()
+    with (folder / "fig4.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["strategy", "n_init", "rep", "iteration", "query_0", "query_1"])
+        w.writeheader()
+        for rep in range(2):
+            for it in (1, 2):
+                for s in ("il_active", "il_min_likelihood"):
+                    x = 0.5 if (s == "il_active" or it == 1 or rep == 0) else 0.7
+                    w.writerow({"strategy": s, "n_init": 2, "rep": rep, "iteration": it, "query_0": x, "query_1": 0.0})
+    table = report.identical_requests_table([folder, tmp_path / "missing"])
+    assert "| 1 | 2 / 2 / 2 |" in table and "| 2 | 1 / 1 / 2 |" in table
+    assert report.identical_requests_table([tmp_path / "missing"]) == ""

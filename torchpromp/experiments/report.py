@@ -17,9 +17,19 @@ import argparse
 from pathlib import Path
 from typing import Sequence
 
-from .stats import BEYOND_CLAIMS, PAPER_CLAIMS, Claim, ClaimResult, MissingData, evaluate_claim, read_rows, verdict
+from .stats import (
+    BEYOND_CLAIMS,
+    PAPER_CLAIMS,
+    Claim,
+    ClaimResult,
+    MissingData,
+    evaluate_claim,
+    identical_queries,
+    read_rows,
+    verdict,
+)
 
-__all__ = ["claims_table", "forest_plot", "main"]
+__all__ = ["claims_table", "forest_plot", "identical_requests_table", "main"]
 
 _METRICS = {"task_cost": "5 × 5 grid", "task_cost_interior": "interior grid",
             "task_cost_heldout": "held-out random goals"}
@@ -159,6 +169,31 @@ def forest_plot(samples: Sequence[str | Path], claims: Sequence[Claim], path: st
     return path
 
 
+def identical_requests_table(samples: Sequence[str | Path], a: str = "il_active", b: str = "il_min_likelihood",
+                             figure: str = "fig4") -> str:
+    """Markdown table: per sample and iteration, the repetitions in which ``a`` and ``b`` asked for the
+    same query, and those that had asked the same at every iteration so far
+    (:func:`~torchpromp.experiments.stats.identical_queries`); empty if no sample ran both."""
+    columns = []
+    for folder in (Path(s) for s in samples):
+        path = folder / f"{figure}.csv"
+        if not path.is_file():
+            continue
+        try:
+            columns.append((folder.name, {t["iteration"]: t for t in identical_queries(read_rows(path), a, b)}))
+        except MissingData:
+            continue
+    if not columns:
+        return ""
+    iterations = sorted({it for _, table in columns for it in table})
+    lines = ["| iteration | " + " | ".join(f"{name}: same / so far / n" for name, _ in columns) + " |",
+             "|---|" + "---|" * len(columns)]
+    for it in iterations:
+        cells = [f"{t[it]['same']} / {t[it]['same_so_far']} / {t[it]['n']}" if it in t else "—" for _, t in columns]
+        lines.append(f"| {it} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m torchpromp.experiments.report SAMPLE_DIR... [--out FILE] [--figure PNG]``."""
     parser = argparse.ArgumentParser(description="Judge the paper's claims on samples of repetitions.")
@@ -170,6 +205,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         forest_plot(args.samples, PAPER_CLAIMS + BEYOND_CLAIMS, args.figure)
     table = (claims_table(args.samples) + "\n**Beyond the paper** (look-ahead acquisition, GP baselines)\n\n"
              + claims_table(args.samples, BEYOND_CLAIMS))
+    same = identical_requests_table(args.samples)
+    if same:
+        table += ("\n**Identical requests of active IL and minimum likelihood** (Fig 4; repetitions with the "
+                  "same query at that iteration / with the same queries at every iteration so far / measured)"
+                  "\n\n" + same)
     if args.out:
         from .._io import atomic_write
         with atomic_write(Path(args.out)) as fh:
