@@ -37,9 +37,13 @@ def main() -> None:
             continue
         s = data["settings"]
         print(f"### {path.stem}: {s['n_reps']} repetitions, {s['n_iterations']} iterations, "
-              f"database {s['database']}, eval every {s.get('eval_every', 1)}, code {data.get('code_versions')}\n")
-        for metric in ("task_cost", "task_cost_interior"):
-            print(f"{metric} (cm):\n\n{cost_table(path, metric)}\n")
+              f"database {s['database']}, seed {s.get('seed', 0)}, "
+              + (f"evaluated at 0, {', '.join(map(str, s['eval_at']))}" if s.get("eval_at")
+                 else f"eval every {s.get('eval_every', 1)}")
+              + f", code {data.get('code_versions')}\n")
+        for metric in ("task_cost", "task_cost_interior", "task_cost_heldout"):
+            if any(x["metric"] == metric for x in data["summary"]):
+                print(f"{metric} (cm):\n\n{cost_table(path, metric)}\n")
         for key in ("p_intrinsic_overall", "modality_share", "joint_limit_warnings"):
             if key in data:
                 print(f"{key}: {data[key]}\n")
