@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -269,3 +270,29 @@ def test_beyond_paper_strategies_run_a_quick_repetition(strategy):
     assert last["modality"] == "imitation" and last["n_demos"] == 3
     lo, hi = (0.35, -0.3), (1.5, 0.3)                       # the Panda task's goal box (m)
     assert all(a <= g <= b for g, a, b in zip(last["query"], lo, hi))
+
+
+@pytest.mark.sim
+def test_raising_reps_and_changing_the_strategy_list_reuse_every_checkpoint(tmp_path):
+    """A checkpoint is keyed on what the repetition depends on, not on n_reps or the figure's list."""
+    first = ex.reproduce("fig4", out=tmp_path, quick=True, reps=1, strategies=("il_random",), progress=False)
+    (ckpt,) = (tmp_path / "runs").glob("il_random-*/rep_000.json")
+    before = ckpt.stat().st_mtime_ns
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # a set-aside checkpoint would warn
+        second = ex.reproduce("fig4", out=tmp_path, quick=True, reps=2, strategies=("il_random", "il_active"),
+                              progress=False)
+    assert ckpt.stat().st_mtime_ns == before
+    set_aside = [p for p in (tmp_path / "runs").rglob("rep_*.json.*")]
+    assert not set_aside   # nothing set aside (they are renamed rep_NNN.json.<reason>-<ns>)
+    rep0 = [s for s in second["summary"] if s["strategy"] == "il_random" and s["metric"] == "task_cost"]
+    assert {s["n"] for s in rep0} == {2}
+    assert first["summary"][0]["n"] == 1
+
+
+def test_fig3_curves_are_kept_apart_from_fig4s():
+    """Fig 3 records goal marginals, so its il_active repetitions are not Fig 4's."""
+    fig3, fig4 = ex.settings_for("fig3"), ex.settings_for("fig4", n_reps=1, strategies=("il_active",))
+    assert fig3.run_key("il_active", 2) != fig4.run_key("il_active", 2)
+    assert fig3.repetition_settings("il_active")["record_marginal"] is True
+    assert ex.settings_for("fig7").run_key("choice", 2) == ex.settings_for("fig8").run_key("choice", 2)

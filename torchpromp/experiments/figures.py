@@ -267,8 +267,7 @@ def _goal_panel(ax, state: dict, row: dict, settings: Settings) -> None:
 # ----------------------------------------------------------------------------------------- driver
 
 def _tasks(settings: Settings, out: Path) -> list[Job]:
-    params = settings.to_dict()
-    return [Job(run_repetition, dict(settings=params, strategy=s, n_init=n, rep=r),
+    return [Job(run_repetition, dict(settings=settings.repetition_settings(s), strategy=s, n_init=n, rep=r),
                 out / "runs" / settings.run_key(s, n) / f"rep_{r:03d}.json")
             for s in settings.strategies for n in settings.n_init for r in range(settings.n_reps)]
 

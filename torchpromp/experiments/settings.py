@@ -72,12 +72,24 @@ class Settings:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
-    def run_key(self, strategy: str, n_init: int) -> str:
-        """Checkpoint folder of one (strategy, n_init) curve: shared by figures with equal settings."""
+    def repetition_settings(self, strategy: str) -> dict:
+        """What one repetition of ``strategy`` depends on: every setting but the figure's list of
+        strategies, curves, repetitions and panels, plus whether it records Fig 3's goal marginals.
+
+        A repetition's checkpoint is keyed on this (folder and identity), so raising ``n_reps``
+        reuses the repetitions already made, and figures with equal settings share their curves
+        (Fig 8's IL only and Fig 4's active IL; Fig 7 and Fig 8's active choice).
+        """
         fields = {k: v for k, v in self.to_dict().items() if k not in ("figure", "strategies", "n_init",
                                                                        "n_reps", "panels", "quick")}
         if strategy != "random_demos":
             fields.pop("n_extra_demos")
+        fields["record_marginal"] = self.figure == "fig3"
+        return fields
+
+    def run_key(self, strategy: str, n_init: int) -> str:
+        """Checkpoint folder of one (strategy, n_init) curve: shared by figures with equal settings."""
+        fields = self.repetition_settings(strategy)
         digest = hashlib.sha1(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:10]
         return f"{strategy}-n{n_init}-{digest}"
 

@@ -120,6 +120,12 @@ def _evaluator(settings: dict, record_marginal: bool, task):
     return evaluate
 
 
+def _records_marginal(settings: dict) -> bool:
+    """Whether the repetition records Fig 3's goal marginals (``Settings.repetition_settings`` says
+    so; a full ``Settings.to_dict()`` by its figure)."""
+    return bool(settings.get("record_marginal", settings.get("figure") == "fig3"))
+
+
 def run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict:
     """One repetition of one strategy -> ``{"records": [...], "init": [...], "seconds": ...}``.
 
@@ -175,7 +181,7 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
     oracle.used.extend(init.tolist())  # only matters with exclude_used
     records = run_session(make_model, trajs, modalities, session_strategy or "active",
                           0 if session_strategy is None else settings["n_iterations"],
-                          evaluate=_evaluator(settings, settings["figure"] == "fig3", task),
+                          evaluate=_evaluator(settings, _records_marginal(settings), task),
                           seed=seed, p_intrinsic=settings["p_intrinsic"],
                           goal_grid=task.grid(settings["ee_grid"]),
                           evaluate_every=settings.get("eval_every", 1), task=task,
