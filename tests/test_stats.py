@@ -60,6 +60,13 @@ def test_bad_input_is_named(call, match):
         call()
 
 
+def _write_csv(path, rows):
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
 def _write_fig4(folder, effect: float, n_reps: int = 10, seed: int = 0):
     """Synthetic fig4.csv: active = random + effect (m) per repetition, min-likelihood = random."""
     rng = np.random.default_rng(seed)
@@ -73,10 +80,7 @@ def _write_fig4(folder, effect: float, n_reps: int = 10, seed: int = 0):
                          ("il_random", base + noise[1]), ("il_min_likelihood", base + noise[2])):
                 rows.append({"strategy": s, "n_init": 2, "rep": rep, "seed": 7, "iteration": it,
                              "modality": "imitation" if it else "", "task_cost": c, "task_cost_interior": c})
-    with (folder / "fig4.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    _write_csv(folder / "fig4.csv", rows)
 
 
 def test_better_claim_holds_only_for_a_real_effect(tmp_path):
@@ -130,10 +134,7 @@ def _write_lookahead(folder, ratio_at_4: float, ratio_at_12: float, n_reps: int 
                          ("il_lookahead", base * ratio * rng.uniform(0.99, 1.01))):
                 rows.append({"strategy": s, "n_init": 2, "rep": rep, "seed": 7, "iteration": it,
                              "modality": "imitation" if it else "", "task_cost": c, "task_cost_interior": c})
-    with (folder / "fig4.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    _write_csv(folder / "fig4.csv", rows)
 
 
 def test_ratio_targets_hold_only_below_their_thresholds(tmp_path):
@@ -198,14 +199,10 @@ def test_identical_queries_counts_shared_requests_until_the_first_difference():
 def test_identical_requests_table_from_a_sample_folder(tmp_path):
     folder = tmp_path / "seed0"
     folder.mkdir()
-    with (folder / "fig4.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["strategy", "n_init", "rep", "iteration", "query_0", "query_1"])
-        w.writeheader()
-        for rep in range(2):
-            for it in (1, 2):
-                for s in ("il_active", "il_min_likelihood"):
-                    x = 0.5 if (s == "il_active" or it == 1 or rep == 0) else 0.7
-                    w.writerow({"strategy": s, "n_init": 2, "rep": rep, "iteration": it, "query_0": x, "query_1": 0.0})
+    rows = [{"strategy": s, "n_init": 2, "rep": rep, "iteration": it, "query_1": 0.0,
+             "query_0": 0.5 if (s == "il_active" or it == 1 or rep == 0) else 0.7}
+            for rep in range(2) for it in (1, 2) for s in ("il_active", "il_min_likelihood")]
+    _write_csv(folder / "fig4.csv", rows)
     table = report.identical_requests_table([folder, tmp_path / "missing"])
     assert "| 1 | 2 / 2 / 2 |" in table and "| 2 | 1 / 1 / 2 |" in table
     assert report.identical_requests_table([tmp_path / "missing"]) == ""

@@ -54,6 +54,33 @@ def _criterion(claim: Claim) -> str:
     return f"CI ∋ {claim.paper_value:g}"
 
 
+class _Samples:
+    """Sample folders with their ``figN.csv`` rows read once, and claims judged on each."""
+
+    def __init__(self, folders: Sequence[Path]) -> None:
+        self.folders = list(folders)
+        self._rows: dict = {}
+
+    def rows(self, folder: Path, figure: str) -> list[dict] | None:
+        """The rows of ``folder/figure.csv``, or None where the sample has no such file."""
+        key = (folder, figure)
+        if key not in self._rows:
+            path = folder / f"{figure}.csv"
+            self._rows[key] = read_rows(path) if path.is_file() else None
+        return self._rows[key]
+
+    def judge(self, claim: Claim, metric: str) -> list[ClaimResult | None]:
+        """``claim`` on ``metric`` per folder; None where the sample did not measure it."""
+        out: list[ClaimResult | None] = []
+        for folder in self.folders:
+            data = self.rows(folder, claim.figure)
+            try:
+                out.append(None if data is None else evaluate_claim(claim, data, metric))
+            except MissingData:
+                out.append(None)
+        return out
+
+
 def claims_table(samples: Sequence[str | Path], claims: Sequence[Claim] = PAPER_CLAIMS) -> str:
     """Markdown table of every claim judged on every sample folder (``figN.csv`` inside each).
 
@@ -67,32 +94,15 @@ def claims_table(samples: Sequence[str | Path], claims: Sequence[Claim] = PAPER_
     missing = [str(f) for f in folders if not f.is_dir()]
     if missing:
         raise ValueError(f"samples must be folders written by `torchpromp reproduce --out`; not found: {missing}")
-    rows_cache: dict = {}
-
-    def rows(folder: Path, figure: str):
-        key = (folder, figure)
-        if key not in rows_cache:
-            path = folder / f"{figure}.csv"
-            rows_cache[key] = read_rows(path) if path.is_file() else None
-        return rows_cache[key]
-
+    judged = _Samples(folders)
     header = ["claim", "grid", "criterion", *[f.name for f in folders], "verdict"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for claim in claims:
         metrics = ["task_cost"] if claim.statistic in _SINGLE else list(_METRICS)
         for metric in metrics:
-            cells, results = [], []
-            for folder in folders:
-                data = rows(folder, claim.figure)
-                try:
-                    result = None if data is None else evaluate_claim(claim, data, metric)
-                except MissingData:
-                    result = None
-                if result is None:
-                    cells.append("—")
-                    continue
-                results.append(result)
-                cells.append(_format(result))
+            per_sample = judged.judge(claim, metric)
+            results = [r for r in per_sample if r is not None]
+            cells = ["—" if r is None else _format(r) for r in per_sample]
             if not results and metric != "task_cost":
                 continue   # an extra goal set no sample measured
             grid = "—" if claim.statistic in _SINGLE else _METRICS[metric]
@@ -116,21 +126,13 @@ def forest_plot(samples: Sequence[str | Path], claims: Sequence[Claim], path: st
     import matplotlib.pyplot as plt
 
     folders = [Path(s) for s in samples]
+    judged = _Samples(folders)
     entries = []   # (label, statistic, reference, [(sample index, interval, holds)])
     for claim in claims:
         if claim.statistic not in ("difference", "ratio"):
             continue
         for metric, where in _METRICS.items():
-            found = []
-            for i, folder in enumerate(folders):
-                csv_path = folder / f"{claim.figure}.csv"
-                if not csv_path.is_file():
-                    continue
-                try:
-                    result = evaluate_claim(claim, read_rows(csv_path), metric)
-                except MissingData:
-                    continue
-                found.append((i, result.interval, result.holds))
+            found = [(i, r.interval, r.holds) for i, r in enumerate(judged.judge(claim, metric)) if r is not None]
             if found:
                 reference = 0.0 if claim.statistic == "difference" else claim.paper_value
                 entries.append((f"{claim.text} — {where}", claim.statistic, reference, found))
