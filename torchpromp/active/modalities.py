@@ -204,16 +204,19 @@ def _alg1_goal(
     return goal.detach(), float(value)
 
 
+def _method_or_callable(obj, method: str, name: str, call: str):
+    """``obj.<method>`` if it has one, else ``obj`` if callable, else a ``TypeError`` naming ``name``."""
+    if hasattr(obj, method):
+        return getattr(obj, method)
+    if callable(obj):
+        return obj
+    raise TypeError(f"{name} must have {call} or be callable; got {type(obj).__name__}")
+
+
 def _demonstrator(oracle, task: Task | None):
     """``goal -> trajectory``: the oracle's ``demonstrate`` (or the oracle itself), else the task's."""
     if oracle is not None:
-        if hasattr(oracle, "demonstrate"):
-            return oracle.demonstrate
-        if callable(oracle):
-            return oracle
-        raise TypeError(
-            f"oracle must have demonstrate(goal) or be callable; got {type(oracle).__name__}"
-        )
+        return _method_or_callable(oracle, "demonstrate", "oracle", "demonstrate(goal)")
     if task is None or task.demonstrate is None:
         raise ValueError(
             "ImitationModality needs a demonstrator: an oracle, or a task with demonstrate"
@@ -302,14 +305,9 @@ class ImitationModality(LayoutMixin, Modality):
 
 
 def _executor(env, task: Task | None):
+    """``robot_trajectory -> trajectory``: the env's ``rollout`` (or the env itself), else None (the task's)."""
     if env is not None:
-        if hasattr(env, "rollout"):
-            return env.rollout
-        if callable(env):
-            return env
-        raise TypeError(
-            f"env must have rollout(robot_trajectory) or be callable; got {type(env).__name__}"
-        )
+        return _method_or_callable(env, "rollout", "env", "rollout(robot_trajectory)")
     if task is None or task.execute is None:
         raise ValueError("a robot-trial modality needs an executor: an env, or a task with execute")
     return None
