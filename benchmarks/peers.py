@@ -7,7 +7,7 @@ Side by side in one run, one thread, best of ``--repeat``:
 - **conditional density** at one output point per query: ``mix.condition(idx, X).log_prob(Y)``
   vs gmr's ``GMM.condition(idx, x).to_probability_density(y)`` in a loop over queries;
 - **via-point conditioning** of a ProMP weight distribution on a position at one time:
-  torchpromp's ``affine`` (weights and the via-point) + ``condition`` vs movement_primitives'
+  torchpromp's ``condition_affine`` (the Kalman form, no joint over weights and via point) vs movement_primitives'
   ``ProMP.condition_position``, with 1 and 5 components (5 ProMPs in a loop for the peer), for one
   via-point value and for a batch of them (the peer loops);
 - **BGMM fitting**: ``BayesianGMM`` vs scikit-learn's ``BayesianGaussianMixture`` on the same
@@ -22,7 +22,6 @@ Run: ``python benchmarks/peers.py [--repeat 3] [--quick]``.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time
 
@@ -114,16 +113,13 @@ def via_point_rows(configs, batches, repeat: int):
                 a[j, j * n_weights:(j + 1) * n_weights] = torch.tensor(psi)
             mix = GaussianMixture(torch.tensor(w), torch.tensor(m), torch.tensor(c))
             mix.scale
-            joint_map = torch.cat([torch.eye(d, dtype=F64), a])
-            via = torch.arange(d, d + n_dims)
             g = np.random.default_rng(3)
             for b in batches:
                 y = g.normal(size=(b, n_dims)) * 0.3
                 yt = torch.tensor(y)
 
                 def ours_fn():
-                    cond = mix.affine(joint_map, noise=noise).condition(via, yt)
-                    return cond.mean
+                    return mix.condition_affine(a, yt, noise=noise).mean
 
                 def peer_fn():
                     return [[p.condition_position(y[i], noise * np.eye(n_dims), t=t)
@@ -132,7 +128,7 @@ def via_point_rows(configs, batches, repeat: int):
                 ours = best_time(ours_fn, repeat)
                 theirs = best_time(peer_fn, repeat if b <= 10 else 1)
                 # agreement: component 0's conditional weight mean for the first via-point value
-                cond = mix.affine(joint_map, noise=noise).condition(via, yt[:1])
+                cond = mix.condition_affine(a, yt[:1], noise=noise)
                 diff = float(np.abs(cond.loc[0, 0].numpy() - peer_fn()[0][0].weight_mean).max())
                 rows.append([f"via point, K = {n_comp}", d, b, ours * 1e3, theirs * 1e3,
                              ours / theirs, diff])
@@ -181,16 +177,14 @@ def main() -> None:
     queries = [10, 1000] if args.quick else [10, 100, 1000, 10_000]
     via = [(2, 10)] if args.quick else [(2, 10), (7, 10), (7, 30)]
     batches = [1, 10] if args.quick else [1, 10, 100]
-    bgmm = [(300, 10, 3)] if args.quick else [(300, 10, 3), (3000, 30, 5), (100, 300, 5)]
+    bgmm = [(300, 10, 3)] if args.quick else [(30, 10, 2), (300, 10, 3), (3000, 10, 20), (3000, 30, 5),
+                                               (300, 100, 20), (100, 300, 5), (30, 600, 5)]
     with threadpool_limits(1):
         rows, ratios = conditioning_rows(sizes, queries, args.repeat)
         more, more_ratios = via_point_rows(via, batches, args.repeat)
         rows, ratios = rows + more, ratios + more_ratios
-        try:
-            more, more_ratios = bgmm_rows(bgmm, args.repeat)
-            rows, ratios = rows + more, ratios + more_ratios
-        except Exception as exc:  # noqa: BLE001 - the BGMM API is being reworked (issue 12)
-            rows.append(["BGMM fit", "not run", "", math.nan, math.nan, math.nan, str(exc)[:60]])
+        more, more_ratios = bgmm_rows(bgmm, args.repeat)
+        rows, ratios = rows + more, ratios + more_ratios
     header = ["task", "d (or size)", "queries / via points", "torchpromp (ms)", "peer (ms)",
               "torchpromp / peer", "max |difference|"]
     worst = {}

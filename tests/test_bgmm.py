@@ -72,6 +72,23 @@ def test_same_init_matches_sklearn(prior_type, init_params):
     assert_matches_sklearn(ours, sk, Y, rtol=1e-6)
 
 
+@pytest.mark.parametrize("cache_elements", [1, 200])
+def test_components_taken_a_few_at_a_time_match_sklearn(monkeypatch, cache_elements):
+    """The dense E- and M-steps split the components into cache-sized blocks (one and a few
+    components per block here): the fit still equals sklearn's."""
+    from torchpromp.bgmm import covariance
+    monkeypatch.setattr(covariance, "CACHE_ELEMENTS", cache_elements)
+    X, Y = clusters(n_per=10, d=2)  # 30 points: 60 elements per component
+    assert len(covariance.component_blocks(5, X.size)) == (5 if cache_elements == 1 else 2)
+    kw = dict(n_components=5, random_state=1, tol=1e-6, max_iter=300)
+    sk = BayesianGaussianMixture(**kw).fit(X)
+    ours = BayesianGMM(**kw).fit(X)
+    assert ours.n_iter_ == sk.n_iter_
+    np.testing.assert_allclose(ours.lower_bounds_, sk.lower_bounds_, rtol=1e-10)
+    np.testing.assert_allclose(ours.covariances_.numpy(), sk.covariances_, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(ours.score_samples(Y), sk.score_samples(Y), rtol=1e-9)
+
+
 @pytest.mark.parametrize("prior_type", PRIOR_TYPES)
 def test_given_responsibilities_low_rank_path_matches_sklearn(prior_type):
     # 12 points in 40-D with a c·I prior: the low-rank (Woodbury) path; soft initial responsibilities
@@ -177,8 +194,15 @@ def test_batched_n_init_picks_the_best_per_data_set():
     for b in range(3):
         sk = BayesianGaussianMixture(**kw).fit(data[b])
         assert float(batched.lower_bound_[b]) == pytest.approx(sk.lower_bound_, rel=1e-10)
-        assert int(batched.n_iter_[b]) == sk.n_iter_
         np.testing.assert_allclose(batched.means_[b].numpy(), sk.means_, rtol=1e-8, atol=1e-10)
+        # sklearn's inits one by one (one random stream, as its n_init loop uses it): the chosen
+        # init is one of those reaching the best bound; where two inits tie to round-off, either
+        stream = np.random.RandomState(0)
+        inits = [BayesianGaussianMixture(**{**kw, "n_init": 1, "random_state": stream}).fit(data[b])
+                 for _ in range(3)]
+        best = max(m.lower_bound_ for m in inits)
+        tied = {m.n_iter_ for m in inits if m.lower_bound_ >= best - 1e-10 * abs(best)}
+        assert int(batched.n_iter_[b]) in tied and sk.n_iter_ in tied
 
 
 # ----------------------------------------------------------------------------- degenerate data

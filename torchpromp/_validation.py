@@ -158,12 +158,11 @@ def safe_cholesky(matrix: torch.Tensor, name: str, rtol: float = 1e-13) -> torch
     ``A``) is rejected: its inverse would be dominated by round-off.
     """
     factor, info = torch.linalg.cholesky_ex(matrix)
-    failed = info != 0
-    if not failed.any():
-        pivots = factor.diagonal(dim1=-2, dim2=-1).pow(2)
-        scale = matrix.diagonal(dim1=-2, dim2=-1).abs().clamp_min(torch.finfo(matrix.dtype).tiny)
-        failed = (pivots <= rtol * scale).any(-1)
-    if failed.any():
+    # one check (and one host sync) for both: where the factorisation failed its pivots are not
+    # trusted, and ``info`` flags the matrix anyway
+    pivots = factor.diagonal(dim1=-2, dim2=-1).square()
+    failed = (pivots <= rtol * matrix.diagonal(dim1=-2, dim2=-1).abs()).any(-1) | (info != 0)
+    if bool(failed.any()):
         raise ValueError(
             f"{name} is not symmetric positive definite (singular or indefinite in "
             f"{int(failed.sum())} of {failed.numel()} matrices); add a small ridge / reg_covar"

@@ -24,7 +24,18 @@ import torch
 
 from .._validation import safe_cholesky
 
-__all__ = ["DenseCovariance", "LowRankCovariance", "half_logdet", "per_data_set"]
+__all__ = ["DenseCovariance", "LowRankCovariance", "component_blocks", "half_logdet", "per_data_set"]
+
+#: Elements of a ``(B, k, N, d)`` temporary (doubles: 512 KiB) that the dense E- and M-steps let
+#: stay in a core's cache: they take as many components at a time as fit.
+CACHE_ELEMENTS = 2**16
+
+
+def component_blocks(n_components: int, per_component: int) -> list[slice]:
+    """Slices of the component axis, each holding at most ``CACHE_ELEMENTS // per_component``
+    components (at least one)."""
+    size = max(1, CACHE_ELEMENTS // max(1, per_component))
+    return [slice(k, min(k + size, n_components)) for k in range(0, n_components, size)]
 
 
 def half_logdet(cholesky: torch.Tensor) -> torch.Tensor:
@@ -64,15 +75,25 @@ class DenseCovariance:
         self._cholesky = cholesky
 
     @classmethod
-    def from_scatter(
-        cls, rows: torch.Tensor, prior: torch.Tensor | float, shift: torch.Tensor, nu: torch.Tensor
+    def from_data(
+        cls, X: torch.Tensor, resp: torch.Tensor, means: torch.Tensor, shift_rows: torch.Tensor,
+        prior: torch.Tensor | float, shift: torch.Tensor, nu: torch.Tensor
     ) -> tuple[DenseCovariance, torch.Tensor]:
-        """``Σ_k = (W₀⁻¹ + shift_k I + V_kᵀ V_k) / ν_k`` (Bishop 10.62) and the Cholesky ``info``.
+        """``Σ_k = (W₀⁻¹ + shift_k I + N_k S_k + v_k v_kᵀ) / ν_k`` (Bishop 10.62) and the Cholesky ``info``.
+
+        ``N_k S_k = Σ_n r_nk (x_n − x̄_k)(x_n − x̄_k)ᵀ`` (10.53) is formed as sklearn does,
+        ``(r_k ∘ D_k)ᵀ D_k`` with the centred data ``D_k``, a few components at a time
+        (:func:`component_blocks`) so that the differences stay in cache.
 
         Parameters
         ----------
-        rows: (B, K, R, d)
-            ``V_k``; ``V_kᵀ V_k`` is the scatter ``N_k S_k`` plus the mean-shift term of 10.62.
+        X: (B, N, d)
+        resp: (B, N, K)
+            Responsibilities ``r_nk``.
+        means: (B, K, d)
+            ``x̄_k``.
+        shift_rows: (B, K, d)
+            ``v_k`` of the mean-shift term of 10.62.
         prior: (B, d, d) or float
             ``W₀⁻¹``, a matrix or ``c`` for ``c·I``.
         shift: (B, K)
@@ -80,7 +101,12 @@ class DenseCovariance:
         nu: (B, K)
             ``ν_k`` (10.63).
         """
-        cov = rows.mT @ rows  # (B, K, d, d)
+        B, N, d = X.shape
+        cov = X.new_empty((B, means.shape[1], d, d))
+        for blk in component_blocks(means.shape[1], B * N * d):
+            diff = X[:, None] - means[:, blk, None]  # (B, k, N, d)
+            cov[:, blk] = (resp.mT[:, blk, :, None] * diff).mT @ diff
+        cov += shift_rows[..., :, None] * shift_rows[..., None, :]
         if isinstance(prior, torch.Tensor):
             cov += prior[:, None]
             cov.diagonal(dim1=-2, dim2=-1).add_(shift[..., None])
@@ -94,10 +120,18 @@ class DenseCovariance:
         """``½ log det Σ_k`` ``(B, K)``."""
         return half_logdet(self._cholesky)
 
-    def mahalanobis(self, diff: torch.Tensor) -> torch.Tensor:
-        """``uᵀ Σ_k⁻¹ u`` ``(B, K, N)`` for ``diff`` u ``(B, K, N, d)``."""
-        z = torch.linalg.solve_triangular(self._cholesky, diff.mT, upper=False)  # (B, K, d, N)
-        return z.square().sum(-2)
+    def mahalanobis(self, X: torch.Tensor, means: torch.Tensor) -> torch.Tensor:
+        """``uᵀ Σ_k⁻¹ u`` ``(B, K, N)`` for ``u = x_n − m_k``, ``X`` ``(B, N, d)``, ``means`` ``(B, K, d)``.
+
+        A few components at a time (:func:`component_blocks`), so that the differences stay in cache.
+        """
+        B, N, d = X.shape
+        out = X.new_empty((B, means.shape[1], N))
+        for blk in component_blocks(means.shape[1], B * N * d):
+            diff = X[:, None] - means[:, blk, None]  # (B, k, N, d)
+            z = torch.linalg.solve_triangular(self._cholesky[:, blk], diff.mT, upper=False)  # (B, k, d, N)
+            out[:, blk] = z.square().sum(-2)
+        return out
 
     def matrix(self) -> torch.Tensor:
         """``Σ_k`` ``(B, K, d, d)``."""
@@ -188,11 +222,13 @@ class LowRankCovariance:
             self.capacitance_cholesky
         )
 
-    def mahalanobis(self, diff: torch.Tensor) -> torch.Tensor:
-        """``uᵀ Σ_k⁻¹ u`` ``(B, K, N)`` by the Woodbury identity, for ``diff`` u ``(B, K, N, d)``.
+    def mahalanobis(self, X: torch.Tensor, means: torch.Tensor) -> torch.Tensor:
+        """``uᵀ Σ_k⁻¹ u`` ``(B, K, N)`` by the Woodbury identity, for ``u = x_n − m_k``, ``X`` ``(B, N, d)``,
+        ``means`` ``(B, K, d)``.
 
         ``(s I + VᵀV)⁻¹ = (I − Vᵀ C⁻¹ V) / s`` with ``C = s I_R + V Vᵀ``.
         """
+        diff = X[:, None, :, :] - means[:, :, None, :]
         z = torch.linalg.solve_triangular(
             self.capacitance_cholesky, self.factor @ diff.mT, upper=False
         )  # (B, K, R, N)

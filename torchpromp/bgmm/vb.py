@@ -109,15 +109,14 @@ def update_wishart(
     """
     beta0, m0 = priors["mean_precision"], priors["mean"][:, None, :]
     nu = priors["degrees_of_freedom"] + nk
-    rows = torch.cat(
-        [
-            resp.mT.sqrt()[..., None] * (X[:, None, :, :] - xk[:, :, None, :]),  # (B, K, N + 1, d)
-            (nk * beta0 / beta).sqrt()[..., None, None] * (xk - m0)[..., None, :],
-        ],
-        -2,
-    )
-    representation = LowRankCovariance if low_rank else DenseCovariance
-    covariance, info = representation.from_scatter(rows, priors["covariance"], nk * reg_covar, nu)
+    shift_rows = (nk * beta0 / beta).sqrt()[..., None] * (xk - m0)  # (B, K, d)
+    if low_rank:
+        rows = torch.cat([resp.mT.sqrt()[..., None] * (X[:, None, :, :] - xk[:, :, None, :]),  # (B, K, N + 1, d)
+                          shift_rows[..., None, :]], -2)
+        covariance, info = LowRankCovariance.from_scatter(rows, priors["covariance"], nk * reg_covar, nu)
+    else:
+        covariance, info = DenseCovariance.from_data(X, resp, xk, shift_rows, priors["covariance"], nk * reg_covar,
+                                                     nu)
     if (info != 0).any():
         raise ValueError(COLLAPSED_MESSAGE)
     return nu, covariance
@@ -170,7 +169,7 @@ def expected_log_gaussian(X: torch.Tensor, params: dict) -> torch.Tensor:
         params["mean_precision_"],
         params["covariance"],
     )
-    maha = covariance.mahalanobis(X[:, None, :, :] - params["means_"][:, :, None, :])  # (B, K, N)
+    maha = covariance.mahalanobis(X, params["means_"])  # (B, K, N)
     log_gauss = (
         -0.5 * (d * math.log(2 * math.pi) + maha)
         - (covariance.half_logdet() + 0.5 * d * torch.log(nu))[..., None]

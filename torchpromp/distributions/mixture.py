@@ -44,6 +44,33 @@ DELTA_FLOOR = 1e-12
 Part = Literal["full", "aleatoric", "epistemic"]
 
 
+def _check_noise(noise) -> float:
+    """An observation variance: a finite real number >= 0."""
+    if isinstance(noise, bool) or not isinstance(noise, numbers.Real):
+        raise TypeError(f"noise must be a real number (a variance >= 0); got {type(noise).__name__}")
+    if not (noise >= 0 and math.isfinite(noise)):
+        raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
+    return float(noise)
+
+
+def _broadcast_shapes(shapes: list[torch.Size]) -> torch.Size:
+    """``torch.broadcast_shapes`` without its per-call overhead where the shapes are equal or empty
+    (the common case of a mixture built from its parts)."""
+    shapes = [s for s in shapes if len(s)]
+    if not shapes:
+        return torch.Size()
+    if all(s == shapes[0] for s in shapes[1:]):
+        return torch.Size(shapes[0])
+    return torch.broadcast_shapes(*shapes)
+
+
+def _check_part_eps(part, eps) -> None:
+    if part not in ("full", "aleatoric", "epistemic"):
+        raise ValueError(f'part must be "full", "aleatoric" or "epistemic"; got {part!r}')
+    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (math.isfinite(eps) and eps > 0):
+        raise ValueError(f"eps must be a positive finite number (the floor on δ); got {eps!r}")
+
+
 class _PendingCholesky:
     """A symmetric positive-definite matrix (..., d, d) — or a function computing it — whose
     Cholesky factor is taken only when first needed (a conditional's Schur complements: its mean
@@ -90,7 +117,7 @@ class _Mixture(Distribution):
         if tril_root is not None:
             shapes.append(tril_root.shape[:-1])
         try:
-            batch_shape = torch.broadcast_shapes(*shapes)
+            batch_shape = _broadcast_shapes(shapes)
         except RuntimeError as exc:
             raise ValueError("the weights, loc, scale_tril (and df) do not broadcast to one batch "
                              f"shape: {tuple(log_weights.shape)}, {tuple(loc.shape)}, "
@@ -332,10 +359,7 @@ class _Mixture(Distribution):
         if A.shape[-1] != d:
             raise ValueError(f"A must have shape (..., k, d={d}); got {tuple(A.shape)}")
         check_finite(A, "A")
-        if isinstance(noise, bool) or not isinstance(noise, numbers.Real):
-            raise TypeError(f"noise must be a real number (a variance >= 0); got {type(noise).__name__}")
-        if not (noise >= 0 and math.isfinite(noise)):
-            raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
+        noise = _check_noise(noise)
         A_ = A.unsqueeze(-3)  # (..., 1, k, d)
         loc = (A_ @ self.loc.unsqueeze(-1)).squeeze(-1)
         if b is not None:
@@ -392,30 +416,111 @@ class _Mixture(Distribution):
         if x.shape[-1] != i.numel():
             raise ValueError(f"x must have trailing dimension len(idx)={i.numel()}; got shape {tuple(x.shape)}")
         check_finite(x, "x")
-        if part not in ("full", "aleatoric", "epistemic"):
-            raise ValueError(f'part must be "full", "aleatoric" or "epistemic"; got {part!r}')
-        if isinstance(eps, bool) or not isinstance(eps, (int, float)) \
-                or not (math.isfinite(eps) and eps > 0):
-            raise ValueError(f"eps must be a positive finite number (the floor on δ); got {eps!r}")
+        _check_part_eps(part, eps)
         # on the shared factors: with S = c·B (c the squared root of factored scales), the gain
         # S_oi S_ii⁻¹ = B_oi B_ii⁻¹ does not depend on c, δ is δ_B / c and the Schur complement c·C_B
         scale = self._shared_scale
         tril_i = safe_cholesky(sub_matrix(scale, i, i), "input block of the scale")
         gain_t = torch.linalg.solve_triangular(tril_i, sub_matrix(scale, i, o), upper=False)  # L_i⁻¹ S_io
+        return self._conditioned(x, tril_i, gain_t, self.loc.index_select(-1, i), self.loc.index_select(-1, o),
+                                 lambda: sub_matrix(scale, o, o), self._tril_root, part, eps)
+
+    def condition_affine(self, A: torch.Tensor, y: torch.Tensor, b: torch.Tensor | None = None,
+                         noise: float = 0.0, part: Part = "full", eps: float = DELTA_FLOOR) -> "_Mixture":
+        """Conditional mixture of ``x`` given an affine observation ``y = A x + b + ε``, ``ε ~ N(0, noise · I)``.
+
+        The Kalman form of a via point (docs/concepts.md#conditioning-a-t-mixture): per component,
+        ``m' = m + S Aᵀ G⁻¹ (y − A m − b)`` and ``C = S − S Aᵀ G⁻¹ A S`` with ``G = A S Aᵀ + noise · I``,
+        weights ``∝ π_k p_k(y | A m_k + b, G_k)``; for t components the scale is ``(ν + δ)/(ν + k) C``
+        and the df ``ν + k``. The result equals ``affine([I; A], [0; b])`` with the noise on the
+        ``y`` rows only, then ``condition`` on those rows, without forming the ``(d + k)``-dimensional
+        joint: its cost is O(K·k·d²) and the conditional scale's factor is formed only if read.
+        The noise shares each t component's mixing variable, as in :meth:`affine`.
+
+        Parameters
+        ----------
+        A: (k, d)
+            Observation rows, e.g. a ProMP basis at one phase (:meth:`torchpromp.RBFBasis.phase_map`).
+        y: (..., k)
+            A batch of observed values; broadcast against ``batch_shape``.
+        b: (k,), optional
+            Offset of the observation.
+        noise:
+            Observation variance (default 0, exact: then ``A`` needs full row rank).
+        part, eps:
+            As in :meth:`condition`.
+
+        Returns
+        -------
+        A mixture of the same family over ``x`` (event ``(d,)``) with batch_shape
+        ``broadcast(y.shape[:-1], batch_shape)``.
+        """
+        d = self.event_shape[0]
+        A = as_float_tensor(A, "A", dtype=self.loc.dtype, device=self.loc.device)
+        if A.dim() != 2 or A.shape[-1] != d:
+            raise ValueError(f"A must have shape (k, d={d}); got {tuple(A.shape)}")
+        check_finite(A, "A")
+        k = A.shape[0]
+        y = as_float_tensor(y, "y", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
+        if y.shape[-1] != k:
+            raise ValueError(f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}")
+        check_finite(y, "y")
+        noise = _check_noise(noise)
+        _check_part_eps(part, eps)
+        loc_i = self.loc @ A.mT  # (..., K, k)
+        if b is not None:
+            b = as_float_tensor(b, "b", dtype=self.loc.dtype, device=self.loc.device)
+            if b.shape != (k,):
+                raise ValueError(f"b must have shape (k={k},); got {tuple(b.shape)}")
+            check_finite(b, "b")
+            loc_i = loc_i + b
+        root = self._tril_root
+        if isinstance(self._tril_value, _PendingCholesky) and (root is None or noise == 0):
+            matrix = self._tril_value.matrix          # A S and A S Aᵀ without factoring S
+            a_scale = A @ matrix
+            prior = lambda: matrix  # noqa: E731
+        else:
+            tril = self._tril if (root is None or noise == 0) else root[..., None, None] * self._tril
+            root = root if noise == 0 else None   # root² A B Aᵀ + noise I is not a scalar times one matrix
+            projected = A @ tril                    # (..., K, k, d)
+            a_scale = projected @ tril.mT
+            prior = lambda: gram(tril)  # noqa: E731
+        g = a_scale @ A.mT  # the Cholesky factorisation reads its lower triangle only
+        if noise > 0:
+            g = g + noise * torch.eye(k, dtype=g.dtype, device=g.device)
+        tril_i = safe_cholesky(g, "A S Aᵀ + noise·I (give A full row rank or noise > 0)")
+        gain_t = torch.linalg.solve_triangular(tril_i, a_scale, upper=False)  # L_G⁻¹ A S
+        return self._conditioned(y, tril_i, gain_t, loc_i, self.loc, prior, root, part, eps)
+
+    def _conditioned(self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps) -> "_Mixture":
+        """The conditional given the factor ``L_i`` of the inputs' scale and ``L_i⁻¹ S_io``.
+
+        Parameters
+        ----------
+        x: (..., d_i)
+        tril_i: (..., K, d_i, d_i)
+        gain_t: (..., K, d_i, d_o)
+        loc_i, loc_o: (..., K, d_i), (..., K, d_o)
+            Component locations of the inputs and the outputs.
+        prior_scale:
+            Callable returning ``S_oo`` (..., K, d_o, d_o): called only if the conditional scale is read.
+        tril_root: (..., K) or None
+            Per-query scalar of factored scales (``S = root² · B``; the blocks above are ``B``'s).
+        """
+        d_in = x.shape[-1]
         # overflow-safe: for inputs so far out that δ overflows, white is 2^-k L_i⁻¹(x − m^i)
-        w = whiten(tril_i, x.unsqueeze(-2), self.loc.index_select(-1, i))  # (..., K, di)
+        w = whiten(tril_i, x.unsqueeze(-2), loc_i)  # (..., K, di)
         if w.exponent is None:
-            loc = add_rowvec_matmul(self.loc.index_select(-1, o), w.white, gain_t)
+            loc = add_rowvec_matmul(loc_o, w.white, gain_t)
         else:
             shift = torch.ldexp((w.white.unsqueeze(-2) @ gain_t).squeeze(-2), w.exponent.unsqueeze(-1))
-            loc = self.loc.index_select(-1, o) + shift
+            loc = loc_o + shift
         delta, log_delta, half_logdet_i = w.maha, w.log_maha, half_logdet(tril_i)
-        if self._tril_root is not None:
-            delta = delta / self._tril_root.square()
-            log_delta = log_delta - 2.0 * torch.log(self._tril_root)
-            half_logdet_i = half_logdet_i + i.numel() * torch.log(self._tril_root)
-        log_w = self.log_weights + self._component_log_prob(delta, half_logdet_i, i.numel(),
-                                                            log_delta)
+        if tril_root is not None:
+            delta = delta / tril_root.square()
+            log_delta = log_delta - 2.0 * torch.log(tril_root)
+            half_logdet_i = half_logdet_i + d_in * torch.log(tril_root)
+        log_w = self.log_weights + self._component_log_prob(delta, half_logdet_i, d_in, log_delta)
         log_w = torch.log_softmax(log_w, -1)
         if w.exponent is not None and bool(torch.isnan(log_w).any()):
             # every component density underflowed (a Gaussian at an input beyond float range): the
@@ -423,13 +528,13 @@ class _Mixture(Distribution):
             nearest = log_delta == log_delta.amin(-1, keepdim=True)
             limit = torch.where(nearest, self.log_weights - half_logdet_i, -math.inf)
             log_w = torch.where(torch.isnan(log_w), torch.log_softmax(limit, -1), log_w)
-        root, params = self._conditional_scale(delta, log_delta, i.numel(), part, eps)
+        root, params = self._conditional_scale(delta, log_delta, d_in, part, eps)
         # the Schur complement S_oo − S_oi S_ii⁻¹ S_io and its factor: formed on first use only
-        schur = _PendingCholesky(lambda: sub_matrix(scale, o, o) - gain_t.mT @ gain_t,
+        schur = _PendingCholesky(lambda: prior_scale() - gain_t.mT @ gain_t,
                                  "conditional scale (Schur complement)",
-                                 torch.Size((*scale.shape[:-2], o.numel(), o.numel())))
-        return self._from_parts(log_w, loc, schur, params, self._root_times(root),
-                                validate_args=self._validate_args)
+                                 torch.Size((*gain_t.shape[:-2], gain_t.shape[-1], gain_t.shape[-1])))
+        root = root if tril_root is None else tril_root * root
+        return self._from_parts(log_w, loc, schur, params, root, validate_args=self._validate_args)
 
     # ---------------------------------------------------------------- family hooks
     def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):  # pragma: no cover

@@ -1,0 +1,139 @@
+"""``condition_affine``: the Kalman form of a via point against an independent numpy/scipy closed form."""
+
+import numpy as np
+import pytest
+import scipy.stats
+import torch
+
+import torchpromp as tp
+
+F64 = torch.float64
+
+
+def random_parts(d, K, seed):
+    gen = torch.Generator().manual_seed(seed)
+    loc = torch.randn(K, d, generator=gen, dtype=F64)
+    F = torch.randn(K, d, d, generator=gen, dtype=F64)
+    scale = F @ F.mT / d + 0.1 * torch.eye(d, dtype=F64)
+    weights = torch.rand(K, generator=gen, dtype=F64) + 0.2
+    return weights / weights.sum(), loc, scale
+
+
+def reference(weights, locs, scales, dfs, A, b, y, noise):
+    """Per-component conditioning on y = A x + b + ε in numpy (explicit inverse) and scipy densities.
+
+    ``dfs`` None: Gaussian components. Returns (weights, locs, scales, dfs) of the conditional.
+    """
+    k = A.shape[0]
+    out_w, out_m, out_s, out_df = [], [], [], []
+    for j in range(len(weights)):
+        m, S = locs[j], scales[j]
+        G = A @ S @ A.T + noise * np.eye(k)
+        gain = S @ A.T @ np.linalg.inv(G)
+        r = y - A @ m - b
+        delta = r @ np.linalg.inv(G) @ r
+        C = S - gain @ A @ S
+        out_m.append(m + gain @ r)
+        if dfs is None:
+            out_s.append(C)
+            out_w.append(np.log(weights[j]) + scipy.stats.multivariate_normal(A @ m + b, G).logpdf(y))
+        else:
+            nu = dfs[j]
+            out_s.append((nu + delta) / (nu + k) * C)
+            out_df.append(nu + k)
+            out_w.append(np.log(weights[j]) + scipy.stats.multivariate_t(A @ m + b, G, df=nu).logpdf(y))
+    log_w = np.array(out_w)
+    return np.exp(log_w - np.logaddexp.reduce(log_w)), np.array(out_m), np.array(out_s), out_df
+
+
+def check_against_reference(cond, ref, query=()):
+    w, m, s, df = ref
+    np.testing.assert_allclose(cond.weights[query].numpy(), w, rtol=1e-9, atol=1e-13)
+    np.testing.assert_allclose(cond.loc[query].numpy(), m, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(cond.scale[query].numpy(), s, rtol=1e-8, atol=1e-10)
+    if df:
+        np.testing.assert_allclose(cond.df[query].numpy(), df, rtol=1e-12)
+
+
+@pytest.mark.parametrize("family", ["t", "gaussian"])
+@pytest.mark.parametrize("noise", [0.0, 0.05])
+def test_matches_the_closed_form_for_a_batch_of_observations(family, noise):
+    d, K, k = 7, 3, 2
+    weights, loc, scale = random_parts(d, K, seed=1)
+    dfs = torch.tensor([4.0, 7.5, 12.0], dtype=F64)
+    if family == "t":
+        mix = tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale))
+    else:
+        mix = tp.GaussianMixture(weights, loc, scale)
+    gen = torch.Generator().manual_seed(2)
+    A = torch.randn(k, d, generator=gen, dtype=F64)
+    b = torch.randn(k, generator=gen, dtype=F64)
+    y = torch.randn(5, k, generator=gen, dtype=F64) * 2
+    cond = mix.condition_affine(A, y, b=b, noise=noise)
+    assert cond.batch_shape == (5,) and cond.event_shape == (d,)
+    for q in range(5):
+        ref = reference(weights.numpy(), loc.numpy(), scale.numpy(), None if family == "gaussian" else dfs.numpy(),
+                        A.numpy(), b.numpy(), y[q].numpy(), noise)
+        check_against_reference(cond, ref, q)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.1])
+def test_a_conditioned_mixture_conditions_again_like_its_dense_form(noise):
+    """On the factored scales of a conditional (a pending Schur factor and a per-query scalar)."""
+    d, K = 8, 2
+    weights, loc, scale = random_parts(d, K, seed=3)
+    dfs = torch.tensor([5.0, 9.0], dtype=F64)
+    mix = tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale))
+    x = torch.tensor([[0.3, -1.0], [2.5, 0.4], [-3.0, 1.0]], dtype=F64)
+    first = mix.condition([0, 5], x)                      # batch (3,), event 6
+    gen = torch.Generator().manual_seed(4)
+    A = torch.randn(2, 6, generator=gen, dtype=F64)
+    y = torch.randn(3, 2, generator=gen, dtype=F64)
+    cond = first.condition_affine(A, y, noise=noise)
+    for q in range(3):
+        ref = reference(first.weights[q].numpy(), first.loc[q].numpy(), first.scale[q].numpy(),
+                        first.df[q].numpy(), A.numpy(), np.zeros(2), y[q].numpy(), noise)
+        check_against_reference(cond, ref, q)
+
+
+def test_gradients_in_the_observation_match_finite_differences():
+    weights, loc, scale = random_parts(5, 2, seed=6)
+    mix = tp.StudentTMixture(weights, torch.tensor([6.0, 3.0], dtype=F64), loc, torch.linalg.cholesky(scale))
+    A = torch.randn(2, 5, generator=torch.Generator().manual_seed(7), dtype=F64)
+    y = torch.tensor([[0.2, -0.4], [1.5, 0.3]], dtype=F64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda v: mix.condition_affine(A, v, noise=0.01).mean, (y,))
+    assert torch.autograd.gradcheck(lambda v: mix.condition_affine(A, v).mixture_covariance, (y,))
+
+
+def test_a_via_point_agrees_with_movement_primitives():
+    promp_module = pytest.importorskip("movement_primitives.promp")
+    n_dims, n_weights = 2, 8
+    d = n_dims * n_weights
+    _, loc, scale = random_parts(d, 1, seed=8)
+    peer = promp_module.ProMP(n_dims, n_weights)
+    peer.from_weight_distribution(loc[0].numpy(), scale[0].numpy())
+    psi = torch.tensor(peer._rbfs_1d_point(0.6, 1.0), dtype=F64)
+    A = torch.block_diag(*[psi[None]] * n_dims)            # dimension-major weights, as movement_primitives
+    y = np.array([0.3, -0.2])
+    theirs = peer.condition_position(y, 1e-4 * np.eye(n_dims), t=0.6)
+    ours = tp.GaussianMixture(torch.ones(1, dtype=F64), loc, scale).condition_affine(A, torch.tensor(y), noise=1e-4)
+    np.testing.assert_allclose(ours.loc[0].numpy(), theirs.weight_mean, atol=1e-10)
+    np.testing.assert_allclose(ours.scale[0].numpy(), theirs.weight_cov, atol=1e-10)
+
+
+def test_bad_inputs_are_named():
+    weights, loc, scale = random_parts(4, 2, seed=9)
+    mix = tp.GaussianMixture(weights, loc, scale)
+    A = torch.ones(1, 4, dtype=F64)
+    with pytest.raises(ValueError, match="A must have shape"):
+        mix.condition_affine(torch.ones(1, 3, dtype=F64), torch.zeros(1))
+    with pytest.raises(ValueError, match="y must have trailing dimension k=1"):
+        mix.condition_affine(A, torch.zeros(2))
+    with pytest.raises(ValueError, match="b must have shape"):
+        mix.condition_affine(A, torch.zeros(1), b=torch.zeros(2))
+    with pytest.raises(ValueError, match="noise must be a finite variance"):
+        mix.condition_affine(A, torch.zeros(1), noise=-1.0)
+    with pytest.raises(ValueError, match="y"):
+        mix.condition_affine(A, torch.tensor([float("nan")]))
+    with pytest.raises(ValueError, match="full row rank or noise > 0"):
+        mix.condition_affine(torch.ones(2, 4, dtype=F64), torch.zeros(2))
