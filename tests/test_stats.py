@@ -180,6 +180,26 @@ def test_forest_plot_draws_each_sample_with_the_criterion_line(tmp_path):
                            tmp_path / "none.png")
 
 
+def test_forest_plot_draws_shares_against_the_paper_value(tmp_path):
+    """A "value" claim (Fig 7's share of IM choices) gets its own panel, one row (no goal set)."""
+    import matplotlib.image
+
+    rng = np.random.default_rng(0)
+    (tmp_path / "s").mkdir()
+    with open(tmp_path / "s" / "fig7.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, ["strategy", "n_init", "rep", "iteration", "modality", "task_cost"])
+        writer.writeheader()
+        for rep in range(6):
+            for it in range(1, 21):
+                writer.writerow(dict(strategy="choice", n_init=2, rep=rep, iteration=it, task_cost="",
+                                     modality="intrinsic" if rng.random() < 0.36 else "imitation"))
+    claims = [c for c in stats.PAPER_CLAIMS if c.figure == "fig7"]
+    png = report.forest_plot([tmp_path / "s"], claims, tmp_path / "share.png")
+    image = matplotlib.image.imread(png)
+    assert image.shape[0] < 300          # one panel with one row, not one row per goal set
+    assert "IM is chosen about 36 %" in report.claims_table([tmp_path / "s"], claims)
+
+
 def test_identical_queries_counts_shared_requests_until_the_first_difference():
     rows = []
     for rep in range(3):

@@ -117,8 +117,10 @@ def forest_plot(samples: Sequence[str | Path], claims: Sequence[Claim], path: st
     """One row per (claim, goal set): each sample's estimate with its 95 % interval, and the line the
     criterion compares with (0 for a paired difference in cm, the threshold of a ratio).
 
-    Only the claims with a ``"difference"`` or ``"ratio"`` statistic that some sample measured are
-    drawn. Returns the path of the PNG.
+    Claims are drawn in three panels by statistic: paired differences (cm), ratios of mean costs,
+    and values with a paper value (a share or a ratio to the start: the line is the paper's value,
+    which the interval must contain). Only claims that some sample measured are drawn. Returns the
+    path of the PNG.
     """
     import matplotlib
 
@@ -129,16 +131,19 @@ def forest_plot(samples: Sequence[str | Path], claims: Sequence[Claim], path: st
     judged = _Samples(folders)
     entries = []   # (label, statistic, reference, [(sample index, interval, holds)])
     for claim in claims:
-        if claim.statistic not in ("difference", "ratio"):
+        kind = "value" if claim.kind == "value" else claim.statistic
+        if kind not in ("difference", "ratio", "value"):
             continue
-        for metric, where in _METRICS.items():
+        metrics = list(_METRICS.items())[:1] if claim.statistic in _SINGLE else _METRICS.items()
+        for metric, where in metrics:
             found = [(i, r.interval, r.holds) for i, r in enumerate(judged.judge(claim, metric)) if r is not None]
             if found:
-                reference = 0.0 if claim.statistic == "difference" else claim.paper_value
-                entries.append((f"{claim.text} — {where}", claim.statistic, reference, found))
+                reference = 0.0 if kind == "difference" else claim.paper_value
+                label = claim.text if claim.statistic in _SINGLE else f"{claim.text} — {where}"
+                entries.append((label, kind, reference, found))
     if not entries:
         raise ValueError("none of the claims is measured in the samples: nothing to plot")
-    panels = [k for k in ("difference", "ratio") if any(e[1] == k for e in entries)]
+    panels = [k for k in ("difference", "ratio", "value") if any(e[1] == k for e in entries)]
     heights = [sum(e[1] == k for e in entries) for k in panels]
     fig, axes = plt.subplots(len(panels), 1, figsize=(11, 1.2 + 0.42 * sum(heights)),
                              gridspec_kw={"height_ratios": heights}, squeeze=False)
@@ -158,9 +163,10 @@ def forest_plot(samples: Sequence[str | Path], claims: Sequence[Claim], path: st
             ax.plot([reference * scale] * 2, [y - 0.4, y + 0.4], color="k", lw=1.2)
         ax.set_yticks(range(len(rows)), [e[0] for e in rows], fontsize=7)
         ax.invert_yaxis()
-        ax.set_xlabel("paired difference of task cost (cm), 95 % t interval; criterion: interval left of the bar"
-                      if kind == "difference" else
-                      "ratio of mean task costs, 95 % paired bootstrap interval; criterion: interval left of the bar")
+        ax.set_xlabel({"difference": "paired difference of task cost (cm), 95 % t interval; bar: 0",
+                       "ratio": "ratio of mean task costs, 95 % paired bootstrap interval; bar: the threshold",
+                       "value": "share or ratio to the start, 95 % interval; criterion: interval contains "
+                                "the bar (the paper's value)"}[kind])
         ax.grid(axis="x", alpha=0.3)
         ax.legend(fontsize=7, loc="best")
     axes[0, 0].set_title(title or "Claims judged per sample of repetition seeds")
