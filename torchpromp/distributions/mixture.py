@@ -342,6 +342,15 @@ class _Mixture(Distribution):
         return self._from_parts(self.log_weights, self.loc.index_select(-1, i), tril, self._params,
                                 self._tril_root, validate_args=self._validate_args)
 
+    def _linear_map(self, A, batched: bool) -> torch.Tensor:
+        """``A`` as a finite tensor of this mixture's dtype and device with ``d`` columns:
+        ``(..., k, d)`` if ``batched``, else ``(k, d)``."""
+        d = self.event_shape[0]
+        A = as_float_tensor(A, "A", dtype=self.loc.dtype, device=self.loc.device, min_dim=2)
+        if A.shape[-1] != d or (not batched and A.dim() != 2):
+            raise ValueError(f"A must have shape ({'..., ' if batched else ''}k, d={d}); got {tuple(A.shape)}")
+        return check_finite(A, "A")
+
     def affine(self, A: torch.Tensor, b: torch.Tensor | None = None, noise: float = 0.0) -> "_Mixture":
         """Distribution of ``A x + b + ε`` with ``ε ~ N(0, noise · I)`` folded into each scale.
 
@@ -354,11 +363,7 @@ class _Mixture(Distribution):
             Variance of isotropic via-point noise added to ``A S Aᵀ`` (default 0); required > 0 when
             ``A`` does not have full row rank.
         """
-        d = self.event_shape[0]
-        A = as_float_tensor(A, "A", dtype=self.loc.dtype, device=self.loc.device, min_dim=2)
-        if A.shape[-1] != d:
-            raise ValueError(f"A must have shape (..., k, d={d}); got {tuple(A.shape)}")
-        check_finite(A, "A")
+        A = self._linear_map(A, batched=True)
         noise = _check_noise(noise)
         A_ = A.unsqueeze(-3)  # (..., 1, k, d)
         loc = (A_ @ self.loc.unsqueeze(-1)).squeeze(-1)
@@ -455,11 +460,7 @@ class _Mixture(Distribution):
         A mixture of the same family over ``x`` (event ``(d,)``) with batch_shape
         ``broadcast(y.shape[:-1], batch_shape)``.
         """
-        d = self.event_shape[0]
-        A = as_float_tensor(A, "A", dtype=self.loc.dtype, device=self.loc.device)
-        if A.dim() != 2 or A.shape[-1] != d:
-            raise ValueError(f"A must have shape (k, d={d}); got {tuple(A.shape)}")
-        check_finite(A, "A")
+        A = self._linear_map(A, batched=False)
         k = A.shape[0]
         y = as_float_tensor(y, "y", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
         if y.shape[-1] != k:
