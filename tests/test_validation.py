@@ -40,3 +40,13 @@ def test_interior_grid_is_the_cell_centres():
     assert active.box_grid(bounds, 1, interior=True).tolist() == [[1.0, 0.0]]
     with pytest.raises(ValueError, match="grid size"):
         active.box_grid(bounds, 1)
+
+
+def test_check_iterations_sorts_dedups_and_names_bad_entries():
+    from torchpromp._validation import check_iterations
+
+    assert check_iterations([10, 5, 5, np.int64(20)], "eval_at") == (5, 10, 20)
+    with pytest.raises(TypeError, match="eval_at must be a collection"):
+        check_iterations("5,10", "eval_at")
+    with pytest.raises(ValueError, match="eval_at entries must be an integer >= 1; got 0"):
+        check_iterations((0, 5), "eval_at")

@@ -7,6 +7,7 @@ valid, so a user never meets a silent NaN or a Cholesky traceback deep inside th
 from __future__ import annotations
 
 import numbers
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -95,6 +96,17 @@ def check_int(value: Any, name: str, minimum: int = 0) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
     return int(value)
+
+
+def check_iterations(value: Any, name: str) -> tuple[int, ...]:
+    """``value``, a collection of iteration numbers ``>= 1``, as a sorted tuple without repeats.
+
+    A string or a single number is a ``TypeError`` (``"5,10"`` is not the collection ``(5, 10)``).
+    """
+    if isinstance(value, (str, bytes)) or not isinstance(value, Collection):
+        raise TypeError(f"{name} must be a collection of iteration numbers, e.g. (5, 10); "
+                        f"got {type(value).__name__}")
+    return tuple(sorted({check_int(it, f"{name} entries", 1) for it in value}))
 
 
 def check_finite(tensor: torch.Tensor, name: str) -> torch.Tensor:

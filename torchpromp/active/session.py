@@ -19,7 +19,7 @@ from typing import Any
 
 import torch
 
-from .._validation import as_float_tensor, check_finite, check_int
+from .._validation import as_float_tensor, check_finite, check_int, check_iterations
 from ..task import Task
 from .modalities import MODALITIES, Modality, _session_task, choose_modality, make_modality
 
@@ -27,16 +27,6 @@ __all__ = ["STRATEGIES", "Learner", "LearningResult", "learn", "run_session", "t
 
 #: Strategy names; any modality name also works and means "always that modality".
 STRATEGIES = ("active", "random")
-
-
-def _check_iterations(evaluate_at: Collection[int] | None) -> frozenset[int] | None:
-    """``evaluate_at`` as a set of iteration numbers >= 1 (None stays None)."""
-    if evaluate_at is None:
-        return None
-    if isinstance(evaluate_at, (str, bytes)) or not isinstance(evaluate_at, Collection):
-        raise TypeError(f"evaluate_at must be a collection of iteration numbers, e.g. (5, 10); "
-                        f"got {type(evaluate_at).__name__}")
-    return frozenset(check_int(it, "evaluate_at entries", 1) for it in evaluate_at)
 
 
 def _check_strategy(strategy: str, modalities: Mapping[str, Modality]) -> None:
@@ -149,7 +139,7 @@ class Learner:
             None if n_iterations is None else check_int(n_iterations, "n_iterations", 0)
         )
         self.evaluate_every = check_int(evaluate_every, "evaluate_every", 1)
-        self.evaluate_at = _check_iterations(evaluate_at)
+        self.evaluate_at = None if evaluate_at is None else frozenset(check_iterations(evaluate_at, "evaluate_at"))
         if task is not None:
             trajs = task.check_trajectories(trajectories)
         else:

@@ -7,7 +7,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 
-from .._validation import check_int
+from .._validation import check_int, check_iterations
 
 __all__ = ["Settings", "FIGURE_NAMES", "OPTIMIZERS", "settings_for"]
 
@@ -132,7 +132,7 @@ def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
         if key in params:  # counts and seeds: integers (2.5 repetitions or seed -1 mean nothing)
             params[key] = check_int(params[key], key, low)
     if params.get("eval_at") is not None:
-        params["eval_at"] = tuple(sorted({check_int(it, "eval_at entries", 1) for it in params["eval_at"]}))
+        params["eval_at"] = check_iterations(params["eval_at"], "eval_at")
         if not params["eval_at"]:
             raise ValueError("eval_at must name at least one iteration >= 1, e.g. (5, 10, 15, 20)")
     settings = Settings(figure=figure, **params)
