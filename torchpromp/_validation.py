@@ -109,6 +109,32 @@ def check_iterations(value: Any, name: str) -> tuple[int, ...]:
     return tuple(sorted({check_int(it, f"{name} entries", 1) for it in value}))
 
 
+def check_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
+    """A box ``(2, q)`` (row 0 the lower, row 1 the upper corner, ``q >= 1``) as a float tensor copy.
+
+    ``ValueError`` naming ``name`` for another shape, non-finite entries or a lower edge that is not
+    strictly below the upper one. A ``(q, 2)`` table of ``(lower, upper)`` pairs gets a hint to
+    transpose it; for ``q = 2`` both layouts have the same shape, and a pairs table is caught only
+    where the ``(2, q)`` reading gives ``lower >= upper``.
+    """
+    box = as_float_tensor(bounds, name, dtype=dtype)
+    if box.dim() != 2 or box.shape[0] != 2 or box.shape[1] == 0:
+        hint = ""
+        if box.dim() == 2 and box.shape[1] == 2 and box.shape[0] > 0:
+            hint = f"; this looks like a ({box.shape[0]}, 2) table of (lower, upper) pairs: pass {name}.T"
+        raise ValueError(f"{name} must have shape (2, q): row 0 the lower and row 1 the upper limits, q >= 1; "
+                         f"got shape {tuple(box.shape)}{hint}")
+    check_finite(box, name)
+    bad = box[0] >= box[1]
+    if bad.any():
+        hint = ""
+        if box.shape[1] == 2 and bool((box[:, 0] < box[:, 1]).all()):
+            hint = f" (it looks like a (2, 2) table of (lower, upper) pairs: pass {name}.T)"
+        raise ValueError(f"{name} must have lower < upper in every dimension (row 0 lower, row 1 upper); "
+                         f"violated in dimension(s) {bad.nonzero().flatten().tolist()}: {box.tolist()}{hint}")
+    return box.clone()
+
+
 def check_finite(tensor: torch.Tensor, name: str) -> torch.Tensor:
     """Raise ``ValueError`` if ``tensor`` holds NaN or infinity."""
     if not torch.isfinite(tensor).all():

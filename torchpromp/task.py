@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 import torch
 
-from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int
+from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_box, check_finite, check_int
 
 __all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "goal_set"]
 
@@ -42,23 +42,11 @@ __all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "goal_set"]
 def as_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
     """Validate a box ``(2, q)``: row 0 the lower corner, row 1 the upper corner -> float tensor copy.
 
-    Raises ``ValueError`` naming ``name`` for another shape, non-finite entries or a lower edge that
-    is not strictly below the upper one.
+    Raises ``ValueError`` naming ``name`` for another shape (with a hint where it looks like a table
+    of ``(lower, upper)`` pairs), non-finite entries or a lower edge that is not strictly below the
+    upper one.
     """
-    box = as_float_tensor(bounds, name, dtype=dtype)
-    if box.dim() != 2 or box.shape[0] != 2 or box.shape[1] < 1:
-        raise ValueError(
-            f"{name} must be a (2, q) tensor (row 0 lower corner, row 1 upper corner, q >= 1); "
-            f"got shape {tuple(box.shape)}"
-        )
-    check_finite(box, name)
-    bad = (box[0] >= box[1]).nonzero().flatten().tolist()
-    if bad:
-        raise ValueError(
-            f"{name} must have lower < upper in every dimension (row 0 < row 1); not so in "
-            f"dimension(s) {bad}: {box.tolist()}"
-        )
-    return box.clone()
+    return check_box(bounds, name, dtype)
 
 
 def box_from_pairs(

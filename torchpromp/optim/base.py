@@ -18,7 +18,7 @@ from typing import Any, Callable, Iterator, NamedTuple, Protocol
 
 import torch
 
-from .._validation import as_float_tensor, check_finite, check_int
+from .._validation import check_box, check_int
 
 __all__ = [
     "OptimizationResult",
@@ -109,28 +109,7 @@ def validate_bounds(bounds: Any) -> torch.Tensor:
         If the shape is not ``(2, q)`` with ``q >= 1``, an entry is not finite, or
         ``lower >= upper`` in some dimension.
     """
-    box = as_float_tensor(bounds, "bounds", dtype=torch.float64)
-    if box.dim() != 2 or box.shape[0] != 2 or box.shape[1] == 0:
-        hint = ""
-        if box.dim() == 2 and box.shape[1] == 2 and box.shape[0] > 0:
-            hint = (f"; this looks like a ({box.shape[0]}, 2) table of (lower, upper) pairs: "
-                    "pass bounds.T")
-        raise ValueError(
-            f"bounds must have shape (2, q): row 0 the lower and row 1 the upper limits; "
-            f"got shape {tuple(box.shape)}{hint}"
-        )
-    check_finite(box, "bounds")
-    bad = box[0] >= box[1]
-    if bad.any():
-        dims = bad.nonzero().flatten().tolist()
-        hint = ""
-        if box.shape[1] == 2 and bool((box[:, 0] < box[:, 1]).all()):
-            hint = " (it looks like a (2, 2) table of (lower, upper) pairs: pass bounds.T)"
-        raise ValueError(
-            f"bounds must have lower < upper in every dimension (row 0 lower, row 1 upper); "
-            f"violated in dimension(s) {dims}{hint}"
-        )
-    return box
+    return check_box(bounds, "bounds", torch.float64)
 
 
 def box_corners(bounds: torch.Tensor) -> torch.Tensor:
