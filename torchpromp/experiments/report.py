@@ -140,6 +140,8 @@ def forest_plot(samples: Sequence[str | Path], claims: Sequence[Claim], path: st
             if found:
                 reference = 0.0 if kind == "difference" else claim.paper_value
                 label = claim.text if claim.statistic in _SINGLE else f"{claim.text} — {where}"
+                if claim.statistic == "difference" and claim.b is None:
+                    label += " (start − end)"
                 entries.append((label, kind, reference, found))
     if not entries:
         raise ValueError("none of the claims is measured in the samples: nothing to plot")
