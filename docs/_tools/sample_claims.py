@@ -2,7 +2,8 @@
 
 ``python docs/_tools/sample_claims.py`` reads the per-repetition CSVs of
 ``docs/figures/samples/seed{0,1}`` (the paper's strategies of Figs 4-8, 20 repetitions) and
-``seed{0,1}_la`` (with the look-ahead rule, 12 repetitions) and ``seed0_gp`` (the GP
+``seed{0,1}_la`` (with the look-ahead rule, 12 repetitions), ``seed0_gp`` (the GP
+variance baseline, 12 repetitions, one sample) and ``seed0_nipv`` (the GP integrated-variance
 baseline, 12 repetitions, one sample) and writes the claims tables, the
 identical-requests table, ``claims.png`` and ``lookahead.png`` beside them.
 """
@@ -20,6 +21,7 @@ def main() -> None:
     paper = [SAMPLES / "seed0", SAMPLES / "seed1"]
     beyond = [SAMPLES / "seed0_la", SAMPLES / "seed1_la"]
     gp = [SAMPLES / "seed0_gp"]
+    nipv = [SAMPLES / "seed0_nipv"]
     fig4 = [c for c in stats.PAPER_CLAIMS if c.figure == "fig4"]
     later = [c for c in stats.PAPER_CLAIMS if c.figure in ("fig5", "fig6", "fig7", "fig8")]
     text = ["# The paper's claims on two samples of repetition seeds", "",
@@ -35,6 +37,9 @@ def main() -> None:
             report.claims_table(beyond, [c for c in stats.BEYOND_CLAIMS if c.a == "il_lookahead"]),
             "## Beyond the paper: the GP baseline of largest posterior variance (12 repetitions, one sample)", "",
             report.claims_table(gp, [c for c in stats.BEYOND_CLAIMS if c.b == "il_gp_variance"]),
+            "## Beyond the paper: the GP baseline of largest integrated variance reduction "
+            "(12 repetitions, one sample)", "",
+            report.claims_table(nipv, [c for c in stats.BEYOND_CLAIMS if c.b == "il_gp_nipv"]),
             "## Identical requests of active IL and minimum likelihood", "",
             "Repetitions with the same query at that iteration / with the same queries at every iteration",
             "so far / measured.", "", report.identical_requests_table(paper)]
