@@ -206,7 +206,7 @@ class GPImitationModality(Modality):
         if rule not in ("variance", "nipv"):
             raise ValueError(f"rule must be 'variance' or 'nipv'; got {rule!r}")
         self.oracle, self.rule, self.optimizer = oracle, rule, _check_optimizer(optimizer)
-        self.bounds = validate_bounds(as_float_tensor(bounds, "bounds", dtype=torch.float64))
+        self.bounds = validate_bounds(bounds)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
         from ..optim import maximize

@@ -18,13 +18,14 @@ VB-EM loop treats them like the other fitted tensors.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import torch
 
 from .._validation import safe_cholesky
 
-__all__ = ["DenseCovariance", "LowRankCovariance", "component_blocks", "half_logdet", "per_data_set"]
+__all__ = ["DenseCovariance", "LowRankCovariance", "centred_blocks", "component_blocks", "half_logdet",
+           "per_data_set"]
 
 #: Elements of a ``(B, k, N, d)`` temporary (doubles: 512 KiB) that the dense E- and M-steps let
 #: stay in a core's cache: they take as many components at a time as fit.
@@ -36,6 +37,14 @@ def component_blocks(n_components: int, per_component: int) -> list[slice]:
     components (at least one)."""
     size = max(1, CACHE_ELEMENTS // max(1, per_component))
     return [slice(k, min(k + size, n_components)) for k in range(0, n_components, size)]
+
+
+def centred_blocks(X: torch.Tensor, means: torch.Tensor) -> Iterator[tuple[slice, torch.Tensor]]:
+    """``(blk, X − means[:, blk])`` over :func:`component_blocks`: the differences ``(B, k, N, d)`` of
+    ``X`` ``(B, N, d)`` to a few of the ``means`` ``(B, K, d)`` at a time, so that they stay in cache."""
+    B, N, d = X.shape
+    for blk in component_blocks(means.shape[1], B * N * d):
+        yield blk, X[:, None] - means[:, blk, None]
 
 
 def half_logdet(cholesky: torch.Tensor) -> torch.Tensor:
@@ -83,7 +92,7 @@ class DenseCovariance:
 
         ``N_k S_k = Σ_n r_nk (x_n − x̄_k)(x_n − x̄_k)ᵀ`` (10.53) is formed as sklearn does,
         ``(r_k ∘ D_k)ᵀ D_k`` with the centred data ``D_k``, a few components at a time
-        (:func:`component_blocks`) so that the differences stay in cache.
+        (:func:`centred_blocks`).
 
         Parameters
         ----------
@@ -101,10 +110,9 @@ class DenseCovariance:
         nu: (B, K)
             ``ν_k`` (10.63).
         """
-        B, N, d = X.shape
+        B, _, d = X.shape
         cov = X.new_empty((B, means.shape[1], d, d))
-        for blk in component_blocks(means.shape[1], B * N * d):
-            diff = X[:, None] - means[:, blk, None]  # (B, k, N, d)
+        for blk, diff in centred_blocks(X, means):
             cov[:, blk] = (resp.mT[:, blk, :, None] * diff).mT @ diff
         cov += shift_rows[..., :, None] * shift_rows[..., None, :]
         if isinstance(prior, torch.Tensor):
@@ -123,12 +131,11 @@ class DenseCovariance:
     def mahalanobis(self, X: torch.Tensor, means: torch.Tensor) -> torch.Tensor:
         """``uᵀ Σ_k⁻¹ u`` ``(B, K, N)`` for ``u = x_n − m_k``, ``X`` ``(B, N, d)``, ``means`` ``(B, K, d)``.
 
-        A few components at a time (:func:`component_blocks`), so that the differences stay in cache.
+        A few components at a time (:func:`centred_blocks`).
         """
-        B, N, d = X.shape
+        B, N, _ = X.shape
         out = X.new_empty((B, means.shape[1], N))
-        for blk in component_blocks(means.shape[1], B * N * d):
-            diff = X[:, None] - means[:, blk, None]  # (B, k, N, d)
+        for blk, diff in centred_blocks(X, means):
             z = torch.linalg.solve_triangular(self._cholesky[:, blk], diff.mT, upper=False)  # (B, k, d, N)
             out[:, blk] = z.square().sum(-2)
         return out

@@ -351,6 +351,16 @@ class _Mixture(Distribution):
             raise ValueError(f"A must have shape ({'..., ' if batched else ''}k, d={d}); got {tuple(A.shape)}")
         return check_finite(A, "A")
 
+    def _offset(self, b, k: int, batched: bool) -> torch.Tensor:
+        """``b`` as a finite tensor of this mixture's dtype and device: ``(..., k)`` if ``batched``,
+        else ``(k,)``."""
+        b = as_float_tensor(b, "b", dtype=self.loc.dtype, device=self.loc.device, min_dim=1 if batched else 0)
+        if batched and b.shape[-1] != k:
+            raise ValueError(f"b must have trailing dimension {k} (rows of A); got {tuple(b.shape)}")
+        if not batched and b.shape != (k,):
+            raise ValueError(f"b must have shape (k={k},); got {tuple(b.shape)}")
+        return check_finite(b, "b")
+
     def affine(self, A: torch.Tensor, b: torch.Tensor | None = None, noise: float = 0.0) -> "_Mixture":
         """Distribution of ``A x + b + ε`` with ``ε ~ N(0, noise · I)`` folded into each scale.
 
@@ -368,11 +378,7 @@ class _Mixture(Distribution):
         A_ = A.unsqueeze(-3)  # (..., 1, k, d)
         loc = (A_ @ self.loc.unsqueeze(-1)).squeeze(-1)
         if b is not None:
-            b = as_float_tensor(b, "b", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
-            if b.shape[-1] != A.shape[-2]:
-                raise ValueError(f"b must have trailing dimension {A.shape[-2]} (rows of A); got {tuple(b.shape)}")
-            check_finite(b, "b")
-            loc = loc + b.unsqueeze(-2)
+            loc = loc + self._offset(b, A.shape[-2], batched=True).unsqueeze(-2)
         if isinstance(self._tril_value, _PendingCholesky):  # A S Aᵀ without factoring S
             scale = A_ @ self._tril_value.matrix @ A_.mT
             scale = 0.5 * (scale + scale.mT)
@@ -470,11 +476,7 @@ class _Mixture(Distribution):
         _check_part_eps(part, eps)
         loc_i = self.loc @ A.mT  # (..., K, k)
         if b is not None:
-            b = as_float_tensor(b, "b", dtype=self.loc.dtype, device=self.loc.device)
-            if b.shape != (k,):
-                raise ValueError(f"b must have shape (k={k},); got {tuple(b.shape)}")
-            check_finite(b, "b")
-            loc_i = loc_i + b
+            loc_i = loc_i + self._offset(b, k, batched=False)
         root = self._tril_root
         if isinstance(self._tril_value, _PendingCholesky) and (root is None or noise == 0):
             matrix = self._tril_value.matrix          # A S and A S Aᵀ without factoring S
