@@ -14,7 +14,9 @@ Only the two sums over m cost O(d_o) per query and pair. Two evaluations of them
   products over chunks of 8 (one log per 8 terms). A custom autograd function recomputes ``1/u``
   in the backward pass instead of storing it, so memory stays O(block · P) with gradients.
   Eigenvalues equal to ~1e-10 (relative) are merged first: Schur complements sharing a prior part
-  (a BGMM predictive: prior + low-rank scatter) leave a few distinct values out of d_o. Where
+  (a BGMM predictive: prior + low-rank scatter) leave a few distinct values out of d_o. Values
+  left single still go into chunk products; only repeated ones take a log each, times their
+  multiplicity (a low-rank-plus-ridge pair: ~80 single values and one shared ridge value). Where
   many distinct values remain (general scales), both sums, functions of the one scalar
   ``t = s / c`` per pair and query, are compressed once per model into a few poles (see
   :class:`RationalFit`), validated to ``RATIONAL_RTOL``;
@@ -118,46 +120,46 @@ class RationalFit:
         return mu, rho, rho_log, error
 
 
-def _log_sum(u: torch.Tensor, counts: torch.Tensor | None, log_bound: float) -> torch.Tensor:
-    """``Σ_m n_m log u_m`` over axis -2: with counts (..., 1, G) a weighted sum of logs; without
-    (all n_m = 1), one log per chunk of CHUNK products when they stay inside float64 range."""
-    if counts is not None:
-        return (counts @ u.log()).squeeze(-2)
+def _log_sum(u: torch.Tensor, n_single: int, counts: torch.Tensor | None, log_bound: float) -> torch.Tensor:
+    """``Σ_m n_m log u_m`` over axis -2 (..., G, N) -> (..., N): the first ``n_single`` values
+    (a multiple of CHUNK, each n_m = 1) by one log per chunk of CHUNK products when they stay
+    inside float64 range; the rest weighted by ``counts (..., 1, G − n_single)``."""
+    single, repeated = u[..., :n_single, :], u[..., n_single:, :]
     if CHUNK * log_bound > LOG_MARGIN * math.log(torch.finfo(u.dtype).max):
-        return u.log().sum(-2)
-    return u.unflatten(-2, (-1, CHUNK)).prod(-2).log().sum(-2)
+        total = single.log().sum(-2)
+    else:
+        total = single.unflatten(-2, (-1, CHUNK)).prod(-2).log_().sum(-2)
+    if counts is not None:
+        total = total + (counts @ repeated.log()).squeeze(-2)
+    return total
 
 
 class _QuadraticPairSums(torch.autograd.Function):
     """``(Σ_m n_m log(c + s λ_m), Q @ (1/(c + s λ)))``, differentiable in ``s`` only.
 
-    s (..., P, 1, N), lam_one (..., P, G, 2) (``[λ, 1]``, so that ``u = [λ, 1] @ [s; c]`` is one
-    product), q and q_lam (..., P, F, G), lam_counts (..., P, 1, G) (``n_m λ_m``), counts
-    (..., P, 1, G) or None (all ones) -> (..., P, N), (..., P, F, N).
+    s (..., P, 1, N), lam (..., P, G, 1), q and q_lam (..., P, F, G), lam_counts (..., P, 1, G)
+    (``n_m λ_m``); the first ``n_single`` values have n_m = 1, the others ``counts``
+    (..., P, 1, G − n_single) or there are none (None) -> (..., P, N), (..., P, F, N).
     ``1/u`` is recomputed in the backward pass rather than stored.
     """
 
     @staticmethod
-    def _u(lam_one, s, c):
-        return lam_one @ torch.cat([s, torch.full_like(s, c)], -2)
-
-    @staticmethod
-    def forward(ctx, s, c: float, lam_one, lam_max: float, q, q_lam, lam_counts, counts):
-        u = _QuadraticPairSums._u(lam_one, s, c)
+    def forward(ctx, s, c: float, lam, lam_max: float, q, q_lam, lam_counts, n_single: int, counts):
+        u = (lam * s).add_(c)
         log_bound = max(abs(math.log(c)), math.log(c + float(s.max()) * lam_max)) if s.numel() else 0.0
-        log_sum = _log_sum(u, counts, log_bound)
+        log_sum = _log_sum(u, n_single, counts, log_bound)
         moments = q @ u.reciprocal_()
-        ctx.save_for_backward(s, lam_one, q_lam, lam_counts)
+        ctx.save_for_backward(s, lam, q_lam, lam_counts)
         ctx.c = c
         return log_sum, moments
 
     @staticmethod
     def backward(ctx, grad_log_sum, grad_moments):
-        s, lam_one, q_lam, lam_counts = ctx.saved_tensors
-        w = _QuadraticPairSums._u(lam_one, s, ctx.c).reciprocal_()
+        s, lam, q_lam, lam_counts = ctx.saved_tensors
+        w = (lam * s).add_(ctx.c).reciprocal_()
         grad_s = grad_log_sum.unsqueeze(-2) * (lam_counts @ w)
         grad_s = grad_s - (grad_moments * (q_lam @ w.mul_(w))).sum(-2, keepdim=True)
-        return grad_s, None, None, None, None, None, None, None
+        return grad_s, None, None, None, None, None, None, None, None
 
 
 def cluster_eigenvalues(lam: torch.Tensor, rtol: float = CLUSTER_RTOL) -> torch.Tensor:
@@ -229,19 +231,46 @@ class PairTerms:
         if n_groups > RATIONAL_MIN_VALUES and self._setup_rational(lam, q):
             return
         if n_groups < self.d_out:
-            # merged eigenvalues: the group's mean λ (first-order exact for Σ log u), summed moments,
-            # multiplicities; groups a pair does not use keep λ = 0, no moments and count 0
-            counts = torch.zeros_like(lam[..., :n_groups]).scatter_add(-1, groups, torch.ones_like(lam))
-            lam_g = torch.zeros_like(counts).scatter_add(-1, groups, lam) / counts.clamp_min(1.0)
-            q_g = torch.zeros_like(q[..., :n_groups]).scatter_add(-1, groups.unsqueeze(-2).expand_as(q), q)
-            self.n_pad, self.counts = 0, counts.unsqueeze(-2)
-            lam, q = lam_g, q_g
+            self._store_merged(lam, q, groups, n_groups)
         else:
             # no merging: pad to a multiple of CHUNK with λ = 0 (u = c, corrected for) and zero moments
-            self.n_pad, self.counts = -self.d_out % CHUNK, None
+            self.n_pad, self.n_single, self.counts = -self.d_out % CHUNK, self.d_out - self.d_out % -CHUNK, None
             self.log_c_coef = -float(self.n_pad)
             lam, q = (torch.nn.functional.pad(t, (0, self.n_pad)) for t in (lam, q))
-        self._store(lam, q, n_groups)
+            self._store(lam, q, n_groups)
+
+    def _store_merged(self, lam, q, groups, n_groups) -> None:
+        """Merged eigenvalues: each group's mean λ (first-order exact for Σ log u), summed moments
+        and multiplicity. Per pair, groups of one value come first (padded with λ = 0, u = c,
+        corrected for, to a multiple of CHUNK that every pair shares), then repeated groups
+        (padded with count 0)."""
+        counts = torch.zeros_like(lam[..., :n_groups]).scatter_add(-1, groups, torch.ones_like(lam))
+        lam_g = torch.zeros_like(counts).scatter_add(-1, groups, lam) / counts.clamp_min(1.0)
+        q_g = torch.zeros_like(q[..., :n_groups]).scatter_add(-1, groups.unsqueeze(-2).expand_as(q), q)
+        single = counts == 1.0
+        n_single = int(single.sum(-1).max()) if single.numel() else 0
+        n_single -= n_single % -CHUNK
+        n_repeated = int((counts > 1.0).sum(-1).max()) if counts.numel() else 0
+        # a stable sort puts each pair's single groups first, repeated next, unused (count 0) last
+        key = torch.where(single, 0, torch.where(counts > 1.0, 1, 2))
+        order = torch.sort(key, dim=-1, stable=True).indices
+        lam_g, counts, key = (t.gather(-1, order) for t in (lam_g, counts, key))
+        q_g = q_g.gather(-1, order.unsqueeze(-2).expand_as(q_g))
+        n_single_p = (key == 0).sum(-1, keepdim=True)                                # (..., P, 1)
+        n_repeated_p = (key == 1).sum(-1, keepdim=True)
+        pos = torch.arange(n_single + n_repeated, device=lam.device)
+        # slot j < n_single holds the pair's j-th single group, slot n_single + r its r-th repeated one
+        is_single_slot = pos < n_single
+        valid = torch.where(is_single_slot, pos < n_single_p, pos - n_single < n_repeated_p)
+        src = torch.where(is_single_slot, pos, pos - n_single + n_single_p)
+        src = torch.where(valid, src, 0)
+        lam_s = torch.where(valid, lam_g.gather(-1, src), 0.0)
+        counts_s = torch.where(valid, counts.gather(-1, src), 0.0)
+        q_s = torch.where(valid.unsqueeze(-2), q_g.gather(-1, src.unsqueeze(-2).expand(*q_g.shape[:-1], pos.numel())), 0.0)
+        self.n_pad, self.n_single = 0, n_single
+        self.log_c_coef = -(n_single - n_single_p).to(lam.dtype)                     # padded single slots
+        self.counts = counts_s[..., n_single:].unsqueeze(-2) if n_repeated else None
+        self._store(lam_s, q_s, n_groups)
 
     def _setup_rational(self, lam, q) -> bool:
         """Compress every pair's sums to a few poles (:class:`RationalFit`); False (and
@@ -257,16 +286,19 @@ class PairTerms:
         mu, rho, rho_log = (t.to(dtype=lam.dtype, device=lam.device) for t in (mu, rho, rho_log))
         self.compressed, self.rational_error = True, error
         # Σ_m log u_m = d_o log c + Σ_m log(1 + tλ_m) ≈ Σ_j ρ_j log(c + sμ_j) + (d_o − Σ_j ρ_j) log c
-        self.n_pad, self.counts = 0, rho_log.reshape(*batch, 1, n)
+        self.n_pad, self.n_single, self.counts = 0, 0, rho_log.reshape(*batch, 1, n)
         self.log_c_coef = self.d_out - self.counts.sum(-1)                             # (..., P, 1)
         self._store(mu.reshape(*batch, n), rho.reshape(*batch, F, n), n)
         return True
 
     def _store(self, lam, q, n_values) -> None:
         self.q, self.n_values = q, n_values
-        self.lam_one = torch.stack([lam, torch.ones_like(lam)], -1)
+        self.lam = lam.unsqueeze(-1)
         self.q_lam = q * lam.unsqueeze(-2)
-        self.lam_counts = lam.unsqueeze(-2) if self.counts is None else lam.unsqueeze(-2) * self.counts
+        counts = torch.ones_like(lam[..., :self.n_single])
+        if self.counts is not None:
+            counts = torch.cat([counts, self.counts.squeeze(-2)], -1)
+        self.lam_counts = (lam * counts).unsqueeze(-2)
 
     def _sums(self, xt: torch.Tensor, s: torch.Tensor, c: float,
               t: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -276,8 +308,8 @@ class PairTerms:
         With a query scale ``t`` (..., 1, N) the queries are ``t x`` and the second sum is that of
         ``(t y_m)²`` (overflow-safe for huge queries)."""
         if self.quadratic:
-            log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam_one, self.lam_max, self.q, self.q_lam,
-                                                        self.lam_counts, self.counts)
+            log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam, self.lam_max, self.q, self.q_lam,
+                                                        self.lam_counts, self.n_single, self.counts)
             quad = (_quadratic_features(xt, t).unsqueeze(-3) * moments).sum(-2)
             return log_sum + self.log_c_coef * math.log(c), quad
         u = self.lam * s + c
