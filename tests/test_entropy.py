@@ -366,6 +366,29 @@ def test_fast_path_merges_shared_prior_eigenvalues(alpha):
     assert torch.autograd.gradcheck(bound, (x[:3].detach().requires_grad_(),))
 
 
+def test_fast_path_low_rank_plus_ridge_mixes_single_and_repeated_eigenvalues():
+    # different low-rank-plus-ridge scales A_k A_kᵀ + 0.01 I: a pair's generalised eigenvalues are
+    # single on the ~2·rank directions the low-rank parts span and repeated (one shared value) on
+    # the rest; pairs differ in how many single values they have, so padding must be exact
+    gen = torch.Generator().manual_seed(12)
+    K, d = 4, 40
+    a = torch.randn(K, d, 5, generator=gen, dtype=F64)
+    a[0, :, 3:] = 0.0  # component 0 of rank 3: its pairs have fewer single values
+    scale = a @ a.mT / 5 + 0.01 * torch.eye(d, dtype=F64)
+    mix = StudentTMixture(torch.full((K,), 1.0 / K, dtype=F64), torch.full((K,), 7.0, dtype=F64),
+                          torch.randn(K, d, generator=gen, dtype=F64), torch.linalg.cholesky(scale))
+    idx = [0, 17]
+    bound = E.EpistemicLowerBound(mix, idx)
+    pairs = bound.pairs
+    assert pairs.counts is not None and pairs.n_single > 0
+    assert not bool((pairs.log_c_coef == pairs.log_c_coef.flatten()[0]).all())  # padding differs per pair
+    x = torch.randn(11, 2, generator=gen, dtype=F64).requires_grad_()
+    fast, naive = bound(x), E.naive_epistemic_lower_bound(mix, idx, x)
+    torch.testing.assert_close(fast, naive, rtol=1e-12, atol=1e-9)
+    torch.testing.assert_close(torch.autograd.grad(fast.sum(), x)[0], torch.autograd.grad(naive.sum(), x)[0],
+                               rtol=1e-7, atol=1e-8)
+
+
 def test_fast_path_on_bgmm_predictive():
     # a genuine BGMM posterior predictive (prior + scatter of 6 points per component in 40-D)
     from torchpromp.bgmm import BayesianGMM
