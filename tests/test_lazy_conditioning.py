@@ -178,3 +178,31 @@ def test_large_conditional_mean_stays_small_in_memory():
     # spot check against the dense computation at three queries
     ref = dense_condition(mix, [0, 1], x[[0, 4321, M - 1]].numpy())
     torch.testing.assert_close(mean[[0, 4321, M - 1]], ref.mean, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("family", ["t", "gauss"])
+@pytest.mark.parametrize("x_shape", [(4, 2, 2), (2, 2), (4, 1, 2)])
+def test_conditional_mean_of_batched_mixtures_matches_dense_path(family, x_shape):
+    # the mean is formed from weighted inputs and stacked gains, without the per-query
+    # locations; batched mixtures and queries that broadcast into the batch take the same route
+    parts = [random_mixture(family, seed) for seed in (20, 21)]
+    extra = {"df": torch.stack([p.df for p in parts])} if family == "t" else {}
+    weights, loc = torch.stack([p.weights for p in parts]), torch.stack([p.loc for p in parts])
+    tril = torch.stack([p.scale_tril for p in parts])
+    mix = (StudentTMixture(weights, extra["df"], loc, tril) if family == "t"
+           else GaussianMixture(weights, loc, scale_tril=tril))
+    x = torch.randn(*x_shape, generator=torch.Generator().manual_seed(22), dtype=DT)
+    mean = mix.condition([5, 2], x).mean
+    xb = x.expand(*torch.broadcast_shapes(x.shape[:-1], (2,)), 2)
+    assert mean.shape == (*xb.shape[:-1], 4)
+    for b, part in enumerate(parts):
+        ref = dense_condition(part, [5, 2], xb[..., b, :].reshape(-1, 2).numpy())
+        torch.testing.assert_close(mean[..., b, :].reshape(-1, 4), ref.mean, rtol=0, atol=1e-12)
+
+
+def test_conditional_mean_when_queries_broadcast_into_a_unit_batch():
+    # a mixture of batch (1,) given 7 queries: the queries take the batch axis itself
+    mix = random_mixture("t", 23).expand((1,))
+    x = torch.randn(7, 2, generator=torch.Generator().manual_seed(24), dtype=DT)
+    ref = dense_condition(random_mixture("t", 23), [0, 3], x.numpy())
+    torch.testing.assert_close(mix.condition([0, 3], x).mean, ref.mean, rtol=0, atol=1e-12)

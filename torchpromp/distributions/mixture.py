@@ -12,7 +12,9 @@ scalar times a query-independent matrix (the Schur complement, eqs 10–12), so 
 mixture stores one shared Cholesky factor per component and one scalar per query and component
 (``scale_tril_factors``), O(K·d_o² + M·K·d_o) memory for M queries. ``log_prob``, ``sample``,
 ``marginal``, ``affine``, ``condition`` and ``moment_match`` work on the factored form; the dense
-per-query ``scale_tril`` (..., K, d, d) is formed only when it is read.
+per-query ``scale_tril`` (..., K, d, d) is formed only when it is read. The per-query component
+locations (..., K, d_o) are formed only when ``loc`` is read too: the mixture ``mean`` of a
+conditional needs only the weighted inputs and the K gains.
 """
 
 from __future__ import annotations
@@ -95,6 +97,41 @@ class _PendingCholesky:
         return safe_cholesky(self.matrix, self.name)
 
 
+class _PendingLoc:
+    """A conditional's component locations ``base + rows @ matrix`` (..., K, d_o), formed only
+    when read. The mixture mean needs only their weighted sum: one product of the weighted rows
+    ``(M, K + K·d_i)`` with the stacked ``[base; gains]`` ``(K + K·d_i, d_o)``, never the
+    ``(M, K, d_o)`` tensor.
+
+    Parameters
+    ----------
+    base: (*B, K, m)
+    rows: (*Q, *B, K, n)
+    matrix: (*B', K, n, m)
+        ``B'`` broadcastable to ``B``.
+    """
+
+    def __init__(self, base: torch.Tensor, rows: torch.Tensor, matrix: torch.Tensor) -> None:
+        self.base, self.rows, self.matrix = base, rows, matrix
+        self.shape = torch.Size((*torch.broadcast_shapes(rows.shape[:-1], base.shape[:-1]), base.shape[-1]))
+
+    def value(self) -> torch.Tensor:
+        return add_rowvec_matmul(self.base, self.rows, self.matrix)
+
+    def weighted_sum(self, weights: torch.Tensor) -> torch.Tensor:
+        """``Σ_k weights_k loc_k``: weights (*Q, *B, K) -> (*Q, *B, m)."""
+        base, rows = self.base, self.rows
+        batch, (K, m), n = base.shape[:-2], base.shape[-2:], rows.shape[-1]
+        n_lead = rows.dim() - base.dim()
+        if n_lead < 0 or rows.shape[n_lead:-1] != base.shape[:-1] or weights.shape != rows.shape[:-1]:
+            return (weights.unsqueeze(-1) * self.value()).sum(-2)
+        lead = rows.shape[:n_lead]
+        stacked = torch.cat([base, self.matrix.expand(*batch, K, n, m).reshape(*batch, K * n, m)], -2)
+        coef = torch.cat([weights, (weights.unsqueeze(-1) * rows).flatten(-2)], -1)    # (*Q, *B, K + K n)
+        coef = coef.reshape(-1, *batch, K * (n + 1)).movedim(0, -2)                      # (*B, Q, K + K n)
+        return (coef @ stacked).movedim(-2, 0).reshape(*lead, *batch, m)
+
+
 class _Mixture(Distribution):
     """Shared machinery: shapes, log_prob, sampling, marginals, affine maps, conditioning.
 
@@ -123,7 +160,8 @@ class _Mixture(Distribution):
                              f"shape: {tuple(log_weights.shape)}, {tuple(loc.shape)}, "
                              f"{tuple(scale_tril.shape)}") from exc
         self.log_weights = log_weights.expand(*batch_shape, K)
-        self.loc = loc.expand(*batch_shape, K, d)
+        # a conditional's locations may be pending (a _PendingLoc): formed on first read of ``loc``
+        self._loc_value = loc if isinstance(loc, _PendingLoc) else loc.expand(*batch_shape, K, d)
         # the component scale factors are ``tril_root[..., None, None] * _tril``: ``_tril`` keeps
         # its own (broadcastable) batch shape, shared by the queries; ``scale_tril`` is lazy, and
         # ``_tril`` itself may be pending (a _PendingCholesky of the shared scale)
@@ -199,8 +237,15 @@ class _Mixture(Distribution):
         return self.log_weights.exp()
 
     @property
+    def loc(self) -> torch.Tensor:
+        """Component locations (..., K, d) (formed on first read for a conditional)."""
+        if isinstance(self._loc_value, _PendingLoc):
+            self._loc_value = self._loc_value.value().expand(*self.batch_shape, *self._loc_value.shape[-2:])
+        return self._loc_value
+
+    @property
     def n_components(self) -> int:
-        return self.loc.shape[-2]
+        return self.log_weights.shape[-1]
 
     @property
     def scale_tril_factors(self) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -216,7 +261,7 @@ class _Mixture(Distribution):
     def scale_tril(self) -> torch.Tensor:
         """Cholesky factors of the component scales (..., K, d, d), formed from
         ``scale_tril_factors`` on first access (a dense per-query tensor for a conditional)."""
-        K, d = self.loc.shape[-2:]
+        K, d = self.n_components, self.event_shape[0]
         if self._tril_root is None:
             return self._tril.expand(*self.batch_shape, K, d, d)
         return self._tril_root[..., None, None] * self._tril
@@ -263,7 +308,9 @@ class _Mixture(Distribution):
 
     @property
     def mean(self) -> torch.Tensor:
-        """Mixture mean (..., d)."""
+        """Mixture mean (..., d); a conditional's without forming its per-query component locations."""
+        if isinstance(self._loc_value, _PendingLoc):
+            return self._loc_value.weighted_sum(self.weights)
         return (self.weights.unsqueeze(-1) * self.component_mean).sum(-2)
 
     @property
@@ -514,7 +561,7 @@ class _Mixture(Distribution):
         # overflow-safe: for inputs so far out that δ overflows, white is 2^-k L_i⁻¹(x − m^i)
         w = whiten(tril_i, x.unsqueeze(-2), loc_i)  # (..., K, di)
         if w.exponent is None:
-            loc = add_rowvec_matmul(loc_o, w.white, gain_t)
+            loc = _PendingLoc(loc_o, w.white, gain_t)
         else:
             shift = torch.ldexp((w.white.unsqueeze(-2) @ gain_t).squeeze(-2), w.exponent.unsqueeze(-1))
             loc = loc_o + shift
