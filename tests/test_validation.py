@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from torchpromp import RBFBasis, active
-from torchpromp._validation import check_int
+from torchpromp._validation import check_finite, check_int
 from torchpromp.bgmm import BayesianGMM
 
 
@@ -50,3 +50,19 @@ def test_check_iterations_sorts_dedups_and_names_bad_entries():
         check_iterations("5,10", "eval_at")
     with pytest.raises(ValueError, match="eval_at entries must be an integer >= 1; got 0"):
         check_iterations((0, 5), "eval_at")
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_check_finite_names_bad_entries(bad):
+    x = torch.ones(4, 3, dtype=torch.float64)
+    x[2, 1] = bad
+    with pytest.raises(ValueError, match="x contains 1 NaN or infinite"):
+        check_finite(x, "x")
+
+
+def test_check_finite_accepts_finite_entries_whose_sum_overflows():
+    # the fast test (a finite sum) fails here; the entry-wise check must still accept the tensor
+    x = torch.full((4,), torch.finfo(torch.float64).max, dtype=torch.float64)
+    assert check_finite(x, "x") is x
+    assert check_finite(torch.empty(0, 3), "x").numel() == 0
+    assert check_finite(torch.tensor([1, 2]), "x") is not None

@@ -6,11 +6,13 @@ valid, so a user never meets a silent NaN or a Cholesky traceback deep inside th
 
 from __future__ import annotations
 
+import math
 import numbers
 from collections.abc import Collection
 from typing import Any
 
 import numpy as np
+
 import torch
 
 DEFAULT_DTYPE = torch.float64
@@ -136,9 +138,16 @@ def check_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DT
 
 
 def check_finite(tensor: torch.Tensor, name: str) -> torch.Tensor:
-    """Raise ``ValueError`` if ``tensor`` holds NaN or infinity."""
-    if not torch.isfinite(tensor).all():
-        n_bad = int((~torch.isfinite(tensor)).sum())
+    """Raise ``ValueError`` if ``tensor`` holds NaN or infinity.
+
+    A finite sum proves every entry finite (NaN and ±inf propagate), at a fraction of the cost of
+    ``isfinite(tensor).all()``; only a non-finite sum (a bad entry, or finite entries whose sum
+    overflows) looks at the entries one by one.
+    """
+    if tensor.numel() == 0 or math.isfinite(float(tensor.detach().sum())):
+        return tensor
+    n_bad = int((~torch.isfinite(tensor)).sum())
+    if n_bad:
         raise ValueError(f"{name} contains {n_bad} NaN or infinite value(s); all entries must be finite")
     return tensor
 
