@@ -194,6 +194,8 @@ def summarise(data: dict) -> tuple[str, dict]:
     ref_times = np.array([t for _, t in records[REFERENCE]])
     rows, stats = [], {}
     for label, recs in records.items():
+        if not recs:  # a sparse method given no problems (--gp-bo-problems 0)
+            continue
         values = np.array([r.value for r, _ in recs])
         times = np.array([t for _, t in recs])
         n = len(recs)  # a sparse method ran on the first n problems only
@@ -228,6 +230,8 @@ def plot_curves(data: dict, path) -> None:
     counts = np.unique(np.logspace(0, 3.7, 200).astype(int))
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, recs in data["records"].items():
+        if not recs:
+            continue
         gaps = []
         for (result, _), best in zip(recs, data["best"]):
             hist = result.history
