@@ -228,6 +228,18 @@ def _beyond_claims() -> tuple[Claim, ...]:
         for it in (10, 20):
             claims.append(Claim("fig4", f"active IL (Bayesian ProMP) beats {gp} at iteration {it}", "better",
                                 "difference", "il_active", gp, it))
+    # the look-ahead in the other modality and in the choice (Figs 6 and 8)
+    for n in (5, 10):
+        for baseline, name in (("im_active", "active IM (Alg 2)"), ("im_random", "random IM")):
+            claims.append(Claim("fig6", f"look-ahead IM costs at least 10 % less than {name} after 10 trials "
+                                f"(from {n} demos)", "below", "ratio", "im_lookahead", baseline, 10, n_init=n,
+                                paper_value=0.9))
+    claims.append(Claim("fig8", "look-ahead choice costs at least 10 % less than Alg 3 at iteration 5", "below",
+                        "ratio", "choice_lookahead", "choice", 5, paper_value=0.9))
+    claims.append(Claim("fig8", "look-ahead choice is no worse than Alg 3 at iteration 20 (ratio ≤ 1.05)", "below",
+                        "ratio", "choice_lookahead", "choice", 20, paper_value=1.05))
+    claims.append(Claim("fig8", "look-ahead choice beats IL only at iteration 20", "better", "difference",
+                        "choice_lookahead", "il_active", 20))
     return tuple(claims)
 
 
