@@ -2,10 +2,12 @@
 
 ``python docs/_tools/sample_claims.py`` reads the per-repetition CSVs of
 ``docs/figures/samples/seed{0,1}`` (the paper's strategies of Figs 4-8, 20 repetitions) and
-``seed{0,1}_la`` (with the look-ahead rule, 12 repetitions), ``seed0_gp`` (the GP
-variance baseline, 12 repetitions, one sample) and ``seed0_nipv`` (the GP integrated-variance
-baseline, 12 repetitions, one sample) and writes the claims tables, the
-identical-requests table, ``claims.png`` and ``lookahead.png`` beside them.
+``seed{0,1}_la`` (with the look-ahead rule, 12 repetitions), ``seed0_gp`` and ``seed0_nipv`` (the
+GP baselines of largest variance and of integrated variance reduction, seed 0, 12 repetitions),
+``seed1_gp`` (both GP baselines, seed 1, 12 repetitions) and ``seed{0,1}_la6`` / ``seed{0,1}_la8``
+(the look-ahead in Fig 6 and Fig 8 beside those figures' strategies, 20 repetitions) and writes
+the claims tables, the identical-requests table, ``claims.png``, ``claims_fig5_8.png``,
+``lookahead.png``, ``lookahead_fig6.png`` and ``lookahead_fig8.png`` beside them.
 """
 
 from __future__ import annotations
@@ -20,8 +22,11 @@ SAMPLES = Path(__file__).resolve().parents[1] / "figures" / "samples"
 def main() -> None:
     paper = [SAMPLES / "seed0", SAMPLES / "seed1"]
     beyond = [SAMPLES / "seed0_la", SAMPLES / "seed1_la"]
-    gp = [SAMPLES / "seed0_gp"]
-    nipv = [SAMPLES / "seed0_nipv"]
+    gp = [SAMPLES / "seed0_gp", SAMPLES / "seed1_gp"]
+    nipv = [SAMPLES / "seed0_nipv", SAMPLES / "seed1_gp"]
+    la6, la8 = ([SAMPLES / f"seed{s}_la{fig}" for s in (0, 1)] for fig in (6, 8))
+    im_la = [c for c in stats.BEYOND_CLAIMS if c.a == "im_lookahead"]
+    choice_la = [c for c in stats.BEYOND_CLAIMS if c.a == "choice_lookahead"]
     fig4 = [c for c in stats.PAPER_CLAIMS if c.figure == "fig4"]
     later = [c for c in stats.PAPER_CLAIMS if c.figure in ("fig5", "fig6", "fig7", "fig8")]
     text = ["# The paper's claims on two samples of repetition seeds", "",
@@ -35,10 +40,13 @@ def main() -> None:
             report.claims_table(paper, later),
             "## Beyond the paper: the look-ahead rule (12 repetitions per sample)", "",
             report.claims_table(beyond, [c for c in stats.BEYOND_CLAIMS if c.a == "il_lookahead"]),
-            "## Beyond the paper: the GP baseline of largest posterior variance (12 repetitions, one sample)", "",
+            "## Beyond the paper: the look-ahead in Figs 6 and 8 (20 repetitions per sample)", "",
+            "Costs on the 5 × 5 grid and its interior (these samples have no held-out goals).", "",
+            report.claims_table(la6, im_la), report.claims_table(la8, choice_la),
+            "## Beyond the paper: the GP baseline of largest posterior variance (12 repetitions per sample)", "",
             report.claims_table(gp, [c for c in stats.BEYOND_CLAIMS if c.b == "il_gp_variance"]),
             "## Beyond the paper: the GP baseline of largest integrated variance reduction "
-            "(12 repetitions, one sample)", "",
+            "(12 repetitions per sample)", "",
             report.claims_table(nipv, [c for c in stats.BEYOND_CLAIMS if c.b == "il_gp_nipv"]),
             "## Identical requests of active IL and minimum likelihood", "",
             "Repetitions with the same query at that iteration / with the same queries at every iteration",
@@ -50,7 +58,12 @@ def main() -> None:
                        title="Figs 5-8: claims per sample")
     report.forest_plot(beyond, [c for c in stats.BEYOND_CLAIMS if c.a == "il_lookahead"],
                        SAMPLES / "lookahead.png", title="Look-ahead IL / baseline per sample (12 repetitions each)")
-    print(f"wrote {SAMPLES / 'claims.md'}, claims.png, claims_fig5_8.png, lookahead.png")
+    report.forest_plot(la6, im_la, SAMPLES / "lookahead_fig6.png",
+                       title="Look-ahead IM / baseline per sample (20 repetitions each)")
+    report.forest_plot(la8, choice_la, SAMPLES / "lookahead_fig8.png",
+                       title="Look-ahead choice / baseline per sample (20 repetitions each)")
+    print(f"wrote {SAMPLES / 'claims.md'}, claims.png, claims_fig5_8.png, lookahead.png, "
+          "lookahead_fig6.png, lookahead_fig8.png")
 
 
 if __name__ == "__main__":
