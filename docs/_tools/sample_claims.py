@@ -4,8 +4,9 @@
 ``docs/figures/samples/seed{0,1}`` (the paper's strategies of Figs 4-8, 20 repetitions) and
 ``seed{0,1}_la`` (with the look-ahead rule, 12 repetitions), ``seed0_gp`` and ``seed0_nipv`` (the
 GP baselines of largest variance and of integrated variance reduction, seed 0, 12 repetitions),
-``seed1_gp`` (both GP baselines, seed 1, 12 repetitions) and ``seed{0,1}_la6`` / ``seed{0,1}_la8``
-(the look-ahead in Fig 6 and Fig 8 beside those figures' strategies, 20 repetitions) and writes
+``seed1_gp`` (both GP baselines, seed 1, 12 repetitions), ``seed{0,1}_la8`` (Alg 3 with the
+look-ahead beside Fig 8's strategies, 12 repetitions) and ``seed{0,1}_la6`` (the IM look-ahead
+beside Fig 6's, 6 repetitions) and writes
 the claims tables, the identical-requests table, ``claims.png``, ``claims_fig5_8.png``,
 ``lookahead.png``, ``lookahead_fig6.png`` and ``lookahead_fig8.png`` beside them.
 """
@@ -24,7 +25,8 @@ def main() -> None:
     beyond = [SAMPLES / "seed0_la", SAMPLES / "seed1_la"]
     gp = [SAMPLES / "seed0_gp", SAMPLES / "seed1_gp"]
     nipv = [SAMPLES / "seed0_nipv", SAMPLES / "seed1_gp"]
-    la6, la8 = ([SAMPLES / f"seed{s}_la{fig}" for s in (0, 1)] for fig in (6, 8))
+    la6 = [SAMPLES / "seed0_la6", SAMPLES / "seed1_la6"]
+    la8 = [SAMPLES / "seed0_la8", SAMPLES / "seed1_la8"]
     im_la = [c for c in stats.BEYOND_CLAIMS if c.a == "im_lookahead"]
     choice_la = [c for c in stats.BEYOND_CLAIMS if c.a == "choice_lookahead"]
     fig4 = [c for c in stats.PAPER_CLAIMS if c.figure == "fig4"]
@@ -40,7 +42,8 @@ def main() -> None:
             report.claims_table(paper, later),
             "## Beyond the paper: the look-ahead rule (12 repetitions per sample)", "",
             report.claims_table(beyond, [c for c in stats.BEYOND_CLAIMS if c.a == "il_lookahead"]),
-            "## Beyond the paper: the look-ahead in Figs 6 and 8 (20 repetitions per sample)", "",
+            "## Beyond the paper: the look-ahead in Fig 8 (12 repetitions per sample) and Fig 6 "
+            "(6 repetitions per sample)", "",
             "Costs on the 5 × 5 grid and its interior (these samples have no held-out goals).", "",
             report.claims_table(la6, im_la), report.claims_table(la8, choice_la),
             "## Beyond the paper: the GP baseline of largest posterior variance (12 repetitions per sample)", "",
@@ -59,9 +62,9 @@ def main() -> None:
     report.forest_plot(beyond, [c for c in stats.BEYOND_CLAIMS if c.a == "il_lookahead"],
                        SAMPLES / "lookahead.png", title="Look-ahead IL / baseline per sample (12 repetitions each)")
     report.forest_plot(la6, im_la, SAMPLES / "lookahead_fig6.png",
-                       title="Look-ahead IM / baseline per sample (20 repetitions each)")
+                       title="Look-ahead IM / baseline per sample (6 repetitions each)")
     report.forest_plot(la8, choice_la, SAMPLES / "lookahead_fig8.png",
-                       title="Look-ahead choice / baseline per sample (20 repetitions each)")
+                       title="Look-ahead choice / baseline per sample (12 repetitions each)")
     print(f"wrote {SAMPLES / 'claims.md'}, claims.png, claims_fig5_8.png, lookahead.png, "
           "lookahead_fig6.png, lookahead_fig8.png")
 
