@@ -185,7 +185,8 @@ def run(objective: str, n_seeds: int, grid: int, repeat: int, device: str,
             records[label].append((result, seconds))
             best = max(best, result.value)
         best_known.append(best)
-    return {"records": records, "best": np.array(best_known)}
+    # a sparse method given no problems (--gp-bo-problems 0) has no row and no curve
+    return {"records": {label: recs for label, recs in records.items() if recs}, "best": np.array(best_known)}
 
 
 def summarise(data: dict) -> tuple[str, dict]:
@@ -194,8 +195,6 @@ def summarise(data: dict) -> tuple[str, dict]:
     ref_times = np.array([t for _, t in records[REFERENCE]])
     rows, stats = [], {}
     for label, recs in records.items():
-        if not recs:  # a sparse method given no problems (--gp-bo-problems 0)
-            continue
         values = np.array([r.value for r, _ in recs])
         times = np.array([t for _, t in recs])
         n = len(recs)  # a sparse method ran on the first n problems only
@@ -230,8 +229,6 @@ def plot_curves(data: dict, path) -> None:
     counts = np.unique(np.logspace(0, 3.7, 200).astype(int))
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, recs in data["records"].items():
-        if not recs:
-            continue
         gaps = []
         for (result, _), best in zip(recs, data["best"]):
             hist = result.history

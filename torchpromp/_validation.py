@@ -12,7 +12,6 @@ from collections.abc import Collection
 from typing import Any
 
 import numpy as np
-
 import torch
 
 DEFAULT_DTYPE = torch.float64

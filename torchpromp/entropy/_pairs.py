@@ -234,9 +234,10 @@ class PairTerms:
             self._store_merged(lam, q, groups, n_groups)
         else:
             # no merging: pad to a multiple of CHUNK with λ = 0 (u = c, corrected for) and zero moments
-            self.n_pad, self.n_single, self.counts = -self.d_out % CHUNK, self.d_out - self.d_out % -CHUNK, None
-            self.log_c_coef = -float(self.n_pad)
-            lam, q = (torch.nn.functional.pad(t, (0, self.n_pad)) for t in (lam, q))
+            n_pad = -self.d_out % CHUNK
+            self.n_single, self.counts = self.d_out + n_pad, None
+            self.log_c_coef = -float(n_pad)
+            lam, q = (torch.nn.functional.pad(t, (0, n_pad)) for t in (lam, q))
             self._store(lam, q, n_groups)
 
     def _store_merged(self, lam, q, groups, n_groups) -> None:
@@ -267,7 +268,7 @@ class PairTerms:
         lam_s = torch.where(valid, lam_g.gather(-1, src), 0.0)
         counts_s = torch.where(valid, counts.gather(-1, src), 0.0)
         q_s = torch.where(valid.unsqueeze(-2), q_g.gather(-1, src.unsqueeze(-2).expand(*q_g.shape[:-1], pos.numel())), 0.0)
-        self.n_pad, self.n_single = 0, n_single
+        self.n_single = n_single
         self.log_c_coef = -(n_single - n_single_p).to(lam.dtype)                     # padded single slots
         self.counts = counts_s[..., n_single:].unsqueeze(-2) if n_repeated else None
         self._store(lam_s, q_s, n_groups)
@@ -286,7 +287,7 @@ class PairTerms:
         mu, rho, rho_log = (t.to(dtype=lam.dtype, device=lam.device) for t in (mu, rho, rho_log))
         self.compressed, self.rational_error = True, error
         # Σ_m log u_m = d_o log c + Σ_m log(1 + tλ_m) ≈ Σ_j ρ_j log(c + sμ_j) + (d_o − Σ_j ρ_j) log c
-        self.n_pad, self.n_single, self.counts = 0, 0, rho_log.reshape(*batch, 1, n)
+        self.n_single, self.counts = 0, rho_log.reshape(*batch, 1, n)
         self.log_c_coef = self.d_out - self.counts.sum(-1)                             # (..., P, 1)
         self._store(mu.reshape(*batch, n), rho.reshape(*batch, F, n), n)
         return True
