@@ -1,8 +1,9 @@
 """Benchmark 1: acquisition optimisers — objective value reached and wall time (issue 6).
 
 For each of ``--seeds`` problems, every method maximises the same objective over the same box:
-batched multi-start projected gradient ascent (the default), BoTorch ``optimize_acqf``, hyperopt
-TPE with 100 evaluations (the paper's reference) and random search with 1000 points. The
+batched multi-start projected Newton ascent (the default), batched multi-start projected gradient
+ascent, BoTorch ``optimize_acqf``, hyperopt TPE with 100 evaluations (the paper's reference),
+BoTorch GP-based Bayesian optimisation and random search with 1000 points. The
 best-known maximum of a problem is the larger of a dense-grid maximum and every method's value.
 Reported per method: median gap to it, fraction within 1e-3, median wall time and the median
 per-problem ratio of wall time to TPE's. A value-vs-evaluations plot goes to
@@ -141,6 +142,7 @@ OBJECTIVES: dict[str, Callable[..., Problem]] = {"standin": standin_problem, "al
 
 #: label -> (method, options)
 METHODS: dict[str, tuple[str, dict]] = {
+    "newton": ("newton", {}),
     "gradient": ("gradient", {}),
     "gradient, no pruning": ("gradient", {"prune": False}),
     "botorch": ("botorch", {}),
@@ -149,6 +151,8 @@ METHODS: dict[str, tuple[str, dict]] = {
     "random-1000": ("random", {"n_samples": 1000, "batch_size": 100}),  # 10 calls: a curve
 }
 REFERENCE = "tpe-100"
+#: the default method of ``optim.maximize``, whose target is ≤ 1/10 of the reference's time
+DEFAULT = "newton"
 #: methods too slow to time on every problem (a GP step costs ~0.2 s): run once, on the first
 #: ``--gp-bo-problems`` problems only
 SPARSE = ("gp-bo",)
@@ -210,7 +214,7 @@ def summarise(data: dict) -> tuple[str, dict]:
     return markdown_table(header, rows), stats
 
 
-def time_to_reach_reference(data: dict, label: str = "gradient") -> np.ndarray:
+def time_to_reach_reference(data: dict, label: str = DEFAULT) -> np.ndarray:
     """Per problem: seconds until ``label`` first matched TPE's final value, over TPE's time."""
     out = []
     for (result, _), (ref, ref_time) in zip(data["records"][label], data["records"][REFERENCE]):
@@ -273,9 +277,12 @@ def main() -> None:
                    args.gp_bo_problems)
     table, stats = summarise(data)
     reach = time_to_reach_reference(data)
-    ratio = stats["gradient"]["times"] / stats[REFERENCE]["times"]
-    reached = stats["gradient"]["values"] >= stats[REFERENCE]["values"]
+    ratio = stats[DEFAULT]["times"] / stats[REFERENCE]["times"]
+    reached = stats[DEFAULT]["values"] >= stats[REFERENCE]["values"]
     met = bool(reached.all() and np.median(ratio) <= 0.1)
+    gradient_ratio = stats["gradient"]["times"] / stats[REFERENCE]["times"]
+    # the same maximum as the first-order method (the previous default) on how many problems
+    agree = np.abs(stats[DEFAULT]["values"] - stats["gradient"]["values"])
     pairs = list(zip(data["records"]["gradient"], data["records"]["gradient, no pruning"]))
     same = sum(a.value == b.value for (a, _), (b, _) in pairs)
     moved = max(abs(a.value - b.value) for (a, _), (b, _) in pairs)
@@ -289,12 +296,15 @@ def main() -> None:
         f"({', '.join(SPARSE)}: one run, on the first {args.gp_bo_problems} problems only — "
         f"a GP step costs ~0.2 s; its ratios are over those problems). "
         f"Gap = best-known maximum (grid and all methods) − value reached.\n\n{table}\n\n"
-        f"Target (gradient reaches {REFERENCE}'s value in ≤ 1/10 of its time): "
-        f"{'met' if met else 'NOT met'} — gradient ≥ {REFERENCE} on {int(reached.sum())}/"
+        f"Target (the default, {DEFAULT}, reaches {REFERENCE}'s value in ≤ 1/10 of its time): "
+        f"{'met' if met else 'NOT met'} — {DEFAULT} ≥ {REFERENCE} on {int(reached.sum())}/"
         f"{len(reached)} problems, full-run time ratio median {np.median(ratio):.3g} "
-        f"(max {ratio.max():.3g}); time until gradient first matched {REFERENCE}'s final value, "
-        f"over {REFERENCE}'s time: median {np.median(reach):.3g} (max {reach.max():.3g}). "
-        f"Pruning trailing restarts (the default) left the maximum found bit-identical on "
+        f"(max {ratio.max():.3g}; gradient: median {np.median(gradient_ratio):.3g}); time until "
+        f"{DEFAULT} first matched {REFERENCE}'s final value, over {REFERENCE}'s time: median "
+        f"{np.median(reach):.3g} (max {reach.max():.3g}). {DEFAULT} and gradient end within "
+        f"1e-9 of each other on {int((agree <= 1e-9).sum())}/{len(agree)} problems (largest "
+        f"difference {agree.max():.2g}). "
+        f"Pruning trailing restarts (gradient's default) left its maximum bit-identical on "
         f"{same}/{len(reached)} problems"
         + (f" and moved it by at most {moved:.2g} on the others" if same < len(pairs) else "") + ".\n\n"
         f"Value vs evaluations: `results/{png.name}`. Benchmark wall time "

@@ -11,8 +11,9 @@ import torch
 from torchpromp import optim
 from torchpromp.optim import base
 
-METHODS = ("gradient", "botorch", "tpe", "random")
-EXACT = ("gradient", "botorch")
+METHODS = ("gradient", "newton", "botorch", "tpe", "random")
+EXACT = ("gradient", "newton", "botorch")
+LOCAL = ("gradient", "newton")   # the multi-start local methods with pruning
 UNIT_2D = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=torch.float64)
 
 
@@ -65,7 +66,7 @@ def interior_problem():
     return quadratic(center, a), bounds, center, 2.0
 
 
-@pytest.mark.parametrize("method, tol", [("gradient", 1e-8), ("botorch", 1e-8), ("tpe", 0.15),
+@pytest.mark.parametrize("method, tol", [("gradient", 1e-8), ("newton", 1e-8), ("botorch", 1e-8), ("tpe", 0.15),
                                          ("random", 0.15)])
 def test_interior_quadratic_maximum(method, tol):
     f, bounds, center, top = interior_problem()
@@ -99,21 +100,23 @@ def test_boundary_maximum_is_box_projection(method, center, expected):
         assert f_best >= best_value - 0.05  # no corner evaluation: edges are hard for TPE
 
 
-def test_gradient_reaches_boundary_exactly_without_corners():
+@pytest.mark.parametrize("method", LOCAL)
+def test_local_methods_reach_boundary_exactly_without_corners(method):
     # q = 6 > 4: no corner evaluation, the projection alone must land on the faces
     c = torch.tensor([1.3, -0.2, 0.5, 0.25, 2.0, -1.0], dtype=torch.float64)
     f = quadratic(c, torch.eye(6, dtype=torch.float64), top=0.0)
     bounds = torch.stack([torch.zeros(6), torch.ones(6)]).double()
-    result = optim.maximize(f, bounds, method="gradient", seed=0)
+    result = optim.maximize(f, bounds, method=method, seed=0)
     expected = c.clamp(0, 1)
     on_faces = [0, 1, 4, 5]
     assert result.x[on_faces].tolist() == expected[on_faces].tolist()  # exactly, not nearly
     torch.testing.assert_close(result.x, expected, atol=1e-6, rtol=0)
 
 
-def test_one_dimensional_box():
+@pytest.mark.parametrize("method", LOCAL)
+def test_one_dimensional_box(method):
     f = lambda x: torch.sin(3 * x[:, 0])  # noqa: E731 - max 1 at pi/6 in [0, 2]
-    x_best, f_best = optim.maximize(f, [[0.0], [2.0]], method="gradient")
+    x_best, f_best = optim.maximize(f, [[0.0], [2.0]], method=method)
     assert f_best == pytest.approx(1.0, abs=1e-10)
     assert float(x_best[0]) == pytest.approx(math.pi / 6, abs=1e-4)
 
@@ -121,7 +124,7 @@ def test_one_dimensional_box():
 # ---------------------------------------------------------------- multimodal, dense-grid reference
 
 
-@pytest.mark.parametrize("method, tol", [("gradient", 0.0), ("botorch", 0.0), ("tpe", 0.15),
+@pytest.mark.parametrize("method, tol", [("gradient", 0.0), ("newton", 0.0), ("botorch", 0.0), ("tpe", 0.15),
                                          ("random", 0.1)])
 def test_multimodal_bumps_reach_grid_maximum(bump_problems, method, tol):
     for seed, f, grid_max, slack in bump_problems[:2] if method == "tpe" else bump_problems:
@@ -130,7 +133,8 @@ def test_multimodal_bumps_reach_grid_maximum(bump_problems, method, tol):
         assert result.value >= grid_max - tol - 1e-9, (seed, result.value, grid_max)
 
 
-def test_pruning_trailing_restarts_keeps_the_result_and_saves_evaluations():
+@pytest.mark.parametrize("method", LOCAL)
+def test_pruning_trailing_restarts_keeps_the_result_and_saves_evaluations(method):
     # many bumps in 3-D: the restarts land in different basins at different speeds
     totals = {True: 0, False: 0}
     for seed in range(8):
@@ -141,19 +145,21 @@ def test_pruning_trailing_restarts_keeps_the_result_and_saves_evaluations():
             return torch.exp(-((x[:, None, :] - loc) ** 2).sum(-1) / (2 * width.double() ** 2)).sum(-1)
 
         bounds = torch.tensor([[0.0] * 3, [1.0] * 3], dtype=torch.float64)
-        runs = {p: optim.maximize(f, bounds, method="gradient", seed=seed, prune=p) for p in (True, False)}
+        runs = {p: optim.maximize(f, bounds, method=method, seed=seed, prune=p) for p in (True, False)}
         assert runs[True].value == runs[False].value, seed
         assert torch.equal(runs[True].x, runs[False].x), seed
         for p in totals:
             totals[p] += runs[p].n_evaluations
-    assert totals[True] < totals[False]
+    # Newton's starts converge in a few calls here, before pruning has anything to cut
+    assert totals[True] < totals[False] if method == "gradient" else totals[True] <= totals[False]
 
 
-def test_gradient_at_least_tpe_on_multimodal(bump_problems):
+@pytest.mark.parametrize("method", LOCAL)
+def test_local_methods_at_least_tpe_on_multimodal(bump_problems, method):
     for seed, f, _, _ in bump_problems:
-        gradient = optim.maximize(f, UNIT_2D, method="gradient", seed=seed)
+        local = optim.maximize(f, UNIT_2D, method=method, seed=seed)
         tpe = optim.maximize(f, UNIT_2D, method="tpe", seed=seed)
-        assert gradient.value >= tpe.value, seed
+        assert local.value >= tpe.value, seed
 
 
 # ---------------------------------------------------------------- result, history, determinism
@@ -276,9 +282,61 @@ def test_bad_objective(f, error, match):
         optim.maximize(f, UNIT_2D, method="random")
 
 
-def test_non_differentiable_objective_is_reported():
+@pytest.mark.parametrize("method", LOCAL)
+def test_non_differentiable_objective_is_reported(method):
     f = lambda x: torch.as_tensor(-(x.detach().numpy() ** 2).sum(-1))  # noqa: E731
     with pytest.raises(TypeError, match="differentiable"):
-        optim.maximize(f, UNIT_2D, method="gradient")
+        optim.maximize(f, UNIT_2D, method=method)
     x_best, _ = optim.maximize(f, UNIT_2D, method="random")  # fine for derivative-free search
     assert x_best.norm() < 0.1
+
+
+# ---------------------------------------------------------------- newton: stencil, Hessian, steps
+
+
+def test_newton_stencil_hessian_matches_closed_form_inside_and_at_bounds():
+    from torchpromp.optim.newton import _stencil_value_grad_hessian
+
+    # f(x) = sin(x0) x1² + exp(x0 x1): Hessian in closed form; unit cube -> box [-1, 2] x [0, 3]
+    bounds = torch.tensor([[-1.0, 0.0], [2.0, 3.0]], dtype=torch.float64)
+    f = lambda x: torch.sin(x[:, 0]) * x[:, 1] ** 2 + torch.exp(x[:, 0] * x[:, 1])  # noqa: E731
+    tracked = base.TrackedObjective(f, bounds)
+    u = torch.tensor([[0.3, 0.6], [0.0, 0.2], [1.0, 1.0]], dtype=torch.float64)   # inside, on faces
+    value, grad, hess = _stencil_value_grad_hessian(tracked, bounds, u, 1e-5)
+    x = torch.lerp(bounds[0], bounds[1], u)
+    a, b = x[:, 0], x[:, 1]
+    e = torch.exp(a * b)
+    hx = torch.stack([torch.stack([-torch.sin(a) * b**2 + b**2 * e, 2 * b * torch.cos(a) + e + a * b * e], -1),
+                      torch.stack([2 * b * torch.cos(a) + e + a * b * e, 2 * torch.sin(a) + a**2 * e], -1)], -2)
+    width = bounds[1] - bounds[0]
+    expected = hx * width[:, None] * width[None, :]           # chain rule to unit coordinates
+    torch.testing.assert_close(value, f(x))
+    torch.testing.assert_close(hess, expected, rtol=1e-4, atol=1e-6 * float(expected.abs().max()))
+    assert torch.equal(hess, hess.mT)
+    # the stencil never leaves the box, also where u sits on a face
+    assert tracked.n_evaluations == 3 * 5
+
+
+def test_newton_evaluates_only_inside_the_box_and_converges_in_few_calls():
+    seen, calls = [], []
+    bounds = torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]], dtype=torch.float64)
+    f, _, center, top = interior_problem()
+
+    def recording(x):
+        seen.append(x.detach().clone())
+        calls.append(x.shape[0])
+        return f(x)
+
+    result = optim.maximize(recording, bounds, method="newton", seed=0)
+    points = torch.cat(seen)
+    assert bool(((points >= bounds[0]) & (points <= bounds[1])).all())
+    assert result.value == pytest.approx(top, abs=1e-12)
+    # a quadratic: one Newton step from every start; raw samples, first stencil, a step or two
+    assert len(calls) <= 5, calls
+
+
+@pytest.mark.parametrize("option, value", [("fd_step", 0.0), ("fd_step", 0.5), ("radius", 0.0),
+                                           ("radius", 1.5)])
+def test_newton_bad_options_are_named(option, value):
+    with pytest.raises(ValueError, match="fd_step.*radius"):
+        optim.maximize(lambda x: -(x**2).sum(-1), UNIT_2D, method="newton", **{option: value})

@@ -25,7 +25,7 @@ from ._version import __version__
 # tests/test_cli.py checks them against the optimiser registry, the experiments' figure names and
 # the runner's backends.
 FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
-OPTIMIZERS = ("gradient", "botorch", "tpe", "gp-bo", "random")
+OPTIMIZERS = ("gradient", "newton", "botorch", "tpe", "gp-bo", "random")
 BACKENDS = ("joblib", "ray")
 
 _EXTRAS = {"pybullet": "sim", "pytorch_kinematics": "sim", "botorch": "bo", "gpytorch": "bo",

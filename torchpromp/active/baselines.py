@@ -33,7 +33,7 @@ def random_goal(
 def min_likelihood_goal(
     model,
     task: Task | None = None,
-    method: str = "gradient",
+    method: str = "newton",
     seed: int = 0,
     *,
     goal_space=None,

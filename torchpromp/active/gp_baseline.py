@@ -200,7 +200,7 @@ class GPImitationModality(Modality):
     is_demonstration = True
 
     def __init__(self, oracle, bounds, rule: Literal["variance", "nipv"] = "variance",
-                 optimizer: str = "gradient") -> None:
+                 optimizer: str = "newton") -> None:
         from ..optim import validate_bounds
 
         if rule not in ("variance", "nipv"):

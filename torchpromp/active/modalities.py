@@ -241,8 +241,8 @@ class ImitationModality(LayoutMixin, Modality):
     alpha:
         Chernoff exponent.
     optimizer:
-        Method of ``torchpromp.optim.maximize`` (``"gradient"``, ``"botorch"``, ``"tpe"``, ``"gp-bo"``,
-        ``"random"``).
+        Method of ``torchpromp.optim.maximize`` (``"newton"``, ``"gradient"``, ``"botorch"``, ``"tpe"``,
+        ``"gp-bo"``, ``"random"``).
     price:
         Price of a demonstration in nats (0 = the paper's Alg 3).
     task:
@@ -259,7 +259,7 @@ class ImitationModality(LayoutMixin, Modality):
         selection: Literal["active", "random", "min_likelihood", "lookahead"] = "active",
         goal_space=None,
         alpha: float = 0.5,
-        optimizer: str = "gradient",
+        optimizer: str = "newton",
         price: float = 0.0,
         *,
         task: Task | None = None,
@@ -343,7 +343,7 @@ class _RobotTrialModality(LayoutMixin, Modality):
         self,
         env=None,
         alpha: float = 0.5,
-        optimizer: str = "gradient",
+        optimizer: str = "newton",
         joint_limits=None,
         velocity_limits=None,
         dt: float | None = None,
@@ -419,7 +419,7 @@ class IntrinsicModality(_RobotTrialModality):
         beta: float = 1.0,
         density: Literal["log", "raw"] = "log",
         alpha: float = 0.5,
-        optimizer: str = "gradient",
+        optimizer: str = "newton",
         joint_limits=None,
         velocity_limits=None,
         dt: float | None = None,
@@ -484,7 +484,7 @@ class GoalFeedbackModality(_RobotTrialModality):
         env=None,
         goal_space=None,
         alpha: float = 0.5,
-        optimizer: str = "gradient",
+        optimizer: str = "newton",
         joint_limits=None,
         velocity_limits=None,
         dt: float | None = None,

@@ -323,7 +323,7 @@ def learn(
     p_intrinsic: float = 0.36,
     evaluate_every: int = 1,
     alpha: float = 0.5,
-    optimizer: str = "gradient",
+    optimizer: str = "newton",
     beta: float = 1.0,
     density: str = "log",
     callback: Callable[[dict], None] | None = None,

@@ -14,7 +14,7 @@ __all__ = ["Settings", "FIGURE_NAMES", "OPTIMIZERS", "settings_for"]
 FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
 #: Acquisition maximisers, a static copy of ``torchpromp.optim.available_methods()`` (so the command
 #: line starts without importing the optimisers; a test keeps the two equal).
-OPTIMIZERS = ("gradient", "botorch", "tpe", "gp-bo", "random")
+OPTIMIZERS = ("gradient", "newton", "botorch", "tpe", "gp-bo", "random")
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,9 @@
 
 ``maximize(f, bounds, method=...)`` with ``method`` one of
 
-* ``"gradient"`` (default) — batched multi-start projected gradient ascent in torch;
+* ``"newton"`` (default) — batched multi-start projected Newton ascent in torch, Hessians from
+  finite differences of gradients in the same batch; for boxes of a few dimensions;
+* ``"gradient"`` — batched multi-start projected gradient ascent in torch (any dimension);
 * ``"botorch"`` — BoTorch ``optimize_acqf`` on ``f`` wrapped as an acquisition function;
 * ``"tpe"`` — hyperopt TPE with 100 evaluations, as in the paper;
 * ``"gp-bo"`` — BoTorch GP-based Bayesian optimisation (``SingleTaskGP`` + log expected
@@ -15,6 +17,7 @@ comes from (docs/index.md).
 
 # registration order = the order methods are listed in error messages
 from . import gradient as _gradient  # noqa: F401 - registers "gradient"
+from . import newton as _newton  # noqa: F401 - registers "newton"
 from . import botorch_acqf as _botorch_acqf  # noqa: F401 - registers "botorch"
 from . import tpe as _tpe  # noqa: F401 - registers "tpe"
 from . import gp_bo as _gp_bo  # noqa: F401 - registers "gp-bo"
@@ -27,6 +30,8 @@ from .base import (
     box_corners,
     maximize,
     register_method,
+    sobol_starts,
+    trailing_starts,
     validate_bounds,
 )
 
@@ -39,4 +44,6 @@ __all__ = [
     "TrackedObjective",
     "validate_bounds",
     "box_corners",
+    "sobol_starts",
+    "trailing_starts",
 ]

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterator, NamedTuple, Protocol
 
 import torch
+from torch.quasirandom import SobolEngine
 
 from .._validation import check_box, check_int
 
@@ -29,6 +30,9 @@ __all__ = [
     "register_method",
     "available_methods",
     "maximize",
+    "sobol_starts",
+    "trailing_starts",
+    "unit_value_and_grad",
 ]
 
 Objective = Callable[[torch.Tensor], torch.Tensor]
@@ -122,6 +126,68 @@ def box_corners(bounds: torch.Tensor) -> torch.Tensor:
 def corners_enabled(corners: bool | None, q: int) -> bool:
     """Resolve a ``corners`` option: ``None`` means "when ``q <= MAX_CORNER_DIM``"."""
     return q <= MAX_CORNER_DIM if corners is None else bool(corners)
+
+
+def sobol_starts(objective: TrackedObjective, bounds: torch.Tensor, seed: int, raw_samples: int,
+                 num_restarts: int, corners: bool | None) -> torch.Tensor:
+    """Starts of a multi-start local method, in unit-cube coordinates ``(k, q)``.
+
+    ``raw_samples`` points of a scrambled Sobol sequence (seeded), plus the ``2^q`` box corners
+    where :func:`corners_enabled`, are evaluated in one batch; the best ``num_restarts`` of them
+    are returned, best first.
+    """
+    for name, value in (("raw_samples", raw_samples), ("num_restarts", num_restarts)):
+        if int(value) < 1:
+            raise ValueError(f"{name} must be >= 1; got {value}")
+    q = bounds.shape[1]
+    pool = SobolEngine(q, scramble=True, seed=seed).draw(int(raw_samples), dtype=torch.float64)
+    pool = pool.to(bounds.device)
+    if corners_enabled(corners, q):
+        unit = torch.stack([torch.zeros_like(bounds[0]), torch.ones_like(bounds[0])])
+        pool = torch.cat([pool, box_corners(unit)])
+    values = objective.evaluate(torch.lerp(bounds[0], bounds[1], pool))
+    return pool[values.topk(min(int(num_restarts), pool.shape[0])).indices]
+
+
+def trailing_starts(values: torch.Tensor, gains: torch.Tensor, iterations_left: int) -> torch.Tensor:
+    """Starts that cannot catch up with the best one at their current rate of ascent.
+
+    Parameters
+    ----------
+    values: (k,)
+        Current value of every start.
+    gains: (k, m)
+        Each start's last ``m`` accepted gains (``inf`` where not yet seen).
+    iterations_left:
+        Iterations the method has left.
+
+    Returns
+    -------
+    torch.Tensor: (k,) bool
+        True where the value plus the fastest recent gain, kept up for every iteration left,
+        stays below the best value.
+    """
+    pace = gains.amax(-1).clamp_min(0.0)
+    return values + iterations_left * pace < values.max()
+
+
+def unit_value_and_grad(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor,
+                        method: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """``f`` and its gradient with respect to unit-cube coordinates ``u (n, q)`` -> ``(n,), (n, q)``.
+
+    Non-finite gradient entries (``f = -inf`` regions) become 0. ``method`` names the caller in
+    the error for an objective without an autograd graph.
+    """
+    u = u.detach().requires_grad_(True)
+    with torch.enable_grad():
+        value = objective(torch.lerp(bounds[0], bounds[1], u))
+        if not value.requires_grad:
+            raise TypeError(f"method {method!r} needs f to be differentiable in torch (its output "
+                            "has no autograd graph); use method='tpe' or 'random' otherwise")
+        (grad,) = torch.autograd.grad(value.sum(), u, allow_unused=True)
+    grad = torch.zeros_like(u) if grad is None else torch.nan_to_num(grad, nan=0.0, posinf=0.0,
+                                                                       neginf=0.0)
+    return value.detach(), grad
 
 
 class TrackedObjective:
@@ -236,7 +302,7 @@ def _check_options(name: str, fn: Method, options: dict[str, Any]) -> None:
                         f"valid options are {valid}")
 
 
-def maximize(f: Objective, bounds: Any, method: str = "gradient", seed: int = 0,
+def maximize(f: Objective, bounds: Any, method: str = "newton", seed: int = 0,
              **options: Any) -> OptimizationResult:
     """Maximise ``f: (n, q) -> (n,)`` over the box ``bounds (2, q)``.
 
@@ -244,15 +310,19 @@ def maximize(f: Objective, bounds: Any, method: str = "gradient", seed: int = 0,
     ----------
     f:
         Objective mapping a batch of points ``(n, q)`` to values ``(n,)``; it must be
-        differentiable in torch for ``"gradient"`` and ``"botorch"``. It receives float64 tensors
-        on the device of ``bounds``.
+        differentiable in torch for ``"newton"``, ``"gradient"`` and ``"botorch"``. It receives
+        float64 tensors on the device of ``bounds``.
     bounds: (2, q)
         Box, row 0 lower and row 1 upper limits (see :func:`validate_bounds`).
     method:
-        One of :func:`available_methods`: ``"gradient"`` (default, batched multi-start projected
-        gradient ascent), ``"botorch"`` (``botorch.optim.optimize_acqf``), ``"tpe"`` (hyperopt
-        TPE, 100 evaluations as in the paper), ``"gp-bo"`` (BoTorch GP + log expected
-        improvement, black-box, 100 evaluations), ``"random"`` (uniform random search).
+        One of :func:`available_methods`: ``"newton"`` (default, batched multi-start projected
+        Newton ascent with finite-difference Hessians; for boxes of a few dimensions),
+        ``"gradient"`` (batched multi-start projected gradient ascent; any dimension),
+        ``"botorch"`` (``botorch.optim.optimize_acqf``), ``"tpe"`` (hyperopt TPE, 100
+        evaluations as in the paper), ``"gp-bo"`` (BoTorch GP + log expected improvement,
+        black-box, 100 evaluations), ``"random"`` (uniform random search). Each call of ``f`` in
+        ``"newton"`` holds ``2q + 1`` points per start and candidate; above about 8 dimensions
+        ``"gradient"`` is the cheaper local method.
     seed:
         Seed of every random choice; the same seed gives the same result.
     **options:

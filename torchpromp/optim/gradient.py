@@ -14,9 +14,8 @@ reparametrisation, so maxima on the boundary of the box are reached exactly
 from __future__ import annotations
 
 import torch
-from torch.quasirandom import SobolEngine
 
-from .base import TrackedObjective, box_corners, corners_enabled, register_method
+from .base import TrackedObjective, register_method, sobol_starts, trailing_starts, unit_value_and_grad
 
 __all__ = ["gradient_ascent"]
 
@@ -60,35 +59,10 @@ def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: 
         have ended a rounding error above it) unless a trailing restart would have accelerated
         past the leader. ``False`` refines every restart to convergence.
     """
-    for name, value in (("raw_samples", raw_samples), ("num_restarts", num_restarts)):
-        if int(value) < 1:
-            raise ValueError(f"{name} must be >= 1; got {value}")
     if int(max_iter) < 0 or not xtol > 0 or not ftol >= 0:
         raise ValueError(f"need max_iter >= 0, xtol > 0, ftol >= 0; got {max_iter}, {xtol}, {ftol}")
-    q = bounds.shape[1]
-    pool = SobolEngine(q, scramble=True, seed=seed).draw(int(raw_samples), dtype=torch.float64)
-    pool = pool.to(bounds.device)
-    if corners_enabled(corners, q):
-        unit = torch.stack([torch.zeros_like(bounds[0]), torch.ones_like(bounds[0])])
-        pool = torch.cat([pool, box_corners(unit)])
-    values = objective.evaluate(torch.lerp(bounds[0], bounds[1], pool))
-    starts = pool[values.topk(min(int(num_restarts), pool.shape[0])).indices]
+    starts = sobol_starts(objective, bounds, seed, raw_samples, num_restarts, corners)
     _projected_ascent(objective, bounds, starts, int(max_iter), float(xtol), float(ftol), bool(prune))
-
-
-def _value_and_grad(objective: TrackedObjective, bounds: torch.Tensor,
-                    u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``f`` and its gradient with respect to unit-cube coordinates ``u (n, q)``."""
-    u = u.detach().requires_grad_(True)
-    with torch.enable_grad():
-        value = objective(torch.lerp(bounds[0], bounds[1], u))
-        if not value.requires_grad:
-            raise TypeError("method 'gradient' needs f to be differentiable in torch (its output "
-                            "has no autograd graph); use method='tpe' or 'random' otherwise")
-        (grad,) = torch.autograd.grad(value.sum(), u, allow_unused=True)
-    grad = torch.zeros_like(u) if grad is None else torch.nan_to_num(grad, nan=0.0, posinf=0.0,
-                                                                       neginf=0.0)
-    return value.detach(), grad
 
 
 def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor,
@@ -96,7 +70,7 @@ def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torc
     """Spectral projected gradient ascent of all starts ``u (k, q)`` in the unit cube at once."""
     if max_iter == 0:
         return
-    f, g = _value_and_grad(objective, bounds, u)
+    f, g = unit_value_and_grad(objective, bounds, u, "gradient")
     tiny = torch.finfo(u.dtype).tiny
     step = 0.1 / g.abs().amax(-1).clamp_min(tiny)
     recent = f[:, None].repeat(1, _MEMORY)
@@ -108,7 +82,7 @@ def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torc
             break
         u0, f0, g0, eta = u[idx], f[idx], g[idx], step[idx]
         trial = (u0 + eta[:, None] * g0).clamp(0.0, 1.0)
-        f1, g1 = _value_and_grad(objective, bounds, trial)
+        f1, g1 = unit_value_and_grad(objective, bounds, trial, "gradient")
         s = trial - u0
         reference = recent[idx].amin(-1)
         accept = torch.isfinite(f1) & (f1 >= reference + _ARMIJO * (g0 * s).sum(-1))
@@ -124,6 +98,5 @@ def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torc
         u[keep], f[keep], g[keep] = trial[accept], f1[accept], g1[accept]
         recent[keep] = torch.cat([recent[keep, 1:], f1[accept, None]], -1)
         active[idx[done]] = False
-        if prune:   # the fastest of the recent gains, kept up for every iteration left
-            pace = gains.amax(-1).clamp_min(0.0)
-            active &= ~(f + (max_iter - it - 1) * pace < f.max())
+        if prune:
+            active &= ~trailing_starts(f, gains, max_iter - it - 1)
