@@ -25,6 +25,7 @@ from typing import Any
 
 import torch
 
+from ._shapes import broadcast_shapes
 from ._validation import as_index, check_int
 from .basis import Derivative, RBFBasis
 from .distributions import StudentTMixture
@@ -143,7 +144,7 @@ class TrajectoryDistribution:
     def batch_shape(self) -> torch.Size:
         if self.offset is None:
             return self.mixture.batch_shape
-        return torch.broadcast_shapes(self.mixture.batch_shape, self.offset.shape[:-1])
+        return broadcast_shapes(self.mixture.batch_shape, self.offset.shape[:-1])
 
     def _dims(self, block: str | None) -> torch.Tensor:
         if block is None:

@@ -28,6 +28,7 @@ from typing import Any
 
 import torch
 
+from ._shapes import broadcast_shapes
 from ._validation import as_float_tensor, check_finite
 from .distributions import StudentTMixture
 
@@ -209,6 +210,6 @@ def stack_via_points(
         rows.append(A_j)
         values.append(value)
         variances.append(var)
-    batch = torch.broadcast_shapes(*(v.shape[:-1] for v in values))
+    batch = broadcast_shapes(*(v.shape[:-1] for v in values))
     y = torch.cat([v.expand(*batch, v.shape[-1]) for v in values], -1)
     return torch.cat(rows, 0), y, torch.cat(variances)

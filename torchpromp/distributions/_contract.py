@@ -8,6 +8,7 @@ import numbers
 import torch
 from torch.distributions import Distribution
 
+from .._shapes import broadcast_shapes
 from .._validation import as_float_tensor
 
 
@@ -64,7 +65,7 @@ def check_value(dist: Distribution, value, like: torch.Tensor) -> torch.Tensor:
             f"got shape {tuple(value.shape)}"
         )
     try:
-        torch.broadcast_shapes(value.shape[:-1], dist.batch_shape)
+        broadcast_shapes(value.shape[:-1], dist.batch_shape)
     except RuntimeError as exc:
         raise ValueError(
             f"value of shape {tuple(value.shape)} does not broadcast with batch_shape + "

@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 import torch
 
+from .._shapes import broadcast_shapes
 from .._validation import safe_cholesky
 
 
@@ -28,7 +29,7 @@ def tril_solve(scale_tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     rhs_batch = rhs.shape[:-1]
     n_lead = len(rhs_batch) - len(batch)
     if n_lead < 0 or rhs_batch[n_lead:] != batch:
-        shape = torch.broadcast_shapes(batch, rhs_batch)
+        shape = broadcast_shapes(batch, rhs_batch)
         scale_tril = scale_tril.expand(*shape, *scale_tril.shape[-2:])
         rhs = rhs.expand(*shape, rhs.shape[-1])
         return torch.linalg.solve_triangular(scale_tril, rhs.unsqueeze(-1), upper=False).squeeze(-1)

@@ -27,6 +27,7 @@ import torch
 from torch.distributions import Distribution, constraints
 from torch.distributions.utils import lazy_property
 
+from .._shapes import broadcast_shapes
 from .._validation import (as_float_tensor, as_index, check_finite, check_probability_vector,
                            check_scale_tril, complement_index, safe_cholesky)
 from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
@@ -53,17 +54,6 @@ def _check_noise(noise) -> float:
     if not (noise >= 0 and math.isfinite(noise)):
         raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
     return float(noise)
-
-
-def _broadcast_shapes(shapes: list[torch.Size]) -> torch.Size:
-    """``torch.broadcast_shapes`` without its per-call overhead where the shapes are equal or empty
-    (the common case of a mixture built from its parts)."""
-    shapes = [s for s in shapes if len(s)]
-    if not shapes:
-        return torch.Size()
-    if all(s == shapes[0] for s in shapes[1:]):
-        return torch.Size(shapes[0])
-    return torch.broadcast_shapes(*shapes)
 
 
 def _check_part_eps(part, eps) -> None:
@@ -113,7 +103,7 @@ class _PendingLoc:
 
     def __init__(self, base: torch.Tensor, rows: torch.Tensor, matrix: torch.Tensor) -> None:
         self.base, self.rows, self.matrix = base, rows, matrix
-        self.shape = torch.Size((*torch.broadcast_shapes(rows.shape[:-1], base.shape[:-1]), base.shape[-1]))
+        self.shape = torch.Size((*broadcast_shapes(rows.shape[:-1], base.shape[:-1]), base.shape[-1]))
 
     def value(self) -> torch.Tensor:
         return add_rowvec_matmul(self.base, self.rows, self.matrix)
@@ -154,7 +144,7 @@ class _Mixture(Distribution):
         if tril_root is not None:
             shapes.append(tril_root.shape[:-1])
         try:
-            batch_shape = _broadcast_shapes(shapes)
+            batch_shape = broadcast_shapes(*shapes)
         except RuntimeError as exc:
             raise ValueError("the weights, loc, scale_tril (and df) do not broadcast to one batch "
                              f"shape: {tuple(log_weights.shape)}, {tuple(loc.shape)}, "

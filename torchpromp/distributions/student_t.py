@@ -9,6 +9,7 @@ import torch
 from torch.distributions import Distribution, constraints
 from torch.distributions.utils import lazy_property
 
+from .._shapes import broadcast_shapes
 from .._validation import as_float_tensor, check_finite, check_scale_tril
 from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
                         split_infinite)
@@ -103,7 +104,7 @@ class MultivariateStudentT(Distribution):
                              f"got {tuple(scale_tril.shape)}")
         df = as_float_tensor(df, "df", dtype=loc.dtype, device=loc.device)
         try:
-            batch_shape = torch.broadcast_shapes(df.shape, loc.shape[:-1], scale_tril.shape[:-2])
+            batch_shape = broadcast_shapes(df.shape, loc.shape[:-1], scale_tril.shape[:-2])
         except RuntimeError as exc:
             raise ValueError(f"df {tuple(df.shape)}, loc {tuple(loc.shape)} and scale_tril "
                              f"{tuple(scale_tril.shape)} do not broadcast to one batch shape"

@@ -12,6 +12,7 @@ import math
 import torch
 from torch.distributions import Categorical, MixtureSameFamily, MultivariateNormal
 
+from .._shapes import broadcast_shapes
 from .._validation import check_finite, safe_cholesky
 from ..distributions import MultivariateStudentT
 from ..distributions._linalg import half_logdet, whiten
@@ -63,7 +64,7 @@ def mixture_parts(gmm) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     check_finite(loc, "gmm.loc")
     check_finite(tril, "gmm.scale_tril")
     d = loc.shape[-1]
-    batch = torch.broadcast_shapes(log_w.shape, loc.shape[:-1], tril.shape[:-2])
+    batch = broadcast_shapes(log_w.shape, loc.shape[:-1], tril.shape[:-2])
     return log_w.expand(batch), loc.expand(*batch, d), tril.expand(*batch, d, d)
 
 
@@ -121,7 +122,7 @@ def _pair_mahalanobis(scale_tril: torch.Tensor, loc: torch.Tensor) -> torch.Tens
 def kl(loc: torch.Tensor, scale_tril: torch.Tensor) -> torch.Tensor:
     r"""``KL(p_i ‖ p_j) = ½ [tr(Σ_j⁻¹ Σ_i) + Δᵀ Σ_j⁻¹ Δ − d + log|Σ_j| − log|Σ_i|]`` -> (..., K, K)."""
     diff, tril_i, tril_j = _pairs(loc, scale_tril)
-    shape = torch.broadcast_shapes(tril_i.shape, tril_j.shape)
+    shape = broadcast_shapes(tril_i.shape, tril_j.shape)
     tril_j = tril_j.expand(shape)
     trace = torch.linalg.solve_triangular(tril_j, tril_i.expand(shape), upper=False).pow(2).sum((-2, -1))
     d = loc.shape[-1]

@@ -19,6 +19,7 @@ import math
 
 import torch
 
+from .._shapes import broadcast_shapes
 from .._validation import (as_float_tensor, as_index, check_finite, check_int, check_last_dim,
                            check_positive, complement_index)
 from ..distributions import DELTA_FLOOR
@@ -56,7 +57,7 @@ def _mixture_tensors(mix):
     for tensor, name in ((df, "mix.df"), (loc, "mix.loc"), (scale, "mix.scale")):
         check_finite(tensor, name)
     d = loc.shape[-1]
-    batch = torch.broadcast_shapes(log_w.shape, df.shape, loc.shape[:-1], scale.shape[:-2])
+    batch = broadcast_shapes(log_w.shape, df.shape, loc.shape[:-1], scale.shape[:-2])
     return tuple(t.detach() for t in (log_w.expand(batch), df.expand(batch).to(loc.dtype), loc.expand(*batch, d),
                                       scale.expand(*batch, d, d)))
 
@@ -282,7 +283,7 @@ class EpistemicLowerBound:
         check_finite(x, "x")
         what = "number of conditioned dimensions len(idx)" if self._plane is None else "number of directions q"
         check_last_dim(x, self.d_query, "x", what)
-        shape = torch.broadcast_shapes(x.shape[:-1], self.batch_shape)
+        shape = broadcast_shapes(x.shape[:-1], self.batch_shape)
         flat = x.expand(*shape, self.d_query).reshape(-1, *self.batch_shape, self.d_query)
         if flat.shape[0] == 0:
             return torch.empty(shape, dtype=x.dtype, device=x.device)
