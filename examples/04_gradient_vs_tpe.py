@@ -18,7 +18,10 @@
 # acquisition is a batched, differentiable torch function, so it can be maximised by gradient
 # ascent from many starts at once. `torchpromp.optim.maximize(f, bounds, method=...)` offers
 #
-# * `"gradient"` (default): batched multi-start projected gradient ascent (Sobol starts + box corners);
+# * `"newton"` (default): batched multi-start projected Newton ascent (Sobol starts + box corners;
+#   each iteration is one batched call that also holds the finite-difference stencils of the
+#   Hessians, so curvature costs no extra sequential calls);
+# * `"gradient"`: batched multi-start projected gradient ascent (the same starts, first-order steps);
 # * `"botorch"`: BoTorch's `optimize_acqf` (L-BFGS-B), when the `bo` extra is installed;
 # * `"tpe"`: hyperopt TPE with 100 evaluations, as in the paper;
 # * `"random"`: 1000 uniform random points.
@@ -75,11 +78,11 @@ print(f"grid maximum {grid_best:.2f} nats over {surface.numel()} points")
 # for this machine (run on a loaded 2-core machine they vary; the ratios are what matter).
 
 # %%
-methods = ["gradient", "tpe", "random"]
+methods = ["newton", "gradient", "tpe", "random"]
 if "botorch" in optim.available_methods():
     try:
         import botorch  # noqa: F401 - optional extra
-        methods.insert(1, "botorch")
+        methods.insert(2, "botorch")
     except ImportError:
         pass
 
@@ -102,8 +105,8 @@ for method, res in results.items():
 # ## Where the optima are
 
 # %%
-colors = {"gradient": "C3", "botorch": "C1", "tpe": "C0", "random": "C2"}
-markers = {"gradient": "X", "botorch": "P", "tpe": "o", "random": "s"}
+colors = {"newton": "C4", "gradient": "C3", "botorch": "C1", "tpe": "C0", "random": "C2"}
+markers = {"newton": "D", "gradient": "X", "botorch": "P", "tpe": "o", "random": "s"}
 levels = torch.linspace(float(surface.quantile(0.2)), grid_best, 30)     # colour the upper 80 %
 fig, axes = plt.subplots(1, 2, figsize=(12, 4), gridspec_kw={"width_ratios": [2, 1]})
 for ax, (xlim, ylim) in zip(axes, [((x0, x1), (y0, y1)), ((x1 - 0.25, x1), (y1 - 0.2, y1))]):
@@ -126,9 +129,9 @@ plt.show()
 # %% [markdown]
 # ## Best value against the number of evaluations
 #
-# `result.history` records the best value after each batch of evaluations. Gradient ascent spends
-# its first evaluations on one batch of Sobol points and corners, then on a few batched gradient
-# steps; TPE and random search evaluate one point at a time.
+# `result.history` records the best value after each batch of evaluations. The two local methods
+# spend their first evaluations on one batch of Sobol points and corners, then on batched steps —
+# Newton's calls are wider (stencils) and fewer; TPE and random search evaluate one point at a time.
 
 # %%
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
@@ -165,8 +168,8 @@ for method, values in table.items():
 
 # %% [markdown]
 # On acquisition surfaces like this one the maximum lies on the boundary of the goal box, often in
-# a corner, with local maxima between the demonstrations. The batched gradient method (projected,
-# so it reaches the boundary exactly, and seeded with the box corners) and BoTorch reach the best
+# a corner, with local maxima between the demonstrations. The batched local methods (projected,
+# so they reach the boundary exactly, and seeded with the box corners) and BoTorch reach the best
 # value in every run, in a small fraction of TPE's time; TPE with the paper's 100 evaluations and
 # random search with 1000 points stop short of it, by an amount that varies from seed to seed.
 # `benchmarks/acquisition.py` measures this over 20 fitted models.
