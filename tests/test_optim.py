@@ -295,14 +295,15 @@ def test_non_differentiable_objective_is_reported(method):
 
 
 def test_newton_stencil_hessian_matches_closed_form_inside_and_at_bounds():
-    from torchpromp.optim.newton import _stencil_value_grad_hessian
+    from torchpromp.optim.newton import _stencil, _unpack
 
     # f(x) = sin(x0) x1² + exp(x0 x1): Hessian in closed form; unit cube -> box [-1, 2] x [0, 3]
     bounds = torch.tensor([[-1.0, 0.0], [2.0, 3.0]], dtype=torch.float64)
     f = lambda x: torch.sin(x[:, 0]) * x[:, 1] ** 2 + torch.exp(x[:, 0] * x[:, 1])  # noqa: E731
     tracked = base.TrackedObjective(f, bounds)
     u = torch.tensor([[0.3, 0.6], [0.0, 0.2], [1.0, 1.0]], dtype=torch.float64)   # inside, on faces
-    value, grad, hess = _stencil_value_grad_hessian(tracked, bounds, u, 1e-5)
+    h = 1e-5 * torch.eye(2, dtype=torch.float64)
+    value, grad, hess = _unpack(_stencil(tracked, bounds, u, torch.cat([h, -h])), 2)
     x = torch.lerp(bounds[0], bounds[1], u)
     a, b = x[:, 0], x[:, 1]
     e = torch.exp(a * b)

@@ -13,7 +13,7 @@ monotonically. Near a maximum the convergence is quadratic: a start needs about 
 first-order steps need 25-40.
 
 Starts are chosen as for ``"gradient"`` (the best of a scrambled Sobol sequence and the box
-corners), and trailing starts are pruned by the same rule.
+corners), and trailing starts are pruned by the same rule, with the last gain as the pace.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ __all__ = ["newton_ascent"]
 
 _ARMIJO = 1e-4
 _SHRINK = 0.25
-_MEMORY = 5
+_MEMORY = 1   # Newton's gains shrink fast: the last one is the pace ("gradient" keeps 5)
 
 
 @register_method("newton")
@@ -55,8 +55,9 @@ def newton_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: in
     ftol:
         ... or when an accepted step gains less than ``ftol * max(1, |f|)``.
     prune:
-        Stop starts that cannot catch up with the best one at their current rate of ascent (as
-        for ``"gradient"``).
+        Stop starts that cannot catch up with the best one at their current rate of ascent: the
+        last accepted gain, kept up for every iteration left (``"gradient"`` takes the largest of
+        its last 5, as its first-order gains fluctuate; Newton's shrink from step to step).
     fd_step:
         Central-difference step of the Hessian, in units of the box width (one-sided at a bound).
     radius:
@@ -69,24 +70,31 @@ def newton_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: in
             float(fd_step), float(radius))
 
 
-def _stencil_value_grad_hessian(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor,
-                                h: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _stencil(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor,
+             offsets: torch.Tensor) -> torch.Tensor:
     """``f``, its gradient and its Hessian with respect to unit-cube coordinates at ``u (k, q)``.
 
-    One call of ``k (2q + 1)`` points: ``u`` and ``u ± h e_i`` clipped to the cube; row ``i`` of
-    the Hessian is the difference of the two gradients over their actual spacing (``2h`` inside,
-    ``h`` at a bound), symmetrised.
+    One call of ``k (2q + 1)`` points: ``u`` and ``u ± h e_i`` (``offsets (2q, q)`` stacks
+    ``h I`` over ``-h I``) clipped to the cube; row ``i`` of the Hessian is the difference of the
+    two gradients over their actual spacing (``2h`` inside, ``h`` at a bound), symmetrised.
+
+    Returns
+    -------
+    torch.Tensor: (k, 1 + q + q²)
+        ``[f, ∇f, vec(H)]`` per point (see :func:`_unpack`).
     """
     k, q = u.shape
-    eye = torch.eye(q, dtype=u.dtype, device=u.device)
-    plus = (u[:, None, :] + h * eye).clamp(0.0, 1.0)      # (k, q, q)
-    minus = (u[:, None, :] - h * eye).clamp(0.0, 1.0)
-    points = torch.cat([u, plus.reshape(-1, q), minus.reshape(-1, q)])
-    value, grad = unit_value_and_grad(objective, bounds, points, "newton")
-    g_plus, g_minus = grad[k:k * (q + 1)].reshape(k, q, q), grad[k * (q + 1):].reshape(k, q, q)
-    spacing = (plus - minus).diagonal(dim1=-2, dim2=-1)   # (k, q)
-    hess = (g_plus - g_minus) / spacing[..., None]
-    return value[:k], grad[:k], 0.5 * (hess + hess.mT)
+    around = (u[:, None, :] + offsets).clamp(0.0, 1.0)                   # (k, 2q, q)
+    value, grad = unit_value_and_grad(objective, bounds, torch.cat([u, around.reshape(-1, q)]), "newton")
+    g_around = grad[k:].reshape(k, 2, q, q)
+    spacing = (around[:, :q] - around[:, q:]).diagonal(dim1=-2, dim2=-1)   # (k, q)
+    hess = (g_around[:, 0] - g_around[:, 1]) / spacing[..., None]
+    return torch.cat([value[:k, None], grad[:k], (0.5 * (hess + hess.mT)).flatten(1)], 1)
+
+
+def _unpack(state: torch.Tensor, q: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Views ``f (k,)``, ``∇f (k, q)`` and ``H (k, q, q)`` of a packed state ``(k, 1 + q + q²)``."""
+    return state[:, 0], state[:, 1:1 + q], state[:, 1 + q:].unflatten(1, (q, q))
 
 
 def _newton_direction(u: torch.Tensor, g: torch.Tensor, hess: torch.Tensor) -> torch.Tensor:
@@ -100,15 +108,10 @@ def _newton_direction(u: torch.Tensor, g: torch.Tensor, hess: torch.Tensor) -> t
     free = (~held).to(u.dtype)
     mask = free[:, :, None] * free[:, None, :]
     eye = torch.eye(u.shape[1], dtype=u.dtype, device=u.device)
-    lam, vec = torch.linalg.eigh(-hess * mask + (1.0 - mask) * eye)   # held coordinates decouple
-    floor = 1e-8 * lam.abs().amax(-1, keepdim=True).clamp_min(1.0)
-    return (vec @ ((vec.mT @ (g * free)[..., None]).squeeze(-1) / lam.abs().clamp_min(floor))[..., None]).squeeze(-1)
-
-
-def _trial(u: torch.Tensor, p: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
-    """``u + p`` with ``p`` shortened to max-norm ``length`` (k,) where longer, clipped to the cube."""
-    scale = (length / p.abs().amax(-1).clamp_min(torch.finfo(u.dtype).tiny)).clamp(max=1.0)
-    return (u + scale[:, None] * p).clamp(0.0, 1.0)
+    lam, vec = torch.linalg.eigh(torch.lerp(eye, -hess, mask))          # held coordinates decouple
+    lam = lam.abs()
+    lam = lam.clamp_min(1e-8 * lam.amax(-1, keepdim=True).clamp_min(1.0))
+    return (vec @ ((vec.mT @ (g * free)[..., None]) / lam[..., None])).squeeze(-1)
 
 
 def _newton(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor, max_iter: int,
@@ -116,53 +119,60 @@ def _newton(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor, 
     """Projected Newton ascent of all starts ``u (k, q)`` in the unit cube at once."""
     if max_iter == 0:
         return
-    f, g, hess = _stencil_value_grad_hessian(objective, bounds, u, h)
-    radius = torch.full_like(f, radius0)
-    active = torch.ones_like(f, dtype=torch.bool)
-    gains = torch.full((f.shape[0], _MEMORY), float("inf"), dtype=f.dtype, device=f.device)
+    q = u.shape[1]
+    eye = torch.eye(q, dtype=u.dtype, device=u.device)
+    offsets = torch.cat([h * eye, -h * eye])
+    tiny = torch.finfo(u.dtype).tiny
+    state = _stencil(objective, bounds, u, offsets)                     # (k, 1 + q + q²)
+    radius = torch.full((u.shape[0],), radius0, dtype=u.dtype, device=u.device)
+    active = torch.ones_like(radius, dtype=torch.bool)
+    gains = torch.full((u.shape[0], _MEMORY), float("inf"), dtype=u.dtype, device=u.device)
     for it in range(max_iter):
         idx = active.nonzero().flatten()
         if idx.numel() == 0:
             break
-        p = _newton_direction(u[idx], g[idx], hess[idx])
+        u0, s0, r0 = u[idx], state[idx], radius[idx]
+        f0, g0, h0 = _unpack(s0, q)
+        p = _newton_direction(u0, g0, h0)
         length = p.abs().amax(-1)
-        fits = length <= radius[idx]
+        fits = length <= r0
+        tol = ftol * f0.abs().clamp_min(1.0)
         # converged by the model: the full (trusted) Newton step would gain less than ftol
-        model_gain = (g[idx] * p).sum(-1) + 0.5 * (p[:, None, :] @ hess[idx] @ p[..., None]).flatten()
-        converged = fits & (model_gain <= ftol * f[idx].abs().clamp_min(1.0))
-        active[idx[converged]] = False
-        idx, p, length, fits = idx[~converged], p[~converged], length[~converged], fits[~converged]
+        converged = fits & ((p * (g0 + 0.5 * (h0 @ p[..., None]).squeeze(-1))).sum(-1) <= tol)
+        if bool(converged.any()):
+            active[idx[converged]] = False
+            keep = ~converged
+            idx, u0, s0, r0, p, length, fits, tol = (t[keep] for t in (idx, u0, s0, r0, p, length, fits, tol))
+            if idx.numel() == 0:
+                break
+            f0, g0, h0 = _unpack(s0, q)
         k = idx.numel()
-        if k == 0:
-            break
-        u0, f0, g0, h0, r0 = u[idx], f[idx], g[idx], hess[idx], radius[idx]
         # two candidates per start in the same call: the step inside the trust radius and one of
         # four times the radius (or, where the full Newton step fits, that step and a quarter of it)
-        trials = torch.stack([_trial(u0, p, torch.where(fits, length, r0 / _SHRINK)),   # long
-                              _trial(u0, p, torch.where(fits, _SHRINK * length, r0))])  # short
-        f1, g1, h1 = _stencil_value_grad_hessian(objective, bounds, trials.reshape(2 * k, -1), h)
-        s = trials - u0                                                      # (2, k, q)
-        gain = f1.reshape(2, k) - f0
-        predicted = (g0 * s).sum(-1) + 0.5 * (s[..., None, :] @ h0 @ s[..., None]).flatten(1)
-        accept = (torch.isfinite(gain) & (gain >= _ARMIJO * (g0 * s).sum(-1).clamp_min(0.0))
-                  & (gain >= 0))
-        pick = (accept[0] & (~accept[1] | (gain[0] >= gain[1]))).long()   # 1: long, 0: short
-        which = 1 - pick                                                 # row of the pick in s
-        rows = torch.arange(k, device=u.device)
-        trial, s, gain, predicted = trials[which, rows], s[which, rows], gain[which, rows], predicted[which, rows]
-        took = accept[which, rows]
-        f1, g1, h1 = (t.reshape(2, k, *t.shape[1:])[which, rows] for t in (f1, g1, h1))
-        moved = s.abs().amax(-1)
+        lengths = torch.stack([torch.where(fits, length, r0 / _SHRINK), torch.where(fits, _SHRINK * length, r0)])
+        scale = (lengths / length.clamp_min(tiny)).clamp(max=1.0)            # (2, k)
+        trials = (u0 + scale[..., None] * p).clamp(0.0, 1.0)                 # (2, k, q)
+        new = _stencil(objective, bounds, trials.reshape(2 * k, q), offsets).unflatten(0, (2, k))
+        s = trials - u0
+        gain = new[..., 0] - f0                                              # (2, k)
+        slope = (g0 * s).sum(-1)
+        predicted = slope + 0.5 * (s * (h0 @ s[..., None]).squeeze(-1)).sum(-1)
+        accept = torch.isfinite(gain) & (gain >= _ARMIJO * slope.clamp_min(0.0)) & (gain >= 0)
+        long = accept[0] & (~accept[1] | (gain[0] >= gain[1]))               # take the long step
+        took = long | accept[1]
+        trial = torch.where(long[:, None], trials[0], trials[1])
+        chosen = torch.where(long[:, None], new[0], new[1])
+        gain, predicted = torch.where(long, gain[0], gain[1]), torch.where(long, predicted[0], predicted[1])
+        moved = (trial - u0).abs().amax(-1)
         # trust region: grow after a step the model predicted well, shrink after a poor one
-        ratio = gain / predicted.clamp_min(torch.finfo(f.dtype).tiny)
+        ratio = gain / predicted.clamp_min(tiny)
         grown = torch.where(ratio > 0.75, torch.maximum(2.0 * moved, r0), torch.maximum(moved, r0))
-        radius[idx] = torch.where(took & (ratio >= 0.25), grown.clamp(max=1.0),
-                                  _SHRINK * moved.clamp_min(xtol))
-        stalled = (moved < xtol) | (gain.abs() <= ftol * f0.abs().clamp_min(1.0))
-        done = torch.where(took, stalled, moved < xtol)
-        keep = idx[took]
-        gains[keep] = torch.cat([gains[keep, 1:], gain[took, None]], -1)
-        u[keep], f[keep], g[keep], hess[keep] = trial[took], f1[took], g1[took], h1[took]
-        active[idx[done]] = False
+        radius[idx] = torch.where(took & (ratio >= 0.25), grown.clamp(max=1.0), _SHRINK * moved.clamp_min(xtol))
+        done = torch.where(took, (moved < xtol) | (gain.abs() <= tol), moved < xtol)
+        u[idx] = torch.where(took[:, None], trial, u0)
+        state[idx] = torch.where(took[:, None], chosen, s0)
+        recent = gains[idx]
+        gains[idx] = torch.where(took[:, None], torch.cat([recent[:, 1:], gain[:, None]], -1), recent)
+        active[idx] = ~done
         if prune:
-            active &= ~trailing_starts(f, gains, max_iter - it - 1)
+            active &= ~trailing_starts(state[:, 0], gains, max_iter - it - 1)
