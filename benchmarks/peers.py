@@ -154,7 +154,24 @@ def via_point_rows(configs, batches, repeat: int):
                 rows.append([f"via point, K = {n_comp}", d, b, ours * 1e3, theirs * 1e3,
                              ours / theirs, diff])
                 ratios.append((f"via K={n_comp}", d, b, ours / theirs))
+                if n_comp == 1 and b == 1:
+                    # the bare Kalman update, 12 ops, no checks, no mixture object: not a target
+                    # row, it shows how much of the time is the general path's overhead
+                    bare = bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise)
+                    floor = best_time(lambda: bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise), repeat)
+                    rows.append(["via point, K = 1, bare torch (floor)", d, b, floor * 1e3, theirs * 1e3,
+                                 floor / theirs, float(np.abs(bare.numpy() - peer_fn()[0][0].weight_mean).max())])
     return rows, ratios
+
+
+def bare_kalman(loc: torch.Tensor, cov: torch.Tensor, a: torch.Tensor, y: torch.Tensor,
+                noise: float) -> torch.Tensor:
+    """``m + S Aᵀ (A S Aᵀ + noise I)⁻¹ (y − A m)`` for one Gaussian, in 12 torch operations."""
+    a_s = a @ cov
+    tril = torch.linalg.cholesky(a_s @ a.mT + noise * torch.eye(a.shape[0], dtype=a.dtype))
+    gain_t = torch.linalg.solve_triangular(tril, a_s, upper=False)
+    white = torch.linalg.solve_triangular(tril, (y - a @ loc)[:, None], upper=False)
+    return loc + (white.mT @ gain_t)[0]
 
 
 def bgmm_rows(configs, repeat: int):
@@ -233,7 +250,10 @@ def main() -> None:
         "604 at d = 300 in earlier runs).\n\n"
         + markdown_table(header, rows)
         + f"\n\nLargest torchpromp / peer ratio per task, with its target (≤ 1 at every size; one "
-        f"via-point set: ≤ 2): {summary}. "
+        f"via-point set: ≤ 2): {summary}. The rows \"bare torch (floor)\" (not targets) time the "
+        "Kalman update alone in 12 torch operations, without argument checks, weights or a "
+        "mixture object: the gap between them and `condition_affine` at one small via point is "
+        "the general path's overhead, not torch's per-call cost. "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s."
     )
     write_result("peers", "Against the peers: gmr, movement_primitives, scikit-learn (benchmark 5)",
