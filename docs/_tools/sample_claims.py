@@ -1,23 +1,38 @@
 """Judge the paper's claims on the two published samples: ``docs/figures/samples/claims.md`` and the figures.
 
 ``python docs/_tools/sample_claims.py`` reads the per-repetition CSVs of
-``docs/figures/samples/seed{0,1}`` (the paper's strategies of Figs 4-8, 20 repetitions) and
-``seed{0,1}_la`` (with the look-ahead rule, 12 repetitions), ``seed0_gp`` and ``seed0_nipv`` (the
-GP baselines of largest variance and of integrated variance reduction, seed 0, 12 repetitions),
-``seed1_gp`` (both GP baselines, seed 1, 12 repetitions), ``seed{0,1}_la8`` (Alg 3 with the
-look-ahead beside Fig 8's strategies, 12 repetitions) and ``seed{0,1}_la6`` (the IM look-ahead
-beside Fig 6's, 6 repetitions) and writes
-the claims tables, the identical-requests table, ``claims.png``, ``claims_fig5_8.png``,
-``lookahead.png``, ``lookahead_fig6.png`` and ``lookahead_fig8.png`` beside them.
+``docs/figures/samples/seed{0,1}`` (the paper's strategies of Figs 4-8), ``seed{0,1}_la`` (with
+the look-ahead rule), ``seed0_gp`` and ``seed0_nipv`` (the GP baselines of largest variance and of
+integrated variance reduction, seed 0), ``seed1_gp`` (both GP baselines, seed 1),
+``seed{0,1}_la8`` (Alg 3 with the look-ahead beside Fig 8's strategies) and ``seed{0,1}_la6`` (the
+IM look-ahead beside Fig 6's) and writes the claims tables, the identical-requests table,
+``claims.png``, ``claims_fig5_8.png``, ``lookahead.png``, ``lookahead_fig6.png`` and
+``lookahead_fig8.png`` beside them. The numbers of repetitions in the headings are counted from
+the CSVs.
 """
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 from torchpromp.experiments import report, stats
 
 SAMPLES = Path(__file__).resolve().parents[1] / "figures" / "samples"
+
+
+def repetitions(folders: list[Path], strategy: str) -> str:
+    """``"N repetitions per sample"`` (or ``"N0 and N1 repetitions"``) of ``strategy`` in the CSVs."""
+    counts = []
+    for folder in folders:
+        reps = set()
+        for path in sorted(folder.glob("fig*.csv")):
+            with path.open(newline="") as handle:
+                reps |= {row["rep"] for row in csv.DictReader(handle) if row["strategy"] == strategy}
+        counts.append(len(reps))
+    if len(set(counts)) == 1:
+        return f"{counts[0]} repetitions per sample"
+    return " and ".join(str(n) for n in counts) + " repetitions"
 
 
 def main() -> None:
@@ -36,35 +51,37 @@ def main() -> None:
             "Differences in cm (active − baseline, 95 % t interval); ratios of mean costs (95 % paired",
             "bootstrap interval); ✓ where the claim's fixed criterion holds. A claim is reproduced only",
             "where it holds in both samples.", "",
-            "## Fig 4: the paper's claims (20 repetitions per sample)", "", report.claims_table(paper, fig4),
-            "## Figs 5-8: the paper's claims (20 repetitions per sample)", "",
+            f"## Fig 4: the paper's claims ({repetitions(paper, 'il_active')})", "", report.claims_table(paper, fig4),
+            f"## Figs 5-8: the paper's claims ({repetitions(paper, 'choice')})", "",
             "Costs on the paper's 5 × 5 grid and its interior; Fig 7's share of IM choices has no goal set.", "",
             report.claims_table(paper, later),
-            "## Beyond the paper: the look-ahead rule (12 repetitions per sample)", "",
+            f"## Beyond the paper: the look-ahead rule ({repetitions(beyond, 'il_lookahead')})", "",
             report.claims_table(beyond, [c for c in stats.BEYOND_CLAIMS if c.a == "il_lookahead"]),
-            "## Beyond the paper: the look-ahead in Fig 8 (12 repetitions per sample) and Fig 6 "
-            "(6 repetitions per sample)", "",
+            f"## Beyond the paper: the look-ahead in Fig 8 ({repetitions(la8, 'choice_lookahead')}) "
+            f"and Fig 6 ({repetitions(la6, 'im_lookahead')})", "",
             "Costs on the 5 × 5 grid and its interior (these samples have no held-out goals).", "",
             report.claims_table(la6, im_la), report.claims_table(la8, choice_la),
-            "## Beyond the paper: the GP baseline of largest posterior variance (12 repetitions per sample)", "",
+            f"## Beyond the paper: the GP baseline of largest posterior variance "
+            f"({repetitions(gp, 'il_gp_variance')})", "",
             report.claims_table(gp, [c for c in stats.BEYOND_CLAIMS if c.b == "il_gp_variance"]),
             "## Beyond the paper: the GP baseline of largest integrated variance reduction "
-            "(12 repetitions per sample)", "",
+            f"({repetitions(nipv, 'il_gp_nipv')})", "",
             report.claims_table(nipv, [c for c in stats.BEYOND_CLAIMS if c.b == "il_gp_nipv"]),
             "## Identical requests of active IL and minimum likelihood", "",
             "Repetitions with the same query at that iteration / with the same queries at every iteration",
             "so far / measured.", "", report.identical_requests_table(paper)]
     (SAMPLES / "claims.md").write_text("\n".join(text))
     report.forest_plot(paper, fig4, SAMPLES / "claims.png",
-                       title="Fig 4: active IL − baseline per sample (20 repetitions each)")
+                       title=f"Fig 4: active IL − baseline per sample ({repetitions(paper, 'il_active')})")
     report.forest_plot(paper, later, SAMPLES / "claims_fig5_8.png",
                        title="Figs 5-8: claims per sample")
     report.forest_plot(beyond, [c for c in stats.BEYOND_CLAIMS if c.a == "il_lookahead"],
-                       SAMPLES / "lookahead.png", title="Look-ahead IL / baseline per sample (12 repetitions each)")
+                       SAMPLES / "lookahead.png",
+                       title=f"Look-ahead IL / baseline per sample ({repetitions(beyond, 'il_lookahead')})")
     report.forest_plot(la6, im_la, SAMPLES / "lookahead_fig6.png",
-                       title="Look-ahead IM / baseline per sample (6 repetitions each)")
+                       title=f"Look-ahead IM / baseline per sample ({repetitions(la6, 'im_lookahead')})")
     report.forest_plot(la8, choice_la, SAMPLES / "lookahead_fig8.png",
-                       title="Look-ahead choice / baseline per sample (12 repetitions each)")
+                       title=f"Look-ahead choice / baseline per sample ({repetitions(la8, 'choice_lookahead')})")
     print(f"wrote {SAMPLES / 'claims.md'}, claims.png, claims_fig5_8.png, lookahead.png, "
           "lookahead_fig6.png, lookahead_fig8.png")
 
