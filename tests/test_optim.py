@@ -336,8 +336,10 @@ def test_newton_evaluates_only_inside_the_box_and_converges_in_few_calls():
     assert len(calls) <= 5, calls
 
 
-@pytest.mark.parametrize("option, value", [("fd_step", 0.0), ("fd_step", 0.5), ("radius", 0.0),
-                                           ("radius", 1.5)])
-def test_newton_bad_options_are_named(option, value):
-    with pytest.raises(ValueError, match="fd_step.*radius"):
+@pytest.mark.parametrize("option, value, match", [
+    ("fd_step", 0.0, "fd_step.*radius"), ("fd_step", 0.5, "fd_step.*radius"), ("radius", 0.0, "fd_step.*radius"),
+    ("radius", 1.5, "fd_step.*radius"), ("max_iter", -1, "max_iter"), ("xtol", 0.0, "xtol"), ("ftol", -1.0, "ftol"),
+])
+def test_newton_bad_options_are_named(option, value, match):
+    with pytest.raises(ValueError, match=match):
         optim.maximize(lambda x: -(x**2).sum(-1), UNIT_2D, method="newton", **{option: value})

@@ -30,6 +30,7 @@ __all__ = [
     "register_method",
     "available_methods",
     "maximize",
+    "check_stopping",
     "sobol_starts",
     "trailing_starts",
     "unit_value_and_grad",
@@ -147,6 +148,13 @@ def sobol_starts(objective: TrackedObjective, bounds: torch.Tensor, seed: int, r
         pool = torch.cat([pool, box_corners(unit)])
     values = objective.evaluate(torch.lerp(bounds[0], bounds[1], pool))
     return pool[values.topk(min(int(num_restarts), pool.shape[0])).indices]
+
+
+def check_stopping(max_iter: int, xtol: float, ftol: float) -> None:
+    """Raise ``ValueError`` unless ``max_iter >= 0``, ``xtol > 0`` and ``ftol >= 0`` (the local
+    methods' stopping options)."""
+    if int(max_iter) < 0 or not xtol > 0 or not ftol >= 0:
+        raise ValueError(f"need max_iter >= 0, xtol > 0, ftol >= 0; got {max_iter}, {xtol}, {ftol}")
 
 
 def trailing_starts(values: torch.Tensor, gains: torch.Tensor, iterations_left: int) -> torch.Tensor:

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import torch
 
-from .base import TrackedObjective, register_method, sobol_starts, trailing_starts, unit_value_and_grad
+from .base import (TrackedObjective, check_stopping, register_method, sobol_starts, trailing_starts,
+                   unit_value_and_grad)
 
 __all__ = ["gradient_ascent"]
 
@@ -59,8 +60,7 @@ def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: 
         have ended a rounding error above it) unless a trailing restart would have accelerated
         past the leader. ``False`` refines every restart to convergence.
     """
-    if int(max_iter) < 0 or not xtol > 0 or not ftol >= 0:
-        raise ValueError(f"need max_iter >= 0, xtol > 0, ftol >= 0; got {max_iter}, {xtol}, {ftol}")
+    check_stopping(max_iter, xtol, ftol)
     starts = sobol_starts(objective, bounds, seed, raw_samples, num_restarts, corners)
     _projected_ascent(objective, bounds, starts, int(max_iter), float(xtol), float(ftol), bool(prune))
 

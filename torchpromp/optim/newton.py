@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import torch
 
-from .base import TrackedObjective, register_method, sobol_starts, trailing_starts, unit_value_and_grad
+from .base import (TrackedObjective, check_stopping, register_method, sobol_starts, trailing_starts,
+                   unit_value_and_grad)
 
 __all__ = ["newton_ascent"]
 
@@ -49,7 +50,8 @@ def newton_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: in
         As for ``"gradient"``: Sobol points evaluated in one batch (with the ``2^q`` box corners
         by default when ``q <= 4``), of which the best ``num_restarts`` are refined together.
     max_iter:
-        Maximum number of iterations (one batched call of ``num_restarts · (2q + 1)`` points each).
+        Maximum number of iterations (one batched call of at most ``2 · num_restarts · (2q + 1)``
+        points each).
     xtol:
         A start stops when its step, in units of the box width, is below ``xtol`` ...
     ftol:
@@ -63,6 +65,7 @@ def newton_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: in
     radius:
         Initial trust radius (largest step per coordinate, in units of the box width).
     """
+    check_stopping(max_iter, xtol, ftol)
     if not 0 < fd_step < 0.5 or not 0 < radius <= 1:
         raise ValueError(f"need 0 < fd_step < 0.5 and 0 < radius <= 1; got {fd_step}, {radius}")
     starts = sobol_starts(objective, bounds, seed, raw_samples, num_restarts, corners)
