@@ -314,7 +314,7 @@ def test_newton_stencil_hessian_matches_closed_form_inside_and_at_bounds():
     torch.testing.assert_close(value, f(x))
     torch.testing.assert_close(hess, expected, rtol=1e-4, atol=1e-6 * float(expected.abs().max()))
     assert torch.equal(hess, hess.mT)
-    # the stencil never leaves the box, also where u sits on a face
+    # one call of 3 points × (2q + 1): each point and its four neighbours, clipped on the faces
     assert tracked.n_evaluations == 3 * 5
 
 

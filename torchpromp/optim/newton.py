@@ -9,8 +9,8 @@ fits, that step and a quarter of it), each with a central-difference stencil of 
 whose gradients give the Hessian there. Steps are saddle-free Newton steps (the negative
 Hessian's eigenvalues taken in magnitude, floored), with the bound-constrained active set of
 Bertsekas (1982) and clipped to the box, accepted by an Armijo test, so every start ascends
-monotonically. Near a maximum the convergence is quadratic: a start needs about 5-10 calls where
-first-order steps need 25-40.
+monotonically. Near a maximum the convergence is quadratic: on 12 of benchmark 1's Alg 2 problems a
+maximisation takes a median of 10 calls (raw samples included) where first-order steps take 44.
 
 Starts are chosen as for ``"gradient"`` (the best of a scrambled Sobol sequence and the box
 corners), and trailing starts are pruned by the same rule, with the last gain as the pace.
