@@ -37,8 +37,14 @@ def versions(packages: Sequence[str] = ("torch", "numpy", "sklearn", "botorch", 
     return ", ".join(out)
 
 
-def best_time(fn: Callable[[], object], repeat: int = 3, number: int = 1) -> float:
-    """Best wall time in seconds of ``number`` calls of ``fn`` over ``repeat`` repetitions."""
+def best_time(fn: Callable[[], object], repeat: int = 3, number: int | str = 1) -> float:
+    """Best wall time in seconds per call of ``fn``: ``number`` calls per repetition, best of
+    ``repeat`` repetitions. ``number="auto"`` times calls of well under a millisecond as ``timeit``
+    does: after one warm-up call, as many calls per repetition as fill about 20 ms (at least one)."""
+    if number == "auto":
+        start = time.perf_counter()
+        fn()
+        number = max(1, min(10_000, int(0.02 / max(time.perf_counter() - start, 1e-7))))
     best = float("inf")
     for _ in range(repeat):
         start = time.perf_counter()

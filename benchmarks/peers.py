@@ -84,8 +84,8 @@ def conditioning_rows(sizes, queries, repeat: int):
         for n in queries:
             x = g.normal(size=(n, len(IDX))) * np.sqrt(c[:, IDX, IDX].mean(0))
             xt = torch.tensor(x)
-            ours = best_time(lambda: mix.condition(IDX, xt).mean, repeat)
-            theirs = best_time(lambda: peer.predict(IDX, x), repeat)
+            ours = best_time(lambda: mix.condition(IDX, xt).mean, repeat, number="auto")
+            theirs = best_time(lambda: peer.predict(IDX, x), repeat, number="auto")
             diff = float(np.abs(mix.condition(IDX, xt).mean.numpy() - peer.predict(IDX, x)).max())
             rows.append(["conditional mean", d, n, ours * 1e3, theirs * 1e3, ours / theirs, diff])
             ratios.append(("mean", d, n, ours / theirs))
@@ -99,8 +99,8 @@ def conditioning_rows(sizes, queries, repeat: int):
                 return np.array([peer.condition(IDX, x[i]).to_probability_density(y[i:i + 1])[0]
                                  for i in range(n)])
 
-            ours = best_time(lambda: mix.condition(IDX, xt).log_prob(yt), repeat)
-            theirs = best_time(peer_density, 1 if n > 10 else repeat)
+            ours = best_time(lambda: mix.condition(IDX, xt).log_prob(yt), repeat, number="auto")
+            theirs = best_time(peer_density, 1 if n > 10 else repeat, number="auto")
             # agreement with scipy's closed form (gmr's log density sits a constant apart from both)
             first = min(n, 5)
             ref = scipy_conditional_log_density(w, m, c, x[:first], y[:first])
@@ -146,8 +146,8 @@ def via_point_rows(configs, batches, repeat: int):
                     return [[p.condition_position(y[i], noise * np.eye(n_dims), t=t)
                              for p in peers] for i in range(b)]
 
-                ours = best_time(ours_fn, repeat)
-                theirs = best_time(peer_fn, repeat if b <= 10 else 1)
+                ours = best_time(ours_fn, repeat, number="auto")
+                theirs = best_time(peer_fn, repeat if b <= 10 else 1, number="auto")
                 # agreement: component 0's conditional weight mean for the first via-point value
                 cond = mix.condition_affine(a, yt[:1], noise=noise)
                 diff = float(np.abs(cond.loc[0, 0].numpy() - peer_fn()[0][0].weight_mean).max())
@@ -158,7 +158,8 @@ def via_point_rows(configs, batches, repeat: int):
                     # the bare Kalman update, 12 ops, no checks, no mixture object: not a target
                     # row, it shows how much of the time is the general path's overhead
                     bare = bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise)
-                    floor = best_time(lambda: bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise), repeat)
+                    floor = best_time(lambda: bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise), repeat,
+                                      number="auto")
                     rows.append(["via point, K = 1, bare torch (floor)", d, b, floor * 1e3, theirs * 1e3,
                                  floor / theirs, float(np.abs(bare.numpy() - peer_fn()[0][0].weight_mean).max())])
     return rows, ratios
@@ -238,8 +239,9 @@ def main() -> None:
     summary = ", ".join(f"{task} {r:.3g} ({'met' if met[task] else 'NOT met'})" for task, r in worst.items())
     body = (
         "Peers: gmr (conditional mean / density), movement_primitives (via point), scikit-learn "
-        "(BGMM). One thread; times are the best of "
-        f"{args.repeat} runs (loops of the peer over many queries: 1 run). 1-minute load average "
+        "(BGMM). One thread; times per call are the best of "
+        f"{args.repeat} runs (loops of the peer over many queries: 1 run), each run of as many calls as "
+        "fill about 20 ms after a warm-up call (as `timeit` does). 1-minute load average "
         f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end on "
         f"{os.cpu_count()} cores — the machine was shared with other jobs, so absolute times are "
         "noisy; each ratio is measured in the same run. K = 5 components unless stated, 2 input "

@@ -137,3 +137,64 @@ def test_bad_inputs_are_named():
         mix.condition_affine(A, torch.tensor([float("nan")]))
     with pytest.raises(ValueError, match="full row rank or noise > 0"):
         mix.condition_affine(torch.ones(2, 4, dtype=F64), torch.zeros(2))
+
+
+@pytest.mark.parametrize("family", ["t", "gaussian"])
+@pytest.mark.parametrize("noise", [0.0, 0.05])
+@pytest.mark.parametrize("y_shape", [(2,), (1, 2), (1, 1, 2)])
+def test_one_observation_of_an_unbatched_mixture_matches_the_closed_form(family, noise, y_shape):
+    """The single-observation path (one triangular solve, locations formed directly)."""
+    d, K = 6, 3
+    weights, loc, scale = random_parts(d, K, seed=11)
+    dfs = torch.tensor([3.0, 6.5, 20.0], dtype=F64)
+    mix = (tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale)) if family == "t"
+           else tp.GaussianMixture(weights, loc, scale))
+    gen = torch.Generator().manual_seed(12)
+    A = torch.randn(2, d, generator=gen, dtype=F64)
+    b = torch.randn(2, generator=gen, dtype=F64)
+    y = torch.randn(y_shape, generator=gen, dtype=F64) * 3
+    cond = mix.condition_affine(A, y, b=b, noise=noise)
+    assert cond.batch_shape == y_shape[:-1] and cond.event_shape == (d,)
+    ref = reference(weights.numpy(), loc.numpy(), scale.numpy(), None if family == "gaussian" else dfs.numpy(),
+                    A.numpy(), b.numpy(), y.reshape(2).numpy(), noise)
+    check_against_reference(cond, ref, (0,) * (len(y_shape) - 1))
+    w, m, _, _ = ref
+    np.testing.assert_allclose(cond.mean.reshape(d).numpy(), w @ m, rtol=1e-9, atol=1e-10)
+
+
+def test_one_observation_of_a_factored_conditional_matches_its_dense_form():
+    """An unbatched conditional (per-component scalar times a pending Schur factor), with noise."""
+    d, K = 8, 2
+    weights, loc, scale = random_parts(d, K, seed=13)
+    mix = tp.StudentTMixture(weights, torch.tensor([5.0, 9.0], dtype=F64), loc, torch.linalg.cholesky(scale))
+    first = mix.condition([0, 5], torch.tensor([0.4, -1.2], dtype=F64))     # batch (), event 6
+    A = torch.randn(2, 6, generator=torch.Generator().manual_seed(14), dtype=F64)
+    y = torch.tensor([0.7, -0.3], dtype=F64)
+    cond = first.condition_affine(A, y, noise=0.1)
+    ref = reference(first.weights.numpy(), first.loc.numpy(), first.scale.numpy(), first.df.numpy(),
+                    A.numpy(), np.zeros(2), y.numpy(), 0.1)
+    check_against_reference(cond, ref)
+
+
+@pytest.mark.parametrize("family", ["t", "gaussian"])
+def test_one_far_observation_gives_what_a_batch_of_it_gives(family):
+    """δ overflows at y = 1e200: the single path hands over to the general path's rescaled whitening."""
+    d, K = 5, 2
+    weights, loc, scale = random_parts(d, K, seed=15)
+    mix = (tp.StudentTMixture(weights, torch.tensor([4.0, 8.0], dtype=F64), loc, torch.linalg.cholesky(scale))
+           if family == "t" else tp.GaussianMixture(weights, loc, scale))
+    A = torch.randn(1, d, generator=torch.Generator().manual_seed(16), dtype=F64)
+    y = torch.tensor([1e200], dtype=F64)
+    one, batch = mix.condition_affine(A, y), mix.condition_affine(A, y.expand(2, 1))
+    assert torch.isfinite(one.weights).all() and torch.isfinite(one.loc).all()
+    torch.testing.assert_close(one.weights, batch.weights[0], rtol=1e-12, atol=0.0)
+    torch.testing.assert_close(one.loc, batch.loc[0], rtol=1e-12, atol=0.0)
+
+
+def test_gradients_of_one_observation_match_finite_differences():
+    weights, loc, scale = random_parts(5, 2, seed=17)
+    mix = tp.StudentTMixture(weights, torch.tensor([6.0, 3.0], dtype=F64), loc, torch.linalg.cholesky(scale))
+    A = torch.randn(2, 5, generator=torch.Generator().manual_seed(18), dtype=F64)
+    y = torch.tensor([0.2, -0.4], dtype=F64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda v: mix.condition_affine(A, v, noise=0.01).mean, (y,))
+    assert torch.autograd.gradcheck(lambda v: mix.condition_affine(A, v).mixture_covariance, (y,))

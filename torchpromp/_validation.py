@@ -196,7 +196,24 @@ def complement_index(idx: torch.Tensor, size: int) -> torch.LongTensor:
     return mask.nonzero().flatten()
 
 
-def safe_cholesky(matrix: torch.Tensor, name: str, rtol: float = 1e-13) -> torch.Tensor:
+#: A Cholesky pivot whose square is below ``CHOLESKY_RTOL`` times its diagonal entry marks the
+#: matrix as singular up to round-off (see :func:`safe_cholesky`).
+CHOLESKY_RTOL = 1e-13
+
+
+def cholesky_failed(matrix: torch.Tensor, factor: torch.Tensor, info: torch.Tensor,
+                    rtol: float = CHOLESKY_RTOL) -> torch.Tensor:
+    """Which of ``torch.linalg.cholesky_ex(matrix) = (factor, info)`` are not to be trusted (...):
+    the factorisation failed, or a pivot's square is below ``rtol`` times its diagonal entry.
+
+    One mask for both, so one host sync decides: where the factorisation failed its pivots are
+    not trusted, and ``info`` flags the matrix anyway.
+    """
+    pivots = factor.diagonal(dim1=-2, dim2=-1).square()
+    return (pivots <= rtol * matrix.diagonal(dim1=-2, dim2=-1).abs()).any(-1) | (info != 0)
+
+
+def safe_cholesky(matrix: torch.Tensor, name: str, rtol: float = CHOLESKY_RTOL) -> torch.Tensor:
     """Cholesky factor with a clear error for matrices that are not (numerically) positive definite.
 
     Besides a failed factorisation, a pivot whose square is below ``rtol`` times the matching
@@ -204,10 +221,7 @@ def safe_cholesky(matrix: torch.Tensor, name: str, rtol: float = 1e-13) -> torch
     ``A``) is rejected: its inverse would be dominated by round-off.
     """
     factor, info = torch.linalg.cholesky_ex(matrix)
-    # one check (and one host sync) for both: where the factorisation failed its pivots are not
-    # trusted, and ``info`` flags the matrix anyway
-    pivots = factor.diagonal(dim1=-2, dim2=-1).square()
-    failed = (pivots <= rtol * matrix.diagonal(dim1=-2, dim2=-1).abs()).any(-1) | (info != 0)
+    failed = cholesky_failed(matrix, factor, info, rtol)
     if bool(failed.any()):
         raise ValueError(
             f"{name} is not symmetric positive definite (singular or indefinite in "

@@ -29,7 +29,7 @@ from torch.distributions.utils import lazy_property
 
 from .._shapes import broadcast_shapes
 from .._validation import (as_float_tensor, as_index, check_finite, check_probability_vector,
-                           check_scale_tril, complement_index, safe_cholesky)
+                           check_scale_tril, cholesky_failed, complement_index, safe_cholesky)
 from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
                         split_infinite)
 from ._linalg import (add_rowvec_matmul, exp_or_inf, gram, half_logdet, mahalanobis, sub_matrix,
@@ -483,7 +483,9 @@ class _Mixture(Distribution):
         and the df ``ν + k``. The result equals ``affine([I; A], [0; b])`` with the noise on the
         ``y`` rows only, then ``condition`` on those rows, without forming the ``(d + k)``-dimensional
         joint: its cost is O(K·k·d²) and the conditional scale's factor is formed only if read.
-        The noise shares each t component's mixing variable, as in :meth:`affine`.
+        The noise shares each t component's mixing variable, as in :meth:`affine`. One observation
+        of a mixture without batch dimensions (a ProMP prior and one via-point value) takes a
+        shorter path with the same result: one triangular solve and one host sync.
 
         Parameters
         ----------
@@ -515,10 +517,10 @@ class _Mixture(Distribution):
         if b is not None:
             loc_i = loc_i + self._offset(b, k, batched=False)
         root = self._tril_root
-        if isinstance(self._tril_value, _PendingCholesky) and (root is None or noise == 0):
-            matrix = self._tril_value.matrix          # A S and A S Aᵀ without factoring S
-            a_scale = A @ matrix
-            prior = lambda: matrix  # noqa: E731
+        if root is None or noise == 0:
+            shared = self._shared_scale               # formed once per mixture (never factored if pending)
+            a_scale = A @ shared
+            prior = lambda: shared  # noqa: E731
         else:
             tril = self._tril if (root is None or noise == 0) else root[..., None, None] * self._tril
             root = root if noise == 0 else None   # root² A B Aᵀ + noise I is not a scalar times one matrix
@@ -527,10 +529,53 @@ class _Mixture(Distribution):
             prior = lambda: gram(tril)  # noqa: E731
         g = a_scale @ A.mT  # the Cholesky factorisation reads its lower triangle only
         if noise > 0:
-            g = g + noise * torch.eye(k, dtype=g.dtype, device=g.device)
+            g.diagonal(dim1=-2, dim2=-1).add_(noise)  # g is this call's own tensor
+        if root is None and not self.batch_shape and y.shape[:-1].numel() == 1:
+            single = self._condition_one(A, y, g, a_scale, loc_i, prior, part, eps)
+            if single is not None:
+                return single
         tril_i = safe_cholesky(g, "A S Aᵀ + noise·I (give A full row rank or noise > 0)")
         gain_t = torch.linalg.solve_triangular(tril_i, a_scale, upper=False)  # L_G⁻¹ A S
         return self._conditioned(y, tril_i, gain_t, loc_i, self.loc, prior, root, part, eps)
+
+    def _condition_one(self, A, y, g, a_scale, loc_i, prior_scale, part, eps) -> "_Mixture | None":
+        """:meth:`condition_affine` of an unbatched mixture on one observation, in about a third
+        of the general path's operations: the gain ``L_G⁻¹ A S`` and the whitened residual
+        ``L_G⁻¹(y − A m − b)`` from one triangular solve, the component locations formed directly
+        (a ``(K, d)`` tensor), one host sync for every check.
+
+        Parameters
+        ----------
+        A: (k, d)
+        y: (k,) or (1, ..., 1, k)
+        g, a_scale, loc_i: (K, k, k), (K, k, d), (K, k)
+            ``A S Aᵀ + noise·I``, ``A S`` and ``A m + b`` per component.
+        prior_scale:
+            Callable returning ``S`` (K, d, d), called only if the conditional scale is read.
+
+        Returns
+        -------
+        The conditional, or None where the general path must decide: a failed or near-singular
+        factorisation (its error names the matrix) or a δ that overflows (its rescaled whitening).
+        """
+        (k, d), shape = A.shape, y.shape[:-1]
+        tril_g, info = torch.linalg.cholesky_ex(g)
+        residual = (y.reshape(1, k) - loc_i).unsqueeze(-1)                                # (K, k, 1)
+        solved = torch.linalg.solve_triangular(tril_g, torch.cat([a_scale, residual], -1), upper=False)
+        gain_t, white = solved[..., :d], solved[..., d]                                     # (K, k, d), (K, k)
+        delta = white.square().sum(-1)                                                       # (K,)
+        if bool((cholesky_failed(g, tril_g, info) | ~torch.isfinite(delta)).any()):
+            return None
+        log_delta = delta.clamp_min(torch.finfo(delta.dtype).tiny).log()
+        log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_g), k, log_delta)
+        root, params = self._conditional_scale(delta, log_delta, k, part, eps)
+        loc = torch.baddbmm(self.loc.unsqueeze(-2), white.unsqueeze(-2), gain_t).squeeze(-2)  # (K, d)
+        schur = _PendingCholesky(lambda: prior_scale() - gain_t.mT @ gain_t,
+                                 "conditional scale (Schur complement)", torch.Size((g.shape[0], d, d)))
+        K = g.shape[0]
+        return self._from_parts(torch.log_softmax(log_w, -1).reshape(*shape, K), loc.reshape(*shape, K, d),
+                                schur, {name: p.reshape(*shape, K) for name, p in params.items()},
+                                root.reshape(*shape, K), validate_args=self._validate_args)
 
     def _conditioned(self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps) -> "_Mixture":
         """The conditional given the factor ``L_i`` of the inputs' scale and ``L_i⁻¹ S_io``.
