@@ -255,7 +255,8 @@ def main() -> None:
         f"via-point set: ≤ 2): {summary}. The rows \"bare torch (floor)\" (not targets) time the "
         "Kalman update alone in 12 torch operations, without argument checks, weights or a "
         "mixture object: the gap between them and `condition_affine` at one small via point is "
-        "the general path's overhead, not torch's per-call cost. "
+        "what the mixture layer adds (argument checks, component weights, the conditional "
+        "mixture and its mean: about 35 torch calls of a few µs each against 12). "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s."
     )
     write_result("peers", "Against the peers: gmr, movement_primitives, scikit-learn (benchmark 5)",
