@@ -256,7 +256,7 @@ def main() -> None:
         "Kalman update alone in 12 torch operations, without argument checks, weights or a "
         "mixture object: the gap between them and `condition_affine` at one small via point is "
         "what the mixture layer adds (argument checks, component weights, the conditional "
-        "mixture and its mean: about 35 torch calls of a few µs each against 12). "
+        "mixture and its mean: about 55 torch calls of a few µs each against 12, counted with a TorchFunctionMode). "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s."
     )
     write_result("peers", "Against the peers: gmr, movement_primitives, scikit-learn (benchmark 5)",
