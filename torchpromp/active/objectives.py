@@ -236,12 +236,16 @@ class IntrinsicObjective:
 
     def density_term(self, z: torch.Tensor) -> torch.Tensor:
         """Log (or raw) density of the robot marginal in the plane at ``z (..., 2)`` -> ``(...)``."""
-        log_p = self._plane_density.log_prob(_as_queries(z, 2, "z", self.bounds))
+        return self._density_term(_as_queries(z, 2, "z", self.bounds))
+
+    def _density_term(self, z: torch.Tensor) -> torch.Tensor:
+        log_p = self._plane_density.log_prob(z)
         return log_p if self.density == "log" else log_p.exp()
 
     def __call__(self, z: torch.Tensor) -> torch.Tensor:
         """The objective of eq 19 at ``z (..., 2)`` -> ``(...)``, differentiable."""
-        value = self.entropy(z)
+        z = _as_queries(z, 2, "z", self.bounds)  # checked once for both terms
+        value = self._bound(z)
         if self.beta > 0:
-            value = value + self.beta * self.scale * self.density_term(z)
+            value = value + self.beta * self.scale * self._density_term(z)
         return value
