@@ -87,6 +87,14 @@ class _PendingCholesky:
         return safe_cholesky(self.matrix, self.name)
 
 
+def _pending_schur(prior_scale, gain_t: torch.Tensor) -> _PendingCholesky:
+    """The Schur complement ``S_oo − S_oi S_ii⁻¹ S_io = prior_scale() − gain_tᵀ gain_t`` and its
+    factor, formed on first use only; ``gain_t (..., d_i, d_o)`` is ``L_i⁻¹ S_io``."""
+    d_o = gain_t.shape[-1]
+    return _PendingCholesky(lambda: prior_scale() - gain_t.mT @ gain_t, "conditional scale (Schur complement)",
+                            torch.Size((*gain_t.shape[:-2], d_o, d_o)))
+
+
 class _PendingLoc:
     """A conditional's component locations ``base + rows @ matrix`` (..., K, d_o), formed only
     when read. The mixture mean needs only their weighted sum: one product of the weighted rows
@@ -521,9 +529,8 @@ class _Mixture(Distribution):
             shared = self._shared_scale               # formed once per mixture (never factored if pending)
             a_scale = A @ shared
             prior = lambda: shared  # noqa: E731
-        else:
-            tril = self._tril if (root is None or noise == 0) else root[..., None, None] * self._tril
-            root = root if noise == 0 else None   # root² A B Aᵀ + noise I is not a scalar times one matrix
+        else:  # root² A B Aᵀ + noise I is not a scalar times one matrix: fold the root into the factor
+            tril, root = root[..., None, None] * self._tril, None
             projected = A @ tril                    # (..., K, k, d)
             a_scale = projected @ tril.mT
             prior = lambda: gram(tril)  # noqa: E731
@@ -570,11 +577,10 @@ class _Mixture(Distribution):
         log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_g), k, log_delta)
         root, params = self._conditional_scale(delta, log_delta, k, part, eps)
         loc = torch.baddbmm(self.loc.unsqueeze(-2), white.unsqueeze(-2), gain_t).squeeze(-2)  # (K, d)
-        schur = _PendingCholesky(lambda: prior_scale() - gain_t.mT @ gain_t,
-                                 "conditional scale (Schur complement)", torch.Size((g.shape[0], d, d)))
         K = g.shape[0]
         return self._from_parts(torch.log_softmax(log_w, -1).reshape(*shape, K), loc.reshape(*shape, K, d),
-                                schur, {name: p.reshape(*shape, K) for name, p in params.items()},
+                                _pending_schur(prior_scale, gain_t),
+                                {name: p.reshape(*shape, K) for name, p in params.items()},
                                 root.reshape(*shape, K), validate_args=self._validate_args)
 
     def _conditioned(self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps) -> "_Mixture":
@@ -614,12 +620,9 @@ class _Mixture(Distribution):
             limit = torch.where(nearest, self.log_weights - half_logdet_i, -math.inf)
             log_w = torch.where(torch.isnan(log_w), torch.log_softmax(limit, -1), log_w)
         root, params = self._conditional_scale(delta, log_delta, d_in, part, eps)
-        # the Schur complement S_oo − S_oi S_ii⁻¹ S_io and its factor: formed on first use only
-        schur = _PendingCholesky(lambda: prior_scale() - gain_t.mT @ gain_t,
-                                 "conditional scale (Schur complement)",
-                                 torch.Size((*gain_t.shape[:-2], gain_t.shape[-1], gain_t.shape[-1])))
         root = root if tril_root is None else tril_root * root
-        return self._from_parts(log_w, loc, schur, params, root, validate_args=self._validate_args)
+        return self._from_parts(log_w, loc, _pending_schur(prior_scale, gain_t), params, root,
+                                validate_args=self._validate_args)
 
     # ---------------------------------------------------------------- family hooks
     def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):  # pragma: no cover
