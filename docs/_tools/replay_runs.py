@@ -19,13 +19,16 @@ internals, so it refuses checkpoints of another package hash)::
 
 A reused simulator is not quite history-free: pybullet's ``restoreState`` does not reset every
 cache of its solver, so a throw can come out slightly differently after other throws in the same
-process (in the Fig 4 replays: one grid cost at iteration 0 1.5e-4 apart, exact again in a fresh
-process; one held-out cost at iteration 12 4e-8 apart after the replay's extra evaluation at
-iteration 5). So the data are required to be reproduced exactly (modality, counts, every outcome:
-they make the models) and the recorded costs to ``COST_RTOL`` (1e-3) relative; the published CSV
-keeps the recorded values and gains only what the run did not measure, and ``publish`` reports the
-largest deviation. ``--fresh`` runs each replay in a new process; a replay that did not reproduce
-its run is made again by the next ``replay`` call, the others are kept.
+client. A replay that adds throws (held-out goals, extra iterations) to the run's simulator can
+therefore drift from the run: in the first Fig 4 and Fig 6 replays a few recorded costs came out
+up to 3e-3 apart, and one random-IM trial landed 0.3 mm away, after which that replay was no
+longer the run. ``--separate-evaluations`` (one process per replay) makes every evaluation the run
+did not make in a second simulator of its own, so the run's simulator sees exactly the run's
+throws; with it those replays reproduced their runs exactly. The data must be reproduced exactly
+(modality, counts, every outcome: they make the models) and the recorded costs to ``COST_RTOL``
+relative; the published CSV keeps the recorded values and gains only what the run did not
+measure, and ``publish`` reports the largest deviation. A replay that did not reproduce its run
+is made again by the next ``replay`` call; the others are kept.
 
 ``publish`` first regenerates ``FOLDER/FIG.csv`` from the checkpoints' own records and stops
 unless it is byte-identical to the published file; then it writes the CSV, JSON and PNG from the
@@ -81,6 +84,32 @@ def match(folder: str, fig: str, roots: list[str]) -> dict:
 
 # ------------------------------------------------------------------ replay
 _RECORDS: list[dict] = []
+_ITERATION = 0        # the iteration the Learner is about to record
+
+
+def _install_separate_evaluations(recorded_at: set[int], recorded_heldout: bool) -> None:
+    """Run every evaluation the run did not make (held-out goals, extra iterations) in a simulator
+    of its own, so that the run's simulator sees the run's own sequence of throws."""
+    from torchpromp import sim
+    from torchpromp.experiments import world as W
+
+    own = sim.PandaThrowEnv()
+
+    def evaluator(settings, record_marginal, task):
+        n, heldout = settings["task_grid"], W.heldout_goals(task, settings["heldout_goals"], settings["seed"])
+
+        def evaluate(model) -> dict:
+            recorded = _ITERATION in recorded_at   # the run's own evaluation: in the run's simulator
+            env = W._env() if recorded else own
+            out = {"task_cost": float(sim.task_cost(model, grid=n, env=env).mean),
+                   "task_cost_interior": float(sim.task_cost(model, grid=n, env=env, interior=True).mean)}
+            env = W._env() if recorded and recorded_heldout else own
+            out["task_cost_heldout"] = float(sim.task_cost(model, env=env, goals=heldout).mean)
+            return out
+
+        return evaluate
+
+    W._evaluator = evaluator
 
 
 def _install_replay():
@@ -92,6 +121,8 @@ def _install_replay():
     original = S.Learner._choose
 
     def choose(self):
+        global _ITERATION
+        _ITERATION = self.iteration + 1
         rec = _RECORDS[self.iteration + 1]
         name = rec["modality"]
         query = torch.tensor(rec.get("query") or [], dtype=torch.float64)
@@ -148,7 +179,7 @@ def replay_one(args) -> tuple[str, bool]:
     global _RECORDS
     from torchpromp.experiments import world as W
 
-    source, out, heldout, extra = args
+    source, out, heldout, extra, separate = args
     source = Path(source)
     target = Path(out) / source.parent.name / source.name
     if target.is_file() and json.loads(target.read_text())["verified"]:
@@ -163,6 +194,13 @@ def replay_one(args) -> tuple[str, bool]:
     last = max(extra) if extra else max(eval_at)
     settings.update(eval_at=eval_at, heldout_goals=heldout, n_iterations=min(last, settings["n_iterations"]))
     _RECORDS = recorded
+    global _ITERATION
+    _ITERATION = 0
+    if separate:
+        if settings.get("task_grid", 0) <= 0 or settings.get("record_marginal"):
+            raise RuntimeError("--separate-evaluations replays runs with a goal grid and no marginals only")
+        _install_separate_evaluations({0, *(kwargs["settings"].get("eval_at") or [])},
+                                      bool(kwargs["settings"].get("heldout_goals")))
     start = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -180,12 +218,13 @@ def replay_one(args) -> tuple[str, bool]:
     return str(target), doc["verified"]
 
 
-def replay(out: str, heldout: int, extra: list[int], files: list[str], jobs: int, fresh: bool) -> None:
+def replay(out: str, heldout: int, extra: list[int], files: list[str], jobs: int, fresh: bool,
+           separate: bool) -> None:
     _install_replay()
     import torch
     torch.set_num_threads(1)
-    tasks = [(f, out, heldout, extra) for f in files]
-    with Pool(jobs, maxtasksperchild=1 if fresh else 20) as pool:
+    tasks = [(f, out, heldout, extra, separate) for f in files]
+    with Pool(jobs, maxtasksperchild=1 if fresh or separate else 20) as pool:
         for i, (path, ok) in enumerate(pool.imap_unordered(replay_one, tasks)):
             print(f"{i + 1}/{len(tasks)} {'ok' if ok else 'MISMATCH'} {path}", flush=True)
 
@@ -263,6 +302,8 @@ def main() -> None:
     r.add_argument("--heldout", type=int, default=16), r.add_argument("--extra", default="")
     r.add_argument("--jobs", type=int, default=2)
     r.add_argument("--fresh", action="store_true", help="one process per replay (see the module docstring)")
+    r.add_argument("--separate-evaluations", action="store_true",
+                   help="added evaluations in a simulator of their own (implies --fresh)")
     p = sub.add_parser("publish", help="rewrite FOLDER/FIG.csv/.json/.png from the replays")
     p.add_argument("folder"), p.add_argument("fig")
     p.add_argument("--runs", nargs="+", required=True), p.add_argument("--replays", nargs="+", required=True)
@@ -275,7 +316,8 @@ def main() -> None:
                     sys.exit(f"{key}: {len(paths)} matching checkpoints")
                 print(paths[0])
     elif args.command == "replay":
-        replay(args.out, args.heldout, [int(v) for v in args.extra.split(",") if v], args.files, args.jobs, args.fresh)
+        replay(args.out, args.heldout, [int(v) for v in args.extra.split(",") if v], args.files, args.jobs, args.fresh,
+               args.separate_evaluations)
     else:
         publish(args.folder, args.fig, args.runs, args.replays)
 

@@ -53,13 +53,15 @@ def main() -> None:
             "where it holds in both samples.", "",
             f"## Fig 4: the paper's claims ({repetitions(paper, 'il_active')})", "", report.claims_table(paper, fig4),
             f"## Figs 5-8: the paper's claims ({repetitions(paper, 'choice')})", "",
-            "Costs on the paper's 5 × 5 grid and its interior; Fig 7's share of IM choices has no goal set.", "",
+            "Costs on the paper's 5 × 5 grid, its interior and 16 held-out goals (the held-out costs added by",
+            "replaying the runs, `docs/_tools/replay_runs.py`); Fig 7's share of IM choices has no goal set.", "",
             report.claims_table(paper, later),
             f"## Beyond the paper: the look-ahead rule ({repetitions(beyond, 'il_lookahead')})", "",
             report.claims_table(beyond, [c for c in stats.BEYOND_CLAIMS if c.a == "il_lookahead"]),
             f"## Beyond the paper: the look-ahead in Fig 8 ({repetitions(la8, 'choice_lookahead')}) "
             f"and Fig 6 ({repetitions(la6, 'im_lookahead')})", "",
-            "Costs on the 5 × 5 grid and its interior (these samples have no held-out goals).", "",
+            "Costs on the 5 × 5 grid, its interior and 16 held-out goals (held-out costs added by replaying the",
+            "runs, `docs/_tools/replay_runs.py`).", "",
             report.claims_table(la6, im_la), report.claims_table(la8, choice_la),
             f"## Beyond the paper: the GP baseline of largest posterior variance "
             f"({repetitions(gp, 'il_gp_variance')})", "",
