@@ -61,8 +61,12 @@ class PandaThrowEnv(BulletEnv):
     """Panda + can + ground plane in a pybullet client (DIRECT by default), 240 Hz.
 
     The world is built once and every :meth:`rollout` restores the saved initial state, so rollouts
-    are deterministic (bit-identical for the same input) and cost no world rebuild. A client that
-    died (disconnected) is rebuilt on the next call.
+    are deterministic and cost no world rebuild: bit-identical for the same input in a fresh client
+    or after the same earlier rollouts. pybullet's ``restoreState`` does not reset every cache of
+    its contact solver, so after *other* rollouts a throw can, rarely, come out slightly differently
+    (seen: task costs 1e-7 to 3e-3 relative apart, one landing 0.3 mm away; see the reproduction
+    report's "Replayed evaluations"); use one client per independent sequence where the last digit
+    matters. A client that died (disconnected) is rebuilt on the next call.
 
     Parameters
     ----------

@@ -4,8 +4,8 @@ Workers are forked once and kept (a ``ProcessPoolExecutor`` per worker count, cl
 pool with a dead worker is replaced); each builds its own :class:`PandaThrowEnv` on first use
 and runs with BLAS/OpenMP limited to one thread
 (docs/design_choices.md#engineering: two OpenMP runtimes on two cores otherwise run 10–130x
-slower). Results are
-bit-identical to serial rollouts because every rollout restores the same initial world state.
+slower). Every rollout restores the same initial world state, so results equal serial
+rollouts' up to the rare history effect of a reused client (:class:`PandaThrowEnv`).
 """
 
 from __future__ import annotations
