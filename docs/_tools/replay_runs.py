@@ -175,8 +175,8 @@ def compare(recorded: list[dict], replayed: list[dict]) -> tuple[list, float]:
 
 
 def replay_one(args) -> tuple[str, bool]:
-    """Replay one checkpoint -> (path of the replay document, whether it reproduced the run exactly)."""
-    global _RECORDS
+    """Replay one checkpoint -> (path of the replay document, whether it reproduced the run: :func:`compare`)."""
+    global _RECORDS, _ITERATION
     from torchpromp.experiments import world as W
 
     source, out, heldout, extra, separate = args
@@ -193,9 +193,7 @@ def replay_one(args) -> tuple[str, bool]:
     eval_at = sorted(set(settings.get("eval_at") or []) | set(extra))
     last = max(extra) if extra else max(eval_at)
     settings.update(eval_at=eval_at, heldout_goals=heldout, n_iterations=min(last, settings["n_iterations"]))
-    _RECORDS = recorded
-    global _ITERATION
-    _ITERATION = 0
+    _RECORDS, _ITERATION = recorded, 0
     if separate:
         if settings.get("task_grid", 0) <= 0 or settings.get("record_marginal"):
             raise RuntimeError("--separate-evaluations replays runs with a goal grid and no marginals only")
@@ -255,7 +253,7 @@ def publish(folder: str, fig: str, roots: list[str], replay_dirs: list[str]) -> 
         if doc is None:
             sys.exit(f"{folder}/{fig}: {key} has no replay; nothing written")
         wrong, deviation = compare(result["records"], doc["records"])
-        if wrong or doc["settings"]["heldout_goals"] is None:
+        if wrong:
             sys.exit(f"{folder}/{fig}: the replay of {key} did not reproduce its run ({wrong[:2]}); nothing written")
         worst = max(worst, deviation)
         heldout.add(doc["settings"]["heldout_goals"])
@@ -272,8 +270,11 @@ def publish(folder: str, fig: str, roots: list[str], replay_dirs: list[str]) -> 
         if (Path(tmp) / "check.csv").read_bytes() != (target / f"{fig}.csv").read_bytes():
             sys.exit(f"{folder}/{fig}: the checkpoints do not regenerate the published CSV; nothing written")
     values = dict(published["settings"])
+    if len(heldout) != 1:
+        sys.exit(f"{folder}/{fig}: the replays used different numbers of held-out goals {sorted(heldout)}; "
+                 "nothing written")
     values.update(eval_at=sorted({r["iteration"] for s in swapped for r in s["records"] if "task_cost" in r} - {0}),
-                  heldout_goals=max(heldout))
+                  heldout_goals=heldout.pop())
     settings = Settings(**values)
     rows = rows_of(swapped)
     summary = [s for metric in F.COST_METRICS for s in F.summarise(rows, metric)]
