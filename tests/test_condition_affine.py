@@ -142,11 +142,13 @@ def test_bad_inputs_are_named():
 @pytest.mark.parametrize("family", ["t", "gaussian"])
 @pytest.mark.parametrize("noise", [0.0, 0.05])
 @pytest.mark.parametrize("y_shape", [(2,), (1, 2), (1, 1, 2)])
-def test_one_observation_of_an_unbatched_mixture_matches_the_closed_form(family, noise, y_shape):
-    """The single-observation path (one triangular solve, locations formed directly)."""
-    d, K = 6, 3
+@pytest.mark.parametrize("K", [1, 3])
+def test_one_observation_of_an_unbatched_mixture_matches_the_closed_form(family, noise, y_shape, K):
+    """The single-observation paths (one triangular solve, locations formed directly; one
+    component: in matrices, its weight not computed)."""
+    d = 6
     weights, loc, scale = random_parts(d, K, seed=11)
-    dfs = torch.tensor([3.0, 6.5, 20.0], dtype=F64)
+    dfs = torch.tensor([3.0, 6.5, 20.0], dtype=F64)[:K]
     mix = (tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale)) if family == "t"
            else tp.GaussianMixture(weights, loc, scale))
     gen = torch.Generator().manual_seed(12)
@@ -177,11 +179,13 @@ def test_one_observation_of_a_factored_conditional_matches_its_dense_form():
 
 
 @pytest.mark.parametrize("family", ["t", "gaussian"])
-def test_one_far_observation_gives_what_a_batch_of_it_gives(family):
-    """δ overflows at y = 1e200: the single path hands over to the general path's rescaled whitening."""
-    d, K = 5, 2
+@pytest.mark.parametrize("K", [1, 2])
+def test_one_far_observation_gives_what_a_batch_of_it_gives(family, K):
+    """δ overflows at y = 1e200: the single paths hand over to the general path's rescaled whitening."""
+    d = 5
     weights, loc, scale = random_parts(d, K, seed=15)
-    mix = (tp.StudentTMixture(weights, torch.tensor([4.0, 8.0], dtype=F64), loc, torch.linalg.cholesky(scale))
+    dfs = torch.tensor([4.0, 8.0], dtype=F64)[:K]
+    mix = (tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale))
            if family == "t" else tp.GaussianMixture(weights, loc, scale))
     A = torch.randn(1, d, generator=torch.Generator().manual_seed(16), dtype=F64)
     y = torch.tensor([1e200], dtype=F64)
@@ -191,10 +195,37 @@ def test_one_far_observation_gives_what_a_batch_of_it_gives(family):
     torch.testing.assert_close(one.loc, batch.loc[0], rtol=1e-12, atol=0.0)
 
 
-def test_gradients_of_one_observation_match_finite_differences():
-    weights, loc, scale = random_parts(5, 2, seed=17)
-    mix = tp.StudentTMixture(weights, torch.tensor([6.0, 3.0], dtype=F64), loc, torch.linalg.cholesky(scale))
-    A = torch.randn(2, 5, generator=torch.Generator().manual_seed(18), dtype=F64)
+@pytest.mark.parametrize("K", [1, 2])
+def test_gradients_of_one_observation_match_finite_differences(K):
+    weights, loc, scale = random_parts(5, K, seed=17)
+    mix = tp.StudentTMixture(weights, torch.tensor([6.0, 3.0], dtype=F64)[:K], loc, torch.linalg.cholesky(scale))
+    A = torch.randn(2, 5, generator=torch.Generator().manual_seed(18), dtype=F64, requires_grad=True)
     y = torch.tensor([0.2, -0.4], dtype=F64, requires_grad=True)
-    assert torch.autograd.gradcheck(lambda v: mix.condition_affine(A, v, noise=0.01).mean, (y,))
-    assert torch.autograd.gradcheck(lambda v: mix.condition_affine(A, v).mixture_covariance, (y,))
+    assert torch.autograd.gradcheck(lambda a, v: mix.condition_affine(a, v, noise=0.01).mean, (A, y))
+    assert torch.autograd.gradcheck(lambda a, v: mix.condition_affine(a, v).mixture_covariance, (A, y))
+
+
+@pytest.mark.parametrize("K", [1, 2])
+def test_one_observation_meets_the_general_paths_errors(K):
+    """The single paths check their results instead of their arguments: every bad input still
+    gets the general path's error, which names the argument or the matrix."""
+    weights, loc, scale = random_parts(4, K, seed=19)
+    mix = tp.GaussianMixture(weights, loc, scale)
+    A = torch.randn(2, 4, generator=torch.Generator().manual_seed(20), dtype=F64)
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="y contains 1 NaN or infinite"):
+            mix.condition_affine(A, torch.tensor([0.0, bad], dtype=F64))
+        with pytest.raises(ValueError, match="A contains 1 NaN or infinite"):
+            mix.condition_affine(A.index_put((torch.tensor(1), torch.tensor(2)), torch.tensor(bad, dtype=F64)),
+                                 torch.zeros(2, dtype=F64), noise=0.1)
+        with pytest.raises(ValueError, match="b contains 1 NaN or infinite"):
+            mix.condition_affine(A, torch.zeros(2, dtype=F64), b=torch.tensor([bad, 0.0], dtype=F64))
+    # rows equal up to 1e-9: A S Aᵀ is singular up to round-off, exactly as with a batch of observations
+    close = torch.stack([A[0], A[0] + 1e-9 * A[1]])
+    for y in (torch.zeros(2, dtype=F64), torch.zeros(3, 2, dtype=F64)):
+        with pytest.raises(ValueError, match="full row rank or noise > 0"):
+            mix.condition_affine(close, y)
+    # the same rows with a variance are fine, on both paths alike
+    one, batch = mix.condition_affine(close, torch.ones(2, dtype=F64), noise=1e-3), \
+        mix.condition_affine(close, torch.ones(3, 2, dtype=F64), noise=1e-3)
+    torch.testing.assert_close(one.mean, batch.mean[0], rtol=1e-10, atol=1e-12)

@@ -29,7 +29,8 @@ from torch.distributions.utils import lazy_property
 
 from .._shapes import broadcast_shapes
 from .._validation import (as_float_tensor, as_index, check_finite, check_probability_vector,
-                           check_scale_tril, cholesky_failed, complement_index, safe_cholesky)
+                           check_scale_tril, cholesky_failed, complement_index, pivots_trusted,
+                           safe_cholesky)
 from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
                         split_infinite)
 from ._linalg import (add_rowvec_matmul, exp_or_inf, gram, half_logdet, mahalanobis, sub_matrix,
@@ -61,6 +62,24 @@ def _check_part_eps(part, eps) -> None:
         raise ValueError(f'part must be "full", "aleatoric" or "epistemic"; got {part!r}')
     if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (math.isfinite(eps) and eps > 0):
         raise ValueError(f"eps must be a positive finite number (the floor on δ); got {eps!r}")
+
+
+def _expand(tensor: torch.Tensor, shape: tuple) -> torch.Tensor:
+    """``tensor.expand(shape)``, or ``tensor`` itself where it has that shape already."""
+    return tensor if tensor.shape == shape else tensor.expand(shape)
+
+
+def _one_plain_observation(A, y, b, like: torch.Tensor) -> bool:
+    """Whether ``condition_affine(A, y, b)`` is one observation given as tensors of ``like``'s dtype
+    and device with consistent shapes (``A (k, d)``, ``y`` of ``k`` values, ``b (k,)`` or None):
+    then the single-observation path may run before the argument checks, which it replaces."""
+    tensors = (A, y) if b is None else (A, y, b)
+    if not all(isinstance(t, torch.Tensor) and t.dtype == like.dtype and t.device == like.device
+               for t in tensors):
+        return False
+    k = A.shape[0] if A.dim() == 2 else 0
+    return (k > 0 and A.shape[1] == like.shape[-1] and y.dim() > 0 and y.shape[-1] == k and y.numel() == k
+            and (b is None or b.shape == (k,)))
 
 
 class _PendingCholesky:
@@ -157,15 +176,15 @@ class _Mixture(Distribution):
             raise ValueError("the weights, loc, scale_tril (and df) do not broadcast to one batch "
                              f"shape: {tuple(log_weights.shape)}, {tuple(loc.shape)}, "
                              f"{tuple(scale_tril.shape)}") from exc
-        self.log_weights = log_weights.expand(*batch_shape, K)
+        self.log_weights = _expand(log_weights, (*batch_shape, K))
         # a conditional's locations may be pending (a _PendingLoc): formed on first read of ``loc``
-        self._loc_value = loc if isinstance(loc, _PendingLoc) else loc.expand(*batch_shape, K, d)
+        self._loc_value = loc if isinstance(loc, _PendingLoc) else _expand(loc, (*batch_shape, K, d))
         # the component scale factors are ``tril_root[..., None, None] * _tril``: ``_tril`` keeps
         # its own (broadcastable) batch shape, shared by the queries; ``scale_tril`` is lazy, and
         # ``_tril`` itself may be pending (a _PendingCholesky of the shared scale)
         self._tril_value = scale_tril
-        self._tril_root = None if tril_root is None else tril_root.expand(*batch_shape, K)
-        self._params = {name: p.expand(*batch_shape, K) for name, p in params.items()}
+        self._tril_root = None if tril_root is None else _expand(tril_root, (*batch_shape, K))
+        self._params = {name: _expand(p, (*batch_shape, K)) for name, p in params.items()}
         for name, p in self._params.items():
             setattr(self, name, p)
         super().__init__(batch_shape, torch.Size([d]), validate_args=False)
@@ -307,6 +326,8 @@ class _Mixture(Distribution):
     @property
     def mean(self) -> torch.Tensor:
         """Mixture mean (..., d); a conditional's without forming its per-query component locations."""
+        if self.n_components == 1:  # the one component has all the weight
+            return self.component_mean[..., 0, :]
         if isinstance(self._loc_value, _PendingLoc):
             return self._loc_value.weighted_sum(self.weights)
         return (self.weights.unsqueeze(-1) * self.component_mean).sum(-2)
@@ -493,7 +514,10 @@ class _Mixture(Distribution):
         joint: its cost is O(K·k·d²) and the conditional scale's factor is formed only if read.
         The noise shares each t component's mixing variable, as in :meth:`affine`. One observation
         of a mixture without batch dimensions (a ProMP prior and one via-point value) takes a
-        shorter path with the same result: one triangular solve and one host sync.
+        shorter path with the same result and the same errors: one triangular solve, and checks
+        on its results instead of on the arguments (a non-finite argument, a near-singular
+        ``G`` or an overflowing δ hands over to the checked path, whose error names it); with
+        one component, in matrices and without computing the weight.
 
         Parameters
         ----------
@@ -513,75 +537,143 @@ class _Mixture(Distribution):
         A mixture of the same family over ``x`` (event ``(d,)``) with batch_shape
         ``broadcast(y.shape[:-1], batch_shape)``.
         """
+        noise = _check_noise(noise)
+        _check_part_eps(part, eps)
+        if not self.batch_shape and _one_plain_observation(A, y, b, self.loc):
+            if self.n_components == 1 and self._tril_root is None:
+                single = self._condition_one_component(A, y, b, noise, part, eps)
+            else:
+                single = self._condition_one(A, y, b, noise, part, eps)
+            if single is not None:
+                return single
         A = self._linear_map(A, batched=False)
         k = A.shape[0]
         y = as_float_tensor(y, "y", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
         if y.shape[-1] != k:
             raise ValueError(f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}")
         check_finite(y, "y")
-        noise = _check_noise(noise)
-        _check_part_eps(part, eps)
         loc_i = self.loc @ A.mT  # (..., K, k)
         if b is not None:
             loc_i = loc_i + self._offset(b, k, batched=False)
-        root = self._tril_root
-        if root is None or noise == 0:
-            shared = self._shared_scale               # formed once per mixture (never factored if pending)
-            a_scale = A @ shared
-            prior = lambda: shared  # noqa: E731
-        else:  # root² A B Aᵀ + noise I is not a scalar times one matrix: fold the root into the factor
-            tril, root = root[..., None, None] * self._tril, None
-            projected = A @ tril                    # (..., K, k, d)
-            a_scale = projected @ tril.mT
-            prior = lambda: gram(tril)  # noqa: E731
-        g = a_scale @ A.mT  # the Cholesky factorisation reads its lower triangle only
-        if noise > 0:
-            g.diagonal(dim1=-2, dim2=-1).add_(noise)  # g is this call's own tensor
-        if root is None and not self.batch_shape and y.shape[:-1].numel() == 1:
-            single = self._condition_one(A, y, g, a_scale, loc_i, prior, part, eps)
-            if single is not None:
-                return single
+        a_scale, g, prior, root = self._observation_scale(A, noise)
         tril_i = safe_cholesky(g, "A S Aᵀ + noise·I (give A full row rank or noise > 0)")
         gain_t = torch.linalg.solve_triangular(tril_i, a_scale, upper=False)  # L_G⁻¹ A S
         return self._conditioned(y, tril_i, gain_t, loc_i, self.loc, prior, root, part, eps)
 
-    def _condition_one(self, A, y, g, a_scale, loc_i, prior_scale, part, eps) -> "_Mixture | None":
-        """:meth:`condition_affine` of an unbatched mixture on one observation, in about a third
-        of the general path's operations: the gain ``L_G⁻¹ A S`` and the whitened residual
-        ``L_G⁻¹(y − A m − b)`` from one triangular solve, the component locations formed directly
-        (a ``(K, d)`` tensor), one host sync for every check.
+    def _observation_scale(self, A: torch.Tensor, noise: float):
+        """``(A S, G = A S Aᵀ + noise·I, S as a callable, root)`` for an observation ``A (k, d)``.
+
+        ``S`` and ``root`` are the factored scales' shared matrix and per-query scalar; where both
+        a root and noise are present (``root² A B Aᵀ + noise I`` is not a scalar times one matrix)
+        the root is folded into the factor and the returned root is None.
+        """
+        root = self._tril_root
+        if root is None or noise == 0:
+            shared = self._shared_scale               # formed once per mixture (never factored if pending)
+            a_scale = A @ shared                      # (..., K, k, d)
+            prior = lambda: shared  # noqa: E731
+        else:
+            tril, root = root[..., None, None] * self._tril, None
+            a_scale = (A @ tril) @ tril.mT
+            prior = lambda: gram(tril)  # noqa: E731
+        g = a_scale @ A.mT  # the Cholesky factorisation reads its lower triangle only
+        if noise > 0:
+            g.diagonal(dim1=-2, dim2=-1).add_(noise)  # g is this call's own tensor
+        return a_scale, g, prior, root
+
+    def _condition_one(self, A, y, b, noise, part, eps) -> "_Mixture | None":
+        """:meth:`condition_affine` of an unbatched mixture on one observation, before any
+        argument check: the gain ``L_G⁻¹ A S`` and the whitened residual ``L_G⁻¹(y − A m − b)``
+        from one triangular solve, the component locations formed directly (a ``(K, d)``
+        tensor), and the checks on its results in two host syncs: the factorisation's status and
+        pivots, and a finite sum of the new locations and of δ, which proves ``A``, ``y`` and
+        ``b`` finite (NaN and ±inf reach every sum they enter) and δ free of overflow. A single
+        component (here: factored scales with noise) keeps all the weight, so its weight is not
+        computed.
 
         Parameters
         ----------
         A: (k, d)
         y: (k,) or (1, ..., 1, k)
-        g, a_scale, loc_i: (K, k, k), (K, k, d), (K, k)
-            ``A S Aᵀ + noise·I``, ``A S`` and ``A m + b`` per component.
-        prior_scale:
-            Callable returning ``S`` (K, d, d), called only if the conditional scale is read.
+        b: (k,) or None
+            Tensors of the mixture's dtype and device (see ``_one_plain_observation``).
 
         Returns
         -------
-        The conditional, or None where the general path must decide: a failed or near-singular
-        factorisation (its error names the matrix) or a δ that overflows (its rescaled whitening).
+        The conditional, or None where the checked general path must decide: a non-finite input
+        (its error names the argument), a failed or near-singular factorisation (its error names
+        the matrix), a δ that overflows (its rescaled whitening), or factored scales with an
+        exact observation.
         """
         (k, d), shape = A.shape, y.shape[:-1]
+        a_scale, g, prior, root = self._observation_scale(A, noise)
+        if root is not None:
+            return None
+        loc_i = self.loc @ A.mT                                                             # (K, k)
+        if b is not None:
+            loc_i = loc_i + b
         tril_g, info = torch.linalg.cholesky_ex(g)
         residual = (y.reshape(1, k) - loc_i).unsqueeze(-1)                                # (K, k, 1)
         solved = torch.linalg.solve_triangular(tril_g, torch.cat([a_scale, residual], -1), upper=False)
         gain_t, white = solved[..., :d], solved[..., d]                                     # (K, k, d), (K, k)
         delta = white.square().sum(-1)                                                       # (K,)
-        if bool((cholesky_failed(g, tril_g, info) | ~torch.isfinite(delta)).any()):
+        loc = torch.baddbmm(self.loc.unsqueeze(-2), white.unsqueeze(-2), gain_t).squeeze(-2)  # (K, d)
+        total = (loc.sum() + delta.sum()).detach()
+        if bool(cholesky_failed(g, tril_g, info).any()) or not math.isfinite(float(total)):
             return None
         log_delta = delta.clamp_min(torch.finfo(delta.dtype).tiny).log()
-        log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_g), k, log_delta)
-        root, params = self._conditional_scale(delta, log_delta, k, part, eps)
-        loc = torch.baddbmm(self.loc.unsqueeze(-2), white.unsqueeze(-2), gain_t).squeeze(-2)  # (K, d)
         K = g.shape[0]
-        return self._from_parts(torch.log_softmax(log_w, -1).reshape(*shape, K), loc.reshape(*shape, K, d),
-                                _pending_schur(prior_scale, gain_t),
-                                {name: p.reshape(*shape, K) for name, p in params.items()},
-                                root.reshape(*shape, K), validate_args=self._validate_args)
+        if K == 1:
+            log_w = self.log_weights
+        else:
+            log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_g), k, log_delta)
+            log_w = torch.log_softmax(log_w, -1)
+        root, params = self._conditional_scale(delta, log_delta, k, part, eps)
+        if shape:
+            log_w, loc, root = log_w.reshape(*shape, K), loc.reshape(*shape, K, d), root.reshape(*shape, K)
+            params = {name: p.reshape(*shape, K) for name, p in params.items()}
+        return self._from_parts(log_w, loc, _pending_schur(prior, gain_t), params, root,
+                                validate_args=self._validate_args)
+
+    @lazy_property
+    def _single_component(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(S (d, d), m (d,), [m, 0] (d + 1,))`` of a one-component mixture without batch
+        dimensions, formed once (the single-component path of :meth:`condition_affine`)."""
+        scale, loc = self._shared_scale[0], self.loc[0]
+        return scale, loc, torch.cat([loc, loc.new_zeros(1)])
+
+    def _condition_one_component(self, A, y, b, noise, part, eps) -> "_Mixture | None":
+        """:meth:`condition_affine` of a one-component mixture without batch dimensions (a
+        ProMP's single Gaussian or t) on one observation, in matrices rather than batches of
+        them: ``L_G⁻¹ [A S, y − A m − b]`` from one triangular solve, the new location and δ from
+        one matrix-vector product, and the checks on host numbers — the factor's entries (its
+        pivots against the diagonal they reproduce, as :func:`safe_cholesky` judges them), the
+        factorisation's status and the finiteness of the location and δ, which proves ``A``,
+        ``y`` and ``b`` finite. The single component keeps all the weight.
+
+        Arguments and result as :meth:`_condition_one`.
+        """
+        (k, d), shape = A.shape, y.shape[:-1]
+        scale, loc, loc_and_zero = self._single_component
+        a_scale = A @ scale                                                    # (k, d)
+        g = torch.inner(a_scale, A)                                            # A S Aᵀ
+        if noise > 0:
+            g.diagonal().add_(noise)
+        tril, info = torch.linalg.cholesky_ex(g)
+        observed = y if y.dim() == 1 else y.reshape(k)
+        residual = torch.addmv(observed if b is None else observed - b, A, loc, alpha=-1.0)  # y − b − A m
+        solved = torch.linalg.solve_triangular(tril, torch.cat([a_scale, residual.unsqueeze(-1)], -1),
+                                               upper=False)                    # [gain_t, white] (k, d + 1)
+        moved = torch.addmv(loc_and_zero, solved.mT, solved[:, d])             # [m + gain_tᵀ white, δ]
+        pivots, diagonal = tril.diagonal().tolist(), g.diagonal().tolist()
+        if int(info) or not math.isfinite(moved.sum().item()) or not pivots_trusted(pivots, diagonal):
+            return None
+        delta = moved[d:]                                                      # (1,)
+        root, params = self._conditional_scale(delta, None, k, part, eps)
+        schur = _PendingCholesky(lambda: (scale - solved[:, :d].mT @ solved[:, :d]).unsqueeze(0),
+                                 "conditional scale (Schur complement)", torch.Size((1, d, d)))
+        return self._from_parts(self.log_weights, moved[:d].expand(*shape, 1, d), schur, params, root,
+                                validate_args=self._validate_args)
 
     def _conditioned(self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps) -> "_Mixture":
         """The conditional given the factor ``L_i`` of the inputs' scale and ``L_i⁻¹ S_io``.
@@ -632,7 +724,8 @@ class _Mixture(Distribution):
         raise NotImplementedError
 
     def _conditional_scale(self, delta, log_delta, d_in, part, eps):  # pragma: no cover - abstract
-        """``(sqrt of the scale factor (..., K), conditional params)``."""
+        """``(sqrt of the scale factor (..., K), conditional params)``; ``log_delta`` may be None
+        (then formed from ``delta`` where needed)."""
         raise NotImplementedError
 
     @property
@@ -702,6 +795,8 @@ class StudentTMixture(_Mixture):
         root = factor.sqrt()
         finite = torch.isfinite(factor)
         if not bool(finite.all()):  # δ overflowed: the same factor from log δ
+            if log_delta is None:
+                log_delta = delta.clamp_min(torch.finfo(delta.dtype).tiny).log()
             if part == "full":
                 log_factor = torch.logaddexp(torch.log(nu).expand_as(log_delta), log_delta)
             else:
