@@ -29,7 +29,7 @@ def test_mode_is_the_local_maximum_scipy_finds_from_the_same_start(seed):
         xt = torch.tensor(x, requires_grad=True)
         value = -mix.log_prob(xt)
         value.backward()
-        return float(value), xt.grad.numpy()
+        return float(value.detach()), xt.grad.numpy()
 
     ref = scipy.optimize.minimize(f, start, jac=True, method="BFGS", options={"gtol": 1e-11})
     mode = mix.mode(n_iter=500, tol=1e-14)

@@ -326,10 +326,10 @@ class _Mixture(Distribution):
     @property
     def mean(self) -> torch.Tensor:
         """Mixture mean (..., d); a conditional's without forming its per-query component locations."""
-        if self.n_components == 1:  # the one component has all the weight
-            return self.component_mean[..., 0, :]
         if isinstance(self._loc_value, _PendingLoc):
             return self._loc_value.weighted_sum(self.weights)
+        if self.n_components == 1:  # the one component has all the weight (the same numbers)
+            return self.component_mean[..., 0, :]
         return (self.weights.unsqueeze(-1) * self.component_mean).sum(-2)
 
     @property
