@@ -156,7 +156,7 @@ def via_point_rows(configs, batches, repeat: int):
                 ratios.append((f"via K={n_comp}", d, b, ours / theirs))
                 if n_comp == 1 and b == 1:
                     # the bare Kalman update, 12 ops, no checks, no mixture object: not a target
-                    # row, it shows how much of the time is the general path's overhead
+                    # row, it shows how much of the time is the mixture layer's
                     bare = bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise)
                     floor = best_time(lambda: bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise), repeat,
                                       number="auto")
@@ -253,10 +253,12 @@ def main() -> None:
         + markdown_table(header, rows)
         + f"\n\nLargest torchpromp / peer ratio per task, with its target (≤ 1 at every size; one "
         f"via-point set: ≤ 2): {summary}. The rows \"bare torch (floor)\" (not targets) time the "
-        "Kalman update alone in 12 torch operations, without argument checks, weights or a "
-        "mixture object: the gap between them and `condition_affine` at one small via point is "
-        "what the mixture layer adds (argument checks, component weights, the conditional "
-        "mixture and its mean: about 55 torch calls of a few µs each against 12, counted with a TorchFunctionMode). "
+        "Kalman update alone in 12 torch operations, without checks, weights or a mixture "
+        "object: the gap between them and `condition_affine` at one small via point is what the "
+        "mixture layer adds (the checks of the result, the conditional mixture and its mean: 30 "
+        "torch calls of a few µs each for one component against 17 for the bare update with its "
+        "indexing, counted with a TorchFunctionMode; the bare update alone is 1.3–1.4× the peer's "
+        "time at d = 20, where numpy's calls cost about 1 µs). "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s."
     )
     write_result("peers", "Against the peers: gmr, movement_primitives, scikit-learn (benchmark 5)",

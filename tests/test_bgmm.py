@@ -311,3 +311,18 @@ def test_bad_query_shape():
         model.score_samples(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="init_resp"):
         BayesianGMM(n_components=2).fit(np.zeros((10, 3)) + np.arange(3), init_resp=np.ones((10, 2)))
+
+
+def test_kmeans_initialisation_is_scikit_learns_and_refuses_non_finite_data():
+    from sklearn.cluster import KMeans
+
+    from torchpromp.bgmm.initialisation import initial_resp
+
+    X, _ = clusters(seed=3)
+    resp = initial_resp(X, 3, "kmeans", np.random.RandomState(5))
+    labels = KMeans(n_clusters=3, n_init=1, random_state=np.random.RandomState(5)).fit(X).labels_
+    np.testing.assert_array_equal(resp.argmax(1), labels)
+    assert set(resp.sum(1)) == {1.0}
+    X[4, 1] = np.nan
+    with pytest.raises(ValueError, match="X contains NaN or infinite"):
+        initial_resp(X, 3, "kmeans", np.random.RandomState(5))
