@@ -656,7 +656,7 @@ class _Mixture(Distribution):
         (k, d), shape = A.shape, y.shape[:-1]
         scale, loc, loc_and_zero = self._single_component
         a_scale = A @ scale                                                    # (k, d)
-        g = torch.inner(a_scale, A)                                            # A S Aᵀ
+        g = a_scale @ A.mT                                                     # A S Aᵀ
         if noise > 0:
             g.diagonal().add_(noise)
         tril, info = torch.linalg.cholesky_ex(g)
