@@ -646,10 +646,10 @@ class _Mixture(Distribution):
         """:meth:`condition_affine` of a one-component mixture without batch dimensions (a
         ProMP's single Gaussian or t) on one observation, in matrices rather than batches of
         them: ``L_G⁻¹ [A S, y − A m − b]`` from one triangular solve, the new location and δ from
-        one matrix-vector product, and the checks on host numbers — the factor's entries (its
-        pivots against the diagonal they reproduce, as :func:`safe_cholesky` judges them), the
-        factorisation's status and the finiteness of the location and δ, which proves ``A``,
-        ``y`` and ``b`` finite. The single component keeps all the weight.
+        one matrix-vector product, and the checks on host numbers: the factorisation's status,
+        its pivots against the matrix's diagonal (as :func:`safe_cholesky` judges them) and the
+        finiteness of the location and δ, which proves ``A``, ``y`` and ``b`` finite. The single
+        component keeps all the weight.
 
         Arguments and result as :meth:`_condition_one`.
         """
@@ -670,9 +670,9 @@ class _Mixture(Distribution):
             return None
         delta = moved[d:]                                                      # (1,)
         root, params = self._conditional_scale(delta, None, k, part, eps)
-        schur = _PendingCholesky(lambda: (scale - solved[:, :d].mT @ solved[:, :d]).unsqueeze(0),
-                                 "conditional scale (Schur complement)", torch.Size((1, d, d)))
-        return self._from_parts(self.log_weights, moved[:d].expand(*shape, 1, d), schur, params, root,
+        shared = self._shared_scale
+        return self._from_parts(self.log_weights, moved[:d].expand(*shape, 1, d),
+                                _pending_schur(lambda: shared, solved[None, :, :d]), params, root,
                                 validate_args=self._validate_args)
 
     def _conditioned(self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps) -> "_Mixture":
