@@ -10,7 +10,7 @@ per-problem ratio of wall time to TPE's. A value-vs-evaluations plot goes to
 ``benchmarks/results/acquisition.png``.
 
 Objectives come from a factory ``seed -> Problem`` chosen by ``--objective``: ``standin`` mimics the
-paper's epistemic-entropy objectives in closed form (DESIGN §4); ``alg1`` and ``alg2`` are the real
+paper's epistemic-entropy objectives in closed form (docs/design_choices.md, "Boundary maxima"); ``alg1`` and ``alg2`` are the real
 Alg 1 / Alg 2 objectives of BayesianProMP models fitted on 2–10 random demonstrations of the
 simulator's small database (one model per seed); ``alg1_xarm`` is Alg 1 over the 3-D goal box of
 the xArm reaching task (models fitted on 2–10 random demonstrations of its small database).
@@ -50,7 +50,7 @@ def standin_problem(seed: int, device: str = "cpu", n_components: int = 5, scale
 
     With ``K`` Student-t components (centres ``m_k``, scales ``S_k``, dfs ``ν_k``, weights ``π_k``)
     and Mahalanobis distances ``δ_k(g)``, the conditional responsibilities are
-    ``w_k(g) ∝ π_k t(g | m_k, S_k, ν_k)`` and, when the components barely overlap (DESIGN §3.5),
+    ``w_k(g) ∝ π_k t(g | m_k, S_k, ν_k)`` and, when the components barely overlap (docs/concepts.md, "Moment matching and entropy bounds"),
     ``H_lower ≈ Σ_k w_k(g) (c log(δ_k(g) + ε) + h_k) + H(w(g))`` — epistemic entropy grows away
     from the data (boundary maxima) and the responsibilities create several local maxima.
     ``c = scale`` (½ × output dimension), ``h_k`` random per-component offsets.

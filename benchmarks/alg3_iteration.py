@@ -4,9 +4,10 @@ Reference stack (what the paper's code does): sklearn ``BayesianGaussianMixture`
 TPE with 100 evaluations for Alg 1 and Alg 2, and the entropy bound computed per query in numpy
 (condition → epistemic part → moment match → Kolchinsky–Tracey lower bound, a Cholesky per
 component and pair). torchpromp: ``BayesianProMP`` (torch VB-EM), the precomputed fast bound and
-batched multi-start gradient ascent (``optim.maximize(method="gradient")``) inside
-``active.choose_modality``. Both sides use the same data, goal grid (10 × 10 for eq 20), PCA box and
-density rescaling grid (31 × 31), so the work per iteration is the same algorithm.
+the library's default acquisition optimiser (``optim.maximize(method="newton")``, batched
+multi-start projected Newton ascent) inside ``active.choose_modality``. Both sides use the same
+data, goal grid (10 × 10 for eq 20), PCA box and density rescaling grid (31 × 31), so the work per
+iteration is the same algorithm.
 
 Run: ``python benchmarks/alg3_iteration.py [--demos 20] [--repeat 2]``.
 """
@@ -39,7 +40,7 @@ def sklearn_fit(W: np.ndarray, seed: int):
 
 
 def sklearn_predictive(bgmm):
-    """Student-t mixture (weights, df, loc, scale) of a fitted sklearn BGMM (Bishop 10.81, DESIGN §3.2)."""
+    """Student-t mixture (weights, df, loc, scale) of a fitted sklearn BGMM (Bishop 10.81; docs/concepts.md, "Bayesian GMM and its predictive")."""
     d = bgmm.means_.shape[1]
     nu, beta = bgmm.degrees_of_freedom_, bgmm.mean_precision_
     df = nu + 1 - d
@@ -258,7 +259,7 @@ def main() -> None:
                           repeat=1)
         agreement = bound_agreement(W, args.seed, trajs.shape[1])
     rows = [["reference (sklearn + TPE-100 + numpy bound)", t_ref, 1.0, eers_ref[0], eers_ref[1]],
-            ["torchpromp (torch BGMM + fast bound + gradient)", t_tp, t_ref / t_tp, eers_tp[0], eers_tp[1]],
+            ["torchpromp (torch BGMM + fast bound + newton)", t_tp, t_ref / t_tp, eers_tp[0], eers_tp[1]],
             ["reference EERs at torchpromp's proposals", "", "", eers_same[0], eers_same[1]]]
     body = (f"Data: {source}, 300-D weights (M = 30, D = 10); EE over a 10 × 10 goal grid; "
             f"one thread. Per-query numpy bound vs torchpromp's fast bound on the same sklearn fit: "
@@ -266,7 +267,7 @@ def main() -> None:
             + markdown_table(["stack", "seconds / iteration", "speed-up", "EER(IL)", "EER(IM)"], rows)
             + f"\n\nTarget ≥ 10×: {'met' if t_ref / t_tp >= 10 else 'NOT met'}. The stacks' EERs differ because "
               "their optimisers choose different queries (TPE-100 stops short of the box-edge maxima, "
-              "DESIGN §4); evaluated at the *same* proposals (last row) the reference stack's refits and "
+              "docs/design_choices.md, 'Boundary maxima'); evaluated at the *same* proposals (last row) the reference stack's refits and "
               "numpy bound reproduce torchpromp's EERs.")
     write_result("alg3_iteration", "Benchmark 4: one Alg 3 iteration", body)
 

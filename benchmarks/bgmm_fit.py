@@ -81,7 +81,7 @@ def main() -> None:
     body = (markdown_table(["task", "implementation", "seconds", "speed-up vs sklearn"], rows)
             + f"\n\nN = {N}, d = {D}, K = {K}, Dirichlet process, covariance prior 0.01·I, mean precision prior 1e-4, "
             f"k-means init (random_state = 0) for both; both single-threaded. VB-EM iterations: {n_iter} "
-            f"(DESIGN §4: the k-means init decides the fit). Agreement with sklearn on the same inits: "
+            f"(docs/design_choices.md: the initialisation decides the fit). Agreement with sklearn on the same inits: "
             f"lower bound relative gap {lb_gap:.1e}, predictive log density of held-out points relative gap "
             f"{pred_gap:.1e}. Times include the k-means init (≈2 ms per data set, sklearn's KMeans in both). "
             "`predictive()` forms the dense (d, d) scale factors, which the low-rank fit defers; "

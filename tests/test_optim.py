@@ -343,3 +343,26 @@ def test_newton_evaluates_only_inside_the_box_and_converges_in_few_calls():
 def test_newton_bad_options_are_named(option, value, match):
     with pytest.raises(ValueError, match=match):
         optim.maximize(lambda x: -(x**2).sum(-1), UNIT_2D, method="newton", **{option: value})
+
+
+def test_newton_finds_a_maximum_in_a_narrow_basin_that_sparse_starts_miss():
+    """A tall peak of width 0.02 beside a broad hill (the shape of Alg 2's objectives with few
+    demonstrations): the default screens enough raw points to start inside the peak's basin on
+    every seed; 256 raw points with 16 restarts land there on only some (about 1.3 expected)."""
+    scipy_optimize = pytest.importorskip("scipy.optimize")
+    hill, peak, width = np.array([0.2, 0.2]), np.array([0.71, 0.63]), 0.02
+
+    def f(x):
+        broad = 0.3 * (1 - ((x - torch.as_tensor(hill)) ** 2).sum(-1))
+        return broad + torch.exp(-((x - torch.as_tensor(peak)) ** 2).sum(-1) / (2 * width**2))
+
+    def f_np(x):
+        return -(0.3 * (1 - ((x - hill) ** 2).sum()) + np.exp(-((x - peak) ** 2).sum() / (2 * width**2)))
+
+    reference = -scipy_optimize.minimize(f_np, peak, method="Nelder-Mead",
+                                         options={"xatol": 1e-12, "fatol": 1e-14}).fun
+    found = [float(optim.maximize(f, UNIT_2D, seed=seed).value) for seed in range(10)]
+    assert min(found) > reference - 1e-9
+    sparse = [float(optim.maximize(f, UNIT_2D, seed=seed, raw_samples=256, num_restarts=16).value)
+              for seed in range(10)]
+    assert min(sparse) < reference - 0.1  # the old default's starts miss the basin on some seed

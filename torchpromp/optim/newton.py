@@ -13,7 +13,12 @@ monotonically. Near a maximum the convergence is quadratic: on 12 of benchmark 1
 maximisation takes a median of 10 calls (raw samples included) where first-order steps take 44.
 
 Starts are chosen as for ``"gradient"`` (the best of a scrambled Sobol sequence and the box
-corners), and trailing starts are pruned by the same rule, with the last gain as the pace.
+corners), from a denser sequence (2048 points, the best 8 refined): in a box of a few dimensions
+one batch of raw samples costs about what one Newton iteration does, and the acquisitions' global
+maxima can sit in basins narrower than a 256-point sequence resolves (on Alg 2's objectives of
+benchmark 1 and an Alg 3 iteration's intrinsic proposal, 256 points and 16 restarts missed the
+maximum on 4 of 50 and 6 of 40 seeds, 2048 and 8 on none, in 0.8–1.0 of the time). Trailing
+starts are pruned by the same rule as ``"gradient"``'s, with the last gain as the pace.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ _MEMORY = 1   # Newton's gains shrink fast: the last one is the pace ("gradient"
 
 @register_method("newton")
 def newton_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int,
-                  raw_samples: int = 256, num_restarts: int = 16, max_iter: int = 20,
+                  raw_samples: int = 2048, num_restarts: int = 8, max_iter: int = 20,
                   xtol: float = 1e-7, ftol: float = 1e-9, corners: bool | None = None,
                   prune: bool = True, fd_step: float = 1e-6, radius: float = 0.25) -> None:
     """Multi-start projected Newton ascent (finite-difference Hessians in the same batch).
@@ -47,8 +52,9 @@ def newton_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: in
     seed:
         Seed of the scrambled Sobol raw samples.
     raw_samples, num_restarts, corners:
-        As for ``"gradient"``: Sobol points evaluated in one batch (with the ``2^q`` box corners
-        by default when ``q <= 4``), of which the best ``num_restarts`` are refined together.
+        As for ``"gradient"`` (whose defaults are 256 and 16): Sobol points evaluated in one batch
+        (with the ``2^q`` box corners by default when ``q <= 4``), of which the best
+        ``num_restarts`` are refined together.
     max_iter:
         Maximum number of iterations (one batched call of at most ``2 · num_restarts · (2q + 1)``
         points each).
