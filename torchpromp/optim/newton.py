@@ -15,9 +15,10 @@ maximisation takes a median of 10 calls (raw samples included) where first-order
 Starts are chosen as for ``"gradient"`` (the best of a scrambled Sobol sequence and the box
 corners), from a denser sequence (2048 points, the best 8 refined): in a box of a few dimensions
 one batch of raw samples costs about what one Newton iteration does, and the acquisitions' global
-maxima can sit in basins narrower than a 256-point sequence resolves (on Alg 2's objectives of
-benchmark 1 and an Alg 3 iteration's intrinsic proposal, 256 points and 16 restarts missed the
-maximum on 4 of 50 and 6 of 40 seeds, 2048 and 8 on none, in 0.8–1.0 of the time). Trailing
+maxima can sit in basins narrower than a 256-point sequence resolves. On 100 Alg 2 objectives
+(benchmark 1's models, seeds 0–99) 256 points and 16 restarts missed the maximum by more than
+1e-3 on 10, 2048 and 8 on 1 (on the 50 they were chosen on: 4 and 0; on the next 50: 6 and 1);
+on an Alg 3 iteration's intrinsic proposal on 6 of 40 seeds and 0; in 0.8–1.0 of the time. Trailing
 starts are pruned by the same rule as ``"gradient"``'s, with the last gain as the pace.
 """
 
