@@ -229,3 +229,25 @@ def test_one_observation_meets_the_general_paths_errors(K):
     one, batch = mix.condition_affine(close, torch.ones(2, dtype=F64), noise=1e-3), \
         mix.condition_affine(close, torch.ones(3, 2, dtype=F64), noise=1e-3)
     torch.testing.assert_close(one.mean, batch.mean[0], rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("K", [1, 3])
+def test_one_observation_takes_the_short_path_and_a_batch_the_general_one(K, monkeypatch):
+    """The single-observation paths must not hand over on ordinary inputs (they would only add
+    work): with the general path disabled, one observation still conditions, a batch does not."""
+    from torchpromp.distributions.mixture import _Mixture
+
+    weights, loc, scale = random_parts(5, K, seed=21)
+    mix = tp.GaussianMixture(weights, loc, scale)
+    A = torch.randn(2, 5, generator=torch.Generator().manual_seed(22), dtype=F64)
+    expected = mix.condition_affine(A, torch.ones(3, 2, dtype=F64), noise=1e-4).mean[0]
+
+    def general_path(*args, **kwargs):
+        raise AssertionError("the general path ran")
+
+    monkeypatch.setattr(_Mixture, "_conditioned", general_path)
+    for y in (torch.ones(2, dtype=F64), torch.ones(1, 2, dtype=F64)):
+        torch.testing.assert_close(mix.condition_affine(A, y, noise=1e-4).mean.reshape(5), expected,
+                                   rtol=1e-12, atol=1e-14)
+    with pytest.raises(AssertionError, match="general path"):
+        mix.condition_affine(A, torch.ones(3, 2, dtype=F64), noise=1e-4)
