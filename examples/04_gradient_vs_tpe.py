@@ -18,10 +18,11 @@
 # acquisition is a batched, differentiable torch function, so it can be maximised by gradient
 # ascent from many starts at once. `torchpromp.optim.maximize(f, bounds, method=...)` offers
 #
-# * `"newton"` (default): batched multi-start projected Newton ascent (Sobol starts + box corners;
-#   each iteration is one batched call that also holds the finite-difference stencils of the
-#   Hessians, so curvature costs no extra sequential calls);
-# * `"gradient"`: batched multi-start projected gradient ascent (the same starts, first-order steps);
+# * `"newton"` (default): batched multi-start projected Newton ascent (the best 8 of 2048 Sobol
+#   points and the box corners; each iteration is one batched call that also holds the
+#   finite-difference stencils of the Hessians, so curvature costs no extra sequential calls);
+# * `"gradient"`: batched multi-start projected gradient ascent (the best 16 of 256 Sobol points
+#   and the corners, first-order steps);
 # * `"botorch"`: BoTorch's `optimize_acqf` (L-BFGS-B), when the `bo` extra is installed;
 # * `"tpe"`: hyperopt TPE with 100 evaluations, as in the paper;
 # * `"random"`: 1000 uniform random points.
