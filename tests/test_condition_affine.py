@@ -251,3 +251,26 @@ def test_one_observation_takes_the_short_path_and_a_batch_the_general_one(K, mon
                                    rtol=1e-12, atol=1e-14)
     with pytest.raises(AssertionError, match="general path"):
         mix.condition_affine(A, torch.ones(3, 2, dtype=F64), noise=1e-4)
+
+
+def test_pivots_trusted_judges_as_cholesky_failed():
+    """The host-number pivot test of the single-observation path decides as the tensor test that
+    ``safe_cholesky`` uses, on well-conditioned, near-singular (up to round-off) and indefinite
+    matrices."""
+    from torchpromp._validation import cholesky_failed, pivots_trusted
+
+    gen = torch.Generator().manual_seed(0)
+    F = torch.randn(60, 4, 4, generator=gen, dtype=torch.float64)
+    spd = F @ F.mT + 0.1 * torch.eye(4, dtype=torch.float64)
+    rows = torch.randn(20, 3, 4, generator=gen, dtype=torch.float64)
+    near = torch.cat([rows, rows[:, :1] + 1e-9 * rows[:, 1:2]], 1)       # a 4th row ~ the 1st
+    near = near @ near.mT
+    indefinite = spd - 50.0 * torch.eye(4, dtype=torch.float64)
+    cases = torch.cat([spd, near, indefinite])
+    factor, info = torch.linalg.cholesky_ex(cases)
+    failed = cholesky_failed(cases, factor, info)
+    for i in range(cases.shape[0]):
+        trusted = int(info[i]) == 0 and pivots_trusted(factor[i].diagonal().tolist(),
+                                                       cases[i].diagonal().tolist())
+        assert trusted == (not bool(failed[i]))
+    assert not failed[:60].any() and failed[60:].all()   # the cases are what they claim to be
