@@ -587,9 +587,7 @@ class _Mixture(Distribution):
         from one triangular solve, the component locations formed directly (a ``(K, d)``
         tensor), and the checks on its results in two host syncs: the factorisation's status and
         pivots, and a finite sum of the new locations and of δ, which proves ``A``, ``y`` and
-        ``b`` finite (NaN and ±inf reach every sum they enter) and δ free of overflow. A single
-        component (here: factored scales with noise) keeps all the weight, so its weight is not
-        computed.
+        ``b`` finite (NaN and ±inf reach every sum they enter) and δ free of overflow.
 
         Parameters
         ----------
@@ -623,11 +621,8 @@ class _Mixture(Distribution):
             return None
         log_delta = delta.clamp_min(torch.finfo(delta.dtype).tiny).log()
         K = g.shape[0]
-        if K == 1:
-            log_w = self.log_weights
-        else:
-            log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_g), k, log_delta)
-            log_w = torch.log_softmax(log_w, -1)
+        log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_g), k, log_delta)
+        log_w = torch.log_softmax(log_w, -1)
         root, params = self._conditional_scale(delta, log_delta, k, part, eps)
         if shape:
             log_w, loc, root = log_w.reshape(*shape, K), loc.reshape(*shape, K, d), root.reshape(*shape, K)
