@@ -236,6 +236,8 @@ def main() -> None:
         limit = 2.0 if task.startswith("via") and n == 1 else 1.0
         worst[task] = max(worst.get(task, 0.0), r)
         met[task] = met.get(task, True) and r <= limit
+    floors = {row[1]: row[5] for row in rows if row[0].startswith("via point, K = 1, bare")}
+    smallest = min(floors) if floors else None
     summary = ", ".join(f"{task} {r:.3g} ({'met' if met[task] else 'NOT met'})" for task, r in worst.items())
     body = (
         "Peers: gmr (conditional mean / density), movement_primitives (via point), scikit-learn "
@@ -257,8 +259,10 @@ def main() -> None:
         "object: the gap between them and `condition_affine` at one small via point is what the "
         "mixture layer adds (the checks of the result, the conditional mixture and its mean: 30 "
         "torch calls of a few µs each for one component against 17 for the bare update with its "
-        "indexing, counted with a TorchFunctionMode; the bare update alone is 1.3–1.4× the peer's "
-        "time at d = 20, where numpy's calls cost about 1 µs). "
+        "indexing, counted with a TorchFunctionMode"
+        + (f"; the bare update alone is {floors[smallest]:.2f}× the peer's time at d = {smallest}, "
+           "where numpy's calls cost about 1 µs" if floors else "")
+        + "). "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s."
     )
     write_result("peers", "Against the peers: gmr, movement_primitives, scikit-learn (benchmark 5)",
