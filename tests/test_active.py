@@ -58,7 +58,7 @@ class FakeModel:
     def map_weights(self, goal, time=-1, block="object", dims=(0, 1), output="robot"):
         joint = self.goal_joint(time, block, dims, output)
         n = joint.event_shape[-1] - len(dims)
-        return joint.condition(list(range(n, n + len(dims))), goal).mode()
+        return joint.condition(list(range(n, n + len(dims))), goal).mode
 
     def goal_policy(self, goals):
         return torch.stack([self.basis.trajectory(self.map_weights(g)) for g in goals])

@@ -137,7 +137,11 @@ def test_constraints_declared_and_met(dist):
     for name, constraint in dist.arg_constraints.items():
         value = getattr(dist, name)
         assert isinstance(constraint, constraints.Constraint)
-        assert bool(constraint.check(value).all()), name
+        checked = constraint.check(value)
+        assert bool(checked.all()), name
+        # the constraint's event covers everything but the batch (for a mixture: the component
+        # axis too), as torch.distributions declares it
+        assert checked.shape == dist.batch_shape, (name, tuple(checked.shape))
     assert dist._validate_args is True  # torch's global default
 
 

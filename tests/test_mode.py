@@ -32,7 +32,7 @@ def test_mode_is_the_local_maximum_scipy_finds_from_the_same_start(seed):
         return float(value.detach()), xt.grad.numpy()
 
     ref = scipy.optimize.minimize(f, start, jac=True, method="BFGS", options={"gtol": 1e-11})
-    mode = mix.mode(n_iter=500, tol=1e-14)
+    mode = mix.find_mode(n_iter=500, tol=1e-14)
     np.testing.assert_allclose(mode.numpy(), ref.x, atol=1e-6)
     assert float(mix.log_prob(mode)) >= -ref.fun - 1e-10
     assert float(mix.log_prob(mode)) >= float(mix.log_prob(torch.as_tensor(start))) - 1e-12
@@ -40,16 +40,16 @@ def test_mode_is_the_local_maximum_scipy_finds_from_the_same_start(seed):
 
 def test_one_component_mode_is_its_location_and_far_apart_components_keep_their_mean():
     one = _mixture(0, K=1)
-    torch.testing.assert_close(one.mode(), one.loc[0], rtol=0, atol=1e-12)
+    torch.testing.assert_close(one.mode, one.loc[0], rtol=0, atol=1e-12)
     far = _mixture(1, K=3, spread=200.0)
     best = far.loc[far.log_prob(far.loc).argmax()]
-    torch.testing.assert_close(far.mode(), best, rtol=0, atol=1e-9)
+    torch.testing.assert_close(far.mode, best, rtol=0, atol=1e-9)
 
 
 def test_mode_is_batched():
     mix = _mixture(2, batch=(4,))
-    modes = mix.mode(n_iter=200, tol=1e-14)
+    modes = mix.find_mode(n_iter=200, tol=1e-14)
     assert modes.shape == (4, 3)
     for b in range(4):
         single = StudentTMixture(mix.weights[b], mix.df[b], mix.loc[b], mix.scale_tril[b])
-        torch.testing.assert_close(modes[b], single.mode(n_iter=200, tol=1e-14), rtol=0, atol=1e-9)
+        torch.testing.assert_close(modes[b], single.find_mode(n_iter=200, tol=1e-14), rtol=0, atol=1e-9)

@@ -619,7 +619,7 @@ class BayesianProMP:
         """Most probable ``output`` weights ``(..., n_out)`` given the via-point: the mode of the conditional
         mixture, from the best component mean refined by monotone (MM / mean-shift) ascent steps."""
         n_iter = check_int(n_iter, "n_iter", 1)
-        return self.condition_on_goal(goal, time, block, dims, output).mode(n_iter=n_iter)
+        return self.condition_on_goal(goal, time, block, dims, output).find_mode(n_iter=n_iter)
 
     def map_trajectory(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
                        dims: Sequence[int] | int = (0, 1), output: str = "robot", n_iter: int = 20) -> torch.Tensor:

@@ -183,7 +183,7 @@ class TrajectoryDistribution:
         ``B`` is injective, so the mode of the density on the affine subspace is the image of the
         mode.
         """
-        return self._to_weights(self.mixture.mode(n_iter=n_iter))
+        return self._to_weights(self.mixture.find_mode(n_iter=n_iter))
 
     def sample_weights(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
         """Weight draws ``(n, ..., D·M)``, reproducible with ``generator``."""

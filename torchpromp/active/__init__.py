@@ -26,7 +26,6 @@ from .modalities import (
     Proposal,
     choose_modality,
     make_modality,
-    most_probable,
     rate_limit,
 )
 from .objectives import (
@@ -61,7 +60,6 @@ __all__ = [
     "Proposal",
     "choose_modality",
     "make_modality",
-    "most_probable",
     "rate_limit",
     "ImitationObjective",
     "IntrinsicObjective",

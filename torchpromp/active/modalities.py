@@ -28,7 +28,6 @@ for only when it is expected to remove ``price`` nats more epistemic entropy tha
 from __future__ import annotations
 
 import abc
-import warnings
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
@@ -60,7 +59,6 @@ __all__ = [
     "make_modality",
     "Choice",
     "choose_modality",
-    "most_probable",
     "rate_limit",
 ]
 
@@ -85,22 +83,6 @@ class Proposal:
     robot_trajectory: torch.Tensor | None = None
 
 
-def most_probable(mix) -> torch.Tensor:
-    """Deprecated: the component mean of highest mixture density; use ``mix.mode()``.
-
-    ``StudentTMixture.mode`` refines that mean to a mode of the mixture (mean-shift steps); it is
-    the one mode the package uses.
-    """
-    warnings.warn(
-        "most_probable(mix) is deprecated; use mix.mode() (a mode of the mixture, refined from the "
-        "best component mean)",
-        DeprecationWarning,
-        stacklevel=2,
-    )
-    candidates = mix.loc.detach()
-    return candidates[mix.log_prob(candidates).argmax()]
-
-
 def _joint_weights(model, robot_weights: torch.Tensor, task: Task) -> torch.Tensor:
     """Full weights: the given robot block and the most probable other blocks given it."""
     robot = model.block_index(task.robot)
@@ -108,7 +90,7 @@ def _joint_weights(model, robot_weights: torch.Tensor, task: Task) -> torch.Tens
     rest[robot] = False
     w = model.weights_.new_empty(model.weights_.shape[-1])
     w[robot] = robot_weights
-    w[rest] = model.condition_on_block(task.robot, robot_weights, part="full").mode()
+    w[rest] = model.condition_on_block(task.robot, robot_weights, part="full").mode
     return w
 
 
@@ -123,7 +105,7 @@ def _full_given_goal(model, goal: torch.Tensor, task: Task, noise: float = 1e-9)
     via["output"] = None
     joint = model.goal_joint(**via, noise=noise)
     d = joint.event_shape[-1] - task.goal_size
-    return joint.condition(list(range(d, d + task.goal_size)), goal).mode()
+    return joint.condition(list(range(d, d + task.goal_size)), goal).mode
 
 
 def rate_limit(traj: torch.Tensor, max_step: torch.Tensor) -> torch.Tensor:

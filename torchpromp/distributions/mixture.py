@@ -159,8 +159,11 @@ class _Mixture(Distribution):
 
     support = constraints.real_vector
     has_rsample = False
-    arg_constraints = {"log_weights": constraints.real_vector, "loc": constraints.real_vector,
-                       "scale_tril": constraints.lower_cholesky}
+    # each parameter's event covers the component axis K: loc (..., K, d), scale_tril (..., K, d, d),
+    # log_weights and df (..., K), so ``constraint.check(value)`` has the mixture's batch shape
+    arg_constraints = {"log_weights": constraints.real_vector,
+                       "loc": constraints.independent(constraints.real, 2),
+                       "scale_tril": constraints.independent(constraints.lower_cholesky, 1)}
 
     def __init__(self, log_weights: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
                  params: dict[str, torch.Tensor], validate_args: bool | None,
@@ -757,7 +760,7 @@ class StudentTMixture(_Mixture):
     (torch.Size([10]), torch.Size([2]))
     """
 
-    arg_constraints = {**_Mixture.arg_constraints, "df": constraints.positive}
+    arg_constraints = {**_Mixture.arg_constraints, "df": constraints.independent(constraints.positive, 1)}
 
     def __init__(self, weights: torch.Tensor | None, df: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
                  *, log_weights: torch.Tensor | None = None, validate_args: bool | None = None) -> None:
@@ -813,7 +816,13 @@ class StudentTMixture(_Mixture):
         comp._validate_args = self._validate_args
         return comp
 
-    def mode(self, n_iter: int = 20, tol: float = 1e-10) -> torch.Tensor:
+    @property
+    def mode(self) -> torch.Tensor:
+        """A mode (most probable point) of the mixture, ``(*batch_shape, d)``: :meth:`find_mode`
+        with its default settings (a property, as ``torch.distributions.Distribution.mode``)."""
+        return self.find_mode()
+
+    def find_mode(self, n_iter: int = 20, tol: float = 1e-10) -> torch.Tensor:
         r"""A mode (most probable point) of the mixture, batched: ``(*batch_shape, d)``.
 
         Starts at the component mean with the highest mixture density and iterates the
