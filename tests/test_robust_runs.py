@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -233,3 +234,144 @@ def test_ray_killed_worker_is_retried_resumes_and_equals_serial(tmp_path, ray_cl
     assert (tmp_path / "marker").exists()   # the first repetition's worker was killed, and retried
     assert len(list((tmp_path / "r").glob("rep_*.json"))) == 1
     assert ex.run_tasks(tasks, jobs=2, backend="ray", progress=False) == _expected()
+
+
+# ------------------------------------------------------- errors that cross process boundaries
+class _Custom(Exception):
+    """An exception type the parent does not rebuild (not a built-in)."""
+
+
+def _fail(x: int, log: str, kind: str = "value", sleep: float = 0.0) -> dict:
+    """Appends a line to ``log`` per call; repetition 0 raises (carrying a tensor), others succeed."""
+    with open(log, "a") as handle:
+        handle.write(f"{x}\n")
+    if x == 0:
+        exc = ValueError(f"grid must be an integer >= 2; got {x + 1}") if kind == "value" else _Custom("odd")
+        exc.partial_result = {"weights": torch.ones(3, dtype=torch.float64)}   # as the learning loop does
+        raise exc
+    time.sleep(sleep)
+    return {"x": x}
+
+
+@pytest.mark.parametrize("isolate, jobs", [(True, 1), (True, 2), (False, 2)])
+def test_error_inside_a_repetition_reaches_the_caller_once(tmp_path, isolate, jobs):
+    log = tmp_path / "calls.log"
+    tasks = _tasks(tmp_path / "e", 3, fn=_fail, log=str(log), sleep=0.5)
+    with pytest.raises(ValueError) as info:
+        ex.run_tasks(tasks, jobs=jobs, isolate=isolate, progress=False)
+    assert str(info.value) == "grid must be an integer >= 2; got 1"   # the type and message themselves
+    notes = "\n".join(info.value.__notes__)
+    assert str(tasks[0].path) in notes and '"x": 0' in notes   # the repetition and its settings
+    assert "in _fail" in notes and "raise exc" in notes          # the worker's own traceback
+    calls = log.read_text().split()
+    assert calls.count("0") == 1                                  # a deterministic error is not retried
+    assert not tasks[0].path.exists()
+    if isolate:   # the repetition running beside it finished and kept its checkpoint; none started after
+        assert calls.count("2") == 0 and tasks[1].path.exists() == (jobs == 2)
+
+
+def test_error_of_a_non_builtin_type_arrives_as_repetition_error(tmp_path):
+    tasks = _tasks(tmp_path / "c", 1, fn=_fail, log=str(tmp_path / "calls.log"), kind="custom")
+    with pytest.raises(ex.RepetitionError, match=r"test_robust_runs\._Custom: odd") as info:
+        ex.run_tasks(tasks, progress=False)
+    assert info.value.error_type.endswith("test_robust_runs._Custom")
+    assert "_Custom: odd" in info.value.worker_traceback
+
+
+def test_inline_error_is_the_original_exception_with_its_partial_result(tmp_path):
+    tasks = _tasks(tmp_path / "i", 1, fn=_fail, log=str(tmp_path / "calls.log"))
+    with pytest.raises(ValueError, match="grid must be") as info:
+        ex.run_tasks(tasks, isolate=False, progress=False)
+    assert torch.equal(info.value.partial_result["weights"], torch.ones(3, dtype=torch.float64))
+
+
+def _linger(x: int) -> dict:
+    """Returns, but leaves a non-daemon thread that keeps its process from exiting."""
+    import threading
+
+    threading.Thread(target=time.sleep, args=(120,), daemon=False).start()
+    return {"x": x}
+
+
+def test_worker_that_does_not_exit_is_killed_and_named(tmp_path, monkeypatch):
+    from torchpromp.experiments import runner
+
+    monkeypatch.setattr(runner, "_EXIT_GRACE_S", 1.0)
+    tasks = [ex.Job(_linger, {"x": i}, tmp_path / f"rep_{i:03d}.json") for i in range(2)]
+    start = time.monotonic()
+    with pytest.warns(RuntimeWarning, match=r"rep_000.json sent its result but had not exited 1 s later"):
+        results = ex.run_tasks(tasks, jobs=2, progress=False)
+    assert results == [{"x": 0}, {"x": 1}]
+    assert time.monotonic() - start < 60
+
+
+def _rollouts(x: int) -> dict:
+    """Uses the simulator's forked worker pool, as a repetition's cost evaluation does."""
+    from torchpromp.sim.parallel import _POOLS, parallel_map
+
+    values = parallel_map(abs, [-1, -2, -3], n_workers=2)
+    return {"x": x, "values": values, "pools": len(_POOLS)}
+
+
+def test_a_repetition_ends_its_simulator_pool(tmp_path, monkeypatch):
+    from torchpromp.experiments import runner
+
+    monkeypatch.setattr(runner, "_EXIT_GRACE_S", 5.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)   # the worker exits within the grace period
+        results = ex.run_tasks([ex.Job(_rollouts, {"x": 0}, tmp_path / "rep.json")], progress=False)
+    assert results == [{"x": 0, "values": [1, 2, 3], "pools": 1}]
+
+
+def test_close_pools_ends_the_pool_workers():
+    from torchpromp.sim import parallel
+
+    assert parallel.parallel_map(abs, [-1, -2], n_workers=2) == [1, 2]
+    processes = list(parallel._POOLS[2]._processes.values())
+    parallel.close_pools()
+    assert parallel._POOLS == {} and not any(p.is_alive() for p in processes)
+
+
+def test_checkpoint_replaced_by_a_folder_is_set_aside(tmp_path):
+    tasks = _tasks(tmp_path)
+    tasks[1].path.mkdir(parents=True)
+    (tasks[1].path / "junk").write_text("x")
+    with pytest.warns(CheckpointWarning, match=r"rep_001.json is a folder.*set aside as rep_001.json.damaged-"):
+        results = ex.run_tasks(tasks, progress=False, isolate=False)
+    assert results == _expected()
+    assert tasks[1].path.is_file()
+    assert [p.name for p in tmp_path.glob("rep_001.json.damaged-*/junk")] == ["junk"]
+
+
+def test_ray_error_inside_a_repetition_reaches_the_caller_once(tmp_path, ray_cluster):
+    log = tmp_path / "calls.log"
+    tasks = _tasks(tmp_path / "e", 1, fn=_fail, log=str(log))
+    with pytest.raises(ValueError) as info:
+        ex.run_tasks(tasks, jobs=2, backend="ray", progress=False)
+    assert str(info.value) == "grid must be an integer >= 2; got 1"
+    assert str(tasks[0].path) in info.value.__notes__[0] and "in _fail" in info.value.__notes__[1]
+    assert log.read_text().split() == ["0"]   # Ray does not retry it
+
+
+_REPRODUCE_SCRIPT = """
+import sys
+from torchpromp.experiments import reproduce
+if __name__ == "__main__":
+    reproduce("fig4", out=sys.argv[1], quick=True, reps=1, task_grid=1, progress=False, backend=sys.argv[2])
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["joblib", "ray"])
+def test_reproduce_shows_the_error_of_its_repetition(tmp_path, backend):
+    """The issue's example, as a user runs it: a guarded script, the real error on stderr."""
+    if backend == "ray":
+        pytest.importorskip("ray")
+    script = tmp_path / "fig.py"
+    script.write_text(_REPRODUCE_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, str(script), str(tmp_path / "out"), backend], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1
+    assert "ValueError: grid must be an integer >= 2; got 1" in proc.stderr
+    assert "died" not in proc.stderr

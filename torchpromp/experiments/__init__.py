@@ -7,10 +7,10 @@ Example
 """
 
 from .figures import LABELS, reproduce, summarise
-from .runner import BACKENDS, ExperimentInterrupted, Job, run_tasks, write_json
+from .runner import BACKENDS, ExperimentInterrupted, Job, RepetitionError, run_tasks, write_json
 from .settings import FIGURE_NAMES, OPTIMIZERS, Settings, settings_for
 
-__all__ = ["LABELS", "reproduce", "summarise", "BACKENDS", "ExperimentInterrupted", "Job",
+__all__ = ["LABELS", "reproduce", "summarise", "BACKENDS", "ExperimentInterrupted", "Job", "RepetitionError",
            "run_tasks", "write_json", "FIGURE_NAMES", "OPTIMIZERS", "Settings", "settings_for"]
 
 

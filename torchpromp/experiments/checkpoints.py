@@ -121,13 +121,15 @@ def read_checkpoint(path: Path, identity: dict, version: str) -> dict:
     FileNotFoundError
         No checkpoint at ``path``.
     CheckpointProblem
-        The file is damaged (unreadable, truncated, hash mismatch), foreign (another format or
+        The file is damaged (a folder, not text, truncated, hash mismatch), foreign (another format or
         task) or stale (another code version); the message names the file and the fault.
     """
     try:
         text = Path(path).read_text()
     except UnicodeDecodeError as exc:
         raise CheckpointProblem("damaged", f"checkpoint {path} is not text ({exc.reason})") from exc
+    except IsADirectoryError:
+        raise CheckpointProblem("damaged", f"checkpoint {path} is a folder, not a file") from None
     try:
         envelope = json.loads(text)
     except json.JSONDecodeError as exc:

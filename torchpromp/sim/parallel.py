@@ -1,7 +1,7 @@
 """Rollouts of many movements in forked worker processes, one pybullet client each.
 
-Workers are forked once and kept (a ``ProcessPoolExecutor`` per worker count, closed at exit; a
-pool with a dead worker is replaced); each builds its own :class:`PandaThrowEnv` on first use
+Workers are forked once and kept (a ``ProcessPoolExecutor`` per worker count, closed by
+:func:`close_pools` or at exit; a pool with a dead worker is replaced); each builds its own :class:`PandaThrowEnv` on first use
 and runs with BLAS/OpenMP limited to one thread
 (docs/design_choices.md#engineering: two OpenMP runtimes on two cores otherwise run 10–130x
 slower). Every rollout restores the same initial world state, so results equal serial
@@ -24,7 +24,7 @@ import torch
 from .._validation import check_int
 from .env import PandaThrowEnv, check_joint_trajectory
 
-__all__ = ["default_workers", "parallel_map", "rollout_many", "shared_env"]
+__all__ = ["close_pools", "default_workers", "parallel_map", "rollout_many", "shared_env"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -69,11 +69,20 @@ def _pool(n_workers: int) -> ProcessPoolExecutor:
     return pool
 
 
-@atexit.register
-def _close_pools() -> None:
-    for pool in _POOLS.values():
-        pool.shutdown(wait=False, cancel_futures=True)
+def close_pools(wait: bool = True) -> None:
+    """End this process's rollout worker pools; the next parallel call forks new ones.
+
+    A process that ran parallel rollouts calls this before it exits (a repetition's worker does,
+    :func:`torchpromp.experiments.run_tasks`): idle pool workers otherwise keep it waiting.
+    ``wait=False`` returns without joining the workers (used at interpreter exit).
+    """
+    pools = list(_POOLS.values())
     _POOLS.clear()
+    for pool in pools:
+        pool.shutdown(wait=wait, cancel_futures=True)
+
+
+atexit.register(close_pools, wait=False)
 
 
 def parallel_map(fn: Callable[[T], R], items: Iterable[T], n_workers: int | None = None) -> list[R]:
