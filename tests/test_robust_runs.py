@@ -343,6 +343,7 @@ def test_checkpoint_replaced_by_a_folder_is_set_aside(tmp_path):
     assert [p.name for p in tmp_path.glob("rep_001.json.damaged-*/junk")] == ["junk"]
 
 
+@pytest.mark.slow
 def test_ray_error_inside_a_repetition_reaches_the_caller_once(tmp_path, ray_cluster):
     log = tmp_path / "calls.log"
     tasks = _tasks(tmp_path / "e", 1, fn=_fail, log=str(log))
