@@ -27,7 +27,6 @@ torch.Size([1, 50, 1])
 
 from __future__ import annotations
 
-import json
 import numbers
 import os
 from pathlib import Path
@@ -36,7 +35,6 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 import torch
 
-from ._io import atomic_write
 from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int,
                           check_last_dim)
 from .basis import RBFBasis
@@ -52,10 +50,6 @@ __all__ = ["BayesianProMP", "DEFAULT_BLOCKS", "default_task", "paper_n_component
 DEFAULT_BLOCKS = {"robot": 7, "object": 3}
 _DEFAULT_GOAL = ("object", (0, 1))
 _DEFAULT_GOAL_BOUNDS = ((0.35, -0.3), (1.5, 0.3))  # the Panda throw's goal rectangle, (2, 2)
-
-_FORMAT = "torchpromp.BayesianProMP"
-_FORMAT_VERSION = 1
-
 
 def _time_list(time: Any) -> list:
     """``time`` (a step index or a sequence of them) as a list; floats and booleans are errors."""
@@ -647,202 +641,26 @@ class BayesianProMP:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the fitted model to a safetensors file (plain tensors + JSON config), atomically."""
-        from safetensors.torch import save
+        """Write the fitted model to a safetensors file (plain tensors + JSON config), atomically.
 
-        self._check_fitted()
-        bgmm_config, bgmm_tensors = self.bgmm_.get_state()
-        tensors = {f"bgmm.{k}": v.detach().cpu().contiguous() for k, v in bgmm_tensors.items()}
-        tensors["weights"] = self.weights_.detach().cpu().contiguous()
-        if getattr(self, "durations_", None) is not None:
-            tensors["durations"] = self.durations_.detach().cpu().contiguous()
-        tensors["basis.centers"] = self.basis.centers.detach().cpu().contiguous()
-        if not isinstance(self.covariance_prior, (float, int, type(None))):
-            tensors["covariance_prior"] = as_float_tensor(self.covariance_prior, "covariance_prior").contiguous()
-        config = {
-            "format": _FORMAT, "version": _FORMAT_VERSION,
-            "blocks": list(self.blocks.items()),
-            "basis": {"n_basis": self.basis.n_basis, "n_steps": self.basis.n_steps, "width": self.basis.width,
-                      "ridge": self.basis.ridge, "centers_kind": self.basis.centers_kind},
-            "n_components": self.n_components,
-            "covariance_prior": self.covariance_prior if "covariance_prior" not in tensors else "tensor",
-            "mean_precision_prior": self.mean_precision_prior, "random_state": self.random_state,
-            "bgmm_options": self.bgmm_options, "bgmm": bgmm_config,
-        }
-        path = Path(path)
-        config_text = json.dumps(config)
-        integrity = json.dumps(_integrity_record(config_text, tensors))
-        with atomic_write(path, "wb") as handle:
-            handle.write(save(tensors, metadata={"config": config_text, "integrity": integrity}))
-        return path
+        The format and its checks are described in :mod:`torchpromp.model_file`; a failed write
+        (a full disk) raises an ``OSError`` naming the file and leaves any previous file intact.
+        """
+        from . import model_file
+
+        return model_file.save(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "BayesianProMP":
         """Read a model written by :meth:`save` (no pickle: safetensors + JSON), verified.
 
-        The file's content hash (per config field and per tensor) is checked before anything is
-        built, and the config's sizes are bounded and checked against the tensors; a mismatch
-        raises a ``ValueError`` naming the file and the field. Files written before content
-        hashes existed load with a ``UserWarning`` (save them again to add one).
+        Before anything is built, the file's size, its content hash (per config field and per
+        tensor), the type and range of every config field, products that size later allocations
+        (``n_basis · n_steps``, ``K · d²``), and every tensor's dtype, shape and values (finite,
+        positive where needed) are checked (:mod:`torchpromp.model_file`); a bad file raises a
+        ``ValueError`` naming the file and the entry. Files written before content hashes existed
+        load with a ``UserWarning`` (save them again to add one).
         """
-        if not isinstance(path, (str, os.PathLike)):
-            raise TypeError(f"path must be a str or os.PathLike; got {type(path).__name__}")
-        config, tensors = _read_model_file(Path(path))
-        _check_model_file(Path(path), config, tensors)
-        b = config["basis"]
-        basis = RBFBasis(b["n_basis"], b["n_steps"], centers=tensors["basis.centers"], width=b["width"],
-                         ridge=b["ridge"])
-        basis.centers_kind = b.get("centers_kind", "custom")
-        try:
-            cov_prior = (tensors["covariance_prior"] if config["covariance_prior"] == "tensor"
-                         else config["covariance_prior"])
-            model = cls(basis, blocks=dict(config["blocks"]), n_components=config["n_components"],
-                        covariance_prior=cov_prior, mean_precision_prior=config["mean_precision_prior"],
-                        random_state=config["random_state"], **config["bgmm_options"])
-            from .bgmm import BayesianGMM
+        from . import model_file
 
-            bgmm = BayesianGMM.from_state(config["bgmm"],
-                                          {k[5:]: v for k, v in tensors.items() if k.startswith("bgmm.")})
-        except KeyError as exc:
-            raise ValueError(f"{path}: the tensor or config field {exc} is missing") from exc
-        model._set_fit(tensors["weights"], bgmm)
-        model.durations_ = tensors.get("durations")
-        return model
-
-
-# ---------------------------------------------------------------------- model-file integrity
-_MAX_HEADER_BYTES = 16 * 2**20
-_MAX_STEPS, _MAX_BASIS = 10**6, 10**4
-
-
-def _sha256(*chunks: bytes) -> str:
-    import hashlib
-
-    digest = hashlib.sha256()
-    for chunk in chunks:
-        digest.update(chunk)
-    return digest.hexdigest()
-
-
-def _tensor_hash(tensor: torch.Tensor) -> str:
-    tensor = tensor.detach().cpu().contiguous()
-    raw = tensor.reshape(-1).view(torch.uint8) if tensor.numel() else torch.empty(0, dtype=torch.uint8)
-    return _sha256(f"{tensor.dtype}:{tuple(tensor.shape)}:".encode(), raw.numpy().tobytes())
-
-
-def _config_fields(config: dict) -> dict[str, str]:
-    """Hashes of every config field, one level deep (``"basis.width"``), so a mismatch is named."""
-    out = {}
-    for key, value in config.items():
-        items = value.items() if isinstance(value, dict) else [(None, value)]
-        for sub, item in items:
-            out[key if sub is None else f"{key}.{sub}"] = _sha256(json.dumps(item, sort_keys=True).encode())
-    return out
-
-
-def _integrity_record(config_text: str, tensors: Mapping[str, torch.Tensor]) -> dict:
-    return {"algorithm": "sha256", "config": _config_fields(json.loads(config_text)),
-            "tensors": {name: _tensor_hash(t) for name, t in sorted(tensors.items())}}
-
-
-def _read_model_file(path: Path) -> tuple[dict, dict[str, torch.Tensor]]:
-    """Header bounds, safetensors parse, config JSON and the content hash; errors name the file."""
-    import warnings
-
-    from safetensors import safe_open
-
-    try:
-        size = path.stat().st_size
-        with open(path, "rb") as handle:
-            head = handle.read(8)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"no model file at {path}") from None
-    except IsADirectoryError:
-        raise ValueError(f"path {path} is a folder, not a model file") from None
-    header_bytes = int.from_bytes(head, "little") if len(head) == 8 else -1
-    if header_bytes < 2 or header_bytes > min(_MAX_HEADER_BYTES, size - 8):
-        raise ValueError(f"{path} is not a saved BayesianProMP: truncated or not a safetensors file "
-                         f"(header of {header_bytes} bytes in a file of {size})")
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            meta = f.metadata() or {}
-            names = list(f.keys())  # a safetensors handle, not a dict
-            tensors = {name: f.get_tensor(name) for name in names}
-    except Exception as exc:  # safetensors raises its own SafetensorError / OSError types
-        raise ValueError(f"{path} is not a readable safetensors model file (truncated or corrupt: "
-                         f"{exc})") from exc
-    if "config" not in meta:
-        raise ValueError(f"{path} is not a saved BayesianProMP (no config metadata)")
-    try:
-        config = json.loads(meta["config"])
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: the config metadata is not valid JSON ({exc.msg} at character "
-                         f"{exc.pos})") from exc
-    if not isinstance(config, dict):
-        raise ValueError(f"{path}: the config metadata must be a JSON object")  # noqa: TRY004
-    if config.get("format") != _FORMAT or config.get("version") != _FORMAT_VERSION:
-        raise ValueError(f"{path} has format {config.get('format')!r} v{config.get('version')}; "
-                         f"expected {_FORMAT!r} v{_FORMAT_VERSION}")
-    if "integrity" not in meta:
-        warnings.warn(f"{path} carries no content hash (written by an older torchpromp); loaded "
-                      "without an integrity check — save it again to add one", UserWarning, stacklevel=3)
-        return config, tensors
-    try:
-        record = json.loads(meta["integrity"])
-        stored_config, stored_tensors = dict(record["config"]), dict(record["tensors"])
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: the integrity record is unreadable ({exc})") from exc
-    actual = _integrity_record(meta["config"], tensors)
-    for kind, stored, now in (("config field", stored_config, actual["config"]),
-                              ("tensor", stored_tensors, actual["tensors"])):
-        for name in sorted(set(stored) | set(now)):
-            if stored.get(name) != now.get(name):
-                what = "is missing" if name not in now else ("was added" if name not in stored
-                                                             else "fails its content hash")
-                raise ValueError(f"{path}: {kind} {name!r} {what}; the file was damaged or edited "
-                                 "after it was saved")
-    return config, tensors
-
-
-def _check_model_file(path: Path, config: dict, tensors: dict[str, torch.Tensor]) -> None:
-    """Config sizes bounded and consistent with the tensors, before anything is allocated."""
-    def fail(field: str, problem: str):
-        raise ValueError(f"{path}: {field} {problem}")
-
-    for name in ("weights", "basis.centers", "bgmm.means_"):
-        if name not in tensors:
-            fail(f"tensor {name!r}", "is missing")
-    for key in ("blocks", "basis", "n_components", "covariance_prior", "mean_precision_prior",
-                "random_state", "bgmm_options", "bgmm"):
-        if key not in config:
-            fail(f"config field {key!r}", "is missing")
-    b = config["basis"]
-    if not isinstance(b, dict):
-        fail("config field 'basis'", "must be an object")
-    for key, top in (("n_basis", _MAX_BASIS), ("n_steps", _MAX_STEPS)):
-        value = b.get(key)
-        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= top:
-            fail(f"config field 'basis.{key}'", f"must be an integer in [1, {top}]; got {value!r}")
-    for key in ("width", "ridge"):
-        if isinstance(b.get(key), bool) or not isinstance(b.get(key), (int, float)):
-            fail(f"config field 'basis.{key}'", f"must be a number; got {b.get(key)!r}")
-    blocks = config["blocks"]
-    if (not isinstance(blocks, list) or not blocks
-            or not all(isinstance(x, list) and len(x) == 2 and isinstance(x[0], str)
-                       and isinstance(x[1], int) and not isinstance(x[1], bool) and x[1] >= 1
-                       for x in blocks)):
-        fail("config field 'blocks'", f"must be a list of [name, size >= 1] pairs; got {blocks!r}")
-    n_weights = b["n_basis"] * sum(x[1] for x in blocks)
-    if tuple(tensors["basis.centers"].shape) != (b["n_basis"],):
-        fail("tensor 'basis.centers'", f"has shape {tuple(tensors['basis.centers'].shape)}; config "
-                                       f"basis.n_basis = {b['n_basis']}")
-    weights = tensors["weights"]
-    if weights.dim() != 2 or weights.shape[1] != n_weights:
-        fail("tensor 'weights'", f"has shape {tuple(weights.shape)}; expected (N, {n_weights}) from the "
-                                 "config's blocks and basis.n_basis")
-    means = tensors["bgmm.means_"]
-    if means.dim() < 2 or means.shape[-1] != n_weights:
-        fail("tensor 'bgmm.means_'", f"has shape {tuple(means.shape)}; expected (K, {n_weights})")
-    for name, tensor in tensors.items():
-        if tensor.is_floating_point() and not torch.isfinite(tensor).all():
-            fail(f"tensor {name!r}", "holds NaN or infinite values")
+        return model_file.load(path, cls)
