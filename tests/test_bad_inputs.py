@@ -373,6 +373,113 @@ row("rollout_many(n_workers=0)", lambda: _sim().rollout_many(np.zeros((1, 639, 7
     "n_workers")
 
 
+# ------------------------------------------------------------- issue 28: files and processes
+# (errors raised inside a repetition's worker process: tests/test_robust_runs.py)
+def _in_tmp(fn):
+    """A row's call that runs ``fn(folder)`` in a fresh temporary folder."""
+    def call():
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as folder:
+            return fn(Path(folder))
+    return call
+
+
+def _full_disk(fn):
+    """``fn(folder)`` with every atomic write failing as on a full disk (``EFBIG`` at fsync)."""
+    import errno
+    import os
+    from unittest import mock
+
+    def fsync(fd):
+        raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
+
+    def call(folder: Path):
+        with mock.patch("torchpromp._io.os.fsync", fsync):
+            return fn(folder)
+    return _in_tmp(call)
+
+
+def _saved_demos() -> "tp.demos.Demonstrations":
+    return tp.demos.Demonstrations([np.zeros((5, 2)), np.ones((7, 2))],
+                                   [np.linspace(0, 1, 5), np.linspace(0, 2, 7)], ["arm.0", "arm.1"])
+
+
+def _npz(folder: Path, how: str) -> Path:
+    path = tp.demos.save_npz(folder / f"{how}.npz", _saved_demos())
+    if how.startswith("cut"):
+        data = path.read_bytes()
+        path.write_bytes(data[: int(len(data) * float(how[3:]))])
+    elif how in ("objects", "strings"):
+        with np.load(path) as data:
+            arrays = dict(data)
+        arrays["demo_0"] = (np.array([[1.0, "a"]], dtype=object) if how == "objects"
+                            else np.array([["a", "b"]] * 5))
+        np.savez(path, **arrays)
+    return path
+
+
+def _crafted_model(folder: Path, how: str) -> Path:
+    """A saved model edited as an attacker would, with its content hashes recomputed."""
+    import json
+
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    from torchpromp import model_file
+
+    with safe_open(str(model().save(folder / "m.safetensors")), framework="pt") as f:
+        meta, tensors = dict(f.metadata()), {k: f.get_tensor(k) for k in list(f.keys())}
+    config = json.loads(meta["config"])
+    if how == "huge_basis":
+        config["basis"].update(n_basis=10**4, n_steps=10**6)
+    elif how == "n_components_x":
+        config["bgmm"]["params"]["n_components"] = "x"
+    elif how == "int_weights":
+        tensors["weights"] = tensors["weights"].to(torch.int64)
+    elif how == "wrong_means":
+        tensors["bgmm.means_"] = tensors["bgmm.means_"][..., :-3].contiguous()
+    elif how == "negative_precision":
+        tensors["bgmm.mean_precision_"] = -tensors["bgmm.mean_precision_"]
+    meta["config"] = json.dumps(config)
+    meta["integrity"] = json.dumps(model_file._integrity_record(meta["config"], tensors))
+    path = folder / f"{how}.safetensors"
+    save_file(tensors, str(path), metadata=meta)
+    return path
+
+
+def _csv(folder: Path, data: bytes) -> Path:
+    path = folder / "latin1.csv"
+    path.write_bytes(data)
+    return path
+
+
+row("BayesianProMP.save on a full disk", _full_disk(lambda f: model().save(f / "m.safetensors")),
+    OSError, r"File too large: '.*m\.safetensors'")
+row("save_npz on a full disk", _full_disk(lambda f: tp.demos.save_npz(f / "d.npz", _saved_demos())),
+    OSError, r"File too large: '.*d\.npz'")
+row("save_csv_folder on a full disk", _full_disk(lambda f: tp.demos.save_csv_folder(f, _saved_demos())),
+    OSError, r"File too large: '.*demo_000\.csv'")
+row("write_json (the CLI's outputs) on a full disk", _full_disk(lambda f: ex.write_json(f / "fig4.json", {})),
+    OSError, r"File too large: '.*fig4\.json'")
+row("load_csv(<Latin-1 file>)", _in_tmp(lambda f: tp.demos.load_csv(_csv(f, "time,arm.0\n0,caf\xe9\n".encode(
+    "latin-1")))), ValueError, r"latin1\.csv: not UTF-8 text .* save the file as UTF-8")
+for how in ("cut0.5", "cut0.9", "cut0.99", "cut0.0"):
+    row(f"load_npz(<{how}>)", _in_tmp(lambda f, how=how: tp.demos.load_npz(_npz(f, how))), ValueError,
+        rf"{how}\.npz: .*(truncated|damaged)")
+row("load_npz(<object array>)", _in_tmp(lambda f: tp.demos.load_npz(_npz(f, "objects"))), ValueError,
+    r"objects\.npz: array 'demo_0' holds Python objects")
+row("load_npz(<text trajectory>)", _in_tmp(lambda f: tp.demos.load_npz(_npz(f, "strings"))), ValueError,
+    r"strings\.npz: array 'demo_0' has dtype <U1; expected numbers")
+for how, p in (("huge_basis", r"config fields 'basis.n_basis' \* 'basis.n_steps' = 10000 \* 1000000"),
+               ("n_components_x", r"config field 'bgmm.params.n_components' must be an integer >= 1; got 'x'"),
+               ("int_weights", r"tensor 'weights' has dtype I64; expected one of F64, F32"),
+               ("wrong_means", r"tensor 'bgmm.means_' has shape \(1, \d+, 12\); expected \(B, K, 15\)"),
+               ("negative_precision", r"tensor 'bgmm.mean_precision_' must be > 0")):
+    row(f"load a crafted model file ({how}, hashes recomputed)", _in_tmp(lambda f, how=how: _load(_crafted_model(f, how))),
+        ValueError, rf"{how}\.safetensors: {p}")
+
+
 # ------------------------------------------------------------------------------------- run
 @pytest.mark.parametrize("name, call, exc, pattern", ROWS,
                          ids=[re.sub(r" at 0x[0-9a-fA-F]+", "", r[0]) for r in ROWS])
@@ -413,6 +520,8 @@ CLI_ROWS = [
     (["demo", "--iterations", "0"], "--iterations"), (["demo", "--iterations", "x"], "--iterations"),
     (["demo", "--seed", "x"], "--seed"), (["demo", "--bogus"], "--bogus"),
 ]
+# issue 28: files and processes
+CLI_ROWS += [(["run", "--out", "/proc/nope"], "--out"), (["run", "--out", "/dev/null/sub"], "--out")]
 
 
 @pytest.mark.parametrize("args, word", CLI_ROWS, ids=[" ".join(a) or "<none>" for a, _ in CLI_ROWS])

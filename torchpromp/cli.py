@@ -190,6 +190,7 @@ def run(
     out: Path = typer.Option(Path("results"), "--out", help="output folder (checkpoints in OUT/runs)"),
 ) -> None:
     """Compare strategies on a task through ``tp.active.learn``: OUT/TASK.csv, OUT/TASK.json, OUT/TASK.png."""
+    _output_folder(out)  # before the slow imports: a bad folder is refused at once
     from .experiments.task_runs import TASK_STRATEGIES, TASKS, run_task
 
     _check(task, list(TASKS), "task")

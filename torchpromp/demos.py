@@ -28,6 +28,8 @@ from __future__ import annotations
 import csv
 import math
 import os
+import zipfile
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -162,14 +164,28 @@ def load_csv(
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """One demonstration from a CSV file: ``(times (T,), values (T, D), columns)``.
 
+    The file is read as UTF-8; a leading byte-order mark (as spreadsheet programs write) is
+    skipped.
+
     Raises
     ------
     ValueError
-        Naming the file and line: no header / time column, a row of the wrong length, a value
-        that is not a finite number, time stamps that do not increase, fewer than 2 rows.
+        Naming the file and line: not UTF-8 text, no header / time column, a row of the wrong
+        length, a value that is not a finite number, time stamps that do not increase, fewer than
+        2 rows.
     """
     path = Path(path)
-    with open(path, newline="") as handle:
+    try:
+        return _read_csv(path, time_column)
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"{path}: not UTF-8 text (byte {exc.object[exc.start:exc.start + 1]!r} cannot be "
+            f"decoded); save the file as UTF-8 CSV"
+        ) from None
+
+
+def _read_csv(path: Path, time_column: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    with open(path, newline="", encoding="utf-8-sig") as handle:
         reader = csv.reader(handle)
         try:
             header = [h.strip() for h in next(reader)]
@@ -279,10 +295,11 @@ def save_csv_folder(
     time_column: str = "time",
     prefix: str = "demo_",
 ) -> list[Path]:
-    """Write one CSV file per demonstration (``prefix000.csv`` …, atomically); values round-trip
-    exactly.
+    """Write one CSV file per demonstration (``prefix000.csv`` …, UTF-8, atomically); values
+    round-trip exactly.
 
-    Without ``demos.times`` each demo is stamped ``0, 1, …, T_i - 1``.
+    Without ``demos.times`` each demo is stamped ``0, 1, …, T_i - 1``. A failed write (a full
+    disk) raises an ``OSError`` naming the file; the files written before it stay.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -301,7 +318,11 @@ def save_csv_folder(
 
 # ---------------------------------------------------------------------- NPZ
 def save_npz(path: str | os.PathLike, demos: Demonstrations) -> Path:
-    """Write demonstrations to one ``.npz`` file (plain arrays, no pickle), atomically."""
+    """Write demonstrations to one ``.npz`` file (plain arrays, no pickle), atomically.
+
+    A failed write (a full disk) raises an ``OSError`` naming the file and leaves any previous
+    file at ``path`` intact.
+    """
     path = Path(path)
     arrays: dict[str, np.ndarray] = {
         "format": np.array(_NPZ_FORMAT),
@@ -320,14 +341,45 @@ def save_npz(path: str | os.PathLike, demos: Demonstrations) -> Path:
     return path
 
 
+# What np.load and reading a member raise for a damaged file (zip, zlib and .npy errors).
+_NPZ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
+
+
+def _npz_array(path: Path, data, key: str, kind: str) -> np.ndarray:
+    """``data[key]``, checked to be of ``kind`` (``"number"`` or ``"text"``); errors name the key."""
+    try:
+        array = data[key]
+    except ValueError as exc:
+        if "allow_pickle" in str(exc):
+            raise ValueError(
+                f"{path}: array {key!r} holds Python objects, which are not read (no pickle); "
+                f"save_npz writes numbers and text only"
+            ) from None
+        raise ValueError(f"{path}: array {key!r} is damaged ({exc})") from exc
+    except _NPZ_ERRORS as exc:
+        raise ValueError(f"{path}: array {key!r} is truncated or damaged ({exc})") from exc
+    if kind == "number":
+        valid = np.issubdtype(array.dtype, np.number) or array.dtype == np.bool_
+    else:
+        valid = array.dtype.kind == "U"
+    if not valid:
+        raise ValueError(f"{path}: array {key!r} has dtype {array.dtype}; expected {kind}s")
+    return array
+
+
 def load_npz(path: str | os.PathLike) -> Demonstrations:
     """Read demonstrations written by :func:`save_npz`; a bad file raises ``ValueError`` naming it
-    and the key."""
+    and the key (a truncated or damaged file, a missing array, an array of Python objects or of
+    the wrong kind)."""
     path = Path(path)
     try:
         data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable .npz file ({exc})") from exc
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no demonstrations file at {path}") from None
+    except _NPZ_ERRORS as exc:
+        raise ValueError(f"{path}: not a readable .npz file, truncated or damaged ({exc})") from exc
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path}: a single .npy array, not an .npz file written by save_npz")
     with data:
         keys = set(data.files)
         for key in ("format", "columns", "block_names", "block_sizes", "names", "has_times"):
@@ -335,10 +387,11 @@ def load_npz(path: str | os.PathLike) -> Demonstrations:
                 raise ValueError(
                     f"{path}: missing array {key!r}; not a demonstrations file written by save_npz"
                 )
-        if str(data["format"]) != _NPZ_FORMAT:
-            raise ValueError(f"{path}: format {str(data['format'])!r}, expected {_NPZ_FORMAT!r}")
-        names = [str(n) for n in data["names"]]
-        has_times = bool(data["has_times"])
+        fmt = str(_npz_array(path, data, "format", "text"))
+        if fmt != _NPZ_FORMAT:
+            raise ValueError(f"{path}: format {fmt!r}, expected {_NPZ_FORMAT!r}")
+        names = [str(n) for n in _npz_array(path, data, "names", "text")]
+        has_times = bool(_npz_array(path, data, "has_times", "number"))
         trajs, times = [], []
         for i in range(len(names)):
             if f"demo_{i}" not in keys or (has_times and f"time_{i}" not in keys):
@@ -346,14 +399,15 @@ def load_npz(path: str | os.PathLike) -> Demonstrations:
                     f"{path}: missing array 'demo_{i}' or 'time_{i}' of demonstration {i} "
                     f"({names[i]})"
                 )
-            trajs.append(data[f"demo_{i}"])
+            trajs.append(_npz_array(path, data, f"demo_{i}", "number"))
             if has_times:
-                t = data[f"time_{i}"]
+                t = _npz_array(path, data, f"time_{i}", "number")
                 if t.shape[0] > 1 and not (np.diff(t) > 0).all():
                     raise ValueError(f"{path}: 'time_{i}' ({names[i]}) is not strictly increasing")
                 times.append(t)
-        blocks = {str(n): int(s) for n, s in zip(data["block_names"], data["block_sizes"])}
-        columns = [str(c) for c in data["columns"]]
+        blocks = {str(n): int(s) for n, s in zip(_npz_array(path, data, "block_names", "text"),
+                                                 _npz_array(path, data, "block_sizes", "number"))}
+        columns = [str(c) for c in _npz_array(path, data, "columns", "text")]
     for i, traj in enumerate(trajs):
         if not np.isfinite(traj).all():
             raise ValueError(f"{path}: 'demo_{i}' ({names[i]}) contains NaN or infinite values")
