@@ -68,6 +68,7 @@ nav:
       - Demonstration files: api/demos.md
       - Teaching sessions: api/teach.md
       - Task: api/task.md
+      - Joint limits: api/limits.md
       - Optimisers: api/optim.md
       - Active learning: api/active.md
       - Simulator: api/sim.md

@@ -32,6 +32,7 @@ from typing import Any, Literal
 import torch
 
 from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_box, check_finite, check_int
+from .limits import check_limit_policy, retime
 
 __all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "goal_set"]
 
@@ -157,12 +158,19 @@ class Task:
     demonstrate:
         ``goal (q,) -> trajectory (n_steps, D)``: a demonstrator (imitation needs it).
     execute:
-        ``robot_trajectory (n_steps, n_robot) -> trajectory (n_steps, D)``: the robot or a
-        simulator, returning what was measured (intrinsic motivation and goal feedback need it).
+        ``robot_trajectory (n, n_robot) -> trajectory (n, D)``: the robot or a simulator,
+        returning what was measured (intrinsic motivation and goal feedback need it); ``n`` is
+        ``n_steps``, or more for a movement slowed down for the velocity limits (see
+        ``limit_policy``).
     cost:
         ``model -> dict`` of metrics (floats), recorded while learning.
     name:
         A short name for results and messages.
+    limit_policy:
+        What a robot trial outside the limits gets (:func:`torchpromp.limits.check_motion`):
+        ``"refuse"`` (default) refuses positions outside ``joint_limits`` and re-times (slows down)
+        movements faster than ``velocity_limits``; ``"clip"`` clips the positions and rate-limits
+        the speeds. The records of every robot trial say what was done.
 
     Raises
     ------
@@ -186,6 +194,7 @@ class Task:
     execute: Callable[[torch.Tensor], Any] | None = None
     cost: Callable[[Any], Mapping[str, float]] | None = None
     name: str = "task"
+    limit_policy: str = "refuse"
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -270,6 +279,7 @@ class Task:
             _check_callable(getattr(self, field), field)
         if not isinstance(self.name, str):
             raise TypeError(f"Task.name must be a str; got {type(self.name).__name__}")
+        check_limit_policy(self.limit_policy, "Task.limit_policy")
 
     # ------------------------------------------------------------------ layout
     @property
@@ -401,18 +411,38 @@ class Task:
         return self.check_trajectory(self.demonstrate(goal.clone()), "Task.demonstrate(goal)")
 
     def run_execute(self, robot_trajectory: Any) -> torch.Tensor:
-        """Call ``execute(robot_trajectory (n_steps, n_robot))`` and check its output ``(n_steps, D)``."""
+        """Call ``execute(robot_trajectory (n, n_robot))`` and check its output ``(n, D)`` -> ``(n_steps, D)``.
+
+        ``n`` is ``n_steps``, or more for a movement re-timed (slowed down) for the velocity limits
+        (:func:`torchpromp.limits.check_motion`): its measured ``(n, D)`` is resampled onto the
+        ``n_steps`` phases of the task (linear interpolation, first and last samples kept).
+        """
         if self.execute is None:
             raise ValueError(f"task {self.name!r} has no execute callable (Task.execute is None)")
         robot = as_float_tensor(robot_trajectory, "robot_trajectory", dtype=DEFAULT_DTYPE)
-        if robot.shape != (self.n_steps, self.robot_size):
+        if robot.dim() != 2 or robot.shape[0] < self.n_steps or robot.shape[1] != self.robot_size:
             raise ValueError(
-                f"robot_trajectory must have shape ({self.n_steps}, {self.robot_size}); "
-                f"got {tuple(robot.shape)}"
+                f"robot_trajectory must have shape (n, {self.robot_size}) with n >= n_steps = "
+                f"{self.n_steps}; got {tuple(robot.shape)}"
             )
-        return self.check_trajectory(
-            self.execute(robot.detach().clone()), "Task.execute(robot_trajectory)"
-        )
+        name = "Task.execute(robot_trajectory)"
+        if robot.shape[0] == self.n_steps:
+            return self.check_trajectory(self.execute(robot.detach().clone()), name)
+        return self.check_retimed(self.execute(robot.detach().clone()), robot.shape[0], name)
+
+    def check_retimed(self, trajectory: Any, n: int, name: str = "trajectory") -> torch.Tensor:
+        """A measured ``trajectory (n, D)`` of a re-timed movement, resampled onto the task's
+        ``n_steps`` phases -> float64 ``(n_steps, D)``, or ``ValueError`` naming ``name``."""
+        try:
+            traj = as_float_tensor(trajectory, name, dtype=DEFAULT_DTYPE)
+        except TypeError as exc:
+            raise ValueError(str(exc)) from exc
+        if traj.shape != (n, self.n_dims):
+            raise ValueError(
+                f"{name} must have shape (n, D) = ({n}, {self.n_dims}) for a movement re-timed to "
+                f"{n} steps (blocks {self.blocks}); got {tuple(traj.shape)}"
+            )
+        return retime(check_finite(traj, name).detach(), self.n_steps)
 
     def run_cost(self, model: Any) -> dict:
         """Call ``cost(model)`` and check that it returns a mapping (``TypeError`` otherwise)."""

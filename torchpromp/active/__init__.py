@@ -27,8 +27,8 @@ from .modalities import (
     choose_modality,
     make_modality,
     most_probable,
-    rate_limit,
 )
+from ..limits import rate_limit
 from .objectives import (
     ImitationObjective,
     IntrinsicObjective,

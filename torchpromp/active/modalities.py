@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from .._validation import as_float_tensor
+from ..limits import MotionCheck, MotionRefused, check_limit_policy, check_motion, retime
 from ..optim import available_methods, maximize
 from ..task import Task
 from ._layout import LayoutMixin, resolve_task
@@ -61,7 +62,6 @@ __all__ = [
     "Choice",
     "choose_modality",
     "most_probable",
-    "rate_limit",
 ]
 
 
@@ -126,21 +126,6 @@ def _full_given_goal(model, goal: torch.Tensor, task: Task, noise: float = 1e-9)
     return joint.condition(list(range(d, d + task.goal_size)), goal).mode()
 
 
-def rate_limit(traj: torch.Tensor, max_step: torch.Tensor) -> torch.Tensor:
-    """Follow ``traj (T, n)`` with steps no larger than ``max_step (n,)`` (velocity limit × dt).
-
-    Where the trajectory is slow enough it is returned unchanged; where it is too fast the
-    follower lags and catches up. The time of every step (and so the release step) is kept.
-    """
-    max_step = as_float_tensor(max_step, "max_step", dtype=traj.dtype)
-    if not bool((max_step > 0).all()) or not bool(torch.isfinite(max_step).all()):
-        raise ValueError(f"max_step must be finite and > 0 in every joint; got {max_step.tolist()}")
-    out = traj.clone()
-    for t in range(1, traj.shape[0]):
-        out[t] = out[t - 1] + (traj[t] - out[t - 1]).clamp(-max_step, max_step)
-    return out
-
-
 class Modality(abc.ABC):
     """One way of getting a new trajectory. Subclasses implement ``propose`` and ``execute``.
 
@@ -149,11 +134,14 @@ class Modality(abc.ABC):
     name: short identifier used in results.
     price: cost of one query in nats of expected entropy (cost-aware arbitration; 0 = paper).
     is_demonstration: whether a query costs a human demonstration (counted in the results).
+    last_motion: the joint-limit check of the last robot movement ``execute`` ran (a
+        :class:`~torchpromp.limits.MotionCheck`; None for demonstrations), put in the records.
     """
 
     name: str = "modality"
     price: float = 0.0
     is_demonstration: bool = False
+    last_motion: MotionCheck | None = None
 
     @abc.abstractmethod
     def propose(self, model, generator: torch.Generator) -> Proposal:
@@ -316,8 +304,11 @@ def _executor(env, task: Task | None):
 class _RobotTrialModality(LayoutMixin, Modality):
     """Base of the modalities whose query the robot executes itself (no demonstrator).
 
-    The movement is clipped to the joint limits, rate-limited, and the *measured* trajectory is
-    returned; trials that miss the model's prediction (or leave the goal box) are data, not errors.
+    The movement is checked against the joint limits under ``limit_policy``
+    (:func:`torchpromp.limits.check_motion`: refused or re-timed by default, clipped only when
+    asked) and the *measured* trajectory is returned; trials that miss the model's prediction (or
+    leave the goal box) are data, not errors. A refused movement raises
+    :class:`~torchpromp.limits.MotionRefused` and nothing is executed.
 
     Parameters
     ----------
@@ -331,12 +322,16 @@ class _RobotTrialModality(LayoutMixin, Modality):
     joint_limits:
         ``(2, n_robot)`` lower / upper joint limits, or None: the task's (none without a task).
     velocity_limits, dt:
-        ``(n_robot,)`` joint velocity limits (per second) and the step duration (s): the movement is
-        rate-limited to ``velocity_limits · dt`` per step; None: the task's.
+        ``(n_robot,)`` joint velocity limits (per second) and the step duration (s); None: the
+        task's.
     price:
         Price of a trial in nats.
     task:
         The :class:`~torchpromp.Task`; None: the layout of :func:`torchpromp.promp.default_task`.
+    limit_policy:
+        ``"refuse"`` (refuse positions outside the limits, re-time speeds above them) or
+        ``"clip"`` (clip and rate-limit); None: the task's ``limit_policy`` (``"refuse"``
+        without a task).
     """
 
     def __init__(
@@ -351,6 +346,7 @@ class _RobotTrialModality(LayoutMixin, Modality):
         *,
         task: Task | None = None,
         goal_space=None,
+        limit_policy: str | None = None,
     ) -> None:
         self._rollout = _executor(env, task)
         self.env = env
@@ -367,25 +363,40 @@ class _RobotTrialModality(LayoutMixin, Modality):
                     "velocity_limits needs dt (the step duration in seconds), or pass a task"
                 )
             dt = task.dt
-        self.max_step = None if velocity_limits is None else _float64_copy(velocity_limits) * dt
-        if self.max_step is not None and not (self.max_step > 0).all():
+        self.velocity_limits = None if velocity_limits is None else _float64_copy(velocity_limits)
+        self.dt = 1.0 if dt is None else float(dt)
+        if self.velocity_limits is not None and not (
+            (self.velocity_limits > 0).all() and self.dt > 0
+        ):
             raise ValueError("velocity_limits and dt must be positive")
+        if limit_policy is None:
+            limit_policy = "refuse" if task is None else task.limit_policy
+        self.limit_policy = check_limit_policy(limit_policy)
         self.price = _check_price(price)
 
     def execute(self, proposal: Proposal) -> torch.Tensor:
-        robot_traj = proposal.robot_trajectory
-        if self.joint_limits is not None:
-            robot_traj = torch.minimum(
-                torch.maximum(robot_traj, self.joint_limits[0]), self.joint_limits[1]
+        self.last_motion = check = check_motion(
+            proposal.robot_trajectory, self.dt, self.joint_limits, self.velocity_limits,
+            self.limit_policy,
+        )
+        if not check.ok:
+            raise MotionRefused(
+                f"{type(self).__name__}: the robot movement was {check.message}; nothing was "
+                f"executed (limit_policy 'refuse'; pass limit_policy='clip' to clip movements "
+                f"into the limits instead)"
             )
-        if self.max_step is not None:
-            robot_traj = rate_limit(robot_traj, self.max_step)
+        robot_traj, n = check.trajectory, check.trajectory.shape[0]
         if self._rollout is None:
             return self.task.run_execute(robot_traj)
         out = self._rollout(robot_traj)
+        name = "env.rollout(robot_trajectory)"
         if self.task is None:
-            return torch.as_tensor(out, dtype=robot_traj.dtype)
-        return self.task.check_trajectory(out, "env.rollout(robot_trajectory)")
+            out = torch.as_tensor(out, dtype=robot_traj.dtype)
+            n_steps = proposal.robot_trajectory.shape[0]
+            return out if n == n_steps else retime(out, n_steps)
+        if n == self.task.n_steps:
+            return self.task.check_trajectory(out, name)
+        return self.task.check_retimed(out, n, name)
 
 
 class IntrinsicModality(_RobotTrialModality):
@@ -403,11 +414,11 @@ class IntrinsicModality(_RobotTrialModality):
         :func:`~torchpromp.active.lookahead_movement`).
     beta, density, alpha:
         Of ``IntrinsicObjective``.
-    optimizer, joint_limits, velocity_limits, dt, price, task:
+    optimizer, joint_limits, velocity_limits, dt, price, task, limit_policy:
         As for every robot-trial modality: the acquisition optimiser, the ``(2, n_robot)`` joint
-        limits, the ``(n_robot,)`` velocity limits (per second) and step duration (s) of the rate
-        limit (None: the task's), the price of a trial in nats, and the
-        :class:`~torchpromp.Task`.
+        limits, the ``(n_robot,)`` velocity limits (per second) and step duration (s) (None: the
+        task's), the price of a trial in nats, the :class:`~torchpromp.Task`, and what a movement
+        outside the limits gets (``"refuse"``: refused or re-timed; ``"clip"``; None: the task's).
     """
 
     name = "intrinsic"
@@ -426,8 +437,10 @@ class IntrinsicModality(_RobotTrialModality):
         price: float = 0.0,
         *,
         task: Task | None = None,
+        limit_policy: str | None = None,
     ) -> None:
-        super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task=task)
+        super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task=task,
+                         limit_policy=limit_policy)
         self.selection = _check_choice(selection, "selection", ("active", "random", "lookahead"))
         self.beta, self.density = _check_beta(beta), _check_density(density)
 
@@ -471,7 +484,7 @@ class GoalFeedbackModality(_RobotTrialModality):
 
     Parameters
     ----------
-    env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task:
+    env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task, limit_policy:
         As for ``IntrinsicModality``.
     goal_space:
         Deprecated ``((lo, hi), …)`` goal box of the Alg-1 search (without a task).
@@ -491,6 +504,7 @@ class GoalFeedbackModality(_RobotTrialModality):
         price: float = 0.0,
         *,
         task: Task | None = None,
+        limit_policy: str | None = None,
     ) -> None:
         super().__init__(
             env,
@@ -502,6 +516,7 @@ class GoalFeedbackModality(_RobotTrialModality):
             price,
             task=task,
             goal_space=goal_space,
+            limit_policy=limit_policy,
         )
 
     def propose(self, model, generator: torch.Generator) -> Proposal:

@@ -46,8 +46,9 @@ class LearningResult:
     records:
         One dict of plain Python values per iteration ``0 … n``: ``iteration``, ``n_demos``,
         ``n_trials``, ``modality``, ``query``, ``value``, ``outcome`` (the goal block at the goal
-        step of the new trajectory), EERs and margin (``active`` only), and the metrics of the
-        evaluation.
+        step of the new trajectory), EERs and margin (``active`` only), the metrics of the
+        evaluation, and for a robot trial ``motion``, ``time_scale``, ``clipped`` and ``refused``
+        (what the joint limits did to it, :func:`torchpromp.limits.check_motion`).
     model:
         The model fitted to all trajectories (a ``BayesianProMP``).
     trajectories: (N0 + n, n_steps, D)
@@ -158,7 +159,7 @@ class Learner:
         )
         self.make_model, self.evaluate, self.callback = make_model, evaluate, callback
         self.goal_grid = goal_grid
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.generator = torch.Generator().manual_seed(check_int(seed, "seed"))
         self._data = list(trajs)
         self.n_demos, self.n_trials, self.iteration = len(self._data), 0, 0
         self.records: list[dict] = []
@@ -237,6 +238,7 @@ class Learner:
     def _step(self) -> dict:
         name, proposal, extra = self._choose()
         modality = self.modalities[name]
+        modality.last_motion = None
         new = modality.execute(proposal)
         self._data.append(torch.as_tensor(new, dtype=torch.float64))
         self.n_demos += int(modality.is_demonstration)
@@ -249,6 +251,8 @@ class Learner:
             value=proposal.value,
             outcome=self.task.outcome(self._data[-1]).tolist(),
         )
+        if modality.last_motion is not None:  # a robot trial: what the joint limits did to it
+            extra.update(modality.last_motion.record())
         return self._record(self.iteration, extra)
 
     def step(self) -> dict:
@@ -337,6 +341,12 @@ def learn(
     (imitation needs ``task.demonstrate``, intrinsic motivation ``task.execute``), runs
     ``n_iterations`` of ``strategy`` and returns the records, the final model and all trajectories.
 
+    Robot trials follow the task's ``limit_policy`` (:func:`torchpromp.limits.check_motion`, the
+    policy of ``torchpromp teach`` too): a movement outside the joint position limits is refused
+    (:class:`~torchpromp.limits.MotionRefused` stops the session, nothing is executed) and one
+    faster than the velocity limits is slowed down; clipping happens only with
+    ``task.replace(limit_policy="clip")``. Each trial's record says what was done.
+
     Parameters
     ----------
     task:
@@ -379,6 +389,7 @@ def learn(
     """
     if not isinstance(task, Task):
         raise TypeError(f"task must be a torchpromp.Task; got {type(task).__name__}")
+    seed = check_int(seed, "seed")
     options = {"alpha": alpha, "optimizer": optimizer, "beta": beta, "density": density}
     if modalities is None or not isinstance(modalities, Mapping):
         names = None if modalities is None else list(modalities)
