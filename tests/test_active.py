@@ -272,7 +272,7 @@ def test_random_robot_weights_follow_marginal(model):
 
 def test_intrinsic_modality_clips_and_records_measured_can(model):
     limits = torch.tensor([[-0.1] * 7, [0.1] * 7], dtype=torch.float64)
-    modality = active.IntrinsicModality(EchoEnv(), joint_limits=limits)
+    modality = active.IntrinsicModality(EchoEnv(), joint_limits=limits, limit_policy="clip")
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
     obj = active.IntrinsicObjective(model)
     assert (proposal.query.abs() <= obj.bounds[1] + 1e-12).all()
@@ -465,7 +465,7 @@ def test_rate_limit_respects_step_and_keeps_slow_trajectories():
 
 
 def test_intrinsic_modality_rate_limits_execution(model):
-    modality = active.IntrinsicModality(EchoEnv(), velocity_limits=[0.24] * 7, dt=1 / 240)
+    modality = active.IntrinsicModality(EchoEnv(), velocity_limits=[0.24] * 7, dt=1 / 240, limit_policy="clip")
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
     traj = modality.execute(proposal)
     assert (traj[:, :7].diff(dim=0).abs() <= 1e-3 + 1e-12).all()

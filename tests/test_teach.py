@@ -1,4 +1,5 @@
-"""``torchpromp teach``: a scripted person, a kill between steps, limit checks, task-file errors."""
+"""``torchpromp teach``: a scripted person, a kill between steps, consent before any robot movement,
+limit checks (the policy of ``learn``), task-file errors."""
 
 from __future__ import annotations
 
@@ -12,11 +13,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from torchpromp.cli import app
 from torchpromp.demos import load_csv
-from torchpromp.teach import check_motion, goal_space_figure, load_teaching_task, teach_step
+from torchpromp.limits import check_motion
+from torchpromp.teach import goal_space_figure, load_teaching_task, teach_step
 
 runner = CliRunner()
 
@@ -187,17 +190,22 @@ def test_motion_checks_refuse_or_time_scale_never_clip():
         [np.sin(2 * np.pi * t), 0.5 * t], -1
     )  # peak speed 2π/s·(1/dt) at dt = 0.02 s -> 6.28 rad/s
     ok = check_motion(q, 0.02, np.array([[-2.0, -1.0], [2.0, 1.0]]), np.array([10.0, 10.0]))
-    assert ok.ok and ok.time_scale == 1.0 and np.array_equal(ok.trajectory, q)
+    assert ok.ok and ok.time_scale == 1.0 and np.array_equal(ok.trajectory.numpy(), q)
     slow = check_motion(q, 0.02, None, np.array([3.0, 10.0]))
     assert slow.ok and slow.time_scale > 2.0 and "time-scaled" in slow.message
-    speed = np.abs(np.diff(slow.trajectory, axis=0)) / 0.02
+    speed = np.abs(np.diff(slow.trajectory.numpy(), axis=0)) / 0.02
     assert (speed <= np.array([3.0, 10.0])).all()
     assert np.allclose(slow.trajectory[[0, -1]], q[[0, -1]])  # the same path, slower
-    assert (
-        np.abs(slow.trajectory).max() <= np.abs(q).max() + 1e-12
-    )  # nothing pushed outside the path
+    # the path itself: every re-timed sample lies on the piecewise-linear path of the input
+    # (numpy's interp at the sample's phase, an independent reference)
+    phase = np.linspace(0, 1, slow.trajectory.shape[0])
+    path = np.stack([np.interp(phase, t, q[:, j]) for j in range(2)], -1)
+    np.testing.assert_allclose(slow.trajectory.numpy(), path, atol=1e-12)
     refused = check_motion(q, 0.02, np.array([[-0.5, -1.0], [0.5, 1.0]]), None)
-    assert not refused.ok and "refused: joint 0" in refused.message
+    assert not refused.ok and "refused: joint 0" in refused.message and refused.record()["refused"]
+    clipped = check_motion(q, 0.02, np.array([[-0.5, -1.0], [0.5, 1.0]]), None, policy="clip")
+    assert clipped.ok and clipped.clipped == int((np.abs(q[:, 0]) > 0.5).sum())
+    np.testing.assert_array_equal(clipped.trajectory.numpy(), np.clip(q, [-0.5, -1.0], [0.5, 1.0]))
 
 
 def test_task_file_errors_name_the_file_and_key(tmp_path):
@@ -241,8 +249,9 @@ def test_with_an_executor_robot_trials_are_checked_shown_and_saved(session):
     dry = teach_step(session, dry_run=True, echo=lambda s: None)  # shows, executes nothing
     assert dry["modality"] == "intrinsic" and dry["rule"] == "Alg 2"
     assert Path(dry["motion_picture"]).exists() and "new_file" not in dry
-    assert not list(session.glob("trial_*.csv"))
-    done = teach_step(session, echo=lambda s: None)  # a robot trial needs no person: it runs
+    assert not list(session.glob("trial_*.csv")) and dry["executed"] is False
+    done = teach_step(session, execute=True, echo=lambda s: None)  # consent given: it runs
+    assert done["executed"] is True
     trial = session / done["new_file"]
     assert trial.name.startswith("trial_") and trial.exists()
     if done["time_scale"] > 1:  # slowed down, never clipped
@@ -254,6 +263,128 @@ def test_with_an_executor_robot_trials_are_checked_shown_and_saved(session):
     (session / "task.toml").write_text(
         refused + "\n[limits]\nposition_low = [-1e-3, -1e-3]\nposition_high = [1e-3, 1e-3]\n"
     )
-    stop = teach_step(session, echo=lambda s: None)
+    stop = teach_step(session, execute=True, echo=lambda s: None)
     assert stop["refused"] and stop["stop"] and "refused" in stop["motion"]
     assert len(list(session.glob("trial_*.csv"))) == 1  # nothing was executed
+
+
+CALLS: list[np.ndarray] = []
+
+
+def recording_execute(robot_trajectory, dt):
+    """A robot that records every movement it is asked to make (and moves as ``toy_execute``)."""
+    CALLS.append(np.array(robot_trajectory))
+    return toy_execute(robot_trajectory, dt)
+
+
+def _robot_session(folder: Path, limits: str = "") -> None:
+    base = TASK.replace(
+        'robot = "arm"',
+        'robot = "arm"\nexecutor = "test_teach:recording_execute"\nstrategy = "intrinsic"',
+    )
+    (folder / "task.toml").write_text(base + limits)
+
+
+def test_nothing_moves_without_consent(session):
+    """``--once`` and ``--dry-run`` never call the executor; a plain run asks and executes only on
+    a yes; ``--execute`` is consent; ``--execute --once`` is refused."""
+    _robot_session(session)
+    CALLS.clear()
+    for flags in (["--once"], ["--dry-run"]):
+        result = runner.invoke(app, ["teach", str(session), *flags])
+        assert result.exit_code == 0, result.output
+        assert "robot trial" in result.output and "not executed" in result.output
+        assert CALLS == [] and not list(session.glob("trial_*.csv"))
+        assert proposal(session)["executed"] is False
+    no = runner.invoke(app, ["teach", str(session)], input="n\n")  # asked, declined
+    assert no.exit_code == 0 and "execute this movement on the robot?" in no.output
+    assert "no consent" in no.output and CALLS == [] and not list(session.glob("trial_*.csv"))
+    silent = runner.invoke(app, ["teach", str(session)], input="")  # no answer is no consent
+    assert silent.exit_code == 0 and CALLS == []
+    yes = runner.invoke(app, ["teach", str(session)], input="y\n")  # one yes: one movement
+    assert yes.exit_code == 0, yes.output
+    assert len(CALLS) == 1 and len(list(session.glob("trial_*.csv"))) == 1
+    both = runner.invoke(app, ["teach", str(session), "--execute", "--once"])
+    assert both.exit_code == 2 and "--execute" in both.output and len(CALLS) == 1
+    assert teach_step(session, execute=True, echo=lambda s: None)["executed"] is True
+    assert len(CALLS) == 2
+
+
+def test_learn_and_teach_apply_one_limits_policy(tmp_path):
+    """The same three movements through learn's robot-trial modality and through a teach step:
+    refused (a position outside the limits) or re-timed (too fast) alike, the executor getting the
+    same samples; clipping only with ``limits.policy = "clip"``, and reported by both."""
+    from torchpromp import active
+    from torchpromp.limits import MotionRefused
+    from torchpromp.teach import _Step
+
+    limits = (
+        "\n[limits]\nposition_low = [-1.0, -1.0]\nposition_high = [1.0, 1.0]\n"
+        "velocity = [0.5, 0.5]\n"
+    )
+    s = torch.linspace(0, 1, 40, dtype=torch.float64)[:, None]
+    slow = torch.cat([0.3 * s, 0.2 * s], -1)  # 0.3 rad in 2 s: within every limit
+    fast = torch.cat([(1.8 * s).clamp(max=0.9), -0.2 * s], -1)  # 0.9 rad/s > 0.5: re-timed
+    outside = torch.cat([1.5 * s, 0.1 * s], -1)  # joint 0 reaches 1.5 > 1
+    for policy in ("refuse", "clip"):
+        folder = tmp_path / policy
+        folder.mkdir()
+        _robot_session(folder, limits + (f'policy = "{policy}"\n' if policy == "clip" else ""))
+        (folder / "teach").mkdir()
+        tt = load_teaching_task(folder)
+        assert tt.task.limit_policy == policy
+        task = tt.task.replace(
+            execute=lambda r: torch.as_tensor(recording_execute(r.numpy(), tt.task.dt))
+        )
+        modality = active.IntrinsicModality(task=task)
+        for move in (slow, fast, outside):
+            CALLS.clear()
+            step = _Step(folder, tt, None, [], [], False, False, True, None, 0.1, None, lambda m: None)
+            learn_proposal = active.Proposal("intrinsic", torch.zeros(2), 0.0, torch.zeros(1), move)
+            refused = not check_motion(
+                move, tt.task.dt, tt.task.joint_limits, tt.task.velocity_limits, policy
+            ).ok
+            if refused:
+                with pytest.raises(MotionRefused, match="refused: joint 0"):
+                    modality.execute(learn_proposal)
+                try:
+                    step.execute(move)
+                except Exception as exc:  # the step stops before any movement (Pending)
+                    assert type(exc).__name__ == "Pending"
+                assert CALLS == [] and step.record["refused"] and step.record["stop"]
+                assert modality.last_motion.record() == {
+                    k: step.record[k] for k in ("motion", "time_scale", "clipped", "refused")
+                }
+                continue
+            learned = modality.execute(learn_proposal)
+            taught = step.execute(move)
+            assert len(CALLS) == 2 and np.array_equal(CALLS[0], CALLS[1])  # the same movement
+            record = {k: step.record[k] for k in ("motion", "time_scale", "clipped", "refused")}
+            assert modality.last_motion.record() == record
+            assert learned.shape == taught.shape == (40, 4)
+            if move is outside:  # only under "clip": clipped into the limits, and said so
+                assert policy == "clip" and record["clipped"] > 0 and "clipped" in record["motion"]
+                assert CALLS[0][:, 0].max() <= 1.0
+            if move is fast and policy == "refuse":  # slowed down, never clipped
+                assert record["time_scale"] > 1.0 and record["clipped"] == 0
+                assert CALLS[0].shape[0] > 40
+                assert (np.abs(np.diff(CALLS[0], axis=0)) / tt.task.dt <= 0.5).all()
+            if move is slow:
+                assert record["time_scale"] == 1.0 and record["clipped"] == 0
+                assert np.array_equal(CALLS[0], slow.numpy())
+
+
+def test_learn_reports_the_limit_check_of_every_robot_trial(session):
+    from torchpromp import active
+    from torchpromp.teach import _recorded
+
+    _robot_session(session, "\n[limits]\nvelocity = [0.4, 0.4]\n")
+    tt = load_teaching_task(session)
+    _, _, data = _recorded(session, tt)
+    task = tt.task.replace(execute=lambda r: torch.as_tensor(toy_execute(r.numpy(), tt.task.dt)))
+    result = active.learn(task, data, strategy="intrinsic", n_iterations=1, seed=0, n_basis=6)
+    record = result.records[-1]
+    assert record["modality"] == "intrinsic" and record["refused"] is False
+    assert {"motion", "time_scale", "clipped"} <= set(record)
+    assert ("time-scaled" in record["motion"]) == (record["time_scale"] > 1)
+    assert "motion" not in result.records[0]

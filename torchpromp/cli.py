@@ -225,27 +225,34 @@ def demo(
 @app.command()
 def teach(
     folder: Path = typer.Argument(..., help="session folder: task.toml (or task.json) + recorded CSV demos"),
-    once: bool = typer.Option(False, "--once", help="propose one step and exit (for scripts)"),
+    once: bool = typer.Option(False, "--once", help="propose one step and exit (never executes)"),
     dry_run: bool = typer.Option(False, "--dry-run", help="show the proposal / movement, execute nothing"),
+    execute: bool = typer.Option(False, "--execute",
+                                 help="run robot trials on the task's executor without asking (default: ask)"),
     poll: float = typer.Option(0.5, "--poll", min=0.01, help="seconds between looks for a new CSV file"),
 ) -> None:
     """Active imitation with a person: each step fits, proposes the next goal, and waits for the demo.
 
-    Stop any time (Ctrl-C); run again to continue from the files in FOLDER.
+    A robot trial runs only with --execute or after a yes at the prompt; --once and --dry-run never
+    execute. Stop any time (Ctrl-C); run again to continue from the files in FOLDER.
     """
     from .teach import teach_step
 
+    def ask(question: str) -> bool:
+        try:
+            return typer.confirm(question, default=False)
+        except typer.Abort:  # no answer (end of input): no consent
+            return False
+
     try:
         while True:
-            record = teach_step(folder, once=once, dry_run=dry_run, poll_s=poll, echo=typer.echo)
+            record = teach_step(folder, once=once, dry_run=dry_run, execute=execute,
+                                confirm=None if once or dry_run else ask, poll_s=poll, echo=typer.echo)
             if once or dry_run or record.get("stop"):
                 break
     except KeyboardInterrupt:
-        typer.echo("stopped; nothing is lost: run `torchpromp teach FOLDER` again to continue")
+        typer.echo(f"stopped; nothing is lost: run `torchpromp teach {folder}` again to continue")
         raise typer.Exit(130) from None
-    except ValueError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
 
 
 def main() -> None:  # pragma: no cover - the console-script entry point

@@ -17,10 +17,14 @@ marginal and the proposal, and then waits for the person's new CSV file (``--onc
 instead, for scripts and other programs). Nothing but the person's files holds data, so Ctrl-C or
 a kill loses nothing, and a restart continues where the session stopped.
 
-Robot movements for an executor are checked against the task's joint position and velocity
-limits first: a position outside the limits refuses the movement; a velocity above its limit
-slows the whole movement down (time scaling, the path unchanged) — never a silent clip.
-``--dry-run`` shows the movement without executing it.
+Nothing moves without consent: a robot trial proposed for the task's executor is shown (the
+movement and its limit check) and executed only when the person asked for execution —
+``execute=True`` (``--execute``) or a yes at the confirmation prompt (``confirm``). ``--once`` and
+``--dry-run`` never execute. Movements are checked against the task's joint position and velocity
+limits first, with the policy of :func:`torchpromp.active.learn`
+(:func:`torchpromp.limits.check_motion`): a position outside the limits refuses the movement; a
+velocity above its limit slows the whole movement down (time scaling, the path unchanged);
+clipping happens only with ``limits.policy = "clip"`` in the task file. The log says which.
 """
 
 from __future__ import annotations
@@ -39,13 +43,13 @@ import torch
 
 from ._io import atomic_write
 from .active import Learner, task_modalities
-from .demos import load_csv, load_csv_folder
+from ._validation import check_int
+from .demos import Demonstrations, load_csv
+from .limits import LIMIT_POLICIES, MotionCheck, check_motion
 from .task import Task
 
 __all__ = [
-    "MotionCheck",
     "TeachingTask",
-    "check_motion",
     "goal_space_figure",
     "load_teaching_task",
     "motion_figure",
@@ -59,7 +63,7 @@ OUT_DIR = "teach"
 
 class Pending(Exception):
     """Raised inside a step to stop it after the proposal was written (``--once`` /
-    ``--dry-run``)."""
+    ``--dry-run``, a refused or unconfirmed robot trial)."""
 
 
 @dataclass(frozen=True)
@@ -69,7 +73,8 @@ class TeachingTask:
     Attributes
     ----------
     task:
-        The task (blocks, robot, goal, goal box, steps, ``dt = duration / (n_steps - 1)``).
+        The task (blocks, robot, goal, goal box, steps, ``dt = duration / (n_steps - 1)``, the
+        joint position / velocity limits of the robot block and their ``limit_policy``).
     duration:
         Seconds of one movement on the model's grid.
     n_basis:
@@ -78,10 +83,6 @@ class TeachingTask:
         Seed of the model and of the proposals.
     goal_units:
         Unit of the goal dims, for the picture (e.g. ``"m"``).
-    joint_limits: (2, n_robot) or None
-        Lower / upper joint positions of the robot block.
-    velocity_limits: (n_robot,) or None
-        Joint speed limits (per second).
     executor:
         ``"module:function"`` of ``f(robot_trajectory (n, n_robot), dt) -> states (n, D)``, or None.
     path:
@@ -98,8 +99,6 @@ class TeachingTask:
     n_basis: int = 10
     seed: int = 0
     goal_units: str = ""
-    joint_limits: np.ndarray | None = None
-    velocity_limits: np.ndarray | None = None
     executor: str | None = None
     path: Path | None = None
     columns: list[str] = field(default_factory=list)
@@ -119,6 +118,12 @@ class TeachingTask:
 
 
 def _read_task_file(folder: Path) -> tuple[Path, dict]:
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist"
+        raise ValueError(
+            f"the session folder {folder} {what}: create it and write {TASK_FILES[0]} there "
+            f"(see docs: 'Your own task')"
+        )
     for name in TASK_FILES:
         path = folder / name
         if path.exists():
@@ -152,7 +157,8 @@ def load_teaching_task(folder: str | Path) -> TeachingTask:
     Keys: ``blocks`` (table ``name = width`` in column order), ``robot``, ``goal`` (``block``,
     ``dims``, ``low``, ``high``, optional ``units``), ``duration`` (s), optional ``n_steps``
     (default 100), ``n_basis`` (10), ``seed`` (0), ``name``, ``limits`` (``position_low``,
-    ``position_high``, ``velocity``) and ``executor`` (``"module:function"``).
+    ``position_high``, ``velocity``, ``policy`` = ``"refuse"`` (default) or ``"clip"``) and
+    ``executor`` (``"module:function"``).
     """
     folder = Path(folder)
     path, raw = _read_task_file(folder)
@@ -161,6 +167,27 @@ def load_teaching_task(folder: str | Path) -> TeachingTask:
         if key not in table:
             raise ValueError(f"{path}: missing key {where + key!r}")
         return table[key]
+
+    def integer(key: str, default: int, minimum: int) -> int:
+        value = raw.get(key, default)
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)  # JSON / TOML 100.0 is the count 100; 2.5 is not a count
+        return check_int(value, f"{path}: {key!r}", minimum)
+
+    def numbers(table: dict, key: str, where: str, size: int, what: str) -> np.ndarray:
+        value = need(table, key, where)
+        if (
+            not isinstance(value, (list, tuple))
+            or len(value) != size
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        ):
+            raise ValueError(
+                f"{path}: {where + key!r} must be a list of {size} numbers ({what}); got {value!r}"
+            )
+        out = np.asarray(value, dtype=np.float64)
+        if not np.isfinite(out).all():
+            raise ValueError(f"{path}: {where + key!r} must be finite; got {value!r}")
+        return out
 
     try:
         blocks = need(raw, "blocks")
@@ -172,43 +199,85 @@ def load_teaching_task(folder: str | Path) -> TeachingTask:
         if not isinstance(goal, dict):
             msg = f"{path}: 'goal' must be a table with block, dims, low, high"
             raise ValueError(msg)  # noqa: TRY004 - a malformed file is a bad value
-        duration = float(need(raw, "duration"))
-        if not (math.isfinite(duration) and duration > 0):
+        duration = need(raw, "duration")
+        if (
+            isinstance(duration, bool)
+            or not isinstance(duration, (int, float))
+            or not (math.isfinite(duration) and duration > 0)
+        ):
             raise ValueError(
-                f"{path}: 'duration' must be a number of seconds > 0; got {raw['duration']!r}"
+                f"{path}: 'duration' must be a number of seconds > 0 (e.g. 2.0); got {duration!r}"
             )
-        n_steps = int(raw.get("n_steps", 100))
+        duration = float(duration)
+        n_steps = integer("n_steps", 100, 2)
+        n_basis = integer("n_basis", 10, 1)
+        seed = integer("seed", 0, 0)
+        dims = need(goal, "dims", "goal.")
+        if not isinstance(dims, (list, tuple)):
+            raise ValueError(  # noqa: TRY004 - a malformed file is a bad value
+                f"{path}: 'goal.dims' must be a list of dims of the goal block; got {dims!r}"
+            )
+        corner = f"one per goal dim {list(dims)}"
         box = torch.tensor(
-            [need(goal, "low", "goal."), need(goal, "high", "goal.")], dtype=torch.float64
+            np.stack(
+                [
+                    numbers(goal, "low", "goal.", len(dims), corner),
+                    numbers(goal, "high", "goal.", len(dims), corner),
+                ]
+            )
         )
+        limits = raw.get("limits", {}) or {}
+        if not isinstance(limits, dict):
+            raise ValueError(  # noqa: TRY004 - a malformed file is a bad value
+                f"{path}: 'limits' must be a table with position_low, position_high, velocity, "
+                f"policy"
+            )
+        robot = need(raw, "robot")
+        n_robot = blocks.get(robot) if isinstance(robot, str) else None
+        per_joint = f"one per joint of the robot block {robot!r}"
+        jl = vl = None
+        if "position_low" in limits or "position_high" in limits:
+            if not isinstance(n_robot, int):
+                raise ValueError(f"{path}: 'robot' must name one of the blocks {list(blocks)}")
+            jl = np.stack(
+                [
+                    numbers(limits, "position_low", "limits.", n_robot, per_joint),
+                    numbers(limits, "position_high", "limits.", n_robot, per_joint),
+                ]
+            )
+            if not (jl[0] < jl[1]).all():
+                raise ValueError(
+                    f"{path}: limits.position_low must be below limits.position_high in every "
+                    f"joint; got {jl[0].tolist()} and {jl[1].tolist()}"
+                )
+        if "velocity" in limits:
+            if not isinstance(n_robot, int):
+                raise ValueError(f"{path}: 'robot' must name one of the blocks {list(blocks)}")
+            vl = numbers(limits, "velocity", "limits.", n_robot, per_joint + ", per second")
+            if not (vl > 0).all():
+                raise ValueError(
+                    f"{path}: 'limits.velocity' must hold numbers > 0 (per second); got "
+                    f"{vl.tolist()}"
+                )
+        policy = limits.get("policy", "refuse")
+        if policy not in LIMIT_POLICIES:
+            raise ValueError(
+                f"{path}: 'limits.policy' must be one of {LIMIT_POLICIES} ('refuse': refuse "
+                f"positions outside the limits and slow down movements that are too fast; "
+                f"'clip': clip them); got {policy!r}"
+            )
         task = Task(
             blocks={str(k): v for k, v in blocks.items()},
-            robot=need(raw, "robot"),
-            goal=(need(goal, "block", "goal."), tuple(need(goal, "dims", "goal."))),
+            robot=robot,
+            goal=(need(goal, "block", "goal."), tuple(dims)),
             goal_bounds=box,
             n_steps=n_steps,
             dt=duration / (n_steps - 1),
             name=str(raw.get("name", folder.name)),
+            joint_limits=None if jl is None else torch.from_numpy(jl),
+            velocity_limits=None if vl is None else torch.from_numpy(vl),
+            limit_policy=policy,
         )
-        limits = raw.get("limits", {}) or {}
-        n_robot = task.blocks[task.robot]
-        jl = vl = None
-        if "position_low" in limits or "position_high" in limits:
-            jl = np.array(
-                [need(limits, "position_low", "limits."), need(limits, "position_high", "limits.")],
-                dtype=np.float64,
-            )
-            if jl.shape != (2, n_robot) or not (jl[0] < jl[1]).all():
-                raise ValueError(
-                    f"{path}: limits.position_low / position_high must each hold {n_robot} numbers "
-                    f"(the robot block {task.robot!r}) with low < high"
-                )
-        if "velocity" in limits:
-            vl = np.asarray(limits["velocity"], dtype=np.float64)
-            if vl.shape != (n_robot,) or not (vl > 0).all():
-                raise ValueError(
-                    f"{path}: limits.velocity must hold {n_robot} numbers > 0 (per second)"
-                )
         executor = raw.get("executor")
         if executor is not None and (not isinstance(executor, str) or ":" not in executor):
             raise ValueError(f"{path}: 'executor' must be 'module:function'; got {executor!r}")
@@ -227,11 +296,9 @@ def load_teaching_task(folder: str | Path) -> TeachingTask:
     return TeachingTask(
         task,
         duration,
-        int(raw.get("n_basis", 10)),
-        int(raw.get("seed", 0)),
+        n_basis,
+        seed,
         str(goal.get("units", "")),
-        jl,
-        vl,
         executor,
         path,
         columns,
@@ -253,93 +320,25 @@ def _recorded(
 ) -> tuple[list[str], list[tuple[np.ndarray, np.ndarray]], torch.Tensor | None]:
     """File names, the demos as recorded ``[(times (T_i,), values (T_i, D))]`` and the same demos
     resampled onto the task's step grid ``(N, n_steps, D)`` (for goals and pictures), checked
-    against the task."""
-    if not list(folder.glob("*.csv")):
+    against the task: each file's columns against the task's (so that an error names the file at
+    fault)."""
+    files = sorted(folder.glob("*.csv"))
+    if not files:
         return [], [], None
-    demos = load_csv_folder(folder, blocks=dict(tt.task.blocks))
-    if demos.columns != tt.columns:
-        raise ValueError(
-            f"{folder / demos.names[0]}, line 1: columns {demos.columns}; the task "
-            f"{tt.path.name} expects {tt.columns}"
-        )
+    times, trajs = [], []
+    for path in files:
+        t, values, columns = load_csv(path)
+        if columns != tt.columns:
+            raise ValueError(
+                f"{path}, line 1: columns {columns}; the task {tt.path.name} expects "
+                f"{tt.columns} (after 'time')"
+            )
+        times.append(t)
+        trajs.append(values)
+    demos = Demonstrations(trajs, times, tt.columns, dict(tt.task.blocks), [p.name for p in files])
     recorded = list(zip(demos.times, demos.trajectories))
-    trajs = [resample(t, x, tt.task.n_steps) for t, x in recorded]
-    return demos.names, recorded, torch.tensor(np.stack(trajs))
-
-
-# ------------------------------------------------------------------------------------ motions
-@dataclass(frozen=True)
-class MotionCheck:
-    """Outcome of :func:`check_motion`.
-
-    Attributes
-    ----------
-    ok:
-        False when the movement is refused (a joint position outside its limits).
-    trajectory: (n', n_robot)
-        The movement to execute: the input, or slowed down (``n' >= n`` samples at the same ``dt``).
-    time_scale:
-        Factor by which the duration grew (1 = unchanged).
-    message:
-        What was found, for the person.
-    """
-
-    ok: bool
-    trajectory: np.ndarray
-    time_scale: float
-    message: str
-
-
-def check_motion(
-    trajectory: Any,
-    dt: float,
-    joint_limits: np.ndarray | None = None,
-    velocity_limits: np.ndarray | None = None,
-    margin: float = 1.01,
-) -> MotionCheck:
-    """Check a robot movement ``(n, n_robot)`` at step ``dt`` (s) against joint limits.
-
-    Positions outside ``joint_limits (2, n_robot)`` refuse it (a path cannot be fixed by timing).
-    Finite-difference speeds above ``velocity_limits (n_robot,)`` slow it down: the path is kept
-    and re-timed over ``time_scale = margin · max(speed / limit)`` times the duration (linear
-    interpolation at the same ``dt``), so that every speed is below its limit. Nothing is clipped.
-    """
-    q = np.asarray(trajectory, dtype=np.float64)
-    if q.ndim != 2 or q.shape[0] < 2:
-        raise ValueError(f"trajectory must have shape (n >= 2, n_robot); got {q.shape}")
-    if not np.isfinite(q).all():
-        return MotionCheck(
-            False, q, 1.0, "refused: the movement contains NaN or infinite joint positions"
-        )
-    if joint_limits is not None:
-        low, high = np.asarray(joint_limits)[0], np.asarray(joint_limits)[1]
-        below, above = q < low, q > high
-        if below.any() or above.any():
-            step, joint = np.argwhere(below | above)[0]
-            return MotionCheck(
-                False,
-                q,
-                1.0,
-                f"refused: joint {joint} reaches {q[step, joint]:.4g} at step {step}, "
-                f"outside its limits [{low[joint]:.4g}, {high[joint]:.4g}]",
-            )
-    if velocity_limits is not None:
-        speed = np.abs(np.diff(q, axis=0)) / dt
-        ratio = float((speed / np.asarray(velocity_limits)).max())
-        if ratio > 1.0:
-            scale = margin * ratio
-            n_new = math.ceil((q.shape[0] - 1) * scale) + 1
-            old = np.linspace(0.0, 1.0, q.shape[0])
-            new = np.linspace(0.0, 1.0, n_new)
-            slow = np.stack([np.interp(new, old, q[:, j]) for j in range(q.shape[1])], -1)
-            return MotionCheck(
-                True,
-                slow,
-                (n_new - 1) / (q.shape[0] - 1),
-                f"time-scaled: speeds reached {ratio:.3g}× their limits; the movement now "
-                f"takes {(n_new - 1) * dt:.3g} s instead of {(q.shape[0] - 1) * dt:.3g} s",
-            )
-    return MotionCheck(True, q, 1.0, "within the joint position and velocity limits")
+    grid = [resample(t, x, tt.task.n_steps) for t, x in recorded]
+    return demos.names, recorded, torch.tensor(np.stack(grid))
 
 
 # ------------------------------------------------------------------------------------ picture
@@ -493,19 +492,19 @@ def motion_figure(tt: TeachingTask, check: MotionCheck, proposed: np.ndarray, ti
         )
         ax.plot(
             np.arange(check.trajectory.shape[0]) * dt,
-            check.trajectory[:, j],
+            check.trajectory[:, j].numpy(),
             color=colours(j),
             label=f"{tt.task.robot}.{j} to execute" if check.ok else None,
         )
-        if tt.joint_limits is not None:
+        if tt.task.joint_limits is not None:
             ax.axhline(
-                tt.joint_limits[0, j],
+                float(tt.task.joint_limits[0, j]),
                 color=colours(j),
                 lw=0.8,
                 ls="--",
                 label="joint limits" if j == 0 else None,
             )
-            ax.axhline(tt.joint_limits[1, j], color=colours(j), lw=0.8, ls="--")
+            ax.axhline(float(tt.task.joint_limits[1, j]), color=colours(j), lw=0.8, ls="--")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("joint position")
     ax.set_title(title or f"{tt.task.name}: robot movement — {check.message[:60]}")
@@ -526,6 +525,8 @@ class _Step:
         recorded,
         once: bool,
         dry_run: bool,
+        execute: bool,
+        confirm: Callable[[str], bool] | None,
         poll_s: float,
         timeout_s: float | None,
         echo,
@@ -539,6 +540,7 @@ class _Step:
             timeout_s,
             echo,
         )
+        self.consent, self.confirm = execute, confirm
         self.step = len(names)
         self.record: dict[str, Any] = {"step": self.step, "n_data": self.step, "files": list(names)}
         self.learner = None
@@ -589,14 +591,13 @@ class _Step:
 
         tt, task = self.tt, self.tt.task
         proposed = robot_trajectory.detach().numpy()
-        check = check_motion(proposed, task.dt, tt.joint_limits, tt.velocity_limits)
-        self.record.update(
-            modality="intrinsic",
-            rule=self.record.get("rule", "Alg 3"),
-            motion=check.message,
-            time_scale=check.time_scale,
-            refused=not check.ok,
+        check = check_motion(
+            proposed, task.dt, task.joint_limits, task.velocity_limits, task.limit_policy
         )
+        self.record.update(
+            modality="intrinsic", rule=self.record.get("rule", "Alg 3"), **check.record()
+        )
+        self.record["executed"] = False
         model = self.current_model
         expected = None
         if model is not None:
@@ -622,10 +623,27 @@ class _Step:
                 f"demonstration or change the limits, then run again"
             )
             raise Pending
-        if self.dry_run:
-            self.echo(f"step {self.step}: dry run: not executed")
+        if self.once or self.dry_run:
+            flag = "--dry-run" if self.dry_run else "--once"
+            self.echo(
+                f"step {self.step}: {flag}: not executed; run `torchpromp teach {self.folder} "
+                f"--execute` to execute it"
+            )
             raise Pending
-        states = np.asarray(tt.load_executor()(check.trajectory.copy(), task.dt), dtype=np.float64)
+        if not self.consent and not (
+            self.confirm is not None
+            and self.confirm(f"step {self.step}: execute this movement on the robot?")
+        ):
+            self.record["stop"] = True
+            self.echo(
+                f"step {self.step}: not executed (no consent); run `torchpromp teach "
+                f"{self.folder} --execute`, answer yes at the prompt, or record a demonstration"
+            )
+            raise Pending
+        self.record["executed"] = True
+        states = np.asarray(
+            tt.load_executor()(check.trajectory.numpy().copy(), task.dt), dtype=np.float64
+        )
         if states.shape != (check.trajectory.shape[0], task.n_dims):
             raise ValueError(
                 f"the executor {tt.executor!r} returned shape {states.shape}; expected "
@@ -648,6 +666,8 @@ def teach_step(
     *,
     once: bool = False,
     dry_run: bool = False,
+    execute: bool = False,
+    confirm: Callable[[str], bool] | None = None,
     poll_s: float = 0.5,
     timeout_s: float | None = None,
     echo: Callable[[str], None] = print,
@@ -670,6 +690,13 @@ def teach_step(
     dry_run:
         Show what would happen (the proposal, a robot movement and its limit check) and execute
         nothing; implies ``once``.
+    execute:
+        Consent to run robot trials on the task's executor without asking. Without it (the
+        default) a robot trial runs only when ``confirm`` says yes; ``once`` and ``dry_run``
+        never execute (and cannot be combined with ``execute``).
+    confirm:
+        ``question -> bool`` asked before each robot trial when ``execute`` is False (the
+        command line's prompt); None: no robot trial is executed.
     poll_s, timeout_s:
         How often to look for a new file, and how long to wait at most (None: forever).
 
@@ -678,14 +705,23 @@ def teach_step(
     dict
         The step's record (also in ``teach/log.jsonl``): ``step``, ``n_data``, ``modality``,
         ``rule``, ``goal`` (or ``expected_goal`` and ``motion`` of a robot trial), ``picture``,
-        and ``new_file`` once the data came in; ``stop`` when the loop should not go on.
+        and ``new_file`` once the data came in; ``stop`` when the loop should not go on; for a
+        robot trial ``motion``, ``time_scale``, ``clipped``, ``refused`` (the limit check) and
+        ``executed``.
     """
+    if execute and (once or dry_run):
+        raise ValueError(
+            "execute=True (--execute) cannot be combined with once (--once) or dry_run "
+            "(--dry-run): those never execute"
+        )
     folder = Path(folder)
     tt = load_teaching_task(folder)
     (folder / OUT_DIR).mkdir(exist_ok=True)
     names, recorded, data = _recorded(folder, tt)
     n = len(names)
-    ctx = _Step(folder, tt, data, names, recorded, once, dry_run, poll_s, timeout_s, echo)
+    ctx = _Step(
+        folder, tt, data, names, recorded, once, dry_run, execute, confirm, poll_s, timeout_s, echo
+    )
     try:
         if n < 2:
             gen = torch.Generator().manual_seed(tt.seed + n)
@@ -695,8 +731,11 @@ def teach_step(
             ctx.demonstrate(box[0] + (box[1] - box[0]) * u)
         else:
             executor = tt.load_executor()
-            task = tt.task.replace(
-                demonstrate=ctx.demonstrate, execute=ctx.execute if executor is not None else None
+            task = tt.task.replace(  # the step's execute checks the limits, shows and asks
+                demonstrate=ctx.demonstrate,
+                execute=ctx.execute if executor is not None else None,
+                joint_limits=None,
+                velocity_limits=None,
             )
             ctx.record["rule"] = {"active": "Alg 3", "imitation": "Alg 1", "intrinsic": "Alg 2"}[
                 tt.strategy

@@ -35,7 +35,6 @@ from typing import Literal, Sequence
 import numpy as np
 import torch
 
-from .._validation import as_float_tensor
 from ..limits import MotionCheck, MotionRefused, check_limit_policy, check_motion, retime
 from ..optim import available_methods, maximize
 from ..task import Task

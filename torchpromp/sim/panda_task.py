@@ -105,4 +105,5 @@ def panda_throw_task(
         execute=_executor(env),
         cost=None if cost_grid is None else _cost(cost_grid),
         name="panda_throw",
+        limit_policy="clip",  # the paper's experiments clip robot trials into the URDF limits
     )

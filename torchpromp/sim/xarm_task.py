@@ -124,4 +124,5 @@ def xarm_reach_task(demonstrator: Any = "live", env: Any = "shared", cost_grid: 
                 n_steps=N_STEPS, goal_time=-1, dt=DT, joint_limits=limits,
                 velocity_limits=torch.as_tensor(np.array(VELOCITY_LIMITS), dtype=torch.float64),
                 demonstrate=_demonstrator(demonstrator), execute=_executor(env),
-                cost=None if cost_grid is None else _cost(cost_grid, cost_sobol), name="xarm_reach")
+                cost=None if cost_grid is None else _cost(cost_grid, cost_sobol), name="xarm_reach",
+                limit_policy="clip")  # as the Panda task: trials clipped into the URDF limits
