@@ -93,6 +93,16 @@ def _check_blocks(blocks: Mapping[str, int], width: int) -> dict[str, int]:
     return blocks
 
 
+def _float_array(value, name: str) -> np.ndarray:
+    """``value`` as a float64 array, or a ``TypeError`` naming ``name``."""
+    try:
+        out = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be an array of numbers; got {type(value).__name__} "
+                        f"({exc})") from None
+    return out
+
+
 @dataclass
 class Demonstrations:
     """Recorded demonstrations: ``N`` tables of possibly different lengths.
@@ -118,25 +128,47 @@ class Demonstrations:
     names: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.trajectories = [np.asarray(t, dtype=np.float64) for t in self.trajectories]
         self.columns = [str(c) for c in self.columns]
+        self.trajectories = [
+            _float_array(t, f"trajectories[{i}]") for i, t in enumerate(self.trajectories)
+        ]
         for i, traj in enumerate(self.trajectories):
             if traj.ndim != 2 or traj.shape[1] != len(self.columns):
                 raise ValueError(
                     f"trajectories[{i}] must have shape (T_i, {len(self.columns)}) (one column per "
                     f"name in columns); got {traj.shape}"
                 )
+            bad = np.argwhere(~np.isfinite(traj))
+            if len(bad):
+                row, col = bad[0]
+                raise ValueError(
+                    f"trajectories[{i}] holds {traj[row, col]} at sample {row}, column "
+                    f"{self.columns[col]!r}: samples must be finite numbers"
+                )
         if self.times is not None:
-            self.times = [np.asarray(t, dtype=np.float64) for t in self.times]
             if len(self.times) != len(self.trajectories):
                 raise ValueError(
                     f"times must hold one array per demonstration ({len(self.trajectories)}); got "
                     f"{len(self.times)}"
                 )
+            self.times = [_float_array(t, f"times[{i}]") for i, t in enumerate(self.times)]
             for i, (t, traj) in enumerate(zip(self.times, self.trajectories)):
                 if t.shape != (traj.shape[0],):
                     raise ValueError(
                         f"times[{i}] must have shape ({traj.shape[0]},); got {t.shape}"
+                    )
+                bad = np.flatnonzero(~np.isfinite(t))
+                if len(bad):
+                    raise ValueError(
+                        f"times[{i}] holds {t[bad[0]]} at sample {bad[0]}: time stamps must be "
+                        f"finite seconds"
+                    )
+                back = np.flatnonzero(np.diff(t) <= 0)
+                if len(back):
+                    k = back[0]
+                    raise ValueError(
+                        f"times[{i}] must be strictly increasing (seconds); sample {k + 1} is "
+                        f"{float(t[k + 1])!r} after {float(t[k])!r}"
                     )
         self.blocks = (
             blocks_from_columns(self.columns)
