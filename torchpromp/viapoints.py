@@ -22,6 +22,7 @@ the free coordinates with the map back to the weights
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -56,6 +57,13 @@ class ViaPoint:
         ``None`` / 0 for an exact via point, else a variance ``> 0`` (a number, or one per dim).
     derivative:
         0 position (default), 1 velocity, 2 acceleration (per second when a duration is known).
+
+    Raises
+    ------
+    TypeError
+        ``phase`` / ``time`` / ``step`` that is not a number (e.g. ``step="3"``), a ``bool``.
+    ValueError
+        A ``step`` that is not a whole number (``1.5``; ``3.0`` is step 3).
     """
 
     block: str
@@ -66,6 +74,24 @@ class ViaPoint:
     dims: Sequence[int] | int | None = None
     variance: Any = None
     derivative: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("phase", "time", "step"):
+            value = getattr(self, name)
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, numbers.Real)
+            ):
+                raise TypeError(
+                    f"ViaPoint.{name} must be a number or None; got {type(value).__name__} "
+                    f"{value!r}"
+                )
+        if self.step is not None:
+            if not float(self.step).is_integer():
+                raise ValueError(
+                    f"ViaPoint.step must be a whole step index of the basis's grid (-1 the last); "
+                    f"got {self.step!r}; give phase= for a point between steps"
+                )
+            object.__setattr__(self, "step", int(self.step))
 
     def resolve_phase(self, n_steps: int, duration: float | None) -> float:
         """The phase in ``[0, 1]`` of this via point for a basis of ``n_steps`` steps."""
@@ -84,7 +110,7 @@ class ViaPoint:
                 )
             phase = float(self.time) / float(duration)
         else:
-            step = int(self.step)
+            step = self.step
             if not -n_steps <= step < n_steps:
                 raise ValueError(f"ViaPoint.step must be in -{n_steps} … {n_steps - 1}; got {step}")
             phase = (step % n_steps) / (n_steps - 1)
@@ -193,15 +219,18 @@ def stack_via_points(
                 f"{tuple(value.shape)}"
             )
         check_finite(value, f"via_points[{j}].value")
-        var = (
-            torch.zeros(k_j, dtype=dtype, device=device)
-            if vp.variance is None
-            else as_float_tensor(
+        if vp.variance is None:
+            var = torch.zeros(k_j, dtype=dtype, device=device)
+        else:
+            var = as_float_tensor(
                 vp.variance, f"via_points[{j}].variance", dtype=dtype, device=device
             )
-            .expand(k_j)
-            .clone()
-        )
+            if var.shape not in ((), (1,), (k_j,)):
+                raise ValueError(
+                    f"via_points[{j}].variance must be a number or {k_j} numbers (one per dim); "
+                    f"got shape {tuple(var.shape)}"
+                )
+            var = var.expand(k_j).clone()
         if not torch.isfinite(var).all() or (var < 0).any():
             raise ValueError(
                 f"via_points[{j}].variance must be finite and >= 0 (None or 0 = exact); "
@@ -210,6 +239,13 @@ def stack_via_points(
         rows.append(A_j)
         values.append(value)
         variances.append(var)
-    batch = broadcast_shapes(*(v.shape[:-1] for v in values))
+    try:
+        batch = broadcast_shapes(*(v.shape[:-1] for v in values))
+    except RuntimeError:
+        shapes = ", ".join(f"via_points[{j}] {tuple(v.shape[:-1])}" for j, v in enumerate(values))
+        raise ValueError(
+            f"the via points' value batches must have the same (or broadcastable) leading "
+            f"shape: one value set per query; got {shapes}"
+        ) from None
     y = torch.cat([v.expand(*batch, v.shape[-1]) for v in values], -1)
     return torch.cat(rows, 0), y, torch.cat(variances)
