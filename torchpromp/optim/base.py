@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterator, NamedTuple, Protocol
 import torch
 from torch.quasirandom import SobolEngine
 
-from .._validation import check_box, check_int
+from .._validation import check_box, check_device, check_int
 
 __all__ = [
     "OptimizationResult",
@@ -112,8 +112,24 @@ def validate_bounds(bounds: Any) -> torch.Tensor:
     ------
     ValueError
         If the shape is not ``(2, q)`` with ``q >= 1``, an entry is not finite, or
-        ``lower >= upper`` in some dimension.
+        ``lower >= upper`` in some dimension; if the box would live on a device that does not
+        exist here (``cuda`` without CUDA: a list under ``torch.set_default_device("cuda")``) or
+        holds no values (``meta``).
     """
+    if isinstance(bounds, torch.Tensor):
+        device = bounds.device
+    else:  # a list or array becomes a tensor on torch's default device
+        try:
+            device = torch.get_default_device()
+        except (AssertionError, RuntimeError):  # torch: "Torch not compiled with CUDA enabled"
+            raise ValueError(
+                "bounds would be a tensor on torch's default device, a CUDA device, but "
+                "torch.cuda.is_available() is False (no GPU, or a CPU-only torch build); "
+                "torch.set_default_device('cpu') or pass bounds as a cpu tensor"
+            ) from None
+    check_device(device, "the device of bounds")
+    if device.type == "meta":
+        raise ValueError("bounds must hold values: a cpu or cuda tensor, not a meta tensor")
     return check_box(bounds, "bounds", torch.float64)
 
 
