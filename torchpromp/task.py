@@ -237,6 +237,13 @@ class Task:
                 f"Task.goal_bounds must be (2, {q}) for the {q} goal dims; "
                 f"got shape {tuple(self.goal_bounds.shape)}"
             )
+        width = self.goal_bounds[1] - self.goal_bounds[0]
+        if not bool(torch.isfinite(width).all()):
+            raise ValueError(
+                f"Task.goal_bounds: the box's width upper - lower overflows to "
+                f"{width.tolist()} (float64 holds up to {torch.finfo(width.dtype).max:.3g}); "
+                f"give a box of finite width, in units where its numbers are moderate"
+            )
         put(self, "n_steps", check_int(self.n_steps, "Task.n_steps", 2))
         goal_time = self.goal_time
         if (
