@@ -388,3 +388,60 @@ def test_learn_reports_the_limit_check_of_every_robot_trial(session):
     assert {"motion", "time_scale", "clipped"} <= set(record)
     assert ("time-scaled" in record["motion"]) == (record["time_scale"] > 1)
     assert "motion" not in result.records[0]
+
+
+def test_task_file_keys_are_named_with_what_is_valid(tmp_path):
+    cases = [
+        ("n_steps = 40", "n_steps = 1", r"'n_steps' must be an integer >= 2; got 1"),
+        ("n_steps = 40", "n_steps = 2.5", r"'n_steps' must be an integer >= 2; got 2.5"),
+        ("n_basis = 6", 'n_basis = 6\nseed = "x"', r"'seed' must be an integer >= 0; got 'x'"),
+        ("n_basis = 6", "n_basis = 6\nseed = -1", r"'seed' must be an integer >= 0; got -1"),
+        ("high = [1.0, 1.0]", "high = [1, 1, 1]", r"'goal.high' must be a list of 2 numbers"),
+        ("duration = 2.0", 'duration = "2s"', r"'duration' must be a number of seconds > 0.*'2s'"),
+        ('units = "m"', 'units = "m"\n[limits]\npolicy = "squash"', r"'limits.policy' must be one"),
+    ]
+    for old, new, message in cases:
+        assert old in TASK
+        (tmp_path / "task.toml").write_text(TASK.replace(old, new))
+        with pytest.raises(ValueError, match=r"task.toml: " + message):
+            load_teaching_task(tmp_path)
+    (tmp_path / "task.toml").write_text(TASK.replace("n_steps = 40", "n_steps = 40.0"))
+    assert load_teaching_task(tmp_path).task.n_steps == 40  # a whole float is a count
+
+
+def test_a_bad_csv_is_blamed_on_its_own_file(session):
+    (session / "a_bad.csv").write_text("time,x.0,x.1\n0,1,2\n1,2,3\n")  # sorts before the good files
+    with pytest.raises(ValueError, match=r"a_bad.csv, line 1: columns \['x.0', 'x.1'\]") as info:
+        teach_step(session, once=True, echo=lambda s: None)
+    assert "person_" not in str(info.value)
+    (session / "a_bad.csv").write_text("time,arm.0,arm.1,cup.0,cup.1\n0,1,2,3,4\n0,1,2,3,4\n")
+    with pytest.raises(ValueError, match=r"a_bad.csv, line 3: time"):
+        teach_step(session, once=True, echo=lambda s: None)
+
+
+def test_a_bad_csv_dropped_while_waiting_is_named_once(session):
+    from torchpromp.teach import _wait_for_new_file
+
+    tt = load_teaching_task(session)
+    (session / "z_new.csv").write_text("time,arm.0\n0,1\n1,2\n")
+    said: list[str] = []
+    with pytest.raises(TimeoutError):
+        _wait_for_new_file(session, tt, {"person_000.csv", "person_001.csv"}, 0.02, 0.3, said.append)
+    assert len(said) == 1 and "z_new.csv, line 1: columns ['arm.0']" in said[0]
+
+
+def test_the_command_names_the_folder(tmp_path, monkeypatch):
+    missing = tmp_path / "does_not_exist"
+    result = runner.invoke(app, ["teach", str(missing), "--once"])
+    assert result.exit_code == 2 and f"{missing} does not exist" in result.output
+    assert "has no task file" not in result.output
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    import torchpromp.teach
+
+    monkeypatch.setattr(torchpromp.teach, "teach_step", interrupted)
+    stopped = runner.invoke(app, ["teach", str(tmp_path)])
+    assert stopped.exit_code == 130
+    assert f"run `torchpromp teach {tmp_path}` again" in stopped.output and "FOLDER" not in stopped.output

@@ -122,7 +122,7 @@ def _read_task_file(folder: Path) -> tuple[Path, dict]:
         what = "is not a folder" if folder.exists() else "does not exist"
         raise ValueError(
             f"the session folder {folder} {what}: create it and write {TASK_FILES[0]} there "
-            f"(see docs: 'Your own task')"
+            f"(see docs: 'Bring your own data')"
         )
     for name in TASK_FILES:
         path = folder / name
@@ -315,6 +315,18 @@ def resample(times: np.ndarray, values: np.ndarray, n_steps: int) -> np.ndarray:
     return np.stack([np.interp(grid, phase, values[:, j]) for j in range(values.shape[1])], -1)
 
 
+def _load_checked(path: Path, tt: TeachingTask) -> tuple[np.ndarray, np.ndarray]:
+    """One CSV demonstration ``(times (T,), values (T, D))``, its columns checked against the task
+    (errors name the file)."""
+    t, values, columns = load_csv(path)
+    if columns != tt.columns:
+        raise ValueError(
+            f"{path}, line 1: columns {columns}; the task {tt.path.name} expects "
+            f"{tt.columns} (after 'time')"
+        )
+    return t, values
+
+
 def _recorded(
     folder: Path, tt: TeachingTask
 ) -> tuple[list[str], list[tuple[np.ndarray, np.ndarray]], torch.Tensor | None]:
@@ -327,12 +339,7 @@ def _recorded(
         return [], [], None
     times, trajs = [], []
     for path in files:
-        t, values, columns = load_csv(path)
-        if columns != tt.columns:
-            raise ValueError(
-                f"{path}, line 1: columns {columns}; the task {tt.path.name} expects "
-                f"{tt.columns} (after 'time')"
-            )
+        t, values = _load_checked(path, tt)
         times.append(t)
         trajs.append(values)
     demos = Demonstrations(trajs, times, tt.columns, dict(tt.task.blocks), [p.name for p in files])
@@ -579,10 +586,12 @@ class _Step:
         )
         if self.once or self.dry_run:
             raise Pending
-        new = _wait_for_new_file(self.folder, set(self.names), self.poll_s, self.timeout_s)
+        new = _wait_for_new_file(
+            self.folder, tt, set(self.names), self.poll_s, self.timeout_s, self.echo
+        )
         self.record["new_file"] = new
         self.echo(f"step {self.step}: got {new}")
-        t, values, _ = load_csv(self.folder / new)
+        t, values = _load_checked(self.folder / new, tt)
         self.recorded.append((t, values))
         return torch.tensor(resample(t, values, task.n_steps))
 
@@ -771,19 +780,33 @@ def _append_log(out: Path, record: dict) -> None:
 
 
 def _wait_for_new_file(
-    folder: Path, known: set[str], poll_s: float, timeout_s: float | None
+    folder: Path,
+    tt: TeachingTask,
+    known: set[str],
+    poll_s: float,
+    timeout_s: float | None,
+    echo: Callable[[str], None],
 ) -> str:
+    """The name of the first new CSV file of ``folder`` that is a valid demonstration of the task.
+
+    A file that does not load is read again at the next look (it may be half-written); once it
+    stayed unchanged between two looks and still does not load, its error is shown (once).
+    """
     start = _time.monotonic()
+    looked: dict[str, tuple[int, int]] = {}  # name -> (size, mtime) of a file that did not load
+    told: set[tuple[str, tuple[int, int]]] = set()
     while True:
-        fresh = sorted(p.name for p in folder.glob("*.csv") if p.name not in known)
-        for name in fresh:
+        for path in sorted(p for p in folder.glob("*.csv") if p.name not in known):
             try:
-                load_csv(
-                    folder / name
-                )  # complete and valid: a half-written file is read again later
-                return name
-            except ValueError:
-                pass
+                _load_checked(path, tt)
+                return path.name
+            except ValueError as exc:
+                info = path.stat()
+                stamp = (info.st_size, info.st_mtime_ns)
+                if looked.get(path.name) == stamp and (path.name, stamp) not in told:
+                    echo(f"{exc} — fix or remove the file; still waiting for a demonstration")
+                    told.add((path.name, stamp))
+                looked[path.name] = stamp
         if timeout_s is not None and _time.monotonic() - start > timeout_s:
             raise TimeoutError(f"no new demonstration in {folder} after {timeout_s} s")
         _time.sleep(poll_s)
