@@ -82,6 +82,99 @@ def row(name: str, call, exc: type, pattern: str) -> None:
     ROWS.append((name, call, exc, pattern))
 
 
+# issue 28: teach, demos, via points, tasks ------------------------------------------------------
+_TEACH_TASK = """
+duration = 2.0
+n_steps = 20
+robot = "arm"
+[blocks]
+arm = 2
+cup = 2
+[goal]
+block = "cup"
+dims = [0, 1]
+low = [0.0, 0.0]
+high = [1.0, 1.0]
+"""
+
+
+def _teach(old: str = "", new: str = "", csv: dict | None = None, **kwargs):
+    """One ``teach --once`` step in a fresh session folder whose task file has ``old`` -> ``new``."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="teach_") as tmp:
+        folder = Path(tmp)
+        (folder / "task.toml").write_text(_TEACH_TASK.replace(old, new) if old else _TEACH_TASK)
+        for name, text in (csv or {}).items():
+            (folder / name).write_text(text)
+        return tp.teach.teach_step(folder, once=True, echo=lambda s: None, **kwargs)
+
+
+_GOOD_CSV = "time,arm.0,arm.1,cup.0,cup.1\n0,0,0,0,0\n1,1,1,1,1\n"
+for old, new, p in (("n_steps = 20", "n_steps = 1", "'n_steps' must be an integer >= 2; got 1"),
+                    ("n_steps = 20", "n_steps = 2.5", "'n_steps' must be an integer >= 2; got 2.5"),
+                    ("n_steps = 20", 'n_steps = 20\nseed = "x"', "'seed' must be an integer >= 0; got 'x'"),
+                    ("n_steps = 20", "n_steps = 20\nseed = -1", "'seed' must be an integer >= 0; got -1"),
+                    ("high = [1.0, 1.0]", "high = [1, 1, 1]", r"'goal.high' must be a list of 2 numbers"),
+                    ("duration = 2.0", 'duration = "2s"', r"'duration' must be a number of seconds > 0"),
+                    ("high = [1.0, 1.0]", 'high = [1.0, 1.0]\n[limits]\npolicy = "squash"',
+                     "'limits.policy' must be one of")):
+    row(f"teach task.toml {new!r}", lambda old=old, new=new: _teach(old, new), ValueError, "task.toml: " + p)
+row("teach: a bad CSV sorting first", lambda: _teach(csv={"a_bad.csv": "time,x.0\n0,1\n1,2\n",
+                                                          "b_good.csv": _GOOD_CSV}),
+    ValueError, r"a_bad.csv, line 1: columns \['x.0'\]")
+row("teach: a missing session folder", lambda: tp.teach.load_teaching_task("/does_not_exist/session"),
+    ValueError, "/does_not_exist/session does not exist")
+row("teach(execute=True, once=True)", lambda: _teach(execute=True), ValueError, "execute.*cannot be combined")
+for times, p in (([0.0, 1.0, 0.5], r"times\[1\] must be strictly increasing"),
+                 ([0.0, 1.0, 1.0], r"times\[1\] must be strictly increasing"),
+                 ([0.0, float("nan"), 2.0], r"times\[1\] holds nan")):
+    row(f"Demonstrations(times[1]={times})",
+        lambda t=times: tp.demos.Demonstrations([np.zeros((3, 1))] * 2, [np.arange(3.0), np.array(t)], ["a.0"]),
+        ValueError, p)
+for v in (float("nan"), float("inf")):
+    row(f"Demonstrations(trajectories[1] holds {v})",
+        lambda v=v: tp.demos.Demonstrations([np.zeros((2, 1)), np.array([[0.0], [v]])], None, ["a.0"]),
+        ValueError, r"trajectories\[1\] holds .* at sample 1, column 'a.0'")
+for v, e in ((1.5, ValueError), ("3", TypeError), (True, TypeError)):
+    row(f"ViaPoint(step={v!r})", lambda v=v: tp.ViaPoint("object", [0.5, 0.5], step=v), e, "ViaPoint.step")
+row("ViaPoint(phase='0.5')", lambda: tp.ViaPoint("object", [0.5, 0.5], phase="0.5"), TypeError, "ViaPoint.phase")
+row("condition_on_via_points(variance of 3 for 2 dims)",
+    lambda: model().condition_on_via_points([tp.ViaPoint("object", [0.5, 0.5], phase=1.0, variance=[0.1] * 3)]),
+    ValueError, r"via_points\[0\].variance must be a number or 2 numbers")
+row("condition_on_via_points(value batches 3 and 4)",
+    lambda: model().condition_on_via_points([tp.ViaPoint("object", torch.zeros(3, 2), phase=1.0),
+                                             tp.ViaPoint("robot", torch.zeros(4, 1), phase=0.5)]),
+    ValueError, r"value batches.*via_points\[0\] \(3,\), via_points\[1\] \(4,\)")
+
+
+def _small_task(**kw) -> tp.Task:
+    fields = dict(blocks={"robot": 1, "object": 2}, robot="robot", goal=("object", (0, 1)),
+                  goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]], dtype=F64), n_steps=50,
+                  demonstrate=lambda goal: demos()[0])
+    return tp.Task(**{**fields, **kw})
+
+
+row("Task(goal_bounds=+-1e308)",
+    lambda: _small_task(goal_bounds=torch.tensor([[-1e308] * 2, [1e308] * 2], dtype=F64)),
+    ValueError, "Task.goal_bounds: the box's width .* overflows")
+row("Task(limit_policy='squash')", lambda: _small_task(limit_policy="squash"), ValueError, "Task.limit_policy")
+row("learn(seed=-1)", lambda: active.learn(_small_task(), demos(), "imitation", 1, seed=-1),
+    ValueError, r"^seed must be an integer >= 0; got -1$")
+row("limits.check_motion(policy='squash')",
+    lambda: tp.limits.check_motion(torch.zeros(3, 1), 0.1, policy="squash"), ValueError, "policy")
+if not torch.cuda.is_available():
+    def _maximize_on_default_cuda():
+        with torch.device("cuda"):
+            optim.maximize(_sphere, [[0.0, 0.0], [1.0, 1.0]])
+
+    row("optim.maximize(bounds on the default device cuda)", _maximize_on_default_cuda, ValueError,
+        "bounds.*CUDA.*is_available")
+row("optim.maximize(bounds on meta)", lambda: optim.maximize(_sphere, torch.zeros(2, 2, device="meta")),
+    ValueError, "bounds.*meta")
+# end of issue 28 ------------------------------------------------------------------------------------------
+
+
 # ---------------------------------------------------------------------------------- RBFBasis
 for v in (0, -1, 2.5, "5", None, True, float("nan")):
     row(f"RBFBasis(n_basis={v!r})", lambda v=v: tp.RBFBasis(v, 50), ValueError, "n_basis")
