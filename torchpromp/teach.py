@@ -629,7 +629,8 @@ class _Step:
             self.record["stop"] = True
             self.echo(
                 f"step {self.step}: the movement was refused and nothing was executed; record a "
-                f"demonstration or change the limits, then run again"
+                f"demonstration or change the limits (or set policy = \"clip\" under [limits] to "
+                f"clip movements into them), then run again"
             )
             raise Pending
         if self.once or self.dry_run:
