@@ -26,8 +26,8 @@ from .modalities import (
     Proposal,
     choose_modality,
     make_modality,
-    rate_limit,
 )
+from ..limits import rate_limit
 from .objectives import (
     ImitationObjective,
     IntrinsicObjective,
