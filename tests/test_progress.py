@@ -18,7 +18,7 @@ def test_cells_never_print_none():
 
 def test_rows_stream_and_bar_keeps_ticking(capsys):
     lines = []
-    with Progress(total=2, desc="job", echo=lines.append, interval=0.05) as bar:
+    with Progress(total=2, desc="job", echo=lines.append, interval=0.05, plain=False) as bar:
         bar.row("first row")
         assert lines == ["first row"]  # printed at once, not at the end
         bar.stage("working")
@@ -28,6 +28,53 @@ def test_rows_stream_and_bar_keeps_ticking(capsys):
     # the heartbeat redrew the bar while nothing advanced (elapsed time and ETA stay current)
     assert err.count("\r") >= 5, err
     assert "working" in err and "ETA" in err
+
+
+def test_progress_writes_plain_lines_when_not_on_a_terminal(capsys):
+    """A log file or a pipe gets one line per step and per new stage, never a \\r run."""
+    lines = []
+    with Progress(total=4, desc="job", unit="rep", echo=lines.append, interval=0.01, initial=1) as bar:
+        assert bar.plain  # capsys' stderr is no terminal
+        bar.stage("working")
+        bar.stage("working")  # the same stage again: no new line
+        time.sleep(0.1)  # a heartbeat would redraw the bar here
+        bar.advance()
+        bar.row("a row")
+        bar.stage("cost")
+        bar.advance(2)
+    err = capsys.readouterr().err
+    assert "\r" not in err and "\x1b" not in err, err
+    out = err.splitlines()
+    assert out[0] == "job: working" and out[2] == "job: cost"
+    assert out[1].startswith("job: 2/4 rep, ") and "elapsed, ETA" in out[1]
+    assert out[3].startswith("job: 4/4 rep, ") and out[3].endswith("ETA 00:00")
+    assert len(out) == 4 and lines == ["a row"]
+
+
+class _Terminal:
+    """A stream that says it is a terminal."""
+
+    def __init__(self):
+        self.text = []
+
+    def write(self, text):
+        self.text.append(text)
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return True
+
+
+def test_progress_draws_a_bar_on_a_terminal():
+    term = _Terminal()
+    with Progress(total=2, desc="job", file=term, interval=10) as bar:
+        assert not bar.plain
+        bar.stage("working")
+        bar.advance(2)
+    text = "".join(term.text)
+    assert "\r" in text and "2/2" in text and "job: working" not in text
 
 
 def test_disabled_progress_still_prints_rows():

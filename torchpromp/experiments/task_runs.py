@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
+from .._progress import Progress
 from .._validation import check_int
 from .figures import LABELS, _bands, _rows, _write_csv, summarise
 from .runner import write_json
@@ -142,7 +142,7 @@ def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), 
     evaluate_every:
         Measure the task cost every that many iterations (and at the last).
     progress:
-        Show a tqdm progress bar over all iterations.
+        Show a progress bar over all iterations (plain lines when stderr is not a terminal).
     task_options:
         Keyword arguments of the task's factory.
 
@@ -164,8 +164,8 @@ def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), 
                 "task_options": dict(task_options or {})}
     started = time.perf_counter()
     results = []
-    with tqdm(total=reps * len(strategies) * n_iterations, desc=f"{task} iterations",
-              disable=not progress) as bar:
+    with Progress(reps * len(strategies) * n_iterations, desc=f"{task} iterations", unit="iteration",
+                  disable=not progress) as bar:
         for rep in range(reps):
             demos = None
             for strategy in strategies:
@@ -176,12 +176,12 @@ def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), 
                     stored = json.loads(path.read_text())
                     if stored.get("unit") == unit:
                         results.append(stored["result"])
-                        bar.update(n_iterations)
+                        bar.advance(n_iterations)
                         continue
                 if demos is None:
                     demos = _initial(the_task, n_init, seed, rep)
                 records = _learn(the_task, strategy, demos, n_iterations, seed + rep, evaluate_every,
-                                 lambda record: bar.update(1) if record["iteration"] > 0 else None)
+                                 lambda record: bar.advance() if record["iteration"] > 0 else None)
                 result = {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed + rep,
                           "records": records}
                 write_json(path, {"unit": unit, "result": result})
