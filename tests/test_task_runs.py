@@ -44,7 +44,7 @@ def registered(monkeypatch):
 
 
 def test_run_writes_csv_json_png_and_resumes(tmp_path, registered):
-    args = ["run", "--task", "point", "--strategy", "il_active", "--strategy", "il_random", "--reps", "3",
+    args = ["run", "--task", "point", "--strategies", "il_active,il_random", "--reps", "3",
             "--iterations", "2", "--cost-grid", "3", "--out", str(tmp_path)]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
@@ -71,7 +71,7 @@ def test_run_writes_csv_json_png_and_resumes(tmp_path, registered):
     assert json.loads((tmp_path / "point.json").read_text())["final"] == payload["final"]
 
 
-@pytest.mark.parametrize("args, word", [(["--task", "nope"], "task"), (["--strategy", "magic"], "strategy")])
+@pytest.mark.parametrize("args, word", [(["--task", "nope"], "task"), (["--strategies", "magic"], "strategy")])
 def test_run_rejects_bad_names(tmp_path, args, word):
     result = CliRunner().invoke(app, ["run", *args, "--out", str(tmp_path)])
     assert result.exit_code == 2 and word in result.output.lower()

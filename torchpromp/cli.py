@@ -4,7 +4,7 @@
 Examples
 --------
 ``torchpromp reproduce fig4 --quick --out results --jobs 2``
-``torchpromp run --task xarm-reach --strategy il_active --strategy il_random --reps 5 --out results``
+``torchpromp run --task xarm-reach --strategies il_active,il_random --reps 5 --out results``
 ``torchpromp demo --out demo``
 ``torchpromp teach my_session --once``
 """
@@ -31,6 +31,7 @@ BACKENDS = ("joblib", "ray")
 _EXTRAS = {"pybullet": "sim", "pytorch_kinematics": "sim", "botorch": "bo", "gpytorch": "bo",
            "hyperopt": "bo", "ray": "ray"}
 _USER_ERRORS = (ValueError, TypeError, OSError, ImportError)
+CM = 100.0  # printed lengths are in cm, as in the plots and the docs (the results store metres)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -70,8 +71,10 @@ class _OneLineErrors(TyperGroup):
         return code
 
 
+# rich_markup_mode=None: click's plain help, wrapped at word boundaries (rich's boxes cut long words
+# and show a type label such as <bool> for every flag)
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
-                  pretty_exceptions_enable=False,
+                  pretty_exceptions_enable=False, rich_markup_mode=None,
                   help="Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo.")
 
 
@@ -112,6 +115,16 @@ def _output_folder(out: Path) -> Path:
     return out
 
 
+def _interrupted(out: Path, pattern: str, what: str):
+    """Ctrl-C during a run: say which finished work is kept and how to resume, exit 130."""
+    runs = out / "runs"
+    kept = len(list(runs.glob(pattern))) if runs.is_dir() else 0
+    typer.echo(f"torchpromp: interrupted; {kept} finished {what}{'' if kept == 1 else 's'} kept in "
+               f"{runs} (checkpoints); run the same command again to resume: finished work is "
+               "reused, not recomputed", err=True)
+    raise typer.Exit(130) from None
+
+
 def _check(value: str, valid, what: str) -> str:
     if value not in valid:
         raise typer.BadParameter(f"unknown {what} {value!r}; valid: {', '.join(valid)}")
@@ -137,24 +150,26 @@ def _iterations(text: Optional[str]) -> Optional[tuple[int, ...]]:
 
 @app.command()
 def reproduce(
-    figure: str = typer.Argument(..., help=f"one of {', '.join(FIGURE_NAMES)}"),
+    figure: str = typer.Argument(..., metavar="FIGURE", help=f"one of {', '.join(FIGURE_NAMES)}"),
     quick: bool = typer.Option(False, "--quick", help="tiny sizes (small database, 2 repetitions) for CI"),
-    out: Path = typer.Option(Path("results"), "--out", help="output folder (checkpoints in OUT/runs)"),
-    reps: Optional[int] = typer.Option(None, "--reps", min=1, help="repetitions (paper: 20)"),
-    jobs: int = typer.Option(1, "--jobs", min=1, help="parallel worker processes"),
-    optimizer: str = typer.Option("gradient", "--optimizer", help=f"one of {', '.join(OPTIMIZERS)}"),
-    backend: str = typer.Option("joblib", "--backend", help="joblib (local) or ray (cluster)"),
-    eval_every: Optional[int] = typer.Option(None, "--eval-every", min=1,
+    out: Path = typer.Option(Path("results"), "--out", metavar="OUT",
+                             help="output folder (checkpoints in OUT/runs)"),
+    reps: Optional[int] = typer.Option(None, "--reps", min=1, metavar="N", help="repetitions (paper: 20)"),
+    jobs: int = typer.Option(1, "--jobs", min=1, metavar="N", help="parallel worker processes"),
+    optimizer: str = typer.Option("gradient", "--optimizer", metavar="NAME",
+                                  help=f"one of {', '.join(OPTIMIZERS)}"),
+    backend: str = typer.Option("joblib", "--backend", metavar="NAME", help="joblib (local) or ray (cluster)"),
+    eval_every: Optional[int] = typer.Option(None, "--eval-every", min=1, metavar="N",
                                              help="measure the task cost every N iterations (default 1)"),
-    seed: Optional[int] = typer.Option(None, "--seed", min=0,
+    seed: Optional[int] = typer.Option(None, "--seed", min=0, metavar="N",
                                        help="base seed of the repetitions (default 0); a new seed is a new sample"),
     strategies: Optional[str] = typer.Option(
-        None, "--strategies", help="comma-separated strategies instead of the figure's, e.g. "
-        "il_active,il_lookahead,il_gp_variance,il_gp_nipv (see the experiments docs)"),
+        None, "--strategies", metavar="A,B,...", help="comma-separated strategies instead of the figure's, "
+        "e.g. il_active,il_lookahead,il_gp_variance,il_gp_nipv (see the experiments docs)"),
     eval_at: Optional[str] = typer.Option(
-        None, "--eval-at", help="comma-separated iterations at which to measure the task cost instead "
-        "of --eval-every, e.g. 4,10,12,20 (iteration 0 is always measured)"),
-    heldout: Optional[int] = typer.Option(None, "--heldout", min=0,
+        None, "--eval-at", metavar="I,J,...", help="comma-separated iterations at which to measure the "
+        "task cost instead of --eval-every, e.g. 4,10,12,20 (iteration 0 is always measured)"),
+    heldout: Optional[int] = typer.Option(None, "--heldout", min=0, metavar="N",
                                           help="also measure the cost on N held-out random goals"),
 ) -> None:
     """Run (or resume) one experiment of the paper: OUT/figN.csv, OUT/figN.json, OUT/figN.png."""
@@ -163,9 +178,12 @@ def reproduce(
     _check(backend, BACKENDS, "backend")
     from .experiments import reproduce as run
     _output_folder(out)
-    result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer, backend=backend,
-                 eval_every=eval_every, seed=seed, strategies=_names(strategies),
-                 eval_at=_iterations(eval_at), heldout_goals=heldout)
+    try:
+        result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer,
+                     backend=backend, eval_every=eval_every, seed=seed, strategies=_names(strategies),
+                     eval_at=_iterations(eval_at), heldout_goals=heldout)
+    except KeyboardInterrupt:
+        _interrupted(out, "*/rep_*.json", "repetition")
     for key in ("csv", "json", "png"):
         if key in result:
             typer.echo(f"wrote {result[key]}")
@@ -175,42 +193,58 @@ def reproduce(
 
 @app.command()
 def run(
-    task: str = typer.Option("xarm-reach", "--task", help="a registered task: xarm-reach, panda-throw"),
-    strategy: list[str] = typer.Option(
-        ["il_active", "il_random"], "--strategy",
-        help="repeatable; il_active, il_random, il_min_likelihood, im_active, im_random, choice, "
-             "random_choice (the JSON reports the paired difference of the first two)"),
-    reps: int = typer.Option(5, "--reps", min=1, help="paired repetitions"),
-    iterations: int = typer.Option(8, "--iterations", min=1, help="learning iterations per repetition"),
-    n_init: int = typer.Option(2, "--n-init", min=2, help="initial demonstrations per repetition"),
-    seed: int = typer.Option(0, "--seed", min=0, help="base seed (repetition r learns with seed + r)"),
-    eval_every: int = typer.Option(1, "--eval-every", min=1, help="measure the task cost every N iterations"),
-    cost_grid: Optional[int] = typer.Option(None, "--cost-grid", min=2,
+    task: str = typer.Option("xarm-reach", "--task", metavar="NAME",
+                             help="a registered task: xarm-reach, panda-throw"),
+    strategies: str = typer.Option(
+        "il_active,il_random", "--strategies", metavar="A,B,...",
+        help="comma-separated strategies, as reproduce --strategies: il_active, il_random, "
+             "il_min_likelihood, im_active, im_random, choice, random_choice (the JSON reports the "
+             "paired difference of the first two)"),
+    reps: int = typer.Option(5, "--reps", min=1, metavar="N", help="paired repetitions"),
+    iterations: int = typer.Option(8, "--iterations", min=1, metavar="N",
+                                   help="learning iterations per repetition"),
+    n_init: int = typer.Option(2, "--n-init", min=2, metavar="N", help="initial demonstrations per repetition"),
+    seed: int = typer.Option(0, "--seed", min=0, metavar="N", help="base seed (repetition r learns with seed + r)"),
+    eval_every: int = typer.Option(1, "--eval-every", min=1, metavar="N",
+                                   help="measure the task cost every N iterations"),
+    cost_grid: Optional[int] = typer.Option(None, "--cost-grid", min=2, metavar="N",
                                             help="points per axis of the task-cost grids (task default)"),
-    out: Path = typer.Option(Path("results"), "--out", help="output folder (checkpoints in OUT/runs)"),
+    out: Path = typer.Option(Path("results"), "--out", metavar="OUT",
+                             help="output folder (checkpoints in OUT/runs)"),
 ) -> None:
-    """Compare strategies on a task through ``tp.active.learn``: OUT/TASK.csv, OUT/TASK.json, OUT/TASK.png."""
+    """Compare strategies on a task through tp.active.learn: OUT/TASK.csv, OUT/TASK.json, OUT/TASK.png.
+
+    The final task costs are printed in cm, as in the plot.
+    """
     from .experiments.task_runs import TASK_STRATEGIES, TASKS, run_task
 
     _check(task, list(TASKS), "task")
-    for name in strategy:
+    names = _names(strategies)
+    if not names:
+        raise typer.BadParameter("name at least one strategy, e.g. il_active,il_random",
+                                 param_hint="'--strategies'")
+    for name in names:
         _check(name, list(TASK_STRATEGIES), "strategy")
-    result = run_task(task, strategy, reps=reps, n_iterations=iterations, n_init=n_init, seed=seed, out=out,
-                      evaluate_every=eval_every,
-                      task_options=None if cost_grid is None else {"cost_grid": cost_grid})
+    try:
+        result = run_task(task, names, reps=reps, n_iterations=iterations, n_init=n_init, seed=seed,
+                          out=out, evaluate_every=eval_every,
+                          task_options=None if cost_grid is None else {"cost_grid": cost_grid})
+    except KeyboardInterrupt:
+        _interrupted(out, f"{task}_*_rep*.json", "(strategy, repetition) run")
     for key in ("csv", "json", "png"):
         typer.echo(f"wrote {result[key]}")
     for metric, final in result["final"].items():
         if final and "paired_difference" in final:
-            d = final["paired_difference"]
-            typer.echo(f"  {metric} {d['of']}: {d['mean']:+.4f} m, 95% CI [{d['low']:+.4f}, {d['high']:+.4f}]")
+            d = {k: final["paired_difference"][k] * CM for k in ("mean", "low", "high")}
+            typer.echo(f"  {metric} {final['paired_difference']['of']}: {d['mean']:+.2f} cm, "
+                       f"95% CI [{d['low']:+.2f}, {d['high']:+.2f}] cm")
 
 
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("demo"), "--out", help="folder for demo.png"),
-    iterations: int = typer.Option(6, "--iterations", min=1, help="active-learning iterations"),
-    seed: int = typer.Option(0, "--seed"),
+    out: Path = typer.Option(Path("demo"), "--out", metavar="OUT", help="folder for demo.png"),
+    iterations: int = typer.Option(6, "--iterations", min=1, metavar="N", help="active-learning iterations"),
+    seed: int = typer.Option(0, "--seed", metavar="N", help="seed of the demonstrations and the learner"),
     synthetic: bool = typer.Option(False, "--synthetic", help="skip the simulator (synthetic data only)"),
 ) -> None:
     """A short active-learning session on the Panda simulator (a few minutes on 2 cores)."""
@@ -218,7 +252,12 @@ def demo(
     with _loading("torch and the demo"):
         from .experiments.demo import run_demo
 
-    path = run_demo(out, iterations=iterations, seed=seed, synthetic=synthetic, echo=typer.echo)
+    try:
+        path = run_demo(out, iterations=iterations, seed=seed, synthetic=synthetic, echo=typer.echo)
+    except KeyboardInterrupt:
+        typer.echo("torchpromp: interrupted; the demo keeps nothing until it ends (OUT/demo.png): "
+                   "run it again", err=True)
+        raise typer.Exit(130) from None
     typer.echo(f"wrote {path}")
 
 

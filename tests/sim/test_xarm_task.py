@@ -65,7 +65,7 @@ def test_algorithms_run_through_the_public_api(demos, strategy):
 @pytest.mark.slow
 def test_cli_run_writes_results_and_resumes(tmp_path):
     runner = CliRunner()
-    args = ["run", "--task", "xarm-reach", "--strategy", "il_active", "--strategy", "il_random", "--reps", "2",
+    args = ["run", "--task", "xarm-reach", "--strategies", "il_active,il_random", "--reps", "2",
             "--iterations", "1", "--cost-grid", "2", "--out", str(tmp_path)]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
