@@ -5,8 +5,8 @@ A trajectory ``tau`` of ``T`` steps and ``D`` dimensions is ``tau[:, j] = Phi1d 
 dimension ``j``; the weight vector stacks the per-dimension weights **dimension-major**,
 ``w = [w_0 (M), w_1 (M), …, w_{D-1} (M)]``, i.e. ``Phi = I_D ⊗ Phi1d``.
 
-Example
--------
+Examples
+--------
 >>> import torch, torchpromp as tp
 >>> basis = tp.RBFBasis(n_basis=30, n_steps=639)
 >>> traj = torch.sin(torch.linspace(0, 3, 639, dtype=torch.float64))[:, None].repeat(1, 2)

@@ -10,8 +10,8 @@ CSV folder layout (one file per demonstration, read in sorted file-name order)::
     0.00,0.10,0.20,0.50
     0.01,0.11,0.21,0.50
 
-Example
--------
+Examples
+--------
 >>> import numpy as np, tempfile, torchpromp as tp
 >>> demos = tp.demos.Demonstrations([np.zeros((5, 2)), np.ones((7, 2))],
 ...                                 [np.linspace(0, 1, 5), np.linspace(0, 2, 7)],

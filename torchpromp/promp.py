@@ -14,13 +14,13 @@ and the trajectory value
 obtained by pushing the predictive through ``[I_output ; A]``; conditioning that joint on its last
 ``k`` dimensions is conditioning on the via-point.
 
-Example
--------
+Examples
+--------
 >>> import torch, torchpromp as tp
 >>> basis = tp.RBFBasis(n_basis=5, n_steps=50)
 >>> t = torch.linspace(0, 1, 50, dtype=torch.float64)
 >>> demos = torch.stack([torch.stack([a * t, t ** 2, a * t + 1], -1) for a in (0.5, 1.0, 1.5, 2.0)])
->>> model = BayesianProMP(basis, blocks={"robot": 1, "object": 2}).fit(demos)
+>>> model = tp.BayesianProMP(basis, blocks={"robot": 1, "object": 2}).fit(demos)
 >>> model.goal_policy(torch.tensor([[1.2, 1.0]])).shape
 torch.Size([1, 50, 1])
 """

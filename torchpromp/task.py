@@ -10,9 +10,10 @@ database), ``execute(robot_trajectory)`` (a robot or a simulator) and ``cost(mod
 Boxes are ``(2, q)`` tensors everywhere in the package: row 0 the lower corner, row 1 the upper
 corner (the layout of :func:`torchpromp.optim.maximize`'s ``bounds``).
 
-Example
--------
+Examples
+--------
 >>> import torch, torchpromp as tp
+>>> from torchpromp.task import box_grid
 >>> task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
 ...                goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=50)
 >>> task.goal_size, task.n_dims, task.goal_columns.tolist()

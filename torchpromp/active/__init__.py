@@ -3,12 +3,23 @@
 Everything task-specific — blocks, robot block, goal, goal box, limits, step duration, where data
 comes from — is read from a :class:`torchpromp.Task`.
 
-Example
--------
->>> import torchpromp as tp                                                  # doctest: +SKIP
->>> result = tp.active.learn(task, demos, strategy="active", n_iterations=5)  # Alg 3, task-first
->>> obj = tp.active.ImitationObjective(result.model, task)                   # Alg 1 objective
->>> goal, h = tp.optim.maximize(obj, obj.bounds, method="gradient")
+Examples
+--------
+A toy task whose demonstrator moves the robot and the object together to the goal:
+
+>>> import torch, torchpromp as tp
+>>> t = torch.linspace(0, 1, 20, dtype=torch.float64)[:, None]
+>>> task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
+...                goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=20,
+...                demonstrate=lambda goal: torch.cat([t * goal, t * goal], -1))
+>>> goals = torch.tensor([[-0.5, 0.2], [0.4, -0.3], [0.1, 0.8]], dtype=torch.float64)
+>>> demos = torch.stack([task.run_demonstrate(g) for g in goals])    # (3, 20, 4)
+>>> result = tp.active.learn(task, demos, strategy="imitation", n_iterations=2, n_basis=8,
+...                          seed=0)  # Alg 1
+>>> obj = tp.active.ImitationObjective(result.model, task)       # its objective, for the next goal
+>>> goal, h = tp.optim.maximize(obj, obj.bounds)
+>>> goal.shape, result.trajectories.shape
+(torch.Size([2]), torch.Size([5, 20, 4]))
 """
 
 import warnings as _warnings

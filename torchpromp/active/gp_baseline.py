@@ -9,12 +9,17 @@ posterior mean; its active-learning rules query
 - ``"nipv"``: the goal that most reduces the posterior variance integrated over the goal box
   (BoTorch's ``qNegIntegratedPosteriorVariance``, Monte Carlo points from a Sobol sequence).
 
-Example
--------
->>> gp = GPGoalPolicy(basis, blocks={"arm": 2, "tool": 2}, output="arm",     # doctest: +SKIP
-...                   goal=("tool", (0, 1))).fit(demos)
->>> gp.goal_policy(goals).shape                                              # doctest: +SKIP
-torch.Size([n, T, 2])
+Examples
+--------
+>>> import torch, torchpromp as tp
+>>> from torchpromp.active.gp_baseline import GPGoalPolicy
+>>> t = torch.linspace(0, 1, 20, dtype=torch.float64)[:, None]
+>>> goals = torch.tensor([[-0.5, 0.2], [0.4, -0.3], [0.1, 0.8]], dtype=torch.float64)
+>>> demos = torch.stack([torch.cat([t * g, t * g], -1) for g in goals])   # (3, 20, 4): arm, tool
+>>> gp = GPGoalPolicy(tp.RBFBasis(n_basis=5, n_steps=20), blocks={"arm": 2, "tool": 2},
+...                   output="arm", goal=("tool", (0, 1))).fit(demos)
+>>> gp.goal_policy(torch.zeros(4, 2, dtype=torch.float64)).shape         # (n, T, arm width)
+torch.Size([4, 20, 2])
 """
 
 from __future__ import annotations

@@ -5,10 +5,22 @@ Both are differentiable maps ``(n, q) -> (n,)`` with a ``bounds (2, q)`` attribu
 depend on the query (conditioning blocks, eigen-decompositions of the entropy fast path, the PCA
 plane, the density rescaling) is computed once, when the objective is built.
 
-Example
--------
->>> obj = ImitationObjective(model)                          # doctest: +SKIP
->>> goal, value = tp.optim.maximize(obj, obj.bounds)          # doctest: +SKIP
+Examples
+--------
+>>> import torch, torchpromp as tp
+>>> t = torch.linspace(0, 1, 20, dtype=torch.float64)[:, None]
+>>> task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
+...                goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=20,
+...                demonstrate=lambda goal: torch.cat([t * goal, t * goal], -1))
+>>> goals = torch.tensor([[-0.5, 0.2], [0.4, -0.3], [0.1, 0.8]], dtype=torch.float64)
+>>> demos = torch.stack([task.run_demonstrate(g) for g in goals])    # (3, 20, 4)
+>>> model = task.make_model(n_basis=8).fit(demos)
+>>> obj = tp.active.ImitationObjective(model, task)
+>>> obj(goals).shape                                 # one value per goal: (n, q) -> (n,)
+torch.Size([3])
+>>> goal, value = tp.optim.maximize(obj, obj.bounds)
+>>> bool((obj.bounds[0] <= goal).all() and (goal <= obj.bounds[1]).all())
+True
 """
 
 from __future__ import annotations

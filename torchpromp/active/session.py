@@ -5,10 +5,19 @@ can drive it; :func:`learn` is the task-first entry point that builds everything
 :class:`~torchpromp.Task` and runs a whole session; :func:`run_session` is the older entry point
 with explicit modalities and model factory.
 
-Example
--------
->>> result = tp.active.learn(task, demos, strategy="active", n_iterations=5, seed=0)  # doctest: +SKIP
->>> result.records[-1]["modality"], result.model, result.trajectories.shape          # doctest: +SKIP
+Examples
+--------
+>>> import torch, torchpromp as tp
+>>> t = torch.linspace(0, 1, 20, dtype=torch.float64)[:, None]
+>>> task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
+...                goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=20,
+...                demonstrate=lambda goal: torch.cat([t * goal, t * goal], -1))
+>>> goals = torch.tensor([[-0.5, 0.2], [0.4, -0.3], [0.1, 0.8]], dtype=torch.float64)
+>>> demos = torch.stack([task.run_demonstrate(g) for g in goals])    # (3, 20, 4)
+>>> result = tp.active.learn(task, demos, strategy="imitation", n_iterations=2, n_basis=8,
+...                          seed=0)
+>>> result.records[-1]["modality"], result.trajectories.shape
+('imitation', torch.Size([5, 20, 4]))
 """
 
 from __future__ import annotations

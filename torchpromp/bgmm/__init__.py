@@ -30,8 +30,8 @@ Notation (sklearn ↔ Bishop): ``mean_precision_`` = β_k, ``means_`` = m_k, ``d
 = ν_k, ``covariances_`` = (ν_k W_k)⁻¹, ``precisions_`` = ν_k W_k, ``weight_concentration_`` = α_k
 (Dirichlet) or the stick-breaking Beta parameters (γ_k1, γ_k2) (Dirichlet process).
 
-Example
--------
+Examples
+--------
 >>> import torch, torchpromp as tp
 >>> X = torch.randn(40, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
 >>> bgmm = tp.BayesianGMM(n_components=2, random_state=0).fit(X)

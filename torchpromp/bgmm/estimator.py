@@ -132,11 +132,12 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     stops moving after two iterations: the initialisation decides the fit, so it is deterministic
     from ``random_state``.
 
-    Example
-    -------
+    Examples
+    --------
     Choosing ``n_components`` by cross-validated :meth:`score`:
 
     >>> import numpy as np
+    >>> from torchpromp import BayesianGMM
     >>> from sklearn.model_selection import GridSearchCV
     >>> X = np.random.RandomState(0).randn(60, 2) + np.repeat([[0.0, 0.0], [6.0, 6.0]], 30, 0)
     >>> search = GridSearchCV(BayesianGMM(random_state=0), {"n_components": [1, 2, 3]}, cv=3).fit(X)

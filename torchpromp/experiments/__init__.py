@@ -1,9 +1,11 @@
 """Reproduction of the paper's experiments (Section V, docs/experiments.md): one runner per figure.
 
-Example
--------
->>> from torchpromp.experiments import reproduce                   # doctest: +SKIP
->>> reproduce("fig4", out="results", quick=True, jobs=2)           # results/fig4.{csv,json,png}
+Examples
+--------
+>>> from torchpromp.experiments import reproduce, settings_for
+>>> settings_for("fig4", quick=True).strategies                   # what Fig 4 compares
+('il_active', 'il_random', 'il_min_likelihood')
+>>> reproduce("fig4", out="results", quick=True, jobs=2)  # doctest: +SKIP
 """
 
 from .figures import LABELS, reproduce, summarise

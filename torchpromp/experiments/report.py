@@ -6,8 +6,8 @@ judges every claim of :data:`~torchpromp.experiments.stats.PAPER_CLAIMS` on ever
 fixed criterion and writes one Markdown table: per sample the estimate and its 95 % interval
 (task-cost differences in centimetres), whether the criterion holds, and the verdict over all samples.
 
-Example
--------
+Examples
+--------
 ``python -m torchpromp.experiments.report docs/figures/seed0 docs/figures/seed1 --out tables.md``
 """
 

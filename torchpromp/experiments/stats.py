@@ -22,9 +22,10 @@ comparison with the Gaussian-process baselines, with their criteria fixed the sa
 A claim counts as *reproduced* only where its criterion holds in every independent sample of
 repetition seeds (:func:`verdict`); "partly" where it holds in some, "no" where it holds in none.
 
-Example
--------
+Examples
+--------
 >>> import numpy as np
+>>> from torchpromp.experiments.stats import paired_difference
 >>> d = paired_difference(np.array([1.0, 2.0, 3.0]), np.array([1.5, 2.5, 3.7]))
 >>> round(d.estimate, 3)
 -0.567

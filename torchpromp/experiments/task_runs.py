@@ -7,8 +7,8 @@ those same demonstrations with the same seed through :func:`torchpromp.active.le
 strategies are compared in pairs. A finished (repetition, strategy) is checkpointed in
 ``OUT/runs`` and reused when the run is resumed with the same settings.
 
-Example
--------
+Examples
+--------
 ``run_task("xarm-reach", strategies=("il_active", "il_random"), reps=5, n_iterations=8)``
 """
 

@@ -1,13 +1,19 @@
 """Task cost: how close a goal-conditioned policy brings the can to goals on a grid
 (docs/simulator.md#task-cost).
 
-Example
--------
-With a fitted model (anything with ``goal_policy(goals (n, 2)) -> (n, T, 7)``)::
+Examples
+--------
+With a fitted model (anything with ``goal_policy(goals (n, 2)) -> (n, T, 7)``); the default is
+``task_cost(model)`` on the paper's 5 x 5 grid, and ``interior=True`` takes the cells' centres:
 
-    result = task_cost(model)                  # 5 x 5 grid, rollouts in the worker pool
-    result.mean, result.per_goal.shape         # (float in metres, torch.Size([25]))
-    task_cost(model, interior=True).mean       # the interior grid (no corners)
+>>> import torchpromp as tp
+>>> from torchpromp import sim
+>>> basis = tp.RBFBasis(n_basis=30, n_steps=sim.N_STEPS)
+>>> model = tp.BayesianProMP(basis, blocks={"robot": 7, "object": 3})
+>>> model = model.fit(sim.load_database("small").trajectories[:6])
+>>> result = sim.task_cost(model, grid=2)     # 2 x 2 goals, rollouts in the worker pool
+>>> type(result.mean), result.per_goal.shape  # metres
+(<class 'float'>, torch.Size([4]))
 """
 
 from __future__ import annotations

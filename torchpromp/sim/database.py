@@ -8,8 +8,8 @@ load verifies version and checksum: a corrupt or truncated file raises :class:`D
 (the cached ``"full"`` / ``"small"`` databases are then regenerated with a warning).
 Generation runs in chunks, each checkpointed the same way, so an interrupted run resumes.
 
-Example
--------
+Examples
+--------
 >>> from torchpromp.sim import load_database
 >>> db = load_database("small")
 >>> db.trajectories.shape[1:], db.goals.shape[1], sorted(set(db.kinds.tolist()))

@@ -4,8 +4,8 @@ A Franka Emika Panda on a fixed base holds a can by a fixed constraint from ``pa
 and follows a 7-joint trajectory under position control; the constraint is removed at
 :data:`RELEASE_STEP`, so the robot trajectory alone decides where the can lands.
 
-Example
--------
+Examples
+--------
 >>> from torchpromp.sim import PandaThrowEnv, N_STEPS, START_POSE
 >>> import torch
 >>> env = PandaThrowEnv()

@@ -1,7 +1,7 @@
 """Differentiable, batched Panda kinematics with pytorch-kinematics, from the simulator's URDF.
 
-Example
--------
+Examples
+--------
 >>> import torch
 >>> from torchpromp.sim import panda_chain
 >>> from torchpromp.sim.kinematics import hand_pose, can_position

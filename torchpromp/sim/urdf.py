@@ -3,8 +3,8 @@
 The simulator, the kinematic chain and the demonstrators of a robot read the same file, so their
 joint limits never disagree.
 
-Example
--------
+Examples
+--------
 >>> from torchpromp.sim.urdf import read_joint_limits
 >>> from torchpromp.sim.constants import URDF_PATH
 >>> limits = read_joint_limits(URDF_PATH, 7)

@@ -6,8 +6,8 @@ joint angles and the position of the tool point (the origin of the last link, ``
 flange). The goal of a movement is where the tool point is at the last step, a point of the box
 :func:`goal_box`. Joint limits are read from the same URDF that pybullet and the chain load.
 
-Example
--------
+Examples
+--------
 >>> import torch
 >>> from torchpromp.sim.xarm import N_STEPS, START_POSE, XArmReachEnv, tool_position
 >>> env = XArmReachEnv()

@@ -1,13 +1,19 @@
 """Task cost of the xArm reaching task: how close a goal-conditioned policy brings the tool point
 to the goals of a 3-D goal set.
 
-Example
--------
-With a fitted model (anything with ``goal_policy(goals (n, 3)) -> (n, T, 6)``)::
+Examples
+--------
+With a goal policy ``goals (n, 3) -> (n, T, 6)``; ``reach_cost(policy)`` takes a 3 x 3 x 3 grid
+(edges included), ``goals="interior"`` the centres of a 3 x 3 x 3 partition and ``goals="sobol"``
+scrambled Sobol points (64 by default):
 
-    reach_cost(model).mean                           # 3 x 3 x 3 grid, edges included
-    reach_cost(model, goals="interior").mean         # centres of a 3 x 3 x 3 partition
-    reach_cost(model, goals="sobol", n=64).mean      # 64 scrambled Sobol points
+>>> from torchpromp import sim
+>>> task = sim.xarm_reach_task()
+>>> model = task.make_model().fit(sim.load_xarm_database("small").trajectories[:4])
+>>> policy = lambda goals: model.goal_policy(goals, **task.via_point())
+>>> cost = sim.reach_cost(policy, goals="sobol", n=4)
+>>> cost.per_goal.shape, cost.final_positions.shape     # distances (m), final tool points
+(torch.Size([4]), torch.Size([4, 3]))
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ The same file format, atomic writes, checksums and resumable chunked generation 
 database (:mod:`torchpromp.sim.database`); the demonstrations come from
 :class:`~torchpromp.sim.xarm_oracle.XArmOracle` for goals drawn uniformly over the goal box.
 
-Example
--------
+Examples
+--------
 >>> from torchpromp.sim.xarm_database import generate_xarm_database
 >>> db = generate_xarm_database(3, seed=0, progress=False)
 >>> db.trajectories.shape, db.goals.shape, bool(db.errors.max() < 1e-3)

@@ -7,8 +7,8 @@ pose to them over the first :data:`MOVE_STEPS` steps and hold still for the rest
 settles on the goal. A goal the profile cannot reach within :data:`VELOCITY_SAFETY` x the URDF
 velocity limits is refused (none of the goal box is).
 
-Example
--------
+Examples
+--------
 >>> from torchpromp.sim.xarm_oracle import XArmOracle
 >>> oracle = XArmOracle()
 >>> states = oracle.demonstrate([0.3, 0.1, 0.2])          # (90, 9): 6 joints, tool xyz

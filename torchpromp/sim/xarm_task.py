@@ -1,7 +1,7 @@
 """The xArm reach as one :class:`torchpromp.Task`: its layout, goal box, limits and data sources.
 
-Example
--------
+Examples
+--------
 >>> import torchpromp as tp
 >>> from torchpromp.sim.xarm_task import xarm_reach_task
 >>> task = xarm_reach_task()
