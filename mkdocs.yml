@@ -57,6 +57,7 @@ nav:
       - Epistemic vs aleatoric: notebooks/02_epistemic_vs_aleatoric.ipynb
       - Active imitation on the Panda: notebooks/03_active_imitation_panda.ipynb
       - Gradient vs TPE: notebooks/04_gradient_vs_tpe.ipynb
+      - Your own task: notebooks/05_your_own_task.ipynb
       - Your own demonstrations: notebooks/06_your_own_demonstrations.ipynb
   - API reference:
       - Basis: api/basis.md
