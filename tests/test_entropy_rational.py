@@ -29,10 +29,8 @@ def general_mixture(kind: str, K: int = 4, d: int = 120, seed: int = 0) -> Stude
                            torch.randn(K, d, generator=g, dtype=F64), torch.linalg.cholesky(scale))
 
 
-def uncompressed(monkeypatch, mix, idx, alpha):
-    with monkeypatch.context() as m:
-        m.setattr(_pairs, "RATIONAL_MIN_VALUES", 10**9)
-        bound = E.EpistemicLowerBound(mix, idx, alpha)
+def uncompressed(mix, idx, alpha):
+    bound = E.EpistemicLowerBound(mix, idx, alpha, compress=False)
     assert not bound.pairs.compressed
     return bound
 
@@ -41,7 +39,7 @@ def uncompressed(monkeypatch, mix, idx, alpha):
 def test_compressed_bound_matches_naive_path_with_gradients(kind, alpha):
     mix = general_mixture(kind)
     idx = [7, 100]
-    bound = E.EpistemicLowerBound(mix, idx, alpha)
+    bound = E.EpistemicLowerBound(mix, idx, alpha, compress=True)
     if kind == "spd":
         assert bound.pairs.compressed and bound.pairs.n_values <= 48
     else:  # ridge directions shared by a pair merge (2 × 40 + 2 + 1 values); poles or merged
@@ -57,12 +55,12 @@ def test_compressed_bound_matches_naive_path_with_gradients(kind, alpha):
 
 
 @pytest.mark.parametrize("kind", ["spd", "lowrank"])
-def test_compressed_bound_matches_uncompressed_sums_over_many_queries(monkeypatch, kind):
+def test_compressed_bound_matches_uncompressed_sums_over_many_queries(kind):
     mix = general_mixture(kind, K=5, d=150, seed=3)
     idx = [149, 0]
-    bound = E.EpistemicLowerBound(mix, idx)
+    bound = E.EpistemicLowerBound(mix, idx, compress=True)
     assert bound.pairs.compressed == (kind == "spd")
-    exact = uncompressed(monkeypatch, mix, idx, 0.5)
+    exact = uncompressed(mix, idx, 0.5)
     g = torch.Generator().manual_seed(4)
     lo, hi = mix.loc[:, idx].amin(0) - 4, mix.loc[:, idx].amax(0) + 4
     x = lo + (hi - lo) * torch.rand(3000, 2, generator=g, dtype=F64)
@@ -90,7 +88,7 @@ def test_pole_fit_holds_far_outside_its_grid():
 def test_compression_falls_back_to_exact_sums_when_tolerance_unmet(monkeypatch):
     mix = general_mixture("spd", K=3, d=100, seed=6)
     monkeypatch.setattr(_pairs, "RATIONAL_RTOL", 1e-30)
-    bound = E.EpistemicLowerBound(mix, [3, 50])
+    bound = E.EpistemicLowerBound(mix, [3, 50], compress=True)
     assert not bound.pairs.compressed and bound.pairs.quadratic
     x = mix.loc[:, [3, 50]] + 0.5
     torch.testing.assert_close(bound(x), E.naive_epistemic_lower_bound(mix, [3, 50], x),
@@ -116,9 +114,31 @@ def test_many_inputs_take_the_quadratic_path_when_values_merge():
                                torch.autograd.grad(naive.sum(), x)[0], rtol=1e-8, atol=1e-10)
 
 
-def test_block_size_is_chosen_from_the_problem_size(monkeypatch):
+def test_block_size_is_chosen_from_the_problem_size():
     small = E.EpistemicLowerBound(general_mixture("spd", K=3, d=10), [0, 1])
-    large = uncompressed(monkeypatch, general_mixture("spd", K=6, d=150, seed=2), [0, 1], 0.5)
+    large = uncompressed(general_mixture("spd", K=6, d=150, seed=2), [0, 1], 0.5)
     assert small.block_size > large.block_size >= 64
     assert E.EpistemicLowerBound(general_mixture("spd", K=3, d=10), [0, 1],
                                  block_size=7).block_size == 7
+
+
+def test_automatic_compression_waits_for_the_break_even_query_count(monkeypatch):
+    mix = general_mixture("spd", K=3, d=100, seed=8)
+    monkeypatch.setattr(E.epistemic, "COMPRESS_AFTER", 50)
+    bound, exact = E.EpistemicLowerBound(mix, [3, 50]), uncompressed(mix, [3, 50], 0.5)
+    assert bound.pairs.compressible
+    g = torch.Generator().manual_seed(9)
+    x = mix.loc[:, [3, 50]].mean(0) + torch.randn(60, 2, generator=g, dtype=F64)
+    few = bound(x[:30])
+    assert not bound.pairs.compressed and bound.n_queries == 30
+    torch.testing.assert_close(few, exact(x[:30]), rtol=0, atol=0)
+    rest = bound(x[30:])  # 30 + 30 >= 50: compressed before this call
+    assert bound.pairs.compressed and bound.n_queries == 60
+    torch.testing.assert_close(rest, exact(x[30:]), rtol=1e-12, atol=0)
+    plane = bound.on_affine_inputs(x[0], torch.eye(2, dtype=F64))  # counts its own queries
+    assert not plane.pairs.compressed and plane.n_queries == 0
+
+
+def test_compress_flag_is_validated():
+    with pytest.raises(ValueError, match="compress"):
+        E.EpistemicLowerBound(general_mixture("spd", K=2, d=10), [0, 1], compress="yes")

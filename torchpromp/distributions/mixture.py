@@ -33,9 +33,9 @@ from .._validation import (as_float_tensor, as_index, check_finite, check_probab
                            safe_cholesky)
 from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
                         split_infinite)
-from ._linalg import (add_rowvec_matmul, exp_or_inf, gram, half_logdet, mahalanobis, sub_matrix,
+from .._linalg import (add_rowvec_matmul, exp_or_inf, gram, half_logdet, mahalanobis, sub_matrix,
                       whiten)
-from ._random import categorical, standard_normal, student_t_mixing
+from .._random import categorical, standard_normal, student_t_mixing
 from .student_t import student_t_log_density, t_covariance
 
 __all__ = ["StudentTMixture", "GaussianMixture", "DELTA_FLOOR"]

@@ -13,8 +13,8 @@ from .._shapes import broadcast_shapes
 from .._validation import as_float_tensor, check_finite, check_scale_tril
 from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
                         split_infinite)
-from ._linalg import gram, half_logdet, log1p_ratio, whiten
-from ._random import standard_normal, student_t_mixing
+from .._linalg import gram, half_logdet, log1p_ratio, whiten
+from .._random import standard_normal, student_t_mixing
 from ._special import digamma_difference, lgamma_difference
 
 __all__ = ["MultivariateStudentT"]
@@ -25,7 +25,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 def student_t_log_density(df: torch.Tensor, maha: torch.Tensor, half_logdet_scale: torch.Tensor,
                           d: int, log_maha: torch.Tensor | None = None) -> torch.Tensor:
     """Log density of a d-variate t from its squared Mahalanobis distance and ``½ log|S|``;
-    ``log_maha`` (``log δ``, see :func:`~torchpromp.distributions._linalg.whiten`) keeps it finite
+    ``log_maha`` (``log δ``, see :func:`~torchpromp._linalg.whiten`) keeps it finite
     where δ overflows.
 
     Written as ``D − d/2 log 2π − ½ log|S| − (ν+d)/2 log1p(δ/ν)`` with

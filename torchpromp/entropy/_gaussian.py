@@ -15,7 +15,7 @@ from torch.distributions import Categorical, MixtureSameFamily, MultivariateNorm
 from .._shapes import broadcast_shapes
 from .._validation import check_finite, safe_cholesky
 from ..distributions import MultivariateStudentT
-from ..distributions._linalg import half_logdet, whiten
+from .._linalg import half_logdet, whiten
 
 LOG_2PI_E = math.log(2.0 * math.pi) + 1.0
 

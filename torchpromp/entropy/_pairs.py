@@ -17,9 +17,9 @@ Only the two sums over m cost O(d_o) per query and pair. Two evaluations of them
   (a BGMM predictive: prior + low-rank scatter) leave a few distinct values out of d_o. Values
   left single still go into chunk products; only repeated ones take a log each, times their
   multiplicity (a low-rank-plus-ridge pair: ~80 single values and one shared ridge value). Where
-  many distinct values remain (general scales), both sums, functions of the one scalar
-  ``t = s / c`` per pair and query, are compressed once per model into a few poles (see
-  :class:`RationalFit`), validated to ``RATIONAL_RTOL``;
+  many distinct values remain (general scales) and the caller asks for it (``compress=True``),
+  both sums, functions of the one scalar ``t = s / c`` per pair and query, are compressed into a
+  few poles (see :class:`RationalFit`), validated to ``RATIONAL_RTOL``;
 - otherwise (many inputs and many distinct values): plain tensor operations on ``y(x)``.
 """
 
@@ -38,7 +38,7 @@ CLUSTER_RTOL = 1e-10
 #: Chunk products are used while ``CHUNK · |log u|`` stays below this fraction of log(finfo.max).
 LOG_MARGIN = 0.8
 MAX_QUADRATIC_INPUTS = 4
-#: Pairs with more distinct eigenvalues than this are compressed to a few poles.
+#: Pairs with more distinct eigenvalues than this can be compressed to a few poles.
 RATIONAL_MIN_VALUES = 64
 #: Numbers of poles tried, in order; the first that meets ``RATIONAL_RTOL`` is kept.
 RATIONAL_POLES = (24, 32, 40, 48)
@@ -49,7 +49,8 @@ RATIONAL_RTOL = 1e-12
 #: The fit covers ``t`` from ``10^-DECADES / λ_max`` to ``10^DECADES / λ_min``; beyond, both the
 #: sums and their compressions reduce to their (matched) leading asymptotic terms.
 RATIONAL_DECADES = 8.0
-RATIONAL_GRID = 300
+#: Fit points (log-spaced ``t``); validation takes twice as many, between and beyond them.
+RATIONAL_GRID = 150
 
 
 def _log_t_grid(lam_lo: torch.Tensor, lam_hi: torch.Tensor, w: torch.Tensor,
@@ -197,28 +198,34 @@ class PairTerms:
         Generalised eigenvalues of each pair (positive).
     offset, gain: (..., P, d_o), (..., P, d_o, d_i)
         ``y(x) = offset + gain @ x`` in the pair's eigenbasis.
+    compress:
+        Compress the sums to a few poles where more than ``RATIONAL_MIN_VALUES`` distinct values
+        remain (``compressible``); they stay exact if no pole count meets ``RATIONAL_RTOL``.
     """
 
-    def __init__(self, lam: torch.Tensor, offset: torch.Tensor, gain: torch.Tensor) -> None:
+    def __init__(self, lam: torch.Tensor, offset: torch.Tensor, gain: torch.Tensor, compress: bool = False) -> None:
         self.d_out, d_in = gain.shape[-2], gain.shape[-1]
         self.sum_log_lam = lam.log().sum(-1).unsqueeze(-1)                            # (..., P, 1)
         self.compressed = False
         groups = cluster_eigenvalues(lam)
         n_groups = int(groups.max()) + 1 if groups.numel() else 0
-        if n_groups > RATIONAL_MIN_VALUES:
+        many = n_groups > RATIONAL_MIN_VALUES
+        if many and compress:
             n_groups = min(n_groups, RATIONAL_POLES[0])  # the cost if compression succeeds
         n_features = 1 + d_in + d_in * (d_in + 1) // 2
         # quadratic features pay off with few inputs, or (many inputs) with few distinct values:
         # per query and pair it costs ~n_groups (F + 3), the plain path d_o (d_i + 3)
         self.quadratic = (d_in <= MAX_QUADRATIC_INPUTS
                           or n_groups * (n_features + 3) < self.d_out * (d_in + 3))
+        #: whether ``compress=True`` would try the pole compression (quadratic path, many values)
+        self.compressible = self.quadratic and many
         if self.quadratic:
-            self._setup_quadratic(lam, offset, gain, groups)
+            self._setup_quadratic(lam, offset, gain, groups, compress)
         else:
             self.lam, self.offset, self.gain = lam.unsqueeze(-1), offset.unsqueeze(-1), gain
             self.n_values = self.d_out
 
-    def _setup_quadratic(self, lam, offset, gain, groups) -> None:
+    def _setup_quadratic(self, lam, offset, gain, groups, compress: bool) -> None:
         d_in = gain.shape[-1]
         a, b = torch.triu_indices(d_in, d_in, device=gain.device)
         cross = torch.where(a == b, 1.0, 2.0).to(gain.dtype)
@@ -228,7 +235,7 @@ class PairTerms:
         n_groups = int(groups.max()) + 1 if groups.numel() else 0
         #: coefficient of log c in Σ log u that the stored poles leave out (padding, compression)
         self.log_c_coef: float | torch.Tensor = 0.0
-        if n_groups > RATIONAL_MIN_VALUES and self._setup_rational(lam, q):
+        if compress and n_groups > RATIONAL_MIN_VALUES and self._setup_rational(lam, q):
             return
         if n_groups < self.d_out:
             self._store_merged(lam, q, groups, n_groups)

@@ -14,7 +14,7 @@ import math
 import torch
 
 from .._validation import check_int
-from ..distributions._random import run_seeded
+from .._random import run_seeded
 from ._gaussian import (check_alpha, chernoff, gaussian_entropy, kl, kolchinsky_tracey,
                         mixture_parts, rescaled)
 
@@ -63,7 +63,7 @@ def upper_bound(gmm) -> torch.Tensor:
 
 def _draw(dist, n: int, generator: torch.Generator | None) -> torch.Tensor:
     """``dist.sample((n,), generator)``; samplers without a generator argument (torch's own) run
-    through :func:`~torchpromp.distributions._random.run_seeded` (reproducible, global state kept)."""
+    through :func:`~torchpromp._random.run_seeded` (reproducible, global state kept)."""
     if generator is not None and "generator" in inspect.signature(dist.sample).parameters:
         return dist.sample((n,), generator=generator)
     return run_seeded(generator, lambda: dist.sample((n,)))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import math
+import weakref
 
 import torch
 
@@ -23,37 +24,55 @@ from .._shapes import broadcast_shapes
 from .._validation import (as_float_tensor, as_index, check_finite, check_int, check_last_dim,
                            check_positive, complement_index)
 from ..distributions import DELTA_FLOOR
-from ..distributions._linalg import (exp_or_inf, half_logdet, log1p_ratio, scale_exponent,
+from .._linalg import (exp_or_inf, half_logdet, log1p_ratio, scale_exponent,
                                    schur_blocks)
 from ..distributions.student_t import student_t_log_density
 from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
 from .bounds import lower_bound
 
-__all__ = ["EpistemicLowerBound", "epistemic_lower_bound", "naive_epistemic_lower_bound"]
+__all__ = ["EpistemicLowerBound", "epistemic_lower_bound", "prepare_epistemic_lower_bound",
+           "naive_epistemic_lower_bound"]
 
 #: Default floor on δ, the same as ``StudentTMixture.condition``'s (``DELTA_FLOOR``).
 DEFAULT_EPS = DELTA_FLOOR
 #: Target size (numbers) of a block's per-pair work tensors when ``block_size`` is not given:
 #: ≈512 queries at K = 5, d_o = 298 (fastest there), ≈128 at K = 10 or d_o = 1000.
 BLOCK_ELEMENTS = 1_600_000
+#: With ``compress=None`` a bound compresses its pair sums to a few poles (``_pairs.RationalFit``)
+#: once it has been asked for this many queries in all (the call that crosses it included): the
+#: measured break-even on a general K = 5, d = 300 model with 2 inputs, one thread — compression
+#: ≈ 30 ms, then ≈ 2.3 µs instead of ≈ 13 µs per query (docs/design_choices.md).
+COMPRESS_AFTER = 3000
 
 
 def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve_triangular(tril, rhs, upper=False)
 
 
-def _mixture_tensors(mix):
-    """``log_weights (*B, K), df (*B, K), loc (*B, K, d), scale (*B, K, d, d)`` broadcast to one batch."""
+def _check_eps(eps) -> float:
+    if isinstance(eps, bool) or not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
+        raise ValueError(f"eps must be a positive finite number (floor on δ); got {eps!r}")
+    return float(eps)
+
+
+def _mixture_sources(mix) -> tuple[torch.Tensor, ...]:
+    """The tensors the bound reads from ``mix``: log-weights (or weights), df, loc, scale (or
+    scale_tril), as the mixture stores them."""
     for name in ("df", "loc"):
         if not hasattr(mix, name):
             raise TypeError(f"mix must be a StudentTMixture (weights, df, loc, scale_tril); it has no '{name}'")
-    log_w = mix.log_weights if hasattr(mix, "log_weights") else torch.log(mix.weights)
-    if hasattr(mix, "scale"):
-        scale = mix.scale
-    else:
-        scale = mix.scale_tril @ mix.scale_tril.mT
-    loc, df = mix.loc, mix.df
+    weights = mix.log_weights if hasattr(mix, "log_weights") else mix.weights
+    return weights, mix.df, mix.loc, mix.scale if hasattr(mix, "scale") else mix.scale_tril
+
+
+def _mixture_tensors(mix):
+    """``log_weights (*B, K), df (*B, K), loc (*B, K, d), scale (*B, K, d, d)`` broadcast to one batch."""
+    log_w, df, loc, scale = _mixture_sources(mix)
+    if not hasattr(mix, "log_weights"):
+        log_w = torch.log(log_w)
+    if not hasattr(mix, "scale"):
+        scale = scale @ scale.mT
     for tensor, name in ((df, "mix.df"), (loc, "mix.loc"), (scale, "mix.scale")):
         check_finite(tensor, name)
     d = loc.shape[-1]
@@ -92,6 +111,13 @@ class EpistemicLowerBound:
         block's per-pair work tensors hold about ``BLOCK_ELEMENTS`` numbers (≈512 queries at
         K = 5 and 300 outputs, fewer for more components or outputs, more where the pair sums
         were merged or compressed). Memory is O(block · K² · G).
+    compress:
+        Whether to compress each pair's two sums over ``G > 64`` distinct generalised eigenvalues
+        (general scales, few inputs) to a few poles, validated to ``1e-12`` relative
+        (``_pairs.RationalFit``): a one-off cost (≈30 ms at K = 5, d = 300, one thread) that makes
+        a query ≈5× cheaper. ``None`` (default): once the bound has been asked for
+        ``COMPRESS_AFTER`` queries in all (3,000, the measured break-even), the call that
+        crosses it included; ``True``: now; ``False``: never. Both paths agree to ~1e-12.
 
     Raises
     ------
@@ -101,11 +127,14 @@ class EpistemicLowerBound:
     """
 
     def __init__(self, mix, idx, alpha: float = 0.5, eps: float = DEFAULT_EPS,
-                 block_size: int | None = None) -> None:
+                 block_size: int | None = None, compress: bool | None = None) -> None:
         self.alpha = check_alpha(alpha)
-        if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
-            raise ValueError(f"eps must be a positive finite number (floor on δ); got {eps!r}")
-        self.eps = float(eps)
+        if compress not in (None, True, False):
+            raise ValueError(f"compress must be None (after COMPRESS_AFTER queries), True or False; got {compress!r}")
+        #: None while the compression waits for ``COMPRESS_AFTER`` queries; then True / False
+        self._compress, self._auto_compress = compress, compress is None
+        self.n_queries = 0  #: queries answered so far (for the automatic compression)
+        self.eps = _check_eps(eps)
         self._block_size = None if block_size is None else check_int(block_size, "block_size", 1)
         log_w, df, loc, scale = _mixture_tensors(mix)
         d = loc.shape[-1]
@@ -163,15 +192,24 @@ class EpistemicLowerBound:
         ``Uᵀ L_i⁻¹ (μ_i(x) − μ_j(x)) = e + F x``."""
         pi, pj = self.pair_i, self.pair_j
         tril_i = tril_c.index_select(-3, pi)
-        half = _tri_solve(tril_i, schur.index_select(-3, pj))
-        whitened = _tri_solve(tril_i, half.mT)
-        lam, basis = torch.linalg.eigh(0.5 * (whitened + whitened.mT))
+        # L_i⁻¹ C_j L_i⁻ᵀ = X Xᵀ with X = L_i⁻¹ L_j: one triangular solve and a product per pair
+        half = _tri_solve(tril_i, tril_c.index_select(-3, pj))
+        lam, basis = torch.linalg.eigh(half @ half.mT)
         check_positive(lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)")
         rot = basis.mT
         pair_gain = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
         diff = (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1)
         self._pair_data = (lam, (rot @ _tri_solve(tril_i, diff)).squeeze(-1), pair_gain)
-        self.pairs = PairTerms(*self._pair_data)
+        self.pairs = PairTerms(*self._pair_data, compress=self._compress is True)
+
+    def _count(self, n: int) -> None:
+        """Add ``n`` queries to the count; compress the pair sums once it reaches ``COMPRESS_AFTER``
+        (``compress=None`` only; a failed compression keeps the exact sums and is not retried)."""
+        self.n_queries += n
+        if self._compress is None and self.n_queries >= COMPRESS_AFTER:
+            self._compress = True
+            if self.pairs.compressible:
+                self.pairs = PairTerms(*self._pair_data, compress=True)
 
     def on_affine_inputs(self, offset, directions) -> "EpistemicLowerBound":
         r"""The bound along the affine input set ``x = offset + directions @ z``, as a bound of ``z``.
@@ -219,7 +257,9 @@ class EpistemicLowerBound:
         restricted = copy.copy(self)
         restricted.d_query, restricted.centre = a.shape[-1], z_centre
         restricted._plane = (rest, projected.squeeze(-1), t_factor)
-        restricted.pairs = PairTerms(lam, e + (gain @ shift).squeeze(-1), gain @ a.unsqueeze(-3))
+        restricted._pair_data = (lam, e + (gain @ shift).squeeze(-1), gain @ a.unsqueeze(-3))
+        restricted._compress, restricted.n_queries = (None if self._auto_compress else self._compress), 0
+        restricted.pairs = PairTerms(*restricted._pair_data, compress=restricted._compress is True)
         return restricted
 
     def _delta(self, xt: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
@@ -287,16 +327,63 @@ class EpistemicLowerBound:
         flat = x.expand(*shape, self.d_query).reshape(-1, *self.batch_shape, self.d_query)
         if flat.shape[0] == 0:
             return torch.empty(shape, dtype=x.dtype, device=x.device)
+        self._count(flat.shape[0])
         blocks = [self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)]
         return torch.cat(blocks).reshape(shape)
 
 
-def epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> torch.Tensor:
-    """``EpistemicLowerBound(mix, idx, alpha, eps)(x)``: x (..., len(idx)) -> (...).
+#: Prepared bounds per mixture (weak keys: an entry goes with its mixture), then per
+#: ``(idx, alpha, eps)``: ``(stamp, bound)``, the stamp holding the storage, in-place version
+#: counter, shape, dtype and device of each tensor the bound read from the mixture.
+_PREPARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
-    Build the :class:`EpistemicLowerBound` once when evaluating the same model repeatedly.
+
+def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> EpistemicLowerBound:
+    """The :class:`EpistemicLowerBound` of ``mix`` and ``idx``, built once and cached with the mixture.
+
+    The cache is keyed on the mixture object (weakly: the entry is freed with the mixture) and on
+    ``(idx in the order given, alpha, eps)``. An entry is rebuilt when a tensor the bound reads
+    (``mix.log_weights`` or ``weights``, ``df``, ``loc``, ``scale`` or ``scale_tril``) has been
+    replaced or changed in place since (its storage or torch's version counter moved); a new or
+    ``.to()``-moved mixture, another index set, ``alpha`` or ``eps`` gets its own entry. Every
+    functional call and the acquisitions in :mod:`torchpromp.active` share these entries, so
+    the per-model set-up (≈0.1 s on a general K = 5, d = 300 model on one thread) and the pole
+    compression (after ``COMPRESS_AFTER`` queries in all) are paid once per model. A mixture that
+    cannot be weakly referenced is prepared on every call.
+
+    Parameters
+    ----------
+    mix, idx, alpha, eps:
+        As for :class:`EpistemicLowerBound` (default block size and compression).
+
+    Returns
+    -------
+    EpistemicLowerBound
+        The shared bound (do not restrict or mutate it expecting a private copy:
+        :meth:`EpistemicLowerBound.on_affine_inputs` returns a new one and leaves it unchanged).
     """
-    return EpistemicLowerBound(mix, idx, alpha, eps)(x)
+    sources = _mixture_sources(mix)
+    key = (tuple(as_index(idx, sources[2].shape[-1], "idx").tolist()), check_alpha(alpha), _check_eps(eps))
+    try:
+        entries = _PREPARED.setdefault(mix, {})
+    except TypeError:  # not weak-referenceable
+        return EpistemicLowerBound(mix, idx, alpha, eps)
+    stamp = tuple((t.data_ptr(), t._version, tuple(t.shape), t.dtype, t.device) for t in sources)
+    cached = entries.get(key)
+    if cached is None or cached[0] != stamp:
+        cached = entries[key] = (stamp, EpistemicLowerBound(mix, idx, alpha, eps))
+    return cached[1]
+
+
+def epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> torch.Tensor:
+    """``prepare_epistemic_lower_bound(mix, idx, alpha, eps)(x)``: x (..., len(idx)) -> (...).
+
+    The per-model set-up is cached with ``mix`` (see :func:`prepare_epistemic_lower_bound` for
+    when it is rebuilt), so repeated calls on the same mixture cost only their queries; the pair
+    sums of a general model are compressed once ``COMPRESS_AFTER`` queries have been asked for.
+    Differentiable in ``x`` only (the mixture's tensors are detached).
+    """
+    return prepare_epistemic_lower_bound(mix, idx, alpha, eps)(x)
 
 
 def naive_epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""Batched linear-algebra helpers for the distributions (no explicit inverses anywhere)."""
+"""Batched linear-algebra helpers of the distributions and the entropy bounds (no explicit inverses anywhere)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from typing import NamedTuple
 
 import torch
 
-from .._shapes import broadcast_shapes
-from .._validation import safe_cholesky
+from ._shapes import broadcast_shapes
+from ._validation import safe_cholesky
 
 
 def tril_solve(scale_tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
