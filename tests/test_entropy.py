@@ -555,3 +555,61 @@ def test_zero_weight_component_drops_out():
     without = GaussianMixture(torch.tensor([0.4, 0.6], dtype=F64), loc[[0, 2]], cov[[0, 2]])
     for fn in (E.lower_bound, E.upper_bound):
         torch.testing.assert_close(fn(with_zero), fn(without), rtol=0, atol=1e-12)
+
+
+def _counting_setups(monkeypatch):
+    """Count the bound's per-model set-ups (``_setup``) from here on."""
+    calls = []
+    original = E.EpistemicLowerBound._setup
+
+    def counted(self, *args):
+        calls.append(1)
+        return original(self, *args)
+    monkeypatch.setattr(E.EpistemicLowerBound, "_setup", counted)
+    return calls
+
+
+def test_functional_bound_prepares_each_mixture_once(monkeypatch):
+    gen = torch.Generator().manual_seed(31)
+    mix = to_student_t_mixture(random_t_mixture(3, 7, gen))
+    x = 0.8 * torch.randn(4, 2, generator=gen, dtype=F64)
+    calls = _counting_setups(monkeypatch)
+    first = E.epistemic_lower_bound(mix, [1, 4], x)
+    second = E.epistemic_lower_bound(mix, [1, 4], x[:2])
+    assert len(calls) == 1
+    assert E.prepare_epistemic_lower_bound(mix, torch.tensor([1, 4])) is E.prepare_epistemic_lower_bound(mix, [1, 4])
+    torch.testing.assert_close(second, first[:2], rtol=0, atol=0)
+    naive = E.naive_epistemic_lower_bound(mix, [1, 4], x)
+    torch.testing.assert_close(first, naive, rtol=0, atol=1e-8)
+    E.epistemic_lower_bound(mix, [1, 4], x, alpha=0.3)  # other settings: own entries
+    E.epistemic_lower_bound(mix, [1, 4], x, eps=1e-6)
+    assert len(calls) == 3 and len(E.epistemic._PREPARED[mix]) == 3
+
+
+def test_functional_bound_cache_is_invalidated_by_another_mixture_index_set_or_inplace_change(monkeypatch):
+    gen = torch.Generator().manual_seed(32)
+    mix = to_student_t_mixture(random_t_mixture(3, 7, gen))
+    other = to_student_t_mixture(random_t_mixture(3, 7, gen))
+    x = 0.8 * torch.randn(5, 2, generator=gen, dtype=F64)
+    calls = _counting_setups(monkeypatch)
+    E.epistemic_lower_bound(mix, [1, 4], x)
+    for m, idx in ((other, [1, 4]), (mix, [4, 1]), (mix, [0, 6])):  # each a new set-up, right values
+        torch.testing.assert_close(E.epistemic_lower_bound(m, idx, x), E.naive_epistemic_lower_bound(m, idx, x),
+                                   rtol=0, atol=1e-8)
+    assert len(calls) == 4
+    with torch.no_grad():
+        mix.loc.add_(0.3)  # in place: torch's version counter moves
+    torch.testing.assert_close(E.epistemic_lower_bound(mix, [1, 4], x), E.naive_epistemic_lower_bound(mix, [1, 4], x),
+                               rtol=0, atol=1e-8)
+    assert len(calls) == 5
+
+
+def test_functional_bound_cache_goes_with_its_mixture():
+    import gc
+    gen = torch.Generator().manual_seed(33)
+    mix = to_student_t_mixture(random_t_mixture(2, 5, gen))
+    E.epistemic_lower_bound(mix, [0], torch.zeros(1, 1, dtype=F64))
+    n = len(E.epistemic._PREPARED)
+    del mix
+    gc.collect()
+    assert len(E.epistemic._PREPARED) == n - 1

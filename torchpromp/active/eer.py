@@ -12,7 +12,7 @@ import copy
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim
-from ..entropy import EpistemicLowerBound
+from ..entropy import prepare_epistemic_lower_bound
 from ..task import Task
 from ._layout import resolve_task
 from ._space import ee_grid
@@ -73,7 +73,7 @@ def _batched_refit_entropies(
     mix = refit(data)  # batch (B,)
     joint = mix.affine(model.goal_map(**task.via_point()))
     d = joint.event_shape[-1]
-    bound = EpistemicLowerBound(joint, list(range(d - task.goal_size, d)), alpha=alpha)
+    bound = prepare_epistemic_lower_bound(joint, list(range(d - task.goal_size, d)), alpha=alpha)
     with torch.no_grad():
         return bound(grid[:, None, :].expand(-1, data.shape[0], -1)).mean(0)
 

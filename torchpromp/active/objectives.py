@@ -19,7 +19,7 @@ from typing import Literal
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim, check_real
-from ..entropy import EpistemicLowerBound
+from ..entropy import EpistemicLowerBound, prepare_epistemic_lower_bound
 from ..task import Task, box_grid
 from ._layout import resolve_task
 from ._space import PCAPlane, pca_plane
@@ -69,25 +69,27 @@ def _goal_joint(model, task: Task):
     return joint, torch.arange(d - task.goal_size, d)
 
 
-#: Alg-1 bounds per fitted predictive (weak keys: freed with the model, new on every refit), so
-#: that Alg 3 builds the bound once for the Alg-1 proposal and for EE(W) (eq 20).
-_GOAL_BOUNDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: Goal joints per fitted predictive (weak keys: freed with the model, new on every refit), so
+#: that every Alg-1 objective of a fit (Alg 3's proposal, EE(W) of eq 20, modalities) reads the
+#: same joint mixture and so shares its bound from ``prepare_epistemic_lower_bound``'s cache.
+_GOAL_JOINTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _goal_bound(model, task: Task, alpha: float) -> tuple[EpistemicLowerBound, torch.Tensor]:
-    """``EpistemicLowerBound`` of ``p(w_robot | goal)`` and the goal index, cached per ``model.predictive_``."""
-    key = (task.goal_time, task.goal_block, task.goal_dims, task.robot, alpha)
+    """``EpistemicLowerBound`` of ``p(w_robot | goal)`` and the goal index; one joint per
+    ``model.predictive_`` and task layout, its bound prepared once (cached with the joint)."""
+    key = (task.goal_time, task.goal_block, task.goal_dims, task.robot)
     try:
-        cache = _GOAL_BOUNDS.setdefault(model.predictive_, {})
+        cache = _GOAL_JOINTS.setdefault(model.predictive_, {})
     except (
         AttributeError,
         TypeError,
     ):  # duck-typed models without a (weak-referenceable) predictive_
         cache = {}
     if key not in cache:
-        joint, goal_index = _goal_joint(model, task)
-        cache[key] = (EpistemicLowerBound(joint, goal_index, alpha=alpha), goal_index)
-    return cache[key]
+        cache[key] = _goal_joint(model, task)
+    joint, goal_index = cache[key]
+    return prepare_epistemic_lower_bound(joint, goal_index, alpha=alpha), goal_index
 
 
 def goal_marginal(model, task: Task | None = None, *, goal_time: int | None = None):
@@ -211,7 +213,7 @@ class IntrinsicObjective:
         )
         self.bounds = self.plane.bounds
         # the bound restricted to the plane: a query costs O(K² q²), not O(K d_i² + K² d_o d_i)
-        self._bound = EpistemicLowerBound(mix, robot, alpha=self.alpha).on_affine_inputs(
+        self._bound = prepare_epistemic_lower_bound(mix, robot, alpha=self.alpha).on_affine_inputs(
             self.plane.mean, self.plane.directions
         )
         u = self.plane.directions

@@ -30,6 +30,8 @@ import math
 import numpy as np
 import torch
 
+from .._threads import one_thread
+
 CHUNK = 8
 #: Generalised eigenvalues within this relative distance of a group's first are merged; each term
 #: of ``Σ y²/u`` then moves by at most that (relative) and ``Σ log u`` only to second order.
@@ -157,9 +159,10 @@ class _QuadraticPairSums(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_log_sum, grad_moments):
         s, lam, q_lam, lam_counts = ctx.saved_tensors
-        w = (lam * s).add_(ctx.c).reciprocal_()
-        grad_s = grad_log_sum.unsqueeze(-2) * (lam_counts @ w)
-        grad_s = grad_s - (grad_moments * (q_lam @ w.mul_(w))).sum(-2, keepdim=True)
+        with one_thread():  # as the forward pass (torchpromp._threads)
+            w = (lam * s).add_(ctx.c).reciprocal_()
+            grad_s = grad_log_sum.unsqueeze(-2) * (lam_counts @ w)
+            grad_s = grad_s - (grad_moments * (q_lam @ w.mul_(w))).sum(-2, keepdim=True)
         return grad_s, None, None, None, None, None, None, None, None
 
 

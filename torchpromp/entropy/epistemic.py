@@ -21,6 +21,7 @@ import weakref
 import torch
 
 from .._shapes import broadcast_shapes
+from .._threads import one_thread
 from .._validation import (as_float_tensor, as_index, check_finite, check_int, check_last_dim,
                            check_positive, complement_index)
 from ..distributions import DELTA_FLOOR
@@ -147,7 +148,8 @@ class EpistemicLowerBound:
         self._plane = None
         self._check_df(df)
         self.batch_shape = log_w.shape[:-1]
-        self._setup(log_w, df, loc, scale, out)
+        with one_thread():  # small LAPACK calls: see torchpromp._threads
+            self._setup(log_w, df, loc, scale, out)
 
     def _check_df(self, df: torch.Tensor) -> None:
         bad = (df + self.d_in <= 2).nonzero()
@@ -244,6 +246,11 @@ class EpistemicLowerBound:
                              f"got shape {tuple(a.shape)}")
         b = b.expand(*self.batch_shape, self.d_in)
         a = a.expand(*self.batch_shape, *a.shape[-2:])
+        with one_thread():
+            return self._restricted(b, a)
+
+    def _restricted(self, b: torch.Tensor, a: torch.Tensor) -> "EpistemicLowerBound":
+        """The restricted copy for checked ``b (*B, d_i)``, ``a (*B, d_i, q)``."""
         # δ_k(z) = ‖L_k⁻¹(b − m_k) + L_k⁻¹ A z‖² = c_k + ‖Qᵀ L_k⁻¹(b − m_k) + T z‖²  with  L_k⁻¹ A = Q T
         white_b = _tri_solve(self.tril_in, (b.unsqueeze(-2) - self.loc_in).unsqueeze(-1))   # (*B, K, d_i, 1)
         q_factor, t_factor = torch.linalg.qr(_tri_solve(self.tril_in, a.unsqueeze(-3)))     # (*B, K, d_i, q), (…, q, q)
@@ -327,9 +334,11 @@ class EpistemicLowerBound:
         flat = x.expand(*shape, self.d_query).reshape(-1, *self.batch_shape, self.d_query)
         if flat.shape[0] == 0:
             return torch.empty(shape, dtype=x.dtype, device=x.device)
-        self._count(flat.shape[0])
-        blocks = [self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)]
-        return torch.cat(blocks).reshape(shape)
+        # one thread: a block's ops are too small for parallel regions to pay on a busy machine
+        with one_thread():
+            self._count(flat.shape[0])
+            blocks = [self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)]
+            return torch.cat(blocks).reshape(shape)
 
 
 #: Prepared bounds per mixture (weak keys: an entry goes with its mixture), then per
