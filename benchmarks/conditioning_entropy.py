@@ -1,47 +1,54 @@
-"""Benchmark 3: conditioning + epistemic entropy lower bound, 10 to 100,000 queries (issues 2 and 6).
+"""Benchmark 3: the epistemic entropy bound as users call it, set-up included (issues 2, 6 and 29).
 
-A K = 5, d = 300 Student-t mixture shaped like a BGMM predictive of ProMP weights (prior 0.01·I plus
-the scatter of 8 smooth demonstrations per component, df = 9) is conditioned on a 2-D input and the
-Kolchinsky–Tracey (Bhattacharyya) lower bound of the moment-matched epistemic part is computed for
-a batch of queries by
+A K = 5, d = 300 Student-t mixture conditioned on 2 input dims; the Kolchinsky–Tracey
+(Bhattacharyya) lower bound of its moment-matched epistemic part at a batch of queries. Models:
+``general`` (random SPD scales, no structure: every pair keeps 298 distinct generalised
+eigenvalues and its sums are compressed to a few poles once enough queries have been asked) and
+``BGMM-like`` (prior 0.01·I plus the scatter of 8 smooth demonstrations per component: the
+eigenvalues merge to a few per pair). Timed as users call it, on a new mixture object each time
+(so the per-model set-up, cached with the mixture, is included once):
 
-- ``fast``: :class:`torchpromp.entropy.EpistemicLowerBound` (per-model set-up once, then
-  O(K² d_o) per query), with and without gradients in x; also on general mixtures: random SPD
-  scales (no shared prior, so no generalised eigenvalues to merge: each pair's sums are
-  compressed to a few poles once per model; also timed with the compression switched off, the
-  previous path) and different low-rank-plus-ridge scales (rank 40 + 0.01 I);
-- ``naive torch``: ``mix.condition(idx, x, "epistemic").moment_match()`` then ``lower_bound``
-  (per-query Choleskies of every pair), in blocks of 8 queries to bound memory;
-- ``numpy loop``: one query at a time as gmr / pbdlib do it: per component ``np.linalg.inv`` of
-  the input block, gain, Schur complement, t density; per pair ``slogdet`` and ``solve``.
+- ``tp.entropy.epistemic_lower_bound(mix, idx, x)``: one call of n queries; five calls of 2,000
+  (as an optimiser makes them); then 10 queries per call on the prepared (cached) model;
+- an Alg 1 choice on the general model: prepare + ``tp.optim.maximize`` (default method) of the
+  bound over the box of the goal inputs, no refit;
+- whole acquisitions on a fitted ``BayesianProMP`` (the data of benchmark 4, 300-D weights):
+  the fit, Alg 1's choice (``ImitationObjective`` + maximise), Alg 2's (``IntrinsicObjective`` +
+  maximise) and Alg 3's (``choose_modality``: both proposals and their expected entropy
+  reductions, refits included), one new fit per repetition;
+- the prepared kernel's parts (set-up, pole compression, per-query cost with and without it)
+  give the break-even query count of the compression;
+- two threads against one with another process holding one core (a busy loop started by this
+  script), with the bound's single-thread regions and without them (the previous behaviour).
 
-The slow references run on fewer queries; rates (queries/s) are compared. All run with the same
-number of threads. Targets: fast ≥ 1e5 queries/s at 10,000 queries and ≥ 50× the numpy loop.
-Writes ``benchmarks/results/conditioning_entropy.md`` and a log-log plot ``conditioning_entropy.png``.
+Reference: one query at a time in numpy as gmr / pbdlib do it (``numpy loop``). Targets (issue
+29, one thread): five calls of 2,000 and one call of 10,000 queries ≥ 1e5 queries/s set-up
+included; the Alg 1 choice on the general model ≤ 50 ms; two threads with a core busy ≤ 1.5× one.
+Writes ``benchmarks/results/conditioning_entropy.md``.
 
-Run: ``python benchmarks/conditioning_entropy.py [--threads 1] [--device cpu] [--quick]``.
+Run: ``python benchmarks/conditioning_entropy.py [--threads 1] [--quick]`` (``--threads 0``: all cores).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
+import subprocess
+import sys
 import time
 
 import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from _common import RESULTS_DIR, best_time, markdown_table, write_result
+from _common import best_time, markdown_table, write_result
+import torchpromp as tp
 from torchpromp.distributions import StudentTMixture
-from torchpromp.entropy import EpistemicLowerBound, naive_epistemic_lower_bound
+from torchpromp.entropy import EpistemicLowerBound, epistemic_lower_bound, naive_epistemic_lower_bound
 
 K, D, IDX, ALPHA = 5, 300, [298, 299], 0.5
-FAST_N = [10, 100, 1_000, 10_000, 100_000]
-NAIVE_N = [10, 30, 100]
-NUMPY_N = [10, 30, 100]
-NAIVE_BLOCK = 8
 
 
 def realistic_mixture(seed: int = 0, device: str = "cpu", n_demos: int = 8) -> StudentTMixture:
@@ -93,16 +100,6 @@ def lowrank_mixture(seed: int = 0, device: str = "cpu", rank: int = 40) -> Stude
                            torch.linalg.cholesky(scale).to(device))
 
 
-def uncompressed_bound(mix) -> EpistemicLowerBound:
-    """The bound with the pole compression of the pair sums switched off (the previous path)."""
-    from torchpromp.entropy import _pairs
-    saved, _pairs.RATIONAL_MIN_VALUES = _pairs.RATIONAL_MIN_VALUES, 10**9
-    try:
-        return EpistemicLowerBound(mix, IDX, ALPHA)
-    finally:
-        _pairs.RATIONAL_MIN_VALUES = saved
-
-
 def queries(mix: StudentTMixture, n: int, seed: int = 1) -> torch.Tensor:
     """Uniform queries over the box spanned by the components' input means ± 3 input std."""
     g = torch.Generator().manual_seed(seed)
@@ -144,177 +141,212 @@ def numpy_loop(weights, df, loc, scale, idx, xs, alpha=ALPHA, eps=1e-12):
     return out
 
 
-def naive_torch(mix, x: torch.Tensor) -> torch.Tensor:
-    return torch.cat([naive_epistemic_lower_bound(mix, IDX, xb, ALPHA) for xb in x.split(NAIVE_BLOCK)])
 
 
-def with_grad(fn, x: torch.Tensor):
-    x = x.detach().requires_grad_()
-    fn(x).sum().backward()
-    return x.grad
+def fresh(mix: StudentTMixture) -> StudentTMixture:
+    """The same mixture as a new object (new tensors): its bound is prepared again."""
+    return StudentTMixture(mix.weights.clone(), mix.df.clone(), mix.loc.clone(), mix.scale_tril.clone())
 
 
-def sync(device: str) -> None:
-    if device == "cuda":
-        torch.cuda.synchronize()
+def goal_box(mix: StudentTMixture) -> torch.Tensor:
+    """``(2, 2)`` box of the input means ± 3 input std (where :func:`queries` draws)."""
+    centre, std = mix.loc[:, IDX], mix.scale[:, IDX, IDX].diagonal(dim1=-2, dim2=-1).sqrt()
+    return torch.stack([(centre - 3 * std).amin(0), (centre + 3 * std).amax(0)])
 
 
-def timed(fn, device: str, repeat: int) -> float:
-    def run():
-        fn()
-        sync(device)
-    return best_time(run, repeat=repeat)
+def once(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def best_fresh(fn, mix, repeat: int) -> float:
+    """Best wall time of ``fn(m)`` over ``repeat`` new copies ``m`` of ``mix`` (set-up included)."""
+    return min(once(lambda: fn(copy)) for copy in [fresh(mix) for _ in range(repeat)])
+
+
+def user_calls(mix, x, repeat: int) -> dict[str, float]:
+    """Wall times (s) of the functional bound as users call it, set-up included."""
+    out = {}
+    with torch.no_grad():
+        for n in (10, 1_000, 10_000):
+            out[f"one call of {n:,}"] = best_fresh(lambda m, n=n: epistemic_lower_bound(m, IDX, x[:n]), mix, repeat)
+        out["five calls of 2,000"] = best_fresh(
+            lambda m: [epistemic_lower_bound(m, IDX, xb) for xb in x[:10_000].split(2_000)], mix, repeat)
+        prepared = fresh(mix)
+        epistemic_lower_bound(prepared, IDX, x[:10])
+        out["10 queries, prepared (cached)"] = best_time(lambda: epistemic_lower_bound(prepared, IDX, x[:10]),
+                                                         repeat=3, number="auto")
+    return out
+
+
+def kernel_parts(mix, x, repeat: int) -> dict[str, float]:
+    """Set-up, compression and per-query times of the prepared kernel (s)."""
+    with torch.no_grad():
+        plain = EpistemicLowerBound(mix, IDX, compress=False)
+        parts = {"set-up (no compression)": best_time(lambda: EpistemicLowerBound(mix, IDX, compress=False),
+                                                      repeat=repeat),
+                 "set-up with compression": best_time(lambda: EpistemicLowerBound(mix, IDX, compress=True),
+                                                      repeat=repeat)}
+        compressed = EpistemicLowerBound(mix, IDX, compress=True)
+        parts["10,000 queries, exact sums"] = best_time(lambda: plain(x[:10_000]), repeat=repeat)
+        parts["10,000 queries, compressed"] = best_time(lambda: compressed(x[:10_000]), repeat=repeat)
+    return parts, compressed.pairs
+
+
+def alg1_choice(mix) -> tuple[float, int]:
+    """Prepare + maximise the bound over the goal box (default method); wall time, evaluations."""
+    box, count = goal_box(mix), [0]
+
+    def f(g):
+        count[0] += g.shape[0]
+        return epistemic_lower_bound(mix, IDX, g)
+    return once(lambda: tp.optim.maximize(f, box)), count[0]
+
+
+def acquisitions(repeat: int) -> tuple[dict[str, float], str]:
+    """Best wall times (s) of a fit and of Alg 1 / 2 / 3 choices on it, one new fit per repetition."""
+    from alg3_iteration import GOAL_SPACE, _NullExecutor, load_trajectories
+    from torchpromp import active
+    from torchpromp.basis import RBFBasis
+    from torchpromp.promp import BayesianProMP
+
+    trajs, source = load_trajectories(20, 0)
+    basis = RBFBasis(n_basis=30, n_steps=trajs.shape[1])
+    grid = active.goal_grid(GOAL_SPACE, 10)
+    times: dict[str, list[float]] = {k: [] for k in ("BGMM fit", "Alg 1 choice (prepare + maximise)",
+                                                     "Alg 2 choice (prepare + maximise)",
+                                                     "Alg 3 choice (proposals + EERs, refits included)")}
+    for rep in range(repeat):
+        start = time.perf_counter()
+        model = BayesianProMP(basis, random_state=rep).fit(trajs)
+        times["BGMM fit"].append(time.perf_counter() - start)
+        for name, make in (("Alg 1 choice (prepare + maximise)", active.ImitationObjective),
+                           ("Alg 2 choice (prepare + maximise)", active.IntrinsicObjective)):
+            start = time.perf_counter()
+            obj = make(model)
+            tp.optim.maximize(obj, obj.bounds)
+            times[name].append(time.perf_counter() - start)
+        model = BayesianProMP(basis, random_state=rep).fit(trajs)  # a new fit: nothing prepared
+        modalities = [active.ImitationModality(_NullExecutor()), active.IntrinsicModality(_NullExecutor())]
+        start = time.perf_counter()
+        active.choose_modality(modalities, model, torch.Generator().manual_seed(rep), goal_grid=grid)
+        times["Alg 3 choice (proposals + EERs, refits included)"].append(time.perf_counter() - start)
+    return {k: min(v) for k, v in times.items()}, source
+
+
+def busy_core_ratios(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
+    """Best one-call times (s) of 2,000 queries (set-up included) with 1 and 2 threads while a
+    busy-loop process holds a core, with the bound's single-thread regions and without them."""
+    from torchpromp.entropy import _pairs, epistemic
+    regions = epistemic.one_thread
+    out = {}
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    saved = torch.get_num_threads()
+    try:
+        time.sleep(0.5)
+        for label, ctx in (("single-thread regions", regions), ("without them (before)", contextlib.nullcontext)):
+            epistemic.one_thread = _pairs.one_thread = ctx
+            best = {1: math.inf, 2: math.inf}
+            for _ in range(repeat):
+                for n in (1, 2):
+                    torch.set_num_threads(n)
+                    with torch.no_grad():
+                        best[n] = min(best[n], best_fresh(lambda m: epistemic_lower_bound(m, IDX, x[:2_000]), mix, 1))
+            out[label] = (best[1], best[2])
+    finally:
+        epistemic.one_thread = _pairs.one_thread = regions
+        torch.set_num_threads(saved)
+        busy.kill()
+        busy.wait()
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--quick", action="store_true", help="fewer queries (smoke run)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: all cores)")
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
+    parser.add_argument("--no-acquisitions", action="store_true", help="skip the fitted-model acquisitions")
     args = parser.parse_args()
+    threads = args.threads or os.cpu_count()
+    repeat = 1 if args.quick else 3
     start, load_start = time.perf_counter(), os.getloadavg()[0]
-    torch.set_num_threads(args.threads)
-    fast_n, naive_n, numpy_n = (FAST_N[:3], NAIVE_N[:1], NUMPY_N[:1]) if args.quick else (FAST_N, NAIVE_N, NUMPY_N)
-    with threadpool_limits(args.threads):
-        mix = realistic_mixture(device=args.device)
-        setup = timed(lambda: EpistemicLowerBound(mix, IDX, ALPHA), args.device, 3)
-        bound = EpistemicLowerBound(mix, IDX, ALPHA)
-        x_all = queries(mix, max(fast_n))
-        random_mix = random_spd_mixture(device=args.device)
-        random_setup = timed(lambda: EpistemicLowerBound(random_mix, IDX, ALPHA), args.device, 3)
-        random_bound = EpistemicLowerBound(random_mix, IDX, ALPHA)
-        random_plain = uncompressed_bound(random_mix)
-        x_random = queries(random_mix, max(fast_n))
-        lowrank_mix = lowrank_mixture(device=args.device)
-        lowrank_bound = EpistemicLowerBound(lowrank_mix, IDX, ALPHA)
-        x_lowrank = queries(lowrank_mix, max(fast_n))
-        times: dict[str, dict[int, float]] = {
-            "fast": {}, "fast + grad": {}, "fast, random SPD": {}, "fast + grad, random SPD": {},
-            "fast, random SPD, uncompressed": {}, "fast, low-rank + ridge": {},
-            "fast + grad, low-rank + ridge": {}, "naive torch": {}, "naive torch + grad": {},
-            "numpy loop": {}}
-        cases = (("fast", bound, x_all), ("fast, random SPD", random_bound, x_random),
-                 ("fast, random SPD, uncompressed", random_plain, x_random),
-                 ("fast, low-rank + ridge", lowrank_bound, x_lowrank))
-        for n in fast_n:
-            for name, bnd, xs in cases:
-                with torch.no_grad():
-                    times[name][n] = timed(lambda: bnd(xs[:n]), args.device, 3)
-                if name.replace("fast", "fast + grad") in times:
-                    times[name.replace("fast", "fast + grad")][n] = timed(
-                        lambda: with_grad(bnd, xs[:n]), args.device, 3)
-        for n in naive_n:
-            x = x_all[:n]
-            with torch.no_grad():
-                times["naive torch"][n] = timed(lambda: naive_torch(mix, x), args.device, 1)
-            if n <= naive_n[0]:
-                times["naive torch + grad"][n] = timed(lambda: with_grad(lambda z: naive_torch(mix, z), x),
-                                                       args.device, 1)
-        np_parts = [t.detach().cpu().numpy() for t in (mix.weights, mix.df, mix.loc, mix.scale)]
-        for n in numpy_n:
-            xs = x_all[:n].cpu().numpy()
-            times["numpy loop"][n] = best_time(lambda: numpy_loop(*np_parts, np.asarray(IDX), xs), repeat=1)
-        np_random = [t.detach().cpu().numpy() for t in (random_mix.weights, random_mix.df, random_mix.loc, random_mix.scale)]
-        numpy_random_rate = numpy_n[0] / best_time(
-            lambda: numpy_loop(*np_random, np.asarray(IDX), x_random[:numpy_n[0]].cpu().numpy()), repeat=1)
-        # accuracy on the references' queries
-        n_cmp = max(numpy_n)
+    torch.set_num_threads(threads)
+    models = {"general": random_spd_mixture(), "BGMM-like": realistic_mixture()}
+    xs = {name: queries(mix, 10_000) for name, mix in models.items()}
+    sections = []
+    with threadpool_limits(threads):
+        calls = {name: user_calls(mix, xs[name], repeat) for name, mix in models.items()}
+        parts, pairs = kernel_parts(models["general"], xs["general"], repeat)
+        alg1 = [alg1_choice(fresh(models["general"])) for _ in range(repeat)]
+        acq, source = (None, "") if args.no_acquisitions else acquisitions(max(1, repeat - 1))
+        gen = models["general"]
+        np_parts = [t.detach().numpy() for t in (gen.weights, gen.df, gen.loc, gen.scale)]
+        t_numpy = best_time(lambda: numpy_loop(*np_parts, np.asarray(IDX), xs["general"][:10].numpy()), repeat=1)
         with torch.no_grad():
-            fast_vals = bound(x_all[:max(naive_n)]).cpu()
-            naive_vals = naive_torch(mix, x_all[:max(naive_n)]).cpu()
-        numpy_vals = numpy_loop(*np_parts, np.asarray(IDX), x_all[:n_cmp].cpu().numpy())
-        err_numpy = float(np.abs(fast_vals[:n_cmp].numpy() - numpy_vals).max())
-        with torch.no_grad():
-            random_ref = naive_torch(random_mix, x_random[:naive_n[0]])
-            err_random = float(((random_bound(x_random[:naive_n[0]]) - random_ref) / random_ref).abs().max())
-            plain = random_plain(x_random)
-            err_compressed = float(((random_bound(x_random) - plain) / plain).abs().max())
-            lowrank_ref = naive_torch(lowrank_mix, x_lowrank[:naive_n[0]])
-            err_lowrank = float(((lowrank_bound(x_lowrank[:naive_n[0]]) - lowrank_ref) / lowrank_ref).abs().max())
-        err_naive = float((fast_vals - naive_vals).abs().max())
-        grad_fast = with_grad(bound, x_all[:naive_n[0]])
-        grad_naive = with_grad(lambda z: naive_torch(mix, z), x_all[:naive_n[0]])
-        err_grad = float((grad_fast - grad_naive).abs().max() / grad_naive.abs().max())
+            err_naive = float(((epistemic_lower_bound(fresh(gen), IDX, xs["general"][:10])
+                                - naive_epistemic_lower_bound(gen, IDX, xs["general"][:10])).abs()).max())
+            exact = EpistemicLowerBound(gen, IDX, compress=False)(xs["general"])
+            compressed = EpistemicLowerBound(gen, IDX, compress=True)(xs["general"])
+            err_compressed = float(((compressed - exact) / exact).abs().max())
+    ratios = busy_core_ratios(models["general"], xs["general"], repeat) if os.cpu_count() >= 2 else {}
 
-    rate = {m: {n: n / t for n, t in ts.items()} for m, ts in times.items()}
-    ref_rate = {m: max(r.values()) for m, r in rate.items() if r}
-    ref_n = 10_000 if 10_000 in rate["fast"] else max(rate["fast"])
-    fast_rate, fast_grad_rate = rate["fast"][ref_n], rate["fast + grad"][ref_n]
-    random_rate, random_grad_rate = rate["fast, random SPD"][ref_n], rate["fast + grad, random SPD"][ref_n]
-    general = [n for n in fast_n if n >= 1000]
-    general_rates = {name: min(rate[name][n] for n in general) if general else float("nan")
-                     for name in ("fast, random SPD", "fast, low-rank + ridge")}
-    speedup = [rate["fast, random SPD"][n] / rate["fast, random SPD, uncompressed"][n] for n in fast_n]
-    rows = [[m, n, t * 1e3, n / t, fast_rate / (n / t) if not m.startswith("fast") else ""]
-            for m, ts in times.items() for n, t in ts.items()]
-    table = markdown_table(["method", "queries", "time (ms)", "queries/s", f"fast rate at {ref_n} / this rate"], rows)
-    ratio_numpy, ratio_naive = fast_rate / ref_rate["numpy loop"], fast_rate / ref_rate["naive torch"]
-    met_rate, met_ratio = fast_rate >= 1e5, ratio_numpy >= 50
-    body = [
-        f"K = {K}, d = {D}, conditioning on {len(IDX)} input dims (d_o = {D - len(IDX)}), α = {ALPHA}, "
-        f"device {args.device}, {args.threads} thread(s); best of 3 runs (slow references: 1 run); "
-        f"1-minute load average {load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end "
-        f"(the machine is shared: rates scale with the free CPU). "
-        f"Fast path set-up (once per model): {setup * 1e3:.1f} ms.",
-        "", table, "",
-        f"At {ref_n} queries the fast path runs {fast_rate:.3g} queries/s ({fast_grad_rate:.3g} with gradients), "
-        f"{ratio_numpy:.0f}× the numpy loop's best rate ({ref_rate['numpy loop']:.3g}/s) and "
-        f"{ratio_naive:.0f}× naive torch ({ref_rate['naive torch']:.3g}/s).",
-        f"The BGMM-like model's Schur complements share their prior part, so most generalised "
-        f"eigenvalues of a pair coincide and are merged ({bound.pairs.n_values} distinct values "
-        f"of {D - len(IDX)}). Without that structure (random SPD scales) the fast path runs "
-        f"{random_rate:.3g} queries/s ({random_grad_rate:.3g} with gradients), "
-        f"{random_rate / numpy_random_rate:.0f}× the numpy loop on that model ({numpy_random_rate:.3g}/s "
-        f"over {numpy_n[0]} queries). There each pair's two sums over the d_o eigenvalues, functions "
-        f"of one scalar per query (the scale ratio), are compressed once per model to "
-        f"{random_bound.pairs.n_values} poles (validated to {random_bound.pairs.rational_error:.1g} "
-        f"relative to the sums of absolute terms; set-up {random_setup * 1e3:.0f} ms): "
-        f"{min(speedup):.2g}–{max(speedup):.2g}× the uncompressed sums in the same run. "
-        f"The low-rank-plus-ridge model merges to {lowrank_bound.pairs.n_values} values per pair "
-        f"(the directions both ridges share). Block size, chosen from the problem size: "
-        f"{bound.block_size} (BGMM-like), {random_bound.block_size} (random SPD), "
-        f"{random_plain.block_size} (uncompressed).",
+    sizes = {"one call of 10": 10, "one call of 1,000": 1_000, "one call of 10,000": 10_000,
+             "five calls of 2,000": 10_000, "10 queries, prepared (cached)": 10}
+    rows = [[name, call, t * 1e3, sizes[call] / t] + ([t_numpy / 10 * sizes[call] / t] if name == "general" else [""])
+            for name, c in calls.items() for call, t in c.items()]
+    numpy_rate = 10 / t_numpy
+    sections.append(markdown_table(["model", "call (set-up included)", "wall time (ms)", "queries/s",
+                                    "× numpy loop"], rows))
+    saving = (parts["10,000 queries, exact sums"] - parts["10,000 queries, compressed"]) / 10_000
+    compress_cost = parts["set-up with compression"] - parts["set-up (no compression)"]
+    break_even = compress_cost / saving if saving > 0 else math.inf
+    sections.append(markdown_table(["prepared kernel, general model", "wall time (ms)"],
+                                   [[k, v * 1e3] for k, v in parts.items()]))
+    alg1_t, alg1_n = min(alg1)
+    g = calls["general"]
+    five, ten = 10_000 / g["five calls of 2,000"], 10_000 / g["one call of 10,000"]
+    met = lambda ok: "met" if ok else "NOT met"  # noqa: E731
+    text = [
+        f"K = {K}, d = {D}, {len(IDX)} input dims (d_o = {D - len(IDX)}), α = {ALPHA}, cpu, {threads} thread(s); "
+        f"best of {repeat} (each on a new mixture object, so its set-up is timed); 1-minute load average "
+        f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end (the machine is shared with "
+        "other jobs: absolute times are inflated and noisy, ratios within a run compare).",
+        "", sections[0], "",
+        f"The general model's pair sums are compressed to {pairs.n_values} poles (validated to "
+        f"{pairs.rational_error:.1g} relative; over 10,000 queries the compressed and exact sums agree to "
+        f"{err_compressed:.1g} relative, the bound and the naive per-query path to {err_naive:.1g} over 10 "
+        "queries). The functional call compresses once the mixture's bound has been asked for "
+        f"`COMPRESS_AFTER` = {tp.entropy.epistemic.COMPRESS_AFTER:,} queries in all; measured here, the "
+        f"compression costs {compress_cost * 1e3:.0f} ms and saves {saving * 1e6:.2g} µs per query: "
+        f"break-even {break_even:,.0f} queries.",
+        "", sections[1], "",
+        f"Alg 1 choice on the general model (prepare + `tp.optim.maximize` over the goal box, no refit): "
+        f"{alg1_t * 1e3:.0f} ms, {alg1_n:,} bound evaluations.",
         "",
-        f"General models (random SPD, low-rank + ridge), slowest rate over {general[0] if general else '-'}–"
-        f"{general[-1] if general else '-'} queries: "
-        + ", ".join(f"{name[6:]} {r:.3g}/s" for name, r in general_rates.items())
-        + f" — target ≥ 1e5 at every size: {'met' if min(general_rates.values()) >= 1e5 else 'NOT met'}.",
-        "",
-        f"Targets: ≥ 1e5 queries/s at 10,000 queries — {'met' if met_rate else 'NOT met'} "
-        f"(random SPD: {'met' if random_rate >= 1e5 else 'NOT met'}); "
-        f"≥ 50× the numpy loop — {'met' if met_ratio else 'NOT met'}.",
-        "",
-        f"Agreement: max |fast − numpy loop| = {err_numpy:.2g} over {n_cmp} queries, "
-        f"max |fast − naive torch| = {err_naive:.2g} over {max(naive_n)} queries "
-        f"(random SPD, compressed: {err_random:.2g} relative over {naive_n[0]}, {err_compressed:.2g} "
-        f"relative to the uncompressed sums over {len(x_random)}; low-rank + ridge: {err_lowrank:.2g} "
-        f"relative over {naive_n[0]}); gradients in x: "
-        f"max relative difference to naive torch autograd {err_grad:.2g}.",
-        "", "Time vs number of queries (log-log): `results/conditioning_entropy.png`. "
-        f"Benchmark wall time {time.perf_counter() - start:.0f} s.",
+        f"Targets (issue 29, on one thread): five calls of 2,000 ≥ 1e5 queries/s: {five:.3g}/s — {met(five >= 1e5)}; "
+        f"one call of 10,000 ≥ 1e5/s: {ten:.3g}/s — {met(ten >= 1e5)}; Alg 1 choice ≤ 50 ms: "
+        f"{alg1_t * 1e3:.0f} ms — {met(alg1_t <= 0.05)}."
+        + ("" if threads == 1 else " (This run is not on one thread.)"),
     ]
-    plot(times)
-    write_result("conditioning_entropy", "Conditioning + epistemic entropy bound (benchmark 3)", "\n".join(body))
-
-
-def plot(times: dict[str, dict[int, float]]) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    for (method, ts), marker in zip(times.items(), "os<>D^vxP*"):
-        if ts:
-            ax.loglog(list(ts), [t for t in ts.values()], marker=marker, label=method)
-    ax.set_xlabel("number of queries")
-    ax.set_ylabel("wall time (s)")
-    ax.set_title(f"Epistemic entropy bound, K = {K}, d = {D}, 2-D input")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="upper left", fontsize=7, ncol=2)
-    ax.set_ylim(top=100)
-    fig.tight_layout()
-    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
-    fig.savefig(RESULTS_DIR / "conditioning_entropy.png", dpi=120)
-    plt.close(fig)
+    if acq:
+        text += ["", f"Acquisitions on a fitted `BayesianProMP` ({source}, 300-D weights, M = 30; EE over a "
+                 "10 × 10 goal grid; best of "
+                 f"{max(1, repeat - 1)}, a new fit each):", "",
+                 markdown_table(["step", "wall time (ms)"], [[k, v * 1e3] for k, v in acq.items()])]
+    if ratios:
+        rows = [[label, t1 * 1e3, t2 * 1e3, t2 / t1] for label, (t1, t2) in ratios.items()]
+        text += ["", "One call of 2,000 queries on a new general mixture (set-up included) while a busy-loop "
+                 "process started by this script holds one core, best of "
+                 f"{repeat} (the other jobs on the machine load it too):", "",
+                 markdown_table(["bound", "1 thread (ms)", "2 threads (ms)", "2 / 1"], rows), "",
+                 f"Target two threads ≤ 1.5× one with a core busy: "
+                 f"{met(ratios['single-thread regions'][1] <= 1.5 * ratios['single-thread regions'][0])}."]
+    text += ["", f"numpy loop (per query, gmr / pbdlib style) on the general model: {numpy_rate:.3g} queries/s. "
+             f"Benchmark wall time {time.perf_counter() - start:.0f} s."]
+    name = "conditioning_entropy" if threads == 1 else f"conditioning_entropy_threads{threads}"
+    write_result(name, f"Epistemic entropy bound as users call it (benchmark 3, {threads} thread(s))", "\n".join(text),
+                 command=f"python benchmarks/conditioning_entropy.py --threads {args.threads}")
 
 
 if __name__ == "__main__":

@@ -577,7 +577,7 @@ def test_functional_bound_prepares_each_mixture_once(monkeypatch):
     first = E.epistemic_lower_bound(mix, [1, 4], x)
     second = E.epistemic_lower_bound(mix, [1, 4], x[:2])
     assert len(calls) == 1
-    assert E.prepare_epistemic_lower_bound(mix, torch.tensor([1, 4])) is E.prepare_epistemic_lower_bound(mix, [1, 4])
+    assert E.prepare_epistemic_lower_bound(mix, torch.tensor([1, 4])) is E.prepare_epistemic_lower_bound(mix, (1, 4))
     torch.testing.assert_close(second, first[:2], rtol=0, atol=0)
     naive = E.naive_epistemic_lower_bound(mix, [1, 4], x)
     torch.testing.assert_close(first, naive, rtol=0, atol=1e-8)
@@ -613,3 +613,12 @@ def test_functional_bound_cache_goes_with_its_mixture():
     del mix
     gc.collect()
     assert len(E.epistemic._PREPARED) == n - 1
+
+
+def test_functional_bound_rejects_bad_index_through_the_cache():
+    gen = torch.Generator().manual_seed(34)
+    mix = to_student_t_mixture(random_t_mixture(2, 5, gen))
+    x = torch.zeros(1, 1, dtype=F64)
+    for bad in ([7], [0, 0], "a"):
+        with pytest.raises((ValueError, TypeError), match="idx"):
+            E.epistemic_lower_bound(mix, bad, x)

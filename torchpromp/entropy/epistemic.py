@@ -372,10 +372,11 @@ def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEF
         :meth:`EpistemicLowerBound.on_affine_inputs` returns a new one and leaves it unchanged).
     """
     sources = _mixture_sources(mix)
-    key = (tuple(as_index(idx, sources[2].shape[-1], "idx").tolist()), check_alpha(alpha), _check_eps(eps))
-    try:
+    try:  # the index as given (validated when the bound is built): a hit costs no index checks
+        key = (tuple(idx.tolist() if isinstance(idx, torch.Tensor) else idx), check_alpha(alpha), _check_eps(eps))
         entries = _PREPARED.setdefault(mix, {})
-    except TypeError:  # not weak-referenceable
+        hash(key)
+    except TypeError:  # an index that is no sequence of integers, or a mixture not weak-referenceable
         return EpistemicLowerBound(mix, idx, alpha, eps)
     stamp = tuple((t.data_ptr(), t._version, tuple(t.shape), t.dtype, t.device) for t in sources)
     cached = entries.get(key)
