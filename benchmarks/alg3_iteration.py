@@ -221,7 +221,7 @@ def load_trajectories(n: int, seed: int) -> tuple[torch.Tensor, str]:
 def bound_agreement(W: np.ndarray, seed: int, n_steps: int, n_queries: int = 20) -> float:
     """Max |numpy reference − torchpromp fast bound| of the Alg-1 objective on the same fitted mixture."""
     from torchpromp.distributions import StudentTMixture
-    from torchpromp.entropy import EpistemicLowerBound
+    from torchpromp.entropy import epistemic_lower_bound
 
     A = goal_map(30, n_steps, W.shape[1], 7)
     w, df, loc, scale = affine(sklearn_predictive(sklearn_fit(W, seed)), A)
@@ -230,7 +230,7 @@ def bound_agreement(W: np.ndarray, seed: int, n_steps: int, n_queries: int = 20)
     goals = np.random.default_rng(seed).uniform(*np.array(GOAL_SPACE).T, size=(n_queries, 2))
     idx = np.array([A.shape[0] - 2, A.shape[0] - 1])
     ref = np.array([epistemic_bound((w, df, loc, scale), idx, g) for g in goals])
-    ours = EpistemicLowerBound(mix, idx.tolist())(torch.tensor(goals)).numpy()
+    ours = epistemic_lower_bound(mix, idx.tolist(), torch.tensor(goals)).numpy()
     return float(np.abs(ref - ours).max())
 
 

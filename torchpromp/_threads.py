@@ -4,7 +4,7 @@ On a machine where another process holds a core, every OpenMP / MKL parallel reg
 slowest thread, i.e. for a scheduler time slice (milliseconds) whenever a thread shares its core:
 LAPACK on a few hundred dimensions (an ``eigh`` is thousands of level-2 BLAS regions) and
 element-wise ops of a few hundred thousand numbers then run 3–15× slower with two threads than
-with one (docs/design_choices.md#the-epistemic-bound-prepared-once).
+with one (docs/design_choices.md, 'Threads').
 """
 
 from __future__ import annotations

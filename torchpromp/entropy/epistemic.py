@@ -120,6 +120,13 @@ class EpistemicLowerBound:
         ``COMPRESS_AFTER`` queries in all (3,000, the measured break-even), the call that
         crosses it included; ``True``: now; ``False``: never. Both paths agree to ~1e-12.
 
+    Notes
+    -----
+    Set-up, queries and the pair sums' backward pass run on one intra-op thread (their parallel
+    regions are too small to pay and stall where another process holds a core; see
+    docs/design_choices.md, 'Threads'). Build a bound per model through
+    :func:`prepare_epistemic_lower_bound` to share it with the functional calls.
+
     Raises
     ------
     ValueError
