@@ -40,6 +40,7 @@ _LAZY: dict[str, str] = {
     "trajectory": ".trajectory",
     "viapoints": ".viapoints",
     "demos": ".demos",
+    "datasets": ".datasets",
     "teach": ".teach",
     "optim": ".optim",
     "active": ".active",
