@@ -28,8 +28,10 @@ torch.Size([1, 50, 1])
 from __future__ import annotations
 
 import json
+import math
 import numbers
 import os
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
@@ -39,7 +41,7 @@ import torch
 from ._io import atomic_write
 from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int,
                           check_last_dim)
-from .basis import RBFBasis
+from .basis import RBFBasis, normalised_phases
 from .trajectory import TrajectoryDistribution, TrajectoryMoments
 from .viapoints import ViaPoint, condition_linear, stack_via_points
 
@@ -71,6 +73,23 @@ def _time_list(time: Any) -> list:
     except TypeError:
         raise TypeError(f"time must be an integer step index or a sequence of them; got "
                         f"{type(time).__name__}") from None
+
+
+def _warn_phase_units() -> None:
+    warnings.warn("derivatives are per unit of phase (the whole movement = 1), not per second: the "
+                  "model was fitted without time stamps; fit with times=… or pass a duration",
+                  UserWarning, stacklevel=3)
+
+
+def _warn_if_milliseconds(times: Sequence[torch.Tensor]) -> None:
+    """Warn where time stamps look like milliseconds: a span over 1000 in integer steps."""
+    for i, t in enumerate(times):
+        span = float(t[-1] - t[0])
+        if span > 1000 and bool((t == t.round()).all()):
+            warnings.warn(f"times[{i}] spans {span:g} in integer steps: it looks like milliseconds, "
+                          f"but durations_ and derivatives take the stamps as seconds (velocities "
+                          f"would be 1000x too small); pass times / 1000", UserWarning, stacklevel=3)
+            return
 
 
 def paper_n_components(n_demos: int, max_components: int = 5) -> int:
@@ -160,7 +179,8 @@ class BayesianProMP:
     basis:
         The :class:`RBFBasis` shared by all state dimensions.
     blocks:
-        Ordered mapping ``name -> number of state dimensions``; the state of a trajectory is the
+        Ordered mapping ``name -> number of state dimensions`` (or a list of ``(name, size)``
+        pairs, or a list of names, one dim each: ``["x", "y"]``); the state of a trajectory is the
         concatenation of the blocks in this order. Without it the paper's
         ``{"robot": 7, "object": 3}`` is assumed, and fitting data of any other width raises a
         ``ValueError`` asking for blocks.
@@ -186,6 +206,12 @@ class BayesianProMP:
         Its posterior predictive :class:`~torchpromp.distributions.StudentTMixture` over all ``D·M`` weights.
     n_components_:
         Number of components used.
+    durations_: (N,) or None
+        Each demo's duration (the span of its time stamps) when fitted with ``times``.
+    residual_variance_: float or None
+        Mean squared residual of the demos' least-squares fits (squared data units), per sample
+        and dim; the default observation noise of :meth:`log_likelihood`. ``None`` after
+        :meth:`fit_weights`.
     """
 
     def __init__(self, basis: RBFBasis, blocks: Mapping[str, int] | Sequence[tuple[str, int]] | None = None,
@@ -195,6 +221,10 @@ class BayesianProMP:
             raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
         self._blocks_given = blocks is not None
         if blocks is not None and not isinstance(blocks, Mapping):
+            if isinstance(blocks, str):
+                raise TypeError(f"blocks must be a mapping name -> size, a list of (name, size) "
+                                f"pairs or a list of names (one dim each); got the string {blocks!r}")
+            blocks = [(item, 1) if isinstance(item, str) else item for item in blocks]
             names = [item[0] if isinstance(item, (tuple, list)) and len(item) == 2 else item for item in blocks]
             repeated = sorted({str(n) for n in names if names.count(n) > 1})
             if repeated:
@@ -295,7 +325,7 @@ class BayesianProMP:
             Naming the demo's index for a demo with NaN, fewer than 2 samples, the wrong width or
             non-increasing time stamps.
         """
-        self._check_width(trajectories)
+        self._check_layout(trajectories, times)
         if times is None and not self._is_recorded(trajectories):
             weights = self.basis.fit(self._check_trajectories(trajectories))
             durations = None
@@ -308,8 +338,13 @@ class BayesianProMP:
             spans = [as_float_tensor(t, "times") for t in times] if times is not None else None
             durations = None if spans is None else torch.tensor(
                 [float(t[-1] - t[0]) for t in spans], dtype=self.basis.dtype)
+            if spans is not None:
+                _warn_if_milliseconds(spans)
         self.fit_weights(weights)
         self.durations_ = durations
+        squares = [(self.basis.trajectory_at(w, p) - v).square()
+                   for w, (v, p, _) in zip(weights, self._recorded(trajectories, times))]
+        self.residual_variance_ = float(sum(q.sum() for q in squares) / sum(q.numel() for q in squares))
         return self
 
     def _is_recorded(self, trajectories: Any) -> bool:
@@ -320,20 +355,32 @@ class BayesianProMP:
                   for t in trajectories}
         return len(shapes) > 1 or any(len(sh) == 2 and sh[0] != self.basis.n_steps for sh in shapes)
 
-    def _check_width(self, trajectories: Any) -> None:
-        """Without blocks, only the paper's 10-wide state is assumed: ask for blocks otherwise."""
-        if self._blocks_given:
-            return
-        listed = isinstance(trajectories, (list, tuple)) and trajectories
-        first = trajectories[0] if listed else trajectories
-        shape = getattr(first, "shape", None)
-        if shape is not None and len(shape) >= 1 and shape[-1] != self.n_dims:
-            raise ValueError(f"blocks were not given, and the default (the paper's robot 7 + "
-                             f"object 3, D = 10 "
-                             f"state dimensions) does not match the data's {shape[-1]}: pass "
-                             f"blocks={{name: n_dims, ...}} in state order, e.g. "
-                             f"blocks={{'state': {shape[-1]}}}, "
-                             f"or load named columns with torchpromp.demos")
+    def _check_layout(self, trajectories: Any, times: Sequence[Any] | None = None) -> None:
+        """Each demo ``(T_i, D)`` with ``D = n_dims``: a transposed ``(D, T_i)`` demo gets a hint,
+        and without blocks only the paper's 10-wide state is assumed."""
+        if isinstance(trajectories, (list, tuple)):
+            shapes = [tuple(getattr(t, "shape", None) or np.shape(t)) for t in trajectories]
+        else:
+            shape = tuple(getattr(trajectories, "shape", None) or np.shape(trajectories))
+            shapes = [shape[1:]] * shape[0] if len(shape) == 3 else []
+        D = self.n_dims
+        for i, shape in enumerate(shapes):
+            if len(shape) != 2 or shape[1] == D:
+                continue
+            n_stamps = None if times is None or i >= len(times) else len(times[i])
+            if shape[0] == D and n_stamps in (None, shape[1]):
+                raise ValueError(
+                    f"trajectories[{i}] has shape {shape}: it looks like (D, T) layout, {D} state "
+                    f"dims in rows and {shape[1]} samples in columns; pass each demo as (T, D), "
+                    f"e.g. [demo.T for demo in demos]")
+            if not self._blocks_given:
+                raise ValueError(f"blocks were not given, and the default (the paper's robot 7 + "
+                                 f"object 3, D = 10 state dimensions) does not match the data's "
+                                 f"{shape[1]}: pass blocks={{name: n_dims, ...}} in state order, "
+                                 f"e.g. blocks={{'state': {shape[1]}}}, or load named columns "
+                                 f"with torchpromp.demos")
+            raise ValueError(f"trajectories[{i}] must have shape (T_i, D = {D}) (blocks "
+                             f"{self.blocks}); got {shape}")
 
     @property
     def duration_(self) -> float | None:
@@ -408,6 +455,7 @@ class BayesianProMP:
         self.n_components_ = bgmm.n_components
         self.predictive_ = bgmm.predictive()
         self.durations_ = None
+        self.residual_variance_ = None
         self._joint_cache = {}
 
     def _check_fitted(self) -> None:
@@ -554,10 +602,14 @@ class BayesianProMP:
         """Mean ``(n, D)`` and covariance ``(n, D, D)`` of ``q``, ``q̇`` or ``q̈`` at phases.
 
         ``phase (n,)`` in ``[0, 1]``; ``duration`` (s) makes derivatives per second; it defaults
-        to :attr:`duration_` when the model was fitted with time stamps. See
-        :meth:`TrajectoryDistribution.moments`.
+        to :attr:`duration_` when the model was fitted with time stamps. A model fitted without
+        time stamps and given no ``duration`` gives derivatives per unit of phase (the whole
+        movement is one unit): a ``UserWarning`` says so, and the result's ``units`` reads
+        ``"data units per unit phase"``. See :meth:`TrajectoryDistribution.moments`.
         """
         duration = self.duration_ if duration is None else duration
+        if derivative and duration is None:
+            _warn_phase_units()
         dist = self.trajectory_distribution()
         return dist.moments(phase, derivative, duration, block, min_weight)
 
@@ -644,6 +696,150 @@ class BayesianProMP:
             raise ValueError(f"goals must have shape (n, {q}) (dims {dims} of block {block!r}); "
                              f"got {tuple(g.shape)}")
         return self.map_trajectory(g, time, block, dims, output)
+
+    # ------------------------------------------------------------------ recorded trajectories
+    def _recorded(self, trajectories: Any, times: Sequence[Any] | None,
+                  ) -> list[tuple[torch.Tensor, torch.Tensor, float | None]]:
+        """Each demo as ``(values (T_i, D), phases (T_i,), duration or None)``, by the rule of :meth:`fit`."""
+        if isinstance(trajectories, (torch.Tensor, np.ndarray)) and trajectories.ndim == 2:
+            trajectories = [trajectories]
+            times = None if times is None else [times]
+        self._check_layout(trajectories, times)
+        demos = list(trajectories)
+        if times is not None and len(times) != len(demos):
+            raise ValueError(f"times must be None or hold one array per demo ({len(demos)}); got "
+                             f"{len(times)}")
+        out = []
+        for i, demo in enumerate(demos):
+            values = as_float_tensor(demo, f"trajectories[{i}]", dtype=self.basis.dtype,
+                                     device=self.basis.device)
+            if values.dim() != 2 or values.shape[-1] != self.n_dims or values.shape[0] < 2:
+                raise ValueError(f"trajectories[{i}] must have shape (T_i >= 2, D = {self.n_dims}); "
+                                 f"got {tuple(values.shape)}")
+            check_finite(values, f"trajectories[{i}]")
+            if times is None:
+                phase, duration = torch.linspace(0.0, 1.0, values.shape[0], dtype=values.dtype), None
+            else:
+                stamps = as_float_tensor(times[i], f"times[{i}]", dtype=DEFAULT_DTYPE)
+                phase = normalised_phases(stamps, f"times[{i}]").to(values.dtype)
+                if phase.numel() != values.shape[0]:
+                    raise ValueError(f"times[{i}] has {phase.numel()} stamps but trajectories[{i}] "
+                                     f"has {values.shape[0]} samples")
+                duration = float(stamps[-1] - stamps[0])
+            out.append((values, phase.to(values.device), duration))
+        return out
+
+    def _noise(self, noise: float | None) -> float:
+        if noise is None:
+            noise = getattr(self, "residual_variance_", None)
+            if noise is None:
+                raise ValueError("noise=None uses residual_variance_, which only a fit(trajectories) "
+                                 "sets; pass noise=<observation variance in squared data units>")
+        if not (isinstance(noise, numbers.Real) and math.isfinite(noise) and noise >= 0):
+            raise ValueError(f"noise must be a finite variance >= 0 (squared data units) or None; "
+                             f"got {noise!r}")
+        return float(noise)
+
+    def log_likelihood(self, trajectories: Any, times: Sequence[Any] | None = None,
+                       noise: float | None = None, per_step: bool = False) -> torch.Tensor:
+        r"""Log density of recorded trajectories under the model, one value per demo.
+
+        Demo ``i`` (``T_i`` samples of ``D`` dims, flattened step-major to ``y_i (T_i·D,)``) is
+        placed at its phases ``s_i`` by the rule of :meth:`fit` (its own time stamps normalised
+        by its start and end; without ``times``, ``T_i`` phases spread evenly over ``[0, 1]``).
+        With ``Ψ_i = basis.phase_map(s_i, all dims)`` ``(T_i·D, D·M)`` the density is the
+        posterior predictive Student-t mixture over the weights pushed through the basis, plus
+        observation noise in each component's scale:
+
+        ``p(y_i) = Σ_k π_k t(y_i | Ψ_i m_k, Ψ_i S_k Ψ_iᵀ + noise·I, ν_k)``
+
+        (``π_k, m_k, S_k, ν_k`` of :attr:`predictive_`; the noise shares the component's t mixing
+        variable, as in :meth:`StudentTMixture.affine`). It is a density in data units: it
+        changes by ``-T_i·D·log c`` when the data are scaled by ``c``.
+
+        Parameters
+        ----------
+        trajectories:
+            ``N`` demos ``(T_i, D)`` (a list, or an array ``(N, T, D)``), or one ``(T, D)``.
+        times:
+            ``None`` or ``N`` arrays ``(T_i,)`` of strictly increasing time stamps.
+        noise:
+            Observation variance (squared data units) added to every sample and dim; ``None``
+            (default) uses :attr:`residual_variance_`, the least-squares residual of the demos
+            the model was fitted to. ``0`` is allowed only where ``Ψ_i S_k Ψ_iᵀ`` is full rank
+            (``T_i <= M`` samples).
+        per_step:
+            Divide each demo's value by its number of samples ``T_i`` (nats per time step).
+
+        Returns
+        -------
+        torch.Tensor: (N,)
+        """
+        self._check_fitted()
+        noise = self._noise(noise)
+        out = []
+        for i, (values, phase, _) in enumerate(self._recorded(trajectories, times)):
+            if noise == 0 and values.shape[0] > self.basis.n_basis:
+                raise ValueError(f"trajectories[{i}] has {values.shape[0]} samples, more than the "
+                                 f"{self.basis.n_basis} basis functions: without noise its density "
+                                 f"is singular; pass noise > 0 (or None for residual_variance_)")
+            value = self.trajectory_distribution().log_prob_trajectory(values, phase, noise)
+            out.append(value / values.shape[0] if per_step else value)
+        return torch.stack(out)
+
+    def score(self, trajectories: Any, times: Sequence[Any] | None = None,
+              noise: float | None = None) -> float:
+        """Mean over the demos of :meth:`log_likelihood` (scikit-learn's ``score`` convention)."""
+        return float(self.log_likelihood(trajectories, times, noise).mean())
+
+    def reconstruct(self, trajectories: Any, times: Sequence[Any] | None = None,
+                    derivative: int = 0) -> list[torch.Tensor]:
+        """Each demo's least-squares ProMP fit evaluated at its own samples.
+
+        The weights are those :meth:`fit` computes (:meth:`RBFBasis.fit_demos`, phases by the
+        same rule); a demo that lies in the span of the basis is returned unchanged.
+
+        Parameters
+        ----------
+        trajectories, times:
+            As in :meth:`log_likelihood`.
+        derivative:
+            0 (positions), 1 or 2: per second of the demo's own duration with ``times``, per unit
+            phase without (a ``UserWarning`` says so).
+
+        Returns
+        -------
+        list of torch.Tensor: (T_i, D)
+        """
+        demos = self._recorded(trajectories, times)
+        if derivative and times is None:
+            _warn_phase_units()
+        weights = self.basis.fit_demos([v for v, _, _ in demos], [s for _, s, _ in demos])
+        return [self.basis.trajectory_at(w, s, derivative, d)
+                for w, (_, s, d) in zip(weights, demos)]
+
+    def sample_trajectories(self, n: int, times: Any = None, derivative: int = 0,
+                            generator: torch.Generator | None = None) -> torch.Tensor:
+        """Trajectories ``(n, T, D)`` drawn from the predictive, at the given time stamps.
+
+        ``times (T,)`` are the stamps of the movement to draw, by the rule of :meth:`fit`: phases
+        from its own start and end, derivatives per second of its duration
+        ``times[-1] - times[0]``. ``None`` gives the basis's ``n_steps`` evenly spaced phases and
+        derivatives per second of :attr:`duration_` (per unit phase, with a ``UserWarning``, for
+        a model fitted without times). Reproducible with ``generator``.
+        """
+        self._check_fitted()
+        if times is None:
+            phase = torch.linspace(0.0, 1.0, self.basis.n_steps, dtype=self.basis.dtype)
+            duration = self.duration_
+            if derivative and duration is None:
+                _warn_phase_units()
+        else:
+            stamps = as_float_tensor(times, "times", dtype=DEFAULT_DTYPE)
+            phase = normalised_phases(stamps, "times").to(self.basis.dtype)
+            duration = float(stamps[-1] - stamps[0])
+        return self.trajectory_distribution().sample_trajectories(n, phase, derivative, duration,
+                                                                 generator)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:

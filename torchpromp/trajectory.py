@@ -29,6 +29,7 @@ from ._shapes import broadcast_shapes
 from ._validation import as_index, check_int
 from .basis import Derivative, RBFBasis
 from .distributions import StudentTMixture
+from .distributions.student_t import student_t_log_density
 
 __all__ = ["TrajectoryDistribution", "TrajectoryMoments"]
 
@@ -64,6 +65,16 @@ class TrajectoryMoments:
     infinite_components: torch.Tensor
     derivative: int
     duration: float | None
+
+    @property
+    def units(self) -> str:
+        """What ``mean`` is measured in: ``"data units"`` for positions; for derivatives per
+        second (``duration`` known) or per unit phase (the whole movement is one unit)."""
+        if self.derivative == 0:
+            return "data units"
+        power = "" if self.derivative == 1 else "²"
+        per = "second" if self.duration is not None else "unit phase"
+        return f"data units per {per}{power}"
 
     @property
     def std(self) -> torch.Tensor:
@@ -202,6 +213,54 @@ class TrajectoryDistribution:
         return self.basis.trajectory_at(
             self.sample_weights(n, generator), phase, derivative, duration
         )
+
+    def log_prob_trajectory(
+        self,
+        values: torch.Tensor,
+        phase: Any,
+        noise: float = 0.0,
+        derivative: Derivative = 0,
+        duration: float | None = None,
+    ) -> torch.Tensor:
+        r"""Log density of observed trajectories ``values (..., n, D)`` at the phases ``(n,)``.
+
+        With ``Ψ = basis.phase_map(phase, all dims)`` ``(n·D, D·M)`` and ``y`` the values
+        flattened step-major ``(..., n·D)``: the mixture over the weights pushed through ``Ψ``
+        plus ``noise·I`` in every component's scale,
+        ``Σ_k π_k t(y | Ψ w̄_k, Ψ B S_k Bᵀ Ψᵀ + noise·I, ν_k)`` (``w̄_k = offset + B m_k``).
+        ``Ψ B S Bᵀ Ψᵀ`` must be full rank where ``noise = 0``. With ``noise > 0`` the
+        ``n·D``-dimensional scale is never formed: with ``U = Ψ B L_k`` (``L_k L_kᵀ = S_k``, ``q``
+        columns), ``log|C| = (n·D - q) log noise + log|noise·I + UᵀU|`` and
+        ``rᵀ C⁻¹ r = (rᵀr - rᵀU (noise·I + UᵀU)⁻¹ Uᵀr) / noise`` (Woodbury), so the cost is
+        linear in ``n``.
+        """
+        if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
+            raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
+        rows = self.basis.phase_map(phase, torch.arange(self.n_dims), self.n_dims, derivative,
+                                    duration)
+        if values.shape[-2:] != (rows.shape[0] // self.n_dims, self.n_dims):
+            raise ValueError(
+                f"values must have shape (..., n = {rows.shape[0] // self.n_dims}, D = "
+                f"{self.n_dims}) (one row per phase); got {tuple(values.shape)}"
+            )
+        G, off = self._map(rows)
+        y = values.flatten(-2)
+        if noise == 0:
+            return self.mixture.affine(G, off, noise=noise).log_prob(y)
+        mix = self.mixture
+        loc = mix.loc @ G.mT  # (..., K, p)
+        if off is not None:
+            loc = loc + off.unsqueeze(-2)
+        r = y.unsqueeze(-2) - loc
+        U = G @ mix.scale_tril  # (..., K, p, q)
+        p, q = U.shape[-2], U.shape[-1]
+        eye = torch.eye(q, dtype=U.dtype, device=U.device)
+        inner = torch.linalg.cholesky(noise * eye + U.mT @ U)
+        proj = torch.linalg.solve_triangular(inner, (U.mT @ r.unsqueeze(-1)), upper=False)
+        maha = ((r.square().sum(-1) - proj.squeeze(-1).square().sum(-1)) / noise).clamp_min(0.0)
+        half_logdet = 0.5 * (p - q) * math.log(noise) + inner.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+        log_comp = student_t_log_density(mix.df, maha, half_logdet, p)
+        return torch.logsumexp(mix.log_weights + log_comp, -1)
 
     def weights_mixture(self, block: str | None = None, jitter: float = 0.0) -> StudentTMixture:
         """The t-mixture over the weights of ``block`` (``None``: all), batch ``(...)``.
