@@ -370,17 +370,18 @@ class BayesianProMP:
             n_stamps = None if times is None or i >= len(times) else len(times[i])
             if shape[0] == D and n_stamps in (None, shape[1]):
                 raise ValueError(
-                    f"trajectories[{i}] has shape {shape}: it looks like (D, T) layout, {D} state "
+                    f"demos[{i}] has shape {shape}: it looks like (D, T) layout, {D} state "
                     f"dims in rows and {shape[1]} samples in columns; pass each demo as (T, D), "
                     f"e.g. [demo.T for demo in demos]")
-            if not self._blocks_given:
+            if not self._blocks_given and i == 0:
                 raise ValueError(f"blocks were not given, and the default (the paper's robot 7 + "
                                  f"object 3, D = 10 state dimensions) does not match the data's "
                                  f"{shape[1]}: pass blocks={{name: n_dims, ...}} in state order, "
                                  f"e.g. blocks={{'state': {shape[1]}}}, or load named columns "
                                  f"with torchpromp.demos")
-            raise ValueError(f"trajectories[{i}] must have shape (T_i, D = {D}) (blocks "
-                             f"{self.blocks}); got {shape}")
+            raise ValueError(f"demos[{i}] has {shape[1]} columns, but the blocks "
+                             f"{self.blocks} have D = {D} state dims; every demo needs shape "
+                             f"(T_i, {D})")
 
     @property
     def duration_(self) -> float | None:
@@ -623,8 +624,10 @@ class BayesianProMP:
             :class:`~torchpromp.viapoints.ViaPoint` s; their ``value`` s may carry a common leading
             batch of value sets ``(...)``.
         duration:
-            Seconds for via points given by ``time`` or velocity / acceleration via points
-            (default :attr:`duration_`).
+            Duration (s) of the movement being conditioned: via points given by ``time`` are in
+            its own clock (``phase = time / duration``), velocity / acceleration via points are
+            per second of it. Default :attr:`duration_` (the mean of the demos' durations); to
+            condition on a particular demo's own times, pass that demo's duration.
 
         Returns
         -------

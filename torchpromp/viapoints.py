@@ -39,8 +39,12 @@ __all__ = ["ViaPoint", "condition_linear"]
 class ViaPoint:
     """A desired value of some state dimensions of one block at one instant.
 
-    Give exactly one of ``phase`` (in ``[0, 1]``), ``time`` (seconds from the start; needs a
-    duration) or ``step`` (an index of the basis's step grid, ``-1`` the last).
+    Give exactly one of ``phase`` (in ``[0, 1]``), ``time`` or ``step`` (an index of the basis's
+    step grid, ``-1`` the last). A ``time`` is seconds from the start of the movement being
+    conditioned, in its own clock: ``phase = time / duration`` with that movement's duration
+    (:meth:`~torchpromp.BayesianProMP.condition_on_via_points`'s ``duration=``, by default the
+    mean of the demos' durations), so a demo's own end is ``time = its duration`` with
+    ``duration = its duration`` — or simply ``phase=1``.
 
     Parameters
     ----------
@@ -83,6 +87,13 @@ class ViaPoint:
                     "with time stamps in seconds"
                 )
             phase = float(self.time) / float(duration)
+            if math.isfinite(phase) and not 0.0 <= phase <= 1.0:
+                raise ValueError(
+                    f"ViaPoint time {float(self.time):g} s lies outside the movement [0, "
+                    f"{float(duration):g} s]: a time is read in the conditioned movement's own "
+                    f"clock, phase = time / duration; pass that movement's duration (e.g. "
+                    f"condition_on_via_points(..., duration=<its duration>)) or give phase="
+                )
         else:
             step = int(self.step)
             if not -n_steps <= step < n_steps:
