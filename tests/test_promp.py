@@ -245,3 +245,164 @@ def test_warm_start_refit_continues_from_the_previous_fit():
     sk.fit(W)
     ref = tp.BayesianGMM.from_sklearn(sk).predictive().log_prob(model.weights_)
     torch.testing.assert_close(model.predictive_.log_prob(model.weights_), ref, rtol=1e-8, atol=0)
+
+
+# ----------------------------------------------------------------------------- recorded trajectories
+def recorded(n=8, seed=0, noise=0.02):
+    """``n`` 2-D demos of 6–14 samples at irregular stamps (0.8–1.6 s): a two-style family."""
+    rng = np.random.default_rng(seed)
+    trajs, times = [], []
+    for i in range(n):
+        stamps = np.sort(rng.uniform(0, 1, rng.integers(6, 15)))
+        stamps = (stamps - stamps[0]) / (stamps[-1] - stamps[0]) * rng.uniform(0.8, 1.6)
+        s = stamps / stamps[-1]
+        a = 1.0 + 0.3 * rng.standard_normal() + (2.0 if i % 2 else 0.0)
+        trajs.append(np.stack([a * s, np.sin(3 * s) + 0.5 * a], -1) + noise * rng.standard_normal((len(s), 2)))
+        times.append(stamps)
+    return trajs, times
+
+
+@pytest.fixture(scope="module")
+def recorded_model():
+    trajs, times = recorded()
+    model = BayesianProMP(tp.RBFBasis(5, 30), blocks={"xy": 2}, n_components=2).fit(trajs, times)
+    return model, trajs, times
+
+
+def reference_log_likelihood(model, traj, stamps, noise):
+    """scipy multivariate_t densities of the hand-assembled mixture Σ π_k t(Ψ m_k, Ψ S_k Ψᵀ + noise I, ν_k)."""
+    pi, df, loc, S = components(model.predictive_)
+    s = (stamps - stamps[0]) / (stamps[-1] - stamps[0])
+    Phi = model.basis.evaluate(torch.as_tensor(s)).numpy()  # (T, M)
+    D = traj.shape[1]
+    Psi = np.kron(np.eye(D), Phi)  # rows dimension-major: (dim j, step t)
+    y = traj.T.reshape(-1)
+    terms = [np.log(pi[k]) + stats.multivariate_t(Psi @ loc[k], Psi @ S[k] @ Psi.T + noise * np.eye(len(y)),
+                                                  df=df[k]).logpdf(y) for k in range(len(pi))]
+    return logsumexp(terms)
+
+
+def test_log_likelihood_is_the_predictive_pushed_through_the_basis_plus_noise(recorded_model):
+    model, trajs, times = recorded_model
+    for noise in (0.01, 1e-4):
+        ll = model.log_likelihood(trajs[:4], times[:4], noise=noise)
+        ref = [reference_log_likelihood(model, tr, st, noise) for tr, st in zip(trajs[:4], times[:4])]
+        np.testing.assert_allclose(ll.numpy(), ref, rtol=1e-9, atol=1e-8)
+        per_step = model.log_likelihood(trajs[:4], times[:4], noise=noise, per_step=True)
+        np.testing.assert_allclose(per_step.numpy(), np.array(ref) / [len(t) for t in times[:4]], rtol=1e-9)
+    # without times: the samples spread evenly over [0, 1], as in fit
+    np.testing.assert_allclose(model.log_likelihood(trajs[:2], noise=0.01).numpy(),
+                               [reference_log_likelihood(model, tr, np.linspace(0, 1, len(tr)), 0.01)
+                                for tr in trajs[:2]], rtol=1e-9)
+    # noise = 0 is a proper density where T_i <= M (the mapped scale is full rank)
+    short = [trajs[0][:4]]
+    np.testing.assert_allclose(model.log_likelihood(short, [times[0][:4]], noise=0.0).numpy(),
+                               [reference_log_likelihood(model, short[0], times[0][:4], 0.0)], rtol=1e-9)
+    with pytest.raises(ValueError, match="pass noise > 0"):
+        model.log_likelihood(trajs, times, noise=0.0)
+    with pytest.raises(ValueError, match="noise must be a finite variance"):
+        model.log_likelihood(trajs, times, noise=-1.0)
+
+
+def test_default_noise_is_the_least_squares_residual_and_score_the_mean(recorded_model):
+    model, trajs, times = recorded_model
+    residuals = []
+    for tr, st in zip(trajs, times):  # numpy least squares at each demo's own phases
+        Phi = model.basis.evaluate(torch.as_tensor((st - st[0]) / (st[-1] - st[0]))).numpy()
+        W = np.linalg.lstsq(Phi, tr, rcond=None)[0]
+        residuals.append((Phi @ W - tr).ravel())
+    expected = np.mean(np.concatenate(residuals) ** 2)
+    assert model.residual_variance_ == pytest.approx(expected, rel=1e-6)
+    ll = model.log_likelihood(trajs, times)
+    torch.testing.assert_close(ll, model.log_likelihood(trajs, times, noise=expected), rtol=1e-6, atol=0)
+    assert model.score(trajs, times) == pytest.approx(float(ll.mean()), rel=1e-12)
+    bare = BayesianProMP(model.basis, blocks={"xy": 2}, n_components=1).fit_weights(model.weights_)
+    assert bare.residual_variance_ is None
+    with pytest.raises(ValueError, match="residual_variance_"):
+        bare.log_likelihood(trajs, times)
+
+
+def test_reconstruct_returns_a_trajectory_in_the_basis_span_unchanged(recorded_model):
+    model, _, _ = recorded_model
+    rng = np.random.default_rng(3)
+    stamps = np.cumsum(rng.uniform(0.01, 0.05, 40))
+    s = (stamps - stamps[0]) / (stamps[-1] - stamps[0])
+    W = rng.standard_normal((5, 2))
+    traj = model.basis.evaluate(torch.as_tensor(s)).numpy() @ W  # in the span of the basis
+    (back,) = model.reconstruct([traj], [stamps])
+    np.testing.assert_allclose(back.numpy(), traj, atol=1e-7)
+    # velocity per second of the demo's own duration: dΦ/ds / duration
+    (vel,) = model.reconstruct([traj], [stamps], derivative=1)
+    dPhi = model.basis.evaluate(torch.as_tensor(s), derivative=1).numpy()  # per unit phase
+    np.testing.assert_allclose(vel.numpy(), dPhi @ W / (stamps[-1] - stamps[0]), atol=1e-6)
+    with pytest.warns(UserWarning, match="per unit of phase"):
+        model.reconstruct([traj], derivative=1)
+
+
+def test_sample_trajectories_at_times_match_the_moments(recorded_model):
+    model, _, times = recorded_model
+    stamps = times[0]
+    g = torch.Generator().manual_seed(0)
+    draws = model.sample_trajectories(40000, stamps, generator=g)
+    assert draws.shape == (40000, len(stamps), 2)
+    s = torch.as_tensor((stamps - stamps[0]) / (stamps[-1] - stamps[0]))
+    mom = model.trajectory_moments(s)
+    se = mom.std / np.sqrt(40000)
+    assert ((draws.mean(0) - mom.mean).abs() < 5 * se + 1e-12).all()
+    np.testing.assert_allclose(draws.var(0).numpy(), mom.std.square().numpy(), rtol=0.1)
+    # the same draws' velocities: finite differences of positions, per second of the stamps
+    fine = np.linspace(0, stamps[-1], 2001)
+    pos = model.sample_trajectories(3, fine, generator=torch.Generator().manual_seed(1))
+    vel = model.sample_trajectories(3, fine, derivative=1, generator=torch.Generator().manual_seed(1))
+    fd = (pos[:, 2:] - pos[:, :-2]) / torch.as_tensor(fine[2:] - fine[:-2])[:, None]
+    torch.testing.assert_close(vel[:, 1:-1], fd, rtol=1e-3, atol=1e-3)
+
+
+def test_layout_mistakes_are_explained():
+    trajs, times = recorded(n=4)
+    basis = tp.RBFBasis(5, 30)
+    model = BayesianProMP(basis, blocks={"xy": 2})
+    with pytest.raises(ValueError, match=r"looks like \(D, T\) layout.*demo\.T"):
+        model.fit([t.T for t in trajs])
+    with pytest.raises(ValueError, match=r"looks like \(D, T\) layout"):
+        model.fit(np.stack([t[:6].T for t in trajs]))
+    with pytest.raises(ValueError, match=r"looks like \(D, T\) layout"):
+        BayesianProMP(basis).fit([np.zeros((10, 50)) for _ in range(3)])
+    # a list of names is one dim each
+    named = BayesianProMP(basis, blocks=["x", "y"], n_components=1).fit(trajs, times)
+    assert named.blocks == {"x": 1, "y": 1}
+    torch.testing.assert_close(named.weights_, BayesianProMP(basis, blocks={"xy": 2}, n_components=1)
+                               .fit(trajs, times).weights_)
+    assert BayesianProMP(basis, blocks=["x", ("y", 2)]).blocks == {"x": 1, "y": 2}
+    with pytest.raises(TypeError, match="list of names"):
+        BayesianProMP(basis, blocks="xy")
+    # stamps in milliseconds
+    with pytest.warns(UserWarning, match="milliseconds"):
+        BayesianProMP(basis, blocks={"xy": 2}, n_components=1).fit(
+            trajs, [np.round(t * 1000) + np.arange(len(t)) for t in times])
+
+
+def test_derivative_units_are_named(recorded_model):
+    model, trajs, times = recorded_model
+    s = torch.linspace(0, 1, 3, dtype=torch.float64)
+    assert model.trajectory_moments(s, 1).units == "data units per second"
+    assert model.trajectory_moments(s).units == "data units"
+    phase_model = BayesianProMP(model.basis, blocks={"xy": 2}, n_components=1).fit(trajs)
+    with pytest.warns(UserWarning, match="per unit of phase"):
+        mom = phase_model.trajectory_moments(s, 2)
+    assert mom.units == "data units per unit phase²"
+
+
+def test_via_point_time_is_in_the_conditioned_movements_clock(recorded_model):
+    model, trajs, times = recorded_model
+    longest = int(np.argmax([t[-1] for t in times]))
+    end = float(times[longest][-1])
+    assert end > model.duration_
+    vp = tp.ViaPoint("xy", trajs[longest][-1], time=end)
+    with pytest.raises(ValueError, match=r"outside the movement.*duration="):
+        model.condition_on_via_points([vp])
+    cond = model.condition_on_via_points([vp], duration=end)
+    by_phase = model.condition_on_via_points([tp.ViaPoint("xy", trajs[longest][-1], phase=1.0)])
+    torch.testing.assert_close(cond.moments(torch.tensor([1.0])).mean[0],
+                               torch.as_tensor(trajs[longest][-1]))
+    torch.testing.assert_close(cond.mean_weights, by_phase.mean_weights)
