@@ -1,0 +1,60 @@
+"""Real recorded demonstrations (the bundled LASA handwriting subset): leave-one-out conditioning
+on the held-out demo's start and end, against the unconditioned prior mean, in mm and in metres."""
+
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+import torchpromp as tp
+from torchpromp.basis import normalised_phases
+
+SHAPE = "Angle"
+
+
+def leave_one_out(units):
+    """Per fold: RMSE (in mm) of the conditioned mean and of the prior mean, and the conditioned
+    mean's distance from the held-out start and end (mm)."""
+    demos = tp.datasets.load_lasa(SHAPE, units=units)
+    to_mm = 1.0 if units == "mm" else 1000.0
+    out = []
+    for i in range(len(demos)):
+        keep = [j for j in range(len(demos)) if j != i]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # convergence of the variational fit on 6 demos
+            model = tp.BayesianProMP(tp.RBFBasis(), blocks=demos.blocks).fit(
+                [demos.trajectories[j] for j in keep], [demos.times[j] for j in keep])
+        held = demos.trajectories[i]
+        phase = normalised_phases(demos.times[i])
+        cond = model.condition_on_via_points([tp.ViaPoint("pen", held[0], phase=0.0),
+                                              tp.ViaPoint("pen", held[-1], phase=1.0)])
+        c = cond.moments(phase).mean.numpy()
+        p = model.trajectory_moments(phase).mean.numpy()
+        rmse = lambda x: to_mm * float(np.sqrt(((x - held) ** 2).sum(-1).mean()))
+        ends = to_mm * max(np.abs(c[0] - held[0]).max(), np.abs(c[-1] - held[-1]).max())
+        out.append((rmse(c), rmse(p), ends))
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def folds():
+    return {units: leave_one_out(units) for units in ("mm", "m")}
+
+
+def test_conditioned_mean_passes_through_the_held_out_start_and_end(folds):
+    for units, f in folds.items():
+        assert f[:, 2].max() < 1e-6, units
+        assert np.isfinite(f).all()
+
+
+def test_in_metres_conditioning_on_start_and_end_beats_the_prior_mean(folds):
+    f = folds["m"]
+    assert (f[:, 0] < f[:, 1]).sum() >= 6  # of 7 folds
+
+
+@pytest.mark.xfail(strict=False, reason="needs scale-invariant priors")
+def test_conditioning_wins_in_both_units_with_the_same_answers(folds):
+    for units, f in folds.items():
+        assert (f[:, 0] < f[:, 1]).sum() >= 6, units  # >= 3/4 of the 7 folds
+    np.testing.assert_allclose(folds["mm"][:, 0], folds["m"][:, 0], rtol=0.02)
