@@ -58,6 +58,7 @@ nav:
       - Active imitation on the Panda: notebooks/03_active_imitation_panda.ipynb
       - Gradient vs TPE: notebooks/04_gradient_vs_tpe.ipynb
       - Your own demonstrations: notebooks/06_your_own_demonstrations.ipynb
+      - Real recorded demonstrations: notebooks/07_real_demonstrations.ipynb
   - API reference:
       - Basis: api/basis.md
       - Distributions: api/distributions.md

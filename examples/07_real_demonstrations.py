@@ -181,10 +181,10 @@ print("folds won: in mm", won["mm"], "of 7, in metres", won["m"], "of 7;",
 
 fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
 x = np.arange(7)
-ax[0].bar(x - 0.2, loo_mm["tp_ll"], 0.4, label="torchpromp")
-ax[0].bar(x + 0.2, loo_mm["mp_ll"], 0.4, label="movement_primitives")
+ax[0].bar(x - 0.2, loo_mm["tp_ll_1"], 0.4, label="torchpromp")
+ax[0].bar(x + 0.2, loo_mm["mp_ll_1"], 0.4, label="movement_primitives")
 ax[0].set(xlabel="held-out demo", ylabel="log-likelihood per step (nats)",
-          title="held-out density (mm)")
+          title="held-out density (mm), 1 mm² observation noise")
 ax[0].legend(fontsize=8)
 for key, label in (("tp_cond", "torchpromp, mm"), ("mp_cond", "movement_primitives, mm")):
     ax[1].plot(x, loo_mm[key], "o-", label=label)
