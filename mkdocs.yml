@@ -59,6 +59,7 @@ nav:
       - Gradient vs TPE: notebooks/04_gradient_vs_tpe.ipynb
       - Your own task: notebooks/05_your_own_task.ipynb
       - Your own demonstrations: notebooks/06_your_own_demonstrations.ipynb
+      - Real recorded demonstrations: notebooks/07_real_demonstrations.ipynb
   - API reference:
       - Basis: api/basis.md
       - Distributions: api/distributions.md

@@ -41,6 +41,7 @@ _LAZY: dict[str, str] = {
     "viapoints": ".viapoints",
     "demos": ".demos",
     "limits": ".limits",
+    "datasets": ".datasets",
     "teach": ".teach",
     "optim": ".optim",
     "active": ".active",
