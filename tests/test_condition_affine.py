@@ -22,13 +22,13 @@ def random_parts(d, K, seed):
 def reference(weights, locs, scales, dfs, A, b, y, noise):
     """Per-component conditioning on y = A x + b + ε in numpy (explicit inverse) and scipy densities.
 
-    ``dfs`` None: Gaussian components. Returns (weights, locs, scales, dfs) of the conditional.
+    ``noise``: a variance or one per row; ``dfs`` None: Gaussian components. Returns (weights, locs, scales, dfs) of the conditional.
     """
     k = A.shape[0]
     out_w, out_m, out_s, out_df = [], [], [], []
     for j in range(len(weights)):
         m, S = locs[j], scales[j]
-        G = A @ S @ A.T + noise * np.eye(k)
+        G = A @ S @ A.T + np.diag(np.broadcast_to(noise, (k,)))
         gain = S @ A.T @ np.linalg.inv(G)
         r = y - A @ m - b
         delta = r @ np.linalg.inv(G) @ r
@@ -56,7 +56,7 @@ def check_against_reference(cond, ref, query=()):
 
 
 @pytest.mark.parametrize("family", ["t", "gaussian"])
-@pytest.mark.parametrize("noise", [0.0, 0.05])
+@pytest.mark.parametrize("noise", [0.0, 0.05, "per row"])
 def test_matches_the_closed_form_for_a_batch_of_observations(family, noise):
     d, K, k = 7, 3, 2
     weights, loc, scale = random_parts(d, K, seed=1)
@@ -69,11 +69,13 @@ def test_matches_the_closed_form_for_a_batch_of_observations(family, noise):
     A = torch.randn(k, d, generator=gen, dtype=F64)
     b = torch.randn(k, generator=gen, dtype=F64)
     y = torch.randn(5, k, generator=gen, dtype=F64) * 2
+    if noise == "per row":  # one exact row, one with a variance
+        noise = torch.tensor([0.0, 0.3], dtype=F64)
     cond = mix.condition_affine(A, y, b=b, noise=noise)
     assert cond.batch_shape == (5,) and cond.event_shape == (d,)
     for q in range(5):
         ref = reference(weights.numpy(), loc.numpy(), scale.numpy(), None if family == "gaussian" else dfs.numpy(),
-                        A.numpy(), b.numpy(), y[q].numpy(), noise)
+                        A.numpy(), b.numpy(), y[q].numpy(), np.asarray(noise))
         check_against_reference(cond, ref, q)
 
 
@@ -133,6 +135,10 @@ def test_bad_inputs_are_named():
         mix.condition_affine(A, torch.zeros(1), b=torch.zeros(2))
     with pytest.raises(ValueError, match="noise must be a finite variance"):
         mix.condition_affine(A, torch.zeros(1), noise=-1.0)
+    with pytest.raises(ValueError, match="noise must hold finite variances"):
+        mix.condition_affine(torch.ones(2, 4, dtype=F64), torch.zeros(2), noise=torch.tensor([0.1, -1.0]))
+    with pytest.raises(ValueError, match=r"one variance per row"):
+        mix.condition_affine(A, torch.zeros(1), noise=torch.tensor([0.1, 0.2]))
     with pytest.raises(ValueError, match="y"):
         mix.condition_affine(A, torch.tensor([float("nan")]))
     with pytest.raises(ValueError, match="full row rank or noise > 0"):
@@ -144,8 +150,8 @@ def test_bad_inputs_are_named():
 @pytest.mark.parametrize("y_shape", [(2,), (1, 2), (1, 1, 2)])
 @pytest.mark.parametrize("K", [1, 3])
 def test_one_observation_of_an_unbatched_mixture_matches_the_closed_form(family, noise, y_shape, K):
-    """The single-observation paths (one triangular solve, locations formed directly; one
-    component: in matrices, its weight not computed)."""
+    """One observation of a mixture without batch dimensions (a ProMP and one via-point value),
+    in the shapes a user passes it."""
     d = 6
     weights, loc, scale = random_parts(d, K, seed=11)
     dfs = torch.tensor([3.0, 6.5, 20.0], dtype=F64)[:K]
@@ -181,7 +187,8 @@ def test_one_observation_of_a_factored_conditional_matches_its_dense_form():
 @pytest.mark.parametrize("family", ["t", "gaussian"])
 @pytest.mark.parametrize("K", [1, 2])
 def test_one_far_observation_gives_what_a_batch_of_it_gives(family, K):
-    """δ overflows at y = 1e200: the single paths hand over to the general path's rescaled whitening."""
+    """δ overflows at y = 1e200: the rescaled whitening keeps one observation and a batch of it
+    finite and equal."""
     d = 5
     weights, loc, scale = random_parts(d, K, seed=15)
     dfs = torch.tensor([4.0, 8.0], dtype=F64)[:K]
@@ -206,9 +213,8 @@ def test_gradients_of_one_observation_match_finite_differences(K):
 
 
 @pytest.mark.parametrize("K", [1, 2])
-def test_one_observation_meets_the_general_paths_errors(K):
-    """The single paths check their results instead of their arguments: every bad input still
-    gets the general path's error, which names the argument or the matrix."""
+def test_one_observation_with_bad_values_names_them(K):
+    """Every bad input of one observation gets an error that names the argument or the matrix."""
     weights, loc, scale = random_parts(4, K, seed=19)
     mix = tp.GaussianMixture(weights, loc, scale)
     A = torch.randn(2, 4, generator=torch.Generator().manual_seed(20), dtype=F64)
@@ -220,57 +226,12 @@ def test_one_observation_meets_the_general_paths_errors(K):
                                  torch.zeros(2, dtype=F64), noise=0.1)
         with pytest.raises(ValueError, match="b contains 1 NaN or infinite"):
             mix.condition_affine(A, torch.zeros(2, dtype=F64), b=torch.tensor([bad, 0.0], dtype=F64))
-    # rows equal up to 1e-9: A S Aᵀ is singular up to round-off, exactly as with a batch of observations
+    # rows equal up to 1e-9: A S Aᵀ is singular up to round-off, for one observation and a batch
     close = torch.stack([A[0], A[0] + 1e-9 * A[1]])
     for y in (torch.zeros(2, dtype=F64), torch.zeros(3, 2, dtype=F64)):
         with pytest.raises(ValueError, match="full row rank or noise > 0"):
             mix.condition_affine(close, y)
-    # the same rows with a variance are fine, on both paths alike
+    # the same rows with a variance are fine, for one observation and a batch alike
     one, batch = mix.condition_affine(close, torch.ones(2, dtype=F64), noise=1e-3), \
         mix.condition_affine(close, torch.ones(3, 2, dtype=F64), noise=1e-3)
     torch.testing.assert_close(one.mean, batch.mean[0], rtol=1e-10, atol=1e-12)
-
-
-@pytest.mark.parametrize("K", [1, 3])
-def test_one_observation_takes_the_short_path_and_a_batch_the_general_one(K, monkeypatch):
-    """The single-observation paths must not hand over on ordinary inputs (they would only add
-    work): with the general path disabled, one observation still conditions, a batch does not."""
-    from torchpromp.distributions.mixture import _Mixture
-
-    weights, loc, scale = random_parts(5, K, seed=21)
-    mix = tp.GaussianMixture(weights, loc, scale)
-    A = torch.randn(2, 5, generator=torch.Generator().manual_seed(22), dtype=F64)
-    expected = mix.condition_affine(A, torch.ones(3, 2, dtype=F64), noise=1e-4).mean[0]
-
-    def general_path(*args, **kwargs):
-        raise AssertionError("the general path ran")
-
-    monkeypatch.setattr(_Mixture, "_conditioned", general_path)
-    for y in (torch.ones(2, dtype=F64), torch.ones(1, 2, dtype=F64)):
-        torch.testing.assert_close(mix.condition_affine(A, y, noise=1e-4).mean.reshape(5), expected,
-                                   rtol=1e-12, atol=1e-14)
-    with pytest.raises(AssertionError, match="general path"):
-        mix.condition_affine(A, torch.ones(3, 2, dtype=F64), noise=1e-4)
-
-
-def test_pivots_trusted_judges_as_cholesky_failed():
-    """The host-number pivot test of the single-observation path decides as the tensor test that
-    ``safe_cholesky`` uses, on well-conditioned, near-singular (up to round-off) and indefinite
-    matrices."""
-    from torchpromp._validation import cholesky_failed, pivots_trusted
-
-    gen = torch.Generator().manual_seed(0)
-    F = torch.randn(60, 4, 4, generator=gen, dtype=torch.float64)
-    spd = F @ F.mT + 0.1 * torch.eye(4, dtype=torch.float64)
-    rows = torch.randn(20, 3, 4, generator=gen, dtype=torch.float64)
-    near = torch.cat([rows, rows[:, :1] + 1e-9 * rows[:, 1:2]], 1)       # a 4th row ~ the 1st
-    near = near @ near.mT
-    indefinite = spd - 50.0 * torch.eye(4, dtype=torch.float64)
-    cases = torch.cat([spd, near, indefinite])
-    factor, info = torch.linalg.cholesky_ex(cases)
-    failed = cholesky_failed(cases, factor, info)
-    for i in range(cases.shape[0]):
-        trusted = int(info[i]) == 0 and pivots_trusted(factor[i].diagonal().tolist(),
-                                                       cases[i].diagonal().tolist())
-        assert trusted == (not bool(failed[i]))
-    assert not failed[:60].any() and failed[60:].all()   # the cases are what they claim to be

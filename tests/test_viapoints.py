@@ -6,7 +6,6 @@ import scipy.stats
 import torch
 
 import torchpromp as tp
-from torchpromp.viapoints import condition_linear
 
 
 def random_mixture(d, K=2, seed=0, df=(6.0, 9.0)):
@@ -57,15 +56,20 @@ def test_linear_conditioning_matches_the_closed_form(variance):
         if variance is None
         else torch.tensor([0.0, 0.2, 0.05], dtype=torch.float64)
     )
-    cond, B, offset = condition_linear(mix, A, y, var)
-    mean = offset + B @ cond.mean
-    cov = B @ cond.mixture_covariance @ B.T
+    cond = mix.condition_affine(A, y, noise=var)
     ref_mean, ref_cov = closed_form(mix, A, y, var.numpy())
-    np.testing.assert_allclose(mean.numpy(), ref_mean, atol=1e-10)
-    np.testing.assert_allclose(cov.numpy(), ref_cov, atol=1e-10)
-    if variance is None:  # exact: every draw satisfies A w = y
-        draws = offset + cond.sample((200,), generator=torch.Generator().manual_seed(0)) @ B.T
-        assert (draws @ A.T - y).abs().max() < 1e-10
+    np.testing.assert_allclose(cond.mean.numpy(), ref_mean, atol=1e-10)
+    np.testing.assert_allclose(cond.mixture_covariance.numpy(), ref_cov, atol=1e-10)
+    # draws (in the free coordinates of the exact rows) satisfy them exactly, and their moments
+    # are the closed form's
+    exact = A[var == 0]
+    dist = tp.TrajectoryDistribution(cond, tp.RBFBasis(6, 20), {"a": 2}, constraint=exact)
+    draws = dist.sample_weights(20_000, generator=torch.Generator().manual_seed(0))
+    assert (draws @ exact.T - y[var == 0]).abs().max() < 1e-10
+    sd = np.sqrt(np.diag(ref_cov))
+    assert (np.abs(draws.mean(0).numpy() - ref_mean) / sd).max() < 0.05
+    rel = (np.cov(draws.numpy().T) - ref_cov) / np.outer(sd, sd)
+    assert np.abs(rel[np.outer(sd, sd) > 1e-8]).max() < 0.1
 
 
 def small_model(n=8, T=60, M=8, K=1, seed=0):

@@ -213,13 +213,6 @@ def cholesky_failed(matrix: torch.Tensor, factor: torch.Tensor, info: torch.Tens
     return (pivots <= rtol * matrix.diagonal(dim1=-2, dim2=-1).abs()).any(-1) | (info != 0)
 
 
-def pivots_trusted(pivots: list, diagonal: list, rtol: float = CHOLESKY_RTOL) -> bool:
-    """:func:`cholesky_failed`'s pivot test on host numbers, for one successful factorisation:
-    ``pivots`` and ``diagonal`` are the factor's and the matrix's diagonals (``.tolist()``); every
-    pivot must be positive with its square above ``rtol`` times the matrix's diagonal entry."""
-    return all(p > 0 and p * p > rtol * abs(q) for p, q in zip(pivots, diagonal))
-
-
 def safe_cholesky(matrix: torch.Tensor, name: str, rtol: float = CHOLESKY_RTOL) -> torch.Tensor:
     """Cholesky factor with a clear error for matrices that are not (numerically) positive definite.
 

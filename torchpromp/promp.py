@@ -41,7 +41,7 @@ from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_finite
                           check_last_dim)
 from .basis import RBFBasis
 from .trajectory import TrajectoryDistribution, TrajectoryMoments
-from .viapoints import ViaPoint, condition_linear, stack_via_points
+from .viapoints import ViaPoint, stack_via_points
 
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
@@ -494,6 +494,10 @@ class BayesianProMP:
                           dims: Sequence[int] | int = (0, 1), output: str = "robot", part: str = "full"):
         """Conditional t-mixture of the ``output`` weights given the via-point value(s).
 
+        The via point's Kalman form (``StudentTMixture.condition_affine``, as
+        :meth:`condition_on_via_points`), restricted to the ``output`` block: equal to conditioning
+        :meth:`goal_joint` on its last ``k`` dimensions.
+
         Parameters
         ----------
         goal: (..., k)
@@ -506,17 +510,24 @@ class BayesianProMP:
         StudentTMixture
             Over the ``output`` block's weights, batch ``goal.shape[:-1]``.
         """
-        joint = self.goal_joint(time, block, dims, output)
-        n_out = self.block_index(output).numel()
-        k = joint.event_shape[0] - n_out
-        goal = as_float_tensor(goal, "goal", dtype=joint.loc.dtype, device=joint.loc.device, min_dim=1)
+        self._check_fitted()
+        A = self.via_point_map(time, block, dims)
+        self._check_block(output, "output")
+        if block == output:
+            raise ValueError(f"block and output must differ (a via-point on the output block {output!r} "
+                             "constrains its weights exactly; condition_on_via_points handles that case); "
+                             f"valid blocks are {list(self.blocks)}")
+        k = A.shape[0]
+        loc = self.predictive_.loc
+        goal = as_float_tensor(goal, "goal", dtype=loc.dtype, device=loc.device, min_dim=1)
         if goal.shape[-1] != k:
             raise ValueError(f"goal must have shape (..., {k}) (len(time)·len(dims) via-point values); "
                              f"got {tuple(goal.shape)}")
         if goal.numel() == 0:
             raise ValueError(f"goal is an empty batch (shape {tuple(goal.shape)}); pass at least one")
         check_finite(goal, "goal")
-        return joint.condition(torch.arange(n_out, n_out + k), goal, part=part)
+        cond = self.predictive_.condition_affine(A, goal, part=part)
+        return cond.marginal(self.block_index(output))
 
     def condition_on_block(self, name: str, weights: Any, output: str | None = None, part: str = "full"):
         """Conditional t-mixture given the weights ``(..., n_name)`` of block ``name``.
@@ -610,8 +621,14 @@ class BayesianProMP:
             return A, local.numel()
 
         A, y, var = stack_via_points(via_points, rows_of, mix.loc.dtype, mix.loc.device)
-        cond, B, offset = condition_linear(mix, A, y, var)
-        return TrajectoryDistribution(cond, self.basis, self.blocks, B=B, offset=offset)
+        exact = A if var is None else A[var == 0]
+        if exact.shape[0] >= A.shape[1]:
+            raise ValueError(
+                f"{exact.shape[0]} exact via-point values determine all {A.shape[1]} weights (no "
+                f"freedom is left); use fewer via points or give them a variance")
+        cond = mix.condition_affine(A, y, noise=0.0 if var is None else var)
+        return TrajectoryDistribution(cond, self.basis, self.blocks,
+                                      constraint=exact if exact.shape[0] else None)
 
     # ------------------------------------------------------------------ MAP movements
     def map_weights(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",

@@ -1,11 +1,14 @@
-"""Distributions over trajectories: weights ``w = offset + B z`` with ``z`` a Student-t mixture.
+"""Distributions over trajectories: a Student-t mixture over the ``D·M`` ProMP weights ``w``.
 
-A fitted :class:`~torchpromp.BayesianProMP` has a t-mixture over all its ``D·M`` weights
-(``B = I``, ``offset = 0``). Conditioning it *exactly* on via points confines the weights to an
-affine subspace, where no full-rank mixture over ``w`` exists; :class:`TrajectoryDistribution`
-keeps the conditioned mixture over the free coordinates ``z`` and the map back to the weights,
-so means, covariances, samples and modes stay exact. Positions, velocities and accelerations at
-any phase follow from the basis derivatives (:meth:`~torchpromp.RBFBasis.phase_map`).
+A fitted :class:`~torchpromp.BayesianProMP` has a t-mixture over all its weights. Conditioning it
+*exactly* on via points (``StudentTMixture.condition_affine`` with variance 0) confines the
+weights to the affine subspace ``A_e w = y_e`` of the exact rows: the conditional's component
+scales are singular. Its means and covariances need no factor of them; for samples, modes and
+weight mixtures :class:`TrajectoryDistribution` changes, on first use, to the free coordinates
+``z = Bᵀ w`` (``B`` an orthonormal basis of the null space of ``A_e``, from the QR factorisation
+of ``A_eᵀ``), where the mixture has full rank, and maps back by ``w = offset + B z``.
+Positions, velocities and accelerations at any phase follow from the basis derivatives
+(:meth:`~torchpromp.RBFBasis.phase_map`).
 
 Moments of a t-mixture (moment matching)
 ----------------------------------------
@@ -21,11 +24,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import torch
 
-from ._shapes import broadcast_shapes
 from ._validation import as_index, check_int
 from .basis import Derivative, RBFBasis
 from .distributions import StudentTMixture
@@ -72,20 +75,21 @@ class TrajectoryMoments:
 
 
 class TrajectoryDistribution:
-    r"""Distribution over ProMP weights ``w = offset + B z`` with ``z`` a Student-t mixture.
+    r"""Distribution over ProMP weights: a Student-t mixture, possibly held to exact via points.
 
     Parameters
     ----------
     mixture:
-        Student-t mixture over ``z``, ``batch_shape (...)``, event ``(q,)``.
+        Student-t mixture over the weights ``w (D·M,)``, ``batch_shape (...)``; where ``constraint``
+        is given its scales may be singular (a conditional on exact via points).
     basis:
         The basis mapping weights to trajectories.
     blocks:
         Ordered ``name -> number of state dimensions``; ``D = sum(blocks.values())``.
-    B: (D·M, q), optional
-        Injective map from ``z`` to the weights (``None``: identity, ``q = D·M``).
-    offset: (..., D·M), optional
-        Offset of the weights (``None``: zero).
+    constraint: (k, D·M), optional
+        Rows ``A_e`` of linearly independent exact constraints: ``A_e w`` is the same for every
+        ``w`` of every component (the exact via points the mixture was conditioned on), so the
+        mixture has full rank on the null space of ``A_e``.
 
     Examples
     --------
@@ -104,8 +108,7 @@ class TrajectoryDistribution:
         mixture: StudentTMixture,
         basis: RBFBasis,
         blocks: Mapping[str, int],
-        B: torch.Tensor | None = None,
-        offset: torch.Tensor | None = None,
+        constraint: torch.Tensor | None = None,
     ) -> None:
         if not isinstance(mixture, StudentTMixture):
             raise TypeError(f"mixture must be a StudentTMixture; got {type(mixture).__name__}")
@@ -117,22 +120,23 @@ class TrajectoryDistribution:
             name: check_int(size, f"blocks[{name!r}]", 1) for name, size in dict(blocks).items()
         }
         n_w = self.n_dims * basis.n_basis
-        q = mixture.event_shape[0]
-        if B is None and q != n_w:
+        if mixture.event_shape[0] != n_w:
             raise ValueError(
-                f"without B the mixture must be over all {n_w} weights; got event size {q}"
+                f"the mixture must be over all {n_w} weights; got event size {mixture.event_shape[0]}"
             )
-        if B is not None and tuple(B.shape) != (n_w, q):
-            raise ValueError(f"B must have shape (D·M = {n_w}, q = {q}); got {tuple(B.shape)}")
-        if offset is not None and offset.shape[-1] != n_w:
-            raise ValueError(f"offset must have shape (..., {n_w}); got {tuple(offset.shape)}")
-        self.B = B
-        self.offset = offset
+        if constraint is not None and (
+            constraint.dim() != 2 or constraint.shape[-1] != n_w or not 0 < constraint.shape[0] < n_w
+        ):
+            raise ValueError(
+                f"constraint must have shape (k, {n_w}) with 0 < k < {n_w}; got {tuple(constraint.shape)}"
+            )
+        self.constraint = constraint
 
     def __repr__(self) -> str:
+        k = 0 if self.constraint is None else self.constraint.shape[0]
         return (
             f"TrajectoryDistribution(blocks={self.blocks}, batch_shape={tuple(self.batch_shape)}, "
-            f"free_dims={self.mixture.event_shape[0]}, K={self.mixture.n_components})"
+            f"free_dims={self.mixture.event_shape[0] - k}, K={self.mixture.n_components})"
         )
 
     # ------------------------------------------------------------------ layout
@@ -142,9 +146,7 @@ class TrajectoryDistribution:
 
     @property
     def batch_shape(self) -> torch.Size:
-        if self.offset is None:
-            return self.mixture.batch_shape
-        return broadcast_shapes(self.mixture.batch_shape, self.offset.shape[:-1])
+        return self.mixture.batch_shape
 
     def _dims(self, block: str | None) -> torch.Tensor:
         if block is None:
@@ -161,34 +163,50 @@ class TrajectoryDistribution:
             start += size
         raise AssertionError  # unreachable
 
-    def _to_weights(self, z: torch.Tensor) -> torch.Tensor:
-        w = z if self.B is None else z @ self.B.mT
-        return w if self.offset is None else w + self.offset
+    def _weight_index(self, block: str | None) -> torch.Tensor:
+        dims = self._dims(block)
+        M = self.basis.n_basis
+        return (dims[:, None] * M + torch.arange(M)).reshape(-1).to(self.mixture.loc.device)
 
-    def _map(self, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """For trajectory rows ``Ψ (r, D·M)``: ``Ψ B (r, q)`` and ``Ψ offset (..., r)``."""
-        G = rows if self.B is None else rows @ self.B
-        off = None if self.offset is None else self.offset @ rows.mT
-        return G, off
+    @cached_property
+    def _null_basis(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B (D·M, D·M - k), P (D·M, k))``: orthonormal bases of the null space of the
+        constraint and of its row space (the complete QR factorisation of ``A_eᵀ``)."""
+        k = self.constraint.shape[0]
+        Q, _ = torch.linalg.qr(self.constraint.mT, mode="complete")
+        return Q[:, k:], Q[:, :k]
+
+    @cached_property
+    def _free(self) -> tuple[StudentTMixture, torch.Tensor | None, torch.Tensor | None]:
+        """``(mixture over z, B, offset (..., D·M))`` with ``w = offset + B z`` and a full-rank
+        mixture over ``z`` (``B``, ``offset`` None: ``z = w``), formed on first use."""
+        if self.constraint is None:
+            return self.mixture, None, None
+        B, P = self._null_basis
+        # every component's locations share their row-space part P Pᵀ w = A_e⁺ y_e
+        offset = (self.mixture.mean @ P) @ P.mT
+        return self.mixture.affine(B.mT), B, offset
+
+    def _to_weights(self, z: torch.Tensor) -> torch.Tensor:
+        _, B, offset = self._free
+        return z if B is None else offset + z @ B.mT
 
     # ------------------------------------------------------------------ weights
     @property
     def mean_weights(self) -> torch.Tensor:
         """Mean of the weights ``(..., D·M)`` (the weighted component locations)."""
-        return self._to_weights(self.mixture.mean)
+        return self.mixture.mean
 
     def mode_weights(self, n_iter: int = 20) -> torch.Tensor:
-        """Most probable weights ``(..., D·M)``: the mode over ``z`` mapped by ``offset + B z``.
-
-        ``B`` is injective, so the mode of the density on the affine subspace is the image of the
-        mode.
-        """
-        return self._to_weights(self.mixture.mode(n_iter=n_iter))
+        """Most probable weights ``(..., D·M)``: the mode over the free coordinates ``z`` mapped
+        back to the weights (the map is injective, so the mode of the density on the affine
+        subspace of the exact via points is the image of the mode)."""
+        return self._to_weights(self._free[0].mode(n_iter=n_iter))
 
     def sample_weights(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
         """Weight draws ``(n, ..., D·M)``, reproducible with ``generator``."""
         n = check_int(n, "n", 1)
-        return self._to_weights(self.mixture.sample((n,), generator=generator))
+        return self._to_weights(self._free[0].sample((n,), generator=generator))
 
     def sample_trajectories(
         self,
@@ -206,32 +224,27 @@ class TrajectoryDistribution:
     def weights_mixture(self, block: str | None = None, jitter: float = 0.0) -> StudentTMixture:
         """The t-mixture over the weights of ``block`` (``None``: all), batch ``(...)``.
 
-        Where exact via points constrain these weights (the map from ``z`` to them has a
-        singular value below ``1e-8``: ``B`` has orthonormal columns, so constrained directions
-        have singular value 0) no full-rank mixture exists and a ``ValueError`` says so;
+        Where exact via points constrain these weights (the null-space basis of the constraint,
+        restricted to them, has a singular value below ``1e-8``: constrained directions have
+        singular value 0) no full-rank mixture exists and a ``ValueError`` says so;
         ``jitter > 0`` adds ``jitter · I`` to each component scale instead.
         """
         if not (jitter >= 0 and math.isfinite(jitter)):
             raise ValueError(f"jitter must be a finite variance >= 0; got {jitter!r}")
-        dims = self._dims(block)
-        M = self.basis.n_basis
-        loc = self.mixture.loc
-        idx = (dims[:, None] * M + torch.arange(M)).reshape(-1).to(loc.device)
-        if self.B is None and self.offset is None and jitter == 0:
-            return self.mixture.marginal(idx)
-        eye = torch.eye(self.mixture.event_shape[0], dtype=loc.dtype, device=loc.device)
-        B = (eye if self.B is None else self.B)[idx]
-        singular = self.B is not None and (
-            idx.numel() > B.shape[-1] or float(torch.linalg.svdvals(B).min()) < 1e-8
-        )
-        if jitter == 0 and singular:
-            raise ValueError(
-                f"the weights of block {block!r} are exactly constrained by the via points "
-                f"(their scale is singular); use moments()/sample_weights() of this "
-                f"distribution, give the via points a variance, or pass jitter > 0"
-            )
-        off = None if self.offset is None else self.offset[..., idx]
-        return self.mixture.affine(B, off, noise=jitter)
+        idx = self._weight_index(block)
+        if jitter > 0:
+            loc = self.mixture.loc
+            eye = torch.eye(self.mixture.event_shape[0], dtype=loc.dtype, device=loc.device)
+            return self.mixture.affine(eye[idx], noise=jitter)
+        if self.constraint is not None:
+            B = self._null_basis[0][idx]
+            if idx.numel() > B.shape[-1] or float(torch.linalg.svdvals(B).min()) < 1e-8:
+                raise ValueError(
+                    f"the weights of block {block!r} are exactly constrained by the via points "
+                    f"(their scale is singular); use moments()/sample_weights() of this "
+                    f"distribution, give the via points a variance, or pass jitter > 0"
+                )
+        return self.mixture.marginal(idx)
 
     # ------------------------------------------------------------------ trajectories
     def mean_trajectory(
@@ -241,8 +254,13 @@ class TrajectoryDistribution:
         duration: float | None = None,
         block: str | None = None,
     ) -> torch.Tensor:
-        """Mean position / velocity / acceleration ``(..., n, D_block)`` at the phases."""
-        return self.moments(phase, derivative, duration, block).mean
+        """Mean position / velocity / acceleration ``(..., n, D_block)`` at the phases: the basis
+        at ``phase (n,)`` applied to :attr:`mean_weights` (as :meth:`moments`' mean, without the
+        covariance)."""
+        mean = self.mean_weights
+        if block is not None:
+            mean = mean[..., self._weight_index(block)]
+        return self.basis.trajectory_at(mean, phase, derivative, duration)
 
     def moments(
         self,
@@ -279,11 +297,8 @@ class TrajectoryDistribution:
         dims = self._dims(block)
         rows = self.basis.phase_map(phase, dims, self.n_dims, derivative, duration)  # (n·Db, D·M)
         n, Db = rows.shape[0] // dims.numel(), dims.numel()
-        G, off = self._map(rows)
         mix = self.mixture
-        loc = mix.loc @ G.mT  # (..., K, n·Db)
-        if off is not None:
-            loc = loc + off.unsqueeze(-2)
+        loc = mix.loc @ rows.mT  # (..., K, n·Db)
         weights = mix.weights
         keep = weights > min_weight
         weights = torch.where(keep, weights, torch.zeros_like(weights))
@@ -292,11 +307,11 @@ class TrajectoryDistribution:
         infinite = keep & (df <= 2)
         no_mean = keep & (df <= 1)
         mean = (weights.unsqueeze(-1) * loc).sum(-2)  # (..., n·Db)
-        H = (G @ mix.scale_tril).reshape(
-            *mix.scale_tril.shape[:-2], n, Db, -1
-        )  # (..., K, n, Db, q)
+        # Ψ S Ψᵀ per phase from the scale itself (singular for exact via points: no factor needed)
+        scale = mix.scale  # (..., K, D·M, D·M)
+        H = (rows @ scale).reshape(*scale.shape[:-2], n, Db, -1)  # (..., K, n, Db, D·M)
         factor = torch.where(df > 2, df / (df - 2).clamp_min(1e-300), torch.zeros_like(df))
-        comp_cov = factor[..., None, None, None] * (H @ H.mT)  # (..., K, n, Db, Db)
+        comp_cov = factor[..., None, None, None] * (H @ rows.reshape(n, Db, -1).mT)  # (..., K, n, Db, Db)
         centred = (loc - mean.unsqueeze(-2)).reshape(*loc.shape[:-1], n, Db)
         second = comp_cov + centred.unsqueeze(-1) * centred.unsqueeze(-2)
         cov = (weights[..., None, None, None] * second).sum(-4)  # (..., n, Db, Db)

@@ -10,19 +10,17 @@ Student-t component (df ``ν``, location ``m``, scale ``S``) the conditional is 
 ``Σ_y`` enters the scale, i.e. the noise shares the component's t mixing variable, as in
 ``StudentTMixture.affine(noise=…)``.
 
-With ``Σ_y = 0`` (exact, the default) ``S'`` is singular: the weights lie on the affine subspace
-``A w = y``. The computation therefore never forms ``[I; A]``: an orthogonal change of coordinates
-``z = Qᵀ u`` (``Q`` from the QR factorisation of ``Aᵀ``, augmented by the noise coordinates when
-some via points have a variance) turns "``A w = y``" into "the first ``k`` coordinates of ``z`` are
-``R⁻ᵀ y``", conditions the full-rank mixture over ``z`` with ``StudentTMixture.condition`` and keeps
-the free coordinates with the map back to the weights
-(:class:`~torchpromp.trajectory.TrajectoryDistribution`).
+This is ``StudentTMixture.condition_affine`` (the Kalman form: ``[I; A]`` then ``condition``,
+without forming the joint). With ``Σ_y = 0`` (exact, the default) ``S'`` is singular: the weights
+lie on the affine subspace ``A w = y``. Means and covariances need no factor of ``S'``;
+:class:`~torchpromp.trajectory.TrajectoryDistribution` changes to the free coordinates of that
+subspace only for samples, modes and weight mixtures.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,9 +28,8 @@ import torch
 
 from ._shapes import broadcast_shapes
 from ._validation import as_float_tensor, check_finite
-from .distributions import StudentTMixture
 
-__all__ = ["ViaPoint", "condition_linear"]
+__all__ = ["ViaPoint"]
 
 
 @dataclass(frozen=True)
@@ -95,86 +92,16 @@ class ViaPoint:
         return phase
 
 
-def condition_linear(
-    mix: StudentTMixture,
-    A: torch.Tensor,
-    y: torch.Tensor,
-    variance: torch.Tensor | None = None,
-    rtol: float = 1e-10,
-) -> tuple[StudentTMixture, torch.Tensor, torch.Tensor]:
-    r"""Condition a t-mixture over ``w`` on ``A w + ε = y``, exactly where ``variance`` is 0.
-
-    Parameters
-    ----------
-    mix:
-        Mixture over ``w (d,)`` with ``batch_shape ()``.
-    A: (k, d)
-        Observation rows; together with the noisy rows' identity it must have full row rank.
-    y: (..., k)
-        Observed values, a batch of value sets.
-    variance: (k,), optional
-        Per-row variance (``0``: exact). ``None``: all exact.
-    rtol:
-        Rows whose QR pivot is below ``rtol`` times the largest are rejected as linearly dependent.
-
-    Returns
-    -------
-    (z_mixture, B, offset)
-        ``w = offset + B z`` with ``z ~ z_mixture`` (batch ``(...)``, event ``d + k_noisy - k``),
-        ``B (d, d + k_noisy - k)`` with orthonormal columns, ``offset (..., d)``.
-    """
-    d = mix.event_shape[0]
-    dtype, device = mix.loc.dtype, mix.loc.device
-    if tuple(mix.batch_shape):
-        raise ValueError(f"mix must have an empty batch_shape; got {tuple(mix.batch_shape)}")
-    k = A.shape[0]
-    var = torch.zeros(k, dtype=dtype, device=device) if variance is None else variance.to(dtype)
-    if (var < 0).any() or not torch.isfinite(var).all():
-        raise ValueError("via-point variances must be finite and >= 0 (0 = exact)")
-    noisy = (var > 0).nonzero().flatten()
-    kn = noisy.numel()
-    # u = [w ; ε_noisy] has scale blockdiag(S, diag(var_noisy)); y = A_u u
-    A_u = torch.cat([A, torch.zeros(k, kn, dtype=dtype, device=device)], -1)
-    A_u[noisy, d + torch.arange(kn, device=device)] = 1.0
-    if kn:
-        K = mix.n_components
-        tril = torch.zeros(K, d + kn, d + kn, dtype=dtype, device=device)
-        tril[:, :d, :d] = mix.scale_tril
-        tril[:, d:, d:] = torch.diag(var[noisy].sqrt())
-        loc = torch.cat([mix.loc, torch.zeros(K, kn, dtype=dtype, device=device)], -1)
-        mix_u = StudentTMixture(
-            None, mix.df, loc, tril, log_weights=mix.log_weights, validate_args=False
-        )
-    else:
-        mix_u = mix
-    n_u = d + kn
-    if k >= n_u:
-        raise ValueError(
-            f"{k} via-point values determine all {d} weights (no freedom is left); use fewer "
-            f"via points or give them a variance"
-        )
-    Q, R = torch.linalg.qr(A_u.mT, mode="complete")  # A_uᵀ = Q [R; 0]
-    R = R[:k]
-    pivots = R.diagonal().abs()
-    if float(pivots.min()) <= rtol * float(pivots.max()):
-        raise ValueError(
-            "the via points are linearly dependent (e.g. two exact ones at the same phase and "
-            "dimension): drop the duplicates or give them a variance"
-        )
-    z1 = torch.linalg.solve_triangular(R.mT, y.unsqueeze(-1), upper=False).squeeze(-1)  # (..., k)
-    mix_z = mix_u.affine(Q.mT)  # orthogonal: the scale stays positive definite
-    cond = mix_z.condition(torch.arange(k), z1)
-    B = Q[:d, k:]
-    offset = z1 @ Q[:d, :k].mT
-    return cond, B, offset
-
-
 def stack_via_points(
-    via_points: Sequence[ViaPoint], rows_of, dtype: torch.dtype, device: torch.device
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``A (k, d)``, values ``(..., k)`` and variances ``(k,)`` of a list of via points.
+    via_points: Sequence[ViaPoint] | ViaPoint,
+    rows_of: Callable[[ViaPoint], tuple[torch.Tensor, int]],
+    dtype: torch.dtype,
+    device: torch.device,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """``A (k, d)``, values ``(..., k)`` and variances ``(k,)`` of a list of via points, checked.
 
-    ``rows_of(via_point) -> (A_j (k_j, d), n_dims_j)`` supplies each via point's rows.
+    ``rows_of(via_point) -> (A_j (k_j, d), k_j)`` supplies each via point's rows. The variances
+    are ``None`` where no via point gives one (all exact).
     """
     if isinstance(via_points, ViaPoint):
         via_points = [via_points]
@@ -193,23 +120,34 @@ def stack_via_points(
                 f"{tuple(value.shape)}"
             )
         check_finite(value, f"via_points[{j}].value")
-        var = (
-            torch.zeros(k_j, dtype=dtype, device=device)
-            if vp.variance is None
-            else as_float_tensor(
+        if vp.variance is None:
+            var = None
+        else:
+            var = as_float_tensor(
                 vp.variance, f"via_points[{j}].variance", dtype=dtype, device=device
             )
-            .expand(k_j)
-            .clone()
-        )
-        if not torch.isfinite(var).all() or (var < 0).any():
-            raise ValueError(
-                f"via_points[{j}].variance must be finite and >= 0 (None or 0 = exact); "
-                f"got {vp.variance!r}"
-            )
+            if var.dim() > 1 or var.numel() not in (1, k_j):
+                raise ValueError(
+                    f"via_points[{j}].variance must be a number or one per dim ({k_j}); got shape "
+                    f"{tuple(var.shape)}"
+                )
+            var = var.expand(k_j)
+            if not bool((torch.isfinite(var) & (var >= 0)).all()):
+                raise ValueError(
+                    f"via_points[{j}].variance must be finite and >= 0 (None or 0 = exact); "
+                    f"got {vp.variance!r}"
+                )
         rows.append(A_j)
         values.append(value)
         variances.append(var)
+    if len(rows) == 1:
+        return rows[0], values[0], variances[0]
     batch = broadcast_shapes(*(v.shape[:-1] for v in values))
     y = torch.cat([v.expand(*batch, v.shape[-1]) for v in values], -1)
-    return torch.cat(rows, 0), y, torch.cat(variances)
+    if all(v is None for v in variances):
+        return torch.cat(rows, 0), y, None
+    var = torch.cat([
+        torch.zeros(A_j.shape[0], dtype=dtype, device=device) if v is None else v
+        for A_j, v in zip(rows, variances)
+    ])
+    return torch.cat(rows, 0), y, var

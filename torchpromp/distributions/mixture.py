@@ -29,8 +29,7 @@ from torch.distributions.utils import lazy_property
 
 from .._shapes import broadcast_shapes
 from .._validation import (as_float_tensor, as_index, check_finite, check_probability_vector,
-                           check_scale_tril, cholesky_failed, complement_index, pivots_trusted,
-                           safe_cholesky)
+                           check_scale_tril, complement_index, safe_cholesky)
 from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
                         split_infinite)
 from ._linalg import (add_rowvec_matmul, exp_or_inf, gram, half_logdet, mahalanobis, sub_matrix,
@@ -48,8 +47,20 @@ DELTA_FLOOR = 1e-12
 Part = Literal["full", "aleatoric", "epistemic"]
 
 
-def _check_noise(noise) -> float:
-    """An observation variance: a finite real number >= 0."""
+def _check_noise(noise, k: int | None = None, like: torch.Tensor | None = None) -> float | torch.Tensor:
+    """An observation variance: a finite real number >= 0 or, where ``k`` rows are observed, a
+    tensor of ``k`` such variances (returned as ``like``'s dtype and device, or as the float 0
+    when every entry is 0)."""
+    if k is not None and isinstance(noise, torch.Tensor) and noise.dim():
+        if noise.shape != (k,):
+            raise ValueError(f"noise must be a number or have shape (k={k},) (one variance per row); "
+                             f"got shape {tuple(noise.shape)}")
+        noise = noise.to(dtype=like.dtype, device=like.device)
+        if not bool((torch.isfinite(noise) & (noise >= 0)).all()):
+            raise ValueError("noise must hold finite variances >= 0 (0 = exact)")
+        return noise if bool((noise > 0).any()) else 0.0
+    if isinstance(noise, torch.Tensor) and noise.dim() == 0:
+        noise = float(noise)
     if isinstance(noise, bool) or not isinstance(noise, numbers.Real):
         raise TypeError(f"noise must be a real number (a variance >= 0); got {type(noise).__name__}")
     if not (noise >= 0 and math.isfinite(noise)):
@@ -67,19 +78,6 @@ def _check_part_eps(part, eps) -> None:
 def _expand(tensor: torch.Tensor, shape: tuple) -> torch.Tensor:
     """``tensor.expand(shape)``, or ``tensor`` itself where it has that shape already."""
     return tensor if tensor.shape == shape else tensor.expand(shape)
-
-
-def _one_plain_observation(A, y, b, like: torch.Tensor) -> bool:
-    """Whether ``condition_affine(A, y, b)`` is one observation given as tensors of ``like``'s dtype
-    and device with consistent shapes (``A (k, d)``, ``y`` of ``k`` values, ``b (k,)`` or None):
-    then the single-observation path may run before the argument checks, which it replaces."""
-    tensors = (A, y) if b is None else (A, y, b)
-    if not all(isinstance(t, torch.Tensor) and t.dtype == like.dtype and t.device == like.device
-               for t in tensors):
-        return False
-    k = A.shape[0] if A.dim() == 2 else 0
-    return (k > 0 and A.shape[1] == like.shape[-1] and y.dim() > 0 and y.shape[-1] == k and y.numel() == k
-            and (b is None or b.shape == (k,)))
 
 
 class _PendingCholesky:
@@ -503,21 +501,21 @@ class _Mixture(Distribution):
                                  lambda: sub_matrix(scale, o, o), self._tril_root, part, eps)
 
     def condition_affine(self, A: torch.Tensor, y: torch.Tensor, b: torch.Tensor | None = None,
-                         noise: float = 0.0, part: Part = "full", eps: float = DELTA_FLOOR) -> "_Mixture":
-        """Conditional mixture of ``x`` given an affine observation ``y = A x + b + ε``, ``ε ~ N(0, noise · I)``.
+                         noise: float | torch.Tensor = 0.0, part: Part = "full",
+                         eps: float = DELTA_FLOOR) -> "_Mixture":
+        """Conditional mixture of ``x`` given an affine observation ``y = A x + b + ε``, ``ε ~ N(0, Σ_y)``.
 
         The Kalman form of a via point (docs/concepts.md#conditioning-a-t-mixture): per component,
-        ``m' = m + S Aᵀ G⁻¹ (y − A m − b)`` and ``C = S − S Aᵀ G⁻¹ A S`` with ``G = A S Aᵀ + noise · I``,
+        ``m' = m + S Aᵀ G⁻¹ (y − A m − b)`` and ``C = S − S Aᵀ G⁻¹ A S`` with ``G = A S Aᵀ + Σ_y``,
         weights ``∝ π_k p_k(y | A m_k + b, G_k)``; for t components the scale is ``(ν + δ)/(ν + k) C``
         and the df ``ν + k``. The result equals ``affine([I; A], [0; b])`` with the noise on the
         ``y`` rows only, then ``condition`` on those rows, without forming the ``(d + k)``-dimensional
-        joint: its cost is O(K·k·d²) and the conditional scale's factor is formed only if read.
-        The noise shares each t component's mixing variable, as in :meth:`affine`. One observation
-        of a mixture without batch dimensions (a ProMP prior and one via-point value) takes a
-        shorter path with the same result and the same errors: one triangular solve, and checks
-        on its results instead of on the arguments (a non-finite argument, a near-singular
-        ``G`` or an overflowing δ hands over to the checked path, whose error names it); with
-        one component, in matrices and without computing the weight.
+        joint: its cost is O(K·k·d²), and the conditional scale ``C`` is formed only if read (its
+        Cholesky factor only if a factor is needed). The noise shares each t component's mixing
+        variable, as in :meth:`affine`. Where a row is exact (variance 0) ``C`` is singular: the
+        conditional lies on the affine subspace where that row holds, so its moments and ``scale``
+        exist but ``log_prob``, ``sample`` and ``mode`` (which need a factor) raise a ValueError
+        (:class:`~torchpromp.TrajectoryDistribution` samples such a conditional in free coordinates).
 
         Parameters
         ----------
@@ -527,8 +525,9 @@ class _Mixture(Distribution):
             A batch of observed values; broadcast against ``batch_shape``.
         b: (k,), optional
             Offset of the observation.
-        noise:
-            Observation variance (default 0, exact: then ``A`` needs full row rank).
+        noise: float or (k,)
+            Observation variance ``Σ_y`` (``noise · I``, or one variance per row; default 0, exact:
+            then ``A`` needs full row rank).
         part, eps:
             As in :meth:`condition`.
 
@@ -537,17 +536,10 @@ class _Mixture(Distribution):
         A mixture of the same family over ``x`` (event ``(d,)``) with batch_shape
         ``broadcast(y.shape[:-1], batch_shape)``.
         """
-        noise = _check_noise(noise)
         _check_part_eps(part, eps)
-        if not self.batch_shape and _one_plain_observation(A, y, b, self.loc):
-            if self.n_components == 1 and self._tril_root is None:
-                single = self._condition_one_component(A, y, b, noise, part, eps)
-            else:
-                single = self._condition_one(A, y, b, noise, part, eps)
-            if single is not None:
-                return single
         A = self._linear_map(A, batched=False)
         k = A.shape[0]
+        noise = _check_noise(noise, k, self.loc)
         y = as_float_tensor(y, "y", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
         if y.shape[-1] != k:
             raise ValueError(f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}")
@@ -556,19 +548,23 @@ class _Mixture(Distribution):
         if b is not None:
             loc_i = loc_i + self._offset(b, k, batched=False)
         a_scale, g, prior, root = self._observation_scale(A, noise)
-        tril_i = safe_cholesky(g, "A S Aᵀ + noise·I (give A full row rank or noise > 0)")
+        tril_i = safe_cholesky(g, "A S Aᵀ + noise (the observation rows are linearly dependent, e.g. two "
+                                  "exact via points at the same phase and dimension: give A full row "
+                                  "rank or noise > 0)")
         gain_t = torch.linalg.solve_triangular(tril_i, a_scale, upper=False)  # L_G⁻¹ A S
         return self._conditioned(y, tril_i, gain_t, loc_i, self.loc, prior, root, part, eps)
 
-    def _observation_scale(self, A: torch.Tensor, noise: float):
-        """``(A S, G = A S Aᵀ + noise·I, S as a callable, root)`` for an observation ``A (k, d)``.
+    def _observation_scale(self, A: torch.Tensor, noise: float | torch.Tensor):
+        """``(A S, G = A S Aᵀ + Σ_y, S as a callable, root)`` for an observation ``A (k, d)`` with
+        variances ``noise`` (a float, 0 exact, or a tensor (k,) with at least one entry > 0).
 
         ``S`` and ``root`` are the factored scales' shared matrix and per-query scalar; where both
         a root and noise are present (``root² A B Aᵀ + noise I`` is not a scalar times one matrix)
         the root is folded into the factor and the returned root is None.
         """
         root = self._tril_root
-        if root is None or noise == 0:
+        noisy = isinstance(noise, torch.Tensor) or noise > 0
+        if root is None or not noisy:
             shared = self._shared_scale               # formed once per mixture (never factored if pending)
             a_scale = A @ shared                      # (..., K, k, d)
             prior = lambda: shared  # noqa: E731
@@ -577,98 +573,9 @@ class _Mixture(Distribution):
             a_scale = (A @ tril) @ tril.mT
             prior = lambda: gram(tril)  # noqa: E731
         g = a_scale @ A.mT  # the Cholesky factorisation reads its lower triangle only
-        if noise > 0:
+        if noisy:
             g.diagonal(dim1=-2, dim2=-1).add_(noise)  # g is this call's own tensor
         return a_scale, g, prior, root
-
-    def _condition_one(self, A, y, b, noise, part, eps) -> "_Mixture | None":
-        """:meth:`condition_affine` of an unbatched mixture on one observation, before any
-        argument check: the gain ``L_G⁻¹ A S`` and the whitened residual ``L_G⁻¹(y − A m − b)``
-        from one triangular solve, the component locations formed directly (a ``(K, d)``
-        tensor), and the checks on its results in two host syncs: the factorisation's status and
-        pivots, and a finite sum of the new locations and of δ, which proves ``A``, ``y`` and
-        ``b`` finite (NaN and ±inf reach every sum they enter) and δ free of overflow.
-
-        Parameters
-        ----------
-        A: (k, d)
-        y: (k,) or (1, ..., 1, k)
-        b: (k,) or None
-            Tensors of the mixture's dtype and device (see ``_one_plain_observation``).
-
-        Returns
-        -------
-        The conditional, or None where the checked general path must decide: a non-finite input
-        (its error names the argument), a failed or near-singular factorisation (its error names
-        the matrix), a δ that overflows (its rescaled whitening), or factored scales with an
-        exact observation.
-        """
-        (k, d), shape = A.shape, y.shape[:-1]
-        a_scale, g, prior, root = self._observation_scale(A, noise)
-        if root is not None:
-            return None
-        loc_i = self.loc @ A.mT                                                             # (K, k)
-        if b is not None:
-            loc_i = loc_i + b
-        tril_g, info = torch.linalg.cholesky_ex(g)
-        residual = (y.reshape(1, k) - loc_i).unsqueeze(-1)                                # (K, k, 1)
-        solved = torch.linalg.solve_triangular(tril_g, torch.cat([a_scale, residual], -1), upper=False)
-        gain_t, white = solved[..., :d], solved[..., d]                                     # (K, k, d), (K, k)
-        delta = white.square().sum(-1)                                                       # (K,)
-        loc = torch.baddbmm(self.loc.unsqueeze(-2), white.unsqueeze(-2), gain_t).squeeze(-2)  # (K, d)
-        total = (loc.sum() + delta.sum()).detach()
-        if bool(cholesky_failed(g, tril_g, info).any()) or not math.isfinite(float(total)):
-            return None
-        log_delta = delta.clamp_min(torch.finfo(delta.dtype).tiny).log()
-        K = g.shape[0]
-        log_w = self.log_weights + self._component_log_prob(delta, half_logdet(tril_g), k, log_delta)
-        log_w = torch.log_softmax(log_w, -1)
-        root, params = self._conditional_scale(delta, log_delta, k, part, eps)
-        if shape:
-            log_w, loc, root = log_w.reshape(*shape, K), loc.reshape(*shape, K, d), root.reshape(*shape, K)
-            params = {name: p.reshape(*shape, K) for name, p in params.items()}
-        return self._from_parts(log_w, loc, _pending_schur(prior, gain_t), params, root,
-                                validate_args=self._validate_args)
-
-    @lazy_property
-    def _single_component(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(S (d, d), m (d,), [m, 0] (d + 1,))`` of a one-component mixture without batch
-        dimensions, formed once (the single-component path of :meth:`condition_affine`)."""
-        scale, loc = self._shared_scale[0], self.loc[0]
-        return scale, loc, torch.cat([loc, loc.new_zeros(1)])
-
-    def _condition_one_component(self, A, y, b, noise, part, eps) -> "_Mixture | None":
-        """:meth:`condition_affine` of a one-component mixture without batch dimensions (a
-        ProMP's single Gaussian or t) on one observation, in matrices rather than batches of
-        them: ``L_G⁻¹ [A S, y − A m − b]`` from one triangular solve, the new location and δ from
-        one matrix-vector product, and the checks on host numbers: the factorisation's status,
-        its pivots against the matrix's diagonal (as :func:`safe_cholesky` judges them) and the
-        finiteness of the location and δ, which proves ``A``, ``y`` and ``b`` finite. The single
-        component keeps all the weight.
-
-        Arguments and result as :meth:`_condition_one`.
-        """
-        (k, d), shape = A.shape, y.shape[:-1]
-        scale, loc, loc_and_zero = self._single_component
-        a_scale = A @ scale                                                    # (k, d)
-        g = a_scale @ A.mT                                                     # A S Aᵀ
-        if noise > 0:
-            g.diagonal().add_(noise)
-        tril, info = torch.linalg.cholesky_ex(g)
-        observed = y if y.dim() == 1 else y.reshape(k)
-        residual = torch.addmv(observed if b is None else observed - b, A, loc, alpha=-1.0)  # y − b − A m
-        solved = torch.linalg.solve_triangular(tril, torch.cat([a_scale, residual.unsqueeze(-1)], -1),
-                                               upper=False)                    # [gain_t, white] (k, d + 1)
-        moved = torch.addmv(loc_and_zero, solved.mT, solved[:, d])             # [m + gain_tᵀ white, δ]
-        pivots, diagonal = tril.diagonal().tolist(), g.diagonal().tolist()
-        if int(info) or not math.isfinite(moved.sum().item()) or not pivots_trusted(pivots, diagonal):
-            return None
-        delta = moved[d:]                                                      # (1,)
-        root, params = self._conditional_scale(delta, None, k, part, eps)
-        shared = self._shared_scale
-        return self._from_parts(self.log_weights, moved[:d].expand(*shape, 1, d),
-                                _pending_schur(lambda: shared, solved[None, :, :d]), params, root,
-                                validate_args=self._validate_args)
 
     def _conditioned(self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps) -> "_Mixture":
         """The conditional given the factor ``L_i`` of the inputs' scale and ``L_i⁻¹ S_io``.
