@@ -611,22 +611,29 @@ class BayesianProMP:
 
         def rows_of(vp: ViaPoint):
             self._check_block(vp.block)
-            local = torch.arange(self.blocks[vp.block]) if vp.dims is None else as_index(
-                vp.dims, self.blocks[vp.block], "ViaPoint.dims")
+            local = vp.resolve_dims(self.blocks[vp.block])
             phase = vp.resolve_phase(self.basis.n_steps, duration)
-            deriv_duration = duration if vp.derivative else None
-            A = self.basis.phase_map(torch.tensor([phase], dtype=self.basis.dtype),
-                                     self.block_dims(vp.block)[local], self.n_dims, vp.derivative,
-                                     deriv_duration)
-            return A, local.numel()
+            seconds = duration if vp.derivative else None
+            # the rows depend on the via point's place only: cached (with the goal joints) until
+            # the next fit, so repeated calls at one place build them once
+            key = ("via point rows", vp.block, local, phase, vp.derivative, seconds)
+            if key not in self._joint_cache:
+                start = next(i for i, name in enumerate(self.blocks) if name == vp.block)
+                start = sum(list(self.blocks.values())[:start])
+                self._joint_cache[key] = self.basis.phase_map(
+                    phase, [start + j for j in local], self.n_dims, vp.derivative, seconds)
+            return self._joint_cache[key], len(local)
 
+        # checked here once: the rows come from the basis at checked phases, the values and
+        # variances from stack_via_points
         A, y, var = stack_via_points(via_points, rows_of, mix.loc.dtype, mix.loc.device)
         exact = A if var is None else A[var == 0]
         if exact.shape[0] >= A.shape[1]:
             raise ValueError(
                 f"{exact.shape[0]} exact via-point values determine all {A.shape[1]} weights (no "
                 f"freedom is left); use fewer via points or give them a variance")
-        cond = mix.condition_affine(A, y, noise=0.0 if var is None else var)
+        noise = 0.0 if exact.shape[0] == A.shape[0] else var
+        cond = mix.condition_affine(A, y, noise=noise, validate_args=False)
         return TrajectoryDistribution(cond, self.basis, self.blocks,
                                       constraint=exact if exact.shape[0] else None)
 

@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 
 from ._shapes import broadcast_shapes
@@ -63,6 +64,24 @@ class ViaPoint:
     dims: Sequence[int] | int | None = None
     variance: Any = None
     derivative: int = 0
+
+    def resolve_dims(self, size: int) -> tuple[int, ...]:
+        """The block-relative dims of this via point for a block of ``size`` state dimensions:
+        unique, in ``0 … size-1`` (negative indices wrap)."""
+        if self.dims is None:
+            return tuple(range(size))
+        dims = [self.dims] if isinstance(self.dims, (int, np.integer)) else self.dims
+        if isinstance(dims, torch.Tensor):
+            dims = dims.tolist() if not dims.is_floating_point() and dims.dtype != torch.bool else [dims]
+        try:
+            out = tuple(int(j) % size if -size <= int(j) < size and not isinstance(j, (bool, float))
+                        else None for j in dims)
+        except (TypeError, ValueError):
+            out = (None,)
+        if not out or None in out or len(set(out)) != len(out):
+            raise ValueError(f"ViaPoint.dims must be unique integers in -{size} … {size - 1} (the "
+                             f"block's dimensions); got {self.dims!r}")
+        return out
 
     def resolve_phase(self, n_steps: int, duration: float | None) -> float:
         """The phase in ``[0, 1]`` of this via point for a basis of ``n_steps`` steps."""

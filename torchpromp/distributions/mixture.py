@@ -324,10 +324,15 @@ class _Mixture(Distribution):
     @property
     def mean(self) -> torch.Tensor:
         """Mixture mean (..., d); a conditional's without forming its per-query component locations."""
+        if self.n_components == 1:  # the one component has all the weight
+            pending = self._loc_value
+            if isinstance(pending, _PendingLoc):  # base + rows @ matrix of the one component
+                rows = pending.rows[..., 0, None, :]
+                mean = pending.base[..., 0, :] + (rows @ pending.matrix[..., 0, :, :]).squeeze(-2)
+                return mean.expand(*self.batch_shape, mean.shape[-1])
+            return self.component_mean[..., 0, :]
         if isinstance(self._loc_value, _PendingLoc):
             return self._loc_value.weighted_sum(self.weights)
-        if self.n_components == 1:  # the one component has all the weight (the same numbers)
-            return self.component_mean[..., 0, :]
         return (self.weights.unsqueeze(-1) * self.component_mean).sum(-2)
 
     @property
@@ -502,7 +507,7 @@ class _Mixture(Distribution):
 
     def condition_affine(self, A: torch.Tensor, y: torch.Tensor, b: torch.Tensor | None = None,
                          noise: float | torch.Tensor = 0.0, part: Part = "full",
-                         eps: float = DELTA_FLOOR) -> "_Mixture":
+                         eps: float = DELTA_FLOOR, *, validate_args: bool = True) -> "_Mixture":
         """Conditional mixture of ``x`` given an affine observation ``y = A x + b + ε``, ``ε ~ N(0, Σ_y)``.
 
         The Kalman form of a via point (docs/concepts.md#conditioning-a-t-mixture): per component,
@@ -530,20 +535,29 @@ class _Mixture(Distribution):
             then ``A`` needs full row rank).
         part, eps:
             As in :meth:`condition`.
+        validate_args:
+            False skips the checks of the arguments' values (finite ``A``, ``y``, ``b``, variances
+            ``>= 0``) for a caller that has made them: ``A`` and ``y`` must then be tensors of the
+            mixture's dtype and device, ``noise`` a float or a tensor with an entry ``> 0``.
+            Shapes and the factorisation of ``G`` are checked either way.
 
         Returns
         -------
         A mixture of the same family over ``x`` (event ``(d,)``) with batch_shape
         ``broadcast(y.shape[:-1], batch_shape)``.
         """
-        _check_part_eps(part, eps)
-        A = self._linear_map(A, batched=False)
+        if validate_args:
+            _check_part_eps(part, eps)
+            A = self._linear_map(A, batched=False)
+            noise = _check_noise(noise, A.shape[0], self.loc)
+            y = as_float_tensor(y, "y", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
         k = A.shape[0]
-        noise = _check_noise(noise, k, self.loc)
-        y = as_float_tensor(y, "y", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
-        if y.shape[-1] != k:
+        if A.dim() != 2 or A.shape[-1] != self.event_shape[0]:
+            raise ValueError(f"A must have shape (k, d={self.event_shape[0]}); got {tuple(A.shape)}")
+        if y.dim() == 0 or y.shape[-1] != k:
             raise ValueError(f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}")
-        check_finite(y, "y")
+        if validate_args:
+            check_finite(y, "y")
         loc_i = self.loc @ A.mT  # (..., K, k)
         if b is not None:
             loc_i = loc_i + self._offset(b, k, batched=False)
@@ -600,14 +614,19 @@ class _Mixture(Distribution):
         else:
             shift = torch.ldexp((w.white.unsqueeze(-2) @ gain_t).squeeze(-2), w.exponent.unsqueeze(-1))
             loc = loc_o + shift
-        delta, log_delta, half_logdet_i = w.maha, w.log_maha, half_logdet(tril_i)
+        delta, log_delta = w.maha, w.log_maha
         if tril_root is not None:
             delta = delta / tril_root.square()
             log_delta = log_delta - 2.0 * torch.log(tril_root)
-            half_logdet_i = half_logdet_i + d_in * torch.log(tril_root)
-        log_w = self.log_weights + self._component_log_prob(delta, half_logdet_i, d_in, log_delta)
-        log_w = torch.log_softmax(log_w, -1)
-        if w.exponent is not None and bool(torch.isnan(log_w).any()):
+        if self.n_components == 1:  # the one component keeps all the weight: log 1 = 0, exactly
+            log_w = self.log_weights.expand(delta.shape)
+        else:
+            half_logdet_i = half_logdet(tril_i)
+            if tril_root is not None:
+                half_logdet_i = half_logdet_i + d_in * torch.log(tril_root)
+            log_w = torch.log_softmax(
+                self.log_weights + self._component_log_prob(delta, half_logdet_i, d_in, log_delta), -1)
+        if w.exponent is not None and self.n_components > 1 and bool(torch.isnan(log_w).any()):
             # every component density underflowed (a Gaussian at an input beyond float range): the
             # nearest components take all the weight, the limit of the exact weights
             nearest = log_delta == log_delta.amin(-1, keepdim=True)
