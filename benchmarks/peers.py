@@ -1,4 +1,4 @@
-"""Benchmark 5: torchpromp against the peer libraries a user would pick instead (issue 15).
+"""Benchmark 5: torchpromp against the peer libraries a user would pick instead (issues 15, 29).
 
 Side by side in one run, one thread, best of ``--repeat``:
 
@@ -6,10 +6,13 @@ Side by side in one run, one thread, best of ``--repeat``:
   ``mix.condition(idx, X).mean`` vs gmr's ``GMM.predict(idx, X)``, d ∈ {60, 300}, M queries;
 - **conditional density** at one output point per query: ``mix.condition(idx, X).log_prob(Y)``
   vs gmr's ``GMM.condition(idx, x).to_probability_density(y)`` in a loop over queries;
-- **via-point conditioning** of a ProMP weight distribution on a position at one time:
-  torchpromp's ``condition_affine`` (the Kalman form, no joint over weights and via point) vs movement_primitives'
-  ``ProMP.condition_position``, with 1 and 5 components (5 ProMPs in a loop for the peer), for one
-  via-point value and for a batch of them (the peer loops);
+- **the via point as users call it**: ``model.condition_on_via_points([ViaPoint])`` then
+  ``.mean_trajectory`` at 100 phases vs movement_primitives' ``condition_position`` then
+  ``mean_trajectory``, on the same Gaussian weight distribution and basis, at 20–210 weights,
+  one-shot (the first call on a freshly fitted model, its set-up included) and repeated;
+- **import + first fit** of 2-D demos with 20 basis functions, each in a fresh interpreter (median
+  of ``--repeat`` processes), with the floors ``import torch`` and ``import torch, sklearn.cluster``
+  (what a first fit cannot do without: the BGMM's k-means initialisation is scikit-learn's);
 - **BGMM fitting**: ``BayesianGMM`` vs scikit-learn's ``BayesianGaussianMixture`` on the same
   data and k-means initialisation, at a few (N, d, K).
 
@@ -111,68 +114,122 @@ def conditioning_rows(sizes, queries, repeat: int):
     return rows, ratios
 
 
-def via_point_rows(configs, batches, repeat: int):
+def _demos(n_dims: int, T: int = 101, n: int = 10, seed: int = 0):
+    """``(t (T,), [N arrays (T, n_dims)])``: smooth demonstrations of ``n_dims`` dimensions."""
+    g = np.random.default_rng(seed)
+    t = np.linspace(0, 1, T)
+    return t, [np.stack([np.sin((2 + j) * t * (1 + 0.3 * a)) + 0.2 * a * j for j in range(n_dims)], -1)
+               for a in g.normal(size=n)]
+
+
+def via_point_rows(configs, repeat: int):
+    """The via point as users call it: ``condition_on_via_points([ViaPoint])`` then
+    ``mean_trajectory`` at 100 phases, against movement_primitives' ``condition_position`` then
+    ``mean_trajectory``, on the same Gaussian weight distribution and the same basis.
+
+    *one-shot*: the first call on a freshly fitted model (its set-up included: the model's lazily
+    formed scale matrix, the via point's basis rows); *repeated*: the same call again, at a new
+    value each time (the rows are cached per via-point place)."""
     from movement_primitives.promp import ProMP
 
+    import torchpromp as tp
+
     rows, ratios = [], []
-    noise = 1e-6
+    phases = torch.linspace(0, 1, 100, dtype=F64)
+    tt = np.linspace(0, 1, 100)
     for n_dims, n_weights in configs:
+        t, demos = _demos(n_dims)
+        T = len(t)
+        # movement_primitives' basis (centres linspace(0, 1, M), its width) in torchpromp's terms
+        h = -1.0 / (8.0 * n_weights**2 * np.log(0.7))
+        centers = torch.linspace(0, 1, n_weights, dtype=F64) * (T - 1)
+
+        def fitted():
+            basis = tp.RBFBasis(n_weights, T, centers=centers, width=h * (T - 1) ** 2, ridge=0.0)
+            return tp.BayesianProMP(basis, blocks={"q": n_dims}, n_components=1).fit(demos)
+
+        model = fitted()
+        mix = model.predictive_
+        # the same Gaussian for the peer: the mean and scale of the one t component (the
+        # conditional mean does not depend on the scale's overall factor)
+        peer = ProMP(n_dims, n_weights)
+        peer.from_weight_distribution(mix.loc[0].numpy(), mix.scale[0].numpy())
+        g = np.random.default_rng(3)
+        values = [g.normal(size=n_dims) * 0.3 for _ in range(64)]
+        state = {"i": 0}
+
+        def next_value():
+            state["i"] = (state["i"] + 1) % len(values)
+            return values[state["i"]]
+
+        def ours(m=model):
+            return m.condition_on_via_points([tp.ViaPoint("q", next_value(), phase=0.6)]).mean_trajectory(phases)
+
+        def theirs():
+            return peer.condition_position(next_value(), t=0.6).mean_trajectory(tt)
+
+        # one-shot: a fresh model each time (fitting not timed), first call timed
+        one_ours = one_theirs = float("inf")
+        for _ in range(max(repeat, 5)):
+            fresh = fitted()
+            start = time.perf_counter()
+            ours(fresh)
+            one_ours = min(one_ours, time.perf_counter() - start)
+            fresh_peer = ProMP(n_dims, n_weights)
+            fresh_peer.from_weight_distribution(mix.loc[0].numpy(), mix.scale[0].numpy())
+            start = time.perf_counter()
+            fresh_peer.condition_position(next_value(), t=0.6).mean_trajectory(tt)
+            one_theirs = min(one_theirs, time.perf_counter() - start)
+        # repeated: alternate the two so that both see the same load
+        rep_ours = rep_theirs = float("inf")
+        for _ in range(repeat):
+            rep_ours = min(rep_ours, best_time(ours, 1, number="auto"))
+            rep_theirs = min(rep_theirs, best_time(theirs, 1, number="auto"))
+        y = values[0]
+        diff = float(np.abs(
+            model.condition_on_via_points([tp.ViaPoint("q", y, phase=0.6)]).mean_trajectory(phases).numpy()
+            - peer.condition_position(y, t=0.6).mean_trajectory(tt)).max())
         d = n_dims * n_weights
-        for n_comp in (1, 5):
-            w, m, c = random_gmm(d, n_comp, seed=2)
-            peers = []
-            for k in range(n_comp):
-                p = ProMP(n_dims, n_weights)
-                p.from_weight_distribution(m[k], c[k])
-                peers.append(p)
-            t = 0.6
-            psi = peers[0]._rbfs_1d_point(t, 1.0)                       # (n_weights,)
-            # movement_primitives' weight layout is dimension-major: row j of the map reads
-            # weights j*n_weights ... (j+1)*n_weights - 1
-            a = torch.zeros(n_dims, d, dtype=F64)
-            for j in range(n_dims):
-                a[j, j * n_weights:(j + 1) * n_weights] = torch.tensor(psi)
-            mix = GaussianMixture(torch.tensor(w), torch.tensor(m), torch.tensor(c))
-            mix.scale
-            g = np.random.default_rng(3)
-            for b in batches:
-                y = g.normal(size=(b, n_dims)) * 0.3
-                yt = torch.tensor(y)
-
-                def ours_fn():
-                    return mix.condition_affine(a, yt, noise=noise).mean
-
-                def peer_fn():
-                    return [[p.condition_position(y[i], noise * np.eye(n_dims), t=t)
-                             for p in peers] for i in range(b)]
-
-                ours = best_time(ours_fn, repeat, number="auto")
-                theirs = best_time(peer_fn, repeat if b <= 10 else 1, number="auto")
-                # agreement: component 0's conditional weight mean for the first via-point value
-                cond = mix.condition_affine(a, yt[:1], noise=noise)
-                diff = float(np.abs(cond.loc[0, 0].numpy() - peer_fn()[0][0].weight_mean).max())
-                rows.append([f"via point, K = {n_comp}", d, b, ours * 1e3, theirs * 1e3,
-                             ours / theirs, diff])
-                ratios.append((f"via K={n_comp}", d, b, ours / theirs))
-                if n_comp == 1 and b == 1:
-                    # the bare Kalman update, 12 ops, no checks, no mixture object: not a target
-                    # row, it shows how much of the time is the mixture layer's
-                    bare = bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise)
-                    floor = best_time(lambda: bare_kalman(mix.loc[0], mix.scale[0], a, yt[0], noise), repeat,
-                                      number="auto")
-                    rows.append(["via point, K = 1, bare torch (floor)", d, b, floor * 1e3, theirs * 1e3,
-                                 floor / theirs, float(np.abs(bare.numpy() - peer_fn()[0][0].weight_mean).max())])
+        for kind, a, b in (("one-shot", one_ours, one_theirs), ("repeated", rep_ours, rep_theirs)):
+            rows.append([f"via point + mean at 100 phases, {kind}", f"{d} ({n_dims} x {n_weights})", 1,
+                         a * 1e3, b * 1e3, a / b, diff])
+            ratios.append((f"via point {kind}", d, 1, a / b))
     return rows, ratios
 
 
-def bare_kalman(loc: torch.Tensor, cov: torch.Tensor, a: torch.Tensor, y: torch.Tensor,
-                noise: float) -> torch.Tensor:
-    """``m + S Aᵀ (A S Aᵀ + noise I)⁻¹ (y − A m)`` for one Gaussian, in 12 torch operations."""
-    a_s = a @ cov
-    tril = torch.linalg.cholesky(a_s @ a.mT + noise * torch.eye(a.shape[0], dtype=a.dtype))
-    gain_t = torch.linalg.solve_triangular(tril, a_s, upper=False)
-    white = torch.linalg.solve_triangular(tril, (y - a @ loc)[:, None], upper=False)
-    return loc + (white.mT @ gain_t)[0]
+COLD_SNIPPETS = {
+    "torchpromp": (
+        "import numpy as np\nimport torchpromp as tp\n{demos}"
+        "tp.BayesianProMP(tp.RBFBasis(20, 101), blocks={{'q': 2}}, n_components=1).fit(D)"),
+    "movement_primitives": (
+        "import numpy as np\nfrom movement_primitives.promp import ProMP\n{demos}"
+        "ProMP(2, 20).imitate([t] * len(D), D)"),
+    "import torch (floor)": "import torch",
+    "import torch, sklearn.cluster (floor)": "import torch\nimport sklearn.cluster",
+}
+DEMOS = ("t = np.linspace(0, 1, 101)\nrng = np.random.default_rng(0)\n"
+         "D = [np.stack([np.sin(2 * t * (1 + 0.3 * a)), np.cos(3 * t) + a], -1) for a in rng.normal(size=10)]\n")
+
+
+def cold_start_rows(repeat: int):
+    """Import plus a first fit (2-D demos, 20 basis functions), each in a fresh interpreter, one
+    thread; the median of ``repeat`` processes, the two libraries alternated."""
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    code = "import time\n_s = time.perf_counter()\n{body}\nprint(time.perf_counter() - _s)"
+    times = {name: [] for name in COLD_SNIPPETS}
+    for _ in range(repeat):
+        for name, body in COLD_SNIPPETS.items():
+            out = subprocess.run([sys.executable, "-c", code.format(body=body.format(demos=DEMOS))],
+                                 capture_output=True, text=True, check=True, env=env)
+            times[name].append(float(out.stdout.strip().splitlines()[-1]))
+    median = {name: float(np.median(v)) for name, v in times.items()}
+    peer = median["movement_primitives"]
+    rows = [[f"import + first fit: {name}", "2 x 20", "", median[name] * 1e3, peer * 1e3, median[name] / peer, ""]
+            for name in COLD_SNIPPETS if name != "movement_primitives"]
+    return rows, [("import + first fit", 40, 1, median["torchpromp"] / peer)]
 
 
 def bgmm_rows(configs, repeat: int):
@@ -218,51 +275,51 @@ def main() -> None:
     torch.set_num_threads(1)
     sizes = [60] if args.quick else [60, 300]
     queries = [10, 1000] if args.quick else [10, 100, 1000, 10_000]
-    via = [(2, 10)] if args.quick else [(2, 10), (7, 10), (7, 30)]
-    batches = [1, 10] if args.quick else [1, 10, 100]
+    via = [(2, 10)] if args.quick else [(1, 20), (2, 20), (7, 10), (7, 30)]
     bgmm = [(300, 10, 3)] if args.quick else [(30, 10, 2), (300, 10, 3), (3000, 10, 20), (3000, 30, 5),
                                                (300, 100, 20), (100, 300, 5), (30, 600, 5)]
     with threadpool_limits(1):
         rows, ratios = conditioning_rows(sizes, queries, args.repeat)
-        more, more_ratios = via_point_rows(via, batches, args.repeat)
+        more, more_ratios = via_point_rows(via, args.repeat)
         rows, ratios = rows + more, ratios + more_ratios
         more, more_ratios = bgmm_rows(bgmm, args.repeat)
         rows, ratios = rows + more, ratios + more_ratios
+    more, more_ratios = cold_start_rows(max(args.repeat, 5))
+    rows, ratios = rows + more, ratios + more_ratios
     header = ["task", "d (or size)", "queries / via points", "torchpromp (ms)", "peer (ms)",
               "torchpromp / peer", "max |difference|"]
-    # targets: ≤ 1 everywhere, except one via-point set (≤ 2, within 2× of movement_primitives)
+    # targets: ≤ 1 everywhere (issue 29: the user-level via point ≤ 1 at 20–210 weights),
+    # except import + first fit (≤ 2)
     worst, met = {}, {}
-    for task, _, n, r in ratios:
-        limit = 2.0 if task.startswith("via") and n == 1 else 1.0
+    for task, _, _, r in ratios:
+        limit = 2.0 if task == "import + first fit" else 1.0
         worst[task] = max(worst.get(task, 0.0), r)
         met[task] = met.get(task, True) and r <= limit
-    floors = {row[1]: row[5] for row in rows if row[0].startswith("via point, K = 1, bare")}
-    smallest = min(floors) if floors else None
     summary = ", ".join(f"{task} {r:.3g} ({'met' if met[task] else 'NOT met'})" for task, r in worst.items())
+    cold = {row[0]: row[5] for row in rows if row[0].startswith("import + first fit")}
     body = (
-        "Peers: gmr (conditional mean / density), movement_primitives (via point), scikit-learn "
-        "(BGMM). One thread; times per call are the best of "
+        "Peers: gmr (conditional mean / density), movement_primitives (via point, import + first fit), "
+        "scikit-learn (BGMM). One thread; times per call are the best of "
         f"{args.repeat} runs (loops of the peer over many queries: 1 run), each run of as many calls as "
         "fill about 20 ms after a warm-up call (as `timeit` does). 1-minute load average "
         f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end on "
         f"{os.cpu_count()} cores — the machine was shared with other jobs, so absolute times are "
-        "noisy; each ratio is measured in the same run. K = 5 components unless stated, 2 input "
-        "dims for conditioning; via point at t = 0.6 with noise 1e-6 I (torchpromp: "
-        "`condition_affine`, the Kalman form). The last column compares the two results, except "
-        "for the conditional log density: there it is torchpromp against scipy's closed form on the "
-        "first 5 queries, because gmr's log density differs from both by a constant (63.1 at d = 60, "
-        "604 at d = 300 in earlier runs).\n\n"
+        "noisy; each ratio is measured in the same run. K = 5 components for conditioning, 2 input "
+        "dims. The via point: a position via point of every dimension at phase 0.6, then the mean "
+        "trajectory at 100 phases, K = 1 (movement_primitives' ProMP is one Gaussian), "
+        "torchpromp's `BayesianProMP.condition_on_via_points` + `TrajectoryDistribution.mean_trajectory` "
+        "(the one via-point route, `StudentTMixture.condition_affine`); one-shot is the best of 5 first "
+        "calls on freshly fitted models, set-up included, repeated the best of the same call with a new "
+        "value each time. The last column compares the two results (for the via point: the mean "
+        "trajectories; for the conditional log density: torchpromp against scipy's closed form on the "
+        "first 5 queries, because gmr's log density differs from both by a constant).\n\n"
         + markdown_table(header, rows)
-        + f"\n\nLargest torchpromp / peer ratio per task, with its target (≤ 1 at every size; one "
-        f"via-point set: ≤ 2): {summary}. The rows \"bare torch (floor)\" (not targets) time the "
-        "Kalman update alone in 12 torch operations, without checks, weights or a mixture "
-        "object: the gap between them and `condition_affine` at one small via point is what the "
-        "mixture layer adds (the checks of the result, the conditional mixture and its mean: 30 "
-        "torch calls of a few µs each for one component against 17 for the bare update with its "
-        "indexing, counted with a TorchFunctionMode"
-        + (f"; the bare update alone is {floors[smallest]:.2f}× the peer's time at d = {smallest}, "
-           "where numpy's calls cost about 1 µs" if floors else "")
-        + "). "
+        + f"\n\nLargest torchpromp / peer ratio per task, with its target (≤ 1; import + first fit ≤ 2): "
+        f"{summary}. Import + first fit runs in fresh interpreters (median of {max(args.repeat, 5)}); "
+        "its floors are what any first fit of torchpromp imports: torch "
+        f"({cold.get('import + first fit: import torch (floor)', float('nan')):.2g}× movement_primitives' "
+        "whole import + fit, which needs numpy only) and scikit-learn's k-means "
+        f"({cold.get('import + first fit: import torch, sklearn.cluster (floor)', float('nan')):.2g}×). "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s."
     )
     write_result("peers", "Against the peers: gmr, movement_primitives, scikit-learn (benchmark 5)",
