@@ -41,7 +41,7 @@ from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_finite
                           check_last_dim)
 from .basis import RBFBasis, normalised_phases
 from .trajectory import TrajectoryDistribution, TrajectoryMoments
-from .viapoints import ViaPoint, condition_linear, stack_via_points
+from .viapoints import ViaPoint, stack_via_points
 
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
@@ -537,6 +537,10 @@ class BayesianProMP:
                           dims: Sequence[int] | int = (0, 1), output: str = "robot", part: str = "full"):
         """Conditional t-mixture of the ``output`` weights given the via-point value(s).
 
+        The via point's Kalman form (``StudentTMixture.condition_affine``, as
+        :meth:`condition_on_via_points`), restricted to the ``output`` block: equal to conditioning
+        :meth:`goal_joint` on its last ``k`` dimensions.
+
         Parameters
         ----------
         goal: (..., k)
@@ -549,17 +553,24 @@ class BayesianProMP:
         StudentTMixture
             Over the ``output`` block's weights, batch ``goal.shape[:-1]``.
         """
-        joint = self.goal_joint(time, block, dims, output)
-        n_out = self.block_index(output).numel()
-        k = joint.event_shape[0] - n_out
-        goal = as_float_tensor(goal, "goal", dtype=joint.loc.dtype, device=joint.loc.device, min_dim=1)
+        self._check_fitted()
+        A = self.via_point_map(time, block, dims)
+        self._check_block(output, "output")
+        if block == output:
+            raise ValueError(f"block and output must differ (a via-point on the output block {output!r} "
+                             "constrains its weights exactly; condition_on_via_points handles that case); "
+                             f"valid blocks are {list(self.blocks)}")
+        k = A.shape[0]
+        loc = self.predictive_.loc
+        goal = as_float_tensor(goal, "goal", dtype=loc.dtype, device=loc.device, min_dim=1)
         if goal.shape[-1] != k:
             raise ValueError(f"goal must have shape (..., {k}) (len(time)·len(dims) via-point values); "
                              f"got {tuple(goal.shape)}")
         if goal.numel() == 0:
             raise ValueError(f"goal is an empty batch (shape {tuple(goal.shape)}); pass at least one")
         check_finite(goal, "goal")
-        return joint.condition(torch.arange(n_out, n_out + k), goal, part=part)
+        cond = self.predictive_.condition_affine(A, goal, part=part)
+        return cond.marginal(self.block_index(output))
 
     def condition_on_block(self, name: str, weights: Any, output: str | None = None, part: str = "full"):
         """Conditional t-mixture given the weights ``(..., n_name)`` of block ``name``.
@@ -649,18 +660,31 @@ class BayesianProMP:
 
         def rows_of(vp: ViaPoint):
             self._check_block(vp.block)
-            local = torch.arange(self.blocks[vp.block]) if vp.dims is None else as_index(
-                vp.dims, self.blocks[vp.block], "ViaPoint.dims")
+            local = vp.resolve_dims(self.blocks[vp.block])
             phase = vp.resolve_phase(self.basis.n_steps, duration)
-            deriv_duration = duration if vp.derivative else None
-            A = self.basis.phase_map(torch.tensor([phase], dtype=self.basis.dtype),
-                                     self.block_dims(vp.block)[local], self.n_dims, vp.derivative,
-                                     deriv_duration)
-            return A, local.numel()
+            seconds = duration if vp.derivative else None
+            # the rows depend on the via point's place only: cached (with the goal joints) until
+            # the next fit, so repeated calls at one place build them once
+            key = ("via point rows", vp.block, local, phase, vp.derivative, seconds)
+            if key not in self._joint_cache:
+                start = next(i for i, name in enumerate(self.blocks) if name == vp.block)
+                start = sum(list(self.blocks.values())[:start])
+                self._joint_cache[key] = self.basis.phase_map(
+                    phase, [start + j for j in local], self.n_dims, vp.derivative, seconds)
+            return self._joint_cache[key], len(local)
 
+        # checked here once: the rows come from the basis at checked phases, the values and
+        # variances from stack_via_points
         A, y, var = stack_via_points(via_points, rows_of, mix.loc.dtype, mix.loc.device)
-        cond, B, offset = condition_linear(mix, A, y, var)
-        return TrajectoryDistribution(cond, self.basis, self.blocks, B=B, offset=offset)
+        exact = A if var is None else A[var == 0]
+        if exact.shape[0] >= A.shape[1]:
+            raise ValueError(
+                f"{exact.shape[0]} exact via-point values determine all {A.shape[1]} weights (no "
+                f"freedom is left); use fewer via points or give them a variance")
+        noise = 0.0 if exact.shape[0] == A.shape[0] else var
+        cond = mix.condition_affine(A, y, noise=noise, validate_args=False)
+        return TrajectoryDistribution(cond, self.basis, self.blocks,
+                                      constraint=exact if exact.shape[0] else None)
 
     # ------------------------------------------------------------------ MAP movements
     def map_weights(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
