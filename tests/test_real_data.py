@@ -5,7 +5,6 @@ import warnings
 
 import numpy as np
 import pytest
-import torch
 
 import torchpromp as tp
 from torchpromp.basis import normalised_phases
@@ -58,3 +57,24 @@ def test_conditioning_wins_in_both_units_with_the_same_answers(folds):
     for units, f in folds.items():
         assert (f[:, 0] < f[:, 1]).sum() >= 6, units  # >= 3/4 of the 7 folds
     np.testing.assert_allclose(folds["mm"][:, 0], folds["m"][:, 0], rtol=0.02)
+
+
+def test_bundled_lasa_sets_load_in_mm_and_metres():
+    for name in tp.datasets.LASA_NAMES:
+        demos, vel = tp.datasets.load_lasa(name, velocities=True)
+        assert len(demos) == 7 and demos.blocks == {"pen": 2}
+        for y, t, v in zip(demos.trajectories, demos.times, vel):
+            assert y.shape == (200, 2) and v.shape == (200, 2) and t[0] == 0 and (np.diff(t) > 0).all()
+            np.testing.assert_allclose(y[-1], 0.0, atol=1e-9)  # every demo ends at the origin
+            # the recorded velocity is the time derivative of the position (mm/s, s)
+            fd = (y[2:] - y[:-2]) / (t[2:] - t[:-2])[:, None]
+            assert np.linalg.norm(fd - v[1:-1]) < 0.1 * np.linalg.norm(v[1:-1])
+        metres = tp.datasets.load_lasa(name, units="m")
+        np.testing.assert_allclose(metres.trajectories[3], demos.trajectories[3] / 1000)
+        np.testing.assert_array_equal(metres.times[3], demos.times[3])
+        assert len(set(tp.datasets.lasa_styles(name))) == (3 if name == "Multi_Models_1" else
+                                                            2 if name.startswith("Multi") else 1)
+    with pytest.raises(ValueError, match="bundled LASA sets"):
+        tp.datasets.load_lasa("Zshape")
+    with pytest.raises(ValueError, match="units must be one of"):
+        tp.datasets.load_lasa("CShape", units="cm")

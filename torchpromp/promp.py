@@ -757,8 +757,9 @@ class BayesianProMP:
         ``p(y_i) = Σ_k π_k t(y_i | Ψ_i m_k, Ψ_i S_k Ψ_iᵀ + noise·I, ν_k)``
 
         (``π_k, m_k, S_k, ν_k`` of :attr:`predictive_`; the noise shares the component's t mixing
-        variable, as in :meth:`StudentTMixture.affine`). It is a density in data units: it
-        changes by ``-T_i·D·log c`` when the data are scaled by ``c``.
+        variable, as in :meth:`StudentTMixture.affine`). It is a density in data units (a model
+        whose fit scales with the data shifts it by ``-T_i·D·log c`` when the data are scaled by
+        ``c``): compare values only in the same units.
 
         Parameters
         ----------
