@@ -406,3 +406,21 @@ def test_via_point_time_is_in_the_conditioned_movements_clock(recorded_model):
     torch.testing.assert_close(cond.moments(torch.tensor([1.0])).mean[0],
                                torch.as_tensor(trajs[longest][-1]))
     torch.testing.assert_close(cond.mean_weights, by_phase.mean_weights)
+
+
+def test_log_prob_trajectory_of_a_conditioned_distribution(recorded_model):
+    """On the affine subspace of an exact via point: Ψ (offset + B z) + noise, z the conditioned mixture."""
+    model, trajs, times = recorded_model
+    cond = model.condition_on_via_points([tp.ViaPoint("xy", [0.5, 1.0], phase=0.5)])
+    s = np.linspace(0, 1, 9)
+    values = torch.as_tensor(trajs[1][:9])
+    got = cond.log_prob_trajectory(values, torch.as_tensor(s), noise=0.01)
+    pi, df, loc, S = components(cond.mixture)
+    Psi = model.basis.phase_map(torch.as_tensor(s), torch.arange(2), 2).numpy()  # step-major rows
+    G, off = Psi @ cond.B.numpy(), Psi @ cond.offset.numpy()
+    ref = logsumexp([np.log(pi[k]) + stats.multivariate_t(off + G @ loc[k], G @ S[k] @ G.T + 0.01 * np.eye(18),
+                                                          df=df[k]).logpdf(values.numpy().ravel())
+                     for k in range(len(pi))])
+    assert float(got) == pytest.approx(ref, rel=1e-9)
+    with pytest.raises(ValueError, match=r"values must have shape \(\.\.\., n = 9, D = 2\)"):
+        cond.log_prob_trajectory(values[:8], torch.as_tensor(s), noise=0.01)

@@ -781,13 +781,13 @@ class BayesianProMP:
         """
         self._check_fitted()
         noise = self._noise(noise)
-        out = []
+        dist, out = self.trajectory_distribution(), []
         for i, (values, phase, _) in enumerate(self._recorded(trajectories, times)):
             if noise == 0 and values.shape[0] > self.basis.n_basis:
                 raise ValueError(f"trajectories[{i}] has {values.shape[0]} samples, more than the "
                                  f"{self.basis.n_basis} basis functions: without noise its density "
                                  f"is singular; pass noise > 0 (or None for residual_variance_)")
-            value = self.trajectory_distribution().log_prob_trajectory(values, phase, noise)
+            value = dist.log_prob_trajectory(values, phase, noise)
             out.append(value / values.shape[0] if per_step else value)
         return torch.stack(out)
 
