@@ -67,6 +67,7 @@ nav:
       - Bayesian ProMP: api/promp.md
       - Trajectories and via points: api/trajectory.md
       - Demonstration files: api/demos.md
+      - Bundled data sets: api/datasets.md
       - Teaching sessions: api/teach.md
       - Task: api/task.md
       - Optimisers: api/optim.md
