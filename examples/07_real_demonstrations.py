@@ -74,26 +74,24 @@ def fit_mp(trajectories, times):
     return mp
 
 
-def mp_basis(mp, stamps, derivative=0):
-    """movement_primitives' basis at a demo's stamps, (2 M, 2 T) dimension-major; velocities per s."""
+def mp_reconstruct(stamps, y, derivative=0):
+    """movement_primitives' least-squares fit of one demo at its stamps; velocities per second."""
+    mp = ProMP(n_dims=2, n_weights_per_dim=N_BASIS)
+    w = mp.weights(stamps.copy(), y)  # copies: ProMP normalises time arrays in place
     if derivative:  # its derivative is per unit of normalised time
-        return np.kron(np.eye(2), mp._rbfs_derivative_1d_sequence(stamps.copy())) / stamps[-1]
-    return mp._rbfs_nd_sequence(stamps.copy())
+        return mp.from_weight_distribution(w, None).mean_velocities(stamps.copy()) / stamps[-1]
+    return mp.trajectory_from_weights(stamps.copy(), w)
 
 
 model = fit_tp(demos.trajectories, demos.times)
-mp = ProMP(n_dims=2, n_weights_per_dim=N_BASIS)  # its least-squares weights need no fit
 print("torchpromp components:", model.n_components_, " residual variance (mm²):",
       round(model.residual_variance_, 4))
 
 recon = model.reconstruct(demos.trajectories, demos.times)
 rmse_tp = [float(np.sqrt(((r.numpy() - y) ** 2).sum(-1).mean()))
            for r, y in zip(recon, demos.trajectories)]
-rmse_mp = []
-for y, t in zip(demos.trajectories, demos.times):
-    w = mp.weights(t.copy(), y)
-    back = (mp_basis(mp, t).T @ w).reshape(2, -1).T
-    rmse_mp.append(float(np.sqrt(((back - y) ** 2).sum(-1).mean())))
+rmse_mp = [float(np.sqrt(((mp_reconstruct(t, y) - y) ** 2).sum(-1).mean()))
+           for y, t in zip(demos.trajectories, demos.times)]
 print("reconstruction RMSE (mm), torchpromp:", np.round(rmse_tp, 3))
 print("reconstruction RMSE (mm), movement_primitives:", np.round(rmse_mp, 3))
 
@@ -116,9 +114,8 @@ def rmse(a, b):
     return float(np.sqrt(((a - b) ** 2).sum(-1).mean()))
 
 
-def mp_residual_variance(mp, trajectories, times):
-    res = [(mp_basis(mp, t).T @ mp.weights(t.copy(), y)).reshape(2, -1).T - y
-           for y, t in zip(trajectories, times)]
+def mp_residual_variance(trajectories, times):
+    res = [mp_reconstruct(t, y) - y for y, t in zip(trajectories, times)]
     return float(np.mean(np.concatenate(res) ** 2))
 
 
@@ -141,11 +138,10 @@ def leave_one_out(units):
                "tp_prior": to_mm * rmse(m.trajectory_moments(phase).mean.numpy(), held)}
         if units == "mm":
             p = fit_mp(*train)
-            Psi = mp_basis(p, stamps).T  # (2 T, 2 M)
-            noise = mp_residual_variance(p, *train)
-            for key, var in (("mp_ll", noise), ("mp_ll_1", 1.0)):
-                cov = Psi @ p.weight_cov @ Psi.T + var * np.eye(Psi.shape[0])
-                row[key] = stats.multivariate_normal(Psi @ p.weight_mean, cov).logpdf(
+            mean = p.mean_trajectory(stamps.copy()).T.ravel()  # dimension-major, as its covariance
+            cov = p.cov_trajectory(stamps.copy())  # (2 T, 2 T)
+            for key, var in (("mp_ll", mp_residual_variance(*train)), ("mp_ll_1", 1.0)):
+                row[key] = stats.multivariate_normal(mean, cov + var * np.eye(len(mean))).logpdf(
                     held.T.ravel()) / len(held)
             c = p.condition_position(held[0], t=0.0).condition_position(held[-1], t=1.0)
             row["mp_cond"] = rmse(c.mean_trajectory(stamps.copy()), held)
@@ -207,8 +203,7 @@ vel_tp = model.reconstruct(demos.trajectories, demos.times, derivative=1)
 rel_tp, rel_mp = [], []
 for v_hat, v, y, t in zip(vel_tp, velocities, demos.trajectories, demos.times):
     rel_tp.append(np.linalg.norm(v_hat.numpy() - v) / np.linalg.norm(v))
-    w = mp.weights(t.copy(), y)
-    v_mp = (mp_basis(mp, t, derivative=1).T @ w).reshape(2, -1).T
+    v_mp = mp_reconstruct(t, y, derivative=1)
     rel_mp.append(np.linalg.norm(v_mp - v) / np.linalg.norm(v))
 print("relative velocity RMSE, torchpromp:", round(float(np.mean(rel_tp)), 3),
       " movement_primitives:", round(float(np.mean(rel_mp)), 3))
