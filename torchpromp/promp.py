@@ -322,8 +322,14 @@ class BayesianProMP:
         Raises
         ------
         ValueError
-            Naming the demo's index for a demo with NaN, fewer than 2 samples, the wrong width or
-            non-increasing time stamps.
+            Naming the demo's index for a demo with NaN, fewer than 2 samples, the wrong width
+            (a demo in ``(D, T)`` layout is named as such) or non-increasing time stamps.
+
+        Warns
+        -----
+        UserWarning
+            Where time stamps look like milliseconds (a span over 1000 in integer steps): the
+            durations and derivatives take them as seconds.
         """
         self._check_layout(trajectories, times)
         if times is None and not self._is_recorded(trajectories):
