@@ -68,6 +68,7 @@ nav:
       - Bayesian ProMP: api/promp.md
       - Trajectories and via points: api/trajectory.md
       - Demonstration files: api/demos.md
+      - Bundled data sets: api/datasets.md
       - Teaching sessions: api/teach.md
       - Task: api/task.md
       - Joint limits: api/limits.md

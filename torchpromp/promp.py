@@ -316,8 +316,14 @@ class BayesianProMP:
         Raises
         ------
         ValueError
-            Naming the demo's index for a demo with NaN, fewer than 2 samples, the wrong width or
-            non-increasing time stamps.
+            Naming the demo's index for a demo with NaN, fewer than 2 samples, the wrong width
+            (a demo in ``(D, T)`` layout is named as such) or non-increasing time stamps.
+
+        Warns
+        -----
+        UserWarning
+            Where time stamps look like milliseconds (a span over 1000 in integer steps): the
+            durations and derivatives take them as seconds.
         """
         self._check_layout(trajectories, times)
         if times is None and not self._is_recorded(trajectories):
@@ -775,8 +781,9 @@ class BayesianProMP:
         ``p(y_i) = Σ_k π_k t(y_i | Ψ_i m_k, Ψ_i S_k Ψ_iᵀ + noise·I, ν_k)``
 
         (``π_k, m_k, S_k, ν_k`` of :attr:`predictive_`; the noise shares the component's t mixing
-        variable, as in :meth:`StudentTMixture.affine`). It is a density in data units: it
-        changes by ``-T_i·D·log c`` when the data are scaled by ``c``.
+        variable, as in :meth:`StudentTMixture.affine`). It is a density in data units (a model
+        whose fit scales with the data shifts it by ``-T_i·D·log c`` when the data are scaled by
+        ``c``): compare values only in the same units.
 
         Parameters
         ----------
@@ -798,13 +805,13 @@ class BayesianProMP:
         """
         self._check_fitted()
         noise = self._noise(noise)
-        out = []
+        dist, out = self.trajectory_distribution(), []
         for i, (values, phase, _) in enumerate(self._recorded(trajectories, times)):
             if noise == 0 and values.shape[0] > self.basis.n_basis:
                 raise ValueError(f"trajectories[{i}] has {values.shape[0]} samples, more than the "
                                  f"{self.basis.n_basis} basis functions: without noise its density "
                                  f"is singular; pass noise > 0 (or None for residual_variance_)")
-            value = self.trajectory_distribution().log_prob_trajectory(values, phase, noise)
+            value = dist.log_prob_trajectory(values, phase, noise)
             out.append(value / values.shape[0] if per_step else value)
         return torch.stack(out)
 
