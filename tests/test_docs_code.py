@@ -5,7 +5,7 @@ Each page runs in a fresh Python process, in an empty folder, its blocks in orde
 namespace, so a page must define (or write) everything it uses. A traceback points at the page's
 own line. Marks, written in the page's Markdown source:
 
-- ``<!-- docs-test: sim -->`` (anywhere on the page): the page needs the simulator (pybullet);
+- ``<!-- docs-test: sim -->`` (a line of its own, anywhere on the page): the page needs the simulator (pybullet);
   ``<!-- docs-test: sim slow -->``: and takes more than a few seconds (run with ``-m slow``).
 - ``<!-- skip: reason -->`` on the line before a ```python fence: that block is not run (for
   sketches that name the reader's own code); used sparingly.
@@ -26,7 +26,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-PAGE_MARK = re.compile(r"<!--\s*docs-test:\s*(?P<marks>[^>]*?)\s*-->")
+PAGE_MARK = re.compile(r"^<!--\s*docs-test:\s*(?P<marks>[^>]*?)\s*-->\s*$", re.M)  # a line of its own
 SKIP = re.compile(r"<!--\s*skip:\s*(?P<reason>[^>]*?)\s*-->\s*$")
 FENCE = re.compile(r"^```python\s*$")
 KNOWN_MARKS = {"sim", "slow"}
@@ -87,6 +87,18 @@ def test_page_marks_are_known_and_skips_give_a_reason():
         # a skip mark must sit right above a python fence, or it silently skips nothing
         marked = sum(bool(SKIP.match(line.strip())) for line in text.splitlines())
         assert marked == sum(b["skip"] is not None for b in python_blocks(path)), path
+
+
+def test_blocks_marks_and_skips_are_parsed(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("<!-- docs-test: sim slow -->\n# A page\n\n```python\nx = 1\n```\n\n"
+                    "Mentioned in prose, not a mark: `<!-- docs-test: nope -->`.\n\n"
+                    "<!-- skip: needs your robot -->\n```python\nrobot.move()\n```\n\n"
+                    "```bash\nls\n```\n\n```python\ny = x + 1\n```\n")
+    blocks = python_blocks(page)
+    assert [(b["line"], b["code"], b["skip"]) for b in blocks] == [
+        (5, "x = 1\n", None), (12, "robot.move()\n", "needs your robot"), (20, "y = x + 1\n", None)]
+    assert page_marks(page) == {"sim", "slow"}
 
 
 def test_pages_with_code_are_found():

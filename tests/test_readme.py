@@ -1,9 +1,7 @@
-"""The README's code must run as written."""
+"""The README's setup commands (its python block runs in tests/test_docs_code.py)."""
 
 import re
 from pathlib import Path
-
-import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -18,11 +16,3 @@ def test_readme_starts_with_the_two_setup_commands():
     ci = (README.parent / ".ci" / "run").read_text()
     test_command = commands[1].split("&& ")[-1].strip()
     assert test_command in ci
-
-
-@pytest.mark.sim
-def test_readme_python_example_runs():
-    code = re.search(r"```python\n(.*?)```", README.read_text(), re.S).group(1)
-    namespace: dict = {}
-    exec(compile(code, str(README), "exec"), namespace)  # noqa: S102 - the README is ours
-    assert namespace["goal"].shape == (2,)
