@@ -20,6 +20,7 @@ import os
 import re
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -28,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 PAGE_MARK = re.compile(r"^<!--\s*docs-test:\s*(?P<marks>[^>]*?)\s*-->\s*$", re.M)  # a line of its own
 SKIP = re.compile(r"<!--\s*skip:\s*(?P<reason>[^>]*?)\s*-->\s*$")
-FENCE = re.compile(r"^```python\s*$")
+FENCE = re.compile(r"^(?P<indent>\s*)```python\s*$")  # indented inside a list or an admonition too
 KNOWN_MARKS = {"sim", "slow"}
 TIMEOUT_S = {False: 120, True: 900}  # per page: default, slow
 
@@ -47,12 +48,14 @@ def python_blocks(path: Path) -> list[dict]:
     lines = path.read_text(encoding="utf-8").splitlines()
     blocks, i = [], 0
     while i < len(lines):
-        if FENCE.match(lines[i]):
+        fence = FENCE.match(lines[i])
+        if fence:
             start = i + 1
-            end = next(j for j in range(start, len(lines)) if lines[j].startswith("```"))
+            end = next(j for j in range(start, len(lines)) if lines[j].strip().startswith("```"))
+            code = textwrap.dedent("\n".join(lines[start:end]))
             before = lines[i - 1] if i > 0 else ""
             skip = SKIP.match(before.strip())
-            blocks.append({"line": start + 1, "code": "\n".join(lines[start:end]) + "\n",
+            blocks.append({"line": start + 1, "code": code + "\n",
                            "skip": skip.group("reason") if skip else None})
             i = end
         i += 1
@@ -94,10 +97,12 @@ def test_blocks_marks_and_skips_are_parsed(tmp_path):
     page.write_text("<!-- docs-test: sim slow -->\n# A page\n\n```python\nx = 1\n```\n\n"
                     "Mentioned in prose, not a mark: `<!-- docs-test: nope -->`.\n\n"
                     "<!-- skip: needs your robot -->\n```python\nrobot.move()\n```\n\n"
-                    "```bash\nls\n```\n\n```python\ny = x + 1\n```\n")
+                    "```bash\nls\n```\n\n```python\ny = x + 1\n```\n\n"
+                    "!!! note\n    ```python\n    z = 2\n        # indented\n    ```\n")
     blocks = python_blocks(page)
     assert [(b["line"], b["code"], b["skip"]) for b in blocks] == [
-        (5, "x = 1\n", None), (12, "robot.move()\n", "needs your robot"), (20, "y = x + 1\n", None)]
+        (5, "x = 1\n", None), (12, "robot.move()\n", "needs your robot"), (20, "y = x + 1\n", None),
+        (25, "z = 2\n    # indented\n", None)]
     assert page_marks(page) == {"sim", "slow"}
 
 
