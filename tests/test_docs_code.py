@@ -5,7 +5,7 @@ Each page runs in a fresh Python process, in an empty folder, its blocks in orde
 namespace, so a page must define (or write) everything it uses. A traceback points at the page's
 own line. Marks, written in the page's Markdown source:
 
-- ``<!-- docs-test: sim -->`` (anywhere on the page): the page needs the simulator (pybullet);
+- ``<!-- docs-test: sim -->`` (a line of its own, anywhere on the page): the page needs the simulator (pybullet);
   ``<!-- docs-test: sim slow -->``: and takes more than a few seconds (run with ``-m slow``).
 - ``<!-- skip: reason -->`` on the line before a ```python fence: that block is not run (for
   sketches that name the reader's own code); used sparingly.
@@ -20,15 +20,16 @@ import os
 import re
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-PAGE_MARK = re.compile(r"<!--\s*docs-test:\s*(?P<marks>[^>]*?)\s*-->")
+PAGE_MARK = re.compile(r"^<!--\s*docs-test:\s*(?P<marks>[^>]*?)\s*-->\s*$", re.M)  # a line of its own
 SKIP = re.compile(r"<!--\s*skip:\s*(?P<reason>[^>]*?)\s*-->\s*$")
-FENCE = re.compile(r"^```python\s*$")
+FENCE = re.compile(r"^(?P<indent>\s*)```python\s*$")  # indented inside a list or an admonition too
 KNOWN_MARKS = {"sim", "slow"}
 TIMEOUT_S = {False: 120, True: 900}  # per page: default, slow
 
@@ -47,12 +48,14 @@ def python_blocks(path: Path) -> list[dict]:
     lines = path.read_text(encoding="utf-8").splitlines()
     blocks, i = [], 0
     while i < len(lines):
-        if FENCE.match(lines[i]):
+        fence = FENCE.match(lines[i])
+        if fence:
             start = i + 1
-            end = next(j for j in range(start, len(lines)) if lines[j].startswith("```"))
+            end = next(j for j in range(start, len(lines)) if lines[j].strip().startswith("```"))
+            code = textwrap.dedent("\n".join(lines[start:end]))
             before = lines[i - 1] if i > 0 else ""
             skip = SKIP.match(before.strip())
-            blocks.append({"line": start + 1, "code": "\n".join(lines[start:end]) + "\n",
+            blocks.append({"line": start + 1, "code": code + "\n",
                            "skip": skip.group("reason") if skip else None})
             i = end
         i += 1
@@ -87,6 +90,20 @@ def test_page_marks_are_known_and_skips_give_a_reason():
         # a skip mark must sit right above a python fence, or it silently skips nothing
         marked = sum(bool(SKIP.match(line.strip())) for line in text.splitlines())
         assert marked == sum(b["skip"] is not None for b in python_blocks(path)), path
+
+
+def test_blocks_marks_and_skips_are_parsed(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("<!-- docs-test: sim slow -->\n# A page\n\n```python\nx = 1\n```\n\n"
+                    "Mentioned in prose, not a mark: `<!-- docs-test: nope -->`.\n\n"
+                    "<!-- skip: needs your robot -->\n```python\nrobot.move()\n```\n\n"
+                    "```bash\nls\n```\n\n```python\ny = x + 1\n```\n\n"
+                    "!!! note\n    ```python\n    z = 2\n        # indented\n    ```\n")
+    blocks = python_blocks(page)
+    assert [(b["line"], b["code"], b["skip"]) for b in blocks] == [
+        (5, "x = 1\n", None), (12, "robot.move()\n", "needs your robot"), (20, "y = x + 1\n", None),
+        (25, "z = 2\n    # indented\n", None)]
+    assert page_marks(page) == {"sim", "slow"}
 
 
 def test_pages_with_code_are_found():
