@@ -22,7 +22,7 @@ from _common import markdown_table, write_result
 
 #: part -> (file suffix, function name) whose cumulative time is that part
 PARTS = {
-    "simulator rollouts": [("sim/env.py", "rollout")],
+    "simulator rollouts": [("sim/panda/env.py", "rollout")],
     "MAP policy (task-cost goals)": [("promp.py", "goal_policy")],
     "model refits": [("promp.py", "fit")],
     "acquisitions (propose)": [("active/modalities.py", "propose")],

@@ -15,7 +15,7 @@ from _common import best_time, markdown_table, write_result
 from threadpoolctl import threadpool_limits
 
 from torchpromp.sim import PandaThrowEnv, generate_database, goal_grid, load_database, task_cost
-from torchpromp.sim.oracle import DatabaseOracle
+from torchpromp.sim.panda.oracle import DatabaseOracle
 
 
 def main() -> None:

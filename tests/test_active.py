@@ -89,7 +89,7 @@ def test_default_goal_space_equals_simulator():
     sim = pytest.importorskip("torchpromp.sim")
     with pytest.warns(DeprecationWarning, match="DEFAULT_GOAL_SPACE"):
         assert active.DEFAULT_GOAL_SPACE == tuple(map(tuple, sim.GOAL_SPACE))
-    assert torch.equal(tp.promp.default_task().goal_bounds, sim.panda_throw_task(None, None, None).goal_bounds)
+    assert torch.equal(tp.task.default_task().goal_bounds, sim.panda_throw_task(None, None, None).goal_bounds)
 
 
 def test_goal_grid_covers_corners():
@@ -138,7 +138,7 @@ def test_imitation_objective_matches_naive_path(model):
     naive = torch.stack([ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())
                          for g in GOALS])
     assert torch.allclose(obj(GOALS), naive, rtol=1e-9, atol=1e-9)
-    assert torch.equal(obj.bounds, tp.promp.default_task().goal_bounds)
+    assert torch.equal(obj.bounds, tp.task.default_task().goal_bounds)
 
 
 def test_imitation_objective_gradient_matches_finite_differences(model):
@@ -246,7 +246,7 @@ def test_imitation_modality_active_proposes_objective_maximum(model):
 
 def test_imitation_random_goal_is_uniform_in_box():
     gen = torch.Generator().manual_seed(1)
-    task = tp.promp.default_task().replace(goal_bounds=torch.tensor([[0.0, -1.0], [2.0, 1.0]]))
+    task = tp.task.default_task().replace(goal_bounds=torch.tensor([[0.0, -1.0], [2.0, 1.0]]))
     goals = torch.stack([active.random_goal(task, gen) for _ in range(2000)])
     assert (goals[:, 0] >= 0).all() and (goals[:, 0] <= 2).all() and (goals[:, 1].abs() <= 1).all()
     for j, (lo, hi) in enumerate([(0.0, 2.0), (-1.0, 1.0)]):
@@ -256,7 +256,7 @@ def test_imitation_random_goal_is_uniform_in_box():
 def test_min_likelihood_goal_minimises_goal_marginal(model):
     goal = active.min_likelihood_goal(model)
     marginal = active.goal_marginal(model)
-    grid = tp.promp.default_task().grid(41)
+    grid = tp.task.default_task().grid(41)
     assert float(marginal.log_prob(goal)) <= float(marginal.log_prob(grid).min()) + 1e-6
     modality = active.ImitationModality(RecordingOracle(), selection="min_likelihood")
     assert torch.allclose(modality.propose(model, torch.Generator().manual_seed(0)).query, goal, atol=1e-6)
@@ -346,7 +346,7 @@ def test_alg1_bound_is_built_once_per_fit_and_rebuilt_after_a_refit():
     model, _, trajs = _real_model(n=6, seed=3)
     first = active.ImitationObjective(model)
     box = torch.tensor([[0.4, -0.2], [1.0, 0.2]], dtype=torch.float64)
-    again = active.ImitationObjective(model, tp.promp.default_task(model).replace(goal_bounds=box))
+    again = active.ImitationObjective(model, tp.task.default_task(model).replace(goal_bounds=box))
     assert again._bound is first._bound                      # shared: Alg 3's proposal and EE(W)
     assert again.bounds.tolist() == [[0.4, -0.2], [1.0, 0.2]]  # the box is the caller's, not cached
     assert active.ImitationObjective(model, alpha=0.3)._bound is not first._bound

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from torchpromp import experiments as ex
-from torchpromp.experiments.figures import _equal_demo_rows, _rows
+from torchpromp.experiments.figures import _equal_demo_rows, result_rows
 from torchpromp.experiments.world import initial_indices
 
 
@@ -96,7 +96,7 @@ def test_equal_demo_baseline_takes_il_cost_at_same_number_of_demos():
                 "records": [rec(i, 2 + i, 10.0 - i) for i in range(4)]},
                {"strategy": "choice", "n_init": 2, "rep": 0, "seed": 1,
                 "records": [rec(0, 2, 10.0), rec(1, 3, 9.0), rec(2, 3, 8.5, "intrinsic"), rec(3, 4, 7.0)]}]
-    derived = _equal_demo_rows(_rows(results))
+    derived = _equal_demo_rows(result_rows(results))
     assert [(r["iteration"], r["task_cost"]) for r in derived] == [(0, 10.0), (1, 9.0), (2, 9.0), (3, 8.0)]
     assert not any(r["interpolated"] for r in derived)
 
@@ -110,7 +110,7 @@ def test_equal_demo_baseline_interpolates_between_measured_demo_counts():
     results = [{"strategy": "il_active", "n_init": 2, "rep": 0, "seed": 1, "records": il},
                {"strategy": "choice", "n_init": 2, "rep": 0, "seed": 1,
                 "records": [rec(0, 2, 10.0), rec(1, 3, None), rec(2, 3, 8.5), rec(3, 4, None), rec(4, 6, 7.0)]}]
-    derived = _equal_demo_rows(_rows(results))
+    derived = _equal_demo_rows(result_rows(results))
     # 3 demos lies half-way between IL's 2 (cost 10) and 4 (cost 8); 6 demos is beyond IL's last count
     assert [(r["iteration"], r["task_cost"], r["interpolated"]) for r in derived] == [
         (0, 10.0, False), (2, 9.0, True), (4, 6.0, False)]

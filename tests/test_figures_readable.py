@@ -72,7 +72,7 @@ def test_demo_figure_is_readable(modalities):
 @pytest.mark.parametrize("name", ["fig1", "fig2"])
 def test_database_figures_are_readable(name):
     pytest.importorskip("pybullet")
-    from torchpromp.sim import figures as sim_figures
+    from torchpromp.sim.panda import figures as sim_figures
     from torchpromp.sim import load_database
 
     fig = getattr(sim_figures, f"figure_{name}")(load_database("small", progress=False))

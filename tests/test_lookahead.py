@@ -6,7 +6,7 @@ import torch
 
 from torchpromp import active
 from torchpromp.active.eer import expected_entropy, refit_with
-from torchpromp.active.modalities import _full_given_goal
+from torchpromp.active.lookahead import full_weights_given_goal
 from torchpromp.task import box_grid
 
 from test_learn import initial_demos, make_task
@@ -26,10 +26,10 @@ def test_lookahead_picks_the_candidate_with_the_largest_reduction_refitted_one_b
     goal, eer = active.lookahead_goal(model, task, n_pool=8, n_candidates=2, grid=grid, include=include)
     assert ((goal >= task.goal_bounds[0]) & (goal <= task.goal_bounds[1])).all()
     before = expected_entropy(model, grid, task)
-    singles = [before - expected_entropy(refit_with(model, _full_given_goal(model, g, task)), grid, task)
+    singles = [before - expected_entropy(refit_with(model, full_weights_given_goal(model, g, task)), grid, task)
                for g in include]
     assert eer >= max(singles) - 1e-9 * (1 + abs(eer))        # the included goals are candidates too
-    chosen = before - expected_entropy(refit_with(model, _full_given_goal(model, goal, task)), grid, task)
+    chosen = before - expected_entropy(refit_with(model, full_weights_given_goal(model, goal, task)), grid, task)
     assert abs(chosen - eer) <= 1e-8 * (1 + abs(eer))         # batched refit == one-by-one refit
 
 
@@ -47,7 +47,7 @@ def test_lookahead_modality_runs_in_a_session_and_is_reproducible():
 
 def test_movement_lookahead_picks_the_largest_one_by_one_reduction():
     """IM look-ahead: EE(W) - EE(refit(W + w_new(z))) per candidate movement, each refit alone."""
-    from torchpromp.active.modalities import _joint_weights
+    from torchpromp.active.lookahead import full_weights_given_robot
 
     task, model = _fitted()
     grid = box_grid(task.goal_bounds, 4, interior=True)
@@ -60,7 +60,7 @@ def test_movement_lookahead_picks_the_largest_one_by_one_reduction():
     before = expected_entropy(model, grid, task)
 
     def reduction(q):
-        w_new = _joint_weights(model, objective.robot_weights(q).detach(), task)
+        w_new = full_weights_given_robot(model, objective.robot_weights(q).detach(), task)
         return before - expected_entropy(refit_with(model, w_new), grid, task)
 
     assert eer >= max(reduction(q) for q in include) - 1e-9 * (1 + abs(eer))

@@ -92,11 +92,11 @@ def test_goal_policy_takes_goals_of_the_task_dimension(fitted):
 
 
 def test_default_task_is_the_default_layout():
-    task = tp.promp.default_task()
+    task = tp.task.default_task()
     assert (
         task.blocks == tp.promp.DEFAULT_BLOCKS
         and task.goal == ("object", (0, 1))
         and task.n_steps == 639
     )
     with pytest.raises(ValueError, match="pass task"):
-        tp.promp.default_task(tp.BayesianProMP(tp.RBFBasis(3, 10), blocks={"a": 1, "b": 1}))
+        tp.task.default_task(tp.BayesianProMP(tp.RBFBasis(3, 10), blocks={"a": 1, "b": 1}))

@@ -1,4 +1,4 @@
-"""Command line: ``torchpromp reproduce figN``, ``torchpromp run --task NAME``, ``torchpromp demo``,
+"""Command line: ``torchpromp reproduce figN``, ``torchpromp run --task NAME|module:function``, ``torchpromp demo``,
 ``torchpromp teach FOLDER``.
 
 Examples
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 from ._version import __version__
 
@@ -173,9 +173,28 @@ def reproduce(
         typer.echo(f"  {claim}: {ratio:.3f}")
 
 
-@app.command()
+def _task_help() -> str:
+    """``--task``'s help, naming the tasks registered under the ``torchpromp.tasks`` entry points."""
+    from .tasks import registered_tasks
+
+    names = ", ".join(registered_tasks()) or "none installed"
+    return (f"a registered task ({names}) or module:function of a function that returns a "
+            "torchpromp.Task (the working directory is importable)")
+
+
+class _RunCommand(TyperCommand):
+    """``run``, whose ``--task`` help lists the registered tasks when the help is shown."""
+
+    def get_help(self, ctx):
+        for param in self.params:
+            if param.name == "task":
+                param.help = _task_help()
+        return super().get_help(ctx)
+
+
+@app.command(cls=_RunCommand)
 def run(
-    task: str = typer.Option("xarm-reach", "--task", help="a registered task: xarm-reach, panda-throw"),
+    task: str = typer.Option("xarm-reach", "--task", help="a registered task or module:function"),
     strategy: list[str] = typer.Option(
         ["il_active", "il_random"], "--strategy",
         help="repeatable; il_active, il_random, il_min_likelihood, im_active, im_random, choice, "
@@ -190,9 +209,8 @@ def run(
     out: Path = typer.Option(Path("results"), "--out", help="output folder (checkpoints in OUT/runs)"),
 ) -> None:
     """Compare strategies on a task through ``tp.active.learn``: OUT/TASK.csv, OUT/TASK.json, OUT/TASK.png."""
-    from .experiments.task_runs import TASK_STRATEGIES, TASKS, run_task
+    from .experiments.task_runs import TASK_STRATEGIES, run_task
 
-    _check(task, list(TASKS), "task")
     for name in strategy:
         _check(name, list(TASK_STRATEGIES), "strategy")
     result = run_task(task, strategy, reps=reps, n_iterations=iterations, n_init=n_init, seed=seed, out=out,

@@ -46,12 +46,10 @@ from .viapoints import ViaPoint, condition_linear, stack_via_points
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
 
-__all__ = ["BayesianProMP", "DEFAULT_BLOCKS", "default_task", "paper_n_components", "bic_n_components"]
+__all__ = ["BayesianProMP", "DEFAULT_BLOCKS", "paper_n_components", "bic_n_components"]
 
 #: The default layout of a :class:`BayesianProMP`: the paper's Panda throw (7 joints, then can xyz).
 DEFAULT_BLOCKS = {"robot": 7, "object": 3}
-_DEFAULT_GOAL = ("object", (0, 1))
-_DEFAULT_GOAL_BOUNDS = ((0.35, -0.3), (1.5, 0.3))  # the Panda throw's goal rectangle, (2, 2)
 
 _FORMAT = "torchpromp.BayesianProMP"
 _FORMAT_VERSION = 1
@@ -128,28 +126,6 @@ def bic_n_components(weights: Any, max_components: int = 5, n_dims: int = 2,
         if bic < best_bic - 1e-9:
             best, best_bic = K, bic
     return best
-
-
-def default_task(model: Any = None):
-    """The :class:`~torchpromp.Task` that the defaults of :class:`BayesianProMP` were made for.
-
-    The paper's Panda throw (``torchpromp.sim.panda_throw_task()`` has the same layout, with its
-    limits and data sources): robot block ``"robot"``, goal the final ``(x, y)`` of block
-    ``"object"`` in the goal rectangle ``[[0.35, -0.3], [1.5, 0.3]]`` (m), with the blocks and steps
-    of ``model`` (a fitted or unfitted model; by default 7 + 3 dims and 639 steps). The active
-    layer uses it when it is given no task; a new task should build its own
-    :class:`~torchpromp.Task`.
-    """
-    from .task import Task
-
-    blocks = dict(getattr(model, "blocks", DEFAULT_BLOCKS))
-    basis = getattr(model, "basis", None)
-    n_steps = 639 if basis is None else basis.n_steps
-    if _DEFAULT_GOAL[0] not in blocks or "robot" not in blocks:
-        raise ValueError(f"the model's blocks {list(blocks)} are not the default layout "
-                         "(robot, object): pass task=torchpromp.Task(...) describing them")
-    box = torch.tensor(_DEFAULT_GOAL_BOUNDS, dtype=DEFAULT_DTYPE)
-    return Task(blocks=blocks, robot="robot", goal=_DEFAULT_GOAL, goal_bounds=box, n_steps=n_steps)
 
 
 class BayesianProMP:

@@ -33,7 +33,7 @@ import torch
 
 from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_box, check_finite, check_int
 
-__all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "goal_set"]
+__all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "default_task", "goal_set"]
 
 
 # ----------------------------------------------------------------------------------------- boxes
@@ -445,3 +445,29 @@ class Task:
     def replace(self, **changes: Any) -> Task:
         """A copy with ``changes`` applied (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+_DEFAULT_GOAL = ("object", (0, 1))
+_DEFAULT_GOAL_BOUNDS = ((0.35, -0.3), (1.5, 0.3))  # the Panda throw's goal rectangle, (2, 2)
+
+
+def default_task(model: Any = None) -> Task:
+    """The :class:`Task` that the defaults of :class:`~torchpromp.BayesianProMP` were made for.
+
+    The paper's Panda throw (``torchpromp.sim.panda_throw_task()`` has the same layout, with its
+    limits and data sources): robot block ``"robot"``, goal the final ``(x, y)`` of block
+    ``"object"`` in the goal rectangle ``[[0.35, -0.3], [1.5, 0.3]]`` (m), with the blocks and steps
+    of ``model`` (a fitted or unfitted model; by default 7 + 3 dims and 639 steps). The active
+    layer uses it when it is given no task; a new task should build its own
+    :class:`Task`.
+    """
+    from .promp import DEFAULT_BLOCKS
+
+    blocks = dict(getattr(model, "blocks", DEFAULT_BLOCKS))
+    basis = getattr(model, "basis", None)
+    n_steps = 639 if basis is None else basis.n_steps
+    if _DEFAULT_GOAL[0] not in blocks or "robot" not in blocks:
+        raise ValueError(f"the model's blocks {list(blocks)} are not the default layout "
+                         "(robot, object): pass task=torchpromp.Task(...) describing them")
+    box = torch.tensor(_DEFAULT_GOAL_BOUNDS, dtype=DEFAULT_DTYPE)
+    return Task(blocks=blocks, robot="robot", goal=_DEFAULT_GOAL, goal_bounds=box, n_steps=n_steps)

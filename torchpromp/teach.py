@@ -25,7 +25,6 @@ slows the whole movement down (time scaling, the path unchanged) — never a sil
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import time as _time
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ._imports import import_object
 from ._io import atomic_write
 from .active import Learner, task_modalities
 from .demos import load_csv, load_csv_folder
@@ -83,7 +83,8 @@ class TeachingTask:
     velocity_limits: (n_robot,) or None
         Joint speed limits (per second).
     executor:
-        ``"module:function"`` of ``f(robot_trajectory (n, n_robot), dt) -> states (n, D)``, or None.
+        ``"module:function"`` of ``f(robot_trajectory (n, n_robot), dt) -> states (n, D)``, or None;
+        the module is looked for in the session folder, then the working directory.
     path:
         The task file.
     columns:
@@ -106,16 +107,15 @@ class TeachingTask:
     strategy: str = "imitation"
 
     def load_executor(self) -> Callable[[np.ndarray, float], Any] | None:
+        """The executor function, its module looked for in the session folder, then the working
+        directory, then the rest of ``sys.path``; ``None`` without an executor."""
         if self.executor is None:
             return None
-        module, _, name = self.executor.partition(":")
+        folders = [] if self.path is None else [self.path.parent]
         try:
-            return getattr(importlib.import_module(module), name)
-        except (ImportError, AttributeError) as exc:
-            raise ValueError(
-                f"{self.path}: executor {self.executor!r} cannot be imported ({exc}); give "
-                f"'module:function' of an importable function"
-            ) from exc
+            return import_object(self.executor, "executor", folders=[*folders, Path.cwd()])
+        except ValueError as exc:
+            raise ValueError(f"{self.path}: {exc}") from None
 
 
 def _read_task_file(folder: Path) -> tuple[Path, dict]:

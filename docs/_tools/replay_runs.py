@@ -116,6 +116,7 @@ def _install_replay():
     """Make the Learner take each iteration's modality and query from ``_RECORDS``."""
     import torch
     from torchpromp.active import modalities as M
+    from torchpromp.active.lookahead import full_weights_given_robot
     from torchpromp.active import session as S
 
     original = S.Learner._choose
@@ -143,7 +144,7 @@ def _install_replay():
         objective = M.IntrinsicObjective(self.model, beta=modality.beta, density=modality.density,
                                          alpha=modality.alpha, task=task)
         robot = objective.robot_weights(query).detach()
-        return name, M.Proposal(name, query, rec["value"], M._joint_weights(self.model, robot, task).detach(),
+        return name, M.Proposal(name, query, rec["value"], full_weights_given_robot(self.model, robot, task).detach(),
                                 self.model.basis.trajectory(robot).detach()), extra
 
     S.Learner._choose = choose
@@ -262,11 +263,11 @@ def publish(folder: str, fig: str, roots: list[str], replay_dirs: list[str]) -> 
         swapped.append({**result, "records": merged + result["records"][len(merged):]})
 
     def rows_of(res):
-        rows = F._rows(res)
+        rows = F.result_rows(res)
         return rows + F._equal_demo_rows(rows) if fig == "fig8" else rows
 
     with tempfile.TemporaryDirectory() as tmp:
-        F._write_csv(Path(tmp) / "check.csv", rows_of(results))
+        F.write_csv(Path(tmp) / "check.csv", rows_of(results))
         if (Path(tmp) / "check.csv").read_bytes() != (target / f"{fig}.csv").read_bytes():
             sys.exit(f"{folder}/{fig}: the checkpoints do not regenerate the published CSV; nothing written")
     values = dict(published["settings"])
@@ -284,7 +285,7 @@ def publish(folder: str, fig: str, roots: list[str], replay_dirs: list[str]) -> 
                    "each repetition's recorded queries executed again with the code that made it, to add the "
                    "evaluations the run did not make; every outcome reproduced exactly, the recorded costs "
                    "(kept as they were) to the relative deviation below"), "max_cost_deviation": worst}}
-    F._write_csv(target / f"{fig}.csv", rows)
+    F.write_csv(target / f"{fig}.csv", rows)
     F.write_json(target / f"{fig}.json", payload)
     extra = {k: payload[k] for k in ("modality_share", "p_intrinsic_overall", "median_abs_margin") if k in payload}
     F._plot(settings, rows, [s for s in summary if s["metric"] == "task_cost"], extra, target / f"{fig}.png")

@@ -15,7 +15,7 @@ from torchpromp.sim import (
     load_database,
     task_cost,
 )
-from torchpromp.sim.env import start_trajectory
+from torchpromp.sim.panda.env import start_trajectory
 
 pytestmark = pytest.mark.sim
 
@@ -88,7 +88,7 @@ def test_panda_throw_task_layout_matches_the_simulator():
     import numpy as np
 
     from torchpromp import sim
-    from torchpromp.sim import constants
+    from torchpromp.sim.panda import constants
 
     task = sim.panda_throw_task(demonstrator=None, env=None, cost_grid=None)
     assert task.blocks == {"robot": 7, "object": 3} and task.robot == "robot"

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from torchpromp.sim import Database, DatabaseError, generate_database, load_database, save_database
-from torchpromp.sim import database as dbmod
-from torchpromp.sim.constants import DT, GOAL_SPACE, JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS
+from torchpromp.sim.panda import database as dbmod
+from torchpromp.sim.panda.constants import DT, GOAL_SPACE, JOINT_LOWER, JOINT_UPPER, VELOCITY_LIMITS
 
 pytestmark = pytest.mark.sim
 

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from torchpromp.sim import DatabaseError, load_database, save_database
-from torchpromp.sim import database as dbmod
+from torchpromp.sim import database as files
+from torchpromp.sim.panda import database as dbmod
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -26,7 +27,7 @@ def _rewrite(path: Path, out: Path, **changes) -> Path:
         arrays = {k: archive[k] for k in archive.files}
     header = json.loads(str(arrays.pop("header")))
     arrays.update(changes)
-    dbmod._write_npz(out, arrays, {k: v for k, v in header.items() if k not in ("checksum",)})
+    files._write_npz(out, arrays, {k: v for k, v in header.items() if k not in ("checksum",)})
     return out
 
 
@@ -107,7 +108,7 @@ def test_unwritable_cache_fails_up_front(monkeypatch, tmp_path, kind):
 
 
 _BUILD = """
-import sys, torchpromp.sim.database as d
+import sys, torchpromp.sim.panda.database as d
 d._PACKAGED = d.Path(sys.argv[1]) / "nothing"
 d.PRESETS["small"] = dict(n_place=1, n_throw=1, seed=4, dtype="float32")
 real = d.generate_database

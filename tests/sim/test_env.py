@@ -5,10 +5,10 @@ import pytest
 import torch
 
 from torchpromp.sim import N_STEPS, RELEASE_STEP, JointLimitWarning, PandaThrowEnv
-from torchpromp.sim.constants import DT, GRAVITY, JOINT_UPPER
-from torchpromp.sim.env import start_trajectory
-from torchpromp.sim.kinematics import can_position
-from torchpromp.sim.oracle import throw_trajectory
+from torchpromp.sim.panda.constants import DT, GRAVITY, JOINT_UPPER
+from torchpromp.sim.panda.env import start_trajectory
+from torchpromp.sim.panda.kinematics import can_position
+from torchpromp.sim.panda.oracle import throw_trajectory
 
 pytestmark = pytest.mark.sim
 

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from torchpromp.sim import PandaThrowEnv, panda_chain
-from torchpromp.sim.constants import HAND_LINK, JOINT_LOWER, JOINT_UPPER
-from torchpromp.sim.kinematics import can_position, can_velocity, hand_pose
+from torchpromp.sim.panda.constants import HAND_LINK, JOINT_LOWER, JOINT_UPPER
+from torchpromp.sim.panda.kinematics import can_position, can_velocity, hand_pose
 
 pytestmark = pytest.mark.sim
 

@@ -5,9 +5,9 @@ import pytest
 import torch
 
 from torchpromp.sim import DatabaseOracle, LiveOracle, is_placeable, load_database
-from torchpromp.sim.constants import DT, JOINT_LOWER, JOINT_UPPER, RELEASE_STEP, VELOCITY_LIMITS
-from torchpromp.sim.kinematics import hand_pose
-from torchpromp.sim.oracle import (
+from torchpromp.sim.panda.constants import DT, JOINT_LOWER, JOINT_UPPER, RELEASE_STEP, VELOCITY_LIMITS
+from torchpromp.sim.panda.kinematics import hand_pose
+from torchpromp.sim.panda.oracle import (
     PlaceStyle,
     ThrowStyle,
     check_goals,

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from torchpromp.sim import PandaThrowEnv, rollout_many
-from torchpromp.sim.env import start_trajectory
-from torchpromp.sim.oracle import throw_trajectory
+from torchpromp.sim.panda.env import start_trajectory
+from torchpromp.sim.panda.oracle import throw_trajectory
 
 pytestmark = pytest.mark.sim
 

@@ -8,7 +8,7 @@ import pybullet
 import pytest
 import torch
 
-from torchpromp.sim import JointLimitWarning, xarm_database
+from torchpromp.sim import JointLimitWarning
 from torchpromp.sim.database import read_database
 from torchpromp.sim.xarm import (
     DT,
@@ -23,8 +23,9 @@ from torchpromp.sim.xarm import (
     goal_box,
     tool_position,
 )
-from torchpromp.sim.xarm_cost import reach_cost, reach_goals
-from torchpromp.sim.xarm_oracle import (
+from torchpromp.sim.xarm import database as xarm_database
+from torchpromp.sim.xarm.cost import reach_cost, reach_goals
+from torchpromp.sim.xarm.oracle import (
     MOVE_STEPS,
     XArmOracle,
     minimum_jerk,

@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 import torchpromp as tp
 from torchpromp.cli import app
 from torchpromp.sim import xarm
-from torchpromp.sim.xarm_oracle import reach_trajectory
-from torchpromp.sim.xarm_task import VIA_POINT, xarm_reach_task
+from torchpromp.sim.xarm.oracle import reach_trajectory
+from torchpromp.sim.xarm.task import VIA_POINT, xarm_reach_task
 
 pytestmark = pytest.mark.sim
 

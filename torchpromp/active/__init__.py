@@ -89,7 +89,7 @@ def __getattr__(name: str):
             DeprecationWarning,
             stacklevel=2,
         )
-        from ..promp import default_task
+        from ..task import default_task
 
         box = default_task().goal_bounds
         return tuple((float(box[0, j]), float(box[1, j])) for j in range(box.shape[1]))

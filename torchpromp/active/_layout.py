@@ -5,7 +5,7 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
-from ..promp import default_task
+from ..task import default_task
 from ..task import Task, box_from_pairs
 
 __all__ = ["LayoutMixin", "resolve_task", "warn_goal_space"]
@@ -30,7 +30,7 @@ def resolve_task(
 ) -> Task:
     """The task to use: ``task`` itself, or the model's default layout with the older arguments applied.
 
-    ``task`` may be a :class:`Task`, None (:func:`torchpromp.promp.default_task` of ``model``) or,
+    ``task`` may be a :class:`Task`, None (:func:`torchpromp.task.default_task` of ``model``) or,
     from a positional call of the older signatures, a ``((lo, hi), ...)`` goal space.
     ``goal_space`` (deprecated, with a ``DeprecationWarning``) and ``goal_time`` override the box and
     the goal step of the default layout.

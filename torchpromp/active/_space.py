@@ -9,7 +9,7 @@ from typing import Sequence
 import torch
 
 from .._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_int
-from ..promp import default_task
+from ..task import default_task
 from ..task import Task, box_from_pairs, box_grid, goal_set
 from ._layout import warn_goal_space
 
@@ -22,7 +22,7 @@ def goal_bounds(
 ) -> torch.Tensor:
     """Deprecated: ``((lo_0, hi_0), (lo_1, hi_1), …)`` -> the ``(2, q)`` box; use a ``Task``'s ``goal_bounds``.
 
-    ``None`` gives the box of :func:`torchpromp.promp.default_task`. Raises ``ValueError`` for a box
+    ``None`` gives the box of :func:`torchpromp.task.default_task`. Raises ``ValueError`` for a box
     of zero (or negative) extent or non-finite edges.
     """
     if goal_space is None:

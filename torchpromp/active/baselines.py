@@ -22,7 +22,7 @@ def random_goal(
 ) -> torch.Tensor:
     """IL random baseline: a goal uniform in the task's goal box -> ``(q,)``.
 
-    ``task=None``: the box of :func:`torchpromp.promp.default_task`; ``goal_space`` (or a
+    ``task=None``: the box of :func:`torchpromp.task.default_task`; ``goal_space`` (or a
     ``((lo, hi), …)`` in place of ``task``) is the deprecated pairs form.
     """
     bounds = resolve_task(task, goal_space=goal_space, caller="random_goal").goal_bounds

@@ -33,7 +33,7 @@ def expected_entropy(
     """Eq 20: mean over ``goal_grid (G, q)`` of the Alg-1 objective.
 
     ``goal_grid`` defaults to :func:`~torchpromp.active.default_ee_grid` of the task (10 × 10 for a
-    2-D goal); ``task=None`` is the layout of :func:`torchpromp.promp.default_task`;
+    2-D goal); ``task=None`` is the layout of :func:`torchpromp.task.default_task`;
     ``goal_space`` / ``goal_time`` are the deprecated older arguments.
     """
     task = resolve_task(

@@ -25,7 +25,7 @@ import torch
 
 from .._validation import as_float_tensor, check_finite, check_int
 from .baselines import seed_from
-from .modalities import Modality, Proposal, _check_optimizer
+from .modalities import Modality, Proposal, check_optimizer
 
 __all__ = ["GPGoalPolicy", "GPImitationModality", "gp_query_objective"]
 
@@ -205,7 +205,7 @@ class GPImitationModality(Modality):
 
         if rule not in ("variance", "nipv"):
             raise ValueError(f"rule must be 'variance' or 'nipv'; got {rule!r}")
-        self.oracle, self.rule, self.optimizer = oracle, rule, _check_optimizer(optimizer)
+        self.oracle, self.rule, self.optimizer = oracle, rule, check_optimizer(optimizer)
         self.bounds = validate_bounds(bounds)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:

@@ -11,7 +11,9 @@ the rule's own maximiser, screened by the rule's cheap objective (the entropy at
 ``n_candidates`` best are scored in one batched refit.
 
 - :func:`lookahead_goal` — imitation: the goal to ask a demonstrator for;
-- :func:`lookahead_movement` — intrinsic motivation: the PCA-plane movement to execute.
+- :func:`lookahead_movement` — intrinsic motivation: the PCA-plane movement to execute;
+- :func:`full_weights_given_goal`, :func:`full_weights_given_robot` — the most probable new data
+  point of a query, which Alg 3 (:func:`~torchpromp.active.choose_modality`) scores too.
 """
 
 from __future__ import annotations
@@ -25,7 +27,33 @@ from ..task import Task, box_grid
 from .eer import expected_entropy, expected_entropy_reduction
 from .objectives import ImitationObjective, IntrinsicObjective
 
-__all__ = ["lookahead_goal", "lookahead_movement"]
+__all__ = ["full_weights_given_goal", "full_weights_given_robot", "lookahead_goal", "lookahead_movement"]
+
+
+def full_weights_given_robot(model, robot_weights: torch.Tensor, task: Task) -> torch.Tensor:
+    """Full weights ``(d,)``: ``robot_weights`` in the task's robot block and the most probable
+    other blocks given them (the data point an intrinsic trial adds, eq 22 footnote 3)."""
+    robot = model.block_index(task.robot)
+    rest = torch.ones(model.weights_.shape[-1], dtype=torch.bool)
+    rest[robot] = False
+    w = model.weights_.new_empty(model.weights_.shape[-1])
+    w[robot] = robot_weights
+    w[rest] = model.condition_on_block(task.robot, robot_weights, part="full").mode()
+    return w
+
+
+def full_weights_given_goal(model, goal: torch.Tensor, task: Task, noise: float = 1e-9) -> torch.Tensor:
+    """Most probable full weights ``(d,)`` given the task's goal (eq 22 footnote 3).
+
+    The predictive is pushed through ``[I ; A]`` (all weights and the goal via-point,
+    ``model.goal_joint(output=None)``) and conditioned on the goal; ``noise`` (a ``1e-9`` jitter on
+    every output) keeps the rank-deficient map invertible.
+    """
+    via = task.via_point()
+    via["output"] = None
+    joint = model.goal_joint(**via, noise=noise)
+    d = joint.event_shape[-1] - task.goal_size
+    return joint.condition(list(range(d, d + task.goal_size)), goal).mode()
 
 
 def default_lookahead_grid(bounds: torch.Tensor) -> torch.Tensor:
@@ -89,11 +117,9 @@ def lookahead_goal(model, task: Task, *, alpha: float = 0.5, n_pool: int = 256, 
     seed:
         Seed of the Sobol scramble.
     """
-    from .modalities import _full_given_goal
-
     bounds = task.goal_bounds.to(model.weights_)
     top = _screened(ImitationObjective(model, task, alpha=alpha), bounds, n_pool, n_candidates, include, seed)
-    w_new = torch.stack([_full_given_goal(model, g, task).detach() for g in top])
+    w_new = torch.stack([full_weights_given_goal(model, g, task).detach() for g in top])
     return _best(model, task, top, w_new, grid, alpha)
 
 
@@ -107,9 +133,7 @@ def lookahead_movement(model, task: Task, objective: IntrinsicObjective, *, alph
     Alg 3 scores an IM proposal by). Other parameters as for :func:`lookahead_goal`, with
     ``include (m, 2)`` e.g. Alg 2's own maximiser.
     """
-    from .modalities import _joint_weights
-
     top = _screened(objective, objective.bounds, n_pool, n_candidates, include, seed)
     robot = objective.robot_weights(top).detach()
-    w_new = torch.stack([_joint_weights(model, r, task).detach() for r in robot])
+    w_new = torch.stack([full_weights_given_robot(model, r, task).detach() for r in robot])
     return _best(model, task, top, w_new, grid, alpha)

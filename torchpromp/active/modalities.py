@@ -42,13 +42,13 @@ from ._layout import LayoutMixin, resolve_task
 from ._space import ee_grid
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights, seed_from
 from .eer import expected_entropy, expected_entropy_reduction
-from .objectives import (
-    ImitationObjective,
-    IntrinsicObjective,
-    _check_alpha,
-    _check_beta,
-    _check_density,
+from .lookahead import (
+    full_weights_given_goal,
+    full_weights_given_robot,
+    lookahead_goal,
+    lookahead_movement,
 )
+from .objectives import ImitationObjective, IntrinsicObjective, check_alpha, check_beta, check_density
 
 __all__ = [
     "Proposal",
@@ -99,31 +99,6 @@ def most_probable(mix) -> torch.Tensor:
     )
     candidates = mix.loc.detach()
     return candidates[mix.log_prob(candidates).argmax()]
-
-
-def _joint_weights(model, robot_weights: torch.Tensor, task: Task) -> torch.Tensor:
-    """Full weights: the given robot block and the most probable other blocks given it."""
-    robot = model.block_index(task.robot)
-    rest = torch.ones(model.weights_.shape[-1], dtype=torch.bool)
-    rest[robot] = False
-    w = model.weights_.new_empty(model.weights_.shape[-1])
-    w[robot] = robot_weights
-    w[rest] = model.condition_on_block(task.robot, robot_weights, part="full").mode()
-    return w
-
-
-def _full_given_goal(model, goal: torch.Tensor, task: Task, noise: float = 1e-9) -> torch.Tensor:
-    """Most probable full weights ``(d,)`` given the task's goal (eq 22 footnote 3).
-
-    The predictive is pushed through ``[I ; A]`` (all weights and the goal via-point,
-    ``model.goal_joint(output=None)``) and conditioned on the goal; ``noise`` (a ``1e-9`` jitter on
-    every output) keeps the rank-deficient map invertible.
-    """
-    via = task.via_point()
-    via["output"] = None
-    joint = model.goal_joint(**via, noise=noise)
-    d = joint.event_shape[-1] - task.goal_size
-    return joint.condition(list(range(d, d + task.goal_size)), goal).mode()
 
 
 def rate_limit(traj: torch.Tensor, max_step: torch.Tensor) -> torch.Tensor:
@@ -191,7 +166,9 @@ def _check_choice(value: str, name: str, allowed: Sequence[str]) -> str:
     return value
 
 
-def _check_optimizer(optimizer: str) -> str:
+def check_optimizer(optimizer: str) -> str:
+    """``optimizer`` if it names an acquisition maximiser of :func:`torchpromp.optim.available_methods`;
+    ``ValueError`` listing them otherwise."""
     return _check_choice(optimizer, "optimizer", available_methods())
 
 
@@ -247,7 +224,7 @@ class ImitationModality(LayoutMixin, Modality):
         Price of a demonstration in nats (0 = the paper's Alg 3).
     task:
         The :class:`~torchpromp.Task` (goal, box, demonstrator; outputs are checked against its
-        layout). None: the layout of :func:`torchpromp.promp.default_task`.
+        layout). None: the layout of :func:`torchpromp.task.default_task`.
     """
 
     name = "imitation"
@@ -271,8 +248,8 @@ class ImitationModality(LayoutMixin, Modality):
         )
         self._init_layout(task, goal_space, "ImitationModality")
         self.alpha, self.optimizer, self.price = (
-            _check_alpha(alpha),
-            _check_optimizer(optimizer),
+            check_alpha(alpha),
+            check_optimizer(optimizer),
             _check_price(price),
         )
 
@@ -285,15 +262,13 @@ class ImitationModality(LayoutMixin, Modality):
             )
         goal, value = _alg1_goal(model, task, self.alpha, self.optimizer, generator)
         if self.selection == "lookahead":
-            from .lookahead import lookahead_goal
-
             return lookahead_goal(model, task, alpha=self.alpha, include=goal, seed=seed_from(generator))
         return goal, value
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
         task = self._task_for(model)
         goal, value = self._goal(model, task, generator)
-        return Proposal(self.name, goal, value, _full_given_goal(model, goal, task).detach())
+        return Proposal(self.name, goal, value, full_weights_given_goal(model, goal, task).detach())
 
     def execute(self, proposal: Proposal) -> torch.Tensor:
         if self._demonstrate is None:
@@ -336,7 +311,7 @@ class _RobotTrialModality(LayoutMixin, Modality):
     price:
         Price of a trial in nats.
     task:
-        The :class:`~torchpromp.Task`; None: the layout of :func:`torchpromp.promp.default_task`.
+        The :class:`~torchpromp.Task`; None: the layout of :func:`torchpromp.task.default_task`.
     """
 
     def __init__(
@@ -355,7 +330,7 @@ class _RobotTrialModality(LayoutMixin, Modality):
         self._rollout = _executor(env, task)
         self.env = env
         self._init_layout(task, goal_space, type(self).__name__)
-        self.alpha, self.optimizer = _check_alpha(alpha), _check_optimizer(optimizer)
+        self.alpha, self.optimizer = check_alpha(alpha), check_optimizer(optimizer)
         if joint_limits is None and task is not None:
             joint_limits = task.joint_limits
         self.joint_limits = None if joint_limits is None else _float64_copy(joint_limits)
@@ -429,7 +404,7 @@ class IntrinsicModality(_RobotTrialModality):
     ) -> None:
         super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task=task)
         self.selection = _check_choice(selection, "selection", ("active", "random", "lookahead"))
-        self.beta, self.density = _check_beta(beta), _check_density(density)
+        self.beta, self.density = check_beta(beta), check_density(density)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
         task = self._task_for(model)
@@ -445,8 +420,6 @@ class IntrinsicModality(_RobotTrialModality):
             )
             query, value = query.detach(), float(value)
             if self.selection == "lookahead":
-                from .lookahead import lookahead_movement
-
                 query, value = lookahead_movement(
                     model, task, objective, alpha=self.alpha, include=query, seed=seed_from(generator)
                 )
@@ -455,7 +428,7 @@ class IntrinsicModality(_RobotTrialModality):
             self.name,
             query,
             value,
-            _joint_weights(model, robot, task).detach(),
+            full_weights_given_robot(model, robot, task).detach(),
             model.basis.trajectory(robot).detach(),
         )
 
@@ -512,7 +485,7 @@ class GoalFeedbackModality(_RobotTrialModality):
             self.name,
             goal,
             value,
-            _joint_weights(model, robot, task).detach(),
+            full_weights_given_robot(model, robot, task).detach(),
             model.basis.trajectory(robot).detach(),
         )
 
@@ -588,8 +561,9 @@ def _eers(modalities, proposals, model, grid, task, alpha, ee) -> list[float]:
     return eers
 
 
-def _session_task(task, modalities, model, goal_space=None) -> Task:
-    """The task of an Alg-3 call: ``task``, else the first modality's, else the model's default."""
+def session_task(task, modalities, model, goal_space=None) -> Task:
+    """The task of an Alg-3 call (:func:`choose_modality`, :class:`~torchpromp.active.Learner`):
+    ``task``, else the first modality's, else the model's default."""
     if task is None and goal_space is None:
         for m in modalities:
             if isinstance(m, LayoutMixin):
@@ -617,7 +591,7 @@ def choose_modality(
     """
     if len(modalities) < 1:
         raise ValueError("modalities must hold at least one Modality")
-    task = _session_task(task, modalities, model, goal_space)
+    task = session_task(task, modalities, model, goal_space)
     grid = ee_grid(goal_grid, task)
     proposals = [m.propose(model, generator) for m in modalities]
     ee = expected_entropy(model, grid, task, alpha)

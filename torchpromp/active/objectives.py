@@ -24,23 +24,34 @@ from ..task import Task, box_grid
 from ._layout import resolve_task
 from ._space import PCAPlane, pca_plane
 
-__all__ = ["ImitationObjective", "IntrinsicObjective", "goal_marginal", "check_acquisition_options"]
+__all__ = [
+    "ImitationObjective",
+    "IntrinsicObjective",
+    "goal_marginal",
+    "check_acquisition_options",
+    "check_alpha",
+    "check_beta",
+    "check_density",
+]
 
 
-def _check_alpha(alpha: float) -> float:
+def check_alpha(alpha: float) -> float:
+    """``alpha`` (the Chernoff exponent) as a float in (0, 1); ``ValueError`` otherwise."""
     if not 0.0 < check_real(alpha, "alpha (Chernoff exponent)") < 1.0:
         raise ValueError(f"alpha (Chernoff exponent) must lie in (0, 1); got {alpha!r}")
     return float(alpha)
 
 
-def _check_beta(beta: float) -> float:
+def check_beta(beta: float) -> float:
+    """``beta`` (Alg 2's weight of the density term) as a finite float >= 0; ``ValueError`` otherwise."""
     beta = float(beta)
     if not 0.0 <= beta < float("inf"):
         raise ValueError(f"beta must be a finite number >= 0; got {beta!r}")
     return beta
 
 
-def _check_density(density: str) -> str:
+def check_density(density: str) -> str:
+    """``density``, ``"log"`` or ``"raw"`` (Alg 2's density term); ``ValueError`` otherwise."""
     if density not in ("log", "raw"):
         raise ValueError(f"density must be 'log' or 'raw'; got {density!r}")
     return density
@@ -51,9 +62,9 @@ def check_acquisition_options(alpha: float = 0.5, beta: float = 1.0, density: st
 
     The checks the objectives make, for callers that validate settings before building any.
     """
-    _check_alpha(alpha)
-    _check_beta(beta)
-    _check_density(density)
+    check_alpha(alpha)
+    check_beta(beta)
+    check_density(density)
 
 
 def _as_queries(x, q: int, name: str, like: torch.Tensor) -> torch.Tensor:
@@ -93,7 +104,7 @@ def _goal_bound(model, task: Task, alpha: float) -> tuple[EpistemicLowerBound, t
 def goal_marginal(model, task: Task | None = None, *, goal_time: int | None = None):
     """Marginal predictive ``StudentTMixture`` of the goal (the task's goal dims at its goal step), event ``(q,)``.
 
-    ``task=None``: the layout of :func:`torchpromp.promp.default_task`. An integer in place of
+    ``task=None``: the layout of :func:`torchpromp.task.default_task`. An integer in place of
     ``task`` is the older ``goal_time`` argument.
     """
     if isinstance(task, int) and not isinstance(task, bool):
@@ -113,7 +124,7 @@ class ImitationObjective:
         returning a ``StudentTMixture`` over ``[w_robot ; goal]``, goal dims last).
     task:
         The :class:`~torchpromp.Task`: robot block, goal (block, dims, step) and goal box. None:
-        the layout of :func:`torchpromp.promp.default_task`.
+        the layout of :func:`torchpromp.task.default_task`.
     alpha:
         Chernoff exponent of the Kolchinsky–Tracey lower bound (½ = Bhattacharyya).
     goal_space, goal_time:
@@ -134,7 +145,7 @@ class ImitationObjective:
         goal_space=None,
         goal_time: int | None = None,
     ) -> None:
-        self.alpha = _check_alpha(alpha)
+        self.alpha = check_alpha(alpha)
         self.task = resolve_task(
             task, model, goal_space=goal_space, goal_time=goal_time, caller="ImitationObjective"
         )
@@ -167,7 +178,7 @@ class IntrinsicObjective:
         A fitted ``BayesianProMP`` (``predictive_``, ``weights_``, ``block_index``).
     task:
         The :class:`~torchpromp.Task` (its robot block is searched); None: the layout of
-        :func:`torchpromp.promp.default_task`.
+        :func:`torchpromp.task.default_task`.
     beta:
         Weight ``β >= 0`` of the density term (1 is the measured sweet spot; 0 = pure entropy).
     density:
@@ -199,9 +210,9 @@ class IntrinsicObjective:
         task: Task | None = None,
     ) -> None:
         self.beta, self.density, self.alpha = (
-            _check_beta(beta),
-            _check_density(density),
-            _check_alpha(alpha),
+            check_beta(beta),
+            check_density(density),
+            check_alpha(alpha),
         )
         self.task = resolve_task(task, model, caller="IntrinsicObjective")
         robot = model.block_index(self.task.robot)

@@ -21,7 +21,7 @@ import torch
 
 from .._validation import as_float_tensor, check_finite, check_int, check_iterations
 from ..task import Task
-from .modalities import MODALITIES, Modality, _session_task, choose_modality, make_modality
+from .modalities import MODALITIES, Modality, choose_modality, make_modality, session_task
 
 __all__ = ["STRATEGIES", "Learner", "LearningResult", "learn", "run_session", "task_modalities"]
 
@@ -167,7 +167,7 @@ class Learner:
         self.task = (
             task
             if task is not None
-            else _session_task(None, list(self.modalities.values()), self.model, goal_space)
+            else session_task(None, list(self.modalities.values()), self.model, goal_space)
         )
         self._guarded(lambda: self._record(0, {"modality": None}))
 

@@ -21,7 +21,7 @@ from .runner import Job, run_tasks, write_json
 from .settings import FIGURE_NAMES, Settings, settings_for
 from .world import run_repetition
 
-__all__ = ["reproduce", "summarise", "LABELS"]
+__all__ = ["reproduce", "summarise", "result_rows", "write_csv", "plot_bands", "LABELS"]
 
 LABELS = {
     "il_active": "IL active (Alg 1)", "il_random": "IL random goal", "il_min_likelihood": "IL min. likelihood",
@@ -37,8 +37,9 @@ COST_METRICS = {"task_cost": "", "task_cost_interior": " (interior grid)",
 _SCALARS = ("iteration", "n_demos", "n_trials", "modality", "value", *COST_METRICS, "margin", "expected_entropy")
 
 
-def _rows(results: list[dict]) -> list[dict]:
-    """Flatten repetition results into CSV rows of scalars."""
+def result_rows(results: list[dict]) -> list[dict]:
+    """Flatten repetition results (``strategy``, ``n_init``, ``rep``, ``seed``, ``records``) into
+    CSV rows of scalars, one per record; queries and outcomes as ``query_j`` / ``outcome_j``."""
     rows = []
     for res in results:
         for rec in res["records"]:
@@ -119,7 +120,8 @@ def _modality_share(rows: list[dict]) -> list[dict]:
     return [{"iteration": it, "p_intrinsic": float(np.mean(v)), "n": len(v)} for it, v in sorted(groups.items())]
 
 
-def _write_csv(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """Write ``rows`` atomically as CSV, the columns in order of first appearance."""
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
@@ -137,7 +139,9 @@ _TITLES = {"fig4": "Imitation: active goal choice (Alg 1) vs baselines",
 _BAND = "shaded: mean ± 1 standard error"
 
 
-def _bands(ax, summary: list[dict], log: bool = False) -> None:
+def plot_bands(ax, summary: list[dict], log: bool = False) -> None:
+    """Plot each (strategy, n_init) curve of ``summary`` (:func:`summarise`) on ``ax``: the mean
+    task cost in cm with a band of ± 1 standard error; ``log`` for a log-scale y axis."""
     curves: dict = defaultdict(list)
     for s in summary:
         curves[(s["strategy"], s["n_init"])].append(s)
@@ -194,7 +198,7 @@ def _figure(settings: Settings, rows: list[dict], summary: list[dict], extra: di
                                squeeze=False, layout="constrained")
         for ax, n in zip(axes[0], settings.n_init):
             # linear axis: the curves span less than a decade, where a log axis has 1–2 labels
-            _bands(ax, [s for s in summary if s["n_init"] == n])
+            plot_bands(ax, [s for s in summary if s["n_init"] == n])
             ax.set_title(f"Intrinsic motivation from {n} demonstrations")
     elif fig == "fig7":
         f, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
@@ -224,7 +228,7 @@ def _figure(settings: Settings, rows: list[dict], summary: list[dict], extra: di
                  fontsize=8)
     else:
         f, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
-        _bands(ax, summary)
+        plot_bands(ax, summary)
         ax.set_title(_TITLES.get(fig, fig))
     f.suptitle(f"{fig}" + (" (quick sizes)" if settings.quick else ""))
     return f
@@ -295,7 +299,7 @@ def _claims(settings: Settings, summary: list[dict]) -> dict:
 
 def _plot_database_figure(figure: str, out: Path, quick: bool) -> dict:
     from .. import sim
-    from ..sim import figures as sim_figures
+    from ..sim.panda import figures as sim_figures
 
     db = sim.load_database("small" if quick else "full")
     path = out / f"{figure}.png"
@@ -338,7 +342,7 @@ def reproduce(figure: str, out: str | Path = "results", quick: bool = False, rep
     settings = settings_for(figure, quick, n_reps=reps, optimizer=optimizer, **overrides)
     results = run_tasks(_tasks(settings, out), jobs=jobs, backend=backend, desc=figure,
                         stop_after=stop_after, progress=progress)
-    rows = _rows(results)
+    rows = result_rows(results)
     if settings.figure == "fig8":
         rows += _equal_demo_rows(rows)
     summary = [s for metric in COST_METRICS for s in summarise(rows, metric)]
@@ -360,7 +364,7 @@ def reproduce(figure: str, out: str | Path = "results", quick: bool = False, rep
                "claims": _claims(settings, summary),
                "seconds_per_repetition": float(np.mean([r["seconds"] for r in results])),
                "joint_limit_warnings": int(sum(r.get("joint_limit_warnings", 0) for r in results)), **extra}
-    _write_csv(out / f"{figure}.csv", rows)
+    write_csv(out / f"{figure}.csv", rows)
     write_json(out / f"{figure}.json", payload)
     _plot(settings, rows, [s for s in summary if s["metric"] == "task_cost"], extra, out / f"{figure}.png")
     return {"csv": str(out / f"{figure}.csv"), "json": str(out / f"{figure}.json"),

@@ -1,5 +1,7 @@
-"""Active vs baseline strategies on any registered :class:`~torchpromp.Task`: repetitions ->
+"""Active vs baseline strategies on any :class:`~torchpromp.Task`: repetitions ->
 ``TASK.csv`` + ``TASK.json`` + ``TASK.png`` (what ``torchpromp run`` writes).
+
+The task is a registered name or ``"module:function"`` of a factory (:mod:`torchpromp.tasks`).
 
 Each repetition draws its initial goals uniformly over the task's goal box (seeded by the base
 seed and the repetition), asks the task's demonstrator for them, and runs every strategy from
@@ -26,18 +28,12 @@ import torch
 from tqdm.auto import tqdm
 
 from .._validation import check_int
-from .figures import LABELS, _bands, _rows, _write_csv, summarise
+from ..tasks import make_task, run_name
+from .figures import LABELS, plot_bands, result_rows, summarise, write_csv
 from .runner import write_json
 from .stats import paired_difference
 
-__all__ = ["TASKS", "TASK_STRATEGIES", "make_task", "run_task"]
-
-TASKS: dict[str, tuple[str, str] | Callable[..., Any]] = {
-    "xarm-reach": ("torchpromp.sim.xarm_task", "xarm_reach_task"),
-    "panda-throw": ("torchpromp.sim.panda_task", "panda_throw_task"),
-}
-"""Task name -> ``(module, factory)`` (imported on use) or a factory, of the tasks ``torchpromp run``
-knows; a new task is one more entry."""
+__all__ = ["TASK_STRATEGIES", "run_task"]
 
 TASK_STRATEGIES: dict[str, tuple[str, str | None, str | None]] = {
     "il_active": ("imitation", "imitation", "active"),
@@ -52,17 +48,6 @@ TASK_STRATEGIES: dict[str, tuple[str, str | None, str | None]] = {
 selection); ``None``: the modalities the task supports, chosen by Alg 3 or at random."""
 
 _METRICS = ("task_cost", "task_cost_interior", "task_cost_sobol")
-
-
-def make_task(name: str, **options: Any):
-    """The registered task ``name`` (a key of :data:`TASKS`), built with ``options``."""
-    import importlib
-
-    if name not in TASKS:
-        raise ValueError(f"task must be one of {', '.join(TASKS)}; got {name!r}")
-    entry = TASKS[name]
-    factory = entry if callable(entry) else getattr(importlib.import_module(entry[0]), entry[1])
-    return factory(**options)
 
 
 def _initial(task, n_init: int, seed: int, rep: int) -> torch.Tensor:
@@ -112,7 +97,7 @@ def _plot(rows: list[dict], metrics: list[str], title: str, path: Path) -> None:
 
     fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.8), squeeze=False)
     for ax, metric in zip(axes[0], metrics):
-        _bands(ax, summarise(rows, metric))
+        plot_bands(ax, summarise(rows, metric))
         ax.set_title(metric.replace("_", " "))
         ax.set_xlabel("iteration")
     fig.suptitle(title)
@@ -124,12 +109,14 @@ def _plot(rows: list[dict], metrics: list[str], title: str, path: Path) -> None:
 def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), reps: int = 5,
              n_iterations: int = 8, n_init: int = 2, seed: int = 0, out: str | Path = "results",
              evaluate_every: int = 1, progress: bool = True, task_options: dict | None = None) -> dict:
-    """Run ``reps`` paired repetitions of each strategy on a registered task and write the results.
+    """Run ``reps`` paired repetitions of each strategy on a task and write the results.
 
     Parameters
     ----------
     task:
-        A key of :data:`TASKS` (e.g. ``"xarm-reach"``).
+        A registered task name (e.g. ``"xarm-reach"``, :func:`torchpromp.tasks.registered_tasks`)
+        or ``"module:function"`` of a function returning a :class:`~torchpromp.Task` (the working
+        directory importable); the output files are named after it (``module.function``).
     strategies:
         Keys of :data:`TASK_STRATEGIES`; the JSON reports the paired difference of the first two.
     reps, n_iterations, n_init, seed:
@@ -158,18 +145,19 @@ def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), 
     reps, n_iterations = check_int(reps, "reps", 1), check_int(n_iterations, "n_iterations", 1)
     n_init, seed = check_int(n_init, "n_init", 2), check_int(seed, "seed")
     the_task = make_task(task, **dict(task_options or {}))
+    name = run_name(task)
     out = Path(out)
     settings = {"task": task, "strategies": list(strategies), "reps": reps, "n_iterations": n_iterations,
                 "n_init": n_init, "seed": seed, "evaluate_every": evaluate_every,
                 "task_options": dict(task_options or {})}
     started = time.perf_counter()
     results = []
-    with tqdm(total=reps * len(strategies) * n_iterations, desc=f"{task} iterations",
+    with tqdm(total=reps * len(strategies) * n_iterations, desc=f"{name} iterations",
               disable=not progress) as bar:
         for rep in range(reps):
             demos = None
             for strategy in strategies:
-                path = out / "runs" / f"{task}_{strategy}_rep{rep:03d}.json"
+                path = out / "runs" / f"{name}_{strategy}_rep{rep:03d}.json"
                 unit = {**{k: v for k, v in settings.items() if k != "reps"}, "strategy": strategy,
                         "rep": rep}  # more repetitions reuse the ones already run
                 if path.exists():
@@ -186,17 +174,17 @@ def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), 
                           "records": records}
                 write_json(path, {"unit": unit, "result": result})
                 results.append(result)
-    rows = _rows(results)
-    records = [rec for res in results for rec in res["records"]]  # _rows keeps the figures' scalars
+    rows = result_rows(results)
+    records = [rec for res in results for rec in res["records"]]  # result_rows keeps the figures' scalars
     for row, rec in zip(rows, records):
         row.update({metric: rec.get(metric) for metric in _METRICS})
     metrics = [m for m in _METRICS if any(r.get(m) is not None for r in rows)]
     final = {m: _final(rows, list(strategies), m) for m in metrics}
     summary = [s for m in metrics for s in summarise(rows, m)]
-    csv_path, json_path, png_path = out / f"{task}.csv", out / f"{task}.json", out / f"{task}.png"
-    _write_csv(csv_path, rows)
+    csv_path, json_path, png_path = out / f"{name}.csv", out / f"{name}.json", out / f"{name}.png"
+    write_csv(csv_path, rows)
     write_json(json_path, {"settings": settings, "labels": {s: LABELS.get(s, s) for s in strategies},
                            "summary": summary, "final": final,
                            "seconds": time.perf_counter() - started})
-    _plot(rows, metrics or ["task_cost"], f"{task}: {', '.join(strategies)} ({reps} repetitions)", png_path)
+    _plot(rows, metrics or ["task_cost"], f"{name}: {', '.join(strategies)} ({reps} repetitions)", png_path)
     return {"csv": csv_path, "json": json_path, "png": png_path, "final": final}

@@ -1,26 +1,54 @@
-"""Simulated tasks: the Franka Emika Panda can throw (paper Section V.A, docs/simulator.md) and the xArm 6 reach.
+"""Simulated tasks, one folder each over a shared core (docs/simulator.md, docs/second_task.md).
 
-For each: a pybullet environment, the pytorch-kinematics chain of the same URDF, an oracle
-demonstrator, a cached demonstration database and a task cost (the Panda's also parallel
-rollouts). The xArm task lives in :mod:`~torchpromp.sim.xarm`, :mod:`~torchpromp.sim.xarm_oracle`,
-:mod:`~torchpromp.sim.xarm_database` and :mod:`~torchpromp.sim.xarm_cost`. Needs the ``sim``
-extra (``pybullet``, ``pytorch-kinematics``).
+- :mod:`torchpromp.sim.panda`: the Franka Emika Panda throws a can (paper Section V.A);
+- :mod:`torchpromp.sim.xarm`: the xArm 6 reaches a point.
+
+Each folder holds the task's environment, oracle demonstrator, demonstration database, cost and
+:class:`~torchpromp.Task`; what they share stays here: the pybullet client
+(:mod:`~torchpromp.sim.bullet`), URDF reading (:mod:`~torchpromp.sim.urdf`), kinematics chains
+(:mod:`~torchpromp.sim.kinematics`), database files (:mod:`~torchpromp.sim.database`), the
+cost record (:mod:`~torchpromp.sim.cost`) and the process pool (:mod:`~torchpromp.sim.parallel`).
+A third task is one more folder. The names below are re-exported from the task folders. Needs the
+``sim`` extra (``pybullet``, ``pytorch-kinematics``).
 """
 
 from .bullet import JointLimitWarning
-from .constants import GOAL_BOUNDS, GOAL_SPACE, N_STEPS, RELEASE_STEP, START_POSE
-from .cost import TaskCost, goal_grid, task_cost
-from .database import Database, DatabaseError, generate_database, load_database, save_database
-from .env import PandaThrowEnv
-from .kinematics import can_position, can_velocity, hand_pose, panda_chain
-from .oracle import DatabaseOracle, LiveOracle, is_placeable
-from .panda_task import PANDA_BLOCKS, panda_throw_task
-from .parallel import rollout_many
-from .xarm import XArmReachEnv, tool_position, xarm_chain
-from .xarm_cost import reach_cost, reach_goals
-from .xarm_database import generate_xarm_database, load_xarm_database
-from .xarm_oracle import XArmOracle
-from .xarm_task import XARM_BLOCKS, xarm_reach_task
+from .cost import TaskCost
+from .database import Database, DatabaseError, read_database, save_database
+from .panda import (
+    GOAL_BOUNDS,
+    GOAL_SPACE,
+    N_STEPS,
+    PANDA_BLOCKS,
+    RELEASE_STEP,
+    START_POSE,
+    DatabaseOracle,
+    LiveOracle,
+    PandaThrowEnv,
+    can_position,
+    can_velocity,
+    generate_database,
+    goal_grid,
+    hand_pose,
+    is_placeable,
+    load_database,
+    panda_chain,
+    panda_throw_task,
+    task_cost,
+)
+from .parallel import rollout_many  # after .panda, whose environment the pool runs
+from .xarm import (
+    XARM_BLOCKS,
+    XArmOracle,
+    XArmReachEnv,
+    generate_xarm_database,
+    load_xarm_database,
+    reach_cost,
+    reach_goals,
+    tool_position,
+    xarm_chain,
+    xarm_reach_task,
+)
 
 __all__ = [
     "GOAL_BOUNDS",
@@ -50,6 +78,7 @@ __all__ = [
     "load_xarm_database",
     "panda_chain",
     "panda_throw_task",
+    "read_database",
     "reach_cost",
     "reach_goals",
     "rollout_many",

@@ -1,19 +1,21 @@
-"""The demonstration database: oracle demos generated from a seed, cached on disk
-(docs/simulator.md#the-demonstration-database).
+"""Demonstration databases on disk, shared by every task (docs/simulator.md#the-demonstration-database).
 
 Files are ``.npz`` archives holding the arrays and a JSON header with the format version, the
 generation settings and a SHA-256 checksum of the arrays. They are written to a temporary file
 and moved into place with :func:`os.replace` (a reader never sees a half-written file), and every
 load verifies version and checksum: a corrupt or truncated file raises :class:`DatabaseError`
-(the cached ``"full"`` / ``"small"`` databases are then regenerated with a warning).
-Generation runs in chunks, each checkpointed the same way, so an interrupted run resumes.
+(a cached named database is then regenerated with a warning, :func:`cached_database`).
+Generation runs in chunks, each checkpointed the same way, so an interrupted run resumes
+(:func:`generate_in_chunks`). The Panda's databases are made in
+:mod:`torchpromp.sim.panda.database`, the xArm's in :mod:`torchpromp.sim.xarm.database`.
 
 Example
 -------
->>> from torchpromp.sim import load_database
+>>> from torchpromp.sim import load_database, read_database, save_database
 >>> db = load_database("small")
->>> db.trajectories.shape[1:], db.goals.shape[1], sorted(set(db.kinds.tolist()))
-(torch.Size([639, 10]), 2, ['place', 'throw'])
+>>> import tempfile, os; path = os.path.join(tempfile.mkdtemp(), "db.npz")
+>>> len(read_database(save_database(db, path))) == len(db)
+True
 """
 
 from __future__ import annotations
@@ -23,7 +25,6 @@ import hashlib
 import json
 import os
 import shutil
-import time
 import warnings
 import zipfile
 from collections.abc import Callable
@@ -37,31 +38,20 @@ from tqdm.auto import tqdm
 
 from .._io import atomic_write
 from .._validation import check_int
-from .constants import GOAL_SPACE
-from .oracle import ORACLE_VERSION, _place_with_fallback, _shoot, is_placeable, sample_style
-from .parallel import parallel_map, shared_env
 
 __all__ = [
     "FORMAT_VERSION",
-    "PRESETS",
     "Database",
     "DatabaseError",
     "cache_dir",
     "cached_database",
-    "generate_database",
     "generate_in_chunks",
-    "load_database",
     "read_database",
     "save_database",
 ]
 
 FORMAT_VERSION = 1
-PRESETS = {"full": {"n_place": 200, "n_throw": 260, "seed": 0, "dtype": "float64"},
-           "small": {"n_place": 12, "n_throw": 12, "seed": 1, "dtype": "float32"}}
-"""Settings of the named databases (the paper's 200 + 260, and a small one for tests)."""
-_PACKAGED = Path(__file__).resolve().parent / "data"
 _ARRAYS = ("trajectories", "commands", "goals", "targets", "kinds")
-_THROW_TOL, _MAX_SHOTS = 0.005, 8
 
 
 class DatabaseError(ValueError):
@@ -71,7 +61,7 @@ class DatabaseError(ValueError):
 @dataclasses.dataclass(frozen=True)
 class Database:
     """Oracle demonstrations of a task (the Panda throw, or the xArm reach of
-    :mod:`torchpromp.sim.xarm_database`).
+    :mod:`torchpromp.sim.xarm.database`).
 
     Attributes
     ----------
@@ -135,11 +125,6 @@ def cache_dir() -> Path:
         raise ValueError("TORCHPROMP_CACHE is set but empty; unset it (default ~/.cache/torchpromp) "
                          "or name a writable folder")
     return Path(value)
-
-
-def _writable_cache() -> Path:
-    """:func:`cache_dir`, created if needed; a clear error before any work if it is not writable."""
-    return _writable_folder(cache_dir())
 
 
 def _writable_folder(folder: Path) -> Path:
@@ -243,93 +228,6 @@ def read_database(path: str | os.PathLike) -> Database:
 
 
 # ------------------------------------------------------------------------------- generation
-def sample_goals(n_place: int, n_throw: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Goals drawn uniformly over :data:`GOAL_SPACE`: the first ``n_place`` placeable ones and the
-    first ``n_throw`` others. Returns ``(goals (N, 2), kinds (N,))``, places first."""
-    rng = np.random.default_rng(seed)
-    (x_lo, x_hi), (y_lo, y_hi) = GOAL_SPACE
-    place, throw = [], []
-    for _ in range(1000):
-        if len(place) >= n_place and len(throw) >= n_throw:
-            break
-        batch = np.c_[rng.uniform(x_lo, x_hi, 256), rng.uniform(y_lo, y_hi, 256)]
-        ok = is_placeable(torch.from_numpy(batch)).numpy()
-        place.extend(batch[ok])
-        throw.extend(batch[~ok])
-    else:
-        raise RuntimeError(f"found only {len(place)} placeable / {len(throw)} other goals in 256000 draws")
-    goals = np.concatenate([np.reshape(place[:n_place], (-1, 2)), np.reshape(throw[:n_throw], (-1, 2))])
-    return goals, np.array(["place"] * n_place + ["throw"] * n_throw)
-
-
-def _plan_task(seed: int, index: int, goal: np.ndarray, kind: str) -> tuple[str, Any]:
-    """The worker job for one demo. Placing movements are planned here, in the calling process:
-    their IK runs in torch, whose last bits depend on the process's thread set-up, and the
-    database must not depend on ``n_workers``."""
-    style = sample_style(kind, np.random.default_rng([seed, index]), goal)
-    if kind == "place":
-        return "rollout", _place_with_fallback(torch.from_numpy(goal), style)
-    return "throw", (goal, style)
-
-
-def _demo_task(task: tuple[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """Worker job: a planned placing movement to roll out, or a throw to shoot.
-    Returns ``(states (T, 10), commands (T, 7))``."""
-    kind, payload = task
-    env = shared_env()
-    if kind == "rollout":
-        return env.rollout_numpy(payload), payload
-    demo = _shoot(env, payload[0], payload[1], _THROW_TOL, _MAX_SHOTS)
-    return demo.states, demo.commands
-
-
-def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: int | None = None,
-                      chunk_size: int = 20, checkpoint_dir: str | os.PathLike | None = None,
-                      progress: bool = True) -> Database:
-    """Generate ``n_place`` placing and ``n_throw`` throwing demonstrations with the oracle.
-
-    Deterministic from ``seed`` (each demo's style is seeded by ``(seed, index)``, so the result
-    does not depend on ``n_workers`` or ``chunk_size``).
-
-    Parameters
-    ----------
-    n_place, n_throw:
-        Number of demonstrations of each kind (placeable goals / the rest of the goal space).
-    seed:
-        Seed of the goal and style draws.
-    n_workers:
-        Worker processes (``None``: one per core; 1: serial).
-    chunk_size:
-        Demonstrations per checkpoint.
-    checkpoint_dir:
-        Folder for chunk checkpoints; chunks already there (same settings, verified) are reused,
-        so an interrupted generation resumes. ``None``: no checkpoints.
-    progress:
-        Show a tqdm progress bar.
-    """
-    started = time.perf_counter()
-    n_place, n_throw = check_int(n_place, "n_place"), check_int(n_throw, "n_throw")
-    if n_place + n_throw == 0:
-        raise ValueError("n_place + n_throw must be at least 1")
-    chunk_size = check_int(chunk_size, "chunk_size") or 1
-    goals, kinds = sample_goals(n_place, n_throw, seed)
-    settings = {"seed": seed, "n_place": n_place, "n_throw": n_throw, "chunk_size": chunk_size,
-                "oracle_version": ORACLE_VERSION}
-
-    def make_chunk(chunk: list[int]) -> dict[str, np.ndarray]:
-        jobs = [_plan_task(seed, i, goals[i], str(kinds[i])) for i in chunk]
-        results = parallel_map(_demo_task, jobs, n_workers)
-        return {"states": np.stack([r[0] for r in results]), "commands": np.stack([r[1] for r in results])}
-
-    arrays = generate_in_chunks(len(goals), make_chunk, settings, chunk_size=chunk_size,
-                                checkpoint_dir=checkpoint_dir, progress=progress)
-    trajectories = torch.from_numpy(arrays["states"])
-    meta = {"generation_seconds": time.perf_counter() - started, "n_workers": n_workers,
-            "oracle_version": ORACLE_VERSION}
-    return Database(trajectories, trajectories[:, -1, 7:9].clone(), kinds, torch.from_numpy(goals),
-                    torch.from_numpy(arrays["commands"]), seed, meta)
-
-
 def generate_in_chunks(n: int, make_chunk: Callable[[list[int]], dict[str, np.ndarray]],
                        settings: dict[str, Any], *, chunk_size: int = 20,
                        checkpoint_dir: str | os.PathLike | None = None, progress: bool = True,
@@ -367,45 +265,6 @@ def _load_chunk(path: Path | None, header: dict[str, Any]) -> dict[str, np.ndarr
     ok = bool(arrays) and all(a.ndim >= 1 and a.shape[0] == n for a in arrays.values()) and all(
         np.isfinite(a).all() for a in arrays.values() if np.issubdtype(a.dtype, np.floating))
     return arrays if ok and all(stored.get(k) == v for k, v in header.items()) else None
-
-
-# ---------------------------------------------------------------------------------- loading
-def _cache_path(name: str, folder: Path | None = None) -> Path:
-    preset = PRESETS[name]
-    return (folder or cache_dir()) / f"{name}_v{FORMAT_VERSION}_seed{preset['seed']}.npz"
-
-
-def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = None,
-                  progress: bool = True) -> Database:
-    """Load a named database, generating and caching it on first use, or read a file.
-
-    Parameters
-    ----------
-    name:
-        ``"full"`` (200 place + 260 throw, seed 0, cached in :func:`cache_dir`; generating it
-        takes minutes), ``"small"`` (12 + 12, seed 1, shipped with the package), or the path of
-        a ``.npz`` file written by :func:`save_database` (verified strictly). A named database
-        made by another ``ORACLE_VERSION`` is regenerated.
-    n_workers, progress:
-        Passed to :func:`generate_database` when the database must be generated.
-    """
-    if not isinstance(name, (str, os.PathLike)):
-        raise TypeError(f"name must be one of {sorted(PRESETS)} or the path of a .npz file; got "
-                        f"{type(name).__name__}")
-    if isinstance(name, str) and name in PRESETS:
-        preset = PRESETS[name]
-        target = _cache_path(name)
-
-        def generate() -> Database:
-            return generate_database(preset["n_place"], preset["n_throw"], preset["seed"],
-                                     n_workers=n_workers, checkpoint_dir=target.with_suffix(".chunks"),
-                                     progress=progress)
-
-        return cached_database((_PACKAGED / f"{name}.npz", target), ORACLE_VERSION, generate,
-                               preset["dtype"])
-    if isinstance(name, str) and not name.endswith(".npz") and os.sep not in name:
-        raise ValueError(f"name must be one of {sorted(PRESETS)} or a path to a .npz file; got {name!r}")
-    return read_database(name)
 
 
 def cached_database(paths: tuple[Path, ...], oracle_version: int, generate: Callable[[], Database],

@@ -1,13 +1,17 @@
-"""Differentiable, batched Panda kinematics with pytorch-kinematics, from the simulator's URDF.
+"""Differentiable, batched kinematics with pytorch-kinematics, built from a simulator's URDF.
+
+Each task's robot builds its chain here (the Panda's :func:`~torchpromp.sim.panda.kinematics.panda_chain`,
+the xArm's :func:`~torchpromp.sim.xarm.env.xarm_chain`), so the chain and the pybullet
+environment read the same file.
 
 Example
 -------
->>> import torch
->>> from torchpromp.sim import panda_chain
->>> from torchpromp.sim.kinematics import hand_pose, can_position
->>> q = torch.zeros(4, 7, dtype=torch.float64)
->>> hand_pose(q).shape, can_position(q).shape
-(torch.Size([4, 4, 4]), torch.Size([4, 3]))
+>>> import os, pybullet_data, torch
+>>> from torchpromp.sim.kinematics import serial_chain
+>>> urdf = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+>>> chain = serial_chain(urdf, "panda_hand")
+>>> chain.forward_kinematics(torch.zeros(2, 7, dtype=torch.float64)).get_matrix().shape
+torch.Size([2, 4, 4])
 """
 
 from __future__ import annotations
@@ -18,77 +22,33 @@ from typing import Any
 
 import torch
 
-from .._validation import as_float_tensor, check_finite, check_last_dim
-from .constants import CAN_OFFSET, N_JOINTS, URDF_PATH
+from .urdf import urdf_for_kinematics
 
-__all__ = ["can_position", "can_velocity", "hand_pose", "panda_chain"]
+__all__ = ["serial_chain"]
 
 
-@functools.lru_cache(maxsize=8)
-def _chain(dtype: torch.dtype, device: str) -> Any:
+@functools.lru_cache(maxsize=16)
+def _chain(urdf_path: str, end_frame: str, dtype: torch.dtype, device: str) -> Any:
     import pytorch_kinematics as pk
 
-    with open(URDF_PATH, "rb") as handle, warnings.catch_warnings():
+    with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Unknown tag")
-        chain = pk.build_serial_chain_from_urdf(handle.read(), "panda_hand")
+        chain = pk.build_serial_chain_from_urdf(urdf_for_kinematics(urdf_path), end_frame)
     return chain.to(dtype=dtype, device=device)
 
 
-def panda_chain(dtype: torch.dtype = torch.float64, device: torch.device | str = "cpu") -> Any:
-    """The ``pytorch_kinematics.SerialChain`` from the base to ``panda_hand`` (7 joints).
-
-    Built from the same ``franka_panda/panda.urdf`` the simulator loads; cached per dtype/device.
-    """
-    return _chain(dtype, str(torch.device(device)))
-
-
-def _joints(q: Any, name: str = "q") -> torch.Tensor:
-    tensor = as_float_tensor(q, name, min_dim=1)
-    check_last_dim(tensor, N_JOINTS, name, "Panda joints")
-    check_finite(tensor, name)
-    return tensor
-
-
-def hand_pose(q: Any) -> torch.Tensor:
-    """Homogeneous pose of the ``panda_hand`` frame.
+def serial_chain(urdf_path: str, end_frame: str, dtype: torch.dtype = torch.float64,
+                 device: torch.device | str = "cpu") -> Any:
+    """The ``pytorch_kinematics.SerialChain`` from the URDF's base to ``end_frame``.
 
     Parameters
     ----------
-    q: (..., 7)
-        Joint angles (rad).
-
-    Returns
-    -------
-    (..., 4, 4) world-from-hand transform, differentiable in ``q``.
+    urdf_path:
+        The URDF file the simulator loads; its ``<transmission>`` elements are dropped in memory
+        (:func:`~torchpromp.sim.urdf.urdf_for_kinematics`).
+    end_frame:
+        Name of the chain's last link (e.g. ``"panda_hand"``).
+    dtype, device:
+        Of the chain's tensors; the chain is cached per file, frame, dtype and device.
     """
-    q = _joints(q)
-    flat = q.reshape(-1, N_JOINTS)
-    matrix = panda_chain(q.dtype, q.device).forward_kinematics(flat).get_matrix()
-    return matrix.reshape(*q.shape[:-1], 4, 4)
-
-
-def can_position(q: Any) -> torch.Tensor:
-    """Centre of a held can, :data:`CAN_OFFSET` along the hand's z axis: (..., 7) -> (..., 3)."""
-    pose = hand_pose(q)
-    return pose[..., :3, 3] + CAN_OFFSET * pose[..., :3, 2]
-
-
-def can_velocity(q: Any, qd: Any) -> torch.Tensor:
-    """Linear velocity of a held can's centre, ``J(q) q̇`` with the Jacobian at the can's point.
-
-    Parameters
-    ----------
-    q, qd: (..., 7)
-        Joint angles (rad) and joint velocities (rad/s), broadcastable.
-
-    Returns
-    -------
-    (..., 3) world-frame velocity (m/s).
-    """
-    q = _joints(q)
-    q, qd = torch.broadcast_tensors(q, _joints(qd, "qd").to(q.dtype))
-    flat = q.reshape(-1, N_JOINTS)
-    point = torch.tensor([0.0, 0.0, CAN_OFFSET], dtype=q.dtype, device=q.device).expand(flat.shape[0], 3)
-    jac = panda_chain(q.dtype, q.device).jacobian(flat, locations=point)  # (n, 6, 7)
-    velocity = (jac[:, :3] @ qd.reshape(-1, N_JOINTS, 1)).squeeze(-1)
-    return velocity.reshape(*q.shape[:-1], 3)
+    return _chain(str(urdf_path), end_frame, dtype, str(torch.device(device)))

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from .._validation import check_int
-from .env import PandaThrowEnv, check_joint_trajectory
+from .panda.env import PandaThrowEnv, check_joint_trajectory
 
 __all__ = ["default_workers", "parallel_map", "rollout_many", "shared_env"]
 

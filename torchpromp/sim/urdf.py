@@ -6,7 +6,7 @@ joint limits never disagree.
 Example
 -------
 >>> from torchpromp.sim.urdf import read_joint_limits
->>> from torchpromp.sim.constants import URDF_PATH
+>>> from torchpromp.sim.panda.constants import URDF_PATH
 >>> limits = read_joint_limits(URDF_PATH, 7)
 >>> limits.lower.shape, bool((limits.lower < limits.upper).all())
 ((7,), True)

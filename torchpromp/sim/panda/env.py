@@ -21,7 +21,7 @@ import pybullet
 import torch
 from pybullet_utils import bullet_client
 
-from .bullet import BulletEnv, JointLimitWarning, clip_joint_trajectory
+from ..bullet import BulletEnv, JointLimitWarning, clip_joint_trajectory
 from .constants import (
     CAN_HEIGHT,
     CAN_MASS,

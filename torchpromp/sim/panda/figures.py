@@ -1,6 +1,6 @@
 """The paper's Fig 1 (can trajectories of demonstrations) and Fig 2 (final can positions).
 
-Command line: ``python -m torchpromp.sim.figures [fig1|fig2|both] [--database small|full|PATH]
+Command line: ``python -m torchpromp.sim.panda.figures [fig1|fig2|both] [--database small|full|PATH]
 [--out DIR]`` writes ``DIR/fig1.png`` / ``DIR/fig2.png``.
 """
 
@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Rectangle
 
-from .._plotting import CM, legend
+from ..._plotting import CM, legend
 from .constants import GOAL_SPACE
 from .database import Database, load_database
 

@@ -16,9 +16,9 @@ from typing import Any
 
 import torch
 
-from ..task import goal_set
-from .cost import TaskCost, policy_movements
-from .xarm import N_JOINTS, N_STEPS, XArmReachEnv, check_reach_goals, goal_box
+from ...task import goal_set
+from ..cost import TaskCost, policy_movements
+from .env import N_JOINTS, N_STEPS, XArmReachEnv, check_reach_goals, goal_box
 
 __all__ = ["GOAL_SETS", "reach_cost", "reach_goals"]
 

@@ -18,9 +18,7 @@ True
 
 from __future__ import annotations
 
-import functools
 import os
-import warnings
 from typing import Any
 
 import numpy as np
@@ -29,9 +27,10 @@ import pybullet_data
 import torch
 from pybullet_utils import bullet_client
 
-from .._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_last_dim
-from .bullet import BulletEnv, clip_joint_trajectory
-from .urdf import read_joint_limits, urdf_for_kinematics
+from ..._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_last_dim
+from ..bullet import BulletEnv, clip_joint_trajectory
+from ..kinematics import serial_chain
+from ..urdf import read_joint_limits
 
 __all__ = [
     "DT",
@@ -98,23 +97,13 @@ def check_reach_goals(goals: Any, name: str = "goal", slack: float = 1e-6) -> to
 
 
 # ------------------------------------------------------------------------------- kinematics
-@functools.lru_cache(maxsize=8)
-def _chain(dtype: torch.dtype, device: str) -> Any:
-    import pytorch_kinematics as pk
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="Unknown tag")
-        chain = pk.build_serial_chain_from_urdf(urdf_for_kinematics(URDF_PATH), TOOL_FRAME)
-    return chain.to(dtype=dtype, device=device)
-
-
 def xarm_chain(dtype: torch.dtype = torch.float64, device: torch.device | str = "cpu") -> Any:
     """The ``pytorch_kinematics.SerialChain`` from the base to ``link6`` (6 joints).
 
     Built from the simulator's URDF with its ``<transmission>`` elements removed in memory (the
     parser rejects them); cached per dtype/device.
     """
-    return _chain(dtype, str(torch.device(device)))
+    return serial_chain(URDF_PATH, TOOL_FRAME, dtype, device)
 
 
 def tool_position(q: Any) -> torch.Tensor:

@@ -3,7 +3,7 @@
 Example
 -------
 >>> import torchpromp as tp
->>> from torchpromp.sim.xarm_task import xarm_reach_task
+>>> from torchpromp.sim.xarm.task import xarm_reach_task
 >>> task = xarm_reach_task()
 >>> task.blocks, task.goal, tuple(task.goal_bounds.shape), task.n_steps
 ({'joints': 6, 'tool': 3}, ('tool', (0, 1, 2)), (2, 3), 90)
@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..task import Task
-from .xarm import (
+from ...task import Task
+from .env import (
     DT,
     JOINT_LOWER,
     JOINT_UPPER,
@@ -27,8 +27,8 @@ from .xarm import (
     XArmReachEnv,
     goal_box,
 )
-from .xarm_cost import reach_cost
-from .xarm_oracle import XArmOracle
+from .cost import reach_cost
+from .oracle import XArmOracle
 
 __all__ = ["VIA_POINT", "XARM_BLOCKS", "shared_xarm_env", "xarm_reach_task"]
 
@@ -108,7 +108,7 @@ def xarm_reach_task(demonstrator: Any = "live", env: Any = "shared", cost_grid: 
     Parameters
     ----------
     demonstrator:
-        ``"live"`` (:class:`~torchpromp.sim.xarm_oracle.XArmOracle` in this process's
+        ``"live"`` (:class:`~torchpromp.sim.xarm.oracle.XArmOracle` in this process's
         environment), an oracle with ``demonstrate(goal)``, a callable, or None (no imitation).
     env:
         ``"shared"`` (this process's :class:`~torchpromp.sim.xarm.XArmReachEnv`), an environment

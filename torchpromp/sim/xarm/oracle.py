@@ -9,7 +9,7 @@ velocity limits is refused (none of the goal box is).
 
 Example
 -------
->>> from torchpromp.sim.xarm_oracle import XArmOracle
+>>> from torchpromp.sim.xarm.oracle import XArmOracle
 >>> oracle = XArmOracle()
 >>> states = oracle.demonstrate([0.3, 0.1, 0.2])          # (90, 9): 6 joints, tool xyz
 >>> bool((states[-1, 6:] - states.new_tensor([0.3, 0.1, 0.2])).norm() < 2e-3)
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .xarm import (
+from .env import (
     DT,
     JOINT_LOWER,
     JOINT_UPPER,

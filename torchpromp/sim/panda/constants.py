@@ -11,7 +11,7 @@ import os
 import numpy as np
 import pybullet_data
 
-from .urdf import read_joint_limits
+from ..urdf import read_joint_limits
 
 __all__ = [
     "CAN_HEIGHT",

@@ -2,11 +2,11 @@
 
 The same file format, atomic writes, checksums and resumable chunked generation as the Panda
 database (:mod:`torchpromp.sim.database`); the demonstrations come from
-:class:`~torchpromp.sim.xarm_oracle.XArmOracle` for goals drawn uniformly over the goal box.
+:class:`~torchpromp.sim.xarm.oracle.XArmOracle` for goals drawn uniformly over the goal box.
 
 Example
 -------
->>> from torchpromp.sim.xarm_database import generate_xarm_database
+>>> from torchpromp.sim.xarm.database import generate_xarm_database
 >>> db = generate_xarm_database(3, seed=0, progress=False)
 >>> db.trajectories.shape, db.goals.shape, bool(db.errors.max() < 1e-3)
 (torch.Size([3, 90, 9]), torch.Size([3, 3]), True)
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .._validation import check_int
-from .database import FORMAT_VERSION, Database, cache_dir, cached_database, generate_in_chunks
-from .xarm import GOAL_LOWER, GOAL_UPPER, N_JOINTS, XArmReachEnv
-from .xarm_oracle import ORACLE_VERSION, reach_trajectory
+from ..._validation import check_int
+from ..database import FORMAT_VERSION, Database, cache_dir, cached_database, generate_in_chunks
+from .env import GOAL_LOWER, GOAL_UPPER, N_JOINTS, XArmReachEnv
+from .oracle import ORACLE_VERSION, reach_trajectory
 
 __all__ = ["XARM_PRESETS", "generate_xarm_database", "load_xarm_database", "sample_reach_goals"]
 

@@ -31,7 +31,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from .._validation import as_float_tensor, check_finite, check_last_dim
+from ..._validation import as_float_tensor, check_finite, check_last_dim
 from .constants import (
     CAN_HEIGHT,
     CAN_OFFSET,
@@ -58,7 +58,9 @@ __all__ = [
     "check_goals",
     "is_placeable",
     "place_trajectory",
+    "place_with_fallback",
     "sample_style",
+    "shoot",
     "throw_trajectory",
 ]
 
@@ -352,7 +354,13 @@ class Demonstration:
         return float(np.hypot(*(self.states[-1, 7:9] - self.goal)))
 
 
-def _shoot(env: PandaThrowEnv, goal: np.ndarray, style: ThrowStyle, tol: float, max_shots: int) -> Demonstration:
+def shoot(env: PandaThrowEnv, goal: np.ndarray, style: ThrowStyle, tol: float, max_shots: int) -> Demonstration:
+    """Throw at ``goal (2,)`` in ``style``, correcting yaw and amplitude after each shot.
+
+    The first shot's amplitude comes from the style's range table; each later one is a secant
+    step on the landing distance. Stops when the can lands within ``tol`` (m) of the goal or
+    after ``max_shots`` rollouts in ``env``, and returns the closest shot.
+    """
     table_a, table_d = _range_table(style.pose)
     target = float(np.hypot(*goal))
     bearing = math.atan2(goal[1], goal[0])
@@ -381,7 +389,7 @@ def _shoot(env: PandaThrowEnv, goal: np.ndarray, style: ThrowStyle, tol: float, 
     return dataclasses.replace(best, n_rollouts=shot)
 
 
-def _place_with_fallback(goal: torch.Tensor, style: PlaceStyle) -> np.ndarray:
+def place_with_fallback(goal: torch.Tensor, style: PlaceStyle) -> np.ndarray:
     """The placing movement in ``style``, or in the direct style when that one does not fit."""
     try:
         return place_trajectory(goal, style)
@@ -422,9 +430,9 @@ class LiveOracle:
         style = style if style is not None else sample_style(kind, self.rng, goal_t)
         goal_np = goal_t.numpy()
         if kind == "place":
-            commands = _place_with_fallback(goal_t, style)
+            commands = place_with_fallback(goal_t, style)
             return Demonstration(goal_np, kind, commands, self.env.rollout_numpy(commands), style, 1)
-        return _shoot(self.env, goal_np, style, self.tol, self.max_shots)
+        return shoot(self.env, goal_np, style, self.tol, self.max_shots)
 
     def demonstrate(self, goal: Any) -> torch.Tensor:
         """(T, 10) recorded demonstration (7 joints + can xyz) reaching ``goal`` (2,)."""

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..task import Task
+from ...task import Task
 from .constants import DT, GOAL_BOUNDS, JOINT_LOWER, JOINT_UPPER, N_JOINTS, N_STEPS, VELOCITY_LIMITS
 
 __all__ = ["PANDA_BLOCKS", "panda_throw_task"]
@@ -40,7 +40,7 @@ def _executor(env: Any):
     if env is None:
         return None
     if env == "shared":
-        from .parallel import shared_env
+        from ..parallel import shared_env
 
         return lambda robot_trajectory: shared_env().rollout(robot_trajectory)
     if hasattr(env, "rollout"):
@@ -53,7 +53,7 @@ def _executor(env: Any):
 
 def _cost(grid: int):
     from .cost import task_cost
-    from .parallel import shared_env
+    from ..parallel import shared_env
 
     def cost(model) -> dict:
         """Task cost on the ``grid × grid`` goal grid and on its interior grid (serial rollouts)."""
@@ -73,7 +73,7 @@ def panda_throw_task(
     """The paper's benchmark as a :class:`~torchpromp.Task`.
 
     Blocks ``robot`` (7 joints) and ``object`` (can xyz); the goal is the can's final floor position
-    ``(x, y)`` in the box :data:`~torchpromp.sim.constants.GOAL_BOUNDS`; 639 steps of 1/240 s; the
+    ``(x, y)`` in the box :data:`~torchpromp.sim.panda.constants.GOAL_BOUNDS`; 639 steps of 1/240 s; the
     URDF's joint position and velocity limits.
 
     Parameters
