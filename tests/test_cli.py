@@ -103,3 +103,19 @@ def test_reproduce_passes_strategies(tmp_path, monkeypatch):
     assert runner.invoke(app, args).exit_code == 0
     assert seen["strategies"] == ("il_active", "il_lookahead", "il_gp_nipv")
     assert ex.settings_for("fig4", strategies=seen["strategies"]).strategies == seen["strategies"]
+
+
+def test_run_help_lists_the_tasks_registered_as_entry_points(monkeypatch):
+    """``run --help`` names the ``torchpromp.tasks`` entry points of the installed packages."""
+    from importlib.metadata import EntryPoint
+
+    from torchpromp import tasks
+
+    def entry_points(*, group):
+        return [EntryPoint("someones-task", "their_package.tasks:make", group)] if group == tasks.ENTRY_POINT_GROUP else []
+
+    monkeypatch.setattr(tasks, "entry_points", entry_points)
+    result = runner.invoke(app, ["run", "--help"])
+    assert result.exit_code == 0
+    text = " ".join(result.output.replace("│", " ").split())  # the help table's wrapped cells
+    assert "a registered task (someones-task) or module:function" in text

@@ -257,3 +257,29 @@ def test_with_an_executor_robot_trials_are_checked_shown_and_saved(session):
     stop = teach_step(session, echo=lambda s: None)
     assert stop["refused"] and stop["stop"] and "refused" in stop["motion"]
     assert len(list(session.glob("trial_*.csv"))) == 1  # nothing was executed
+
+
+@pytest.mark.parametrize("where", ["session", "cwd"])
+def test_the_executor_module_is_found_in_the_session_folder_or_the_working_directory(
+    tmp_path, monkeypatch, where
+):
+    session, elsewhere = tmp_path / "session", tmp_path / "elsewhere"
+    session.mkdir()
+    elsewhere.mkdir()
+    module = f"my_robot_in_{where}"  # one name per case: an imported module stays cached
+    folder = session if where == "session" else elsewhere
+    (folder / f"{module}.py").write_text("def execute(q, dt):\n    return q\n")
+    executor = f'robot = "arm"\nexecutor = "{module}:execute"'
+    (session / "task.toml").write_text(TASK.replace('robot = "arm"', executor))
+    monkeypatch.chdir(elsewhere)
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    assert str(folder) not in sys.path and module not in sys.modules
+    try:
+        execute = load_teaching_task(session).load_executor()
+        assert execute.__module__ == module
+        assert Path(sys.modules[module].__file__).resolve().parent == folder.resolve()
+    finally:
+        sys.modules.pop(module, None)
+    (session / "task.toml").write_text(TASK.replace('robot = "arm"', executor.replace(module, "no_robot")))
+    with pytest.raises(ValueError, match=r"task.toml: executor 'no_robot:execute': no module 'no_robot' \(in .*session"):
+        load_teaching_task(session).load_executor()
