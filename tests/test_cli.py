@@ -163,17 +163,19 @@ def test_run_prints_the_final_difference_in_cm(tmp_path, monkeypatch):
     assert " m," not in result.output
 
 
-def _toy_task():
-    import torch
+TOY_TASK = """
+import torch
+import torchpromp as tp
 
-    import torchpromp as tp
 
+def make():
     def demonstrate(goal):
         t = torch.linspace(0, 1, 10, dtype=torch.float64)[:, None]
         return torch.cat([t * goal, t * goal], -1)
 
     return tp.Task(blocks={"robot": 1, "object": 1}, robot="robot", goal=("object", (0,)),
                    goal_bounds=torch.tensor([[0.0], [1.0]]), n_steps=10, demonstrate=demonstrate)
+"""
 
 
 def test_ctrl_c_in_run_says_what_was_kept_and_how_to_resume(tmp_path, monkeypatch):
@@ -181,7 +183,9 @@ def test_ctrl_c_in_run_says_what_was_kept_and_how_to_resume(tmp_path, monkeypatc
     the message counts them and says to rerun; the rerun computes only the rest."""
     import torchpromp.experiments.task_runs as task_runs
 
-    monkeypatch.setitem(task_runs.TASKS, "toy", _toy_task)
+    (tmp_path / "toy_task.py").write_text(TOY_TASK)  # a task in the user's own file
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
     calls = []
 
     def learn(task, strategy, demos, n_iterations, seed, evaluate_every, callback, stop_at=None):
@@ -193,22 +197,22 @@ def test_ctrl_c_in_run_says_what_was_kept_and_how_to_resume(tmp_path, monkeypatc
             callback(record)
         return records
 
-    args = ["run", "--task", "toy", "--reps", "2", "--iterations", "1", "--out", str(tmp_path)]
+    args = ["run", "--task", "toy_task:make", "--reps", "2", "--iterations", "1", "--out", str(tmp_path)]
     monkeypatch.setattr(task_runs, "_learn", lambda *a: learn(*a, stop_at=3))
     result = runner.invoke(app, args)
     assert result.exit_code == 130, result.output
     runs = tmp_path / "runs"
-    assert len(list(runs.glob("toy_*.json"))) == 3
+    assert len(list(runs.glob("toy_task.make_*.json"))) == 3
     assert f"3 finished (strategy, repetition) runs kept in {runs}" in result.output
     assert "run the same command again to resume" in result.output
-    assert not (tmp_path / "toy.csv").exists()
+    assert not (tmp_path / "toy_task.make.csv").exists()
 
     calls.clear()
     monkeypatch.setattr(task_runs, "_learn", learn)
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert calls == [("il_random", 1)]  # only the unit that was interrupted
-    assert (tmp_path / "toy.csv").exists() and "cm, 95% CI" in result.output
+    assert (tmp_path / "toy_task.make.csv").exists() and "cm, 95% CI" in result.output
 
 
 def test_ctrl_c_in_reproduce_says_what_was_kept(tmp_path, monkeypatch):
@@ -236,3 +240,17 @@ def test_ctrl_c_in_demo_says_nothing_is_kept(tmp_path, monkeypatch):
     monkeypatch.setattr(demo, "run_demo", interrupted)
     result = runner.invoke(app, ["demo", "--synthetic", "--out", str(tmp_path)])
     assert result.exit_code == 130 and "interrupted" in result.output and "run it again" in result.output
+def test_run_help_lists_the_tasks_registered_as_entry_points(monkeypatch):
+    """``run --help`` names the ``torchpromp.tasks`` entry points of the installed packages."""
+    from importlib.metadata import EntryPoint
+
+    from torchpromp import tasks
+
+    def entry_points(*, group):
+        return [EntryPoint("someones-task", "their_package.tasks:make", group)] if group == tasks.ENTRY_POINT_GROUP else []
+
+    monkeypatch.setattr(tasks, "entry_points", entry_points)
+    result = runner.invoke(app, ["run", "--help"])
+    assert result.exit_code == 0
+    text = " ".join(result.output.replace("│", " ").split())  # the help table's wrapped cells
+    assert "a registered task (someones-task) or module:function" in text

@@ -1,4 +1,4 @@
-"""Command line: ``torchpromp reproduce figN``, ``torchpromp run --task NAME``, ``torchpromp demo``,
+"""Command line: ``torchpromp reproduce figN``, ``torchpromp run --task NAME|module:function``, ``torchpromp demo``,
 ``torchpromp teach FOLDER``.
 
 Examples
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 from ._version import __version__
 
@@ -191,10 +191,29 @@ def reproduce(
         typer.echo(f"  {claim}: {ratio:.3f}")
 
 
-@app.command()
+def _task_help() -> str:
+    """``--task``'s help, naming the tasks registered under the ``torchpromp.tasks`` entry points."""
+    from .tasks import registered_tasks
+
+    names = ", ".join(registered_tasks()) or "none installed"
+    return (f"a registered task ({names}) or module:function of a function that returns a "
+            "torchpromp.Task (the working directory is importable)")
+
+
+class _RunCommand(TyperCommand):
+    """``run``, whose ``--task`` help lists the registered tasks when the help is shown."""
+
+    def get_help(self, ctx):
+        for param in self.params:
+            if param.name == "task":
+                param.help = _task_help()
+        return super().get_help(ctx)
+
+
+@app.command(cls=_RunCommand)
 def run(
     task: str = typer.Option("xarm-reach", "--task", metavar="NAME",
-                             help="a registered task: xarm-reach, panda-throw"),
+                             help="a registered task or module:function"),
     strategies: str = typer.Option(
         "il_active,il_random", "--strategies", metavar="A,B,...",
         help="comma-separated strategies, as reproduce --strategies: il_active, il_random, "
@@ -217,9 +236,9 @@ def run(
     The final task costs are printed in cm, as in the plot.
     """
     _output_folder(out)  # before the slow imports: a bad folder is refused at once
-    from .experiments.task_runs import TASK_STRATEGIES, TASKS, run_task
+    from .experiments.task_runs import TASK_STRATEGIES, run_task
+    from .tasks import run_name
 
-    _check(task, list(TASKS), "task")
     names = _names(strategies)
     if not names:
         raise typer.BadParameter("name at least one strategy, e.g. il_active,il_random",
@@ -231,7 +250,7 @@ def run(
                           out=out, evaluate_every=eval_every,
                           task_options=None if cost_grid is None else {"cost_grid": cost_grid})
     except KeyboardInterrupt:
-        _interrupted(out, f"{task}_*_rep*.json", "(strategy, repetition) run")
+        _interrupted(out, f"{run_name(task)}_*_rep*.json", "(strategy, repetition) run")
     for key in ("csv", "json", "png"):
         typer.echo(f"wrote {result[key]}")
     for metric, final in result["final"].items():

@@ -5,8 +5,8 @@
 with their time stamps (s). The source, the licence and how the subset was made are in
 ``torchpromp/data/lasa/README.md``.
 
-Example
--------
+Examples
+--------
 >>> import torchpromp as tp
 >>> demos = tp.datasets.load_lasa("CShape")
 >>> len(demos), demos.trajectories[0].shape, demos.blocks

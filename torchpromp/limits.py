@@ -17,8 +17,8 @@ compares it with the joint position limits ``(2, n_robot)`` and the joint speed 
 Either way the :class:`MotionCheck` says what was done, and the learning records and the
 teaching log carry its message.
 
-Example
--------
+Examples
+--------
 >>> import torch
 >>> from torchpromp.limits import check_motion
 >>> q = torch.linspace(0, 1, 11, dtype=torch.float64)[:, None]       # 1 rad in 10 steps

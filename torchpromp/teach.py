@@ -29,7 +29,6 @@ clipping happens only with ``limits.policy = "clip"`` in the task file. The log 
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import time as _time
@@ -41,6 +40,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ._imports import import_object
 from ._io import atomic_write
 from .active import Learner, task_modalities
 from ._validation import check_int
@@ -84,7 +84,8 @@ class TeachingTask:
     goal_units:
         Unit of the goal dims, for the picture (e.g. ``"m"``).
     executor:
-        ``"module:function"`` of ``f(robot_trajectory (n, n_robot), dt) -> states (n, D)``, or None.
+        ``"module:function"`` of ``f(robot_trajectory (n, n_robot), dt) -> states (n, D)``, or None;
+        the module is looked for in the session folder, then the working directory.
     path:
         The task file.
     columns:
@@ -105,16 +106,15 @@ class TeachingTask:
     strategy: str = "imitation"
 
     def load_executor(self) -> Callable[[np.ndarray, float], Any] | None:
+        """The executor function, its module looked for in the session folder, then the working
+        directory, then the rest of ``sys.path``; ``None`` without an executor."""
         if self.executor is None:
             return None
-        module, _, name = self.executor.partition(":")
+        folders = [] if self.path is None else [self.path.parent]
         try:
-            return getattr(importlib.import_module(module), name)
-        except (ImportError, AttributeError) as exc:
-            raise ValueError(
-                f"{self.path}: executor {self.executor!r} cannot be imported ({exc}); give "
-                f"'module:function' of an importable function"
-            ) from exc
+            return import_object(self.executor, "executor", folders=[*folders, Path.cwd()])
+        except ValueError as exc:
+            raise ValueError(f"{self.path}: {exc}") from None
 
 
 def _read_task_file(folder: Path) -> tuple[Path, dict]:
