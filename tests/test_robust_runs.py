@@ -299,9 +299,12 @@ def test_worker_that_does_not_exit_is_killed_and_named(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "_EXIT_GRACE_S", 1.0)
     tasks = [ex.Job(_linger, {"x": i}, tmp_path / f"rep_{i:03d}.json") for i in range(2)]
     start = time.monotonic()
-    with pytest.warns(RuntimeWarning, match=r"rep_000.json sent its result but had not exited 1 s later"):
+    with pytest.warns(RuntimeWarning) as record:
         results = ex.run_tasks(tasks, jobs=2, progress=False)
     assert results == [{"x": 0}, {"x": 1}]
+    stalled = sorted(str(w.message) for w in record if "had not exited" in str(w.message))
+    assert len(stalled) == 2 and all(f"rep_00{i}.json sent its result but had not exited 1 s later" in m
+                                     for i, m in enumerate(stalled))
     assert time.monotonic() - start < 60
 
 

@@ -279,7 +279,7 @@ def _run_isolated(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
                     warnings.warn(
                         f"the worker process {process.pid} of {tasks[i].path} sent its result but had "
                         f"not exited {_EXIT_GRACE_S:g} s later; it was killed (the result is kept)",
-                        RuntimeWarning, stacklevel=2)
+                        RuntimeWarning, stacklevel=3)  # the caller of run_tasks
                     process.kill()
                     process.join()
                     exiting.pop(sentinel)
