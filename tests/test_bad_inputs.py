@@ -471,6 +471,15 @@ row("load_npz(<object array>)", _in_tmp(lambda f: tp.demos.load_npz(_npz(f, "obj
     r"objects\.npz: array 'demo_0' holds Python objects")
 row("load_npz(<text trajectory>)", _in_tmp(lambda f: tp.demos.load_npz(_npz(f, "strings"))), ValueError,
     r"strings\.npz: array 'demo_0' has dtype <U1; expected numbers")
+def _folder_with_a_stray_file(folder: Path) -> Path:
+    for name, text in (("0_stray.csv", "time,x\n0,1\n1,2\n"), ("demo_000.csv", "time,arm.0\n0,1\n1,2\n"),
+                       ("demo_001.csv", "time,arm.0\n0,3\n1,4\n")):
+        (folder / name).write_text(text)
+    return folder
+
+
+row("load_csv_folder(<a stray CSV sorting first>)", _in_tmp(lambda f: tp.demos.load_csv_folder(
+    _folder_with_a_stray_file(f))), ValueError, r"0_stray\.csv, line 1: columns \['x'\] differ from demo_000")
 for how, p in (("huge_basis", r"config fields 'basis.n_basis' \* 'basis.n_steps' = 10000 \* 1000000"),
                ("n_components_x", r"config field 'bgmm.params.n_components' must be an integer >= 1; got 'x'"),
                ("int_weights", r"tensor 'weights' has dtype I64; expected one of F64, F32"),

@@ -85,3 +85,18 @@ def test_cli_output_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert result.exit_code == 2, result.output
     assert lines[-1] == f"torchpromp: error: File too large: {tmp_path / 'fig1.json'}"
+
+
+def test_odd_csv_in_a_folder_is_blamed_whatever_its_name(tmp_path):
+    """A bad file that sorts first must not make the good files look wrong."""
+    from torchpromp.demos import load_csv_folder
+
+    good = "time,arm.0,arm.1\n0,1,2\n1,2,3\n"
+    (tmp_path / "demo_000.csv").write_text(good)
+    (tmp_path / "demo_001.csv").write_text(good)
+    (tmp_path / "0_stray.csv").write_text("time,x\n0,1\n1,2\n")
+    with pytest.raises(ValueError, match=r"0_stray.csv, line 1: columns \['x'\] differ from demo_000.csv, "
+                                         r"demo_001.csv \(\['arm.0', 'arm.1'\]\)"):
+        load_csv_folder(tmp_path)
+    (tmp_path / "0_stray.csv").unlink()
+    assert load_csv_folder(tmp_path).names == ["demo_000.csv", "demo_001.csv"]

@@ -262,8 +262,8 @@ def load_csv_folder(
     Raises
     ------
     ValueError
-        No files; a bad file (its name and line, see :func:`load_csv`); columns that differ from the
-        first file's.
+        No files; a bad file (its name and line, see :func:`load_csv`); a file whose columns differ
+        from those most files share (the first file's on a tie).
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -271,18 +271,21 @@ def load_csv_folder(
     files = sorted(folder.glob(pattern))
     if not files:
         raise ValueError(f"{folder} holds no files matching {pattern!r}")
-    times, trajs, columns = [], [], None
-    for path in files:
-        t, values, cols = load_csv(path, time_column)
-        if columns is None:
-            columns = cols
-        elif cols != columns:
+    read = [load_csv(path, time_column) for path in files]
+    headers = [tuple(cols) for _, _, cols in read]
+    # the columns most files share (the first file's on a tie) are the reference, so that the odd
+    # file out is blamed, whichever name it sorts under
+    columns = max(dict.fromkeys(headers), key=headers.count)
+    for path, cols in zip(files, headers):
+        if cols != columns:
+            agree = [f.name for f, c in zip(files, headers) if c == columns]
+            shown = ", ".join(agree[:3]) + (f" and {len(agree) - 3} more" if len(agree) > 3 else "")
             raise ValueError(
-                f"{path}, line 1: columns {cols} differ from {files[0].name}'s {columns}"
+                f"{path}, line 1: columns {list(cols)} differ from {shown} ({list(columns)}); "
+                f"every file of the folder needs the same columns"
             )
-        times.append(t)
-        trajs.append(values)
-    return Demonstrations(trajs, times, columns, dict(blocks or {}), [p.name for p in files])
+    return Demonstrations([v for _, v, _ in read], [t for t, _, _ in read], list(columns),
+                          dict(blocks or {}), [p.name for p in files])
 
 
 def _format(value: float) -> str:
