@@ -352,7 +352,7 @@ def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc
         other as a :class:`RepetitionError`, with notes naming the repetition's checkpoint, its
         settings and the worker's traceback; deterministic errors are never retried.
     RuntimeError
-        A repetition's worker process died ``1 + _RETRIES`` times.
+        A repetition's worker process died three times (it is rerun twice).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {backend!r}")
