@@ -84,7 +84,26 @@ def test_cli_output_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
     result = CliRunner().invoke(app, ["reproduce", "fig1", "--quick", "--out", str(tmp_path)])
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert result.exit_code == 2, result.output
-    assert lines[-1] == f"torchpromp: error: File too large: {tmp_path / 'fig1.json'}"
+    assert lines[-1] == f"torchpromp: error: File too large: {tmp_path / 'fig1.png'}"
+    assert not list(tmp_path.iterdir())   # no half-written picture or temporary file left
+
+
+def test_figure_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from torchpromp._io import save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    assert save_figure(fig, tmp_path / "ok.png").read_bytes().startswith(b"\x89PNG")
+    monkeypatch.setattr(os, "fsync", full_disk())
+    with pytest.raises(OSError, match=r"File too large: '.*plot\.png'"):
+        save_figure(fig, tmp_path / "plot.png")
+    plt.close(fig)
+    assert [p.name for p in tmp_path.iterdir()] == ["ok.png"]
 
 
 def test_odd_csv_in_a_folder_is_blamed_whatever_its_name(tmp_path):

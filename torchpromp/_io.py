@@ -37,3 +37,15 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **open_kwargs) -> Ite
         if isinstance(exc, OSError) and exc.errno is not None and exc.filename in (None, tmp):
             raise OSError(exc.errno, exc.strerror or str(exc), os.fspath(path)) from exc
         raise
+
+
+def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
+    """``fig.savefig`` through :func:`atomic_write`: never half a picture, a failure names the file.
+
+    The format follows the file's suffix (``.png``, ``.pdf``, ``.svg``); ``savefig_kwargs`` go to
+    ``matplotlib.figure.Figure.savefig``.
+    """
+    path = Path(path)
+    with atomic_write(path, "wb") as handle:
+        fig.savefig(handle, format=path.suffix[1:] or "png", **savefig_kwargs)
+    return path

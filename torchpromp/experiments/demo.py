@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 import torch
 
+from .._io import save_figure
 from ..active import ImitationModality, ImitationObjective, run_session, task_modalities
 from ..task import Task, box_grid
 
@@ -199,7 +200,7 @@ def _plot(out: Path, records: list[dict], init_goals: np.ndarray, ylabel: str, k
 
     fig = _figure(records, init_goals, ylabel, key, scale, title)
     path = Path(out) / "demo.png"
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import atomic_write
+from .._io import atomic_write, save_figure
 from .._plotting import CM, integer_ticks, legend
 from .runner import Job, run_tasks, write_json
 from .settings import FIGURE_NAMES, Settings, settings_for
@@ -234,7 +234,7 @@ def _plot(settings: Settings, rows: list[dict], summary: list[dict], extra: dict
     import matplotlib.pyplot as plt
 
     f = _figure(settings, rows, summary, extra)
-    f.savefig(path, dpi=120)
+    save_figure(f, path, dpi=120)
     plt.close(f)
 
 

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from .._io import save_figure
 from .._validation import check_int
 from .figures import LABELS, _bands, _rows, _write_csv, summarise
 from .runner import write_json
@@ -117,7 +118,7 @@ def _plot(rows: list[dict], metrics: list[str], title: str, path: Path) -> None:
         ax.set_xlabel("iteration")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
