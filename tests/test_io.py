@@ -84,4 +84,38 @@ def test_cli_output_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
     result = CliRunner().invoke(app, ["reproduce", "fig1", "--quick", "--out", str(tmp_path)])
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert result.exit_code == 2, result.output
-    assert lines[-1] == f"torchpromp: error: File too large: {tmp_path / 'fig1.json'}"
+    assert lines[-1] == f"torchpromp: error: File too large: {tmp_path / 'fig1.png'}"
+    assert not list(tmp_path.iterdir())   # no half-written picture or temporary file left
+
+
+def test_figure_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from torchpromp._io import save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    assert save_figure(fig, tmp_path / "ok.png").read_bytes().startswith(b"\x89PNG")
+    monkeypatch.setattr(os, "fsync", full_disk())
+    with pytest.raises(OSError, match=r"File too large: '.*plot\.png'"):
+        save_figure(fig, tmp_path / "plot.png")
+    plt.close(fig)
+    assert [p.name for p in tmp_path.iterdir()] == ["ok.png"]
+
+
+def test_odd_csv_in_a_folder_is_blamed_whatever_its_name(tmp_path):
+    """A bad file that sorts first must not make the good files look wrong."""
+    from torchpromp.demos import load_csv_folder
+
+    good = "time,arm.0,arm.1\n0,1,2\n1,2,3\n"
+    (tmp_path / "demo_000.csv").write_text(good)
+    (tmp_path / "demo_001.csv").write_text(good)
+    (tmp_path / "0_stray.csv").write_text("time,x\n0,1\n1,2\n")
+    with pytest.raises(ValueError, match=r"0_stray.csv, line 1: columns \['x'\] differ from demo_000.csv, "
+                                         r"demo_001.csv \(\['arm.0', 'arm.1'\]\)"):
+        load_csv_folder(tmp_path)
+    (tmp_path / "0_stray.csv").unlink()
+    assert load_csv_folder(tmp_path).names == ["demo_000.csv", "demo_001.csv"]

@@ -279,7 +279,7 @@ def _run_isolated(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
                     warnings.warn(
                         f"the worker process {process.pid} of {tasks[i].path} sent its result but had "
                         f"not exited {_EXIT_GRACE_S:g} s later; it was killed (the result is kept)",
-                        RuntimeWarning, stacklevel=2)
+                        RuntimeWarning, stacklevel=3)  # the caller of run_tasks
                     process.kill()
                     process.join()
                     exiting.pop(sentinel)
@@ -352,7 +352,7 @@ def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc
         other as a :class:`RepetitionError`, with notes naming the repetition's checkpoint, its
         settings and the worker's traceback; deterministic errors are never retried.
     RuntimeError
-        A repetition's worker process died ``1 + _RETRIES`` times.
+        A repetition's worker process died three times (it is rerun twice).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {backend!r}")

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .._io import save_figure
 from .._progress import Progress
 from .._validation import check_int
 from ..tasks import make_task, run_name
@@ -102,7 +103,7 @@ def _plot(rows: list[dict], metrics: list[str], title: str, path: Path) -> None:
         ax.set_xlabel("iteration")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
