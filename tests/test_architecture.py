@@ -18,12 +18,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torchpromp"
 
 # (importing module, imported module, name or None for a private module) that are known and
 # being removed elsewhere. The lead removes an entry when its fix is merged.
-ALLOWED_PRIVATE = {
-    # entropy -> distributions' linear algebra and random helpers: fixed on another branch
-    ("torchpromp.entropy._gaussian", "torchpromp.distributions._linalg", None),
-    ("torchpromp.entropy.bounds", "torchpromp.distributions._random", None),
-    ("torchpromp.entropy.epistemic", "torchpromp.distributions._linalg", None),
-}
+ALLOWED_PRIVATE: set[tuple[str, str, str | None]] = set()  # (module, target, name): none
 
 
 def _module_name(path: Path) -> str:

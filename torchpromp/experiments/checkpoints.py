@@ -80,7 +80,7 @@ def _canonical(payload: Any) -> bytes:
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=True).encode()
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
     """``value`` after a JSON round trip (tuples become lists, numpy scalars Python numbers)."""
     return json.loads(json.dumps(value, allow_nan=True, default=_default))
 
@@ -95,7 +95,7 @@ def _default(value: Any) -> Any:
 
 def task_identity(fn: Callable, kwargs: dict) -> dict:
     """The JSON description of a task that its checkpoint must match: function and arguments."""
-    return {"fn": f"{fn.__module__}.{fn.__qualname__}", "kwargs": _jsonable(kwargs)}
+    return {"fn": f"{fn.__module__}.{fn.__qualname__}", "kwargs": jsonable(kwargs)}
 
 
 def _digest(envelope: dict) -> str:
@@ -104,7 +104,7 @@ def _digest(envelope: dict) -> str:
 
 def write_checkpoint(path: Path, identity: dict, result: dict, version: str) -> dict:
     """Write ``result`` atomically with its task, code version and hash; return it as read back."""
-    result = _jsonable(result)
+    result = jsonable(result)
     envelope = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "code_version": version,
                 "task": identity, "result": result}
     envelope["sha256"] = _digest(envelope)

@@ -45,7 +45,7 @@ from .._progress import Progress
 from .._validation import check_int
 from .checkpoints import (
     CheckpointProblem,
-    _jsonable,
+    jsonable,
     code_version,
     read_checkpoint,
     set_aside,
@@ -113,7 +113,7 @@ class _Failure:
                 exc = None
         if exc is None:
             exc = RepetitionError(f"{self.type}: {self.message}", self.type, self.traceback)
-        settings = json.dumps(_jsonable(task.kwargs), sort_keys=True, default=str)
+        settings = json.dumps(jsonable(task.kwargs), sort_keys=True, default=str)
         exc.add_note(f"torchpromp: raised inside the repetition checkpointed at {task.path} "
                      f"({task.fn.__module__}.{task.fn.__qualname__}) with the settings {settings}; "
                      "the exception object (and any partial_result) stayed in the worker process")
@@ -171,7 +171,7 @@ def _worker(fn: Callable[..., dict], kwargs: dict) -> tuple[str, Any]:
     pools the repetition started are ended before returning.
     """
     try:
-        return "ok", _jsonable(_compute(fn, kwargs))
+        return "ok", jsonable(_compute(fn, kwargs))
     except Exception as exc:
         return "error", _Failure.of(exc)
     finally:
