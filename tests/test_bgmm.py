@@ -13,6 +13,8 @@ from sklearn.mixture import BayesianGaussianMixture
 from torchpromp.bgmm import BayesianGMM
 
 PRIOR_TYPES = ["dirichlet_process", "dirichlet_distribution"]
+#: sklearn's covariance prior and regulariser (ours default to the data's scale instead)
+SKLEARN_DEFAULTS = dict(covariance_prior="empirical", reg_covar=1e-6)
 
 
 def clusters(n_per=20, d=4, n_clusters=3, spread=8.0, seed=0):
@@ -57,7 +59,7 @@ def test_same_init_matches_sklearn(prior_type, init_params):
     kw = dict(n_components=4, weight_concentration_prior_type=prior_type, init_params=init_params,
               random_state=3, tol=1e-6, max_iter=300)
     sk = BayesianGaussianMixture(**kw).fit(X)
-    ours = BayesianGMM(**kw).fit(X)
+    ours = BayesianGMM(**kw, **SKLEARN_DEFAULTS).fit(X)
     assert ours.n_iter_ == sk.n_iter_ and ours.converged_ == sk.converged_
     np.testing.assert_allclose(ours.lower_bound_, sk.lower_bound_, rtol=1e-10)
     np.testing.assert_allclose(ours.lower_bounds_, sk.lower_bounds_, rtol=1e-10)
@@ -82,7 +84,7 @@ def test_components_taken_a_few_at_a_time_match_sklearn(monkeypatch, cache_eleme
     assert len(covariance.component_blocks(5, X.size)) == (5 if cache_elements == 1 else 2)
     kw = dict(n_components=5, random_state=1, tol=1e-6, max_iter=300)
     sk = BayesianGaussianMixture(**kw).fit(X)
-    ours = BayesianGMM(**kw).fit(X)
+    ours = BayesianGMM(**kw, **SKLEARN_DEFAULTS).fit(X)
     assert ours.n_iter_ == sk.n_iter_
     np.testing.assert_allclose(ours.lower_bounds_, sk.lower_bounds_, rtol=1e-10)
     np.testing.assert_allclose(ours.covariances_.numpy(), sk.covariances_, rtol=1e-9, atol=1e-12)
@@ -99,7 +101,7 @@ def test_given_responsibilities_low_rank_path_matches_sklearn(prior_type):
     sk = FixedInitBGMM(covariance_prior=0.01 * np.eye(40), **kw)
     sk.resp0 = resp0
     sk.fit(X)
-    ours = BayesianGMM(covariance_prior=0.01, **kw).fit(X, init_resp=resp0)
+    ours = BayesianGMM(covariance_prior=0.01, reg_covar=1e-6, **kw).fit(X, init_resp=resp0)
     assert ours._params["covariance"].kind == "low_rank"  # the low-rank representation was used
     assert ours.n_iter_ == sk.n_iter_
     np.testing.assert_allclose(ours.lower_bound_, sk.lower_bound_, rtol=1e-9)
@@ -113,7 +115,7 @@ def test_own_initialisations_agree_with_sklearn():
     X, Y = clusters(seed=2)
     kw = dict(n_components=3, tol=1e-8, max_iter=500, weight_concentration_prior_type="dirichlet_distribution")
     sk = BayesianGaussianMixture(init_params="kmeans", random_state=0, **kw).fit(X)
-    ours = BayesianGMM(init_params="k-means++", n_init=4, random_state=11, **kw).fit(X)
+    ours = BayesianGMM(init_params="k-means++", n_init=4, random_state=11, **kw, **SKLEARN_DEFAULTS).fit(X)
     assert_matches_sklearn(ours, sk, Y, rtol=1e-3)
 
 
@@ -132,7 +134,7 @@ def test_warm_start_continues_like_sklearn():
     X, Y = clusters(seed=4)
     X2 = np.concatenate([X, Y])
     kw = dict(n_components=3, random_state=0, warm_start=True, max_iter=2, tol=1e-10)
-    sk, ours = BayesianGaussianMixture(**kw), BayesianGMM(**kw)
+    sk, ours = BayesianGaussianMixture(**kw), BayesianGMM(**kw, **SKLEARN_DEFAULTS)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         for data in (X, X2, X2):
@@ -145,7 +147,7 @@ def test_warm_start_continues_like_sklearn():
 def test_n_init_keeps_the_best_bound_like_sklearn():
     X, Y = clusters(seed=5)
     kw = dict(n_components=4, n_init=3, init_params="random", random_state=0, max_iter=300)
-    sk, ours = BayesianGaussianMixture(**kw).fit(X), BayesianGMM(**kw).fit(X)
+    sk, ours = BayesianGaussianMixture(**kw).fit(X), BayesianGMM(**kw, **SKLEARN_DEFAULTS).fit(X)
     np.testing.assert_allclose(ours.lower_bound_, sk.lower_bound_, rtol=1e-10)
     assert_matches_sklearn(ours, sk, Y, rtol=1e-6)
 
@@ -190,7 +192,7 @@ def test_batched_fit_equals_one_by_one(prior_type, shape, cov_prior):
 def test_batched_n_init_picks_the_best_per_data_set():
     data = np.stack([clusters(seed=s)[0] for s in range(3)])
     kw = dict(n_components=4, n_init=3, init_params="random", random_state=0, max_iter=300)
-    batched = BayesianGMM(**kw).fit(data)
+    batched = BayesianGMM(**kw, **SKLEARN_DEFAULTS).fit(data)
     for b in range(3):
         sk = BayesianGaussianMixture(**kw).fit(data[b])
         assert float(batched.lower_bound_[b]) == pytest.approx(sk.lower_bound_, rel=1e-10)
@@ -263,7 +265,7 @@ def test_state_round_trip_is_exact():
 
 def test_fit_predict_and_tensor_input():
     X, _ = clusters(seed=9)
-    labels = BayesianGMM(n_components=3, random_state=0).fit_predict(torch.as_tensor(X))
+    labels = BayesianGMM(n_components=3, random_state=0, **SKLEARN_DEFAULTS).fit_predict(torch.as_tensor(X))
     sk = BayesianGaussianMixture(n_components=3, random_state=0).fit_predict(X)
     np.testing.assert_array_equal(labels.numpy(), sk)
 

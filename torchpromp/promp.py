@@ -3,8 +3,8 @@
 Each demonstration (``T`` steps of ``D`` state dimensions, e.g. 7 robot joints then the can's xyz)
 is reduced to its dimension-major ProMP weights ``w`` (``D·M``, docs/concepts.md#promp-basis); a
 variational Bayesian
-GMM is fitted to the weights with the paper's priors and component rule
-(docs/design_choices.md#model), and its
+GMM is fitted to the weights with priors taken from the data and a number of components chosen
+from them (docs/concepts.md#priors-and-units; the paper's settings: :data:`PAPER_MODEL`), and its
 posterior predictive (a Student-t mixture, eq 6–7) is the model. Blocks name contiguous state
 dimensions: block ``"robot"`` owns the first ``7·M`` weights, ``"object"`` the next ``3·M``.
 
@@ -46,7 +46,8 @@ from .viapoints import ViaPoint, condition_linear, stack_via_points
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
 
-__all__ = ["BayesianProMP", "DEFAULT_BLOCKS", "default_task", "paper_n_components", "bic_n_components"]
+__all__ = ["BayesianProMP", "COMPONENT_RULES", "DEFAULT_BLOCKS", "PAPER_MODEL", "bic_labels", "bic_n_components",
+           "default_task", "paper_n_components"]
 
 #: The default layout of a :class:`BayesianProMP`: the paper's Panda throw (7 joints, then can xyz).
 DEFAULT_BLOCKS = {"robot": 7, "object": 3}
@@ -73,61 +74,112 @@ def _time_list(time: Any) -> list:
                         f"{type(time).__name__}") from None
 
 
+#: The paper's model, as :class:`BayesianProMP` keywords: its component rule
+#: (:func:`paper_n_components`) and priors — ``W₀⁻¹ = 0.1²·I`` and an absolute ``reg_covar`` in
+#: squared data units (made for metres and radians), ``β₀ = 1e-4``. The experiments use it:
+#: ``BayesianProMP(basis, blocks, **PAPER_MODEL)``.
+PAPER_MODEL = {"n_components": "paper", "covariance_prior": 0.01, "mean_precision_prior": 1e-4,
+               "reg_covar": 1e-6}
+#: The component rules ``n_components`` takes by name (``None`` means ``"bic"``).
+COMPONENT_RULES = ("bic", "paper")
+
+
 def paper_n_components(n_demos: int, max_components: int = 5) -> int:
     """The paper's rule (docs/design_choices.md#model): at most 5 components, strictly fewer than
-    the demos when < 6."""
+    the demos when < 6.
+
+    It can give a component a single demo (5 components for 6 demos), whose predictive then has
+    ``df = 2`` and infinite variance: the default rule is :func:`bic_n_components`.
+    """
     if n_demos < 2:
         raise ValueError(f"n_demos must be >= 2; got {n_demos}")
     return min(max_components, n_demos - 1) if n_demos < 6 else max_components
 
 
-def bic_n_components(weights: Any, max_components: int = 5, n_dims: int = 2,
-                     random_state: int | None = 0) -> int:
-    """Number of components chosen from the data: BIC of Gaussian mixtures on principal components.
+def bic_labels(weights: Any, max_components: int | None = None, n_dims: int = 2,
+               random_state: int | None = 0) -> tuple[int, np.ndarray]:
+    """The number of components chosen by :func:`bic_n_components`, and each demo's component.
 
-    The rule (named "pca-bic" in the docs):
-
-    1. project the ``N`` centred weight vectors on their first ``q = min(n_dims, N - 2)`` principal
-       components (default ``q = 2``);
-    2. fit full-covariance Gaussian mixtures there (``sklearn.mixture.GaussianMixture``, 3 k-means
-       initialisations, seeded) with ``K = 1 … K_max``,
-       ``K_max = min(max_components, N - 1, N // (q + 1))`` (every component keeps ``q + 1`` demos
-       to estimate a covariance from), each covariance floored at 0.3 times the mean variance per
-       direction of the weights (the level of structure-free scatter);
-    3. return the ``K`` of lowest BIC (ties: the smaller). Fewer than 4 demos give 1.
-
-    In the full ``D·M``-dimensional weight space a BIC is meaningless with few demos (a covariance
-    has ``d(d+1)/2`` parameters); the projection keeps the directions where separate movement
-    styles show, and the floor stops a few demos in a small cluster from faking a component.
-
-    Parameters
-    ----------
-    weights: (N, d)
-        ProMP weights of the demonstrations.
+    Returns
+    -------
+    K:
+        The number of components, ``1 <= K <= N // 2``.
+    labels: (N,)
+        ``0 … K − 1``, every label held by at least 2 demos.
     """
     from sklearn.mixture import GaussianMixture
+    from threadpoolctl import threadpool_limits
 
     W = as_float_tensor(weights, "weights", dtype=DEFAULT_DTYPE)
     if W.dim() != 2 or W.shape[0] < 2:
         raise ValueError(f"weights must have shape (N >= 2, d); got {tuple(W.shape)}")
     N = W.shape[0]
-    q = min(n_dims, N - 2, W.shape[1])
+    k_max = N // 2 if max_components is None else min(check_int(max_components, "max_components", 1), N // 2)
+    q = min(check_int(n_dims, "n_dims", 1), N - 2, W.shape[1])
+    best: tuple[int, np.ndarray] = (1, np.zeros(N, dtype=np.int64))
     if q < 1 or N < 4:
-        return 1
+        return best
     X = W - W.mean(0)
     _, S, Vh = torch.linalg.svd(X, full_matrices=False)
-    if float(S[0]) <= 1e-12 * max(1.0, float(W.abs().max())):
-        return 1  # all demos equal
-    Z = (X @ Vh[:q].T).numpy()
+    if float(S[0]) <= 1e-12 * float(W.abs().max()):
+        return best  # all demos equal
+    Z = (X @ Vh[:q].T).cpu().numpy()
     floor = 0.3 * float((S**2).sum() / N / min(W.shape))
-    best, best_bic = 1, float("inf")
-    for K in range(1, max(1, min(max_components, N - 1, N // (q + 1))) + 1):
-        gm = GaussianMixture(K, covariance_type="full", reg_covar=floor, n_init=3,
-                             random_state=random_state).fit(Z)
-        bic = gm.bic(Z)
-        if bic < best_bic - 1e-9:
-            best, best_bic = K, bic
+
+    def mixture(K: int):
+        return GaussianMixture(K, covariance_type="full", reg_covar=floor, n_init=3,
+                               random_state=random_state).fit(Z)
+
+    with threadpool_limits(1):  # tiny problems: threads only contend (10x slower on 2 busy cores)
+        best_bic, worse = mixture(1).bic(Z), 0
+        for K in range(2, k_max + 1):
+            gm = mixture(K)
+            labels, bic = gm.predict(Z), gm.bic(Z)
+            if bic < best_bic - 1e-9 and np.bincount(labels, minlength=K).min() >= 2:
+                best, best_bic, worse = (K, labels), bic, 0
+            else:
+                worse += 1
+                if worse == 2:  # the BIC rose twice in a row: larger K only fit noise
+                    break
     return best
+
+
+def bic_n_components(weights: Any, max_components: int | None = None, n_dims: int = 2,
+                     random_state: int | None = 0) -> int:
+    """Number of components chosen from the data: BIC of Gaussian mixtures on principal components.
+
+    The default rule of :class:`BayesianProMP` (``n_components=None`` or ``"bic"``):
+
+    1. project the ``N`` centred weight vectors on their first ``q = min(n_dims, N - 2)`` principal
+       components (default ``q = 2``);
+    2. fit full-covariance Gaussian mixtures there (``sklearn.mixture.GaussianMixture``, 3 k-means
+       initialisations, seeded) with ``K = 1, 2, …`` up to ``min(max_components, N // 2)``
+       (default ``N // 2``), stopping once the BIC has risen twice in a row; each covariance is
+       floored at 0.3 times the mean variance per direction of the weights (the level of
+       structure-free scatter);
+    3. return the ``K`` of lowest BIC among those whose every component holds at least 2 demos
+       (ties: the smaller). Fewer than 4 demos give 1.
+
+    So no component holds a single demo (whose predictive would have infinite variance), and the
+    rule depends on the weights' units only through their ratios: ``c·weights`` give the same ``K``.
+    In the full ``D·M``-dimensional weight space a BIC is meaningless with few demos (a covariance
+    has ``d(d+1)/2`` parameters); the projection keeps the directions where separate movement
+    styles show, and the floor stops a few demos in a small cluster from faking a component.
+    :func:`bic_labels` also returns the demos' components, from which :class:`BayesianProMP`
+    starts its fit.
+
+    Parameters
+    ----------
+    weights: (N, d)
+        ProMP weights of the demonstrations.
+    max_components:
+        Largest ``K`` tried (``None``: ``N // 2``).
+    n_dims:
+        Principal components kept, ``q``.
+    random_state:
+        Seed of the mixtures' k-means initialisations.
+    """
+    return bic_labels(weights, max_components, n_dims, random_state)[0]
 
 
 def default_task(model: Any = None):
@@ -165,11 +217,19 @@ class BayesianProMP:
         ``{"robot": 7, "object": 3}`` is assumed, and fitting data of any other width raises a
         ``ValueError`` asking for blocks.
     n_components:
-        Number of BGMM components; ``None`` applies the paper's rule :func:`paper_n_components`
-        (at most 5, strictly fewer than the demonstrations when there are fewer than 6);
-        ``"bic"`` chooses it from the data by :func:`bic_n_components` (for your own tasks).
-    covariance_prior, mean_precision_prior:
-        BGMM priors; the paper's 0.1²·I (given as the float 0.01) and 1e-4.
+        Number of BGMM components, or a rule: ``None`` or ``"bic"`` (default) chooses it from the
+        data by :func:`bic_n_components` (1 to ``N // 2``, at least 2 demos per component; the fit
+        starts from the demos' components found there); ``"paper"`` applies the paper's rule
+        :func:`paper_n_components` (at most 5, strictly fewer than the demos when fewer than 6).
+    covariance_prior:
+        W₀⁻¹ of the BGMM, in squared weight units (the trajectories' units squared):
+        ``None`` (default) takes it from the data, ``v̄·I`` with ``v̄`` the mean per-dimension
+        variance of the demos' weights, so that the fit does not depend on the units; also
+        ``"diagonal"``, ``"empirical"``, a float ``c`` (``c·I``) or a matrix
+        (:class:`BayesianGMM`). The paper's 0.1²·I is in :data:`PAPER_MODEL`.
+    mean_precision_prior:
+        β₀ (unitless): how many demos' worth of weight the prior mean (the demos' mean) has;
+        the paper's 1e-4 (default) leaves each component's mean at its demos' mean.
     random_state:
         Seed of the BGMM initialisation (k-means): the same seed gives the same fit.
     **bgmm_options:
@@ -189,7 +249,8 @@ class BayesianProMP:
     """
 
     def __init__(self, basis: RBFBasis, blocks: Mapping[str, int] | Sequence[tuple[str, int]] | None = None,
-                 n_components: int | None = None, covariance_prior: Any = 0.01, mean_precision_prior: float = 1e-4,
+                 n_components: int | str | None = None, covariance_prior: Any = None,
+                 mean_precision_prior: float = 1e-4,
                  random_state: int | None = 0, **bgmm_options: Any) -> None:
         if not isinstance(basis, RBFBasis):
             raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
@@ -206,8 +267,8 @@ class BayesianProMP:
             if not isinstance(name, str):
                 raise TypeError(f"blocks must map names (str) to sizes; got the key {name!r}")
             blocks[name] = check_int(size, f"blocks[{name!r}]", 1)
-        if n_components is not None and n_components != "bic":
-            what = 'n_components (None for the paper\'s rule, "bic" for the data\'s)'
+        if n_components is not None and n_components not in COMPONENT_RULES:
+            what = f"n_components (a number, None or one of the rules {COMPONENT_RULES})"
             n_components = check_int(n_components, what, 1)
         self.basis = basis
         self.blocks = blocks
@@ -350,20 +411,22 @@ class BayesianProMP:
         if W.shape[0] < 2:
             raise ValueError(f"weights must hold at least 2 demonstrations; got {W.shape[0]}")
         check_finite(W, "weights")
-        if self.n_components is None:
+        resp = None
+        if self.n_components in (None, "bic"):
+            K, labels = bic_labels(W, random_state=self.random_state)
+            resp = torch.nn.functional.one_hot(torch.as_tensor(labels), K).to(W)
+        elif self.n_components == "paper":
             K = paper_n_components(W.shape[0])
-        elif self.n_components == "bic":
-            K = bic_n_components(W, random_state=self.random_state)
         else:
             K = self.n_components
         if K > W.shape[0]:
             raise ValueError(f"n_components = {K} must be <= the number of demonstrations {W.shape[0]}")
         previous = getattr(self, "bgmm_", None)
         if self.bgmm_options.get("warm_start") and previous is not None and previous.n_components == K:
-            bgmm = previous  # continue from the previous fit (Alg 3's refits)
+            bgmm, resp = previous, None  # continue from the previous fit (Alg 3's refits)
         else:
             bgmm = self._new_bgmm(K)
-        self._set_fit(W.clone(), bgmm.fit(W))
+        self._set_fit(W.clone(), bgmm.fit(W, init_resp=resp))
         return self
 
     def _new_bgmm(self, n_components: int, **options: Any) -> BayesianGMM:
@@ -394,10 +457,10 @@ class BayesianProMP:
                              f"got {tuple(W.shape)}")
         check_finite(W, "weights")
         n = W.shape[-2]
-        K = paper_n_components(n) if self.n_components is None else self.n_components
-        if not isinstance(K, int):
-            raise ValueError(f"refit_predictive needs a fixed or the paper's component rule; "
-                             f"got n_components={self.n_components!r}")
+        if self.n_components in (None, "bic"):
+            raise ValueError(f"refit_predictive needs a fixed number or the paper's component rule "
+                             f"(each data set would choose its own K); got n_components={self.n_components!r}")
+        K = paper_n_components(n) if self.n_components == "paper" else self.n_components
         if K > n:
             raise ValueError(f"n_components = {K} must be <= the number of data points {n}")
         return self._new_bgmm(K, warm_start=False).fit(W).predictive()

@@ -429,17 +429,20 @@ class Task:
     def make_model(self, n_basis: int = 30, random_state: int | None = 0, **options: Any):
         """An unfitted :class:`~torchpromp.BayesianProMP` for this task's blocks and steps.
 
-        ``n_basis`` RBFs per dimension (paper 30) and the paper's BGMM priors unless ``options``
-        (any :class:`~torchpromp.BayesianProMP` keyword) say otherwise.
+        ``n_basis`` RBFs per dimension (paper 30) and the paper's model
+        (:data:`~torchpromp.promp.PAPER_MODEL`: its component rule and priors, in metres and
+        radians) unless ``options`` (any :class:`~torchpromp.BayesianProMP` keyword) say otherwise;
+        ``make_model(n_components=None, covariance_prior=None, reg_covar=None)`` gives the
+        defaults of :class:`~torchpromp.BayesianProMP`, which follow the data's units.
         """
         from .basis import RBFBasis
-        from .promp import BayesianProMP
+        from .promp import PAPER_MODEL, BayesianProMP
 
         return BayesianProMP(
             RBFBasis(n_basis=n_basis, n_steps=self.n_steps),
             blocks=dict(self.blocks),
             random_state=random_state,
-            **options,
+            **{**PAPER_MODEL, **options},
         )
 
     def replace(self, **changes: Any) -> Task:

@@ -68,7 +68,7 @@ def _batched_refit_entropies(
     refit = getattr(model, "refit_predictive", None)
     if refit is None or getattr(model, "bgmm_options", {}).get("warm_start") or data.shape[0] < 2:
         return None
-    if getattr(model, "n_components", None) == "bic":  # each data set may choose its own K
+    if getattr(model, "n_components", None) in (None, "bic"):  # each data set chooses its own K
         return None
     mix = refit(data)  # batch (B,)
     joint = mix.affine(model.goal_map(**task.via_point()))

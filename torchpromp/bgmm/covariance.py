@@ -6,7 +6,8 @@ component axis ``K``:
 
 - :class:`DenseCovariance`: ``Σ_k`` ``(B, K, d, d)`` and its Cholesky factor;
 - :class:`LowRankCovariance`: ``ν_k Σ_k = s_k I + V_kᵀ V_k`` with ``V_k`` ``(B, K, R, d)``, ``R``
-  rows  (the data points plus one), used when the covariance prior is ``c·I`` and ``R <= d/2``: the
+  rows  (the data points plus one), used when the covariance prior is ``c·I`` (``c`` per data set)
+  and ``R <= d/2``: the
   paper's 30 demonstrations in 300 dimensions then cost ``O(R² d)`` per component instead of
   ``O(d³)``, by the Woodbury identity and the matrix determinant lemma on the capacitance
   ``C_k = s_k I_R + V_k V_kᵀ``. The dense matrices are formed only when asked for.
@@ -86,7 +87,7 @@ class DenseCovariance:
     @classmethod
     def from_data(
         cls, X: torch.Tensor, resp: torch.Tensor, means: torch.Tensor, shift_rows: torch.Tensor,
-        prior: torch.Tensor | float, shift: torch.Tensor, nu: torch.Tensor
+        prior: torch.Tensor, shift: torch.Tensor, nu: torch.Tensor
     ) -> tuple[DenseCovariance, torch.Tensor]:
         """``Σ_k = (W₀⁻¹ + shift_k I + N_k S_k + v_k v_kᵀ) / ν_k`` (Bishop 10.62) and the Cholesky ``info``.
 
@@ -103,8 +104,8 @@ class DenseCovariance:
             ``x̄_k``.
         shift_rows: (B, K, d)
             ``v_k`` of the mean-shift term of 10.62.
-        prior: (B, d, d) or float
-            ``W₀⁻¹``, a matrix or ``c`` for ``c·I``.
+        prior: (B, d, d) or (B,)
+            ``W₀⁻¹`` per data set: a matrix, or ``c`` for ``c·I``.
         shift: (B, K)
             Extra diagonal (sklearn's ``N_k · reg_covar``).
         nu: (B, K)
@@ -115,11 +116,11 @@ class DenseCovariance:
         for blk, diff in centred_blocks(X, means):
             cov[:, blk] = (resp.mT[:, blk, :, None] * diff).mT @ diff
         cov += shift_rows[..., :, None] * shift_rows[..., None, :]
-        if isinstance(prior, torch.Tensor):
+        if prior.dim() == 3:
             cov += prior[:, None]
             cov.diagonal(dim1=-2, dim2=-1).add_(shift[..., None])
         else:
-            cov.diagonal(dim1=-2, dim2=-1).add_((prior + shift)[..., None])
+            cov.diagonal(dim1=-2, dim2=-1).add_((prior[:, None] + shift)[..., None])
         cov /= nu[..., None, None]
         chol, info = torch.linalg.cholesky_ex(cov)
         return cls(cov, chol), info
@@ -210,10 +211,11 @@ class LowRankCovariance:
 
     @classmethod
     def from_scatter(
-        cls, rows: torch.Tensor, prior: float, shift: torch.Tensor, nu: torch.Tensor
+        cls, rows: torch.Tensor, prior: torch.Tensor, shift: torch.Tensor, nu: torch.Tensor
     ) -> tuple[LowRankCovariance, torch.Tensor]:
-        """As ``DenseCovariance.from_scatter`` for a ``c·I`` prior: no ``(d, d)`` matrix."""
-        s = prior + shift
+        """As :meth:`DenseCovariance.from_data` for a ``c·I`` prior (``prior`` ``(B,)`` holds ``c``),
+        from the rows ``(B, K, R, d)`` of ``V_k``: no ``(d, d)`` matrix."""
+        s = prior[:, None] + shift
         cap = rows @ rows.mT
         cap.diagonal(dim1=-2, dim2=-1).add_(s[..., None])
         chol, info = torch.linalg.cholesky_ex(cap)

@@ -38,6 +38,26 @@ _COUNTS = {"n_components": 1, "max_iter": 0, "n_init": 1, "verbose_interval": 1}
 _VALIDATED: set = set()  # hyper-parameter settings (scalars only) that passed the checks
 
 
+#: The string choices of ``covariance_prior`` (``None`` means ``"spherical"``).
+COVARIANCE_PRIORS = ("spherical", "diagonal", "empirical")
+#: ``reg_covar=None`` adds this times the data's scale (:func:`data_scale`) to the diagonal.
+RELATIVE_REG_COVAR = 1e-6
+#: ``covariance_prior="diagonal"`` floors each variance at this times the data's scale.
+DIAGONAL_FLOOR = 1e-3
+
+
+def data_scale(X: torch.Tensor, variances: torch.Tensor) -> torch.Tensor:
+    """The scale ``(B,)`` of each data set ``X (B, N, d)``: the mean of its per-dimension
+    ``variances (B, d)`` (unbiased), in squared data units.
+
+    Where all points are equal (no spread) it is the mean square of the data, and for all-zero data
+    1; so it is positive and ``data_scale(c·X) = c²·data_scale(X)`` for every ``c != 0``.
+    """
+    scale = variances.mean(-1)
+    scale = torch.where(scale > 0, scale, X.square().mean((-2, -1)))
+    return torch.where(scale > 0, scale, torch.ones_like(scale))
+
+
 def _select(params: dict, idx: torch.Tensor) -> dict:
     return {k: (None if v is None else v[idx]) for k, v in params.items()}
 
@@ -52,9 +72,10 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     r"""Variational Bayesian Gaussian mixture with full covariances (Bishop §10.2), in torch.
 
     A scikit-learn estimator (``clone``, ``Pipeline``, ``GridSearchCV`` and
-    ``sklearn.utils.estimator_checks.check_estimator`` work) with the parameters and defaults of
-    :class:`sklearn.mixture.BayesianGaussianMixture`; only ``covariance_type="full"`` is
-    implemented.
+    ``sklearn.utils.estimator_checks.check_estimator`` work) with the parameters of
+    :class:`sklearn.mixture.BayesianGaussianMixture` and its defaults but two, which make the fit
+    independent of the data's units (below: ``covariance_prior``, ``reg_covar``); only
+    ``covariance_type="full"`` is implemented.
     Results of :meth:`predict`, :meth:`predict_proba`, :meth:`score_samples`, :meth:`score`,
     :meth:`fit_predict` are numpy arrays for numpy (or list / DataFrame) input and tensors for
     tensor input; :meth:`sample` follows the type of the data of the last fit. Fitted attributes are
@@ -69,7 +90,9 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     tol:
         Convergence threshold on the change of the lower bound between iterations.
     reg_covar:
-        Added to the diagonal of each component's empirical covariance.
+        Added to the diagonal of each component's empirical covariance, in squared data units;
+        ``None`` (default) means ``1e-6`` times the data's scale (the mean of the per-dimension
+        variances), so that it follows the units. sklearn's default is the absolute ``1e-6``.
     max_iter:
         Maximum number of VB-EM iterations per initialisation.
     n_init:
@@ -84,12 +107,18 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     mean_precision_prior:
         β₀; ``None`` means 1.
     mean_prior:
-        m₀ ``(d,)`` (or ``(B, d)`` for batched data); ``None`` means the data mean.
+        m₀ ``(d,)`` (or ``(B, d)`` for batched data), in data units; ``None`` means the data mean.
     degrees_of_freedom_prior:
-        ν₀ > d − 1; ``None`` means ``d``.
+        ν₀ > d − 1 (unitless); ``None`` means ``d``.
     covariance_prior:
-        W₀⁻¹: a ``(d, d)`` (or ``(B, d, d)``) matrix, a positive float ``c`` meaning ``c·I``
-        (the paper: 0.1² = 0.01), or ``None`` for the empirical covariance of the data.
+        W₀⁻¹, in squared data units: a ``(d, d)`` (or ``(B, d, d)``) matrix, a positive float ``c``
+        meaning ``c·I`` (the paper: 0.1² = 0.01, for metres and radians), or taken from the data:
+        ``"spherical"`` (``None``, the default): ``v̄·I`` with ``v̄`` the mean of the
+        per-dimension variances; ``"diagonal"``: the per-dimension variances, each floored at
+        ``1e-3·v̄``; ``"empirical"``: the data's covariance matrix (sklearn's default; singular
+        when ``N <= d``, then only ``reg_covar`` keeps the fit defined). The three follow the
+        data's units: fitting ``c·X`` gives means ``× c`` and log densities ``− d log |c|``;
+        ``"diagonal"`` also follows a separate change of units per dimension.
     random_state:
         Seed (int), ``numpy.random.RandomState`` or ``None``. With an int every data set of a batch
         gets its own ``RandomState(seed)``, so a batched fit equals fits one by one.
@@ -117,9 +146,14 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     covariance_prior_:
         The priors actually used.
     lower_bound_, lower_bounds_, converged_, n_iter_:
-        Final lower bound, its history over the iterations of the best initialisation, convergence
+        Final lower bound (sklearn's, without the terms that depend on the priors and on
+        ``n_components``), its history over the iterations of the best initialisation, convergence
         flag and number of iterations — Python scalars for one data set, tensors ``(B,)`` (and a
         list of lists for ``lower_bounds_``) for a batch.
+    evidence_lower_bound_:
+        The complete variational lower bound on ``log p(X)`` in nats (Bishop 10.70: ``lower_bound_``
+        plus the prior normalisers), comparable across ``n_components`` — a model-size criterion.
+        NaN for a model converted by :meth:`from_sklearn`.
     n_features_in_:
         ``d``.
 
@@ -148,7 +182,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         **{name: [Interval(Integral, low, None, closed="left")] for name, low in _COUNTS.items()},
         "covariance_type": [StrOptions({"full"})],
         "tol": [Interval(Real, 0.0, None, closed="left")],
-        "reg_covar": [Interval(Real, 0.0, None, closed="left")],
+        "reg_covar": [None, Interval(Real, 0.0, None, closed="left")],
         "init_params": [StrOptions(set(INIT_PARAMS))],
         "weight_concentration_prior_type": [
             StrOptions({"dirichlet_process", "dirichlet_distribution"})
@@ -157,7 +191,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         "mean_precision_prior": [None, _POSITIVE],
         "mean_prior": [None, "array-like"],
         "degrees_of_freedom_prior": [None, _POSITIVE],
-        "covariance_prior": [None, "array-like", _POSITIVE],
+        "covariance_prior": [None, StrOptions(set(COVARIANCE_PRIORS)), "array-like", _POSITIVE],
         "random_state": ["random_state"],
         "warm_start": ["boolean"],
         "verbose": ["verbose"],
@@ -169,7 +203,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         *,
         covariance_type: str = "full",
         tol: float = 1e-3,
-        reg_covar: float = 1e-6,
+        reg_covar: float | None = None,
         max_iter: int = 100,
         n_init: int = 1,
         init_params: str = "kmeans",
@@ -267,7 +301,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         return t.detach().cpu().numpy() if numpy else t
 
     def _priors(self, X: torch.Tensor) -> dict:
-        """Priors for batched data ``X (B, N, d)``, defaults as sklearn's ``_check_parameters``."""
+        """Priors for batched data ``X (B, N, d)``; the defaults are taken from each data set."""
         B, N, d = X.shape
         opts = {"dtype": X.dtype, "device": X.device}
         wcp = (
@@ -297,31 +331,45 @@ class BayesianGMM(DensityMixin, BaseEstimator):
                 f"degrees_of_freedom_prior must be a finite number > n_features - 1 = {d - 1}; "
                 f"got {self.degrees_of_freedom_prior!r}"
             )
-        c0 = self.covariance_prior
-        if c0 is None:
-            centred = X - X.mean(-2, keepdim=True)
-            cov0 = centred.mT @ centred / (N - 1)
+        centred = X - X.mean(-2, keepdim=True)
+        variances = centred.square().sum(-2) / (N - 1)  # (B, d)
+        scale = data_scale(X, variances)
+        c0 = "spherical" if self.covariance_prior is None else self.covariance_prior
+        if isinstance(c0, str):
+            if c0 == "spherical":
+                cov0 = scale
+            elif c0 == "diagonal":
+                floored = torch.maximum(variances, DIAGONAL_FLOOR * scale[:, None])
+                cov0 = torch.diag_embed(floored)
+            else:  # "empirical": sklearn's default, singular when N <= d
+                cov0 = centred.mT @ centred / (N - 1)
         elif isinstance(c0, numbers.Real):
             if not c0 > 0 or not math.isfinite(c0):
                 raise ValueError(f"covariance_prior as a number must be finite and > 0; got {c0!r}")
-            cov0 = float(c0)
+            cov0 = torch.full((B,), float(c0), **opts)
         else:
             cov0 = as_float_tensor(c0, "covariance_prior", **opts)
             if cov0.shape not in ((d, d), (B, d, d)):
                 raise ValueError(
-                    f"covariance_prior must be a number or have shape ({d}, {d}) or "
-                    f"({B}, {d}, {d}); got {tuple(cov0.shape)}"
+                    f"covariance_prior must be a number, one of {COVARIANCE_PRIORS} or have shape "
+                    f"({d}, {d}) or ({B}, {d}, {d}); got {tuple(cov0.shape)}"
                 )
             check_finite(cov0, "covariance_prior")
             if not torch.allclose(cov0, cov0.mT) or (torch.linalg.cholesky_ex(cov0)[1] != 0).any():
                 raise ValueError("covariance_prior must be symmetric positive definite")
             cov0 = cov0.expand(B, d, d)
+        reg = (
+            RELATIVE_REG_COVAR * scale
+            if self.reg_covar is None
+            else torch.full((B,), float(self.reg_covar), **opts)
+        )
         return {
             "weight_concentration": wcp,
             "mean_precision": beta0,
             "mean": m0,
             "degrees_of_freedom": nu0,
             "covariance": cov0,
+            "reg_covar": reg,
         }
 
     # ------------------------------------------------------------------ fitting
@@ -370,7 +418,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         if N < K:
             raise ValueError(f"n_components = {K} must be <= the number of samples n_samples = {N}")
         priors = self._priors(Xb)
-        low_rank = isinstance(priors["covariance"], float) and N + 1 <= _LOW_RANK_RATIO * d
+        low_rank = priors["covariance"].dim() == 1 and N + 1 <= _LOW_RANK_RATIO * d
         do_init = not (self.warm_start and hasattr(self, "_params"))
         if not do_init and (
             self._batched != batched
@@ -412,7 +460,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
                         **opts,
                     )
                 )
-                params = vb.m_step(Xb, resp, priors, self.reg_covar, self._dp, low_rank)
+                params = vb.m_step(Xb, resp, priors, self._dp, low_rank)
                 lb = torch.full((B,), -math.inf, dtype=Xb.dtype)
             else:
                 params = {
@@ -439,9 +487,10 @@ class BayesianGMM(DensityMixin, BaseEstimator):
                 ConvergenceWarning,
             )
         best["mean_prior_"] = priors["mean"].clone()
-        if isinstance(priors["covariance"], torch.Tensor):
+        if priors["covariance"].dim() == 3:
             best["covariance_prior_"] = priors["covariance"].clone()
-        self._set_fitted(best, priors, batched, best_lb, best_iter, best_conv, best_hist)
+        evidence = vb.evidence_lower_bound(best_lb, priors, K, N, self._dp).cpu()
+        self._set_fitted(best, priors, batched, best_lb, best_iter, best_conv, best_hist, evidence)
         self._numpy_io = numpy
         return Xb, numpy
 
@@ -479,7 +528,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
             )
             Xa = X if everyone else X[active]
             log_resp = vb.e_step(Xa, params if everyone else _select(params, active), self._dp)
-            new = vb.m_step(Xa, log_resp.exp(), sub_priors, self.reg_covar, self._dp, low_rank)
+            new = vb.m_step(Xa, log_resp.exp(), sub_priors, self._dp, low_rank)
             new_lb = vb.lower_bound(log_resp, new, self._dp).cpu()
             change = new_lb - lb[active]
             if everyone:
@@ -504,6 +553,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         n_iter: torch.Tensor,
         conv: torch.Tensor,
         hist: list,
+        evidence: torch.Tensor,
     ) -> None:
         self._params = params
         self._batched = batched
@@ -513,7 +563,8 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         self.mean_precision_prior_ = priors["mean_precision"]
         self.degrees_of_freedom_prior_ = priors["degrees_of_freedom"]
         cov0 = priors.get("covariance")
-        self._covariance_prior_scalar = cov0 if isinstance(cov0, float) else None
+        self._covariance_prior_scale = cov0 if cov0 is not None and cov0.dim() == 1 else None
+        self._evidence = evidence
         self.n_features_in_ = int(params["means_"].shape[-1])
         if batched:
             self.lower_bound_, self.n_iter_, self.converged_, self.lower_bounds_ = (
@@ -522,9 +573,11 @@ class BayesianGMM(DensityMixin, BaseEstimator):
                 conv,
                 hist,
             )
+            self.evidence_lower_bound_ = evidence
         else:
             self.lower_bound_, self.n_iter_ = float(lb[0]), int(n_iter[0])
             self.converged_, self.lower_bounds_ = bool(conv[0]), hist[0]
+            self.evidence_lower_bound_ = float(evidence[0])
 
     # ------------------------------------------------------------------ fitted attributes
     def __sklearn_is_fitted__(self) -> bool:
@@ -578,7 +631,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         if key == "covariance_prior_":
             m0 = p["mean_prior_"]
             eye = torch.eye(m0.shape[-1], dtype=m0.dtype, device=m0.device)
-            return (self._covariance_prior_scalar * eye).expand(m0.shape[0], -1, -1)
+            return self._covariance_prior_scale.to(m0)[:, None, None] * eye
         raise KeyError(key)
 
     def _fitted(self, key: str) -> torch.Tensor:

@@ -39,12 +39,15 @@ def initial_resp(
     if init_params == "kmeans":
         import sklearn
         from sklearn.cluster import KMeans
+        from threadpoolctl import threadpool_limits
 
         if not np.isfinite(X).all():
             raise ValueError("X contains NaN or infinite values; all entries must be finite")
         # X is finite and the parameters are fixed: scikit-learn's own checks of both would only
         # repeat that (the labels are the same)
-        with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+        # threads only contend on problems this small (10x slower on two busy cores)
+        with sklearn.config_context(assume_finite=True, skip_parameter_validation=True), \
+                threadpool_limits(1):
             labels = KMeans(n_clusters=K, n_init=1, random_state=rng).fit(X).labels_
         resp[np.arange(n), labels] = 1
     elif init_params == "random":

@@ -3,14 +3,18 @@
 The state is ``(config, tensors)``: a JSON-able dict of hyper-parameters, priors and scalars, and
 a flat dict of tensors whose names are those of the saved-model format (``BayesianProMP.save``
 stores them as ``bgmm.<name>``): ``weight_concentration_a``/``_b``, ``mean_precision_``,
-``means_``, ``degrees_of_freedom_``, ``mean_prior_``, ``covariance_prior_`` (matrix priors only),
+``means_``, ``degrees_of_freedom_``, ``mean_prior_``, ``covariance_prior_`` (matrix priors) or
+``covariance_prior_scale`` ``(B,)`` (priors ``c·I``),
 the covariance as ``covariances_`` + ``covariance_cholesky_`` (dense) or ``shift`` + ``factor`` +
-``capacitance_cholesky`` (prior + low rank), and ``lower_bound``, ``n_iter``, ``converged``.
-Files written before the estimator was split into modules have exactly these names.
+``capacitance_cholesky`` (prior + low rank), and ``lower_bound``, ``evidence_lower_bound``,
+``n_iter``, ``converged``. Files written before the estimator was split into modules have these
+names, with a ``c·I`` prior as the number ``config["priors"]["covariance"]`` and no
+``evidence_lower_bound`` (read as NaN).
 """
 
 from __future__ import annotations
 
+import math
 import numbers
 from typing import Any
 
@@ -22,7 +26,8 @@ from .covariance import DenseCovariance, LowRankCovariance
 
 __all__ = ["from_sklearn", "from_state", "get_state"]
 
-_SCALARS = ("lower_bound", "n_iter", "converged")
+_SCALARS = ("lower_bound", "evidence_lower_bound", "n_iter", "converged",
+            "covariance_prior_scale")
 _DENSE_KEYS = ("covariances_", "covariance_cholesky_")
 _LOW_RANK_KEYS = ("shift", "factor", "capacitance_cholesky")
 
@@ -74,6 +79,7 @@ def from_sklearn(cls: type, model: Any):
         "weight_concentration": float(model.weight_concentration_prior_),
         "mean_precision": float(model.mean_precision_prior_),
         "degrees_of_freedom": float(model.degrees_of_freedom_prior_),
+        "covariance": params["covariance_prior_"],
     }
     new._set_fitted(
         params,
@@ -83,6 +89,7 @@ def from_sklearn(cls: type, model: Any):
         torch.tensor([int(model.n_iter_)]),
         torch.tensor([bool(model.converged_)]),
         [list(map(float, getattr(model, "lower_bounds_", [])))],
+        torch.tensor([math.nan], dtype=DEFAULT_DTYPE),  # sklearn keeps no N: not known
     )
     return new
 
@@ -91,15 +98,16 @@ def get_state(model) -> tuple[dict, dict[str, torch.Tensor]]:
     """``(config, tensors)`` of a fitted ``BayesianGMM``: exact round trip by :func:`from_state`."""
     params = model.get_params()
     for key in ("mean_prior", "covariance_prior"):  # array-valued priors live in the tensors
-        if params[key] is not None and not isinstance(params[key], numbers.Real):
+        if params[key] is not None and not isinstance(params[key], (numbers.Real, str)):
             params[key] = "tensor"
     if not isinstance(params["random_state"], (numbers.Integral, type(None))):
         params["random_state"] = None
     tensors = {k: v.contiguous() for k, v in model._params.items() if isinstance(v, torch.Tensor)}
     tensors.update({k: v.contiguous() for k, v in model._params["covariance"].state().items()})
-    if model._covariance_prior_scalar is not None:
-        tensors.pop("covariance_prior_", None)
+    if model._covariance_prior_scale is not None:
+        tensors["covariance_prior_scale"] = model._covariance_prior_scale.contiguous()
     tensors["lower_bound"] = model._lower_bound
+    tensors["evidence_lower_bound"] = model._evidence
     tensors["n_iter"] = torch.as_tensor(model.n_iter_).reshape(-1)
     tensors["converged"] = torch.as_tensor(model.converged_).reshape(-1)
     config = {
@@ -109,7 +117,6 @@ def get_state(model) -> tuple[dict, dict[str, torch.Tensor]]:
             "weight_concentration": model.weight_concentration_prior_,
             "mean_precision": model.mean_precision_prior_,
             "degrees_of_freedom": model.degrees_of_freedom_prior_,
-            "covariance": model._covariance_prior_scalar,
         },
         "lower_bounds": model.lower_bounds_ if model._batched else [model.lower_bounds_],
     }
@@ -134,13 +141,21 @@ def from_state(cls: type, config: dict, tensors: dict[str, torch.Tensor]):
         )
     else:
         fitted["covariance"] = DenseCovariance(*(tensors[k] for k in _DENSE_KEYS))
+    lb = tensors["lower_bound"]
+    priors = dict(config["priors"])
+    scale = tensors.get("covariance_prior_scale")
+    if scale is None and isinstance(priors.get("covariance"), numbers.Real):  # earlier files
+        scale = torch.full(lb.shape, float(priors["covariance"]), dtype=DEFAULT_DTYPE)
+    priors["covariance"] = scale
+    evidence = tensors.get("evidence_lower_bound", torch.full(lb.shape, math.nan, dtype=lb.dtype))
     new._set_fitted(
         fitted,
-        config["priors"],
+        priors,
         config["batched"],
-        tensors["lower_bound"],
+        lb,
         tensors["n_iter"],
         tensors["converged"].to(torch.bool),
         [list(h) for h in config["lower_bounds"]],
+        evidence,
     )
     return new

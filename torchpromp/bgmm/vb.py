@@ -11,8 +11,9 @@ The fitted parameters travel in a ``dict``: ``weight_concentration_a`` / ``weigh
 distribution), ``mean_precision_`` β_k, ``means_`` m_k, ``degrees_of_freedom_`` ν_k and
 ``covariance``, a :mod:`~torchpromp.bgmm.covariance` representation of ``Σ_k = W_k⁻¹ / ν_k``.
 The priors travel in a ``dict`` with keys ``weight_concentration``, ``mean_precision`` (floats),
-``mean`` ``(B, d)``, ``degrees_of_freedom`` (float) and ``covariance`` (``(B, d, d)`` or a float
-``c`` meaning ``c·I``).
+``mean`` ``(B, d)``, ``degrees_of_freedom`` (float), ``covariance`` (``(B, d, d)``, or ``(B,)``
+holding ``c`` for ``c·I``) and ``reg_covar`` ``(B,)`` (sklearn's diagonal regulariser, per data
+set).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from .covariance import DenseCovariance, LowRankCovariance
 __all__ = [
     "COLLAPSED_MESSAGE",
     "e_step",
+    "evidence_lower_bound",
     "expected_log_gaussian",
     "expected_log_weights",
     "expected_weights",
@@ -86,20 +88,20 @@ def update_wishart(
     xk: torch.Tensor,
     beta: torch.Tensor,
     priors: dict,
-    reg_covar: float,
     low_rank: bool,
 ):
     """``ν_k = ν₀ + N_k`` (Bishop 10.63) and ``Σ_k = W_k⁻¹ / ν_k`` with W_k⁻¹ from 10.62.
 
     ``W_k⁻¹ = W₀⁻¹ + N_k S_k + β₀N_k/β_k (x̄_k − m₀)(x̄_k − m₀)ᵀ = W₀⁻¹ + N_k·reg·I + V_kᵀ V_k``,
     the rows of ``V_k`` being ``√r_nk (x_n − x̄_k)`` (the scatter ``N_k S_k`` of 10.53) and
-    ``√(β₀N_k/β_k) (x̄_k − m₀)``; sklearn's ``reg_covar`` adds ``N_k · reg_covar`` to the diagonal.
+    ``√(β₀N_k/β_k) (x̄_k − m₀)``; sklearn's ``reg_covar`` (``priors["reg_covar"]``) adds
+    ``N_k · reg_covar`` to the diagonal.
 
     Returns
     -------
     nu: (B, K)
     covariance:
-        :class:`LowRankCovariance` when ``low_rank`` (needs a float prior ``c·I``), else
+        :class:`LowRankCovariance` when ``low_rank`` (needs a prior ``c·I``), else
         :class:`DenseCovariance`.
 
     Raises
@@ -109,14 +111,14 @@ def update_wishart(
     """
     beta0, m0 = priors["mean_precision"], priors["mean"][:, None, :]
     nu = priors["degrees_of_freedom"] + nk
+    reg = nk * priors["reg_covar"][:, None]
     shift_rows = (nk * beta0 / beta).sqrt()[..., None] * (xk - m0)  # (B, K, d)
     if low_rank:
         rows = torch.cat([resp.mT.sqrt()[..., None] * (X[:, None, :, :] - xk[:, :, None, :]),  # (B, K, N + 1, d)
                           shift_rows[..., None, :]], -2)
-        covariance, info = LowRankCovariance.from_scatter(rows, priors["covariance"], nk * reg_covar, nu)
+        covariance, info = LowRankCovariance.from_scatter(rows, priors["covariance"], reg, nu)
     else:
-        covariance, info = DenseCovariance.from_data(X, resp, xk, shift_rows, priors["covariance"], nk * reg_covar,
-                                                     nu)
+        covariance, info = DenseCovariance.from_data(X, resp, xk, shift_rows, priors["covariance"], reg, nu)
     if (info != 0).any():
         raise ValueError(COLLAPSED_MESSAGE)
     return nu, covariance
@@ -126,7 +128,6 @@ def m_step(
     X: torch.Tensor,
     resp: torch.Tensor,
     priors: dict,
-    reg_covar: float,
     dirichlet_process: bool,
     low_rank: bool,
 ) -> dict:
@@ -134,7 +135,7 @@ def m_step(
     nk, xk = statistics(X, resp)
     a, b = update_weights(nk, priors["weight_concentration"], dirichlet_process)
     beta, means = update_gaussian(nk, xk, priors["mean_precision"], priors["mean"])
-    nu, covariance = update_wishart(X, resp, nk, xk, beta, priors, reg_covar, low_rank)
+    nu, covariance = update_wishart(X, resp, nk, xk, beta, priors, low_rank)
     return {
         "weight_concentration_a": a,
         "weight_concentration_b": b,
@@ -201,13 +202,8 @@ def lower_bound(log_resp: torch.Tensor, params: dict, dirichlet_process: bool) -
     """
     nu, beta = params["degrees_of_freedom_"], params["mean_precision_"]
     d = params["means_"].shape[-1]
-    log_det_prec_chol = -params["covariance"].half_logdet() - 0.5 * d * torch.log(nu)
-    i = torch.arange(d, dtype=nu.dtype, device=nu.device)
-    log_wishart = -(
-        nu * log_det_prec_chol
-        + nu * d * 0.5 * math.log(2.0)
-        + torch.lgamma(0.5 * (nu[..., None] - i)).sum(-1)
-    ).sum(-1)
+    half_logdet_w = -params["covariance"].half_logdet() - 0.5 * d * torch.log(nu)  # ½ log|W_k|
+    log_wishart = _log_wishart_norm(nu, half_logdet_w, d).sum(-1)
     a = params["weight_concentration_a"]
     if dirichlet_process:
         b = params["weight_concentration_b"]
@@ -216,6 +212,48 @@ def lower_bound(log_resp: torch.Tensor, params: dict, dirichlet_process: bool) -
         log_norm_weight = torch.lgamma(a.sum(-1)) - torch.lgamma(a).sum(-1)
     entropy = -(log_resp.exp() * log_resp).sum((-2, -1))
     return entropy - log_wishart - log_norm_weight - 0.5 * d * torch.log(beta).sum(-1)
+
+
+def _log_wishart_norm(nu: torch.Tensor, half_logdet_w: torch.Tensor, d: int) -> torch.Tensor:
+    """``log B(W, ν)`` (Bishop B.79) without its ``π^{d(d−1)/4}`` factor, from ``½ log|W|``."""
+    i = torch.arange(d, dtype=nu.dtype, device=nu.device)
+    return -(nu * half_logdet_w + nu * d * 0.5 * math.log(2.0)
+             + torch.lgamma(0.5 * (nu[..., None] - i)).sum(-1))
+
+
+def evidence_lower_bound(
+    bound: torch.Tensor, priors: dict, n_components: int, n_samples: int, dirichlet_process: bool
+) -> torch.Tensor:
+    r"""The complete variational lower bound on ``log p(X)`` ``(B,)`` (Bishop 10.70), in nats, from
+    sklearn's ``bound`` ``(B,)`` (:func:`lower_bound`).
+
+    :func:`lower_bound` leaves out terms that depend on the number of components ``K`` and on the
+    priors; this adds them back, so that fits with different ``K`` compare: per component the
+    normalisers ``log B(W₀, ν₀) + d/2 log β₀`` of the Normal-Wishart prior (Bishop B.79), the
+    normaliser of the weight prior (``log Γ(Kα₀) − K log Γ(α₀)`` for the Dirichlet distribution,
+    ``K log α₀`` for the ``Beta(1, α₀)`` sticks of the Dirichlet process) and ``−N d/2 log 2π``.
+    Right after an M-step with ``reg_covar = 0`` it equals
+    ``E_q[log p(X, Z, π, μ, Λ)] − E_q[log q]`` exactly (for ``K = 1`` and the Dirichlet
+    distribution: the closed-form log marginal likelihood of a Normal-Wishart model). Under
+    data-scaled priors (``mean_prior`` and ``covariance_prior`` from the data), fitting ``c·X``
+    shifts it by exactly ``−N d log |c|``.
+    """
+    d = priors["mean"].shape[-1]
+    K = n_components
+    nu0, beta0, cov0 = priors["degrees_of_freedom"], priors["mean_precision"], priors["covariance"]
+    if cov0.dim() == 1:
+        half_logdet_w0 = -0.5 * d * torch.log(cov0)
+    else:
+        half_logdet_w0 = -torch.linalg.cholesky(cov0).diagonal(dim1=-2, dim2=-1).log().sum(-1)
+    alpha0 = priors["weight_concentration"]
+    if dirichlet_process:
+        log_weight_prior = K * math.log(alpha0)
+    else:
+        log_weight_prior = math.lgamma(K * alpha0) - K * math.lgamma(alpha0)
+    per_component = (_log_wishart_norm(torch.full_like(half_logdet_w0, nu0), half_logdet_w0, d)
+                     + 0.5 * d * math.log(beta0))
+    constant = K * per_component + log_weight_prior - 0.5 * n_samples * d * math.log(2 * math.pi)
+    return bound.to(constant) + constant
 
 
 def expected_weights(params: dict, dirichlet_process: bool) -> torch.Tensor:

@@ -136,7 +136,7 @@ class _Session:
 
 def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path:
     from ..basis import RBFBasis
-    from ..promp import BayesianProMP
+    from ..promp import PAPER_MODEL, BayesianProMP
 
     progress.stage("loading the demonstration database")
     db = sim.load_database("small")
@@ -151,8 +151,8 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path
 
     session = _Session(progress, _SIM_COLUMNS, iterations)
     progress.row(_header(_SIM_COLUMNS))
-    records = run_session(session.fit(lambda d: BayesianProMP(basis, blocks=task.blocks,
-                                                              random_state=seed).fit(d)),
+    records = run_session(session.fit(lambda d: BayesianProMP(basis, blocks=task.blocks, random_state=seed,
+                                                              **PAPER_MODEL).fit(d)),
                           torch.as_tensor(np.asarray(db.trajectories)[init]), modalities, "active",
                           iterations, evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
                           seed=seed, goal_grid=task.grid(6), callback=session.callback, task=task)
@@ -162,7 +162,7 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path
 
 def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Path:
     from ..basis import RBFBasis
-    from ..promp import BayesianProMP
+    from ..promp import PAPER_MODEL, BayesianProMP
 
     oracle = SyntheticOracle(seed=seed)
     basis = RBFBasis(n_basis=8, n_steps=100)
@@ -184,8 +184,8 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Pat
         session.callback(record)
 
     progress.row(_header(_SYNTHETIC_COLUMNS))
-    records = run_session(session.fit(lambda d: BayesianProMP(basis, blocks=task.blocks,
-                                                              random_state=seed).fit(d)), trajs,
+    records = run_session(session.fit(lambda d: BayesianProMP(basis, blocks=task.blocks, random_state=seed,
+                                                              **PAPER_MODEL).fit(d)), trajs,
                           {"imitation": ImitationModality(task=task)}, "imitation", iterations,
                           evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
                           seed=seed, callback=callback)

@@ -153,7 +153,7 @@ def code_version() -> str:
 
 def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dict:
     from ..basis import RBFBasis
-    from ..promp import BayesianProMP
+    from ..promp import PAPER_MODEL, BayesianProMP
 
     start = time.perf_counter()
     db = _database(settings["database"])
@@ -165,7 +165,7 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
     trajs = torch.as_tensor(np.asarray(db.trajectories)[init], dtype=torch.float64)
 
     def make_model(data):
-        return BayesianProMP(basis, blocks=dict(task.blocks), random_state=seed).fit(data)
+        return BayesianProMP(basis, blocks=dict(task.blocks), random_state=seed, **PAPER_MODEL).fit(data)
 
     session_strategy, spec = STRATEGY_NAMES[strategy]
     if strategy in _GP_RULES:
