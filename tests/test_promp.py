@@ -10,7 +10,7 @@ from scipy import stats
 from scipy.special import logsumexp
 
 import torchpromp as tp
-from torchpromp.promp import BayesianProMP, paper_n_components
+from torchpromp.promp import PAPER_MODEL, BayesianProMP, paper_n_components
 
 T, M = 40, 5
 
@@ -70,7 +70,7 @@ def test_paper_component_rule(n, k):
 
 def test_fit_uses_the_component_rule_and_paper_priors():
     traj, _ = demos(n=4)
-    model = BayesianProMP(tp.RBFBasis(M, T)).fit(traj)
+    model = BayesianProMP(tp.RBFBasis(M, T), **PAPER_MODEL).fit(traj)
     assert model.n_components_ == 3 and model.bgmm_.n_components == 3
     assert model.bgmm_.mean_precision_prior_ == 1e-4
     torch.testing.assert_close(model.bgmm_.covariance_prior_, 0.01 * torch.eye(10 * M, dtype=torch.float64))
@@ -232,7 +232,8 @@ def test_bad_block_names_list_the_valid_ones(fitted):
 
 def test_warm_start_refit_continues_from_the_previous_fit():
     traj, _ = demos(n=12, seed=5)
-    model = BayesianProMP(tp.RBFBasis(M, T), n_components=2, warm_start=True).fit(traj[:10])
+    model = BayesianProMP(tp.RBFBasis(M, T), n_components=2, covariance_prior=0.01, reg_covar=1e-6,
+                          warm_start=True).fit(traj[:10])
     first = model.bgmm_
     model.fit(traj)
     assert model.bgmm_ is first and model.weights_.shape[0] == 12
