@@ -115,31 +115,39 @@ def bic_labels(weights: Any, max_components: int | None = None, n_dims: int = 2,
         raise ValueError(f"weights must have shape (N >= 2, d); got {tuple(W.shape)}")
     N = W.shape[0]
     k_max = N // 2 if max_components is None else min(check_int(max_components, "max_components", 1), N // 2)
-    q = min(check_int(n_dims, "n_dims", 1), N - 2, W.shape[1])
+    n_dims = check_int(n_dims, "n_dims", 1)
     best: tuple[int, np.ndarray] = (1, np.zeros(N, dtype=np.int64))
-    if q < 1 or N < 4:
+    if N < 4 or min(n_dims, N - 2, W.shape[1]) < 1:
         return best
     X = W - W.mean(0)
     _, S, Vh = torch.linalg.svd(X, full_matrices=False)
     if float(S[0]) <= 1e-12 * float(W.abs().max()):
         return best  # all demos equal
-    Z = (X @ Vh[:q].T).cpu().numpy()
-    floor = 0.3 * float((S**2).sum() / N / min(W.shape))
+    scores = (X @ Vh.T).cpu().numpy()
+    variances = (S**2 / N).cpu().numpy()[: min(N - 1, W.shape[1])]  # per principal direction
+    fits: dict = {}
 
-    def mixture(K: int):
-        return GaussianMixture(K, covariance_type="full", reg_covar=floor, n_init=3,
-                               random_state=random_state).fit(Z)
+    def mixture(K: int, q: int, floor: float) -> tuple[float, np.ndarray]:
+        if (K, q, floor) not in fits:
+            Z = scores[:, :q]
+            gm = GaussianMixture(K, covariance_type="full", reg_covar=floor, n_init=3,
+                                 random_state=random_state).fit(Z)
+            fits[K, q, floor] = (gm.bic(Z), gm.predict(Z))
+        return fits[K, q, floor]
 
+    worse = 0
     with threadpool_limits(1):  # tiny problems: threads only contend (10x slower on 2 busy cores)
-        best_bic, worse = mixture(1).bic(Z), 0
         for K in range(2, k_max + 1):
-            gm = mixture(K)
-            labels, bic = gm.predict(Z), gm.bic(Z)
-            if bic < best_bic - 1e-9 and np.bincount(labels, minlength=K).min() >= 2:
-                best, best_bic, worse = (K, labels), bic, 0
+            q = min(max(n_dims, K - 1), N - 2, scores.shape[1])
+            # the scatter that the best model so far calls noise: beyond its K_best − 1 directions
+            floor = 0.3 * float(variances[min(best[0] - 1, len(variances) - 1):].mean())
+            bic, labels = mixture(K, q, floor)
+            if (bic < mixture(best[0], q, floor)[0] - 1e-9
+                    and np.bincount(labels, minlength=K).min() >= 2):
+                best, worse = (K, labels), 0
             else:
                 worse += 1
-                if worse == 2:  # the BIC rose twice in a row: larger K only fit noise
+                if worse == 2:  # rejected twice in a row: larger K only fit noise
                     break
     return best
 
@@ -150,15 +158,18 @@ def bic_n_components(weights: Any, max_components: int | None = None, n_dims: in
 
     The default rule of :class:`BayesianProMP` (``n_components=None`` or ``"bic"``):
 
-    1. project the ``N`` centred weight vectors on their first ``q = min(n_dims, N - 2)`` principal
-       components (default ``q = 2``);
-    2. fit full-covariance Gaussian mixtures there (``sklearn.mixture.GaussianMixture``, 3 k-means
-       initialisations, seeded) with ``K = 1, 2, …`` up to ``min(max_components, N // 2)``
-       (default ``N // 2``), stopping once the BIC has risen twice in a row; each covariance is
-       floored at 0.3 times the mean variance per direction of the weights (the level of
-       structure-free scatter);
-    3. return the ``K`` of lowest BIC among those whose every component holds at least 2 demos
-       (ties: the smaller). Fewer than 4 demos give 1.
+    1. project the ``N`` centred weight vectors on their principal components;
+    2. for ``K = 2, 3, …`` up to ``min(max_components, N // 2)`` (default ``N // 2``), fit
+       full-covariance Gaussian mixtures (``sklearn.mixture.GaussianMixture``, 3 k-means
+       initialisations, seeded) of ``K`` and of the best ``K`` so far on the first
+       ``q = min(max(n_dims, K − 1), N − 2)`` components (``K`` separate styles span ``K − 1``
+       directions; default ``n_dims = 2``), each covariance floored at 0.3 times the mean variance
+       of the weights along the principal directions beyond the best model's first
+       ``K_best − 1`` (the scatter that it calls noise: for ``K_best = 1`` all of them); ``K``
+       becomes the best if its BIC is lower there and every one of its components holds at
+       least 2 demos;
+    3. stop after two ``K`` in a row that were not better, and return the best (from 1). Fewer than
+       4 demos give 1.
 
     So no component holds a single demo (whose predictive would have infinite variance), and the
     rule depends on the weights' units only through their ratios: ``c·weights`` give the same ``K``.
