@@ -165,6 +165,18 @@ for v, e, p in ((torch.zeros(4, 50, 2), ValueError, "trajectories|dimensions|blo
 row("BayesianProMP.goal_policy before fit",
     lambda: promp(blocks={"robot": 1, "object": 2}).goal_policy(GOAL), Exception, "fit")
 
+# issue 28: BayesianGMM.fit
+for v, e, p in (([[1.0, 2.0], [3.0]], ValueError, r"X must be a rectangular array.*different lengths \[1, 2\]"),
+                ([[1.0, 2.0], [3.0, 4.0, 5.0], [6.0, 7.0]], ValueError, "X must be a rectangular array"),
+                ("abc", TypeError, "X must be an array.*got a str"), (b"ab", TypeError, "X must be an array"),
+                ([], ValueError, "X is an empty list"), ((), ValueError, "X is an empty tuple"),
+                (np.zeros((0, 5, 3)), ValueError, r"X is an empty batch \(shape \(0, 5, 3\)\)"),
+                (torch.zeros(0, 5, 3, dtype=F64), ValueError, r"X is an empty batch.*B >= 1"),
+                (torch.zeros(0, 3, dtype=F64), ValueError, "X must hold at least 2 samples"),
+                ([["a", "b"], ["c", "d"]], TypeError, "X must hold numbers")):
+    row(f"BayesianGMM.fit({type(v).__name__}:{getattr(v, 'shape', v)!r})",
+        lambda v=v: tp.BayesianGMM(n_components=1).fit(v), e, p)
+
 for v, e in ((1.5, TypeError), (True, TypeError), ("end", TypeError), (None, TypeError),
              (10**6, ValueError), ([10**6], ValueError), ([1, 1], ValueError), ([], ValueError),
              ([0.5], TypeError), (-51, ValueError)):

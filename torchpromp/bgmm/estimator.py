@@ -58,6 +58,31 @@ def data_scale(X: torch.Tensor, variances: torch.Tensor) -> torch.Tensor:
     return torch.where(scale > 0, scale, torch.ones_like(scale))
 
 
+def _check_raw(X: Any) -> None:
+    """Clear errors, naming ``X``, for a string, an empty or ragged list and an empty batch."""
+    shapes = "(N, d) or (B, N, d)"
+    if isinstance(X, (str, bytes)):
+        raise TypeError(f"X must be an array {shapes} of numbers; got a {type(X).__name__}")
+    if isinstance(X, (list, tuple)):
+        if len(X) == 0:
+            raise ValueError(f"X is an empty {type(X).__name__}; it must hold N >= 2 samples "
+                             f"of d >= 1 features, shape {shapes}")
+        try:
+            np.asarray(X, dtype=np.float64)
+        except ValueError as exc:
+            if "inhomogeneous" not in str(exc):
+                raise TypeError(f"X must hold numbers only ({exc})") from None
+            lengths = sorted({len(row) if hasattr(row, "__len__") else 1 for row in X})
+            raise ValueError(f"X must be a rectangular array {shapes}: its rows have different "
+                             f"lengths {lengths} (pad or resample them to one length)") from None
+        except TypeError as exc:
+            raise TypeError(f"X must hold numbers only ({exc})") from None
+    shape = getattr(X, "shape", None)
+    if shape is not None and len(shape) == 3 and shape[0] == 0:
+        raise ValueError(f"X is an empty batch (shape {tuple(shape)}); a batch (B, N, d) must "
+                         "hold B >= 1 data sets")
+
+
 def _select(params: dict, idx: torch.Tensor) -> dict:
     return {k: (None if v is None else v[idx]) for k, v in params.items()}
 
@@ -272,6 +297,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         anything else goes through sklearn's ``validate_data`` / ``check_array`` (sparse, complex,
         object, 1-D, empty and non-finite input raise the errors sklearn's checks expect).
         """
+        _check_raw(X)
         if isinstance(X, torch.Tensor):
             if X.layout != torch.strided:
                 raise TypeError(
