@@ -1,7 +1,9 @@
 """Variational Bayesian Gaussian mixture in torch (Bishop §10.2), a scikit-learn estimator.
 
 :class:`BayesianGMM` mirrors :class:`sklearn.mixture.BayesianGaussianMixture` with
-``covariance_type="full"``: the same hyper-parameters and defaults, the same update order
+``covariance_type="full"``: the same hyper-parameters and defaults (but ``covariance_prior`` and
+``reg_covar``, which by default follow the data's scale, so that a fit does not depend on the
+data's units: docs/concepts.md#priors-and-units), the same update order
 (initial M-step from responsibilities, then E-step / M-step / lower bound per iteration, stop when
 the bound changes by less than ``tol``), the same lower bound, the same initialisations (sklearn's
 ``KMeans`` / ``kmeans_plusplus`` / ``RandomState`` draws) and the same fitted attribute names —
@@ -14,6 +16,8 @@ What it adds:
   sets in one call (every fitted tensor gets a leading ``B``), equal to fitting them one by one;
 - :meth:`BayesianGMM.predictive`: the posterior predictive, a mixture of multivariate Student-t
   (Bishop 10.81, paper eq 6–7 with the corrected scale of ``docs/concepts.md``);
+- ``evidence_lower_bound_``, the complete variational bound on ``log p(X)`` (comparable across
+  ``n_components``);
 - :meth:`BayesianGMM.from_sklearn` to convert a fitted sklearn model;
 - ``warm_start`` continuing from the previous fit, as sklearn does (Alg 3 refits);
 - ``fit(X, init_resp=...)`` to start from given responsibilities;
