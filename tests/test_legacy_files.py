@@ -22,10 +22,11 @@ def test_legacy_file_loads_as_the_model_it_was_fitted_as(name):
         loaded.basis,
         blocks=loaded.blocks,
         n_components=loaded.n_components,
-        covariance_prior=loaded.covariance_prior,
+        # the BGMM's own settings: the defaults of covariance_prior and reg_covar have changed since
+        covariance_prior=loaded.bgmm_.covariance_prior,
         mean_precision_prior=loaded.mean_precision_prior,
         random_state=loaded.random_state,
-        **loaded.bgmm_options,
+        **{**loaded.bgmm_options, "reg_covar": loaded.bgmm_.reg_covar},
     ).fit_weights(loaded.weights_)
     queries = loaded.weights_ + 0.05
     torch.testing.assert_close(

@@ -134,3 +134,13 @@ def test_paper_model_preset_gives_the_papers_priors_and_rule():
     assert model.n_components_ == 3  # paper_n_components(4)
     assert model.bgmm_.mean_precision_prior_ == 1e-4 and model.bgmm_.reg_covar == 1e-6
     torch.testing.assert_close(model.bgmm_.covariance_prior_, 0.01 * torch.eye(8, dtype=torch.float64))
+
+
+def test_evidence_lower_bound_survives_the_saved_state_and_is_unknown_from_sklearn():
+    X, _ = clusters(3, 20)
+    model = BayesianGMM(n_components=2, random_state=0).fit(X)
+    back = BayesianGMM.from_state(*model.get_state())
+    assert back.evidence_lower_bound_ == model.evidence_lower_bound_
+    assert math.isfinite(model.evidence_lower_bound_)
+    sk = BayesianGaussianMixture(n_components=2, random_state=0).fit(X)
+    assert math.isnan(BayesianGMM.from_sklearn(sk).evidence_lower_bound_)

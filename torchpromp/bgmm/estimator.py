@@ -178,7 +178,6 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     evidence_lower_bound_:
         The complete variational lower bound on ``log p(X)`` in nats (Bishop 10.70: ``lower_bound_``
         plus the prior normalisers), comparable across ``n_components`` — a model-size criterion.
-        NaN for a model converted by :meth:`from_sklearn`.
     n_features_in_:
         ``d``.
 
@@ -515,8 +514,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         best["mean_prior_"] = priors["mean"].clone()
         if priors["covariance"].dim() == 3:
             best["covariance_prior_"] = priors["covariance"].clone()
-        evidence = vb.evidence_lower_bound(best_lb, priors, K, N, self._dp).cpu()
-        self._set_fitted(best, priors, batched, best_lb, best_iter, best_conv, best_hist, evidence)
+        self._set_fitted(best, priors, batched, best_lb, best_iter, best_conv, best_hist, N)
         self._numpy_io = numpy
         return Xb, numpy
 
@@ -579,7 +577,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         n_iter: torch.Tensor,
         conv: torch.Tensor,
         hist: list,
-        evidence: torch.Tensor,
+        n_samples: int | None,
     ) -> None:
         self._params = params
         self._batched = batched
@@ -590,7 +588,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         self.degrees_of_freedom_prior_ = priors["degrees_of_freedom"]
         cov0 = priors.get("covariance")
         self._covariance_prior_scale = cov0 if cov0 is not None and cov0.dim() == 1 else None
-        self._evidence = evidence
+        self._n_samples = n_samples
         self.n_features_in_ = int(params["means_"].shape[-1])
         if batched:
             self.lower_bound_, self.n_iter_, self.converged_, self.lower_bounds_ = (
@@ -599,11 +597,9 @@ class BayesianGMM(DensityMixin, BaseEstimator):
                 conv,
                 hist,
             )
-            self.evidence_lower_bound_ = evidence
         else:
             self.lower_bound_, self.n_iter_ = float(lb[0]), int(n_iter[0])
             self.converged_, self.lower_bounds_ = bool(conv[0]), hist[0]
-            self.evidence_lower_bound_ = float(evidence[0])
 
     # ------------------------------------------------------------------ fitted attributes
     def __sklearn_is_fitted__(self) -> bool:
@@ -692,6 +688,32 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         doc="Upper-triangular ``U = L⁻ᵀ`` with ``covariances_ = L Lᵀ``, ``precisions_ = U Uᵀ`` "
         "(sklearn's convention).",
     )
+
+    @property
+    def evidence_lower_bound_(self) -> float | torch.Tensor:
+        """The complete variational lower bound on ``log p(X)`` in nats, a float or ``(B,)``.
+
+        ``lower_bound_`` plus the prior normalisers (Bishop 10.70), comparable across
+        ``n_components``; NaN where the number of samples is not known (a model converted by
+        :meth:`from_sklearn` or read from a file of an earlier version); meaningless (very
+        negative) for a singular ``covariance_prior`` (``"empirical"`` with ``N <= d``).
+        """
+        self._check_is_fitted()
+        if self._n_samples is None:
+            value = torch.full_like(self._lower_bound, math.nan)
+        else:
+            cov0 = self._covariance_prior_scale
+            priors = {
+                "weight_concentration": self.weight_concentration_prior_,
+                "mean_precision": self.mean_precision_prior_,
+                "degrees_of_freedom": self.degrees_of_freedom_prior_,
+                "covariance": self._get("covariance_prior_") if cov0 is None else cov0,
+            }
+            value = vb.evidence_lower_bound(
+                self._lower_bound, priors, self.n_components, self._n_samples,
+                self.n_features_in_, self._dp,
+            ).cpu()
+        return value if self._batched else float(value[0])
 
     @property
     def weight_concentration_(self) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:

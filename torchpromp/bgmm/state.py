@@ -6,15 +6,15 @@ stores them as ``bgmm.<name>``): ``weight_concentration_a``/``_b``, ``mean_preci
 ``means_``, ``degrees_of_freedom_``, ``mean_prior_``, ``covariance_prior_`` (matrix priors) or
 ``covariance_prior_scale`` ``(B,)`` (priors ``c·I``),
 the covariance as ``covariances_`` + ``covariance_cholesky_`` (dense) or ``shift`` + ``factor`` +
-``capacitance_cholesky`` (prior + low rank), and ``lower_bound``, ``evidence_lower_bound``,
-``n_iter``, ``converged``. Files written before the estimator was split into modules have these
-names, with a ``c·I`` prior as the number ``config["priors"]["covariance"]`` and no
-``evidence_lower_bound`` (read as NaN).
+``capacitance_cholesky`` (prior + low rank), and ``lower_bound``, ``n_iter``, ``converged``;
+the config holds the number of samples ``n_samples``. Files written before the estimator was split into modules have these
+names, with a ``c·I`` prior as the number ``config["priors"]["covariance"]`` (``None`` for the
+others, and ``covariance_prior=None`` then meant ``"empirical"``) and no ``n_samples``
+(``evidence_lower_bound_`` is then NaN).
 """
 
 from __future__ import annotations
 
-import math
 import numbers
 from typing import Any
 
@@ -26,8 +26,7 @@ from .covariance import DenseCovariance, LowRankCovariance
 
 __all__ = ["from_sklearn", "from_state", "get_state"]
 
-_SCALARS = ("lower_bound", "evidence_lower_bound", "n_iter", "converged",
-            "covariance_prior_scale")
+_SCALARS = ("lower_bound", "n_iter", "converged", "covariance_prior_scale")
 _DENSE_KEYS = ("covariances_", "covariance_cholesky_")
 _LOW_RANK_KEYS = ("shift", "factor", "capacitance_cholesky")
 
@@ -89,7 +88,7 @@ def from_sklearn(cls: type, model: Any):
         torch.tensor([int(model.n_iter_)]),
         torch.tensor([bool(model.converged_)]),
         [list(map(float, getattr(model, "lower_bounds_", [])))],
-        torch.tensor([math.nan], dtype=DEFAULT_DTYPE),  # sklearn keeps no N: not known
+        None,  # sklearn keeps no number of samples
     )
     return new
 
@@ -107,7 +106,6 @@ def get_state(model) -> tuple[dict, dict[str, torch.Tensor]]:
     if model._covariance_prior_scale is not None:
         tensors["covariance_prior_scale"] = model._covariance_prior_scale.contiguous()
     tensors["lower_bound"] = model._lower_bound
-    tensors["evidence_lower_bound"] = model._evidence
     tensors["n_iter"] = torch.as_tensor(model.n_iter_).reshape(-1)
     tensors["converged"] = torch.as_tensor(model.converged_).reshape(-1)
     config = {
@@ -119,6 +117,7 @@ def get_state(model) -> tuple[dict, dict[str, torch.Tensor]]:
             "degrees_of_freedom": model.degrees_of_freedom_prior_,
         },
         "lower_bounds": model.lower_bounds_ if model._batched else [model.lower_bounds_],
+        "n_samples": model._n_samples,
     }
     return config, tensors
 
@@ -126,6 +125,8 @@ def get_state(model) -> tuple[dict, dict[str, torch.Tensor]]:
 def from_state(cls: type, config: dict, tensors: dict[str, torch.Tensor]):
     """The ``cls`` (a ``BayesianGMM``) saved by :func:`get_state`."""
     params = dict(config["params"])
+    if "covariance" in config["priors"] and params["covariance_prior"] is None:
+        params["covariance_prior"] = "empirical"  # earlier files: None meant sklearn's default
     if params["mean_prior"] == "tensor":
         params["mean_prior"] = tensors["mean_prior_"]
     if params["covariance_prior"] == "tensor":
@@ -147,7 +148,6 @@ def from_state(cls: type, config: dict, tensors: dict[str, torch.Tensor]):
     if scale is None and isinstance(priors.get("covariance"), numbers.Real):  # earlier files
         scale = torch.full(lb.shape, float(priors["covariance"]), dtype=DEFAULT_DTYPE)
     priors["covariance"] = scale
-    evidence = tensors.get("evidence_lower_bound", torch.full(lb.shape, math.nan, dtype=lb.dtype))
     new._set_fitted(
         fitted,
         priors,
@@ -156,6 +156,6 @@ def from_state(cls: type, config: dict, tensors: dict[str, torch.Tensor]):
         tensors["n_iter"],
         tensors["converged"].to(torch.bool),
         [list(h) for h in config["lower_bounds"]],
-        evidence,
+        config.get("n_samples"),
     )
     return new

@@ -222,7 +222,8 @@ def _log_wishart_norm(nu: torch.Tensor, half_logdet_w: torch.Tensor, d: int) -> 
 
 
 def evidence_lower_bound(
-    bound: torch.Tensor, priors: dict, n_components: int, n_samples: int, dirichlet_process: bool
+    bound: torch.Tensor, priors: dict, n_components: int, n_samples: int, n_features: int,
+    dirichlet_process: bool
 ) -> torch.Tensor:
     r"""The complete variational lower bound on ``log p(X)`` ``(B,)`` (Bishop 10.70), in nats, from
     sklearn's ``bound`` ``(B,)`` (:func:`lower_bound`).
@@ -236,15 +237,19 @@ def evidence_lower_bound(
     ``E_q[log p(X, Z, π, μ, Λ)] − E_q[log q]`` exactly (for ``K = 1`` and the Dirichlet
     distribution: the closed-form log marginal likelihood of a Normal-Wishart model). Under
     data-scaled priors (``mean_prior`` and ``covariance_prior`` from the data), fitting ``c·X``
-    shifts it by exactly ``−N d log |c|``.
+    shifts it by exactly ``−N d log |c|``. A singular ``W₀⁻¹`` is an improper prior: the bound is
+    then meaningless (very negative, ``−inf`` where its Cholesky factorisation fails).
+
+    ``priors["covariance"]`` is ``W₀⁻¹`` ``(B, d, d)`` or ``c`` ``(B,)`` for ``c·I``.
     """
-    d = priors["mean"].shape[-1]
-    K = n_components
+    d, K = n_features, n_components
     nu0, beta0, cov0 = priors["degrees_of_freedom"], priors["mean_precision"], priors["covariance"]
     if cov0.dim() == 1:
         half_logdet_w0 = -0.5 * d * torch.log(cov0)
     else:
-        half_logdet_w0 = -torch.linalg.cholesky(cov0).diagonal(dim1=-2, dim2=-1).log().sum(-1)
+        chol, info = torch.linalg.cholesky_ex(cov0)
+        half_logdet_w0 = torch.where(info == 0, -chol.diagonal(dim1=-2, dim2=-1).log().sum(-1),
+                                     math.inf)
     alpha0 = priors["weight_concentration"]
     if dirichlet_process:
         log_weight_prior = K * math.log(alpha0)
