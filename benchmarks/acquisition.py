@@ -95,13 +95,15 @@ def _fitted_model(seed: int, device: str):
     """A BayesianProMP fitted on 2–10 random demonstrations of the shipped small database — the
     models the paper's learning loops see in their first iterations."""
     from torchpromp import BayesianProMP, RBFBasis, sim
+    from torchpromp.promp import PAPER_MODEL
 
     db = sim.load_database("small")
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 11))
     idx = rng.choice(len(db.goals), size=n, replace=False)
     trajs = torch.as_tensor(np.asarray(db.trajectories)[idx], dtype=torch.float64, device=device)
-    return BayesianProMP(RBFBasis(30, sim.N_STEPS, device=device), random_state=seed).fit(trajs)
+    return BayesianProMP(RBFBasis(30, sim.N_STEPS, device=device), random_state=seed,
+                         **PAPER_MODEL).fit(trajs)
 
 
 def alg1_problem(seed: int, device: str = "cpu") -> Problem:

@@ -195,9 +195,9 @@ class _NullExecutor:
 
 def torchpromp_iteration(trajs: torch.Tensor, basis, seed: int, grid: torch.Tensor):
     from torchpromp import active
-    from torchpromp.promp import BayesianProMP
+    from torchpromp.promp import PAPER_MODEL, BayesianProMP
 
-    model = BayesianProMP(basis, random_state=seed).fit(trajs)
+    model = BayesianProMP(basis, random_state=seed, **PAPER_MODEL).fit(trajs)
     modalities = [active.ImitationModality(_NullExecutor()), active.IntrinsicModality(_NullExecutor())]
     choice = active.choose_modality(modalities, model, torch.Generator().manual_seed(seed), goal_grid=grid)
     return choice.eers, [p.w_new.numpy() for p in choice.proposals]

@@ -22,7 +22,7 @@ from _common import best_time, markdown_table, write_result
 from torchpromp.bgmm import BayesianGMM
 
 N, D, K, B = 30, 300, 5, 20
-PRIORS = dict(n_components=K, mean_precision_prior=1e-4, random_state=0)
+PRIORS = dict(n_components=K, mean_precision_prior=1e-4, reg_covar=1e-6, random_state=0)
 
 
 def data_set(seed: int) -> np.ndarray:

@@ -193,7 +193,7 @@ def bgmm_rows(configs, repeat: int):
 
         def ours_fit():
             return BayesianGMM(n_components=k, covariance_prior=0.01, mean_precision_prior=1e-4,
-                               random_state=0).fit(Xt)
+                               reg_covar=1e-6, random_state=0).fit(Xt)
 
         # fits of a few ms are noisy on a shared machine: take the best of more runs, alternating
         # the two so that both see the same load
