@@ -33,12 +33,12 @@ def trajectories(n=8, n_steps=30, seed=0):
 
 
 @pytest.mark.parametrize("c", SCALES)
-@pytest.mark.parametrize("covariance_prior", [None, "diagonal", "empirical"])
-@pytest.mark.parametrize("shape", [(6, 5), (3, 20)])  # N > d, and N < d (singular data covariance)
+@pytest.mark.parametrize("covariance_prior,shape", [
+    (None, (6, 5)), ("diagonal", (6, 5)), ("empirical", (6, 5)),  # N = 18 > d
+    (None, (3, 20)), ("diagonal", (3, 20)),  # N = 9 < d: the data covariance is singular
+])
 def test_bgmm_fit_of_scaled_data_is_the_scaled_fit(c, covariance_prior, shape):
     n_per, d = shape
-    if covariance_prior == "empirical" and 3 * n_per <= d:
-        pytest.skip("the empirical covariance is singular for N <= d")
     X, Y = clusters(n_per, d)
     kw = dict(n_components=3, covariance_prior=covariance_prior, random_state=0, tol=1e-8)
     a, b = BayesianGMM(**kw).fit(X), BayesianGMM(**kw).fit(c * X)
