@@ -3,10 +3,14 @@
 The state is ``(config, tensors)``: a JSON-able dict of hyper-parameters, priors and scalars, and
 a flat dict of tensors whose names are those of the saved-model format (``BayesianProMP.save``
 stores them as ``bgmm.<name>``): ``weight_concentration_a``/``_b``, ``mean_precision_``,
-``means_``, ``degrees_of_freedom_``, ``mean_prior_``, ``covariance_prior_`` (matrix priors only),
+``means_``, ``degrees_of_freedom_``, ``mean_prior_``, ``covariance_prior_`` (matrix priors) or
+``covariance_prior_scale`` ``(B,)`` (priors ``c·I``),
 the covariance as ``covariances_`` + ``covariance_cholesky_`` (dense) or ``shift`` + ``factor`` +
-``capacitance_cholesky`` (prior + low rank), and ``lower_bound``, ``n_iter``, ``converged``.
-Files written before the estimator was split into modules have exactly these names.
+``capacitance_cholesky`` (prior + low rank), and ``lower_bound``, ``n_iter``, ``converged``;
+the config holds the number of samples ``n_samples``. Files written before the estimator was split into modules have these
+names, with a ``c·I`` prior as the number ``config["priors"]["covariance"]`` (``None`` for the
+others, and ``covariance_prior=None`` then meant ``"empirical"``) and no ``n_samples``
+(``evidence_lower_bound_`` is then NaN).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from .covariance import DenseCovariance, LowRankCovariance
 
 __all__ = ["from_sklearn", "from_state", "get_state"]
 
-_SCALARS = ("lower_bound", "n_iter", "converged")
+_SCALARS = ("lower_bound", "n_iter", "converged", "covariance_prior_scale")
 _DENSE_KEYS = ("covariances_", "covariance_cholesky_")
 _LOW_RANK_KEYS = ("shift", "factor", "capacitance_cholesky")
 
@@ -74,6 +78,7 @@ def from_sklearn(cls: type, model: Any):
         "weight_concentration": float(model.weight_concentration_prior_),
         "mean_precision": float(model.mean_precision_prior_),
         "degrees_of_freedom": float(model.degrees_of_freedom_prior_),
+        "covariance": params["covariance_prior_"],
     }
     new._set_fitted(
         params,
@@ -83,6 +88,7 @@ def from_sklearn(cls: type, model: Any):
         torch.tensor([int(model.n_iter_)]),
         torch.tensor([bool(model.converged_)]),
         [list(map(float, getattr(model, "lower_bounds_", [])))],
+        None,  # sklearn keeps no number of samples
     )
     return new
 
@@ -91,14 +97,14 @@ def get_state(model) -> tuple[dict, dict[str, torch.Tensor]]:
     """``(config, tensors)`` of a fitted ``BayesianGMM``: exact round trip by :func:`from_state`."""
     params = model.get_params()
     for key in ("mean_prior", "covariance_prior"):  # array-valued priors live in the tensors
-        if params[key] is not None and not isinstance(params[key], numbers.Real):
+        if params[key] is not None and not isinstance(params[key], (numbers.Real, str)):
             params[key] = "tensor"
     if not isinstance(params["random_state"], (numbers.Integral, type(None))):
         params["random_state"] = None
     tensors = {k: v.contiguous() for k, v in model._params.items() if isinstance(v, torch.Tensor)}
     tensors.update({k: v.contiguous() for k, v in model._params["covariance"].state().items()})
-    if model._covariance_prior_scalar is not None:
-        tensors.pop("covariance_prior_", None)
+    if model._covariance_prior_scale is not None:
+        tensors["covariance_prior_scale"] = model._covariance_prior_scale.contiguous()
     tensors["lower_bound"] = model._lower_bound
     tensors["n_iter"] = torch.as_tensor(model.n_iter_).reshape(-1)
     tensors["converged"] = torch.as_tensor(model.converged_).reshape(-1)
@@ -109,9 +115,9 @@ def get_state(model) -> tuple[dict, dict[str, torch.Tensor]]:
             "weight_concentration": model.weight_concentration_prior_,
             "mean_precision": model.mean_precision_prior_,
             "degrees_of_freedom": model.degrees_of_freedom_prior_,
-            "covariance": model._covariance_prior_scalar,
         },
         "lower_bounds": model.lower_bounds_ if model._batched else [model.lower_bounds_],
+        "n_samples": model._n_samples,
     }
     return config, tensors
 
@@ -119,6 +125,8 @@ def get_state(model) -> tuple[dict, dict[str, torch.Tensor]]:
 def from_state(cls: type, config: dict, tensors: dict[str, torch.Tensor]):
     """The ``cls`` (a ``BayesianGMM``) saved by :func:`get_state`."""
     params = dict(config["params"])
+    if "covariance" in config["priors"] and params["covariance_prior"] is None:
+        params["covariance_prior"] = "empirical"  # earlier files: None meant sklearn's default
     if params["mean_prior"] == "tensor":
         params["mean_prior"] = tensors["mean_prior_"]
     if params["covariance_prior"] == "tensor":
@@ -134,13 +142,20 @@ def from_state(cls: type, config: dict, tensors: dict[str, torch.Tensor]):
         )
     else:
         fitted["covariance"] = DenseCovariance(*(tensors[k] for k in _DENSE_KEYS))
+    lb = tensors["lower_bound"]
+    priors = dict(config["priors"])
+    scale = tensors.get("covariance_prior_scale")
+    if scale is None and isinstance(priors.get("covariance"), numbers.Real):  # earlier files
+        scale = torch.full(lb.shape, float(priors["covariance"]), dtype=DEFAULT_DTYPE)
+    priors["covariance"] = scale
     new._set_fitted(
         fitted,
-        config["priors"],
+        priors,
         config["batched"],
-        tensors["lower_bound"],
+        lb,
         tensors["n_iter"],
         tensors["converged"].to(torch.bool),
         [list(h) for h in config["lower_bounds"]],
+        config.get("n_samples"),
     )
     return new
