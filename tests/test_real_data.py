@@ -47,13 +47,9 @@ def test_conditioned_mean_passes_through_the_held_out_start_and_end(folds):
         assert np.isfinite(f).all()
 
 
-def test_in_metres_conditioning_on_start_and_end_beats_the_prior_mean(folds):
-    f = folds["m"]
-    assert (f[:, 0] < f[:, 1]).sum() >= 6  # of 7 folds
-
-
-@pytest.mark.xfail(strict=False, reason="needs scale-invariant priors")
 def test_conditioning_wins_in_both_units_with_the_same_answers(folds):
+    """The defaults follow the data's units: conditioning on the held-out start and end beats the
+    prior mean in >= 3/4 of the folds, in mm and in metres, with the same answers in both."""
     for units, f in folds.items():
         assert (f[:, 0] < f[:, 1]).sum() >= 6, units  # >= 3/4 of the 7 folds
     np.testing.assert_allclose(folds["mm"][:, 0], folds["m"][:, 0], rtol=0.02)

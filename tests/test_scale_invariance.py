@@ -72,7 +72,9 @@ def test_data_scaled_priors_equal_sklearn_given_the_same_priors(c, covariance_pr
     ours = BayesianGMM(n_components=3, covariance_prior=covariance_prior, random_state=0, tol=1e-8).fit(X)
     var = X.var(0, ddof=1)
     scale = var.mean()
-    prior = scale * np.eye(20) if covariance_prior is None else np.diag(np.maximum(var, 1e-3 * scale))
+    N, d = X.shape  # spherical: the mean variance along the principal directions, tr S / rank S
+    spherical = scale * d / min(N - 1, d) * np.eye(d)
+    prior = spherical if covariance_prior is None else np.diag(np.maximum(var, 1e-3 * scale))
     sk = BayesianGaussianMixture(n_components=3, covariance_prior=prior, reg_covar=1e-6 * scale,
                                  random_state=0, tol=1e-8).fit(X)
     np.testing.assert_allclose(ours.covariance_prior_.numpy(), prior, rtol=1e-12)
@@ -125,7 +127,8 @@ def test_promp_default_fit_follows_the_units(c):
                                        tp.ViaPoint("xy", c * end, phase=1.0)])
     mid_a, mid_b = via_a.moments(phase), via_b.moments(phase)
     torch.testing.assert_close(mid_b.mean, c * mid_a.mean, rtol=1e-8, atol=1e-10 * c)
-    torch.testing.assert_close(mid_b.std, c * mid_a.std, rtol=1e-7, atol=1e-10 * c)
+    # at the two exact via points the std is the square root of round-off: ~sqrt(eps) of the scale
+    torch.testing.assert_close(mid_b.std, c * mid_a.std, rtol=1e-7, atol=1e-7 * c)
 
 
 def test_paper_model_preset_gives_the_papers_priors_and_rule():

@@ -358,7 +358,12 @@ def _check_shapes(c: _Checker, config: dict, infos: dict, sizes: dict) -> None:
     }
     if g["params"].get("weight_concentration_prior_type", "dirichlet_process") == "dirichlet_process":
         expected["bgmm.weight_concentration_b"] = ((B, K), _FLOATS)
-    if g["priors"].get("covariance") is None:
+    if "covariance" in g["priors"]:  # files written before data-scaled priors
+        if g["priors"]["covariance"] is None:
+            expected["bgmm.covariance_prior_"] = ((B, d, d), _FLOATS)
+    elif "bgmm.covariance_prior_scale" in shapes:  # priors c·I: one c per fit
+        expected["bgmm.covariance_prior_scale"] = ((B,), _FLOATS)
+    else:  # a matrix prior per fit
         expected["bgmm.covariance_prior_"] = ((B, d, d), _FLOATS)
     if low_rank:
         if r is None or r > d:
