@@ -235,3 +235,18 @@ def test_one_observation_with_bad_values_names_them(K):
     one, batch = mix.condition_affine(close, torch.ones(2, dtype=F64), noise=1e-3), \
         mix.condition_affine(close, torch.ones(3, 2, dtype=F64), noise=1e-3)
     torch.testing.assert_close(one.mean, batch.mean[0], rtol=1e-10, atol=1e-12)
+
+
+def test_unchecked_conditioning_gives_the_checked_result():
+    """``validate_args=False`` (for callers that have checked their arguments) skips only checks."""
+    weights, loc, scale = random_parts(6, 3, seed=23)
+    mix = tp.StudentTMixture(weights, torch.tensor([4.0, 6.0, 9.0], dtype=F64), loc, torch.linalg.cholesky(scale))
+    A = torch.randn(2, 6, generator=torch.Generator().manual_seed(24), dtype=F64)
+    y = torch.randn(4, 2, generator=torch.Generator().manual_seed(25), dtype=F64)
+    for noise in (0.0, torch.tensor([0.0, 0.2], dtype=F64)):
+        checked = mix.condition_affine(A, y, noise=noise)
+        unchecked = mix.condition_affine(A, y, noise=noise, validate_args=False)
+        for name in ("weights", "loc", "scale", "df"):
+            torch.testing.assert_close(getattr(unchecked, name), getattr(checked, name), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="y must have trailing dimension k=2"):
+        mix.condition_affine(A, y[:, :1], validate_args=False)   # shapes are checked either way

@@ -243,3 +243,37 @@ def test_velocity_and_acceleration_via_points_match_a_finite_difference_closed_f
         [tp.ViaPoint("arm", y, phase=phase, derivative=derivative)], duration=duration)
     held = exact.moments(torch.tensor([phase], dtype=torch.float64), derivative=derivative, duration=duration)
     torch.testing.assert_close(held.mean[0, :2], y, atol=1e-8, rtol=0)  # an exact via point holds
+
+
+def test_repeated_via_points_reuse_their_rows_until_the_next_fit():
+    """The basis rows of a via point are cached per place: a second call gives the same result,
+    another value at the same place conditions on that value, and a refit forgets the rows."""
+    model, demos = small_model(K=1)
+    phase = torch.tensor([0.3], dtype=torch.float64)
+    first = model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=0.3)])
+    again = model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=0.3)])
+    torch.testing.assert_close(first.mean_weights, again.mean_weights, rtol=0, atol=0)
+    other = model.condition_on_via_points([tp.ViaPoint("arm", [-0.2, 0.1], phase=0.3)])
+    torch.testing.assert_close(other.mean_trajectory(phase)[0, :2],
+                               torch.tensor([-0.2, 0.1], dtype=torch.float64), rtol=0, atol=1e-9)
+    assert any(key[0] == "via point rows" for key in model._joint_cache)
+    model.fit(demos[::-1].copy())
+    assert not any(key[0] == "via point rows" for key in model._joint_cache)
+
+
+def test_mean_trajectory_is_the_mean_of_moments():
+    model, _ = small_model(K=2)
+    cond = model.condition_on_via_points([tp.ViaPoint("arm", 0.5, phase=0.4, dims=[0]),
+                                          tp.ViaPoint("object", [[0.1], [0.3]], step=-1, variance=1e-3)])
+    phase = torch.linspace(0, 1, 7, dtype=torch.float64)
+    for derivative, block in ((0, None), (1, "arm"), (2, "object")):
+        torch.testing.assert_close(cond.mean_trajectory(phase, derivative, 2.0, block),
+                                   cond.moments(phase, derivative, 2.0, block).mean, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("dims, problem", [([0, 0], "unique"), ([2], "-2"), ([0.5], "integers")])
+def test_via_point_dims_are_checked(dims, problem):
+    model, _ = small_model()
+    with pytest.raises(ValueError, match=r"ViaPoint.dims must be unique integers in -2 … 1"):
+        model.condition_on_via_points([tp.ViaPoint("arm", [0.0] * len(dims), phase=0.5, dims=dims)])
+    assert tp.ViaPoint("arm", 0.0, phase=0.5, dims=-1).resolve_dims(2) == (1,)
