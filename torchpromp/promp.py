@@ -618,8 +618,8 @@ class BayesianProMP:
             # the next fit, so repeated calls at one place build them once
             key = ("via point rows", vp.block, local, phase, vp.derivative, seconds)
             if key not in self._joint_cache:
-                start = next(i for i, name in enumerate(self.blocks) if name == vp.block)
-                start = sum(list(self.blocks.values())[:start])
+                sizes = list(self.blocks.values())
+                start = sum(sizes[:list(self.blocks).index(vp.block)])
                 self._joint_cache[key] = self.basis.phase_map(
                     phase, [start + j for j in local], self.n_dims, vp.derivative, seconds)
             return self._joint_cache[key], len(local)

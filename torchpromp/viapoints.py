@@ -67,21 +67,18 @@ class ViaPoint:
 
     def resolve_dims(self, size: int) -> tuple[int, ...]:
         """The block-relative dims of this via point for a block of ``size`` state dimensions:
-        unique, in ``0 … size-1`` (negative indices wrap)."""
+        unique integers in ``0 … size-1`` (negative indices wrap), checked in Python."""
         if self.dims is None:
             return tuple(range(size))
-        dims = [self.dims] if isinstance(self.dims, (int, np.integer)) else self.dims
-        if isinstance(dims, torch.Tensor):
-            dims = dims.tolist() if not dims.is_floating_point() and dims.dtype != torch.bool else [dims]
-        try:
-            out = tuple(int(j) % size if -size <= int(j) < size and not isinstance(j, (bool, float))
-                        else None for j in dims)
-        except (TypeError, ValueError):
-            out = (None,)
-        if not out or None in out or len(set(out)) != len(out):
+        dims = self.dims.tolist() if isinstance(self.dims, (torch.Tensor, np.ndarray)) else self.dims
+        dims = [dims] if not isinstance(dims, (list, tuple, range)) else dims
+        valid = all(isinstance(j, (int, np.integer)) and not isinstance(j, (bool, np.bool_))
+                    and -size <= j < size for j in dims)
+        wrapped = tuple(int(j) % size for j in dims) if valid else ()
+        if not wrapped or len(set(wrapped)) != len(wrapped):
             raise ValueError(f"ViaPoint.dims must be unique integers in -{size} … {size - 1} (the "
-                             f"block's dimensions); got {self.dims!r}")
-        return out
+                             f"block's dimensions, negative ones wrap); got {self.dims!r}")
+        return wrapped
 
     def resolve_phase(self, n_steps: int, duration: float | None) -> float:
         """The phase in ``[0, 1]`` of this via point for a basis of ``n_steps`` steps."""
