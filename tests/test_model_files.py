@@ -47,7 +47,7 @@ def test_a_file_written_before_hashes_still_loads_with_a_warning():
     with pytest.warns(UserWarning, match="no content hash"):
         model = tp.BayesianProMP.load(OLD)
     expected = np.load(DATA / "promp_written_before_hashes_policy.npy")   # the old code's policy
-    np.testing.assert_allclose(model.goal_policy(GOAL).numpy(), expected, rtol=1e-12, atol=1e-15)
+    assert np.array_equal(model.goal_policy(GOAL).numpy(), expected)
 
 
 def test_round_trip_is_verified_and_silent(saved):
@@ -56,8 +56,8 @@ def test_round_trip_is_verified_and_silent(saved):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         model = tp.BayesianProMP.load(saved)
-    np.testing.assert_allclose(model.goal_policy(GOAL).numpy(),
-                               np.load(DATA / "promp_written_before_hashes_policy.npy"), rtol=1e-12, atol=1e-15)
+    assert np.array_equal(model.goal_policy(GOAL).numpy(),
+                          np.load(DATA / "promp_written_before_hashes_policy.npy"))
 
 
 def test_sign_bit_flip_in_means_is_caught(saved, tmp_path):

@@ -494,9 +494,10 @@ class BayesianProMP:
                           dims: Sequence[int] | int = (0, 1), output: str = "robot", part: str = "full"):
         """Conditional t-mixture of the ``output`` weights given the via-point value(s).
 
-        The via point's Kalman form (``StudentTMixture.condition_affine``, as
-        :meth:`condition_on_via_points`), restricted to the ``output`` block: equal to conditioning
-        :meth:`goal_joint` on its last ``k`` dimensions.
+        :meth:`goal_joint` (cached) conditioned on its last ``k`` dimensions, as the acquisitions
+        condition it: the same conditional as :meth:`condition_on_via_points` restricted to the
+        ``output`` block (tested equal to 1e-9), computed in the joint's arithmetic, on which the
+        experiments' numbers depend bit for bit.
 
         Parameters
         ----------
@@ -510,24 +511,17 @@ class BayesianProMP:
         StudentTMixture
             Over the ``output`` block's weights, batch ``goal.shape[:-1]``.
         """
-        self._check_fitted()
-        A = self.via_point_map(time, block, dims)
-        self._check_block(output, "output")
-        if block == output:
-            raise ValueError(f"block and output must differ (a via-point on the output block {output!r} "
-                             "constrains its weights exactly; condition_on_via_points handles that case); "
-                             f"valid blocks are {list(self.blocks)}")
-        k = A.shape[0]
-        loc = self.predictive_.loc
-        goal = as_float_tensor(goal, "goal", dtype=loc.dtype, device=loc.device, min_dim=1)
+        joint = self.goal_joint(time, block, dims, output)
+        n_out = self.block_index(output).numel()
+        k = joint.event_shape[0] - n_out
+        goal = as_float_tensor(goal, "goal", dtype=joint.loc.dtype, device=joint.loc.device, min_dim=1)
         if goal.shape[-1] != k:
             raise ValueError(f"goal must have shape (..., {k}) (len(time)·len(dims) via-point values); "
                              f"got {tuple(goal.shape)}")
         if goal.numel() == 0:
             raise ValueError(f"goal is an empty batch (shape {tuple(goal.shape)}); pass at least one")
         check_finite(goal, "goal")
-        cond = self.predictive_.condition_affine(A, goal, part=part)
-        return cond.marginal(self.block_index(output))
+        return joint.condition(torch.arange(n_out, n_out + k), goal, part=part)
 
     def condition_on_block(self, name: str, weights: Any, output: str | None = None, part: str = "full"):
         """Conditional t-mixture given the weights ``(..., n_name)`` of block ``name``.
