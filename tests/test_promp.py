@@ -410,18 +410,31 @@ def test_via_point_time_is_in_the_conditioned_movements_clock(recorded_model):
 
 
 def test_log_prob_trajectory_of_a_conditioned_distribution(recorded_model):
-    """On the affine subspace of an exact via point: Ψ (offset + B z) + noise, z the conditioned mixture."""
+    """On the affine subspace of an exact via point: the closed-form conditional (numpy, eq 8-12)
+    over the weights, pushed through Ψ, plus noise."""
     model, trajs, times = recorded_model
     cond = model.condition_on_via_points([tp.ViaPoint("xy", [0.5, 1.0], phase=0.5)])
     s = np.linspace(0, 1, 9)
     values = torch.as_tensor(trajs[1][:9])
     got = cond.log_prob_trajectory(values, torch.as_tensor(s), noise=0.01)
-    pi, df, loc, S = components(cond.mixture)
+    pi, df, loc, S = components(model.predictive_)
+    A = model.basis.phase_map(torch.tensor([0.5], dtype=torch.float64), torch.arange(2), 2).numpy()
+    y_e = np.array([0.5, 1.0])
     Psi = model.basis.phase_map(torch.as_tensor(s), torch.arange(2), 2).numpy()  # step-major rows
-    G, off = Psi @ cond.B.numpy(), Psi @ cond.offset.numpy()
-    ref = logsumexp([np.log(pi[k]) + stats.multivariate_t(off + G @ loc[k], G @ S[k] @ G.T + 0.01 * np.eye(18),
-                                                          df=df[k]).logpdf(values.numpy().ravel())
-                     for k in range(len(pi))])
-    assert float(got) == pytest.approx(ref, rel=1e-9)
+    terms = []
+    for k in range(len(pi)):
+        SA = S[k] @ A.T
+        gram = A @ SA
+        r = y_e - A @ loc[k]
+        delta = r @ np.linalg.solve(gram, r)
+        loc_c = loc[k] + SA @ np.linalg.solve(gram, r)
+        S_c = (df[k] + delta) / (df[k] + 2) * (S[k] - SA @ np.linalg.solve(gram, SA.T))
+        log_w = np.log(pi[k]) + stats.multivariate_t(A @ loc[k], gram, df=df[k]).logpdf(y_e)
+        terms.append((log_w, stats.multivariate_t(Psi @ loc_c, Psi @ S_c @ Psi.T + 0.01 * np.eye(18),
+                                                  df=df[k] + 2).logpdf(values.numpy().ravel())))
+    log_w = np.array([t[0] for t in terms])
+    log_w -= logsumexp(log_w)
+    ref = logsumexp(log_w + np.array([t[1] for t in terms]))
+    assert float(got) == pytest.approx(ref, rel=1e-8)
     with pytest.raises(ValueError, match=r"values must have shape \(\.\.\., n = 9, D = 2\)"):
         cond.log_prob_trajectory(values[:8], torch.as_tensor(s), noise=0.01)

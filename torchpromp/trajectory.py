@@ -245,7 +245,8 @@ class TrajectoryDistribution:
         With ``Ψ = basis.phase_map(phase, all dims)`` ``(n·D, D·M)`` and ``y`` the values
         flattened step-major ``(..., n·D)``: the mixture over the weights pushed through ``Ψ``
         plus ``noise·I`` in every component's scale,
-        ``Σ_k π_k t(y | Ψ w̄_k, Ψ B S_k Bᵀ Ψᵀ + noise·I, ν_k)`` (``w̄_k = offset + B m_k``).
+        ``Σ_k π_k t(y | Ψ w̄_k, Ψ B S_k Bᵀ Ψᵀ + noise·I, ν_k)`` (``w̄_k = offset + B m_k``, ``w = offset + B z``
+        the free coordinates of exact via points; without them ``B = I``).
         ``Ψ B S Bᵀ Ψᵀ`` must be full rank where ``noise = 0``. With ``noise > 0`` the
         ``n·D``-dimensional scale is never formed: with ``U = Ψ B L_k`` (``L_k L_kᵀ = S_k``, ``q``
         columns), ``log|C| = (n·D - q) log noise + log|noise·I + UᵀU|`` and
@@ -261,11 +262,12 @@ class TrajectoryDistribution:
                 f"values must have shape (..., n = {rows.shape[0] // self.n_dims}, D = "
                 f"{self.n_dims}) (one row per phase); got {tuple(values.shape)}"
             )
-        G, off = self._map(rows)
+        # in the free coordinates z (w = offset + B z): full rank also under exact via points
+        mix, B, offset = self._free
+        G, off = (rows, None) if B is None else (rows @ B, offset @ rows.mT)
         y = values.flatten(-2)
         if noise == 0:
-            return self.mixture.affine(G, off, noise=noise).log_prob(y)
-        mix = self.mixture
+            return mix.affine(G, off, noise=noise).log_prob(y)
         loc = mix.loc @ G.mT  # (..., K, p)
         if off is not None:
             loc = loc + off.unsqueeze(-2)
