@@ -9,7 +9,9 @@ The moment-matched epistemic part is ``N(μ_k(x), a_k(x) C_k)`` with
 ``C_j v = λ C_i v`` (computed once) turns ``(1−α) a_i C_i + α a_j C_j`` into a diagonal matrix in a
 fixed basis, so the Chernoff term of each pair costs O(d_o) per query after the mean map, and the
 whole bound O(K² d_o) per query (for few inputs; O(K² d_o d_i) otherwise) with no per-query
-factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`.
+factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`. The per-model work is
+cached with the mixture (:func:`prepare_epistemic_lower_bound`), so functional calls and the
+acquisitions share it.
 """
 
 from __future__ import annotations
@@ -385,7 +387,9 @@ def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEF
         hash(key)
     except TypeError:  # an index that is no sequence of integers, or a mixture not weak-referenceable
         return EpistemicLowerBound(mix, idx, alpha, eps)
-    stamp = tuple((t.data_ptr(), t._version, tuple(t.shape), t.dtype, t.device) for t in sources)
+    # inference tensors keep no version counter (they can only change inside inference mode)
+    stamp = tuple((t.data_ptr(), None if t.is_inference() else t._version, tuple(t.shape), t.dtype, t.device)
+                  for t in sources)
     cached = entries.get(key)
     if cached is None or cached[0] != stamp:
         cached = entries[key] = (stamp, EpistemicLowerBound(mix, idx, alpha, eps))
