@@ -206,14 +206,13 @@ def alg1_choice(mix) -> tuple[float, int]:
 
 def acquisitions(repeat: int) -> tuple[dict[str, float], str]:
     """Best wall times (s) of a fit and of Alg 1 / 2 / 3 choices on it, one new fit per repetition."""
-    from alg3_iteration import GOAL_SPACE, _NullExecutor, load_trajectories
+    from alg3_iteration import _NullExecutor, load_trajectories
     from torchpromp import active
     from torchpromp.basis import RBFBasis
     from torchpromp.promp import BayesianProMP
 
     trajs, source = load_trajectories(20, 0)
     basis = RBFBasis(n_basis=30, n_steps=trajs.shape[1])
-    grid = active.goal_grid(GOAL_SPACE, 10)
     times: dict[str, list[float]] = {k: [] for k in ("BGMM fit", "Alg 1 choice (prepare + maximise)",
                                                      "Alg 2 choice (prepare + maximise)",
                                                      "Alg 3 choice (proposals + EERs, refits included)")}
@@ -230,7 +229,7 @@ def acquisitions(repeat: int) -> tuple[dict[str, float], str]:
         model = BayesianProMP(basis, random_state=rep).fit(trajs)  # a new fit: nothing prepared
         modalities = [active.ImitationModality(_NullExecutor()), active.IntrinsicModality(_NullExecutor())]
         start = time.perf_counter()
-        active.choose_modality(modalities, model, torch.Generator().manual_seed(rep), goal_grid=grid)
+        active.choose_modality(modalities, model, torch.Generator().manual_seed(rep))  # the task's 10 × 10 EE grid
         times["Alg 3 choice (proposals + EERs, refits included)"].append(time.perf_counter() - start)
     return {k: min(v) for k, v in times.items()}, source
 
