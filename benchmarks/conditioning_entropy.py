@@ -165,18 +165,32 @@ def best_fresh(fn, mix, repeat: int) -> float:
     return min(once(lambda: fn(copy)) for copy in [fresh(mix) for _ in range(repeat)])
 
 
-def user_calls(mix, x, repeat: int) -> dict[str, float]:
-    """Wall times (s) of the functional bound as users call it, set-up included."""
+def current_call(m, x):
+    """The functional call users make."""
+    return epistemic_lower_bound(m, IDX, x, ALPHA)
+
+
+def previous_call(m, x):
+    """The functional call before the cache: a new bound per call, compressed at once."""
+    return EpistemicLowerBound(m, IDX, ALPHA, compress=True)(x)
+
+
+def user_calls(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
+    """Wall times (s) of the functional bound as users call it, set-up included: now and as the
+    previous functional call (prepared and compressed on every call), in the same run."""
     out = {}
     with torch.no_grad():
         for n in (10, 1_000, 10_000):
-            out[f"one call of {n:,}"] = best_fresh(lambda m, n=n: epistemic_lower_bound(m, IDX, x[:n]), mix, repeat)
-        out["five calls of 2,000"] = best_fresh(
-            lambda m: [epistemic_lower_bound(m, IDX, xb) for xb in x[:10_000].split(2_000)], mix, repeat)
+            out[f"one call of {n:,}"] = tuple(best_fresh(lambda m, n=n, f=f: f(m, x[:n]), mix, repeat)
+                                              for f in (current_call, previous_call))
+        out["five calls of 2,000"] = tuple(
+            best_fresh(lambda m, f=f: [f(m, xb) for xb in x[:10_000].split(2_000)], mix, repeat)
+            for f in (current_call, previous_call))
         prepared = fresh(mix)
-        epistemic_lower_bound(prepared, IDX, x[:10])
-        out["10 queries, prepared (cached)"] = best_time(lambda: epistemic_lower_bound(prepared, IDX, x[:10]),
-                                                         repeat=3, number="auto")
+        current_call(prepared, x[:10])
+        out["10 queries, prepared (cached)"] = (best_time(lambda: current_call(prepared, x[:10]), repeat=3,
+                                                          number="auto"),
+                                                best_time(lambda: previous_call(prepared, x[:10]), repeat=repeat))
     return out
 
 
@@ -292,11 +306,12 @@ def main() -> None:
 
     sizes = {"one call of 10": 10, "one call of 1,000": 1_000, "one call of 10,000": 10_000,
              "five calls of 2,000": 10_000, "10 queries, prepared (cached)": 10}
-    rows = [[name, call, t * 1e3, sizes[call] / t] + ([t_numpy / 10 * sizes[call] / t] if name == "general" else [""])
-            for name, c in calls.items() for call, t in c.items()]
+    rows = [[name, call, t * 1e3, sizes[call] / t, before * 1e3, before / t]
+            + ([t_numpy / 10 * sizes[call] / t] if name == "general" else [""])
+            for name, c in calls.items() for call, (t, before) in c.items()]
     numpy_rate = 10 / t_numpy
     sections.append(markdown_table(["model", "call (set-up included)", "wall time (ms)", "queries/s",
-                                    "× numpy loop"], rows))
+                                    "before: prepared per call (ms)", "speed-up", "× numpy loop"], rows))
     saving = (parts["10,000 queries, exact sums"] - parts["10,000 queries, compressed"]) / 10_000
     compress_cost = parts["set-up with compression"] - parts["set-up (no compression)"]
     break_even = compress_cost / saving if saving > 0 else math.inf
@@ -304,7 +319,7 @@ def main() -> None:
                                    [[k, v * 1e3] for k, v in parts.items()]))
     alg1_t, alg1_n = min(alg1)
     g = calls["general"]
-    five, ten = 10_000 / g["five calls of 2,000"], 10_000 / g["one call of 10,000"]
+    five, ten = 10_000 / g["five calls of 2,000"][0], 10_000 / g["one call of 10,000"][0]
     met = lambda ok: "met" if ok else "NOT met"  # noqa: E731
     text = [
         f"K = {K}, d = {D}, {len(IDX)} input dims (d_o = {D - len(IDX)}), α = {ALPHA}, cpu, {threads} thread(s); "
