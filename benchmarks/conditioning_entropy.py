@@ -311,7 +311,7 @@ def main() -> None:
             for name, c in calls.items() for call, (t, before) in c.items()]
     numpy_rate = 10 / t_numpy
     sections.append(markdown_table(["model", "call (set-up included)", "wall time (ms)", "queries/s",
-                                    "before: prepared per call (ms)", "speed-up", "× numpy loop"], rows))
+                                    "previous pattern: new bound + compression per call (ms)", "speed-up", "× numpy loop"], rows))
     saving = (parts["10,000 queries, exact sums"] - parts["10,000 queries, compressed"]) / 10_000
     compress_cost = parts["set-up with compression"] - parts["set-up (no compression)"]
     break_even = compress_cost / saving if saving > 0 else math.inf
@@ -327,6 +327,10 @@ def main() -> None:
         f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end (the machine is shared with "
         "other jobs: absolute times are inflated and noisy, ratios within a run compare).",
         "", sections[0], "",
+        "Previous pattern: what `epistemic_lower_bound` did before the cache, a new `EpistemicLowerBound` "
+        "per call compressed at construction (run with today's kernels and threads, in the same process); "
+        "the per-call set-up is what the cache removes from repeated calls.",
+        "",
         f"The general model's pair sums are compressed to {pairs.n_values} poles (validated to "
         f"{pairs.rational_error:.1g} relative; over 10,000 queries the compressed and exact sums agree to "
         f"{err_compressed:.1g} relative, the bound and the naive per-query path to {err_naive:.1g} over 10 "
