@@ -44,9 +44,9 @@ DEFAULT_EPS = DELTA_FLOOR
 BLOCK_ELEMENTS = 1_600_000
 #: With ``compress=None`` a bound compresses its pair sums to a few poles (``_pairs.RationalFit``)
 #: once it has been asked for this many queries in all (the call that crosses it included): the
-#: measured break-even on a general K = 5, d = 300 model with 2 inputs, one thread — compression
-#: ≈ 30 ms, then ≈ 2.3 µs instead of ≈ 13 µs per query (docs/design_choices.md).
-COMPRESS_AFTER = 3000
+#: measured break-even on a general K = 5, d = 300 model with 2 inputs, one quiet thread —
+#: compression ≈ 46 ms, then ≈ 2.7 µs instead of ≈ 12 µs per query: 4,700 (docs/design_choices.md).
+COMPRESS_AFTER = 5000
 
 
 def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
@@ -117,9 +117,9 @@ class EpistemicLowerBound:
     compress:
         Whether to compress each pair's two sums over ``G > 64`` distinct generalised eigenvalues
         (general scales, few inputs) to a few poles, validated to ``1e-12`` relative
-        (``_pairs.RationalFit``): a one-off cost (≈30 ms at K = 5, d = 300, one thread) that makes
+        (``_pairs.RationalFit``): a one-off cost (≈45 ms at K = 5, d = 300, one thread) that makes
         a query ≈5× cheaper. ``None`` (default): once the bound has been asked for
-        ``COMPRESS_AFTER`` queries in all (3,000, the measured break-even), the call that
+        ``COMPRESS_AFTER`` queries in all (5,000, the measured break-even), the call that
         crosses it included; ``True``: now; ``False``: never. Both paths agree to ~1e-12.
 
     Notes
