@@ -622,3 +622,29 @@ def test_functional_bound_rejects_bad_index_through_the_cache():
     for bad in ([7], [0, 0], "a"):
         with pytest.raises((ValueError, TypeError), match="idx"):
             E.epistemic_lower_bound(mix, bad, x)
+
+
+def test_fast_path_gradient_through_one_thread_regions_matches_naive_and_restores_threads(monkeypatch):
+    gen = torch.Generator().manual_seed(35)
+    mix = to_student_t_mixture(random_t_mixture(3, 7, gen))
+    x = (0.8 * torch.randn(5, 2, generator=gen, dtype=F64)).requires_grad_()
+    seen = []
+    original = E.epistemic.EpistemicLowerBound._block
+
+    def block(self, xt):
+        seen.append(torch.get_num_threads())
+        return original(self, xt)
+    monkeypatch.setattr(E.epistemic.EpistemicLowerBound, "_block", block)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        fast = E.EpistemicLowerBound(mix, [1, 4])(x)
+        first, = torch.autograd.grad(fast.sum(), x, retain_graph=True)
+        again, = torch.autograd.grad(fast.sum(), x)  # a retained graph runs the backward again
+        assert torch.get_num_threads() == 2 and seen == [1]
+    finally:
+        torch.set_num_threads(threads)
+    naive = E.naive_epistemic_lower_bound(mix, [1, 4], x)
+    expected, = torch.autograd.grad(naive.sum(), x)
+    torch.testing.assert_close(first, expected, rtol=1e-7, atol=1e-8)
+    torch.testing.assert_close(again, first, rtol=0, atol=0)

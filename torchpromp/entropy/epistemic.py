@@ -27,8 +27,7 @@ from .._threads import one_thread
 from .._validation import (as_float_tensor, as_index, check_finite, check_int, check_last_dim,
                            check_positive, complement_index)
 from ..distributions import DELTA_FLOOR
-from .._linalg import (exp_or_inf, half_logdet, log1p_ratio, scale_exponent,
-                                   schur_blocks)
+from .._linalg import exp_or_inf, half_logdet, log1p_ratio, scale_exponent, schur_blocks
 from ..distributions.student_t import student_t_log_density
 from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
@@ -343,11 +342,48 @@ class EpistemicLowerBound:
         flat = x.expand(*shape, self.d_query).reshape(-1, *self.batch_shape, self.d_query)
         if flat.shape[0] == 0:
             return torch.empty(shape, dtype=x.dtype, device=x.device)
-        # one thread: a block's ops are too small for parallel regions to pay on a busy machine
         with one_thread():
             self._count(flat.shape[0])
-            blocks = [self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)]
-            return torch.cat(blocks).reshape(shape)
+        if torch.is_grad_enabled() and flat.requires_grad:
+            return _OneThreadGradient.apply(flat, self._evaluate).reshape(shape)
+        return self._evaluate(flat).reshape(shape)
+
+    def _evaluate(self, flat: torch.Tensor) -> torch.Tensor:
+        """Bound at ``flat (N, *B, d_q)`` -> (N, *B), block by block on one thread (a block's ops
+        are too small for parallel regions to pay on a busy machine)."""
+        with one_thread():
+            return torch.cat([self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)])
+
+
+class _OneThreadGradient(torch.autograd.Function):
+    """``fn(x)`` whose backward pass runs on one intra-op thread, as its forward pass does.
+
+    The forward pass records ``fn``'s graph on a detached ``x`` and the backward pass
+    differentiates it inside :func:`~torchpromp._threads.one_thread` (the autograd engine would
+    run those small ops with the caller's threads). With ``create_graph`` (higher derivatives)
+    ``fn`` is recomputed from ``x`` itself, so the gradient stays differentiable.
+    """
+
+    @staticmethod
+    def forward(ctx, x, fn):
+        inner = x.detach().requires_grad_()
+        with torch.enable_grad():
+            out = fn(inner)
+        ctx.fn, ctx.inner, ctx.out = fn, inner, out
+        ctx.save_for_backward(x)
+        return out.detach()
+
+    @staticmethod
+    def backward(ctx, grad):
+        if torch.is_grad_enabled():  # create_graph: a differentiable recomputation from x
+            x, = ctx.saved_tensors
+            with torch.enable_grad():
+                out = ctx.fn(x)
+            return torch.autograd.grad(out, x, grad, create_graph=True, allow_unused=True,
+                                       materialize_grads=True)[0], None
+        with one_thread():  # retain_graph: a caller's retained outer graph can run this again
+            return torch.autograd.grad(ctx.out, ctx.inner, grad, retain_graph=True, allow_unused=True,
+                                       materialize_grads=True)[0], None
 
 
 #: Prepared bounds per mixture (weak keys: an entry goes with its mixture), then per
@@ -365,7 +401,7 @@ def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEF
     replaced or changed in place since (its storage or torch's version counter moved); a new or
     ``.to()``-moved mixture, another index set, ``alpha`` or ``eps`` gets its own entry. Every
     functional call and the acquisitions in :mod:`torchpromp.active` share these entries, so
-    the per-model set-up (≈0.1 s on a general K = 5, d = 300 model on one thread) and the pole
+    the per-model set-up (≈0.12–0.16 s on a general K = 5, d = 300 model, one thread) and the pole
     compression (after ``COMPRESS_AFTER`` queries in all) are paid once per model. A mixture that
     cannot be weakly referenced is prepared on every call.
 
@@ -382,9 +418,10 @@ def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEF
     """
     sources = _mixture_sources(mix)
     try:  # the index as given (validated when the bound is built): a hit costs no index checks
-        key = (tuple(idx.tolist() if isinstance(idx, torch.Tensor) else idx), check_alpha(alpha), _check_eps(eps))
-        entries = _PREPARED.setdefault(mix, {})
+        idx = tuple(idx.tolist() if isinstance(idx, torch.Tensor) else idx)
+        key = (idx, check_alpha(alpha), _check_eps(eps))
         hash(key)
+        entries = _PREPARED.setdefault(mix, {})
     except TypeError:  # an index that is no sequence of integers, or a mixture not weak-referenceable
         return EpistemicLowerBound(mix, idx, alpha, eps)
     # inference tensors keep no version counter (they can only change inside inference mode)
