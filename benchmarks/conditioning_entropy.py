@@ -248,11 +248,14 @@ def acquisitions(repeat: int) -> tuple[dict[str, float], str]:
     return {k: min(v) for k, v in times.items()}, source
 
 
-def busy_core_ratios(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
-    """Best one-call times (s) of 2,000 queries (set-up included) with 1 and 2 threads while a
-    busy-loop process holds a core, with the bound's single-thread regions and without them."""
+def busy_core_ratios(mix, x, repeat: int) -> dict[tuple[str, str], tuple[float, float]]:
+    """Best times (s) of a one-shot call of 2,000 queries and of an Alg 1 choice (gradients),
+    set-up included, with 1 and 2 threads while a busy-loop process holds a core, with the
+    bound's single-thread regions and without them."""
     from torchpromp.entropy import _pairs, epistemic
     regions = epistemic.one_thread
+    work = {"one call of 2,000": lambda m: epistemic_lower_bound(m, IDX, x[:2_000]).detach(),
+            "Alg 1 choice": alg1_choice}
     out = {}
     busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     saved = torch.get_num_threads()
@@ -260,13 +263,13 @@ def busy_core_ratios(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
         time.sleep(0.5)
         for label, ctx in (("single-thread regions", regions), ("without them (before)", contextlib.nullcontext)):
             epistemic.one_thread = _pairs.one_thread = ctx
-            best = {1: math.inf, 2: math.inf}
-            for _ in range(repeat):
-                for n in (1, 2):
-                    torch.set_num_threads(n)
-                    with torch.no_grad():
-                        best[n] = min(best[n], best_fresh(lambda m: epistemic_lower_bound(m, IDX, x[:2_000]), mix, 1))
-            out[label] = (best[1], best[2])
+            for name, fn in work.items():
+                best = {1: math.inf, 2: math.inf}
+                for _ in range(repeat):
+                    for n in (1, 2):
+                        torch.set_num_threads(n)
+                        best[n] = min(best[n], best_fresh(fn, mix, 1))
+                out[label, name] = (best[1], best[2])
     finally:
         epistemic.one_thread = _pairs.one_thread = regions
         torch.set_num_threads(saved)
@@ -353,13 +356,13 @@ def main() -> None:
                  f"{max(1, repeat - 1)}, a new fit each):", "",
                  markdown_table(["step", "wall time (ms)"], [[k, v * 1e3] for k, v in acq.items()])]
     if ratios:
-        rows = [[label, t1 * 1e3, t2 * 1e3, t2 / t1] for label, (t1, t2) in ratios.items()]
-        text += ["", "One call of 2,000 queries on a new general mixture (set-up included) while a busy-loop "
+        rows = [[label, name, t1 * 1e3, t2 * 1e3, t2 / t1] for (label, name), (t1, t2) in ratios.items()]
+        worst = max(t2 / t1 for (label, _), (t1, t2) in ratios.items() if label == "single-thread regions")
+        text += ["", "On a new general mixture (set-up included), one thread against two while a busy-loop "
                  "process started by this script holds one core, best of "
-                 f"{repeat} (the other jobs on the machine load it too):", "",
-                 markdown_table(["bound", "1 thread (ms)", "2 threads (ms)", "2 / 1"], rows), "",
-                 f"Target two threads ≤ 1.5× one with a core busy: "
-                 f"{met(ratios['single-thread regions'][1] <= 1.5 * ratios['single-thread regions'][0])}."]
+                 f"{repeat} (the other jobs on the machine load it too); the Alg 1 choice differentiates the bound:", "",
+                 markdown_table(["bound", "call", "1 thread (ms)", "2 threads (ms)", "2 / 1"], rows), "",
+                 f"Target two threads ≤ 1.5× one with a core busy: {met(worst <= 1.5)} (worst {worst:.2f}×)."]
     text += ["", f"numpy loop (per query, gmr / pbdlib style) on the general model: {numpy_rate:.3g} queries/s. "
              f"Benchmark wall time {time.perf_counter() - start:.0f} s."]
     name = "conditioning_entropy" if threads == 1 else f"conditioning_entropy_threads{threads}"

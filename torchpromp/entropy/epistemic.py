@@ -123,7 +123,7 @@ class EpistemicLowerBound:
 
     Notes
     -----
-    Set-up, queries and the pair sums' backward pass run on one intra-op thread (their parallel
+    Set-up, queries and their backward pass run on one intra-op thread (their parallel
     regions are too small to pay and stall where another process holds a core; see
     docs/design_choices.md, 'Threads'). Build a bound per model through
     :func:`prepare_epistemic_lower_bound` to share it with the functional calls.
