@@ -165,18 +165,32 @@ def best_fresh(fn, mix, repeat: int) -> float:
     return min(once(lambda: fn(copy)) for copy in [fresh(mix) for _ in range(repeat)])
 
 
-def user_calls(mix, x, repeat: int) -> dict[str, float]:
-    """Wall times (s) of the functional bound as users call it, set-up included."""
+def current_call(m, x):
+    """The functional call users make."""
+    return epistemic_lower_bound(m, IDX, x, ALPHA)
+
+
+def previous_call(m, x):
+    """The functional call before the cache: a new bound per call, compressed at once."""
+    return EpistemicLowerBound(m, IDX, ALPHA, compress=True)(x)
+
+
+def user_calls(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
+    """Wall times (s) of the functional bound as users call it, set-up included: now and as the
+    previous functional call (prepared and compressed on every call), in the same run."""
     out = {}
     with torch.no_grad():
         for n in (10, 1_000, 10_000):
-            out[f"one call of {n:,}"] = best_fresh(lambda m, n=n: epistemic_lower_bound(m, IDX, x[:n]), mix, repeat)
-        out["five calls of 2,000"] = best_fresh(
-            lambda m: [epistemic_lower_bound(m, IDX, xb) for xb in x[:10_000].split(2_000)], mix, repeat)
+            out[f"one call of {n:,}"] = tuple(best_fresh(lambda m, n=n, f=f: f(m, x[:n]), mix, repeat)
+                                              for f in (current_call, previous_call))
+        out["five calls of 2,000"] = tuple(
+            best_fresh(lambda m, f=f: [f(m, xb) for xb in x[:10_000].split(2_000)], mix, repeat)
+            for f in (current_call, previous_call))
         prepared = fresh(mix)
-        epistemic_lower_bound(prepared, IDX, x[:10])
-        out["10 queries, prepared (cached)"] = best_time(lambda: epistemic_lower_bound(prepared, IDX, x[:10]),
-                                                         repeat=3, number="auto")
+        current_call(prepared, x[:10])
+        out["10 queries, prepared (cached)"] = (best_time(lambda: current_call(prepared, x[:10]), repeat=3,
+                                                          number="auto"),
+                                                best_time(lambda: previous_call(prepared, x[:10]), repeat=repeat))
     return out
 
 
@@ -206,14 +220,13 @@ def alg1_choice(mix) -> tuple[float, int]:
 
 def acquisitions(repeat: int) -> tuple[dict[str, float], str]:
     """Best wall times (s) of a fit and of Alg 1 / 2 / 3 choices on it, one new fit per repetition."""
-    from alg3_iteration import GOAL_SPACE, _NullExecutor, load_trajectories
+    from alg3_iteration import _NullExecutor, load_trajectories
     from torchpromp import active
     from torchpromp.basis import RBFBasis
     from torchpromp.promp import BayesianProMP
 
     trajs, source = load_trajectories(20, 0)
     basis = RBFBasis(n_basis=30, n_steps=trajs.shape[1])
-    grid = active.goal_grid(GOAL_SPACE, 10)
     times: dict[str, list[float]] = {k: [] for k in ("BGMM fit", "Alg 1 choice (prepare + maximise)",
                                                      "Alg 2 choice (prepare + maximise)",
                                                      "Alg 3 choice (proposals + EERs, refits included)")}
@@ -230,16 +243,19 @@ def acquisitions(repeat: int) -> tuple[dict[str, float], str]:
         model = BayesianProMP(basis, random_state=rep).fit(trajs)  # a new fit: nothing prepared
         modalities = [active.ImitationModality(_NullExecutor()), active.IntrinsicModality(_NullExecutor())]
         start = time.perf_counter()
-        active.choose_modality(modalities, model, torch.Generator().manual_seed(rep), goal_grid=grid)
+        active.choose_modality(modalities, model, torch.Generator().manual_seed(rep))  # the task's 10 × 10 EE grid
         times["Alg 3 choice (proposals + EERs, refits included)"].append(time.perf_counter() - start)
     return {k: min(v) for k, v in times.items()}, source
 
 
-def busy_core_ratios(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
-    """Best one-call times (s) of 2,000 queries (set-up included) with 1 and 2 threads while a
-    busy-loop process holds a core, with the bound's single-thread regions and without them."""
+def busy_core_ratios(mix, x, repeat: int) -> dict[tuple[str, str], tuple[float, float]]:
+    """Best times (s) of a one-shot call of 2,000 queries and of an Alg 1 choice (gradients),
+    set-up included, with 1 and 2 threads while a busy-loop process holds a core, with the
+    bound's single-thread regions and without them."""
     from torchpromp.entropy import _pairs, epistemic
     regions = epistemic.one_thread
+    work = {"one call of 2,000": lambda m: epistemic_lower_bound(m, IDX, x[:2_000]).detach(),
+            "Alg 1 choice": alg1_choice}
     out = {}
     busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     saved = torch.get_num_threads()
@@ -247,13 +263,13 @@ def busy_core_ratios(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
         time.sleep(0.5)
         for label, ctx in (("single-thread regions", regions), ("without them (before)", contextlib.nullcontext)):
             epistemic.one_thread = _pairs.one_thread = ctx
-            best = {1: math.inf, 2: math.inf}
-            for _ in range(repeat):
-                for n in (1, 2):
-                    torch.set_num_threads(n)
-                    with torch.no_grad():
-                        best[n] = min(best[n], best_fresh(lambda m: epistemic_lower_bound(m, IDX, x[:2_000]), mix, 1))
-            out[label] = (best[1], best[2])
+            for name, fn in work.items():
+                best = {1: math.inf, 2: math.inf}
+                for _ in range(repeat):
+                    for n in (1, 2):
+                        torch.set_num_threads(n)
+                        best[n] = min(best[n], best_fresh(fn, mix, 1))
+                out[label, name] = (best[1], best[2])
     finally:
         epistemic.one_thread = _pairs.one_thread = regions
         torch.set_num_threads(saved)
@@ -293,11 +309,12 @@ def main() -> None:
 
     sizes = {"one call of 10": 10, "one call of 1,000": 1_000, "one call of 10,000": 10_000,
              "five calls of 2,000": 10_000, "10 queries, prepared (cached)": 10}
-    rows = [[name, call, t * 1e3, sizes[call] / t] + ([t_numpy / 10 * sizes[call] / t] if name == "general" else [""])
-            for name, c in calls.items() for call, t in c.items()]
+    rows = [[name, call, t * 1e3, sizes[call] / t, before * 1e3, before / t]
+            + ([t_numpy / 10 * sizes[call] / t] if name == "general" else [""])
+            for name, c in calls.items() for call, (t, before) in c.items()]
     numpy_rate = 10 / t_numpy
     sections.append(markdown_table(["model", "call (set-up included)", "wall time (ms)", "queries/s",
-                                    "× numpy loop"], rows))
+                                    "previous pattern: new bound + compression per call (ms)", "speed-up", "× numpy loop"], rows))
     saving = (parts["10,000 queries, exact sums"] - parts["10,000 queries, compressed"]) / 10_000
     compress_cost = parts["set-up with compression"] - parts["set-up (no compression)"]
     break_even = compress_cost / saving if saving > 0 else math.inf
@@ -305,7 +322,7 @@ def main() -> None:
                                    [[k, v * 1e3] for k, v in parts.items()]))
     alg1_t, alg1_n = min(alg1)
     g = calls["general"]
-    five, ten = 10_000 / g["five calls of 2,000"], 10_000 / g["one call of 10,000"]
+    five, ten = 10_000 / g["five calls of 2,000"][0], 10_000 / g["one call of 10,000"][0]
     met = lambda ok: "met" if ok else "NOT met"  # noqa: E731
     text = [
         f"K = {K}, d = {D}, {len(IDX)} input dims (d_o = {D - len(IDX)}), α = {ALPHA}, cpu, {threads} thread(s); "
@@ -313,6 +330,10 @@ def main() -> None:
         f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end (the machine is shared with "
         "other jobs: absolute times are inflated and noisy, ratios within a run compare).",
         "", sections[0], "",
+        "Previous pattern: what `epistemic_lower_bound` did before the cache, a new `EpistemicLowerBound` "
+        "per call compressed at construction (run with today's kernels and threads, in the same process); "
+        "the per-call set-up is what the cache removes from repeated calls.",
+        "",
         f"The general model's pair sums are compressed to {pairs.n_values} poles (validated to "
         f"{pairs.rational_error:.1g} relative; over 10,000 queries the compressed and exact sums agree to "
         f"{err_compressed:.1g} relative, the bound and the naive per-query path to {err_naive:.1g} over 10 "
@@ -335,13 +356,13 @@ def main() -> None:
                  f"{max(1, repeat - 1)}, a new fit each):", "",
                  markdown_table(["step", "wall time (ms)"], [[k, v * 1e3] for k, v in acq.items()])]
     if ratios:
-        rows = [[label, t1 * 1e3, t2 * 1e3, t2 / t1] for label, (t1, t2) in ratios.items()]
-        text += ["", "One call of 2,000 queries on a new general mixture (set-up included) while a busy-loop "
+        rows = [[label, name, t1 * 1e3, t2 * 1e3, t2 / t1] for (label, name), (t1, t2) in ratios.items()]
+        worst = max(t2 / t1 for (label, _), (t1, t2) in ratios.items() if label == "single-thread regions")
+        text += ["", "On a new general mixture (set-up included), one thread against two while a busy-loop "
                  "process started by this script holds one core, best of "
-                 f"{repeat} (the other jobs on the machine load it too):", "",
-                 markdown_table(["bound", "1 thread (ms)", "2 threads (ms)", "2 / 1"], rows), "",
-                 f"Target two threads ≤ 1.5× one with a core busy: "
-                 f"{met(ratios['single-thread regions'][1] <= 1.5 * ratios['single-thread regions'][0])}."]
+                 f"{repeat} (the other jobs on the machine load it too); the Alg 1 choice differentiates the bound:", "",
+                 markdown_table(["bound", "call", "1 thread (ms)", "2 threads (ms)", "2 / 1"], rows), "",
+                 f"Target two threads ≤ 1.5× one with a core busy: {met(worst <= 1.5)} (worst {worst:.2f}×)."]
     text += ["", f"numpy loop (per query, gmr / pbdlib style) on the general model: {numpy_rate:.3g} queries/s. "
              f"Benchmark wall time {time.perf_counter() - start:.0f} s."]
     name = "conditioning_entropy" if threads == 1 else f"conditioning_entropy_threads{threads}"

@@ -9,7 +9,9 @@ The moment-matched epistemic part is ``N(μ_k(x), a_k(x) C_k)`` with
 ``C_j v = λ C_i v`` (computed once) turns ``(1−α) a_i C_i + α a_j C_j`` into a diagonal matrix in a
 fixed basis, so the Chernoff term of each pair costs O(d_o) per query after the mean map, and the
 whole bound O(K² d_o) per query (for few inputs; O(K² d_o d_i) otherwise) with no per-query
-factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`.
+factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`. The per-model work is
+cached with the mixture (:func:`prepare_epistemic_lower_bound`), so functional calls and the
+acquisitions share it.
 """
 
 from __future__ import annotations
@@ -25,8 +27,7 @@ from .._threads import one_thread
 from .._validation import (as_float_tensor, as_index, check_finite, check_int, check_last_dim,
                            check_positive, complement_index)
 from ..distributions import DELTA_FLOOR
-from .._linalg import (exp_or_inf, half_logdet, log1p_ratio, scale_exponent,
-                                   schur_blocks)
+from .._linalg import exp_or_inf, half_logdet, log1p_ratio, scale_exponent, schur_blocks
 from ..distributions.student_t import student_t_log_density
 from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
@@ -42,9 +43,9 @@ DEFAULT_EPS = DELTA_FLOOR
 BLOCK_ELEMENTS = 1_600_000
 #: With ``compress=None`` a bound compresses its pair sums to a few poles (``_pairs.RationalFit``)
 #: once it has been asked for this many queries in all (the call that crosses it included): the
-#: measured break-even on a general K = 5, d = 300 model with 2 inputs, one thread — compression
-#: ≈ 30 ms, then ≈ 2.3 µs instead of ≈ 13 µs per query (docs/design_choices.md).
-COMPRESS_AFTER = 3000
+#: measured break-even on a general K = 5, d = 300 model with 2 inputs, one quiet thread —
+#: compression ≈ 46 ms, then ≈ 2.7 µs instead of ≈ 12 µs per query: 4,700 (docs/design_choices.md).
+COMPRESS_AFTER = 5000
 
 
 def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
@@ -115,14 +116,14 @@ class EpistemicLowerBound:
     compress:
         Whether to compress each pair's two sums over ``G > 64`` distinct generalised eigenvalues
         (general scales, few inputs) to a few poles, validated to ``1e-12`` relative
-        (``_pairs.RationalFit``): a one-off cost (≈30 ms at K = 5, d = 300, one thread) that makes
+        (``_pairs.RationalFit``): a one-off cost (≈45 ms at K = 5, d = 300, one thread) that makes
         a query ≈5× cheaper. ``None`` (default): once the bound has been asked for
-        ``COMPRESS_AFTER`` queries in all (3,000, the measured break-even), the call that
+        ``COMPRESS_AFTER`` queries in all (5,000, the measured break-even), the call that
         crosses it included; ``True``: now; ``False``: never. Both paths agree to ~1e-12.
 
     Notes
     -----
-    Set-up, queries and the pair sums' backward pass run on one intra-op thread (their parallel
+    Set-up, queries and their backward pass run on one intra-op thread (their parallel
     regions are too small to pay and stall where another process holds a core; see
     docs/design_choices.md, 'Threads'). Build a bound per model through
     :func:`prepare_epistemic_lower_bound` to share it with the functional calls.
@@ -341,11 +342,48 @@ class EpistemicLowerBound:
         flat = x.expand(*shape, self.d_query).reshape(-1, *self.batch_shape, self.d_query)
         if flat.shape[0] == 0:
             return torch.empty(shape, dtype=x.dtype, device=x.device)
-        # one thread: a block's ops are too small for parallel regions to pay on a busy machine
         with one_thread():
             self._count(flat.shape[0])
-            blocks = [self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)]
-            return torch.cat(blocks).reshape(shape)
+        if torch.is_grad_enabled() and flat.requires_grad:
+            return _OneThreadGradient.apply(flat, self._evaluate).reshape(shape)
+        return self._evaluate(flat).reshape(shape)
+
+    def _evaluate(self, flat: torch.Tensor) -> torch.Tensor:
+        """Bound at ``flat (N, *B, d_q)`` -> (N, *B), block by block on one thread (a block's ops
+        are too small for parallel regions to pay on a busy machine)."""
+        with one_thread():
+            return torch.cat([self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)])
+
+
+class _OneThreadGradient(torch.autograd.Function):
+    """``fn(x)`` whose backward pass runs on one intra-op thread, as its forward pass does.
+
+    The forward pass records ``fn``'s graph on a detached ``x`` and the backward pass
+    differentiates it inside :func:`~torchpromp._threads.one_thread` (the autograd engine would
+    run those small ops with the caller's threads). With ``create_graph`` (higher derivatives)
+    ``fn`` is recomputed from ``x`` itself, so the gradient stays differentiable.
+    """
+
+    @staticmethod
+    def forward(ctx, x, fn):
+        inner = x.detach().requires_grad_()
+        with torch.enable_grad():
+            out = fn(inner)
+        ctx.fn, ctx.inner, ctx.out = fn, inner, out
+        ctx.save_for_backward(x)
+        return out.detach()
+
+    @staticmethod
+    def backward(ctx, grad):
+        if torch.is_grad_enabled():  # create_graph: a differentiable recomputation from x
+            x, = ctx.saved_tensors
+            with torch.enable_grad():
+                out = ctx.fn(x)
+            return torch.autograd.grad(out, x, grad, create_graph=True, allow_unused=True,
+                                       materialize_grads=True)[0], None
+        with one_thread():  # retain_graph: a caller's retained outer graph can run this again
+            return torch.autograd.grad(ctx.out, ctx.inner, grad, retain_graph=True, allow_unused=True,
+                                       materialize_grads=True)[0], None
 
 
 #: Prepared bounds per mixture (weak keys: an entry goes with its mixture), then per
@@ -363,7 +401,7 @@ def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEF
     replaced or changed in place since (its storage or torch's version counter moved); a new or
     ``.to()``-moved mixture, another index set, ``alpha`` or ``eps`` gets its own entry. Every
     functional call and the acquisitions in :mod:`torchpromp.active` share these entries, so
-    the per-model set-up (≈0.1 s on a general K = 5, d = 300 model on one thread) and the pole
+    the per-model set-up (≈0.12–0.16 s on a general K = 5, d = 300 model, one thread) and the pole
     compression (after ``COMPRESS_AFTER`` queries in all) are paid once per model. A mixture that
     cannot be weakly referenced is prepared on every call.
 
@@ -380,12 +418,15 @@ def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEF
     """
     sources = _mixture_sources(mix)
     try:  # the index as given (validated when the bound is built): a hit costs no index checks
-        key = (tuple(idx.tolist() if isinstance(idx, torch.Tensor) else idx), check_alpha(alpha), _check_eps(eps))
-        entries = _PREPARED.setdefault(mix, {})
+        idx = tuple(idx.tolist() if isinstance(idx, torch.Tensor) else idx)
+        key = (idx, check_alpha(alpha), _check_eps(eps))
         hash(key)
+        entries = _PREPARED.setdefault(mix, {})
     except TypeError:  # an index that is no sequence of integers, or a mixture not weak-referenceable
         return EpistemicLowerBound(mix, idx, alpha, eps)
-    stamp = tuple((t.data_ptr(), t._version, tuple(t.shape), t.dtype, t.device) for t in sources)
+    # inference tensors keep no version counter (they can only change inside inference mode)
+    stamp = tuple((t.data_ptr(), None if t.is_inference() else t._version, tuple(t.shape), t.dtype, t.device)
+                  for t in sources)
     cached = entries.get(key)
     if cached is None or cached[0] != stamp:
         cached = entries[key] = (stamp, EpistemicLowerBound(mix, idx, alpha, eps))
