@@ -148,7 +148,7 @@ def user_file(tmp_path, monkeypatch):
 
 def test_a_task_in_the_users_own_file_runs_from_the_command_line(user_file):
     assert "my_file" not in sys.modules and str(user_file) not in sys.path  # found as python -m finds it
-    args = ["run", "--task", "my_file:make_task", "--strategy", "il_random", "--reps", "2",
+    args = ["run", "--task", "my_file:make_task", "--strategies", "il_random", "--reps", "2",
             "--iterations", "1", "--out", "results"]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
