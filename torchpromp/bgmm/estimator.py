@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import numbers
 import warnings
+from dataclasses import dataclass
 from numbers import Integral, Real
 from typing import Any, ClassVar
 
@@ -83,14 +84,71 @@ def _check_raw(X: Any) -> None:
                          "hold B >= 1 data sets")
 
 
-def _select(params: dict, idx: torch.Tensor) -> dict:
-    return {k: (None if v is None else v[idx]) for k, v in params.items()}
+def _select(entries: dict, idx: torch.Tensor) -> dict:
+    """The data sets ``idx`` of a dict of fitted parameters or priors: every entry indexed along
+    its batch axis but ``None`` and Python numbers (priors shared by the batch)."""
+    return {
+        k: (v if v is None or isinstance(v, numbers.Real) else v[idx]) for k, v in entries.items()
+    }
 
 
 def _scatter(target: dict, idx: torch.Tensor, source: dict) -> None:
     for k, v in source.items():
         if v is not None:
             target[k][idx] = v
+
+
+@dataclass
+class _Run:
+    """A VB-EM run over a batch of ``B`` data sets: its parameters and, on the CPU, its lower
+    bounds ``(B,)``, iteration counts, convergence flags and bound histories."""
+
+    params: dict | None
+    lower_bound: torch.Tensor
+    n_iter: torch.Tensor
+    converged: torch.Tensor
+    history: list[list[float]]
+
+    @classmethod
+    def start(cls, params: dict | None, lower_bound: torch.Tensor) -> _Run:
+        """A run from ``params`` with bounds ``lower_bound`` and no iterations yet."""
+        B = lower_bound.shape[0]
+        return cls(
+            params,
+            lower_bound,
+            torch.zeros(B, dtype=torch.long),
+            torch.zeros(B, dtype=torch.bool),
+            [[] for _ in range(B)],
+        )
+
+    def record(
+        self, active: torch.Tensor, params: dict, lower_bound: torch.Tensor, it: int, tol: float
+    ) -> None:
+        """Iteration ``it`` of the data sets ``active``: their new ``params`` and ``lower_bound``;
+        those whose bound changed by less than ``tol`` have converged."""
+        change = lower_bound - self.lower_bound[active]
+        if active.numel() == self.lower_bound.shape[0]:
+            self.params = params
+        else:
+            _scatter(self.params, active, params)
+        self.lower_bound[active] = lower_bound
+        self.n_iter[active] = it
+        for j, b in enumerate(active.tolist()):
+            self.history[b].append(float(lower_bound[j]))
+        self.converged[active] = change.abs() < tol
+
+    def keep_better(self, other: _Run) -> None:
+        """Take ``other``'s fit for each data set where its bound is larger (or ours infinite)."""
+        better = (other.lower_bound > self.lower_bound) | torch.isinf(self.lower_bound)
+        if self.params is None:
+            self.params = other.params
+        else:
+            chosen = better.nonzero().flatten()
+            _scatter(self.params, chosen, _select(other.params, chosen))
+        self.lower_bound = torch.where(better, other.lower_bound, self.lower_bound)
+        self.n_iter = torch.where(better, other.n_iter, self.n_iter)
+        self.converged = torch.where(better, other.converged, self.converged)
+        self.history = [h if bool(better[b]) else self.history[b] for b, h in enumerate(other.history)]
 
 
 class BayesianGMM(DensityMixin, BaseEstimator):
@@ -427,99 +485,90 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     ) -> torch.Tensor | np.ndarray:
         """Fit and return the labels ``(N,)`` / ``(B, N)`` of the training data (final E-step)."""
         Xb, numpy = self._fit(X, init_resp)
-        return self._output(self._unbatch(vb.e_step(Xb, self._params, self._dp).argmax(-1)), numpy)
+        return self._output(self._unbatch(self._e_step(Xb, self._params).argmax(-1)), numpy)
 
     def _fit(self, X: Any, init_resp: Any) -> tuple[torch.Tensor, bool]:
+        """The template of a fit, as scikit-learn's ``BaseMixture.fit``; returns ``(Xb, numpy)``.
+
+        Checks and priors (:meth:`_priors`), then per initialisation a start — :meth:`_initialize`
+        from initial responsibilities, or the previous fit (warm start) — and VB-EM
+        (:meth:`_run_em`: :meth:`_e_step`, :meth:`_m_step`, :meth:`_compute_lower_bound`); each data
+        set keeps the run with the largest lower bound.
+        """
         self._check_hyperparameters()
+        X, numpy = self._check_fit_data(X)
+        batched = X.dim() == 3
+        Xb = X if batched else X[None]
+        B, N, d = Xb.shape
+        priors = self._priors(Xb)
+        low_rank = priors["covariance"].dim() == 1 and N + 1 <= _LOW_RANK_RATIO * d
+        warm = self._check_warm_start(X)
+        resp0 = (
+            None
+            if init_resp is None
+            else self._check_init_resp(init_resp, B, N, batched, Xb.device)
+        )
+        rngs = random_states(self.random_state, B)
+        best = _Run.start(None, torch.full((B,), -math.inf, dtype=Xb.dtype))
+        for init in range(1 if warm or resp0 is not None else self.n_init):
+            if self.verbose:
+                print(f"Initialization {init}")
+            if warm:
+                params, lb = self._warm_start_params(), self._lower_bound.clone()
+            else:
+                resp = resp0 if resp0 is not None else self._initial_resp(Xb, rngs)
+                params = self._initialize(Xb, resp, priors, low_rank)
+                lb = torch.full((B,), -math.inf, dtype=Xb.dtype)
+            best.keep_better(self._run_em(Xb, params, priors, lb, low_rank))
+        if self.max_iter > 0 and not bool(best.converged.all()):
+            warnings.warn(
+                "Best performing initialization did not converge. Try different init parameters, "
+                "or increase max_iter, tol, or check for degenerate data.",
+                ConvergenceWarning,
+            )
+        best.params["mean_prior_"] = priors["mean"].clone()
+        if priors["covariance"].dim() == 3:
+            best.params["covariance_prior_"] = priors["covariance"].clone()
+        self._set_fitted(
+            best.params, priors, batched, best.lower_bound, best.n_iter, best.converged,
+            best.history, N,
+        )
+        self._numpy_io = numpy
+        return Xb, numpy
+
+    def _check_fit_data(self, X: Any) -> tuple[torch.Tensor, bool]:
+        """Training data ``(N, d)`` or ``(B, N, d)`` as a finite tensor, with ``N >= 2``,
+        ``N >= n_components`` and ``d >= 1``, and whether it came as numpy."""
         X, numpy = self._input(X, reset=True)
         if X.dim() not in (2, 3):
             raise ValueError(f"X must have shape (N, d) or (B, N, d); got shape {tuple(X.shape)}")
         check_finite(X, "X")
-        batched = X.dim() == 3
-        Xb = X if batched else X[None]
-        B, N, d = Xb.shape
-        K = self.n_components
+        N, d, K = X.shape[-2], X.shape[-1], self.n_components
         if N < 2:
             raise ValueError(f"X must hold at least 2 samples (axis -2); got n_samples = {N}")
         if d < 1:
             raise ValueError(f"X must have at least 1 feature; got shape {tuple(X.shape)}")
         if N < K:
             raise ValueError(f"n_components = {K} must be <= the number of samples n_samples = {N}")
-        priors = self._priors(Xb)
-        low_rank = priors["covariance"].dim() == 1 and N + 1 <= _LOW_RANK_RATIO * d
-        do_init = not (self.warm_start and hasattr(self, "_params"))
-        if not do_init and (
+        return X, numpy
+
+    def _check_warm_start(self, X: torch.Tensor) -> bool:
+        """Whether this fit starts from the previous one (``warm_start`` and fitted), which needs
+        ``X`` of its batch size and dimension."""
+        if not (self.warm_start and hasattr(self, "_params")):
+            return False
+        batched = X.dim() == 3
+        means = self._params["means_"]
+        if (
             self._batched != batched
-            or self._params["means_"].shape[0] != B
-            or self._params["means_"].shape[-1] != d
+            or means.shape[0] != (X.shape[0] if batched else 1)
+            or means.shape[-1] != X.shape[-1]
         ):
             raise ValueError(
                 "warm_start needs data of the same batch size and dimension as the previous fit; "
                 f"previous means_ {tuple(self.means_.shape)}, got X {tuple(X.shape)}"
             )
-        resp0 = (
-            None
-            if init_resp is None
-            else self._check_init_resp(init_resp, B, N, batched, Xb.device)
-        )
-        n_init = self.n_init if do_init and resp0 is None else 1
-        rngs = random_states(self.random_state, B)
-        opts = {"dtype": Xb.dtype, "device": Xb.device}
-
-        best: dict | None = None
-        best_lb = torch.full((B,), -math.inf, dtype=Xb.dtype)  # bookkeeping lives on the CPU
-        best_iter = torch.zeros(B, dtype=torch.long)
-        best_conv = torch.zeros(B, dtype=torch.bool)
-        best_hist: list[list[float]] = [[] for _ in range(B)]
-        for init in range(n_init):
-            if self.verbose:
-                print(f"Initialization {init}")
-            if do_init:
-                resp = (
-                    resp0
-                    if resp0 is not None
-                    else torch.as_tensor(
-                        np.stack(
-                            [
-                                initial_resp(Xb[b].cpu().numpy(), K, self.init_params, rngs[b])
-                                for b in range(B)
-                            ]
-                        ),
-                        **opts,
-                    )
-                )
-                params = vb.m_step(Xb, resp, priors, self._dp, low_rank)
-                lb = torch.full((B,), -math.inf, dtype=Xb.dtype)
-            else:
-                params = {
-                    k: None if v is None else v.clone()
-                    for k, v in self._params.items()
-                    if k not in _PRIOR_KEYS
-                }
-                lb = self._lower_bound.clone()
-            params, lb, n_iter, conv, hist = self._run_em(Xb, params, priors, lb, low_rank)
-            better = (lb > best_lb) | torch.isinf(best_lb)
-            if best is None:
-                best = params
-            else:
-                chosen = better.nonzero().flatten()
-                _scatter(best, chosen, _select(params, chosen))
-            best_lb = torch.where(better, lb, best_lb)
-            best_iter = torch.where(better, n_iter, best_iter)
-            best_conv = torch.where(better, conv, best_conv)
-            best_hist = [h if bool(better[b]) else best_hist[b] for b, h in enumerate(hist)]
-        if self.max_iter > 0 and not bool(best_conv.all()):
-            warnings.warn(
-                "Best performing initialization did not converge. Try different init parameters, "
-                "or increase max_iter, tol, or check for degenerate data.",
-                ConvergenceWarning,
-            )
-        best["mean_prior_"] = priors["mean"].clone()
-        if priors["covariance"].dim() == 3:
-            best["covariance_prior_"] = priors["covariance"].clone()
-        self._set_fitted(best, priors, batched, best_lb, best_iter, best_conv, best_hist, N)
-        self._numpy_io = numpy
-        return Xb, numpy
+        return True
 
     def _check_init_resp(
         self, init_resp: Any, B: int, N: int, batched: bool, device: torch.device
@@ -533,43 +582,73 @@ class BayesianGMM(DensityMixin, BaseEstimator):
             raise ValueError("init_resp must be non-negative with rows summing to one")
         return resp if batched else resp[None]
 
+    # ------------------------------------------------------------------ the hooks of a fit
+    def _initial_resp(
+        self, X: torch.Tensor, rngs: list[np.random.RandomState]
+    ) -> torch.Tensor:
+        """Initial responsibilities ``r_nk`` ``(B, N, K)`` of ``X (B, N, d)`` by ``init_params``,
+        drawn as sklearn's ``_initialize_parameters`` with one ``RandomState`` a data set."""
+        K = self.n_components
+        return torch.as_tensor(
+            np.stack(
+                [initial_resp(X[b].cpu().numpy(), K, self.init_params, rngs[b])
+                 for b in range(X.shape[0])]
+            ),
+            dtype=X.dtype,
+            device=X.device,
+        )
+
+    def _initialize(
+        self, X: torch.Tensor, resp: torch.Tensor, priors: dict, low_rank: bool
+    ) -> dict:
+        """The first variational posterior: an M-step (Bishop 10.51–10.63) from the initial
+        responsibilities ``resp (B, N, K)``, as sklearn's ``_initialize``."""
+        return vb.m_step(X, resp, priors, self._dp, low_rank)
+
+    def _warm_start_params(self) -> dict:
+        """A copy of the previous fit's variational parameters (the stored priors left out)."""
+        return {
+            k: None if v is None else v.clone()
+            for k, v in self._params.items()
+            if k not in _PRIOR_KEYS
+        }
+
+    def _e_step(self, X: torch.Tensor, params: dict) -> torch.Tensor:
+        """Log responsibilities ``log r_nk`` ``(B, N, K)``: ``log ρ_nk`` (Bishop 10.46, with
+        10.64–10.66) normalised over ``k`` (10.49)."""
+        return vb.e_step(X, params, self._dp)
+
+    def _m_step(
+        self, X: torch.Tensor, log_resp: torch.Tensor, priors: dict, low_rank: bool
+    ) -> dict:
+        """The variational posterior from ``log_resp (B, N, K)``: statistics (Bishop 10.51–10.53),
+        q(π) (10.58, or stick-breaking) and q(μ, Λ) (10.60–10.63)."""
+        return vb.m_step(X, log_resp.exp(), priors, self._dp, low_rank)
+
+    def _compute_lower_bound(self, log_resp: torch.Tensor, params: dict) -> torch.Tensor:
+        """sklearn's variational lower bound ``(B,)`` (Bishop 10.70–10.77, up to the terms that
+        depend on the priors only), on the CPU."""
+        return vb.lower_bound(log_resp, params, self._dp).cpu()
+
     def _run_em(
         self, X: torch.Tensor, params: dict, priors: dict, lb: torch.Tensor, low_rank: bool
-    ):
-        """VB-EM from ``params``; converged data sets are frozen (so batched == one by one)."""
-        B = X.shape[0]
-        n_iter = torch.zeros(B, dtype=torch.long)
-        conv = torch.zeros(B, dtype=torch.bool)
-        hist: list[list[float]] = [[] for _ in range(B)]
+    ) -> _Run:
+        """VB-EM from ``params`` with previous bound ``lb (B,)``; converged data sets are frozen
+        (so batched == one by one)."""
+        run = _Run.start(params, lb)
         for it in range(1, self.max_iter + 1):
-            active = (~conv).nonzero().flatten()
+            active = (~run.converged).nonzero().flatten()
             if active.numel() == 0:
                 break
-            everyone = active.numel() == B
-            sub_priors = (
-                priors
-                if everyone
-                else {
-                    k: (v[active] if isinstance(v, torch.Tensor) else v) for k, v in priors.items()
-                }
-            )
+            everyone = active.numel() == X.shape[0]
             Xa = X if everyone else X[active]
-            log_resp = vb.e_step(Xa, params if everyone else _select(params, active), self._dp)
-            new = vb.m_step(Xa, log_resp.exp(), sub_priors, self._dp, low_rank)
-            new_lb = vb.lower_bound(log_resp, new, self._dp).cpu()
-            change = new_lb - lb[active]
-            if everyone:
-                params = new
-            else:
-                _scatter(params, active, new)
-            lb[active] = new_lb
-            n_iter[active] = it
-            for j, b in enumerate(active.tolist()):
-                hist[b].append(float(new_lb[j]))
-            conv[active] = change.abs() < self.tol
+            log_resp = self._e_step(Xa, run.params if everyone else _select(run.params, active))
+            new = self._m_step(Xa, log_resp, priors if everyone else _select(priors, active),
+                               low_rank)
+            run.record(active, new, self._compute_lower_bound(log_resp, new), it, self.tol)
             if self.verbose and it % self.verbose_interval == 0:
                 print(f"  Iteration {it}: {active.numel()} data set(s) still running")
-        return params, lb, n_iter, conv, hist
+        return run
 
     def _set_fitted(
         self,
@@ -788,7 +867,7 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     def predict_proba(self, X: Any) -> torch.Tensor | np.ndarray:
         """Responsibilities ``(n, K)`` / ``(B, n, K)``."""
         Xb, numpy = self._check_query(X)
-        return self._output(self._unbatch(vb.e_step(Xb, self._params, self._dp).exp()), numpy)
+        return self._output(self._unbatch(self._e_step(Xb, self._params).exp()), numpy)
 
     def predict(self, X: Any) -> torch.Tensor | np.ndarray:
         """Most responsible component ``(n,)`` / ``(B, n)``."""
