@@ -7,6 +7,7 @@ BoTorch and gpytorch are imported only when this method runs.
 from __future__ import annotations
 
 import warnings
+from types import SimpleNamespace
 
 import torch
 
@@ -35,6 +36,47 @@ def _training_targets(values: torch.Tensor) -> torch.Tensor:
     finite = torch.isfinite(values)
     floor = values[finite].min() if finite.any() else values.new_zeros(())
     return torch.where(finite, values, floor).unsqueeze(-1)
+
+
+def _botorch() -> SimpleNamespace:
+    """The BoTorch and gpytorch names :func:`gp_bo` uses, imported when it runs."""
+    try:
+        from botorch.acquisition.analytic import LogExpectedImprovement
+        from botorch.exceptions.warnings import OptimizationWarning
+        from botorch.fit import fit_gpytorch_mll
+        from botorch.models import SingleTaskGP
+        from botorch.models.transforms.outcome import Standardize
+        from botorch.optim import optimize_acqf
+        from gpytorch.mlls import ExactMarginalLogLikelihood
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("method 'gp-bo' needs botorch and gpytorch: "
+                          "pip install 'torchpromp[bo]'") from exc
+    return SimpleNamespace(
+        LogExpectedImprovement=LogExpectedImprovement, OptimizationWarning=OptimizationWarning,
+        fit_gpytorch_mll=fit_gpytorch_mll, SingleTaskGP=SingleTaskGP, Standardize=Standardize,
+        optimize_acqf=optimize_acqf, ExactMarginalLogLikelihood=ExactMarginalLogLikelihood,
+    )
+
+
+def _propose(bt: SimpleNamespace, unit_x: torch.Tensor, values: torch.Tensor,
+             hyper: dict[str, torch.Tensor] | None, unit_box: torch.Tensor,
+             acqf_options: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """One step of :func:`gp_bo`: fit the GP to the evaluations ``unit_x (n, q)``, ``values (n,)``
+    (warm-started from the previous step's ``hyper``-parameters) and maximise the log expected
+    improvement over ``unit_box`` with ``optimize_acqf(**acqf_options)``.
+
+    Returns the next point ``(1, q)`` and the fitted hyper-parameters for the next step.
+    """
+    targets = _training_targets(values)
+    model = bt.SingleTaskGP(unit_x, targets, outcome_transform=bt.Standardize(m=1))
+    if hyper is not None:  # warm start: the previous step's hyper-parameters
+        model.load_state_dict(hyper, strict=False)
+    bt.fit_gpytorch_mll(bt.ExactMarginalLogLikelihood(model.likelihood, model))
+    hyper = {k: v.detach().clone() for k, v in model.state_dict().items()
+             if not k.startswith("outcome_transform")}
+    acquisition = bt.LogExpectedImprovement(model, best_f=targets.max())
+    candidate, _ = bt.optimize_acqf(acquisition, bounds=unit_box, q=1, **acqf_options)
+    return candidate.detach().reshape(1, unit_x.shape[1]), hyper
 
 
 @register_method("gp-bo")
@@ -81,17 +123,7 @@ def gp_bo(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, max_e
         If ``max_evals < 1``, ``n_init`` is not in ``[1, max_evals]`` or
         ``1 <= num_restarts <= raw_samples`` is violated.
     """
-    try:
-        from botorch.acquisition.analytic import LogExpectedImprovement
-        from botorch.exceptions.warnings import OptimizationWarning
-        from botorch.fit import fit_gpytorch_mll
-        from botorch.models import SingleTaskGP
-        from botorch.models.transforms.outcome import Standardize
-        from botorch.optim import optimize_acqf
-        from gpytorch.mlls import ExactMarginalLogLikelihood
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("method 'gp-bo' needs botorch and gpytorch: "
-                          "pip install 'torchpromp[bo]'") from exc
+    bt = _botorch()
     max_evals = check_int(max_evals, "max_evals", minimum=1)
     n_init = check_int(n_init, "n_init", minimum=1)
     num_restarts = check_int(num_restarts, "num_restarts", minimum=1)
@@ -116,24 +148,16 @@ def gp_bo(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, max_e
     with torch.random.fork_rng(devices=devices), warnings.catch_warnings():
         # hyper-parameter fits and acquisition restarts that stop at their iteration limit are
         # normal here; the tracker keeps the best evaluated point anyway
-        warnings.simplefilter("ignore", OptimizationWarning)
+        warnings.simplefilter("ignore", bt.OptimizationWarning)
         warnings.filterwarnings("ignore", message=".*[Ii]nput data is not.*")
         warnings.filterwarnings("ignore", message="Optimization failed in `gen_candidates",
                                 category=RuntimeWarning)  # BoTorch retries by itself
         torch.manual_seed(seed)
         hyper: dict[str, torch.Tensor] | None = None
         while unit_x.shape[0] < max_evals:
-            targets = _training_targets(values)
-            model = SingleTaskGP(unit_x, targets, outcome_transform=Standardize(m=1))
-            if hyper is not None:  # warm start: the previous step's hyper-parameters
-                model.load_state_dict(hyper, strict=False)
-            fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
-            hyper = {k: v.detach().clone() for k, v in model.state_dict().items()
-                     if not k.startswith("outcome_transform")}
-            acquisition = LogExpectedImprovement(model, best_f=targets.max())
-            candidate, _ = optimize_acqf(acquisition, bounds=unit_box, q=1,
-                                         num_restarts=num_restarts, raw_samples=raw_samples,
-                                         options={"maxiter": maxiter})
-            candidate = candidate.detach().reshape(1, q)
+            candidate, hyper = _propose(bt, unit_x, values, hyper, unit_box,
+                                        {"num_restarts": num_restarts,
+                                         "raw_samples": raw_samples,
+                                         "options": {"maxiter": maxiter}})
             unit_x = torch.cat([unit_x, candidate])
             values = torch.cat([values, evaluate(candidate)])
