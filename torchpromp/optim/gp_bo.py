@@ -58,6 +58,23 @@ def _botorch() -> SimpleNamespace:
     )
 
 
+def _check_budget(max_evals: int, n_init: int, num_restarts: int, raw_samples: int,
+                  maxiter: int) -> tuple[int, int, int, int, int]:
+    """:func:`gp_bo`'s counts, checked: each ``>= 1``, ``n_init <= max_evals`` and
+    ``num_restarts <= raw_samples``."""
+    max_evals = check_int(max_evals, "max_evals", minimum=1)
+    n_init = check_int(n_init, "n_init", minimum=1)
+    num_restarts = check_int(num_restarts, "num_restarts", minimum=1)
+    raw_samples = check_int(raw_samples, "raw_samples", minimum=1)
+    maxiter = check_int(maxiter, "maxiter", minimum=1)
+    if n_init > max_evals:
+        raise ValueError(f"n_init must be in [1, max_evals = {max_evals}]; got {n_init}")
+    if num_restarts > raw_samples:
+        raise ValueError(f"need 1 <= num_restarts <= raw_samples; "
+                         f"got num_restarts={num_restarts}, raw_samples={raw_samples}")
+    return max_evals, n_init, num_restarts, raw_samples, maxiter
+
+
 def _propose(bt: SimpleNamespace, unit_x: torch.Tensor, values: torch.Tensor,
              hyper: dict[str, torch.Tensor] | None, unit_box: torch.Tensor,
              acqf_options: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -124,16 +141,8 @@ def gp_bo(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, max_e
         ``1 <= num_restarts <= raw_samples`` is violated.
     """
     bt = _botorch()
-    max_evals = check_int(max_evals, "max_evals", minimum=1)
-    n_init = check_int(n_init, "n_init", minimum=1)
-    num_restarts = check_int(num_restarts, "num_restarts", minimum=1)
-    raw_samples = check_int(raw_samples, "raw_samples", minimum=1)
-    maxiter = check_int(maxiter, "maxiter", minimum=1)
-    if n_init > max_evals:
-        raise ValueError(f"n_init must be in [1, max_evals = {max_evals}]; got {n_init}")
-    if num_restarts > raw_samples:
-        raise ValueError(f"need 1 <= num_restarts <= raw_samples; "
-                         f"got num_restarts={num_restarts}, raw_samples={raw_samples}")
+    max_evals, n_init, num_restarts, raw_samples, maxiter = _check_budget(
+        max_evals, n_init, num_restarts, raw_samples, maxiter)
     lower, width = bounds[0], bounds[1] - bounds[0]
     q = bounds.shape[1]
 
