@@ -152,29 +152,47 @@ def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), 
                 "n_init": n_init, "seed": seed, "evaluate_every": evaluate_every,
                 "task_options": dict(task_options or {})}
     started = time.perf_counter()
-    results = []
     with Progress(reps * len(strategies) * n_iterations, desc=f"{name} iterations", unit="iteration",
                   disable=not progress) as bar:
-        for rep in range(reps):
-            demos = None
-            for strategy in strategies:
-                path = out / "runs" / f"{name}_{strategy}_rep{rep:03d}.json"
-                unit = {**{k: v for k, v in settings.items() if k != "reps"}, "strategy": strategy,
-                        "rep": rep}  # more repetitions reuse the ones already run
-                if path.exists():
-                    stored = json.loads(path.read_text())
-                    if stored.get("unit") == unit:
-                        results.append(stored["result"])
-                        bar.advance(n_iterations)
-                        continue
-                if demos is None:
-                    demos = _initial(the_task, n_init, seed, rep)
-                records = _learn(the_task, strategy, demos, n_iterations, seed + rep, evaluate_every,
-                                 lambda record: bar.advance() if record["iteration"] > 0 else None)
-                result = {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed + rep,
-                          "records": records}
-                write_json(path, {"unit": unit, "result": result})
-                results.append(result)
+        results = _run_units(the_task, name, settings, out, bar)
+    return _report(results, settings, name, out, started)
+
+
+def _run_units(the_task: Any, name: str, settings: dict, out: Path, bar: Progress) -> list[dict]:
+    """The results of every (repetition, strategy) unit of :func:`run_task`'s ``settings``: read
+    from its checkpoint in ``out/runs`` where that holds the same unit, else learnt and saved
+    there; ``bar`` advances by one per iteration."""
+    strategies, n_iterations, n_init = settings["strategies"], settings["n_iterations"], settings["n_init"]
+    seed = settings["seed"]
+    results = []
+    for rep in range(settings["reps"]):
+        demos = None
+        for strategy in strategies:
+            path = out / "runs" / f"{name}_{strategy}_rep{rep:03d}.json"
+            unit = {**{k: v for k, v in settings.items() if k != "reps"}, "strategy": strategy,
+                    "rep": rep}  # more repetitions reuse the ones already run
+            if path.exists():
+                stored = json.loads(path.read_text())
+                if stored.get("unit") == unit:
+                    results.append(stored["result"])
+                    bar.advance(n_iterations)
+                    continue
+            if demos is None:
+                demos = _initial(the_task, n_init, seed, rep)
+            records = _learn(the_task, strategy, demos, n_iterations, seed + rep,
+                             settings["evaluate_every"],
+                             lambda record: bar.advance() if record["iteration"] > 0 else None)
+            result = {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed + rep,
+                      "records": records}
+            write_json(path, {"unit": unit, "result": result})
+            results.append(result)
+    return results
+
+
+def _report(results: list[dict], settings: dict, name: str, out: Path, started: float) -> dict:
+    """Write :func:`run_task`'s ``out/NAME.csv``, ``.json`` (with the seconds since ``started``)
+    and ``.png`` from its ``results``; returns their paths and the final-cost summary."""
+    strategies = settings["strategies"]
     rows = result_rows(results)
     records = [rec for res in results for rec in res["records"]]  # result_rows keeps the figures' scalars
     for row, rec in zip(rows, records):
@@ -187,5 +205,6 @@ def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), 
     write_json(json_path, {"settings": settings, "labels": {s: LABELS.get(s, s) for s in strategies},
                            "summary": summary, "final": final,
                            "seconds": time.perf_counter() - started})
-    _plot(rows, metrics or ["task_cost"], f"{name}: {', '.join(strategies)} ({reps} repetitions)", png_path)
+    _plot(rows, metrics or ["task_cost"],
+          f"{name}: {', '.join(strategies)} ({settings['reps']} repetitions)", png_path)
     return {"csv": csv_path, "json": json_path, "png": png_path, "final": final}
