@@ -8,6 +8,7 @@ from torchpromp.experiments import reproduce, settings_for
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # > 25 s on 2 busy cores; CI runs the slow tests
 def test_eval_every_measures_first_multiples_and_last(tmp_path):
     result = reproduce("fig4", out=tmp_path, quick=True, reps=1, eval_every=2, progress=False)
     with open(result["csv"]) as fh:

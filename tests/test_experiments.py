@@ -219,6 +219,7 @@ def test_claims_are_ratios_per_metric():
     assert claims["il_active/il_random n_init=2 iteration=5 (interior grid)"] == 1.5
 
 
+@pytest.mark.slow  # > 25 s on 2 busy cores; CI runs the slow tests
 def test_checkpoint_of_another_code_version_is_set_aside_not_mixed(tmp_path):
     from torchpromp.experiments import world
     from torchpromp.experiments.checkpoints import CheckpointWarning, task_identity, write_checkpoint
@@ -273,6 +274,7 @@ def test_beyond_paper_strategies_run_a_quick_repetition(strategy):
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # > 25 s on 2 busy cores; CI runs the slow tests
 def test_raising_reps_and_changing_the_strategy_list_reuse_every_checkpoint(tmp_path):
     """A checkpoint is keyed on what the repetition depends on, not on n_reps or the figure's list."""
     first = ex.reproduce("fig4", out=tmp_path, quick=True, reps=1, strategies=("il_random",), progress=False)

@@ -66,6 +66,7 @@ def test_nipv_equals_the_closed_form_variance_reduction(fitted):
             assert float(got[i]) == pytest.approx(float(-total.mean()), rel=1e-6)
 
 
+@pytest.mark.slow  # > 25 s on 2 busy cores; CI runs the slow tests
 def test_modality_proposes_inside_the_box_deterministically(fitted):
     gp, _, _ = fitted
 

@@ -227,6 +227,7 @@ def ray_cluster():
     ray.shutdown()
 
 
+@pytest.mark.slow  # > 25 s on 2 busy cores; CI runs the slow tests
 def test_ray_killed_worker_is_retried_resumes_and_equals_serial(tmp_path, ray_cluster):
     tasks = _tasks(tmp_path / "r", 3, fn=_die_once, marker=str(tmp_path / "marker"))
     with pytest.raises(ex.ExperimentInterrupted):

@@ -77,6 +77,7 @@ def session(tmp_path):
     return tmp_path
 
 
+@pytest.mark.slow  # > 25 s on 2 busy cores; CI runs the slow tests
 def test_five_scripted_steps_survive_a_kill_between_steps(session):
     goals = []
     for k in range(5):
