@@ -74,3 +74,20 @@ def test_bundled_lasa_sets_load_in_mm_and_metres():
         tp.datasets.load_lasa("Zshape")
     with pytest.raises(ValueError, match="units must be one of"):
         tp.datasets.load_lasa("CShape", units="cm")
+
+
+@pytest.mark.parametrize("name", [n for n in tp.datasets.LASA_NAMES if n.startswith("Multi_Models")])
+@pytest.mark.parametrize("units", ["mm", "m"])
+def test_the_default_model_separates_the_recorded_movement_styles(name, units):
+    """Each mixed LASA set (2-3 styles in 7 demos): the default model's components are the styles
+    (adjusted Rand index 1 against the labels shipped with the data), with finite moments."""
+    from sklearn.metrics import adjusted_rand_score
+
+    demos = tp.datasets.load_lasa(name, units=units)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # convergence of the variational fit on 7 demos
+        model = tp.BayesianProMP(tp.RBFBasis(), blocks=demos.blocks).fit(demos.trajectories, demos.times)
+    labels = model.bgmm_.predict(model.weights_)
+    assert adjusted_rand_score(tp.datasets.lasa_styles(name), labels) == 1.0
+    std = model.trajectory_moments(np.linspace(0, 1, 50)).std
+    assert bool(np.isfinite(std.numpy()).all())
