@@ -288,7 +288,8 @@ def teach(
     dry_run: bool = typer.Option(False, "--dry-run", help="show the proposal / movement, execute nothing"),
     execute: bool = typer.Option(False, "--execute",
                                  help="run robot trials on the task's executor without asking (default: ask)"),
-    poll: float = typer.Option(0.5, "--poll", min=0.01, help="seconds between looks for a new CSV file"),
+    poll: float = typer.Option(0.5, "--poll", min=0.01, metavar="SECONDS",
+                              help="seconds between looks for a new CSV file"),
 ) -> None:
     """Active imitation with a person: each step fits, proposes the next goal, and waits for the demo.
 
