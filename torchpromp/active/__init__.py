@@ -26,6 +26,7 @@ import warnings as _warnings
 
 from ._space import PCAPlane, box_grid, default_ee_grid, goal_bounds, goal_grid, pca_plane
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights
+from .designs import DESIGNS, DesignModality, OracleModality, data_goals, maximin_goals, sobol_goals
 from .eer import expected_entropy, expected_entropy_reduction, refit_with
 from .modalities import (
     MODALITIES,
@@ -59,6 +60,12 @@ __all__ = [
     "min_likelihood_goal",
     "random_goal",
     "random_robot_weights",
+    "DESIGNS",
+    "DesignModality",
+    "OracleModality",
+    "data_goals",
+    "maximin_goals",
+    "sobol_goals",
     "expected_entropy",
     "expected_entropy_reduction",
     "refit_with",

@@ -1,0 +1,273 @@
+"""Does choosing the goals pay? The ceiling of goal selection, measured on held-out goals.
+
+Paired repetitions of the imitation strategies — random goals, the space-filling designs
+(scrambled Sobol, maximin; :class:`~torchpromp.active.DesignModality`), Alg 1 and the greedy
+:class:`~torchpromp.active.OracleModality` — from the same initial demonstrations per repetition,
+measured on held-out goals: Sobol points of the box that are not the oracle's candidates. The gap
+``oracle - random`` is the most a one-step choice of goals can win on the task.
+
+The cheap task is :func:`arm_task`, a planar two-link arm whose joint-space movement to a goal
+(inverse kinematics) is a non-linear function of the goal; any :class:`~torchpromp.Task` with a
+demonstrator and a cost of held-out goals (``task_cost``) can be given instead.
+
+Examples
+--------
+``python -m torchpromp.experiments.ceiling --seed 0 --reps 10 --out docs/figures/ceiling``
+(one core: ``OMP_NUM_THREADS=1``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .._validation import DEFAULT_DTYPE, check_int
+from ..task import Task
+from .figures import write_csv
+from .stats import paired_difference
+
+__all__ = ["CEILING_STRATEGIES", "arm_task", "ceiling_modality", "model_floor", "run_ceiling"]
+
+#: Strategies of the ceiling experiment (the first is the baseline of the paired differences).
+CEILING_STRATEGIES = ("random", "sobol", "maximin", "il_active", "oracle")
+
+_LINKS = (1.0, 0.8)
+_HOME = (0.3, 1.2)
+
+
+def _forward(q: torch.Tensor) -> torch.Tensor:
+    """End-effector position ``(..., 2)`` of joint angles ``q (..., 2)`` of the two-link arm."""
+    l1, l2 = _LINKS
+    a, b = q[..., 0], q[..., 0] + q[..., 1]
+    return torch.stack([l1 * a.cos() + l2 * b.cos(), l1 * a.sin() + l2 * b.sin()], -1)
+
+
+def _inverse(goal: torch.Tensor) -> torch.Tensor:
+    """Elbow-up joint angles ``(2,)`` that put the end effector on ``goal (2,)``."""
+    l1, l2 = _LINKS
+    c2 = ((goal.square().sum() - l1**2 - l2**2) / (2 * l1 * l2)).clamp(-1.0, 1.0)
+    q2 = torch.arccos(c2)
+    q1 = torch.atan2(goal[1], goal[0]) - torch.atan2(l2 * q2.sin(), l1 + l2 * q2.cos())
+    return torch.stack([q1, q2])
+
+
+def arm_task(n_steps: int = 30, n_heldout: int = 64, heldout_seed: int = 7) -> Task:
+    """A planar two-link arm (links 1.0 and 0.8) reaching goals of the box ``[0.4, 1.4] × [0, 1]``.
+
+    Blocks ``joints`` (2 angles, the robot) and ``hand`` (the end effector's x, y); the goal is
+    the hand at the last step. The demonstrator moves the joints from a fixed home posture to the
+    elbow-up inverse kinematics of the goal along a smooth ramp, so the goal -> joint-movement map
+    is non-linear (strongly so near full reach, 1.72 of 1.8). ``task_cost`` is the mean distance
+    between where the model's MAP movement for a goal puts the hand (forward kinematics of its
+    last joint angles) and the goal, over ``n_heldout`` scrambled Sobol goals of the box (seed
+    ``heldout_seed``).
+    """
+    from ..active import sobol_goals
+
+    n_steps = check_int(n_steps, "n_steps", 2)
+    s = torch.linspace(0.0, 1.0, n_steps, dtype=DEFAULT_DTYPE)[:, None]
+    ramp = s**2 * (3 - 2 * s)
+    home = torch.tensor(_HOME, dtype=DEFAULT_DTYPE)
+    box = torch.tensor([[0.4, 0.0], [1.4, 1.0]], dtype=DEFAULT_DTYPE)
+    heldout = sobol_goals(box, check_int(n_heldout, "n_heldout", 1), check_int(heldout_seed, "heldout_seed"))
+
+    def demonstrate(goal):
+        joints = home + ramp * (_inverse(goal) - home)
+        return torch.cat([joints, _forward(joints)], -1)
+
+    def execute(joints):
+        return torch.cat([joints, _forward(joints)], -1)
+
+    task = Task(blocks={"joints": 2, "hand": 2}, robot="joints", goal=("hand", (0, 1)),
+                goal_bounds=box, n_steps=n_steps, demonstrate=demonstrate, execute=execute,
+                name="two-link-arm")
+
+    def cost(model):
+        movement = model.goal_policy(heldout, **task.via_point())
+        reached = _forward(movement[:, task.goal_time])
+        return {"task_cost": float((reached - heldout).norm(dim=-1).mean())}
+
+    return task.replace(cost=cost)
+
+
+def ceiling_modality(task: Task, strategy: str, n_candidates: int = 25, candidate_seed: int = 1):
+    """The ``"imitation"`` modality of ``strategy`` (a name of :data:`CEILING_STRATEGIES`) for ``task``.
+
+    The oracle's candidates are ``n_candidates`` scrambled Sobol points (seed ``candidate_seed``)
+    and its cost the task's ``task_cost``.
+    """
+    from ..active import DesignModality, OracleModality, make_modality
+
+    if strategy == "random":
+        return make_modality("imitation", task, "random")
+    if strategy == "il_active":
+        return make_modality("imitation", task, "active")
+    if strategy in ("sobol", "maximin"):
+        return DesignModality(task, strategy)
+    if strategy == "oracle":
+        return OracleModality(task, "task_cost", candidates=n_candidates, seed=candidate_seed)
+    raise ValueError(f"strategy must be one of {', '.join(map(repr, CEILING_STRATEGIES))}; got {strategy!r}")
+
+
+def _initial(task: Task, n_init: int, seed: int, rep: int) -> torch.Tensor:
+    rng = np.random.default_rng([seed, rep])
+    box = task.goal_bounds.numpy()
+    goals = rng.uniform(box[0], box[1], size=(n_init, task.goal_size))
+    return torch.stack([task.run_demonstrate(torch.from_numpy(g)) for g in goals])
+
+
+def _model_options(n_basis: int) -> dict:
+    from ..promp import PAPER_MODEL
+
+    return {"n_basis": n_basis, "model_options": dict(PAPER_MODEL)}
+
+
+def _differences(rows: list[dict], strategies: Sequence[str], iteration: int) -> dict:
+    """Mean cost per strategy at ``iteration`` and each one's paired difference with the first."""
+    cost = {s: [r["task_cost"] for r in rows if r["strategy"] == s and r["iteration"] == iteration]
+            for s in strategies}
+    base = strategies[0]
+    base_mean = float(np.mean(cost[base]))
+    out = {base: {"mean": base_mean}}
+    for s in strategies[1:]:
+        d = paired_difference(cost[s], cost[base])
+        out[s] = {"mean": float(np.mean(cost[s])), "of": f"{s} - {base}", "estimate": d.estimate,
+                  "low": d.low, "high": d.high, "n": d.n, "relative": d.estimate / base_mean,
+                  "sd": float(np.std(np.subtract(cost[s], cost[base]), ddof=1))}
+    return out
+
+
+def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_STRATEGIES, reps: int = 10,
+                n_iterations: int = 6, n_init: int = 3, seed: int = 0, n_basis: int = 10,
+                n_candidates: int = 25, out: str | Path | None = None) -> dict:
+    """Paired repetitions of ``strategies`` on ``task``; per-repetition costs and paired differences.
+
+    Parameters
+    ----------
+    task:
+        A :class:`~torchpromp.Task` with a demonstrator and a cost whose ``task_cost`` is measured
+        on held-out goals (default :func:`arm_task`).
+    strategies:
+        Names of :data:`CEILING_STRATEGIES`; the first is the baseline of the differences.
+    reps, n_iterations, n_init, seed:
+        Repetitions; demonstrations added per repetition; initial (uniform random) demonstrations,
+        the same for every strategy of a repetition; repetition ``r`` uses seed ``seed + r``.
+    n_basis:
+        RBFs per dimension of the model (the paper's priors and component rule,
+        :data:`torchpromp.promp.PAPER_MODEL`).
+    n_candidates:
+        The oracle's Sobol candidates.
+    out:
+        Folder of ``ceiling_seedS.csv`` (one row per repetition, strategy and iteration) and
+        ``ceiling_seedS.json`` (settings; per reported iteration — half-way and the last — each
+        strategy's mean cost and its paired difference with the baseline; seconds);
+        None: write nothing.
+
+    Returns
+    -------
+    dict with ``rows``, ``differences`` (iteration -> strategy -> ``mean``, and for all but the
+    baseline the paired ``estimate``, ``low``, ``high``, ``n``, ``sd`` and ``relative`` = estimate
+    / baseline mean) and the paths written.
+    """
+    from ..active import learn
+
+    task = arm_task() if task is None else task
+    for s in strategies:
+        if s not in CEILING_STRATEGIES:
+            raise ValueError(f"strategies must be names of {', '.join(CEILING_STRATEGIES)}; got {s!r}")
+    reps, n_iterations = check_int(reps, "reps", 2), check_int(n_iterations, "n_iterations", 1)
+    n_init, seed = check_int(n_init, "n_init", 2), check_int(seed, "seed")
+    started = time.perf_counter()
+    rows = []
+    for rep in range(reps):
+        demos = _initial(task, n_init, seed, rep)
+        for strategy in strategies:
+            modality = ceiling_modality(task, strategy, n_candidates)
+            tic = time.perf_counter()
+            result = learn(task, demos, "imitation", n_iterations, seed + rep,
+                           modalities={"imitation": modality}, **_model_options(n_basis))
+            seconds = time.perf_counter() - tic
+            for rec in result.records:
+                query = rec.get("query") or [math.nan] * task.goal_size
+                rows.append({"seed": seed, "rep": rep, "strategy": strategy, "iteration": rec["iteration"],
+                             "n_demos": rec["n_demos"], "goal_x": query[0], "goal_y": query[1],
+                             "task_cost": rec["task_cost"], "seconds": seconds})
+    base = strategies[0]
+    report_at = sorted({max(1, n_iterations // 2), n_iterations})
+    differences = {it: _differences(rows, strategies, it) for it in report_at}
+    summary = {"settings": {"task": task.name, "strategies": list(strategies), "reps": reps,
+                            "n_iterations": n_iterations, "n_init": n_init, "seed": seed, "n_basis": n_basis,
+                            "n_candidates": n_candidates},
+               "baseline_mean": {it: d[base]["mean"] for it, d in differences.items()},
+               "differences": differences,
+               "seconds": time.perf_counter() - started}
+    paths = {}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = {"csv": out / f"ceiling_seed{seed}.csv", "json": out / f"ceiling_seed{seed}.json"}
+        write_csv(paths["csv"], rows)
+        paths["json"].write_text(json.dumps(summary, indent=1) + "\n")
+    return {"rows": rows, **summary, **paths}
+
+
+def model_floor(task: Task | None = None, n_demos: Sequence[int] = (9, 30), n_basis: Sequence[int] = (10, 20),
+                n_components: Sequence[int | str] = ("paper", 1, 8), reps: int = 3, seed: int = 0) -> list[dict]:
+    """Held-out cost of models fitted to ``n`` uniform random demonstrations, per model size.
+
+    What the model itself can reach: if the cost at the experiment's number of demonstrations is
+    close to the cost with many more, no choice of goals can lower it much; if more basis
+    functions or components lower it, the model's bias is what limits it. One row per
+    (``n``, ``n_basis``, ``n_components``) with the mean ``task_cost`` over ``reps`` draws.
+    """
+    from ..basis import RBFBasis
+    from ..promp import PAPER_MODEL, BayesianProMP
+
+    task = arm_task() if task is None else task
+    rows = []
+    for n in n_demos:
+        for m in n_basis:
+            for k in n_components:
+                costs = []
+                for rep in range(reps):
+                    demos = _initial(task, n, seed + 1000, rep)
+                    options = {**PAPER_MODEL, "n_components": k, "random_state": seed + rep}
+                    model = BayesianProMP(RBFBasis(n_basis=m, n_steps=task.n_steps), blocks=dict(task.blocks),
+                                          **options).fit(demos)
+                    costs.append(task.run_cost(model)["task_cost"])
+                rows.append({"n_demos": n, "n_basis": m, "n_components": k, "task_cost": float(np.mean(costs)),
+                             "reps": reps})
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Command line: ``python -m torchpromp.experiments.ceiling --seed S --reps R --out DIR``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--reps", type=int, default=10)
+    parser.add_argument("--iterations", type=int, default=6)
+    parser.add_argument("--n-init", type=int, default=3)
+    parser.add_argument("--n-basis", type=int, default=10)
+    parser.add_argument("--candidates", type=int, default=25)
+    parser.add_argument("--floor", action="store_true", help="also write the model floor (floor.json)")
+    parser.add_argument("--out", default="results/ceiling")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    result = run_ceiling(reps=args.reps, n_iterations=args.iterations, n_init=args.n_init, seed=args.seed,
+                         n_basis=args.n_basis, n_candidates=args.candidates, out=args.out)
+    print(json.dumps({k: result[k] for k in ("baseline_mean", "differences", "seconds")}, indent=1))
+    if args.floor:
+        floor = model_floor(seed=args.seed)
+        Path(args.out, "floor.json").write_text(json.dumps(floor, indent=1) + "\n")
+        print(json.dumps(floor, indent=1))
+
+
+if __name__ == "__main__":
+    main()
