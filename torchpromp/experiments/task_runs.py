@@ -40,6 +40,8 @@ TASK_STRATEGIES: dict[str, tuple[str, str | None, str | None]] = {
     "il_active": ("imitation", "imitation", "active"),
     "il_random": ("imitation", "imitation", "random"),
     "il_min_likelihood": ("imitation", "imitation", "min_likelihood"),
+    "il_sobol": ("imitation", "imitation", "sobol"),
+    "il_maximin": ("imitation", "imitation", "maximin"),
     "im_active": ("intrinsic", "intrinsic", "active"),
     "im_random": ("intrinsic", "intrinsic", "random"),
     "choice": ("active", None, None),
@@ -60,10 +62,13 @@ def _initial(task, n_init: int, seed: int, rep: int) -> torch.Tensor:
 
 def _learn(task, strategy: str, demos: torch.Tensor, n_iterations: int, seed: int, evaluate_every: int,
            callback: Callable[[dict], None]) -> list[dict]:
-    from ..active import learn, make_modality
+    from ..active import DESIGNS, DesignModality, learn, make_modality
 
     learn_strategy, modality, selection = TASK_STRATEGIES[strategy]
-    modalities = None if modality is None else {modality: make_modality(modality, task, selection)}
+    if selection in DESIGNS:
+        modalities = {modality: DesignModality(task, selection)}
+    else:
+        modalities = None if modality is None else {modality: make_modality(modality, task, selection)}
     result = learn(task, demos, strategy=learn_strategy, n_iterations=n_iterations, seed=seed,
                    modalities=modalities, evaluate_every=evaluate_every, callback=callback)
     return result.records

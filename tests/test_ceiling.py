@@ -1,0 +1,183 @@
+"""Space-filling designs, the greedy oracle of goals and the ceiling experiment."""
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.distance import pdist
+from scipy.stats import qmc
+
+import torchpromp as tp
+from torchpromp.active import (
+    DesignModality,
+    OracleModality,
+    data_goals,
+    maximin_goals,
+    refit_with,
+    sobol_goals,
+)
+from torchpromp.experiments.ceiling import arm_task, run_ceiling
+
+BOX = torch.tensor([[-1.0, 0.5], [2.0, 1.5]], dtype=torch.float64)
+
+
+def _unit(goals):
+    return ((goals - BOX[0]) / (BOX[1] - BOX[0])).numpy()
+
+
+def test_sobol_goals_are_scipys_scrambled_sequence_in_the_box():
+    goals = sobol_goals(BOX, 6, seed=3)
+    reference = qmc.Sobol(2, scramble=True, seed=3).random(8)[:6]
+    np.testing.assert_allclose(_unit(goals), reference, rtol=0, atol=1e-12)
+    assert torch.equal(goals, sobol_goals(BOX, 6, seed=3))
+    assert not torch.equal(goals, sobol_goals(BOX, 6, seed=4))
+    assert torch.equal(sobol_goals(BOX, 11, seed=3)[:6], goals)  # a prefix of the longer sequence
+
+
+@pytest.mark.parametrize("existing", [None, torch.tensor([[0.0, 1.0], [1.5, 0.6]], dtype=torch.float64)])
+def test_maximin_goals_are_deterministic_and_inside_the_box(existing):
+    goals = maximin_goals(BOX, 9, existing, n_candidates=256, seed=2)
+    assert goals.shape == (9, 2)
+    assert torch.equal(goals, maximin_goals(BOX, 9, existing, n_candidates=256, seed=2))
+    assert ((goals >= BOX[0]) & (goals <= BOX[1])).all()
+    assert len({tuple(g) for g in goals.tolist()}) == 9
+
+
+@pytest.mark.parametrize("n", [4, 8, 16])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_maximin_spreads_goals_at_least_as_far_apart_as_sobol(n, seed):
+    spread = pdist(_unit(maximin_goals(BOX, n, seed=seed))).min()
+    assert spread >= pdist(_unit(sobol_goals(BOX, n, seed=seed))).min()
+
+
+def test_maximin_keeps_away_from_existing_goals():
+    existing = torch.tensor([[0.5, 1.0]], dtype=torch.float64)
+    first = maximin_goals(BOX, 1, existing, n_candidates=512, seed=0)[0]
+    candidates = sobol_goals(BOX, 512, seed=0)
+    distance = np.linalg.norm(_unit(candidates) - _unit(existing), axis=-1)
+    np.testing.assert_allclose(_unit(first[None]), _unit(candidates[[distance.argmax()]]), atol=1e-12)
+
+
+def test_maximin_rejects_existing_goals_of_another_dimension():
+    with pytest.raises(ValueError, match="existing"):
+        maximin_goals(BOX, 2, torch.zeros(3, 3))
+
+
+def _toy_task(cost=None):
+    """Robot and object both end on a non-linear function of the goal; cost: held-out error."""
+    t = torch.linspace(0, 1, 15, dtype=torch.float64)[:, None]
+
+    def demonstrate(goal):
+        robot = t * torch.stack([goal[0] ** 2, torch.sin(2 * goal[1])])
+        return torch.cat([robot, t * goal], -1)
+
+    task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
+                   goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=15,
+                   demonstrate=demonstrate)
+    heldout = sobol_goals(task.goal_bounds, 16, seed=9)
+
+    def held_out_cost(model):
+        robot = model.goal_policy(heldout, **task.via_point())[:, -1]
+        truth = torch.stack([heldout[:, 0] ** 2, torch.sin(2 * heldout[:, 1])], -1)
+        return {"task_cost": float((robot - truth).norm(dim=-1).mean())}
+
+    return task.replace(cost=held_out_cost)
+
+
+def _model(task, data):
+    basis = tp.RBFBasis(n_basis=5, n_steps=task.n_steps)
+    return tp.BayesianProMP(basis, blocks=dict(task.blocks), n_components=1, random_state=0).fit(data)
+
+
+def test_oracle_chooses_the_arg_min_of_a_brute_force_loop():
+    task = _toy_task()
+    goals = torch.tensor([[-0.8, 0.3], [0.6, -0.5], [0.1, 0.9]], dtype=torch.float64)
+    data = torch.stack([task.run_demonstrate(g) for g in goals])
+    model = _model(task, data)
+    oracle = OracleModality(task, "task_cost", candidates=7, seed=4)
+    proposal = oracle.propose(model, torch.Generator().manual_seed(0))
+    brute = [task.run_cost(_model(task, torch.cat([data, task.run_demonstrate(c)[None]])))["task_cost"]
+             for c in oracle.candidates]
+    best = int(np.argmin(brute))
+    assert torch.equal(proposal.query, oracle.candidates[best])
+    np.testing.assert_allclose(oracle.last_costs.numpy(), brute, rtol=1e-9)
+    np.testing.assert_allclose(proposal.value, min(brute), rtol=1e-9)
+    assert torch.equal(oracle.execute(proposal), task.run_demonstrate(oracle.candidates[best]))
+
+
+def test_oracle_takes_a_callable_cost_and_checks_its_arguments():
+    task = _toy_task()
+    data = torch.stack([task.run_demonstrate(g) for g in sobol_goals(task.goal_bounds, 3, seed=1)])
+    model = _model(task, data)
+    target = torch.tensor([0.5, 0.5], dtype=torch.float64)
+
+    def near_target(m):  # lowest when the newest demonstration's goal is nearest the target
+        return float((data_goals(m, task)[-1] - target).norm())
+
+    oracle = OracleModality(task, near_target, candidates=sobol_goals(task.goal_bounds, 9, seed=2))
+    chosen = oracle.propose(model, torch.Generator()).query
+    assert int((oracle.candidates - target).norm(dim=-1).argmin()) == int(
+        (oracle.candidates == chosen).all(-1).nonzero())
+    with pytest.raises(ValueError, match="candidates"):
+        OracleModality(task, near_target, candidates=torch.zeros(4, 3))
+    with pytest.raises(ValueError, match="no cost"):
+        OracleModality(task.replace(cost=None), "task_cost")
+    with pytest.raises(TypeError, match="cost"):
+        OracleModality(task, 3.0)
+
+
+def test_data_goals_are_the_demonstrated_goals():
+    task = _toy_task()
+    goals = sobol_goals(task.goal_bounds, 4, seed=5)
+    model = _model(task, torch.stack([task.run_demonstrate(g) for g in goals]))
+    np.testing.assert_allclose(data_goals(model, task).numpy(), goals.numpy(), atol=0.02)
+    assert torch.allclose(refit_with(model, model.weights_[0]).weights_[-1], model.weights_[0])
+
+
+@pytest.mark.parametrize("design", ["sobol", "maximin"])
+def test_design_modality_in_a_session_is_seeded_and_asks_for_its_design(design):
+    task = _toy_task()
+    demos = torch.stack([task.run_demonstrate(g) for g in sobol_goals(task.goal_bounds, 3, seed=1)])
+
+    def run(seed):
+        modality = DesignModality(task, design, n_candidates=128)
+        result = tp.active.learn(task, demos, "imitation", n_iterations=3, seed=seed, n_basis=5,
+                                 modalities={"imitation": modality}, model_options={"n_components": 1})
+        return torch.tensor([r["query"] for r in result.records[1:]], dtype=torch.float64), modality.seed
+
+    queries, seed = run(0)
+    assert torch.equal(queries, run(0)[0]) and not torch.equal(queries, run(1)[0])
+    if design == "sobol":
+        assert torch.allclose(queries, sobol_goals(task.goal_bounds, 3, seed))
+    else:
+        assert torch.allclose(queries[0], maximin_goals(task.goal_bounds, 1, task.goal_of(demos), 128, seed)[0],
+                              atol=0.05)
+    with pytest.raises(ValueError, match="design"):
+        DesignModality(task, "grid")
+
+
+def test_arm_task_demonstrations_reach_their_goals():
+    task = arm_task(n_steps=12)
+    goals = task.grid(3)
+    reached = torch.stack([task.goal_of(task.run_demonstrate(g)) for g in goals])
+    torch.testing.assert_close(reached, goals, atol=1e-9, rtol=0)
+
+
+def test_run_ceiling_pairs_the_initial_demonstrations(tmp_path):
+    result = run_ceiling(arm_task(n_steps=12, n_heldout=8), ("random", "maximin", "oracle"), reps=2,
+                         n_iterations=2, n_basis=5, n_candidates=4, out=tmp_path)
+    start = {(r["rep"], r["strategy"]): r["task_cost"] for r in result["rows"] if r["iteration"] == 0}
+    for rep in range(2):
+        assert start[rep, "random"] == start[rep, "maximin"] == start[rep, "oracle"]
+    assert result["csv"].exists() and result["json"].exists()
+    assert set(result["differences"][2]) == {"random", "maximin", "oracle"}
+
+
+@pytest.mark.slow  # run_task's 30-RBF model: ~8 s
+def test_the_designs_run_as_task_strategies(tmp_path):
+    from torchpromp.experiments.task_runs import run_task
+
+    out = run_task("torchpromp.experiments.ceiling:arm_task", strategies=("il_maximin", "il_sobol"), reps=2,
+                   n_iterations=2, n_init=2, out=tmp_path, progress=False,
+                   task_options={"n_steps": 12, "n_heldout": 8})
+    assert out["final"]["task_cost"]["paired_difference"]["of"] == "il_maximin - il_sobol"
+    assert out["csv"].exists()
