@@ -15,7 +15,7 @@ from torchpromp.active import (
     refit_with,
     sobol_goals,
 )
-from torchpromp.experiments.ceiling import arm_task, run_ceiling
+from torchpromp.experiments.ceiling import arm_task, ceiling_table, detectable_effect, run_ceiling
 
 BOX = torch.tensor([[-1.0, 0.5], [2.0, 1.5]], dtype=torch.float64)
 
@@ -170,6 +170,20 @@ def test_run_ceiling_pairs_the_initial_demonstrations(tmp_path):
         assert start[rep, "random"] == start[rep, "maximin"] == start[rep, "oracle"]
     assert result["csv"].exists() and result["json"].exists()
     assert set(result["differences"][2]) == {"random", "maximin", "oracle"}
+    table = ceiling_table([result["csv"], result["csv"]], 2, pairs=[("oracle", "random")])
+    d = result["differences"][2]["oracle"]
+    assert f"{d['estimate']:+.4f} [{d['low']:+.4f}, {d['high']:+.4f}]" in table.splitlines()[2]
+
+
+@pytest.mark.parametrize("n", [8, 20, 60])
+def test_detectable_effect_has_the_stated_power(n):
+    from scipy.stats import nct, t
+
+    effect = detectable_effect(0.3, n)
+    critical = t.ppf(0.975, n - 1)
+    shift = effect / (0.3 / np.sqrt(n))  # exact power of the paired t-test: noncentral t
+    power = nct.sf(critical, n - 1, shift) + nct.cdf(-critical, n - 1, shift)
+    assert abs(power - 0.8) < 0.02
 
 
 @pytest.mark.slow  # run_task's 30-RBF model: ~8 s

@@ -31,9 +31,10 @@ import torch
 from .._validation import DEFAULT_DTYPE, check_int
 from ..task import Task
 from .figures import write_csv
-from .stats import paired_difference
+from .stats import paired_difference, read_rows
 
-__all__ = ["CEILING_STRATEGIES", "arm_task", "ceiling_modality", "model_floor", "run_ceiling"]
+__all__ = ["CEILING_STRATEGIES", "arm_task", "ceiling_modality", "ceiling_table", "detectable_effect",
+           "model_floor", "run_ceiling"]
 
 #: Strategies of the ceiling experiment (the first is the baseline of the paired differences).
 CEILING_STRATEGIES = ("random", "sobol", "maximin", "il_active", "oracle")
@@ -247,6 +248,75 @@ def model_floor(task: Task | None = None, n_demos: Sequence[int] = (9, 30), n_ba
     return rows
 
 
+def detectable_effect(sd: float, n: int, level: float = 0.95, power: float = 0.8) -> float:
+    """Smallest mean paired difference that ``n`` repetitions of paired SD ``sd`` detect with ``power``.
+
+    ``(t_{n-1, (1+level)/2} + t_{n-1, power}) · sd / sqrt(n)`` (the two-sided paired t-test's
+    normal-shift approximation).
+    """
+    from scipy.stats import t as student_t
+
+    n = check_int(n, "n", 2)
+    return float((student_t.ppf(0.5 + level / 2, n - 1) + student_t.ppf(power, n - 1)) * sd / math.sqrt(n))
+
+
+_PAIRS = (("oracle", "random"), ("maximin", "random"), ("sobol", "random"), ("il_active", "random"),
+          ("maximin", "il_active"), ("sobol", "il_active"), ("oracle", "maximin"))
+
+
+def _verdict(intervals: Sequence) -> str:
+    below = [i.high < 0 for i in intervals]
+    above = [i.low > 0 for i in intervals]
+    if all(below):
+        return "lower in both samples"
+    if all(above):
+        return "higher in both samples"
+    if any(below) or any(above):
+        return "partly (one sample)"
+    return "no difference resolved"
+
+
+def ceiling_table(paths: Sequence[str | Path], iteration: int, pairs: Sequence[tuple[str, str]] = _PAIRS) -> str:
+    """Markdown table of the paired differences ``a - b`` at ``iteration``, one column per sample CSV.
+
+    Each cell: the mean paired difference with its 95 % interval, in the task's cost units and
+    as a share of ``b``'s mean; the verdict says whether the interval lies below (or above) 0 in
+    every sample. A last row per sample gives the smallest effect its repetitions detect
+    (:func:`detectable_effect`, 80 % power) from the paired SD of ``maximin - random``.
+    """
+    samples = [read_rows(p) for p in paths]
+    head = "| difference | " + " | ".join(f"sample {Path(p).stem}" for p in paths) + " | verdict |"
+    lines = [head, "|" + "---|" * (len(paths) + 2)]
+
+    def per_rep(rows, strategy):
+        return {r["rep"]: r["task_cost"] for r in rows if r["strategy"] == strategy and r["iteration"] == iteration}
+
+    for a, b in pairs:
+        cells, intervals = [], []
+        for rows in samples:
+            x, y = per_rep(rows, a), per_rep(rows, b)
+            reps = sorted(set(x) & set(y))
+            d = paired_difference([x[r] for r in reps], [y[r] for r in reps])
+            base = float(np.mean([y[r] for r in reps]))
+            cells.append(f"{d.estimate:+.4f} [{d.low:+.4f}, {d.high:+.4f}] ({d.estimate / base:+.0%}, n={d.n})")
+            intervals.append(d)
+        lines.append(f"| {a} − {b} | " + " | ".join(cells) + f" | {_verdict(intervals)} |")
+    means = []
+    for rows in samples:
+        parts = [f"{s} {np.mean(list(per_rep(rows, s).values())):.4f}" for s in CEILING_STRATEGIES
+                 if per_rep(rows, s)]
+        means.append(", ".join(parts))
+    lines.append("| mean cost | " + " | ".join(means) + " | |")
+    effects = []
+    for rows in samples:
+        x, y = per_rep(rows, "maximin"), per_rep(rows, "random")
+        reps = sorted(set(x) & set(y))
+        sd = float(np.std([x[r] - y[r] for r in reps], ddof=1))
+        effects.append(f"{detectable_effect(sd, len(reps)):.4f} (paired SD {sd:.4f})")
+    lines.append("| detectable at 80 % power | " + " | ".join(effects) + " | |")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Command line: ``python -m torchpromp.experiments.ceiling --seed S --reps R --out DIR``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -258,7 +328,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--candidates", type=int, default=25)
     parser.add_argument("--floor", action="store_true", help="also write the model floor (floor.json)")
     parser.add_argument("--out", default="results/ceiling")
+    parser.add_argument("--table", nargs="+", metavar="CSV",
+                        help="print the paired-difference table of these sample CSVs at --iterations; run nothing")
     args = parser.parse_args(argv)
+    if args.table:
+        print(ceiling_table(args.table, args.iterations))
+        return
     torch.set_num_threads(1)
     result = run_ceiling(reps=args.reps, n_iterations=args.iterations, n_init=args.n_init, seed=args.seed,
                          n_basis=args.n_basis, n_candidates=args.candidates, out=args.out)
