@@ -170,6 +170,7 @@ def test_run_ceiling_pairs_the_initial_demonstrations(tmp_path):
         assert start[rep, "random"] == start[rep, "maximin"] == start[rep, "oracle"]
     assert result["csv"].exists() and result["json"].exists()
     assert set(result["differences"][2]) == {"random", "maximin", "oracle"}
+    assert {r["iteration"] for r in result["rows"]} == {0, 1, 2}
     table = ceiling_table([result["csv"], result["csv"]], 2, pairs=[("oracle", "random")])
     d = result["differences"][2]["oracle"]
     assert f"{d['estimate']:+.4f} [{d['low']:+.4f}, {d['high']:+.4f}]" in table.splitlines()[2]
@@ -195,3 +196,10 @@ def test_the_designs_run_as_task_strategies(tmp_path):
                    task_options={"n_steps": 12, "n_heldout": 8})
     assert out["final"]["task_cost"]["paired_difference"]["of"] == "il_maximin - il_sobol"
     assert out["csv"].exists()
+
+
+def test_run_ceiling_can_measure_only_the_reported_iterations():
+    result = run_ceiling(arm_task(n_steps=12, n_heldout=8), ("random", "sobol"), reps=2, n_iterations=4,
+                         n_basis=5, evaluate_all=False)
+    assert {r["iteration"] for r in result["rows"]} == {0, 2, 4}
+    assert set(result["differences"]) == {2, 4}

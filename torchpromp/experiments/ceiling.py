@@ -12,7 +12,7 @@ demonstrator and a cost of held-out goals (``task_cost``) can be given instead.
 
 Examples
 --------
-``python -m torchpromp.experiments.ceiling --seed 0 --reps 10 --out docs/figures/ceiling``
+``python -m torchpromp.experiments.ceiling --seed 0 --reps 20 --iterations 10 --out docs/figures/ceiling``
 (one core: ``OMP_NUM_THREADS=1``).
 """
 
@@ -34,7 +34,7 @@ from .figures import write_csv
 from .stats import paired_difference, read_rows
 
 __all__ = ["CEILING_STRATEGIES", "arm_task", "ceiling_modality", "ceiling_table", "detectable_effect",
-           "model_floor", "run_ceiling"]
+           "model_floor", "run_ceiling", "xarm_heldout_task"]
 
 #: Strategies of the ceiling experiment (the first is the baseline of the paired differences).
 CEILING_STRATEGIES = ("random", "sobol", "maximin", "il_active", "oracle")
@@ -147,7 +147,7 @@ def _differences(rows: list[dict], strategies: Sequence[str], iteration: int) ->
 
 def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_STRATEGIES, reps: int = 10,
                 n_iterations: int = 6, n_init: int = 3, seed: int = 0, n_basis: int = 10,
-                n_candidates: int = 25, out: str | Path | None = None) -> dict:
+                n_candidates: int = 25, out: str | Path | None = None, evaluate_all: bool = True) -> dict:
     """Paired repetitions of ``strategies`` on ``task``; per-repetition costs and paired differences.
 
     Parameters
@@ -166,10 +166,13 @@ def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_ST
     n_candidates:
         The oracle's Sobol candidates.
     out:
-        Folder of ``ceiling_seedS.csv`` (one row per repetition, strategy and iteration) and
-        ``ceiling_seedS.json`` (settings; per reported iteration — half-way and the last — each
+        Folder of ``TASK_seedS.csv`` (``TASK`` the task's name; one row per repetition, strategy
+        and iteration) and ``TASK_seedS.json`` (settings; per reported iteration — half-way and the last — each
         strategy's mean cost and its paired difference with the baseline; seconds);
         None: write nothing.
+    evaluate_all:
+        Measure the cost at every iteration; False: at iteration 0, half-way and the last only
+        (for a task whose cost runs a simulator).
 
     Returns
     -------
@@ -185,6 +188,7 @@ def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_ST
             raise ValueError(f"strategies must be names of {', '.join(CEILING_STRATEGIES)}; got {s!r}")
     reps, n_iterations = check_int(reps, "reps", 2), check_int(n_iterations, "n_iterations", 1)
     n_init, seed = check_int(n_init, "n_init", 2), check_int(seed, "seed")
+    report_at = sorted({max(1, n_iterations // 2), n_iterations})
     started = time.perf_counter()
     rows = []
     for rep in range(reps):
@@ -193,15 +197,18 @@ def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_ST
             modality = ceiling_modality(task, strategy, n_candidates)
             tic = time.perf_counter()
             result = learn(task, demos, "imitation", n_iterations, seed + rep,
-                           modalities={"imitation": modality}, **_model_options(n_basis))
+                           modalities={"imitation": modality}, **_model_options(n_basis),
+                           evaluate_at=None if evaluate_all else report_at)
             seconds = time.perf_counter() - tic
             for rec in result.records:
+                if "task_cost" not in rec:
+                    continue
                 query = rec.get("query") or [math.nan] * task.goal_size
                 rows.append({"seed": seed, "rep": rep, "strategy": strategy, "iteration": rec["iteration"],
-                             "n_demos": rec["n_demos"], "goal_x": query[0], "goal_y": query[1],
+                             "n_demos": rec["n_demos"],
+                             **{f"goal_{'xyz'[j] if j < 3 else j}": query[j] for j in range(len(query))},
                              "task_cost": rec["task_cost"], "seconds": seconds})
     base = strategies[0]
-    report_at = sorted({max(1, n_iterations // 2), n_iterations})
     differences = {it: _differences(rows, strategies, it) for it in report_at}
     summary = {"settings": {"task": task.name, "strategies": list(strategies), "reps": reps,
                             "n_iterations": n_iterations, "n_init": n_init, "seed": seed, "n_basis": n_basis,
@@ -213,10 +220,31 @@ def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_ST
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        paths = {"csv": out / f"ceiling_seed{seed}.csv", "json": out / f"ceiling_seed{seed}.json"}
+        stem = f"{task.name}_seed{seed}"
+        paths = {"csv": out / f"{stem}.csv", "json": out / f"{stem}.json"}
         write_csv(paths["csv"], rows)
         paths["json"].write_text(json.dumps(summary, indent=1) + "\n")
     return {"rows": rows, **summary, **paths}
+
+
+def xarm_heldout_task(n_heldout: int = 16) -> Task:
+    """The xArm reach (:func:`torchpromp.sim.xarm_reach_task`) with ``task_cost`` on held-out goals only.
+
+    ``task_cost``: the mean final tool-to-goal distance (m) over ``n_heldout`` scrambled Sobol
+    goals of the box (``torchpromp.sim.reach_cost(..., "sobol")``, torch's Sobol engine, seed 0:
+    none of them is a candidate of the oracle, which draws scipy's Sobol points with seed 1).
+    """
+    from ..sim import reach_cost, xarm_reach_task
+    from ..sim.xarm.task import shared_xarm_env
+
+    task = xarm_reach_task(cost_grid=None)
+    n_heldout = check_int(n_heldout, "n_heldout", 1)
+
+    def cost(model):
+        policy = lambda goals: model.goal_policy(goals, **task.via_point())  # noqa: E731
+        return {"task_cost": float(reach_cost(policy, "sobol", n_heldout, env=shared_xarm_env()).mean)}
+
+    return task.replace(cost=cost)
 
 
 def model_floor(task: Task | None = None, n_demos: Sequence[int] = (9, 30), n_basis: Sequence[int] = (10, 20),
@@ -326,6 +354,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--n-init", type=int, default=3)
     parser.add_argument("--n-basis", type=int, default=10)
     parser.add_argument("--candidates", type=int, default=25)
+    parser.add_argument("--task", choices=("arm", "xarm"), default="arm",
+                        help="the two-link arm, or the xArm reach with 16 held-out Sobol goals")
     parser.add_argument("--floor", action="store_true", help="also write the model floor (floor.json)")
     parser.add_argument("--out", default="results/ceiling")
     parser.add_argument("--table", nargs="+", metavar="CSV",
@@ -335,11 +365,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(ceiling_table(args.table, args.iterations))
         return
     torch.set_num_threads(1)
-    result = run_ceiling(reps=args.reps, n_iterations=args.iterations, n_init=args.n_init, seed=args.seed,
-                         n_basis=args.n_basis, n_candidates=args.candidates, out=args.out)
+    task = arm_task() if args.task == "arm" else xarm_heldout_task()
+    result = run_ceiling(task, reps=args.reps, n_iterations=args.iterations, n_init=args.n_init, seed=args.seed,
+                         n_basis=args.n_basis, n_candidates=args.candidates, out=args.out,
+                         evaluate_all=args.task == "arm")
     print(json.dumps({k: result[k] for k in ("baseline_mean", "differences", "seconds")}, indent=1))
     if args.floor:
-        floor = model_floor(seed=args.seed)
+        floor = model_floor(task, seed=args.seed)
         Path(args.out, "floor.json").write_text(json.dumps(floor, indent=1) + "\n")
         print(json.dumps(floor, indent=1))
 
