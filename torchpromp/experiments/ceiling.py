@@ -247,8 +247,9 @@ def xarm_heldout_task(n_heldout: int = 16) -> Task:
     return task.replace(cost=cost)
 
 
-def model_floor(task: Task | None = None, n_demos: Sequence[int] = (9, 30), n_basis: Sequence[int] = (10, 20),
-                n_components: Sequence[int | str] = ("paper", 1, 8), reps: int = 3, seed: int = 0) -> list[dict]:
+def model_floor(task: Task | None = None, n_demos: Sequence[int] = (8, 13, 30, 60),
+                n_basis: Sequence[int] = (10, 20), n_components: Sequence[int | str] = ("paper", 1, 2, 8),
+                reps: int = 5, seed: int = 0) -> list[dict]:
     """Held-out cost of models fitted to ``n`` uniform random demonstrations, per model size.
 
     What the model itself can reach: if the cost at the experiment's number of demonstrations is
@@ -356,7 +357,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--candidates", type=int, default=25)
     parser.add_argument("--task", choices=("arm", "xarm"), default="arm",
                         help="the two-link arm, or the xArm reach with 16 held-out Sobol goals")
-    parser.add_argument("--floor", action="store_true", help="also write the model floor (floor.json)")
+    parser.add_argument("--floor", action="store_true", help="also write the model floor (TASK_floor.json)")
     parser.add_argument("--out", default="results/ceiling")
     parser.add_argument("--table", nargs="+", metavar="CSV",
                         help="print the paired-difference table of these sample CSVs at --iterations; run nothing")
@@ -372,7 +373,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(json.dumps({k: result[k] for k in ("baseline_mean", "differences", "seconds")}, indent=1))
     if args.floor:
         floor = model_floor(task, seed=args.seed)
-        Path(args.out, "floor.json").write_text(json.dumps(floor, indent=1) + "\n")
+        Path(args.out, f"{task.name}_floor.json").write_text(json.dumps(floor, indent=1) + "\n")
         print(json.dumps(floor, indent=1))
 
 
