@@ -165,7 +165,7 @@ class DesignModality(ImitationModality):
         super().__init__(oracle, selection="random", price=price, task=task)
         if design not in DESIGNS:
             raise ValueError(f"design must be one of {', '.join(map(repr, DESIGNS))}; got {design!r}")
-        self.design = design
+        self.design = self.selection = design
         self.seed = None if seed is None else check_int(seed, "seed")
         self.n_candidates = check_int(n_candidates, "n_candidates", 1)
         self.n_done = 0
@@ -195,7 +195,8 @@ class OracleModality(ImitationModality):
     ``value`` is that cost) and its demonstration, already made, is what :meth:`execute` returns.
     It **peeks at the held-out cost by design** — it bounds what any one-step choice of goals
     can win and is no strategy for a user, who has no held-out cost to peek at. It asks the
-    demonstrator once per candidate per iteration (the chosen demonstration is reused).
+    demonstrator once per candidate per iteration (the chosen demonstration is reused), so a
+    demonstrator with state (one that alternates styles, say) sees every candidate's call.
 
     Parameters
     ----------
@@ -220,6 +221,7 @@ class OracleModality(ImitationModality):
         if not isinstance(task, Task):
             raise TypeError(f"task must be a torchpromp.Task; got {type(task).__name__}")
         super().__init__(None, selection="random", task=task)
+        self.selection = "oracle"
         if isinstance(cost, str):
             if task.cost is None:
                 raise ValueError(f"cost {cost!r} names a metric of task.cost, but task {task.name!r} "
