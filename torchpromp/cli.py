@@ -217,8 +217,8 @@ def run(
     strategies: str = typer.Option(
         "il_active,il_random", "--strategies", metavar="A,B,...",
         help="comma-separated strategies, as reproduce --strategies: il_active, il_random, "
-             "il_min_likelihood, im_active, im_random, choice, random_choice (the JSON reports the "
-             "paired difference of the first two)"),
+             "il_min_likelihood, il_sobol, il_maximin, im_active, im_random, choice, random_choice "
+             "(the JSON reports the paired difference of the first two)"),
     reps: int = typer.Option(5, "--reps", min=1, metavar="N", help="paired repetitions"),
     iterations: int = typer.Option(8, "--iterations", min=1, metavar="N",
                                    help="learning iterations per repetition"),
