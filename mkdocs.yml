@@ -70,6 +70,7 @@ nav:
       - Demonstration files: api/demos.md
       - Bundled data sets: api/datasets.md
       - Teaching sessions: api/teach.md
+      - Layout and goal: api/layout.md
       - Task: api/task.md
       - Joint limits: api/limits.md
       - Optimisers: api/optim.md

@@ -27,6 +27,8 @@ _LAZY: dict[str, str] = {
     "BayesianGMM": ".bgmm",
     "BayesianProMP": ".promp",
     "Task": ".task",
+    "Layout": ".layout",
+    "Goal": ".layout",
     "ViaPoint": ".viapoints",
     "TrajectoryDistribution": ".trajectory",
     "TrajectoryMoments": ".trajectory",
@@ -37,6 +39,7 @@ _LAZY: dict[str, str] = {
     "bgmm": ".bgmm",
     "promp": ".promp",
     "task": ".task",
+    "layout": ".layout",
     "trajectory": ".trajectory",
     "viapoints": ".viapoints",
     "demos": ".demos",
@@ -57,6 +60,7 @@ if TYPE_CHECKING:  # static analysers and IDEs see the eager imports
     from .basis import RBFBasis  # noqa: F401
     from .bgmm import BayesianGMM  # noqa: F401
     from .distributions import GaussianMixture, MultivariateStudentT, StudentTMixture  # noqa: F401
+    from .layout import Goal, Layout  # noqa: F401
     from .promp import BayesianProMP  # noqa: F401
     from .task import Task  # noqa: F401
     from .trajectory import TrajectoryDistribution, TrajectoryMoments  # noqa: F401

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ._io import atomic_write
+from .layout import Layout
 
 __all__ = [
     "Demonstrations",
@@ -82,11 +83,10 @@ def blocks_from_columns(columns: Sequence[str]) -> dict[str, int]:
 
 
 def _check_blocks(blocks: Mapping[str, int], width: int) -> dict[str, int]:
-    blocks = dict(blocks)
-    if not blocks or any(
-        not isinstance(k, str) or not isinstance(v, int) or v < 1 for k, v in blocks.items()
-    ):
-        raise ValueError(f"blocks must map names to sizes >= 1; got {blocks!r}")
+    try:
+        blocks = dict(Layout(blocks))
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
     if sum(blocks.values()) != width:
         raise ValueError(
             f"blocks {blocks} have {sum(blocks.values())} dimensions but the demonstrations have "

@@ -40,6 +40,7 @@ import torch
 from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int,
                           check_last_dim)
 from .basis import RBFBasis, normalised_phases
+from .layout import Layout
 from .trajectory import TrajectoryDistribution, TrajectoryMoments
 from .viapoints import ViaPoint, stack_via_points
 
@@ -263,27 +264,11 @@ class BayesianProMP:
         if not isinstance(basis, RBFBasis):
             raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
         self._blocks_given = blocks is not None
-        if blocks is not None and not isinstance(blocks, Mapping):
-            if isinstance(blocks, str):
-                raise TypeError(f"blocks must be a mapping name -> size, a list of (name, size) "
-                                f"pairs or a list of names (one dim each); got the string {blocks!r}")
-            blocks = [(item, 1) if isinstance(item, str) else item for item in blocks]
-            names = [item[0] if isinstance(item, (tuple, list)) and len(item) == 2 else item for item in blocks]
-            repeated = sorted({str(n) for n in names if names.count(n) > 1})
-            if repeated:
-                raise ValueError(f"blocks has repeated names {repeated}; each block name must be unique")
-        blocks = dict(DEFAULT_BLOCKS) if blocks is None else dict(blocks)
-        if not blocks:
-            raise ValueError("blocks must name at least one block of state dimensions")
-        for name, size in blocks.items():
-            if not isinstance(name, str):
-                raise TypeError(f"blocks must map names (str) to sizes; got the key {name!r}")
-            blocks[name] = check_int(size, f"blocks[{name!r}]", 1)
+        self.layout = Layout(DEFAULT_BLOCKS if blocks is None else blocks)
         if n_components is not None and n_components not in COMPONENT_RULES:
             what = f"n_components (a number, None or one of the rules {COMPONENT_RULES})"
             n_components = check_int(n_components, what, 1)
         self.basis = basis
-        self.blocks = blocks
         self.n_components = n_components
         self.covariance_prior = covariance_prior
         self.mean_precision_prior = mean_precision_prior
@@ -301,30 +286,25 @@ class BayesianProMP:
 
     # ------------------------------------------------------------------ layout
     @property
+    def blocks(self) -> dict[str, int]:
+        """The blocks ``name -> width`` in state order (a copy of :attr:`layout`)."""
+        return dict(self.layout)
+
+    @property
     def n_dims(self) -> int:
         """Total number of state dimensions ``D``."""
-        return sum(self.blocks.values())
+        return self.layout.n_dims
 
     def _check_block(self, name: str, what: str = "block") -> str:
-        if name not in self.blocks:
-            raise ValueError(f"{what} {name!r} does not exist; valid block names are {list(self.blocks)}")
-        return name
+        return self.layout.check(name, what)
 
     def block_dims(self, name: str) -> torch.LongTensor:
-        """State dimensions of block ``name`` (e.g. ``robot`` -> 0 … 6)."""
-        self._check_block(name)
-        offset = 0
-        for key, size in self.blocks.items():
-            if key == name:
-                return torch.arange(offset, offset + size)
-            offset += size
-        raise AssertionError  # unreachable
+        """State dimensions of block ``name`` (its columns in a trajectory, :meth:`Layout.columns`)."""
+        return self.layout.columns(name)
 
     def block_index(self, name: str) -> torch.LongTensor:
         """Weight indices of block ``name``: ``dims × M`` contiguous entries (dimension-major layout)."""
-        dims = self.block_dims(name)
-        M = self.basis.n_basis
-        return torch.arange(int(dims[0]) * M, (int(dims[-1]) + 1) * M)
+        return self.layout.weight_index(name, self.basis.n_basis)
 
     # ------------------------------------------------------------------ fitting
     def _check_trajectories(self, trajectories: Any) -> torch.Tensor:
@@ -718,8 +698,7 @@ class BayesianProMP:
             # the next fit, so repeated calls at one place build them once
             key = ("via point rows", vp.block, local, phase, vp.derivative, seconds)
             if key not in self._joint_cache:
-                sizes = list(self.blocks.values())
-                start = sum(sizes[:list(self.blocks).index(vp.block)])
+                start = self.layout.offset(vp.block)
                 self._joint_cache[key] = self.basis.phase_map(
                     phase, [start + j for j in local], self.n_dims, vp.derivative, seconds)
             return self._joint_cache[key], len(local)

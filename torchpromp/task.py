@@ -33,6 +33,7 @@ from typing import Any, Literal
 import torch
 
 from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_box, check_finite, check_int
+from .layout import Layout
 from .limits import check_limit_policy, retime
 
 __all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "default_task", "goal_set"]
@@ -196,19 +197,18 @@ class Task:
     cost: Callable[[Any], Mapping[str, float]] | None = None
     name: str = "task"
     limit_policy: str = "refuse"
+    layout: Layout = dataclasses.field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         put = object.__setattr__
-        if not isinstance(self.blocks, Mapping) or not self.blocks:
-            raise ValueError(
-                f"Task.blocks must be a non-empty mapping name -> width; got {self.blocks!r}"
+        if not isinstance(self.blocks, Mapping):
+            raise TypeError(
+                f"Task.blocks must be a mapping name -> width (or a Layout); got {self.blocks!r}"
             )
-        blocks = {}
-        for key, width in self.blocks.items():
-            if not isinstance(key, str):
-                raise TypeError(f"Task.blocks must map names (str) to widths; got the key {key!r}")
-            blocks[key] = check_int(width, f"Task.blocks[{key!r}]", 1)
+        layout = Layout(self.blocks, "Task.blocks")
+        blocks = dict(layout)
         put(self, "blocks", blocks)
+        put(self, "layout", layout)
         if self.robot not in blocks:
             raise ValueError(
                 f"Task.robot must name one of the blocks {list(blocks)}; got {self.robot!r}"
@@ -293,7 +293,7 @@ class Task:
     @property
     def n_dims(self) -> int:
         """State dimensions ``D`` of a recorded trajectory."""
-        return sum(self.blocks.values())
+        return self.layout.n_dims
 
     @property
     def goal_block(self) -> str:
@@ -316,15 +316,8 @@ class Task:
         return self.blocks[self.robot]
 
     def columns(self, block: str) -> torch.LongTensor:
-        """State columns of ``block`` in a trajectory ``(n_steps, D)``."""
-        if block not in self.blocks:
-            raise ValueError(f"block must be one of {list(self.blocks)}; got {block!r}")
-        offset = 0
-        for key, width in self.blocks.items():
-            if key == block:
-                return torch.arange(offset, offset + width)
-            offset += width
-        raise AssertionError  # unreachable
+        """State columns of ``block`` in a trajectory ``(n_steps, D)`` (:meth:`Layout.columns`)."""
+        return self.layout.columns(self.layout.check(block, "block"))
 
     @property
     def goal_columns(self) -> torch.LongTensor:

@@ -29,10 +29,11 @@ from typing import Any
 
 import torch
 
-from ._validation import as_index, check_int
+from ._validation import check_int
 from .basis import Derivative, RBFBasis
 from .distributions import StudentTMixture
 from .distributions.student_t import student_t_log_density
+from .layout import Layout
 
 __all__ = ["TrajectoryDistribution", "TrajectoryMoments"]
 
@@ -96,7 +97,8 @@ class TrajectoryDistribution:
     basis:
         The basis mapping weights to trajectories.
     blocks:
-        Ordered ``name -> number of state dimensions``; ``D = sum(blocks.values())``.
+        A :class:`~torchpromp.layout.Layout` or what it accepts (ordered ``name -> number of state
+        dimensions``); ``D`` is its ``n_dims``.
     constraint: (k, D·M), optional
         Rows ``A_e`` of linearly independent exact constraints: ``A_e w`` is the same for every
         ``w`` of every component (the exact via points the mixture was conditioned on), so the
@@ -118,7 +120,7 @@ class TrajectoryDistribution:
         self,
         mixture: StudentTMixture,
         basis: RBFBasis,
-        blocks: Mapping[str, int],
+        blocks: Layout | Mapping[str, int],
         constraint: torch.Tensor | None = None,
     ) -> None:
         if not isinstance(mixture, StudentTMixture):
@@ -127,9 +129,7 @@ class TrajectoryDistribution:
             raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
         self.mixture = mixture
         self.basis = basis
-        self.blocks = {
-            name: check_int(size, f"blocks[{name!r}]", 1) for name, size in dict(blocks).items()
-        }
+        self.layout = Layout(blocks)
         n_w = self.n_dims * basis.n_basis
         if mixture.event_shape[0] != n_w:
             raise ValueError(
@@ -152,8 +152,14 @@ class TrajectoryDistribution:
 
     # ------------------------------------------------------------------ layout
     @property
+    def blocks(self) -> dict[str, int]:
+        """The blocks ``name -> width`` in state order (a copy of :attr:`layout`)."""
+        return dict(self.layout)
+
+    @property
     def n_dims(self) -> int:
-        return sum(self.blocks.values())
+        """State dimensions ``D`` of a trajectory."""
+        return self.layout.n_dims
 
     @property
     def batch_shape(self) -> torch.Size:
@@ -162,22 +168,14 @@ class TrajectoryDistribution:
     def _dims(self, block: str | None) -> torch.Tensor:
         if block is None:
             return torch.arange(self.n_dims)
-        if block not in self.blocks:
-            raise ValueError(
-                f"block {block!r} does not exist; valid block names are {list(self.blocks)} "
-                f"(or None for all)"
-            )
-        start = 0
-        for name, size in self.blocks.items():
-            if name == block:
-                return torch.arange(start, start + size)
-            start += size
-        raise AssertionError  # unreachable
+        return self.layout.columns(self.layout.check(block, "block"))
 
     def _weight_index(self, block: str | None) -> torch.Tensor:
-        dims = self._dims(block)
-        M = self.basis.n_basis
-        return (dims[:, None] * M + torch.arange(M)).reshape(-1).to(self.mixture.loc.device)
+        if block is None:
+            index = torch.arange(self.n_dims * self.basis.n_basis)
+        else:
+            index = self.layout.weight_index(self.layout.check(block, "block"), self.basis.n_basis)
+        return index.to(self.mixture.loc.device)
 
     @cached_property
     def _null_basis(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -389,10 +387,5 @@ class TrajectoryDistribution:
         )
 
     def block_index(self, block: str) -> torch.Tensor:
-        """Weight indices of ``block`` (dimension-major)."""
-        dims = self._dims(block)
-        return as_index(
-            (dims[:, None] * self.basis.n_basis + torch.arange(self.basis.n_basis)).reshape(-1),
-            self.n_dims * self.basis.n_basis,
-            "block",
-        )
+        """Weight indices of ``block`` (dimension-major, :meth:`Layout.weight_index`)."""
+        return self.layout.weight_index(self.layout.check(block, "block"), self.basis.n_basis)

@@ -29,6 +29,7 @@ from typing import Literal, Mapping, Sequence
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_int
+from ..layout import Layout
 from .baselines import seed_from
 from .modalities import Modality, Proposal, check_optimizer
 
@@ -65,26 +66,17 @@ class GPGoalPolicy:
     def __init__(self, basis, blocks: Mapping[str, int], output: str, goal: tuple[str, Sequence[int]],
                  goal_time: int = -1, n_pca: int = 8, seed: int = 0) -> None:
         self.basis = basis
-        self.blocks = dict(blocks)
-        if output not in self.blocks:
-            raise ValueError(f"output must be one of the blocks {list(self.blocks)}; got {output!r}")
+        self.layout = Layout(blocks)
+        self.blocks = dict(self.layout)
+        self.layout.check(output, "output")
         block, dims = goal
-        if block not in self.blocks:
-            raise ValueError(f"goal block must be one of the blocks {list(self.blocks)}; got {block!r}")
+        self.layout.check(block, "goal block")
         dims = tuple(int(d) for d in dims)
         if not dims or any(not 0 <= d < self.blocks[block] for d in dims):
             raise ValueError(f"goal dims must lie in [0, {self.blocks[block]}) for block {block!r}; got {dims}")
         self.output, self.goal, self.goal_time = output, (block, dims), int(goal_time)
         self.n_pca = check_int(n_pca, "n_pca", 1)
         self.seed = check_int(seed, "seed", 0)
-
-    def _offset(self, name: str) -> int:
-        offset = 0
-        for key, size in self.blocks.items():
-            if key == name:
-                return offset
-            offset += size
-        raise AssertionError  # names are checked in __init__
 
     def fit(self, trajectories) -> "GPGoalPolicy":
         """Fit on demonstrations ``(N, T, D)`` (N >= 2): achieved goals -> PCA coefficients of the weights."""
@@ -94,14 +86,13 @@ class GPGoalPolicy:
         from gpytorch.mlls import ExactMarginalLogLikelihood
 
         traj = check_finite(as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories")
-        D = sum(self.blocks.values())
+        D = self.layout.n_dims
         if traj.dim() != 3 or traj.shape[0] < 2 or traj.shape[-1] != D:
             raise ValueError(f"trajectories must be (N, T, {D}) with N >= 2; got shape {tuple(traj.shape)}")
         block, dims = self.goal
-        goal_cols = [self._offset(block) + d for d in dims]
-        start, width = self._offset(self.output), self.blocks[self.output]
+        goal_cols = self.layout.columns(block)[list(dims)]
         self.goals_ = traj[:, self.goal_time, goal_cols].clone()
-        self.weights_ = self.basis.fit(traj[..., start:start + width])
+        self.weights_ = self.basis.fit(traj[..., self.layout.columns(self.output)])
         self.mean_ = self.weights_.mean(0)
         centred = self.weights_ - self.mean_
         _, sing, vh = torch.linalg.svd(centred, full_matrices=False)
