@@ -136,7 +136,8 @@ plt.show()
 # %% [markdown]
 # ## Conditioning on a goal (a via-point on another block)
 #
-# `model.condition_on_goal(goal, time=-1, block="object", dims=0, output="robot")` builds the joint
+# `goal = tp.Goal("object", dims=0, step=-1)` says where the goal is read (dim 0 of block "object"
+# at the last step); `model.condition_on_goal(values, goal, output="robot")` builds the joint
 # t-mixture of $[w_{robot}; A w]$, with $A$ the basis rows of the object at the last step, and
 # conditions it on $A w = $ goal. A batch of goals is one call; the result has batch shape
 # `goals.shape[:-1]`. Both modes survive conditioning: the conditional is still a two-component
@@ -144,12 +145,13 @@ plt.show()
 
 # %%
 query = torch.tensor([[0.8], [1.6]], dtype=torch.float64)               # two goals, (2, 1)
-cond = model.condition_on_goal(query, time=-1, block="object", dims=0, output="robot")
+goal = tp.Goal("object", dims=0, step=-1)
+cond = model.condition_on_goal(query, goal, output="robot")
 print(cond, "weights per goal:\n", cond.weights.numpy().round(3))
 
 samples = cond.sample((15,), generator=gen)                            # (15, 2, M)
 robot_traj = basis.trajectory(samples)[..., 0]                          # (15, 2, T)
-best = model.map_trajectory(query, time=-1, block="object", dims=0, output="robot")[..., 0]  # (2, T)
+best = model.map_trajectory(query, goal, output="robot")[..., 0]        # (2, T)
 
 fig, axes = plt.subplots(1, 2, figsize=(10, 3), sharey=True)
 for j, ax in enumerate(axes):

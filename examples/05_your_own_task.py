@@ -80,7 +80,7 @@ def execute(command):
 def cost(model):
     """Mean distance between a goal and where the mass lands under the model's MAP command."""
     goals = task.grid(4)
-    commands = model.goal_policy(goals, **task.via_point())          # (16, T, 2)
+    commands = model.goal_policy(goals, task)          # (16, T, 2)
     landed = torch.stack([task.goal_of(execute(c)) for c in commands])
     return {"task_cost": float((landed - goals).norm(dim=-1).mean())}
 
@@ -147,7 +147,7 @@ ax1.set_xlabel("iteration")
 ax1.set_ylabel("task cost")
 ax1.legend()
 test_goals = torch.tensor([[-0.8, -0.8], [0.8, 0.8], [0.9, -0.5], [-0.2, 0.1]], dtype=torch.float64)
-for g, command in zip(test_goals, result.model.goal_policy(test_goals, **task.via_point())):
+for g, command in zip(test_goals, result.model.goal_policy(test_goals, task)):
     traj = execute(command)
     ax2.plot(traj[:, 0], traj[:, 1], color="0.6", lw=1)
     ax2.plot(traj[:, 2], traj[:, 3], color="tab:blue")

@@ -20,6 +20,9 @@ from torchpromp.distributions import StudentTMixture
 M, D, N_STEPS = 3, 10, 20
 
 
+_TASK = object()  # the task's robot block (the default output)
+
+
 class FakeModel:
     """A fitted-model stand-in over a random Student-t mixture (robot 7·M dims, object 3·M dims)."""
 
@@ -41,27 +44,37 @@ class FakeModel:
     def marginal(self, name):
         return self.predictive_.marginal(self.block_index(name))
 
-    def goal_map(self, time=-1, block="object", dims=(0, 1), output="robot"):
-        A_goal = self.basis.via_point_map([time], [7 + d for d in dims], D)
+    @staticmethod
+    def _spec(goal, output):
+        """A Task gives its goal and robot block; a Goal needs an output (as BayesianProMP)."""
+        if isinstance(goal, tp.Task):
+            return goal.goal, goal.robot if output is _TASK else output
+        return goal, output
+
+    def goal_map(self, goal, output=_TASK):
+        goal, output = self._spec(goal, output)
+        A_goal = self.via_point_map(goal)
         eye = torch.eye(D * M, dtype=torch.float64)
         return torch.cat([eye if output is None else eye[self.block_index(output)], A_goal])
 
-    def goal_joint(self, time=-1, block="object", dims=(0, 1), output="robot", noise=0.0):
-        return self.predictive_.affine(self.goal_map(time, block, dims, output), noise=noise)
+    def goal_joint(self, goal, output=_TASK, noise=0.0):
+        return self.predictive_.affine(self.goal_map(goal, output), noise=noise)
 
     def condition_on_block(self, name, weights, part="full"):
         return self.predictive_.condition(self.block_index(name), weights, part=part)
 
-    def via_point_map(self, time=-1, block="object", dims=(0, 1)):
-        return self.basis.via_point_map([time], [7 + d for d in dims], D)
+    def via_point_map(self, goal):
+        goal = goal.goal if isinstance(goal, tp.Task) else goal
+        return self.basis.via_point_map([goal.step], [7 + d for d in goal.dims], D)
 
-    def map_weights(self, goal, time=-1, block="object", dims=(0, 1), output="robot"):
-        joint = self.goal_joint(time, block, dims, output)
-        n = joint.event_shape[-1] - len(dims)
-        return joint.condition(list(range(n, n + len(dims))), goal).mode
+    def map_weights(self, values, goal, output=_TASK):
+        joint = self.goal_joint(goal, output)
+        q = len((goal.goal if isinstance(goal, tp.Task) else goal).dims)
+        n = joint.event_shape[-1] - q
+        return joint.condition(list(range(n, n + q)), values).mode
 
-    def goal_policy(self, goals):
-        return torch.stack([self.basis.trajectory(self.map_weights(g)) for g in goals])
+    def goal_policy(self, goals, goal, output=_TASK):
+        return torch.stack([self.basis.trajectory(self.map_weights(g, goal, output)) for g in goals])
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +146,7 @@ def test_pca_plane_bad_input():
 
 def test_imitation_objective_matches_naive_path(model):
     obj = active.ImitationObjective(model)
-    joint = model.goal_joint()
+    joint = model.goal_joint(tp.Goal("object", (0, 1)), "robot")
     d = joint.event_shape[-1]
     naive = torch.stack([ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())
                          for g in GOALS])
@@ -288,7 +301,7 @@ def test_intrinsic_modality_clips_and_records_measured_can(model):
 def test_goal_feedback_modality_executes_map_policy(model):
     modality = active.GoalFeedbackModality(EchoEnv())
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
-    expected = model.goal_policy(proposal.query[None])[0]
+    expected = model.goal_policy(proposal.query[None], tp.Goal("object", (0, 1)), "robot")[0]
     assert torch.allclose(proposal.robot_trajectory, expected)
     assert torch.allclose(modality.execute(proposal)[:, :7], expected)
     assert not modality.is_demonstration
@@ -336,7 +349,7 @@ GRID = active.goal_grid(None, 4)
 
 def test_expected_entropy_is_grid_mean_of_naive_bound(real):
     model, _, _ = real
-    joint = model.goal_joint()
+    joint = model.goal_joint(tp.Goal("object", (0, 1)), "robot")
     d = joint.event_shape[-1]
     naive = [float(ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())) for g in GRID]
     assert active.expected_entropy(model, GRID) == pytest.approx(float(np.mean(naive)), rel=1e-9)

@@ -256,7 +256,7 @@ for v, e, p in ((torch.zeros(4, 50, 2), ValueError, "trajectories|dimensions|blo
     row(f"BayesianProMP.fit({getattr(v, 'shape', v)!r})",
         lambda v=v: promp(blocks={"robot": 1, "object": 2}).fit(v), e, p)
 row("BayesianProMP.goal_policy before fit",
-    lambda: promp(blocks={"robot": 1, "object": 2}).goal_policy(GOAL), Exception, "fit")
+    lambda: promp(blocks={"robot": 1, "object": 2}).goal_policy(GOAL, tp.Goal("object", (0, 1)), "robot"), Exception, "fit")
 
 # issue 28: BayesianGMM.fit
 for v, e, p in (([[1.0, 2.0], [3.0]], ValueError, r"X must be a rectangular array.*different lengths \[1, 2\]"),
@@ -273,25 +273,34 @@ for v, e, p in (([[1.0, 2.0], [3.0]], ValueError, r"X must be a rectangular arra
 for v, e in ((1.5, TypeError), (True, TypeError), ("end", TypeError), (None, TypeError),
              (10**6, ValueError), ([10**6], ValueError), ([1, 1], ValueError), ([], ValueError),
              ([0.5], TypeError), (-51, ValueError)):
-    row(f"condition_on_goal(time={v!r})", lambda v=v: model().condition_on_goal(GOAL, time=v), e, "time")
-for kwargs, e, p in ((dict(block="can"), ValueError, "block 'can'.*valid"),
-                     (dict(output="arm"), ValueError, "output 'arm'.*valid"),
-                     (dict(block="robot", output="robot"), ValueError, "block and output must differ|dims"),
-                     (dict(dims=(0, 5)), ValueError, "dims"), (dict(dims=(0, 0)), ValueError, "dims"),
-                     (dict(dims=True), TypeError, "dims"), (dict(dims=()), ValueError, "dims"),
-                     (dict(part="most"), ValueError, "part")):
-    row(f"condition_on_goal({kwargs})", lambda k=kwargs: model().condition_on_goal(GOAL, **k), e, p)
-for v, e, p in ((torch.zeros(1, 3, dtype=F64), ValueError, r"goal must have shape \(\.\.\., 2\)"),
-                (torch.zeros(0, 2, dtype=F64), ValueError, "goal.*empty"),
-                (torch.tensor([[float("nan"), 0.0]]), ValueError, "goal.*NaN"),
-                (torch.tensor([[float("inf"), 0.0]]), ValueError, "goal.*infinite"),
-                ("here", TypeError, "goal"), (None, TypeError, "goal"), (object(), TypeError, "goal"),
-                (torch.tensor([[True, False]]), TypeError, "goal"),
-                (torch.zeros((), dtype=F64), ValueError, "goal")):
-    row(f"condition_on_goal(goal={getattr(v, 'shape', v)!r})", lambda v=v: model().condition_on_goal(v), e, p)
+    row(f"condition_on_goal(Goal(step={v!r}))",
+        lambda v=v: model().condition_on_goal(GOAL, tp.Goal("object", (0, 1), step=v), "robot"), e, "step")
+for spec, e, p in (((dict(block="can"), "robot"), ValueError, "block 'can'.*valid"),
+                   ((dict(), "arm"), ValueError, "output 'arm'.*valid"),
+                   ((dict(block="robot"), "robot"), ValueError, "output must differ|dims"),
+                   ((dict(dims=(0, 5)), "robot"), ValueError, "dims"),
+                   ((dict(dims=(0, 0)), "robot"), ValueError, "dims"),
+                   ((dict(dims=True), "robot"), TypeError, "dims"),
+                   ((dict(dims=()), "robot"), ValueError, "dims")):
+    row(f"condition_on_goal(Goal({spec[0]}), {spec[1]!r})",
+        lambda g=spec[0], o=spec[1]: model().condition_on_goal(
+            GOAL, tp.Goal(**{"block": "object", "dims": (0, 1), **g}), o), e, p)
+row("condition_on_goal(part='most')",
+    lambda: model().condition_on_goal(GOAL, tp.Goal("object", (0, 1)), "robot", part="most"), ValueError, "part")
+row("condition_on_goal(Goal) without output",
+    lambda: model().condition_on_goal(GOAL, tp.Goal("object", (0, 1))), TypeError, "output")
+row("condition_on_goal(no goal)", lambda: model().condition_on_goal(GOAL, "object"), TypeError, "Goal")
+for v, e, p in ((torch.zeros(1, 3, dtype=F64), ValueError, r"values must have shape \(\.\.\., 2\)"),
+                (torch.zeros(0, 2, dtype=F64), ValueError, "values.*empty"),
+                (torch.tensor([[float("nan"), 0.0]]), ValueError, "values.*NaN"),
+                (torch.tensor([[float("inf"), 0.0]]), ValueError, "values.*infinite"),
+                ("here", TypeError, "values"), (None, TypeError, "values"), (object(), TypeError, "values"),
+                (torch.tensor([[True, False]]), TypeError, "values"),
+                (torch.zeros((), dtype=F64), ValueError, "values")):
+    row(f"condition_on_goal(goal={getattr(v, 'shape', v)!r})", lambda v=v: model().condition_on_goal(v, tp.Goal("object", (0, 1)), "robot"), e, p)
 for v in (-1, 0, 2.5, True, "20", None):
-    row(f"map_weights(n_iter={v!r})", lambda v=v: model().map_weights(GOAL, n_iter=v), ValueError, "n_iter")
-    row(f"map_trajectory(n_iter={v!r})", lambda v=v: model().map_trajectory(GOAL, n_iter=v), ValueError,
+    row(f"map_weights(n_iter={v!r})", lambda v=v: model().map_weights(GOAL, tp.Goal("object", (0, 1)), "robot", n_iter=v), ValueError, "n_iter")
+    row(f"map_trajectory(n_iter={v!r})", lambda v=v: model().map_trajectory(GOAL, tp.Goal("object", (0, 1)), "robot", n_iter=v), ValueError,
         "n_iter")
 for v, e, p in ((torch.zeros(0, 2, dtype=F64), ValueError, "goals?.*(n >= 1|empty)"),
                 (torch.zeros(2, dtype=F64), ValueError, r"goals must have shape \(n, 2\)"),
@@ -300,7 +309,7 @@ for v, e, p in ((torch.zeros(0, 2, dtype=F64), ValueError, "goals?.*(n >= 1|empt
                 (torch.tensor([[float("nan"), 0.0]], dtype=F64), ValueError, "goal.*NaN"),
                 ("xy", TypeError, "goals"), (None, TypeError, "goals"),
                 (torch.tensor([[True, True]]), TypeError, "goals")):
-    row(f"goal_policy({getattr(v, 'shape', v)!r})", lambda v=v: model().goal_policy(v), e, p)
+    row(f"goal_policy({getattr(v, 'shape', v)!r})", lambda v=v: model().goal_policy(v, tp.Goal("object", (0, 1)), "robot"), e, p)
 for v in ("can", "", 3):
     row(f"marginal({v!r})", lambda v=v: model().marginal(v), ValueError, "block")
 

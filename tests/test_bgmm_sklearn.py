@@ -205,10 +205,10 @@ def test_promp_to_float32_keeps_the_policy():
     )
     model = tp.BayesianProMP(basis, blocks={"robot": 1, "object": 2}).fit(demos)
     goals = torch.tensor([[1.2, 1.0], [2.0, 1.0]], dtype=torch.float64)
-    ref = model.goal_policy(goals)
+    ref = model.goal_policy(goals, tp.Goal("object", (0, 1)), "robot")
     assert model.to(dtype=torch.float32) is model and model.basis.dtype == torch.float32
     assert basis.dtype == torch.float64  # the caller's basis is not modified
-    out = model.goal_policy(goals.float())
+    out = model.goal_policy(goals.float(), tp.Goal("object", (0, 1)), "robot")
     assert out.dtype == torch.float32
     torch.testing.assert_close(out.double(), ref, rtol=1e-4, atol=1e-4)
 

@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
+import torchpromp as tp
+
 from torchpromp import BayesianProMP
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -42,8 +44,8 @@ def test_legacy_file_loads_as_the_model_it_was_fitted_as(name):
     assert loaded.bgmm_.lower_bound_ == pytest.approx(refit.bgmm_.lower_bound_, rel=1e-12)
     goals = loaded.weights_.new_tensor([[0.2, 0.5], [0.4, 0.9]])
     torch.testing.assert_close(
-        loaded.map_trajectory(goals, block="object", output="robot"),
-        refit.map_trajectory(goals, block="object", output="robot"),
+        loaded.map_trajectory(goals, tp.Goal("object", (0, 1)), "robot"),
+        refit.map_trajectory(goals, tp.Goal("object", (0, 1)), "robot"),
         rtol=1e-8,
         atol=1e-10,
     )

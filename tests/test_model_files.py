@@ -47,7 +47,7 @@ def test_a_file_written_before_hashes_still_loads_with_a_warning():
     with pytest.warns(UserWarning, match="no content hash"):
         model = tp.BayesianProMP.load(OLD)
     expected = np.load(DATA / "promp_written_before_hashes_policy.npy")   # the old code's policy
-    assert np.array_equal(model.goal_policy(GOAL).numpy(), expected)
+    assert np.array_equal(model.goal_policy(GOAL, tp.Goal("object", (0, 1)), "robot").numpy(), expected)
 
 
 def test_round_trip_is_verified_and_silent(saved):
@@ -56,7 +56,7 @@ def test_round_trip_is_verified_and_silent(saved):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         model = tp.BayesianProMP.load(saved)
-    assert np.array_equal(model.goal_policy(GOAL).numpy(),
+    assert np.array_equal(model.goal_policy(GOAL, tp.Goal("object", (0, 1)), "robot").numpy(),
                           np.load(DATA / "promp_written_before_hashes_policy.npy"))
 
 

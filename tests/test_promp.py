@@ -89,7 +89,7 @@ def test_block_layout_is_dimension_major(fitted):
 def test_condition_on_goal_matches_numpy_reference(fitted, part):
     model, _, goals = fitted
     goal = goals[3] + torch.tensor([0.05, -0.02], dtype=torch.float64)
-    cond = model.condition_on_goal(goal, part=part)
+    cond = model.condition_on_goal(goal, tp.Goal("object", (0, 1)), "robot", part=part)
     A = model.basis.via_point_map([T - 1], [7, 8], 10).numpy()
     M_map = np.concatenate([np.eye(10 * M)[:7 * M], A])
     weights, comps = reference_condition(model.predictive_, M_map, [7 * M, 7 * M + 1], goal.numpy())
@@ -102,11 +102,11 @@ def test_condition_on_goal_matches_numpy_reference(fitted, part):
 
 def test_goal_joint_last_dims_are_the_via_point(fitted):
     model, _, _ = fitted
-    joint = model.goal_joint()
+    joint = model.goal_joint(tp.Goal("object", (0, 1)), "robot")
     A = model.basis.via_point_map([T - 1], [7, 8], 10)
     torch.testing.assert_close(joint.loc[..., -2:], model.predictive_.loc @ A.T)
     torch.testing.assert_close(joint.loc[..., :-2], model.predictive_.loc[..., :7 * M])
-    assert model.goal_joint() is joint  # cached
+    assert model.goal_joint(tp.Goal("object", (0, 1)), "robot") is joint  # cached
 
 
 def test_condition_on_block_matches_numpy_reference(fitted):
@@ -136,8 +136,8 @@ def test_marginal_is_the_sub_block(fitted):
 def test_map_weights_is_a_mode(fitted):
     model, _, goals = fitted
     queries = goals[:4] + 0.03
-    cond = model.condition_on_goal(queries)
-    w = model.map_weights(queries)
+    cond = model.condition_on_goal(queries, tp.Goal("object", (0, 1)), "robot")
+    w = model.map_weights(queries, tp.Goal("object", (0, 1)), "robot")
     lp = cond.log_prob(w)
     at_means = cond.log_prob(cond.loc.movedim(-2, 0))  # (K, 4)
     assert bool((lp >= at_means.max(0).values - 1e-9).all())
@@ -154,17 +154,17 @@ def test_goal_policy_reproduces_a_linear_demonstrator():
     model = BayesianProMP(tp.RBFBasis(M, T), n_components=1, covariance_prior=1e-6).fit(traj)
     replay = model.basis.trajectory(model.weights_[:3])[..., :7]  # the demos as the basis represents them
     goals_seen = model.basis.trajectory(model.weights_[:3])[:, -1, 7:9]
-    policy = model.goal_policy(goals_seen)
+    policy = model.goal_policy(goals_seen, tp.Goal("object", (0, 1)), "robot")
     err = (policy - replay).abs().max() / replay.abs().max()
     assert float(err) < 0.01  # exact linear relation, weak prior: the conditional mean is the regression
     assert policy.shape == (3, T, 7)
-    torch.testing.assert_close(model.map_trajectory(goals_seen), policy)
+    torch.testing.assert_close(model.map_trajectory(goals_seen, tp.Goal("object", (0, 1)), "robot"), policy)
 
 
 def test_fit_is_deterministic(fitted):
     model, traj, goals = fitted
     again = BayesianProMP(tp.RBFBasis(M, T), n_components=2).fit(traj)
-    assert torch.equal(again.goal_policy(goals[:2]), model.goal_policy(goals[:2]))
+    assert torch.equal(again.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"), model.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"))
 
 
 # ----------------------------------------------------------------------------- persistence
@@ -177,7 +177,7 @@ def test_save_load_round_trip_is_exact(fitted, tmp_path):
         assert torch.equal(getattr(loaded.predictive_, name), getattr(model.predictive_, name))
     assert torch.equal(loaded.weights_, model.weights_) and loaded.blocks == model.blocks
     assert torch.equal(loaded.basis.matrix, model.basis.matrix)
-    assert torch.equal(loaded.goal_policy(goals[:2]), model.goal_policy(goals[:2]))
+    assert torch.equal(loaded.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"), model.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"))
     assert loaded.bgmm_.lower_bounds_ == model.bgmm_.lower_bounds_
 
 
@@ -211,19 +211,19 @@ def test_bad_trajectories():
 def test_bad_block_names_list_the_valid_ones(fitted):
     model, _, goals = fitted
     for call in (lambda: model.block_index("gripper"), lambda: model.marginal("can"),
-                 lambda: model.condition_on_goal(goals[0], block="can"),
-                 lambda: model.condition_on_goal(goals[0], output="arm"),
+                 lambda: model.condition_on_goal(goals[0], tp.Goal("can", (0, 1)), "robot"),
+                 lambda: model.condition_on_goal(goals[0], tp.Goal("object", (0, 1)), "arm"),
                  lambda: model.condition_on_block("arm", torch.zeros(7 * M))):
         with pytest.raises(ValueError, match=r"valid block names are \['robot', 'object'\]"):
             call()
     with pytest.raises(ValueError, match="must differ"):
-        model.goal_joint(block="robot", output="robot")
+        model.goal_joint(tp.Goal("robot", (0, 1)), "robot")
     with pytest.raises(ValueError, match=r"goals must have shape \(n, 2\)"):
-        model.goal_policy(torch.zeros(3))
-    with pytest.raises(ValueError, match=r"goal must have shape \(\.\.\., 2\)"):
-        model.condition_on_goal(torch.zeros(4, 3))
-    with pytest.raises(ValueError, match="goal contains"):
-        model.condition_on_goal(torch.tensor([[0.0, float("nan")]]))
+        model.goal_policy(torch.zeros(3), tp.Goal("object", (0, 1)), "robot")
+    with pytest.raises(ValueError, match=r"values must have shape \(\.\.\., 2\)"):
+        model.condition_on_goal(torch.zeros(4, 3), tp.Goal("object", (0, 1)), "robot")
+    with pytest.raises(ValueError, match="values contains"):
+        model.condition_on_goal(torch.tensor([[0.0, float("nan")]]), tp.Goal("object", (0, 1)), "robot")
     with pytest.raises(ValueError, match="weights must have trailing dimension"):
         model.condition_on_block("object", torch.zeros(3 * M + 1))
     with pytest.raises(ValueError, match="weights contains"):

@@ -29,22 +29,22 @@ def fitted():
 
 def test_goal_map_selects_the_output_weights_and_reads_the_via_point(fitted):
     model, demos = fitted
-    G = model.goal_map(time=-1, block="thing", dims=(0, 2), output="arm")
+    G = model.goal_map(tp.Goal("thing", (0, 2), step=-1), "arm")
     w = model.weights_
     assert G.shape == (2 * M + 2, 5 * M)
     torch.testing.assert_close(w @ G[: 2 * M].T, w[:, : 2 * M], rtol=0, atol=0)
     # the via-point rows give the fitted trajectory's value (independently: basis rows times weights)
     traj = model.basis.trajectory(w)
     torch.testing.assert_close(w @ G[2 * M :].T, traj[:, -1, [2, 4]], rtol=1e-12, atol=1e-12)
-    full = model.goal_map(block="thing", dims=(1,), output=None)
+    full = model.goal_map(tp.Goal("thing", (1,)), None)
     torch.testing.assert_close(full[: 5 * M], torch.eye(5 * M, dtype=torch.float64))
 
 
 def test_goal_joint_for_all_weights_needs_noise(fitted):
     model, _ = fitted
     with pytest.raises(ValueError, match="noise"):
-        model.goal_joint(block="thing", dims=(0,), output=None)
-    joint = model.goal_joint(block="thing", dims=(0,), output=None, noise=1e-9)
+        model.goal_joint(tp.Goal("thing", (0,)), None)
+    joint = model.goal_joint(tp.Goal("thing", (0,)), None, noise=1e-9)
     assert joint.event_shape == (5 * M + 1,)
 
 
@@ -87,18 +87,18 @@ def test_goal_policy_takes_goals_of_the_task_dimension(fitted):
         n_steps=T,
     )
     goals = task.grid(2)
-    policy = model.goal_policy(goals, **task.via_point())
+    policy = model.goal_policy(goals, task)
     assert policy.shape == (8, T, 2)
-    torch.testing.assert_close(policy, model.map_trajectory(goals, **task.via_point()))
+    torch.testing.assert_close(policy, model.map_trajectory(goals, task))
     with pytest.raises(ValueError, match=r"goals must have shape \(n, 3\)"):
-        model.goal_policy(goals[:, :2], **task.via_point())
+        model.goal_policy(goals[:, :2], task)
 
 
 def test_default_task_is_the_default_layout():
     task = tp.task.default_task()
     assert (
         task.blocks == tp.promp.DEFAULT_BLOCKS
-        and task.goal == ("object", (0, 1))
+        and task.goal == tp.Goal("object", (0, 1))
         and task.n_steps == 639
     )
     with pytest.raises(ValueError, match="pass task"):

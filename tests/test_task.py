@@ -36,8 +36,8 @@ def test_layout_is_read_from_the_blocks():
     assert torch.equal(task.goal_of(traj), traj[-1, 3:5])
     assert torch.equal(task.outcome(traj), traj[-1, 3:5])
     assert torch.equal(task.robot_part(traj), traj[:, :3])
-    assert task.via_point() == {"time": -1, "block": "ball", "dims": (0, 1), "output": "arm"}
-    one = make(goal=("ball", [1]), goal_bounds=[[0.0], [1.0]], goal_time=5)
+    assert task.goal == tp.Goal("ball", (0, 1), step=-1) and task.goal_time == -1
+    one = make(goal=tp.Goal("ball", [1], step=5), goal_bounds=[[0.0], [1.0]])
     assert one.goal_columns.tolist() == [4] and torch.equal(one.goal_of(traj), traj[5, 4:5])
 
 
@@ -61,15 +61,15 @@ def test_fields_are_copied_and_read_only():
         ({"goal": ("arm", (0,))}, "differ from the robot block"),
         ({"goal": ("ball", (0, 2))}, "Task.goal dims"),
         ({"goal": ("ball", (0, 0))}, "Task.goal dims"),
-        ({"goal": "ball"}, r"Task.goal must be \(block, dims\)"),
+        ({"goal": "ball"}, r"Task.goal must be a Goal or \(block, dims\)"),
         ({"goal_bounds": torch.tensor([[1.0, -2.0], [1.0, 2.0]])}, "lower < upper"),
         ({"goal_bounds": torch.tensor([[0.0, 3.0], [1.0, 2.0]])}, "lower < upper"),
         ({"goal_bounds": torch.tensor([[0.0, float("nan")], [1.0, 2.0]])}, "Task.goal_bounds"),
         ({"goal_bounds": torch.tensor([[0.0], [1.0]])}, r"\(2, 2\) for the 2 goal dims"),
         ({"goal_bounds": torch.zeros(3, 2)}, r"Task.goal_bounds must have shape \(2, q\).*pass Task.goal_bounds.T"),
         ({"n_steps": 1}, "Task.n_steps"),
-        ({"goal_time": 20}, "Task.goal_time"),
-        ({"goal_time": -21}, "Task.goal_time"),
+        ({"goal": tp.Goal("ball", (0, 1), step=20)}, "Task.goal step"),
+        ({"goal": tp.Goal("ball", (0, 1), step=-21)}, "Task.goal step"),
         ({"dt": 0.0}, "Task.dt"),
         ({"dt": float("inf")}, "Task.dt"),
         ({"joint_limits": torch.zeros(2, 2)}, r"Task.joint_limits must be \(2, 3\)"),

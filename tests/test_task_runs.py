@@ -36,7 +36,7 @@ def point_task(cost_grid: int = 2) -> tp.Task:
 
     def cost(model):
         goals = task.grid(cost_grid)
-        final = model.goal_policy(goals, **task.via_point())[:, -1]
+        final = model.goal_policy(goals, task)[:, -1]
         return {"task_cost": float((final - goals).norm(dim=-1).mean())}
 
     task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
@@ -118,7 +118,7 @@ def make_task(goal_high=1.0):
 
     def cost(model):
         goals = task.grid(2)
-        final = model.goal_policy(goals, **task.via_point())[:, -1]
+        final = model.goal_policy(goals, task)[:, -1]
         return {"task_cost": float((final - goals).norm(dim=-1).mean())}
 
     task = tp.Task(blocks={"arm": 1, "tip": 1}, robot="arm", goal=("tip", (0,)),

@@ -111,7 +111,7 @@ def test_via_points_on_the_predicted_block_and_another_block_in_one_call():
     with pytest.raises(ValueError, match="exactly constrained"):
         cond.weights_mixture("arm")
     robot_given_goal = model.condition_on_via_points([tp.ViaPoint("object", [[0.25]], step=-1)])
-    old = model.condition_on_goal([[0.25]], block="object", dims=[0], output="arm")
+    old = model.condition_on_goal([[0.25]], tp.Goal("object", [0]), "arm")
     new = robot_given_goal.weights_mixture("arm")
     torch.testing.assert_close(new.mean, old.mean, atol=1e-9, rtol=1e-9)
     torch.testing.assert_close(new.mixture_covariance, old.mixture_covariance, atol=1e-9, rtol=1e-7)

@@ -143,8 +143,10 @@ def _steps(step: Any) -> int | tuple[int, ...]:
     if isinstance(step, (str, bytes)) or not isinstance(step, (Sequence, torch.Tensor)):
         raise TypeError(f"Goal.step must be an integer step index or a sequence of them; got {step!r}")
     out = [s.item() if isinstance(s, torch.Tensor) and s.dim() == 0 else s for s in step]
-    if not out or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) for s in out):
-        raise TypeError(f"Goal.step must be an integer step index or a non-empty sequence of them; "
+    if not out:
+        raise ValueError("Goal.step must name at least one step; got an empty sequence")
+    if any(isinstance(s, bool) or not isinstance(s, numbers.Integral) for s in out):
+        raise TypeError(f"Goal.step must be an integer step index or a sequence of them; "
                         f"got {step!r}")
     return tuple(int(s) for s in out)
 
@@ -185,7 +187,9 @@ class Goal:
         dims = (self.dims,) if isinstance(self.dims, numbers.Integral) else self.dims
         if isinstance(dims, torch.Tensor):
             dims = dims.tolist()
-        if isinstance(dims, (str, bytes)) or not isinstance(dims, Sequence) or not dims or any(
+        if isinstance(dims, Sequence) and not isinstance(dims, (str, bytes)) and not dims:
+            raise ValueError("Goal.dims must name at least one dim; got an empty sequence")
+        if isinstance(dims, (str, bytes)) or not isinstance(dims, Sequence) or any(
                 isinstance(d, bool) or not isinstance(d, numbers.Integral) for d in dims):
             raise TypeError(f"Goal.dims must be an integer or a non-empty sequence of integers; "
                             f"got {self.dims!r}")

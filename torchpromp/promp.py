@@ -20,8 +20,9 @@ Examples
 >>> basis = tp.RBFBasis(n_basis=5, n_steps=50)
 >>> t = torch.linspace(0, 1, 50, dtype=torch.float64)
 >>> demos = torch.stack([torch.stack([a * t, t ** 2, a * t + 1], -1) for a in (0.5, 1.0, 1.5, 2.0)])
->>> model = tp.BayesianProMP(basis, blocks={"robot": 1, "object": 2}).fit(demos)
->>> model.goal_policy(torch.tensor([[1.2, 1.0]])).shape
+>>> model = tp.BayesianProMP(basis, blocks={"arm": 1, "ball": 2}).fit(demos)
+>>> goal = tp.Goal("ball", dims=(0, 1), step=-1)      # the ball's final position
+>>> model.goal_policy(torch.tensor([[1.2, 1.0]]), goal, output="arm").shape
 torch.Size([1, 50, 1])
 """
 
@@ -40,7 +41,7 @@ import torch
 from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int,
                           check_last_dim)
 from .basis import RBFBasis, normalised_phases
-from .layout import Layout
+from .layout import Goal, Layout
 from .trajectory import TrajectoryDistribution, TrajectoryMoments
 from .viapoints import ViaPoint, stack_via_points
 
@@ -53,20 +54,8 @@ __all__ = ["BayesianProMP", "COMPONENT_RULES", "DEFAULT_BLOCKS", "PAPER_MODEL", 
 #: The default layout of a :class:`BayesianProMP`: the paper's Panda throw (7 joints, then can xyz).
 DEFAULT_BLOCKS = {"robot": 7, "object": 3}
 
-def _time_list(time: Any) -> list:
-    """``time`` (a step index or a sequence of them) as a list; floats and booleans are errors."""
-    if isinstance(time, torch.Tensor) and time.dim() == 0 and not time.is_floating_point():
-        time = time.item()
-    if isinstance(time, (bool, np.bool_)) or not isinstance(time, numbers.Integral) and isinstance(
-            time, (numbers.Number, torch.Tensor)) and not (isinstance(time, torch.Tensor) and time.dim()):
-        raise TypeError(f"time must be an integer step index or a sequence of them; got {time!r}")
-    if isinstance(time, numbers.Integral):
-        return [int(time)]
-    try:
-        return list(time)
-    except TypeError:
-        raise TypeError(f"time must be an integer step index or a sequence of them; got "
-                        f"{type(time).__name__}") from None
+#: Default of ``output=`` in the goal methods: the task's robot block (given with a Task).
+_NO_OUTPUT: Any = type("TaskRobot", (), {"__repr__": lambda self: "<the task's robot block>"})()
 
 
 def _warn_phase_units() -> None:
@@ -516,63 +505,100 @@ class BayesianProMP:
         self._check_fitted()
         return self.predictive_.marginal(self.block_index(name))
 
-    def via_point_map(self, time: int | Sequence[int] = -1, block: str = "object",
-                      dims: Sequence[int] | int = (0, 1)) -> torch.Tensor:
-        """``A (len(time)·len(dims), D·M)``: values of ``dims`` of ``block`` (block-relative) at ``time``."""
-        self._check_block(block)
-        local = as_index(dims, self.blocks[block], "dims")
-        state_dims = self.block_dims(block)[local]
-        return self.basis.via_point_map(_time_list(time), state_dims, self.n_dims)
+    def _goal_spec(self, goal: Any, output: Any = None, need_output: bool = True) -> tuple[Goal, Any]:
+        """``(goal validated against the layout, output block)`` from a :class:`Goal` (or a
+        ``(block, dims)`` pair) or a :class:`~torchpromp.Task` (its ``goal`` and, by default, its
+        ``robot`` block)."""
+        task_output = _NO_OUTPUT
+        if not isinstance(goal, (Goal, tuple, list)):
+            spec = getattr(goal, "goal", None)
+            if not isinstance(spec, Goal):
+                raise TypeError(f"goal must be a torchpromp.Goal, a (block, dims) pair or a "
+                                f"torchpromp.Task; got {type(goal).__name__}")
+            goal, task_output = spec, getattr(goal, "robot", _NO_OUTPUT)
+        goal = Goal.of(goal).validate(self.layout)
+        if output is _NO_OUTPUT:
+            output = task_output
+        if need_output and output is _NO_OUTPUT:
+            raise TypeError("output (the block whose weights are returned) must be given with a "
+                            "Goal; a Task gives its robot block")
+        if output is not None and output is not _NO_OUTPUT:
+            self.layout.check(output, "output")
+            if output == goal.block:
+                raise ValueError(f"the goal block and output must differ (a via-point on the "
+                                 f"output block {output!r} makes [I ; A] rank-deficient; "
+                                 f"condition_on_via_points handles that case); valid blocks are "
+                                 f"{list(self.blocks)}")
+        return goal, output
 
-    def goal_map(self, time: int | Sequence[int] = -1, block: str = "object",
-                 dims: Sequence[int] | int = (0, 1), output: str | None = "robot") -> torch.Tensor:
+    def _goal_key(self, goal: Goal) -> tuple:
+        """The goal's place, steps resolved (``-1`` and ``T − 1`` are one key)."""
+        phases = goal.phases()
+        where = (("phase", tuple(phases)) if phases is not None else
+                 ("step", tuple(as_index(goal.steps(), self.basis.n_steps, "goal step").tolist())))
+        return goal.block, goal.dims, where
+
+    def via_point_map(self, goal: Any) -> torch.Tensor:
+        """``A (k, D·M)``: the goal's values from the weights, ``k = goal.size`` (step- or phase-major).
+
+        ``goal`` is a :class:`~torchpromp.Goal` (or a ``(block, dims)`` pair, at the last step) or
+        a :class:`~torchpromp.Task` (its goal).
+        """
+        goal, _ = self._goal_spec(goal, need_output=False)
+        state_dims = self.layout.columns(goal.block)[list(goal.dims)]
+        phases = goal.phases()
+        if phases is not None:
+            return self.basis.phase_map(torch.tensor(phases, dtype=self.basis.dtype), state_dims,
+                                        self.n_dims)
+        return self.basis.via_point_map(goal.steps(), state_dims, self.n_dims)
+
+    def goal_map(self, goal: Any, output: str | None = _NO_OUTPUT) -> torch.Tensor:
         """The goal-conditioning map ``[I_output ; A]`` ``(n_out + k, D·M)``.
 
         Rows ``I_output`` select the ``output`` block's weights (all ``D·M`` weights for
-        ``output=None``), rows ``A`` (:meth:`via_point_map`) give the ``k`` via-point values of
-        ``dims`` of ``block`` at ``time``. Pushing a weight distribution through it gives the joint
-        whose conditioning on its last ``k`` dimensions is conditioning on the via-point.
+        ``output=None``), rows ``A`` (:meth:`via_point_map`) give the ``k`` values of the goal.
+        Pushing a weight distribution through it gives the joint whose conditioning on its last
+        ``k`` dimensions is conditioning on the goal.
+
+        Parameters
+        ----------
+        goal:
+            A :class:`~torchpromp.Goal` or a :class:`~torchpromp.Task` (its goal).
+        output:
+            A block name, or ``None`` for all weights; by default the task's robot block (it must
+            be given with a :class:`~torchpromp.Goal`).
         """
-        self._check_block(block)
-        A = self.via_point_map(time, block, dims)
+        goal, output = self._goal_spec(goal, output)
+        A = self.via_point_map(goal)
         if output is None:
             return torch.cat([torch.eye(A.shape[-1], dtype=A.dtype, device=A.device), A], 0)
-        self._check_block(output, "output")
-        if block == output:
-            raise ValueError(f"block and output must differ (a via-point on the output block {output!r} "
-                             "makes [I ; A] rank-deficient; condition_on_via_points handles that case); "
-                             f"valid blocks are {list(self.blocks)}")
         index = self.block_index(output)
         select = torch.zeros(index.numel(), A.shape[-1], dtype=A.dtype, device=A.device)
         select[torch.arange(select.shape[0]), index] = 1.0
         return torch.cat([select, A], 0)
 
-    def goal_joint(self, time: int | Sequence[int] = -1, block: str = "object",
-                   dims: Sequence[int] | int = (0, 1), output: str | None = "robot", noise: float = 0.0):
-        """Joint t-mixture of ``[w_output ; A w]``: output-block weights first, the ``k`` via-point
+    def goal_joint(self, goal: Any, output: str | None = _NO_OUTPUT, noise: float = 0.0):
+        """Joint t-mixture of ``[w_output ; A w]``: output-block weights first, the ``k`` goal
         values last.
 
-        The predictive pushed through :meth:`goal_map`; conditioning it on its last ``k``
-        dimensions equals conditioning on the via-point. ``output=None`` keeps all weights — then
-        the map is rank-deficient and needs a ``noise > 0`` variance on every output. Cached per
-        argument set until the next fit.
+        The predictive pushed through :meth:`goal_map` (``goal``, ``output`` as there);
+        conditioning it on its last ``k`` dimensions equals conditioning on the goal.
+        ``output=None`` keeps all weights — then the map is rank-deficient and needs a
+        ``noise > 0`` variance on every output. Cached per argument set until the next fit.
         """
         self._check_fitted()
+        goal, output = self._goal_spec(goal, output)
         if output is None and not noise > 0:
             raise ValueError("output=None (all weights) needs noise > 0 (the map [I ; A] is "
                              f"rank-deficient); got noise={noise!r}")
-        times = _time_list(time)
-        self._check_block(block)
-        key = (output, block, tuple(as_index(times, self.basis.n_steps, "time").tolist()),
-               tuple(as_index(dims, self.blocks[block], "dims").tolist()), float(noise))
+        key = (output, *self._goal_key(goal), float(noise))
         if key not in self._joint_cache:
-            G = self.goal_map(time, block, dims, output)
+            G = self.goal_map(goal, output)
             self._joint_cache[key] = self.predictive_.affine(G, noise=noise)
         return self._joint_cache[key]
 
-    def condition_on_goal(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
-                          dims: Sequence[int] | int = (0, 1), output: str = "robot", part: str = "full"):
-        """Conditional t-mixture of the ``output`` weights given the via-point value(s).
+    def condition_on_goal(self, values: Any, goal: Any, output: str = _NO_OUTPUT, part: str = "full"):
+        """Conditional t-mixture of the ``output`` weights given the goal's values.
 
         :meth:`goal_joint` (cached) conditioned on its last ``k`` dimensions, as the acquisitions
         condition it: the same conditional as :meth:`condition_on_via_points` restricted to the
@@ -581,27 +607,37 @@ class BayesianProMP:
 
         Parameters
         ----------
-        goal: (..., k)
-            Values of ``dims`` of ``block`` at ``time`` (``k = len(time)·len(dims)``), a batch of queries.
+        values: (..., k)
+            The goal's values (``k = goal.size``), a batch of queries.
+        goal:
+            A :class:`~torchpromp.Goal` or a :class:`~torchpromp.Task` (its goal).
+        output:
+            The block whose weights are returned; by default the task's robot block (it must be
+            given with a :class:`~torchpromp.Goal`).
         part:
             ``"full"``, ``"aleatoric"`` or ``"epistemic"`` (eqs 13–15).
 
         Returns
         -------
         StudentTMixture
-            Over the ``output`` block's weights, batch ``goal.shape[:-1]``.
+            Over the ``output`` block's weights, batch ``values.shape[:-1]``.
         """
-        joint = self.goal_joint(time, block, dims, output)
+        goal, output = self._goal_spec(goal, output)
+        if output is None:
+            raise ValueError("output must name a block here (None, all weights, is for goal_joint)")
+        joint = self.goal_joint(goal, output)
         n_out = self.block_index(output).numel()
         k = joint.event_shape[0] - n_out
-        goal = as_float_tensor(goal, "goal", dtype=joint.loc.dtype, device=joint.loc.device, min_dim=1)
-        if goal.shape[-1] != k:
-            raise ValueError(f"goal must have shape (..., {k}) (len(time)·len(dims) via-point values); "
-                             f"got {tuple(goal.shape)}")
-        if goal.numel() == 0:
-            raise ValueError(f"goal is an empty batch (shape {tuple(goal.shape)}); pass at least one")
-        check_finite(goal, "goal")
-        return joint.condition(torch.arange(n_out, n_out + k), goal, part=part)
+        values = as_float_tensor(values, "values", dtype=joint.loc.dtype, device=joint.loc.device,
+                                 min_dim=1)
+        if values.shape[-1] != k:
+            raise ValueError(f"values must have shape (..., {k}) (the goal's {k} values: "
+                             f"{len(goal.dims)} dims of block {goal.block!r} per step); "
+                             f"got {tuple(values.shape)}")
+        if values.numel() == 0:
+            raise ValueError(f"values is an empty batch (shape {tuple(values.shape)}); pass at least one")
+        check_finite(values, "values")
+        return joint.condition(torch.arange(n_out, n_out + k), values, part=part)
 
     def condition_on_block(self, name: str, weights: Any, output: str | None = None, part: str = "full"):
         """Conditional t-mixture given the weights ``(..., n_name)`` of block ``name``.
@@ -717,36 +753,37 @@ class BayesianProMP:
                                       constraint=exact if exact.shape[0] else None)
 
     # ------------------------------------------------------------------ MAP movements
-    def map_weights(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
-                    dims: Sequence[int] | int = (0, 1), output: str = "robot", n_iter: int = 20) -> torch.Tensor:
-        """Most probable ``output`` weights ``(..., n_out)`` given the via-point: the mode of the conditional
-        mixture, from the best component mean refined by monotone (MM / mean-shift) ascent steps."""
+    def map_weights(self, values: Any, goal: Any, output: str = _NO_OUTPUT, n_iter: int = 20) -> torch.Tensor:
+        """Most probable ``output`` weights ``(..., n_out)`` given the goal's ``values (..., k)``: the
+        mode of :meth:`condition_on_goal`, from the best component mean refined by monotone
+        (MM / mean-shift) ascent steps."""
         n_iter = check_int(n_iter, "n_iter", 1)
-        return self.condition_on_goal(goal, time, block, dims, output).find_mode(n_iter=n_iter)
+        return self.condition_on_goal(values, goal, output).find_mode(n_iter=n_iter)
 
-    def map_trajectory(self, goal: Any, time: int | Sequence[int] = -1, block: str = "object",
-                       dims: Sequence[int] | int = (0, 1), output: str = "robot", n_iter: int = 20) -> torch.Tensor:
-        """Most probable trajectory of the ``output`` block ``(..., T, D_output)`` given the via-point.
+    def map_trajectory(self, values: Any, goal: Any, output: str = _NO_OUTPUT, n_iter: int = 20) -> torch.Tensor:
+        """Most probable trajectory of the ``output`` block ``(..., T, D_output)`` given the goal's
+        ``values (..., k)``.
 
         The mode of the conditional weight mixture (:meth:`map_weights`) mapped through the basis; only
-        the ``output`` block's state dimensions are returned (7 joints for ``output="robot"``).
+        the ``output`` block's state dimensions are returned (a task's robot block by default).
         """
-        return self.basis.trajectory(self.map_weights(goal, time, block, dims, output, n_iter))
+        return self.basis.trajectory(self.map_weights(values, goal, output, n_iter))
 
-    def goal_policy(self, goals: Any, time: int | Sequence[int] = -1, block: str = "object",
-                    dims: Sequence[int] | int = (0, 1), output: str = "robot") -> torch.Tensor:
-        """MAP ``output`` trajectories ``(n, T, D_output)`` for goals ``(n, q)``, ``q = len(dims)``.
+    def goal_policy(self, goals: Any, goal: Any, output: str = _NO_OUTPUT) -> torch.Tensor:
+        """MAP ``output`` trajectories ``(n, T, D_output)`` for goal values ``goals (n, k)``.
 
-        The goal is the value of ``dims`` of ``block`` at ``time``; the defaults are the Panda
-        throw's final object (x, y) and its 7 joints (a :class:`~torchpromp.Task` gives its own:
-        ``model.goal_policy(goals, **task.via_point())``).
+        ``goal`` says where they are read (a :class:`~torchpromp.Goal` or a
+        :class:`~torchpromp.Task`: ``model.goal_policy(goals, task)`` gives the task's robot
+        movements).
         """
+        spec, _ = self._goal_spec(goal, output, need_output=False)
         g = as_float_tensor(goals, "goals", dtype=self.basis.dtype, device=self.basis.device)
-        q = len(as_index(dims, self.blocks[self._check_block(block)], "dims"))
-        if g.dim() != 2 or g.shape[-1] != q:
-            raise ValueError(f"goals must have shape (n, {q}) (dims {dims} of block {block!r}); "
-                             f"got {tuple(g.shape)}")
-        return self.map_trajectory(g, time, block, dims, output)
+        if g.dim() != 2 or g.shape[-1] != spec.size:
+            raise ValueError(f"goals must have shape (n, {spec.size}) (dims {spec.dims} of block "
+                             f"{spec.block!r}); got {tuple(g.shape)}")
+        if g.shape[0] == 0:
+            raise ValueError("goals must hold n >= 1 goals; got an empty batch")
+        return self.map_trajectory(check_finite(g, "goals"), goal, output)
 
     # ------------------------------------------------------------------ recorded trajectories
     def _recorded(self, trajectories: Any, times: Sequence[Any] | None,

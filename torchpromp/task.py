@@ -18,6 +18,8 @@ Examples
 ...                goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=50)
 >>> task.goal_size, task.n_dims, task.goal_columns.tolist()
 (2, 4, [2, 3])
+>>> task.goal
+Goal(block='object', dims=(0, 1), step=-1, phase=None)
 >>> box_grid(task.goal_bounds, 3).shape
 torch.Size([9, 2])
 """
@@ -32,8 +34,8 @@ from typing import Any, Literal
 
 import torch
 
-from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_box, check_finite, check_int
-from .layout import Layout
+from ._validation import DEFAULT_DTYPE, as_float_tensor, check_box, check_finite, check_int
+from .layout import Goal, Layout
 from .limits import check_limit_policy, retime
 
 __all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "default_task", "goal_set"]
@@ -143,14 +145,13 @@ class Task:
     robot:
         The block the robot commands (its joint positions); ``execute`` takes a trajectory of it.
     goal:
-        ``(block, dims)``: the goal is the value of these (block-relative) dims of ``block`` at
-        step ``goal_time``; ``q = len(dims)``. The block must differ from ``robot``.
+        A :class:`~torchpromp.Goal` (block, block-relative dims, one step), or ``(block, dims)``
+        read as ``Goal(block, dims)`` at the last step; ``q = len(dims)``. The block must differ
+        from ``robot``. After construction it is a :class:`~torchpromp.Goal`.
     goal_bounds:
         ``(2, q)`` goal box: row 0 the lower corner, row 1 the upper corner.
     n_steps:
         Steps per trajectory ``T`` (>= 2).
-    goal_time:
-        Step at which the goal is read (negative counts from the end; default ``-1``, the last).
     dt:
         Step duration in seconds (sets the velocity limit per step).
     joint_limits:
@@ -178,17 +179,16 @@ class Task:
     ------
     ValueError
         Naming the field: an unknown block, goal dims outside their block, a box of another
-        shape or with lower >= upper, limits of the wrong shape, a bad ``goal_time`` / ``dt``.
+        shape or with lower >= upper, limits of the wrong shape, a bad goal step / ``dt``.
     TypeError
         A callable field that is not callable.
     """
 
     blocks: Mapping[str, int]
     robot: str
-    goal: tuple[str, Sequence[int]]
+    goal: Goal | tuple[str, Sequence[int]]
     goal_bounds: torch.Tensor
     n_steps: int
-    goal_time: int = -1
     dt: float = 1.0
     joint_limits: torch.Tensor | None = None
     velocity_limits: torch.Tensor | None = None
@@ -213,25 +213,21 @@ class Task:
             raise ValueError(
                 f"Task.robot must name one of the blocks {list(blocks)}; got {self.robot!r}"
             )
-        if not (isinstance(self.goal, (tuple, list)) and len(self.goal) == 2):
-            raise ValueError(
-                f"Task.goal must be (block, dims), e.g. ('object', (0, 1)); got {self.goal!r}"
-            )
-        block, dims = self.goal
-        if block not in blocks:
-            raise ValueError(
-                f"Task.goal block must be one of the blocks {list(blocks)}; got {block!r}"
-            )
-        if block == self.robot:
-            raise ValueError(f"Task.goal block must differ from the robot block {self.robot!r}")
         try:
-            index = as_index(
-                dims, blocks[block], f"Task.goal dims of block {block!r} (width {blocks[block]})"
+            goal = Goal.of(self.goal)
+        except TypeError:
+            raise ValueError(
+                f"Task.goal must be a Goal or (block, dims), e.g. ('object', (0, 1)); got {self.goal!r}"
+            ) from None
+        goal = goal.validate(layout, "Task.goal")
+        if goal.phase is not None or not isinstance(goal.step, int):
+            raise ValueError(
+                f"Task.goal must be read at one step (Goal(block, dims, step=...)); got {goal!r}"
             )
-        except TypeError as exc:
-            raise ValueError(str(exc)) from exc
-        put(self, "goal", (block, tuple(index.tolist())))
-        q = len(self.goal[1])
+        if goal.block == self.robot:
+            raise ValueError(f"Task.goal block must differ from the robot block {self.robot!r}")
+        put(self, "goal", goal)
+        q = len(goal.dims)
         put(self, "goal_bounds", as_box(self.goal_bounds, "Task.goal_bounds"))
         if self.goal_bounds.shape[1] != q:
             raise ValueError(
@@ -246,17 +242,11 @@ class Task:
                 f"give a box of finite width, in units where its numbers are moderate"
             )
         put(self, "n_steps", check_int(self.n_steps, "Task.n_steps", 2))
-        goal_time = self.goal_time
-        if (
-            isinstance(goal_time, bool)
-            or not isinstance(goal_time, numbers.Integral)
-            or not (-self.n_steps <= goal_time < self.n_steps)
-        ):
+        if not -self.n_steps <= goal.step < self.n_steps:
             raise ValueError(
-                f"Task.goal_time must be an integer step in [-{self.n_steps}, {self.n_steps}); "
-                f"got {goal_time!r}"
+                f"Task.goal step must be an integer step in [-{self.n_steps}, {self.n_steps}); "
+                f"got {goal.step!r}"
             )
-        put(self, "goal_time", int(goal_time))
         if isinstance(self.dt, bool) or not (
             isinstance(self.dt, numbers.Real) and math.isfinite(self.dt) and self.dt > 0
         ):
@@ -298,17 +288,22 @@ class Task:
     @property
     def goal_block(self) -> str:
         """Name of the block the goal is read from."""
-        return self.goal[0]
+        return self.goal.block
 
     @property
     def goal_dims(self) -> tuple[int, ...]:
         """Block-relative dims of the goal (``q`` of them)."""
-        return self.goal[1]
+        return self.goal.dims
+
+    @property
+    def goal_time(self) -> int:
+        """Step at which the goal is read (negative counts from the end)."""
+        return self.goal.step
 
     @property
     def goal_size(self) -> int:
         """Goal dimension ``q``."""
-        return len(self.goal[1])
+        return len(self.goal.dims)
 
     @property
     def robot_size(self) -> int:
@@ -328,18 +323,6 @@ class Task:
     def max_step(self) -> torch.Tensor | None:
         """Largest joint change per step ``velocity_limits · dt`` ``(n_robot,)``, or None."""
         return None if self.velocity_limits is None else self.velocity_limits * self.dt
-
-    def via_point(self) -> dict:
-        """``time``, ``block``, ``dims`` and ``output`` keyword arguments of the model's goal methods.
-
-        E.g. ``model.condition_on_goal(goal, **task.via_point())``.
-        """
-        return {
-            "time": self.goal_time,
-            "block": self.goal_block,
-            "dims": self.goal_dims,
-            "output": self.robot,
-        }
 
     def goal_of(self, trajectories: torch.Tensor) -> torch.Tensor:
         """The goal reached by ``trajectories (..., n_steps, D)`` -> ``(..., q)``."""

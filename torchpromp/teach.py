@@ -29,6 +29,7 @@ clipping happens only with ``limits.policy = "clip"`` in the task file. The log 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time as _time
@@ -450,8 +451,7 @@ def goal_space_figure(
 
 def _goal_marginal(model, task: Task):
     """Predictive t-mixture of the first (up to) two goal dims at the goal step."""
-    dims = list(task.goal_dims)[:2]
-    A = model.via_point_map(task.goal_time, task.goal_block, dims)
+    A = model.via_point_map(dataclasses.replace(task.goal, dims=task.goal_dims[:2]))
     return model.predictive_.affine(A)
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+import torchpromp as tp
 from torchpromp.sim import (
     GOAL_SPACE,
     JointLimitWarning,
@@ -92,7 +93,7 @@ def test_panda_throw_task_layout_matches_the_simulator():
 
     task = sim.panda_throw_task(demonstrator=None, env=None, cost_grid=None)
     assert task.blocks == {"robot": 7, "object": 3} and task.robot == "robot"
-    assert task.goal == ("object", (0, 1)) and task.n_steps == sim.N_STEPS and task.dt == constants.DT
+    assert task.goal == tp.Goal("object", (0, 1)) and task.n_steps == sim.N_STEPS and task.dt == constants.DT
     (x0, x1), (y0, y1) = sim.GOAL_SPACE
     assert task.goal_bounds.tolist() == [[x0, y0], [x1, y1]]
     np.testing.assert_array_equal(task.joint_limits.numpy(), np.stack([constants.JOINT_LOWER, constants.JOINT_UPPER]))

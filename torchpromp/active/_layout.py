@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from typing import Any
 
@@ -45,7 +46,7 @@ def resolve_task(
                 f"{caller}: give task or goal_space, not both (the task has its goal_bounds)"
             )
         if goal_time is not None and goal_time != task.goal_time:
-            return task.replace(goal_time=goal_time)
+            return task.replace(goal=dataclasses.replace(task.goal, step=goal_time))
         return task
     base = default_task(model)
     changes: dict = {}
@@ -53,7 +54,7 @@ def resolve_task(
         warn_goal_space(caller)
         changes["goal_bounds"] = box_from_pairs(goal_space)
     if goal_time is not None:
-        changes["goal_time"] = goal_time
+        changes["goal"] = dataclasses.replace(base.goal, step=goal_time)
     return base.replace(**changes) if changes else base
 
 

@@ -71,7 +71,7 @@ def _batched_refit_entropies(
     if getattr(model, "n_components", None) in (None, "bic"):  # each data set chooses its own K
         return None
     mix = refit(data)  # batch (B,)
-    joint = mix.affine(model.goal_map(**task.via_point()))
+    joint = mix.affine(model.goal_map(task))
     d = joint.event_shape[-1]
     bound = prepare_epistemic_lower_bound(joint, list(range(d - task.goal_size, d)), alpha=alpha)
     with torch.no_grad():

@@ -29,7 +29,7 @@ from typing import Literal, Mapping, Sequence
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_int
-from ..layout import Layout
+from ..layout import Goal, Layout
 from .baselines import seed_from
 from .modalities import Modality, Proposal, check_optimizer
 
@@ -48,9 +48,7 @@ class GPGoalPolicy:
     output:
         The block whose weights the GP predicts (the commanded one).
     goal:
-        ``(block, dims)``: the goal is ``dims`` of ``block`` at ``goal_time``.
-    goal_time:
-        Step at which the goal is read (``-1``: the last).
+        A :class:`~torchpromp.Goal` (read at one step), or ``(block, dims)`` at the last step.
     n_pca:
         Largest number of principal components of the weights used as GP outputs.
     seed:
@@ -63,18 +61,16 @@ class GPGoalPolicy:
     gp_: the fitted BoTorch ``SingleTaskGP`` over the PCA coefficients.
     """
 
-    def __init__(self, basis, blocks: Mapping[str, int], output: str, goal: tuple[str, Sequence[int]],
-                 goal_time: int = -1, n_pca: int = 8, seed: int = 0) -> None:
+    def __init__(self, basis, blocks: Mapping[str, int], output: str, goal: Goal | tuple[str, Sequence[int]],
+                 n_pca: int = 8, seed: int = 0) -> None:
         self.basis = basis
         self.layout = Layout(blocks)
         self.blocks = dict(self.layout)
         self.layout.check(output, "output")
-        block, dims = goal
-        self.layout.check(block, "goal block")
-        dims = tuple(int(d) for d in dims)
-        if not dims or any(not 0 <= d < self.blocks[block] for d in dims):
-            raise ValueError(f"goal dims must lie in [0, {self.blocks[block]}) for block {block!r}; got {dims}")
-        self.output, self.goal, self.goal_time = output, (block, dims), int(goal_time)
+        self.goal = Goal.of(goal).validate(self.layout)
+        if self.goal.phase is not None or not isinstance(self.goal.step, int):
+            raise ValueError(f"goal must be read at one step; got {self.goal!r}")
+        self.output = output
         self.n_pca = check_int(n_pca, "n_pca", 1)
         self.seed = check_int(seed, "seed", 0)
 
@@ -89,9 +85,9 @@ class GPGoalPolicy:
         D = self.layout.n_dims
         if traj.dim() != 3 or traj.shape[0] < 2 or traj.shape[-1] != D:
             raise ValueError(f"trajectories must be (N, T, {D}) with N >= 2; got shape {tuple(traj.shape)}")
-        block, dims = self.goal
-        goal_cols = self.layout.columns(block)[list(dims)]
-        self.goals_ = traj[:, self.goal_time, goal_cols].clone()
+        dims = self.goal.dims
+        goal_cols = self.layout.columns(self.goal.block)[list(dims)]
+        self.goals_ = traj[:, self.goal.step, goal_cols].clone()
         self.weights_ = self.basis.fit(traj[..., self.layout.columns(self.output)])
         self.mean_ = self.weights_.mean(0)
         centred = self.weights_ - self.mean_
@@ -114,7 +110,7 @@ class GPGoalPolicy:
             from sklearn.exceptions import NotFittedError
             raise NotFittedError("This GPGoalPolicy is not fitted yet; call fit(trajectories) first")
         g = check_finite(as_float_tensor(goals, "goals", dtype=torch.float64), "goals")
-        q = len(self.goal[1])
+        q = len(self.goal.dims)
         if g.dim() < 1 or g.shape[-1] != q:
             raise ValueError(f"goals must have shape (..., {q}); got {tuple(g.shape)}")
         return g

@@ -46,12 +46,10 @@ def full_weights_given_goal(model, goal: torch.Tensor, task: Task, noise: float 
     """Most probable full weights ``(d,)`` given the task's goal (eq 22 footnote 3).
 
     The predictive is pushed through ``[I ; A]`` (all weights and the goal via-point,
-    ``model.goal_joint(output=None)``) and conditioned on the goal; ``noise`` (a ``1e-9`` jitter on
+    ``model.goal_joint(task, output=None)``) and conditioned on the goal; ``noise`` (a ``1e-9`` jitter on
     every output) keeps the rank-deficient map invertible.
     """
-    via = task.via_point()
-    via["output"] = None
-    joint = model.goal_joint(**via, noise=noise)
+    joint = model.goal_joint(task, output=None, noise=noise)
     d = joint.event_shape[-1] - task.goal_size
     return joint.condition(list(range(d, d + task.goal_size)), goal).mode
 

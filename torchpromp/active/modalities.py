@@ -478,7 +478,7 @@ class GoalFeedbackModality(_RobotTrialModality):
     def propose(self, model, generator: torch.Generator) -> Proposal:
         task = self._task_for(model)
         goal, value = _alg1_goal(model, task, self.alpha, self.optimizer, generator)
-        robot = model.map_weights(goal, **task.via_point()).detach()
+        robot = model.map_weights(goal, task).detach()
         return Proposal(
             self.name,
             goal,

@@ -87,7 +87,7 @@ def _as_queries(x, q: int, name: str, like: torch.Tensor) -> torch.Tensor:
 
 def _goal_joint(model, task: Task):
     """Predictive over ``[w_robot ; goal at goal_time]`` and the index ``(q,)`` of the goal dims (last)."""
-    joint = model.goal_joint(**task.via_point())
+    joint = model.goal_joint(task)
     d = joint.event_shape[-1]
     return joint, torch.arange(d - task.goal_size, d)
 
@@ -101,7 +101,7 @@ _GOAL_JOINTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 def _goal_bound(model, task: Task, alpha: float) -> tuple[EpistemicLowerBound, torch.Tensor]:
     """``EpistemicLowerBound`` of ``p(w_robot | goal)`` and the goal index; one joint per
     ``model.predictive_`` and task layout, its bound prepared once (cached with the joint)."""
-    key = (task.goal_time, task.goal_block, task.goal_dims, task.robot)
+    key = (task.goal, task.robot)
     try:
         cache = _GOAL_JOINTS.setdefault(model.predictive_, {})
     except (

@@ -172,7 +172,7 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
         from ..active import GPGoalPolicy, GPImitationModality
 
         def make_model(data):  # noqa: F811 - the GP baselines regress goal -> weights instead
-            return GPGoalPolicy(basis, task.blocks, task.robot, task.goal, task.goal_time, seed=seed).fit(data)
+            return GPGoalPolicy(basis, task.blocks, task.robot, task.goal, seed=seed).fit(data)
 
         modalities = {"imitation": GPImitationModality(oracle, task.goal_bounds, _GP_RULES[strategy],
                                                        settings["optimizer"])}

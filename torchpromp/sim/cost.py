@@ -14,6 +14,7 @@ from typing import Any
 import torch
 
 from .._validation import as_float_tensor, check_finite
+from ..layout import Goal
 
 __all__ = ["TaskCost", "policy_movements"]
 
@@ -41,7 +42,11 @@ class TaskCost:
     final_positions: torch.Tensor
 
 
-def _policy(model: Any) -> Callable[[torch.Tensor], Any]:
+def _policy(model: Any, goal: Goal, output: str) -> Callable[[torch.Tensor], Any]:
+    from ..promp import BayesianProMP
+
+    if isinstance(model, BayesianProMP):
+        return lambda goals: model.goal_policy(goals, goal, output)
     if hasattr(model, "goal_policy"):
         return model.goal_policy
     if callable(model):
@@ -49,13 +54,15 @@ def _policy(model: Any) -> Callable[[torch.Tensor], Any]:
     raise TypeError(f"model must have a goal_policy(goals) method or be callable; got {type(model).__name__}")
 
 
-def policy_movements(model: Any, goals: torch.Tensor, n_steps: int, n_joints: int) -> torch.Tensor:
+def policy_movements(model: Any, goals: torch.Tensor, n_steps: int, n_joints: int, goal: Goal,
+                     output: str) -> torch.Tensor:
     """The model's joint trajectories for ``goals (G, q)``, validated: ``(G, n_steps, n_joints)``.
 
-    ``model`` has ``goal_policy(goals)`` or is such a callable; a wrong shape or a non-finite entry
-    raises ``ValueError``.
+    ``model`` is a :class:`~torchpromp.BayesianProMP` (its ``goal_policy(goals, goal, output)``:
+    the MAP movements of block ``output`` given the values of ``goal``), has ``goal_policy(goals)``
+    or is such a callable; a wrong shape or a non-finite entry raises ``ValueError``.
     """
-    trajs = as_float_tensor(_policy(model)(goals.clone()), "goal_policy(goals)").detach()
+    trajs = as_float_tensor(_policy(model, goal, output)(goals.clone()), "goal_policy(goals)").detach()
     if trajs.shape != (goals.shape[0], n_steps, n_joints):
         raise ValueError(f"goal_policy(goals) must return shape ({goals.shape[0]}, {n_steps}, {n_joints}); "
                          f"got {tuple(trajs.shape)}")

@@ -11,6 +11,7 @@ import os
 import numpy as np
 import pybullet_data
 
+from ...layout import Goal
 from ..urdf import read_joint_limits
 
 __all__ = [
@@ -28,6 +29,9 @@ __all__ = [
     "JOINT_UPPER",
     "N_JOINTS",
     "N_STEPS",
+    "PANDA_BLOCKS",
+    "PANDA_GOAL",
+    "PANDA_ROBOT",
     "RELEASE_STEP",
     "START_POSE",
     "URDF_PATH",
@@ -49,6 +53,12 @@ GOAL_BOUNDS = np.array(GOAL_SPACE, dtype=np.float64).T.copy()
 GOAL_BOUNDS.setflags(write=False)
 START_POSE = (0.0, -0.4, 0.0, -0.9, 0.0, 2.4, 0.785)
 N_JOINTS = 7
+PANDA_BLOCKS = {"robot": N_JOINTS, "object": 3}
+"""State blocks of a recorded throw: the 7 joint angles, then the can's xyz."""
+PANDA_ROBOT = "robot"
+"""The block the Panda commands."""
+PANDA_GOAL = Goal("object", (0, 1), step=-1)
+"""The goal: the can's final floor position ``(x, y)``."""
 HAND_LINK = 8
 """pybullet link index of ``panda_hand``."""
 

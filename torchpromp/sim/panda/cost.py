@@ -26,7 +26,7 @@ from ..._validation import as_float_tensor, check_finite, check_int
 from ...task import box_grid
 from ..cost import TaskCost, policy_movements
 from ..parallel import rollout_many
-from .constants import GOAL_BOUNDS, N_JOINTS, N_STEPS
+from .constants import GOAL_BOUNDS, N_JOINTS, N_STEPS, PANDA_GOAL, PANDA_ROBOT
 from .env import PandaThrowEnv
 
 __all__ = ["goal_grid", "task_cost"]
@@ -70,7 +70,7 @@ def task_cost(model: Any, grid: int = 5, env: PandaThrowEnv | None = None, inter
         goals = check_finite(as_float_tensor(goals, "goals", dtype=torch.float64), "goals")
         if goals.dim() != 2 or goals.shape[-1] != 2 or goals.shape[0] == 0:
             raise ValueError(f"goals must have shape (G, 2) with G >= 1; got {tuple(goals.shape)}")
-    trajs = policy_movements(model, goals, N_STEPS, N_JOINTS)
+    trajs = policy_movements(model, goals, N_STEPS, N_JOINTS, PANDA_GOAL, PANDA_ROBOT)
     if env is not None:
         states = torch.stack([env.rollout(traj) for traj in trajs])
     else:

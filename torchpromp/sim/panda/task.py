@@ -8,12 +8,11 @@ import numpy as np
 import torch
 
 from ...task import Task
-from .constants import DT, GOAL_BOUNDS, JOINT_LOWER, JOINT_UPPER, N_JOINTS, N_STEPS, VELOCITY_LIMITS
+from .constants import (DT, GOAL_BOUNDS, JOINT_LOWER, JOINT_UPPER, N_STEPS, PANDA_BLOCKS, PANDA_GOAL,
+                        PANDA_ROBOT, VELOCITY_LIMITS)
 
-__all__ = ["PANDA_BLOCKS", "panda_throw_task"]
+__all__ = ["PANDA_BLOCKS", "PANDA_GOAL", "PANDA_ROBOT", "panda_throw_task"]
 
-#: State blocks of a recorded throw: the 7 joint angles, then the can's xyz.
-PANDA_BLOCKS = {"robot": N_JOINTS, "object": 3}
 
 
 def _demonstrator(demonstrator: Any):
@@ -93,11 +92,10 @@ def panda_throw_task(
     limits = torch.as_tensor(np.stack([JOINT_LOWER, JOINT_UPPER]), dtype=torch.float64)
     return Task(
         blocks=dict(PANDA_BLOCKS),
-        robot="robot",
-        goal=("object", (0, 1)),
+        robot=PANDA_ROBOT,
+        goal=PANDA_GOAL,
         goal_bounds=torch.tensor(GOAL_BOUNDS),
         n_steps=N_STEPS,
-        goal_time=-1,
         dt=DT,
         joint_limits=limits,
         velocity_limits=torch.as_tensor(np.array(VELOCITY_LIMITS), dtype=torch.float64),

@@ -10,7 +10,7 @@ scrambled Sobol points (64 by default):
 >>> from torchpromp import sim
 >>> task = sim.xarm_reach_task()
 >>> model = task.make_model().fit(sim.load_xarm_database("small").trajectories[:4])
->>> policy = lambda goals: model.goal_policy(goals, **task.via_point())
+>>> policy = lambda goals: model.goal_policy(goals, task)     # or reach_cost(model, ...)
 >>> cost = sim.reach_cost(policy, goals="sobol", n=4)
 >>> cost.per_goal.shape, cost.final_positions.shape     # distances (m), final tool points
 (torch.Size([4]), torch.Size([4, 3]))
@@ -24,7 +24,7 @@ import torch
 
 from ...task import goal_set
 from ..cost import TaskCost, policy_movements
-from .env import N_JOINTS, N_STEPS, XArmReachEnv, check_reach_goals, goal_box
+from .env import N_JOINTS, N_STEPS, XARM_GOAL, XARM_ROBOT, XArmReachEnv, check_reach_goals, goal_box
 
 __all__ = ["GOAL_SETS", "reach_cost", "reach_goals"]
 
@@ -73,7 +73,7 @@ def reach_cost(model: Any, goals: str | Any = "grid", n: int | None = None, seed
     goals = reach_goals(goals, n, seed) if isinstance(goals, str) else check_reach_goals(goals, "goals")
     if goals.dim() != 2:
         raise ValueError(f"goals must be (G, 3); got shape {tuple(goals.shape)}")
-    trajs = policy_movements(model, goals, N_STEPS, N_JOINTS)
+    trajs = policy_movements(model, goals, N_STEPS, N_JOINTS, XARM_GOAL, XARM_ROBOT)
     own = env is None
     env = XArmReachEnv() if own else env
     try:

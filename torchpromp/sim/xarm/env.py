@@ -31,6 +31,7 @@ from ..._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_l
 from ..bullet import BulletEnv, clip_joint_trajectory
 from ..kinematics import serial_chain
 from ..urdf import read_joint_limits
+from ...layout import Goal
 
 __all__ = [
     "DT",
@@ -46,6 +47,9 @@ __all__ = [
     "TOOL_LINK",
     "URDF_PATH",
     "VELOCITY_LIMITS",
+    "XARM_BLOCKS",
+    "XARM_GOAL",
+    "XARM_ROBOT",
     "XArmReachEnv",
     "check_reach_goals",
     "check_xarm_trajectory",
@@ -58,6 +62,12 @@ URDF_PATH = os.path.join(pybullet_data.getDataPath(), "xarm", "xarm6_robot.urdf"
 N_JOINTS = 6
 N_STEPS = 90
 """Recorded steps per movement."""
+XARM_BLOCKS = {"joints": N_JOINTS, "tool": 3}
+"""State blocks of a recorded reach: the 6 joint angles, then the tool point's xyz."""
+XARM_ROBOT = "joints"
+"""The block the xArm commands."""
+XARM_GOAL = Goal("tool", (0, 1, 2), step=-1)
+"""The goal: the tool point's xyz at the last step."""
 DT = 1.0 / 60.0
 """Seconds between recorded steps (a movement lasts 1.5 s)."""
 SUBSTEPS = 4

@@ -21,21 +21,19 @@ from .env import (
     DT,
     JOINT_LOWER,
     JOINT_UPPER,
-    N_JOINTS,
     N_STEPS,
     VELOCITY_LIMITS,
+    XARM_BLOCKS,
+    XARM_GOAL,
+    XARM_ROBOT,
     XArmReachEnv,
     goal_box,
 )
 from .cost import reach_cost
 from .oracle import XArmOracle
 
-__all__ = ["VIA_POINT", "XARM_BLOCKS", "shared_xarm_env", "xarm_reach_task"]
+__all__ = ["XARM_BLOCKS", "XARM_GOAL", "XARM_ROBOT", "shared_xarm_env", "xarm_reach_task"]
 
-#: State blocks of a recorded reach: the 6 joint angles, then the tool point's xyz.
-XARM_BLOCKS = {"joints": N_JOINTS, "tool": 3}
-#: Where the goal is read and what the robot commands: keywords of a model's ``goal_policy``.
-VIA_POINT = {"time": -1, "block": "tool", "dims": (0, 1, 2), "output": "joints"}
 
 _ENV: XArmReachEnv | None = None
 
@@ -76,18 +74,11 @@ def _executor(env: Any):
                     f"got {type(env).__name__}")
 
 
-def _as_policy(model: Any):
-    """``goals (G, 3) -> (G, T, 6)``: a model's MAP joint movements for tool goals (or a callable)."""
-    if hasattr(model, "goal_policy"):
-        return lambda goals: model.goal_policy(goals, **VIA_POINT)
-    return model
-
-
 def _cost(grid: int, sobol: int | None):
     def cost(model: Any) -> dict:
         """Mean final tool-to-goal distance (m) on the ``grid**3`` goal grid, its interior grid
         and (if asked) ``sobol`` Sobol goals."""
-        env, policy = shared_xarm_env(), _as_policy(model)
+        env, policy = shared_xarm_env(), model
         out = {"task_cost": reach_cost(policy, "grid", grid, env=env).mean,
                "task_cost_interior": reach_cost(policy, "interior", grid, env=env).mean}
         if sobol is not None:
@@ -120,8 +111,8 @@ def xarm_reach_task(demonstrator: Any = "live", env: Any = "shared", cost_grid: 
         Also report ``task_cost_sobol`` on that many Sobol goals (None: not).
     """
     limits = torch.as_tensor(np.stack([JOINT_LOWER, JOINT_UPPER]), dtype=torch.float64)
-    return Task(blocks=dict(XARM_BLOCKS), robot="joints", goal=("tool", (0, 1, 2)), goal_bounds=goal_box(),
-                n_steps=N_STEPS, goal_time=-1, dt=DT, joint_limits=limits,
+    return Task(blocks=dict(XARM_BLOCKS), robot=XARM_ROBOT, goal=XARM_GOAL, goal_bounds=goal_box(),
+                n_steps=N_STEPS, dt=DT, joint_limits=limits,
                 velocity_limits=torch.as_tensor(np.array(VELOCITY_LIMITS), dtype=torch.float64),
                 demonstrate=_demonstrator(demonstrator), execute=_executor(env),
                 cost=None if cost_grid is None else _cost(cost_grid, cost_sobol), name="xarm_reach",
