@@ -102,15 +102,17 @@ def _fitted_model(seed: int, device: str):
     n = int(rng.integers(2, 11))
     idx = rng.choice(len(db.goals), size=n, replace=False)
     trajs = torch.as_tensor(np.asarray(db.trajectories)[idx], dtype=torch.float64, device=device)
-    return BayesianProMP(RBFBasis(30, sim.N_STEPS, device=device), random_state=seed,
-                         **PAPER_MODEL).fit(trajs)
+    return BayesianProMP(RBFBasis(30, sim.N_STEPS, device=device), blocks=sim.PANDA_BLOCKS,
+                         random_state=seed, **PAPER_MODEL).fit(trajs)
 
 
 def alg1_problem(seed: int, device: str = "cpu") -> Problem:
     """Alg 1: epistemic entropy lower bound of p(w_robot | final can xy = g) over the goal box."""
     from torchpromp.active import ImitationObjective
 
-    objective = ImitationObjective(_fitted_model(seed, device))
+    from torchpromp import sim
+
+    objective = ImitationObjective(_fitted_model(seed, device), sim.panda_throw_task(None, None, None))
     return Problem(objective, objective.bounds)
 
 
@@ -118,7 +120,9 @@ def alg2_problem(seed: int, device: str = "cpu") -> Problem:
     """Alg 2: H_lower(p_ep(w_obj | w_robot(z))) + β·c·log p(z) over the robot-weight PCA box."""
     from torchpromp.active import IntrinsicObjective
 
-    objective = IntrinsicObjective(_fitted_model(seed, device))
+    from torchpromp import sim
+
+    objective = IntrinsicObjective(_fitted_model(seed, device), task=sim.panda_throw_task(None, None, None))
     return Problem(objective, objective.bounds)
 
 

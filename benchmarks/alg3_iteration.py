@@ -194,11 +194,13 @@ class _NullExecutor:
 
 
 def torchpromp_iteration(trajs: torch.Tensor, basis, seed: int, grid: torch.Tensor):
-    from torchpromp import active
+    from torchpromp import active, sim
     from torchpromp.promp import PAPER_MODEL, BayesianProMP
 
-    model = BayesianProMP(basis, random_state=seed, **PAPER_MODEL).fit(trajs)
-    modalities = [active.ImitationModality(_NullExecutor()), active.IntrinsicModality(_NullExecutor())]
+    task = sim.panda_throw_task(None, None, None).replace(n_steps=trajs.shape[1])
+    model = BayesianProMP(basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL).fit(trajs)
+    modalities = [active.ImitationModality(_NullExecutor(), task=task),
+                  active.IntrinsicModality(_NullExecutor(), task=task)]
     choice = active.choose_modality(modalities, model, torch.Generator().manual_seed(seed), goal_grid=grid)
     return choice.eers, [p.w_new.numpy() for p in choice.proposals]
 

@@ -217,18 +217,20 @@ def acquisitions(repeat: int) -> tuple[dict[str, float], str]:
     times: dict[str, list[float]] = {k: [] for k in ("BGMM fit", "Alg 1 choice (prepare + maximise)",
                                                      "Alg 2 choice (prepare + maximise)",
                                                      "Alg 3 choice (proposals + EERs, refits included)")}
+    task = tp.sim.panda_throw_task(None, None, None).replace(n_steps=trajs.shape[1])
     for rep in range(repeat):
         start = time.perf_counter()
-        model = BayesianProMP(basis, random_state=rep).fit(trajs)
+        model = BayesianProMP(basis, blocks=task.blocks, random_state=rep).fit(trajs)
         times["BGMM fit"].append(time.perf_counter() - start)
-        for name, make in (("Alg 1 choice (prepare + maximise)", active.ImitationObjective),
-                           ("Alg 2 choice (prepare + maximise)", active.IntrinsicObjective)):
+        for name, make in (("Alg 1 choice (prepare + maximise)", lambda m: active.ImitationObjective(m, task)),
+                           ("Alg 2 choice (prepare + maximise)", lambda m: active.IntrinsicObjective(m, task=task))):
             start = time.perf_counter()
             obj = make(model)
             tp.optim.maximize(obj, obj.bounds)
             times[name].append(time.perf_counter() - start)
-        model = BayesianProMP(basis, random_state=rep).fit(trajs)  # a new fit: nothing prepared
-        modalities = [active.ImitationModality(_NullExecutor()), active.IntrinsicModality(_NullExecutor())]
+        model = BayesianProMP(basis, blocks=task.blocks, random_state=rep).fit(trajs)  # a new fit: nothing prepared
+        modalities = [active.ImitationModality(_NullExecutor(), task=task),
+                      active.IntrinsicModality(_NullExecutor(), task=task)]
         start = time.perf_counter()
         active.choose_modality(modalities, model, torch.Generator().manual_seed(rep), goal_grid=grid)
         times["Alg 3 choice (proposals + EERs, refits included)"].append(time.perf_counter() - start)

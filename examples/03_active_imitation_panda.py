@@ -93,7 +93,7 @@ env = sim.PandaThrowEnv()                      # pybullet DIRECT, reused for eve
 
 
 def make_model(trajectories):
-    return tp.BayesianProMP(basis, random_state=SEED).fit(trajectories)
+    return tp.BayesianProMP(basis, blocks=sim.PANDA_BLOCKS, random_state=SEED).fit(trajectories)
 
 
 def evaluate(model):

@@ -55,7 +55,7 @@ db = sim.load_database("small")
 rng = np.random.default_rng(SEED)
 index = np.r_[rng.choice(np.flatnonzero(db.kinds == "place"), 3, replace=False),
               rng.choice(np.flatnonzero(db.kinds == "throw"), 3, replace=False)]
-model = tp.BayesianProMP(tp.RBFBasis(30, sim.N_STEPS), random_state=SEED).fit(db.trajectories[index])
+model = tp.BayesianProMP(tp.RBFBasis(30, sim.N_STEPS), blocks=sim.PANDA_BLOCKS, random_state=SEED).fit(db.trajectories[index])
 objective = active.ImitationObjective(model, sim.panda_throw_task(None, None, None))
 print("components:", model.n_components_, " box (row 0 lower, row 1 upper):\n", objective.bounds)
 

@@ -4,7 +4,6 @@ EER properties, modalities, Alg 3 and the baselines."""
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -82,35 +81,16 @@ def model():
     return FakeModel()
 
 
+BLOCKS = {"robot": 7, "object": 3}
+BOX = torch.tensor([[0.35, -0.3], [1.5, 0.3]], dtype=torch.float64)
+#: The layout the fake model has (its n_steps), and the real model's (30 steps).
+TASK = tp.Task(blocks=BLOCKS, robot="robot", goal=("object", (0, 1)), goal_bounds=BOX, n_steps=N_STEPS)
+REAL_TASK = TASK.replace(n_steps=30)
+
 GOALS = torch.tensor([[0.5, 0.0], [1.2, -0.2], [0.9, 0.25]], dtype=torch.float64)
 
 
 # ------------------------------------------------------------------------------- search spaces
-
-def test_goal_bounds_layout_and_errors_of_the_deprecated_pairs_form():
-    with pytest.warns(DeprecationWarning, match="goal_space"):
-        b = active.goal_bounds(((0.35, 1.5), (-0.3, 0.3)))
-    assert torch.equal(b, torch.tensor([[0.35, -0.3], [1.5, 0.3]], dtype=torch.float64))
-    for bad in [((1.0, 1.0), (0.0, 1.0)), ((0.0, 1.0), (0.5, 0.2)), ((0.0, float("nan")), (0.0, 1.0))]:
-        with pytest.raises(ValueError, match="goal_space"), pytest.warns(DeprecationWarning):
-            active.goal_bounds(bad)
-    with pytest.raises(ValueError, match="goal_space"), pytest.warns(DeprecationWarning):
-        active.goal_bounds([0.0, 1.0])
-
-
-def test_default_goal_space_equals_simulator():
-    sim = pytest.importorskip("torchpromp.sim")
-    with pytest.warns(DeprecationWarning, match="DEFAULT_GOAL_SPACE"):
-        assert active.DEFAULT_GOAL_SPACE == tuple(map(tuple, sim.GOAL_SPACE))
-    assert torch.equal(tp.task.default_task().goal_bounds, sim.panda_throw_task(None, None, None).goal_bounds)
-
-
-def test_goal_grid_covers_corners():
-    with pytest.warns(DeprecationWarning):
-        grid = active.goal_grid(((0.0, 1.0), (2.0, 4.0)), n=3)
-    assert grid.shape == (9, 2)
-    assert {tuple(r) for r in grid.tolist()} >= {(0.0, 2.0), (1.0, 4.0), (0.0, 4.0), (1.0, 2.0), (0.5, 3.0)}
-
 
 def test_pca_plane_matches_sklearn():
     from sklearn.decomposition import PCA
@@ -145,23 +125,23 @@ def test_pca_plane_bad_input():
 # ------------------------------------------------------------------------------- objectives
 
 def test_imitation_objective_matches_naive_path(model):
-    obj = active.ImitationObjective(model)
+    obj = active.ImitationObjective(model, TASK)
     joint = model.goal_joint(tp.Goal("object", (0, 1)), "robot")
     d = joint.event_shape[-1]
     naive = torch.stack([ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())
                          for g in GOALS])
     assert torch.allclose(obj(GOALS), naive, rtol=1e-9, atol=1e-9)
-    assert torch.equal(obj.bounds, tp.task.default_task().goal_bounds)
+    assert torch.equal(obj.bounds, TASK.goal_bounds)
 
 
 def test_imitation_objective_gradient_matches_finite_differences(model):
-    obj = active.ImitationObjective(model)
+    obj = active.ImitationObjective(model, TASK)
     g = GOALS.clone().requires_grad_(True)
     assert torch.autograd.gradcheck(lambda x: obj(x), (g,), eps=1e-6, atol=1e-5)
 
 
 def test_intrinsic_objective_entropy_matches_naive_path(model):
-    obj = active.IntrinsicObjective(model, beta=0.0)
+    obj = active.IntrinsicObjective(model, task=TASK, beta=0.0)
     z = torch.tensor([[0.0, 0.0], [1.0, -0.5], [-2.0, 1.0]], dtype=torch.float64) * obj.plane.std
     w = obj.plane.mean + z @ obj.plane.directions.T
     robot = model.block_index("robot")
@@ -171,7 +151,7 @@ def test_intrinsic_objective_entropy_matches_naive_path(model):
 
 
 def test_intrinsic_density_term_against_scipy(model):
-    obj = active.IntrinsicObjective(model, beta=1.0)
+    obj = active.IntrinsicObjective(model, task=TASK, beta=1.0)
     mix = model.marginal("robot")
     u, mean = obj.plane.directions, obj.plane.mean
     z = torch.tensor([[0.1, -0.2], [1.0, 0.5]], dtype=torch.float64)
@@ -180,12 +160,12 @@ def test_intrinsic_density_term_against_scipy(model):
         shape = (u.T @ tril @ tril.T @ u).numpy()
         ref += float(w) * scipy.stats.multivariate_t(((loc - mean) @ u).numpy(), shape, df=float(df)).pdf(z.numpy())
     np.testing.assert_allclose(obj.density_term(z).numpy(), np.log(ref), rtol=1e-9)
-    raw = active.IntrinsicObjective(model, density="raw")
+    raw = active.IntrinsicObjective(model, task=TASK, density="raw")
     np.testing.assert_allclose(raw.density_term(z).numpy(), ref, rtol=1e-9)
 
 
 def test_intrinsic_density_rescaled_to_entropy_range(model):
-    obj = active.IntrinsicObjective(model, beta=2.0, grid_size=11)
+    obj = active.IntrinsicObjective(model, task=TASK, beta=2.0, grid_size=11)
     grid = active.box_grid(obj.bounds, 11)
     h, r = obj.entropy(grid), obj.scale * obj.density_term(grid)
     assert float(r.max() - r.min()) == pytest.approx(float(h.max() - h.min()), rel=1e-9)
@@ -193,7 +173,7 @@ def test_intrinsic_density_rescaled_to_entropy_range(model):
 
 
 def test_intrinsic_objective_gradient_matches_finite_differences(model):
-    obj = active.IntrinsicObjective(model)
+    obj = active.IntrinsicObjective(model, task=TASK)
     z = (torch.tensor([[0.3, -0.4], [-1.0, 1.2]], dtype=torch.float64) * obj.plane.std).requires_grad_(True)
     assert torch.autograd.gradcheck(lambda x: obj(x), (z,), eps=1e-6, atol=1e-5)
 
@@ -202,19 +182,19 @@ def test_intrinsic_objective_gradient_matches_finite_differences(model):
                                            ({"alpha": 1.5}, "alpha")])
 def test_intrinsic_objective_bad_input(model, kwargs, match):
     with pytest.raises(ValueError, match=match):
-        active.IntrinsicObjective(model, **kwargs)
+        active.IntrinsicObjective(model, task=TASK, **kwargs)
 
 
 def test_objectives_reject_wrong_query_shape(model):
     with pytest.raises(ValueError, match="goals"):
-        active.ImitationObjective(model)(torch.zeros(4, 3))
-    with pytest.raises(ValueError, match="goal_space"), pytest.warns(DeprecationWarning):
-        active.ImitationObjective(model, goal_space=((0.0, 0.0), (0.0, 1.0)))
+        active.ImitationObjective(model, TASK)(torch.zeros(4, 3))
+    with pytest.raises(TypeError, match="task must be a torchpromp.Task"):
+        active.ImitationObjective(model, None)
 
 
 def test_objectives_work_with_every_optimizer(model):
     from torchpromp import optim
-    obj = active.ImitationObjective(model)
+    obj = active.ImitationObjective(model, TASK)
     grid = active.box_grid(obj.bounds, 41)
     best = float(obj(grid).max())
     x, f = optim.maximize(obj, obj.bounds, method="gradient", seed=0)
@@ -244,9 +224,9 @@ class EchoEnv:
 
 def test_imitation_modality_active_proposes_objective_maximum(model):
     oracle = RecordingOracle()
-    modality = active.ImitationModality(oracle)
+    modality = active.ImitationModality(oracle, task=TASK)
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
-    obj = active.ImitationObjective(model)
+    obj = active.ImitationObjective(model, TASK)
     grid_best = float(obj(active.box_grid(obj.bounds, 41)).max())
     assert proposal.value >= grid_best - 1e-6 * abs(grid_best)
     assert proposal.value == pytest.approx(float(obj(proposal.query[None])), rel=1e-9)
@@ -259,7 +239,7 @@ def test_imitation_modality_active_proposes_objective_maximum(model):
 
 def test_imitation_random_goal_is_uniform_in_box():
     gen = torch.Generator().manual_seed(1)
-    task = tp.task.default_task().replace(goal_bounds=torch.tensor([[0.0, -1.0], [2.0, 1.0]]))
+    task = TASK.replace(goal_bounds=torch.tensor([[0.0, -1.0], [2.0, 1.0]]))
     goals = torch.stack([active.random_goal(task, gen) for _ in range(2000)])
     assert (goals[:, 0] >= 0).all() and (goals[:, 0] <= 2).all() and (goals[:, 1].abs() <= 1).all()
     for j, (lo, hi) in enumerate([(0.0, 2.0), (-1.0, 1.0)]):
@@ -267,17 +247,17 @@ def test_imitation_random_goal_is_uniform_in_box():
 
 
 def test_min_likelihood_goal_minimises_goal_marginal(model):
-    goal = active.min_likelihood_goal(model)
-    marginal = active.goal_marginal(model)
-    grid = tp.task.default_task().grid(41)
+    goal = active.min_likelihood_goal(model, TASK)
+    marginal = active.goal_marginal(model, TASK)
+    grid = TASK.grid(41)
     assert float(marginal.log_prob(goal)) <= float(marginal.log_prob(grid).min()) + 1e-6
-    modality = active.ImitationModality(RecordingOracle(), selection="min_likelihood")
+    modality = active.ImitationModality(RecordingOracle(), selection="min_likelihood", task=TASK)
     assert torch.allclose(modality.propose(model, torch.Generator().manual_seed(0)).query, goal, atol=1e-6)
 
 
 def test_random_robot_weights_follow_marginal(model):
     gen = torch.Generator().manual_seed(0)
-    samples = torch.stack([active.random_robot_weights(model, gen) for _ in range(800)])
+    samples = torch.stack([active.random_robot_weights(model, TASK, gen) for _ in range(800)])
     marg = model.marginal("robot")
     se = (marg.variance / 800).sqrt()
     assert ((samples.mean(0) - marg.mean).abs() < 5 * se).all()
@@ -285,21 +265,21 @@ def test_random_robot_weights_follow_marginal(model):
 
 def test_intrinsic_modality_clips_and_records_measured_can(model):
     limits = torch.tensor([[-0.1] * 7, [0.1] * 7], dtype=torch.float64)
-    modality = active.IntrinsicModality(EchoEnv(), joint_limits=limits, limit_policy="clip")
+    modality = active.IntrinsicModality(EchoEnv(), joint_limits=limits, limit_policy="clip", task=TASK)
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
-    obj = active.IntrinsicObjective(model)
+    obj = active.IntrinsicObjective(model, task=TASK)
     assert (proposal.query.abs() <= obj.bounds[1] + 1e-12).all()
     assert torch.allclose(proposal.w_new[model.block_index("robot")], obj.robot_weights(proposal.query), atol=1e-10)
     traj = modality.execute(proposal)
     assert traj.shape == (N_STEPS, D)
     assert (traj[:, :7].abs() <= 0.1 + 1e-12).all()
     assert torch.equal(traj[-1, 7:], torch.tensor([1.0, 2.0, 0.0], dtype=torch.float64))
-    random = active.IntrinsicModality(EchoEnv(), selection="random").propose(model, torch.Generator().manual_seed(0))
+    random = active.IntrinsicModality(EchoEnv(), selection="random", task=TASK).propose(model, torch.Generator().manual_seed(0))
     assert random.query.numel() == 0 and math.isnan(random.value)
 
 
 def test_goal_feedback_modality_executes_map_policy(model):
-    modality = active.GoalFeedbackModality(EchoEnv())
+    modality = active.GoalFeedbackModality(EchoEnv(), task=TASK)
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
     expected = model.goal_policy(proposal.query[None], tp.Goal("object", (0, 1)), "robot")[0]
     assert torch.allclose(proposal.robot_trajectory, expected)
@@ -308,21 +288,28 @@ def test_goal_feedback_modality_executes_map_policy(model):
 
 
 @pytest.mark.parametrize("make, match", [
-    (lambda: active.ImitationModality(RecordingOracle(), selection="greedy"), "selection"),
-    (lambda: active.IntrinsicModality(EchoEnv(), beta=-1.0), "beta"),
-    (lambda: active.IntrinsicModality(EchoEnv(), density="sqrt"), "density"),
-    (lambda: active.IntrinsicModality(EchoEnv(), beta=float("inf")), "beta"),
-    (lambda: active.IntrinsicModality(EchoEnv(), optimizer="adam"), "optimizer"),
-    (lambda: active.ImitationModality(RecordingOracle(), optimizer="adam"), "optimizer"),
-    (lambda: active.ImitationModality(RecordingOracle(), alpha=1.0), "alpha"),
-    (lambda: active.GoalFeedbackModality(EchoEnv(), alpha=0.0), "alpha"),
-    (lambda: active.ImitationModality(RecordingOracle(), price=-1.0), "price"),
-    (lambda: active.GoalFeedbackModality(EchoEnv(), goal_space=((0, 1), (1, 1))), "goal_space"),
+    (lambda: active.ImitationModality(RecordingOracle(), selection="greedy", task=TASK), "selection"),
+    (lambda: active.IntrinsicModality(EchoEnv(), beta=-1.0, task=TASK), "beta"),
+    (lambda: active.IntrinsicModality(EchoEnv(), density="sqrt", task=TASK), "density"),
+    (lambda: active.IntrinsicModality(EchoEnv(), beta=float("inf"), task=TASK), "beta"),
+    (lambda: active.IntrinsicModality(EchoEnv(), optimizer="adam", task=TASK), "optimizer"),
+    (lambda: active.ImitationModality(RecordingOracle(), optimizer="adam", task=TASK), "optimizer"),
+    (lambda: active.ImitationModality(RecordingOracle(), alpha=1.0, task=TASK), "alpha"),
+    (lambda: active.GoalFeedbackModality(EchoEnv(), alpha=0.0, task=TASK), "alpha"),
+    (lambda: active.ImitationModality(RecordingOracle(), price=-1.0, task=TASK), "price"),
 ])
 def test_modalities_bad_input(make, match):
-    with pytest.raises(ValueError, match=match), warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
+    with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_the_active_layer_requires_a_task(model):
+    for call in (lambda: active.GoalFeedbackModality(EchoEnv(), task=None),
+                 lambda: active.ImitationModality(RecordingOracle(), task=None),
+                 lambda: active.random_goal(None), lambda: active.goal_marginal(model, None),
+                 lambda: active.expected_entropy(model, None, None)):
+        with pytest.raises(TypeError, match="task must be a torchpromp.Task"):
+            call()
 
 
 # ------------------------------------------------------------------------------- with the real model
@@ -332,11 +319,11 @@ def _real_model(n: int = 7, seed: int = 0):
     from torchpromp.experiments.demo import SyntheticOracle
     oracle = SyntheticOracle(n_steps=30, seed=seed)
     gen = torch.Generator().manual_seed(seed)
-    bounds = active.goal_bounds(None)
+    bounds = REAL_TASK.goal_bounds
     goals = bounds[0] + torch.rand(n, 2, generator=gen, dtype=torch.float64) * (bounds[1] - bounds[0])
     trajs = torch.stack([oracle.demonstrate(g) for g in goals])
     basis = RBFBasis(n_basis=4, n_steps=30)
-    return promp.BayesianProMP(basis, random_state=seed).fit(trajs), oracle, trajs
+    return promp.BayesianProMP(basis, blocks=BLOCKS, random_state=seed).fit(trajs), oracle, trajs
 
 
 @pytest.fixture(scope="module")
@@ -344,7 +331,7 @@ def real():
     return _real_model()
 
 
-GRID = active.goal_grid(None, 4)
+GRID = REAL_TASK.grid(4)
 
 
 def test_expected_entropy_is_grid_mean_of_naive_bound(real):
@@ -352,22 +339,22 @@ def test_expected_entropy_is_grid_mean_of_naive_bound(real):
     joint = model.goal_joint(tp.Goal("object", (0, 1)), "robot")
     d = joint.event_shape[-1]
     naive = [float(ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())) for g in GRID]
-    assert active.expected_entropy(model, GRID) == pytest.approx(float(np.mean(naive)), rel=1e-9)
+    assert active.expected_entropy(model, GRID, REAL_TASK) == pytest.approx(float(np.mean(naive)), rel=1e-9)
 
 
 def test_alg1_bound_is_built_once_per_fit_and_rebuilt_after_a_refit():
     model, _, trajs = _real_model(n=6, seed=3)
-    first = active.ImitationObjective(model)
+    first = active.ImitationObjective(model, REAL_TASK)
     box = torch.tensor([[0.4, -0.2], [1.0, 0.2]], dtype=torch.float64)
-    again = active.ImitationObjective(model, tp.task.default_task(model).replace(goal_bounds=box))
+    again = active.ImitationObjective(model, REAL_TASK.replace(goal_bounds=box))
     assert again._bound is first._bound                      # shared: Alg 3's proposal and EE(W)
     assert again.bounds.tolist() == [[0.4, -0.2], [1.0, 0.2]]  # the box is the caller's, not cached
-    assert active.ImitationObjective(model, alpha=0.3)._bound is not first._bound
+    assert active.ImitationObjective(model, REAL_TASK, alpha=0.3)._bound is not first._bound
     before = first(GRID)
     model.fit(trajs[:5])                                       # a refit replaces predictive_
-    refit = active.ImitationObjective(model)
+    refit = active.ImitationObjective(model, REAL_TASK)
     assert refit._bound is not first._bound
-    fresh = active.ImitationObjective(type(model)(model.basis, random_state=3).fit(trajs[:5]))
+    fresh = active.ImitationObjective(type(model)(model.basis, blocks=BLOCKS, random_state=3).fit(trajs[:5]), REAL_TASK)
     torch.testing.assert_close(refit(GRID), fresh(GRID), rtol=0, atol=0)
     assert not torch.equal(refit(GRID), before)
 
@@ -377,35 +364,35 @@ def test_eer_equals_independent_refit_and_leaves_model_untouched(real):
     model, _, _ = real
     before = model.predictive_.loc.clone()
     w_new = model.weights_[0] + 0.3
-    eer = float(active.expected_entropy_reduction(model, w_new, GRID))
-    fresh = BayesianProMP(model.basis, random_state=model.random_state).fit_weights(
+    eer = float(active.expected_entropy_reduction(model, w_new, GRID, REAL_TASK))
+    fresh = BayesianProMP(model.basis, blocks=BLOCKS, random_state=model.random_state).fit_weights(
         torch.cat([model.weights_, w_new[None]]))
-    expected = active.expected_entropy(model, GRID) - active.expected_entropy(fresh, GRID)
+    expected = active.expected_entropy(model, GRID, REAL_TASK) - active.expected_entropy(fresh, GRID, REAL_TASK)
     assert eer == pytest.approx(expected, rel=1e-9, abs=1e-9)
     assert torch.equal(model.predictive_.loc, before) and model.weights_.shape[0] == 7
-    batch = active.expected_entropy_reduction(model, torch.stack([w_new, model.weights_[1]]), GRID)
+    batch = active.expected_entropy_reduction(model, torch.stack([w_new, model.weights_[1]]), GRID, REAL_TASK)
     assert batch.shape == (2,) and float(batch[0]) == pytest.approx(eer, rel=1e-12)
 
 
 def test_eer_of_alg1_demo_exceeds_eer_of_a_repeated_demo(real):
     model, oracle, _ = real
-    modality = active.ImitationModality(oracle)
+    modality = active.ImitationModality(oracle, task=REAL_TASK)
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
     eer_new = modality.expected_entropy_reduction(model, proposal, GRID)
-    eer_repeat = float(active.expected_entropy_reduction(model, model.weights_[0], GRID))
+    eer_repeat = float(active.expected_entropy_reduction(model, model.weights_[0], GRID, REAL_TASK))
     assert eer_new > eer_repeat
 
 
 def test_il_proposal_predicts_a_demo_reaching_the_goal(real):
     model, oracle, _ = real
-    proposal = active.ImitationModality(oracle).propose(model, torch.Generator().manual_seed(0))
+    proposal = active.ImitationModality(oracle, task=REAL_TASK).propose(model, torch.Generator().manual_seed(0))
     final = model.basis.trajectory(proposal.w_new)[-1, 7:9]
     assert torch.allclose(final, proposal.query, atol=1e-5)
 
 
 def test_choose_modality_consistent_and_price_flips_choice(real):
     model, oracle, _ = real
-    mods = [active.ImitationModality(oracle), active.IntrinsicModality(EchoEnv())]
+    mods = [active.ImitationModality(oracle, task=REAL_TASK), active.IntrinsicModality(EchoEnv(), task=REAL_TASK)]
     choice = active.choose_modality(mods, model, torch.Generator().manual_seed(0), GRID)
     again = active.choose_modality(mods, model, torch.Generator().manual_seed(0), GRID)
     assert choice.eers == again.eers and choice.index == again.index
@@ -422,8 +409,8 @@ def test_choose_modality_consistent_and_price_flips_choice(real):
 def test_run_session_counts_demos_and_trials(real):
     from torchpromp.promp import BayesianProMP
     model, oracle, trajs = real
-    make = lambda d: BayesianProMP(model.basis, random_state=0).fit(d)  # noqa: E731
-    mods = {"imitation": active.ImitationModality(oracle), "intrinsic": active.IntrinsicModality(EchoEnv())}
+    make = lambda d: BayesianProMP(model.basis, blocks=BLOCKS, random_state=0).fit(d)  # noqa: E731
+    mods = {"imitation": active.ImitationModality(oracle, task=REAL_TASK), "intrinsic": active.IntrinsicModality(EchoEnv(), task=REAL_TASK)}
     records = active.run_session(make, trajs[:3], mods, "random", 6, seed=3, p_intrinsic=0.5,
                                  evaluate=lambda m: {"n": int(m.weights_.shape[0])})
     assert [r["iteration"] for r in records] == list(range(7))
@@ -442,7 +429,7 @@ def test_run_session_bad_input(real, kwargs, match):
     model, oracle, trajs = real
     args = dict(strategy="imitation", n_init=3, p_intrinsic=0.36) | kwargs
     with pytest.raises(ValueError, match=match):
-        active.run_session(lambda d: None, trajs[:args["n_init"]], {"imitation": active.ImitationModality(oracle)},
+        active.run_session(lambda d: None, trajs[:args["n_init"]], {"imitation": active.ImitationModality(oracle, task=REAL_TASK)},
                            args["strategy"], 2, p_intrinsic=args["p_intrinsic"])
 
 
@@ -451,16 +438,16 @@ def test_run_session_rejects_nan_trajectories(real):
     bad = trajs[:3].clone()
     bad[1, 5, 2] = float("nan")
     with pytest.raises(ValueError, match="trajectories"):
-        active.run_session(lambda d: None, bad, {"imitation": active.ImitationModality(oracle)}, "imitation", 2)
+        active.run_session(lambda d: None, bad, {"imitation": active.ImitationModality(oracle, task=REAL_TASK)}, "imitation", 2)
 
 
 @pytest.mark.parametrize("n", [3, 7])
 def test_batched_refits_equal_one_by_one(n):
     model, _, _ = _real_model(n)
     w_new = torch.stack([model.weights_[0] + 0.3, model.weights_[2] - 0.2, model.weights_.mean(0)])
-    batched = active.expected_entropy_reduction(model, w_new, GRID)
-    ee = active.expected_entropy(model, GRID)
-    loop = [ee - active.expected_entropy(active.refit_with(model, w), GRID) for w in w_new]
+    batched = active.expected_entropy_reduction(model, w_new, GRID, REAL_TASK)
+    ee = active.expected_entropy(model, GRID, REAL_TASK)
+    loop = [ee - active.expected_entropy(active.refit_with(model, w), GRID, REAL_TASK) for w in w_new]
     assert torch.allclose(batched, torch.tensor(loop, dtype=torch.float64), rtol=1e-8, atol=1e-8)
 
 
@@ -478,16 +465,16 @@ def test_rate_limit_respects_step_and_keeps_slow_trajectories():
 
 
 def test_intrinsic_modality_rate_limits_execution(model):
-    modality = active.IntrinsicModality(EchoEnv(), velocity_limits=[0.24] * 7, dt=1 / 240, limit_policy="clip")
+    modality = active.IntrinsicModality(EchoEnv(), velocity_limits=[0.24] * 7, dt=1 / 240, limit_policy="clip", task=REAL_TASK)
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
     traj = modality.execute(proposal)
     assert (traj[:, :7].diff(dim=0).abs() <= 1e-3 + 1e-12).all()
     with pytest.raises(ValueError, match="velocity_limits"):
-        active.IntrinsicModality(EchoEnv(), velocity_limits=[0.0] * 7)
+        active.IntrinsicModality(EchoEnv(), velocity_limits=[0.0] * 7, task=REAL_TASK)
 
 
 @pytest.mark.parametrize("grid", [torch.zeros(4, 3, dtype=torch.float64), torch.zeros(4, dtype=torch.float64),
                                   torch.tensor([[0.5, float("nan")]], dtype=torch.float64)])
 def test_goal_grid_argument_is_validated(model, grid):
     with pytest.raises(ValueError, match="goal_grid"):
-        active.expected_entropy(model, grid)
+        active.expected_entropy(model, grid, TASK)

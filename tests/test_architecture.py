@@ -202,3 +202,63 @@ def test_the_checks_see_lazy_cycles_and_private_names(toy):
     assert found == {("pkg.c", "pkg.sub.a", "_private"), ("pkg.c", "pkg.sub._impl", None),
                      ("pkg.sub.b", "pkg.sub.a", "_secret")}
     assert import_cycles(modules) == [["pkg.sub.a", "pkg.sub.b"]]
+
+
+# ------------------------------------------------------------------ no robot below sim/ and experiments/
+#: Literals that name the paper's Panda: its block names and its step count.
+ROBOT_LITERALS = ("robot", "object", 639)
+#: The packages where a robot may be named.
+ROBOT_PACKAGES = ("sim", "experiments")
+#: (module, literal) that are known: the task file's key named after the field ``Task.robot``, and
+#: ``RBFBasis``'s default ``n_steps`` (the paper's T; changing it changes the basis of every model
+#: built with ``RBFBasis()``, the real-data examples' numbers included). The lead removes an entry
+#: when its fix is merged.
+ALLOWED_ROBOT_LITERALS: set[tuple[str, object]] = {("torchpromp.teach", "robot"), ("torchpromp.basis", 639)}
+
+
+def _docstring_nodes(tree: ast.AST) -> set[int]:
+    """The string constants that are docstrings (first statement of a module, class or function)."""
+    found: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                found.add(id(body[0].value))
+        # attribute docstrings (a bare string after an assignment, as Sphinx reads them)
+        if hasattr(node, "body") and isinstance(node.body, list):
+            for prev, stmt in zip(node.body, node.body[1:]):
+                if (isinstance(prev, (ast.Assign, ast.AnnAssign)) and isinstance(stmt, ast.Expr)
+                        and isinstance(stmt.value, ast.Constant) and isinstance(stmt.value.value, str)):
+                    found.add(id(stmt.value))
+    return found
+
+
+def robot_literals(modules: dict[str, Path], root: str = "torchpromp"):
+    """``(module, line, value)`` of every code constant in :data:`ROBOT_LITERALS` (docstrings
+    aside) in the modules outside ``root.sim`` and ``root.experiments``."""
+    for module, path in modules.items():
+        parts = module.split(".")
+        if parts[0] == root and len(parts) > 1 and parts[1] in ROBOT_PACKAGES:
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        docs = _docstring_nodes(tree)
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Constant) and id(node) not in docs
+                    and type(node.value) in (str, int) and node.value in ROBOT_LITERALS):
+                yield module, node.lineno, node.value
+
+
+def test_no_robot_below_sim_and_experiments():
+    found = [f for f in robot_literals(_modules()) if (f[0], f[2]) not in ALLOWED_ROBOT_LITERALS]
+    assert not found, "robot literals outside torchpromp/sim and torchpromp/experiments:\n" + "\n".join(
+        f"  {m}:{line}: {value!r}" for m, line, value in found)
+
+
+def test_the_robot_check_sees_code_not_docstrings(toy):
+    toy("__init__.py", '"""A "robot" in a docstring is fine."""\n')
+    toy("sim/__init__.py", 'BLOCKS = {"robot": 7, "object": 3}\nN = 639\n')
+    toy("experiments/run.py", 'N = 639\n')
+    modules = toy("model.py", '"""Docs: robot."""\ndef f(block="object"):\n    """robot"""\n'
+                              '    return 639\nX = 1\n"""the attribute\'s docstring: robot"""\n')
+    assert sorted((m, repr(v)) for m, _, v in robot_literals(modules, "pkg")) == [
+        ("pkg.model", "'object'"), ("pkg.model", "639")]

@@ -74,6 +74,9 @@ def _sphere(x):
 
 BOX = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=F64)
 GOAL = torch.tensor([[1.2, 1.0]], dtype=F64)
+#: The task of model(): its blocks, the object's final (x, y) as the goal.
+TASK = tp.Task(blocks={"robot": 1, "object": 2}, robot="robot", goal=("object", (0, 1)),
+               goal_bounds=[[0.0, 0.0], [2.0, 2.0]], n_steps=50)
 
 ROWS: list[tuple[str, object, type, str]] = []
 
@@ -432,7 +435,7 @@ for v, e in ((torch.full((1,), -1.0, dtype=F64), ValueError), (torch.zeros(1, dt
         lambda v=v: active.rate_limit(torch.zeros(5, 1, dtype=F64), v), e, "max_step")
 for v, e in (("x", (TypeError, ValueError)), (0.0, ValueError), (1.0, ValueError), (-1.0, ValueError),
              (float("nan"), ValueError)):
-    row(f"ImitationObjective(alpha={v!r})", lambda v=v: active.ImitationObjective(model(), alpha=v), e, "alpha")
+    row(f"ImitationObjective(alpha={v!r})", lambda v=v: active.ImitationObjective(model(), TASK, alpha=v), e, "alpha")
 
 
 # ------------------------------------------------------------------------------- experiments

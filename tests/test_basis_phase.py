@@ -153,10 +153,14 @@ def test_model_fits_recorded_demos_and_keeps_tensors_unchanged():
         b.fit(demos[:3] + [np.zeros((10, 3))])
 
 
-def test_missing_blocks_get_a_clear_message():
+def test_missing_blocks_make_one_state_block_and_a_named_goal_gets_a_clear_message():
     basis = tp.RBFBasis(5, 20)
-    with pytest.raises(ValueError, match="blocks were not given"):
-        tp.BayesianProMP(basis).fit(torch.zeros(4, 20, 3))
+    t = torch.linspace(0, 1, 20, dtype=torch.float64)
+    demos = torch.stack([torch.stack([a * t, t, -a * t], -1) for a in (0.5, 1.0, 1.5, 2.0)])
+    model = tp.BayesianProMP(basis, n_components=1).fit(demos)
+    assert model.blocks == {"state": 3}
+    with pytest.raises(ValueError, match=r"goal block 'ball' does not exist; valid block names are \['state'\]"):
+        model.goal_policy(torch.zeros(1, 1), tp.Goal("ball", (0,)), output="state")
 
 
 def test_bic_rule_finds_separate_styles_and_stays_small_otherwise():

@@ -13,6 +13,7 @@ import torchpromp as tp
 from torchpromp.promp import PAPER_MODEL, BayesianProMP, paper_n_components
 
 T, M = 40, 5
+BLOCKS = {"robot": 7, "object": 3}  # 7 joints, then the object xyz
 
 
 def demos(n=12, seed=0, noise=1e-3):
@@ -31,7 +32,7 @@ def demos(n=12, seed=0, noise=1e-3):
 @pytest.fixture(scope="module")
 def fitted():
     traj, goals = demos()
-    return BayesianProMP(tp.RBFBasis(M, T), n_components=2).fit(traj), traj, goals
+    return BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, n_components=2).fit(traj), traj, goals
 
 
 def components(mix):
@@ -70,7 +71,7 @@ def test_paper_component_rule(n, k):
 
 def test_fit_uses_the_component_rule_and_paper_priors():
     traj, _ = demos(n=4)
-    model = BayesianProMP(tp.RBFBasis(M, T), **PAPER_MODEL).fit(traj)
+    model = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, **PAPER_MODEL).fit(traj)
     assert model.n_components_ == 3 and model.bgmm_.n_components == 3
     assert model.bgmm_.mean_precision_prior_ == 1e-4
     torch.testing.assert_close(model.bgmm_.covariance_prior_, 0.01 * torch.eye(10 * M, dtype=torch.float64))
@@ -151,7 +152,7 @@ def test_map_weights_is_a_mode(fitted):
 
 def test_goal_policy_reproduces_a_linear_demonstrator():
     traj, goals = demos(n=12, seed=3, noise=1e-4)
-    model = BayesianProMP(tp.RBFBasis(M, T), n_components=1, covariance_prior=1e-6).fit(traj)
+    model = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, n_components=1, covariance_prior=1e-6).fit(traj)
     replay = model.basis.trajectory(model.weights_[:3])[..., :7]  # the demos as the basis represents them
     goals_seen = model.basis.trajectory(model.weights_[:3])[:, -1, 7:9]
     policy = model.goal_policy(goals_seen, tp.Goal("object", (0, 1)), "robot")
@@ -163,7 +164,7 @@ def test_goal_policy_reproduces_a_linear_demonstrator():
 
 def test_fit_is_deterministic(fitted):
     model, traj, goals = fitted
-    again = BayesianProMP(tp.RBFBasis(M, T), n_components=2).fit(traj)
+    again = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, n_components=2).fit(traj)
     assert torch.equal(again.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"), model.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"))
 
 
@@ -190,7 +191,7 @@ def test_load_rejects_other_files(tmp_path):
 
 # ----------------------------------------------------------------------------- bad input
 def test_bad_trajectories():
-    model = BayesianProMP(tp.RBFBasis(M, T))
+    model = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS)
     traj, _ = demos(n=3)
     with pytest.raises(ValueError, match="at least 2 demonstrations"):
         model.fit(traj[:1])
@@ -205,7 +206,7 @@ def test_bad_trajectories():
     with pytest.raises(ValueError, match="T = basis.n_steps"):
         model.fit(traj[:, :-1])
     with pytest.raises(ValueError, match="n_components"):
-        BayesianProMP(tp.RBFBasis(M, T), n_components=0)
+        BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, n_components=0)
 
 
 def test_bad_block_names_list_the_valid_ones(fitted):
@@ -232,7 +233,7 @@ def test_bad_block_names_list_the_valid_ones(fitted):
 
 def test_warm_start_refit_continues_from_the_previous_fit():
     traj, _ = demos(n=12, seed=5)
-    model = BayesianProMP(tp.RBFBasis(M, T), n_components=2, covariance_prior=0.01, reg_covar=1e-6,
+    model = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, n_components=2, covariance_prior=0.01, reg_covar=1e-6,
                           warm_start=True).fit(traj[:10])
     first = model.bgmm_
     model.fit(traj)
@@ -367,8 +368,6 @@ def test_layout_mistakes_are_explained():
         model.fit([t.T for t in trajs])
     with pytest.raises(ValueError, match=r"looks like \(D, T\) layout"):
         model.fit(np.stack([t[:6].T for t in trajs]))
-    with pytest.raises(ValueError, match=r"looks like \(D, T\) layout"):
-        BayesianProMP(basis).fit([np.zeros((10, 50)) for _ in range(3)])
     # a list of names is one dim each
     named = BayesianProMP(basis, blocks=["x", "y"], n_components=1).fit(trajs, times)
     assert named.blocks == {"x": 1, "y": 1}

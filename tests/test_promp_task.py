@@ -94,12 +94,16 @@ def test_goal_policy_takes_goals_of_the_task_dimension(fitted):
         model.goal_policy(goals[:, :2], task)
 
 
-def test_default_task_is_the_default_layout():
-    task = tp.task.default_task()
-    assert (
-        task.blocks == tp.promp.DEFAULT_BLOCKS
-        and task.goal == tp.Goal("object", (0, 1))
-        and task.n_steps == 639
-    )
-    with pytest.raises(ValueError, match="pass task"):
-        tp.task.default_task(tp.BayesianProMP(tp.RBFBasis(3, 10), blocks={"a": 1, "b": 1}))
+def test_a_model_given_no_blocks_takes_one_block_from_its_data():
+    basis = tp.RBFBasis(4, 20)
+    t = torch.linspace(0, 1, 20, dtype=torch.float64)
+    demos = torch.stack([torch.stack([a * t, t**2, a - t], -1) for a in (0.5, 1.0, 1.5)])
+    model = tp.BayesianProMP(basis, n_components=1)
+    assert model.blocks is None
+    with pytest.raises(ValueError, match="given no blocks"):
+        model.block_index("state")
+    model.fit(demos)
+    assert model.layout == tp.Layout({tp.promp.STATE_BLOCK: 3}) and model.blocks == {"state": 3}
+    by_weights = tp.BayesianProMP(basis, n_components=1).fit_weights(model.weights_)
+    assert by_weights.layout == model.layout
+    torch.testing.assert_close(model.weights_[:, model.block_index("state")], basis.fit(demos))

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import torchpromp as tp
-from torchpromp.task import as_box, box_from_pairs, box_grid, goal_set
+from torchpromp.task import as_box, box_grid, goal_set
 
 BOX = torch.tensor([[-1.0, -2.0], [1.0, 2.0]], dtype=torch.float64)
 
@@ -148,13 +148,7 @@ def test_make_model_fits_the_task_layout():
 # ----------------------------------------------------------------------------------------- boxes
 
 
-def test_as_box_and_pairs():
-    assert torch.equal(
-        box_from_pairs(((0.35, 1.5), (-0.3, 0.3))),
-        torch.tensor([[0.35, -0.3], [1.5, 0.3]], dtype=torch.float64),
-    )
-    with pytest.raises(ValueError, match="goal_space"):
-        box_from_pairs(((1.0, 1.0), (0.0, 1.0)))
+def test_as_box_names_the_argument():
     with pytest.raises(ValueError, match="my_box"):
         as_box(torch.tensor([[0.0, 1.0], [1.0, 1.0]]), "my_box")
 

@@ -29,7 +29,7 @@ def test_public_entry_points_share_the_rule():
     with pytest.raises(ValueError, match="n_components"):
         BayesianGMM(n_components=True).fit(torch.randn(20, 2, dtype=torch.float64))
     with pytest.raises(ValueError, match="grid size"):
-        active.goal_grid(None, True)
+        active.box_grid(torch.tensor([[0.0], [1.0]]), True)
 
 
 def test_interior_grid_is_the_cell_centres():

@@ -1,12 +1,13 @@
 """Bayesian probabilistic movement primitive: RBF basis + named state blocks + a BGMM on the weights.
 
-Each demonstration (``T`` steps of ``D`` state dimensions, e.g. 7 robot joints then the can's xyz)
+Each demonstration (``T`` steps of ``D`` state dimensions, e.g. a robot's joints then an object's xyz)
 is reduced to its dimension-major ProMP weights ``w`` (``D·M``, docs/concepts.md#promp-basis); a
 variational Bayesian
 GMM is fitted to the weights with priors taken from the data and a number of components chosen
 from them (docs/concepts.md#priors-and-units; the paper's settings: :data:`PAPER_MODEL`), and its
 posterior predictive (a Student-t mixture, eq 6–7) is the model. Blocks name contiguous state
-dimensions: block ``"robot"`` owns the first ``7·M`` weights, ``"object"`` the next ``3·M``.
+dimensions (a :class:`~torchpromp.layout.Layout`): with blocks ``{"arm": 7, "ball": 3}``, block
+``"arm"`` owns the first ``7·M`` weights, ``"ball"`` the next ``3·M``.
 
 Via-point conditioning (docs/concepts.md#conditioning-a-t-mixture): the weights of the output block
 and the trajectory value
@@ -48,11 +49,11 @@ from .viapoints import ViaPoint, stack_via_points
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
 
-__all__ = ["BayesianProMP", "COMPONENT_RULES", "DEFAULT_BLOCKS", "PAPER_MODEL", "bic_labels", "bic_n_components",
+__all__ = ["BayesianProMP", "COMPONENT_RULES", "PAPER_MODEL", "STATE_BLOCK", "bic_labels", "bic_n_components",
            "paper_n_components"]
 
-#: The default layout of a :class:`BayesianProMP`: the paper's Panda throw (7 joints, then can xyz).
-DEFAULT_BLOCKS = {"robot": 7, "object": 3}
+#: The one block of a :class:`BayesianProMP` given no blocks: all ``D`` state dims of its data.
+STATE_BLOCK = "state"
 
 #: Default of ``output=`` in the goal methods: the task's robot block (given with a Task).
 _NO_OUTPUT: Any = type("TaskRobot", (), {"__repr__": lambda self: "<the task's robot block>"})()
@@ -204,9 +205,9 @@ class BayesianProMP:
     blocks:
         Ordered mapping ``name -> number of state dimensions`` (or a list of ``(name, size)``
         pairs, or a list of names, one dim each: ``["x", "y"]``); the state of a trajectory is the
-        concatenation of the blocks in this order. Without it the paper's
-        ``{"robot": 7, "object": 3}`` is assumed, and fitting data of any other width raises a
-        ``ValueError`` asking for blocks.
+        concatenation of the blocks in this order. Without it the layout comes from the data:
+        :meth:`fit` on ``D``-wide demos makes one block :data:`STATE_BLOCK` (``"state"``) of
+        width ``D`` (:meth:`fit_weights` on ``(N, D·M)`` weights likewise).
     n_components:
         Number of BGMM components, or a rule: ``None`` or ``"bic"`` (default) chooses it from the
         data by :func:`bic_n_components` (1 to ``N // 2``, at least 2 demos per component; the fit
@@ -252,8 +253,7 @@ class BayesianProMP:
                  random_state: int | None = 0, **bgmm_options: Any) -> None:
         if not isinstance(basis, RBFBasis):
             raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
-        self._blocks_given = blocks is not None
-        self.layout = Layout(DEFAULT_BLOCKS if blocks is None else blocks)
+        self.layout: Layout | None = None if blocks is None else Layout(blocks)
         if n_components is not None and n_components not in COMPONENT_RULES:
             what = f"n_components (a number, None or one of the rules {COMPONENT_RULES})"
             n_components = check_int(n_components, what, 1)
@@ -275,25 +275,38 @@ class BayesianProMP:
 
     # ------------------------------------------------------------------ layout
     @property
-    def blocks(self) -> dict[str, int]:
-        """The blocks ``name -> width`` in state order (a copy of :attr:`layout`)."""
-        return dict(self.layout)
+    def blocks(self) -> dict[str, int] | None:
+        """The blocks ``name -> width`` in state order (a copy of :attr:`layout`; None before a
+        model given no blocks is fitted)."""
+        return None if self.layout is None else dict(self.layout)
 
     @property
     def n_dims(self) -> int:
         """Total number of state dimensions ``D``."""
-        return self.layout.n_dims
+        return self._layout().n_dims
+
+    def _layout(self) -> Layout:
+        """The layout, or ``ValueError`` for a model given no blocks and not fitted yet."""
+        if self.layout is None:
+            raise ValueError("this model was given no blocks: its layout comes from the data it is "
+                             "fitted to; fit it first, or pass blocks={name: width, ...}")
+        return self.layout
+
+    def _infer_layout(self, width: int) -> None:
+        """Given no blocks: one block :data:`STATE_BLOCK` of the data's ``width`` state dims."""
+        if self.layout is None:
+            self.layout = Layout({STATE_BLOCK: check_int(width, "state width", 1)})
 
     def _check_block(self, name: str, what: str = "block") -> str:
-        return self.layout.check(name, what)
+        return self._layout().check(name, what)
 
     def block_dims(self, name: str) -> torch.LongTensor:
         """State dimensions of block ``name`` (its columns in a trajectory, :meth:`Layout.columns`)."""
-        return self.layout.columns(name)
+        return self._layout().columns(name)
 
     def block_index(self, name: str) -> torch.LongTensor:
         """Weight indices of block ``name``: ``dims × M`` contiguous entries (dimension-major layout)."""
-        return self.layout.weight_index(name, self.basis.n_basis)
+        return self._layout().weight_index(name, self.basis.n_basis)
 
     # ------------------------------------------------------------------ fitting
     def _check_trajectories(self, trajectories: Any) -> torch.Tensor:
@@ -375,12 +388,14 @@ class BayesianProMP:
 
     def _check_layout(self, trajectories: Any, times: Sequence[Any] | None = None) -> None:
         """Each demo ``(T_i, D)`` with ``D = n_dims``: a transposed ``(D, T_i)`` demo gets a hint,
-        and without blocks only the paper's 10-wide state is assumed."""
+        and a model given no blocks takes its layout from the first demo."""
         if isinstance(trajectories, (list, tuple)):
             shapes = [tuple(getattr(t, "shape", None) or np.shape(t)) for t in trajectories]
         else:
             shape = tuple(getattr(trajectories, "shape", None) or np.shape(trajectories))
             shapes = [shape[1:]] * shape[0] if len(shape) == 3 else []
+        if self.layout is None and shapes and len(shapes[0]) == 2:
+            self._infer_layout(shapes[0][1])
         D = self.n_dims
         for i, shape in enumerate(shapes):
             if len(shape) != 2 or shape[1] == D:
@@ -391,12 +406,6 @@ class BayesianProMP:
                     f"demos[{i}] has shape {shape}: it looks like (D, T) layout, {D} state "
                     f"dims in rows and {shape[1]} samples in columns; pass each demo as (T, D), "
                     f"e.g. [demo.T for demo in demos]")
-            if not self._blocks_given and i == 0:
-                raise ValueError(f"blocks were not given, and the default (the paper's robot 7 + "
-                                 f"object 3, D = 10 state dimensions) does not match the data's "
-                                 f"{shape[1]}: pass blocks={{name: n_dims, ...}} in state order, "
-                                 f"e.g. blocks={{'state': {shape[1]}}}, or load named columns "
-                                 f"with torchpromp.demos")
             raise ValueError(f"demos[{i}] has {shape[1]} columns, but the blocks "
                              f"{self.blocks} have D = {D} state dims; every demo needs shape "
                              f"(T_i, {D})")
@@ -410,7 +419,10 @@ class BayesianProMP:
     def fit_weights(self, weights: Any) -> "BayesianProMP":
         """Fit the BGMM to ProMP weights ``(N, D·M)`` directly (e.g. weights of executed movements)."""
         W = as_float_tensor(weights, "weights", dtype=self.basis.dtype, device=self.basis.device)
-        n_weights = self.n_dims * self.basis.n_basis
+        M = self.basis.n_basis
+        if self.layout is None and W.dim() == 2 and W.shape[-1] % M == 0 and W.shape[-1]:
+            self._infer_layout(W.shape[-1] // M)
+        n_weights = self.n_dims * M
         if W.dim() != 2 or W.shape[-1] != n_weights:
             raise ValueError(f"weights must have shape (N, {n_weights}); got {tuple(W.shape)}")
         if W.shape[0] < 2:
@@ -515,8 +527,8 @@ class BayesianProMP:
             if not isinstance(spec, Goal):
                 raise TypeError(f"goal must be a torchpromp.Goal, a (block, dims) pair or a "
                                 f"torchpromp.Task; got {type(goal).__name__}")
-            goal, task_output = spec, getattr(goal, "robot", _NO_OUTPUT)
-        goal = Goal.of(goal).validate(self.layout)
+            goal, task_output = spec, goal.robot
+        goal = Goal.of(goal).validate(self._layout())
         if output is _NO_OUTPUT:
             output = task_output
         if need_output and output is _NO_OUTPUT:

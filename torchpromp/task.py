@@ -38,7 +38,7 @@ from ._validation import DEFAULT_DTYPE, as_float_tensor, check_box, check_finite
 from .layout import Goal, Layout
 from .limits import check_limit_policy, retime
 
-__all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "default_task", "goal_set"]
+__all__ = ["Task", "as_box", "box_grid", "goal_set", "require_task"]
 
 
 # ----------------------------------------------------------------------------------------- boxes
@@ -52,28 +52,6 @@ def as_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE
     upper one.
     """
     return check_box(bounds, name, dtype)
-
-
-def box_from_pairs(
-    pairs: Any, name: str = "goal_space", dtype: torch.dtype = DEFAULT_DTYPE
-) -> torch.Tensor:
-    """``((lo_0, hi_0), (lo_1, hi_1), …)`` -> the ``(2, q)`` box ``[[lo_0, lo_1, …], [hi_0, hi_1, …]]``.
-
-    The pairs form is the older convention (kept for one release, see
-    :func:`torchpromp.active.goal_bounds`); errors name ``name``.
-    """
-    pairs_t = as_float_tensor(pairs, name, dtype=dtype)
-    if pairs_t.dim() != 2 or pairs_t.shape[1] != 2 or pairs_t.shape[0] < 1:
-        raise ValueError(
-            f"{name} must be ((lo, hi), ...) pairs, one per goal dimension; "
-            f"got shape {tuple(pairs_t.shape)}"
-        )
-    check_finite(pairs_t, name)
-    if not (pairs_t[:, 1] > pairs_t[:, 0]).all():
-        raise ValueError(
-            f"{name} must have positive extent (lo < hi in every pair); got {pairs_t.tolist()}"
-        )
-    return pairs_t.T.contiguous()
 
 
 def box_grid(bounds: torch.Tensor, n: int, interior: bool = False) -> torch.Tensor:
@@ -464,27 +442,12 @@ class Task:
         return dataclasses.replace(self, **changes)
 
 
-_DEFAULT_GOAL = ("object", (0, 1))
-_DEFAULT_GOAL_BOUNDS = ((0.35, -0.3), (1.5, 0.3))  # the Panda throw's goal rectangle, (2, 2)
-
-
-def default_task(model: Any = None) -> Task:
-    """The :class:`Task` that the defaults of :class:`~torchpromp.BayesianProMP` were made for.
-
-    The paper's Panda throw (``torchpromp.sim.panda_throw_task()`` has the same layout, with its
-    limits and data sources): robot block ``"robot"``, goal the final ``(x, y)`` of block
-    ``"object"`` in the goal rectangle ``[[0.35, -0.3], [1.5, 0.3]]`` (m), with the blocks and steps
-    of ``model`` (a fitted or unfitted model; by default 7 + 3 dims and 639 steps). The active
-    layer uses it when it is given no task; a new task should build its own
-    :class:`Task`.
-    """
-    from .promp import DEFAULT_BLOCKS
-
-    blocks = dict(getattr(model, "blocks", DEFAULT_BLOCKS))
-    basis = getattr(model, "basis", None)
-    n_steps = 639 if basis is None else basis.n_steps
-    if _DEFAULT_GOAL[0] not in blocks or "robot" not in blocks:
-        raise ValueError(f"the model's blocks {list(blocks)} are not the default layout "
-                         "(robot, object): pass task=torchpromp.Task(...) describing them")
-    box = torch.tensor(_DEFAULT_GOAL_BOUNDS, dtype=DEFAULT_DTYPE)
-    return Task(blocks=blocks, robot="robot", goal=_DEFAULT_GOAL, goal_bounds=box, n_steps=n_steps)
+def require_task(task: Any, caller: str) -> Task:
+    """``task`` if it is a :class:`Task`, else ``TypeError`` naming ``caller``: the active layer reads
+    the layout, the goal and its box from a task and assumes none."""
+    if not isinstance(task, Task):
+        raise TypeError(
+            f"{caller}: task must be a torchpromp.Task (its blocks, robot block, goal and goal "
+            f"box); got {type(task).__name__}"
+        )
+    return task

@@ -140,7 +140,7 @@ def _install_replay():
         if name != "intrinsic":
             raise RuntimeError(f"no replay for modality {name!r}")
         modality = self.modalities[name]
-        task = modality._task_for(self.model)
+        task = modality.task
         objective = M.IntrinsicObjective(self.model, beta=modality.beta, density=modality.density,
                                          alpha=modality.alpha, task=task)
         robot = objective.robot_weights(query).detach()

@@ -22,9 +22,7 @@ A toy task whose demonstrator moves the robot and the object together to the goa
 (torch.Size([2]), torch.Size([5, 20, 4]))
 """
 
-import warnings as _warnings
-
-from ._space import PCAPlane, box_grid, default_ee_grid, goal_bounds, goal_grid, pca_plane
+from ._space import PCAPlane, box_grid, default_ee_grid, pca_plane
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights
 from .eer import expected_entropy, expected_entropy_reduction, refit_with
 from .modalities import (
@@ -53,8 +51,6 @@ __all__ = [
     "PCAPlane",
     "box_grid",
     "default_ee_grid",
-    "goal_bounds",
-    "goal_grid",
     "pca_plane",
     "min_likelihood_goal",
     "random_goal",
@@ -89,17 +85,3 @@ __all__ = [
     "gp_query_objective",
 ]
 
-
-def __getattr__(name: str):
-    if name == "DEFAULT_GOAL_SPACE":
-        _warnings.warn(
-            "torchpromp.active.DEFAULT_GOAL_SPACE is deprecated; use a Task's goal_bounds "
-            "(e.g. torchpromp.sim.panda_throw_task().goal_bounds, a (2, q) box)",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        from ..task import default_task
-
-        box = default_task().goal_bounds
-        return tuple((float(box[0, j]), float(box[1, j])) for j in range(box.shape[1]))
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -4,40 +4,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
 
 import torch
 
-from .._validation import DEFAULT_DTYPE, as_float_tensor, check_finite, check_int
-from ..task import default_task
-from ..task import Task, box_from_pairs, box_grid, goal_set
-from ._layout import warn_goal_space
+from .._validation import as_float_tensor, check_finite
+from ..task import Task, box_grid, goal_set
 
-__all__ = ["goal_bounds", "goal_grid", "box_grid", "default_ee_grid", "PCAPlane", "pca_plane"]
-
-
-def goal_bounds(
-    goal_space: Sequence[Sequence[float]] | torch.Tensor | None = None,
-    dtype: torch.dtype = DEFAULT_DTYPE,
-) -> torch.Tensor:
-    """Deprecated: ``((lo_0, hi_0), (lo_1, hi_1), …)`` -> the ``(2, q)`` box; use a ``Task``'s ``goal_bounds``.
-
-    ``None`` gives the box of :func:`torchpromp.task.default_task`. Raises ``ValueError`` for a box
-    of zero (or negative) extent or non-finite edges.
-    """
-    if goal_space is None:
-        return default_task().goal_bounds.to(dtype)
-    warn_goal_space("goal_bounds", stacklevel=3)
-    return box_from_pairs(goal_space, "goal_space", dtype=dtype)
-
-
-def goal_grid(goal_space=None, n: int = 10, dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
-    """Deprecated: a regular ``n`` per axis grid over a ``((lo, hi), …)`` goal space; use ``task.grid(n)``."""
-    n = check_int(n, "grid size", 2)
-    if goal_space is None:
-        return box_grid(default_task().goal_bounds.to(dtype), n)
-    warn_goal_space("goal_grid", stacklevel=3)
-    return box_grid(box_from_pairs(goal_space, "goal_space", dtype=dtype), n)
+__all__ = ["box_grid", "default_ee_grid", "PCAPlane", "pca_plane"]
 
 
 def default_ee_grid(task: Task) -> torch.Tensor:

@@ -5,8 +5,7 @@ from __future__ import annotations
 import torch
 
 from ..optim import maximize
-from ..task import Task
-from ._layout import resolve_task
+from ..task import Task, require_task
 from .objectives import goal_marginal
 
 __all__ = ["random_goal", "min_likelihood_goal", "random_robot_weights", "seed_from"]
@@ -17,36 +16,25 @@ def seed_from(generator: torch.Generator) -> int:
     return int(torch.randint(0, 2**31 - 1, (1,), generator=generator))
 
 
-def random_goal(
-    task: Task | None = None, generator: torch.Generator | None = None, *, goal_space=None
-) -> torch.Tensor:
-    """IL random baseline: a goal uniform in the task's goal box -> ``(q,)``.
-
-    ``task=None``: the box of :func:`torchpromp.task.default_task`; ``goal_space`` (or a
-    ``((lo, hi), …)`` in place of ``task``) is the deprecated pairs form.
-    """
-    bounds = resolve_task(task, goal_space=goal_space, caller="random_goal").goal_bounds
+def random_goal(task: Task, generator: torch.Generator | None = None) -> torch.Tensor:
+    """IL random baseline: a goal uniform in the task's goal box -> ``(q,)``."""
+    bounds = require_task(task, "random_goal").goal_bounds
     u = torch.rand(bounds.shape[1], generator=generator, dtype=bounds.dtype)
     return bounds[0] + u * (bounds[1] - bounds[0])
 
 
 def min_likelihood_goal(
     model,
-    task: Task | None = None,
+    task: Task,
     method: str = "newton",
     seed: int = 0,
-    *,
-    goal_space=None,
-    goal_time: int | None = None,
 ) -> torch.Tensor:
     """IL minimum-likelihood baseline: the goal of lowest goal-space marginal density -> ``(q,)``.
 
     The marginal of the BGMM predictive over the task's goal is a Student-t mixture; its log
     density is minimised over the goal box with ``torchpromp.optim.maximize``.
     """
-    task = resolve_task(
-        task, model, goal_space=goal_space, goal_time=goal_time, caller="min_likelihood_goal"
-    )
+    task = require_task(task, "min_likelihood_goal")
     marginal = goal_marginal(model, task)
     bounds = task.goal_bounds.to(marginal.loc.dtype)
     goal, _ = maximize(lambda g: -marginal.log_prob(g), bounds, method=method, seed=seed)
@@ -54,8 +42,8 @@ def min_likelihood_goal(
 
 
 def random_robot_weights(
-    model, generator: torch.Generator | None = None, task: Task | None = None
+    model, task: Task, generator: torch.Generator | None = None
 ) -> torch.Tensor:
     """IM random baseline: a robot movement sampled from the marginal ``p(w_robot | W)`` -> ``(n_robot · M,)``."""
-    task = resolve_task(task, model, caller="random_robot_weights")
+    task = require_task(task, "random_robot_weights")
     return model.marginal(task.robot).sample(generator=generator)

@@ -13,8 +13,7 @@ import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim
 from ..entropy import prepare_epistemic_lower_bound
-from ..task import Task
-from ._layout import resolve_task
+from ..task import Task, require_task
 from ._space import ee_grid
 from .objectives import ImitationObjective
 
@@ -26,19 +25,13 @@ def expected_entropy(
     goal_grid: torch.Tensor | None = None,
     task: Task | None = None,
     alpha: float = 0.5,
-    *,
-    goal_space=None,
-    goal_time: int | None = None,
 ) -> float:
     """Eq 20: mean over ``goal_grid (G, q)`` of the Alg-1 objective.
 
     ``goal_grid`` defaults to :func:`~torchpromp.active.default_ee_grid` of the task (10 × 10 for a
-    2-D goal); ``task=None`` is the layout of :func:`torchpromp.task.default_task`;
-    ``goal_space`` / ``goal_time`` are the deprecated older arguments.
+    2-D goal); ``task`` (required, a :class:`~torchpromp.Task`) gives the goal and its box.
     """
-    task = resolve_task(
-        task, model, goal_space=goal_space, goal_time=goal_time, caller="expected_entropy"
-    )
+    task = require_task(task, "expected_entropy")
     objective = ImitationObjective(model, task, alpha=alpha)
     grid = ee_grid(goal_grid, task)
     with torch.no_grad():
@@ -85,9 +78,6 @@ def expected_entropy_reduction(
     task: Task | None = None,
     alpha: float = 0.5,
     baseline: float | None = None,
-    *,
-    goal_space=None,
-    goal_time: int | None = None,
 ) -> torch.Tensor:
     """Eq 21: ``EE(W) - EE(W ∪ {w_new})`` for each new data point.
 
@@ -102,16 +92,12 @@ def expected_entropy_reduction(
         As for ``expected_entropy``.
     baseline:
         ``EE(W)`` if already computed (it is shared by all candidates).
-    goal_space, goal_time:
-        Deprecated older arguments (no task).
 
     Returns
     -------
     ``()`` or ``(B,)`` tensor of expected entropy reductions (positive = less uncertainty).
     """
-    task = resolve_task(
-        task, model, goal_space=goal_space, goal_time=goal_time, caller="expected_entropy_reduction"
-    )
+    task = require_task(task, "expected_entropy_reduction")
     w = check_finite(as_float_tensor(w_new, "w_new", dtype=model.weights_.dtype), "w_new")
     check_last_dim(w, model.weights_.shape[-1], "w_new", "number of ProMP weights of the model")
     batch = w.reshape(-1, w.shape[-1])

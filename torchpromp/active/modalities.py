@@ -34,10 +34,9 @@ from typing import Literal, Sequence
 import numpy as np
 import torch
 
-from ..limits import MotionCheck, MotionRefused, check_limit_policy, check_motion, retime
+from ..limits import MotionCheck, MotionRefused, check_limit_policy, check_motion
 from ..optim import available_methods, maximize
-from ..task import Task
-from ._layout import LayoutMixin, resolve_task
+from ..task import Task, require_task
 from ._space import ee_grid
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights, seed_from
 from .eer import expected_entropy, expected_entropy_reduction
@@ -112,7 +111,9 @@ class Modality(abc.ABC):
     def expected_entropy_reduction(
         self, model, proposal: Proposal, goal_grid=None, **kwargs
     ) -> float:
-        """Eq 23/24: EER of the proposal's most probable new data point."""
+        """Eq 23/24: EER of the proposal's most probable new data point (``task`` by default the
+        modality's own)."""
+        kwargs.setdefault("task", getattr(self, "task", None))
         return float(
             expected_entropy_reduction(model, proposal.w_new, goal_grid=goal_grid, **kwargs)
         )
@@ -161,18 +162,18 @@ def _method_or_callable(obj, method: str, name: str, call: str):
     raise TypeError(f"{name} must have {call} or be callable; got {type(obj).__name__}")
 
 
-def _demonstrator(oracle, task: Task | None):
+def _demonstrator(oracle, task: Task):
     """``goal -> trajectory``: the oracle's ``demonstrate`` (or the oracle itself), else the task's."""
     if oracle is not None:
         return _method_or_callable(oracle, "demonstrate", "oracle", "demonstrate(goal)")
-    if task is None or task.demonstrate is None:
+    if task.demonstrate is None:
         raise ValueError(
             "ImitationModality needs a demonstrator: an oracle, or a task with demonstrate"
         )
     return None
 
 
-class ImitationModality(LayoutMixin, Modality):
+class ImitationModality(Modality):
     """Ask a demonstrator for the goal chosen by Alg 1 (or by a baseline rule).
 
     Parameters
@@ -184,8 +185,6 @@ class ImitationModality(LayoutMixin, Modality):
         ``"active"`` (Alg 1), ``"random"`` (uniform goal), ``"min_likelihood"`` or ``"lookahead"``
         (beyond the paper: the goal of largest expected entropy reduction over the interior goal
         grid among screened candidates, :func:`~torchpromp.active.lookahead_goal`).
-    goal_space:
-        Deprecated ``((lo, hi), …)`` goal box (without a task).
     alpha:
         Chernoff exponent.
     optimizer:
@@ -195,7 +194,7 @@ class ImitationModality(LayoutMixin, Modality):
         Price of a demonstration in nats (0 = the paper's Alg 3).
     task:
         The :class:`~torchpromp.Task` (goal, box, demonstrator; outputs are checked against its
-        layout). None: the layout of :func:`torchpromp.task.default_task`.
+        layout); keyword-only, required.
     """
 
     name = "imitation"
@@ -205,19 +204,18 @@ class ImitationModality(LayoutMixin, Modality):
         self,
         oracle=None,
         selection: Literal["active", "random", "min_likelihood", "lookahead"] = "active",
-        goal_space=None,
         alpha: float = 0.5,
         optimizer: str = "newton",
         price: float = 0.0,
         *,
-        task: Task | None = None,
+        task: Task,
     ) -> None:
+        self.task = require_task(task, "ImitationModality")
         self._demonstrate = _demonstrator(oracle, task)
         self.oracle = oracle
         self.selection = _check_choice(
             selection, "selection", ("active", "random", "min_likelihood", "lookahead")
         )
-        self._init_layout(task, goal_space, "ImitationModality")
         self.alpha, self.optimizer, self.price = (
             check_alpha(alpha),
             check_optimizer(optimizer),
@@ -237,7 +235,7 @@ class ImitationModality(LayoutMixin, Modality):
         return goal, value
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
-        task = self._task_for(model)
+        task = self.task
         goal, value = self._goal(model, task, generator)
         return Proposal(self.name, goal, value, full_weights_given_goal(model, goal, task).detach())
 
@@ -245,21 +243,19 @@ class ImitationModality(LayoutMixin, Modality):
         if self._demonstrate is None:
             return self.task.run_demonstrate(proposal.query)
         out = self._demonstrate(proposal.query)
-        if self.task is None:
-            return torch.as_tensor(out)
         return self.task.check_trajectory(out, "oracle.demonstrate(goal)")
 
 
-def _executor(env, task: Task | None):
+def _executor(env, task: Task):
     """``robot_trajectory -> trajectory``: the env's ``rollout`` (or the env itself), else None (the task's)."""
     if env is not None:
         return _method_or_callable(env, "rollout", "env", "rollout(robot_trajectory)")
-    if task is None or task.execute is None:
+    if task.execute is None:
         raise ValueError("a robot-trial modality needs an executor: an env, or a task with execute")
     return None
 
 
-class _RobotTrialModality(LayoutMixin, Modality):
+class _RobotTrialModality(Modality):
     """Base of the modalities whose query the robot executes itself (no demonstrator).
 
     The movement is checked against the joint limits under ``limit_policy``
@@ -278,18 +274,17 @@ class _RobotTrialModality(LayoutMixin, Modality):
     optimizer:
         Method of ``torchpromp.optim.maximize``.
     joint_limits:
-        ``(2, n_robot)`` lower / upper joint limits, or None: the task's (none without a task).
+        ``(2, n_robot)`` lower / upper joint limits, or None: the task's.
     velocity_limits, dt:
         ``(n_robot,)`` joint velocity limits (per second) and the step duration (s); None: the
         task's.
     price:
         Price of a trial in nats.
     task:
-        The :class:`~torchpromp.Task`; None: the layout of :func:`torchpromp.task.default_task`.
+        The :class:`~torchpromp.Task` (keyword-only, required).
     limit_policy:
         ``"refuse"`` (refuse positions outside the limits, re-time speeds above them) or
-        ``"clip"`` (clip and rate-limit); None: the task's ``limit_policy`` (``"refuse"``
-        without a task).
+        ``"clip"`` (clip and rate-limit); None: the task's ``limit_policy``.
     """
 
     def __init__(
@@ -302,24 +297,19 @@ class _RobotTrialModality(LayoutMixin, Modality):
         dt: float | None = None,
         price: float = 0.0,
         *,
-        task: Task | None = None,
-        goal_space=None,
+        task: Task,
         limit_policy: str | None = None,
     ) -> None:
+        self.task = require_task(task, type(self).__name__)
         self._rollout = _executor(env, task)
         self.env = env
-        self._init_layout(task, goal_space, type(self).__name__)
         self.alpha, self.optimizer = check_alpha(alpha), check_optimizer(optimizer)
-        if joint_limits is None and task is not None:
+        if joint_limits is None:
             joint_limits = task.joint_limits
         self.joint_limits = None if joint_limits is None else _float64_copy(joint_limits)
-        if velocity_limits is None and task is not None:
+        if velocity_limits is None:
             velocity_limits = task.velocity_limits
         if dt is None and velocity_limits is not None:
-            if task is None:
-                raise ValueError(
-                    "velocity_limits needs dt (the step duration in seconds), or pass a task"
-                )
             dt = task.dt
         self.velocity_limits = None if velocity_limits is None else _float64_copy(velocity_limits)
         self.dt = 1.0 if dt is None else float(dt)
@@ -328,7 +318,7 @@ class _RobotTrialModality(LayoutMixin, Modality):
         ):
             raise ValueError("velocity_limits and dt must be positive")
         if limit_policy is None:
-            limit_policy = "refuse" if task is None else task.limit_policy
+            limit_policy = task.limit_policy
         self.limit_policy = check_limit_policy(limit_policy)
         self.price = _check_price(price)
 
@@ -348,10 +338,6 @@ class _RobotTrialModality(LayoutMixin, Modality):
             return self.task.run_execute(robot_traj)
         out = self._rollout(robot_traj)
         name = "env.rollout(robot_trajectory)"
-        if self.task is None:
-            out = torch.as_tensor(out, dtype=robot_traj.dtype)
-            n_steps = proposal.robot_trajectory.shape[0]
-            return out if n == n_steps else retime(out, n_steps)
         if n == self.task.n_steps:
             return self.task.check_trajectory(out, name)
         return self.task.check_retimed(out, n, name)
@@ -403,9 +389,9 @@ class IntrinsicModality(_RobotTrialModality):
         self.beta, self.density = check_beta(beta), check_density(density)
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
-        task = self._task_for(model)
+        task = self.task
         if self.selection == "random":
-            robot = random_robot_weights(model, generator, task)
+            robot = random_robot_weights(model, task, generator)
             query, value = robot.new_full((0,), float("nan")), float("nan")
         else:
             objective = IntrinsicObjective(
@@ -442,8 +428,6 @@ class GoalFeedbackModality(_RobotTrialModality):
     ----------
     env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task, limit_policy:
         As for ``IntrinsicModality``.
-    goal_space:
-        Deprecated ``((lo, hi), …)`` goal box of the Alg-1 search (without a task).
     """
 
     name = "goal_feedback"
@@ -451,7 +435,6 @@ class GoalFeedbackModality(_RobotTrialModality):
     def __init__(
         self,
         env=None,
-        goal_space=None,
         alpha: float = 0.5,
         optimizer: str = "newton",
         joint_limits=None,
@@ -459,7 +442,7 @@ class GoalFeedbackModality(_RobotTrialModality):
         dt: float | None = None,
         price: float = 0.0,
         *,
-        task: Task | None = None,
+        task: Task,
         limit_policy: str | None = None,
     ) -> None:
         super().__init__(
@@ -471,12 +454,11 @@ class GoalFeedbackModality(_RobotTrialModality):
             dt,
             price,
             task=task,
-            goal_space=goal_space,
             limit_policy=limit_policy,
         )
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
-        task = self._task_for(model)
+        task = self.task
         goal, value = _alg1_goal(model, task, self.alpha, self.optimizer, generator)
         robot = model.map_weights(goal, task).detach()
         return Proposal(
@@ -559,14 +541,12 @@ def _eers(modalities, proposals, model, grid, task, alpha, ee) -> list[float]:
     return eers
 
 
-def session_task(task, modalities, model, goal_space=None) -> Task:
+def session_task(task, modalities) -> Task:
     """The task of an Alg-3 call (:func:`choose_modality`, :class:`~torchpromp.active.Learner`):
-    ``task``, else the first modality's, else the model's default."""
-    if task is None and goal_space is None:
-        for m in modalities:
-            if isinstance(m, LayoutMixin):
-                return m._task_for(model)
-    return resolve_task(task, model, goal_space=goal_space, caller="choose_modality")
+    ``task``, else the first modality's; ``TypeError`` where there is none."""
+    if task is None:
+        task = next((m.task for m in modalities if isinstance(getattr(m, "task", None), Task)), None)
+    return require_task(task, "choose_modality")
 
 
 def choose_modality(
@@ -576,8 +556,6 @@ def choose_modality(
     goal_grid: torch.Tensor | None = None,
     task: Task | None = None,
     alpha: float = 0.5,
-    *,
-    goal_space=None,
 ) -> Choice:
     """Alg 3: propose with every modality, compare the EERs of their most probable outcomes.
 
@@ -589,7 +567,7 @@ def choose_modality(
     """
     if len(modalities) < 1:
         raise ValueError("modalities must hold at least one Modality")
-    task = session_task(task, modalities, model, goal_space)
+    task = session_task(task, modalities)
     grid = ee_grid(goal_grid, task)
     proposals = [m.propose(model, generator) for m in modalities]
     ee = expected_entropy(model, grid, task, alpha)

@@ -32,8 +32,7 @@ import torch
 
 from .._validation import as_float_tensor, check_finite, check_last_dim, check_real
 from ..entropy import EpistemicLowerBound, prepare_epistemic_lower_bound
-from ..task import Task, box_grid
-from ._layout import resolve_task
+from ..task import Task, box_grid, require_task
 from ._space import PCAPlane, pca_plane
 
 __all__ = [
@@ -86,7 +85,7 @@ def _as_queries(x, q: int, name: str, like: torch.Tensor) -> torch.Tensor:
 
 
 def _goal_joint(model, task: Task):
-    """Predictive over ``[w_robot ; goal at goal_time]`` and the index ``(q,)`` of the goal dims (last)."""
+    """Predictive over ``[w_robot ; goal at its step]`` and the index ``(q,)`` of the goal dims (last)."""
     joint = model.goal_joint(task)
     d = joint.event_shape[-1]
     return joint, torch.arange(d - task.goal_size, d)
@@ -115,16 +114,9 @@ def _goal_bound(model, task: Task, alpha: float) -> tuple[EpistemicLowerBound, t
     return prepare_epistemic_lower_bound(joint, goal_index, alpha=alpha), goal_index
 
 
-def goal_marginal(model, task: Task | None = None, *, goal_time: int | None = None):
-    """Marginal predictive ``StudentTMixture`` of the goal (the task's goal dims at its goal step), event ``(q,)``.
-
-    ``task=None``: the layout of :func:`torchpromp.task.default_task`. An integer in place of
-    ``task`` is the older ``goal_time`` argument.
-    """
-    if isinstance(task, int) and not isinstance(task, bool):
-        task, goal_time = None, task
-    task = resolve_task(task, model, goal_time=goal_time, caller="goal_marginal")
-    joint, goal_index = _goal_joint(model, task)
+def goal_marginal(model, task: Task):
+    """Marginal predictive ``StudentTMixture`` of the goal (the task's goal dims at its goal step), event ``(q,)``."""
+    joint, goal_index = _goal_joint(model, require_task(task, "goal_marginal"))
     return joint.marginal(goal_index.tolist())
 
 
@@ -134,15 +126,12 @@ class ImitationObjective:
     Parameters
     ----------
     model:
-        A fitted ``BayesianProMP`` (anything with ``goal_joint(time, block, dims, output)``
+        A fitted ``BayesianProMP`` (anything with ``goal_joint(task)``
         returning a ``StudentTMixture`` over ``[w_robot ; goal]``, goal dims last).
     task:
-        The :class:`~torchpromp.Task`: robot block, goal (block, dims, step) and goal box. None:
-        the layout of :func:`torchpromp.task.default_task`.
+        The :class:`~torchpromp.Task`: robot block, goal (block, dims, step) and goal box.
     alpha:
         Chernoff exponent of the Kolchinsky–Tracey lower bound (½ = Bhattacharyya).
-    goal_space, goal_time:
-        Deprecated (no task): a ``((lo, hi), …)`` goal box and the goal step.
 
     Attributes
     ----------
@@ -153,16 +142,11 @@ class ImitationObjective:
     def __init__(
         self,
         model,
-        task: Task | None = None,
+        task: Task,
         alpha: float = 0.5,
-        *,
-        goal_space=None,
-        goal_time: int | None = None,
     ) -> None:
         self.alpha = check_alpha(alpha)
-        self.task = resolve_task(
-            task, model, goal_space=goal_space, goal_time=goal_time, caller="ImitationObjective"
-        )
+        self.task = require_task(task, "ImitationObjective")
         self._bound, goal_index = _goal_bound(model, self.task, self.alpha)
         self.goal_index = goal_index.clone()  # the cached one stays the cache's
         like = self._bound.loc_in
@@ -191,8 +175,7 @@ class IntrinsicObjective:
     model:
         A fitted ``BayesianProMP`` (``predictive_``, ``weights_``, ``block_index``).
     task:
-        The :class:`~torchpromp.Task` (its robot block is searched); None: the layout of
-        :func:`torchpromp.task.default_task`.
+        The :class:`~torchpromp.Task` (its robot block is searched; keyword-only, required).
     beta:
         Weight ``β >= 0`` of the density term (1 is the measured sweet spot; 0 = pure entropy).
     density:
@@ -221,14 +204,14 @@ class IntrinsicObjective:
         min_std_ratio: float = 0.05,
         grid_size: int = 31,
         *,
-        task: Task | None = None,
+        task: Task,
     ) -> None:
         self.beta, self.density, self.alpha = (
             check_beta(beta),
             check_density(density),
             check_alpha(alpha),
         )
-        self.task = resolve_task(task, model, caller="IntrinsicObjective")
+        self.task = require_task(task, "IntrinsicObjective")
         robot = model.block_index(self.task.robot)
         mix = model.predictive_
         self.plane: PCAPlane = pca_plane(

@@ -28,7 +28,7 @@ from typing import Any
 
 import torch
 
-from .._validation import as_float_tensor, check_finite, check_int, check_iterations
+from .._validation import check_int, check_iterations
 from ..task import Task
 from .modalities import MODALITIES, Modality, choose_modality, make_modality, session_task
 
@@ -78,8 +78,8 @@ class Learner:
     Parameters
     ----------
     task:
-        The :class:`~torchpromp.Task` (None only for the older :func:`run_session` path: then the
-        modalities' task, or the model's default layout).
+        The :class:`~torchpromp.Task`; None: the first modality's task (``TypeError`` where no
+        modality has one).
     trajectories: (N0, n_steps, D)
         Initial demonstrations (at least ``min_demos``).
     modalities:
@@ -133,11 +133,9 @@ class Learner:
         evaluate_every: int = 1,
         min_demos: int = 2,
         callback: Callable[[dict], None] | None = None,
-        goal_space: Any = None,
         evaluate_at: Collection[int] | None = None,
     ) -> None:
-        if task is not None and not isinstance(task, Task):
-            raise TypeError(f"task must be a torchpromp.Task; got {type(task).__name__}")
+        task = session_task(task, list(modalities.values()) if isinstance(modalities, Mapping) else [])
         if not isinstance(modalities, Mapping) or not all(
             isinstance(m, Modality) for m in modalities.values()
         ):
@@ -150,12 +148,7 @@ class Learner:
         )
         self.evaluate_every = check_int(evaluate_every, "evaluate_every", 1)
         self.evaluate_at = None if evaluate_at is None else frozenset(check_iterations(evaluate_at, "evaluate_at"))
-        if task is not None:
-            trajs = task.check_trajectories(trajectories)
-        else:
-            trajs = check_finite(
-                as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories"
-            )
+        trajs = task.check_trajectories(trajectories)
         if trajs.dim() != 3 or trajs.shape[0] < min_demos:
             raise ValueError(
                 f"trajectories must be (N, T, D) with N >= {min_demos} initial demonstrations for "
@@ -174,11 +167,7 @@ class Learner:
         self.records: list[dict] = []
         self.error: BaseException | None = None
         self.model = make_model(trajs)
-        self.task = (
-            task
-            if task is not None
-            else session_task(None, list(self.modalities.values()), self.model, goal_space)
-        )
+        self.task = task
         self._guarded(lambda: self._record(0, {"modality": None}))
 
     # ------------------------------------------------------------------ state
@@ -449,7 +438,6 @@ def run_session(
     seed: int = 0,
     p_intrinsic: float = 0.36,
     goal_grid: torch.Tensor | None = None,
-    goal_space=None,
     min_demos: int = 2,
     callback: Callable[[dict], None] | None = None,
     evaluate_every: int = 1,
@@ -460,8 +448,7 @@ def run_session(
     """Run ``n_iterations`` of a learning strategy from initial ``trajectories (N0, T, D)`` -> the records.
 
     The :class:`Learner` loop with explicit modalities and model factory. ``task`` (default: the
-    modalities' task, else the model's default layout) gives the goal layout; ``goal_space`` is
-    the deprecated ``((lo, hi), …)`` box. The other parameters are those of :class:`Learner`.
+    modalities' task) gives the goal layout. The other parameters are those of :class:`Learner`.
 
     Returns
     -------
@@ -484,7 +471,6 @@ def run_session(
         evaluate_every=evaluate_every,
         min_demos=min_demos,
         callback=callback,
-        goal_space=goal_space,
         evaluate_at=evaluate_at,
     )
     return learner.run().records
