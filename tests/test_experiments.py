@@ -241,12 +241,11 @@ def test_optimizer_list_is_the_registry():
     assert ex.OPTIMIZERS == optim.available_methods()
 
 
-def test_runner_task_is_a_deprecated_alias_of_job():
+def test_the_runner_has_no_task_alias():
     from torchpromp.experiments import runner
-    with pytest.warns(DeprecationWarning, match="Job"):
-        assert runner.Task is ex.Job
-    with pytest.warns(DeprecationWarning):
-        assert ex.Task is ex.Job
+    for module in (runner, ex):
+        with pytest.raises(AttributeError):
+            module.Task  # noqa: B018 - torchpromp.Task describes a learning task; the runner's unit is Job
 
 
 @pytest.mark.sim

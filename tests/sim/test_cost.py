@@ -75,9 +75,9 @@ def test_more_demonstrations_give_a_lower_task_cost():
 
     db = load_database("small")
     basis = RBFBasis(n_basis=30, n_steps=639)
-    full = promp.BayesianProMP(basis, random_state=0).fit(db.trajectories)
+    full = promp.BayesianProMP(basis, blocks=tp.sim.PANDA_BLOCKS, random_state=0).fit(db.trajectories)
     pair = np.random.default_rng(0).choice(len(db), 2, replace=False)
-    two = promp.BayesianProMP(basis, random_state=0).fit(db.trajectories[pair])
+    two = promp.BayesianProMP(basis, blocks=tp.sim.PANDA_BLOCKS, random_state=0).fit(db.trajectories[pair])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", JointLimitWarning)  # model movements may graze the limits
         cost_full = task_cost(full, grid=5, n_workers=2).mean

@@ -14,11 +14,3 @@ from .settings import FIGURE_NAMES, OPTIMIZERS, Settings, settings_for
 
 __all__ = ["LABELS", "reproduce", "summarise", "BACKENDS", "ExperimentInterrupted", "Job", "RepetitionError",
            "run_tasks", "write_json", "FIGURE_NAMES", "OPTIMIZERS", "Settings", "settings_for"]
-
-
-def __getattr__(name: str):
-    if name == "Task":
-        from . import runner
-
-        return runner.__getattr__("Task")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -427,14 +427,3 @@ def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc
         raise ExperimentInterrupted(f"stopped with {missing} of {len(tasks)} repetitions left; "
                                     "rerun the same command to resume")
     return results  # type: ignore[return-value]
-
-
-def __getattr__(name: str):
-    if name == "Task":
-        import warnings
-
-        warnings.warn("torchpromp.experiments.runner.Task is deprecated; it is now called Job "
-                      "(torchpromp.Task describes a learning task)", DeprecationWarning,
-                      stacklevel=2)
-        return Job
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -13,13 +13,15 @@ from .kinematics import can_position, can_velocity, hand_pose, panda_chain
 from .oracle import DatabaseOracle, LiveOracle, is_placeable
 from .database import generate_database, load_database
 from .cost import goal_grid, task_cost
-from .task import PANDA_BLOCKS, panda_throw_task
+from .task import PANDA_BLOCKS, PANDA_GOAL, PANDA_ROBOT, panda_throw_task
 
 __all__ = [
     "GOAL_BOUNDS",
     "GOAL_SPACE",
     "N_STEPS",
     "PANDA_BLOCKS",
+    "PANDA_GOAL",
+    "PANDA_ROBOT",
     "RELEASE_STEP",
     "START_POSE",
     "DatabaseOracle",

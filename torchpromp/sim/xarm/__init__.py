@@ -30,7 +30,7 @@ from .env import (
 from .oracle import XArmOracle
 from .database import generate_xarm_database, load_xarm_database
 from .cost import reach_cost, reach_goals
-from .task import XARM_BLOCKS, xarm_reach_task
+from .task import XARM_BLOCKS, XARM_GOAL, XARM_ROBOT, xarm_reach_task
 
 __all__ = [
     "DT",
@@ -47,6 +47,8 @@ __all__ = [
     "URDF_PATH",
     "VELOCITY_LIMITS",
     "XARM_BLOCKS",
+    "XARM_GOAL",
+    "XARM_ROBOT",
     "XArmOracle",
     "XArmReachEnv",
     "check_reach_goals",
