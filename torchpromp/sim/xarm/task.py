@@ -6,7 +6,7 @@ Examples
 >>> from torchpromp.sim.xarm.task import xarm_reach_task
 >>> task = xarm_reach_task()
 >>> task.blocks, task.goal, tuple(task.goal_bounds.shape), task.n_steps
-({'joints': 6, 'tool': 3}, ('tool', (0, 1, 2)), (2, 3), 90)
+({'joints': 6, 'tool': 3}, Goal(block='tool', dims=(0, 1, 2), step=-1, phase=None), (2, 3), 90)
 """
 
 from __future__ import annotations
