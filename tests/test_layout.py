@@ -88,3 +88,18 @@ def test_models_tasks_and_distributions_share_the_layout():
                    goal_bounds=[[0.0], [1.0]], n_steps=20)
     assert task.layout == model.layout
     assert task.columns("b").tolist() == model.block_dims("b").tolist() == [1, 2]
+
+
+def test_a_goal_by_phase_equals_the_goal_at_that_step():
+    basis = tp.RBFBasis(n_basis=5, n_steps=21)
+    t = torch.linspace(0, 1, 21, dtype=torch.float64)
+    demos = torch.stack([torch.stack([a * t, a * t**2 + 0.1 * a], -1) for a in (0.5, 1.0, 1.5, 2.0)])
+    model = tp.BayesianProMP(basis, blocks={"arm": 1, "ball": 1}, n_components=1).fit(demos)
+    by_step, by_phase = Goal("ball", (0,), step=10), Goal("ball", (0,), phase=0.5)
+    torch.testing.assert_close(model.via_point_map(by_phase), model.via_point_map(by_step))
+    values = torch.tensor([[0.3], [0.6]], dtype=torch.float64)
+    torch.testing.assert_close(model.map_trajectory(values, by_phase, "arm"),
+                               model.map_trajectory(values, by_step, "arm"))
+    assert model.condition_on_goal(values, by_phase, "arm").batch_shape == (2,)
+    with pytest.raises(TypeError, match="output"):
+        model.goal_joint(by_step)
