@@ -18,6 +18,8 @@ Examples
 ...                goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=50)
 >>> task.goal_size, task.n_dims, task.goal_columns.tolist()
 (2, 4, [2, 3])
+>>> task.goal
+Goal(block='object', dims=(0, 1), step=-1, phase=None)
 >>> box_grid(task.goal_bounds, 3).shape
 torch.Size([9, 2])
 """
@@ -32,10 +34,11 @@ from typing import Any, Literal
 
 import torch
 
-from ._validation import DEFAULT_DTYPE, as_float_tensor, as_index, check_box, check_finite, check_int
+from ._validation import DEFAULT_DTYPE, as_float_tensor, check_box, check_finite, check_int
+from .layout import Goal, Layout
 from .limits import check_limit_policy, retime
 
-__all__ = ["Task", "as_box", "box_from_pairs", "box_grid", "default_task", "goal_set"]
+__all__ = ["Task", "as_box", "box_grid", "goal_set", "require_task"]
 
 
 # ----------------------------------------------------------------------------------------- boxes
@@ -49,28 +52,6 @@ def as_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE
     upper one.
     """
     return check_box(bounds, name, dtype)
-
-
-def box_from_pairs(
-    pairs: Any, name: str = "goal_space", dtype: torch.dtype = DEFAULT_DTYPE
-) -> torch.Tensor:
-    """``((lo_0, hi_0), (lo_1, hi_1), …)`` -> the ``(2, q)`` box ``[[lo_0, lo_1, …], [hi_0, hi_1, …]]``.
-
-    The pairs form is the older convention (kept for one release, see
-    :func:`torchpromp.active.goal_bounds`); errors name ``name``.
-    """
-    pairs_t = as_float_tensor(pairs, name, dtype=dtype)
-    if pairs_t.dim() != 2 or pairs_t.shape[1] != 2 or pairs_t.shape[0] < 1:
-        raise ValueError(
-            f"{name} must be ((lo, hi), ...) pairs, one per goal dimension; "
-            f"got shape {tuple(pairs_t.shape)}"
-        )
-    check_finite(pairs_t, name)
-    if not (pairs_t[:, 1] > pairs_t[:, 0]).all():
-        raise ValueError(
-            f"{name} must have positive extent (lo < hi in every pair); got {pairs_t.tolist()}"
-        )
-    return pairs_t.T.contiguous()
 
 
 def box_grid(bounds: torch.Tensor, n: int, interior: bool = False) -> torch.Tensor:
@@ -142,14 +123,13 @@ class Task:
     robot:
         The block the robot commands (its joint positions); ``execute`` takes a trajectory of it.
     goal:
-        ``(block, dims)``: the goal is the value of these (block-relative) dims of ``block`` at
-        step ``goal_time``; ``q = len(dims)``. The block must differ from ``robot``.
+        A :class:`~torchpromp.Goal` (block, block-relative dims, one step), or ``(block, dims)``
+        read as ``Goal(block, dims)`` at the last step; ``q = len(dims)``. The block must differ
+        from ``robot``. After construction it is a :class:`~torchpromp.Goal`.
     goal_bounds:
         ``(2, q)`` goal box: row 0 the lower corner, row 1 the upper corner.
     n_steps:
         Steps per trajectory ``T`` (>= 2).
-    goal_time:
-        Step at which the goal is read (negative counts from the end; default ``-1``, the last).
     dt:
         Step duration in seconds (sets the velocity limit per step).
     joint_limits:
@@ -177,17 +157,16 @@ class Task:
     ------
     ValueError
         Naming the field: an unknown block, goal dims outside their block, a box of another
-        shape or with lower >= upper, limits of the wrong shape, a bad ``goal_time`` / ``dt``.
+        shape or with lower >= upper, limits of the wrong shape, a bad goal step / ``dt``.
     TypeError
         A callable field that is not callable.
     """
 
     blocks: Mapping[str, int]
     robot: str
-    goal: tuple[str, Sequence[int]]
+    goal: Goal | tuple[str, Sequence[int]]
     goal_bounds: torch.Tensor
     n_steps: int
-    goal_time: int = -1
     dt: float = 1.0
     joint_limits: torch.Tensor | None = None
     velocity_limits: torch.Tensor | None = None
@@ -196,42 +175,37 @@ class Task:
     cost: Callable[[Any], Mapping[str, float]] | None = None
     name: str = "task"
     limit_policy: str = "refuse"
+    layout: Layout = dataclasses.field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         put = object.__setattr__
-        if not isinstance(self.blocks, Mapping) or not self.blocks:
-            raise ValueError(
-                f"Task.blocks must be a non-empty mapping name -> width; got {self.blocks!r}"
+        if not isinstance(self.blocks, Mapping):
+            raise TypeError(
+                f"Task.blocks must be a mapping name -> width (or a Layout); got {self.blocks!r}"
             )
-        blocks = {}
-        for key, width in self.blocks.items():
-            if not isinstance(key, str):
-                raise TypeError(f"Task.blocks must map names (str) to widths; got the key {key!r}")
-            blocks[key] = check_int(width, f"Task.blocks[{key!r}]", 1)
+        layout = Layout(self.blocks, "Task.blocks")
+        blocks = dict(layout)
         put(self, "blocks", blocks)
+        put(self, "layout", layout)
         if self.robot not in blocks:
             raise ValueError(
                 f"Task.robot must name one of the blocks {list(blocks)}; got {self.robot!r}"
             )
-        if not (isinstance(self.goal, (tuple, list)) and len(self.goal) == 2):
-            raise ValueError(
-                f"Task.goal must be (block, dims), e.g. ('object', (0, 1)); got {self.goal!r}"
-            )
-        block, dims = self.goal
-        if block not in blocks:
-            raise ValueError(
-                f"Task.goal block must be one of the blocks {list(blocks)}; got {block!r}"
-            )
-        if block == self.robot:
-            raise ValueError(f"Task.goal block must differ from the robot block {self.robot!r}")
         try:
-            index = as_index(
-                dims, blocks[block], f"Task.goal dims of block {block!r} (width {blocks[block]})"
+            goal = Goal.of(self.goal)
+        except TypeError:
+            raise ValueError(
+                f"Task.goal must be a Goal or (block, dims), e.g. ('object', (0, 1)); got {self.goal!r}"
+            ) from None
+        goal = goal.validate(layout, "Task.goal")
+        if goal.phase is not None or not isinstance(goal.step, int):
+            raise ValueError(
+                f"Task.goal must be read at one step (Goal(block, dims, step=...)); got {goal!r}"
             )
-        except TypeError as exc:
-            raise ValueError(str(exc)) from exc
-        put(self, "goal", (block, tuple(index.tolist())))
-        q = len(self.goal[1])
+        if goal.block == self.robot:
+            raise ValueError(f"Task.goal block must differ from the robot block {self.robot!r}")
+        put(self, "goal", goal)
+        q = len(goal.dims)
         put(self, "goal_bounds", as_box(self.goal_bounds, "Task.goal_bounds"))
         if self.goal_bounds.shape[1] != q:
             raise ValueError(
@@ -246,17 +220,11 @@ class Task:
                 f"give a box of finite width, in units where its numbers are moderate"
             )
         put(self, "n_steps", check_int(self.n_steps, "Task.n_steps", 2))
-        goal_time = self.goal_time
-        if (
-            isinstance(goal_time, bool)
-            or not isinstance(goal_time, numbers.Integral)
-            or not (-self.n_steps <= goal_time < self.n_steps)
-        ):
+        if not -self.n_steps <= goal.step < self.n_steps:
             raise ValueError(
-                f"Task.goal_time must be an integer step in [-{self.n_steps}, {self.n_steps}); "
-                f"got {goal_time!r}"
+                f"Task.goal step must be an integer step in [-{self.n_steps}, {self.n_steps}); "
+                f"got {goal.step!r}"
             )
-        put(self, "goal_time", int(goal_time))
         if isinstance(self.dt, bool) or not (
             isinstance(self.dt, numbers.Real) and math.isfinite(self.dt) and self.dt > 0
         ):
@@ -293,22 +261,27 @@ class Task:
     @property
     def n_dims(self) -> int:
         """State dimensions ``D`` of a recorded trajectory."""
-        return sum(self.blocks.values())
+        return self.layout.n_dims
 
     @property
     def goal_block(self) -> str:
         """Name of the block the goal is read from."""
-        return self.goal[0]
+        return self.goal.block
 
     @property
     def goal_dims(self) -> tuple[int, ...]:
         """Block-relative dims of the goal (``q`` of them)."""
-        return self.goal[1]
+        return self.goal.dims
+
+    @property
+    def goal_time(self) -> int:
+        """Step at which the goal is read (negative counts from the end)."""
+        return self.goal.step
 
     @property
     def goal_size(self) -> int:
         """Goal dimension ``q``."""
-        return len(self.goal[1])
+        return len(self.goal.dims)
 
     @property
     def robot_size(self) -> int:
@@ -316,15 +289,8 @@ class Task:
         return self.blocks[self.robot]
 
     def columns(self, block: str) -> torch.LongTensor:
-        """State columns of ``block`` in a trajectory ``(n_steps, D)``."""
-        if block not in self.blocks:
-            raise ValueError(f"block must be one of {list(self.blocks)}; got {block!r}")
-        offset = 0
-        for key, width in self.blocks.items():
-            if key == block:
-                return torch.arange(offset, offset + width)
-            offset += width
-        raise AssertionError  # unreachable
+        """State columns of ``block`` in a trajectory ``(n_steps, D)`` (:meth:`Layout.columns`)."""
+        return self.layout.columns(self.layout.check(block, "block"))
 
     @property
     def goal_columns(self) -> torch.LongTensor:
@@ -335,18 +301,6 @@ class Task:
     def max_step(self) -> torch.Tensor | None:
         """Largest joint change per step ``velocity_limits · dt`` ``(n_robot,)``, or None."""
         return None if self.velocity_limits is None else self.velocity_limits * self.dt
-
-    def via_point(self) -> dict:
-        """``time``, ``block``, ``dims`` and ``output`` keyword arguments of the model's goal methods.
-
-        E.g. ``model.condition_on_goal(goal, **task.via_point())``.
-        """
-        return {
-            "time": self.goal_time,
-            "block": self.goal_block,
-            "dims": self.goal_dims,
-            "output": self.robot,
-        }
 
     def goal_of(self, trajectories: torch.Tensor) -> torch.Tensor:
         """The goal reached by ``trajectories (..., n_steps, D)`` -> ``(..., q)``."""
@@ -488,27 +442,12 @@ class Task:
         return dataclasses.replace(self, **changes)
 
 
-_DEFAULT_GOAL = ("object", (0, 1))
-_DEFAULT_GOAL_BOUNDS = ((0.35, -0.3), (1.5, 0.3))  # the Panda throw's goal rectangle, (2, 2)
-
-
-def default_task(model: Any = None) -> Task:
-    """The :class:`Task` that the defaults of :class:`~torchpromp.BayesianProMP` were made for.
-
-    The paper's Panda throw (``torchpromp.sim.panda_throw_task()`` has the same layout, with its
-    limits and data sources): robot block ``"robot"``, goal the final ``(x, y)`` of block
-    ``"object"`` in the goal rectangle ``[[0.35, -0.3], [1.5, 0.3]]`` (m), with the blocks and steps
-    of ``model`` (a fitted or unfitted model; by default 7 + 3 dims and 639 steps). The active
-    layer uses it when it is given no task; a new task should build its own
-    :class:`Task`.
-    """
-    from .promp import DEFAULT_BLOCKS
-
-    blocks = dict(getattr(model, "blocks", DEFAULT_BLOCKS))
-    basis = getattr(model, "basis", None)
-    n_steps = 639 if basis is None else basis.n_steps
-    if _DEFAULT_GOAL[0] not in blocks or "robot" not in blocks:
-        raise ValueError(f"the model's blocks {list(blocks)} are not the default layout "
-                         "(robot, object): pass task=torchpromp.Task(...) describing them")
-    box = torch.tensor(_DEFAULT_GOAL_BOUNDS, dtype=DEFAULT_DTYPE)
-    return Task(blocks=blocks, robot="robot", goal=_DEFAULT_GOAL, goal_bounds=box, n_steps=n_steps)
+def require_task(task: Any, caller: str) -> Task:
+    """``task`` if it is a :class:`Task`, else ``TypeError`` naming ``caller``: the active layer reads
+    the layout, the goal and its box from a task and assumes none."""
+    if not isinstance(task, Task):
+        raise TypeError(
+            f"{caller}: task must be a torchpromp.Task (its blocks, robot block, goal and goal "
+            f"box); got {type(task).__name__}"
+        )
+    return task

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+import torchpromp as tp
 from torchpromp.sim import (
     GOAL_SPACE,
     JointLimitWarning,
@@ -74,9 +75,9 @@ def test_more_demonstrations_give_a_lower_task_cost():
 
     db = load_database("small")
     basis = RBFBasis(n_basis=30, n_steps=639)
-    full = promp.BayesianProMP(basis, random_state=0).fit(db.trajectories)
+    full = promp.BayesianProMP(basis, blocks=tp.sim.PANDA_BLOCKS, random_state=0).fit(db.trajectories)
     pair = np.random.default_rng(0).choice(len(db), 2, replace=False)
-    two = promp.BayesianProMP(basis, random_state=0).fit(db.trajectories[pair])
+    two = promp.BayesianProMP(basis, blocks=tp.sim.PANDA_BLOCKS, random_state=0).fit(db.trajectories[pair])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", JointLimitWarning)  # model movements may graze the limits
         cost_full = task_cost(full, grid=5, n_workers=2).mean
@@ -92,7 +93,7 @@ def test_panda_throw_task_layout_matches_the_simulator():
 
     task = sim.panda_throw_task(demonstrator=None, env=None, cost_grid=None)
     assert task.blocks == {"robot": 7, "object": 3} and task.robot == "robot"
-    assert task.goal == ("object", (0, 1)) and task.n_steps == sim.N_STEPS and task.dt == constants.DT
+    assert task.goal == tp.Goal("object", (0, 1)) and task.n_steps == sim.N_STEPS and task.dt == constants.DT
     (x0, x1), (y0, y1) = sim.GOAL_SPACE
     assert task.goal_bounds.tolist() == [[x0, y0], [x1, y1]]
     np.testing.assert_array_equal(task.joint_limits.numpy(), np.stack([constants.JOINT_LOWER, constants.JOINT_UPPER]))

@@ -29,6 +29,7 @@ from typing import Literal, Mapping, Sequence
 import torch
 
 from .._validation import as_float_tensor, check_finite, check_int
+from ..layout import Goal, Layout
 from .baselines import seed_from
 from .modalities import Modality, Proposal, check_optimizer
 
@@ -47,9 +48,7 @@ class GPGoalPolicy:
     output:
         The block whose weights the GP predicts (the commanded one).
     goal:
-        ``(block, dims)``: the goal is ``dims`` of ``block`` at ``goal_time``.
-    goal_time:
-        Step at which the goal is read (``-1``: the last).
+        A :class:`~torchpromp.Goal` (read at one step), or ``(block, dims)`` at the last step.
     n_pca:
         Largest number of principal components of the weights used as GP outputs.
     seed:
@@ -62,29 +61,18 @@ class GPGoalPolicy:
     gp_: the fitted BoTorch ``SingleTaskGP`` over the PCA coefficients.
     """
 
-    def __init__(self, basis, blocks: Mapping[str, int], output: str, goal: tuple[str, Sequence[int]],
-                 goal_time: int = -1, n_pca: int = 8, seed: int = 0) -> None:
+    def __init__(self, basis, blocks: Mapping[str, int], output: str, goal: Goal | tuple[str, Sequence[int]],
+                 n_pca: int = 8, seed: int = 0) -> None:
         self.basis = basis
-        self.blocks = dict(blocks)
-        if output not in self.blocks:
-            raise ValueError(f"output must be one of the blocks {list(self.blocks)}; got {output!r}")
-        block, dims = goal
-        if block not in self.blocks:
-            raise ValueError(f"goal block must be one of the blocks {list(self.blocks)}; got {block!r}")
-        dims = tuple(int(d) for d in dims)
-        if not dims or any(not 0 <= d < self.blocks[block] for d in dims):
-            raise ValueError(f"goal dims must lie in [0, {self.blocks[block]}) for block {block!r}; got {dims}")
-        self.output, self.goal, self.goal_time = output, (block, dims), int(goal_time)
+        self.layout = Layout(blocks)
+        self.blocks = dict(self.layout)
+        self.layout.check(output, "output")
+        self.goal = Goal.of(goal).validate(self.layout)
+        if self.goal.phase is not None or not isinstance(self.goal.step, int):
+            raise ValueError(f"goal must be read at one step; got {self.goal!r}")
+        self.output = output
         self.n_pca = check_int(n_pca, "n_pca", 1)
         self.seed = check_int(seed, "seed", 0)
-
-    def _offset(self, name: str) -> int:
-        offset = 0
-        for key, size in self.blocks.items():
-            if key == name:
-                return offset
-            offset += size
-        raise AssertionError  # names are checked in __init__
 
     def fit(self, trajectories) -> "GPGoalPolicy":
         """Fit on demonstrations ``(N, T, D)`` (N >= 2): achieved goals -> PCA coefficients of the weights."""
@@ -94,14 +82,13 @@ class GPGoalPolicy:
         from gpytorch.mlls import ExactMarginalLogLikelihood
 
         traj = check_finite(as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories")
-        D = sum(self.blocks.values())
+        D = self.layout.n_dims
         if traj.dim() != 3 or traj.shape[0] < 2 or traj.shape[-1] != D:
             raise ValueError(f"trajectories must be (N, T, {D}) with N >= 2; got shape {tuple(traj.shape)}")
-        block, dims = self.goal
-        goal_cols = [self._offset(block) + d for d in dims]
-        start, width = self._offset(self.output), self.blocks[self.output]
-        self.goals_ = traj[:, self.goal_time, goal_cols].clone()
-        self.weights_ = self.basis.fit(traj[..., start:start + width])
+        dims = self.goal.dims
+        goal_cols = self.layout.columns(self.goal.block)[list(dims)]
+        self.goals_ = traj[:, self.goal.step, goal_cols].clone()
+        self.weights_ = self.basis.fit(traj[..., self.layout.columns(self.output)])
         self.mean_ = self.weights_.mean(0)
         centred = self.weights_ - self.mean_
         _, sing, vh = torch.linalg.svd(centred, full_matrices=False)
@@ -123,7 +110,7 @@ class GPGoalPolicy:
             from sklearn.exceptions import NotFittedError
             raise NotFittedError("This GPGoalPolicy is not fitted yet; call fit(trajectories) first")
         g = check_finite(as_float_tensor(goals, "goals", dtype=torch.float64), "goals")
-        q = len(self.goal[1])
+        q = len(self.goal.dims)
         if g.dim() < 1 or g.shape[-1] != q:
             raise ValueError(f"goals must have shape (..., {q}); got {tuple(g.shape)}")
         return g
