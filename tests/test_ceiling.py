@@ -76,7 +76,7 @@ def _toy_task(cost=None):
     heldout = sobol_goals(task.goal_bounds, 16, seed=9)
 
     def held_out_cost(model):
-        robot = model.goal_policy(heldout, **task.via_point())[:, -1]
+        robot = model.goal_policy(heldout, task)[:, -1]
         truth = torch.stack([heldout[:, 0] ** 2, torch.sin(2 * heldout[:, 1])], -1)
         return {"task_cost": float((robot - truth).norm(dim=-1).mean())}
 

@@ -121,8 +121,7 @@ def data_goals(model, task: Task) -> torch.Tensor:
     The task's goal dims at its goal step of each demonstration's basis fit
     (``model.via_point_map``); equal to the demonstrated goals up to the fit's residual.
     """
-    via = task.via_point()
-    A = model.via_point_map(via["time"], via["block"], via["dims"])
+    A = model.via_point_map(task)
     return model.weights_ @ A.T
 
 

@@ -91,7 +91,7 @@ def arm_task(n_steps: int = 30, n_heldout: int = 64, heldout_seed: int = 7) -> T
                 name="two-link-arm")
 
     def cost(model):
-        movement = model.goal_policy(heldout, **task.via_point())
+        movement = model.goal_policy(heldout, task)
         reached = _forward(movement[:, task.goal_time])
         return {"task_cost": float((reached - heldout).norm(dim=-1).mean())}
 
@@ -241,7 +241,7 @@ def xarm_heldout_task(n_heldout: int = 16) -> Task:
     n_heldout = check_int(n_heldout, "n_heldout", 1)
 
     def cost(model):
-        policy = lambda goals: model.goal_policy(goals, **task.via_point())  # noqa: E731
+        policy = lambda goals: model.goal_policy(goals, task)  # noqa: E731
         return {"task_cost": float(reach_cost(policy, "sobol", n_heldout, env=shared_xarm_env()).mean)}
 
     return task.replace(cost=cost)
