@@ -21,13 +21,18 @@ RESULTS_DIR = Path(__file__).resolve().parent / "results"
 def machine_description() -> str:
     try:
         import torch
+
         threads = torch.get_num_threads()
     except ImportError:  # pragma: no cover
         threads = "?"
-    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores, torch threads {threads}, Python {platform.python_version()}".replace("  ", " ")
+    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores, torch threads {threads}, Python {platform.python_version()}".replace(
+        "  ", " "
+    )
 
 
-def versions(packages: Sequence[str] = ("torch", "numpy", "sklearn", "botorch", "hyperopt", "pybullet")) -> str:
+def versions(
+    packages: Sequence[str] = ("torch", "numpy", "sklearn", "botorch", "hyperopt", "pybullet"),
+) -> str:
     out = []
     for name in packages:
         try:
@@ -59,6 +64,7 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> s
         if isinstance(v, float):
             return f"{v:.4g}"
         return str(v)
+
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
     return "\n".join(lines)
@@ -69,8 +75,10 @@ def write_result(name: str, title: str, body: str, command: str | None = None) -
     (default ``python benchmarks/<name>.py``)."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     stamp = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
-    text = (f"## {title}\n\n_Run {stamp} on {machine_description()}; {versions()}._\n\n"
-            f"Command: `{command or f'python benchmarks/{name}.py'}`\n\n{body}\n")
+    text = (
+        f"## {title}\n\n_Run {stamp} on {machine_description()}; {versions()}._\n\n"
+        f"Command: `{command or f'python benchmarks/{name}.py'}`\n\n{body}\n"
+    )
     path = RESULTS_DIR / f"{name}.md"
     tmp = path.with_suffix(".md.tmp")
     tmp.write_text(text)

@@ -44,8 +44,9 @@ class Problem(NamedTuple):
     bounds: torch.Tensor
 
 
-def standin_problem(seed: int, device: str = "cpu", n_components: int = 5, scale: float = 1.0,
-                    eps: float = 1e-6) -> Problem:
+def standin_problem(
+    seed: int, device: str = "cpu", n_components: int = 5, scale: float = 1.0, eps: float = 1e-6
+) -> Problem:
     r"""A closed-form stand-in for the epistemic entropy lower bound over a 2-D goal box.
 
     With ``K`` Student-t components (centres ``m_k``, scales ``S_k``, dfs ``ν_k``, weights ``π_k``)
@@ -75,14 +76,20 @@ def standin_problem(seed: int, device: str = "cpu", n_components: int = 5, scale
     log_pi = log_pi - log_pi.logsumexp(0)
     df = 3 + 27 * uniform(k)
     offset = torch.randn(k, generator=g, dtype=dtype)
-    log_norm = (torch.lgamma((df + 2) / 2) - torch.lgamma(df / 2) - torch.log(df * math.pi)
-                - scale_tril.diagonal(dim1=-2, dim2=-1).log().sum(-1))
+    log_norm = (
+        torch.lgamma((df + 2) / 2)
+        - torch.lgamma(df / 2)
+        - torch.log(df * math.pi)
+        - scale_tril.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+    )
     loc, scale_tril, log_pi, df, offset, log_norm = (
-        t.to(device) for t in (loc, scale_tril, log_pi, df, offset, log_norm))
+        t.to(device) for t in (loc, scale_tril, log_pi, df, offset, log_norm)
+    )
 
     def f(x: torch.Tensor) -> torch.Tensor:
-        z = torch.linalg.solve_triangular(scale_tril, (x[:, None, :] - loc).unsqueeze(-1),
-                                          upper=False).squeeze(-1)
+        z = torch.linalg.solve_triangular(
+            scale_tril, (x[:, None, :] - loc).unsqueeze(-1), upper=False
+        ).squeeze(-1)
         delta = (z * z).sum(-1)
         log_w = torch.log_softmax(log_pi + log_norm - (df + 2) / 2 * torch.log1p(delta / df), -1)
         w = log_w.exp()
@@ -102,8 +109,12 @@ def _fitted_model(seed: int, device: str):
     n = int(rng.integers(2, 11))
     idx = rng.choice(len(db.goals), size=n, replace=False)
     trajs = torch.as_tensor(np.asarray(db.trajectories)[idx], dtype=torch.float64, device=device)
-    return BayesianProMP(RBFBasis(30, sim.N_STEPS, device=device), blocks=sim.PANDA_BLOCKS,
-                         random_state=seed, **PAPER_MODEL).fit(trajs)
+    return BayesianProMP(
+        RBFBasis(30, sim.N_STEPS, device=device),
+        blocks=sim.PANDA_BLOCKS,
+        random_state=seed,
+        **PAPER_MODEL,
+    ).fit(trajs)
 
 
 def alg1_problem(seed: int, device: str = "cpu") -> Problem:
@@ -112,7 +123,9 @@ def alg1_problem(seed: int, device: str = "cpu") -> Problem:
 
     from torchpromp import sim
 
-    objective = ImitationObjective(_fitted_model(seed, device), sim.panda_throw_task(None, None, None))
+    objective = ImitationObjective(
+        _fitted_model(seed, device), sim.panda_throw_task(None, None, None)
+    )
     return Problem(objective, objective.bounds)
 
 
@@ -122,7 +135,9 @@ def alg2_problem(seed: int, device: str = "cpu") -> Problem:
 
     from torchpromp import sim
 
-    objective = IntrinsicObjective(_fitted_model(seed, device), task=sim.panda_throw_task(None, None, None))
+    objective = IntrinsicObjective(
+        _fitted_model(seed, device), task=sim.panda_throw_task(None, None, None)
+    )
     return Problem(objective, objective.bounds)
 
 
@@ -143,8 +158,12 @@ def alg1_xarm_problem(seed: int, device: str = "cpu") -> Problem:
 
 
 #: ``--objective`` name -> factory ``(seed, device) -> Problem``.
-OBJECTIVES: dict[str, Callable[..., Problem]] = {"standin": standin_problem, "alg1": alg1_problem,
-                                                 "alg2": alg2_problem, "alg1_xarm": alg1_xarm_problem}
+OBJECTIVES: dict[str, Callable[..., Problem]] = {
+    "standin": standin_problem,
+    "alg1": alg1_problem,
+    "alg2": alg2_problem,
+    "alg1_xarm": alg1_xarm_problem,
+}
 
 #: label -> (method, options)
 METHODS: dict[str, tuple[str, dict]] = {
@@ -170,12 +189,15 @@ def grid_maximum(problem: Problem, n: int, chunk: int = 65536) -> float:
     axes = [torch.linspace(0, 1, n, dtype=torch.float64, device=problem.bounds.device)] * q
     unit = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, q)
     with torch.no_grad():
-        return max(float(problem.f(torch.lerp(problem.bounds[0], problem.bounds[1], part)).max())
-                   for part in unit.split(chunk))
+        return max(
+            float(problem.f(torch.lerp(problem.bounds[0], problem.bounds[1], part)).max())
+            for part in unit.split(chunk)
+        )
 
 
-def run(objective: str, n_seeds: int, grid: int, repeat: int, device: str,
-        n_sparse: int = 3) -> dict:
+def run(
+    objective: str, n_seeds: int, grid: int, repeat: int, device: str, n_sparse: int = 3
+) -> dict:
     factory = OBJECTIVES[objective]
     records = {label: [] for label in METHODS}
     best_known = []
@@ -189,14 +211,23 @@ def run(objective: str, n_seeds: int, grid: int, repeat: int, device: str,
             result = optim.maximize(problem.f, problem.bounds, method=method, seed=seed, **options)
             seconds = time.perf_counter() - start
             if label not in SPARSE:
-                seconds = min(seconds, best_time(
-                    lambda: optim.maximize(problem.f, problem.bounds, method=method, seed=seed,
-                                           **options), repeat=repeat - 1))
+                seconds = min(
+                    seconds,
+                    best_time(
+                        lambda: optim.maximize(
+                            problem.f, problem.bounds, method=method, seed=seed, **options
+                        ),
+                        repeat=repeat - 1,
+                    ),
+                )
             records[label].append((result, seconds))
             best = max(best, result.value)
         best_known.append(best)
     # a sparse method given no problems (--gp-bo-problems 0) has no row and no curve
-    return {"records": {label: recs for label, recs in records.items() if recs}, "best": np.array(best_known)}
+    return {
+        "records": {label: recs for label, recs in records.items() if recs},
+        "best": np.array(best_known),
+    }
 
 
 def summarise(data: dict) -> tuple[str, dict]:
@@ -210,13 +241,28 @@ def summarise(data: dict) -> tuple[str, dict]:
         n = len(recs)  # a sparse method ran on the first n problems only
         gaps = best[:n] - values
         stats[label] = {"times": times, "values": values}
-        rows.append([label, float(np.median(gaps)), float(gaps.max()),
-                     f"{int((gaps <= WITHIN).sum())}/{n}",
-                     f"{int((values >= ref_values[:n]).sum())}/{n}",
-                     float(np.median([r.n_evaluations for r, _ in recs])),
-                     float(np.median(times)) * 1e3, float(np.median(times / ref_times[:n]))])
-    header = ["method", "median gap", "max gap", f"within {WITHIN:g}", f"≥ {REFERENCE} value",
-              "median evaluations", "median time (ms)", f"time / {REFERENCE} (median)"]
+        rows.append(
+            [
+                label,
+                float(np.median(gaps)),
+                float(gaps.max()),
+                f"{int((gaps <= WITHIN).sum())}/{n}",
+                f"{int((values >= ref_values[:n]).sum())}/{n}",
+                float(np.median([r.n_evaluations for r, _ in recs])),
+                float(np.median(times)) * 1e3,
+                float(np.median(times / ref_times[:n])),
+            ]
+        )
+    header = [
+        "method",
+        "median gap",
+        "max gap",
+        f"within {WITHIN:g}",
+        f"≥ {REFERENCE} value",
+        "median evaluations",
+        "median time (ms)",
+        f"time / {REFERENCE} (median)",
+    ]
     return markdown_table(header, rows), stats
 
 
@@ -252,9 +298,13 @@ def plot_curves(data: dict, path) -> None:
         lo, hi = np.quantile(gaps[:, keep], [0.25, 0.75], axis=0)
         ax.plot(counts[keep], med, label=label, marker="." if keep.sum() < 20 else None)
         ax.fill_between(counts[keep], lo, hi, alpha=0.2)
-    ax.set(xscale="log", yscale="log", xlabel="objective evaluations",
-           ylabel="gap to best-known maximum\n(median and IQR, floored at 1e-10)",
-           title="Acquisition: value vs evaluations")
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="objective evaluations",
+        ylabel="gap to best-known maximum\n(median and IQR, floored at 1e-10)",
+        title="Acquisition: value vs evaluations",
+    )
     ax.axhline(WITHIN, color="gray", lw=0.8, ls=":")
     ax.legend()
     fig.tight_layout()
@@ -266,21 +316,30 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--objective", choices=sorted(OBJECTIVES), default="standin")
     parser.add_argument("--seeds", type=int, default=20)
-    parser.add_argument("--grid", type=int, default=None,
-                        help="dense-grid points per dimension (default 1001; 201 for alg2, whose 210-D "
-                             "conditioning costs ~30 µs a point; 61 for the 3-D alg1_xarm)")
+    parser.add_argument(
+        "--grid",
+        type=int,
+        default=None,
+        help="dense-grid points per dimension (default 1001; 201 for alg2, whose 210-D "
+        "conditioning costs ~30 µs a point; 61 for the 3-D alg1_xarm)",
+    )
     parser.add_argument("--repeat", type=int, default=3, help="timing repetitions (best of)")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--gp-bo-problems", type=int, default=3,
-                        help="problems on which gp-bo runs (once, not best of --repeat)")
+    parser.add_argument(
+        "--gp-bo-problems",
+        type=int,
+        default=3,
+        help="problems on which gp-bo runs (once, not best of --repeat)",
+    )
     args = parser.parse_args()
     if args.grid is None:
         args.grid = {"alg2": 201, "alg1_xarm": 61}.get(args.objective, 1001)
     torch.set_num_threads(1)
     start, load_start = time.perf_counter(), os.getloadavg()[0]
     with threadpool_limits(1):
-        data = run(args.objective, args.seeds, args.grid, args.repeat, args.device,
-                   args.gp_bo_problems)
+        data = run(
+            args.objective, args.seeds, args.grid, args.repeat, args.device, args.gp_bo_problems
+        )
     table, stats = summarise(data)
     reach = time_to_reach_reference(data)
     ratio = stats[DEFAULT]["times"] / stats[REFERENCE]["times"]
@@ -312,14 +371,19 @@ def main() -> None:
         f"difference {agree.max():.2g}). "
         f"Pruning trailing restarts (gradient's default) left its maximum bit-identical on "
         f"{same}/{len(reached)} problems"
-        + (f" and moved it by at most {moved:.2g} on the others" if same < len(pairs) else "") + ".\n\n"
+        + (f" and moved it by at most {moved:.2g} on the others" if same < len(pairs) else "")
+        + ".\n\n"
         f"Value vs evaluations: `results/{png.name}`. Benchmark wall time "
         f"{time.perf_counter() - start:.0f} s; 1-minute load average {load_start:.1f} at the "
         f"start and {os.getloadavg()[0]:.1f} at the end on {os.cpu_count()} cores (the machine "
         f"is shared: absolute times are noisy, ratios are measured in the same run)."
     )
-    write_result(name, f"Acquisition optimisers (benchmark 1, objective {args.objective})", body,
-                 command=f"python benchmarks/acquisition.py --objective {args.objective}")
+    write_result(
+        name,
+        f"Acquisition optimisers (benchmark 1, objective {args.objective})",
+        body,
+        command=f"python benchmarks/acquisition.py --objective {args.objective}",
+    )
 
 
 if __name__ == "__main__":

@@ -110,8 +110,12 @@ def main() -> None:
         f"max |plane − full inputs| = {agree_full:.2g} over 1000. Benchmark wall time "
         f"{time.perf_counter() - start:.0f} s."
     )
-    write_result("alg2_plane", "Alg 2's bound on a plane of 210 inputs (benchmark 3b)", body,
-                 command="python benchmarks/alg2_plane.py")
+    write_result(
+        "alg2_plane",
+        "Alg 2's bound on a plane of 210 inputs (benchmark 3b)",
+        body,
+        command="python benchmarks/alg2_plane.py",
+    )
 
 
 if __name__ == "__main__":

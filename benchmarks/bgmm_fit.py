@@ -48,14 +48,23 @@ def main() -> None:
     with threadpool_limits(1):
         sk_models = [sk_fit(x) for x in data]
         ours_batched = ours_fit(data_t)
-        lb_gap = max(abs(float(ours_batched.lower_bound_[b]) - m.lower_bound_) / abs(m.lower_bound_)
-                     for b, m in enumerate(sk_models))
+        lb_gap = max(
+            abs(float(ours_batched.lower_bound_[b]) - m.lower_bound_) / abs(m.lower_bound_)
+            for b, m in enumerate(sk_models)
+        )
         held_out = torch.as_tensor(data_set(99))
         pred_gap = max(
-            float(((BayesianGMM.from_sklearn(m).predictive().log_prob(held_out)
-                    - ours_batched.predictive().log_prob(held_out[:, None])[:, b]).abs()
-                   / BayesianGMM.from_sklearn(m).predictive().log_prob(held_out).abs()).max())
-            for b, m in enumerate(sk_models[:3]))
+            float(
+                (
+                    (
+                        BayesianGMM.from_sklearn(m).predictive().log_prob(held_out)
+                        - ours_batched.predictive().log_prob(held_out[:, None])[:, b]
+                    ).abs()
+                    / BayesianGMM.from_sklearn(m).predictive().log_prob(held_out).abs()
+                ).max()
+            )
+            for b, m in enumerate(sk_models[:3])
+        )
 
         t_sk1 = best_time(lambda: sk_fit(data[0]))
         t_ours1 = best_time(lambda: ours_fit(data_t[0]))
@@ -77,17 +86,21 @@ def main() -> None:
         [f"{B} fits", f"BayesianGMM, {B} fits in a loop", t_loop20, t_sk20 / t_loop20],
     ]
     n_iter = sorted({int(i) for i in ours_batched.n_iter_})
-    load = os.getloadavg()[0]  # the machine may be shared: ratios are only comparable at similar load
-    body = (markdown_table(["task", "implementation", "seconds", "speed-up vs sklearn"], rows)
-            + f"\n\nN = {N}, d = {D}, K = {K}, Dirichlet process, covariance prior 0.01·I, mean precision prior 1e-4, "
-            f"k-means init (random_state = 0) for both; both single-threaded. VB-EM iterations: {n_iter} "
-            f"(docs/design_choices.md: the initialisation decides the fit). Agreement with sklearn on the same inits: "
-            f"lower bound relative gap {lb_gap:.1e}, predictive log density of held-out points relative gap "
-            f"{pred_gap:.1e}. Times include the k-means init (≈2 ms per data set, sklearn's KMeans in both). "
-            "`predictive()` forms the dense (d, d) scale factors, which the low-rank fit defers; "
-            "sklearn forms its precision factors inside every iteration.\n"
-            "Targets: 1 fit no slower than sklearn; 20 batched fits ≥ 5× faster than 20 sklearn fits.\n"
-            f"Load average (1 min) at the end of the run: {load:.1f} on {os.cpu_count()} cores.")
+    load = os.getloadavg()[
+        0
+    ]  # the machine may be shared: ratios are only comparable at similar load
+    body = (
+        markdown_table(["task", "implementation", "seconds", "speed-up vs sklearn"], rows)
+        + f"\n\nN = {N}, d = {D}, K = {K}, Dirichlet process, covariance prior 0.01·I, mean precision prior 1e-4, "
+        f"k-means init (random_state = 0) for both; both single-threaded. VB-EM iterations: {n_iter} "
+        f"(docs/design_choices.md: the initialisation decides the fit). Agreement with sklearn on the same inits: "
+        f"lower bound relative gap {lb_gap:.1e}, predictive log density of held-out points relative gap "
+        f"{pred_gap:.1e}. Times include the k-means init (≈2 ms per data set, sklearn's KMeans in both). "
+        "`predictive()` forms the dense (d, d) scale factors, which the low-rank fit defers; "
+        "sklearn forms its precision factors inside every iteration.\n"
+        "Targets: 1 fit no slower than sklearn; 20 batched fits ≥ 5× faster than 20 sklearn fits.\n"
+        f"Load average (1 min) at the end of the run: {load:.1f} on {os.cpu_count()} cores."
+    )
     write_result("bgmm_fit", "BGMM fitting vs scikit-learn (N = 30, d = 300, K = 5)", body)
 
 

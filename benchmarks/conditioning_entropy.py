@@ -46,7 +46,11 @@ from threadpoolctl import threadpool_limits
 from _common import best_time, markdown_table, write_result
 import torchpromp as tp
 from torchpromp.distributions import StudentTMixture
-from torchpromp.entropy import EpistemicLowerBound, epistemic_lower_bound, naive_epistemic_lower_bound
+from torchpromp.entropy import (
+    EpistemicLowerBound,
+    epistemic_lower_bound,
+    naive_epistemic_lower_bound,
+)
 
 K, D, IDX, ALPHA = 5, 300, [298, 299], 0.5
 
@@ -57,7 +61,9 @@ def realistic_mixture(seed: int = 0, device: str = "cpu", n_demos: int = 8) -> S
     g = torch.Generator().manual_seed(seed)
     f64 = torch.float64
     t = torch.linspace(0, 1, D, dtype=f64)
-    factors = torch.exp(-0.5 * ((t[:, None] - torch.linspace(0, 1, 20, dtype=f64)) / 0.05) ** 2)  # (D, 20)
+    factors = torch.exp(
+        -0.5 * ((t[:, None] - torch.linspace(0, 1, 20, dtype=f64)) / 0.05) ** 2
+    )  # (D, 20)
     locs, scales = [], []
     for _ in range(K):
         centre = torch.randn(20, generator=g, dtype=f64)
@@ -68,10 +74,19 @@ def realistic_mixture(seed: int = 0, device: str = "cpu", n_demos: int = 8) -> S
         locs.append(mean)
         scales.append((0.01 * torch.eye(D, dtype=f64) + resid.T @ resid) / n_demos)
     weights = torch.rand(K, generator=g, dtype=f64) + 0.5
-    mix = StudentTMixture(weights / weights.sum(), torch.full((K,), n_demos + 1.0, dtype=f64),
-                          torch.stack(locs), torch.linalg.cholesky(torch.stack(scales)))
-    return mix if device == "cpu" else StudentTMixture(mix.weights.to(device), mix.df.to(device),
-                                                       mix.loc.to(device), mix.scale_tril.to(device))
+    mix = StudentTMixture(
+        weights / weights.sum(),
+        torch.full((K,), n_demos + 1.0, dtype=f64),
+        torch.stack(locs),
+        torch.linalg.cholesky(torch.stack(scales)),
+    )
+    return (
+        mix
+        if device == "cpu"
+        else StudentTMixture(
+            mix.weights.to(device), mix.df.to(device), mix.loc.to(device), mix.scale_tril.to(device)
+        )
+    )
 
 
 def random_spd_mixture(seed: int = 0, device: str = "cpu") -> StudentTMixture:
@@ -82,9 +97,12 @@ def random_spd_mixture(seed: int = 0, device: str = "cpu") -> StudentTMixture:
     a = torch.randn(K, D, D, generator=g, dtype=f64) / math.sqrt(D)
     scale = a @ a.mT + 0.1 * torch.eye(D, dtype=f64)
     weights = torch.rand(K, generator=g, dtype=f64) + 0.5
-    return StudentTMixture((weights / weights.sum()).to(device), torch.full((K,), 9.0, dtype=f64, device=device),
-                           torch.randn(K, D, generator=g, dtype=f64).to(device),
-                           torch.linalg.cholesky(scale).to(device))
+    return StudentTMixture(
+        (weights / weights.sum()).to(device),
+        torch.full((K,), 9.0, dtype=f64, device=device),
+        torch.randn(K, D, generator=g, dtype=f64).to(device),
+        torch.linalg.cholesky(scale).to(device),
+    )
 
 
 def lowrank_mixture(seed: int = 0, device: str = "cpu", rank: int = 40) -> StudentTMixture:
@@ -95,15 +113,21 @@ def lowrank_mixture(seed: int = 0, device: str = "cpu", rank: int = 40) -> Stude
     a = torch.randn(K, D, rank, generator=g, dtype=f64) / math.sqrt(rank)
     scale = a @ a.mT + 0.01 * torch.eye(D, dtype=f64)
     weights = torch.rand(K, generator=g, dtype=f64) + 0.5
-    return StudentTMixture((weights / weights.sum()).to(device), torch.full((K,), 9.0, dtype=f64, device=device),
-                           torch.randn(K, D, generator=g, dtype=f64).to(device),
-                           torch.linalg.cholesky(scale).to(device))
+    return StudentTMixture(
+        (weights / weights.sum()).to(device),
+        torch.full((K,), 9.0, dtype=f64, device=device),
+        torch.randn(K, D, generator=g, dtype=f64).to(device),
+        torch.linalg.cholesky(scale).to(device),
+    )
 
 
 def queries(mix: StudentTMixture, n: int, seed: int = 1) -> torch.Tensor:
     """Uniform queries over the box spanned by the components' input means ± 3 input std."""
     g = torch.Generator().manual_seed(seed)
-    centre, std = mix.loc[:, IDX].cpu(), mix.scale[:, IDX, IDX].diagonal(dim1=-2, dim2=-1).sqrt().cpu()
+    centre, std = (
+        mix.loc[:, IDX].cpu(),
+        mix.scale[:, IDX, IDX].diagonal(dim1=-2, dim2=-1).sqrt().cpu(),
+    )
     lo, hi = (centre - 3 * std).min(0).values, (centre + 3 * std).max(0).values
     return (lo + (hi - lo) * torch.rand(n, 2, generator=g, dtype=torch.float64)).to(mix.loc.device)
 
@@ -122,10 +146,17 @@ def numpy_loop(weights, df, loc, scale, idx, xs, alpha=ALPHA, eps=1e-12):
             r = x - loc[k, idx]
             delta = r @ prec @ r
             mus.append(loc[k, o] + gain @ r)
-            covs.append(max(delta, eps) / (df[k] + d_i - 2) * (scale[k][np.ix_(o, o)] - gain @ s_oi.T))
-            log_pi[k] = (np.log(weights[k]) + math.lgamma((df[k] + d_i) / 2) - math.lgamma(df[k] / 2)
-                         - d_i / 2 * np.log(df[k] * np.pi) - 0.5 * np.linalg.slogdet(s_ii)[1]
-                         - (df[k] + d_i) / 2 * np.log1p(delta / df[k]))
+            covs.append(
+                max(delta, eps) / (df[k] + d_i - 2) * (scale[k][np.ix_(o, o)] - gain @ s_oi.T)
+            )
+            log_pi[k] = (
+                np.log(weights[k])
+                + math.lgamma((df[k] + d_i) / 2)
+                - math.lgamma(df[k] / 2)
+                - d_i / 2 * np.log(df[k] * np.pi)
+                - 0.5 * np.linalg.slogdet(s_ii)[1]
+                - (df[k] + d_i) / 2 * np.log1p(delta / df[k])
+            )
         pi = np.exp(log_pi - np.logaddexp.reduce(log_pi))
         logdets = np.array([np.linalg.slogdet(c)[1] for c in covs])
         div = np.zeros((K, K))
@@ -134,18 +165,21 @@ def numpy_loop(weights, df, loc, scale, idx, xs, alpha=ALPHA, eps=1e-12):
                 if i != j:
                     c_a = (1 - alpha) * covs[i] + alpha * covs[j]
                     diff = mus[i] - mus[j]
-                    div[i, j] = (0.5 * alpha * (1 - alpha) * diff @ np.linalg.solve(c_a, diff)
-                                 + 0.5 * (np.linalg.slogdet(c_a)[1] - (1 - alpha) * logdets[i] - alpha * logdets[j]))
+                    div[i, j] = 0.5 * alpha * (1 - alpha) * diff @ np.linalg.solve(
+                        c_a, diff
+                    ) + 0.5 * (
+                        np.linalg.slogdet(c_a)[1] - (1 - alpha) * logdets[i] - alpha * logdets[j]
+                    )
         entropy = 0.5 * (d_o * np.log(2 * np.pi * np.e) + logdets)
         out[q] = np.sum(pi * (entropy - np.log((pi[None, :] * np.exp(-div)).sum(1))))
     return out
 
 
-
-
 def fresh(mix: StudentTMixture) -> StudentTMixture:
     """The same mixture as a new object (new tensors): its bound is prepared again."""
-    return StudentTMixture(mix.weights.clone(), mix.df.clone(), mix.loc.clone(), mix.scale_tril.clone())
+    return StudentTMixture(
+        mix.weights.clone(), mix.df.clone(), mix.loc.clone(), mix.scale_tril.clone()
+    )
 
 
 def goal_box(mix: StudentTMixture) -> torch.Tensor:
@@ -181,16 +215,20 @@ def user_calls(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
     out = {}
     with torch.no_grad():
         for n in (10, 1_000, 10_000):
-            out[f"one call of {n:,}"] = tuple(best_fresh(lambda m, n=n, f=f: f(m, x[:n]), mix, repeat)
-                                              for f in (current_call, previous_call))
+            out[f"one call of {n:,}"] = tuple(
+                best_fresh(lambda m, n=n, f=f: f(m, x[:n]), mix, repeat)
+                for f in (current_call, previous_call)
+            )
         out["five calls of 2,000"] = tuple(
             best_fresh(lambda m, f=f: [f(m, xb) for xb in x[:10_000].split(2_000)], mix, repeat)
-            for f in (current_call, previous_call))
+            for f in (current_call, previous_call)
+        )
         prepared = fresh(mix)
         current_call(prepared, x[:10])
-        out["10 queries, prepared (cached)"] = (best_time(lambda: current_call(prepared, x[:10]), repeat=3,
-                                                          number="auto"),
-                                                best_time(lambda: previous_call(prepared, x[:10]), repeat=repeat))
+        out["10 queries, prepared (cached)"] = (
+            best_time(lambda: current_call(prepared, x[:10]), repeat=3, number="auto"),
+            best_time(lambda: previous_call(prepared, x[:10]), repeat=repeat),
+        )
     return out
 
 
@@ -198,13 +236,19 @@ def kernel_parts(mix, x, repeat: int) -> dict[str, float]:
     """Set-up, compression and per-query times of the prepared kernel (s)."""
     with torch.no_grad():
         plain = EpistemicLowerBound(mix, IDX, compress=False)
-        parts = {"set-up (no compression)": best_time(lambda: EpistemicLowerBound(mix, IDX, compress=False),
-                                                      repeat=repeat),
-                 "set-up with compression": best_time(lambda: EpistemicLowerBound(mix, IDX, compress=True),
-                                                      repeat=repeat)}
+        parts = {
+            "set-up (no compression)": best_time(
+                lambda: EpistemicLowerBound(mix, IDX, compress=False), repeat=repeat
+            ),
+            "set-up with compression": best_time(
+                lambda: EpistemicLowerBound(mix, IDX, compress=True), repeat=repeat
+            ),
+        }
         compressed = EpistemicLowerBound(mix, IDX, compress=True)
         parts["10,000 queries, exact sums"] = best_time(lambda: plain(x[:10_000]), repeat=repeat)
-        parts["10,000 queries, compressed"] = best_time(lambda: compressed(x[:10_000]), repeat=repeat)
+        parts["10,000 queries, compressed"] = best_time(
+            lambda: compressed(x[:10_000]), repeat=repeat
+        )
     return parts, compressed.pairs
 
 
@@ -215,6 +259,7 @@ def alg1_choice(mix) -> tuple[float, int]:
     def f(g):
         count[0] += g.shape[0]
         return epistemic_lower_bound(mix, IDX, g)
+
     return once(lambda: tp.optim.maximize(f, box)), count[0]
 
 
@@ -227,26 +272,45 @@ def acquisitions(repeat: int) -> tuple[dict[str, float], str]:
 
     trajs, source = load_trajectories(20, 0)
     basis = RBFBasis(n_basis=30, n_steps=trajs.shape[1])
-    times: dict[str, list[float]] = {k: [] for k in ("BGMM fit", "Alg 1 choice (prepare + maximise)",
-                                                     "Alg 2 choice (prepare + maximise)",
-                                                     "Alg 3 choice (proposals + EERs, refits included)")}
+    times: dict[str, list[float]] = {
+        k: []
+        for k in (
+            "BGMM fit",
+            "Alg 1 choice (prepare + maximise)",
+            "Alg 2 choice (prepare + maximise)",
+            "Alg 3 choice (proposals + EERs, refits included)",
+        )
+    }
     task = tp.sim.panda_throw_task(None, None, None).replace(n_steps=trajs.shape[1])
     for rep in range(repeat):
         start = time.perf_counter()
         model = BayesianProMP(basis, blocks=task.blocks, random_state=rep).fit(trajs)
         times["BGMM fit"].append(time.perf_counter() - start)
-        for name, make in (("Alg 1 choice (prepare + maximise)", lambda m: active.ImitationObjective(m, task)),
-                           ("Alg 2 choice (prepare + maximise)", lambda m: active.IntrinsicObjective(m, task=task))):
+        for name, make in (
+            ("Alg 1 choice (prepare + maximise)", lambda m: active.ImitationObjective(m, task)),
+            (
+                "Alg 2 choice (prepare + maximise)",
+                lambda m: active.IntrinsicObjective(m, task=task),
+            ),
+        ):
             start = time.perf_counter()
             obj = make(model)
             tp.optim.maximize(obj, obj.bounds)
             times[name].append(time.perf_counter() - start)
-        model = BayesianProMP(basis, blocks=task.blocks, random_state=rep).fit(trajs)  # a new fit: nothing prepared
-        modalities = [active.ImitationModality(_NullExecutor(), task=task),
-                      active.IntrinsicModality(_NullExecutor(), task=task)]
+        model = BayesianProMP(basis, blocks=task.blocks, random_state=rep).fit(
+            trajs
+        )  # a new fit: nothing prepared
+        modalities = [
+            active.ImitationModality(_NullExecutor(), task=task),
+            active.IntrinsicModality(_NullExecutor(), task=task),
+        ]
         start = time.perf_counter()
-        active.choose_modality(modalities, model, torch.Generator().manual_seed(rep))  # the task's 10 × 10 EE grid
-        times["Alg 3 choice (proposals + EERs, refits included)"].append(time.perf_counter() - start)
+        active.choose_modality(
+            modalities, model, torch.Generator().manual_seed(rep)
+        )  # the task's 10 × 10 EE grid
+        times["Alg 3 choice (proposals + EERs, refits included)"].append(
+            time.perf_counter() - start
+        )
     return {k: min(v) for k, v in times.items()}, source
 
 
@@ -255,15 +319,21 @@ def busy_core_ratios(mix, x, repeat: int) -> dict[tuple[str, str], tuple[float, 
     set-up included, with 1 and 2 threads while a busy-loop process holds a core, with the
     bound's single-thread regions and without them."""
     from torchpromp.entropy import _pairs, epistemic
+
     regions = epistemic.one_thread
-    work = {"one call of 2,000": lambda m: epistemic_lower_bound(m, IDX, x[:2_000]).detach(),
-            "Alg 1 choice": alg1_choice}
+    work = {
+        "one call of 2,000": lambda m: epistemic_lower_bound(m, IDX, x[:2_000]).detach(),
+        "Alg 1 choice": alg1_choice,
+    }
     out = {}
     busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     saved = torch.get_num_threads()
     try:
         time.sleep(0.5)
-        for label, ctx in (("single-thread regions", regions), ("without them (before)", contextlib.nullcontext)):
+        for label, ctx in (
+            ("single-thread regions", regions),
+            ("without them (before)", contextlib.nullcontext),
+        ):
             epistemic.one_thread = _pairs.one_thread = ctx
             for name, fn in work.items():
                 best = {1: math.inf, 2: math.inf}
@@ -284,7 +354,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: all cores)")
     parser.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
-    parser.add_argument("--no-acquisitions", action="store_true", help="skip the fitted-model acquisitions")
+    parser.add_argument(
+        "--no-acquisitions", action="store_true", help="skip the fitted-model acquisitions"
+    )
     args = parser.parse_args()
     threads = args.threads or os.cpu_count()
     repeat = 1 if args.quick else 3
@@ -300,28 +372,62 @@ def main() -> None:
         acq, source = (None, "") if args.no_acquisitions else acquisitions(max(1, repeat - 1))
         gen = models["general"]
         np_parts = [t.detach().numpy() for t in (gen.weights, gen.df, gen.loc, gen.scale)]
-        t_numpy = best_time(lambda: numpy_loop(*np_parts, np.asarray(IDX), xs["general"][:10].numpy()), repeat=1)
+        t_numpy = best_time(
+            lambda: numpy_loop(*np_parts, np.asarray(IDX), xs["general"][:10].numpy()), repeat=1
+        )
         with torch.no_grad():
-            err_naive = float(((epistemic_lower_bound(fresh(gen), IDX, xs["general"][:10])
-                                - naive_epistemic_lower_bound(gen, IDX, xs["general"][:10])).abs()).max())
+            err_naive = float(
+                (
+                    (
+                        epistemic_lower_bound(fresh(gen), IDX, xs["general"][:10])
+                        - naive_epistemic_lower_bound(gen, IDX, xs["general"][:10])
+                    ).abs()
+                ).max()
+            )
             exact = EpistemicLowerBound(gen, IDX, compress=False)(xs["general"])
             compressed = EpistemicLowerBound(gen, IDX, compress=True)(xs["general"])
             err_compressed = float(((compressed - exact) / exact).abs().max())
-    ratios = busy_core_ratios(models["general"], xs["general"], repeat) if os.cpu_count() >= 2 else {}
+    ratios = (
+        busy_core_ratios(models["general"], xs["general"], repeat) if os.cpu_count() >= 2 else {}
+    )
 
-    sizes = {"one call of 10": 10, "one call of 1,000": 1_000, "one call of 10,000": 10_000,
-             "five calls of 2,000": 10_000, "10 queries, prepared (cached)": 10}
-    rows = [[name, call, t * 1e3, sizes[call] / t, before * 1e3, before / t]
-            + ([t_numpy / 10 * sizes[call] / t] if name == "general" else [""])
-            for name, c in calls.items() for call, (t, before) in c.items()]
+    sizes = {
+        "one call of 10": 10,
+        "one call of 1,000": 1_000,
+        "one call of 10,000": 10_000,
+        "five calls of 2,000": 10_000,
+        "10 queries, prepared (cached)": 10,
+    }
+    rows = [
+        [name, call, t * 1e3, sizes[call] / t, before * 1e3, before / t]
+        + ([t_numpy / 10 * sizes[call] / t] if name == "general" else [""])
+        for name, c in calls.items()
+        for call, (t, before) in c.items()
+    ]
     numpy_rate = 10 / t_numpy
-    sections.append(markdown_table(["model", "call (set-up included)", "wall time (ms)", "queries/s",
-                                    "previous pattern: new bound + compression per call (ms)", "speed-up", "× numpy loop"], rows))
+    sections.append(
+        markdown_table(
+            [
+                "model",
+                "call (set-up included)",
+                "wall time (ms)",
+                "queries/s",
+                "previous pattern: new bound + compression per call (ms)",
+                "speed-up",
+                "× numpy loop",
+            ],
+            rows,
+        )
+    )
     saving = (parts["10,000 queries, exact sums"] - parts["10,000 queries, compressed"]) / 10_000
     compress_cost = parts["set-up with compression"] - parts["set-up (no compression)"]
     break_even = compress_cost / saving if saving > 0 else math.inf
-    sections.append(markdown_table(["prepared kernel, general model", "wall time (ms)"],
-                                   [[k, v * 1e3] for k, v in parts.items()]))
+    sections.append(
+        markdown_table(
+            ["prepared kernel, general model", "wall time (ms)"],
+            [[k, v * 1e3] for k, v in parts.items()],
+        )
+    )
     alg1_t, alg1_n = min(alg1)
     g = calls["general"]
     five, ten = 10_000 / g["five calls of 2,000"][0], 10_000 / g["one call of 10,000"][0]
@@ -331,7 +437,9 @@ def main() -> None:
         f"best of {repeat} (each on a new mixture object, so its set-up is timed); 1-minute load average "
         f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end (the machine is shared with "
         "other jobs: absolute times are inflated and noisy, ratios within a run compare).",
-        "", sections[0], "",
+        "",
+        sections[0],
+        "",
         "Previous pattern: what `epistemic_lower_bound` did before the cache, a new `EpistemicLowerBound` "
         "per call compressed at construction (run with today's kernels and threads, in the same process); "
         "the per-call set-up is what the cache removes from repeated calls.",
@@ -343,7 +451,9 @@ def main() -> None:
         f"`COMPRESS_AFTER` = {tp.entropy.epistemic.COMPRESS_AFTER:,} queries in all; measured here, the "
         f"compression costs {compress_cost * 1e3:.0f} ms and saves {saving * 1e6:.2g} µs per query: "
         f"break-even {break_even:,.0f} queries.",
-        "", sections[1], "",
+        "",
+        sections[1],
+        "",
         f"Alg 1 choice on the general model (prepare + `tp.optim.maximize` over the goal box, no refit): "
         f"{alg1_t * 1e3:.0f} ms, {alg1_n:,} bound evaluations.",
         "",
@@ -353,23 +463,43 @@ def main() -> None:
         + ("" if threads == 1 else " (This run is not on one thread.)"),
     ]
     if acq:
-        text += ["", f"Acquisitions on a fitted `BayesianProMP` ({source}, 300-D weights, M = 30; EE over a "
-                 "10 × 10 goal grid; best of "
-                 f"{max(1, repeat - 1)}, a new fit each):", "",
-                 markdown_table(["step", "wall time (ms)"], [[k, v * 1e3] for k, v in acq.items()])]
+        text += [
+            "",
+            f"Acquisitions on a fitted `BayesianProMP` ({source}, 300-D weights, M = 30; EE over a "
+            "10 × 10 goal grid; best of "
+            f"{max(1, repeat - 1)}, a new fit each):",
+            "",
+            markdown_table(["step", "wall time (ms)"], [[k, v * 1e3] for k, v in acq.items()]),
+        ]
     if ratios:
-        rows = [[label, name, t1 * 1e3, t2 * 1e3, t2 / t1] for (label, name), (t1, t2) in ratios.items()]
-        worst = max(t2 / t1 for (label, _), (t1, t2) in ratios.items() if label == "single-thread regions")
-        text += ["", "On a new general mixture (set-up included), one thread against two while a busy-loop "
-                 "process started by this script holds one core, best of "
-                 f"{repeat} (the other jobs on the machine load it too); the Alg 1 choice differentiates the bound:", "",
-                 markdown_table(["bound", "call", "1 thread (ms)", "2 threads (ms)", "2 / 1"], rows), "",
-                 f"Target two threads ≤ 1.5× one with a core busy: {met(worst <= 1.5)} (worst {worst:.2f}×)."]
-    text += ["", f"numpy loop (per query, gmr / pbdlib style) on the general model: {numpy_rate:.3g} queries/s. "
-             f"Benchmark wall time {time.perf_counter() - start:.0f} s."]
+        rows = [
+            [label, name, t1 * 1e3, t2 * 1e3, t2 / t1] for (label, name), (t1, t2) in ratios.items()
+        ]
+        worst = max(
+            t2 / t1 for (label, _), (t1, t2) in ratios.items() if label == "single-thread regions"
+        )
+        text += [
+            "",
+            "On a new general mixture (set-up included), one thread against two while a busy-loop "
+            "process started by this script holds one core, best of "
+            f"{repeat} (the other jobs on the machine load it too); the Alg 1 choice differentiates the bound:",
+            "",
+            markdown_table(["bound", "call", "1 thread (ms)", "2 threads (ms)", "2 / 1"], rows),
+            "",
+            f"Target two threads ≤ 1.5× one with a core busy: {met(worst <= 1.5)} (worst {worst:.2f}×).",
+        ]
+    text += [
+        "",
+        f"numpy loop (per query, gmr / pbdlib style) on the general model: {numpy_rate:.3g} queries/s. "
+        f"Benchmark wall time {time.perf_counter() - start:.0f} s.",
+    ]
     name = "conditioning_entropy" if threads == 1 else f"conditioning_entropy_threads{threads}"
-    write_result(name, f"Epistemic entropy bound as users call it (benchmark 3, {threads} thread(s))", "\n".join(text),
-                 command=f"python benchmarks/conditioning_entropy.py --threads {args.threads}")
+    write_result(
+        name,
+        f"Epistemic entropy bound as users call it (benchmark 3, {threads} thread(s))",
+        "\n".join(text),
+        command=f"python benchmarks/conditioning_entropy.py --threads {args.threads}",
+    )
 
 
 if __name__ == "__main__":

@@ -99,17 +99,24 @@ def conditioning_rows(sizes, queries, repeat: int):
             xt, yt = torch.tensor(x), torch.tensor(y)
 
             def peer_density():
-                return np.array([peer.condition(IDX, x[i]).to_probability_density(y[i:i + 1])[0]
-                                 for i in range(n)])
+                return np.array(
+                    [
+                        peer.condition(IDX, x[i]).to_probability_density(y[i : i + 1])[0]
+                        for i in range(n)
+                    ]
+                )
 
             ours = best_time(lambda: mix.condition(IDX, xt).log_prob(yt), repeat, number="auto")
             theirs = best_time(peer_density, 1 if n > 10 else repeat, number="auto")
             # agreement with scipy's closed form (gmr's log density sits a constant apart from both)
             first = min(n, 5)
             ref = scipy_conditional_log_density(w, m, c, x[:first], y[:first])
-            diff = float(np.abs(mix.condition(IDX, xt[:first]).log_prob(yt[:first]).numpy() - ref).max())
-            rows.append(["conditional log density", d, n, ours * 1e3, theirs * 1e3, ours / theirs,
-                         diff])
+            diff = float(
+                np.abs(mix.condition(IDX, xt[:first]).log_prob(yt[:first]).numpy() - ref).max()
+            )
+            rows.append(
+                ["conditional log density", d, n, ours * 1e3, theirs * 1e3, ours / theirs, diff]
+            )
             ratios.append(("density", d, n, ours / theirs))
     return rows, ratios
 
@@ -118,8 +125,10 @@ def _demos(n_dims: int, T: int = 101, n: int = 10, seed: int = 0):
     """``(t (T,), [N arrays (T, n_dims)])``: smooth demonstrations of ``n_dims`` dimensions."""
     g = np.random.default_rng(seed)
     t = np.linspace(0, 1, T)
-    return t, [np.stack([np.sin((2 + j) * t * (1 + 0.3 * a)) + 0.2 * a * j for j in range(n_dims)], -1)
-               for a in g.normal(size=n)]
+    return t, [
+        np.stack([np.sin((2 + j) * t * (1 + 0.3 * a)) + 0.2 * a * j for j in range(n_dims)], -1)
+        for a in g.normal(size=n)
+    ]
 
 
 def via_point_rows(configs, repeat: int):
@@ -163,7 +172,9 @@ def via_point_rows(configs, repeat: int):
             return values[state["i"]]
 
         def ours(m=model):
-            return m.condition_on_via_points([tp.ViaPoint("q", next_value(), phase=0.6)]).mean_trajectory(phases)
+            return m.condition_on_via_points(
+                [tp.ViaPoint("q", next_value(), phase=0.6)]
+            ).mean_trajectory(phases)
 
         def theirs():
             return peer.condition_position(next_value(), t=0.6).mean_trajectory(tt)
@@ -186,13 +197,27 @@ def via_point_rows(configs, repeat: int):
             rep_ours = min(rep_ours, best_time(ours, 1, number="auto"))
             rep_theirs = min(rep_theirs, best_time(theirs, 1, number="auto"))
         y = values[0]
-        diff = float(np.abs(
-            model.condition_on_via_points([tp.ViaPoint("q", y, phase=0.6)]).mean_trajectory(phases).numpy()
-            - peer.condition_position(y, t=0.6).mean_trajectory(tt)).max())
+        diff = float(
+            np.abs(
+                model.condition_on_via_points([tp.ViaPoint("q", y, phase=0.6)])
+                .mean_trajectory(phases)
+                .numpy()
+                - peer.condition_position(y, t=0.6).mean_trajectory(tt)
+            ).max()
+        )
         d = n_dims * n_weights
         for kind, a, b in (("one-shot", one_ours, one_theirs), ("repeated", rep_ours, rep_theirs)):
-            rows.append([f"via point + mean at 100 phases, {kind}", f"{d} ({n_dims} x {n_weights})", 1,
-                         a * 1e3, b * 1e3, a / b, diff])
+            rows.append(
+                [
+                    f"via point + mean at 100 phases, {kind}",
+                    f"{d} ({n_dims} x {n_weights})",
+                    1,
+                    a * 1e3,
+                    b * 1e3,
+                    a / b,
+                    diff,
+                ]
+            )
             ratios.append((f"via point {kind}", d, 1, a / b))
     return rows, ratios
 
@@ -200,15 +225,19 @@ def via_point_rows(configs, repeat: int):
 COLD_SNIPPETS = {
     "torchpromp": (
         "import numpy as np\nimport torchpromp as tp\n{demos}"
-        "tp.BayesianProMP(tp.RBFBasis(20, 101), blocks={{'q': 2}}, n_components=1).fit(D)"),
+        "tp.BayesianProMP(tp.RBFBasis(20, 101), blocks={{'q': 2}}, n_components=1).fit(D)"
+    ),
     "movement_primitives": (
         "import numpy as np\nfrom movement_primitives.promp import ProMP\n{demos}"
-        "ProMP(2, 20).imitate([t] * len(D), D)"),
+        "ProMP(2, 20).imitate([t] * len(D), D)"
+    ),
     "import torch (floor)": "import torch",
     "import torch, sklearn.cluster (floor)": "import torch\nimport sklearn.cluster",
 }
-DEMOS = ("t = np.linspace(0, 1, 101)\nrng = np.random.default_rng(0)\n"
-         "D = [np.stack([np.sin(2 * t * (1 + 0.3 * a)), np.cos(3 * t) + a], -1) for a in rng.normal(size=10)]\n")
+DEMOS = (
+    "t = np.linspace(0, 1, 101)\nrng = np.random.default_rng(0)\n"
+    "D = [np.stack([np.sin(2 * t * (1 + 0.3 * a)), np.cos(3 * t) + a], -1) for a in rng.normal(size=10)]\n"
+)
 
 
 def cold_start_rows(repeat: int):
@@ -222,13 +251,29 @@ def cold_start_rows(repeat: int):
     times = {name: [] for name in COLD_SNIPPETS}
     for _ in range(repeat):
         for name, body in COLD_SNIPPETS.items():
-            out = subprocess.run([sys.executable, "-c", code.format(body=body.format(demos=DEMOS))],
-                                 capture_output=True, text=True, check=True, env=env)
+            out = subprocess.run(
+                [sys.executable, "-c", code.format(body=body.format(demos=DEMOS))],
+                capture_output=True,
+                text=True,
+                check=True,
+                env=env,
+            )
             times[name].append(float(out.stdout.strip().splitlines()[-1]))
     median = {name: float(np.median(v)) for name, v in times.items()}
     peer = median["movement_primitives"]
-    rows = [[f"import + first fit: {name}", "2 x 20", "", median[name] * 1e3, peer * 1e3, median[name] / peer, ""]
-            for name in COLD_SNIPPETS if name != "movement_primitives"]
+    rows = [
+        [
+            f"import + first fit: {name}",
+            "2 x 20",
+            "",
+            median[name] * 1e3,
+            peer * 1e3,
+            median[name] / peer,
+            "",
+        ]
+        for name in COLD_SNIPPETS
+        if name != "movement_primitives"
+    ]
     return rows, [("import + first fit", 40, 1, median["torchpromp"] / peer)]
 
 
@@ -245,12 +290,21 @@ def bgmm_rows(configs, repeat: int):
         Xt = torch.tensor(X)
 
         def sk_fit():
-            return BayesianGaussianMixture(n_components=k, covariance_prior=0.01 * np.eye(d),
-                                           mean_precision_prior=1e-4, random_state=0).fit(X)
+            return BayesianGaussianMixture(
+                n_components=k,
+                covariance_prior=0.01 * np.eye(d),
+                mean_precision_prior=1e-4,
+                random_state=0,
+            ).fit(X)
 
         def ours_fit():
-            return BayesianGMM(n_components=k, covariance_prior=0.01, mean_precision_prior=1e-4,
-                               reg_covar=1e-6, random_state=0).fit(Xt)
+            return BayesianGMM(
+                n_components=k,
+                covariance_prior=0.01,
+                mean_precision_prior=1e-4,
+                reg_covar=1e-6,
+                random_state=0,
+            ).fit(Xt)
 
         # fits of a few ms are noisy on a shared machine: take the best of more runs, alternating
         # the two so that both see the same load
@@ -260,8 +314,17 @@ def bgmm_rows(configs, repeat: int):
             ours, theirs = min(ours, best_time(ours_fit, 1)), min(theirs, best_time(sk_fit, 1))
         ref = float(sk_fit().lower_bound_)
         diff = abs(float(ours_fit().lower_bound_) - ref) / abs(ref)
-        rows.append(["BGMM fit (relative lower-bound gap)", f"N={n}, d={d}, K={k}", "",
-                     ours * 1e3, theirs * 1e3, ours / theirs, diff])
+        rows.append(
+            [
+                "BGMM fit (relative lower-bound gap)",
+                f"N={n}, d={d}, K={k}",
+                "",
+                ours * 1e3,
+                theirs * 1e3,
+                ours / theirs,
+                diff,
+            ]
+        )
         ratios.append(("bgmm", d, n, ours / theirs))
     return rows, ratios
 
@@ -276,8 +339,19 @@ def main() -> None:
     sizes = [60] if args.quick else [60, 300]
     queries = [10, 1000] if args.quick else [10, 100, 1000, 10_000]
     via = [(2, 10)] if args.quick else [(1, 20), (2, 20), (7, 10), (7, 30)]
-    bgmm = [(300, 10, 3)] if args.quick else [(30, 10, 2), (300, 10, 3), (3000, 10, 20), (3000, 30, 5),
-                                               (300, 100, 20), (100, 300, 5), (30, 600, 5)]
+    bgmm = (
+        [(300, 10, 3)]
+        if args.quick
+        else [
+            (30, 10, 2),
+            (300, 10, 3),
+            (3000, 10, 20),
+            (3000, 30, 5),
+            (300, 100, 20),
+            (100, 300, 5),
+            (30, 600, 5),
+        ]
+    )
     with threadpool_limits(1):
         rows, ratios = conditioning_rows(sizes, queries, args.repeat)
         more, more_ratios = via_point_rows(via, args.repeat)
@@ -286,8 +360,15 @@ def main() -> None:
         rows, ratios = rows + more, ratios + more_ratios
     more, more_ratios = cold_start_rows(max(args.repeat, 5))
     rows, ratios = rows + more, ratios + more_ratios
-    header = ["task", "d (or size)", "queries / via points", "torchpromp (ms)", "peer (ms)",
-              "torchpromp / peer", "max |difference|"]
+    header = [
+        "task",
+        "d (or size)",
+        "queries / via points",
+        "torchpromp (ms)",
+        "peer (ms)",
+        "torchpromp / peer",
+        "max |difference|",
+    ]
     # targets: ≤ 1 everywhere (issue 29: the user-level via point ≤ 1 at 20–210 weights),
     # except import + first fit (≤ 2)
     worst, met = {}, {}
@@ -295,7 +376,9 @@ def main() -> None:
         limit = 2.0 if task == "import + first fit" else 1.0
         worst[task] = max(worst.get(task, 0.0), r)
         met[task] = met.get(task, True) and r <= limit
-    summary = ", ".join(f"{task} {r:.3g} ({'met' if met[task] else 'NOT met'})" for task, r in worst.items())
+    summary = ", ".join(
+        f"{task} {r:.3g} ({'met' if met[task] else 'NOT met'})" for task, r in worst.items()
+    )
     cold = {row[0]: row[5] for row in rows if row[0].startswith("import + first fit")}
     body = (
         "Peers: gmr (conditional mean / density), movement_primitives (via point, import + first fit), "
@@ -322,8 +405,9 @@ def main() -> None:
         f"({cold.get('import + first fit: import torch, sklearn.cluster (floor)', float('nan')):.2g}×). "
         f"Benchmark wall time {time.perf_counter() - start:.0f} s."
     )
-    write_result("peers", "Against the peers: gmr, movement_primitives, scikit-learn (benchmark 5)",
-                 body)
+    write_result(
+        "peers", "Against the peers: gmr, movement_primitives, scikit-learn (benchmark 5)", body
+    )
 
 
 if __name__ == "__main__":

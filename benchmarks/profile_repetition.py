@@ -64,21 +64,33 @@ def main() -> None:
     from torchpromp.experiments.settings import settings_for
 
     torch.set_num_threads(1)
-    runs = [("Fig 4 repetition (Alg 1, 20 iterations, cost every iteration)",
-             settings_for("fig4").to_dict(), "il_active", 2),
-            (f"Alg 3 (Fig 8 active choice), {args.alg3_iterations} iterations, cost every iteration",
-             settings_for("fig8", n_iterations=args.alg3_iterations).to_dict(), "choice", 2)]
+    runs = [
+        (
+            "Fig 4 repetition (Alg 1, 20 iterations, cost every iteration)",
+            settings_for("fig4").to_dict(),
+            "il_active",
+            2,
+        ),
+        (
+            f"Alg 3 (Fig 8 active choice), {args.alg3_iterations} iterations, cost every iteration",
+            settings_for("fig8", n_iterations=args.alg3_iterations).to_dict(),
+            "choice",
+            2,
+        ),
+    ]
     rows = []
     with threadpool_limits(1):
         for title, settings, strategy, n_init in runs:
             wall, parts = profile(settings, strategy, n_init)
             rows.append([title, f"{wall:.1f}", *(f"{100 * parts[p] / wall:.0f} %" for p in PARTS)])
     load = os.getloadavg()[0]
-    body = (markdown_table(["run", "wall (s)", *PARTS], rows)
-            + f"\n\nOne thread; 1-minute load average at the end {load:.1f}. Shares are cumulative times of "
-            "the named functions; Alg 3's arbitration contains its two acquisitions (`propose`), so "
-            "in the Alg 3 row those two columns overlap. Whatever is left is the data handling of "
-            "the loop and the start-up (database load, simulator start).")
+    body = (
+        markdown_table(["run", "wall (s)", *PARTS], rows)
+        + f"\n\nOne thread; 1-minute load average at the end {load:.1f}. Shares are cumulative times of "
+        "the named functions; Alg 3's arbitration contains its two acquisitions (`propose`), so "
+        "in the Alg 3 row those two columns overlap. Whatever is left is the data handling of "
+        "the loop and the start-up (database load, simulator start)."
+    )
     write_result("profile_repetition", "Where a repetition's time goes (benchmark 6)", body)
 
 

@@ -60,12 +60,18 @@ def assert_readable(fig, name: str = "figure") -> None:
         for axis, label in _axis_labels(ax).items():
             assert label.strip(), f"{where}: no {axis}-label"
             assert "(m)" not in label, f"{where}: {axis}-label {label!r} in metres; figures use cm"
-            assert _HAS_UNIT.search(label) or label in _DIMENSIONLESS, \
+            assert _HAS_UNIT.search(label) or label in _DIMENSIONLESS, (
                 f"{where}: {axis}-label {label!r} has no unit"
+            )
             if label == "iteration":
-                ticks = [t for t in (ax.get_xticks() if axis == "x" else ax.get_yticks())
-                         if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
-                assert np.allclose(ticks, np.round(ticks)), f"{where}: fractional iteration ticks {ticks}"
+                ticks = [
+                    t
+                    for t in (ax.get_xticks() if axis == "x" else ax.get_yticks())
+                    if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]
+                ]
+                assert np.allclose(ticks, np.round(ticks)), (
+                    f"{where}: fractional iteration ticks {ticks}"
+                )
         artists = _data_artists(ax)
         if not artists:
             continue
@@ -73,8 +79,9 @@ def assert_readable(fig, name: str = "figure") -> None:
         assert legends, f"{where}: {len(artists)} data artists but no legend"
         entries = {t.get_text() for leg in legends for t in leg.get_texts()}
         for artist, label in artists:
-            assert label and not label.startswith("_"), \
+            assert label and not label.startswith("_"), (
                 f"{where}: unlabelled {type(artist).__name__} (not explained in the legend)"
+            )
             assert label in entries, f"{where}: {label!r} missing from the legend {sorted(entries)}"
     # nothing clipped: each axes (with its drawn tick labels, labels, title, legend), figure
     # legends and the suptitle lie inside the figure
@@ -85,5 +92,9 @@ def assert_readable(fig, name: str = "figure") -> None:
     if fig._suptitle is not None and fig._suptitle.get_text():
         parts.append(("suptitle", fig._suptitle.get_window_extent(renderer)))
     for what, ext in parts:
-        assert ext.x0 >= box.x0 - 1 and ext.y0 >= box.y0 - 1 and ext.x1 <= box.x1 + 1 \
-            and ext.y1 <= box.y1 + 1, f"{name}: {what} clipped: {ext} outside the figure {box.bounds}"
+        assert (
+            ext.x0 >= box.x0 - 1
+            and ext.y0 >= box.y0 - 1
+            and ext.x1 <= box.x1 + 1
+            and ext.y1 <= box.y1 + 1
+        ), f"{name}: {what} clipped: {ext} outside the figure {box.bounds}"

@@ -32,7 +32,9 @@ class FakeModel:
         self.weights_ = torch.randn(N, d, generator=g, dtype=torch.float64)
         loc = self.weights_[:K] + 0.1 * torch.randn(K, d, generator=g, dtype=torch.float64)
         tril = 0.05 * torch.randn(K, d, d, generator=g, dtype=torch.float64).tril(-1)
-        tril = tril + torch.diag_embed(0.3 + 0.2 * torch.rand(K, d, generator=g, dtype=torch.float64))
+        tril = tril + torch.diag_embed(
+            0.3 + 0.2 * torch.rand(K, d, generator=g, dtype=torch.float64)
+        )
         weights = torch.softmax(torch.randn(K, generator=g, dtype=torch.float64), -1)
         df = 3.0 + 5 * torch.rand(K, generator=g, dtype=torch.float64)
         self.predictive_ = StudentTMixture(weights, df, loc, tril)
@@ -73,7 +75,9 @@ class FakeModel:
         return joint.condition(list(range(n, n + q)), values).mode
 
     def goal_policy(self, goals, goal, output=_TASK):
-        return torch.stack([self.basis.trajectory(self.map_weights(g, goal, output)) for g in goals])
+        return torch.stack(
+            [self.basis.trajectory(self.map_weights(g, goal, output)) for g in goals]
+        )
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +88,9 @@ def model():
 BLOCKS = {"robot": 7, "object": 3}
 BOX = torch.tensor([[0.35, -0.3], [1.5, 0.3]], dtype=torch.float64)
 #: The layout the fake model has (its n_steps), and the real model's (30 steps).
-TASK = tp.Task(blocks=BLOCKS, robot="robot", goal=("object", (0, 1)), goal_bounds=BOX, n_steps=N_STEPS)
+TASK = tp.Task(
+    blocks=BLOCKS, robot="robot", goal=("object", (0, 1)), goal_bounds=BOX, n_steps=N_STEPS
+)
 REAL_TASK = TASK.replace(n_steps=30)
 
 GOALS = torch.tensor([[0.5, 0.0], [1.2, -0.2], [0.9, 0.25]], dtype=torch.float64)
@@ -92,12 +98,16 @@ GOALS = torch.tensor([[0.5, 0.0], [1.2, -0.2], [0.9, 0.25]], dtype=torch.float64
 
 # ------------------------------------------------------------------------------- search spaces
 
+
 def test_pca_plane_matches_sklearn():
     from sklearn.decomposition import PCA
+
     x = np.random.default_rng(0).normal(size=(12, 6)) * np.array([3, 2, 1, 0.5, 0.2, 0.1])
     plane = active.pca_plane(torch.as_tensor(x))
     pca = PCA(2).fit(x)
-    np.testing.assert_allclose(np.abs(pca.components_ @ plane.directions.numpy()), np.eye(2), atol=1e-10)
+    np.testing.assert_allclose(
+        np.abs(pca.components_ @ plane.directions.numpy()), np.eye(2), atol=1e-10
+    )
     np.testing.assert_allclose(plane.std.numpy(), np.sqrt(pca.explained_variance_), rtol=1e-10)
     np.testing.assert_allclose(plane.mean.numpy(), x.mean(0), atol=1e-12)
     z = plane.project(torch.as_tensor(x))
@@ -124,12 +134,17 @@ def test_pca_plane_bad_input():
 
 # ------------------------------------------------------------------------------- objectives
 
+
 def test_imitation_objective_matches_naive_path(model):
     obj = active.ImitationObjective(model, TASK)
     joint = model.goal_joint(tp.Goal("object", (0, 1)), "robot")
     d = joint.event_shape[-1]
-    naive = torch.stack([ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())
-                         for g in GOALS])
+    naive = torch.stack(
+        [
+            ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())
+            for g in GOALS
+        ]
+    )
     assert torch.allclose(obj(GOALS), naive, rtol=1e-9, atol=1e-9)
     assert torch.equal(obj.bounds, TASK.goal_bounds)
 
@@ -145,8 +160,12 @@ def test_intrinsic_objective_entropy_matches_naive_path(model):
     z = torch.tensor([[0.0, 0.0], [1.0, -0.5], [-2.0, 1.0]], dtype=torch.float64) * obj.plane.std
     w = obj.plane.mean + z @ obj.plane.directions.T
     robot = model.block_index("robot")
-    naive = torch.stack([ent.lower_bound(model.predictive_.condition(robot, wi, part="epistemic").moment_match())
-                         for wi in w])
+    naive = torch.stack(
+        [
+            ent.lower_bound(model.predictive_.condition(robot, wi, part="epistemic").moment_match())
+            for wi in w
+        ]
+    )
     assert torch.allclose(obj(z), naive, rtol=1e-9, atol=1e-9)
 
 
@@ -158,7 +177,9 @@ def test_intrinsic_density_term_against_scipy(model):
     ref = np.zeros(len(z))
     for w, df, loc, tril in zip(mix.weights, mix.df, mix.loc, mix.scale_tril):
         shape = (u.T @ tril @ tril.T @ u).numpy()
-        ref += float(w) * scipy.stats.multivariate_t(((loc - mean) @ u).numpy(), shape, df=float(df)).pdf(z.numpy())
+        ref += float(w) * scipy.stats.multivariate_t(
+            ((loc - mean) @ u).numpy(), shape, df=float(df)
+        ).pdf(z.numpy())
     np.testing.assert_allclose(obj.density_term(z).numpy(), np.log(ref), rtol=1e-9)
     raw = active.IntrinsicObjective(model, task=TASK, density="raw")
     np.testing.assert_allclose(raw.density_term(z).numpy(), ref, rtol=1e-9)
@@ -174,12 +195,16 @@ def test_intrinsic_density_rescaled_to_entropy_range(model):
 
 def test_intrinsic_objective_gradient_matches_finite_differences(model):
     obj = active.IntrinsicObjective(model, task=TASK)
-    z = (torch.tensor([[0.3, -0.4], [-1.0, 1.2]], dtype=torch.float64) * obj.plane.std).requires_grad_(True)
+    z = (
+        torch.tensor([[0.3, -0.4], [-1.0, 1.2]], dtype=torch.float64) * obj.plane.std
+    ).requires_grad_(True)
     assert torch.autograd.gradcheck(lambda x: obj(x), (z,), eps=1e-6, atol=1e-5)
 
 
-@pytest.mark.parametrize("kwargs, match", [({"beta": -0.1}, "beta"), ({"density": "linear"}, "density"),
-                                           ({"alpha": 1.5}, "alpha")])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [({"beta": -0.1}, "beta"), ({"density": "linear"}, "density"), ({"alpha": 1.5}, "alpha")],
+)
 def test_intrinsic_objective_bad_input(model, kwargs, match):
     with pytest.raises(ValueError, match=match):
         active.IntrinsicObjective(model, task=TASK, **kwargs)
@@ -194,6 +219,7 @@ def test_objectives_reject_wrong_query_shape(model):
 
 def test_objectives_work_with_every_optimizer(model):
     from torchpromp import optim
+
     obj = active.ImitationObjective(model, TASK)
     grid = active.box_grid(obj.bounds, 41)
     best = float(obj(grid).max())
@@ -204,6 +230,7 @@ def test_objectives_work_with_every_optimizer(model):
 
 
 # ------------------------------------------------------------------------------- modalities, baselines
+
 
 class RecordingOracle:
     def __init__(self):
@@ -232,7 +259,9 @@ def test_imitation_modality_active_proposes_objective_maximum(model):
     assert proposal.value == pytest.approx(float(obj(proposal.query[None])), rel=1e-9)
     assert proposal.w_new.shape == (D * M,)
     # the predicted demonstration brings the object to the goal (via-point conditioning is exact)
-    assert torch.allclose(model.basis.trajectory(proposal.w_new)[-1, 7:9], proposal.query, atol=1e-8)
+    assert torch.allclose(
+        model.basis.trajectory(proposal.w_new)[-1, 7:9], proposal.query, atol=1e-8
+    )
     traj = modality.execute(proposal)
     assert traj.shape == (N_STEPS, D) and torch.equal(oracle.goals[0], proposal.query)
 
@@ -252,7 +281,9 @@ def test_min_likelihood_goal_minimises_goal_marginal(model):
     grid = TASK.grid(41)
     assert float(marginal.log_prob(goal)) <= float(marginal.log_prob(grid).min()) + 1e-6
     modality = active.ImitationModality(RecordingOracle(), selection="min_likelihood", task=TASK)
-    assert torch.allclose(modality.propose(model, torch.Generator().manual_seed(0)).query, goal, atol=1e-6)
+    assert torch.allclose(
+        modality.propose(model, torch.Generator().manual_seed(0)).query, goal, atol=1e-6
+    )
 
 
 def test_random_robot_weights_follow_marginal(model):
@@ -265,16 +296,22 @@ def test_random_robot_weights_follow_marginal(model):
 
 def test_intrinsic_modality_clips_and_records_measured_can(model):
     limits = torch.tensor([[-0.1] * 7, [0.1] * 7], dtype=torch.float64)
-    modality = active.IntrinsicModality(EchoEnv(), joint_limits=limits, limit_policy="clip", task=TASK)
+    modality = active.IntrinsicModality(
+        EchoEnv(), joint_limits=limits, limit_policy="clip", task=TASK
+    )
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
     obj = active.IntrinsicObjective(model, task=TASK)
     assert (proposal.query.abs() <= obj.bounds[1] + 1e-12).all()
-    assert torch.allclose(proposal.w_new[model.block_index("robot")], obj.robot_weights(proposal.query), atol=1e-10)
+    assert torch.allclose(
+        proposal.w_new[model.block_index("robot")], obj.robot_weights(proposal.query), atol=1e-10
+    )
     traj = modality.execute(proposal)
     assert traj.shape == (N_STEPS, D)
     assert (traj[:, :7].abs() <= 0.1 + 1e-12).all()
     assert torch.equal(traj[-1, 7:], torch.tensor([1.0, 2.0, 0.0], dtype=torch.float64))
-    random = active.IntrinsicModality(EchoEnv(), selection="random", task=TASK).propose(model, torch.Generator().manual_seed(0))
+    random = active.IntrinsicModality(EchoEnv(), selection="random", task=TASK).propose(
+        model, torch.Generator().manual_seed(0)
+    )
     assert random.query.numel() == 0 and math.isnan(random.value)
 
 
@@ -287,40 +324,56 @@ def test_goal_feedback_modality_executes_map_policy(model):
     assert not modality.is_demonstration
 
 
-@pytest.mark.parametrize("make, match", [
-    (lambda: active.ImitationModality(RecordingOracle(), selection="greedy", task=TASK), "selection"),
-    (lambda: active.IntrinsicModality(EchoEnv(), beta=-1.0, task=TASK), "beta"),
-    (lambda: active.IntrinsicModality(EchoEnv(), density="sqrt", task=TASK), "density"),
-    (lambda: active.IntrinsicModality(EchoEnv(), beta=float("inf"), task=TASK), "beta"),
-    (lambda: active.IntrinsicModality(EchoEnv(), optimizer="adam", task=TASK), "optimizer"),
-    (lambda: active.ImitationModality(RecordingOracle(), optimizer="adam", task=TASK), "optimizer"),
-    (lambda: active.ImitationModality(RecordingOracle(), alpha=1.0, task=TASK), "alpha"),
-    (lambda: active.GoalFeedbackModality(EchoEnv(), alpha=0.0, task=TASK), "alpha"),
-    (lambda: active.ImitationModality(RecordingOracle(), price=-1.0, task=TASK), "price"),
-])
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (
+            lambda: active.ImitationModality(RecordingOracle(), selection="greedy", task=TASK),
+            "selection",
+        ),
+        (lambda: active.IntrinsicModality(EchoEnv(), beta=-1.0, task=TASK), "beta"),
+        (lambda: active.IntrinsicModality(EchoEnv(), density="sqrt", task=TASK), "density"),
+        (lambda: active.IntrinsicModality(EchoEnv(), beta=float("inf"), task=TASK), "beta"),
+        (lambda: active.IntrinsicModality(EchoEnv(), optimizer="adam", task=TASK), "optimizer"),
+        (
+            lambda: active.ImitationModality(RecordingOracle(), optimizer="adam", task=TASK),
+            "optimizer",
+        ),
+        (lambda: active.ImitationModality(RecordingOracle(), alpha=1.0, task=TASK), "alpha"),
+        (lambda: active.GoalFeedbackModality(EchoEnv(), alpha=0.0, task=TASK), "alpha"),
+        (lambda: active.ImitationModality(RecordingOracle(), price=-1.0, task=TASK), "price"),
+    ],
+)
 def test_modalities_bad_input(make, match):
     with pytest.raises(ValueError, match=match):
         make()
 
 
 def test_the_active_layer_requires_a_task(model):
-    for call in (lambda: active.GoalFeedbackModality(EchoEnv(), task=None),
-                 lambda: active.ImitationModality(RecordingOracle(), task=None),
-                 lambda: active.random_goal(None), lambda: active.goal_marginal(model, None),
-                 lambda: active.expected_entropy(model, None, None)):
+    for call in (
+        lambda: active.GoalFeedbackModality(EchoEnv(), task=None),
+        lambda: active.ImitationModality(RecordingOracle(), task=None),
+        lambda: active.random_goal(None),
+        lambda: active.goal_marginal(model, None),
+        lambda: active.expected_entropy(model, None, None),
+    ):
         with pytest.raises(TypeError, match="task must be a torchpromp.Task"):
             call()
 
 
 # ------------------------------------------------------------------------------- with the real model
 
+
 def _real_model(n: int = 7, seed: int = 0):
     promp = pytest.importorskip("torchpromp.promp")
     from torchpromp.experiments.demo import SyntheticOracle
+
     oracle = SyntheticOracle(n_steps=30, seed=seed)
     gen = torch.Generator().manual_seed(seed)
     bounds = REAL_TASK.goal_bounds
-    goals = bounds[0] + torch.rand(n, 2, generator=gen, dtype=torch.float64) * (bounds[1] - bounds[0])
+    goals = bounds[0] + torch.rand(n, 2, generator=gen, dtype=torch.float64) * (
+        bounds[1] - bounds[0]
+    )
     trajs = torch.stack([oracle.demonstrate(g) for g in goals])
     basis = RBFBasis(n_basis=4, n_steps=30)
     return promp.BayesianProMP(basis, blocks=BLOCKS, random_state=seed).fit(trajs), oracle, trajs
@@ -338,8 +391,13 @@ def test_expected_entropy_is_grid_mean_of_naive_bound(real):
     model, _, _ = real
     joint = model.goal_joint(tp.Goal("object", (0, 1)), "robot")
     d = joint.event_shape[-1]
-    naive = [float(ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match())) for g in GRID]
-    assert active.expected_entropy(model, GRID, REAL_TASK) == pytest.approx(float(np.mean(naive)), rel=1e-9)
+    naive = [
+        float(ent.lower_bound(joint.condition([d - 2, d - 1], g, part="epistemic").moment_match()))
+        for g in GRID
+    ]
+    assert active.expected_entropy(model, GRID, REAL_TASK) == pytest.approx(
+        float(np.mean(naive)), rel=1e-9
+    )
 
 
 def test_alg1_bound_is_built_once_per_fit_and_rebuilt_after_a_refit():
@@ -347,30 +405,38 @@ def test_alg1_bound_is_built_once_per_fit_and_rebuilt_after_a_refit():
     first = active.ImitationObjective(model, REAL_TASK)
     box = torch.tensor([[0.4, -0.2], [1.0, 0.2]], dtype=torch.float64)
     again = active.ImitationObjective(model, REAL_TASK.replace(goal_bounds=box))
-    assert again._bound is first._bound                      # shared: Alg 3's proposal and EE(W)
+    assert again._bound is first._bound  # shared: Alg 3's proposal and EE(W)
     assert again.bounds.tolist() == [[0.4, -0.2], [1.0, 0.2]]  # the box is the caller's, not cached
     assert active.ImitationObjective(model, REAL_TASK, alpha=0.3)._bound is not first._bound
     before = first(GRID)
-    model.fit(trajs[:5])                                       # a refit replaces predictive_
+    model.fit(trajs[:5])  # a refit replaces predictive_
     refit = active.ImitationObjective(model, REAL_TASK)
     assert refit._bound is not first._bound
-    fresh = active.ImitationObjective(type(model)(model.basis, blocks=BLOCKS, random_state=3).fit(trajs[:5]), REAL_TASK)
+    fresh = active.ImitationObjective(
+        type(model)(model.basis, blocks=BLOCKS, random_state=3).fit(trajs[:5]), REAL_TASK
+    )
     torch.testing.assert_close(refit(GRID), fresh(GRID), rtol=0, atol=0)
     assert not torch.equal(refit(GRID), before)
 
 
 def test_eer_equals_independent_refit_and_leaves_model_untouched(real):
     from torchpromp.promp import BayesianProMP
+
     model, _, _ = real
     before = model.predictive_.loc.clone()
     w_new = model.weights_[0] + 0.3
     eer = float(active.expected_entropy_reduction(model, w_new, GRID, REAL_TASK))
     fresh = BayesianProMP(model.basis, blocks=BLOCKS, random_state=model.random_state).fit_weights(
-        torch.cat([model.weights_, w_new[None]]))
-    expected = active.expected_entropy(model, GRID, REAL_TASK) - active.expected_entropy(fresh, GRID, REAL_TASK)
+        torch.cat([model.weights_, w_new[None]])
+    )
+    expected = active.expected_entropy(model, GRID, REAL_TASK) - active.expected_entropy(
+        fresh, GRID, REAL_TASK
+    )
     assert eer == pytest.approx(expected, rel=1e-9, abs=1e-9)
     assert torch.equal(model.predictive_.loc, before) and model.weights_.shape[0] == 7
-    batch = active.expected_entropy_reduction(model, torch.stack([w_new, model.weights_[1]]), GRID, REAL_TASK)
+    batch = active.expected_entropy_reduction(
+        model, torch.stack([w_new, model.weights_[1]]), GRID, REAL_TASK
+    )
     assert batch.shape == (2,) and float(batch[0]) == pytest.approx(eer, rel=1e-12)
 
 
@@ -385,14 +451,19 @@ def test_eer_of_alg1_demo_exceeds_eer_of_a_repeated_demo(real):
 
 def test_il_proposal_predicts_a_demo_reaching_the_goal(real):
     model, oracle, _ = real
-    proposal = active.ImitationModality(oracle, task=REAL_TASK).propose(model, torch.Generator().manual_seed(0))
+    proposal = active.ImitationModality(oracle, task=REAL_TASK).propose(
+        model, torch.Generator().manual_seed(0)
+    )
     final = model.basis.trajectory(proposal.w_new)[-1, 7:9]
     assert torch.allclose(final, proposal.query, atol=1e-5)
 
 
 def test_choose_modality_consistent_and_price_flips_choice(real):
     model, oracle, _ = real
-    mods = [active.ImitationModality(oracle, task=REAL_TASK), active.IntrinsicModality(EchoEnv(), task=REAL_TASK)]
+    mods = [
+        active.ImitationModality(oracle, task=REAL_TASK),
+        active.IntrinsicModality(EchoEnv(), task=REAL_TASK),
+    ]
     choice = active.choose_modality(mods, model, torch.Generator().manual_seed(0), GRID)
     again = active.choose_modality(mods, model, torch.Generator().manual_seed(0), GRID)
     assert choice.eers == again.eers and choice.index == again.index
@@ -403,16 +474,30 @@ def test_choose_modality_consistent_and_price_flips_choice(real):
     mods[choice.index].price = choice.margin + 1.0
     flipped = active.choose_modality(mods, model, torch.Generator().manual_seed(0), GRID)
     assert flipped.index == 1 - choice.index
-    assert flipped.scores[flipped.index] - flipped.scores[choice.index] == pytest.approx(1.0, rel=1e-9)
+    assert flipped.scores[flipped.index] - flipped.scores[choice.index] == pytest.approx(
+        1.0, rel=1e-9
+    )
 
 
 def test_run_session_counts_demos_and_trials(real):
     from torchpromp.promp import BayesianProMP
+
     model, oracle, trajs = real
     make = lambda d: BayesianProMP(model.basis, blocks=BLOCKS, random_state=0).fit(d)  # noqa: E731
-    mods = {"imitation": active.ImitationModality(oracle, task=REAL_TASK), "intrinsic": active.IntrinsicModality(EchoEnv(), task=REAL_TASK)}
-    records = active.run_session(make, trajs[:3], mods, "random", 6, seed=3, p_intrinsic=0.5,
-                                 evaluate=lambda m: {"n": int(m.weights_.shape[0])})
+    mods = {
+        "imitation": active.ImitationModality(oracle, task=REAL_TASK),
+        "intrinsic": active.IntrinsicModality(EchoEnv(), task=REAL_TASK),
+    }
+    records = active.run_session(
+        make,
+        trajs[:3],
+        mods,
+        "random",
+        6,
+        seed=3,
+        p_intrinsic=0.5,
+        evaluate=lambda m: {"n": int(m.weights_.shape[0])},
+    )
     assert [r["iteration"] for r in records] == list(range(7))
     assert [r["n"] for r in records] == list(range(3, 10))
     for r in records[1:]:
@@ -422,15 +507,26 @@ def test_run_session_counts_demos_and_trials(real):
     assert {"eer_imitation", "eer_intrinsic", "margin"} <= set(active_records[1])
 
 
-@pytest.mark.parametrize("kwargs, match", [({"strategy": "greedy"}, "strategy"),
-                                           ({"n_init": 1}, "initial demonstrations"),
-                                           ({"p_intrinsic": 1.5}, "p_intrinsic")])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"strategy": "greedy"}, "strategy"),
+        ({"n_init": 1}, "initial demonstrations"),
+        ({"p_intrinsic": 1.5}, "p_intrinsic"),
+    ],
+)
 def test_run_session_bad_input(real, kwargs, match):
     model, oracle, trajs = real
     args = dict(strategy="imitation", n_init=3, p_intrinsic=0.36) | kwargs
     with pytest.raises(ValueError, match=match):
-        active.run_session(lambda d: None, trajs[:args["n_init"]], {"imitation": active.ImitationModality(oracle, task=REAL_TASK)},
-                           args["strategy"], 2, p_intrinsic=args["p_intrinsic"])
+        active.run_session(
+            lambda d: None,
+            trajs[: args["n_init"]],
+            {"imitation": active.ImitationModality(oracle, task=REAL_TASK)},
+            args["strategy"],
+            2,
+            p_intrinsic=args["p_intrinsic"],
+        )
 
 
 def test_run_session_rejects_nan_trajectories(real):
@@ -438,7 +534,13 @@ def test_run_session_rejects_nan_trajectories(real):
     bad = trajs[:3].clone()
     bad[1, 5, 2] = float("nan")
     with pytest.raises(ValueError, match="trajectories"):
-        active.run_session(lambda d: None, bad, {"imitation": active.ImitationModality(oracle, task=REAL_TASK)}, "imitation", 2)
+        active.run_session(
+            lambda d: None,
+            bad,
+            {"imitation": active.ImitationModality(oracle, task=REAL_TASK)},
+            "imitation",
+            2,
+        )
 
 
 @pytest.mark.parametrize("n", [3, 7])
@@ -447,7 +549,9 @@ def test_batched_refits_equal_one_by_one(n):
     w_new = torch.stack([model.weights_[0] + 0.3, model.weights_[2] - 0.2, model.weights_.mean(0)])
     batched = active.expected_entropy_reduction(model, w_new, GRID, REAL_TASK)
     ee = active.expected_entropy(model, GRID, REAL_TASK)
-    loop = [ee - active.expected_entropy(active.refit_with(model, w), GRID, REAL_TASK) for w in w_new]
+    loop = [
+        ee - active.expected_entropy(active.refit_with(model, w), GRID, REAL_TASK) for w in w_new
+    ]
     assert torch.allclose(batched, torch.tensor(loop, dtype=torch.float64), rtol=1e-8, atol=1e-8)
 
 
@@ -465,7 +569,9 @@ def test_rate_limit_respects_step_and_keeps_slow_trajectories():
 
 
 def test_intrinsic_modality_rate_limits_execution(model):
-    modality = active.IntrinsicModality(EchoEnv(), velocity_limits=[0.24] * 7, dt=1 / 240, limit_policy="clip", task=REAL_TASK)
+    modality = active.IntrinsicModality(
+        EchoEnv(), velocity_limits=[0.24] * 7, dt=1 / 240, limit_policy="clip", task=REAL_TASK
+    )
     proposal = modality.propose(model, torch.Generator().manual_seed(0))
     traj = modality.execute(proposal)
     assert (traj[:, :7].diff(dim=0).abs() <= 1e-3 + 1e-12).all()
@@ -473,8 +579,14 @@ def test_intrinsic_modality_rate_limits_execution(model):
         active.IntrinsicModality(EchoEnv(), velocity_limits=[0.0] * 7, task=REAL_TASK)
 
 
-@pytest.mark.parametrize("grid", [torch.zeros(4, 3, dtype=torch.float64), torch.zeros(4, dtype=torch.float64),
-                                  torch.tensor([[0.5, float("nan")]], dtype=torch.float64)])
+@pytest.mark.parametrize(
+    "grid",
+    [
+        torch.zeros(4, 3, dtype=torch.float64),
+        torch.zeros(4, dtype=torch.float64),
+        torch.tensor([[0.5, float("nan")]], dtype=torch.float64),
+    ],
+)
 def test_goal_grid_argument_is_validated(model, grid):
     with pytest.raises(ValueError, match="goal_grid"):
         active.expected_entropy(model, grid, TASK)

@@ -81,8 +81,13 @@ def _imports(module: str, path: Path, modules: dict[str, Path]):
                 else:
                     yield node.lineno, source, alias.name
     for node in ast.walk(tree):
-        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
-                and node.value.id in aliases and _is_private(node.attr) and id(node) not in skipped):
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in aliases
+            and _is_private(node.attr)
+            and id(node) not in skipped
+        ):
             yield node.lineno, aliases[node.value.id], node.attr
 
 
@@ -149,21 +154,31 @@ def import_cycles(modules: dict[str, Path]) -> list[list[str]]:
 
 def test_no_private_name_crosses_modules():
     modules = _modules()
-    found = sorted({c for c in private_crossings(modules) if (c[0], c[2], c[3]) not in ALLOWED_PRIVATE})
-    assert not found, "private imports across modules (make the name public where it belongs):\n" + "\n".join(
-        f"  {m}:{line} imports {target}{'.' + name if name else ''}" for m, line, target, name in found)
+    found = sorted(
+        {c for c in private_crossings(modules) if (c[0], c[2], c[3]) not in ALLOWED_PRIVATE}
+    )
+    assert not found, (
+        "private imports across modules (make the name public where it belongs):\n"
+        + "\n".join(
+            f"  {m}:{line} imports {target}{'.' + name if name else ''}"
+            for m, line, target, name in found
+        )
+    )
 
 
 def test_allow_list_is_still_needed():
     """An entry whose crossing is gone must leave the list (it would hide a new one)."""
     present = {(c[0], c[2], c[3]) for c in private_crossings(_modules())}
-    assert ALLOWED_PRIVATE <= present, f"remove from ALLOWED_PRIVATE: {sorted(ALLOWED_PRIVATE - present)}"
+    assert ALLOWED_PRIVATE <= present, (
+        f"remove from ALLOWED_PRIVATE: {sorted(ALLOWED_PRIVATE - present)}"
+    )
 
 
 def test_no_import_cycles():
     cycles = import_cycles(_modules())
     assert not cycles, "import cycles (lazy imports included):\n" + "\n".join(
-        "  " + " <-> ".join(c) for c in cycles)
+        "  " + " <-> ".join(c) for c in cycles
+    )
 
 
 @pytest.fixture()
@@ -192,15 +207,23 @@ def test_the_checks_see_lazy_cycles_and_private_names(toy):
     toy("_tool.py", "def _shared(): pass\n")
     toy("sub/__init__.py")
     toy("sub/_impl.py", "X = 1\n")
-    toy("sub/a.py", "from ._impl import X\nfrom .._tool import _shared\n"
-                    "def f():\n    from .b import g\n")
-    toy("sub/b.py", "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ..c import _hidden\n"
-                    "def g():\n    from . import a\n    return a._secret\n")
+    toy(
+        "sub/a.py",
+        "from ._impl import X\nfrom .._tool import _shared\ndef f():\n    from .b import g\n",
+    )
+    toy(
+        "sub/b.py",
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ..c import _hidden\n"
+        "def g():\n    from . import a\n    return a._secret\n",
+    )
     modules = toy("c.py", "from .sub.a import _private\nfrom .sub import _impl\n_hidden = 1\n")
 
     found = {(m, t, n) for m, _, t, n in private_crossings(modules)}
-    assert found == {("pkg.c", "pkg.sub.a", "_private"), ("pkg.c", "pkg.sub._impl", None),
-                     ("pkg.sub.b", "pkg.sub.a", "_secret")}
+    assert found == {
+        ("pkg.c", "pkg.sub.a", "_private"),
+        ("pkg.c", "pkg.sub._impl", None),
+        ("pkg.sub.b", "pkg.sub.a", "_secret"),
+    }
     assert import_cycles(modules) == [["pkg.sub.a", "pkg.sub.b"]]
 
 
@@ -213,7 +236,10 @@ ROBOT_PACKAGES = ("sim", "experiments")
 #: ``RBFBasis``'s default ``n_steps`` (the paper's T; changing it changes the basis of every model
 #: built with ``RBFBasis()``, the real-data examples' numbers included). The lead removes an entry
 #: when its fix is merged.
-ALLOWED_ROBOT_LITERALS: set[tuple[str, object]] = {("torchpromp.teach", "robot"), ("torchpromp.basis", 639)}
+ALLOWED_ROBOT_LITERALS: set[tuple[str, object]] = {
+    ("torchpromp.teach", "robot"),
+    ("torchpromp.basis", 639),
+}
 
 
 def _docstring_nodes(tree: ast.AST) -> set[int]:
@@ -227,8 +253,12 @@ def _docstring_nodes(tree: ast.AST) -> set[int]:
         # attribute docstrings (a bare string after an assignment, as Sphinx reads them)
         if hasattr(node, "body") and isinstance(node.body, list):
             for prev, stmt in zip(node.body, node.body[1:]):
-                if (isinstance(prev, (ast.Assign, ast.AnnAssign)) and isinstance(stmt, ast.Expr)
-                        and isinstance(stmt.value, ast.Constant) and isinstance(stmt.value.value, str)):
+                if (
+                    isinstance(prev, (ast.Assign, ast.AnnAssign))
+                    and isinstance(stmt, ast.Expr)
+                    and isinstance(stmt.value, ast.Constant)
+                    and isinstance(stmt.value.value, str)
+                ):
                     found.add(id(stmt.value))
     return found
 
@@ -243,22 +273,33 @@ def robot_literals(modules: dict[str, Path], root: str = "torchpromp"):
         tree = ast.parse(path.read_text(encoding="utf-8"))
         docs = _docstring_nodes(tree)
         for node in ast.walk(tree):
-            if (isinstance(node, ast.Constant) and id(node) not in docs
-                    and type(node.value) in (str, int) and node.value in ROBOT_LITERALS):
+            if (
+                isinstance(node, ast.Constant)
+                and id(node) not in docs
+                and type(node.value) in (str, int)
+                and node.value in ROBOT_LITERALS
+            ):
                 yield module, node.lineno, node.value
 
 
 def test_no_robot_below_sim_and_experiments():
     found = [f for f in robot_literals(_modules()) if (f[0], f[2]) not in ALLOWED_ROBOT_LITERALS]
-    assert not found, "robot literals outside torchpromp/sim and torchpromp/experiments:\n" + "\n".join(
-        f"  {m}:{line}: {value!r}" for m, line, value in found)
+    assert not found, (
+        "robot literals outside torchpromp/sim and torchpromp/experiments:\n"
+        + "\n".join(f"  {m}:{line}: {value!r}" for m, line, value in found)
+    )
 
 
 def test_the_robot_check_sees_code_not_docstrings(toy):
     toy("__init__.py", '"""A "robot" in a docstring is fine."""\n')
     toy("sim/__init__.py", 'BLOCKS = {"robot": 7, "object": 3}\nN = 639\n')
-    toy("experiments/run.py", 'N = 639\n')
-    modules = toy("model.py", '"""Docs: robot."""\ndef f(block="object"):\n    """robot"""\n'
-                              '    return 639\nX = 1\n"""the attribute\'s docstring: robot"""\n')
+    toy("experiments/run.py", "N = 639\n")
+    modules = toy(
+        "model.py",
+        '"""Docs: robot."""\ndef f(block="object"):\n    """robot"""\n'
+        '    return 639\nX = 1\n"""the attribute\'s docstring: robot"""\n',
+    )
     assert sorted((m, repr(v)) for m, _, v in robot_literals(modules, "pkg")) == [
-        ("pkg.model", "'object'"), ("pkg.model", "639")]
+        ("pkg.model", "'object'"),
+        ("pkg.model", "639"),
+    ]

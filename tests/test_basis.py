@@ -46,7 +46,7 @@ def test_fit_matches_numpy_lstsq_and_is_dimension_major():
     for n in range(4):
         for d in range(3):
             ref = np.linalg.lstsq(Phi, traj[n, :, d].numpy(), rcond=None)[0]
-            np.testing.assert_allclose(w[n, d * 8:(d + 1) * 8].numpy(), ref, atol=1e-8)
+            np.testing.assert_allclose(w[n, d * 8 : (d + 1) * 8].numpy(), ref, atol=1e-8)
     # the Kronecker form I_D ⊗ Phi1d maps the weights to the stacked dimensions
     big = torch.kron(torch.eye(3, dtype=torch.float64), basis.matrix)
     torch.testing.assert_close((big @ w[0]).reshape(3, 50).T, basis.trajectory(w[0]))
@@ -71,11 +71,18 @@ def test_via_point_map_matches_trajectory():
     torch.testing.assert_close(w @ A.T, expected)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(n_basis=0), "n_basis"), (dict(n_steps=1), "n_steps"), (dict(ridge=-1.0), "ridge"),
-    (dict(centers="middle"), "centers"), (dict(width=0.0), "width"), (dict(width=float("inf")), "width"),
-    (dict(width=float("nan")), "width"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(n_basis=0), "n_basis"),
+        (dict(n_steps=1), "n_steps"),
+        (dict(ridge=-1.0), "ridge"),
+        (dict(centers="middle"), "centers"),
+        (dict(width=0.0), "width"),
+        (dict(width=float("inf")), "width"),
+        (dict(width=float("nan")), "width"),
+    ],
+)
 def test_bad_constructor_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         tp.RBFBasis(**kwargs)

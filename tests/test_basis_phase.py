@@ -159,7 +159,9 @@ def test_missing_blocks_make_one_state_block_and_a_named_goal_gets_a_clear_messa
     demos = torch.stack([torch.stack([a * t, t, -a * t], -1) for a in (0.5, 1.0, 1.5, 2.0)])
     model = tp.BayesianProMP(basis, n_components=1).fit(demos)
     assert model.blocks == {"state": 3}
-    with pytest.raises(ValueError, match=r"goal block 'ball' does not exist; valid block names are \['state'\]"):
+    with pytest.raises(
+        ValueError, match=r"goal block 'ball' does not exist; valid block names are \['state'\]"
+    ):
         model.goal_policy(torch.zeros(1, 1), tp.Goal("ball", (0,)), output="state")
 
 

@@ -48,7 +48,9 @@ class FixedInitBGMM(BayesianGaussianMixture):
 
 def assert_matches_sklearn(ours, sk, Y, rtol):
     ref = bishop_predictive_logpdf(sk, Y)
-    np.testing.assert_allclose(ours.predictive().log_prob(torch.as_tensor(Y)).numpy(), ref, rtol=rtol)
+    np.testing.assert_allclose(
+        ours.predictive().log_prob(torch.as_tensor(Y)).numpy(), ref, rtol=rtol
+    )
 
 
 # ----------------------------------------------------------------------------- parity with sklearn
@@ -56,15 +58,23 @@ def assert_matches_sklearn(ours, sk, Y, rtol):
 @pytest.mark.parametrize("init_params", ["kmeans", "random", "k-means++", "random_from_data"])
 def test_same_init_matches_sklearn(prior_type, init_params):
     X, Y = clusters()
-    kw = dict(n_components=4, weight_concentration_prior_type=prior_type, init_params=init_params,
-              random_state=3, tol=1e-6, max_iter=300)
+    kw = dict(
+        n_components=4,
+        weight_concentration_prior_type=prior_type,
+        init_params=init_params,
+        random_state=3,
+        tol=1e-6,
+        max_iter=300,
+    )
     sk = BayesianGaussianMixture(**kw).fit(X)
     ours = BayesianGMM(**kw, **SKLEARN_DEFAULTS).fit(X)
     assert ours.n_iter_ == sk.n_iter_ and ours.converged_ == sk.converged_
     np.testing.assert_allclose(ours.lower_bound_, sk.lower_bound_, rtol=1e-10)
     np.testing.assert_allclose(ours.lower_bounds_, sk.lower_bounds_, rtol=1e-10)
     np.testing.assert_allclose(ours.weights_.numpy(), sk.weights_, atol=1e-10)
-    np.testing.assert_allclose(ours.precisions_cholesky_.numpy(), sk.precisions_cholesky_, atol=1e-9)
+    np.testing.assert_allclose(
+        ours.precisions_cholesky_.numpy(), sk.precisions_cholesky_, atol=1e-9
+    )
     np.testing.assert_allclose(ours.precisions_.numpy(), sk.precisions_, rtol=1e-8, atol=1e-9)
     np.testing.assert_allclose(ours.covariances_.numpy(), sk.covariances_, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(ours.score_samples(Y), sk.score_samples(Y), rtol=1e-9)
@@ -79,6 +89,7 @@ def test_components_taken_a_few_at_a_time_match_sklearn(monkeypatch, cache_eleme
     """The dense E- and M-steps split the components into cache-sized blocks (one and a few
     components per block here): the fit still equals sklearn's."""
     from torchpromp.bgmm import covariance
+
     monkeypatch.setattr(covariance, "CACHE_ELEMENTS", cache_elements)
     X, Y = clusters(n_per=10, d=2)  # 30 points: 60 elements per component
     assert len(covariance.component_blocks(5, X.size)) == (5 if cache_elements == 1 else 2)
@@ -96,8 +107,13 @@ def test_given_responsibilities_low_rank_path_matches_sklearn(prior_type):
     # 12 points in 40-D with a c·I prior: the low-rank (Woodbury) path; soft initial responsibilities
     X, Y = clusters(n_per=4, d=40, n_clusters=3, spread=3.0, seed=1)
     resp0 = np.random.RandomState(0).dirichlet(np.ones(3), size=len(X))
-    kw = dict(n_components=3, weight_concentration_prior_type=prior_type, mean_precision_prior=1e-4,
-              tol=1e-8, max_iter=200)
+    kw = dict(
+        n_components=3,
+        weight_concentration_prior_type=prior_type,
+        mean_precision_prior=1e-4,
+        tol=1e-8,
+        max_iter=200,
+    )
     sk = FixedInitBGMM(covariance_prior=0.01 * np.eye(40), **kw)
     sk.resp0 = resp0
     sk.fit(X)
@@ -105,7 +121,9 @@ def test_given_responsibilities_low_rank_path_matches_sklearn(prior_type):
     assert ours._params["covariance"].kind == "low_rank"  # the low-rank representation was used
     assert ours.n_iter_ == sk.n_iter_
     np.testing.assert_allclose(ours.lower_bound_, sk.lower_bound_, rtol=1e-9)
-    np.testing.assert_allclose(ours.precisions_cholesky_.numpy(), sk.precisions_cholesky_, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(
+        ours.precisions_cholesky_.numpy(), sk.precisions_cholesky_, rtol=1e-6, atol=1e-8
+    )
     assert_matches_sklearn(ours, sk, Y, rtol=1e-6)
 
 
@@ -113,21 +131,31 @@ def test_own_initialisations_agree_with_sklearn():
     # different inits find the same partition; the Dirichlet-distribution prior makes the optimum
     # unique up to relabelling (the stick-breaking prior is not symmetric in the component order)
     X, Y = clusters(seed=2)
-    kw = dict(n_components=3, tol=1e-8, max_iter=500, weight_concentration_prior_type="dirichlet_distribution")
+    kw = dict(
+        n_components=3,
+        tol=1e-8,
+        max_iter=500,
+        weight_concentration_prior_type="dirichlet_distribution",
+    )
     sk = BayesianGaussianMixture(init_params="kmeans", random_state=0, **kw).fit(X)
-    ours = BayesianGMM(init_params="k-means++", n_init=4, random_state=11, **kw, **SKLEARN_DEFAULTS).fit(X)
+    ours = BayesianGMM(
+        init_params="k-means++", n_init=4, random_state=11, **kw, **SKLEARN_DEFAULTS
+    ).fit(X)
     assert_matches_sklearn(ours, sk, Y, rtol=1e-3)
 
 
 @pytest.mark.parametrize("prior_type", PRIOR_TYPES)
 def test_from_sklearn_predictive_is_bishop_10_81(prior_type):
     X, Y = clusters(seed=3)
-    sk = BayesianGaussianMixture(n_components=3, weight_concentration_prior_type=prior_type,
-                                 random_state=0).fit(X)
+    sk = BayesianGaussianMixture(
+        n_components=3, weight_concentration_prior_type=prior_type, random_state=0
+    ).fit(X)
     ours = BayesianGMM.from_sklearn(sk)
     assert_matches_sklearn(ours, sk, Y, rtol=1e-10)
     np.testing.assert_allclose(ours.score_samples(Y), sk.score_samples(Y), rtol=1e-10)
-    assert ours.predictive().df.tolist() == pytest.approx(list(sk.degrees_of_freedom_ + 1 - X.shape[1]))
+    assert ours.predictive().df.tolist() == pytest.approx(
+        list(sk.degrees_of_freedom_ + 1 - X.shape[1])
+    )
 
 
 def test_warm_start_continues_like_sklearn():
@@ -157,10 +185,16 @@ def test_low_rank_and_dense_paths_agree():
     kw = dict(n_components=3, mean_precision_prior=1e-4, random_state=0)
     low = BayesianGMM(covariance_prior=0.01, **kw).fit(X)
     dense = BayesianGMM(covariance_prior=0.01 * np.eye(40), **kw).fit(X)
-    assert low._params["covariance"].kind == "low_rank" and dense._params["covariance"].kind == "dense"
+    assert (
+        low._params["covariance"].kind == "low_rank" and dense._params["covariance"].kind == "dense"
+    )
     torch.testing.assert_close(low.covariances_, dense.covariances_, rtol=1e-10, atol=1e-13)
-    torch.testing.assert_close(low.predictive().log_prob(torch.as_tensor(Y)),
-                               dense.predictive().log_prob(torch.as_tensor(Y)), rtol=1e-10, atol=0)
+    torch.testing.assert_close(
+        low.predictive().log_prob(torch.as_tensor(Y)),
+        dense.predictive().log_prob(torch.as_tensor(Y)),
+        rtol=1e-10,
+        atol=0,
+    )
     assert low.lower_bound_ == pytest.approx(dense.lower_bound_, rel=1e-12)
 
 
@@ -170,10 +204,17 @@ def test_low_rank_and_dense_paths_agree():
 def test_batched_fit_equals_one_by_one(prior_type, shape, cov_prior):
     n_per, d = shape
     data = np.stack([clusters(n_per=n_per, d=d, spread=4.0, seed=s)[0] for s in range(3)])
-    kw = dict(n_components=3, weight_concentration_prior_type=prior_type, covariance_prior=cov_prior,
-              random_state=0, tol=1e-6)
+    kw = dict(
+        n_components=3,
+        weight_concentration_prior_type=prior_type,
+        covariance_prior=cov_prior,
+        random_state=0,
+        tol=1e-6,
+    )
     batched = BayesianGMM(**kw).fit(torch.as_tensor(data))
-    assert (batched._params["covariance"].kind == "low_rank") == (cov_prior is not None)  # both W⁻¹ representations
+    assert (batched._params["covariance"].kind == "low_rank") == (
+        cov_prior is not None
+    )  # both W⁻¹ representations
     Y = torch.as_tensor(clusters(n_per=n_per, d=d, spread=4.0, seed=9)[1])
     pred = batched.predictive()
     assert pred.batch_shape == (3,) and batched.means_.shape == (3, 3, d)
@@ -183,10 +224,20 @@ def test_batched_fit_equals_one_by_one(prior_type, shape, cov_prior):
         assert int(batched.n_iter_[b]) == single.n_iter_
         assert float(batched.lower_bound_[b]) == pytest.approx(single.lower_bound_, rel=1e-12)
         assert batched.lower_bounds_[b] == pytest.approx(single.lower_bounds_, rel=1e-12)
-        for name in ("weights_", "means_", "covariances_", "degrees_of_freedom_", "mean_precision_"):
-            torch.testing.assert_close(getattr(batched, name)[b], getattr(single, name), rtol=1e-10, atol=1e-12)
+        for name in (
+            "weights_",
+            "means_",
+            "covariances_",
+            "degrees_of_freedom_",
+            "mean_precision_",
+        ):
+            torch.testing.assert_close(
+                getattr(batched, name)[b], getattr(single, name), rtol=1e-10, atol=1e-12
+            )
         torch.testing.assert_close(lp[:, b], single.predictive().log_prob(Y), rtol=1e-10, atol=0)
-        torch.testing.assert_close(batched.predict_proba(Y)[b], single.predict_proba(Y), rtol=0, atol=1e-10)
+        torch.testing.assert_close(
+            batched.predict_proba(Y)[b], single.predict_proba(Y), rtol=0, atol=1e-10
+        )
 
 
 def test_batched_n_init_picks_the_best_per_data_set():
@@ -200,8 +251,10 @@ def test_batched_n_init_picks_the_best_per_data_set():
         # sklearn's inits one by one (one random stream, as its n_init loop uses it): the chosen
         # init is one of those reaching the best bound; where two inits tie to round-off, either
         stream = np.random.RandomState(0)
-        inits = [BayesianGaussianMixture(**{**kw, "n_init": 1, "random_state": stream}).fit(data[b])
-                 for _ in range(3)]
+        inits = [
+            BayesianGaussianMixture(**{**kw, "n_init": 1, "random_state": stream}).fit(data[b])
+            for _ in range(3)
+        ]
         best = max(m.lower_bound_ for m in inits)
         tied = {m.n_iter_ for m in inits if m.lower_bound_ >= best - 1e-10 * abs(best)}
         assert int(batched.n_iter_[b]) in tied and sk.n_iter_ in tied
@@ -219,7 +272,9 @@ def test_near_singular_data_stays_finite(case):
     else:
         X, K = rng.randn(12, 20), 2
         X[:, 5:15] = 0.5
-    model = BayesianGMM(n_components=K, covariance_prior=0.01, mean_precision_prior=1e-4, random_state=0).fit(X)
+    model = BayesianGMM(
+        n_components=K, covariance_prior=0.01, mean_precision_prior=1e-4, random_state=0
+    ).fit(X)
     pred = model.predictive()
     lp = pred.log_prob(torch.as_tensor(np.concatenate([X, X + 0.1])))
     assert torch.isfinite(lp).all() and np.isfinite(model.lower_bound_)
@@ -244,7 +299,9 @@ def test_two_demos_predictive_df_is_three():
 # ----------------------------------------------------------------------------- other API
 def test_sample_is_deterministic_and_matches_the_mixture_mean():
     X, _ = clusters(seed=7)
-    model = BayesianGMM(n_components=3, random_state=0).fit(torch.as_tensor(X))  # tensor in, tensors out
+    model = BayesianGMM(n_components=3, random_state=0).fit(
+        torch.as_tensor(X)
+    )  # tensor in, tensors out
     s1, y1 = model.sample(20000, random_state=5)
     s2, _ = model.sample(20000, random_state=5)
     assert torch.equal(s1, s2) and s1.shape == (20000, 4) and y1.shape == (20000,)
@@ -255,17 +312,26 @@ def test_sample_is_deterministic_and_matches_the_mixture_mean():
 
 def test_state_round_trip_is_exact():
     X, Y = clusters(seed=8)
-    for kw in (dict(covariance_prior=0.5), dict(), dict(weight_concentration_prior_type="dirichlet_distribution")):
+    for kw in (
+        dict(covariance_prior=0.5),
+        dict(),
+        dict(weight_concentration_prior_type="dirichlet_distribution"),
+    ):
         model = BayesianGMM(n_components=3, random_state=0, **kw).fit(X)
         config, tensors = model.get_state()
         copy = BayesianGMM.from_state(config, tensors)
-        assert torch.equal(copy.predictive().log_prob(torch.as_tensor(Y)), model.predictive().log_prob(torch.as_tensor(Y)))
+        assert torch.equal(
+            copy.predictive().log_prob(torch.as_tensor(Y)),
+            model.predictive().log_prob(torch.as_tensor(Y)),
+        )
         assert copy.lower_bounds_ == model.lower_bounds_ and copy.n_iter_ == model.n_iter_
 
 
 def test_fit_predict_and_tensor_input():
     X, _ = clusters(seed=9)
-    labels = BayesianGMM(n_components=3, random_state=0, **SKLEARN_DEFAULTS).fit_predict(torch.as_tensor(X))
+    labels = BayesianGMM(n_components=3, random_state=0, **SKLEARN_DEFAULTS).fit_predict(
+        torch.as_tensor(X)
+    )
     sk = BayesianGaussianMixture(n_components=3, random_state=0).fit_predict(X)
     np.testing.assert_array_equal(labels.numpy(), sk)
 
@@ -285,23 +351,30 @@ def test_not_fitted():
         BayesianGMM().means_
 
 
-@pytest.mark.parametrize("X,kw,match", [
-    (np.zeros((1, 3)), {}, "1 sample"),
-    (np.array([[0.0, 1.0], [np.nan, 2.0], [1.0, 1.0]]), {}, "X contains NaN"),
-    (np.zeros(5), {}, "Expected 2D array, got 1D array"),
-    (np.zeros((2, 2, 2, 2)), {}, r"X must have shape \(N, d\)"),
-    (np.random.randn(5, 2), {"n_components": 0}, "n_components"),
-    (np.random.randn(5, 2), {"n_components": 6}, "n_components"),
-    (np.random.randn(5, 2), {"init_params": "spectral"}, "init_params"),
-    (np.random.randn(5, 2), {"weight_concentration_prior_type": "pitman_yor"}, "weight_concentration_prior_type"),
-    (np.random.randn(5, 2), {"degrees_of_freedom_prior": 0.5}, "degrees_of_freedom_prior"),
-    (np.random.randn(5, 2), {"degrees_of_freedom_prior": np.inf}, "degrees_of_freedom_prior"),
-    (np.random.randn(5, 2), {"degrees_of_freedom_prior": np.nan}, "degrees_of_freedom_prior"),
-    (np.random.randn(5, 2), {"covariance_prior": -1.0}, "covariance_prior"),
-    (np.random.randn(5, 2), {"covariance_prior": np.eye(3)}, "covariance_prior"),
-    (np.random.randn(5, 2), {"mean_prior": np.zeros(3)}, "mean_prior"),
-    (np.random.randn(5, 2), {"covariance_type": "diag"}, "covariance_type"),
-])
+@pytest.mark.parametrize(
+    "X,kw,match",
+    [
+        (np.zeros((1, 3)), {}, "1 sample"),
+        (np.array([[0.0, 1.0], [np.nan, 2.0], [1.0, 1.0]]), {}, "X contains NaN"),
+        (np.zeros(5), {}, "Expected 2D array, got 1D array"),
+        (np.zeros((2, 2, 2, 2)), {}, r"X must have shape \(N, d\)"),
+        (np.random.randn(5, 2), {"n_components": 0}, "n_components"),
+        (np.random.randn(5, 2), {"n_components": 6}, "n_components"),
+        (np.random.randn(5, 2), {"init_params": "spectral"}, "init_params"),
+        (
+            np.random.randn(5, 2),
+            {"weight_concentration_prior_type": "pitman_yor"},
+            "weight_concentration_prior_type",
+        ),
+        (np.random.randn(5, 2), {"degrees_of_freedom_prior": 0.5}, "degrees_of_freedom_prior"),
+        (np.random.randn(5, 2), {"degrees_of_freedom_prior": np.inf}, "degrees_of_freedom_prior"),
+        (np.random.randn(5, 2), {"degrees_of_freedom_prior": np.nan}, "degrees_of_freedom_prior"),
+        (np.random.randn(5, 2), {"covariance_prior": -1.0}, "covariance_prior"),
+        (np.random.randn(5, 2), {"covariance_prior": np.eye(3)}, "covariance_prior"),
+        (np.random.randn(5, 2), {"mean_prior": np.zeros(3)}, "mean_prior"),
+        (np.random.randn(5, 2), {"covariance_type": "diag"}, "covariance_type"),
+    ],
+)
 def test_bad_input_names_the_argument(X, kw, match):
     with pytest.raises(ValueError, match=match):
         BayesianGMM(**kw).fit(X)
@@ -309,10 +382,14 @@ def test_bad_input_names_the_argument(X, kw, match):
 
 def test_bad_query_shape():
     model = BayesianGMM(n_components=2, random_state=0).fit(np.random.RandomState(0).randn(10, 3))
-    with pytest.raises(ValueError, match="X has 2 features, but BayesianGMM is expecting 3 features"):
+    with pytest.raises(
+        ValueError, match="X has 2 features, but BayesianGMM is expecting 3 features"
+    ):
         model.score_samples(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="init_resp"):
-        BayesianGMM(n_components=2).fit(np.zeros((10, 3)) + np.arange(3), init_resp=np.ones((10, 2)))
+        BayesianGMM(n_components=2).fit(
+            np.zeros((10, 3)) + np.arange(3), init_resp=np.ones((10, 2))
+        )
 
 
 def test_kmeans_initialisation_is_scikit_learns_and_refuses_non_finite_data():

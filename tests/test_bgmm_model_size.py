@@ -32,8 +32,10 @@ def styles(counts, seed=1, noise=0.02):
     return torch.as_tensor(np.stack(demos)), np.array(labels)
 
 
-@pytest.mark.parametrize("counts", [(6,), (3, 3), (4, 3), (3, 3, 3), (4, 4, 4), (5, 5, 5, 5), (8, 8, 7, 7),
-                                    (15, 15), (30,)])
+@pytest.mark.parametrize(
+    "counts",
+    [(6,), (3, 3), (4, 3), (3, 3, 3), (4, 4, 4), (5, 5, 5, 5), (8, 8, 7, 7), (15, 15), (30,)],
+)
 def test_default_model_finds_the_movement_styles(counts):
     demos, labels = styles(counts)
     model = tp.BayesianProMP(tp.RBFBasis(n_basis=6, n_steps=N_STEPS), blocks={"xy": 2}).fit(demos)

@@ -75,8 +75,10 @@ def test_clone_and_pipeline():
         and twin.get_params()["n_components"] == 3
         and not hasattr(twin, "n_features_in_")
     )
-    pipe = make_pipeline(StandardScaler(), BayesianGMM(n_components=3, random_state=0,
-                                                       covariance_prior="empirical", reg_covar=1e-6)).fit(X)
+    pipe = make_pipeline(
+        StandardScaler(),
+        BayesianGMM(n_components=3, random_state=0, covariance_prior="empirical", reg_covar=1e-6),
+    ).fit(X)
     Z = StandardScaler().fit(X).transform(X)
     sk = BayesianGaussianMixture(n_components=3, random_state=0).fit(Z)
     assert pipe.score(X) == pytest.approx(sk.score(Z), rel=1e-9)
@@ -87,8 +89,11 @@ def test_grid_search_over_n_components_equals_sklearn_cross_validation():
     X = blobs(n_per=15, d=2, seed=1)
     cv = KFold(3, shuffle=True, random_state=0)
     grid = {"n_components": [1, 2, 3, 4]}
-    ours = GridSearchCV(BayesianGMM(random_state=0, tol=1e-6, covariance_prior="empirical", reg_covar=1e-6),
-                        grid, cv=cv).fit(X)
+    ours = GridSearchCV(
+        BayesianGMM(random_state=0, tol=1e-6, covariance_prior="empirical", reg_covar=1e-6),
+        grid,
+        cv=cv,
+    ).fit(X)
     ref = GridSearchCV(BayesianGaussianMixture(random_state=0, tol=1e-6), grid, cv=cv).fit(X)
     np.testing.assert_allclose(
         ours.cv_results_["mean_test_score"], ref.cv_results_["mean_test_score"], rtol=1e-8

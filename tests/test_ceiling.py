@@ -33,7 +33,9 @@ def test_sobol_goals_are_scipys_scrambled_sequence_in_the_box():
     assert torch.equal(sobol_goals(BOX, 11, seed=3)[:6], goals)  # a prefix of the longer sequence
 
 
-@pytest.mark.parametrize("existing", [None, torch.tensor([[0.0, 1.0], [1.5, 0.6]], dtype=torch.float64)])
+@pytest.mark.parametrize(
+    "existing", [None, torch.tensor([[0.0, 1.0], [1.5, 0.6]], dtype=torch.float64)]
+)
 def test_maximin_goals_are_deterministic_and_inside_the_box(existing):
     goals = maximin_goals(BOX, 9, existing, n_candidates=256, seed=2)
     assert goals.shape == (9, 2)
@@ -54,7 +56,9 @@ def test_maximin_keeps_away_from_existing_goals():
     first = maximin_goals(BOX, 1, existing, n_candidates=512, seed=0)[0]
     candidates = sobol_goals(BOX, 512, seed=0)
     distance = np.linalg.norm(_unit(candidates) - _unit(existing), axis=-1)
-    np.testing.assert_allclose(_unit(first[None]), _unit(candidates[[distance.argmax()]]), atol=1e-12)
+    np.testing.assert_allclose(
+        _unit(first[None]), _unit(candidates[[distance.argmax()]]), atol=1e-12
+    )
 
 
 def test_maximin_rejects_existing_goals_of_another_dimension():
@@ -70,9 +74,14 @@ def _toy_task(cost=None):
         robot = t * torch.stack([goal[0] ** 2, torch.sin(2 * goal[1])])
         return torch.cat([robot, t * goal], -1)
 
-    task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
-                   goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), n_steps=15,
-                   demonstrate=demonstrate)
+    task = tp.Task(
+        blocks={"robot": 2, "object": 2},
+        robot="robot",
+        goal=("object", (0, 1)),
+        goal_bounds=torch.tensor([[-1.0, -1.0], [1.0, 1.0]]),
+        n_steps=15,
+        demonstrate=demonstrate,
+    )
     heldout = sobol_goals(task.goal_bounds, 16, seed=9)
 
     def held_out_cost(model):
@@ -85,7 +94,9 @@ def _toy_task(cost=None):
 
 def _model(task, data):
     basis = tp.RBFBasis(n_basis=5, n_steps=task.n_steps)
-    return tp.BayesianProMP(basis, blocks=dict(task.blocks), n_components=1, random_state=0).fit(data)
+    return tp.BayesianProMP(basis, blocks=dict(task.blocks), n_components=1, random_state=0).fit(
+        data
+    )
 
 
 def test_oracle_chooses_the_arg_min_of_a_brute_force_loop():
@@ -95,8 +106,10 @@ def test_oracle_chooses_the_arg_min_of_a_brute_force_loop():
     model = _model(task, data)
     oracle = OracleModality(task, "task_cost", candidates=7, seed=4)
     proposal = oracle.propose(model, torch.Generator().manual_seed(0))
-    brute = [task.run_cost(_model(task, torch.cat([data, task.run_demonstrate(c)[None]])))["task_cost"]
-             for c in oracle.candidates]
+    brute = [
+        task.run_cost(_model(task, torch.cat([data, task.run_demonstrate(c)[None]])))["task_cost"]
+        for c in oracle.candidates
+    ]
     best = int(np.argmin(brute))
     assert torch.equal(proposal.query, oracle.candidates[best])
     np.testing.assert_allclose(oracle.last_costs.numpy(), brute, rtol=1e-9)
@@ -116,7 +129,8 @@ def test_oracle_takes_a_callable_cost_and_checks_its_arguments():
     oracle = OracleModality(task, near_target, candidates=sobol_goals(task.goal_bounds, 9, seed=2))
     chosen = oracle.propose(model, torch.Generator()).query
     assert int((oracle.candidates - target).norm(dim=-1).argmin()) == int(
-        (oracle.candidates == chosen).all(-1).nonzero())
+        (oracle.candidates == chosen).all(-1).nonzero()
+    )
     with pytest.raises(ValueError, match="candidates"):
         OracleModality(task, near_target, candidates=torch.zeros(4, 3))
     with pytest.raises(ValueError, match="no cost"):
@@ -140,17 +154,30 @@ def test_design_modality_in_a_session_is_seeded_and_asks_for_its_design(design):
 
     def run(seed):
         modality = DesignModality(task, design, n_candidates=128)
-        result = tp.active.learn(task, demos, "imitation", n_iterations=3, seed=seed, n_basis=5,
-                                 modalities={"imitation": modality}, model_options={"n_components": 1})
-        return torch.tensor([r["query"] for r in result.records[1:]], dtype=torch.float64), modality.seed
+        result = tp.active.learn(
+            task,
+            demos,
+            "imitation",
+            n_iterations=3,
+            seed=seed,
+            n_basis=5,
+            modalities={"imitation": modality},
+            model_options={"n_components": 1},
+        )
+        return torch.tensor(
+            [r["query"] for r in result.records[1:]], dtype=torch.float64
+        ), modality.seed
 
     queries, seed = run(0)
     assert torch.equal(queries, run(0)[0]) and not torch.equal(queries, run(1)[0])
     if design == "sobol":
         assert torch.allclose(queries, sobol_goals(task.goal_bounds, 3, seed))
     else:
-        assert torch.allclose(queries[0], maximin_goals(task.goal_bounds, 1, task.goal_of(demos), 128, seed)[0],
-                              atol=0.05)
+        assert torch.allclose(
+            queries[0],
+            maximin_goals(task.goal_bounds, 1, task.goal_of(demos), 128, seed)[0],
+            atol=0.05,
+        )
     with pytest.raises(ValueError, match="design"):
         DesignModality(task, "grid")
 
@@ -163,9 +190,18 @@ def test_arm_task_demonstrations_reach_their_goals():
 
 
 def test_run_ceiling_pairs_the_initial_demonstrations(tmp_path):
-    result = run_ceiling(arm_task(n_steps=12, n_heldout=8), ("random", "maximin", "oracle"), reps=2,
-                         n_iterations=2, n_basis=5, n_candidates=4, out=tmp_path)
-    start = {(r["rep"], r["strategy"]): r["task_cost"] for r in result["rows"] if r["iteration"] == 0}
+    result = run_ceiling(
+        arm_task(n_steps=12, n_heldout=8),
+        ("random", "maximin", "oracle"),
+        reps=2,
+        n_iterations=2,
+        n_basis=5,
+        n_candidates=4,
+        out=tmp_path,
+    )
+    start = {
+        (r["rep"], r["strategy"]): r["task_cost"] for r in result["rows"] if r["iteration"] == 0
+    }
     for rep in range(2):
         assert start[rep, "random"] == start[rep, "maximin"] == start[rep, "oracle"]
     assert result["csv"].exists() and result["json"].exists()
@@ -191,15 +227,28 @@ def test_detectable_effect_has_the_stated_power(n):
 def test_the_designs_run_as_task_strategies(tmp_path):
     from torchpromp.experiments.task_runs import run_task
 
-    out = run_task("torchpromp.experiments.ceiling:arm_task", strategies=("il_maximin", "il_sobol"), reps=2,
-                   n_iterations=2, n_init=2, out=tmp_path, progress=False,
-                   task_options={"n_steps": 12, "n_heldout": 8})
+    out = run_task(
+        "torchpromp.experiments.ceiling:arm_task",
+        strategies=("il_maximin", "il_sobol"),
+        reps=2,
+        n_iterations=2,
+        n_init=2,
+        out=tmp_path,
+        progress=False,
+        task_options={"n_steps": 12, "n_heldout": 8},
+    )
     assert out["final"]["task_cost"]["paired_difference"]["of"] == "il_maximin - il_sobol"
     assert out["csv"].exists()
 
 
 def test_run_ceiling_can_measure_only_the_reported_iterations():
-    result = run_ceiling(arm_task(n_steps=12, n_heldout=8), ("random", "sobol"), reps=2, n_iterations=4,
-                         n_basis=5, evaluate_all=False)
+    result = run_ceiling(
+        arm_task(n_steps=12, n_heldout=8),
+        ("random", "sobol"),
+        reps=2,
+        n_iterations=4,
+        n_basis=5,
+        evaluate_all=False,
+    )
     assert {r["iteration"] for r in result["rows"]} == {0, 2, 4}
     assert set(result["differences"]) == {2, 4}

@@ -16,10 +16,15 @@ def test_help_lists_commands():
     assert "reproduce" in result.output and "demo" in result.output
 
 
-@pytest.mark.parametrize("args, word", [(["reproduce", "fig9"], "figure"),
-                                        (["reproduce", "fig4", "--optimizer", "adam"], "optimizer"),
-                                        (["reproduce", "fig4", "--backend", "dask"], "backend"),
-                                        (["reproduce", "fig4", "--reps", "0"], "reps")])
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["reproduce", "fig9"], "figure"),
+        (["reproduce", "fig4", "--optimizer", "adam"], "optimizer"),
+        (["reproduce", "fig4", "--backend", "dask"], "backend"),
+        (["reproduce", "fig4", "--reps", "0"], "reps"),
+    ],
+)
 def test_reproduce_rejects_bad_names(tmp_path, args, word):
     result = runner.invoke(app, args + ["--out", str(tmp_path)])
     assert result.exit_code == 2
@@ -49,13 +54,16 @@ def test_static_option_lists_match_the_registries():
 
 def test_entry_point_declared():
     from importlib.metadata import entry_points
+
     (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "torchpromp"]
     assert ep.value == "torchpromp.cli:main"
 
 
 def test_demo_synthetic_writes_figure(tmp_path):
     pytest.importorskip("torchpromp.promp")
-    result = runner.invoke(app, ["demo", "--synthetic", "--iterations", "2", "--out", str(tmp_path)])
+    result = runner.invoke(
+        app, ["demo", "--synthetic", "--iterations", "2", "--out", str(tmp_path)]
+    )
     assert result.exit_code == 0, result.output
     assert (tmp_path / "demo.png").stat().st_size > 1000
     assert "mean bound (nats)" in result.output and "None" not in result.output
@@ -86,12 +94,17 @@ def test_reproduce_passes_seed_and_it_changes_the_sample(tmp_path, monkeypatch):
 
     seen = {}
     monkeypatch.setattr(ex, "reproduce", lambda figure, **kw: seen.update(kw) or {})
-    result = runner.invoke(app, ["reproduce", "fig4", "--quick", "--seed", "7", "--out", str(tmp_path)])
+    result = runner.invoke(
+        app, ["reproduce", "fig4", "--quick", "--seed", "7", "--out", str(tmp_path)]
+    )
     assert result.exit_code == 0, result.output
     assert seen["seed"] == 7
     assert ex.settings_for("fig4", quick=True, seed=seen["seed"]).seed == 7
     assert not (initial_indices(460, 2, 0, 0) == initial_indices(460, 2, 7, 0)).all()
-    assert runner.invoke(app, ["reproduce", "fig4", "--seed", "-1", "--out", str(tmp_path)]).exit_code == 2
+    assert (
+        runner.invoke(app, ["reproduce", "fig4", "--seed", "-1", "--out", str(tmp_path)]).exit_code
+        == 2
+    )
 
 
 def test_reproduce_passes_strategies(tmp_path, monkeypatch):
@@ -99,7 +112,14 @@ def test_reproduce_passes_strategies(tmp_path, monkeypatch):
 
     seen = {}
     monkeypatch.setattr(ex, "reproduce", lambda figure, **kw: seen.update(kw) or {})
-    args = ["reproduce", "fig4", "--strategies", "il_active, il_lookahead,il_gp_nipv", "--out", str(tmp_path)]
+    args = [
+        "reproduce",
+        "fig4",
+        "--strategies",
+        "il_active, il_lookahead,il_gp_nipv",
+        "--out",
+        str(tmp_path),
+    ]
     assert runner.invoke(app, args).exit_code == 0
     assert seen["strategies"] == ("il_active", "il_lookahead", "il_gp_nipv")
     assert ex.settings_for("fig4", strategies=seen["strategies"]).strategies == seen["strategies"]
@@ -154,8 +174,16 @@ def test_run_takes_a_comma_list_of_strategies_like_reproduce(tmp_path, monkeypat
 
 def test_run_prints_the_final_difference_in_cm(tmp_path, monkeypatch):
     """The results store metres; the printed table says cm like the plot (and converts)."""
-    final = {"task_cost": {"paired_difference": {"of": "il_active - il_random", "mean": -0.0123,
-                                                  "low": -0.02, "high": -0.0046}}}
+    final = {
+        "task_cost": {
+            "paired_difference": {
+                "of": "il_active - il_random",
+                "mean": -0.0123,
+                "low": -0.02,
+                "high": -0.0046,
+            }
+        }
+    }
     _capture_run_task(monkeypatch, final)
     result = runner.invoke(app, ["run", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
@@ -197,7 +225,17 @@ def test_ctrl_c_in_run_says_what_was_kept_and_how_to_resume(tmp_path, monkeypatc
             callback(record)
         return records
 
-    args = ["run", "--task", "toy_task:make", "--reps", "2", "--iterations", "1", "--out", str(tmp_path)]
+    args = [
+        "run",
+        "--task",
+        "toy_task:make",
+        "--reps",
+        "2",
+        "--iterations",
+        "1",
+        "--out",
+        str(tmp_path),
+    ]
     monkeypatch.setattr(task_runs, "_learn", lambda *a: learn(*a, stop_at=3))
     result = runner.invoke(app, args)
     assert result.exit_code == 130, result.output
@@ -239,7 +277,13 @@ def test_ctrl_c_in_demo_says_nothing_is_kept(tmp_path, monkeypatch):
 
     monkeypatch.setattr(demo, "run_demo", interrupted)
     result = runner.invoke(app, ["demo", "--synthetic", "--out", str(tmp_path)])
-    assert result.exit_code == 130 and "interrupted" in result.output and "run it again" in result.output
+    assert (
+        result.exit_code == 130
+        and "interrupted" in result.output
+        and "run it again" in result.output
+    )
+
+
 def test_run_help_lists_the_tasks_registered_as_entry_points(monkeypatch):
     """``run --help`` names the ``torchpromp.tasks`` entry points of the installed packages."""
     from importlib.metadata import EntryPoint
@@ -247,7 +291,11 @@ def test_run_help_lists_the_tasks_registered_as_entry_points(monkeypatch):
     from torchpromp import tasks
 
     def entry_points(*, group):
-        return [EntryPoint("someones-task", "their_package.tasks:make", group)] if group == tasks.ENTRY_POINT_GROUP else []
+        return (
+            [EntryPoint("someones-task", "their_package.tasks:make", group)]
+            if group == tasks.ENTRY_POINT_GROUP
+            else []
+        )
 
     monkeypatch.setattr(tasks, "entry_points", entry_points)
     result = runner.invoke(app, ["run", "--help"])

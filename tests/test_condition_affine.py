@@ -36,12 +36,16 @@ def reference(weights, locs, scales, dfs, A, b, y, noise):
         out_m.append(m + gain @ r)
         if dfs is None:
             out_s.append(C)
-            out_w.append(np.log(weights[j]) + scipy.stats.multivariate_normal(A @ m + b, G).logpdf(y))
+            out_w.append(
+                np.log(weights[j]) + scipy.stats.multivariate_normal(A @ m + b, G).logpdf(y)
+            )
         else:
             nu = dfs[j]
             out_s.append((nu + delta) / (nu + k) * C)
             out_df.append(nu + k)
-            out_w.append(np.log(weights[j]) + scipy.stats.multivariate_t(A @ m + b, G, df=nu).logpdf(y))
+            out_w.append(
+                np.log(weights[j]) + scipy.stats.multivariate_t(A @ m + b, G, df=nu).logpdf(y)
+            )
     log_w = np.array(out_w)
     return np.exp(log_w - np.logaddexp.reduce(log_w)), np.array(out_m), np.array(out_s), out_df
 
@@ -74,8 +78,16 @@ def test_matches_the_closed_form_for_a_batch_of_observations(family, noise):
     cond = mix.condition_affine(A, y, b=b, noise=noise)
     assert cond.batch_shape == (5,) and cond.event_shape == (d,)
     for q in range(5):
-        ref = reference(weights.numpy(), loc.numpy(), scale.numpy(), None if family == "gaussian" else dfs.numpy(),
-                        A.numpy(), b.numpy(), y[q].numpy(), np.asarray(noise))
+        ref = reference(
+            weights.numpy(),
+            loc.numpy(),
+            scale.numpy(),
+            None if family == "gaussian" else dfs.numpy(),
+            A.numpy(),
+            b.numpy(),
+            y[q].numpy(),
+            np.asarray(noise),
+        )
         check_against_reference(cond, ref, q)
 
 
@@ -87,20 +99,30 @@ def test_a_conditioned_mixture_conditions_again_like_its_dense_form(noise):
     dfs = torch.tensor([5.0, 9.0], dtype=F64)
     mix = tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale))
     x = torch.tensor([[0.3, -1.0], [2.5, 0.4], [-3.0, 1.0]], dtype=F64)
-    first = mix.condition([0, 5], x)                      # batch (3,), event 6
+    first = mix.condition([0, 5], x)  # batch (3,), event 6
     gen = torch.Generator().manual_seed(4)
     A = torch.randn(2, 6, generator=gen, dtype=F64)
     y = torch.randn(3, 2, generator=gen, dtype=F64)
     cond = first.condition_affine(A, y, noise=noise)
     for q in range(3):
-        ref = reference(first.weights[q].numpy(), first.loc[q].numpy(), first.scale[q].numpy(),
-                        first.df[q].numpy(), A.numpy(), np.zeros(2), y[q].numpy(), noise)
+        ref = reference(
+            first.weights[q].numpy(),
+            first.loc[q].numpy(),
+            first.scale[q].numpy(),
+            first.df[q].numpy(),
+            A.numpy(),
+            np.zeros(2),
+            y[q].numpy(),
+            noise,
+        )
         check_against_reference(cond, ref, q)
 
 
 def test_gradients_in_the_observation_match_finite_differences():
     weights, loc, scale = random_parts(5, 2, seed=6)
-    mix = tp.StudentTMixture(weights, torch.tensor([6.0, 3.0], dtype=F64), loc, torch.linalg.cholesky(scale))
+    mix = tp.StudentTMixture(
+        weights, torch.tensor([6.0, 3.0], dtype=F64), loc, torch.linalg.cholesky(scale)
+    )
     A = torch.randn(2, 5, generator=torch.Generator().manual_seed(7), dtype=F64)
     y = torch.tensor([[0.2, -0.4], [1.5, 0.3]], dtype=F64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda v: mix.condition_affine(A, v, noise=0.01).mean, (y,))
@@ -115,10 +137,12 @@ def test_a_via_point_agrees_with_movement_primitives():
     peer = promp_module.ProMP(n_dims, n_weights)
     peer.from_weight_distribution(loc[0].numpy(), scale[0].numpy())
     psi = torch.tensor(peer._rbfs_1d_point(0.6, 1.0), dtype=F64)
-    A = torch.block_diag(*[psi[None]] * n_dims)            # dimension-major weights, as movement_primitives
+    A = torch.block_diag(*[psi[None]] * n_dims)  # dimension-major weights, as movement_primitives
     y = np.array([0.3, -0.2])
     theirs = peer.condition_position(y, 1e-4 * np.eye(n_dims), t=0.6)
-    ours = tp.GaussianMixture(torch.ones(1, dtype=F64), loc, scale).condition_affine(A, torch.tensor(y), noise=1e-4)
+    ours = tp.GaussianMixture(torch.ones(1, dtype=F64), loc, scale).condition_affine(
+        A, torch.tensor(y), noise=1e-4
+    )
     np.testing.assert_allclose(ours.loc[0].numpy(), theirs.weight_mean, atol=1e-10)
     np.testing.assert_allclose(ours.scale[0].numpy(), theirs.weight_cov, atol=1e-10)
 
@@ -136,7 +160,9 @@ def test_bad_inputs_are_named():
     with pytest.raises(ValueError, match="noise must be a finite variance"):
         mix.condition_affine(A, torch.zeros(1), noise=-1.0)
     with pytest.raises(ValueError, match="noise must hold finite variances"):
-        mix.condition_affine(torch.ones(2, 4, dtype=F64), torch.zeros(2), noise=torch.tensor([0.1, -1.0]))
+        mix.condition_affine(
+            torch.ones(2, 4, dtype=F64), torch.zeros(2), noise=torch.tensor([0.1, -1.0])
+        )
     with pytest.raises(ValueError, match=r"one variance per row"):
         mix.condition_affine(A, torch.zeros(1), noise=torch.tensor([0.1, 0.2]))
     with pytest.raises(ValueError, match="y"):
@@ -155,16 +181,27 @@ def test_one_observation_of_an_unbatched_mixture_matches_the_closed_form(family,
     d = 6
     weights, loc, scale = random_parts(d, K, seed=11)
     dfs = torch.tensor([3.0, 6.5, 20.0], dtype=F64)[:K]
-    mix = (tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale)) if family == "t"
-           else tp.GaussianMixture(weights, loc, scale))
+    mix = (
+        tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale))
+        if family == "t"
+        else tp.GaussianMixture(weights, loc, scale)
+    )
     gen = torch.Generator().manual_seed(12)
     A = torch.randn(2, d, generator=gen, dtype=F64)
     b = torch.randn(2, generator=gen, dtype=F64)
     y = torch.randn(y_shape, generator=gen, dtype=F64) * 3
     cond = mix.condition_affine(A, y, b=b, noise=noise)
     assert cond.batch_shape == y_shape[:-1] and cond.event_shape == (d,)
-    ref = reference(weights.numpy(), loc.numpy(), scale.numpy(), None if family == "gaussian" else dfs.numpy(),
-                    A.numpy(), b.numpy(), y.reshape(2).numpy(), noise)
+    ref = reference(
+        weights.numpy(),
+        loc.numpy(),
+        scale.numpy(),
+        None if family == "gaussian" else dfs.numpy(),
+        A.numpy(),
+        b.numpy(),
+        y.reshape(2).numpy(),
+        noise,
+    )
     check_against_reference(cond, ref, (0,) * (len(y_shape) - 1))
     w, m, _, _ = ref
     np.testing.assert_allclose(cond.mean.reshape(d).numpy(), w @ m, rtol=1e-9, atol=1e-10)
@@ -174,13 +211,23 @@ def test_one_observation_of_a_factored_conditional_matches_its_dense_form():
     """An unbatched conditional (per-component scalar times a pending Schur factor), with noise."""
     d, K = 8, 2
     weights, loc, scale = random_parts(d, K, seed=13)
-    mix = tp.StudentTMixture(weights, torch.tensor([5.0, 9.0], dtype=F64), loc, torch.linalg.cholesky(scale))
-    first = mix.condition([0, 5], torch.tensor([0.4, -1.2], dtype=F64))     # batch (), event 6
+    mix = tp.StudentTMixture(
+        weights, torch.tensor([5.0, 9.0], dtype=F64), loc, torch.linalg.cholesky(scale)
+    )
+    first = mix.condition([0, 5], torch.tensor([0.4, -1.2], dtype=F64))  # batch (), event 6
     A = torch.randn(2, 6, generator=torch.Generator().manual_seed(14), dtype=F64)
     y = torch.tensor([0.7, -0.3], dtype=F64)
     cond = first.condition_affine(A, y, noise=0.1)
-    ref = reference(first.weights.numpy(), first.loc.numpy(), first.scale.numpy(), first.df.numpy(),
-                    A.numpy(), np.zeros(2), y.numpy(), 0.1)
+    ref = reference(
+        first.weights.numpy(),
+        first.loc.numpy(),
+        first.scale.numpy(),
+        first.df.numpy(),
+        A.numpy(),
+        np.zeros(2),
+        y.numpy(),
+        0.1,
+    )
     check_against_reference(cond, ref)
 
 
@@ -192,8 +239,11 @@ def test_one_far_observation_gives_what_a_batch_of_it_gives(family, K):
     d = 5
     weights, loc, scale = random_parts(d, K, seed=15)
     dfs = torch.tensor([4.0, 8.0], dtype=F64)[:K]
-    mix = (tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale))
-           if family == "t" else tp.GaussianMixture(weights, loc, scale))
+    mix = (
+        tp.StudentTMixture(weights, dfs, loc, torch.linalg.cholesky(scale))
+        if family == "t"
+        else tp.GaussianMixture(weights, loc, scale)
+    )
     A = torch.randn(1, d, generator=torch.Generator().manual_seed(16), dtype=F64)
     y = torch.tensor([1e200], dtype=F64)
     one, batch = mix.condition_affine(A, y), mix.condition_affine(A, y.expand(2, 1))
@@ -205,11 +255,19 @@ def test_one_far_observation_gives_what_a_batch_of_it_gives(family, K):
 @pytest.mark.parametrize("K", [1, 2])
 def test_gradients_of_one_observation_match_finite_differences(K):
     weights, loc, scale = random_parts(5, K, seed=17)
-    mix = tp.StudentTMixture(weights, torch.tensor([6.0, 3.0], dtype=F64)[:K], loc, torch.linalg.cholesky(scale))
-    A = torch.randn(2, 5, generator=torch.Generator().manual_seed(18), dtype=F64, requires_grad=True)
+    mix = tp.StudentTMixture(
+        weights, torch.tensor([6.0, 3.0], dtype=F64)[:K], loc, torch.linalg.cholesky(scale)
+    )
+    A = torch.randn(
+        2, 5, generator=torch.Generator().manual_seed(18), dtype=F64, requires_grad=True
+    )
     y = torch.tensor([0.2, -0.4], dtype=F64, requires_grad=True)
-    assert torch.autograd.gradcheck(lambda a, v: mix.condition_affine(a, v, noise=0.01).mean, (A, y))
-    assert torch.autograd.gradcheck(lambda a, v: mix.condition_affine(a, v).mixture_covariance, (A, y))
+    assert torch.autograd.gradcheck(
+        lambda a, v: mix.condition_affine(a, v, noise=0.01).mean, (A, y)
+    )
+    assert torch.autograd.gradcheck(
+        lambda a, v: mix.condition_affine(a, v).mixture_covariance, (A, y)
+    )
 
 
 @pytest.mark.parametrize("K", [1, 2])
@@ -222,31 +280,42 @@ def test_one_observation_with_bad_values_names_them(K):
         with pytest.raises(ValueError, match="y contains 1 NaN or infinite"):
             mix.condition_affine(A, torch.tensor([0.0, bad], dtype=F64))
         with pytest.raises(ValueError, match="A contains 1 NaN or infinite"):
-            mix.condition_affine(A.index_put((torch.tensor(1), torch.tensor(2)), torch.tensor(bad, dtype=F64)),
-                                 torch.zeros(2, dtype=F64), noise=0.1)
+            mix.condition_affine(
+                A.index_put((torch.tensor(1), torch.tensor(2)), torch.tensor(bad, dtype=F64)),
+                torch.zeros(2, dtype=F64),
+                noise=0.1,
+            )
         with pytest.raises(ValueError, match="b contains 1 NaN or infinite"):
-            mix.condition_affine(A, torch.zeros(2, dtype=F64), b=torch.tensor([bad, 0.0], dtype=F64))
+            mix.condition_affine(
+                A, torch.zeros(2, dtype=F64), b=torch.tensor([bad, 0.0], dtype=F64)
+            )
     # rows equal up to 1e-9: A S Aᵀ is singular up to round-off, for one observation and a batch
     close = torch.stack([A[0], A[0] + 1e-9 * A[1]])
     for y in (torch.zeros(2, dtype=F64), torch.zeros(3, 2, dtype=F64)):
         with pytest.raises(ValueError, match="full row rank or noise > 0"):
             mix.condition_affine(close, y)
     # the same rows with a variance are fine, for one observation and a batch alike
-    one, batch = mix.condition_affine(close, torch.ones(2, dtype=F64), noise=1e-3), \
-        mix.condition_affine(close, torch.ones(3, 2, dtype=F64), noise=1e-3)
+    one, batch = (
+        mix.condition_affine(close, torch.ones(2, dtype=F64), noise=1e-3),
+        mix.condition_affine(close, torch.ones(3, 2, dtype=F64), noise=1e-3),
+    )
     torch.testing.assert_close(one.mean, batch.mean[0], rtol=1e-10, atol=1e-12)
 
 
 def test_unchecked_conditioning_gives_the_checked_result():
     """``validate_args=False`` (for callers that have checked their arguments) skips only checks."""
     weights, loc, scale = random_parts(6, 3, seed=23)
-    mix = tp.StudentTMixture(weights, torch.tensor([4.0, 6.0, 9.0], dtype=F64), loc, torch.linalg.cholesky(scale))
+    mix = tp.StudentTMixture(
+        weights, torch.tensor([4.0, 6.0, 9.0], dtype=F64), loc, torch.linalg.cholesky(scale)
+    )
     A = torch.randn(2, 6, generator=torch.Generator().manual_seed(24), dtype=F64)
     y = torch.randn(4, 2, generator=torch.Generator().manual_seed(25), dtype=F64)
     for noise in (0.0, torch.tensor([0.0, 0.2], dtype=F64)):
         checked = mix.condition_affine(A, y, noise=noise)
         unchecked = mix.condition_affine(A, y, noise=noise, validate_args=False)
         for name in ("weights", "loc", "scale", "df"):
-            torch.testing.assert_close(getattr(unchecked, name), getattr(checked, name), rtol=0, atol=0)
+            torch.testing.assert_close(
+                getattr(unchecked, name), getattr(checked, name), rtol=0, atol=0
+            )
     with pytest.raises(ValueError, match="y must have trailing dimension k=2"):
-        mix.condition_affine(A, y[:, :1], validate_args=False)   # shapes are checked either way
+        mix.condition_affine(A, y[:, :1], validate_args=False)  # shapes are checked either way

@@ -117,16 +117,33 @@ def test_loaded_demos_fit_a_model(tmp_path):
 @pytest.mark.parametrize(
     "trajectories, times, exc, message",
     [
-        ([np.zeros((3, 1)), np.zeros((3, 1))], [np.arange(3.0), np.array([0.0, 1.0, 0.5])],
-         ValueError, r"times\[1\] must be strictly increasing.*sample 2 is 0.5 after 1.0"),
-        ([np.zeros((3, 1))], [np.array([0.0, 1.0, 1.0])], ValueError,
-         r"times\[0\] must be strictly increasing"),
+        (
+            [np.zeros((3, 1)), np.zeros((3, 1))],
+            [np.arange(3.0), np.array([0.0, 1.0, 0.5])],
+            ValueError,
+            r"times\[1\] must be strictly increasing.*sample 2 is 0.5 after 1.0",
+        ),
+        (
+            [np.zeros((3, 1))],
+            [np.array([0.0, 1.0, 1.0])],
+            ValueError,
+            r"times\[0\] must be strictly increasing",
+        ),
         ([np.zeros((3, 1))], [np.array([0.0, np.inf, 2.0])], ValueError, r"times\[0\] holds inf"),
-        ([np.zeros((3, 1)), np.array([[0.0], [np.nan], [1.0]])], None, ValueError,
-         r"trajectories\[1\] holds nan at sample 1, column 'arm.0'"),
+        (
+            [np.zeros((3, 1)), np.array([[0.0], [np.nan], [1.0]])],
+            None,
+            ValueError,
+            r"trajectories\[1\] holds nan at sample 1, column 'arm.0'",
+        ),
         ([np.full((2, 1), -np.inf)], None, ValueError, r"trajectories\[0\] holds -inf"),
         ([[["x"], ["y"]]], None, TypeError, r"trajectories\[0\] must be an array of numbers"),
-        ([np.zeros((2, 1))], [["0", "later"]], TypeError, r"times\[0\] must be an array of numbers"),
+        (
+            [np.zeros((2, 1))],
+            [["0", "later"]],
+            TypeError,
+            r"times\[0\] must be an array of numbers",
+        ),
     ],
 )
 def test_the_constructor_refuses_bad_samples_and_times(trajectories, times, exc, message):
@@ -136,6 +153,7 @@ def test_the_constructor_refuses_bad_samples_and_times(trajectories, times, exc,
 
 def test_what_the_constructor_accepts_save_csv_folder_can_write_and_load_back(tmp_path):
     """Strictly increasing finite times and finite samples: the files load back unchanged."""
-    demos = dm.Demonstrations([np.array([[0.0], [1e300], [-2.5]])], [np.array([-1.0, 0.0, 1e-9])],
-                              ["arm.0"])
+    demos = dm.Demonstrations(
+        [np.array([[0.0], [1e300], [-2.5]])], [np.array([-1.0, 0.0, 1e-9])], ["arm.0"]
+    )
     assert_same(demos, dm.load_csv_folder(dm.save_csv_folder(tmp_path, demos)[0].parent))

@@ -485,8 +485,12 @@ def test_constructor_shape_errors_are_value_errors():
         MultivariateStudentT(5.0, torch.zeros(2, dtype=F64), torch.eye(3, dtype=F64))
     w = torch.full((3, 2), 0.5, dtype=F64)
     with pytest.raises(ValueError, match="broadcast"):
-        StudentTMixture(w, torch.full((2,), 5.0, dtype=F64), torch.zeros(2, 2, 2, dtype=F64),
-                        eye.expand(2, 2, 2, 2))
+        StudentTMixture(
+            w,
+            torch.full((2,), 5.0, dtype=F64),
+            torch.zeros(2, 2, 2, dtype=F64),
+            eye.expand(2, 2, 2, 2),
+        )
     with pytest.raises(ValueError, match="broadcast"):
         GaussianMixture(w, torch.zeros(2, 2, 2, dtype=F64), scale_tril=eye.expand(2, 2, 2, 2))
     with pytest.raises(TypeError, match="validate_args"):

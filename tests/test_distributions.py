@@ -25,9 +25,13 @@ def random_t_mixture(gen, K=3, d=5, batch=(), df_low=3.0):
 def scipy_mixture_logpdf(mix, x):
     """Reference: log Σ_k π_k t(x | m_k, S_k, ν_k) with scipy, unbatched mixture."""
     out = np.zeros(x.shape[0])
-    dens = [mix.weights[k].item() * stats.multivariate_t(mix.loc[k].numpy(), mix.scale[k].numpy(),
-                                                          df=mix.df[k].item()).pdf(x.numpy())
-            for k in range(mix.n_components)]
+    dens = [
+        mix.weights[k].item()
+        * stats.multivariate_t(mix.loc[k].numpy(), mix.scale[k].numpy(), df=mix.df[k].item()).pdf(
+            x.numpy()
+        )
+        for k in range(mix.n_components)
+    ]
     out = np.log(np.sum(dens, axis=0))
     return out
 
@@ -49,8 +53,11 @@ def test_student_t_matches_scipy(d, df):
 def test_student_t_batch_shapes_and_broadcasting():
     gen = torch.Generator().manual_seed(0)
     S = random_spd(gen, 4, d=3)
-    t = MultivariateStudentT(torch.tensor([3.0, 4.0, 5.0, 6.0], dtype=DT), torch.zeros(3, dtype=DT),
-                             torch.linalg.cholesky(S))
+    t = MultivariateStudentT(
+        torch.tensor([3.0, 4.0, 5.0, 6.0], dtype=DT),
+        torch.zeros(3, dtype=DT),
+        torch.linalg.cholesky(S),
+    )
     assert t.batch_shape == (4,)
     x = torch.randn(7, 1, 3, generator=gen, dtype=DT)
     lp = t.log_prob(x)
@@ -62,8 +69,11 @@ def test_student_t_batch_shapes_and_broadcasting():
 def test_student_t_sample_moments_and_generator():
     gen = torch.Generator().manual_seed(1)
     S = random_spd(gen, d=3)
-    t = MultivariateStudentT(torch.tensor(8.0, dtype=DT), torch.tensor([1.0, -2.0, 0.5], dtype=DT),
-                             torch.linalg.cholesky(S))
+    t = MultivariateStudentT(
+        torch.tensor(8.0, dtype=DT),
+        torch.tensor([1.0, -2.0, 0.5], dtype=DT),
+        torch.linalg.cholesky(S),
+    )
     a = t.sample((200_000,), generator=torch.Generator().manual_seed(5))
     b = t.sample((200_000,), generator=torch.Generator().manual_seed(5))
     assert torch.equal(a, b)
@@ -106,8 +116,12 @@ def test_gaussian_mixture_log_prob_matches_scipy():
     w = torch.softmax(torch.randn(K, generator=gen, dtype=DT), -1)
     gmm = GaussianMixture(w, loc, cov)
     x = torch.randn(11, d, generator=gen, dtype=DT)
-    ref = np.log(sum(w[k].item() * stats.multivariate_normal(loc[k].numpy(), cov[k].numpy()).pdf(x.numpy())
-                     for k in range(K)))
+    ref = np.log(
+        sum(
+            w[k].item() * stats.multivariate_normal(loc[k].numpy(), cov[k].numpy()).pdf(x.numpy())
+            for k in range(K)
+        )
+    )
     np.testing.assert_allclose(gmm.log_prob(x).numpy(), ref, atol=1e-10)
     torch.testing.assert_close(gmm.covariance_matrix, cov)
 
@@ -136,10 +150,13 @@ def test_marginal_matches_scipy_on_arbitrary_index():
     idx = [3, 0, 4]
     marg = mix.marginal(idx)
     x = torch.randn(9, 3, generator=gen, dtype=DT)
-    dens = sum(mix.weights[k].item() * stats.multivariate_t(mix.loc[k, idx].numpy(),
-                                                             mix.scale[k][np.ix_(idx, idx)].numpy(),
-                                                             df=mix.df[k].item()).pdf(x.numpy())
-               for k in range(3))
+    dens = sum(
+        mix.weights[k].item()
+        * stats.multivariate_t(
+            mix.loc[k, idx].numpy(), mix.scale[k][np.ix_(idx, idx)].numpy(), df=mix.df[k].item()
+        ).pdf(x.numpy())
+        for k in range(3)
+    )
     np.testing.assert_allclose(marg.log_prob(x).numpy(), np.log(dens), atol=1e-10)
 
 
@@ -240,8 +257,12 @@ def test_moment_match_covariance_monte_carlo():
 
 
 def test_moment_match_rejects_small_df():
-    mix = StudentTMixture(torch.tensor([0.5, 0.5], dtype=DT), torch.tensor([2.0, 5.0], dtype=DT),
-                          torch.zeros(2, 3, dtype=DT), torch.eye(3, dtype=DT).expand(2, 3, 3))
+    mix = StudentTMixture(
+        torch.tensor([0.5, 0.5], dtype=DT),
+        torch.tensor([2.0, 5.0], dtype=DT),
+        torch.zeros(2, 3, dtype=DT),
+        torch.eye(3, dtype=DT).expand(2, 3, 3),
+    )
     with pytest.raises(ValueError, match="df > 2"):
         mix.moment_match()
 
@@ -254,18 +275,31 @@ def test_bad_input_messages():
     with pytest.raises(ValueError, match="weights"):
         StudentTMixture(torch.tensor([0.5, 0.6], dtype=DT), df, loc, eye)
     with pytest.raises(ValueError, match="df"):
-        StudentTMixture(torch.tensor([0.5, 0.5], dtype=DT), torch.tensor([3.0, -1.0], dtype=DT), loc, eye)
+        StudentTMixture(
+            torch.tensor([0.5, 0.5], dtype=DT), torch.tensor([3.0, -1.0], dtype=DT), loc, eye
+        )
     with pytest.raises(ValueError, match="loc"):
-        StudentTMixture(torch.tensor([0.5, 0.5], dtype=DT), df, torch.full((2, 2), float("nan"), dtype=DT), eye)
+        StudentTMixture(
+            torch.tensor([0.5, 0.5], dtype=DT), df, torch.full((2, 2), float("nan"), dtype=DT), eye
+        )
     with pytest.raises(ValueError, match="scale_tril"):
         StudentTMixture(torch.tensor([0.5, 0.5], dtype=DT), df, loc, -eye)
     with pytest.raises(ValueError, match="scale_tril"):
-        StudentTMixture(torch.tensor([0.5, 0.5], dtype=DT), df, loc, torch.eye(3, dtype=DT).expand(2, 3, 3))
+        StudentTMixture(
+            torch.tensor([0.5, 0.5], dtype=DT), df, loc, torch.eye(3, dtype=DT).expand(2, 3, 3)
+        )
     with pytest.raises(ValueError, match="covariance_matrix"):
-        GaussianMixture(torch.tensor([1.0], dtype=DT), torch.zeros(1, 2, dtype=DT),
-                        torch.tensor([[[1.0, 2.0], [2.0, 1.0]]], dtype=DT))
-    mix = StudentTMixture(torch.tensor([0.5, 0.5], dtype=DT), df, torch.zeros(2, 3, dtype=DT),
-                          torch.eye(3, dtype=DT).expand(2, 3, 3))
+        GaussianMixture(
+            torch.tensor([1.0], dtype=DT),
+            torch.zeros(1, 2, dtype=DT),
+            torch.tensor([[[1.0, 2.0], [2.0, 1.0]]], dtype=DT),
+        )
+    mix = StudentTMixture(
+        torch.tensor([0.5, 0.5], dtype=DT),
+        df,
+        torch.zeros(2, 3, dtype=DT),
+        torch.eye(3, dtype=DT).expand(2, 3, 3),
+    )
     with pytest.raises(ValueError, match="idx"):
         mix.condition([0, 3], torch.zeros(2))
     with pytest.raises(ValueError, match="idx"):

@@ -27,7 +27,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-PAGE_MARK = re.compile(r"^<!--\s*docs-test:\s*(?P<marks>[^>]*?)\s*-->\s*$", re.M)  # a line of its own
+PAGE_MARK = re.compile(
+    r"^<!--\s*docs-test:\s*(?P<marks>[^>]*?)\s*-->\s*$", re.M
+)  # a line of its own
 SKIP = re.compile(r"<!--\s*skip:\s*(?P<reason>[^>]*?)\s*-->\s*$")
 FENCE = re.compile(r"^(?P<indent>\s*)```python\s*$")  # indented inside a list or an admonition too
 KNOWN_MARKS = {"sim", "slow"}
@@ -55,8 +57,13 @@ def python_blocks(path: Path) -> list[dict]:
             code = textwrap.dedent("\n".join(lines[start:end]))
             before = lines[i - 1] if i > 0 else ""
             skip = SKIP.match(before.strip())
-            blocks.append({"line": start + 1, "code": code + "\n",
-                           "skip": skip.group("reason") if skip else None})
+            blocks.append(
+                {
+                    "line": start + 1,
+                    "code": code + "\n",
+                    "skip": skip.group("reason") if skip else None,
+                }
+            )
             i = end
         i += 1
     return blocks
@@ -94,15 +101,20 @@ def test_page_marks_are_known_and_skips_give_a_reason():
 
 def test_blocks_marks_and_skips_are_parsed(tmp_path):
     page = tmp_path / "page.md"
-    page.write_text("<!-- docs-test: sim slow -->\n# A page\n\n```python\nx = 1\n```\n\n"
-                    "Mentioned in prose, not a mark: `<!-- docs-test: nope -->`.\n\n"
-                    "<!-- skip: needs your robot -->\n```python\nrobot.move()\n```\n\n"
-                    "```bash\nls\n```\n\n```python\ny = x + 1\n```\n\n"
-                    "!!! note\n    ```python\n    z = 2\n        # indented\n    ```\n")
+    page.write_text(
+        "<!-- docs-test: sim slow -->\n# A page\n\n```python\nx = 1\n```\n\n"
+        "Mentioned in prose, not a mark: `<!-- docs-test: nope -->`.\n\n"
+        "<!-- skip: needs your robot -->\n```python\nrobot.move()\n```\n\n"
+        "```bash\nls\n```\n\n```python\ny = x + 1\n```\n\n"
+        "!!! note\n    ```python\n    z = 2\n        # indented\n    ```\n"
+    )
     blocks = python_blocks(page)
     assert [(b["line"], b["code"], b["skip"]) for b in blocks] == [
-        (5, "x = 1\n", None), (12, "robot.move()\n", "needs your robot"), (20, "y = x + 1\n", None),
-        (25, "z = 2\n    # indented\n", None)]
+        (5, "x = 1\n", None),
+        (12, "robot.move()\n", "needs your robot"),
+        (20, "y = x + 1\n", None),
+        (25, "z = 2\n    # indented\n", None),
+    ]
     assert page_marks(page) == {"sim", "slow"}
 
 
@@ -117,17 +129,32 @@ def test_page_runs_as_copied(page: Path, tmp_path):
     if "sim" in marks:
         pytest.importorskip("pybullet")
         pytest.importorskip("pytorch_kinematics")
-    blocks = [{"path": str(page), "line": b["line"], "code": b["code"]}
-              for b in python_blocks(page) if b["skip"] is None]
-    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, "-c", _RUNNER], input=json.dumps(blocks), text=True,
-                          capture_output=True, cwd=tmp_path, env=env,
-                          timeout=TIMEOUT_S["slow" in marks])
+    blocks = [
+        {"path": str(page), "line": b["line"], "code": b["code"]}
+        for b in python_blocks(page)
+        if b["skip"] is None
+    ]
+    env = {
+        **os.environ,
+        "MPLBACKEND": "Agg",
+        "OMP_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+    }
+    proc = subprocess.run(
+        [sys.executable, "-c", _RUNNER],
+        input=json.dumps(blocks),
+        text=True,
+        capture_output=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=TIMEOUT_S["slow" in marks],
+    )
     assert proc.returncode == 0, f"{page.name} failed:\n{proc.stderr[-6000:]}"
 
 
 # ------------------------------------------------------------------------------ docstring examples
+
 
 def _modules_with_examples() -> list[str]:
     """Modules of the package whose docstrings hold ``>>>`` examples (found without importing)."""
@@ -143,8 +170,12 @@ _SIM_MODULES = ("torchpromp.sim",)
 
 
 def _example_params():
-    return [pytest.param(name, marks=[pytest.mark.sim] if name.startswith(_SIM_MODULES) else [],
-                         id=name) for name in _modules_with_examples()]
+    return [
+        pytest.param(
+            name, marks=[pytest.mark.sim] if name.startswith(_SIM_MODULES) else [], id=name
+        )
+        for name in _modules_with_examples()
+    ]
 
 
 def test_examples_are_numpydoc_examples_sections():

@@ -18,15 +18,19 @@ F64 = torch.float64
 
 def general_mixture(kind: str, K: int = 4, d: int = 120, seed: int = 0) -> StudentTMixture:
     g = torch.Generator().manual_seed(seed)
-    if kind == "spd":      # random SPD scales
+    if kind == "spd":  # random SPD scales
         a = torch.randn(K, d, d, generator=g, dtype=F64) / math.sqrt(d)
         scale = a @ a.mT + 0.1 * torch.eye(d, dtype=F64)
-    else:                  # different low-rank-plus-ridge matrices per component (rank 40)
+    else:  # different low-rank-plus-ridge matrices per component (rank 40)
         a = torch.randn(K, d, 40, generator=g, dtype=F64) / math.sqrt(40)
         scale = a @ a.mT + 0.01 * torch.eye(d, dtype=F64)
     w = torch.rand(K, generator=g, dtype=F64) + 0.5
-    return StudentTMixture(w / w.sum(), 4.0 + 6 * torch.rand(K, generator=g, dtype=F64),
-                           torch.randn(K, d, generator=g, dtype=F64), torch.linalg.cholesky(scale))
+    return StudentTMixture(
+        w / w.sum(),
+        4.0 + 6 * torch.rand(K, generator=g, dtype=F64),
+        torch.randn(K, d, generator=g, dtype=F64),
+        torch.linalg.cholesky(scale),
+    )
 
 
 def uncompressed(mix, idx, alpha):
@@ -45,13 +49,18 @@ def test_compressed_bound_matches_naive_path_with_gradients(kind, alpha):
     else:  # ridge directions shared by a pair merge (2 × 40 + 2 + 1 values); poles or merged
         assert bound.pairs.quadratic and bound.pairs.n_values <= 84
     g = torch.Generator().manual_seed(1)
-    x = torch.cat([mix.loc[:2, idx], mix.loc[:, idx].mean(0) + 2 * torch.randn(6, 2, generator=g,
-                                                                              dtype=F64)])
+    x = torch.cat(
+        [mix.loc[:2, idx], mix.loc[:, idx].mean(0) + 2 * torch.randn(6, 2, generator=g, dtype=F64)]
+    )
     x = x.requires_grad_()  # two queries at component input means: extreme scale ratios
     fast, naive = bound(x), E.naive_epistemic_lower_bound(mix, idx, x, alpha)
     torch.testing.assert_close(fast, naive, rtol=1e-12, atol=0)
-    torch.testing.assert_close(torch.autograd.grad(fast.sum(), x)[0],
-                               torch.autograd.grad(naive.sum(), x)[0], rtol=1e-8, atol=1e-10)
+    torch.testing.assert_close(
+        torch.autograd.grad(fast.sum(), x)[0],
+        torch.autograd.grad(naive.sum(), x)[0],
+        rtol=1e-8,
+        atol=1e-10,
+    )
 
 
 @pytest.mark.parametrize("kind", ["spd", "lowrank"])
@@ -91,8 +100,9 @@ def test_compression_falls_back_to_exact_sums_when_tolerance_unmet(monkeypatch):
     bound = E.EpistemicLowerBound(mix, [3, 50], compress=True)
     assert not bound.pairs.compressed and bound.pairs.quadratic
     x = mix.loc[:, [3, 50]] + 0.5
-    torch.testing.assert_close(bound(x), E.naive_epistemic_lower_bound(mix, [3, 50], x),
-                               rtol=1e-12, atol=0)
+    torch.testing.assert_close(
+        bound(x), E.naive_epistemic_lower_bound(mix, [3, 50], x), rtol=1e-12, atol=0
+    )
 
 
 def test_many_inputs_take_the_quadratic_path_when_values_merge():
@@ -100,26 +110,37 @@ def test_many_inputs_take_the_quadratic_path_when_values_merge():
     g = torch.Generator().manual_seed(7)
     K, d = 3, 60
     z = torch.randn(K, 3, d, generator=g, dtype=F64)
-    scale = (0.5 + torch.rand(K, 1, 1, generator=g, dtype=F64)) * (0.05 * torch.eye(d, dtype=F64)
-                                                                   + z.mT @ z)
-    mix = StudentTMixture(torch.full((K,), 1 / K, dtype=F64), torch.full((K,), 6.0, dtype=F64),
-                          torch.randn(K, d, generator=g, dtype=F64), torch.linalg.cholesky(scale))
+    scale = (0.5 + torch.rand(K, 1, 1, generator=g, dtype=F64)) * (
+        0.05 * torch.eye(d, dtype=F64) + z.mT @ z
+    )
+    mix = StudentTMixture(
+        torch.full((K,), 1 / K, dtype=F64),
+        torch.full((K,), 6.0, dtype=F64),
+        torch.randn(K, d, generator=g, dtype=F64),
+        torch.linalg.cholesky(scale),
+    )
     idx = [0, 5, 9, 13, 40, 59]
     bound = E.EpistemicLowerBound(mix, idx)
     assert bound.pairs.quadratic and bound.pairs.n_values < 10
     x = (mix.loc[:, idx].mean(0) + torch.randn(5, 6, generator=g, dtype=F64)).requires_grad_()
     fast, naive = bound(x), E.naive_epistemic_lower_bound(mix, idx, x)
     torch.testing.assert_close(fast, naive, rtol=1e-12, atol=1e-10)
-    torch.testing.assert_close(torch.autograd.grad(fast.sum(), x)[0],
-                               torch.autograd.grad(naive.sum(), x)[0], rtol=1e-8, atol=1e-10)
+    torch.testing.assert_close(
+        torch.autograd.grad(fast.sum(), x)[0],
+        torch.autograd.grad(naive.sum(), x)[0],
+        rtol=1e-8,
+        atol=1e-10,
+    )
 
 
 def test_block_size_is_chosen_from_the_problem_size():
     small = E.EpistemicLowerBound(general_mixture("spd", K=3, d=10), [0, 1])
     large = uncompressed(general_mixture("spd", K=6, d=150, seed=2), [0, 1], 0.5)
     assert small.block_size > large.block_size >= 64
-    assert E.EpistemicLowerBound(general_mixture("spd", K=3, d=10), [0, 1],
-                                 block_size=7).block_size == 7
+    assert (
+        E.EpistemicLowerBound(general_mixture("spd", K=3, d=10), [0, 1], block_size=7).block_size
+        == 7
+    )
 
 
 def test_automatic_compression_waits_for_the_break_even_query_count(monkeypatch):

@@ -25,12 +25,23 @@ def test_eval_every_must_be_positive():
 
 @pytest.mark.sim
 def test_eval_at_measures_iteration_zero_and_the_named_iterations_on_three_goal_sets(tmp_path):
-    result = reproduce("fig4", out=tmp_path, quick=True, reps=1, eval_at=(2,), heldout_goals=3,
-                       strategies=("il_active",), progress=False)
+    result = reproduce(
+        "fig4",
+        out=tmp_path,
+        quick=True,
+        reps=1,
+        eval_at=(2,),
+        heldout_goals=3,
+        strategies=("il_active",),
+        progress=False,
+    )
     with open(result["csv"]) as fh:
         rows = list(csv.DictReader(fh))
     for metric in ("task_cost", "task_cost_interior", "task_cost_heldout"):
         measured = sorted(int(r["iteration"]) for r in rows if r[metric] not in ("", "nan"))
         assert measured == [0, 2], metric
-    assert {s["metric"] for s in result["summary"]} == {"task_cost", "task_cost_interior", "task_cost_heldout"}
-
+    assert {s["metric"] for s in result["summary"]} == {
+        "task_cost",
+        "task_cost_interior",
+        "task_cost_heldout",
+    }

@@ -20,27 +20,46 @@ def _square(x: int, seed: int) -> dict:
 
 
 def _tasks(tmp_path, n=4):
-    return [ex.Job(_square, {"x": i, "seed": i}, tmp_path / "runs" / f"rep_{i:03d}.json") for i in range(n)]
+    return [
+        ex.Job(_square, {"x": i, "seed": i}, tmp_path / "runs" / f"rep_{i:03d}.json")
+        for i in range(n)
+    ]
 
 
 def test_settings_paper_values_and_quick():
     s = ex.settings_for("fig4")
-    assert (s.n_reps, s.n_init, s.n_iterations, s.task_grid, s.p_intrinsic) == (20, (2,), 20, 5, 0.36)
+    assert (s.n_reps, s.n_init, s.n_iterations, s.task_grid, s.p_intrinsic) == (
+        20,
+        (2,),
+        20,
+        5,
+        0.36,
+    )
     assert s.strategies == ("il_active", "il_random", "il_min_likelihood")
     assert ex.settings_for("fig6").n_init == (5, 10)
     q = ex.settings_for("fig4", quick=True)
-    assert q.quick and q.database == "small" and q.n_reps < s.n_reps and q.n_iterations < s.n_iterations
+    assert (
+        q.quick
+        and q.database == "small"
+        and q.n_reps < s.n_reps
+        and q.n_iterations < s.n_iterations
+    )
     assert ex.settings_for("fig4", n_reps=3, optimizer="tpe").n_reps == 3
 
 
-@pytest.mark.parametrize("kwargs, match", [({"figure": "fig9"}, "figure"),
-                                           ({"figure": "fig4", "optimizer": "adam"}, "optimizer"),
-                                           ({"figure": "fig4", "n_reps": 0}, "reps"),
-                                           ({"figure": "fig4", "strategies": ("il_greedy",)}, "strategies"),
-                                           ({"figure": "fig6", "beta": -1.0}, "beta"),
-                                           ({"figure": "fig6", "density": "sqrt"}, "density"),
-                                           ({"figure": "fig4", "alpha": 1.0}, "alpha"),
-                                           ({"figure": "fig8", "p_intrinsic": 1.5}, "p_intrinsic")])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"figure": "fig9"}, "figure"),
+        ({"figure": "fig4", "optimizer": "adam"}, "optimizer"),
+        ({"figure": "fig4", "n_reps": 0}, "reps"),
+        ({"figure": "fig4", "strategies": ("il_greedy",)}, "strategies"),
+        ({"figure": "fig6", "beta": -1.0}, "beta"),
+        ({"figure": "fig6", "density": "sqrt"}, "density"),
+        ({"figure": "fig4", "alpha": 1.0}, "alpha"),
+        ({"figure": "fig8", "p_intrinsic": 1.5}, "p_intrinsic"),
+    ],
+)
 def test_settings_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ex.settings_for(**kwargs)
@@ -60,7 +79,7 @@ def test_runner_checkpoints_and_resumes(tmp_path):
     assert sorted(p.name for p in (tmp_path / "runs").glob("rep_*")) == ["rep_000.json"]
     stamp = tasks[0].path.stat().st_mtime_ns
     results = ex.run_tasks(tasks, progress=False)
-    assert tasks[0].path.stat().st_mtime_ns == stamp   # a finished rep is never rerun
+    assert tasks[0].path.stat().st_mtime_ns == stamp  # a finished rep is never rerun
     fresh = ex.run_tasks(_tasks(tmp_path / "fresh"), progress=False)
     assert [r["value"] for r in results] == [r["value"] for r in fresh]
     assert [r["value"] for r in fresh] == [_square(i, i)["value"] for i in range(4)]
@@ -90,30 +109,81 @@ def test_summarise_mean_and_standard_error():
 
 def test_equal_demo_baseline_takes_il_cost_at_same_number_of_demos():
     def rec(it, n_demos, cost, modality="imitation"):
-        return {"iteration": it, "n_demos": n_demos, "n_trials": it - (n_demos - 2), "modality": modality,
-                "task_cost": cost}
-    results = [{"strategy": "il_active", "n_init": 2, "rep": 0, "seed": 1,
-                "records": [rec(i, 2 + i, 10.0 - i) for i in range(4)]},
-               {"strategy": "choice", "n_init": 2, "rep": 0, "seed": 1,
-                "records": [rec(0, 2, 10.0), rec(1, 3, 9.0), rec(2, 3, 8.5, "intrinsic"), rec(3, 4, 7.0)]}]
+        return {
+            "iteration": it,
+            "n_demos": n_demos,
+            "n_trials": it - (n_demos - 2),
+            "modality": modality,
+            "task_cost": cost,
+        }
+
+    results = [
+        {
+            "strategy": "il_active",
+            "n_init": 2,
+            "rep": 0,
+            "seed": 1,
+            "records": [rec(i, 2 + i, 10.0 - i) for i in range(4)],
+        },
+        {
+            "strategy": "choice",
+            "n_init": 2,
+            "rep": 0,
+            "seed": 1,
+            "records": [
+                rec(0, 2, 10.0),
+                rec(1, 3, 9.0),
+                rec(2, 3, 8.5, "intrinsic"),
+                rec(3, 4, 7.0),
+            ],
+        },
+    ]
     derived = _equal_demo_rows(result_rows(results))
-    assert [(r["iteration"], r["task_cost"]) for r in derived] == [(0, 10.0), (1, 9.0), (2, 9.0), (3, 8.0)]
+    assert [(r["iteration"], r["task_cost"]) for r in derived] == [
+        (0, 10.0),
+        (1, 9.0),
+        (2, 9.0),
+        (3, 8.0),
+    ]
     assert not any(r["interpolated"] for r in derived)
 
 
 def test_equal_demo_baseline_interpolates_between_measured_demo_counts():
     # eval_every = 2: IL-only measured at 2, 4, 6 demos; the choice at iterations 0, 2, 4 with 2, 3, 6 demos
     def rec(it, n_demos, cost):
-        return {"iteration": it, "n_demos": n_demos, "n_trials": it - (n_demos - 2), "modality": "imitation",
-                "task_cost": cost, "task_cost_interior": None if cost is None else cost / 2}
+        return {
+            "iteration": it,
+            "n_demos": n_demos,
+            "n_trials": it - (n_demos - 2),
+            "modality": "imitation",
+            "task_cost": cost,
+            "task_cost_interior": None if cost is None else cost / 2,
+        }
+
     il = [rec(i, 2 + i, 10.0 - i if i % 2 == 0 else None) for i in range(5)]
-    results = [{"strategy": "il_active", "n_init": 2, "rep": 0, "seed": 1, "records": il},
-               {"strategy": "choice", "n_init": 2, "rep": 0, "seed": 1,
-                "records": [rec(0, 2, 10.0), rec(1, 3, None), rec(2, 3, 8.5), rec(3, 4, None), rec(4, 6, 7.0)]}]
+    results = [
+        {"strategy": "il_active", "n_init": 2, "rep": 0, "seed": 1, "records": il},
+        {
+            "strategy": "choice",
+            "n_init": 2,
+            "rep": 0,
+            "seed": 1,
+            "records": [
+                rec(0, 2, 10.0),
+                rec(1, 3, None),
+                rec(2, 3, 8.5),
+                rec(3, 4, None),
+                rec(4, 6, 7.0),
+            ],
+        },
+    ]
     derived = _equal_demo_rows(result_rows(results))
     # 3 demos lies half-way between IL's 2 (cost 10) and 4 (cost 8); 6 demos is beyond IL's last count
     assert [(r["iteration"], r["task_cost"], r["interpolated"]) for r in derived] == [
-        (0, 10.0, False), (2, 9.0, True), (4, 6.0, False)]
+        (0, 10.0, False),
+        (2, 9.0, True),
+        (4, 6.0, False),
+    ]
     assert derived[1]["task_cost_interior"] == pytest.approx(4.5)
 
 
@@ -122,7 +192,7 @@ def test_initial_indices_paired_and_distinct():
     assert len(set(a.tolist())) == 5 and (a < 50).all()
     assert np.array_equal(a, initial_indices(50, 5, seed=0, rep=3))
     assert not np.array_equal(a, initial_indices(50, 5, seed=0, rep=4))
-    assert np.array_equal(initial_indices(50, 12, seed=0, rep=3)[:5], a)   # nested: Fig 5's 10 ⊂ 30
+    assert np.array_equal(initial_indices(50, 12, seed=0, rep=3)[:5], a)  # nested: Fig 5's 10 ⊂ 30
     with pytest.raises(ValueError, match="database"):
         initial_indices(3, 5, 0, 0)
 
@@ -166,12 +236,17 @@ def test_quick_figures_run(tmp_path, figure):
     if figure == "fig7":
         assert 0.0 <= result["p_intrinsic_overall"] <= 1.0
     if figure == "fig8":
-        assert {s["strategy"] for s in result["summary"]} >= {"choice", "il_equal_demos", "random_choice"}
+        assert {s["strategy"] for s in result["summary"]} >= {
+            "choice",
+            "il_equal_demos",
+            "random_choice",
+        }
 
 
 def test_ray_backend_missing_dependency_is_a_clear_error(tmp_path):
     try:
         import ray  # noqa: F401
+
         pytest.skip("ray is installed")
     except ImportError:
         pass
@@ -181,6 +256,7 @@ def test_ray_backend_missing_dependency_is_a_clear_error(tmp_path):
 
 def test_serial_runner_restores_torch_threads(tmp_path):
     import torch
+
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
@@ -211,9 +287,16 @@ def test_repetition_records_joint_limit_warnings_instead_of_printing(monkeypatch
 
 def test_claims_are_ratios_per_metric():
     from torchpromp.experiments.figures import _claims
-    summary = [{"strategy": s, "n_init": 2, "iteration": 5, "metric": m, "mean": v}
-               for s, m, v in [("il_active", "task_cost", 1.0), ("il_random", "task_cost", 4.0),
-                               ("il_active", "task_cost_interior", 3.0), ("il_random", "task_cost_interior", 2.0)]]
+
+    summary = [
+        {"strategy": s, "n_init": 2, "iteration": 5, "metric": m, "mean": v}
+        for s, m, v in [
+            ("il_active", "task_cost", 1.0),
+            ("il_random", "task_cost", 4.0),
+            ("il_active", "task_cost_interior", 3.0),
+            ("il_random", "task_cost_interior", 2.0),
+        ]
+    ]
     claims = _claims(ex.settings_for("fig4"), summary)
     assert claims["il_active/il_random n_init=2 iteration=5"] == 0.25
     assert claims["il_active/il_random n_init=2 iteration=5 (interior grid)"] == 1.5
@@ -222,36 +305,48 @@ def test_claims_are_ratios_per_metric():
 @pytest.mark.slow  # > 25 s on 2 busy cores; CI runs the slow tests
 def test_checkpoint_of_another_code_version_is_set_aside_not_mixed(tmp_path):
     from torchpromp.experiments import world
-    from torchpromp.experiments.checkpoints import CheckpointWarning, task_identity, write_checkpoint
+    from torchpromp.experiments.checkpoints import (
+        CheckpointWarning,
+        task_identity,
+        write_checkpoint,
+    )
 
     kw = dict(reps=2, n_iterations=0, task_grid=2, strategies=("il_random",))
     _tiny("fig4", tmp_path, **kw)
     first = next((tmp_path / "runs").rglob("rep_000.json"))
     task = ex.Job(world.run_repetition, json.loads(first.read_text())["task"]["kwargs"], first)
     stored = json.loads(first.read_text())["result"]
-    write_checkpoint(first, task_identity(task.fn, task.kwargs), {**stored, "code_version": "0.0.0+old"},
-                     "0.0.0+old")
+    write_checkpoint(
+        first,
+        task_identity(task.fn, task.kwargs),
+        {**stored, "code_version": "0.0.0+old"},
+        "0.0.0+old",
+    )
     with pytest.warns(CheckpointWarning, match="code version 0.0.0") as caught:
         result = _tiny("fig4", tmp_path, **kw)
     assert first.name in str(caught[0].message)
     assert result["code_versions"] == [world.code_version()]
     assert len(list(first.parent.glob("rep_000.json.stale-*"))) == 1
 
+
 def test_optimizer_list_is_the_registry():
     from torchpromp import optim
+
     assert ex.OPTIMIZERS == optim.available_methods()
 
 
 def test_the_runner_has_no_task_alias():
     from torchpromp.experiments import runner
+
     for module in (runner, ex):
         with pytest.raises(AttributeError):
             module.Task  # noqa: B018 - torchpromp.Task describes a learning task; the runner's unit is Job
 
 
 @pytest.mark.sim
-@pytest.mark.parametrize("strategy", ["il_lookahead", "il_gp_variance", "il_gp_nipv", "im_lookahead",
-                                      "choice_lookahead"])
+@pytest.mark.parametrize(
+    "strategy", ["il_lookahead", "il_gp_variance", "il_gp_nipv", "im_lookahead", "choice_lookahead"]
+)
 def test_beyond_paper_strategies_run_a_quick_repetition(strategy):
     """The look-ahead and GP strategies run through the experiment runner (one quick iteration)."""
     pytest.importorskip("pybullet")
@@ -268,7 +363,7 @@ def test_beyond_paper_strategies_run_a_quick_repetition(strategy):
         assert last["modality"] in ("imitation", "intrinsic") and "margin" in last
         return
     assert last["modality"] == "imitation" and last["n_demos"] == 3
-    lo, hi = (0.35, -0.3), (1.5, 0.3)                       # the Panda task's goal box (m)
+    lo, hi = (0.35, -0.3), (1.5, 0.3)  # the Panda task's goal box (m)
     assert all(a <= g <= b for g, a, b in zip(last["query"], lo, hi))
 
 
@@ -276,24 +371,39 @@ def test_beyond_paper_strategies_run_a_quick_repetition(strategy):
 @pytest.mark.slow  # > 25 s on 2 busy cores; CI runs the slow tests
 def test_raising_reps_and_changing_the_strategy_list_reuse_every_checkpoint(tmp_path):
     """A checkpoint is keyed on what the repetition depends on, not on n_reps or the figure's list."""
-    first = ex.reproduce("fig4", out=tmp_path, quick=True, reps=1, strategies=("il_random",), progress=False)
+    first = ex.reproduce(
+        "fig4", out=tmp_path, quick=True, reps=1, strategies=("il_random",), progress=False
+    )
     (ckpt,) = (tmp_path / "runs").glob("il_random-*/rep_000.json")
     before = ckpt.stat().st_mtime_ns
     with warnings.catch_warnings():
-        warnings.simplefilter("error")   # a set-aside checkpoint would warn
-        second = ex.reproduce("fig4", out=tmp_path, quick=True, reps=2, strategies=("il_random", "il_active"),
-                              progress=False)
+        warnings.simplefilter("error")  # a set-aside checkpoint would warn
+        second = ex.reproduce(
+            "fig4",
+            out=tmp_path,
+            quick=True,
+            reps=2,
+            strategies=("il_random", "il_active"),
+            progress=False,
+        )
     assert ckpt.stat().st_mtime_ns == before
     set_aside = [p for p in (tmp_path / "runs").rglob("rep_*.json.*")]
-    assert not set_aside   # nothing set aside (they are renamed rep_NNN.json.<reason>-<ns>)
-    rep0 = [s for s in second["summary"] if s["strategy"] == "il_random" and s["metric"] == "task_cost"]
+    assert not set_aside  # nothing set aside (they are renamed rep_NNN.json.<reason>-<ns>)
+    rep0 = [
+        s for s in second["summary"] if s["strategy"] == "il_random" and s["metric"] == "task_cost"
+    ]
     assert {s["n"] for s in rep0} == {2}
     assert first["summary"][0]["n"] == 1
 
 
 def test_fig3_curves_are_kept_apart_from_fig4s():
     """Fig 3 records goal marginals, so its il_active repetitions are not Fig 4's."""
-    fig3, fig4 = ex.settings_for("fig3"), ex.settings_for("fig4", n_reps=1, strategies=("il_active",))
+    fig3, fig4 = (
+        ex.settings_for("fig3"),
+        ex.settings_for("fig4", n_reps=1, strategies=("il_active",)),
+    )
     assert fig3.run_key("il_active", 2) != fig4.run_key("il_active", 2)
     assert fig3.repetition_settings("il_active")["record_marginal"] is True
-    assert ex.settings_for("fig7").run_key("choice", 2) == ex.settings_for("fig8").run_key("choice", 2)
+    assert ex.settings_for("fig7").run_key("choice", 2) == ex.settings_for("fig8").run_key(
+        "choice", 2
+    )

@@ -19,17 +19,32 @@ from torchpromp.experiments import demo as demo_module  # noqa: E402
 
 
 def _summary(strategies, n_inits=(2,), iterations=(0, 1, 2, 3)):
-    return [{"strategy": s, "n_init": n, "iteration": i, "mean": 0.3 / (1 + i), "se": 0.02,
-             "metric": "task_cost"} for s in strategies for n in n_inits for i in iterations]
+    return [
+        {
+            "strategy": s,
+            "n_init": n,
+            "iteration": i,
+            "mean": 0.3 / (1 + i),
+            "se": 0.02,
+            "metric": "task_cost",
+        }
+        for s in strategies
+        for n in n_inits
+        for i in iterations
+    ]
 
 
 def _fig3_inputs(settings):
     states, rows = {}, []
     for it in settings.panels:
-        states[it] = {"goal_marginal": {"weights": [0.6, 0.4], "loc": [[0.6, 0.0], [1.2, 0.1]],
-                                        "scale": [[[0.01, 0.002], [0.002, 0.004]],
-                                                  [[0.02, 0.0], [0.0, 0.01]]]},
-                      "demo_goals": [[0.5, 0.1], [0.9, -0.2], [1.3, 0.2]]}
+        states[it] = {
+            "goal_marginal": {
+                "weights": [0.6, 0.4],
+                "loc": [[0.6, 0.0], [1.2, 0.1]],
+                "scale": [[[0.01, 0.002], [0.002, 0.004]], [[0.02, 0.0], [0.0, 0.01]]],
+            },
+            "demo_goals": [[0.5, 0.1], [0.9, -0.2], [1.3, 0.2]],
+        }
         rows.append({"iteration": it, "query_0": 1.3, "query_1": 0.2})
     return rows, {"states": states}
 
@@ -42,10 +57,14 @@ def test_experiment_figures_are_readable(name):
         rows, extra = _fig3_inputs(settings)
         summary = []
     elif name == "fig5":
-        summary = _summary(["im_active"], settings.n_init) + _summary(["random_demos"], settings.n_init, (0,))
+        summary = _summary(["im_active"], settings.n_init) + _summary(
+            ["random_demos"], settings.n_init, (0,)
+        )
     elif name == "fig7":
-        extra = {"modality_share": [{"iteration": i, "p_intrinsic": 0.3} for i in range(1, 4)],
-                 "p_intrinsic_overall": 0.3}
+        extra = {
+            "modality_share": [{"iteration": i, "p_intrinsic": 0.3} for i in range(1, 4)],
+            "p_intrinsic_overall": 0.3,
+        }
         summary = _summary(settings.strategies, settings.n_init)
     else:
         summary = _summary(settings.strategies, settings.n_init)
@@ -59,10 +78,23 @@ def test_experiment_figures_are_readable(name):
 @pytest.mark.parametrize("modalities", [["imitation", "intrinsic", "imitation"], ["imitation"] * 2])
 def test_demo_figure_is_readable(modalities):
     records = [{"iteration": 0, "modality": None, "task_cost": 0.4}]
-    records += [{"iteration": i + 1, "modality": m, "task_cost": 0.3 / (i + 1),
-                 "outcome": [0.5 + 0.3 * i, 0.1 * i, 0.0]} for i, m in enumerate(modalities)]
-    fig = demo_module._figure(records, np.array([[0.6, 0.1], [1.0, -0.2]]), "task cost (cm)",
-                              "task_cost", 100.0, "Task cost on the 5 × 5 goal grid")
+    records += [
+        {
+            "iteration": i + 1,
+            "modality": m,
+            "task_cost": 0.3 / (i + 1),
+            "outcome": [0.5 + 0.3 * i, 0.1 * i, 0.0],
+        }
+        for i, m in enumerate(modalities)
+    ]
+    fig = demo_module._figure(
+        records,
+        np.array([[0.6, 0.1], [1.0, -0.2]]),
+        "task cost (cm)",
+        "task_cost",
+        100.0,
+        "Task cost on the 5 × 5 goal grid",
+    )
     try:
         assert_readable(fig, "demo")
     finally:

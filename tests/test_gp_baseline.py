@@ -16,8 +16,8 @@ BOUNDS = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=torch.float64)
 
 def _demo(goal: torch.Tensor) -> torch.Tensor:
     t = torch.linspace(0, 1, T, dtype=torch.float64)
-    arm = torch.stack([goal[0] * t ** 2, goal[1] * torch.sin(3 * t)], -1)
-    tool = torch.stack([goal[0] * t, goal[1] * t], -1)        # the tool ends at the goal
+    arm = torch.stack([goal[0] * t**2, goal[1] * torch.sin(3 * t)], -1)
+    tool = torch.stack([goal[0] * t, goal[1] * t], -1)  # the tool ends at the goal
     return torch.cat([arm, tool], -1)
 
 
@@ -26,12 +26,16 @@ def fitted():
     goals = torch.rand(6, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     demos = torch.stack([_demo(g) for g in goals])
     basis = tp.RBFBasis(n_basis=6, n_steps=T)
-    return GPGoalPolicy(basis, {"arm": 2, "tool": 2}, "arm", ("tool", (0, 1))).fit(demos), goals, demos
+    return (
+        GPGoalPolicy(basis, {"arm": 2, "tool": 2}, "arm", ("tool", (0, 1))).fit(demos),
+        goals,
+        demos,
+    )
 
 
 def test_policy_interpolates_its_demonstrations(fitted):
     gp, goals, demos = fitted
-    assert torch.allclose(gp.goals_, goals)                   # achieved goals read from the tool block
+    assert torch.allclose(gp.goals_, goals)  # achieved goals read from the tool block
     basis_only = gp.basis.trajectory(gp.basis.fit(demos[..., :2]))
     assert (gp.goal_policy(goals) - basis_only).abs().max() < 0.05 * demos[..., :2].abs().max()
 
@@ -53,7 +57,7 @@ def test_nipv_equals_the_closed_form_variance_reduction(fitted):
     x = torch.tensor([[0.5, 0.5], [0.9, 0.1]], dtype=torch.float64)
     m = gp.components_.shape[0]
     std = gp.gp_.outcome_transform.stdvs.reshape(-1)
-    noise = gp.gp_.likelihood.noise.reshape(-1) * std ** 2
+    noise = gp.gp_.likelihood.noise.reshape(-1) * std**2
     with torch.no_grad():
         got = objective(x)
         for i, xi in enumerate(x):
@@ -88,19 +92,34 @@ def test_modality_proposes_inside_the_box_deterministically(fitted):
         assert gp.posterior_variance(best.query[None]) >= gp.posterior_variance(rand).max() - 1e-9
 
 
-@pytest.mark.parametrize("call, exc, match", [
-    (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "arm", ("g", (0,))), ValueError, "output"),
-    (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("x", (0,))), ValueError, "goal block"),
-    (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("g", (1,))), ValueError, "goal dims"),
-    (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("g", (0,)), n_pca=0), ValueError, "n_pca"),
-    (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("g", (0,))).fit(torch.zeros(1, T, 2)), ValueError,
-     "trajectories"),
-    (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("g", (0,))).goal_policy(torch.zeros(1, 1)), Exception,
-     "not fitted"),
-    (lambda b: GPImitationModality(None, BOUNDS, rule="ucb"), ValueError, "rule"),
-    (lambda b: GPImitationModality(None, BOUNDS, optimizer="adam"), ValueError, "optimizer"),
-    (lambda b: GPImitationModality(None, BOUNDS.flip(0)), ValueError, "bounds"),
-])
+@pytest.mark.parametrize(
+    "call, exc, match",
+    [
+        (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "arm", ("g", (0,))), ValueError, "output"),
+        (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("x", (0,))), ValueError, "goal block"),
+        (lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("g", (1,))), ValueError, "goal dims"),
+        (
+            lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("g", (0,)), n_pca=0),
+            ValueError,
+            "n_pca",
+        ),
+        (
+            lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("g", (0,))).fit(torch.zeros(1, T, 2)),
+            ValueError,
+            "trajectories",
+        ),
+        (
+            lambda b: GPGoalPolicy(b, {"a": 1, "g": 1}, "a", ("g", (0,))).goal_policy(
+                torch.zeros(1, 1)
+            ),
+            Exception,
+            "not fitted",
+        ),
+        (lambda b: GPImitationModality(None, BOUNDS, rule="ucb"), ValueError, "rule"),
+        (lambda b: GPImitationModality(None, BOUNDS, optimizer="adam"), ValueError, "optimizer"),
+        (lambda b: GPImitationModality(None, BOUNDS.flip(0)), ValueError, "bounds"),
+    ],
+)
 def test_bad_input_is_named(call, exc, match):
     with pytest.raises(exc, match=match):
         call(tp.RBFBasis(n_basis=4, n_steps=T))

@@ -27,19 +27,28 @@ def test_import_loads_no_heavy_dependency():
 def test_a_first_fit_and_via_point_load_only_torch_and_scikit_learn():
     """Cold start: a fit imports torch and scikit-learn (its k-means initialisation, with scipy
     underneath), a via point nothing more; no BoTorch, matplotlib, pybullet or hyperopt."""
-    code = ("import numpy as np, torchpromp as tp\n"
-            "t = np.linspace(0, 1, 30)\n"
-            "D = [np.stack([a * t, np.sin(3 * t) + a], -1) for a in (0.1, 0.5, 0.9, 1.3)]\n"
-            "m = tp.BayesianProMP(tp.RBFBasis(6, 30), blocks={'q': 2}, n_components=1).fit(D)\n"
-            "m.condition_on_via_points([tp.ViaPoint('q', [0.2, 0.4], phase=0.5)]).mean_trajectory([0.2, 0.8])")
+    code = (
+        "import numpy as np, torchpromp as tp\n"
+        "t = np.linspace(0, 1, 30)\n"
+        "D = [np.stack([a * t, np.sin(3 * t) + a], -1) for a in (0.1, 0.5, 0.9, 1.3)]\n"
+        "m = tp.BayesianProMP(tp.RBFBasis(6, 30), blocks={'q': 2}, n_components=1).fit(D)\n"
+        "m.condition_on_via_points([tp.ViaPoint('q', [0.2, 0.4], phase=0.5)]).mean_trajectory([0.2, 0.8])"
+    )
     assert _loaded_after(code) == ["scipy", "sklearn", "torch"]
 
 
 def test_cli_help_and_errors_load_no_heavy_dependency():
-    for argv in (["--help"], ["--version"], ["reproduce", "fig9"], ["reproduce", "--help"],
-                 ["demo", "--iterations", "0"]):
-        code = ("import sys\nfrom torchpromp.cli import app\n"
-                f"try:\n    app({argv!r}, standalone_mode=False)\nexcept BaseException:\n    pass")
+    for argv in (
+        ["--help"],
+        ["--version"],
+        ["reproduce", "fig9"],
+        ["reproduce", "--help"],
+        ["demo", "--iterations", "0"],
+    ):
+        code = (
+            "import sys\nfrom torchpromp.cli import app\n"
+            f"try:\n    app({argv!r}, standalone_mode=False)\nexcept BaseException:\n    pass"
+        )
         assert _loaded_after(code) == [], argv
 
 
@@ -53,7 +62,9 @@ def test_every_public_name_resolves():
 
 def test_dir_lists_all_names():
     assert set(torchpromp.__all__) <= set(dir(torchpromp))
-    assert {"RBFBasis", "BayesianGMM", "BayesianProMP", "distributions", "optim"} <= set(dir(torchpromp))
+    assert {"RBFBasis", "BayesianGMM", "BayesianProMP", "distributions", "optim"} <= set(
+        dir(torchpromp)
+    )
 
 
 def test_unknown_name_raises_attribute_error():

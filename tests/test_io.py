@@ -28,8 +28,10 @@ def test_failed_write_keeps_old_content_and_leaves_no_temporary(tmp_path):
 
 def full_disk(code: int = errno.EFBIG):
     """A stand-in for ``os.fsync`` on a full disk (or over the file-size limit)."""
+
     def fsync(fd):
         raise OSError(code, os.strerror(code))
+
     return fsync
 
 
@@ -48,7 +50,7 @@ def test_full_disk_names_the_file_and_keeps_the_old_content(tmp_path, monkeypatc
 def test_error_that_names_its_own_file_is_left_alone(tmp_path):
     with pytest.raises(FileNotFoundError, match="elsewhere"):
         with atomic_write(tmp_path / "x.txt") as fh:
-            open(tmp_path / "elsewhere" / "y")   # noqa: SIM115 - an unrelated error inside the block
+            open(tmp_path / "elsewhere" / "y")  # noqa: SIM115 - an unrelated error inside the block
             fh.write("never")
 
 
@@ -85,7 +87,7 @@ def test_cli_output_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert result.exit_code == 2, result.output
     assert lines[-1] == f"torchpromp: error: File too large: {tmp_path / 'fig1.png'}"
-    assert not list(tmp_path.iterdir())   # no half-written picture or temporary file left
+    assert not list(tmp_path.iterdir())  # no half-written picture or temporary file left
 
 
 def test_figure_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
@@ -114,8 +116,11 @@ def test_odd_csv_in_a_folder_is_blamed_whatever_its_name(tmp_path):
     (tmp_path / "demo_000.csv").write_text(good)
     (tmp_path / "demo_001.csv").write_text(good)
     (tmp_path / "0_stray.csv").write_text("time,x\n0,1\n1,2\n")
-    with pytest.raises(ValueError, match=r"0_stray.csv, line 1: columns \['x'\] differ from demo_000.csv, "
-                                         r"demo_001.csv \(\['arm.0', 'arm.1'\]\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"0_stray.csv, line 1: columns \['x'\] differ from demo_000.csv, "
+        r"demo_001.csv \(\['arm.0', 'arm.1'\]\)",
+    ):
         load_csv_folder(tmp_path)
     (tmp_path / "0_stray.csv").unlink()
     assert load_csv_folder(tmp_path).names == ["demo_000.csv", "demo_001.csv"]

@@ -39,17 +39,20 @@ def test_the_accepted_forms_give_equal_layouts():
     assert dict(ref) == {"x": 1, "y": 1} and list(ref) == ["x", "y"] and len(ref) == 2
 
 
-@pytest.mark.parametrize("blocks, error, match", [
-    ("xy", TypeError, "mapping name -> width"),
-    (5, TypeError, "mapping name -> width"),
-    ({}, ValueError, "at least one block"),
-    ([], ValueError, "at least one block"),
-    (["x", "x"], ValueError, "repeated names"),
-    ([("x", 1, 2)], TypeError, "pairs"),
-    ({1: 2}, TypeError, "names \\(str\\)"),
-    ({"x": 0}, ValueError, "blocks\\['x'\\]"),
-    ({"x": 1.5}, (TypeError, ValueError), "blocks\\['x'\\]"),
-])
+@pytest.mark.parametrize(
+    "blocks, error, match",
+    [
+        ("xy", TypeError, "mapping name -> width"),
+        (5, TypeError, "mapping name -> width"),
+        ({}, ValueError, "at least one block"),
+        ([], ValueError, "at least one block"),
+        (["x", "x"], ValueError, "repeated names"),
+        ([("x", 1, 2)], TypeError, "pairs"),
+        ({1: 2}, TypeError, "names \\(str\\)"),
+        ({"x": 0}, ValueError, "blocks\\['x'\\]"),
+        ({"x": 1.5}, (TypeError, ValueError), "blocks\\['x'\\]"),
+    ],
+)
 def test_bad_blocks_raise_naming_the_argument(blocks, error, match):
     with pytest.raises(error, match=match):
         Layout(blocks)
@@ -84,8 +87,9 @@ def test_models_tasks_and_distributions_share_the_layout():
     basis = tp.RBFBasis(n_basis=4, n_steps=20)
     model = tp.BayesianProMP(basis, blocks=["a", ("b", 2)])
     assert model.layout == Layout({"a": 1, "b": 2})
-    task = tp.Task(blocks={"a": 1, "b": 2}, robot="a", goal=("b", (0,)),
-                   goal_bounds=[[0.0], [1.0]], n_steps=20)
+    task = tp.Task(
+        blocks={"a": 1, "b": 2}, robot="a", goal=("b", (0,)), goal_bounds=[[0.0], [1.0]], n_steps=20
+    )
     assert task.layout == model.layout
     assert task.columns("b").tolist() == model.block_dims("b").tolist() == [1, 2]
 
@@ -93,13 +97,16 @@ def test_models_tasks_and_distributions_share_the_layout():
 def test_a_goal_by_phase_equals_the_goal_at_that_step():
     basis = tp.RBFBasis(n_basis=5, n_steps=21)
     t = torch.linspace(0, 1, 21, dtype=torch.float64)
-    demos = torch.stack([torch.stack([a * t, a * t**2 + 0.1 * a], -1) for a in (0.5, 1.0, 1.5, 2.0)])
+    demos = torch.stack(
+        [torch.stack([a * t, a * t**2 + 0.1 * a], -1) for a in (0.5, 1.0, 1.5, 2.0)]
+    )
     model = tp.BayesianProMP(basis, blocks={"arm": 1, "ball": 1}, n_components=1).fit(demos)
     by_step, by_phase = Goal("ball", (0,), step=10), Goal("ball", (0,), phase=0.5)
     torch.testing.assert_close(model.via_point_map(by_phase), model.via_point_map(by_step))
     values = torch.tensor([[0.3], [0.6]], dtype=torch.float64)
-    torch.testing.assert_close(model.map_trajectory(values, by_phase, "arm"),
-                               model.map_trajectory(values, by_step, "arm"))
+    torch.testing.assert_close(
+        model.map_trajectory(values, by_phase, "arm"), model.map_trajectory(values, by_step, "arm")
+    )
     assert model.condition_on_goal(values, by_phase, "arm").batch_shape == (2,)
     with pytest.raises(TypeError, match="output"):
         model.goal_joint(by_step)

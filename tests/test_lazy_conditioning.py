@@ -51,15 +51,18 @@ def dense_condition(mix, idx, x, part="full"):
             loc[n, k] = m[k, out] + gain @ r
             if t:
                 nu = float(mix.df[k])
-                factor = {"full": (nu + delta), "aleatoric": nu,
-                          "epistemic": max(delta, 1e-12)}[part] / (nu + len(idx))
+                factor = {"full": (nu + delta), "aleatoric": nu, "epistemic": max(delta, 1e-12)}[
+                    part
+                ] / (nu + len(idx))
                 df[n, k] = nu + len(idx)
-                log_w[n, k] = (np.log(float(mix.weights[k]))
-                               + stats.multivariate_t(m[k, idx], Sii, df=nu).logpdf(x[n]))
+                log_w[n, k] = np.log(float(mix.weights[k])) + stats.multivariate_t(
+                    m[k, idx], Sii, df=nu
+                ).logpdf(x[n])
             else:
                 factor = 1.0
-                log_w[n, k] = (np.log(float(mix.weights[k]))
-                               + stats.multivariate_normal(m[k, idx], Sii).logpdf(x[n]))
+                log_w[n, k] = np.log(float(mix.weights[k])) + stats.multivariate_normal(
+                    m[k, idx], Sii
+                ).logpdf(x[n])
             tril[n, k] = np.linalg.cholesky(factor * schur)
     log_w -= np.logaddexp.reduce(log_w, axis=1, keepdims=True)
     args = [torch.tensor(v) for v in (log_w, loc, tril)]
@@ -83,10 +86,12 @@ def test_factored_conditional_matches_dense_per_query_computation(family, part):
     torch.testing.assert_close(cond.loc, ref.loc, rtol=0, atol=1e-12)
     torch.testing.assert_close(cond.scale_tril, ref.scale_tril, rtol=0, atol=1e-12)
     torch.testing.assert_close(cond.scale, ref.scale, rtol=0, atol=1e-12)
-    torch.testing.assert_close(cond.covariance_matrix, ref.covariance_matrix, rtol=1e-12,
-                               atol=1e-12)
-    torch.testing.assert_close(cond.mixture_covariance, ref.mixture_covariance, rtol=1e-12,
-                               atol=1e-12)
+    torch.testing.assert_close(
+        cond.covariance_matrix, ref.covariance_matrix, rtol=1e-12, atol=1e-12
+    )
+    torch.testing.assert_close(
+        cond.mixture_covariance, ref.mixture_covariance, rtol=1e-12, atol=1e-12
+    )
     y = torch.randn(5, 7, 4, generator=torch.Generator().manual_seed(2), dtype=DT)
     torch.testing.assert_close(cond.log_prob(y), ref.log_prob(y), rtol=0, atol=1e-11)
     # the same generator gives the same draws from both forms
@@ -102,8 +107,10 @@ def test_operations_on_a_conditional_match_the_dense_path(family, part):
     cond = mix.condition([0, 3], x, part=part)
     ref = dense_condition(mix, [0, 3], x.numpy(), part)
     y = torch.randn(5, 3, generator=torch.Generator().manual_seed(6), dtype=DT)
-    for lazy, dense in [(cond.marginal([0, 1, 2]), ref.marginal([0, 1, 2])),   # prefix
-                        (cond.marginal([3, 1, 4]), ref.marginal([3, 1, 4]))]:
+    for lazy, dense in [
+        (cond.marginal([0, 1, 2]), ref.marginal([0, 1, 2])),  # prefix
+        (cond.marginal([3, 1, 4]), ref.marginal([3, 1, 4])),
+    ]:
         torch.testing.assert_close(lazy.log_prob(y), dense.log_prob(y), rtol=0, atol=1e-11)
     A = torch.randn(3, 5, generator=torch.Generator().manual_seed(7), dtype=DT)
     b = torch.randn(3, dtype=DT)
@@ -122,8 +129,9 @@ def test_operations_on_a_conditional_match_the_dense_path(family, part):
         torch.testing.assert_close(lazy.scale_tril, dense.scale_tril, rtol=0, atol=1e-12)
         torch.testing.assert_close(lazy.log_prob(y5), dense.log_prob(y5), rtol=0, atol=1e-11)
     expanded = cond.expand((2, 5))
-    torch.testing.assert_close(expanded.log_prob(y5), ref.log_prob(y5).expand(2, 5), rtol=0,
-                               atol=1e-11)
+    torch.testing.assert_close(
+        expanded.log_prob(y5), ref.log_prob(y5).expand(2, 5), rtol=0, atol=1e-11
+    )
 
 
 @pytest.mark.parametrize("family", ["t", "gauss"])
@@ -140,8 +148,13 @@ def test_conditional_density_is_joint_over_marginal_for_many_queries(family):
             return stats.multivariate_t(m, S, df=float(mix.df[k])).logpdf(v)
         return stats.multivariate_normal(m, S).logpdf(v)
 
-    joint = np.stack([np.log(float(mix.weights[k])) + logpdf(k, [0, 1, 2, 3], torch.cat(
-        [y[:, :2], x, y[:, 2:]], 1).numpy()) for k in range(2)])
+    joint = np.stack(
+        [
+            np.log(float(mix.weights[k]))
+            + logpdf(k, [0, 1, 2, 3], torch.cat([y[:, :2], x, y[:, 2:]], 1).numpy())
+            for k in range(2)
+        ]
+    )
     marg = np.stack([np.log(float(mix.weights[k])) + logpdf(k, [2], x.numpy()) for k in range(2)])
     ref = np.logaddexp.reduce(joint, 0) - np.logaddexp.reduce(marg, 0)
     np.testing.assert_allclose(lp.numpy(), ref, rtol=0, atol=1e-10)
@@ -166,8 +179,12 @@ def test_large_conditional_mean_stays_small_in_memory():
     g = torch.Generator().manual_seed(0)
     a = torch.randn(K, d, 40, generator=g, dtype=DT)
     tril = torch.linalg.cholesky(a @ a.mT / 40 + 0.01 * torch.eye(d, dtype=DT))
-    mix = StudentTMixture(torch.full((K,), 1 / K, dtype=DT), torch.full((K,), 10.0, dtype=DT),
-                          torch.randn(K, d, generator=g, dtype=DT), tril)
+    mix = StudentTMixture(
+        torch.full((K,), 1 / K, dtype=DT),
+        torch.full((K,), 10.0, dtype=DT),
+        torch.randn(K, d, generator=g, dtype=DT),
+        tril,
+    )
     x = torch.randn(M, 2, generator=g, dtype=DT)
     cond = mix.condition([0, 1], x)
     mean = cond.mean
@@ -189,8 +206,11 @@ def test_conditional_mean_of_batched_mixtures_matches_dense_path(family, x_shape
     extra = {"df": torch.stack([p.df for p in parts])} if family == "t" else {}
     weights, loc = torch.stack([p.weights for p in parts]), torch.stack([p.loc for p in parts])
     tril = torch.stack([p.scale_tril for p in parts])
-    mix = (StudentTMixture(weights, extra["df"], loc, tril) if family == "t"
-           else GaussianMixture(weights, loc, scale_tril=tril))
+    mix = (
+        StudentTMixture(weights, extra["df"], loc, tril)
+        if family == "t"
+        else GaussianMixture(weights, loc, scale_tril=tril)
+    )
     x = torch.randn(*x_shape, generator=torch.Generator().manual_seed(22), dtype=DT)
     mean = mix.condition([5, 2], x).mean
     xb = x.expand(*torch.broadcast_shapes(x.shape[:-1], (2,)), 2)

@@ -201,8 +201,16 @@ def test_evaluate_at_measures_iteration_zero_and_the_named_iterations_only():
         models.append(model)
         return {"n_fitted": int(model.weights_.shape[0])}
 
-    result = active.learn(task, demos, strategy="imitation", n_iterations=3, seed=0, n_basis=5,
-                          evaluate=evaluate, evaluate_at=(2, 3))
+    result = active.learn(
+        task,
+        demos,
+        strategy="imitation",
+        n_iterations=3,
+        seed=0,
+        n_basis=5,
+        evaluate=evaluate,
+        evaluate_at=(2, 3),
+    )
     measured = [(r["iteration"], r.get("n_fitted")) for r in result.records]
     n0 = demos.shape[0]
     assert measured == [(0, n0), (1, None), (2, n0 + 2), (3, n0 + 3)]

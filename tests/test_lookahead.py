@@ -23,23 +23,39 @@ def test_lookahead_picks_the_candidate_with_the_largest_reduction_refitted_one_b
     task, model = _fitted()
     grid = box_grid(task.goal_bounds, 4, interior=True)
     include = torch.tensor([[0.9, -0.9], [-0.2, 0.1]], dtype=torch.float64)
-    goal, eer = active.lookahead_goal(model, task, n_pool=8, n_candidates=2, grid=grid, include=include)
+    goal, eer = active.lookahead_goal(
+        model, task, n_pool=8, n_candidates=2, grid=grid, include=include
+    )
     assert ((goal >= task.goal_bounds[0]) & (goal <= task.goal_bounds[1])).all()
     before = expected_entropy(model, grid, task)
-    singles = [before - expected_entropy(refit_with(model, full_weights_given_goal(model, g, task)), grid, task)
-               for g in include]
-    assert eer >= max(singles) - 1e-9 * (1 + abs(eer))        # the included goals are candidates too
-    chosen = before - expected_entropy(refit_with(model, full_weights_given_goal(model, goal, task)), grid, task)
-    assert abs(chosen - eer) <= 1e-8 * (1 + abs(eer))         # batched refit == one-by-one refit
+    singles = [
+        before
+        - expected_entropy(refit_with(model, full_weights_given_goal(model, g, task)), grid, task)
+        for g in include
+    ]
+    assert eer >= max(singles) - 1e-9 * (1 + abs(eer))  # the included goals are candidates too
+    chosen = before - expected_entropy(
+        refit_with(model, full_weights_given_goal(model, goal, task)), grid, task
+    )
+    assert abs(chosen - eer) <= 1e-8 * (1 + abs(eer))  # batched refit == one-by-one refit
 
 
 def test_lookahead_modality_runs_in_a_session_and_is_reproducible():
     """learn() with a look-ahead imitation modality: same seed, same queries; data kept."""
     task = make_task()
     demos = initial_demos(task, n=4)
-    runs = [active.learn(task, demos, strategy="imitation", n_iterations=2, seed=3, n_basis=6,
-                         modalities={"imitation": active.make_modality("imitation", task, "lookahead")})
-            for _ in range(2)]
+    runs = [
+        active.learn(
+            task,
+            demos,
+            strategy="imitation",
+            n_iterations=2,
+            seed=3,
+            n_basis=6,
+            modalities={"imitation": active.make_modality("imitation", task, "lookahead")},
+        )
+        for _ in range(2)
+    ]
     assert [r.get("query") for r in runs[0].records] == [r.get("query") for r in runs[1].records]
     assert runs[0].trajectories.shape == (6, task.n_steps, task.n_dims)
     assert all(r["modality"] == "imitation" for r in runs[0].records[1:])
@@ -54,8 +70,9 @@ def test_movement_lookahead_picks_the_largest_one_by_one_reduction():
     objective = active.IntrinsicObjective(model, task=task)
     lo, hi = objective.bounds
     include = torch.stack([lo + 0.25 * (hi - lo), lo + 0.8 * (hi - lo)])
-    z, eer = active.lookahead_movement(model, task, objective, n_pool=8, n_candidates=2, grid=grid,
-                                       include=include)
+    z, eer = active.lookahead_movement(
+        model, task, objective, n_pool=8, n_candidates=2, grid=grid, include=include
+    )
     assert ((z >= lo) & (z <= hi)).all()
     before = expected_entropy(model, grid, task)
 
@@ -64,13 +81,20 @@ def test_movement_lookahead_picks_the_largest_one_by_one_reduction():
         return before - expected_entropy(refit_with(model, w_new), grid, task)
 
     assert eer >= max(reduction(q) for q in include) - 1e-9 * (1 + abs(eer))
-    assert abs(reduction(z) - eer) <= 1e-8 * (1 + abs(eer))   # batched refit == one-by-one refit
+    assert abs(reduction(z) - eer) <= 1e-8 * (1 + abs(eer))  # batched refit == one-by-one refit
 
 
 def test_movement_lookahead_modality_in_a_session():
     task = make_task()
     demos = initial_demos(task, n=4)
     modality = active.make_modality("intrinsic", task, "lookahead")
-    result = active.learn(task, demos, strategy="intrinsic", n_iterations=1, seed=2, n_basis=6,
-                          modalities={"intrinsic": modality})
+    result = active.learn(
+        task,
+        demos,
+        strategy="intrinsic",
+        n_iterations=1,
+        seed=2,
+        n_basis=6,
+        modalities={"intrinsic": modality},
+    )
     assert result.records[1]["modality"] == "intrinsic" and result.trajectories.shape[0] == 5

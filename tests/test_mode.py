@@ -52,4 +52,6 @@ def test_mode_is_batched():
     assert modes.shape == (4, 3)
     for b in range(4):
         single = StudentTMixture(mix.weights[b], mix.df[b], mix.loc[b], mix.scale_tril[b])
-        torch.testing.assert_close(modes[b], single.find_mode(n_iter=200, tol=1e-14), rtol=0, atol=1e-9)
+        torch.testing.assert_close(
+            modes[b], single.find_mode(n_iter=200, tol=1e-14), rtol=0, atol=1e-9
+        )

@@ -13,15 +13,17 @@ from torchpromp.optim import base
 
 METHODS = ("gradient", "newton", "botorch", "tpe", "random")
 EXACT = ("gradient", "newton", "botorch")
-LOCAL = ("gradient", "newton")   # the multi-start local methods with pruning
+LOCAL = ("gradient", "newton")  # the multi-start local methods with pruning
 UNIT_2D = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=torch.float64)
 
 
 def quadratic(center: torch.Tensor, hessian: torch.Tensor, top: float = 2.0):
     """``top - (x - c)ᵀ H (x - c)``: maximum ``top`` at ``c`` (box projection of c when H = I)."""
+
     def f(x: torch.Tensor) -> torch.Tensor:
         diff = x - center
         return top - torch.einsum("ni,ij,nj->n", diff, hessian, diff)
+
     return f
 
 
@@ -66,8 +68,10 @@ def interior_problem():
     return quadratic(center, a), bounds, center, 2.0
 
 
-@pytest.mark.parametrize("method, tol", [("gradient", 1e-8), ("newton", 1e-8), ("botorch", 1e-8), ("tpe", 0.15),
-                                         ("random", 0.15)])
+@pytest.mark.parametrize(
+    "method, tol",
+    [("gradient", 1e-8), ("newton", 1e-8), ("botorch", 1e-8), ("tpe", 0.15), ("random", 0.15)],
+)
 def test_interior_quadratic_maximum(method, tol):
     f, bounds, center, top = interior_problem()
     x_best, f_best = optim.maximize(f, bounds, method=method, seed=0)
@@ -78,11 +82,14 @@ def test_interior_quadratic_maximum(method, tol):
         torch.testing.assert_close(x_best, center, atol=1e-4, rtol=0)
 
 
-@pytest.mark.parametrize("center, expected", [
-    ((1.5, 0.5), (1.0, 0.5)),    # edge
-    ((1.7, -0.4), (1.0, 0.0)),   # corner
-    ((0.3, 1.2), (0.3, 1.0)),    # edge
-])
+@pytest.mark.parametrize(
+    "center, expected",
+    [
+        ((1.5, 0.5), (1.0, 0.5)),  # edge
+        ((1.7, -0.4), (1.0, 0.0)),  # corner
+        ((0.3, 1.2), (0.3, 1.0)),  # edge
+    ],
+)
 @pytest.mark.parametrize("method", METHODS)
 def test_boundary_maximum_is_box_projection(method, center, expected):
     # isotropic quadratic: the constrained maximiser is the projection of the centre onto the box
@@ -94,8 +101,9 @@ def test_boundary_maximum_is_box_projection(method, center, expected):
     assert f_best <= best_value + 1e-12
     if method in EXACT:
         assert f_best == pytest.approx(best_value, abs=1e-9)
-        torch.testing.assert_close(x_best, torch.tensor(expected, dtype=torch.float64),
-                                   atol=1e-6, rtol=0)
+        torch.testing.assert_close(
+            x_best, torch.tensor(expected, dtype=torch.float64), atol=1e-6, rtol=0
+        )
     else:
         assert f_best >= best_value - 0.05  # no corner evaluation: edges are hard for TPE
 
@@ -124,8 +132,10 @@ def test_one_dimensional_box(method):
 # ---------------------------------------------------------------- multimodal, dense-grid reference
 
 
-@pytest.mark.parametrize("method, tol", [("gradient", 0.0), ("newton", 0.0), ("botorch", 0.0), ("tpe", 0.15),
-                                         ("random", 0.1)])
+@pytest.mark.parametrize(
+    "method, tol",
+    [("gradient", 0.0), ("newton", 0.0), ("botorch", 0.0), ("tpe", 0.15), ("random", 0.1)],
+)
 def test_multimodal_bumps_reach_grid_maximum(bump_problems, method, tol):
     for seed, f, grid_max, slack in bump_problems[:2] if method == "tpe" else bump_problems:
         result = optim.maximize(f, UNIT_2D, method=method, seed=seed)
@@ -139,13 +149,20 @@ def test_pruning_trailing_restarts_keeps_the_result_and_saves_evaluations(method
     totals = {True: 0, False: 0}
     for seed in range(8):
         g = torch.Generator().manual_seed(100 + seed)
-        loc, width = torch.rand(12, 3, generator=g, dtype=torch.float64), 0.05 + 0.2 * torch.rand(12, generator=g)
+        loc, width = (
+            torch.rand(12, 3, generator=g, dtype=torch.float64),
+            0.05 + 0.2 * torch.rand(12, generator=g),
+        )
 
         def f(x):
-            return torch.exp(-((x[:, None, :] - loc) ** 2).sum(-1) / (2 * width.double() ** 2)).sum(-1)
+            return torch.exp(-((x[:, None, :] - loc) ** 2).sum(-1) / (2 * width.double() ** 2)).sum(
+                -1
+            )
 
         bounds = torch.tensor([[0.0] * 3, [1.0] * 3], dtype=torch.float64)
-        runs = {p: optim.maximize(f, bounds, method=method, seed=seed, prune=p) for p in (True, False)}
+        runs = {
+            p: optim.maximize(f, bounds, method=method, seed=seed, prune=p) for p in (True, False)
+        }
         assert runs[True].value == runs[False].value, seed
         assert torch.equal(runs[True].x, runs[False].x), seed
         for p in totals:
@@ -243,15 +260,18 @@ def test_box_corners_enumerates_all_vertices():
     assert {tuple(row) for row in corners.tolist()} == expected
 
 
-@pytest.mark.parametrize("bounds, match", [
-    ([[0.0, 1.0], [0.0, 1.0], [0.0, 1.0]], r"bounds\.T"),   # a (3, 2) table of pairs
-    (((0.35, 1.5), (-0.3, 0.3)), r"bounds\.T"),               # sim.GOAL_SPACE layout, 2-D
-    ([0.0, 1.0], r"shape \(2, q\)"),
-    ([[0.0, 0.0], [1.0, 0.0]], "lower < upper"),
-    ([[0.0, float("nan")], [1.0, 1.0]], "finite"),
-    ([[0.0, 0.0], [1.0, float("inf")]], "finite"),
-    (np.zeros((2, 0)), r"shape \(2, q\)"),
-])
+@pytest.mark.parametrize(
+    "bounds, match",
+    [
+        ([[0.0, 1.0], [0.0, 1.0], [0.0, 1.0]], r"bounds\.T"),  # a (3, 2) table of pairs
+        (((0.35, 1.5), (-0.3, 0.3)), r"bounds\.T"),  # sim.GOAL_SPACE layout, 2-D
+        ([0.0, 1.0], r"shape \(2, q\)"),
+        ([[0.0, 0.0], [1.0, 0.0]], "lower < upper"),
+        ([[0.0, float("nan")], [1.0, 1.0]], "finite"),
+        ([[0.0, 0.0], [1.0, float("inf")]], "finite"),
+        (np.zeros((2, 0)), r"shape \(2, q\)"),
+    ],
+)
 def test_bad_bounds(bounds, match):
     with pytest.raises(ValueError, match=match):
         optim.maximize(lambda x: -(x**2).sum(-1), bounds)
@@ -271,12 +291,15 @@ def test_unknown_option_and_bad_seed():
         optim.maximize(lambda x: x.sum(-1), UNIT_2D, num_restarts=0)
 
 
-@pytest.mark.parametrize("f, error, match", [
-    (lambda x: x.sum(-1, keepdim=True), ValueError, r"\(n,\)"),
-    (lambda x: x.sum(-1).numpy(), TypeError, "torch.Tensor"),
-    (lambda x: x.sum(-1) * float("nan"), ValueError, "NaN"),
-    (lambda x: torch.full((x.shape[0],), -float("inf"), dtype=x.dtype), ValueError, "-inf"),
-])
+@pytest.mark.parametrize(
+    "f, error, match",
+    [
+        (lambda x: x.sum(-1, keepdim=True), ValueError, r"\(n,\)"),
+        (lambda x: x.sum(-1).numpy(), TypeError, "torch.Tensor"),
+        (lambda x: x.sum(-1) * float("nan"), ValueError, "NaN"),
+        (lambda x: torch.full((x.shape[0],), -float("inf"), dtype=x.dtype), ValueError, "-inf"),
+    ],
+)
 def test_bad_objective(f, error, match):
     with pytest.raises(error, match=match):
         optim.maximize(f, UNIT_2D, method="random")
@@ -301,16 +324,23 @@ def test_newton_stencil_hessian_matches_closed_form_inside_and_at_bounds():
     bounds = torch.tensor([[-1.0, 0.0], [2.0, 3.0]], dtype=torch.float64)
     f = lambda x: torch.sin(x[:, 0]) * x[:, 1] ** 2 + torch.exp(x[:, 0] * x[:, 1])  # noqa: E731
     tracked = base.TrackedObjective(f, bounds)
-    u = torch.tensor([[0.3, 0.6], [0.0, 0.2], [1.0, 1.0]], dtype=torch.float64)   # inside, on faces
+    u = torch.tensor([[0.3, 0.6], [0.0, 0.2], [1.0, 1.0]], dtype=torch.float64)  # inside, on faces
     h = 1e-5 * torch.eye(2, dtype=torch.float64)
     value, grad, hess = _unpack(_stencil(tracked, bounds, u, torch.cat([h, -h])), 2)
     x = torch.lerp(bounds[0], bounds[1], u)
     a, b = x[:, 0], x[:, 1]
     e = torch.exp(a * b)
-    hx = torch.stack([torch.stack([-torch.sin(a) * b**2 + b**2 * e, 2 * b * torch.cos(a) + e + a * b * e], -1),
-                      torch.stack([2 * b * torch.cos(a) + e + a * b * e, 2 * torch.sin(a) + a**2 * e], -1)], -2)
+    hx = torch.stack(
+        [
+            torch.stack(
+                [-torch.sin(a) * b**2 + b**2 * e, 2 * b * torch.cos(a) + e + a * b * e], -1
+            ),
+            torch.stack([2 * b * torch.cos(a) + e + a * b * e, 2 * torch.sin(a) + a**2 * e], -1),
+        ],
+        -2,
+    )
     width = bounds[1] - bounds[0]
-    expected = hx * width[:, None] * width[None, :]           # chain rule to unit coordinates
+    expected = hx * width[:, None] * width[None, :]  # chain rule to unit coordinates
     torch.testing.assert_close(value, f(x))
     torch.testing.assert_close(hess, expected, rtol=1e-4, atol=1e-6 * float(expected.abs().max()))
     assert torch.equal(hess, hess.mT)
@@ -336,10 +366,18 @@ def test_newton_evaluates_only_inside_the_box_and_converges_in_few_calls():
     assert len(calls) <= 5, calls
 
 
-@pytest.mark.parametrize("option, value, match", [
-    ("fd_step", 0.0, "fd_step.*radius"), ("fd_step", 0.5, "fd_step.*radius"), ("radius", 0.0, "fd_step.*radius"),
-    ("radius", 1.5, "fd_step.*radius"), ("max_iter", -1, "max_iter"), ("xtol", 0.0, "xtol"), ("ftol", -1.0, "ftol"),
-])
+@pytest.mark.parametrize(
+    "option, value, match",
+    [
+        ("fd_step", 0.0, "fd_step.*radius"),
+        ("fd_step", 0.5, "fd_step.*radius"),
+        ("radius", 0.0, "fd_step.*radius"),
+        ("radius", 1.5, "fd_step.*radius"),
+        ("max_iter", -1, "max_iter"),
+        ("xtol", 0.0, "xtol"),
+        ("ftol", -1.0, "ftol"),
+    ],
+)
 def test_newton_bad_options_are_named(option, value, match):
     with pytest.raises(ValueError, match=match):
         optim.maximize(lambda x: -(x**2).sum(-1), UNIT_2D, method="newton", **{option: value})
@@ -357,12 +395,17 @@ def test_newton_finds_a_maximum_in_a_narrow_basin_that_sparse_starts_miss():
         return broad + torch.exp(-((x - torch.as_tensor(peak)) ** 2).sum(-1) / (2 * width**2))
 
     def f_np(x):
-        return -(0.3 * (1 - ((x - hill) ** 2).sum()) + np.exp(-((x - peak) ** 2).sum() / (2 * width**2)))
+        return -(
+            0.3 * (1 - ((x - hill) ** 2).sum()) + np.exp(-((x - peak) ** 2).sum() / (2 * width**2))
+        )
 
-    reference = -scipy_optimize.minimize(f_np, peak, method="Nelder-Mead",
-                                         options={"xatol": 1e-12, "fatol": 1e-14}).fun
+    reference = -scipy_optimize.minimize(
+        f_np, peak, method="Nelder-Mead", options={"xatol": 1e-12, "fatol": 1e-14}
+    ).fun
     found = [float(optim.maximize(f, UNIT_2D, seed=seed).value) for seed in range(10)]
     assert min(found) > reference - 1e-9
-    sparse = [float(optim.maximize(f, UNIT_2D, seed=seed, raw_samples=256, num_restarts=16).value)
-              for seed in range(10)]
+    sparse = [
+        float(optim.maximize(f, UNIT_2D, seed=seed, raw_samples=256, num_restarts=16).value)
+        for seed in range(10)
+    ]
     assert min(sparse) < reference - 0.1  # the old default's starts miss the basin on some seed

@@ -31,8 +31,9 @@ def test_finds_maximum_of_smooth_2d_function_within_budget():
     assert result.n_evaluations == SMALL["max_evals"]
     assert result.value <= 1.0
     assert result.value >= 1.0 - 1e-3
-    torch.testing.assert_close(result.x, torch.tensor([0.62, 0.31], dtype=torch.float64),
-                               atol=0.03, rtol=0)
+    torch.testing.assert_close(
+        result.x, torch.tensor([0.62, 0.31], dtype=torch.float64), atol=0.03, rtol=0
+    )
     # the GP steps, not the initial design, found it: better than Sobol points alone
     sobol_only = optim.maximize(smooth_2d, UNIT_2D, method="gp-bo", seed=0, max_evals=8, n_init=8)
     assert result.value > sobol_only.value
@@ -75,14 +76,17 @@ def test_black_box_no_gradients_and_minus_inf_tolerated():
     assert result.value > 0.5 and float(result.x[0]) >= 0.1
 
 
-@pytest.mark.parametrize("options, error, match", [
-    ({"max_evals": 0}, ValueError, "max_evals"),
-    ({"max_evals": 5, "n_init": 6}, ValueError, r"n_init must be in \[1, max_evals = 5\]"),
-    ({"n_init": 2.5}, ValueError, "n_init"),
-    ({"num_restarts": 8, "raw_samples": 4}, ValueError, "num_restarts <= raw_samples"),
-    ({"maxiter": True}, ValueError, "maxiter"),
-    ({"n_evals": 10}, TypeError, "max_evals"),
-])
+@pytest.mark.parametrize(
+    "options, error, match",
+    [
+        ({"max_evals": 0}, ValueError, "max_evals"),
+        ({"max_evals": 5, "n_init": 6}, ValueError, r"n_init must be in \[1, max_evals = 5\]"),
+        ({"n_init": 2.5}, ValueError, "n_init"),
+        ({"num_restarts": 8, "raw_samples": 4}, ValueError, "num_restarts <= raw_samples"),
+        ({"maxiter": True}, ValueError, "maxiter"),
+        ({"n_evals": 10}, TypeError, "max_evals"),
+    ],
+)
 def test_bad_options_are_named(options, error, match):
     with pytest.raises(error, match=match):
         optim.maximize(smooth_2d, UNIT_2D, method="gp-bo", **options)

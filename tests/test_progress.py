@@ -33,7 +33,9 @@ def test_rows_stream_and_bar_keeps_ticking(capsys):
 def test_progress_writes_plain_lines_when_not_on_a_terminal(capsys):
     """A log file or a pipe gets one line per step and per new stage, never a \\r run."""
     lines = []
-    with Progress(total=4, desc="job", unit="rep", echo=lines.append, interval=0.01, initial=1) as bar:
+    with Progress(
+        total=4, desc="job", unit="rep", echo=lines.append, interval=0.01, initial=1
+    ) as bar:
         assert bar.plain  # capsys' stderr is no terminal
         bar.stage("working")
         bar.stage("working")  # the same stage again: no new line
@@ -94,7 +96,9 @@ def test_silenced_fds_hides_c_level_printf_even_when_buffered():
             ctypes.CDLL(None).printf(b"argv[0]=\\n")   # buffered by C stdio: stdout is a pipe
         print("after", flush=True)
     """)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
     assert out.split() == ["before", "after"]
 
 

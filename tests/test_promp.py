@@ -19,13 +19,16 @@ BLOCKS = {"robot": 7, "object": 3}  # 7 joints, then the object xyz
 def demos(n=12, seed=0, noise=1e-3):
     """Robot joints (7) linear in the goal, can xyz ending at the goal: (n, T, 10) and goals (n, 2)."""
     g = torch.Generator().manual_seed(seed)
-    goals = torch.rand(n, 2, generator=g, dtype=torch.float64) * torch.tensor([1.0, 0.6], dtype=torch.float64) \
-        + torch.tensor([0.4, -0.3], dtype=torch.float64)
+    goals = torch.rand(n, 2, generator=g, dtype=torch.float64) * torch.tensor(
+        [1.0, 0.6], dtype=torch.float64
+    ) + torch.tensor([0.4, -0.3], dtype=torch.float64)
     t = torch.linspace(0, 1, T, dtype=torch.float64)
     mix = torch.randn(2, 7, generator=g, dtype=torch.float64)
     robot = (goals @ mix)[:, None, :] * torch.sin(2 * t)[None, :, None]
-    can = torch.stack([goals[:, :1] * t ** 2, goals[:, 1:] * t ** 2, 0.2 * (1 - t).expand(n, -1)], -1)
-    traj = torch.cat([robot, can], -1) + noise * torch.randn(n, T, 10, generator=g, dtype=torch.float64)
+    can = torch.stack([goals[:, :1] * t**2, goals[:, 1:] * t**2, 0.2 * (1 - t).expand(n, -1)], -1)
+    traj = torch.cat([robot, can], -1) + noise * torch.randn(
+        n, T, 10, generator=g, dtype=torch.float64
+    )
     return traj, goals
 
 
@@ -49,7 +52,11 @@ def reference_condition(mix, M_map, in_rows, x):
     for k in range(len(pi)):
         m, Sk = M_map @ loc[k], M_map @ S[k] @ M_map.T
         mi, mo = m[in_rows], m[out_rows]
-        Sii, Sio, Soo = Sk[np.ix_(in_rows, in_rows)], Sk[np.ix_(in_rows, out_rows)], Sk[np.ix_(out_rows, out_rows)]
+        Sii, Sio, Soo = (
+            Sk[np.ix_(in_rows, in_rows)],
+            Sk[np.ix_(in_rows, out_rows)],
+            Sk[np.ix_(out_rows, out_rows)],
+        )
         r = x - mi
         delta = r @ np.linalg.solve(Sii, r)
         log_w = np.log(pi[k]) + stats.multivariate_t(mi, Sii, df=df[k]).logpdf(x)
@@ -60,7 +67,12 @@ def reference_condition(mix, M_map, in_rows, x):
 
 
 def reference_logpdf(weights, comps, y):
-    return logsumexp([np.log(w) + stats.multivariate_t(c[2], c[3], df=c[1]).logpdf(y) for w, c in zip(weights, comps)])
+    return logsumexp(
+        [
+            np.log(w) + stats.multivariate_t(c[2], c[3], df=c[1]).logpdf(y)
+            for w, c in zip(weights, comps)
+        ]
+    )
 
 
 # ----------------------------------------------------------------------------- layout and rule
@@ -74,7 +86,9 @@ def test_fit_uses_the_component_rule_and_paper_priors():
     model = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, **PAPER_MODEL).fit(traj)
     assert model.n_components_ == 3 and model.bgmm_.n_components == 3
     assert model.bgmm_.mean_precision_prior_ == 1e-4
-    torch.testing.assert_close(model.bgmm_.covariance_prior_, 0.01 * torch.eye(10 * M, dtype=torch.float64))
+    torch.testing.assert_close(
+        model.bgmm_.covariance_prior_, 0.01 * torch.eye(10 * M, dtype=torch.float64)
+    )
 
 
 def test_block_layout_is_dimension_major(fitted):
@@ -92,13 +106,17 @@ def test_condition_on_goal_matches_numpy_reference(fitted, part):
     goal = goals[3] + torch.tensor([0.05, -0.02], dtype=torch.float64)
     cond = model.condition_on_goal(goal, tp.Goal("object", (0, 1)), "robot", part=part)
     A = model.basis.via_point_map([T - 1], [7, 8], 10).numpy()
-    M_map = np.concatenate([np.eye(10 * M)[:7 * M], A])
+    M_map = np.concatenate([np.eye(10 * M)[: 7 * M], A])
     weights, comps = reference_condition(model.predictive_, M_map, [7 * M, 7 * M + 1], goal.numpy())
     np.testing.assert_allclose(cond.weights.numpy(), weights, atol=1e-8)
-    np.testing.assert_allclose(cond.loc.numpy(), np.stack([c[2] for c in comps]), rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(
+        cond.loc.numpy(), np.stack([c[2] for c in comps]), rtol=1e-7, atol=1e-9
+    )
     if part == "full":
         y = cond.loc[0].numpy() + 0.01
-        assert float(cond.log_prob(torch.as_tensor(y))) == pytest.approx(reference_logpdf(weights, comps, y), rel=1e-8)
+        assert float(cond.log_prob(torch.as_tensor(y))) == pytest.approx(
+            reference_logpdf(weights, comps, y), rel=1e-8
+        )
 
 
 def test_goal_joint_last_dims_are_the_via_point(fitted):
@@ -106,18 +124,22 @@ def test_goal_joint_last_dims_are_the_via_point(fitted):
     joint = model.goal_joint(tp.Goal("object", (0, 1)), "robot")
     A = model.basis.via_point_map([T - 1], [7, 8], 10)
     torch.testing.assert_close(joint.loc[..., -2:], model.predictive_.loc @ A.T)
-    torch.testing.assert_close(joint.loc[..., :-2], model.predictive_.loc[..., :7 * M])
+    torch.testing.assert_close(joint.loc[..., :-2], model.predictive_.loc[..., : 7 * M])
     assert model.goal_joint(tp.Goal("object", (0, 1)), "robot") is joint  # cached
 
 
 def test_condition_on_block_matches_numpy_reference(fitted):
     model, traj, _ = fitted
-    w_robot = model.weights_[2, :7 * M] * 1.01
+    w_robot = model.weights_[2, : 7 * M] * 1.01
     cond = model.condition_on_block("robot", w_robot)
     rows_in = list(range(7 * M))
-    weights, comps = reference_condition(model.predictive_, np.eye(10 * M), rows_in, w_robot.numpy())
+    weights, comps = reference_condition(
+        model.predictive_, np.eye(10 * M), rows_in, w_robot.numpy()
+    )
     np.testing.assert_allclose(cond.weights.numpy(), weights, atol=1e-8)
-    np.testing.assert_allclose(cond.loc.numpy(), np.stack([c[2] for c in comps]), rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(
+        cond.loc.numpy(), np.stack([c[2] for c in comps]), rtol=1e-7, atol=1e-9
+    )
     # an explicit output block gives the same conditional here (only two blocks)
     other = model.condition_on_block("robot", w_robot, output="object")
     torch.testing.assert_close(other.loc, cond.loc)
@@ -130,7 +152,9 @@ def test_marginal_is_the_sub_block(fitted):
     _, _, loc, S = components(model.predictive_)
     idx = np.arange(7 * M, 10 * M)
     np.testing.assert_allclose(marg.loc.numpy(), loc[:, idx])
-    np.testing.assert_allclose((marg.scale_tril @ marg.scale_tril.mT).numpy(), S[:, idx][:, :, idx], rtol=1e-10)
+    np.testing.assert_allclose(
+        (marg.scale_tril @ marg.scale_tril.mT).numpy(), S[:, idx][:, :, idx], rtol=1e-10
+    )
 
 
 # ----------------------------------------------------------------------------- MAP movements
@@ -144,28 +168,43 @@ def test_map_weights_is_a_mode(fitted):
     assert bool((lp >= at_means.max(0).values - 1e-9).all())
     w_ = w.clone().requires_grad_(True)
     (grad,) = torch.autograd.grad(cond.log_prob(w_).sum(), w_)
-    assert float(grad.abs().max()) < 1e-6 * float(torch.autograd.grad(cond.log_prob(w_ + 0.01).sum(), w_)[0].abs().max())
+    assert float(grad.abs().max()) < 1e-6 * float(
+        torch.autograd.grad(cond.log_prob(w_ + 0.01).sum(), w_)[0].abs().max()
+    )
     for scale in (1e-3, 1e-2):  # no nearby point is better
-        bumped = w + scale * torch.randn(16, *w.shape, generator=torch.Generator().manual_seed(1), dtype=w.dtype)
+        bumped = w + scale * torch.randn(
+            16, *w.shape, generator=torch.Generator().manual_seed(1), dtype=w.dtype
+        )
         assert bool((cond.log_prob(bumped) <= lp).all())
 
 
 def test_goal_policy_reproduces_a_linear_demonstrator():
     traj, goals = demos(n=12, seed=3, noise=1e-4)
-    model = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, n_components=1, covariance_prior=1e-6).fit(traj)
-    replay = model.basis.trajectory(model.weights_[:3])[..., :7]  # the demos as the basis represents them
+    model = BayesianProMP(
+        tp.RBFBasis(M, T), blocks=BLOCKS, n_components=1, covariance_prior=1e-6
+    ).fit(traj)
+    replay = model.basis.trajectory(model.weights_[:3])[
+        ..., :7
+    ]  # the demos as the basis represents them
     goals_seen = model.basis.trajectory(model.weights_[:3])[:, -1, 7:9]
     policy = model.goal_policy(goals_seen, tp.Goal("object", (0, 1)), "robot")
     err = (policy - replay).abs().max() / replay.abs().max()
-    assert float(err) < 0.01  # exact linear relation, weak prior: the conditional mean is the regression
+    assert (
+        float(err) < 0.01
+    )  # exact linear relation, weak prior: the conditional mean is the regression
     assert policy.shape == (3, T, 7)
-    torch.testing.assert_close(model.map_trajectory(goals_seen, tp.Goal("object", (0, 1)), "robot"), policy)
+    torch.testing.assert_close(
+        model.map_trajectory(goals_seen, tp.Goal("object", (0, 1)), "robot"), policy
+    )
 
 
 def test_fit_is_deterministic(fitted):
     model, traj, goals = fitted
     again = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, n_components=2).fit(traj)
-    assert torch.equal(again.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"), model.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"))
+    assert torch.equal(
+        again.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"),
+        model.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"),
+    )
 
 
 # ----------------------------------------------------------------------------- persistence
@@ -178,12 +217,16 @@ def test_save_load_round_trip_is_exact(fitted, tmp_path):
         assert torch.equal(getattr(loaded.predictive_, name), getattr(model.predictive_, name))
     assert torch.equal(loaded.weights_, model.weights_) and loaded.blocks == model.blocks
     assert torch.equal(loaded.basis.matrix, model.basis.matrix)
-    assert torch.equal(loaded.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"), model.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"))
+    assert torch.equal(
+        loaded.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"),
+        model.goal_policy(goals[:2], tp.Goal("object", (0, 1)), "robot"),
+    )
     assert loaded.bgmm_.lower_bounds_ == model.bgmm_.lower_bounds_
 
 
 def test_load_rejects_other_files(tmp_path):
     from safetensors.torch import save_file
+
     save_file({"x": torch.zeros(2)}, str(tmp_path / "other.safetensors"))
     with pytest.raises(ValueError, match="not a saved BayesianProMP"):
         BayesianProMP.load(tmp_path / "other.safetensors")
@@ -195,7 +238,9 @@ def test_bad_trajectories():
     traj, _ = demos(n=3)
     with pytest.raises(ValueError, match="at least 2 demonstrations"):
         model.fit(traj[:1])
-    with pytest.raises(ValueError, match=r"demos\[1\] has 9 columns"):  # lists of any lengths fit, same width
+    with pytest.raises(
+        ValueError, match=r"demos\[1\] has 9 columns"
+    ):  # lists of any lengths fit, same width
         model.fit([traj[0], traj[1, :-1, :9]])
     bad = traj.clone()
     bad[1, 3, 2] = float("nan")
@@ -211,10 +256,13 @@ def test_bad_trajectories():
 
 def test_bad_block_names_list_the_valid_ones(fitted):
     model, _, goals = fitted
-    for call in (lambda: model.block_index("gripper"), lambda: model.marginal("can"),
-                 lambda: model.condition_on_goal(goals[0], tp.Goal("can", (0, 1)), "robot"),
-                 lambda: model.condition_on_goal(goals[0], tp.Goal("object", (0, 1)), "arm"),
-                 lambda: model.condition_on_block("arm", torch.zeros(7 * M))):
+    for call in (
+        lambda: model.block_index("gripper"),
+        lambda: model.marginal("can"),
+        lambda: model.condition_on_goal(goals[0], tp.Goal("can", (0, 1)), "robot"),
+        lambda: model.condition_on_goal(goals[0], tp.Goal("object", (0, 1)), "arm"),
+        lambda: model.condition_on_block("arm", torch.zeros(7 * M)),
+    ):
         with pytest.raises(ValueError, match=r"valid block names are \['robot', 'object'\]"):
             call()
     with pytest.raises(ValueError, match="must differ"):
@@ -224,7 +272,9 @@ def test_bad_block_names_list_the_valid_ones(fitted):
     with pytest.raises(ValueError, match=r"values must have shape \(\.\.\., 2\)"):
         model.condition_on_goal(torch.zeros(4, 3), tp.Goal("object", (0, 1)), "robot")
     with pytest.raises(ValueError, match="values contains"):
-        model.condition_on_goal(torch.tensor([[0.0, float("nan")]]), tp.Goal("object", (0, 1)), "robot")
+        model.condition_on_goal(
+            torch.tensor([[0.0, float("nan")]]), tp.Goal("object", (0, 1)), "robot"
+        )
     with pytest.raises(ValueError, match="weights must have trailing dimension"):
         model.condition_on_block("object", torch.zeros(3 * M + 1))
     with pytest.raises(ValueError, match="weights contains"):
@@ -233,16 +283,28 @@ def test_bad_block_names_list_the_valid_ones(fitted):
 
 def test_warm_start_refit_continues_from_the_previous_fit():
     traj, _ = demos(n=12, seed=5)
-    model = BayesianProMP(tp.RBFBasis(M, T), blocks=BLOCKS, n_components=2, covariance_prior=0.01, reg_covar=1e-6,
-                          warm_start=True).fit(traj[:10])
+    model = BayesianProMP(
+        tp.RBFBasis(M, T),
+        blocks=BLOCKS,
+        n_components=2,
+        covariance_prior=0.01,
+        reg_covar=1e-6,
+        warm_start=True,
+    ).fit(traj[:10])
     first = model.bgmm_
     model.fit(traj)
     assert model.bgmm_ is first and model.weights_.shape[0] == 12
     # reference: sklearn's warm start on the same weights
     from sklearn.mixture import BayesianGaussianMixture
+
     W = model.weights_.numpy()
-    sk = BayesianGaussianMixture(n_components=2, covariance_prior=0.01 * np.eye(W.shape[1]), mean_precision_prior=1e-4,
-                                 random_state=0, warm_start=True)
+    sk = BayesianGaussianMixture(
+        n_components=2,
+        covariance_prior=0.01 * np.eye(W.shape[1]),
+        mean_precision_prior=1e-4,
+        random_state=0,
+        warm_start=True,
+    )
     sk.fit(W[:10])
     sk.fit(W)
     ref = tp.BayesianGMM.from_sklearn(sk).predictive().log_prob(model.weights_)
@@ -259,7 +321,10 @@ def recorded(n=8, seed=0, noise=0.02):
         stamps = (stamps - stamps[0]) / (stamps[-1] - stamps[0]) * rng.uniform(0.8, 1.6)
         s = stamps / stamps[-1]
         a = 1.0 + 0.3 * rng.standard_normal() + (2.0 if i % 2 else 0.0)
-        trajs.append(np.stack([a * s, np.sin(3 * s) + 0.5 * a], -1) + noise * rng.standard_normal((len(s), 2)))
+        trajs.append(
+            np.stack([a * s, np.sin(3 * s) + 0.5 * a], -1)
+            + noise * rng.standard_normal((len(s), 2))
+        )
         times.append(stamps)
     return trajs, times
 
@@ -279,8 +344,13 @@ def reference_log_likelihood(model, traj, stamps, noise):
     D = traj.shape[1]
     Psi = np.kron(np.eye(D), Phi)  # rows dimension-major: (dim j, step t)
     y = traj.T.reshape(-1)
-    terms = [np.log(pi[k]) + stats.multivariate_t(Psi @ loc[k], Psi @ S[k] @ Psi.T + noise * np.eye(len(y)),
-                                                  df=df[k]).logpdf(y) for k in range(len(pi))]
+    terms = [
+        np.log(pi[k])
+        + stats.multivariate_t(
+            Psi @ loc[k], Psi @ S[k] @ Psi.T + noise * np.eye(len(y)), df=df[k]
+        ).logpdf(y)
+        for k in range(len(pi))
+    ]
     return logsumexp(terms)
 
 
@@ -288,18 +358,27 @@ def test_log_likelihood_is_the_predictive_pushed_through_the_basis_plus_noise(re
     model, trajs, times = recorded_model
     for noise in (0.01, 1e-4):
         ll = model.log_likelihood(trajs[:4], times[:4], noise=noise)
-        ref = [reference_log_likelihood(model, tr, st, noise) for tr, st in zip(trajs[:4], times[:4])]
+        ref = [
+            reference_log_likelihood(model, tr, st, noise) for tr, st in zip(trajs[:4], times[:4])
+        ]
         np.testing.assert_allclose(ll.numpy(), ref, rtol=1e-9, atol=1e-8)
         per_step = model.log_likelihood(trajs[:4], times[:4], noise=noise, per_step=True)
-        np.testing.assert_allclose(per_step.numpy(), np.array(ref) / [len(t) for t in times[:4]], rtol=1e-9)
+        np.testing.assert_allclose(
+            per_step.numpy(), np.array(ref) / [len(t) for t in times[:4]], rtol=1e-9
+        )
     # without times: the samples spread evenly over [0, 1], as in fit
-    np.testing.assert_allclose(model.log_likelihood(trajs[:2], noise=0.01).numpy(),
-                               [reference_log_likelihood(model, tr, np.linspace(0, 1, len(tr)), 0.01)
-                                for tr in trajs[:2]], rtol=1e-9)
+    np.testing.assert_allclose(
+        model.log_likelihood(trajs[:2], noise=0.01).numpy(),
+        [reference_log_likelihood(model, tr, np.linspace(0, 1, len(tr)), 0.01) for tr in trajs[:2]],
+        rtol=1e-9,
+    )
     # noise = 0 is a proper density where T_i <= M (the mapped scale is full rank)
     short = [trajs[0][:4]]
-    np.testing.assert_allclose(model.log_likelihood(short, [times[0][:4]], noise=0.0).numpy(),
-                               [reference_log_likelihood(model, short[0], times[0][:4], 0.0)], rtol=1e-9)
+    np.testing.assert_allclose(
+        model.log_likelihood(short, [times[0][:4]], noise=0.0).numpy(),
+        [reference_log_likelihood(model, short[0], times[0][:4], 0.0)],
+        rtol=1e-9,
+    )
     with pytest.raises(ValueError, match="pass noise > 0"):
         model.log_likelihood(trajs, times, noise=0.0)
     with pytest.raises(ValueError, match="noise must be a finite variance"):
@@ -316,7 +395,9 @@ def test_default_noise_is_the_least_squares_residual_and_score_the_mean(recorded
     expected = np.mean(np.concatenate(residuals) ** 2)
     assert model.residual_variance_ == pytest.approx(expected, rel=1e-6)
     ll = model.log_likelihood(trajs, times)
-    torch.testing.assert_close(ll, model.log_likelihood(trajs, times, noise=expected), rtol=1e-6, atol=0)
+    torch.testing.assert_close(
+        ll, model.log_likelihood(trajs, times, noise=expected), rtol=1e-6, atol=0
+    )
     assert model.score(trajs, times) == pytest.approx(float(ll.mean()), rel=1e-12)
     bare = BayesianProMP(model.basis, blocks={"xy": 2}, n_components=1).fit_weights(model.weights_)
     assert bare.residual_variance_ is None
@@ -355,7 +436,9 @@ def test_sample_trajectories_at_times_match_the_moments(recorded_model):
     # the same draws' velocities: finite differences of positions, per second of the stamps
     fine = np.linspace(0, stamps[-1], 2001)
     pos = model.sample_trajectories(3, fine, generator=torch.Generator().manual_seed(1))
-    vel = model.sample_trajectories(3, fine, derivative=1, generator=torch.Generator().manual_seed(1))
+    vel = model.sample_trajectories(
+        3, fine, derivative=1, generator=torch.Generator().manual_seed(1)
+    )
     fd = (pos[:, 2:] - pos[:, :-2]) / torch.as_tensor(fine[2:] - fine[:-2])[:, None]
     torch.testing.assert_close(vel[:, 1:-1], fd, rtol=1e-3, atol=1e-3)
 
@@ -371,15 +454,18 @@ def test_layout_mistakes_are_explained():
     # a list of names is one dim each
     named = BayesianProMP(basis, blocks=["x", "y"], n_components=1).fit(trajs, times)
     assert named.blocks == {"x": 1, "y": 1}
-    torch.testing.assert_close(named.weights_, BayesianProMP(basis, blocks={"xy": 2}, n_components=1)
-                               .fit(trajs, times).weights_)
+    torch.testing.assert_close(
+        named.weights_,
+        BayesianProMP(basis, blocks={"xy": 2}, n_components=1).fit(trajs, times).weights_,
+    )
     assert BayesianProMP(basis, blocks=["x", ("y", 2)]).blocks == {"x": 1, "y": 2}
     with pytest.raises(TypeError, match="list of names"):
         BayesianProMP(basis, blocks="xy")
     # stamps in milliseconds
     with pytest.warns(UserWarning, match="milliseconds"):
         BayesianProMP(basis, blocks={"xy": 2}, n_components=1).fit(
-            trajs, [np.round(t * 1000) + np.arange(len(t)) for t in times])
+            trajs, [np.round(t * 1000) + np.arange(len(t)) for t in times]
+        )
 
 
 def test_derivative_units_are_named(recorded_model):
@@ -403,8 +489,9 @@ def test_via_point_time_is_in_the_conditioned_movements_clock(recorded_model):
         model.condition_on_via_points([vp])
     cond = model.condition_on_via_points([vp], duration=end)
     by_phase = model.condition_on_via_points([tp.ViaPoint("xy", trajs[longest][-1], phase=1.0)])
-    torch.testing.assert_close(cond.moments(torch.tensor([1.0])).mean[0],
-                               torch.as_tensor(trajs[longest][-1]))
+    torch.testing.assert_close(
+        cond.moments(torch.tensor([1.0])).mean[0], torch.as_tensor(trajs[longest][-1])
+    )
     torch.testing.assert_close(cond.mean_weights, by_phase.mean_weights)
 
 
@@ -429,8 +516,14 @@ def test_log_prob_trajectory_of_a_conditioned_distribution(recorded_model):
         loc_c = loc[k] + SA @ np.linalg.solve(gram, r)
         S_c = (df[k] + delta) / (df[k] + 2) * (S[k] - SA @ np.linalg.solve(gram, SA.T))
         log_w = np.log(pi[k]) + stats.multivariate_t(A @ loc[k], gram, df=df[k]).logpdf(y_e)
-        terms.append((log_w, stats.multivariate_t(Psi @ loc_c, Psi @ S_c @ Psi.T + 0.01 * np.eye(18),
-                                                  df=df[k] + 2).logpdf(values.numpy().ravel())))
+        terms.append(
+            (
+                log_w,
+                stats.multivariate_t(
+                    Psi @ loc_c, Psi @ S_c @ Psi.T + 0.01 * np.eye(18), df=df[k] + 2
+                ).logpdf(values.numpy().ravel()),
+            )
+        )
     log_w = np.array([t[0] for t in terms])
     log_w -= logsumexp(log_w)
     ref = logsumexp(log_w + np.array([t[1] for t in terms]))

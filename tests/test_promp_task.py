@@ -62,7 +62,9 @@ def test_refit_predictive_equals_fitting_each_data_set(fitted):
     )
     with pytest.raises(ValueError, match="refit_predictive needs a fixed number or the paper's"):
         model.refit_predictive(data)  # the default rule: each data set would choose its own K
-    paper_rule = tp.BayesianProMP(model.basis, blocks=model.blocks, random_state=0, n_components="paper")
+    paper_rule = tp.BayesianProMP(
+        model.basis, blocks=model.blocks, random_state=0, n_components="paper"
+    )
     batched = paper_rule.refit_predictive(data)
     assert batched.batch_shape == (3,)
     for b in range(3):

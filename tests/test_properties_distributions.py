@@ -21,9 +21,12 @@ def mixture_and_split(draw):
     gen = torch.Generator().manual_seed(seed)
     A = torch.randn(*batch, K, d, d, generator=gen, dtype=DT)
     scale = A @ A.transpose(-1, -2) / d + 0.3 * torch.eye(d, dtype=DT)
-    mix = StudentTMixture(torch.softmax(torch.randn(*batch, K, generator=gen, dtype=DT), -1),
-                          2.5 + 20 * torch.rand(*batch, K, generator=gen, dtype=DT),
-                          torch.randn(*batch, K, d, generator=gen, dtype=DT), torch.linalg.cholesky(scale))
+    mix = StudentTMixture(
+        torch.softmax(torch.randn(*batch, K, generator=gen, dtype=DT), -1),
+        2.5 + 20 * torch.rand(*batch, K, generator=gen, dtype=DT),
+        torch.randn(*batch, K, d, generator=gen, dtype=DT),
+        torch.linalg.cholesky(scale),
+    )
     x = 1.5 * torch.randn(3, *batch, d, generator=gen, dtype=DT)
     return mix, list(perm[:n_in]), sorted(perm[n_in:]), x
 
@@ -54,5 +57,9 @@ def test_split_sums_to_full_and_weights_normalised(case):
 def test_marginal_of_marginal_is_marginal(case):
     mix, idx, _, x = case
     sub = idx[:1]
-    torch.testing.assert_close(mix.marginal(idx).marginal([0]).log_prob(x[..., sub]),
-                               mix.marginal(sub).log_prob(x[..., sub]), atol=1e-10, rtol=1e-10)
+    torch.testing.assert_close(
+        mix.marginal(idx).marginal([0]).log_prob(x[..., sub]),
+        mix.marginal(sub).log_prob(x[..., sub]),
+        atol=1e-10,
+        rtol=1e-10,
+    )

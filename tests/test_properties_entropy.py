@@ -25,26 +25,31 @@ def gaussian_mixtures(draw):
     batch = tuple(draw(st.lists(st.integers(1, 3), max_size=2)))
     gen = torch.Generator().manual_seed(draw(st.integers(0, 2**31 - 1)))
     spread = draw(st.floats(0.0, 4.0))
-    return GaussianMixture(torch.softmax(torch.randn(*batch, K, generator=gen, dtype=DT), -1),
-                           spread * torch.randn(*batch, K, d, generator=gen, dtype=DT),
-                           _spd(gen, *batch, K, d=d))
+    return GaussianMixture(
+        torch.softmax(torch.randn(*batch, K, generator=gen, dtype=DT), -1),
+        spread * torch.randn(*batch, K, d, generator=gen, dtype=DT),
+        _spd(gen, *batch, K, d=d),
+    )
 
 
 def _component_entropies(gmm):
     d = gmm.event_shape[0]
-    return 0.5 * d * (math.log(2 * math.pi) + 1) + torch.linalg.slogdet(gmm.covariance_matrix).logabsdet / 2
+    return (
+        0.5 * d * (math.log(2 * math.pi) + 1)
+        + torch.linalg.slogdet(gmm.covariance_matrix).logabsdet / 2
+    )
 
 
 @SETTINGS
 @given(gaussian_mixtures(), st.floats(0.05, 0.95))
 def test_bound_ordering(gmm, alpha):
     lower, upper = entropy.lower_bound(gmm, alpha=alpha), entropy.upper_bound(gmm)
-    conditional = (gmm.weights * _component_entropies(gmm)).sum(-1)            # Σ w_i H_i ≤ H
+    conditional = (gmm.weights * _component_entropies(gmm)).sum(-1)  # Σ w_i H_i ≤ H
     weight_entropy = -(gmm.weights * gmm.log_weights).sum(-1)
     tol = 1e-9
     assert (conditional <= lower + tol).all()
     assert (lower <= upper + tol).all()
-    assert (upper <= conditional + weight_entropy + tol).all()             # H ≤ Σ w_i H_i + H(w)
+    assert (upper <= conditional + weight_entropy + tol).all()  # H ≤ Σ w_i H_i + H(w)
 
 
 @SETTINGS
@@ -52,7 +57,9 @@ def test_bound_ordering(gmm, alpha):
 def test_bhattacharyya_is_symmetric_and_zero_on_the_diagonal(gmm):
     c = chernoff(gmm.loc, gmm.scale_tril, 0.5)
     torch.testing.assert_close(c, c.transpose(-1, -2), atol=1e-10, rtol=1e-10)
-    torch.testing.assert_close(c.diagonal(dim1=-2, dim2=-1), torch.zeros_like(c[..., 0]), atol=1e-10, rtol=0)
+    torch.testing.assert_close(
+        c.diagonal(dim1=-2, dim2=-1), torch.zeros_like(c[..., 0]), atol=1e-10, rtol=0
+    )
     assert (c >= -1e-10).all()
 
 
@@ -61,9 +68,15 @@ def test_bhattacharyya_is_symmetric_and_zero_on_the_diagonal(gmm):
 def test_bounds_invariant_to_component_order(gmm, rnd):
     perm = list(range(gmm.n_components))
     rnd.shuffle(perm)
-    shuffled = GaussianMixture(gmm.weights[..., perm], gmm.loc[..., perm, :], scale_tril=gmm.scale_tril[..., perm, :, :])
-    torch.testing.assert_close(entropy.lower_bound(shuffled), entropy.lower_bound(gmm), atol=1e-10, rtol=1e-10)
-    torch.testing.assert_close(entropy.upper_bound(shuffled), entropy.upper_bound(gmm), atol=1e-10, rtol=1e-10)
+    shuffled = GaussianMixture(
+        gmm.weights[..., perm], gmm.loc[..., perm, :], scale_tril=gmm.scale_tril[..., perm, :, :]
+    )
+    torch.testing.assert_close(
+        entropy.lower_bound(shuffled), entropy.lower_bound(gmm), atol=1e-10, rtol=1e-10
+    )
+    torch.testing.assert_close(
+        entropy.upper_bound(shuffled), entropy.upper_bound(gmm), atol=1e-10, rtol=1e-10
+    )
 
 
 @st.composite
@@ -73,9 +86,12 @@ def conditioning_cases(draw):
     perm = draw(st.permutations(range(d)))
     n_in = draw(st.integers(1, d - 1))
     gen = torch.Generator().manual_seed(draw(st.integers(0, 2**31 - 1)))
-    mix = StudentTMixture(torch.softmax(torch.randn(K, generator=gen, dtype=DT), -1),
-                          3.0 + 20 * torch.rand(K, generator=gen, dtype=DT),
-                          torch.randn(K, d, generator=gen, dtype=DT), torch.linalg.cholesky(_spd(gen, K, d=d)))
+    mix = StudentTMixture(
+        torch.softmax(torch.randn(K, generator=gen, dtype=DT), -1),
+        3.0 + 20 * torch.rand(K, generator=gen, dtype=DT),
+        torch.randn(K, d, generator=gen, dtype=DT),
+        torch.linalg.cholesky(_spd(gen, K, d=d)),
+    )
     x = 2 * torch.randn(4, n_in, generator=gen, dtype=DT)
     return mix, list(perm[:n_in]), x
 

@@ -23,11 +23,13 @@ def leave_one_out(units):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # convergence of the variational fit on 6 demos
             model = tp.BayesianProMP(tp.RBFBasis(), blocks=demos.blocks).fit(
-                [demos.trajectories[j] for j in keep], [demos.times[j] for j in keep])
+                [demos.trajectories[j] for j in keep], [demos.times[j] for j in keep]
+            )
         held = demos.trajectories[i]
         phase = normalised_phases(demos.times[i])
-        cond = model.condition_on_via_points([tp.ViaPoint("pen", held[0], phase=0.0),
-                                              tp.ViaPoint("pen", held[-1], phase=1.0)])
+        cond = model.condition_on_via_points(
+            [tp.ViaPoint("pen", held[0], phase=0.0), tp.ViaPoint("pen", held[-1], phase=1.0)]
+        )
         c = cond.moments(phase).mean.numpy()
         p = model.trajectory_moments(phase).mean.numpy()
         rmse = lambda x: to_mm * float(np.sqrt(((x - held) ** 2).sum(-1).mean()))
@@ -60,7 +62,9 @@ def test_bundled_lasa_sets_load_in_mm_and_metres():
         demos, vel = tp.datasets.load_lasa(name, velocities=True)
         assert len(demos) == 7 and demos.blocks == {"pen": 2}
         for y, t, v in zip(demos.trajectories, demos.times, vel):
-            assert y.shape == (200, 2) and v.shape == (200, 2) and t[0] == 0 and (np.diff(t) > 0).all()
+            assert (
+                y.shape == (200, 2) and v.shape == (200, 2) and t[0] == 0 and (np.diff(t) > 0).all()
+            )
             np.testing.assert_allclose(y[-1], 0.0, atol=1e-9)  # every demo ends at the origin
             # the recorded velocity is the time derivative of the position (mm/s, s)
             fd = (y[2:] - y[:-2]) / (t[2:] - t[:-2])[:, None]
@@ -68,15 +72,18 @@ def test_bundled_lasa_sets_load_in_mm_and_metres():
         metres = tp.datasets.load_lasa(name, units="m")
         np.testing.assert_allclose(metres.trajectories[3], demos.trajectories[3] / 1000)
         np.testing.assert_array_equal(metres.times[3], demos.times[3])
-        assert len(set(tp.datasets.lasa_styles(name))) == (3 if name == "Multi_Models_1" else
-                                                            2 if name.startswith("Multi") else 1)
+        assert len(set(tp.datasets.lasa_styles(name))) == (
+            3 if name == "Multi_Models_1" else 2 if name.startswith("Multi") else 1
+        )
     with pytest.raises(ValueError, match="bundled LASA sets"):
         tp.datasets.load_lasa("Zshape")
     with pytest.raises(ValueError, match="units must be one of"):
         tp.datasets.load_lasa("CShape", units="cm")
 
 
-@pytest.mark.parametrize("name", [n for n in tp.datasets.LASA_NAMES if n.startswith("Multi_Models")])
+@pytest.mark.parametrize(
+    "name", [n for n in tp.datasets.LASA_NAMES if n.startswith("Multi_Models")]
+)
 @pytest.mark.parametrize("units", ["mm", "m"])
 def test_the_default_model_separates_the_recorded_movement_styles(name, units):
     """Each mixed LASA set (2-3 styles in 7 demos): the default model's components are the styles
@@ -86,7 +93,9 @@ def test_the_default_model_separates_the_recorded_movement_styles(name, units):
     demos = tp.datasets.load_lasa(name, units=units)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence of the variational fit on 7 demos
-        model = tp.BayesianProMP(tp.RBFBasis(), blocks=demos.blocks).fit(demos.trajectories, demos.times)
+        model = tp.BayesianProMP(tp.RBFBasis(), blocks=demos.blocks).fit(
+            demos.trajectories, demos.times
+        )
     labels = model.bgmm_.predict(model.weights_)
     assert adjusted_rand_score(tp.datasets.lasa_styles(name), labels) == 1.0
     std = model.trajectory_moments(np.linspace(0, 1, 50)).std

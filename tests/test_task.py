@@ -66,7 +66,10 @@ def test_fields_are_copied_and_read_only():
         ({"goal_bounds": torch.tensor([[0.0, 3.0], [1.0, 2.0]])}, "lower < upper"),
         ({"goal_bounds": torch.tensor([[0.0, float("nan")], [1.0, 2.0]])}, "Task.goal_bounds"),
         ({"goal_bounds": torch.tensor([[0.0], [1.0]])}, r"\(2, 2\) for the 2 goal dims"),
-        ({"goal_bounds": torch.zeros(3, 2)}, r"Task.goal_bounds must have shape \(2, q\).*pass Task.goal_bounds.T"),
+        (
+            {"goal_bounds": torch.zeros(3, 2)},
+            r"Task.goal_bounds must have shape \(2, q\).*pass Task.goal_bounds.T",
+        ),
         ({"n_steps": 1}, "Task.n_steps"),
         ({"goal": tp.Goal("ball", (0, 1), step=20)}, "Task.goal step"),
         ({"goal": tp.Goal("ball", (0, 1), step=-21)}, "Task.goal step"),

@@ -28,7 +28,9 @@ def point_task(cost_grid: int = 2) -> tp.Task:
     ramp = torch.linspace(0.0, 1.0, N_STEPS, dtype=torch.float64)[:, None]
 
     def demonstrate(goal):
-        path = ramp * goal + 0.05 * torch.sin(3.1416 * ramp) * torch.tensor([1.0, -1.0], dtype=torch.float64)
+        path = ramp * goal + 0.05 * torch.sin(3.1416 * ramp) * torch.tensor(
+            [1.0, -1.0], dtype=torch.float64
+        )
         return torch.cat([path, path], dim=-1)
 
     def execute(robot):
@@ -39,29 +41,57 @@ def point_task(cost_grid: int = 2) -> tp.Task:
         final = model.goal_policy(goals, task)[:, -1]
         return {"task_cost": float((final - goals).norm(dim=-1).mean())}
 
-    task = tp.Task(blocks={"robot": 2, "object": 2}, robot="robot", goal=("object", (0, 1)),
-                   goal_bounds=torch.tensor([[0.2, 0.2], [1.0, 1.0]]), n_steps=N_STEPS,
-                   demonstrate=demonstrate, execute=execute, cost=cost, name="point")
+    task = tp.Task(
+        blocks={"robot": 2, "object": 2},
+        robot="robot",
+        goal=("object", (0, 1)),
+        goal_bounds=torch.tensor([[0.2, 0.2], [1.0, 1.0]]),
+        n_steps=N_STEPS,
+        demonstrate=demonstrate,
+        execute=execute,
+        cost=cost,
+        name="point",
+    )
     return task
 
 
 def fake_entry_points(*points: tuple[str, str]):
     """An ``importlib.metadata.entry_points`` that knows only ``points`` (name, value) of the
     ``torchpromp.tasks`` group."""
+
     def entry_points(*, group):
-        return [EntryPoint(name, value, group) for name, value in points if group == tasks.ENTRY_POINT_GROUP]
+        return [
+            EntryPoint(name, value, group)
+            for name, value in points
+            if group == tasks.ENTRY_POINT_GROUP
+        ]
 
     return entry_points
 
 
 @pytest.fixture
 def registered(monkeypatch):
-    monkeypatch.setattr(tasks, "entry_points", fake_entry_points(("point", "test_task_runs:point_task")))
+    monkeypatch.setattr(
+        tasks, "entry_points", fake_entry_points(("point", "test_task_runs:point_task"))
+    )
 
 
 def test_run_writes_csv_json_png_and_resumes(tmp_path, registered):
-    args = ["run", "--task", "point", "--strategies", "il_active,il_random", "--reps", "3",
-            "--iterations", "2", "--cost-grid", "3", "--out", str(tmp_path)]
+    args = [
+        "run",
+        "--task",
+        "point",
+        "--strategies",
+        "il_active,il_random",
+        "--reps",
+        "3",
+        "--iterations",
+        "2",
+        "--cost-grid",
+        "3",
+        "--out",
+        str(tmp_path),
+    ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "il_active - il_random" in result.output
@@ -69,10 +99,13 @@ def test_run_writes_csv_json_png_and_resumes(tmp_path, registered):
     final = payload["final"]["task_cost"]
     rows = [r.split(",") for r in (tmp_path / "point.csv").read_text().splitlines()]
     header, body = rows[0], rows[1:]
-    assert len(body) == 2 * 3 * 3   # strategies x reps x iterations 0..2
+    assert len(body) == 2 * 3 * 3  # strategies x reps x iterations 0..2
     col = {k: header.index(k) for k in ("strategy", "rep", "iteration", "task_cost")}
-    last = {(r[col["strategy"]], int(r[col["rep"]])): float(r[col["task_cost"]]) for r in body
-            if int(r[col["iteration"]]) == 2}
+    last = {
+        (r[col["strategy"]], int(r[col["rep"]])): float(r[col["task_cost"]])
+        for r in body
+        if int(r[col["iteration"]]) == 2
+    }
     a = np.array([last[("il_active", rep)] for rep in range(3)])
     b = np.array([last[("il_random", rep)] for rep in range(3)])
     assert final["il_active"]["mean"] == pytest.approx(a.mean())
@@ -82,12 +115,14 @@ def test_run_writes_csv_json_png_and_resumes(tmp_path, registered):
     assert final["paired_difference"]["high"] == pytest.approx(high)
     assert (tmp_path / "point.png").stat().st_size > 1000
     assert len(list((tmp_path / "runs").glob("point_*.json"))) == 6
-    again = CliRunner().invoke(app, args)   # every unit is checkpointed: read back, not rerun
+    again = CliRunner().invoke(app, args)  # every unit is checkpointed: read back, not rerun
     assert again.exit_code == 0
     assert json.loads((tmp_path / "point.json").read_text())["final"] == payload["final"]
 
 
-@pytest.mark.parametrize("args, word", [(["--task", "nope"], "task"), (["--strategies", "magic"], "strategy")])
+@pytest.mark.parametrize(
+    "args, word", [(["--task", "nope"], "task"), (["--strategies", "magic"], "strategy")]
+)
 def test_run_rejects_bad_names(tmp_path, args, word):
     result = CliRunner().invoke(app, ["run", *args, "--out", str(tmp_path)])
     assert result.exit_code == 2 and word in result.output.lower()
@@ -147,9 +182,22 @@ def user_file(tmp_path, monkeypatch):
 
 
 def test_a_task_in_the_users_own_file_runs_from_the_command_line(user_file):
-    assert "my_file" not in sys.modules and str(user_file) not in sys.path  # found as python -m finds it
-    args = ["run", "--task", "my_file:make_task", "--strategies", "il_random", "--reps", "2",
-            "--iterations", "1", "--out", "results"]
+    assert (
+        "my_file" not in sys.modules and str(user_file) not in sys.path
+    )  # found as python -m finds it
+    args = [
+        "run",
+        "--task",
+        "my_file:make_task",
+        "--strategies",
+        "il_random",
+        "--reps",
+        "2",
+        "--iterations",
+        "1",
+        "--out",
+        "results",
+    ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     payload = json.loads((user_file / "results" / "my_file.make_task.json").read_text())
@@ -159,12 +207,16 @@ def test_a_task_in_the_users_own_file_runs_from_the_command_line(user_file):
 
 
 def test_module_function_errors_name_what_is_wrong(user_file):
-    assert tasks.make_task("my_file:make_task", goal_high=2.0).goal_bounds[1, 0] == 2.0  # options reach it
+    assert (
+        tasks.make_task("my_file:make_task", goal_high=2.0).goal_bounds[1, 0] == 2.0
+    )  # options reach it
     with pytest.raises(ValueError, match=r"no module 'no_such_file' \(in .* or on sys.path\)"):
         tasks.make_task("no_such_file:make_task")
     with pytest.raises(ValueError, match="has no attribute 'make_tsk'"):
         tasks.make_task("my_file:make_tsk")
-    with pytest.raises(TypeError, match="must return a torchpromp.Task; its factory returned a dict"):
+    with pytest.raises(
+        TypeError, match="must return a torchpromp.Task; its factory returned a dict"
+    ):
         tasks.make_task("my_file:not_a_task")
     with pytest.raises(TypeError, match="must name a function"):
         tasks.make_task("my_file:NOT_CALLABLE")
@@ -184,11 +236,17 @@ def test_an_import_error_inside_the_users_module_is_not_hidden(user_file):
 
 
 def test_registered_tasks_come_from_the_entry_points(monkeypatch):
-    monkeypatch.setattr(tasks, "entry_points", fake_entry_points(("b-task", "pkg.b:make"), ("a-task", "pkg.a:make")))
+    monkeypatch.setattr(
+        tasks, "entry_points", fake_entry_points(("b-task", "pkg.b:make"), ("a-task", "pkg.a:make"))
+    )
     assert tasks.registered_tasks() == {"a-task": "pkg.a:make", "b-task": "pkg.b:make"}
-    monkeypatch.setattr(tasks, "entry_points", fake_entry_points(("a-task", "pkg.a:make"), ("a-task", "pkg.a:make")))
+    monkeypatch.setattr(
+        tasks, "entry_points", fake_entry_points(("a-task", "pkg.a:make"), ("a-task", "pkg.a:make"))
+    )
     assert tasks.registered_tasks() == {"a-task": "pkg.a:make"}  # one distribution seen twice
-    monkeypatch.setattr(tasks, "entry_points", fake_entry_points(("a-task", "pkg.a:make"), ("a-task", "other:make")))
+    monkeypatch.setattr(
+        tasks, "entry_points", fake_entry_points(("a-task", "pkg.a:make"), ("a-task", "other:make"))
+    )
     with pytest.raises(ValueError, match="registered twice.*'pkg.a:make' and 'other:make'"):
         tasks.registered_tasks()
 
@@ -200,7 +258,9 @@ def test_the_built_in_tasks_are_declared_as_entry_points():
     pytest.importorskip("pybullet")
     project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
     declared = project["entry-points"][tasks.ENTRY_POINT_GROUP]
-    assert declared == {"panda-throw": "torchpromp.sim.panda.task:panda_throw_task",
-                        "xarm-reach": "torchpromp.sim.xarm.task:xarm_reach_task"}
+    assert declared == {
+        "panda-throw": "torchpromp.sim.panda.task:panda_throw_task",
+        "xarm-reach": "torchpromp.sim.xarm.task:xarm_reach_task",
+    }
     for value in declared.values():
         assert callable(EntryPoint("x", value, tasks.ENTRY_POINT_GROUP).load())

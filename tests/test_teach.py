@@ -169,12 +169,20 @@ def test_the_model_fits_the_demonstrations_as_recorded(session):
     demos = load_csv_folder(session, blocks={"arm": 2, "cup": 2})
 
     def fit(trajectories, times=None):
-        return BayesianProMP(RBFBasis(n_basis=6, n_steps=40), blocks={"arm": 2, "cup": 2},
-                             n_components="bic", random_state=0).fit(trajectories, times=times)
+        return BayesianProMP(
+            RBFBasis(n_basis=6, n_steps=40),
+            blocks={"arm": 2, "cup": 2},
+            n_components="bic",
+            random_state=0,
+        ).fit(trajectories, times=times)
 
     as_recorded = fit(demos.trajectories, demos.times)
     torch.testing.assert_close(model.weights_, as_recorded.weights_, rtol=0, atol=1e-12)
-    resampled = fit(torch.tensor(np.stack([resample(t, x, 40) for t, x in zip(demos.times, demos.trajectories)])))
+    resampled = fit(
+        torch.tensor(
+            np.stack([resample(t, x, 40) for t, x in zip(demos.times, demos.trajectories)])
+        )
+    )
     assert (model.weights_ - resampled.weights_).abs().max() > 1e-6  # the two fits do differ
 
 
@@ -340,7 +348,9 @@ def test_learn_and_teach_apply_one_limits_policy(tmp_path):
         modality = active.IntrinsicModality(task=task)
         for move in (slow, fast, outside):
             CALLS.clear()
-            step = _Step(folder, tt, None, [], [], False, False, True, None, 0.1, None, lambda m: None)
+            step = _Step(
+                folder, tt, None, [], [], False, False, True, None, 0.1, None, lambda m: None
+            )
             learn_proposal = active.Proposal("intrinsic", torch.zeros(2), 0.0, torch.zeros(1), move)
             refused = not check_motion(
                 move, tt.task.dt, tt.task.joint_limits, tt.task.velocity_limits, policy
@@ -411,7 +421,9 @@ def test_task_file_keys_are_named_with_what_is_valid(tmp_path):
 
 
 def test_a_bad_csv_is_blamed_on_its_own_file(session):
-    (session / "a_bad.csv").write_text("time,x.0,x.1\n0,1,2\n1,2,3\n")  # sorts before the good files
+    (session / "a_bad.csv").write_text(
+        "time,x.0,x.1\n0,1,2\n1,2,3\n"
+    )  # sorts before the good files
     with pytest.raises(ValueError, match=r"a_bad.csv, line 1: columns \['x.0', 'x.1'\]") as info:
         teach_step(session, once=True, echo=lambda s: None)
     assert "person_" not in str(info.value)
@@ -427,7 +439,9 @@ def test_a_bad_csv_dropped_while_waiting_is_named_once(session):
     (session / "z_new.csv").write_text("time,arm.0\n0,1\n1,2\n")
     said: list[str] = []
     with pytest.raises(TimeoutError):
-        _wait_for_new_file(session, tt, {"person_000.csv", "person_001.csv"}, 0.02, 0.3, said.append)
+        _wait_for_new_file(
+            session, tt, {"person_000.csv", "person_001.csv"}, 0.02, 0.3, said.append
+        )
     assert len(said) == 1 and "z_new.csv, line 1: columns ['arm.0']" in said[0]
 
 
@@ -445,7 +459,12 @@ def test_the_command_names_the_folder(tmp_path, monkeypatch):
     monkeypatch.setattr(torchpromp.teach, "teach_step", interrupted)
     stopped = runner.invoke(app, ["teach", str(tmp_path)])
     assert stopped.exit_code == 130
-    assert f"run `torchpromp teach {tmp_path}` again" in stopped.output and "FOLDER" not in stopped.output
+    assert (
+        f"run `torchpromp teach {tmp_path}` again" in stopped.output
+        and "FOLDER" not in stopped.output
+    )
+
+
 @pytest.mark.parametrize("where", ["session", "cwd"])
 def test_the_executor_module_is_found_in_the_session_folder_or_the_working_directory(
     tmp_path, monkeypatch, where
@@ -467,6 +486,11 @@ def test_the_executor_module_is_found_in_the_session_folder_or_the_working_direc
         assert Path(sys.modules[module].__file__).resolve().parent == folder.resolve()
     finally:
         sys.modules.pop(module, None)
-    (session / "task.toml").write_text(TASK.replace('robot = "arm"', executor.replace(module, "no_robot")))
-    with pytest.raises(ValueError, match=r"task.toml: executor 'no_robot:execute': no module 'no_robot' \(in .*session"):
+    (session / "task.toml").write_text(
+        TASK.replace('robot = "arm"', executor.replace(module, "no_robot"))
+    )
+    with pytest.raises(
+        ValueError,
+        match=r"task.toml: executor 'no_robot:execute': no module 'no_robot' \(in .*session",
+    ):
         load_teaching_task(session).load_executor()

@@ -224,24 +224,33 @@ def test_velocity_and_acceleration_via_points_match_a_finite_difference_closed_f
     model, _ = small_model(K=1)
     M, duration, phase = model.basis.n_basis, 2.0, 0.4
     h = 1e-4 if derivative == 1 else 1e-3
-    at = [model.basis.evaluate(torch.tensor([phase + k * h], dtype=torch.float64))[0] for k in (-1, 0, 1)]
+    at = [
+        model.basis.evaluate(torch.tensor([phase + k * h], dtype=torch.float64))[0]
+        for k in (-1, 0, 1)
+    ]
     rows = (at[2] - at[0]) / (2 * h) if derivative == 1 else (at[2] - 2 * at[1] + at[0]) / h**2
-    rows = rows / duration**derivative   # per second: phase = time / duration
+    rows = rows / duration**derivative  # per second: phase = time / duration
     A = torch.zeros(2, 3 * M, dtype=torch.float64)
-    A[0, :M], A[1, M:2 * M] = rows, rows   # the arm's two dims, dimension-major weights
+    A[0, :M], A[1, M : 2 * M] = rows, rows  # the arm's two dims, dimension-major weights
     y = torch.tensor([0.7, -1.3], dtype=torch.float64)
     var = np.array([1e-3, 2e-3])
     cond = model.condition_on_via_points(
         [tp.ViaPoint("arm", y, phase=phase, derivative=derivative, variance=torch.tensor(var))],
-        duration=duration)
+        duration=duration,
+    )
     mean, cov = closed_form(model.predictive_, A, y, var)
     got = cond.weights_mixture()
     scale = np.abs(mean).max()
     np.testing.assert_allclose(got.mean.numpy(), mean, rtol=0, atol=1e-5 * scale)
-    np.testing.assert_allclose(got.mixture_covariance.numpy(), cov, rtol=0, atol=1e-5 * np.abs(cov).max())
+    np.testing.assert_allclose(
+        got.mixture_covariance.numpy(), cov, rtol=0, atol=1e-5 * np.abs(cov).max()
+    )
     exact = model.condition_on_via_points(
-        [tp.ViaPoint("arm", y, phase=phase, derivative=derivative)], duration=duration)
-    held = exact.moments(torch.tensor([phase], dtype=torch.float64), derivative=derivative, duration=duration)
+        [tp.ViaPoint("arm", y, phase=phase, derivative=derivative)], duration=duration
+    )
+    held = exact.moments(
+        torch.tensor([phase], dtype=torch.float64), derivative=derivative, duration=duration
+    )
     torch.testing.assert_close(held.mean[0, :2], y, atol=1e-8, rtol=0)  # an exact via point holds
 
 
@@ -254,8 +263,12 @@ def test_repeated_via_points_reuse_their_rows_until_the_next_fit():
     again = model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=0.3)])
     torch.testing.assert_close(first.mean_weights, again.mean_weights, rtol=0, atol=0)
     other = model.condition_on_via_points([tp.ViaPoint("arm", [-0.2, 0.1], phase=0.3)])
-    torch.testing.assert_close(other.mean_trajectory(phase)[0, :2],
-                               torch.tensor([-0.2, 0.1], dtype=torch.float64), rtol=0, atol=1e-9)
+    torch.testing.assert_close(
+        other.mean_trajectory(phase)[0, :2],
+        torch.tensor([-0.2, 0.1], dtype=torch.float64),
+        rtol=0,
+        atol=1e-9,
+    )
     assert any(key[0] == "via point rows" for key in model._joint_cache)
     model.fit(demos[::-1].copy())
     assert not any(key[0] == "via point rows" for key in model._joint_cache)
@@ -263,12 +276,20 @@ def test_repeated_via_points_reuse_their_rows_until_the_next_fit():
 
 def test_mean_trajectory_is_the_mean_of_moments():
     model, _ = small_model(K=2)
-    cond = model.condition_on_via_points([tp.ViaPoint("arm", 0.5, phase=0.4, dims=[0]),
-                                          tp.ViaPoint("object", [[0.1], [0.3]], step=-1, variance=1e-3)])
+    cond = model.condition_on_via_points(
+        [
+            tp.ViaPoint("arm", 0.5, phase=0.4, dims=[0]),
+            tp.ViaPoint("object", [[0.1], [0.3]], step=-1, variance=1e-3),
+        ]
+    )
     phase = torch.linspace(0, 1, 7, dtype=torch.float64)
     for derivative, block in ((0, None), (1, "arm"), (2, "object")):
-        torch.testing.assert_close(cond.mean_trajectory(phase, derivative, 2.0, block),
-                                   cond.moments(phase, derivative, 2.0, block).mean, rtol=1e-10, atol=1e-10)
+        torch.testing.assert_close(
+            cond.mean_trajectory(phase, derivative, 2.0, block),
+            cond.moments(phase, derivative, 2.0, block).mean,
+            rtol=1e-10,
+            atol=1e-10,
+        )
 
 
 @pytest.mark.parametrize("dims, problem", [([0, 0], "unique"), ([2], "-2"), ([0.5], "integers")])

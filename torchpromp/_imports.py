@@ -17,7 +17,9 @@ from typing import Any
 def split_spec(spec: Any, name: str) -> tuple[str, str]:
     """``"module:attribute"`` -> ``(module, attribute)``; a ``ValueError`` naming ``name`` otherwise."""
     if not isinstance(spec, str) or spec.count(":") != 1 or not all(spec.split(":")):
-        raise ValueError(f"{name} must be 'module:function' (e.g. 'my_robot:execute'); got {spec!r}")
+        raise ValueError(
+            f"{name} must be 'module:function' (e.g. 'my_robot:execute'); got {spec!r}"
+        )
     module, attribute = spec.split(":")
     return module, attribute
 
@@ -53,10 +55,14 @@ def import_object(spec: str, name: str, folders: Sequence[str | Path] = ()) -> A
         if exc.name is None or not module_name.startswith(exc.name):
             raise  # the module exists but imports something missing: the user's error, shown as is
         where = ", ".join(str(Path(f).resolve()) for f in folders)
-        raise ValueError(f"{name} {spec!r}: no module {module_name!r} "
-                         f"({'in ' + where + ' or ' if where else ''}on sys.path)") from exc
+        raise ValueError(
+            f"{name} {spec!r}: no module {module_name!r} "
+            f"({'in ' + where + ' or ' if where else ''}on sys.path)"
+        ) from exc
     try:
         return getattr(module, attribute)
     except AttributeError:
-        raise ValueError(f"{name} {spec!r}: module {module_name!r} ({getattr(module, '__file__', '?')}) "
-                         f"has no attribute {attribute!r}") from None
+        raise ValueError(
+            f"{name} {spec!r}: module {module_name!r} ({getattr(module, '__file__', '?')}) "
+            f"has no attribute {attribute!r}"
+        ) from None

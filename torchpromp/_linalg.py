@@ -61,7 +61,11 @@ def add_rowvec_matmul(base: torch.Tensor, rows: torch.Tensor, matrix: torch.Tens
     if n_lead < 0 or rows_batch[n_lead:] != batch or base.shape[:-1] != batch:
         return base + (rows.unsqueeze(-2) @ matrix).squeeze(-2)
     lead, (n, m) = rows_batch[:n_lead], matrix.shape[-2:]
-    stacked = rows.reshape(-1, *rows.shape[n_lead:]).movedim(0, -2).reshape(-1, rows.shape[:n_lead].numel(), n)
+    stacked = (
+        rows.reshape(-1, *rows.shape[n_lead:])
+        .movedim(0, -2)
+        .reshape(-1, rows.shape[:n_lead].numel(), n)
+    )
     out = torch.baddbmm(base.reshape(-1, 1, m), stacked, matrix.reshape(-1, n, m))  # (B, Q, m)
     return out.reshape(*batch, -1, m).movedim(-2, 0).reshape(*lead, *batch, m)
 
@@ -79,10 +83,10 @@ SAFE_EXPONENT = 64
 class Whitened(NamedTuple):
     """``L⁻¹(x − loc)`` with its squared norm, overflow-safe (see :func:`whiten`)."""
 
-    white: torch.Tensor             #: ``2^-k L⁻¹(x − loc)`` (*Q, *B, d)
-    exponent: torch.Tensor | None   #: ``k`` (*Q, *B), None where no input needed scaling
-    maha: torch.Tensor              #: ``δ = ‖L⁻¹(x − loc)‖²`` (*Q, *B); ``inf`` where δ overflows
-    log_maha: torch.Tensor          #: ``log δ`` (*Q, *B), finite wherever δ > 0 and L⁻¹x is finite
+    white: torch.Tensor  #: ``2^-k L⁻¹(x − loc)`` (*Q, *B, d)
+    exponent: torch.Tensor | None  #: ``k`` (*Q, *B), None where no input needed scaling
+    maha: torch.Tensor  #: ``δ = ‖L⁻¹(x − loc)‖²`` (*Q, *B); ``inf`` where δ overflows
+    log_maha: torch.Tensor  #: ``log δ`` (*Q, *B), finite wherever δ > 0 and L⁻¹x is finite
 
 
 def scale_exponent(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
@@ -128,8 +132,11 @@ def log1p_ratio(maha: torch.Tensor, log_maha: torch.Tensor, df: torch.Tensor) ->
     if bool(finite.all()):
         return torch.log1p(ratio)
     big = torch.where(finite, 0.0, log_maha - torch.log(df))  # safe values in the unused branch
-    return torch.where(finite, torch.log1p(torch.where(finite, ratio, 0.0)),
-                       torch.logaddexp(torch.zeros_like(big), big))
+    return torch.where(
+        finite,
+        torch.log1p(torch.where(finite, ratio, 0.0)),
+        torch.logaddexp(torch.zeros_like(big), big),
+    )
 
 
 def half_logdet(scale_tril: torch.Tensor) -> torch.Tensor:
@@ -148,8 +155,13 @@ def sub_matrix(matrix: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> 
     return matrix.index_select(-2, rows).index_select(-1, cols)
 
 
-def schur_blocks(scale: torch.Tensor, i: torch.Tensor, o: torch.Tensor, name: str = "input block of the scale",
-                 factor: bool = True):
+def schur_blocks(
+    scale: torch.Tensor,
+    i: torch.Tensor,
+    o: torch.Tensor,
+    name: str = "input block of the scale",
+    factor: bool = True,
+):
     """The query-independent pieces of conditioning a scale on the dimensions ``i`` (outputs ``o``).
 
     Parameters

@@ -47,7 +47,9 @@ def format_cell(value: Any, width: int, spec: str = ".4g") -> str:
     return text.rjust(width)
 
 
-def format_table_row(values: Sequence[Any], widths: Sequence[int], specs: Sequence[str] | None = None) -> str:
+def format_table_row(
+    values: Sequence[Any], widths: Sequence[int], specs: Sequence[str] | None = None
+) -> str:
     """Cells of one row joined by ``" | "``."""
     specs = specs or [".4g"] * len(values)
     return " | ".join(format_cell(v, w, s) for v, w, s in zip(values, widths, specs))
@@ -81,21 +83,41 @@ class Progress:
         when ``file`` is not a terminal).
     """
 
-    def __init__(self, total: int | None, desc: str = "", unit: str = "it",
-                 echo: Callable[[str], None] | None = None, disable: bool = False,
-                 interval: float = 1.0, leave: bool = True, initial: int = 0,
-                 file: TextIO | None = None, plain: bool | None = None) -> None:
+    def __init__(
+        self,
+        total: int | None,
+        desc: str = "",
+        unit: str = "it",
+        echo: Callable[[str], None] | None = None,
+        disable: bool = False,
+        interval: float = 1.0,
+        leave: bool = True,
+        initial: int = 0,
+        file: TextIO | None = None,
+        plain: bool | None = None,
+    ) -> None:
         from tqdm.auto import tqdm
 
         self._tqdm = tqdm
         self._file = file if file is not None else sys.stderr
         isatty = getattr(self._file, "isatty", None)
         self.plain = (not (isatty and isatty())) if plain is None else bool(plain)
-        fmt = ("{l_bar}{bar}| {n_fmt}/{total_fmt} {unit} [{elapsed} elapsed, ETA {remaining}]{postfix}"
-               if total is not None else "{desc}: {elapsed} elapsed{postfix}")
-        self.bar = tqdm(total=total, desc=desc, unit=unit, disable=disable or self.plain,
-                        file=self._file, dynamic_ncols=True, leave=leave, bar_format=fmt,
-                        initial=initial)
+        fmt = (
+            "{l_bar}{bar}| {n_fmt}/{total_fmt} {unit} [{elapsed} elapsed, ETA {remaining}]{postfix}"
+            if total is not None
+            else "{desc}: {elapsed} elapsed{postfix}"
+        )
+        self.bar = tqdm(
+            total=total,
+            desc=desc,
+            unit=unit,
+            disable=disable or self.plain,
+            file=self._file,
+            dynamic_ncols=True,
+            leave=leave,
+            bar_format=fmt,
+            initial=initial,
+        )
         self._lines = not disable and self.plain  # plain mode's own lines
         self._desc, self._unit, self._total = desc, unit, total
         self._initial = self._n = initial

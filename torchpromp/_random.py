@@ -17,7 +17,9 @@ def standard_normal(shape, like: torch.Tensor, generator: torch.Generator | None
     return torch.randn(shape, dtype=like.dtype, device=like.device, generator=generator)
 
 
-def run_seeded(generator: torch.Generator | None, draw: Callable[[], T], device: torch.device | None = None) -> T:
+def run_seeded(
+    generator: torch.Generator | None, draw: Callable[[], T], device: torch.device | None = None
+) -> T:
     """Run ``draw`` (a sampler without a generator argument) reproducibly from ``generator``.
 
     A seed is drawn from ``generator`` and ``draw`` runs on a forked global RNG seeded with it:
@@ -45,8 +47,12 @@ def student_t_mixing(df: torch.Tensor, generator: torch.Generator | None) -> tor
     return torch.sqrt(df / standard_chi2(df, generator))
 
 
-def categorical(log_weights: torch.Tensor, n: int, generator: torch.Generator | None) -> torch.Tensor:
+def categorical(
+    log_weights: torch.Tensor, n: int, generator: torch.Generator | None
+) -> torch.Tensor:
     """``n`` component indices per batch element: log_weights (..., K) -> (n, ...)."""
     flat = log_weights.reshape(-1, log_weights.shape[-1])
-    idx = torch.multinomial(torch.softmax(flat, -1), n, replacement=True, generator=generator)  # (B, n)
+    idx = torch.multinomial(
+        torch.softmax(flat, -1), n, replacement=True, generator=generator
+    )  # (B, n)
     return idx.T.reshape(n, *log_weights.shape[:-1])

@@ -26,6 +26,8 @@ def broadcast_shapes(*shapes: Sequence[int]) -> torch.Size:
                 if out[i] == 1:
                     out[i] = size
                 elif out[i] != size:
-                    raise RuntimeError(f"shapes {[tuple(s) for s in shapes]} cannot be broadcast together: "
-                                       f"sizes {out[i]} and {size} in dimension {i - ndim}")
+                    raise RuntimeError(
+                        f"shapes {[tuple(s) for s in shapes]} cannot be broadcast together: "
+                        f"sizes {out[i]} and {size} in dimension {i - ndim}"
+                    )
     return torch.Size(out)

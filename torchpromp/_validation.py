@@ -31,8 +31,9 @@ def as_float_tensor(
     else: numpy arrays, lists, integer tensors).
     """
     if _is_boolean(value):
-        raise TypeError(f"{name} must hold numbers, not booleans; got a boolean "
-                        f"{type(value).__name__}")
+        raise TypeError(
+            f"{name} must hold numbers, not booleans; got a boolean {type(value).__name__}"
+        )
     if device is not None:
         device = check_device(device)
     if isinstance(value, torch.Tensor):
@@ -45,13 +46,19 @@ def as_float_tensor(
         try:
             tensor = torch.as_tensor(np.asarray(value, dtype=np.float64))
         except (TypeError, ValueError) as exc:
-            raise TypeError(f"{name} must be a numeric array or tensor; got {type(value).__name__}") from exc
+            raise TypeError(
+                f"{name} must be a numeric array or tensor; got {type(value).__name__}"
+            ) from exc
     else:
-        raise TypeError(f"{name} must be a tensor, numpy array or sequence of numbers; got {type(value).__name__}")
+        raise TypeError(
+            f"{name} must be a tensor, numpy array or sequence of numbers; got {type(value).__name__}"
+        )
     if dtype is not None or device is not None:
         tensor = tensor.to(dtype=dtype or tensor.dtype, device=device or tensor.device)
     if tensor.dim() < min_dim:
-        raise ValueError(f"{name} must have at least {min_dim} dimension(s); got shape {tuple(tensor.shape)}")
+        raise ValueError(
+            f"{name} must have at least {min_dim} dimension(s); got shape {tuple(tensor.shape)}"
+        )
     return tensor
 
 
@@ -63,12 +70,21 @@ def _is_boolean(value: Any) -> bool:
     if isinstance(value, np.ndarray):
         return value.dtype == np.bool_
     if isinstance(value, (list, tuple)) and value:
-        return all(isinstance(v, (bool, np.bool_)) for v in np.asarray(value, dtype=object).reshape(-1))
+        return all(
+            isinstance(v, (bool, np.bool_)) for v in np.asarray(value, dtype=object).reshape(-1)
+        )
     return False
 
 
-def check_real(value: Any, name: str, low: float = -np.inf, high: float = np.inf, *,
-               low_open: bool = False, high_open: bool = False) -> float:
+def check_real(
+    value: Any,
+    name: str,
+    low: float = -np.inf,
+    high: float = np.inf,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
     """``value`` as a finite Python ``float`` within ``[low, high]`` (ends open when asked).
 
     ``bool`` and non-numbers raise a ``TypeError`` naming ``name``; NaN, infinity and values out
@@ -84,7 +100,9 @@ def check_real(value: Any, name: str, low: float = -np.inf, high: float = np.inf
     hi_ok = value < high if high_open else value <= high
     if not (np.isfinite(value) and lo_ok and hi_ok):
         lo_b, hi_b = ("(" if low_open else "["), (")" if high_open else "]")
-        raise ValueError(f"{name} must be a finite number in {lo_b}{low:g}, {high:g}{hi_b}; got {value!r}")
+        raise ValueError(
+            f"{name} must be a finite number in {lo_b}{low:g}, {high:g}{hi_b}; got {value!r}"
+        )
     return value
 
 
@@ -105,12 +123,16 @@ def check_iterations(value: Any, name: str) -> tuple[int, ...]:
     A string or a single number is a ``TypeError`` (``"5,10"`` is not the collection ``(5, 10)``).
     """
     if isinstance(value, (str, bytes)) or not isinstance(value, Collection):
-        raise TypeError(f"{name} must be a collection of iteration numbers, e.g. (5, 10); "
-                        f"got {type(value).__name__}")
+        raise TypeError(
+            f"{name} must be a collection of iteration numbers, e.g. (5, 10); "
+            f"got {type(value).__name__}"
+        )
     return tuple(sorted({check_int(it, f"{name} entries", 1) for it in value}))
 
 
-def check_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE) -> torch.Tensor:
+def check_box(
+    bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DTYPE
+) -> torch.Tensor:
     """A box ``(2, q)`` (row 0 the lower, row 1 the upper corner, ``q >= 1``) as a float tensor copy.
 
     ``ValueError`` naming ``name`` for another shape, non-finite entries or a lower edge that is not
@@ -123,16 +145,20 @@ def check_box(bounds: Any, name: str = "bounds", dtype: torch.dtype = DEFAULT_DT
         hint = ""
         if box.dim() == 2 and box.shape[1] == 2 and box.shape[0] > 0:
             hint = f"; this looks like a ({box.shape[0]}, 2) table of (lower, upper) pairs: pass {name}.T"
-        raise ValueError(f"{name} must have shape (2, q): row 0 the lower and row 1 the upper limits, q >= 1; "
-                         f"got shape {tuple(box.shape)}{hint}")
+        raise ValueError(
+            f"{name} must have shape (2, q): row 0 the lower and row 1 the upper limits, q >= 1; "
+            f"got shape {tuple(box.shape)}{hint}"
+        )
     check_finite(box, name)
     bad = box[0] >= box[1]
     if bad.any():
         hint = ""
         if box.shape[1] == 2 and bool((box[:, 0] < box[:, 1]).all()):
             hint = f" (it looks like a (2, 2) table of (lower, upper) pairs: pass {name}.T)"
-        raise ValueError(f"{name} must have lower < upper in every dimension (row 0 lower, row 1 upper); "
-                         f"violated in dimension(s) {bad.nonzero().flatten().tolist()}: {box.tolist()}{hint}")
+        raise ValueError(
+            f"{name} must have lower < upper in every dimension (row 0 lower, row 1 upper); "
+            f"violated in dimension(s) {bad.nonzero().flatten().tolist()}: {box.tolist()}{hint}"
+        )
     return box.clone()
 
 
@@ -147,7 +173,9 @@ def check_finite(tensor: torch.Tensor, name: str) -> torch.Tensor:
         return tensor
     n_bad = int((~torch.isfinite(tensor)).sum())
     if n_bad:
-        raise ValueError(f"{name} contains {n_bad} NaN or infinite value(s); all entries must be finite")
+        raise ValueError(
+            f"{name} contains {n_bad} NaN or infinite value(s); all entries must be finite"
+        )
     return tensor
 
 
@@ -163,7 +191,9 @@ def as_index(idx: Any, size: int, name: str = "idx") -> torch.LongTensor:
     if isinstance(idx, torch.Tensor):
         if idx.dtype == torch.bool:
             if idx.shape != (size,):
-                raise ValueError(f"{name} as a boolean mask must have shape ({size},); got {tuple(idx.shape)}")
+                raise ValueError(
+                    f"{name} as a boolean mask must have shape ({size},); got {tuple(idx.shape)}"
+                )
             idx = idx.nonzero().flatten()
         elif idx.is_floating_point():
             raise TypeError(f"{name} must hold integers; got dtype {idx.dtype}")
@@ -176,14 +206,18 @@ def as_index(idx: Any, size: int, name: str = "idx") -> torch.LongTensor:
         try:
             array = np.asarray(list(idx) if not isinstance(idx, (range, np.ndarray)) else idx)
         except TypeError as exc:
-            raise TypeError(f"{name} must be a sequence of integers; got {type(idx).__name__}") from exc
+            raise TypeError(
+                f"{name} must be a sequence of integers; got {type(idx).__name__}"
+            ) from exc
         if array.size and not np.issubdtype(array.dtype, np.integer):
             raise TypeError(f"{name} must hold integers; got {array.dtype}")
         index = torch.as_tensor(array.astype(np.int64).reshape(-1))
     if index.numel() == 0:
         raise ValueError(f"{name} must name at least one dimension")
     if (index < -size).any() or (index >= size).any():
-        raise ValueError(f"{name} has entries out of range for {size} dimensions: valid are -{size} … {size - 1}")
+        raise ValueError(
+            f"{name} has entries out of range for {size} dimensions: valid are -{size} … {size - 1}"
+        )
     index = torch.where(index < 0, index + size, index)
     if torch.unique(index).numel() != index.numel():
         raise ValueError(f"{name} has repeated entries; each dimension may appear once")
@@ -201,8 +235,9 @@ def complement_index(idx: torch.Tensor, size: int) -> torch.LongTensor:
 CHOLESKY_RTOL = 1e-13
 
 
-def cholesky_failed(matrix: torch.Tensor, factor: torch.Tensor, info: torch.Tensor,
-                    rtol: float = CHOLESKY_RTOL) -> torch.Tensor:
+def cholesky_failed(
+    matrix: torch.Tensor, factor: torch.Tensor, info: torch.Tensor, rtol: float = CHOLESKY_RTOL
+) -> torch.Tensor:
     """Which of ``torch.linalg.cholesky_ex(matrix) = (factor, info)`` are not to be trusted (...):
     the factorisation failed, or a pivot's square is below ``rtol`` times its diagonal entry.
 
@@ -233,11 +268,15 @@ def safe_cholesky(matrix: torch.Tensor, name: str, rtol: float = CHOLESKY_RTOL) 
 def check_scale_tril(scale_tril: torch.Tensor, name: str = "scale_tril") -> None:
     """A valid Cholesky factor: square, lower triangular, positive finite diagonal."""
     if scale_tril.dim() < 2 or scale_tril.shape[-1] != scale_tril.shape[-2]:
-        raise ValueError(f"{name} must be a (..., d, d) matrix; got shape {tuple(scale_tril.shape)}")
+        raise ValueError(
+            f"{name} must be a (..., d, d) matrix; got shape {tuple(scale_tril.shape)}"
+        )
     check_finite(scale_tril, name)
     diag = scale_tril.diagonal(dim1=-2, dim2=-1)
     if (diag <= 0).any():
-        raise ValueError(f"{name} must have a strictly positive diagonal (a Cholesky factor of a positive-definite scale)")
+        raise ValueError(
+            f"{name} must have a strictly positive diagonal (a Cholesky factor of a positive-definite scale)"
+        )
     if not torch.equal(scale_tril, scale_tril.tril()):
         raise ValueError(f"{name} must be lower triangular")
 
@@ -250,14 +289,18 @@ def check_positive(value: torch.Tensor, name: str, strict: bool = True, above: f
         raise ValueError(f"{name} must be {rel} {above}; got minimum {float(value.min()):.6g}")
 
 
-def check_probability_vector(weights: torch.Tensor, name: str = "weights", atol: float = 1e-6) -> None:
+def check_probability_vector(
+    weights: torch.Tensor, name: str = "weights", atol: float = 1e-6
+) -> None:
     check_finite(weights, name)
     if (weights < 0).any():
         raise ValueError(f"{name} must be non-negative")
     total = weights.sum(-1)
     if not torch.allclose(total, torch.ones_like(total), atol=atol):
-        raise ValueError(f"{name} must sum to one along the last (component) axis; got sums in "
-                         f"[{float(total.min()):.6g}, {float(total.max()):.6g}]")
+        raise ValueError(
+            f"{name} must sum to one along the last (component) axis; got sums in "
+            f"[{float(total.min()):.6g}, {float(total.max()):.6g}]"
+        )
 
 
 def check_device(device: Any, name: str = "device") -> torch.device | None:
@@ -271,16 +314,23 @@ def check_device(device: Any, name: str = "device") -> torch.device | None:
     try:
         dev = torch.device(device)
     except (RuntimeError, TypeError) as exc:
-        raise ValueError(f"{name} must be a torch.device or a string such as 'cpu' or 'cuda:0'; "
-                         f"got {device!r}") from exc
+        raise ValueError(
+            f"{name} must be a torch.device or a string such as 'cpu' or 'cuda:0'; got {device!r}"
+        ) from exc
     if dev.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(f"{name}={device!r} needs CUDA, but torch.cuda.is_available() is False "
-                             "(no GPU, or a CPU-only torch build); use 'cpu'")
+            raise ValueError(
+                f"{name}={device!r} needs CUDA, but torch.cuda.is_available() is False "
+                "(no GPU, or a CPU-only torch build); use 'cpu'"
+            )
         if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ValueError(f"{name}={device!r}: only {torch.cuda.device_count()} CUDA device(s) exist")
+            raise ValueError(
+                f"{name}={device!r}: only {torch.cuda.device_count()} CUDA device(s) exist"
+            )
     elif dev.type == "mps" and not torch.backends.mps.is_available():
-        raise ValueError(f"{name}={device!r} needs Apple's Metal (MPS), which is not available; use 'cpu'")
+        raise ValueError(
+            f"{name}={device!r} needs Apple's Metal (MPS), which is not available; use 'cpu'"
+        )
     return dev
 
 
@@ -289,5 +339,7 @@ def check_float_dtype(dtype: Any, name: str = "dtype") -> torch.dtype | None:
     if dtype is None:
         return None
     if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
-        raise TypeError(f"{name} must be a floating torch.dtype such as torch.float64; got {dtype!r}")
+        raise TypeError(
+            f"{name} must be a floating torch.dtype such as torch.float64; got {dtype!r}"
+        )
     return dtype

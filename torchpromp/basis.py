@@ -144,11 +144,15 @@ class RBFBasis:
         self.matrix = torch.softmax(log_phi, dim=-1)  # (T, M)
         gram = self.matrix.T @ self.matrix
         lam = self.ridge * torch.diagonal(gram).sum() / n_basis
-        chol, info = torch.linalg.cholesky_ex(gram + lam * torch.eye(n_basis, dtype=dtype, device=device))
+        chol, info = torch.linalg.cholesky_ex(
+            gram + lam * torch.eye(n_basis, dtype=dtype, device=device)
+        )
         if int(info) != 0:
-            raise ValueError(f"the basis Gram matrix is singular (centres coincide or lie far outside "
-                             f"the {n_steps} steps); use ridge > 0 (got ridge={self.ridge:g}) or "
-                             "distinct centers")
+            raise ValueError(
+                f"the basis Gram matrix is singular (centres coincide or lie far outside "
+                f"the {n_steps} steps); use ridge > 0 (got ridge={self.ridge:g}) or "
+                "distinct centers"
+            )
         self._gram_chol = chol
 
     # ------------------------------------------------------------------ helpers
@@ -158,7 +162,9 @@ class RBFBasis:
             f"width={self.width:.6g}, ridge={self.ridge:g})"
         )
 
-    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> RBFBasis:
+    def to(
+        self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> RBFBasis:
         """A copy on ``device`` and / or in ``dtype`` (the same tensors moved, not recomputed)."""
         device, dtype = check_device(device), check_float_dtype(dtype)
         new = copy.copy(self)
@@ -205,8 +211,10 @@ class RBFBasis:
             )
         check_finite(traj, "trajectories")
         if traj.numel() == 0:
-            raise ValueError(f"trajectories is empty (shape {tuple(traj.shape)}); pass at least one "
-                             "trajectory with at least one dimension")
+            raise ValueError(
+                f"trajectories is empty (shape {tuple(traj.shape)}); pass at least one "
+                "trajectory with at least one dimension"
+            )
         rhs = self.matrix.T @ traj  # (..., M, D)
         w = torch.cholesky_solve(
             rhs, self._gram_chol.expand(*rhs.shape[:-2], -1, -1)

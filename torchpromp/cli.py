@@ -28,8 +28,14 @@ FIGURE_NAMES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
 OPTIMIZERS = ("gradient", "newton", "botorch", "tpe", "gp-bo", "random")
 BACKENDS = ("joblib", "ray")
 
-_EXTRAS = {"pybullet": "sim", "pytorch_kinematics": "sim", "botorch": "bo", "gpytorch": "bo",
-           "hyperopt": "bo", "ray": "ray"}
+_EXTRAS = {
+    "pybullet": "sim",
+    "pytorch_kinematics": "sim",
+    "botorch": "bo",
+    "gpytorch": "bo",
+    "hyperopt": "bo",
+    "ray": "ray",
+}
 _USER_ERRORS = (ValueError, TypeError, OSError, ImportError)
 CM = 100.0  # printed lengths are in cm, as in the plots and the docs (the results store metres)
 
@@ -39,8 +45,10 @@ def _one_line(exc: BaseException) -> str:
     if isinstance(exc, ImportError):
         root = (exc.name or "").split(".")[0]
         if root in _EXTRAS:
-            return (f"this needs the optional dependency {root}: "
-                    f"pip install 'torchpromp[{_EXTRAS[root]}]'")
+            return (
+                f"this needs the optional dependency {root}: "
+                f"pip install 'torchpromp[{_EXTRAS[root]}]'"
+            )
     if isinstance(exc, typer.TyperException):
         return exc.format_message().replace("\n", " ")
     if isinstance(exc, OSError) and exc.filename is not None:
@@ -73,9 +81,14 @@ class _OneLineErrors(TyperGroup):
 
 # rich_markup_mode=None: click's plain help, wrapped at word boundaries (rich's boxes cut long words
 # and show a type label such as <bool> for every flag)
-app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
-                  pretty_exceptions_enable=False, rich_markup_mode=None,
-                  help="Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    cls=_OneLineErrors,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    help="Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo.",
+)
 
 
 def _print_version(value: bool) -> None:
@@ -86,8 +99,13 @@ def _print_version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
-                                 help="print the version and exit"),
+    version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_print_version,
+        is_eager=True,
+        help="print the version and exit",
+    ),
 ) -> None:
     """Bayesian ProMPs with active learning: reproduce the paper's figures or run a demo."""
 
@@ -110,8 +128,9 @@ def _output_folder(out: Path) -> Path:
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise typer.BadParameter(f"cannot create or write the folder {out} ({exc.strerror or exc})",
-                                 param_hint="'--out'") from None
+        raise typer.BadParameter(
+            f"cannot create or write the folder {out} ({exc.strerror or exc})", param_hint="'--out'"
+        ) from None
     return out
 
 
@@ -119,9 +138,12 @@ def _interrupted(out: Path, pattern: str, what: str):
     """Ctrl-C during a run: say which finished work is kept and how to resume, exit 130."""
     runs = out / "runs"
     kept = len(list(runs.glob(pattern))) if runs.is_dir() else 0
-    typer.echo(f"torchpromp: interrupted; {kept} finished {what}{'' if kept == 1 else 's'} kept in "
-               f"{runs} (checkpoints); run the same command again to resume: finished work is "
-               "reused, not recomputed", err=True)
+    typer.echo(
+        f"torchpromp: interrupted; {kept} finished {what}{'' if kept == 1 else 's'} kept in "
+        f"{runs} (checkpoints); run the same command again to resume: finished work is "
+        "reused, not recomputed",
+        err=True,
+    )
     raise typer.Exit(130) from None
 
 
@@ -144,44 +166,88 @@ def _iterations(text: Optional[str]) -> Optional[tuple[int, ...]]:
     try:
         return tuple(int(x) for x in names)
     except ValueError:
-        raise typer.BadParameter(f"--eval-at must be comma-separated iteration numbers, e.g. 4,10,12,20; "
-                                 f"got {text!r}") from None
+        raise typer.BadParameter(
+            f"--eval-at must be comma-separated iteration numbers, e.g. 4,10,12,20; got {text!r}"
+        ) from None
 
 
 @app.command()
 def reproduce(
     figure: str = typer.Argument(..., metavar="FIGURE", help=f"one of {', '.join(FIGURE_NAMES)}"),
-    quick: bool = typer.Option(False, "--quick", help="tiny sizes (small database, 2 repetitions) for CI"),
-    out: Path = typer.Option(Path("results"), "--out", metavar="OUT",
-                             help="output folder (checkpoints in OUT/runs)"),
-    reps: Optional[int] = typer.Option(None, "--reps", min=1, metavar="N", help="repetitions (paper: 20)"),
+    quick: bool = typer.Option(
+        False, "--quick", help="tiny sizes (small database, 2 repetitions) for CI"
+    ),
+    out: Path = typer.Option(
+        Path("results"), "--out", metavar="OUT", help="output folder (checkpoints in OUT/runs)"
+    ),
+    reps: Optional[int] = typer.Option(
+        None, "--reps", min=1, metavar="N", help="repetitions (paper: 20)"
+    ),
     jobs: int = typer.Option(1, "--jobs", min=1, metavar="N", help="parallel worker processes"),
-    optimizer: str = typer.Option("gradient", "--optimizer", metavar="NAME",
-                                  help=f"one of {', '.join(OPTIMIZERS)}"),
-    backend: str = typer.Option("joblib", "--backend", metavar="NAME", help="joblib (local) or ray (cluster)"),
-    eval_every: Optional[int] = typer.Option(None, "--eval-every", min=1, metavar="N",
-                                             help="measure the task cost every N iterations (default 1)"),
-    seed: Optional[int] = typer.Option(None, "--seed", min=0, metavar="N",
-                                       help="base seed of the repetitions (default 0); a new seed is a new sample"),
+    optimizer: str = typer.Option(
+        "gradient", "--optimizer", metavar="NAME", help=f"one of {', '.join(OPTIMIZERS)}"
+    ),
+    backend: str = typer.Option(
+        "joblib", "--backend", metavar="NAME", help="joblib (local) or ray (cluster)"
+    ),
+    eval_every: Optional[int] = typer.Option(
+        None,
+        "--eval-every",
+        min=1,
+        metavar="N",
+        help="measure the task cost every N iterations (default 1)",
+    ),
+    seed: Optional[int] = typer.Option(
+        None,
+        "--seed",
+        min=0,
+        metavar="N",
+        help="base seed of the repetitions (default 0); a new seed is a new sample",
+    ),
     strategies: Optional[str] = typer.Option(
-        None, "--strategies", metavar="A,B,...", help="comma-separated strategies instead of the figure's, "
-        "e.g. il_active,il_lookahead,il_gp_variance,il_gp_nipv (see the experiments docs)"),
+        None,
+        "--strategies",
+        metavar="A,B,...",
+        help="comma-separated strategies instead of the figure's, "
+        "e.g. il_active,il_lookahead,il_gp_variance,il_gp_nipv (see the experiments docs)",
+    ),
     eval_at: Optional[str] = typer.Option(
-        None, "--eval-at", metavar="I,J,...", help="comma-separated iterations at which to measure the "
-        "task cost instead of --eval-every, e.g. 4,10,12,20 (iteration 0 is always measured)"),
-    heldout: Optional[int] = typer.Option(None, "--heldout", min=0, metavar="N",
-                                          help="also measure the cost on N held-out random goals"),
+        None,
+        "--eval-at",
+        metavar="I,J,...",
+        help="comma-separated iterations at which to measure the "
+        "task cost instead of --eval-every, e.g. 4,10,12,20 (iteration 0 is always measured)",
+    ),
+    heldout: Optional[int] = typer.Option(
+        None,
+        "--heldout",
+        min=0,
+        metavar="N",
+        help="also measure the cost on N held-out random goals",
+    ),
 ) -> None:
     """Run (or resume) one experiment of the paper: OUT/figN.csv, OUT/figN.json, OUT/figN.png."""
     _check(figure, FIGURE_NAMES, "figure")
     _check(optimizer, OPTIMIZERS, "optimizer")
     _check(backend, BACKENDS, "backend")
     from .experiments import reproduce as run
+
     _output_folder(out)
     try:
-        result = run(figure, out=out, quick=quick, reps=reps, jobs=jobs, optimizer=optimizer,
-                     backend=backend, eval_every=eval_every, seed=seed, strategies=_names(strategies),
-                     eval_at=_iterations(eval_at), heldout_goals=heldout)
+        result = run(
+            figure,
+            out=out,
+            quick=quick,
+            reps=reps,
+            jobs=jobs,
+            optimizer=optimizer,
+            backend=backend,
+            eval_every=eval_every,
+            seed=seed,
+            strategies=_names(strategies),
+            eval_at=_iterations(eval_at),
+            heldout_goals=heldout,
+        )
     except KeyboardInterrupt:
         _interrupted(out, "*/rep_*.json", "repetition")
     for key in ("csv", "json", "png"):
@@ -196,8 +262,10 @@ def _task_help() -> str:
     from .tasks import registered_tasks
 
     names = ", ".join(registered_tasks()) or "none installed"
-    return (f"a registered task ({names}) or module:function of a function that returns a "
-            "torchpromp.Task (the working directory is importable)")
+    return (
+        f"a registered task ({names}) or module:function of a function that returns a "
+        "torchpromp.Task (the working directory is importable)"
+    )
 
 
 class _RunCommand(TyperCommand):
@@ -212,24 +280,40 @@ class _RunCommand(TyperCommand):
 
 @app.command(cls=_RunCommand)
 def run(
-    task: str = typer.Option("xarm-reach", "--task", metavar="NAME",
-                             help="a registered task or module:function"),
+    task: str = typer.Option(
+        "xarm-reach", "--task", metavar="NAME", help="a registered task or module:function"
+    ),
     strategies: str = typer.Option(
-        "il_active,il_random", "--strategies", metavar="A,B,...",
+        "il_active,il_random",
+        "--strategies",
+        metavar="A,B,...",
         help="comma-separated strategies, as reproduce --strategies: il_active, il_random, "
-             "il_min_likelihood, il_sobol, il_maximin, im_active, im_random, choice, random_choice "
-             "(the JSON reports the paired difference of the first two)"),
+        "il_min_likelihood, il_sobol, il_maximin, im_active, im_random, choice, random_choice "
+        "(the JSON reports the paired difference of the first two)",
+    ),
     reps: int = typer.Option(5, "--reps", min=1, metavar="N", help="paired repetitions"),
-    iterations: int = typer.Option(8, "--iterations", min=1, metavar="N",
-                                   help="learning iterations per repetition"),
-    n_init: int = typer.Option(2, "--n-init", min=2, metavar="N", help="initial demonstrations per repetition"),
-    seed: int = typer.Option(0, "--seed", min=0, metavar="N", help="base seed (repetition r learns with seed + r)"),
-    eval_every: int = typer.Option(1, "--eval-every", min=1, metavar="N",
-                                   help="measure the task cost every N iterations"),
-    cost_grid: Optional[int] = typer.Option(None, "--cost-grid", min=2, metavar="N",
-                                            help="points per axis of the task-cost grids (task default)"),
-    out: Path = typer.Option(Path("results"), "--out", metavar="OUT",
-                             help="output folder (checkpoints in OUT/runs)"),
+    iterations: int = typer.Option(
+        8, "--iterations", min=1, metavar="N", help="learning iterations per repetition"
+    ),
+    n_init: int = typer.Option(
+        2, "--n-init", min=2, metavar="N", help="initial demonstrations per repetition"
+    ),
+    seed: int = typer.Option(
+        0, "--seed", min=0, metavar="N", help="base seed (repetition r learns with seed + r)"
+    ),
+    eval_every: int = typer.Option(
+        1, "--eval-every", min=1, metavar="N", help="measure the task cost every N iterations"
+    ),
+    cost_grid: Optional[int] = typer.Option(
+        None,
+        "--cost-grid",
+        min=2,
+        metavar="N",
+        help="points per axis of the task-cost grids (task default)",
+    ),
+    out: Path = typer.Option(
+        Path("results"), "--out", metavar="OUT", help="output folder (checkpoints in OUT/runs)"
+    ),
 ) -> None:
     """Compare strategies on a task through tp.active.learn: OUT/TASK.csv, OUT/TASK.json, OUT/TASK.png.
 
@@ -241,14 +325,23 @@ def run(
 
     names = _names(strategies)
     if not names:
-        raise typer.BadParameter("name at least one strategy, e.g. il_active,il_random",
-                                 param_hint="'--strategies'")
+        raise typer.BadParameter(
+            "name at least one strategy, e.g. il_active,il_random", param_hint="'--strategies'"
+        )
     for name in names:
         _check(name, list(TASK_STRATEGIES), "strategy")
     try:
-        result = run_task(task, names, reps=reps, n_iterations=iterations, n_init=n_init, seed=seed,
-                          out=out, evaluate_every=eval_every,
-                          task_options=None if cost_grid is None else {"cost_grid": cost_grid})
+        result = run_task(
+            task,
+            names,
+            reps=reps,
+            n_iterations=iterations,
+            n_init=n_init,
+            seed=seed,
+            out=out,
+            evaluate_every=eval_every,
+            task_options=None if cost_grid is None else {"cost_grid": cost_grid},
+        )
     except KeyboardInterrupt:
         _interrupted(out, f"{run_name(task)}_*_rep*.json", "(strategy, repetition) run")
     for key in ("csv", "json", "png"):
@@ -256,16 +349,24 @@ def run(
     for metric, final in result["final"].items():
         if final and "paired_difference" in final:
             d = {k: final["paired_difference"][k] * CM for k in ("mean", "low", "high")}
-            typer.echo(f"  {metric} {final['paired_difference']['of']}: {d['mean']:+.2f} cm, "
-                       f"95% CI [{d['low']:+.2f}, {d['high']:+.2f}] cm")
+            typer.echo(
+                f"  {metric} {final['paired_difference']['of']}: {d['mean']:+.2f} cm, "
+                f"95% CI [{d['low']:+.2f}, {d['high']:+.2f}] cm"
+            )
 
 
 @app.command()
 def demo(
     out: Path = typer.Option(Path("demo"), "--out", metavar="OUT", help="folder for demo.png"),
-    iterations: int = typer.Option(6, "--iterations", min=1, metavar="N", help="active-learning iterations"),
-    seed: int = typer.Option(0, "--seed", metavar="N", help="seed of the demonstrations and the learner"),
-    synthetic: bool = typer.Option(False, "--synthetic", help="skip the simulator (synthetic data only)"),
+    iterations: int = typer.Option(
+        6, "--iterations", min=1, metavar="N", help="active-learning iterations"
+    ),
+    seed: int = typer.Option(
+        0, "--seed", metavar="N", help="seed of the demonstrations and the learner"
+    ),
+    synthetic: bool = typer.Option(
+        False, "--synthetic", help="skip the simulator (synthetic data only)"
+    ),
 ) -> None:
     """A short active-learning session on the Panda simulator (a few minutes on 2 cores)."""
     _output_folder(out)
@@ -275,21 +376,32 @@ def demo(
     try:
         path = run_demo(out, iterations=iterations, seed=seed, synthetic=synthetic, echo=typer.echo)
     except KeyboardInterrupt:
-        typer.echo("torchpromp: interrupted; the demo keeps nothing until it ends (OUT/demo.png): "
-                   "run it again", err=True)
+        typer.echo(
+            "torchpromp: interrupted; the demo keeps nothing until it ends (OUT/demo.png): "
+            "run it again",
+            err=True,
+        )
         raise typer.Exit(130) from None
     typer.echo(f"wrote {path}")
 
 
 @app.command()
 def teach(
-    folder: Path = typer.Argument(..., help="session folder: task.toml (or task.json) + recorded CSV demos"),
+    folder: Path = typer.Argument(
+        ..., help="session folder: task.toml (or task.json) + recorded CSV demos"
+    ),
     once: bool = typer.Option(False, "--once", help="propose one step and exit (never executes)"),
-    dry_run: bool = typer.Option(False, "--dry-run", help="show the proposal / movement, execute nothing"),
-    execute: bool = typer.Option(False, "--execute",
-                                 help="run robot trials on the task's executor without asking (default: ask)"),
-    poll: float = typer.Option(0.5, "--poll", min=0.01, metavar="SECONDS",
-                              help="seconds between looks for a new CSV file"),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="show the proposal / movement, execute nothing"
+    ),
+    execute: bool = typer.Option(
+        False,
+        "--execute",
+        help="run robot trials on the task's executor without asking (default: ask)",
+    ),
+    poll: float = typer.Option(
+        0.5, "--poll", min=0.01, metavar="SECONDS", help="seconds between looks for a new CSV file"
+    ),
 ) -> None:
     """Active imitation with a person: each step fits, proposes the next goal, and waits for the demo.
 
@@ -306,8 +418,15 @@ def teach(
 
     try:
         while True:
-            record = teach_step(folder, once=once, dry_run=dry_run, execute=execute,
-                                confirm=None if once or dry_run else ask, poll_s=poll, echo=typer.echo)
+            record = teach_step(
+                folder,
+                once=once,
+                dry_run=dry_run,
+                execute=execute,
+                confirm=None if once or dry_run else ask,
+                poll_s=poll,
+                echo=typer.echo,
+            )
             if once or dry_run or record.get("stop"):
                 break
     except KeyboardInterrupt:

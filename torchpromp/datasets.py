@@ -26,15 +26,25 @@ __all__ = ["LASA_NAMES", "load_lasa", "lasa_styles"]
 _LASA_DIR = Path(__file__).parent / "data" / "lasa"
 
 #: The bundled LASA sets: four single shapes and the four sets that mix 2–3 movement styles.
-LASA_NAMES = ("Angle", "CShape", "GShape", "Sshape",
-              "Multi_Models_1", "Multi_Models_2", "Multi_Models_3", "Multi_Models_4")
+LASA_NAMES = (
+    "Angle",
+    "CShape",
+    "GShape",
+    "Sshape",
+    "Multi_Models_1",
+    "Multi_Models_2",
+    "Multi_Models_3",
+    "Multi_Models_4",
+)
 
 _UNITS = {"mm": 1.0, "m": 1e-3}
 
 
 def _read(name: str) -> dict[str, np.ndarray]:
     if name not in LASA_NAMES:
-        raise ValueError(f"name must be one of the bundled LASA sets {list(LASA_NAMES)}; got {name!r}")
+        raise ValueError(
+            f"name must be one of the bundled LASA sets {list(LASA_NAMES)}; got {name!r}"
+        )
     with np.load(_LASA_DIR / f"{name}.npz") as data:
         return {key: data[key] for key in data.files}
 
@@ -66,8 +76,12 @@ def load_lasa(name: str, units: str = "mm", velocities: bool = False):
         raise ValueError(f"units must be one of {list(_UNITS)}; got {units!r}")
     data = _read(name)
     scale = _UNITS[units]
-    demos = Demonstrations([p * scale for p in data["pos"]], list(data["t"]), ["pen.0", "pen.1"],
-                           names=[f"{name}_{i}" for i in range(len(data["pos"]))])
+    demos = Demonstrations(
+        [p * scale for p in data["pos"]],
+        list(data["t"]),
+        ["pen.0", "pen.1"],
+        names=[f"{name}_{i}" for i in range(len(data["pos"]))],
+    )
     if velocities:
         return demos, [v * scale for v in data["vel"]]
     return demos

@@ -100,8 +100,9 @@ def _float_array(value, name: str) -> np.ndarray:
     try:
         out = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be an array of numbers; got {type(value).__name__} "
-                        f"({exc})") from None
+        raise TypeError(
+            f"{name} must be an array of numbers; got {type(value).__name__} ({exc})"
+        ) from None
     return out
 
 
@@ -211,7 +212,7 @@ def load_csv(
         return _read_csv(path, time_column)
     except UnicodeDecodeError as exc:
         raise ValueError(
-            f"{path}: not UTF-8 text (byte {exc.object[exc.start:exc.start + 1]!r} cannot be "
+            f"{path}: not UTF-8 text (byte {exc.object[exc.start : exc.start + 1]!r} cannot be "
             f"decoded); save the file as UTF-8 CSV"
         ) from None
 
@@ -316,8 +317,13 @@ def load_csv_folder(
                 f"{path}, line 1: columns {list(cols)} differ from {shown} ({list(columns)}); "
                 f"every file of the folder needs the same columns"
             )
-    return Demonstrations([v for _, v, _ in read], [t for t, _, _ in read], list(columns),
-                          dict(blocks or {}), [p.name for p in files])
+    return Demonstrations(
+        [v for _, v, _ in read],
+        [t for t, _, _ in read],
+        list(columns),
+        dict(blocks or {}),
+        [p.name for p in files],
+    )
 
 
 def _format(value: float) -> str:
@@ -440,8 +446,13 @@ def load_npz(path: str | os.PathLike) -> Demonstrations:
                 if t.shape[0] > 1 and not (np.diff(t) > 0).all():
                     raise ValueError(f"{path}: 'time_{i}' ({names[i]}) is not strictly increasing")
                 times.append(t)
-        blocks = {str(n): int(s) for n, s in zip(_npz_array(path, data, "block_names", "text"),
-                                                 _npz_array(path, data, "block_sizes", "number"))}
+        blocks = {
+            str(n): int(s)
+            for n, s in zip(
+                _npz_array(path, data, "block_names", "text"),
+                _npz_array(path, data, "block_sizes", "number"),
+            )
+        }
         columns = [str(c) for c in _npz_array(path, data, "columns", "text")]
     for i, traj in enumerate(trajs):
         if not np.isfinite(traj).all():

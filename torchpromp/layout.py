@@ -57,8 +57,10 @@ class Layout(Mapping):
             self._blocks: dict[str, int] = dict(blocks._blocks)
             return
         if isinstance(blocks, (str, bytes)) or not isinstance(blocks, (Mapping, Sequence)):
-            raise TypeError(f"{name} must be a mapping name -> width, a list of (name, width) pairs "
-                            f"or a list of names (one dim each); got {blocks!r}")
+            raise TypeError(
+                f"{name} must be a mapping name -> width, a list of (name, width) pairs "
+                f"or a list of names (one dim each); got {blocks!r}"
+            )
         if isinstance(blocks, Mapping):
             items = list(blocks.items())
         else:
@@ -67,14 +69,18 @@ class Layout(Mapping):
                 if isinstance(item, str):
                     item = (item, 1)
                 if not (isinstance(item, (tuple, list)) and len(item) == 2):
-                    raise TypeError(f"{name} items must be names or (name, width) pairs; got {item!r}")
+                    raise TypeError(
+                        f"{name} items must be names or (name, width) pairs; got {item!r}"
+                    )
                 items.append(tuple(item))
         if not items:
             raise ValueError(f"{name} must name at least one block of state dimensions")
         names = [key for key, _ in items]
         repeated = sorted({str(n) for n in names if names.count(n) > 1})
         if repeated:
-            raise ValueError(f"{name} has repeated names {repeated}; each block name must be unique")
+            raise ValueError(
+                f"{name} has repeated names {repeated}; each block name must be unique"
+            )
         out = {}
         for key, width in items:
             if not isinstance(key, str):
@@ -112,7 +118,9 @@ class Layout(Mapping):
     def check(self, block: Any, what: str = "block") -> str:
         """``block`` if it names a block, else ``ValueError`` naming ``what`` and the valid names."""
         if not isinstance(block, str) or block not in self._blocks:
-            raise ValueError(f"{what} {block!r} does not exist; valid block names are {list(self._blocks)}")
+            raise ValueError(
+                f"{what} {block!r} does not exist; valid block names are {list(self._blocks)}"
+            )
         return block
 
     def offset(self, block: str) -> int:
@@ -141,13 +149,16 @@ def _steps(step: Any) -> int | tuple[int, ...]:
     if isinstance(step, numbers.Integral) and not isinstance(step, bool):
         return int(step)
     if isinstance(step, (str, bytes)) or not isinstance(step, (Sequence, torch.Tensor)):
-        raise TypeError(f"Goal.step must be an integer step index or a sequence of them; got {step!r}")
+        raise TypeError(
+            f"Goal.step must be an integer step index or a sequence of them; got {step!r}"
+        )
     out = [s.item() if isinstance(s, torch.Tensor) and s.dim() == 0 else s for s in step]
     if not out:
         raise ValueError("Goal.step must name at least one step; got an empty sequence")
     if any(isinstance(s, bool) or not isinstance(s, numbers.Integral) for s in out):
-        raise TypeError(f"Goal.step must be an integer step index or a sequence of them; "
-                        f"got {step!r}")
+        raise TypeError(
+            f"Goal.step must be an integer step index or a sequence of them; got {step!r}"
+        )
     return tuple(int(s) for s in out)
 
 
@@ -189,20 +200,36 @@ class Goal:
             dims = dims.tolist()
         if isinstance(dims, Sequence) and not isinstance(dims, (str, bytes)) and not dims:
             raise ValueError("Goal.dims must name at least one dim; got an empty sequence")
-        if isinstance(dims, (str, bytes)) or not isinstance(dims, Sequence) or any(
-                isinstance(d, bool) or not isinstance(d, numbers.Integral) for d in dims):
-            raise TypeError(f"Goal.dims must be an integer or a non-empty sequence of integers; "
-                            f"got {self.dims!r}")
+        if (
+            isinstance(dims, (str, bytes))
+            or not isinstance(dims, Sequence)
+            or any(isinstance(d, bool) or not isinstance(d, numbers.Integral) for d in dims)
+        ):
+            raise TypeError(
+                f"Goal.dims must be an integer or a non-empty sequence of integers; "
+                f"got {self.dims!r}"
+            )
         put(self, "dims", tuple(int(d) for d in dims))
         put(self, "step", _steps(self.step))
         if self.phase is not None:
             phases = (self.phase,) if isinstance(self.phase, numbers.Real) else tuple(self.phase)
-            if not phases or any(isinstance(p, bool) or not isinstance(p, numbers.Real)
-                                 or not (math.isfinite(p) and 0.0 <= p <= 1.0) for p in phases):
-                raise ValueError(f"Goal.phase must be a number in [0, 1] or a sequence of them; "
-                                 f"got {self.phase!r}")
-            put(self, "phase", float(phases[0]) if isinstance(self.phase, numbers.Real)
-                else tuple(float(p) for p in phases))
+            if not phases or any(
+                isinstance(p, bool)
+                or not isinstance(p, numbers.Real)
+                or not (math.isfinite(p) and 0.0 <= p <= 1.0)
+                for p in phases
+            ):
+                raise ValueError(
+                    f"Goal.phase must be a number in [0, 1] or a sequence of them; "
+                    f"got {self.phase!r}"
+                )
+            put(
+                self,
+                "phase",
+                float(phases[0])
+                if isinstance(self.phase, numbers.Real)
+                else tuple(float(p) for p in phases),
+            )
 
     @classmethod
     def of(cls, goal: Any) -> Goal:
@@ -211,15 +238,19 @@ class Goal:
             return goal
         if isinstance(goal, (tuple, list)) and len(goal) == 2:
             return cls(goal[0], goal[1])
-        raise TypeError(f"a goal must be a torchpromp.Goal or a (block, dims) pair, e.g. "
-                        f"('object', (0, 1)); got {goal!r}")
+        raise TypeError(
+            f"a goal must be a torchpromp.Goal or a (block, dims) pair, e.g. "
+            f"('object', (0, 1)); got {goal!r}"
+        )
 
     def validate(self, layout: Layout, name: str = "goal") -> Goal:
         """This goal with its dims checked against ``layout`` (negative dims resolved), or ``ValueError``."""
         layout.check(self.block, f"{name} block")
         width = layout[self.block]
         try:
-            index = as_index(list(self.dims), width, f"{name} dims of block {self.block!r} (width {width})")
+            index = as_index(
+                list(self.dims), width, f"{name} dims of block {self.block!r} (width {width})"
+            )
         except TypeError as exc:
             raise ValueError(str(exc)) from exc
         return dataclasses.replace(self, dims=tuple(index.tolist()))

@@ -83,16 +83,22 @@ class MotionCheck:
     def record(self) -> dict:
         """The check as plain values for a record: ``motion``, ``time_scale``, ``clipped``,
         ``refused``."""
-        return {"motion": self.message, "time_scale": self.time_scale, "clipped": self.clipped,
-                "refused": not self.ok}
+        return {
+            "motion": self.message,
+            "time_scale": self.time_scale,
+            "clipped": self.clipped,
+            "refused": not self.ok,
+        }
 
 
 def check_limit_policy(policy: Any, name: str = "limit_policy") -> str:
     """``policy`` if it is one of :data:`LIMIT_POLICIES`, else a ``ValueError`` naming ``name``."""
     if not isinstance(policy, str) or policy not in LIMIT_POLICIES:
-        raise ValueError(f"{name} must be one of {LIMIT_POLICIES} ('refuse': refuse positions "
-                         f"outside the limits and re-time speeds above them; 'clip': clip and "
-                         f"rate-limit); got {policy!r}")
+        raise ValueError(
+            f"{name} must be one of {LIMIT_POLICIES} ('refuse': refuse positions "
+            f"outside the limits and re-time speeds above them; 'clip': clip and "
+            f"rate-limit); got {policy!r}"
+        )
     return policy
 
 
@@ -161,8 +167,9 @@ def check_motion(
     if q.dim() != 2 or q.shape[0] < 2:
         raise ValueError(f"trajectory must have shape (n >= 2, n_robot); got {tuple(q.shape)}")
     if not bool(torch.isfinite(q).all()):
-        return MotionCheck(False, q, 1.0, 0, "refused: the movement contains NaN or infinite "
-                                              "joint positions")
+        return MotionCheck(
+            False, q, 1.0, 0, "refused: the movement contains NaN or infinite joint positions"
+        )
     clipped = torch.zeros_like(q, dtype=torch.bool)
     if joint_limits is not None:
         limits = as_float_tensor(joint_limits, "joint_limits", dtype=q.dtype)
@@ -172,9 +179,13 @@ def check_motion(
             if policy == "refuse":
                 step, joint = (int(i) for i in outside.nonzero()[0])
                 return MotionCheck(
-                    False, q, 1.0, 0,
+                    False,
+                    q,
+                    1.0,
+                    0,
                     f"refused: joint {joint} reaches {float(q[step, joint]):.4g} at step {step}, "
-                    f"outside its limits [{float(low[joint]):.4g}, {float(high[joint]):.4g}]")
+                    f"outside its limits [{float(low[joint]):.4g}, {float(high[joint]):.4g}]",
+                )
             clipped |= outside
             q = torch.minimum(torch.maximum(q, low), high)
     if velocity_limits is not None:
@@ -185,15 +196,24 @@ def check_motion(
                 n_new = math.ceil((q.shape[0] - 1) * margin * ratio) + 1
                 scale = (n_new - 1) / (q.shape[0] - 1)
                 return MotionCheck(
-                    True, retime(q, n_new), scale, 0,
+                    True,
+                    retime(q, n_new),
+                    scale,
+                    0,
                     f"time-scaled: speeds reached {ratio:.3g}× their limits; the movement now "
-                    f"takes {(n_new - 1) * dt:.3g} s instead of {(q.shape[0] - 1) * dt:.3g} s")
+                    f"takes {(n_new - 1) * dt:.3g} s instead of {(q.shape[0] - 1) * dt:.3g} s",
+                )
             limited = rate_limit(q, vel * dt)
             clipped |= limited != q
             q = limited
     n_clipped = int(clipped.sum())
     if n_clipped:
-        return MotionCheck(True, q, 1.0, n_clipped,
-                           f"clipped: {n_clipped} joint samples clipped to the position limits or "
-                           f"rate-limited to the speed limits (limit_policy 'clip')")
+        return MotionCheck(
+            True,
+            q,
+            1.0,
+            n_clipped,
+            f"clipped: {n_clipped} joint samples clipped to the position limits or "
+            f"rate-limited to the speed limits (limit_policy 'clip')",
+        )
     return MotionCheck(True, q, 1.0, 0, "within the joint position and velocity limits")

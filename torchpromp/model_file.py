@@ -49,8 +49,16 @@ from ._io import atomic_write
 if TYPE_CHECKING:  # the model imports this module's functions on use
     from .promp import BayesianProMP
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "MAX_BASIS_ENTRIES", "MAX_COVARIANCE_ENTRIES", "MAX_FILE_BYTES",
-           "MAX_WEIGHTS", "load", "save"]
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "MAX_BASIS_ENTRIES",
+    "MAX_COVARIANCE_ENTRIES",
+    "MAX_FILE_BYTES",
+    "MAX_WEIGHTS",
+    "load",
+    "save",
+]
 
 FORMAT = "torchpromp.BayesianProMP"
 FORMAT_VERSION = 1
@@ -69,12 +77,25 @@ _MAX_HEADER_BYTES = 16 * 2**20
 _FLOATS = {"F64": 8, "F32": 4}
 _INTEGERS = {"I64": 8, "I32": 4}
 _BOOLS = {"BOOL": 1}
-_TORCH_DTYPES = {"F64": torch.float64, "F32": torch.float32, "I64": torch.int64, "I32": torch.int32,
-                 "BOOL": torch.bool}
+_TORCH_DTYPES = {
+    "F64": torch.float64,
+    "F32": torch.float32,
+    "I64": torch.int64,
+    "I32": torch.int32,
+    "BOOL": torch.bool,
+}
 _DENSE = ("bgmm.covariances_", "bgmm.covariance_cholesky_")
 _LOW_RANK = ("bgmm.shift", "bgmm.factor", "bgmm.capacitance_cholesky")
-_CONFIG_KEYS = ("blocks", "basis", "n_components", "covariance_prior", "mean_precision_prior",
-                "random_state", "bgmm_options", "bgmm")
+_CONFIG_KEYS = (
+    "blocks",
+    "basis",
+    "n_components",
+    "covariance_prior",
+    "mean_precision_prior",
+    "random_state",
+    "bgmm_options",
+    "bgmm",
+)
 
 
 # ---------------------------------------------------------------------- writing
@@ -92,17 +113,29 @@ def save(model: BayesianProMP, path: str | os.PathLike) -> Path:
         tensors["durations"] = model.durations_.detach().cpu().contiguous()
     tensors["basis.centers"] = model.basis.centers.detach().cpu().contiguous()
     if not isinstance(model.covariance_prior, (float, int, type(None))):
-        tensors["covariance_prior"] = as_float_tensor(model.covariance_prior, "covariance_prior").contiguous()
+        tensors["covariance_prior"] = as_float_tensor(
+            model.covariance_prior, "covariance_prior"
+        ).contiguous()
     basis = model.basis
     config = {
-        "format": FORMAT, "version": FORMAT_VERSION,
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
         "blocks": list(model.blocks.items()),
-        "basis": {"n_basis": basis.n_basis, "n_steps": basis.n_steps, "width": basis.width,
-                  "ridge": basis.ridge, "centers_kind": basis.centers_kind},
+        "basis": {
+            "n_basis": basis.n_basis,
+            "n_steps": basis.n_steps,
+            "width": basis.width,
+            "ridge": basis.ridge,
+            "centers_kind": basis.centers_kind,
+        },
         "n_components": model.n_components,
-        "covariance_prior": model.covariance_prior if "covariance_prior" not in tensors else "tensor",
-        "mean_precision_prior": model.mean_precision_prior, "random_state": model.random_state,
-        "bgmm_options": model.bgmm_options, "bgmm": bgmm_config,
+        "covariance_prior": model.covariance_prior
+        if "covariance_prior" not in tensors
+        else "tensor",
+        "mean_precision_prior": model.mean_precision_prior,
+        "random_state": model.random_state,
+        "bgmm_options": model.bgmm_options,
+        "bgmm": bgmm_config,
     }
     path = Path(path)
     config_text = json.dumps(config)
@@ -122,7 +155,11 @@ def _sha256(*chunks: bytes) -> str:
 
 def _tensor_hash(tensor: torch.Tensor) -> str:
     tensor = tensor.detach().cpu().contiguous()
-    raw = tensor.reshape(-1).view(torch.uint8) if tensor.numel() else torch.empty(0, dtype=torch.uint8)
+    raw = (
+        tensor.reshape(-1).view(torch.uint8)
+        if tensor.numel()
+        else torch.empty(0, dtype=torch.uint8)
+    )
     return _sha256(f"{tensor.dtype}:{tuple(tensor.shape)}:".encode(), raw.numpy().tobytes())
 
 
@@ -132,22 +169,31 @@ def _config_fields(config: dict) -> dict[str, str]:
     for key, value in config.items():
         items = value.items() if isinstance(value, dict) else [(None, value)]
         for sub, item in items:
-            out[key if sub is None else f"{key}.{sub}"] = _sha256(json.dumps(item, sort_keys=True).encode())
+            out[key if sub is None else f"{key}.{sub}"] = _sha256(
+                json.dumps(item, sort_keys=True).encode()
+            )
     return out
 
 
 def _integrity_record(config_text: str, tensors: Mapping[str, torch.Tensor]) -> dict:
-    return {"algorithm": "sha256", "config": _config_fields(json.loads(config_text)),
-            "tensors": {name: _tensor_hash(t) for name, t in sorted(tensors.items())}}
+    return {
+        "algorithm": "sha256",
+        "config": _config_fields(json.loads(config_text)),
+        "tensors": {name: _tensor_hash(t) for name, t in sorted(tensors.items())},
+    }
 
 
 def _compare(path: Path, kind: str, stored: Mapping, now: Mapping) -> None:
     for name in sorted(set(stored) | set(now)):
         if stored.get(name) != now.get(name):
-            what = "is missing" if name not in now else ("was added" if name not in stored
-                                                         else "fails its content hash")
-            raise ValueError(f"{path}: {kind} {name!r} {what}; the file was damaged or edited after "
-                             "it was saved")
+            what = (
+                "is missing"
+                if name not in now
+                else ("was added" if name not in stored else "fails its content hash")
+            )
+            raise ValueError(
+                f"{path}: {kind} {name!r} {what}; the file was damaged or edited after it was saved"
+            )
 
 
 # ---------------------------------------------------------------------- reading
@@ -161,25 +207,39 @@ class _Checker:
         raise ValueError(f"{self.path}: {entry} {problem}")
 
     def integer(self, entry: str, value: Any, low: int, high: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int) or value < low or (
-                high is not None and value > high):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int)
+            or value < low
+            or (high is not None and value > high)
+        ):
             valid = f"in [{low}, {high}]" if high is not None else f">= {low}"
             self.fail(f"config field {entry!r}", f"must be an integer {valid}; got {value!r}")
         return value
 
-    def number(self, entry: str, value: Any, low: float, open_low: bool = False,
-               none: bool = False) -> float | None:
+    def number(
+        self, entry: str, value: Any, low: float, open_low: bool = False, none: bool = False
+    ) -> float | None:
         if none and value is None:
             return None
-        if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
-                or value < low or (open_low and value == low)):
-            valid = f"a finite number {'>' if open_low else '>='} {low:g}" + (" or null" if none else "")
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+            or value < low
+            or (open_low and value == low)
+        ):
+            valid = f"a finite number {'>' if open_low else '>='} {low:g}" + (
+                " or null" if none else ""
+            )
             self.fail(f"config field {entry!r}", f"must be {valid}; got {value!r}")
         return float(value)
 
     def mapping(self, entry: str, value: Any) -> dict:
         if not isinstance(value, dict):
-            self.fail(f"config field {entry!r}", f"must be a JSON object; got {type(value).__name__}")
+            self.fail(
+                f"config field {entry!r}", f"must be a JSON object; got {type(value).__name__}"
+            )
         return value
 
 
@@ -189,13 +249,17 @@ def _read_header(path: Path) -> tuple[dict, dict, int]:
         size = path.stat().st_size
         with open(path, "rb") as handle:
             if size > MAX_FILE_BYTES:
-                raise ValueError(f"{path}: the file has {size} bytes, more than a model file may "
-                                 f"have ({MAX_FILE_BYTES}, torchpromp.model_file.MAX_FILE_BYTES)")
+                raise ValueError(
+                    f"{path}: the file has {size} bytes, more than a model file may "
+                    f"have ({MAX_FILE_BYTES}, torchpromp.model_file.MAX_FILE_BYTES)"
+                )
             head = handle.read(8)
             n = int.from_bytes(head, "little") if len(head) == 8 else -1
             if n < 2 or n > min(_MAX_HEADER_BYTES, size - 8):
-                raise ValueError(f"{path} is not a saved BayesianProMP: truncated or not a safetensors "
-                                 f"file (header of {n} bytes in a file of {size})")
+                raise ValueError(
+                    f"{path} is not a saved BayesianProMP: truncated or not a safetensors "
+                    f"file (header of {n} bytes in a file of {size})"
+                )
             raw = handle.read(n)
     except FileNotFoundError:
         raise FileNotFoundError(f"no model file at {path}") from None
@@ -204,10 +268,13 @@ def _read_header(path: Path) -> tuple[dict, dict, int]:
     try:
         header = json.loads(raw)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path} is not a readable safetensors model file (its header is not JSON: "
-                         f"{exc})") from exc
+        raise ValueError(
+            f"{path} is not a readable safetensors model file (its header is not JSON: {exc})"
+        ) from exc
     if not isinstance(header, dict):
-        raise ValueError(f"{path} is not a readable safetensors model file (its header is not an object)")
+        raise ValueError(
+            f"{path} is not a readable safetensors model file (its header is not an object)"
+        )
     meta = header.pop("__metadata__", None) or {}
     if not isinstance(meta, dict) or not all(isinstance(v, str) for v in meta.values()):
         raise ValueError(f"{path}: the safetensors metadata must map names to strings")
@@ -218,22 +285,34 @@ def _check_layout(path: Path, infos: dict, data_start: int) -> None:
     """Each tensor's header entry: a known dtype, a shape of sizes >= 0 and its exact byte range."""
     size = path.stat().st_size
     for name, info in infos.items():
-        ok = (isinstance(info, dict) and info.get("dtype") in _TORCH_DTYPES
-              and isinstance(info.get("shape"), list)
-              and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in info["shape"])
-              and isinstance(info.get("data_offsets"), list) and len(info["data_offsets"]) == 2
-              and all(isinstance(o, int) and not isinstance(o, bool) for o in info["data_offsets"]))
+        ok = (
+            isinstance(info, dict)
+            and info.get("dtype") in _TORCH_DTYPES
+            and isinstance(info.get("shape"), list)
+            and all(
+                isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in info["shape"]
+            )
+            and isinstance(info.get("data_offsets"), list)
+            and len(info["data_offsets"]) == 2
+            and all(isinstance(o, int) and not isinstance(o, bool) for o in info["data_offsets"])
+        )
         if not ok:
-            raise ValueError(f"{path}: tensor {name!r} has a malformed header entry {info!r}; dtypes "
-                             f"{', '.join(_TORCH_DTYPES)} are read")
+            raise ValueError(
+                f"{path}: tensor {name!r} has a malformed header entry {info!r}; dtypes "
+                f"{', '.join(_TORCH_DTYPES)} are read"
+            )
         begin, end = info["data_offsets"]
         itemsize = {**_FLOATS, **_INTEGERS, **_BOOLS}[info["dtype"]]
         if not 0 <= begin <= end or end - begin != math.prod(info["shape"]) * itemsize:
-            raise ValueError(f"{path}: tensor {name!r} has byte range {begin}..{end}, which does not "
-                             f"hold its {info['dtype']} shape {tuple(info['shape'])}")
+            raise ValueError(
+                f"{path}: tensor {name!r} has byte range {begin}..{end}, which does not "
+                f"hold its {info['dtype']} shape {tuple(info['shape'])}"
+            )
         if data_start + end > size:
-            raise ValueError(f"{path} is truncated: tensor {name!r} ends at byte {data_start + end} of "
-                             f"a file of {size}")
+            raise ValueError(
+                f"{path} is truncated: tensor {name!r} ends at byte {data_start + end} of "
+                f"a file of {size}"
+            )
 
 
 def _check_config(c: _Checker, config: dict) -> dict:
@@ -242,30 +321,48 @@ def _check_config(c: _Checker, config: dict) -> dict:
         if key not in config:
             c.fail(f"config field {key!r}", "is missing")
     blocks = config["blocks"]
-    if (not isinstance(blocks, list) or not blocks
-            or not all(isinstance(x, list) and len(x) == 2 and isinstance(x[0], str)
-                       and isinstance(x[1], int) and not isinstance(x[1], bool) and 1 <= x[1] <= _MAX_DIMS
-                       for x in blocks)):
-        c.fail("config field 'blocks'", f"must be a list of [name, size in [1, {_MAX_DIMS}]] pairs; got "
-                                        f"{blocks!r}")
+    if (
+        not isinstance(blocks, list)
+        or not blocks
+        or not all(
+            isinstance(x, list)
+            and len(x) == 2
+            and isinstance(x[0], str)
+            and isinstance(x[1], int)
+            and not isinstance(x[1], bool)
+            and 1 <= x[1] <= _MAX_DIMS
+            for x in blocks
+        )
+    ):
+        c.fail(
+            "config field 'blocks'",
+            f"must be a list of [name, size in [1, {_MAX_DIMS}]] pairs; got {blocks!r}",
+        )
     if len({x[0] for x in blocks}) != len(blocks):
         c.fail("config field 'blocks'", f"repeats a block name: {[x[0] for x in blocks]}")
     b = c.mapping("basis", config["basis"])
     n_basis = c.integer("basis.n_basis", b.get("n_basis"), 1, _MAX_BASIS)
     n_steps = c.integer("basis.n_steps", b.get("n_steps"), 2, _MAX_STEPS)
     if n_basis * n_steps > MAX_BASIS_ENTRIES:
-        c.fail("config fields 'basis.n_basis' * 'basis.n_steps'",
-               f"= {n_basis} * {n_steps} = {n_basis * n_steps} exceeds {MAX_BASIS_ENTRIES} entries of "
-               "the basis matrix (torchpromp.model_file.MAX_BASIS_ENTRIES)")
+        c.fail(
+            "config fields 'basis.n_basis' * 'basis.n_steps'",
+            f"= {n_basis} * {n_steps} = {n_basis * n_steps} exceeds {MAX_BASIS_ENTRIES} entries of "
+            "the basis matrix (torchpromp.model_file.MAX_BASIS_ENTRIES)",
+        )
     c.number("basis.width", b.get("width"), 0.0, open_low=True)
     c.number("basis.ridge", b.get("ridge"), 0.0)
     if not isinstance(b.get("centers_kind", "custom"), str):
-        c.fail("config field 'basis.centers_kind'", f"must be a string; got {b.get('centers_kind')!r}")
+        c.fail(
+            "config field 'basis.centers_kind'", f"must be a string; got {b.get('centers_kind')!r}"
+        )
     dims = sum(x[1] for x in blocks)
     d = n_basis * dims
     if d > MAX_WEIGHTS:
-        c.fail("config fields 'basis.n_basis' * 'blocks'", f"give {n_basis} * {dims} = {d} weights, "
-               f"more than {MAX_WEIGHTS} (torchpromp.model_file.MAX_WEIGHTS)")
+        c.fail(
+            "config fields 'basis.n_basis' * 'blocks'",
+            f"give {n_basis} * {dims} = {d} weights, "
+            f"more than {MAX_WEIGHTS} (torchpromp.model_file.MAX_WEIGHTS)",
+        )
     n = config["n_components"]
     if n is not None and n != "bic":
         c.integer("n_components", n, 1)
@@ -292,8 +389,10 @@ def _check_config(c: _Checker, config: dict) -> dict:
     c.number("bgmm.priors.covariance", priors.get("covariance"), 0.0, open_low=True, none=True)
     bounds = g["lower_bounds"]
     if not isinstance(bounds, list) or not all(
-            isinstance(h, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in h)
-            for h in bounds):
+        isinstance(h, list)
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in h)
+        for h in bounds
+    ):
         c.fail("config field 'bgmm.lower_bounds'", "must be a list of lists of numbers")
     return {"d": d, "n_basis": n_basis}
 
@@ -305,10 +404,15 @@ def _check_bgmm_params(c: _Checker, entry: str, params: dict) -> None:
     known = BayesianGMM().get_params()
     for key, value in params.items():
         if key not in known:
-            c.fail(f"config field {entry!r}", f"names {key!r}, not a BayesianGMM parameter "
-                                              f"({', '.join(sorted(known))})")
-        if key in ("covariance_type", "init_params", "weight_concentration_prior_type") and not isinstance(
-                value, str):
+            c.fail(
+                f"config field {entry!r}",
+                f"names {key!r}, not a BayesianGMM parameter ({', '.join(sorted(known))})",
+            )
+        if key in (
+            "covariance_type",
+            "init_params",
+            "weight_concentration_prior_type",
+        ) and not isinstance(value, str):
             c.fail(f"config field '{entry}.{key}'", f"must be a string; got {value!r}")
         if key in ("n_components", "max_iter", "n_init") and value is not None:
             c.integer(f"{entry}.{key}", value, 1)
@@ -324,25 +428,40 @@ def _check_shapes(c: _Checker, config: dict, infos: dict, sizes: dict) -> None:
         if name not in shapes:
             c.fail(f"tensor {name!r}", "is missing")
     if shapes["basis.centers"] != (sizes["n_basis"],):
-        c.fail("tensor 'basis.centers'", f"has shape {shapes['basis.centers']}; config field "
-                                         f"'basis.n_basis' = {sizes['n_basis']}")
+        c.fail(
+            "tensor 'basis.centers'",
+            f"has shape {shapes['basis.centers']}; config field "
+            f"'basis.n_basis' = {sizes['n_basis']}",
+        )
     weights = shapes["weights"]
     if len(weights) != 2 or weights[1] != d or weights[0] < 1:
-        c.fail("tensor 'weights'", f"has shape {weights}; expected (N, {d}) from the config's blocks and "
-                                   "basis.n_basis")
+        c.fail(
+            "tensor 'weights'",
+            f"has shape {weights}; expected (N, {d}) from the config's blocks and basis.n_basis",
+        )
     means = shapes["bgmm.means_"]
     if len(means) != 3 or means[2] != d or not means[0] >= 1:
-        c.fail("tensor 'bgmm.means_'", f"has shape {means}; expected (B, K, {d}) from the config's blocks "
-                                       "and basis.n_basis")
+        c.fail(
+            "tensor 'bgmm.means_'",
+            f"has shape {means}; expected (B, K, {d}) from the config's blocks and basis.n_basis",
+        )
     B, K = means[0], means[1]
     if K != g["params"]["n_components"]:
-        c.fail("tensor 'bgmm.means_'", f"holds {K} components; config field 'bgmm.params.n_components' "
-                                       f"says {g['params']['n_components']}")
+        c.fail(
+            "tensor 'bgmm.means_'",
+            f"holds {K} components; config field 'bgmm.params.n_components' "
+            f"says {g['params']['n_components']}",
+        )
     if not g["batched"] and B != 1:
-        c.fail("tensor 'bgmm.means_'", f"has a batch of {B} fits; config field 'bgmm.batched' is false")
+        c.fail(
+            "tensor 'bgmm.means_'", f"has a batch of {B} fits; config field 'bgmm.batched' is false"
+        )
     if B * K * d * d > MAX_COVARIANCE_ENTRIES:
-        c.fail("tensor 'bgmm.means_'", f"asks for B * K * d^2 = {B} * {K} * {d}^2 covariance entries, more "
-               f"than {MAX_COVARIANCE_ENTRIES} (torchpromp.model_file.MAX_COVARIANCE_ENTRIES)")
+        c.fail(
+            "tensor 'bgmm.means_'",
+            f"asks for B * K * d^2 = {B} * {K} * {d}^2 covariance entries, more "
+            f"than {MAX_COVARIANCE_ENTRIES} (torchpromp.model_file.MAX_COVARIANCE_ENTRIES)",
+        )
     low_rank = "bgmm.factor" in shapes
     r = shapes["bgmm.factor"][2] if low_rank and len(shapes["bgmm.factor"]) == 4 else None
     expected: dict[str, tuple[tuple, dict]] = {
@@ -356,7 +475,10 @@ def _check_shapes(c: _Checker, config: dict, infos: dict, sizes: dict) -> None:
         "bgmm.n_iter": ((B,), _INTEGERS),
         "bgmm.converged": ((B,), _BOOLS),
     }
-    if g["params"].get("weight_concentration_prior_type", "dirichlet_process") == "dirichlet_process":
+    if (
+        g["params"].get("weight_concentration_prior_type", "dirichlet_process")
+        == "dirichlet_process"
+    ):
         expected["bgmm.weight_concentration_b"] = ((B, K), _FLOATS)
     if "covariance" in g["priors"]:  # files written before data-scaled priors
         if g["priors"]["covariance"] is None:
@@ -367,10 +489,17 @@ def _check_shapes(c: _Checker, config: dict, infos: dict, sizes: dict) -> None:
         expected["bgmm.covariance_prior_"] = ((B, d, d), _FLOATS)
     if low_rank:
         if r is None or r > d:
-            c.fail("tensor 'bgmm.factor'", f"has shape {shapes['bgmm.factor']}; expected ({B}, {K}, r, {d}) "
-                                           f"with r <= {d}")
-        expected.update({"bgmm.shift": ((B, K), _FLOATS), "bgmm.factor": ((B, K, r, d), _FLOATS),
-                         "bgmm.capacitance_cholesky": ((B, K, r, r), _FLOATS)})
+            c.fail(
+                "tensor 'bgmm.factor'",
+                f"has shape {shapes['bgmm.factor']}; expected ({B}, {K}, r, {d}) with r <= {d}",
+            )
+        expected.update(
+            {
+                "bgmm.shift": ((B, K), _FLOATS),
+                "bgmm.factor": ((B, K, r, d), _FLOATS),
+                "bgmm.capacitance_cholesky": ((B, K, r, r), _FLOATS),
+            }
+        )
     else:
         expected.update({name: ((B, K, d, d), _FLOATS) for name in _DENSE})
     expected["weights"] = (weights, _FLOATS)
@@ -379,13 +508,18 @@ def _check_shapes(c: _Checker, config: dict, infos: dict, sizes: dict) -> None:
     if config["covariance_prior"] == "tensor":
         prior = shapes.get("covariance_prior", ())
         if not 1 <= len(prior) <= 2 or any(s != d for s in prior):
-            c.fail("tensor 'covariance_prior'", f"has shape {prior or 'none'}; expected ({d},) or ({d}, {d})")
+            c.fail(
+                "tensor 'covariance_prior'",
+                f"has shape {prior or 'none'}; expected ({d},) or ({d}, {d})",
+            )
         expected["covariance_prior"] = (prior, _FLOATS)
     for name in sorted(set(shapes) - set(expected)):
         c.fail(f"tensor {name!r}", "is not part of the model format (unexpected for this config)")
     for name in sorted(set(expected) - set(shapes)):
         c.fail(f"tensor {name!r}", "is missing")
-    float_codes = {infos[name]["dtype"] for name, (_, kinds) in expected.items() if kinds is _FLOATS}
+    float_codes = {
+        infos[name]["dtype"] for name, (_, kinds) in expected.items() if kinds is _FLOATS
+    }
     for name, (shape, kinds) in expected.items():
         code = infos[name]["dtype"]
         if code not in kinds:
@@ -401,17 +535,31 @@ def _check_values(c: _Checker, tensors: dict[str, torch.Tensor], d: int) -> None
     for name, tensor in tensors.items():
         if tensor.is_floating_point() and not torch.isfinite(tensor).all():
             c.fail(f"tensor {name!r}", "holds NaN or infinite values")
-    for name in ("bgmm.weight_concentration_a", "bgmm.weight_concentration_b", "bgmm.mean_precision_",
-                 "bgmm.shift", "durations"):
+    for name in (
+        "bgmm.weight_concentration_a",
+        "bgmm.weight_concentration_b",
+        "bgmm.mean_precision_",
+        "bgmm.shift",
+        "durations",
+    ):
         if name in tensors and not (tensors[name] > 0).all():
-            c.fail(f"tensor {name!r}", f"must be > 0 everywhere; its minimum is {tensors[name].min().item()!r}")
+            c.fail(
+                f"tensor {name!r}",
+                f"must be > 0 everywhere; its minimum is {tensors[name].min().item()!r}",
+            )
     dof = tensors["bgmm.degrees_of_freedom_"]
     if not (dof > d - 1).all():
-        c.fail("tensor 'bgmm.degrees_of_freedom_'", f"must exceed d - 1 = {d - 1} (the predictive's degrees of "
-                                                   f"freedom are nu + 1 - d); its minimum is {dof.min().item()!r}")
+        c.fail(
+            "tensor 'bgmm.degrees_of_freedom_'",
+            f"must exceed d - 1 = {d - 1} (the predictive's degrees of "
+            f"freedom are nu + 1 - d); its minimum is {dof.min().item()!r}",
+        )
     for name in ("bgmm.covariance_cholesky_", "bgmm.capacitance_cholesky"):
-        if name in tensors and tensors[name].shape[-1] and not (
-                tensors[name].diagonal(dim1=-2, dim2=-1) > 0).all():
+        if (
+            name in tensors
+            and tensors[name].shape[-1]
+            and not (tensors[name].diagonal(dim1=-2, dim2=-1) > 0).all()
+        ):
             c.fail(f"tensor {name!r}", "must be a Cholesky factor with a positive diagonal")
     if (tensors["bgmm.n_iter"] < 0).any():
         c.fail("tensor 'bgmm.n_iter'", "must be >= 0")
@@ -429,13 +577,16 @@ def _read(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
     try:
         config = json.loads(meta["config"])
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: the config metadata is not valid JSON ({exc.msg} at character "
-                         f"{exc.pos})") from exc
+        raise ValueError(
+            f"{path}: the config metadata is not valid JSON ({exc.msg} at character {exc.pos})"
+        ) from exc
     if not isinstance(config, dict):
         raise ValueError(f"{path}: the config metadata must be a JSON object")  # noqa: TRY004
     if config.get("format") != FORMAT or config.get("version") != FORMAT_VERSION:
-        raise ValueError(f"{path} has format {config.get('format')!r} v{config.get('version')}; "
-                         f"expected {FORMAT!r} v{FORMAT_VERSION}")
+        raise ValueError(
+            f"{path} has format {config.get('format')!r} v{config.get('version')}; "
+            f"expected {FORMAT!r} v{FORMAT_VERSION}"
+        )
     record = None
     if "integrity" in meta:
         try:
@@ -445,8 +596,12 @@ def _read(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
             raise ValueError(f"{path}: the integrity record is unreadable ({exc})") from exc
         _compare(path, "config field", stored_config, _config_fields(config))
     else:
-        warnings.warn(f"{path} carries no content hash (written by an older torchpromp); loaded "
-                      "without an integrity check — save it again to add one", UserWarning, stacklevel=4)
+        warnings.warn(
+            f"{path} carries no content hash (written by an older torchpromp); loaded "
+            "without an integrity check — save it again to add one",
+            UserWarning,
+            stacklevel=4,
+        )
     sizes = _check_config(c, config)
     _check_layout(path, infos, data_start)
     _check_shapes(c, config, infos, sizes)
@@ -454,8 +609,9 @@ def _read(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
         with safe_open(str(path), framework="pt") as f:
             tensors = {name: f.get_tensor(name) for name in infos}
     except Exception as exc:  # safetensors raises its own SafetensorError / OSError types
-        raise ValueError(f"{path} is not a readable safetensors model file (truncated or corrupt: "
-                         f"{exc})") from exc
+        raise ValueError(
+            f"{path} is not a readable safetensors model file (truncated or corrupt: {exc})"
+        ) from exc
     if record is not None:
         _compare(path, "tensor", stored_tensors, {n: _tensor_hash(t) for n, t in tensors.items()})
     _check_values(c, tensors, sizes["d"])
@@ -472,16 +628,31 @@ def load(path: str | os.PathLike, cls: type[BayesianProMP]) -> BayesianProMP:
     config, tensors = _read(path)
     b = config["basis"]
     try:
-        basis = RBFBasis(b["n_basis"], b["n_steps"], centers=tensors["basis.centers"], width=b["width"],
-                         ridge=b["ridge"])
+        basis = RBFBasis(
+            b["n_basis"],
+            b["n_steps"],
+            centers=tensors["basis.centers"],
+            width=b["width"],
+            ridge=b["ridge"],
+        )
         basis.centers_kind = b.get("centers_kind", "custom")
-        cov_prior = (tensors["covariance_prior"] if config["covariance_prior"] == "tensor"
-                     else config["covariance_prior"])
-        model = cls(basis, blocks=dict(config["blocks"]), n_components=config["n_components"],
-                    covariance_prior=cov_prior, mean_precision_prior=config["mean_precision_prior"],
-                    random_state=config["random_state"], **config["bgmm_options"])
-        bgmm = BayesianGMM.from_state(config["bgmm"],
-                                      {k[5:]: v for k, v in tensors.items() if k.startswith("bgmm.")})
+        cov_prior = (
+            tensors["covariance_prior"]
+            if config["covariance_prior"] == "tensor"
+            else config["covariance_prior"]
+        )
+        model = cls(
+            basis,
+            blocks=dict(config["blocks"]),
+            n_components=config["n_components"],
+            covariance_prior=cov_prior,
+            mean_precision_prior=config["mean_precision_prior"],
+            random_state=config["random_state"],
+            **config["bgmm_options"],
+        )
+        bgmm = BayesianGMM.from_state(
+            config["bgmm"], {k[5:]: v for k, v in tensors.items() if k.startswith("bgmm.")}
+        )
         model._set_fit(tensors["weights"], bgmm)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path}: the stored model is not valid ({exc})") from exc

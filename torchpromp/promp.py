@@ -39,8 +39,14 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 import torch
 
-from ._validation import (DEFAULT_DTYPE, as_float_tensor, as_index, check_finite, check_int,
-                          check_last_dim)
+from ._validation import (
+    DEFAULT_DTYPE,
+    as_float_tensor,
+    as_index,
+    check_finite,
+    check_int,
+    check_last_dim,
+)
 from .basis import RBFBasis, normalised_phases
 from .layout import Goal, Layout
 from .trajectory import TrajectoryDistribution, TrajectoryMoments
@@ -49,8 +55,15 @@ from .viapoints import ViaPoint, stack_via_points
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
 
-__all__ = ["BayesianProMP", "COMPONENT_RULES", "PAPER_MODEL", "STATE_BLOCK", "bic_labels", "bic_n_components",
-           "paper_n_components"]
+__all__ = [
+    "BayesianProMP",
+    "COMPONENT_RULES",
+    "PAPER_MODEL",
+    "STATE_BLOCK",
+    "bic_labels",
+    "bic_n_components",
+    "paper_n_components",
+]
 
 #: The one block of a :class:`BayesianProMP` given no blocks: all ``D`` state dims of its data.
 STATE_BLOCK = "state"
@@ -60,9 +73,12 @@ _NO_OUTPUT: Any = type("TaskRobot", (), {"__repr__": lambda self: "<the task's r
 
 
 def _warn_phase_units() -> None:
-    warnings.warn("derivatives are per unit of phase (the whole movement = 1), not per second: the "
-                  "model was fitted without time stamps; fit with times=… or pass a duration",
-                  UserWarning, stacklevel=3)
+    warnings.warn(
+        "derivatives are per unit of phase (the whole movement = 1), not per second: the "
+        "model was fitted without time stamps; fit with times=… or pass a duration",
+        UserWarning,
+        stacklevel=3,
+    )
 
 
 def _warn_if_milliseconds(times: Sequence[torch.Tensor]) -> None:
@@ -70,9 +86,13 @@ def _warn_if_milliseconds(times: Sequence[torch.Tensor]) -> None:
     for i, t in enumerate(times):
         span = float(t[-1] - t[0])
         if span > 1000 and bool((t == t.round()).all()):
-            warnings.warn(f"times[{i}] spans {span:g} in integer steps: it looks like milliseconds, "
-                          f"but durations_ and derivatives take the stamps as seconds (velocities "
-                          f"would be 1000x too small); pass times / 1000", UserWarning, stacklevel=3)
+            warnings.warn(
+                f"times[{i}] spans {span:g} in integer steps: it looks like milliseconds, "
+                f"but durations_ and derivatives take the stamps as seconds (velocities "
+                f"would be 1000x too small); pass times / 1000",
+                UserWarning,
+                stacklevel=3,
+            )
             return
 
 
@@ -80,8 +100,12 @@ def _warn_if_milliseconds(times: Sequence[torch.Tensor]) -> None:
 #: (:func:`paper_n_components`) and priors — ``W₀⁻¹ = 0.1²·I`` and an absolute ``reg_covar`` in
 #: squared data units (made for metres and radians), ``β₀ = 1e-4``. The experiments use it:
 #: ``BayesianProMP(basis, blocks, **PAPER_MODEL)``.
-PAPER_MODEL = {"n_components": "paper", "covariance_prior": 0.01, "mean_precision_prior": 1e-4,
-               "reg_covar": 1e-6}
+PAPER_MODEL = {
+    "n_components": "paper",
+    "covariance_prior": 0.01,
+    "mean_precision_prior": 1e-4,
+    "reg_covar": 1e-6,
+}
 #: The component rules ``n_components`` takes by name (``None`` means ``"bic"``).
 COMPONENT_RULES = ("bic", "paper")
 
@@ -98,8 +122,9 @@ def paper_n_components(n_demos: int, max_components: int = 5) -> int:
     return min(max_components, n_demos - 1) if n_demos < 6 else max_components
 
 
-def bic_labels(weights: Any, max_components: int | None = None, n_dims: int = 2,
-               random_state: int | None = 0) -> tuple[int, np.ndarray]:
+def bic_labels(
+    weights: Any, max_components: int | None = None, n_dims: int = 2, random_state: int | None = 0
+) -> tuple[int, np.ndarray]:
     """The number of components chosen by :func:`bic_n_components`, and each demo's component.
 
     Returns
@@ -116,7 +141,11 @@ def bic_labels(weights: Any, max_components: int | None = None, n_dims: int = 2,
     if W.dim() != 2 or W.shape[0] < 2:
         raise ValueError(f"weights must have shape (N >= 2, d); got {tuple(W.shape)}")
     N = W.shape[0]
-    k_max = N // 2 if max_components is None else min(check_int(max_components, "max_components", 1), N // 2)
+    k_max = (
+        N // 2
+        if max_components is None
+        else min(check_int(max_components, "max_components", 1), N // 2)
+    )
     n_dims = check_int(n_dims, "n_dims", 1)
     best: tuple[int, np.ndarray] = (1, np.zeros(N, dtype=np.int64))
     if N < 4 or min(n_dims, N - 2, W.shape[1]) < 1:
@@ -132,8 +161,9 @@ def bic_labels(weights: Any, max_components: int | None = None, n_dims: int = 2,
     def mixture(K: int, q: int, floor: float) -> tuple[float, np.ndarray]:
         if (K, q, floor) not in fits:
             Z = scores[:, :q]
-            gm = GaussianMixture(K, covariance_type="full", reg_covar=floor, n_init=3,
-                                 random_state=random_state).fit(Z)
+            gm = GaussianMixture(
+                K, covariance_type="full", reg_covar=floor, n_init=3, random_state=random_state
+            ).fit(Z)
             fits[K, q, floor] = (gm.bic(Z), gm.predict(Z))
         return fits[K, q, floor]
 
@@ -142,10 +172,12 @@ def bic_labels(weights: Any, max_components: int | None = None, n_dims: int = 2,
         for K in range(2, k_max + 1):
             q = min(max(n_dims, K - 1), N - 2, scores.shape[1])
             # the scatter that the best model so far calls noise: beyond its K_best − 1 directions
-            floor = 0.3 * float(variances[min(best[0] - 1, len(variances) - 1):].mean())
+            floor = 0.3 * float(variances[min(best[0] - 1, len(variances) - 1) :].mean())
             bic, labels = mixture(K, q, floor)
-            if (bic < mixture(best[0], q, floor)[0] - 1e-9
-                    and np.bincount(labels, minlength=K).min() >= 2):
+            if (
+                bic < mixture(best[0], q, floor)[0] - 1e-9
+                and np.bincount(labels, minlength=K).min() >= 2
+            ):
                 best, worse = (K, labels), 0
             else:
                 worse += 1
@@ -154,8 +186,9 @@ def bic_labels(weights: Any, max_components: int | None = None, n_dims: int = 2,
     return best
 
 
-def bic_n_components(weights: Any, max_components: int | None = None, n_dims: int = 2,
-                     random_state: int | None = 0) -> int:
+def bic_n_components(
+    weights: Any, max_components: int | None = None, n_dims: int = 2, random_state: int | None = 0
+) -> int:
     """Number of components chosen from the data: BIC of Gaussian mixtures on principal components.
 
     The default rule of :class:`BayesianProMP` (``n_components=None`` or ``"bic"``):
@@ -247,10 +280,16 @@ class BayesianProMP:
         :meth:`fit_weights`.
     """
 
-    def __init__(self, basis: RBFBasis, blocks: Mapping[str, int] | Sequence[tuple[str, int]] | None = None,
-                 n_components: int | str | None = None, covariance_prior: Any = None,
-                 mean_precision_prior: float = 1e-4,
-                 random_state: int | None = 0, **bgmm_options: Any) -> None:
+    def __init__(
+        self,
+        basis: RBFBasis,
+        blocks: Mapping[str, int] | Sequence[tuple[str, int]] | None = None,
+        n_components: int | str | None = None,
+        covariance_prior: Any = None,
+        mean_precision_prior: float = 1e-4,
+        random_state: int | None = 0,
+        **bgmm_options: Any,
+    ) -> None:
         if not isinstance(basis, RBFBasis):
             raise TypeError(f"basis must be an RBFBasis; got {type(basis).__name__}")
         self.layout: Layout | None = None if blocks is None else Layout(blocks)
@@ -269,9 +308,11 @@ class BayesianProMP:
         self._joint_cache: dict = {}
 
     def __repr__(self) -> str:
-        return (f"BayesianProMP({self.basis!r}, blocks={self.blocks}, n_components={self.n_components}, "
-                f"covariance_prior={self.covariance_prior!r}, mean_precision_prior={self.mean_precision_prior!r}, "
-                f"random_state={self.random_state!r})")
+        return (
+            f"BayesianProMP({self.basis!r}, blocks={self.blocks}, n_components={self.n_components}, "
+            f"covariance_prior={self.covariance_prior!r}, mean_precision_prior={self.mean_precision_prior!r}, "
+            f"random_state={self.random_state!r})"
+        )
 
     # ------------------------------------------------------------------ layout
     @property
@@ -288,8 +329,10 @@ class BayesianProMP:
     def _layout(self) -> Layout:
         """The layout, or ``ValueError`` for a model given no blocks and not fitted yet."""
         if self.layout is None:
-            raise ValueError("this model was given no blocks: its layout comes from the data it is "
-                             "fitted to; fit it first, or pass blocks={name: width, ...}")
+            raise ValueError(
+                "this model was given no blocks: its layout comes from the data it is "
+                "fitted to; fit it first, or pass blocks={name: width, ...}"
+            )
         return self.layout
 
     def _infer_layout(self, width: int) -> None:
@@ -310,25 +353,39 @@ class BayesianProMP:
 
     # ------------------------------------------------------------------ fitting
     def _check_trajectories(self, trajectories: Any) -> torch.Tensor:
-        if isinstance(trajectories, (list, tuple)) and trajectories and not isinstance(trajectories[0], (int, float)):
+        if (
+            isinstance(trajectories, (list, tuple))
+            and trajectories
+            and not isinstance(trajectories[0], (int, float))
+        ):
             shapes = {tuple(torch.as_tensor(t).shape) for t in trajectories}
             if len(shapes) > 1:
-                raise ValueError(f"trajectories must all have the same shape (T, D) (equal lengths); got shapes "
-                                 f"{sorted(shapes)}")
-            trajectories = torch.stack([as_float_tensor(t, "trajectories", dtype=DEFAULT_DTYPE) for t in trajectories])
-        traj = as_float_tensor(trajectories, "trajectories", dtype=self.basis.dtype, device=self.basis.device)
+                raise ValueError(
+                    f"trajectories must all have the same shape (T, D) (equal lengths); got shapes "
+                    f"{sorted(shapes)}"
+                )
+            trajectories = torch.stack(
+                [as_float_tensor(t, "trajectories", dtype=DEFAULT_DTYPE) for t in trajectories]
+            )
+        traj = as_float_tensor(
+            trajectories, "trajectories", dtype=self.basis.dtype, device=self.basis.device
+        )
         if traj.dim() != 3:
             raise ValueError(f"trajectories must have shape (N, T, D); got {tuple(traj.shape)}")
         N, T, D = traj.shape
         if N < 2:
             raise ValueError(f"trajectories must hold at least 2 demonstrations; got {N}")
         if T != self.basis.n_steps:
-            raise ValueError(f"trajectories must have T = basis.n_steps = {self.basis.n_steps} "
-                             f"steps; "
-                             f"got {T} (to fit demos of other lengths pass a list of (T_i, D) "
-                             f"arrays, and times=… if stamped)")
+            raise ValueError(
+                f"trajectories must have T = basis.n_steps = {self.basis.n_steps} "
+                f"steps; "
+                f"got {T} (to fit demos of other lengths pass a list of (T_i, D) "
+                f"arrays, and times=… if stamped)"
+            )
         if D != self.n_dims:
-            raise ValueError(f"trajectories must have D = {self.n_dims} state dimensions (blocks {self.blocks}); got {D}")
+            raise ValueError(
+                f"trajectories must have D = {self.n_dims} state dimensions (blocks {self.blocks}); got {D}"
+            )
         return check_finite(traj, "trajectories")
 
     def fit(self, trajectories: Any, times: Sequence[Any] | None = None) -> "BayesianProMP":
@@ -364,26 +421,35 @@ class BayesianProMP:
             demos = list(trajectories)
             if len(demos) < 2:
                 raise ValueError(
-                    f"trajectories must hold at least 2 demonstrations; got {len(demos)}")
+                    f"trajectories must hold at least 2 demonstrations; got {len(demos)}"
+                )
             weights = self.basis.fit_demos(demos, times)
             spans = [as_float_tensor(t, "times") for t in times] if times is not None else None
-            durations = None if spans is None else torch.tensor(
-                [float(t[-1] - t[0]) for t in spans], dtype=self.basis.dtype)
+            durations = (
+                None
+                if spans is None
+                else torch.tensor([float(t[-1] - t[0]) for t in spans], dtype=self.basis.dtype)
+            )
             if spans is not None:
                 _warn_if_milliseconds(spans)
         self.fit_weights(weights)
         self.durations_ = durations
-        squares = [(self.basis.trajectory_at(w, p) - v).square()
-                   for w, (v, p, _) in zip(weights, self._recorded(trajectories, times))]
-        self.residual_variance_ = float(sum(q.sum() for q in squares) / sum(q.numel() for q in squares))
+        squares = [
+            (self.basis.trajectory_at(w, p) - v).square()
+            for w, (v, p, _) in zip(weights, self._recorded(trajectories, times))
+        ]
+        self.residual_variance_ = float(
+            sum(q.sum() for q in squares) / sum(q.numel() for q in squares)
+        )
         return self
 
     def _is_recorded(self, trajectories: Any) -> bool:
         """True for a list of demos that are not all ``(n_steps, D)`` (other or unequal lengths)."""
         if not isinstance(trajectories, (list, tuple)) or not trajectories:
             return False
-        shapes = {tuple(getattr(t, "shape", None) or torch.as_tensor(t).shape)
-                  for t in trajectories}
+        shapes = {
+            tuple(getattr(t, "shape", None) or torch.as_tensor(t).shape) for t in trajectories
+        }
         return len(shapes) > 1 or any(len(sh) == 2 and sh[0] != self.basis.n_steps for sh in shapes)
 
     def _check_layout(self, trajectories: Any, times: Sequence[Any] | None = None) -> None:
@@ -405,10 +471,13 @@ class BayesianProMP:
                 raise ValueError(
                     f"demos[{i}] has shape {shape}: it looks like (D, T) layout, {D} state "
                     f"dims in rows and {shape[1]} samples in columns; pass each demo as (T, D), "
-                    f"e.g. [demo.T for demo in demos]")
-            raise ValueError(f"demos[{i}] has {shape[1]} columns, but the blocks "
-                             f"{self.blocks} have D = {D} state dims; every demo needs shape "
-                             f"(T_i, {D})")
+                    f"e.g. [demo.T for demo in demos]"
+                )
+            raise ValueError(
+                f"demos[{i}] has {shape[1]} columns, but the blocks "
+                f"{self.blocks} have D = {D} state dims; every demo needs shape "
+                f"(T_i, {D})"
+            )
 
     @property
     def duration_(self) -> float | None:
@@ -437,9 +506,15 @@ class BayesianProMP:
         else:
             K = self.n_components
         if K > W.shape[0]:
-            raise ValueError(f"n_components = {K} must be <= the number of demonstrations {W.shape[0]}")
+            raise ValueError(
+                f"n_components = {K} must be <= the number of demonstrations {W.shape[0]}"
+            )
         previous = getattr(self, "bgmm_", None)
-        if self.bgmm_options.get("warm_start") and previous is not None and previous.n_components == K:
+        if (
+            self.bgmm_options.get("warm_start")
+            and previous is not None
+            and previous.n_components == K
+        ):
             bgmm, resp = previous, None  # continue from the previous fit (Alg 3's refits)
         else:
             bgmm = self._new_bgmm(K)
@@ -450,9 +525,13 @@ class BayesianProMP:
         from .bgmm import BayesianGMM
 
         options = {**self.bgmm_options, **options}
-        return BayesianGMM(n_components=n_components, covariance_prior=self.covariance_prior,
-                           mean_precision_prior=self.mean_precision_prior,
-                           random_state=self.random_state, **options)
+        return BayesianGMM(
+            n_components=n_components,
+            covariance_prior=self.covariance_prior,
+            mean_precision_prior=self.mean_precision_prior,
+            random_state=self.random_state,
+            **options,
+        )
 
     def refit_predictive(self, weights: Any):
         """Predictive of BGMMs fitted to ``weights (..., N, D·M)`` with this model's settings, seed.
@@ -470,13 +549,16 @@ class BayesianProMP:
         W = as_float_tensor(weights, "weights", dtype=self.basis.dtype, device=self.basis.device)
         n_weights = self.n_dims * self.basis.n_basis
         if W.dim() < 2 or W.shape[-1] != n_weights or W.shape[-2] < 2:
-            raise ValueError(f"weights must have shape (..., N, {n_weights}) with N >= 2; "
-                             f"got {tuple(W.shape)}")
+            raise ValueError(
+                f"weights must have shape (..., N, {n_weights}) with N >= 2; got {tuple(W.shape)}"
+            )
         check_finite(W, "weights")
         n = W.shape[-2]
         if self.n_components in (None, "bic"):
-            raise ValueError(f"refit_predictive needs a fixed number or the paper's component rule "
-                             f"(each data set would choose its own K); got n_components={self.n_components!r}")
+            raise ValueError(
+                f"refit_predictive needs a fixed number or the paper's component rule "
+                f"(each data set would choose its own K); got n_components={self.n_components!r}"
+            )
         K = paper_n_components(n) if self.n_components == "paper" else self.n_components
         if K > n:
             raise ValueError(f"n_components = {K} must be <= the number of data points {n}")
@@ -494,9 +576,14 @@ class BayesianProMP:
     def _check_fitted(self) -> None:
         if not hasattr(self, "predictive_"):
             from sklearn.exceptions import NotFittedError
-            raise NotFittedError("This BayesianProMP is not fitted yet; call fit(trajectories) first")
 
-    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> BayesianProMP:
+            raise NotFittedError(
+                "This BayesianProMP is not fitted yet; call fit(trajectories) first"
+            )
+
+    def to(
+        self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> BayesianProMP:
         """Move the basis and the fit to ``device`` and / or ``dtype``, in place (as ``torch.nn.Module.to``).
 
         The basis is replaced by a moved copy, the BGMM is moved (:meth:`BayesianGMM.to`) and the
@@ -517,7 +604,9 @@ class BayesianProMP:
         self._check_fitted()
         return self.predictive_.marginal(self.block_index(name))
 
-    def _goal_spec(self, goal: Any, output: Any = None, need_output: bool = True) -> tuple[Goal, Any]:
+    def _goal_spec(
+        self, goal: Any, output: Any = None, need_output: bool = True
+    ) -> tuple[Goal, Any]:
         """``(goal validated against the layout, output block)`` from a :class:`Goal` (or a
         ``(block, dims)`` pair) or a :class:`~torchpromp.Task` (its ``goal`` and, by default, its
         ``robot`` block)."""
@@ -525,29 +614,38 @@ class BayesianProMP:
         if not isinstance(goal, (Goal, tuple, list)):
             spec = getattr(goal, "goal", None)
             if not isinstance(spec, Goal):
-                raise TypeError(f"goal must be a torchpromp.Goal, a (block, dims) pair or a "
-                                f"torchpromp.Task; got {type(goal).__name__}")
+                raise TypeError(
+                    f"goal must be a torchpromp.Goal, a (block, dims) pair or a "
+                    f"torchpromp.Task; got {type(goal).__name__}"
+                )
             goal, task_output = spec, goal.robot
         goal = Goal.of(goal).validate(self._layout())
         if output is _NO_OUTPUT:
             output = task_output
         if need_output and output is _NO_OUTPUT:
-            raise TypeError("output (the block whose weights are returned) must be given with a "
-                            "Goal; a Task gives its robot block")
+            raise TypeError(
+                "output (the block whose weights are returned) must be given with a "
+                "Goal; a Task gives its robot block"
+            )
         if output is not None and output is not _NO_OUTPUT:
             self.layout.check(output, "output")
             if output == goal.block:
-                raise ValueError(f"the goal block and output must differ (a via-point on the "
-                                 f"output block {output!r} makes [I ; A] rank-deficient; "
-                                 f"condition_on_via_points handles that case); valid blocks are "
-                                 f"{list(self.blocks)}")
+                raise ValueError(
+                    f"the goal block and output must differ (a via-point on the "
+                    f"output block {output!r} makes [I ; A] rank-deficient; "
+                    f"condition_on_via_points handles that case); valid blocks are "
+                    f"{list(self.blocks)}"
+                )
         return goal, output
 
     def _goal_key(self, goal: Goal) -> tuple:
         """The goal's place, steps resolved (``-1`` and ``T − 1`` are one key)."""
         phases = goal.phases()
-        where = (("phase", tuple(phases)) if phases is not None else
-                 ("step", tuple(as_index(goal.steps(), self.basis.n_steps, "goal step").tolist())))
+        where = (
+            ("phase", tuple(phases))
+            if phases is not None
+            else ("step", tuple(as_index(goal.steps(), self.basis.n_steps, "goal step").tolist()))
+        )
         return goal.block, goal.dims, where
 
     def via_point_map(self, goal: Any) -> torch.Tensor:
@@ -560,8 +658,9 @@ class BayesianProMP:
         state_dims = self.layout.columns(goal.block)[list(goal.dims)]
         phases = goal.phases()
         if phases is not None:
-            return self.basis.phase_map(torch.tensor(phases, dtype=self.basis.dtype), state_dims,
-                                        self.n_dims)
+            return self.basis.phase_map(
+                torch.tensor(phases, dtype=self.basis.dtype), state_dims, self.n_dims
+            )
         return self.basis.via_point_map(goal.steps(), state_dims, self.n_dims)
 
     def goal_map(self, goal: Any, output: str | None = _NO_OUTPUT) -> torch.Tensor:
@@ -601,15 +700,19 @@ class BayesianProMP:
         self._check_fitted()
         goal, output = self._goal_spec(goal, output)
         if output is None and not noise > 0:
-            raise ValueError("output=None (all weights) needs noise > 0 (the map [I ; A] is "
-                             f"rank-deficient); got noise={noise!r}")
+            raise ValueError(
+                "output=None (all weights) needs noise > 0 (the map [I ; A] is "
+                f"rank-deficient); got noise={noise!r}"
+            )
         key = (output, *self._goal_key(goal), float(noise))
         if key not in self._joint_cache:
             G = self.goal_map(goal, output)
             self._joint_cache[key] = self.predictive_.affine(G, noise=noise)
         return self._joint_cache[key]
 
-    def condition_on_goal(self, values: Any, goal: Any, output: str = _NO_OUTPUT, part: str = "full"):
+    def condition_on_goal(
+        self, values: Any, goal: Any, output: str = _NO_OUTPUT, part: str = "full"
+    ):
         """Conditional t-mixture of the ``output`` weights given the goal's values.
 
         :meth:`goal_joint` (cached) conditioned on its last ``k`` dimensions, as the acquisitions
@@ -640,18 +743,25 @@ class BayesianProMP:
         joint = self.goal_joint(goal, output)
         n_out = self.block_index(output).numel()
         k = joint.event_shape[0] - n_out
-        values = as_float_tensor(values, "values", dtype=joint.loc.dtype, device=joint.loc.device,
-                                 min_dim=1)
+        values = as_float_tensor(
+            values, "values", dtype=joint.loc.dtype, device=joint.loc.device, min_dim=1
+        )
         if values.shape[-1] != k:
-            raise ValueError(f"values must have shape (..., {k}) (the goal's {k} values: "
-                             f"{len(goal.dims)} dims of block {goal.block!r} per step); "
-                             f"got {tuple(values.shape)}")
+            raise ValueError(
+                f"values must have shape (..., {k}) (the goal's {k} values: "
+                f"{len(goal.dims)} dims of block {goal.block!r} per step); "
+                f"got {tuple(values.shape)}"
+            )
         if values.numel() == 0:
-            raise ValueError(f"values is an empty batch (shape {tuple(values.shape)}); pass at least one")
+            raise ValueError(
+                f"values is an empty batch (shape {tuple(values.shape)}); pass at least one"
+            )
         check_finite(values, "values")
         return joint.condition(torch.arange(n_out, n_out + k), values, part=part)
 
-    def condition_on_block(self, name: str, weights: Any, output: str | None = None, part: str = "full"):
+    def condition_on_block(
+        self, name: str, weights: Any, output: str | None = None, part: str = "full"
+    ):
         """Conditional t-mixture given the weights ``(..., n_name)`` of block ``name``.
 
         ``output=None`` returns the mixture over all other blocks' weights (in layout order).
@@ -666,11 +776,15 @@ class BayesianProMP:
             return self.predictive_.condition(in_idx, weights, part=part)
         self._check_block(output, "output")
         if output == name:
-            raise ValueError(f"output must differ from the conditioned block {name!r}; valid blocks are "
-                             f"{list(self.blocks)}")
+            raise ValueError(
+                f"output must differ from the conditioned block {name!r}; valid blocks are "
+                f"{list(self.blocks)}"
+            )
         out_idx = self.block_index(output)
         mix = self.predictive_.marginal(torch.cat([out_idx, in_idx]))
-        return mix.condition(torch.arange(out_idx.numel(), out_idx.numel() + in_idx.numel()), weights, part=part)
+        return mix.condition(
+            torch.arange(out_idx.numel(), out_idx.numel() + in_idx.numel()), weights, part=part
+        )
 
     # ------------------------------------------------------------------ trajectories and via points
     def trajectory_distribution(self) -> TrajectoryDistribution:
@@ -682,8 +796,14 @@ class BayesianProMP:
         self._check_fitted()
         return TrajectoryDistribution(self.predictive_, self.basis, self.blocks)
 
-    def trajectory_moments(self, phase: Any, derivative: int = 0, duration: float | None = None,
-                           block: str | None = None, min_weight: float = 0.0) -> TrajectoryMoments:
+    def trajectory_moments(
+        self,
+        phase: Any,
+        derivative: int = 0,
+        duration: float | None = None,
+        block: str | None = None,
+        min_weight: float = 0.0,
+    ) -> TrajectoryMoments:
         """Mean ``(n, D)`` and covariance ``(n, D, D)`` of ``q``, ``q̇`` or ``q̈`` at phases.
 
         ``phase (n,)`` in ``[0, 1]``; ``duration`` (s) makes derivatives per second; it defaults
@@ -698,8 +818,9 @@ class BayesianProMP:
         dist = self.trajectory_distribution()
         return dist.moments(phase, derivative, duration, block, min_weight)
 
-    def condition_on_via_points(self, via_points: Sequence[ViaPoint] | ViaPoint,
-                                duration: float | None = None) -> TrajectoryDistribution:
+    def condition_on_via_points(
+        self, via_points: Sequence[ViaPoint] | ViaPoint, duration: float | None = None
+    ) -> TrajectoryDistribution:
         """Condition on any list of via points at once (any blocks, exact by default), batched.
 
         Parameters
@@ -748,7 +869,8 @@ class BayesianProMP:
             if key not in self._joint_cache:
                 start = self.layout.offset(vp.block)
                 self._joint_cache[key] = self.basis.phase_map(
-                    phase, [start + j for j in local], self.n_dims, vp.derivative, seconds)
+                    phase, [start + j for j in local], self.n_dims, vp.derivative, seconds
+                )
             return self._joint_cache[key], len(local)
 
         # checked here once: the rows come from the basis at checked phases, the values and
@@ -758,21 +880,27 @@ class BayesianProMP:
         if exact.shape[0] >= A.shape[1]:
             raise ValueError(
                 f"{exact.shape[0]} exact via-point values determine all {A.shape[1]} weights (no "
-                f"freedom is left); use fewer via points or give them a variance")
+                f"freedom is left); use fewer via points or give them a variance"
+            )
         noise = 0.0 if exact.shape[0] == A.shape[0] else var
         cond = mix.condition_affine(A, y, noise=noise, validate_args=False)
-        return TrajectoryDistribution(cond, self.basis, self.blocks,
-                                      constraint=exact if exact.shape[0] else None)
+        return TrajectoryDistribution(
+            cond, self.basis, self.blocks, constraint=exact if exact.shape[0] else None
+        )
 
     # ------------------------------------------------------------------ MAP movements
-    def map_weights(self, values: Any, goal: Any, output: str = _NO_OUTPUT, n_iter: int = 20) -> torch.Tensor:
+    def map_weights(
+        self, values: Any, goal: Any, output: str = _NO_OUTPUT, n_iter: int = 20
+    ) -> torch.Tensor:
         """Most probable ``output`` weights ``(..., n_out)`` given the goal's ``values (..., k)``: the
         mode of :meth:`condition_on_goal`, from the best component mean refined by monotone
         (MM / mean-shift) ascent steps."""
         n_iter = check_int(n_iter, "n_iter", 1)
         return self.condition_on_goal(values, goal, output).find_mode(n_iter=n_iter)
 
-    def map_trajectory(self, values: Any, goal: Any, output: str = _NO_OUTPUT, n_iter: int = 20) -> torch.Tensor:
+    def map_trajectory(
+        self, values: Any, goal: Any, output: str = _NO_OUTPUT, n_iter: int = 20
+    ) -> torch.Tensor:
         """Most probable trajectory of the ``output`` block ``(..., T, D_output)`` given the goal's
         ``values (..., k)``.
 
@@ -791,15 +919,20 @@ class BayesianProMP:
         spec, _ = self._goal_spec(goal, output, need_output=False)
         g = as_float_tensor(goals, "goals", dtype=self.basis.dtype, device=self.basis.device)
         if g.dim() != 2 or g.shape[-1] != spec.size:
-            raise ValueError(f"goals must have shape (n, {spec.size}) (dims {spec.dims} of block "
-                             f"{spec.block!r}); got {tuple(g.shape)}")
+            raise ValueError(
+                f"goals must have shape (n, {spec.size}) (dims {spec.dims} of block "
+                f"{spec.block!r}); got {tuple(g.shape)}"
+            )
         if g.shape[0] == 0:
             raise ValueError("goals must hold n >= 1 goals; got an empty batch")
         return self.map_trajectory(check_finite(g, "goals"), goal, output)
 
     # ------------------------------------------------------------------ recorded trajectories
-    def _recorded(self, trajectories: Any, times: Sequence[Any] | None,
-                  ) -> list[tuple[torch.Tensor, torch.Tensor, float | None]]:
+    def _recorded(
+        self,
+        trajectories: Any,
+        times: Sequence[Any] | None,
+    ) -> list[tuple[torch.Tensor, torch.Tensor, float | None]]:
         """Each demo as ``(values (T_i, D), phases (T_i,), duration or None)``, by the rule of :meth:`fit`."""
         if isinstance(trajectories, (torch.Tensor, np.ndarray)) and trajectories.ndim == 2:
             trajectories = [trajectories]
@@ -807,24 +940,33 @@ class BayesianProMP:
         self._check_layout(trajectories, times)
         demos = list(trajectories)
         if times is not None and len(times) != len(demos):
-            raise ValueError(f"times must be None or hold one array per demo ({len(demos)}); got "
-                             f"{len(times)}")
+            raise ValueError(
+                f"times must be None or hold one array per demo ({len(demos)}); got {len(times)}"
+            )
         out = []
         for i, demo in enumerate(demos):
-            values = as_float_tensor(demo, f"trajectories[{i}]", dtype=self.basis.dtype,
-                                     device=self.basis.device)
+            values = as_float_tensor(
+                demo, f"trajectories[{i}]", dtype=self.basis.dtype, device=self.basis.device
+            )
             if values.dim() != 2 or values.shape[-1] != self.n_dims or values.shape[0] < 2:
-                raise ValueError(f"trajectories[{i}] must have shape (T_i >= 2, D = {self.n_dims}); "
-                                 f"got {tuple(values.shape)}")
+                raise ValueError(
+                    f"trajectories[{i}] must have shape (T_i >= 2, D = {self.n_dims}); "
+                    f"got {tuple(values.shape)}"
+                )
             check_finite(values, f"trajectories[{i}]")
             if times is None:
-                phase, duration = torch.linspace(0.0, 1.0, values.shape[0], dtype=values.dtype), None
+                phase, duration = (
+                    torch.linspace(0.0, 1.0, values.shape[0], dtype=values.dtype),
+                    None,
+                )
             else:
                 stamps = as_float_tensor(times[i], f"times[{i}]", dtype=DEFAULT_DTYPE)
                 phase = normalised_phases(stamps, f"times[{i}]").to(values.dtype)
                 if phase.numel() != values.shape[0]:
-                    raise ValueError(f"times[{i}] has {phase.numel()} stamps but trajectories[{i}] "
-                                     f"has {values.shape[0]} samples")
+                    raise ValueError(
+                        f"times[{i}] has {phase.numel()} stamps but trajectories[{i}] "
+                        f"has {values.shape[0]} samples"
+                    )
                 duration = float(stamps[-1] - stamps[0])
             out.append((values, phase.to(values.device), duration))
         return out
@@ -833,15 +975,23 @@ class BayesianProMP:
         if noise is None:
             noise = getattr(self, "residual_variance_", None)
             if noise is None:
-                raise ValueError("noise=None uses residual_variance_, which only a fit(trajectories) "
-                                 "sets; pass noise=<observation variance in squared data units>")
+                raise ValueError(
+                    "noise=None uses residual_variance_, which only a fit(trajectories) "
+                    "sets; pass noise=<observation variance in squared data units>"
+                )
         if not (isinstance(noise, numbers.Real) and math.isfinite(noise) and noise >= 0):
-            raise ValueError(f"noise must be a finite variance >= 0 (squared data units) or None; "
-                             f"got {noise!r}")
+            raise ValueError(
+                f"noise must be a finite variance >= 0 (squared data units) or None; got {noise!r}"
+            )
         return float(noise)
 
-    def log_likelihood(self, trajectories: Any, times: Sequence[Any] | None = None,
-                       noise: float | None = None, per_step: bool = False) -> torch.Tensor:
+    def log_likelihood(
+        self,
+        trajectories: Any,
+        times: Sequence[Any] | None = None,
+        noise: float | None = None,
+        per_step: bool = False,
+    ) -> torch.Tensor:
         r"""Log density of recorded trajectories under the model, one value per demo.
 
         Demo ``i`` (``T_i`` samples of ``D`` dims, flattened step-major to ``y_i (T_i·D,)``) is
@@ -881,20 +1031,24 @@ class BayesianProMP:
         dist, out = self.trajectory_distribution(), []
         for i, (values, phase, _) in enumerate(self._recorded(trajectories, times)):
             if noise == 0 and values.shape[0] > self.basis.n_basis:
-                raise ValueError(f"trajectories[{i}] has {values.shape[0]} samples, more than the "
-                                 f"{self.basis.n_basis} basis functions: without noise its density "
-                                 f"is singular; pass noise > 0 (or None for residual_variance_)")
+                raise ValueError(
+                    f"trajectories[{i}] has {values.shape[0]} samples, more than the "
+                    f"{self.basis.n_basis} basis functions: without noise its density "
+                    f"is singular; pass noise > 0 (or None for residual_variance_)"
+                )
             value = dist.log_prob_trajectory(values, phase, noise)
             out.append(value / values.shape[0] if per_step else value)
         return torch.stack(out)
 
-    def score(self, trajectories: Any, times: Sequence[Any] | None = None,
-              noise: float | None = None) -> float:
+    def score(
+        self, trajectories: Any, times: Sequence[Any] | None = None, noise: float | None = None
+    ) -> float:
         """Mean over the demos of :meth:`log_likelihood` (scikit-learn's ``score`` convention)."""
         return float(self.log_likelihood(trajectories, times, noise).mean())
 
-    def reconstruct(self, trajectories: Any, times: Sequence[Any] | None = None,
-                    derivative: int = 0) -> list[torch.Tensor]:
+    def reconstruct(
+        self, trajectories: Any, times: Sequence[Any] | None = None, derivative: int = 0
+    ) -> list[torch.Tensor]:
         """Each demo's least-squares ProMP fit evaluated at its own samples.
 
         The weights are those :meth:`fit` computes (:meth:`RBFBasis.fit_demos`, phases by the
@@ -916,11 +1070,17 @@ class BayesianProMP:
         if derivative and times is None:
             _warn_phase_units()
         weights = self.basis.fit_demos([v for v, _, _ in demos], [s for _, s, _ in demos])
-        return [self.basis.trajectory_at(w, s, derivative, d)
-                for w, (_, s, d) in zip(weights, demos)]
+        return [
+            self.basis.trajectory_at(w, s, derivative, d) for w, (_, s, d) in zip(weights, demos)
+        ]
 
-    def sample_trajectories(self, n: int, times: Any = None, derivative: int = 0,
-                            generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample_trajectories(
+        self,
+        n: int,
+        times: Any = None,
+        derivative: int = 0,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
         """Trajectories ``(n, T, D)`` drawn from the predictive, at the given time stamps.
 
         ``times (T,)`` are the stamps of the movement to draw, by the rule of :meth:`fit`: phases
@@ -939,8 +1099,9 @@ class BayesianProMP:
             stamps = as_float_tensor(times, "times", dtype=DEFAULT_DTYPE)
             phase = normalised_phases(stamps, "times").to(self.basis.dtype)
             duration = float(stamps[-1] - stamps[0])
-        return self.trajectory_distribution().sample_trajectories(n, phase, derivative, duration,
-                                                                 generator)
+        return self.trajectory_distribution().sample_trajectories(
+            n, phase, derivative, duration, generator
+        )
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:

@@ -39,8 +39,10 @@ def _entry_points() -> dict[str, Any]:
     found: dict[str, Any] = {}
     for point in entry_points(group=ENTRY_POINT_GROUP):
         if found.setdefault(point.name, point).value != point.value:
-            raise ValueError(f"task {point.name!r} is registered twice under {ENTRY_POINT_GROUP!r}: "
-                             f"{found[point.name].value!r} and {point.value!r}; uninstall one")
+            raise ValueError(
+                f"task {point.name!r} is registered twice under {ENTRY_POINT_GROUP!r}: "
+                f"{found[point.name].value!r} and {point.value!r}; uninstall one"
+            )
     return dict(sorted(found.items()))
 
 
@@ -61,7 +63,9 @@ def task_factory(task: str) -> Callable[..., Any]:
     found or a missing function, ``TypeError`` if the object is not callable.
     """
     if not isinstance(task, str):
-        raise TypeError(f"task must be a registered task name or 'module:function'; got {type(task).__name__}")
+        raise TypeError(
+            f"task must be a registered task name or 'module:function'; got {type(task).__name__}"
+        )
     registered = _entry_points()
     if task in registered:
         factory = registered[task].load()
@@ -69,11 +73,15 @@ def task_factory(task: str) -> Callable[..., Any]:
         factory = import_object(task, "task", folders=[Path.cwd()])
     else:
         names = ", ".join(registered) or "none installed"
-        raise ValueError(f"task must be a registered task ({names}) or 'module:function' of a "
-                         f"function that returns a Task; got {task!r}")
+        raise ValueError(
+            f"task must be a registered task ({names}) or 'module:function' of a "
+            f"function that returns a Task; got {task!r}"
+        )
     if not callable(factory):
-        raise TypeError(f"task {task!r} must name a function that returns a Task; got a "
-                        f"{type(factory).__name__}")
+        raise TypeError(
+            f"task {task!r} must name a function that returns a Task; got a "
+            f"{type(factory).__name__}"
+        )
     return factory
 
 
@@ -86,8 +94,10 @@ def make_task(task: str, **options: Any) -> Any:
 
     built = task_factory(task)(**options)
     if not isinstance(built, Task):
-        raise TypeError(f"task {task!r} must return a torchpromp.Task; its factory returned a "
-                        f"{type(built).__name__}")
+        raise TypeError(
+            f"task {task!r} must return a torchpromp.Task; its factory returned a "
+            f"{type(built).__name__}"
+        )
     return built
 
 

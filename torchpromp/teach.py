@@ -629,7 +629,7 @@ class _Step:
             self.record["stop"] = True
             self.echo(
                 f"step {self.step}: the movement was refused and nothing was executed; record a "
-                f"demonstration or change the limits (or set policy = \"clip\" under [limits] to "
+                f'demonstration or change the limits (or set policy = "clip" under [limits] to '
                 f"clip movements into them), then run again"
             )
             raise Pending

@@ -136,7 +136,9 @@ class TrajectoryDistribution:
                 f"the mixture must be over all {n_w} weights; got event size {mixture.event_shape[0]}"
             )
         if constraint is not None and (
-            constraint.dim() != 2 or constraint.shape[-1] != n_w or not 0 < constraint.shape[0] < n_w
+            constraint.dim() != 2
+            or constraint.shape[-1] != n_w
+            or not 0 < constraint.shape[0] < n_w
         ):
             raise ValueError(
                 f"constraint must have shape (k, {n_w}) with 0 < k < {n_w}; got {tuple(constraint.shape)}"
@@ -253,8 +255,9 @@ class TrajectoryDistribution:
         """
         if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
             raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
-        rows = self.basis.phase_map(phase, torch.arange(self.n_dims), self.n_dims, derivative,
-                                    duration)
+        rows = self.basis.phase_map(
+            phase, torch.arange(self.n_dims), self.n_dims, derivative, duration
+        )
         if values.shape[-2:] != (rows.shape[0] // self.n_dims, self.n_dims):
             raise ValueError(
                 f"values must have shape (..., n = {rows.shape[0] // self.n_dims}, D = "
@@ -276,7 +279,9 @@ class TrajectoryDistribution:
         inner = torch.linalg.cholesky(noise * eye + U.mT @ U)
         proj = torch.linalg.solve_triangular(inner, (U.mT @ r.unsqueeze(-1)), upper=False)
         maha = ((r.square().sum(-1) - proj.squeeze(-1).square().sum(-1)) / noise).clamp_min(0.0)
-        half_logdet = 0.5 * (p - q) * math.log(noise) + inner.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+        half_logdet = 0.5 * (p - q) * math.log(noise) + inner.diagonal(dim1=-2, dim2=-1).log().sum(
+            -1
+        )
         log_comp = student_t_log_density(mix.df, maha, half_logdet, p)
         return torch.logsumexp(mix.log_weights + log_comp, -1)
 
@@ -370,7 +375,9 @@ class TrajectoryDistribution:
         scale = mix.scale  # (..., K, D·M, D·M)
         H = (rows @ scale).reshape(*scale.shape[:-2], n, Db, -1)  # (..., K, n, Db, D·M)
         factor = torch.where(df > 2, df / (df - 2).clamp_min(1e-300), torch.zeros_like(df))
-        comp_cov = factor[..., None, None, None] * (H @ rows.reshape(n, Db, -1).mT)  # (..., K, n, Db, Db)
+        comp_cov = factor[..., None, None, None] * (
+            H @ rows.reshape(n, Db, -1).mT
+        )  # (..., K, n, Db, Db)
         centred = (loc - mean.unsqueeze(-2)).reshape(*loc.shape[:-1], n, Db)
         second = comp_cov + centred.unsqueeze(-1) * centred.unsqueeze(-2)
         cov = (weights[..., None, None, None] * second).sum(-4)  # (..., n, Db, Db)

@@ -100,14 +100,22 @@ class ViaPoint:
         unique integers in ``0 … size-1`` (negative indices wrap), checked in Python."""
         if self.dims is None:
             return tuple(range(size))
-        dims = self.dims.tolist() if isinstance(self.dims, (torch.Tensor, np.ndarray)) else self.dims
+        dims = (
+            self.dims.tolist() if isinstance(self.dims, (torch.Tensor, np.ndarray)) else self.dims
+        )
         dims = [dims] if not isinstance(dims, (list, tuple, range)) else dims
-        valid = all(isinstance(j, (int, np.integer)) and not isinstance(j, (bool, np.bool_))
-                    and -size <= j < size for j in dims)
+        valid = all(
+            isinstance(j, (int, np.integer))
+            and not isinstance(j, (bool, np.bool_))
+            and -size <= j < size
+            for j in dims
+        )
         wrapped = tuple(int(j) % size for j in dims) if valid else ()
         if not wrapped or len(set(wrapped)) != len(wrapped):
-            raise ValueError(f"ViaPoint.dims must be unique integers in -{size} … {size - 1} (the "
-                             f"block's dimensions, negative ones wrap); got {self.dims!r}")
+            raise ValueError(
+                f"ViaPoint.dims must be unique integers in -{size} … {size - 1} (the "
+                f"block's dimensions, negative ones wrap); got {self.dims!r}"
+            )
         return wrapped
 
     def resolve_phase(self, n_steps: int, duration: float | None) -> float:
@@ -206,8 +214,10 @@ def stack_via_points(
     y = torch.cat([v.expand(*batch, v.shape[-1]) for v in values], -1)
     if all(v is None for v in variances):
         return torch.cat(rows, 0), y, None
-    var = torch.cat([
-        torch.zeros(A_j.shape[0], dtype=dtype, device=device) if v is None else v
-        for A_j, v in zip(rows, variances)
-    ])
+    var = torch.cat(
+        [
+            torch.zeros(A_j.shape[0], dtype=dtype, device=device) if v is None else v
+            for A_j, v in zip(rows, variances)
+        ]
+    )
     return torch.cat(rows, 0), y, var

@@ -47,13 +47,17 @@ def test_the_oracle_policy_costs_almost_nothing():
     assert isinstance(result, TaskCost) and result.per_goal.shape == (9,)
     assert result.mean < 0.01
     # the reported distances are the floor distances of the final positions (independent recomputation)
-    np.testing.assert_allclose(result.per_goal.numpy(),
-                               np.hypot(*(result.final_positions[:, :2] - result.goals).numpy().T))
+    np.testing.assert_allclose(
+        result.per_goal.numpy(), np.hypot(*(result.final_positions[:, :2] - result.goals).numpy().T)
+    )
 
 
 def test_standing_still_costs_a_lot_and_a_callable_works():
-    result = task_cost(lambda goals: torch.from_numpy(start_trajectory()).expand(len(goals), -1, -1),
-                       grid=2, n_workers=1)
+    result = task_cost(
+        lambda goals: torch.from_numpy(start_trajectory()).expand(len(goals), -1, -1),
+        grid=2,
+        n_workers=1,
+    )
     # the can drops next to the base (x ≈ 0.33): far from every goal of the grid
     assert result.mean > 0.3 and result.final_positions.shape == (4, 3)
 
@@ -75,9 +79,13 @@ def test_more_demonstrations_give_a_lower_task_cost():
 
     db = load_database("small")
     basis = RBFBasis(n_basis=30, n_steps=639)
-    full = promp.BayesianProMP(basis, blocks=tp.sim.PANDA_BLOCKS, random_state=0).fit(db.trajectories)
+    full = promp.BayesianProMP(basis, blocks=tp.sim.PANDA_BLOCKS, random_state=0).fit(
+        db.trajectories
+    )
     pair = np.random.default_rng(0).choice(len(db), 2, replace=False)
-    two = promp.BayesianProMP(basis, blocks=tp.sim.PANDA_BLOCKS, random_state=0).fit(db.trajectories[pair])
+    two = promp.BayesianProMP(basis, blocks=tp.sim.PANDA_BLOCKS, random_state=0).fit(
+        db.trajectories[pair]
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", JointLimitWarning)  # model movements may graze the limits
         cost_full = task_cost(full, grid=5, n_workers=2).mean
@@ -93,16 +101,24 @@ def test_panda_throw_task_layout_matches_the_simulator():
 
     task = sim.panda_throw_task(demonstrator=None, env=None, cost_grid=None)
     assert task.blocks == {"robot": 7, "object": 3} and task.robot == "robot"
-    assert task.goal == tp.Goal("object", (0, 1)) and task.n_steps == sim.N_STEPS and task.dt == constants.DT
+    assert (
+        task.goal == tp.Goal("object", (0, 1))
+        and task.n_steps == sim.N_STEPS
+        and task.dt == constants.DT
+    )
     (x0, x1), (y0, y1) = sim.GOAL_SPACE
     assert task.goal_bounds.tolist() == [[x0, y0], [x1, y1]]
-    np.testing.assert_array_equal(task.joint_limits.numpy(), np.stack([constants.JOINT_LOWER, constants.JOINT_UPPER]))
+    np.testing.assert_array_equal(
+        task.joint_limits.numpy(), np.stack([constants.JOINT_LOWER, constants.JOINT_UPPER])
+    )
     assert torch.equal(task.grid(5), goal_grid(5))
     db = sim.load_database("small")
     full = sim.panda_throw_task(demonstrator=db, env=None, cost_grid=None)
     demo = full.run_demonstrate(torch.as_tensor(db.goals[3]))
     assert torch.equal(demo, torch.as_tensor(db.trajectories[3], dtype=torch.float64))
-    assert torch.allclose(full.goal_of(demo), torch.as_tensor(db.goals[3], dtype=torch.float64), atol=0.05)
+    assert torch.allclose(
+        full.goal_of(demo), torch.as_tensor(db.goals[3], dtype=torch.float64), atol=0.05
+    )
 
 
 def test_task_cost_on_goals_of_ones_own():
@@ -112,7 +128,7 @@ def test_task_cost_on_goals_of_ones_own():
     torch.testing.assert_close(result.goals, goals)
     assert result.per_goal.shape == (3,) and result.mean < 0.01
 
-    def per_goal_oracle(goals):   # each goal planned by its own seeded oracle: order-independent
+    def per_goal_oracle(goals):  # each goal planned by its own seeded oracle: order-independent
         return torch.stack([torch.from_numpy(LiveOracle(seed=0).plan(g).commands) for g in goals])
 
     grid = task_cost(per_goal_oracle, grid=2, n_workers=1)

@@ -31,20 +31,31 @@ def _rewrite(path: Path, out: Path, **changes) -> Path:
     return out
 
 
-@pytest.mark.parametrize("change, field", [
-    ("nan", "trajectories"), ("inf_goal", "goals"), ("short", "trajectories"),
-    ("three_goals", "goals"), ("int_targets", "targets")])
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ("nan", "trajectories"),
+        ("inf_goal", "goals"),
+        ("short", "trajectories"),
+        ("three_goals", "goals"),
+        ("int_targets", "targets"),
+    ],
+)
 def test_valid_checksum_but_bad_contents_are_rejected(tmp_path, small, change, field):
     path = save_database(small, tmp_path / "db.npz")
     with np.load(path) as archive:
         traj, goals = archive["trajectories"].copy(), archive["goals"].copy()
         kinds, targets = archive["kinds"].copy(), archive["targets"]
-    changes = {"nan": {"trajectories": np.where(np.arange(traj.shape[1])[None, :, None] == 5, np.nan, traj)},
-               "inf_goal": {"goals": np.where(goals > 0, np.inf, goals)},
-               "short": {"trajectories": traj[:, :10]},
-               "three_goals": {"goals": goals[:3]},
-               "bad_kind": {"kinds": np.where(kinds == "place", "plonk", kinds)},
-               "int_targets": {"targets": targets.astype(np.int64)}}[change]
+    changes = {
+        "nan": {
+            "trajectories": np.where(np.arange(traj.shape[1])[None, :, None] == 5, np.nan, traj)
+        },
+        "inf_goal": {"goals": np.where(goals > 0, np.inf, goals)},
+        "short": {"trajectories": traj[:, :10]},
+        "three_goals": {"goals": goals[:3]},
+        "bad_kind": {"kinds": np.where(kinds == "place", "plonk", kinds)},
+        "int_targets": {"targets": targets.astype(np.int64)},
+    }[change]
     crafted = _rewrite(path, tmp_path / "crafted.npz", **changes)
     with pytest.raises(DatabaseError, match=field) as info:
         load_database(crafted)
@@ -80,6 +91,7 @@ def _no_packaged(monkeypatch, tmp_path):
 
     def must_not_run(*args, **kwargs):
         raise AssertionError("generation started before the cache was checked")
+
     monkeypatch.setattr(dbmod, "generate_database", must_not_run)
 
 
@@ -126,13 +138,24 @@ if __name__ == "__main__":
 def test_two_processes_share_one_database_build(tmp_path):
     script = tmp_path / "build.py"
     script.write_text(_BUILD)
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "TORCHPROMP_CACHE": str(tmp_path / "cache"),
-           "OMP_NUM_THREADS": "1"}
-    procs = [subprocess.Popen([sys.executable, str(script), str(tmp_path), str(tmp_path / "log")],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(2)]
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(ROOT),
+        "TORCHPROMP_CACHE": str(tmp_path / "cache"),
+        "OMP_NUM_THREADS": "1",
+    }
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(script), str(tmp_path), str(tmp_path / "log")],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     assert all(p.returncode == 0 for p in procs), outs
-    assert (tmp_path / "log").read_text() == "build\n"    # built once, the other process waited
+    assert (tmp_path / "log").read_text() == "build\n"  # built once, the other process waited
     assert outs[0][0].split()[-1] == outs[1][0].split()[-1]
     assert not list((tmp_path / "cache").glob("*.chunks"))

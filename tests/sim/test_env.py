@@ -23,7 +23,7 @@ def env():
 def test_rollout_shape_dtype_and_determinism(env):
     throw = throw_trajectory(0.1, 0.6)
     first = env.rollout(throw)
-    env.rollout(start_trajectory())          # another movement in between must not leak state
+    env.rollout(start_trajectory())  # another movement in between must not leak state
     again = env.rollout(torch.from_numpy(throw))
     assert first.shape == (N_STEPS, 10) and first.dtype == torch.float64
     assert torch.equal(first, again)
@@ -31,7 +31,7 @@ def test_rollout_shape_dtype_and_determinism(env):
 
 def test_can_is_held_at_the_hand_until_release_then_falls_freely(env):
     states = env.rollout(start_trajectory())
-    held = can_position(states[:RELEASE_STEP, :7])        # FK of the measured joints
+    held = can_position(states[:RELEASE_STEP, :7])  # FK of the measured joints
     assert (held - states[:RELEASE_STEP, 7:]).norm(dim=-1).max() < 2e-3
     # free fall right after release: z drop = g t^2 / 2 (closed form)
     k = 6
@@ -45,14 +45,17 @@ def test_can_is_held_at_the_hand_until_release_then_falls_freely(env):
 def test_tracking_with_target_velocities(env):
     throw = throw_trajectory(-0.2, 0.8)
     states = env.rollout(throw)
-    assert np.abs(states[:, :7].numpy() - throw).max() < 0.02   # DESIGN §5.1: <= 0.01 rad
+    assert np.abs(states[:, :7].numpy() - throw).max() < 0.02  # DESIGN §5.1: <= 0.01 rad
 
 
-@pytest.mark.parametrize("bad, message", [
-    (np.zeros((N_STEPS, 6)), "shape"),
-    (np.zeros((N_STEPS - 1, 7)), "shape"),
-    (np.zeros((2, N_STEPS, 7)), "shape"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (np.zeros((N_STEPS, 6)), "shape"),
+        (np.zeros((N_STEPS - 1, 7)), "shape"),
+        (np.zeros((2, N_STEPS, 7)), "shape"),
+    ],
+)
 def test_wrong_shapes_are_rejected(env, bad, message):
     with pytest.raises(ValueError, match=f"joint_traj.*{message}"):
         env.rollout(bad)
@@ -79,5 +82,5 @@ def test_joint_limits_are_clipped_with_a_warning_and_input_untouched(env):
 
 def test_a_dead_client_is_restarted(env):
     reference = env.rollout(start_trajectory())
-    env._client.disconnect()                 # the physics server goes away
+    env._client.disconnect()  # the physics server goes away
     assert torch.equal(env.rollout(start_trajectory()), reference)

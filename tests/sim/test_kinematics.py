@@ -14,7 +14,7 @@ pytestmark = pytest.mark.sim
 def test_hand_pose_matches_pybullet_on_random_configurations():
     rng = np.random.default_rng(0)
     q = rng.uniform(JOINT_LOWER, JOINT_UPPER, size=(20, 7))
-    pose = hand_pose(torch.from_numpy(q))                     # batched
+    pose = hand_pose(torch.from_numpy(q))  # batched
     env = PandaThrowEnv()
     client = env._client
     for i in range(len(q)):
@@ -39,7 +39,9 @@ def test_can_velocity_is_the_derivative_of_can_position():
 def test_batched_shapes_and_gradients():
     q = torch.zeros(2, 3, 7, dtype=torch.float64, requires_grad=True)
     assert hand_pose(q).shape == (2, 3, 4, 4)
-    assert torch.autograd.gradcheck(lambda x: can_position(x), (torch.rand(2, 7, dtype=torch.float64, requires_grad=True),))
+    assert torch.autograd.gradcheck(
+        lambda x: can_position(x), (torch.rand(2, 7, dtype=torch.float64, requires_grad=True),)
+    )
     assert panda_chain().n_joints == 7
 
 

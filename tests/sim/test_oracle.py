@@ -5,7 +5,13 @@ import pytest
 import torch
 
 from torchpromp.sim import DatabaseOracle, LiveOracle, is_placeable, load_database
-from torchpromp.sim.panda.constants import DT, JOINT_LOWER, JOINT_UPPER, RELEASE_STEP, VELOCITY_LIMITS
+from torchpromp.sim.panda.constants import (
+    DT,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    RELEASE_STEP,
+    VELOCITY_LIMITS,
+)
 from torchpromp.sim.panda.kinematics import hand_pose
 from torchpromp.sim.panda.oracle import (
     PlaceStyle,
@@ -25,16 +31,27 @@ def oracle():
 
 def _within_limits(commands):
     speed = np.abs(np.diff(commands, axis=0)) / DT
-    return (speed <= VELOCITY_LIMITS).all() and (commands >= JOINT_LOWER).all() and (commands <= JOINT_UPPER).all()
+    return (
+        (speed <= VELOCITY_LIMITS).all()
+        and (commands >= JOINT_LOWER).all()
+        and (commands <= JOINT_UPPER).all()
+    )
 
 
-@pytest.mark.parametrize("goal, kind", [((0.55, 0.0), "place"), ((0.62, -0.25), "place"),
-                                        ((1.0, 0.2), "throw"), ((1.45, -0.28), "throw")])
+@pytest.mark.parametrize(
+    "goal, kind",
+    [
+        ((0.55, 0.0), "place"),
+        ((0.62, -0.25), "place"),
+        ((1.0, 0.2), "throw"),
+        ((1.45, -0.28), "throw"),
+    ],
+)
 def test_oracle_lands_within_2cm_and_respects_the_limits(oracle, goal, kind):
     demo = oracle.plan(torch.tensor(goal))
     assert demo.kind == kind
     final = demo.states[-1, 7:9]
-    assert np.hypot(*(final - np.asarray(goal))) < 0.02          # measured in the simulator
+    assert np.hypot(*(final - np.asarray(goal))) < 0.02  # measured in the simulator
     assert _within_limits(demo.commands)
 
 
@@ -76,7 +93,9 @@ def test_database_oracle_returns_the_nearest_demo():
     oracle = DatabaseOracle(db)
     rng = np.random.default_rng(0)
     for goal in np.c_[rng.uniform(0.35, 1.5, 10), rng.uniform(-0.3, 0.3, 10)]:
-        brute = min(range(len(db)), key=lambda i: np.hypot(*(db.trajectories[i, -1, 7:9].numpy() - goal)))
+        brute = min(
+            range(len(db)), key=lambda i: np.hypot(*(db.trajectories[i, -1, 7:9].numpy() - goal))
+        )
         assert torch.equal(oracle.demonstrate(goal), db.trajectories[brute])
 
 

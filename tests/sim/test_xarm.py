@@ -88,12 +88,14 @@ def test_minimum_jerk_closed_form():
     duration = 40 * DT
     speed = np.gradient(q, DT, axis=0)
     np.testing.assert_allclose(q[[0, 40, 49]], [start, end, end])
-    np.testing.assert_allclose(q[20], (start + end) / 2)                       # symmetric profile
+    np.testing.assert_allclose(q[20], (start + end) / 2)  # symmetric profile
     np.testing.assert_allclose(speed[20], 1.875 * (end - start) / duration, rtol=2e-3)
-    s = np.arange(1, 40)[:, None] / 40  # closed-form velocity (end - start)(30 s^2 - 60 s^3 + 30 s^4) / D
-    analytic = (end - start) * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / duration
+    s = (
+        np.arange(1, 40)[:, None] / 40
+    )  # closed-form velocity (end - start)(30 s^2 - 60 s^3 + 30 s^4) / D
+    analytic = (end - start) * (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
     # central differences err by at most DT^2 / 6 * max|jerk| = DT^2 / 6 * 60 |end - start| / D^3
-    np.testing.assert_allclose(speed[1:40], analytic, atol=DT ** 2 * 10 * 2.0 / duration ** 3)
+    np.testing.assert_allclose(speed[1:40], analytic, atol=DT**2 * 10 * 2.0 / duration**3)
     np.testing.assert_allclose(speed[41:], 0.0, atol=1e-12)
     with pytest.raises(ValueError, match="move_steps"):
         minimum_jerk(start, end, 10, 11)
@@ -111,7 +113,9 @@ def test_demonstrations_within_limits_and_reach_the_goal(env, goals):
         assert (np.abs(np.gradient(states[:, :6], DT, axis=0)) <= VELOCITY_LIMITS).all()
         assert np.linalg.norm(states[-1, 6:] - goal.numpy()) < 1e-3
         # the recorded tool point is the forward kinematics of the recorded joints
-        np.testing.assert_allclose(states[:, 6:], tool_position(torch.from_numpy(states[:, :6])), atol=1e-6)
+        np.testing.assert_allclose(
+            states[:, 6:], tool_position(torch.from_numpy(states[:, :6])), atol=1e-6
+        )
     with pytest.raises(ValueError, match="outside the goal box"):
         oracle.demonstrate([0.0, 0.0, 0.3])
 
@@ -135,8 +139,12 @@ def test_cost_of_the_oracle_is_near_zero_and_of_standing_still_is_the_distance(e
     assert result.goals.shape == (8, 3) and result.per_goal.shape == (8,)
     assert result.mean < 1e-3
     # never moving leaves the tool where forward kinematics puts it at the start pose
-    still = reach_cost(lambda g: torch.tensor(START_POSE).expand(len(g), N_STEPS, 6), "grid", 2, env=env)
-    expected = (reach_goals("grid", 2) - tool_position(torch.tensor(START_POSE, dtype=torch.float64))).norm(dim=-1)
+    still = reach_cost(
+        lambda g: torch.tensor(START_POSE).expand(len(g), N_STEPS, 6), "grid", 2, env=env
+    )
+    expected = (
+        reach_goals("grid", 2) - tool_position(torch.tensor(START_POSE, dtype=torch.float64))
+    ).norm(dim=-1)
     torch.testing.assert_close(still.per_goal, expected, atol=1e-3, rtol=0)
     with pytest.raises(ValueError, match="must return shape"):
         reach_cost(lambda g: torch.zeros(len(g), N_STEPS, 7), "grid", 2, env=env)

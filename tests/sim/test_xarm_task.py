@@ -20,7 +20,9 @@ pytestmark = pytest.mark.sim
 @pytest.fixture(scope="module")
 def demos():
     task = xarm_reach_task(cost_grid=None)
-    return torch.stack([task.run_demonstrate(torch.tensor(g)) for g in ([0.25, -0.2, 0.2], [0.45, 0.2, 0.35])])
+    return torch.stack(
+        [task.run_demonstrate(torch.tensor(g)) for g in ([0.25, -0.2, 0.2], [0.45, 0.2, 0.35])]
+    )
 
 
 def test_layout_differs_from_the_throw():
@@ -52,9 +54,13 @@ def test_algorithms_run_through_the_public_api(demos, strategy):
     assert result.trajectories.shape == (3, 90, 9) and len(result.records) == 2
     record = result.records[-1]
     assert record["modality"] in ("imitation", "intrinsic")
-    if record["modality"] == "imitation":   # Alg 1 asks for a goal in the 3-D box; the oracle reaches it
+    if (
+        record["modality"] == "imitation"
+    ):  # Alg 1 asks for a goal in the 3-D box; the oracle reaches it
         goal = torch.tensor(record["query"], dtype=torch.float64)
-        assert goal.shape == (3,) and bool(((goal >= task.goal_bounds[0]) & (goal <= task.goal_bounds[1])).all())
+        assert goal.shape == (3,) and bool(
+            ((goal >= task.goal_bounds[0]) & (goal <= task.goal_bounds[1])).all()
+        )
         assert float((result.trajectories[-1, -1, 6:] - goal).norm()) < 2e-3
     again = tp.active.learn(task, demos, strategy=strategy, n_iterations=1, seed=0)
     torch.testing.assert_close(again.trajectories, result.trajectories, rtol=0, atol=0)
@@ -63,8 +69,21 @@ def test_algorithms_run_through_the_public_api(demos, strategy):
 @pytest.mark.slow
 def test_cli_run_writes_results_and_resumes(tmp_path):
     runner = CliRunner()
-    args = ["run", "--task", "xarm-reach", "--strategies", "il_active,il_random", "--reps", "2",
-            "--iterations", "1", "--cost-grid", "2", "--out", str(tmp_path)]
+    args = [
+        "run",
+        "--task",
+        "xarm-reach",
+        "--strategies",
+        "il_active,il_random",
+        "--reps",
+        "2",
+        "--iterations",
+        "1",
+        "--cost-grid",
+        "2",
+        "--out",
+        str(tmp_path),
+    ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     payload = json.loads((tmp_path / "xarm-reach.json").read_text())
@@ -74,6 +93,9 @@ def test_cli_run_writes_results_and_resumes(tmp_path):
     assert diff["low"] <= diff["mean"] <= diff["high"] and diff["of"] == "il_active - il_random"
     assert (tmp_path / "xarm-reach.png").stat().st_size > 1000
     rows = (tmp_path / "xarm-reach.csv").read_text().splitlines()
-    assert len(rows) == 1 + 2 * 2 * 2   # header + strategies x reps x iterations 0..1
-    again = runner.invoke(app, args)     # every unit is checkpointed: nothing reruns
-    assert again.exit_code == 0 and json.loads((tmp_path / "xarm-reach.json").read_text())["final"] == payload["final"]
+    assert len(rows) == 1 + 2 * 2 * 2  # header + strategies x reps x iterations 0..1
+    again = runner.invoke(app, args)  # every unit is checkpointed: nothing reruns
+    assert (
+        again.exit_code == 0
+        and json.loads((tmp_path / "xarm-reach.json").read_text())["final"] == payload["final"]
+    )

@@ -91,4 +91,3 @@ __all__ = [
     "GPImitationModality",
     "gp_query_objective",
 ]
-

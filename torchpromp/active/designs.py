@@ -37,7 +37,14 @@ from .baselines import seed_from
 from .eer import refit_with
 from .modalities import ImitationModality
 
-__all__ = ["DESIGNS", "DesignModality", "OracleModality", "data_goals", "maximin_goals", "sobol_goals"]
+__all__ = [
+    "DESIGNS",
+    "DesignModality",
+    "OracleModality",
+    "data_goals",
+    "maximin_goals",
+    "sobol_goals",
+]
 
 #: Space-filling designs of :class:`DesignModality`.
 DESIGNS = ("sobol", "maximin")
@@ -163,7 +170,9 @@ class DesignModality(ImitationModality):
             raise TypeError(f"task must be a torchpromp.Task; got {type(task).__name__}")
         super().__init__(oracle, selection="random", price=price, task=task)
         if design not in DESIGNS:
-            raise ValueError(f"design must be one of {', '.join(map(repr, DESIGNS))}; got {design!r}")
+            raise ValueError(
+                f"design must be one of {', '.join(map(repr, DESIGNS))}; got {design!r}"
+            )
         self.design = self.selection = design
         self.seed = None if seed is None else check_int(seed, "seed")
         self.n_candidates = check_int(n_candidates, "n_candidates", 1)
@@ -175,8 +184,9 @@ class DesignModality(ImitationModality):
         if self.design == "sobol":
             goal = sobol_goals(task.goal_bounds, self.n_done + 1, self.seed)[-1]
         else:
-            goal = maximin_goals(task.goal_bounds, 1, data_goals(model, task), self.n_candidates,
-                                 self.seed)[0]
+            goal = maximin_goals(
+                task.goal_bounds, 1, data_goals(model, task), self.n_candidates, self.seed
+            )[0]
         return goal, float("nan")
 
     def execute(self, proposal) -> torch.Tensor:
@@ -223,27 +233,36 @@ class OracleModality(ImitationModality):
         self.selection = "oracle"
         if isinstance(cost, str):
             if task.cost is None:
-                raise ValueError(f"cost {cost!r} names a metric of task.cost, but task {task.name!r} "
-                                 "has no cost; pass a callable model -> float")
+                raise ValueError(
+                    f"cost {cost!r} names a metric of task.cost, but task {task.name!r} "
+                    "has no cost; pass a callable model -> float"
+                )
             key = cost
 
             def cost(model, key=key):
                 metrics = task.run_cost(model)
                 if key not in metrics:
-                    raise ValueError(f"cost must be a key of task.cost's metrics "
-                                     f"({', '.join(map(repr, metrics))}); got {key!r}")
+                    raise ValueError(
+                        f"cost must be a key of task.cost's metrics "
+                        f"({', '.join(map(repr, metrics))}); got {key!r}"
+                    )
                 return float(metrics[key])
         elif not callable(cost):
-            raise TypeError(f"cost must be a metric name or a callable model -> float; got "
-                            f"{type(cost).__name__}")
+            raise TypeError(
+                f"cost must be a metric name or a callable model -> float; got "
+                f"{type(cost).__name__}"
+            )
         self.cost = cost
         if isinstance(candidates, int) and not isinstance(candidates, bool):
-            candidates = sobol_goals(task.goal_bounds, check_int(candidates, "candidates", 1),
-                                     check_int(seed, "seed"))
+            candidates = sobol_goals(
+                task.goal_bounds, check_int(candidates, "candidates", 1), check_int(seed, "seed")
+            )
         cand = as_float_tensor(candidates, "candidates", dtype=DEFAULT_DTYPE)
         if cand.dim() != 2 or cand.shape[-1] != task.goal_size:
-            raise ValueError(f"candidates must be a count or goals (C, {task.goal_size}); got "
-                             f"shape {tuple(cand.shape)}")
+            raise ValueError(
+                f"candidates must be a count or goals (C, {task.goal_size}); got "
+                f"shape {tuple(cand.shape)}"
+            )
         self.candidates = cand
         self.last_costs: torch.Tensor | None = None
         self._chosen: tuple[torch.Tensor, torch.Tensor] | None = None

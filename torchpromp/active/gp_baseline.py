@@ -61,8 +61,15 @@ class GPGoalPolicy:
     gp_: the fitted BoTorch ``SingleTaskGP`` over the PCA coefficients.
     """
 
-    def __init__(self, basis, blocks: Mapping[str, int], output: str, goal: Goal | tuple[str, Sequence[int]],
-                 n_pca: int = 8, seed: int = 0) -> None:
+    def __init__(
+        self,
+        basis,
+        blocks: Mapping[str, int],
+        output: str,
+        goal: Goal | tuple[str, Sequence[int]],
+        n_pca: int = 8,
+        seed: int = 0,
+    ) -> None:
         self.basis = basis
         self.layout = Layout(blocks)
         self.blocks = dict(self.layout)
@@ -81,10 +88,14 @@ class GPGoalPolicy:
         from botorch.models.transforms import Normalize, Standardize
         from gpytorch.mlls import ExactMarginalLogLikelihood
 
-        traj = check_finite(as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories")
+        traj = check_finite(
+            as_float_tensor(trajectories, "trajectories", dtype=torch.float64), "trajectories"
+        )
         D = self.layout.n_dims
         if traj.dim() != 3 or traj.shape[0] < 2 or traj.shape[-1] != D:
-            raise ValueError(f"trajectories must be (N, T, {D}) with N >= 2; got shape {tuple(traj.shape)}")
+            raise ValueError(
+                f"trajectories must be (N, T, {D}) with N >= 2; got shape {tuple(traj.shape)}"
+            )
         dims = self.goal.dims
         goal_cols = self.layout.columns(self.goal.block)[list(dims)]
         self.goals_ = traj[:, self.goal.step, goal_cols].clone()
@@ -93,14 +104,18 @@ class GPGoalPolicy:
         centred = self.weights_ - self.mean_
         _, sing, vh = torch.linalg.svd(centred, full_matrices=False)
         keep = max(1, min(self.n_pca, int((sing > 1e-10 * max(float(sing[0]), 1e-300)).sum())))
-        self.components_ = vh[:keep]                                        # (m, n_out)
-        coeffs = centred @ self.components_.T                               # (N, m)
+        self.components_ = vh[:keep]  # (m, n_out)
+        coeffs = centred @ self.components_.T  # (N, m)
         lo, hi = self.goals_.min(0).values, self.goals_.max(0).values
         span = torch.where(hi - lo > 0, hi - lo, torch.ones_like(hi))
         with torch.random.fork_rng():
             torch.manual_seed(self.seed)
-            gp = SingleTaskGP(self.goals_, coeffs, outcome_transform=Standardize(m=keep),
-                              input_transform=Normalize(d=len(dims), bounds=torch.stack([lo, lo + span])))
+            gp = SingleTaskGP(
+                self.goals_,
+                coeffs,
+                outcome_transform=Standardize(m=keep),
+                input_transform=Normalize(d=len(dims), bounds=torch.stack([lo, lo + span])),
+            )
             fit_gpytorch_mll(ExactMarginalLogLikelihood(gp.likelihood, gp))
         self.gp_ = gp.eval()
         return self
@@ -108,7 +123,10 @@ class GPGoalPolicy:
     def _check_goals(self, goals) -> torch.Tensor:
         if not hasattr(self, "gp_"):
             from sklearn.exceptions import NotFittedError
-            raise NotFittedError("This GPGoalPolicy is not fitted yet; call fit(trajectories) first")
+
+            raise NotFittedError(
+                "This GPGoalPolicy is not fitted yet; call fit(trajectories) first"
+            )
         g = check_finite(as_float_tensor(goals, "goals", dtype=torch.float64), "goals")
         q = len(self.goal.dims)
         if g.dim() < 1 or g.shape[-1] != q:
@@ -133,8 +151,12 @@ class GPGoalPolicy:
         return self.gp_.posterior(flat).variance.sum(-1).reshape(g.shape[:-1])
 
 
-def gp_query_objective(model: GPGoalPolicy, bounds: torch.Tensor,
-                       rule: Literal["variance", "nipv"] = "variance", n_mc: int = 256):
+def gp_query_objective(
+    model: GPGoalPolicy,
+    bounds: torch.Tensor,
+    rule: Literal["variance", "nipv"] = "variance",
+    n_mc: int = 256,
+):
     """The acquisition ``goals (n, q) -> (n,)`` of a GP query rule, for ``torchpromp.optim.maximize``.
 
     Parameters
@@ -161,7 +183,9 @@ def gp_query_objective(model: GPGoalPolicy, bounds: torch.Tensor,
     points = bounds[0] + unit * (bounds[1] - bounds[0])
     m = model.components_.shape[0]
     transform = ScalarizedPosteriorTransform(weights=torch.ones(m, dtype=torch.float64))
-    acq = qNegIntegratedPosteriorVariance(model.gp_, mc_points=points, posterior_transform=transform)
+    acq = qNegIntegratedPosteriorVariance(
+        model.gp_, mc_points=points, posterior_transform=transform
+    )
 
     def objective(goals: torch.Tensor) -> torch.Tensor:
         return acq(goals.reshape(-1, 1, q)).reshape(goals.shape[:-1])
@@ -191,8 +215,13 @@ class GPImitationModality(Modality):
     name = "imitation"
     is_demonstration = True
 
-    def __init__(self, oracle, bounds, rule: Literal["variance", "nipv"] = "variance",
-                 optimizer: str = "newton") -> None:
+    def __init__(
+        self,
+        oracle,
+        bounds,
+        rule: Literal["variance", "nipv"] = "variance",
+        optimizer: str = "newton",
+    ) -> None:
         from ..optim import validate_bounds
 
         if rule not in ("variance", "nipv"):
@@ -205,8 +234,12 @@ class GPImitationModality(Modality):
 
         if not isinstance(model, GPGoalPolicy):
             raise TypeError(f"model must be a fitted GPGoalPolicy; got {type(model).__name__}")
-        goal, value = maximize(gp_query_objective(model, self.bounds, self.rule), self.bounds,
-                               method=self.optimizer, seed=seed_from(generator))
+        goal, value = maximize(
+            gp_query_objective(model, self.bounds, self.rule),
+            self.bounds,
+            method=self.optimizer,
+            seed=seed_from(generator),
+        )
         return Proposal(self.name, goal.detach(), float(value), self.bounds.new_empty(0))
 
     def execute(self, proposal: Proposal) -> torch.Tensor:

@@ -27,7 +27,12 @@ from ..task import Task, box_grid
 from .eer import expected_entropy, expected_entropy_reduction
 from .objectives import ImitationObjective, IntrinsicObjective
 
-__all__ = ["full_weights_given_goal", "full_weights_given_robot", "lookahead_goal", "lookahead_movement"]
+__all__ = [
+    "full_weights_given_goal",
+    "full_weights_given_robot",
+    "lookahead_goal",
+    "lookahead_movement",
+]
 
 
 def full_weights_given_robot(model, robot_weights: torch.Tensor, task: Task) -> torch.Tensor:
@@ -42,7 +47,9 @@ def full_weights_given_robot(model, robot_weights: torch.Tensor, task: Task) -> 
     return w
 
 
-def full_weights_given_goal(model, goal: torch.Tensor, task: Task, noise: float = 1e-9) -> torch.Tensor:
+def full_weights_given_goal(
+    model, goal: torch.Tensor, task: Task, noise: float = 1e-9
+) -> torch.Tensor:
     """Most probable full weights ``(d,)`` given the task's goal (eq 22 footnote 3).
 
     The predictive is pushed through ``[I ; A]`` (all weights and the goal via-point,
@@ -61,8 +68,14 @@ def default_lookahead_grid(bounds: torch.Tensor) -> torch.Tensor:
     return box_grid(bounds, {1: 100, 2: 10, 3: 5}.get(q, 3), interior=True)
 
 
-def _screened(objective: Callable[[torch.Tensor], torch.Tensor], bounds: torch.Tensor, n_pool: int,
-              n_candidates: int, include: torch.Tensor | None, seed: int) -> torch.Tensor:
+def _screened(
+    objective: Callable[[torch.Tensor], torch.Tensor],
+    bounds: torch.Tensor,
+    n_pool: int,
+    n_candidates: int,
+    include: torch.Tensor | None,
+    seed: int,
+) -> torch.Tensor:
     """The ``n_candidates`` Sobol points of ``bounds (2, q)`` of largest ``objective``, after ``include``."""
     from torch.quasirandom import SobolEngine
 
@@ -79,8 +92,14 @@ def _screened(objective: Callable[[torch.Tensor], torch.Tensor], bounds: torch.T
     return top
 
 
-def _best(model, task: Task, candidates: torch.Tensor, w_new: torch.Tensor, grid: torch.Tensor | None,
-          alpha: float) -> tuple[torch.Tensor, float]:
+def _best(
+    model,
+    task: Task,
+    candidates: torch.Tensor,
+    w_new: torch.Tensor,
+    grid: torch.Tensor | None,
+    alpha: float,
+) -> tuple[torch.Tensor, float]:
     """The candidate ``(q,)`` whose new data point ``w_new[i]`` has the largest EER, and that EER."""
     if grid is None:
         grid = default_lookahead_grid(task.goal_bounds.to(model.weights_))
@@ -90,9 +109,17 @@ def _best(model, task: Task, candidates: torch.Tensor, w_new: torch.Tensor, grid
     return candidates[best], float(eers[best])
 
 
-def lookahead_goal(model, task: Task, *, alpha: float = 0.5, n_pool: int = 256, n_candidates: int = 32,
-                   grid: torch.Tensor | None = None, include: torch.Tensor | None = None,
-                   seed: int = 0) -> tuple[torch.Tensor, float]:
+def lookahead_goal(
+    model,
+    task: Task,
+    *,
+    alpha: float = 0.5,
+    n_pool: int = 256,
+    n_candidates: int = 32,
+    grid: torch.Tensor | None = None,
+    include: torch.Tensor | None = None,
+    seed: int = 0,
+) -> tuple[torch.Tensor, float]:
     """The goal ``(q,)`` of largest expected entropy reduction among screened candidates, and that EER.
 
     Parameters
@@ -116,14 +143,25 @@ def lookahead_goal(model, task: Task, *, alpha: float = 0.5, n_pool: int = 256, 
         Seed of the Sobol scramble.
     """
     bounds = task.goal_bounds.to(model.weights_)
-    top = _screened(ImitationObjective(model, task, alpha=alpha), bounds, n_pool, n_candidates, include, seed)
+    top = _screened(
+        ImitationObjective(model, task, alpha=alpha), bounds, n_pool, n_candidates, include, seed
+    )
     w_new = torch.stack([full_weights_given_goal(model, g, task).detach() for g in top])
     return _best(model, task, top, w_new, grid, alpha)
 
 
-def lookahead_movement(model, task: Task, objective: IntrinsicObjective, *, alpha: float = 0.5,
-                       n_pool: int = 256, n_candidates: int = 32, grid: torch.Tensor | None = None,
-                       include: torch.Tensor | None = None, seed: int = 0) -> tuple[torch.Tensor, float]:
+def lookahead_movement(
+    model,
+    task: Task,
+    objective: IntrinsicObjective,
+    *,
+    alpha: float = 0.5,
+    n_pool: int = 256,
+    n_candidates: int = 32,
+    grid: torch.Tensor | None = None,
+    include: torch.Tensor | None = None,
+    seed: int = 0,
+) -> tuple[torch.Tensor, float]:
     """The PCA-plane query ``(2,)`` of largest expected entropy reduction, and that EER.
 
     The candidates are screened by Alg 2's ``objective`` (its box is the search box); each one's

@@ -46,7 +46,13 @@ from .lookahead import (
     lookahead_goal,
     lookahead_movement,
 )
-from .objectives import ImitationObjective, IntrinsicObjective, check_alpha, check_beta, check_density
+from .objectives import (
+    ImitationObjective,
+    IntrinsicObjective,
+    check_alpha,
+    check_beta,
+    check_density,
+)
 
 __all__ = [
     "Proposal",
@@ -79,8 +85,6 @@ class Proposal:
     value: float
     w_new: torch.Tensor
     robot_trajectory: torch.Tensor | None = None
-
-
 
 
 class Modality(abc.ABC):
@@ -231,7 +235,9 @@ class ImitationModality(Modality):
             )
         goal, value = _alg1_goal(model, task, self.alpha, self.optimizer, generator)
         if self.selection == "lookahead":
-            return lookahead_goal(model, task, alpha=self.alpha, include=goal, seed=seed_from(generator))
+            return lookahead_goal(
+                model, task, alpha=self.alpha, include=goal, seed=seed_from(generator)
+            )
         return goal, value
 
     def propose(self, model, generator: torch.Generator) -> Proposal:
@@ -324,7 +330,10 @@ class _RobotTrialModality(Modality):
 
     def execute(self, proposal: Proposal) -> torch.Tensor:
         self.last_motion = check = check_motion(
-            proposal.robot_trajectory, self.dt, self.joint_limits, self.velocity_limits,
+            proposal.robot_trajectory,
+            self.dt,
+            self.joint_limits,
+            self.velocity_limits,
             self.limit_policy,
         )
         if not check.ok:
@@ -383,8 +392,17 @@ class IntrinsicModality(_RobotTrialModality):
         task: Task | None = None,
         limit_policy: str | None = None,
     ) -> None:
-        super().__init__(env, alpha, optimizer, joint_limits, velocity_limits, dt, price, task=task,
-                         limit_policy=limit_policy)
+        super().__init__(
+            env,
+            alpha,
+            optimizer,
+            joint_limits,
+            velocity_limits,
+            dt,
+            price,
+            task=task,
+            limit_policy=limit_policy,
+        )
         self.selection = _check_choice(selection, "selection", ("active", "random", "lookahead"))
         self.beta, self.density = check_beta(beta), check_density(density)
 
@@ -403,7 +421,12 @@ class IntrinsicModality(_RobotTrialModality):
             query, value = query.detach(), float(value)
             if self.selection == "lookahead":
                 query, value = lookahead_movement(
-                    model, task, objective, alpha=self.alpha, include=query, seed=seed_from(generator)
+                    model,
+                    task,
+                    objective,
+                    alpha=self.alpha,
+                    include=query,
+                    seed=seed_from(generator),
                 )
             robot = objective.robot_weights(query).detach()
         return Proposal(
@@ -545,7 +568,9 @@ def session_task(task, modalities) -> Task:
     """The task of an Alg-3 call (:func:`choose_modality`, :class:`~torchpromp.active.Learner`):
     ``task``, else the first modality's; ``TypeError`` where there is none."""
     if task is None:
-        task = next((m.task for m in modalities if isinstance(getattr(m, "task", None), Task)), None)
+        task = next(
+            (m.task for m in modalities if isinstance(getattr(m, "task", None), Task)), None
+        )
     return require_task(task, "choose_modality")
 
 

@@ -135,7 +135,9 @@ class Learner:
         callback: Callable[[dict], None] | None = None,
         evaluate_at: Collection[int] | None = None,
     ) -> None:
-        task = session_task(task, list(modalities.values()) if isinstance(modalities, Mapping) else [])
+        task = session_task(
+            task, list(modalities.values()) if isinstance(modalities, Mapping) else []
+        )
         if not isinstance(modalities, Mapping) or not all(
             isinstance(m, Modality) for m in modalities.values()
         ):
@@ -147,7 +149,9 @@ class Learner:
             None if n_iterations is None else check_int(n_iterations, "n_iterations", 0)
         )
         self.evaluate_every = check_int(evaluate_every, "evaluate_every", 1)
-        self.evaluate_at = None if evaluate_at is None else frozenset(check_iterations(evaluate_at, "evaluate_at"))
+        self.evaluate_at = (
+            None if evaluate_at is None else frozenset(check_iterations(evaluate_at, "evaluate_at"))
+        )
         trajs = task.check_trajectories(trajectories)
         if trajs.dim() != 3 or trajs.shape[0] < min_demos:
             raise ValueError(

@@ -25,8 +25,14 @@ import torch
 
 from .._validation import safe_cholesky
 
-__all__ = ["DenseCovariance", "LowRankCovariance", "centred_blocks", "component_blocks", "half_logdet",
-           "per_data_set"]
+__all__ = [
+    "DenseCovariance",
+    "LowRankCovariance",
+    "centred_blocks",
+    "component_blocks",
+    "half_logdet",
+    "per_data_set",
+]
 
 #: Elements of a ``(B, k, N, d)`` temporary (doubles: 512 KiB) that the dense E- and M-steps let
 #: stay in a core's cache: they take as many components at a time as fit.
@@ -86,8 +92,14 @@ class DenseCovariance:
 
     @classmethod
     def from_data(
-        cls, X: torch.Tensor, resp: torch.Tensor, means: torch.Tensor, shift_rows: torch.Tensor,
-        prior: torch.Tensor, shift: torch.Tensor, nu: torch.Tensor
+        cls,
+        X: torch.Tensor,
+        resp: torch.Tensor,
+        means: torch.Tensor,
+        shift_rows: torch.Tensor,
+        prior: torch.Tensor,
+        shift: torch.Tensor,
+        nu: torch.Tensor,
     ) -> tuple[DenseCovariance, torch.Tensor]:
         """``Σ_k = (W₀⁻¹ + shift_k I + N_k S_k + v_k v_kᵀ) / ν_k`` (Bishop 10.62) and the Cholesky ``info``.
 
@@ -137,7 +149,9 @@ class DenseCovariance:
         B, N, _ = X.shape
         out = X.new_empty((B, means.shape[1], N))
         for blk, diff in centred_blocks(X, means):
-            z = torch.linalg.solve_triangular(self._cholesky[:, blk], diff.mT, upper=False)  # (B, k, d, N)
+            z = torch.linalg.solve_triangular(
+                self._cholesky[:, blk], diff.mT, upper=False
+            )  # (B, k, d, N)
             out[:, blk] = z.square().sum(-2)
         return out
 

@@ -66,22 +66,28 @@ def _check_raw(X: Any) -> None:
         raise TypeError(f"X must be an array {shapes} of numbers; got a {type(X).__name__}")
     if isinstance(X, (list, tuple)):
         if len(X) == 0:
-            raise ValueError(f"X is an empty {type(X).__name__}; it must hold N >= 2 samples "
-                             f"of d >= 1 features, shape {shapes}")
+            raise ValueError(
+                f"X is an empty {type(X).__name__}; it must hold N >= 2 samples "
+                f"of d >= 1 features, shape {shapes}"
+            )
         try:
             np.asarray(X, dtype=np.float64)
         except ValueError as exc:
             if "inhomogeneous" not in str(exc):
                 raise TypeError(f"X must hold numbers only ({exc})") from None
             lengths = sorted({len(row) if hasattr(row, "__len__") else 1 for row in X})
-            raise ValueError(f"X must be a rectangular array {shapes}: its rows have different "
-                             f"lengths {lengths} (pad or resample them to one length)") from None
+            raise ValueError(
+                f"X must be a rectangular array {shapes}: its rows have different "
+                f"lengths {lengths} (pad or resample them to one length)"
+            ) from None
         except TypeError as exc:
             raise TypeError(f"X must hold numbers only ({exc})") from None
     shape = getattr(X, "shape", None)
     if shape is not None and len(shape) == 3 and shape[0] == 0:
-        raise ValueError(f"X is an empty batch (shape {tuple(shape)}); a batch (B, N, d) must "
-                         "hold B >= 1 data sets")
+        raise ValueError(
+            f"X is an empty batch (shape {tuple(shape)}); a batch (B, N, d) must "
+            "hold B >= 1 data sets"
+        )
 
 
 def _select(entries: dict, idx: torch.Tensor) -> dict:
@@ -148,7 +154,9 @@ class _Run:
         self.lower_bound = torch.where(better, other.lower_bound, self.lower_bound)
         self.n_iter = torch.where(better, other.n_iter, self.n_iter)
         self.converged = torch.where(better, other.converged, self.converged)
-        self.history = [h if bool(better[b]) else self.history[b] for b, h in enumerate(other.history)]
+        self.history = [
+            h if bool(better[b]) else self.history[b] for b, h in enumerate(other.history)
+        ]
 
 
 class BayesianGMM(DensityMixin, BaseEstimator):
@@ -530,8 +538,14 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         if priors["covariance"].dim() == 3:
             best.params["covariance_prior_"] = priors["covariance"].clone()
         self._set_fitted(
-            best.params, priors, batched, best.lower_bound, best.n_iter, best.converged,
-            best.history, N,
+            best.params,
+            priors,
+            batched,
+            best.lower_bound,
+            best.n_iter,
+            best.converged,
+            best.history,
+            N,
         )
         self._numpy_io = numpy
         return Xb, numpy
@@ -583,16 +597,16 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         return resp if batched else resp[None]
 
     # ------------------------------------------------------------------ the hooks of a fit
-    def _initial_resp(
-        self, X: torch.Tensor, rngs: list[np.random.RandomState]
-    ) -> torch.Tensor:
+    def _initial_resp(self, X: torch.Tensor, rngs: list[np.random.RandomState]) -> torch.Tensor:
         """Initial responsibilities ``r_nk`` ``(B, N, K)`` of ``X (B, N, d)`` by ``init_params``,
         drawn as sklearn's ``_initialize_parameters`` with one ``RandomState`` a data set."""
         K = self.n_components
         return torch.as_tensor(
             np.stack(
-                [initial_resp(X[b].cpu().numpy(), K, self.init_params, rngs[b])
-                 for b in range(X.shape[0])]
+                [
+                    initial_resp(X[b].cpu().numpy(), K, self.init_params, rngs[b])
+                    for b in range(X.shape[0])
+                ]
             ),
             dtype=X.dtype,
             device=X.device,
@@ -643,8 +657,9 @@ class BayesianGMM(DensityMixin, BaseEstimator):
             everyone = active.numel() == X.shape[0]
             Xa = X if everyone else X[active]
             log_resp = self._e_step(Xa, run.params if everyone else _select(run.params, active))
-            new = self._m_step(Xa, log_resp, priors if everyone else _select(priors, active),
-                               low_rank)
+            new = self._m_step(
+                Xa, log_resp, priors if everyone else _select(priors, active), low_rank
+            )
             run.record(active, new, self._compute_lower_bound(log_resp, new), it, self.tol)
             if self.verbose and it % self.verbose_interval == 0:
                 print(f"  Iteration {it}: {active.numel()} data set(s) still running")
@@ -792,8 +807,12 @@ class BayesianGMM(DensityMixin, BaseEstimator):
                 "covariance": self._get("covariance_prior_") if cov0 is None else cov0,
             }
             value = vb.evidence_lower_bound(
-                self._lower_bound, priors, self.n_components, self._n_samples,
-                self.n_features_in_, self._dp,
+                self._lower_bound,
+                priors,
+                self.n_components,
+                self._n_samples,
+                self.n_features_in_,
+                self._dp,
             ).cpu()
         return value if self._batched else float(value[0])
 

@@ -46,8 +46,10 @@ def initial_resp(
         # X is finite and the parameters are fixed: scikit-learn's own checks of both would only
         # repeat that (the labels are the same)
         # threads only contend on problems this small (10x slower on two busy cores)
-        with sklearn.config_context(assume_finite=True, skip_parameter_validation=True), \
-                threadpool_limits(1):
+        with (
+            sklearn.config_context(assume_finite=True, skip_parameter_validation=True),
+            threadpool_limits(1),
+        ):
             labels = KMeans(n_clusters=K, n_init=1, random_state=rng).fit(X).labels_
         resp[np.arange(n), labels] = 1
     elif init_params == "random":

@@ -114,11 +114,19 @@ def update_wishart(
     reg = nk * priors["reg_covar"][:, None]
     shift_rows = (nk * beta0 / beta).sqrt()[..., None] * (xk - m0)  # (B, K, d)
     if low_rank:
-        rows = torch.cat([resp.mT.sqrt()[..., None] * (X[:, None, :, :] - xk[:, :, None, :]),  # (B, K, N + 1, d)
-                          shift_rows[..., None, :]], -2)
+        rows = torch.cat(
+            [
+                resp.mT.sqrt()[..., None]
+                * (X[:, None, :, :] - xk[:, :, None, :]),  # (B, K, N + 1, d)
+                shift_rows[..., None, :],
+            ],
+            -2,
+        )
         covariance, info = LowRankCovariance.from_scatter(rows, priors["covariance"], reg, nu)
     else:
-        covariance, info = DenseCovariance.from_data(X, resp, xk, shift_rows, priors["covariance"], reg, nu)
+        covariance, info = DenseCovariance.from_data(
+            X, resp, xk, shift_rows, priors["covariance"], reg, nu
+        )
     if (info != 0).any():
         raise ValueError(COLLAPSED_MESSAGE)
     return nu, covariance
@@ -217,13 +225,20 @@ def lower_bound(log_resp: torch.Tensor, params: dict, dirichlet_process: bool) -
 def _log_wishart_norm(nu: torch.Tensor, half_logdet_w: torch.Tensor, d: int) -> torch.Tensor:
     """``log B(W, ν)`` (Bishop B.79) without its ``π^{d(d−1)/4}`` factor, from ``½ log|W|``."""
     i = torch.arange(d, dtype=nu.dtype, device=nu.device)
-    return -(nu * half_logdet_w + nu * d * 0.5 * math.log(2.0)
-             + torch.lgamma(0.5 * (nu[..., None] - i)).sum(-1))
+    return -(
+        nu * half_logdet_w
+        + nu * d * 0.5 * math.log(2.0)
+        + torch.lgamma(0.5 * (nu[..., None] - i)).sum(-1)
+    )
 
 
 def evidence_lower_bound(
-    bound: torch.Tensor, priors: dict, n_components: int, n_samples: int, n_features: int,
-    dirichlet_process: bool
+    bound: torch.Tensor,
+    priors: dict,
+    n_components: int,
+    n_samples: int,
+    n_features: int,
+    dirichlet_process: bool,
 ) -> torch.Tensor:
     r"""The complete variational lower bound on ``log p(X)`` ``(B,)`` (Bishop 10.70), in nats, from
     sklearn's ``bound`` ``(B,)`` (:func:`lower_bound`).
@@ -248,15 +263,17 @@ def evidence_lower_bound(
         half_logdet_w0 = -0.5 * d * torch.log(cov0)
     else:
         chol, info = torch.linalg.cholesky_ex(cov0)
-        half_logdet_w0 = torch.where(info == 0, -chol.diagonal(dim1=-2, dim2=-1).log().sum(-1),
-                                     math.inf)
+        half_logdet_w0 = torch.where(
+            info == 0, -chol.diagonal(dim1=-2, dim2=-1).log().sum(-1), math.inf
+        )
     alpha0 = priors["weight_concentration"]
     if dirichlet_process:
         log_weight_prior = K * math.log(alpha0)
     else:
         log_weight_prior = math.lgamma(K * alpha0) - K * math.lgamma(alpha0)
-    per_component = (_log_wishart_norm(torch.full_like(half_logdet_w0, nu0), half_logdet_w0, d)
-                     + 0.5 * d * math.log(beta0))
+    per_component = _log_wishart_norm(
+        torch.full_like(half_logdet_w0, nu0), half_logdet_w0, d
+    ) + 0.5 * d * math.log(beta0)
     constant = K * per_component + log_weight_prior - 0.5 * n_samples * d * math.log(2 * math.pi)
     return bound.to(constant) + constant
 

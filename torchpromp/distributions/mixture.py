@@ -28,12 +28,32 @@ from torch.distributions import Distribution, constraints
 from torch.distributions.utils import lazy_property
 
 from .._shapes import broadcast_shapes
-from .._validation import (as_float_tensor, as_index, check_finite, check_probability_vector,
-                           check_scale_tril, complement_index, safe_cholesky)
-from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
-                        split_infinite)
-from .._linalg import (add_rowvec_matmul, exp_or_inf, gram, half_logdet, mahalanobis, sub_matrix,
-                      whiten)
+from .._validation import (
+    as_float_tensor,
+    as_index,
+    check_finite,
+    check_probability_vector,
+    check_scale_tril,
+    complement_index,
+    safe_cholesky,
+)
+from ._contract import (
+    check_df,
+    check_sample_shape,
+    check_value,
+    parse_to,
+    resolve_validate,
+    split_infinite,
+)
+from .._linalg import (
+    add_rowvec_matmul,
+    exp_or_inf,
+    gram,
+    half_logdet,
+    mahalanobis,
+    sub_matrix,
+    whiten,
+)
 from .._random import categorical, standard_normal, student_t_mixing
 from .student_t import student_t_log_density, t_covariance
 
@@ -47,14 +67,18 @@ DELTA_FLOOR = 1e-12
 Part = Literal["full", "aleatoric", "epistemic"]
 
 
-def _check_noise(noise, k: int | None = None, like: torch.Tensor | None = None) -> float | torch.Tensor:
+def _check_noise(
+    noise, k: int | None = None, like: torch.Tensor | None = None
+) -> float | torch.Tensor:
     """An observation variance: a finite real number >= 0 or, where ``k`` rows are observed, a
     tensor of ``k`` such variances (returned as ``like``'s dtype and device, or as the float 0
     when every entry is 0)."""
     if k is not None and isinstance(noise, torch.Tensor) and noise.dim():
         if noise.shape != (k,):
-            raise ValueError(f"noise must be a number or have shape (k={k},) (one variance per row); "
-                             f"got shape {tuple(noise.shape)}")
+            raise ValueError(
+                f"noise must be a number or have shape (k={k},) (one variance per row); "
+                f"got shape {tuple(noise.shape)}"
+            )
         noise = noise.to(dtype=like.dtype, device=like.device)
         if not bool((torch.isfinite(noise) & (noise >= 0)).all()):
             raise ValueError("noise must hold finite variances >= 0 (0 = exact)")
@@ -62,7 +86,9 @@ def _check_noise(noise, k: int | None = None, like: torch.Tensor | None = None) 
     if isinstance(noise, torch.Tensor) and noise.dim() == 0:
         noise = float(noise)
     if isinstance(noise, bool) or not isinstance(noise, numbers.Real):
-        raise TypeError(f"noise must be a real number (a variance >= 0); got {type(noise).__name__}")
+        raise TypeError(
+            f"noise must be a real number (a variance >= 0); got {type(noise).__name__}"
+        )
     if not (noise >= 0 and math.isfinite(noise)):
         raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
     return float(noise)
@@ -71,7 +97,11 @@ def _check_noise(noise, k: int | None = None, like: torch.Tensor | None = None) 
 def _check_part_eps(part, eps) -> None:
     if part not in ("full", "aleatoric", "epistemic"):
         raise ValueError(f'part must be "full", "aleatoric" or "epistemic"; got {part!r}')
-    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (math.isfinite(eps) and eps > 0):
+    if (
+        isinstance(eps, bool)
+        or not isinstance(eps, (int, float))
+        or not (math.isfinite(eps) and eps > 0)
+    ):
         raise ValueError(f"eps must be a positive finite number (the floor on δ); got {eps!r}")
 
 
@@ -108,8 +138,11 @@ def _pending_schur(prior_scale, gain_t: torch.Tensor) -> _PendingCholesky:
     """The Schur complement ``S_oo − S_oi S_ii⁻¹ S_io = prior_scale() − gain_tᵀ gain_t`` and its
     factor, formed on first use only; ``gain_t (..., d_i, d_o)`` is ``L_i⁻¹ S_io``."""
     d_o = gain_t.shape[-1]
-    return _PendingCholesky(lambda: prior_scale() - gain_t.mT @ gain_t, "conditional scale (Schur complement)",
-                            torch.Size((*gain_t.shape[:-2], d_o, d_o)))
+    return _PendingCholesky(
+        lambda: prior_scale() - gain_t.mT @ gain_t,
+        "conditional scale (Schur complement)",
+        torch.Size((*gain_t.shape[:-2], d_o, d_o)),
+    )
 
 
 class _PendingLoc:
@@ -128,7 +161,9 @@ class _PendingLoc:
 
     def __init__(self, base: torch.Tensor, rows: torch.Tensor, matrix: torch.Tensor) -> None:
         self.base, self.rows, self.matrix = base, rows, matrix
-        self.shape = torch.Size((*broadcast_shapes(rows.shape[:-1], base.shape[:-1]), base.shape[-1]))
+        self.shape = torch.Size(
+            (*broadcast_shapes(rows.shape[:-1], base.shape[:-1]), base.shape[-1])
+        )
 
     def value(self) -> torch.Tensor:
         return add_rowvec_matmul(self.base, self.rows, self.matrix)
@@ -138,12 +173,20 @@ class _PendingLoc:
         base, rows = self.base, self.rows
         batch, (K, m), n = base.shape[:-2], base.shape[-2:], rows.shape[-1]
         n_lead = rows.dim() - base.dim()
-        if n_lead < 0 or rows.shape[n_lead:-1] != base.shape[:-1] or weights.shape != rows.shape[:-1]:
+        if (
+            n_lead < 0
+            or rows.shape[n_lead:-1] != base.shape[:-1]
+            or weights.shape != rows.shape[:-1]
+        ):
             return (weights.unsqueeze(-1) * self.value()).sum(-2)
         lead = rows.shape[:n_lead]
-        stacked = torch.cat([base, self.matrix.expand(*batch, K, n, m).reshape(*batch, K * n, m)], -2)
-        coef = torch.cat([weights, (weights.unsqueeze(-1) * rows).flatten(-2)], -1)    # (*Q, *B, K + K n)
-        coef = coef.reshape(-1, *batch, K * (n + 1)).movedim(0, -2)                      # (*B, Q, K + K n)
+        stacked = torch.cat(
+            [base, self.matrix.expand(*batch, K, n, m).reshape(*batch, K * n, m)], -2
+        )
+        coef = torch.cat(
+            [weights, (weights.unsqueeze(-1) * rows).flatten(-2)], -1
+        )  # (*Q, *B, K + K n)
+        coef = coef.reshape(-1, *batch, K * (n + 1)).movedim(0, -2)  # (*B, Q, K + K n)
         return (coef @ stacked).movedim(-2, 0).reshape(*lead, *batch, m)
 
 
@@ -159,27 +202,43 @@ class _Mixture(Distribution):
     has_rsample = False
     # each parameter's event covers the component axis K: loc (..., K, d), scale_tril (..., K, d, d),
     # log_weights and df (..., K), so ``constraint.check(value)`` has the mixture's batch shape
-    arg_constraints = {"log_weights": constraints.real_vector,
-                       "loc": constraints.independent(constraints.real, 2),
-                       "scale_tril": constraints.independent(constraints.lower_cholesky, 1)}
+    arg_constraints = {
+        "log_weights": constraints.real_vector,
+        "loc": constraints.independent(constraints.real, 2),
+        "scale_tril": constraints.independent(constraints.lower_cholesky, 1),
+    }
 
-    def __init__(self, log_weights: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
-                 params: dict[str, torch.Tensor], validate_args: bool | None,
-                 tril_root: torch.Tensor | None = None) -> None:
+    def __init__(
+        self,
+        log_weights: torch.Tensor,
+        loc: torch.Tensor,
+        scale_tril: torch.Tensor,
+        params: dict[str, torch.Tensor],
+        validate_args: bool | None,
+        tril_root: torch.Tensor | None = None,
+    ) -> None:
         K, d = loc.shape[-2], loc.shape[-1]
-        shapes = [log_weights.shape[:-1], loc.shape[:-2], scale_tril.shape[:-3],
-                  *(p.shape[:-1] for p in params.values())]
+        shapes = [
+            log_weights.shape[:-1],
+            loc.shape[:-2],
+            scale_tril.shape[:-3],
+            *(p.shape[:-1] for p in params.values()),
+        ]
         if tril_root is not None:
             shapes.append(tril_root.shape[:-1])
         try:
             batch_shape = broadcast_shapes(*shapes)
         except RuntimeError as exc:
-            raise ValueError("the weights, loc, scale_tril (and df) do not broadcast to one batch "
-                             f"shape: {tuple(log_weights.shape)}, {tuple(loc.shape)}, "
-                             f"{tuple(scale_tril.shape)}") from exc
+            raise ValueError(
+                "the weights, loc, scale_tril (and df) do not broadcast to one batch "
+                f"shape: {tuple(log_weights.shape)}, {tuple(loc.shape)}, "
+                f"{tuple(scale_tril.shape)}"
+            ) from exc
         self.log_weights = _expand(log_weights, (*batch_shape, K))
         # a conditional's locations may be pending (a _PendingLoc): formed on first read of ``loc``
-        self._loc_value = loc if isinstance(loc, _PendingLoc) else _expand(loc, (*batch_shape, K, d))
+        self._loc_value = (
+            loc if isinstance(loc, _PendingLoc) else _expand(loc, (*batch_shape, K, d))
+        )
         # the component scale factors are ``tril_root[..., None, None] * _tril``: ``_tril`` keeps
         # its own (broadcastable) batch shape, shared by the queries; ``scale_tril`` is lazy, and
         # ``_tril`` itself may be pending (a _PendingCholesky of the shared scale)
@@ -199,21 +258,29 @@ class _Mixture(Distribution):
             raise ValueError(f"loc must have shape (..., K, d); got {tuple(loc.shape)}")
         K, d = loc.shape[-2:]
         if scale_tril.dim() < 3 or scale_tril.shape[-3:] != (K, d, d):
-            raise ValueError(f"scale_tril must have shape (..., K={K}, d={d}, d={d}) to match loc; "
-                             f"got {tuple(scale_tril.shape)}")
+            raise ValueError(
+                f"scale_tril must have shape (..., K={K}, d={d}, d={d}) to match loc; "
+                f"got {tuple(scale_tril.shape)}"
+            )
         if (weights is None) == (log_weights is None):
             raise ValueError("give exactly one of weights or log_weights")
         if log_weights is None:
             weights = as_float_tensor(weights, "weights", dtype=loc.dtype, device=loc.device)
             if weights.dim() < 1 or weights.shape[-1] != K:
-                raise ValueError(f"weights must have shape (..., K={K}); got {tuple(weights.shape)}")
+                raise ValueError(
+                    f"weights must have shape (..., K={K}); got {tuple(weights.shape)}"
+                )
             if validate:
                 check_probability_vector(weights, "weights")
             log_weights = torch.log(weights)
         else:
-            log_weights = as_float_tensor(log_weights, "log_weights", dtype=loc.dtype, device=loc.device)
+            log_weights = as_float_tensor(
+                log_weights, "log_weights", dtype=loc.dtype, device=loc.device
+            )
             if log_weights.dim() < 1 or log_weights.shape[-1] != K:
-                raise ValueError(f"log_weights must have shape (..., K={K}); got {tuple(log_weights.shape)}")
+                raise ValueError(
+                    f"log_weights must have shape (..., K={K}); got {tuple(log_weights.shape)}"
+                )
             if validate and torch.isnan(log_weights).any():
                 raise ValueError("log_weights contains NaN")
             log_weights = torch.log_softmax(log_weights, -1)
@@ -223,14 +290,22 @@ class _Mixture(Distribution):
         return log_weights
 
     @classmethod
-    def _from_parts(cls, log_weights, loc, scale_tril, params, tril_root=None,
-                    validate_args: bool = False) -> "_Mixture":
+    def _from_parts(
+        cls, log_weights, loc, scale_tril, params, tril_root=None, validate_args: bool = False
+    ) -> "_Mixture":
         """An instance from already validated, normalised parts (no parameter checks); with
         ``tril_root`` (..., K) the component factors are ``tril_root[..., None, None] * scale_tril``;
         ``validate_args`` only sets whether ``log_prob`` validates its values."""
         obj = cls.__new__(cls)
-        _Mixture.__init__(obj, log_weights, loc, scale_tril, params, validate_args=bool(validate_args),
-                          tril_root=tril_root)
+        _Mixture.__init__(
+            obj,
+            log_weights,
+            loc,
+            scale_tril,
+            params,
+            validate_args=bool(validate_args),
+            tril_root=tril_root,
+        )
         return obj
 
     @property
@@ -258,7 +333,9 @@ class _Mixture(Distribution):
     def loc(self) -> torch.Tensor:
         """Component locations (..., K, d) (formed on first read for a conditional)."""
         if isinstance(self._loc_value, _PendingLoc):
-            self._loc_value = self._loc_value.value().expand(*self.batch_shape, *self._loc_value.shape[-2:])
+            self._loc_value = self._loc_value.value().expand(
+                *self.batch_shape, *self._loc_value.shape[-2:]
+            )
         return self._loc_value
 
     @property
@@ -304,9 +381,14 @@ class _Mixture(Distribution):
         batch_shape = torch.Size(batch_shape)
         K, d = self.loc.shape[-2:]
         root = None if self._tril_root is None else self._tril_root.expand(*batch_shape, K)
-        return self._from_parts(self.log_weights.expand(*batch_shape, K), self.loc.expand(*batch_shape, K, d),
-                                self._tril_value, self._select_params(lambda p: p.expand(*batch_shape, K)),
-                                root, validate_args=self._validate_args)
+        return self._from_parts(
+            self.log_weights.expand(*batch_shape, K),
+            self.loc.expand(*batch_shape, K, d),
+            self._tril_value,
+            self._select_params(lambda p: p.expand(*batch_shape, K)),
+            root,
+            validate_args=self._validate_args,
+        )
 
     def to(self, *args, **kwargs):
         """A copy on another device and/or dtype, arguments as ``torch.Tensor.to``
@@ -316,13 +398,20 @@ class _Mixture(Distribution):
         def move(t):
             return None if t is None else t.to(device=device, dtype=dtype)
 
-        return self._from_parts(move(self.log_weights), move(self.loc), move(self._tril),
-                                self._select_params(move), move(self._tril_root),
-                                validate_args=self._validate_args)
+        return self._from_parts(
+            move(self.log_weights),
+            move(self.loc),
+            move(self._tril),
+            self._select_params(move),
+            move(self._tril_root),
+            validate_args=self._validate_args,
+        )
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(batch_shape={tuple(self.batch_shape)}, K={self.n_components}, "
-                f"d={self.event_shape[0]})")
+        return (
+            f"{type(self).__name__}(batch_shape={tuple(self.batch_shape)}, K={self.n_components}, "
+            f"d={self.event_shape[0]})"
+        )
 
     @property
     def mean(self) -> torch.Tensor:
@@ -380,7 +469,9 @@ class _Mixture(Distribution):
         ``−inf`` at infinite values, ValueError for NaN values when validating."""
         return torch.logsumexp(self.log_weights + self.component_log_prob(value), -1)
 
-    def sample(self, sample_shape=torch.Size(), generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(
+        self, sample_shape=torch.Size(), generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """Draws of shape ``(*sample_shape, *batch_shape, d)``, reproducible with ``generator``."""
         sample_shape = check_sample_shape(sample_shape)
         n = math.prod(sample_shape)
@@ -405,14 +496,23 @@ class _Mixture(Distribution):
         k = i.numel()
         if isinstance(self._tril_value, _PendingCholesky):
             pending = self._tril_value
-            tril = _PendingCholesky(lambda: sub_matrix(pending.matrix, i, i), "marginal scale",
-                                    torch.Size((*pending.shape[:-2], k, k)))
+            tril = _PendingCholesky(
+                lambda: sub_matrix(pending.matrix, i, i),
+                "marginal scale",
+                torch.Size((*pending.shape[:-2], k, k)),
+            )
         elif torch.equal(i.cpu(), torch.arange(k)):
             tril = self._tril[..., :k, :k]
         else:
             tril = safe_cholesky(sub_matrix(self._shared_scale, i, i), "marginal scale")
-        return self._from_parts(self.log_weights, self.loc.index_select(-1, i), tril, self._params,
-                                self._tril_root, validate_args=self._validate_args)
+        return self._from_parts(
+            self.log_weights,
+            self.loc.index_select(-1, i),
+            tril,
+            self._params,
+            self._tril_root,
+            validate_args=self._validate_args,
+        )
 
     def _linear_map(self, A, batched: bool) -> torch.Tensor:
         """``A`` as a finite tensor of this mixture's dtype and device with ``d`` columns:
@@ -420,20 +520,28 @@ class _Mixture(Distribution):
         d = self.event_shape[0]
         A = as_float_tensor(A, "A", dtype=self.loc.dtype, device=self.loc.device, min_dim=2)
         if A.shape[-1] != d or (not batched and A.dim() != 2):
-            raise ValueError(f"A must have shape ({'..., ' if batched else ''}k, d={d}); got {tuple(A.shape)}")
+            raise ValueError(
+                f"A must have shape ({'..., ' if batched else ''}k, d={d}); got {tuple(A.shape)}"
+            )
         return check_finite(A, "A")
 
     def _offset(self, b, k: int, batched: bool) -> torch.Tensor:
         """``b`` as a finite tensor of this mixture's dtype and device: ``(..., k)`` if ``batched``,
         else ``(k,)``."""
-        b = as_float_tensor(b, "b", dtype=self.loc.dtype, device=self.loc.device, min_dim=1 if batched else 0)
+        b = as_float_tensor(
+            b, "b", dtype=self.loc.dtype, device=self.loc.device, min_dim=1 if batched else 0
+        )
         if batched and b.shape[-1] != k:
-            raise ValueError(f"b must have trailing dimension {k} (rows of A); got {tuple(b.shape)}")
+            raise ValueError(
+                f"b must have trailing dimension {k} (rows of A); got {tuple(b.shape)}"
+            )
         if not batched and b.shape != (k,):
             raise ValueError(f"b must have shape (k={k},); got {tuple(b.shape)}")
         return check_finite(b, "b")
 
-    def affine(self, A: torch.Tensor, b: torch.Tensor | None = None, noise: float = 0.0) -> "_Mixture":
+    def affine(
+        self, A: torch.Tensor, b: torch.Tensor | None = None, noise: float = 0.0
+    ) -> "_Mixture":
         """Distribution of ``A x + b + ε`` with ``ε ~ N(0, noise · I)`` folded into each scale.
 
         Parameters
@@ -462,10 +570,13 @@ class _Mixture(Distribution):
                 scale, root = root.square()[..., None, None] * scale, None
             scale = scale + noise * torch.eye(A.shape[-2], dtype=scale.dtype, device=scale.device)
         tril = safe_cholesky(scale, "A S Aᵀ (the mapped scale; give A full row rank or noise > 0)")
-        return self._from_parts(self.log_weights, loc, tril, self._params, root,
-                                validate_args=self._validate_args)
+        return self._from_parts(
+            self.log_weights, loc, tril, self._params, root, validate_args=self._validate_args
+        )
 
-    def condition(self, idx, x: torch.Tensor, part: Part = "full", eps: float = DELTA_FLOOR) -> "_Mixture":
+    def condition(
+        self, idx, x: torch.Tensor, part: Part = "full", eps: float = DELTA_FLOOR
+    ) -> "_Mixture":
         """Conditional mixture of the remaining dimensions given ``x`` on the dimensions ``idx``.
 
         Eqs 8–12 (corrected, docs/concepts.md#conditioning-a-t-mixture): per component,
@@ -497,20 +608,41 @@ class _Mixture(Distribution):
             raise ValueError(f"idx must leave at least one output dimension; it covers all {d}")
         x = as_float_tensor(x, "x", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
         if x.shape[-1] != i.numel():
-            raise ValueError(f"x must have trailing dimension len(idx)={i.numel()}; got shape {tuple(x.shape)}")
+            raise ValueError(
+                f"x must have trailing dimension len(idx)={i.numel()}; got shape {tuple(x.shape)}"
+            )
         check_finite(x, "x")
         _check_part_eps(part, eps)
         # on the shared factors: with S = c·B (c the squared root of factored scales), the gain
         # S_oi S_ii⁻¹ = B_oi B_ii⁻¹ does not depend on c, δ is δ_B / c and the Schur complement c·C_B
         scale = self._shared_scale
         tril_i = safe_cholesky(sub_matrix(scale, i, i), "input block of the scale")
-        gain_t = torch.linalg.solve_triangular(tril_i, sub_matrix(scale, i, o), upper=False)  # L_i⁻¹ S_io
-        return self._conditioned(x, tril_i, gain_t, self.loc.index_select(-1, i), self.loc.index_select(-1, o),
-                                 lambda: sub_matrix(scale, o, o), self._tril_root, part, eps)
+        gain_t = torch.linalg.solve_triangular(
+            tril_i, sub_matrix(scale, i, o), upper=False
+        )  # L_i⁻¹ S_io
+        return self._conditioned(
+            x,
+            tril_i,
+            gain_t,
+            self.loc.index_select(-1, i),
+            self.loc.index_select(-1, o),
+            lambda: sub_matrix(scale, o, o),
+            self._tril_root,
+            part,
+            eps,
+        )
 
-    def condition_affine(self, A: torch.Tensor, y: torch.Tensor, b: torch.Tensor | None = None,
-                         noise: float | torch.Tensor = 0.0, part: Part = "full",
-                         eps: float = DELTA_FLOOR, *, validate_args: bool = True) -> "_Mixture":
+    def condition_affine(
+        self,
+        A: torch.Tensor,
+        y: torch.Tensor,
+        b: torch.Tensor | None = None,
+        noise: float | torch.Tensor = 0.0,
+        part: Part = "full",
+        eps: float = DELTA_FLOOR,
+        *,
+        validate_args: bool = True,
+    ) -> "_Mixture":
         """Conditional mixture of ``x`` given an affine observation ``y = A x + b + ε``, ``ε ~ N(0, Σ_y)``.
 
         The Kalman form of a via point (docs/concepts.md#conditioning-a-t-mixture): per component,
@@ -556,18 +688,25 @@ class _Mixture(Distribution):
             y = as_float_tensor(y, "y", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
         k = A.shape[0]
         if A.dim() != 2 or A.shape[-1] != self.event_shape[0]:
-            raise ValueError(f"A must have shape (k, d={self.event_shape[0]}); got {tuple(A.shape)}")
+            raise ValueError(
+                f"A must have shape (k, d={self.event_shape[0]}); got {tuple(A.shape)}"
+            )
         if y.dim() == 0 or y.shape[-1] != k:
-            raise ValueError(f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}")
+            raise ValueError(
+                f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}"
+            )
         if validate_args:
             check_finite(y, "y")
         loc_i = self.loc @ A.mT  # (..., K, k)
         if b is not None:
             loc_i = loc_i + self._offset(b, k, batched=False)
         a_scale, g, prior, root = self._observation_scale(A, noise)
-        tril_i = safe_cholesky(g, "A S Aᵀ + noise (the observation rows are linearly dependent, e.g. two "
-                                  "exact via points at the same phase and dimension: give A full row "
-                                  "rank or noise > 0)")
+        tril_i = safe_cholesky(
+            g,
+            "A S Aᵀ + noise (the observation rows are linearly dependent, e.g. two "
+            "exact via points at the same phase and dimension: give A full row "
+            "rank or noise > 0)",
+        )
         gain_t = torch.linalg.solve_triangular(tril_i, a_scale, upper=False)  # L_G⁻¹ A S
         return self._conditioned(y, tril_i, gain_t, loc_i, self.loc, prior, root, part, eps)
 
@@ -582,8 +721,8 @@ class _Mixture(Distribution):
         root = self._tril_root
         noisy = isinstance(noise, torch.Tensor) or noise > 0
         if root is None or not noisy:
-            shared = self._shared_scale               # formed once per mixture (never factored if pending)
-            a_scale = A @ shared                      # (..., K, k, d)
+            shared = self._shared_scale  # formed once per mixture (never factored if pending)
+            a_scale = A @ shared  # (..., K, k, d)
             prior = lambda: shared  # noqa: E731
         else:
             tril, root = root[..., None, None] * self._tril, None
@@ -594,7 +733,9 @@ class _Mixture(Distribution):
             g.diagonal(dim1=-2, dim2=-1).add_(noise)  # g is this call's own tensor
         return a_scale, g, prior, root
 
-    def _conditioned(self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps) -> "_Mixture":
+    def _conditioned(
+        self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps
+    ) -> "_Mixture":
         """The conditional given the factor ``L_i`` of the inputs' scale and ``L_i⁻¹ S_io``.
 
         Parameters
@@ -615,7 +756,9 @@ class _Mixture(Distribution):
         if w.exponent is None:
             loc = _PendingLoc(loc_o, w.white, gain_t)
         else:
-            shift = torch.ldexp((w.white.unsqueeze(-2) @ gain_t).squeeze(-2), w.exponent.unsqueeze(-1))
+            shift = torch.ldexp(
+                (w.white.unsqueeze(-2) @ gain_t).squeeze(-2), w.exponent.unsqueeze(-1)
+            )
             loc = loc_o + shift
         delta, log_delta = w.maha, w.log_maha
         if tril_root is not None:
@@ -628,7 +771,9 @@ class _Mixture(Distribution):
             if tril_root is not None:
                 half_logdet_i = half_logdet_i + d_in * torch.log(tril_root)
             log_w = torch.log_softmax(
-                self.log_weights + self._component_log_prob(delta, half_logdet_i, d_in, log_delta), -1)
+                self.log_weights + self._component_log_prob(delta, half_logdet_i, d_in, log_delta),
+                -1,
+            )
         if w.exponent is not None and self.n_components > 1 and bool(torch.isnan(log_w).any()):
             # every component density underflowed (a Gaussian at an input beyond float range): the
             # nearest components take all the weight, the limit of the exact weights
@@ -637,8 +782,14 @@ class _Mixture(Distribution):
             log_w = torch.where(torch.isnan(log_w), torch.log_softmax(limit, -1), log_w)
         root, params = self._conditional_scale(delta, log_delta, d_in, part, eps)
         root = root if tril_root is None else tril_root * root
-        return self._from_parts(log_w, loc, _pending_schur(prior_scale, gain_t), params, root,
-                                validate_args=self._validate_args)
+        return self._from_parts(
+            log_w,
+            loc,
+            _pending_schur(prior_scale, gain_t),
+            params,
+            root,
+            validate_args=self._validate_args,
+        )
 
     # ---------------------------------------------------------------- family hooks
     def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):  # pragma: no cover
@@ -686,10 +837,21 @@ class StudentTMixture(_Mixture):
     (torch.Size([10]), torch.Size([2]))
     """
 
-    arg_constraints = {**_Mixture.arg_constraints, "df": constraints.independent(constraints.positive, 1)}
+    arg_constraints = {
+        **_Mixture.arg_constraints,
+        "df": constraints.independent(constraints.positive, 1),
+    }
 
-    def __init__(self, weights: torch.Tensor | None, df: torch.Tensor, loc: torch.Tensor, scale_tril: torch.Tensor,
-                 *, log_weights: torch.Tensor | None = None, validate_args: bool | None = None) -> None:
+    def __init__(
+        self,
+        weights: torch.Tensor | None,
+        df: torch.Tensor,
+        loc: torch.Tensor,
+        scale_tril: torch.Tensor,
+        *,
+        log_weights: torch.Tensor | None = None,
+        validate_args: bool | None = None,
+    ) -> None:
         validate = resolve_validate(validate_args)
         loc = as_float_tensor(loc, "loc")
         scale_tril = as_float_tensor(scale_tril, "scale_tril", dtype=loc.dtype, device=loc.device)
@@ -738,6 +900,7 @@ class StudentTMixture(_Mixture):
     @property
     def component_distribution(self):
         from .student_t import MultivariateStudentT
+
         comp = MultivariateStudentT(self.df, self.loc, self.scale_tril, validate_args=False)
         comp._validate_args = self._validate_args
         return comp
@@ -762,8 +925,11 @@ class StudentTMixture(_Mixture):
         loc, tril, df = self.loc, self.scale_tril, self.df  # (..., K, d), (..., K, d, d), (..., K)
         d = loc.shape[-1]
         batch = self.batch_shape
-        loc, tril, df = (loc.expand(*batch, *loc.shape[-2:]), tril.expand(*batch, *tril.shape[-3:]),
-                         df.expand(*batch, df.shape[-1]))
+        loc, tril, df = (
+            loc.expand(*batch, *loc.shape[-2:]),
+            tril.expand(*batch, *tril.shape[-3:]),
+            df.expand(*batch, df.shape[-1]),
+        )
         at_means = self.log_prob(loc.movedim(-2, 0)).movedim(0, -1)  # (..., K): at each mean
         best = at_means.argmax(-1)
         x = loc.gather(-2, best[..., None, None].expand(*batch, 1, d)).squeeze(-2)
@@ -777,7 +943,9 @@ class StudentTMixture(_Mixture):
             w = resp * (df + d) / (df + delta)
             hessian = (w[..., None, None] * prec).sum(-3)
             chol = safe_cholesky(hessian, "mode-finding curvature")
-            x_new = torch.cholesky_solve((w[..., None] * prec_loc).sum(-2).unsqueeze(-1), chol).squeeze(-1)
+            x_new = torch.cholesky_solve(
+                (w[..., None] * prec_loc).sum(-2).unsqueeze(-1), chol
+            ).squeeze(-1)
             step = (x_new - x).abs().max()
             x = x_new
             if float(step) <= tol * (1.0 + float(x.abs().max())):
@@ -794,11 +962,19 @@ class StudentTMixture(_Mixture):
         """
         bad = self.df <= 2
         if bad.any():
-            raise ValueError(f"moment matching needs df > 2 for every component; got min df "
-                             f"{float(self.df.min()):.4g} (component(s) {sorted(set(bad.nonzero()[:, -1].tolist()))})")
+            raise ValueError(
+                f"moment matching needs df > 2 for every component; got min df "
+                f"{float(self.df.min()):.4g} (component(s) {sorted(set(bad.nonzero()[:, -1].tolist()))})"
+            )
         factor = torch.sqrt(self.df / (self.df - 2))
-        return GaussianMixture._from_parts(self.log_weights, self.loc, self._tril_value, {},
-                                           self._root_times(factor), validate_args=self._validate_args)
+        return GaussianMixture._from_parts(
+            self.log_weights,
+            self.loc,
+            self._tril_value,
+            {},
+            self._root_times(factor),
+            validate_args=self._validate_args,
+        )
 
 
 class GaussianMixture(_Mixture):
@@ -813,17 +989,28 @@ class GaussianMixture(_Mixture):
         Component covariances; or pass their Cholesky factors as ``scale_tril``.
     """
 
-    def __init__(self, weights: torch.Tensor | None, loc: torch.Tensor, covariance_matrix: torch.Tensor | None = None,
-                 *, scale_tril: torch.Tensor | None = None, log_weights: torch.Tensor | None = None,
-                 validate_args: bool | None = None) -> None:
+    def __init__(
+        self,
+        weights: torch.Tensor | None,
+        loc: torch.Tensor,
+        covariance_matrix: torch.Tensor | None = None,
+        *,
+        scale_tril: torch.Tensor | None = None,
+        log_weights: torch.Tensor | None = None,
+        validate_args: bool | None = None,
+    ) -> None:
         validate = resolve_validate(validate_args)
         loc = as_float_tensor(loc, "loc")
         if (covariance_matrix is None) == (scale_tril is None):
             raise ValueError("give exactly one of covariance_matrix or scale_tril")
         if scale_tril is None:
-            cov = as_float_tensor(covariance_matrix, "covariance_matrix", dtype=loc.dtype, device=loc.device)
+            cov = as_float_tensor(
+                covariance_matrix, "covariance_matrix", dtype=loc.dtype, device=loc.device
+            )
             if cov.dim() < 3 or cov.shape[-2] != cov.shape[-1]:
-                raise ValueError(f"covariance_matrix must have shape (..., K, d, d); got {tuple(cov.shape)}")
+                raise ValueError(
+                    f"covariance_matrix must have shape (..., K, d, d); got {tuple(cov.shape)}"
+                )
             check_finite(cov, "covariance_matrix")
             if not torch.allclose(cov, cov.transpose(-1, -2), rtol=1e-10, atol=1e-12):
                 raise ValueError("covariance_matrix must be symmetric")
@@ -845,12 +1032,15 @@ class GaussianMixture(_Mixture):
 
     def _conditional_scale(self, delta, log_delta, d_in, part, eps):
         if part != "full":
-            raise ValueError(f'a Gaussian mixture has no aleatoric/epistemic split; part must be "full", got {part!r}')
+            raise ValueError(
+                f'a Gaussian mixture has no aleatoric/epistemic split; part must be "full", got {part!r}'
+            )
         return torch.ones_like(delta), {}
 
     @property
     def component_distribution(self):
-        comp = torch.distributions.MultivariateNormal(self.loc, scale_tril=self.scale_tril,
-                                                      validate_args=False)
+        comp = torch.distributions.MultivariateNormal(
+            self.loc, scale_tril=self.scale_tril, validate_args=False
+        )
         comp._validate_args = self._validate_args
         return comp

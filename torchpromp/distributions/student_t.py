@@ -11,8 +11,14 @@ from torch.distributions.utils import lazy_property
 
 from .._shapes import broadcast_shapes
 from .._validation import as_float_tensor, check_finite, check_scale_tril
-from ._contract import (check_df, check_sample_shape, check_value, parse_to, resolve_validate,
-                        split_infinite)
+from ._contract import (
+    check_df,
+    check_sample_shape,
+    check_value,
+    parse_to,
+    resolve_validate,
+    split_infinite,
+)
 from .._linalg import gram, half_logdet, log1p_ratio, whiten
 from .._random import standard_normal, student_t_mixing
 from ._special import digamma_difference, lgamma_difference
@@ -22,8 +28,13 @@ __all__ = ["MultivariateStudentT"]
 LOG_2PI = math.log(2.0 * math.pi)
 
 
-def student_t_log_density(df: torch.Tensor, maha: torch.Tensor, half_logdet_scale: torch.Tensor,
-                          d: int, log_maha: torch.Tensor | None = None) -> torch.Tensor:
+def student_t_log_density(
+    df: torch.Tensor,
+    maha: torch.Tensor,
+    half_logdet_scale: torch.Tensor,
+    d: int,
+    log_maha: torch.Tensor | None = None,
+) -> torch.Tensor:
     """Log density of a d-variate t from its squared Mahalanobis distance and ``½ log|S|``;
     ``log_maha`` (``log δ``, see :func:`~torchpromp._linalg.whiten`) keeps it finite
     where δ overflows.
@@ -33,8 +44,12 @@ def student_t_log_density(df: torch.Tensor, maha: torch.Tensor, half_logdet_scal
     the Gaussian log density as ν → ∞ without cancellation.
     """
     log1p = torch.log1p(maha / df) if log_maha is None else log1p_ratio(maha, log_maha, df)
-    return (lgamma_difference(0.5 * df, 0.5 * d) - 0.5 * d * LOG_2PI - half_logdet_scale
-            - 0.5 * (df + d) * log1p)
+    return (
+        lgamma_difference(0.5 * df, 0.5 * d)
+        - 0.5 * d * LOG_2PI
+        - half_logdet_scale
+        - 0.5 * (df + d) * log1p
+    )
 
 
 def student_t_entropy(df: torch.Tensor, half_logdet_scale: torch.Tensor, d: int) -> torch.Tensor:
@@ -42,8 +57,12 @@ def student_t_entropy(df: torch.Tensor, half_logdet_scale: torch.Tensor, d: int)
     ``−log Γ((ν+d)/2) + log Γ(ν/2) + d/2 log(νπ) + ½ log|S| + (ν+d)/2 [ψ((ν+d)/2) − ψ(ν/2)]``,
     evaluated through the same large-ν series (→ the Gaussian ``d/2 (1 + log 2π) + ½ log|S|``)."""
     x = 0.5 * df
-    return (0.5 * d * LOG_2PI + half_logdet_scale + digamma_difference(x, 0.5 * d)
-            - lgamma_difference(x, 0.5 * d))
+    return (
+        0.5 * d * LOG_2PI
+        + half_logdet_scale
+        + digamma_difference(x, 0.5 * d)
+        - lgamma_difference(x, 0.5 * d)
+    )
 
 
 def t_covariance_factor(df: torch.Tensor) -> torch.Tensor:
@@ -89,8 +108,11 @@ class MultivariateStudentT(Distribution):
     does not exist there).
     """
 
-    arg_constraints = {"df": constraints.positive, "loc": constraints.real_vector,
-                       "scale_tril": constraints.lower_cholesky}
+    arg_constraints = {
+        "df": constraints.positive,
+        "loc": constraints.real_vector,
+        "scale_tril": constraints.lower_cholesky,
+    }
     support = constraints.real_vector
     has_rsample = True
 
@@ -100,15 +122,18 @@ class MultivariateStudentT(Distribution):
         scale_tril = as_float_tensor(scale_tril, "scale_tril", dtype=loc.dtype, device=loc.device)
         d = loc.shape[-1]
         if scale_tril.dim() < 2 or scale_tril.shape[-2:] != (d, d):
-            raise ValueError(f"scale_tril must have shape (..., {d}, {d}) to match loc; "
-                             f"got {tuple(scale_tril.shape)}")
+            raise ValueError(
+                f"scale_tril must have shape (..., {d}, {d}) to match loc; "
+                f"got {tuple(scale_tril.shape)}"
+            )
         df = as_float_tensor(df, "df", dtype=loc.dtype, device=loc.device)
         try:
             batch_shape = broadcast_shapes(df.shape, loc.shape[:-1], scale_tril.shape[:-2])
         except RuntimeError as exc:
-            raise ValueError(f"df {tuple(df.shape)}, loc {tuple(loc.shape)} and scale_tril "
-                             f"{tuple(scale_tril.shape)} do not broadcast to one batch shape"
-                             ) from exc
+            raise ValueError(
+                f"df {tuple(df.shape)}, loc {tuple(loc.shape)} and scale_tril "
+                f"{tuple(scale_tril.shape)} do not broadcast to one batch shape"
+            ) from exc
         if validate:  # torch's constraints let infinite df and loc through
             check_df(df, "df")
             check_finite(loc, "loc")
@@ -123,8 +148,9 @@ class MultivariateStudentT(Distribution):
         """An instance of this class from trusted tensors (no checks), keeping ``validate_args``."""
         new = type(self).__new__(type(self)) if _instance is None else _instance
         new.df, new.loc, new.scale_tril = df, loc, scale_tril
-        super(MultivariateStudentT, new).__init__(batch_shape, self.event_shape,
-                                                  validate_args=False)
+        super(MultivariateStudentT, new).__init__(
+            batch_shape, self.event_shape, validate_args=False
+        )
         new._validate_args = self._validate_args
         return new
 
@@ -132,8 +158,13 @@ class MultivariateStudentT(Distribution):
         """The same distribution broadcast to ``batch_shape`` (subclass and validation kept)."""
         batch_shape = torch.Size(batch_shape)
         d = self.event_shape[0]
-        return self._new(self.df.expand(batch_shape), self.loc.expand(*batch_shape, d),
-                         self.scale_tril.expand(*batch_shape, d, d), batch_shape, _instance)
+        return self._new(
+            self.df.expand(batch_shape),
+            self.loc.expand(*batch_shape, d),
+            self.scale_tril.expand(*batch_shape, d, d),
+            batch_shape,
+            _instance,
+        )
 
     def to(self, *args, **kwargs) -> MultivariateStudentT:
         """A copy on another device and/or dtype, arguments as ``torch.Tensor.to``
@@ -172,8 +203,9 @@ class MultivariateStudentT(Distribution):
         infinite values; with validation on, NaN values are a ValueError."""
         value, infinite = split_infinite(check_value(self, value, self.loc))
         w = whiten(self.scale_tril, value, self.loc)
-        out = student_t_log_density(self.df, w.maha, half_logdet(self.scale_tril),
-                                    self.event_shape[0], w.log_maha)
+        out = student_t_log_density(
+            self.df, w.maha, half_logdet(self.scale_tril), self.event_shape[0], w.log_maha
+        )
         return out if infinite is None else torch.where(infinite, -math.inf, out)
 
     def rsample(self, sample_shape=(), generator: torch.Generator | None = None) -> torch.Tensor:

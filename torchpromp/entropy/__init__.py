@@ -10,8 +10,19 @@
 """
 
 from .bounds import lower_bound, monte_carlo, upper_bound
-from .epistemic import (EpistemicLowerBound, epistemic_lower_bound, naive_epistemic_lower_bound,
-                        prepare_epistemic_lower_bound)
+from .epistemic import (
+    EpistemicLowerBound,
+    epistemic_lower_bound,
+    naive_epistemic_lower_bound,
+    prepare_epistemic_lower_bound,
+)
 
-__all__ = ["lower_bound", "upper_bound", "monte_carlo", "EpistemicLowerBound", "epistemic_lower_bound",
-           "prepare_epistemic_lower_bound", "naive_epistemic_lower_bound"]
+__all__ = [
+    "lower_bound",
+    "upper_bound",
+    "monte_carlo",
+    "EpistemicLowerBound",
+    "epistemic_lower_bound",
+    "prepare_epistemic_lower_bound",
+    "naive_epistemic_lower_bound",
+]

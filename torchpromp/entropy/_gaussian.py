@@ -24,13 +24,17 @@ def check_alpha(alpha: float) -> float:
     """Validate the Chernoff exponent: a real number strictly inside (0, 1)."""
     if isinstance(alpha, torch.Tensor):
         if alpha.numel() != 1:
-            raise ValueError(f"alpha must be a scalar in (0, 1); got a tensor of shape {tuple(alpha.shape)}")
+            raise ValueError(
+                f"alpha must be a scalar in (0, 1); got a tensor of shape {tuple(alpha.shape)}"
+            )
         alpha = alpha.item()
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float)):
         raise TypeError(f"alpha must be a real number in (0, 1); got {type(alpha).__name__}")
     alpha = float(alpha)
     if not 0.0 < alpha < 1.0:
-        raise ValueError(f"alpha must lie strictly between 0 and 1 (0.5 = Bhattacharyya); got {alpha}")
+        raise ValueError(
+            f"alpha must lie strictly between 0 and 1 (0.5 = Bhattacharyya); got {alpha}"
+        )
     return alpha
 
 
@@ -49,18 +53,25 @@ def mixture_parts(gmm) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
             "bounds here are for Gaussian components and would ignore df (an 'upper bound' can "
             "then lie below the entropy). Bound the moment-matched mixture instead: "
             "lower_bound(mix.moment_match()), or estimate the t mixture's entropy with "
-            "monte_carlo(mix, n)")
+            "monte_carlo(mix, n)"
+        )
     if isinstance(gmm, MixtureSameFamily):
         comp = gmm.component_distribution
-        if not isinstance(comp, MultivariateNormal) or not isinstance(gmm.mixture_distribution, Categorical):
-            raise TypeError("gmm must be a mixture of MultivariateNormal components with "
-                            f"Categorical weights; got components {type(comp).__name__}")
+        if not isinstance(comp, MultivariateNormal) or not isinstance(
+            gmm.mixture_distribution, Categorical
+        ):
+            raise TypeError(
+                "gmm must be a mixture of MultivariateNormal components with "
+                f"Categorical weights; got components {type(comp).__name__}"
+            )
         log_w, loc, tril = gmm.mixture_distribution.logits, comp.loc, comp.scale_tril
     elif all(hasattr(gmm, name) for name in ("log_weights", "loc", "scale_tril")):
         log_w, loc, tril = gmm.log_weights, gmm.loc, gmm.scale_tril
     else:
-        raise TypeError("gmm must be a GaussianMixture (log_weights, loc, scale_tril) or a torch "
-                        f"MixtureSameFamily of MultivariateNormal; got {type(gmm).__name__}")
+        raise TypeError(
+            "gmm must be a GaussianMixture (log_weights, loc, scale_tril) or a torch "
+            f"MixtureSameFamily of MultivariateNormal; got {type(gmm).__name__}"
+        )
     check_finite(loc, "gmm.loc")
     check_finite(tril, "gmm.scale_tril")
     d = loc.shape[-1]
@@ -109,7 +120,9 @@ def chernoff(loc: torch.Tensor, scale_tril: torch.Tensor, alpha: float) -> torch
     cov_i, cov_j = tril_i @ tril_i.mT, tril_j @ tril_j.mT
     cov_alpha = (1.0 - alpha) * cov_i + alpha * cov_j
     tril_alpha = safe_cholesky(0.5 * (cov_alpha + cov_alpha.mT), "pairwise Chernoff covariance")
-    log_ratio = half_logdet(tril_alpha) - (1.0 - alpha) * half_logdet(tril_i) - alpha * half_logdet(tril_j)
+    log_ratio = (
+        half_logdet(tril_alpha) - (1.0 - alpha) * half_logdet(tril_i) - alpha * half_logdet(tril_j)
+    )
     return 0.5 * alpha * (1.0 - alpha) * _pair_mahalanobis(tril_alpha, loc) + log_ratio
 
 
@@ -124,14 +137,19 @@ def kl(loc: torch.Tensor, scale_tril: torch.Tensor) -> torch.Tensor:
     diff, tril_i, tril_j = _pairs(loc, scale_tril)
     shape = broadcast_shapes(tril_i.shape, tril_j.shape)
     tril_j = tril_j.expand(shape)
-    trace = torch.linalg.solve_triangular(tril_j, tril_i.expand(shape), upper=False).pow(2).sum((-2, -1))
+    trace = (
+        torch.linalg.solve_triangular(tril_j, tril_i.expand(shape), upper=False)
+        .pow(2)
+        .sum((-2, -1))
+    )
     d = loc.shape[-1]
     maha = _pair_mahalanobis(tril_j.expand(*diff.shape, d), loc)
     return 0.5 * (trace + maha - d) + half_logdet(tril_j) - half_logdet(tril_i)
 
 
-def kolchinsky_tracey(log_weights: torch.Tensor, entropies: torch.Tensor, divergence: torch.Tensor,
-                      dim: int = -1) -> torch.Tensor:
+def kolchinsky_tracey(
+    log_weights: torch.Tensor, entropies: torch.Tensor, divergence: torch.Tensor, dim: int = -1
+) -> torch.Tensor:
     r"""``Σ_i w_i H_i − Σ_i w_i log Σ_j w_j exp(−D_ij)`` in log-weight space.
 
     Parameters

@@ -55,8 +55,9 @@ RATIONAL_DECADES = 8.0
 RATIONAL_GRID = 150
 
 
-def _log_t_grid(lam_lo: torch.Tensor, lam_hi: torch.Tensor, w: torch.Tensor,
-                decades: float) -> torch.Tensor:
+def _log_t_grid(
+    lam_lo: torch.Tensor, lam_hi: torch.Tensor, w: torch.Tensor, decades: float
+) -> torch.Tensor:
     """``t`` at relative positions ``w (n,)`` of the fitted log range: (B, 1) -> (B, n)."""
     start = -torch.log(lam_hi) - decades * math.log(10.0)
     stop = -torch.log(lam_lo) + decades * math.log(10.0)
@@ -91,13 +92,21 @@ class RationalFit:
         self.lam, self.q = lam.to("cpu", f64), q.to("cpu", f64)
         self.lo, self.hi = self.lam.amin(-1, keepdim=True), self.lam.amax(-1, keepdim=True)
         self.grids = []
-        for w in (torch.linspace(0.0, 1.0, RATIONAL_GRID, dtype=f64),
-                  # validation: between and beyond the fitted points
-                  torch.linspace(-0.05, 1.05, 2 * RATIONAL_GRID + 1, dtype=f64)):
+        for w in (
+            torch.linspace(0.0, 1.0, RATIONAL_GRID, dtype=f64),
+            # validation: between and beyond the fitted points
+            torch.linspace(-0.05, 1.05, 2 * RATIONAL_GRID + 1, dtype=f64),
+        ):
             t = _log_t_grid(self.lo, self.hi, w, RATIONAL_DECADES)
-            inv, logs = _terms(t, self.lam)                                          # (B, T, G)
-            self.grids.append((t, (inv @ self.q.mT).mT, (inv @ self.q.abs().mT).mT,  # (B, F, T)
-                               logs.sum(-1)))                                        # (B, T)
+            inv, logs = _terms(t, self.lam)  # (B, T, G)
+            self.grids.append(
+                (
+                    t,
+                    (inv @ self.q.mT).mT,
+                    (inv @ self.q.abs().mT).mT,  # (B, F, T)
+                    logs.sum(-1),
+                )
+            )  # (B, T)
 
     def fit(self, n_poles: int):
         """``mu (B, n), rho (B, F, n), rho_log (B, n), error``: ``error`` is the largest error on
@@ -106,24 +115,31 @@ class RationalFit:
         v = torch.sin(0.5 * math.pi * torch.linspace(-1.0, 1.0, n_poles, dtype=torch.float64))
         mu = torch.exp(torch.log(self.lo) + 0.5 * (v + 1.0) * torch.log(self.hi / self.lo))
         t, value, scale, log_sum = self.grids[0]
-        basis_inv, basis_log = _terms(t, mu)                                         # (B, T, n)
-        weight = scale.reciprocal().unsqueeze(-1)                                    # (B, F, T, 1)
-        rho = torch.linalg.lstsq(basis_inv.unsqueeze(-3) * weight, value.unsqueeze(-1) * weight,
-                                 driver="gelsd").solution.squeeze(-1)                # (B, F, n)
-        rho_log = torch.linalg.lstsq(basis_log / log_sum.unsqueeze(-1),
-                                     torch.ones_like(log_sum).unsqueeze(-1),
-                                     driver="gelsd").solution.squeeze(-1)            # (B, n)
+        basis_inv, basis_log = _terms(t, mu)  # (B, T, n)
+        weight = scale.reciprocal().unsqueeze(-1)  # (B, F, T, 1)
+        rho = torch.linalg.lstsq(
+            basis_inv.unsqueeze(-3) * weight, value.unsqueeze(-1) * weight, driver="gelsd"
+        ).solution.squeeze(-1)  # (B, F, n)
+        rho_log = torch.linalg.lstsq(
+            basis_log / log_sum.unsqueeze(-1),
+            torch.ones_like(log_sum).unsqueeze(-1),
+            driver="gelsd",
+        ).solution.squeeze(-1)  # (B, n)
         t, value, scale, log_sum = self.grids[1]
         basis_inv, basis_log = _terms(t, mu)
         err_inv = ((rho @ basis_inv.mT - value).abs() / scale).amax()
         err_log = ((basis_log @ rho_log.unsqueeze(-1)).squeeze(-1) - log_sum).abs() / log_sum
         # rounding in the compressed sums: residues much larger than the terms would amplify it
         amp = ((rho.abs() @ basis_inv.mT) / scale).amax()
-        error = max(float(err_inv), float(err_log.amax()), float(amp) * torch.finfo(torch.float64).eps)
+        error = max(
+            float(err_inv), float(err_log.amax()), float(amp) * torch.finfo(torch.float64).eps
+        )
         return mu, rho, rho_log, error
 
 
-def _log_sum(u: torch.Tensor, n_single: int, counts: torch.Tensor | None, log_bound: float) -> torch.Tensor:
+def _log_sum(
+    u: torch.Tensor, n_single: int, counts: torch.Tensor | None, log_bound: float
+) -> torch.Tensor:
     """``Σ_m n_m log u_m`` over axis -2 (..., G, N) -> (..., N): the first ``n_single`` values
     (a multiple of CHUNK, each n_m = 1) by one log per chunk of CHUNK products when they stay
     inside float64 range; the rest weighted by ``counts (..., 1, G − n_single)``."""
@@ -149,7 +165,9 @@ class _QuadraticPairSums(torch.autograd.Function):
     @staticmethod
     def forward(ctx, s, c: float, lam, lam_max: float, q, q_lam, lam_counts, n_single: int, counts):
         u = (lam * s).add_(c)
-        log_bound = max(abs(math.log(c)), math.log(c + float(s.max()) * lam_max)) if s.numel() else 0.0
+        log_bound = (
+            max(abs(math.log(c)), math.log(c + float(s.max()) * lam_max)) if s.numel() else 0.0
+        )
         log_sum = _log_sum(u, n_single, counts, log_bound)
         moments = q @ u.reciprocal_()
         ctx.save_for_backward(s, lam, q_lam, lam_counts)
@@ -206,9 +224,11 @@ class PairTerms:
         remain (``compressible``); they stay exact if no pole count meets ``RATIONAL_RTOL``.
     """
 
-    def __init__(self, lam: torch.Tensor, offset: torch.Tensor, gain: torch.Tensor, compress: bool = False) -> None:
+    def __init__(
+        self, lam: torch.Tensor, offset: torch.Tensor, gain: torch.Tensor, compress: bool = False
+    ) -> None:
         self.d_out, d_in = gain.shape[-2], gain.shape[-1]
-        self.sum_log_lam = lam.log().sum(-1).unsqueeze(-1)                            # (..., P, 1)
+        self.sum_log_lam = lam.log().sum(-1).unsqueeze(-1)  # (..., P, 1)
         self.compressed = False
         groups = cluster_eigenvalues(lam)
         n_groups = int(groups.max()) + 1 if groups.numel() else 0
@@ -218,8 +238,9 @@ class PairTerms:
         n_features = 1 + d_in + d_in * (d_in + 1) // 2
         # quadratic features pay off with few inputs, or (many inputs) with few distinct values:
         # per query and pair it costs ~n_groups (F + 3), the plain path d_o (d_i + 3)
-        self.quadratic = (d_in <= MAX_QUADRATIC_INPUTS
-                          or n_groups * (n_features + 3) < self.d_out * (d_in + 3))
+        self.quadratic = d_in <= MAX_QUADRATIC_INPUTS or n_groups * (
+            n_features + 3
+        ) < self.d_out * (d_in + 3)
         #: whether ``compress=True`` would try the pole compression (quadratic path, many values)
         self.compressible = self.quadratic and many
         if self.quadratic:
@@ -232,8 +253,14 @@ class PairTerms:
         d_in = gain.shape[-1]
         a, b = torch.triu_indices(d_in, d_in, device=gain.device)
         cross = torch.where(a == b, 1.0, 2.0).to(gain.dtype)
-        q = torch.cat([offset.unsqueeze(-1).square(), 2.0 * offset.unsqueeze(-1) * gain,
-                       cross * gain[..., a] * gain[..., b]], -1).mT                   # (..., P, F, d_o)
+        q = torch.cat(
+            [
+                offset.unsqueeze(-1).square(),
+                2.0 * offset.unsqueeze(-1) * gain,
+                cross * gain[..., a] * gain[..., b],
+            ],
+            -1,
+        ).mT  # (..., P, F, d_o)
         self.lam_max = float(lam.max()) if lam.numel() else 0.0
         n_groups = int(groups.max()) + 1 if groups.numel() else 0
         #: coefficient of log c in Σ log u that the stored poles leave out (padding, compression)
@@ -257,7 +284,9 @@ class PairTerms:
         (padded with count 0)."""
         counts = torch.zeros_like(lam[..., :n_groups]).scatter_add(-1, groups, torch.ones_like(lam))
         lam_g = torch.zeros_like(counts).scatter_add(-1, groups, lam) / counts.clamp_min(1.0)
-        q_g = torch.zeros_like(q[..., :n_groups]).scatter_add(-1, groups.unsqueeze(-2).expand_as(q), q)
+        q_g = torch.zeros_like(q[..., :n_groups]).scatter_add(
+            -1, groups.unsqueeze(-2).expand_as(q), q
+        )
         single = counts == 1.0
         n_single = int(single.sum(-1).max()) if single.numel() else 0
         n_single -= n_single % -CHUNK
@@ -267,7 +296,7 @@ class PairTerms:
         order = torch.sort(key, dim=-1, stable=True).indices
         lam_g, counts, key = (t.gather(-1, order) for t in (lam_g, counts, key))
         q_g = q_g.gather(-1, order.unsqueeze(-2).expand_as(q_g))
-        n_single_p = (key == 0).sum(-1, keepdim=True)                                # (..., P, 1)
+        n_single_p = (key == 0).sum(-1, keepdim=True)  # (..., P, 1)
         n_repeated_p = (key == 1).sum(-1, keepdim=True)
         pos = torch.arange(n_single + n_repeated, device=lam.device)
         # slot j < n_single holds the pair's j-th single group, slot n_single + r its r-th repeated one
@@ -277,9 +306,13 @@ class PairTerms:
         src = torch.where(valid, src, 0)
         lam_s = torch.where(valid, lam_g.gather(-1, src), 0.0)
         counts_s = torch.where(valid, counts.gather(-1, src), 0.0)
-        q_s = torch.where(valid.unsqueeze(-2), q_g.gather(-1, src.unsqueeze(-2).expand(*q_g.shape[:-1], pos.numel())), 0.0)
+        q_s = torch.where(
+            valid.unsqueeze(-2),
+            q_g.gather(-1, src.unsqueeze(-2).expand(*q_g.shape[:-1], pos.numel())),
+            0.0,
+        )
         self.n_single = n_single
-        self.log_c_coef = -(n_single - n_single_p).to(lam.dtype)                     # padded single slots
+        self.log_c_coef = -(n_single - n_single_p).to(lam.dtype)  # padded single slots
         self.counts = counts_s[..., n_single:].unsqueeze(-2) if n_repeated else None
         self._store(lam_s, q_s, n_groups)
 
@@ -298,7 +331,7 @@ class PairTerms:
         self.compressed, self.rational_error = True, error
         # Σ_m log u_m = d_o log c + Σ_m log(1 + tλ_m) ≈ Σ_j ρ_j log(c + sμ_j) + (d_o − Σ_j ρ_j) log c
         self.n_single, self.counts = 0, rho_log.reshape(*batch, 1, n)
-        self.log_c_coef = self.d_out - self.counts.sum(-1)                             # (..., P, 1)
+        self.log_c_coef = self.d_out - self.counts.sum(-1)  # (..., P, 1)
         self._store(mu.reshape(*batch, n), rho.reshape(*batch, F, n), n)
         return True
 
@@ -306,21 +339,31 @@ class PairTerms:
         self.q, self.n_values = q, n_values
         self.lam = lam.unsqueeze(-1)
         self.q_lam = q * lam.unsqueeze(-2)
-        counts = torch.ones_like(lam[..., :self.n_single])
+        counts = torch.ones_like(lam[..., : self.n_single])
         if self.counts is not None:
             counts = torch.cat([counts, self.counts.squeeze(-2)], -1)
         self.lam_counts = (lam * counts).unsqueeze(-2)
 
-    def _sums(self, xt: torch.Tensor, s: torch.Tensor, c: float,
-              t: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def _sums(
+        self, xt: torch.Tensor, s: torch.Tensor, c: float, t: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """``Σ_m log u_m`` and ``Σ_m y_m² / u_m`` with ``u = c + s λ``:
         s (..., P, 1, N) -> 2 × (..., P, N).
 
         With a query scale ``t`` (..., 1, N) the queries are ``t x`` and the second sum is that of
         ``(t y_m)²`` (overflow-safe for huge queries)."""
         if self.quadratic:
-            log_sum, moments = _QuadraticPairSums.apply(s, c, self.lam, self.lam_max, self.q, self.q_lam,
-                                                        self.lam_counts, self.n_single, self.counts)
+            log_sum, moments = _QuadraticPairSums.apply(
+                s,
+                c,
+                self.lam,
+                self.lam_max,
+                self.q,
+                self.q_lam,
+                self.lam_counts,
+                self.n_single,
+                self.counts,
+            )
             quad = (_quadratic_features(xt, t).unsqueeze(-3) * moments).sum(-2)
             return log_sum + self.log_c_coef * math.log(c), quad
         u = self.lam * s + c
@@ -328,8 +371,15 @@ class PairTerms:
         y2 = (offset + self.gain @ xt.unsqueeze(-3)).square()
         return u.log().sum(-2), (y2 / u).sum(-2)
 
-    def chernoff(self, xt: torch.Tensor, log_ai: torch.Tensor, log_r: torch.Tensor, alpha: float,
-                 beta: float, t: torch.Tensor | None = None) -> torch.Tensor:
+    def chernoff(
+        self,
+        xt: torch.Tensor,
+        log_ai: torch.Tensor,
+        log_r: torch.Tensor,
+        alpha: float,
+        beta: float,
+        t: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Chernoff-α term of every pair for queries xt (..., d_i, N), in the direction β -> (..., P, N).
 
         ``log_ai``, ``log_r``: (..., P, N) log scale factor of the first component and log ratio r.
@@ -337,5 +387,6 @@ class PairTerms:
         ``t² a_i``), see :meth:`_sums`.
         """
         log_sum, quad = self._sums(xt, (beta * log_r.exp()).unsqueeze(-2), 1.0 - beta, t)
-        return (0.5 * alpha * (1.0 - alpha) * quad * torch.exp(-log_ai)
-                + 0.5 * (log_sum - beta * (self.d_out * log_r + self.sum_log_lam)))
+        return 0.5 * alpha * (1.0 - alpha) * quad * torch.exp(-log_ai) + 0.5 * (
+            log_sum - beta * (self.d_out * log_r + self.sum_log_lam)
+        )

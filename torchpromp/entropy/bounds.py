@@ -15,8 +15,15 @@ import torch
 
 from .._validation import check_int
 from .._random import run_seeded
-from ._gaussian import (check_alpha, chernoff, gaussian_entropy, kl, kolchinsky_tracey,
-                        mixture_parts, rescaled)
+from ._gaussian import (
+    check_alpha,
+    chernoff,
+    gaussian_entropy,
+    kl,
+    kolchinsky_tracey,
+    mixture_parts,
+    rescaled,
+)
 
 __all__ = ["lower_bound", "upper_bound", "monte_carlo"]
 
@@ -69,8 +76,14 @@ def _draw(dist, n: int, generator: torch.Generator | None) -> torch.Tensor:
     return run_seeded(generator, lambda: dist.sample((n,)))
 
 
-def monte_carlo(dist, n_samples: int, generator: torch.Generator | None = None, *,
-                return_std_error: bool = False, chunk_size: int = 8192):
+def monte_carlo(
+    dist,
+    n_samples: int,
+    generator: torch.Generator | None = None,
+    *,
+    return_std_error: bool = False,
+    chunk_size: int = 8192,
+):
     r"""Monte-Carlo entropy estimate ``−mean log p(x_s)``, ``x_s ~ p``.
 
     Parameters
@@ -92,12 +105,21 @@ def monte_carlo(dist, n_samples: int, generator: torch.Generator | None = None, 
     (...) or ((...), (...))
         The estimate in nats (not differentiable), and its standard error when asked.
     """
-    n_samples, chunk_size = check_int(n_samples, "n_samples", 2), check_int(chunk_size, "chunk_size", 1)
+    n_samples, chunk_size = (
+        check_int(n_samples, "n_samples", 2),
+        check_int(chunk_size, "chunk_size", 1),
+    )
     if not (callable(getattr(dist, "sample", None)) and callable(getattr(dist, "log_prob", None))):
-        raise TypeError(f"dist must be a distribution with sample() and log_prob(); got {type(dist).__name__}")
+        raise TypeError(
+            f"dist must be a distribution with sample() and log_prob(); got {type(dist).__name__}"
+        )
     with torch.no_grad():
-        log_p = torch.cat([dist.log_prob(_draw(dist, min(chunk_size, n_samples - start), generator))
-                           for start in range(0, n_samples, chunk_size)])
+        log_p = torch.cat(
+            [
+                dist.log_prob(_draw(dist, min(chunk_size, n_samples - start), generator))
+                for start in range(0, n_samples, chunk_size)
+            ]
+        )
     estimate = -log_p.mean(0)
     if not return_std_error:
         return estimate

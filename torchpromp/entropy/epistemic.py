@@ -24,8 +24,15 @@ import torch
 
 from .._shapes import broadcast_shapes
 from .._threads import one_thread
-from .._validation import (as_float_tensor, as_index, check_finite, check_int, check_last_dim,
-                           check_positive, complement_index)
+from .._validation import (
+    as_float_tensor,
+    as_index,
+    check_finite,
+    check_int,
+    check_last_dim,
+    check_positive,
+    complement_index,
+)
 from ..distributions import DELTA_FLOOR
 from .._linalg import exp_or_inf, half_logdet, log1p_ratio, scale_exponent, schur_blocks
 from ..distributions.student_t import student_t_log_density
@@ -33,8 +40,12 @@ from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
 from .bounds import lower_bound
 
-__all__ = ["EpistemicLowerBound", "epistemic_lower_bound", "prepare_epistemic_lower_bound",
-           "naive_epistemic_lower_bound"]
+__all__ = [
+    "EpistemicLowerBound",
+    "epistemic_lower_bound",
+    "prepare_epistemic_lower_bound",
+    "naive_epistemic_lower_bound",
+]
 
 #: Default floor on δ, the same as ``StudentTMixture.condition``'s (``DELTA_FLOOR``).
 DEFAULT_EPS = DELTA_FLOOR
@@ -53,7 +64,9 @@ def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
 
 
 def _check_eps(eps) -> float:
-    if isinstance(eps, bool) or not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
+    if isinstance(eps, bool) or not (
+        isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0
+    ):
         raise ValueError(f"eps must be a positive finite number (floor on δ); got {eps!r}")
     return float(eps)
 
@@ -63,7 +76,9 @@ def _mixture_sources(mix) -> tuple[torch.Tensor, ...]:
     scale_tril), as the mixture stores them."""
     for name in ("df", "loc"):
         if not hasattr(mix, name):
-            raise TypeError(f"mix must be a StudentTMixture (weights, df, loc, scale_tril); it has no '{name}'")
+            raise TypeError(
+                f"mix must be a StudentTMixture (weights, df, loc, scale_tril); it has no '{name}'"
+            )
     weights = mix.log_weights if hasattr(mix, "log_weights") else mix.weights
     return weights, mix.df, mix.loc, mix.scale if hasattr(mix, "scale") else mix.scale_tril
 
@@ -79,8 +94,15 @@ def _mixture_tensors(mix):
         check_finite(tensor, name)
     d = loc.shape[-1]
     batch = broadcast_shapes(log_w.shape, df.shape, loc.shape[:-1], scale.shape[:-2])
-    return tuple(t.detach() for t in (log_w.expand(batch), df.expand(batch).to(loc.dtype), loc.expand(*batch, d),
-                                      scale.expand(*batch, d, d)))
+    return tuple(
+        t.detach()
+        for t in (
+            log_w.expand(batch),
+            df.expand(batch).to(loc.dtype),
+            loc.expand(*batch, d),
+            scale.expand(*batch, d, d),
+        )
+    )
 
 
 class EpistemicLowerBound:
@@ -135,11 +157,20 @@ class EpistemicLowerBound:
         invalid or leaves no output dimension, or if a scale block is not positive definite.
     """
 
-    def __init__(self, mix, idx, alpha: float = 0.5, eps: float = DEFAULT_EPS,
-                 block_size: int | None = None, compress: bool | None = None) -> None:
+    def __init__(
+        self,
+        mix,
+        idx,
+        alpha: float = 0.5,
+        eps: float = DEFAULT_EPS,
+        block_size: int | None = None,
+        compress: bool | None = None,
+    ) -> None:
         self.alpha = check_alpha(alpha)
         if compress not in (None, True, False):
-            raise ValueError(f"compress must be None (after COMPRESS_AFTER queries), True or False; got {compress!r}")
+            raise ValueError(
+                f"compress must be None (after COMPRESS_AFTER queries), True or False; got {compress!r}"
+            )
         #: None while the compression waits for ``COMPRESS_AFTER`` queries; then True / False
         self._compress, self._auto_compress = compress, compress is None
         self.n_queries = 0  #: queries answered so far (for the automatic compression)
@@ -164,25 +195,35 @@ class EpistemicLowerBound:
         if bad.numel():
             where = tuple(int(i) for i in bad[0])
             raise ValueError(
-                f"component {where[-1]}" + (f" of batch element {where[:-1]}" if len(where) > 1 else "")
+                f"component {where[-1]}"
+                + (f" of batch element {where[:-1]}" if len(where) > 1 else "")
                 + f" has df {float(df[where]):.6g}: moment matching the conditional needs df + len(idx) > 2 "
-                f"(df > {2 - self.d_in} for {self.d_in} conditioned dimension(s))")
+                f"(df > {2 - self.d_in} for {self.d_in} conditioned dimension(s))"
+            )
 
     def _setup(self, log_w, df, loc, scale, out) -> None:
         i, o = self.idx, out
-        self.tril_in, white, schur, tril_c = schur_blocks(scale, i, o, "mix.scale[idx, idx]")  # white = L_i⁻¹ S^{io}
-        gain = torch.linalg.solve_triangular(self.tril_in.mT, white, upper=True).mT  # S^{oi} S^{ii⁻¹}
-        self.loc_in = loc.index_select(-1, i)                                        # (*B, K, d_i)
+        self.tril_in, white, schur, tril_c = schur_blocks(
+            scale, i, o, "mix.scale[idx, idx]"
+        )  # white = L_i⁻¹ S^{io}
+        gain = torch.linalg.solve_triangular(
+            self.tril_in.mT, white, upper=True
+        ).mT  # S^{oi} S^{ii⁻¹}
+        self.loc_in = loc.index_select(-1, i)  # (*B, K, d_i)
         # μ_k(x) = offset_k + G_k (x − centre): the pair sums expand squares in x − centre, so a
         # centre inside the data keeps them free of cancellation when inputs sit far from the origin
-        self.centre = self.loc_in.mean(-2)                                           # (*B, d_i)
-        offset = loc.index_select(-1, o) + (gain @ (self.centre.unsqueeze(-2) - self.loc_in).unsqueeze(-1)).squeeze(-1)
-        self.df_post = df + self.d_in                                                # ν_k + d_i
+        self.centre = self.loc_in.mean(-2)  # (*B, d_i)
+        offset = loc.index_select(-1, o) + (
+            gain @ (self.centre.unsqueeze(-2) - self.loc_in).unsqueeze(-1)
+        ).squeeze(-1)
+        self.df_post = df + self.d_in  # ν_k + d_i
         self.log_w = torch.log_softmax(log_w, -1)
         # the input marginal's log density at δ = 0; a query adds −½ (ν + d_i) log1p(δ/ν)
-        self.log_norm = student_t_log_density(df, torch.zeros_like(df), half_logdet(self.tril_in), self.d_in)
+        self.log_norm = student_t_log_density(
+            df, torch.zeros_like(df), half_logdet(self.tril_in), self.d_in
+        )
         self.df = df
-        self.half_logdet_c = half_logdet(tril_c)         # ½ log|C_k|
+        self.half_logdet_c = half_logdet(tril_c)  # ½ log|C_k|
         K = log_w.shape[-1]
         self.pair_i, self.pair_j = torch.triu_indices(K, K, 1, device=loc.device)
         self._setup_pairs(tril_c, schur, gain, offset)
@@ -193,8 +234,9 @@ class EpistemicLowerBound:
         a block's per-pair tensors (pairs × values per pair × queries), within [64, 2048]."""
         if self._block_size is not None:
             return self._block_size
-        per_query = max(1, math.prod(self.batch_shape) * self.pair_i.numel()
-                        * (self.pairs.n_values + 8))
+        per_query = max(
+            1, math.prod(self.batch_shape) * self.pair_i.numel() * (self.pairs.n_values + 8)
+        )
         return min(2048, max(64, BLOCK_ELEMENTS // per_query))
 
     def _setup_pairs(self, tril_c, schur, gain, offset) -> None:
@@ -205,7 +247,9 @@ class EpistemicLowerBound:
         # L_i⁻¹ C_j L_i⁻ᵀ = X Xᵀ with X = L_i⁻¹ L_j: one triangular solve and a product per pair
         half = _tri_solve(tril_i, tril_c.index_select(-3, pj))
         lam, basis = torch.linalg.eigh(half @ half.mT)
-        check_positive(lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)")
+        check_positive(
+            lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)"
+        )
         rot = basis.mT
         pair_gain = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
         diff = (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1)
@@ -243,15 +287,26 @@ class EpistemicLowerBound:
             A bound whose queries are ``z (..., q)``; this one is unchanged.
         """
         if self._plane is not None:
-            raise ValueError("this bound is already restricted to an affine input set; restrict the original")
+            raise ValueError(
+                "this bound is already restricted to an affine input set; restrict the original"
+            )
         like = self.loc_in
-        b = check_finite(as_float_tensor(offset, "offset", dtype=like.dtype, device=like.device, min_dim=1), "offset")
-        a = check_finite(as_float_tensor(directions, "directions", dtype=like.dtype, device=like.device,
-                                         min_dim=2), "directions")
+        b = check_finite(
+            as_float_tensor(offset, "offset", dtype=like.dtype, device=like.device, min_dim=1),
+            "offset",
+        )
+        a = check_finite(
+            as_float_tensor(
+                directions, "directions", dtype=like.dtype, device=like.device, min_dim=2
+            ),
+            "directions",
+        )
         check_last_dim(b, self.d_in, "offset", "number of conditioned dimensions len(idx)")
         if a.shape[-2] != self.d_in or a.shape[-1] < 1:
-            raise ValueError(f"directions must be (..., {self.d_in}, q) with q >= 1 (one column per direction); "
-                             f"got shape {tuple(a.shape)}")
+            raise ValueError(
+                f"directions must be (..., {self.d_in}, q) with q >= 1 (one column per direction); "
+                f"got shape {tuple(a.shape)}"
+            )
         b = b.expand(*self.batch_shape, self.d_in)
         a = a.expand(*self.batch_shape, *a.shape[-2:])
         with one_thread():
@@ -260,20 +315,31 @@ class EpistemicLowerBound:
     def _restricted(self, b: torch.Tensor, a: torch.Tensor) -> "EpistemicLowerBound":
         """The restricted copy for checked ``b (*B, d_i)``, ``a (*B, d_i, q)``."""
         # δ_k(z) = ‖L_k⁻¹(b − m_k) + L_k⁻¹ A z‖² = c_k + ‖Qᵀ L_k⁻¹(b − m_k) + T z‖²  with  L_k⁻¹ A = Q T
-        white_b = _tri_solve(self.tril_in, (b.unsqueeze(-2) - self.loc_in).unsqueeze(-1))   # (*B, K, d_i, 1)
-        q_factor, t_factor = torch.linalg.qr(_tri_solve(self.tril_in, a.unsqueeze(-3)))     # (*B, K, d_i, q), (…, q, q)
-        projected = q_factor.mT @ white_b                                                  # (*B, K, q, 1)
-        rest = (white_b - q_factor @ projected).squeeze(-1).pow(2).sum(-1)                 # (*B, K)
+        white_b = _tri_solve(
+            self.tril_in, (b.unsqueeze(-2) - self.loc_in).unsqueeze(-1)
+        )  # (*B, K, d_i, 1)
+        q_factor, t_factor = torch.linalg.qr(
+            _tri_solve(self.tril_in, a.unsqueeze(-3))
+        )  # (*B, K, d_i, q), (…, q, q)
+        projected = q_factor.mT @ white_b  # (*B, K, q, 1)
+        rest = (white_b - q_factor @ projected).squeeze(-1).pow(2).sum(-1)  # (*B, K)
         # pairs: y = e + F (x − centre) = e + F (b + A z_c − centre) + F A (z − z_c), z_c the input
         # means' least-squares point in the plane (keeps the pair sums free of cancellation)
-        z_centre = torch.linalg.lstsq(a, (self.centre - b).unsqueeze(-1)).solution.squeeze(-1)   # (*B, q)
+        z_centre = torch.linalg.lstsq(a, (self.centre - b).unsqueeze(-1)).solution.squeeze(
+            -1
+        )  # (*B, q)
         lam, e, gain = self._pair_data
-        shift = (b + (a @ z_centre.unsqueeze(-1)).squeeze(-1) - self.centre).unsqueeze(-2).unsqueeze(-1)
+        shift = (
+            (b + (a @ z_centre.unsqueeze(-1)).squeeze(-1) - self.centre).unsqueeze(-2).unsqueeze(-1)
+        )
         restricted = copy.copy(self)
         restricted.d_query, restricted.centre = a.shape[-1], z_centre
         restricted._plane = (rest, projected.squeeze(-1), t_factor)
         restricted._pair_data = (lam, e + (gain @ shift).squeeze(-1), gain @ a.unsqueeze(-3))
-        restricted._compress, restricted.n_queries = (None if self._auto_compress else self._compress), 0
+        restricted._compress, restricted.n_queries = (
+            (None if self._auto_compress else self._compress),
+            0,
+        )
         restricted.pairs = PairTerms(*restricted._pair_data, compress=restricted._compress is True)
         return restricted
 
@@ -285,7 +351,7 @@ class EpistemicLowerBound:
             loc = self.loc_in.unsqueeze(-1)
             if t is not None:
                 loc = loc * t.unsqueeze(-3)
-            resid = xt.unsqueeze(-3) - loc                                  # (*B, K, d_i, N)
+            resid = xt.unsqueeze(-3) - loc  # (*B, K, d_i, N)
             return _tri_solve(self.tril_in, resid).pow(2).sum(-2)
         rest, projected, t_factor = self._plane
         rest, projected = rest.unsqueeze(-1), projected.unsqueeze(-1)
@@ -297,36 +363,45 @@ class EpistemicLowerBound:
         """Bound for one block of queries laid out as ``xt (*B, d_q, N)`` -> (*B, N)."""
         # queries beyond 2^64 are scaled by t = 2^-k (exact), so no square overflows: δ, the means'
         # differences and the scales a_k all grow as x², the Chernoff quadratic terms stay finite
-        k = scale_exponent(xt, -2).unsqueeze(-2)                                      # (*B, 1, N)
+        k = scale_exponent(xt, -2).unsqueeze(-2)  # (*B, 1, N)
         t = torch.ldexp(torch.ones_like(xt[..., :1, :]), -k) if bool((k > 0).any()) else None
         if t is not None:
             xt = xt * t
-        delta = self._delta(xt, t)                                                    # (*B, K, N)
+        delta = self._delta(xt, t)  # (*B, K, N)
         log_delta = delta.clamp_min(torch.finfo(delta.dtype).tiny).log()  # finite, safe grad
         if t is not None:
             log_delta = log_delta + (2.0 * math.log(2.0)) * k.to(delta.dtype)
         if t is not None:
-            delta = exp_or_inf(log_delta)                                             # may be inf
+            delta = exp_or_inf(log_delta)  # may be inf
         df, df_post = self.df.unsqueeze(-1), self.df_post.unsqueeze(-1)
-        log_pi = torch.log_softmax(self.log_w.unsqueeze(-1) + self.log_norm.unsqueeze(-1)
-                                   - 0.5 * df_post * log1p_ratio(delta, log_delta, df), -2)
-        log_a = log_delta.clamp_min(math.log(self.eps)) - torch.log(df_post - 2.0)   # Σ_k = a_k C_k
+        log_pi = torch.log_softmax(
+            self.log_w.unsqueeze(-1)
+            + self.log_norm.unsqueeze(-1)
+            - 0.5 * df_post * log1p_ratio(delta, log_delta, df),
+            -2,
+        )
+        log_a = log_delta.clamp_min(math.log(self.eps)) - torch.log(df_post - 2.0)  # Σ_k = a_k C_k
         entropy = 0.5 * self.d_out * (LOG_2PI_E + log_a) + self.half_logdet_c.unsqueeze(-1)
-        log_ai = log_a.index_select(-2, self.pair_i)                                 # (*B, P, N)
+        log_ai = log_a.index_select(-2, self.pair_i)  # (*B, P, N)
         log_r = log_a.index_select(-2, self.pair_j) - log_ai
         centre = self.centre.unsqueeze(-1)
         xc = xt - (centre if t is None else centre * t)
         if t is not None:
             log_ai = log_ai - (2.0 * math.log(2.0)) * k.to(delta.dtype)  # that of t² a_i
-        c_ij = self.pairs.chernoff(xc, log_ai, log_r, self.alpha, self.alpha, t)     # C_α(p_i, p_j)
-        c_ji = c_ij if self.alpha == 0.5 else self.pairs.chernoff(xc, log_ai, log_r, self.alpha,
-                                                                    1.0 - self.alpha, t)
+        c_ij = self.pairs.chernoff(xc, log_ai, log_r, self.alpha, self.alpha, t)  # C_α(p_i, p_j)
+        c_ji = (
+            c_ij
+            if self.alpha == 0.5
+            else self.pairs.chernoff(xc, log_ai, log_r, self.alpha, 1.0 - self.alpha, t)
+        )
         return kolchinsky_tracey(log_pi, entropy, self._pair_matrix(c_ij, c_ji), dim=-2)
 
     def _pair_matrix(self, c_ij: torch.Tensor, c_ji: torch.Tensor) -> torch.Tensor:
         """Scatter pair terms (*B, P, N) into the (*B, K, K, N) divergence matrix (zero diagonal)."""
         K = self.log_w.shape[-1]
-        flat = torch.zeros(*c_ij.shape[:-2], K * K, c_ij.shape[-1], dtype=c_ij.dtype, device=c_ij.device)
+        flat = torch.zeros(
+            *c_ij.shape[:-2], K * K, c_ij.shape[-1], dtype=c_ij.dtype, device=c_ij.device
+        )
         position = torch.cat([self.pair_i * K + self.pair_j, self.pair_j * K + self.pair_i])
         flat = flat.index_copy(-2, position, torch.cat([c_ij, c_ji], -2))
         return flat.unflatten(-2, (K, K))
@@ -336,7 +411,11 @@ class EpistemicLowerBound:
         broadcasts with the mixture's batch) -> (...)."""
         x = as_float_tensor(x, "x", dtype=self.loc_in.dtype, device=self.loc_in.device, min_dim=1)
         check_finite(x, "x")
-        what = "number of conditioned dimensions len(idx)" if self._plane is None else "number of directions q"
+        what = (
+            "number of conditioned dimensions len(idx)"
+            if self._plane is None
+            else "number of directions q"
+        )
         check_last_dim(x, self.d_query, "x", what)
         shape = broadcast_shapes(x.shape[:-1], self.batch_shape)
         flat = x.expand(*shape, self.d_query).reshape(-1, *self.batch_shape, self.d_query)
@@ -352,7 +431,12 @@ class EpistemicLowerBound:
         """Bound at ``flat (N, *B, d_q)`` -> (N, *B), block by block on one thread (a block's ops
         are too small for parallel regions to pay on a busy machine)."""
         with one_thread():
-            return torch.cat([self._block(xb.movedim(0, -1)).movedim(-1, 0) for xb in flat.split(self.block_size)])
+            return torch.cat(
+                [
+                    self._block(xb.movedim(0, -1)).movedim(-1, 0)
+                    for xb in flat.split(self.block_size)
+                ]
+            )
 
 
 class _OneThreadGradient(torch.autograd.Function):
@@ -376,14 +460,21 @@ class _OneThreadGradient(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad):
         if torch.is_grad_enabled():  # create_graph: a differentiable recomputation from x
-            x, = ctx.saved_tensors
+            (x,) = ctx.saved_tensors
             with torch.enable_grad():
                 out = ctx.fn(x)
-            return torch.autograd.grad(out, x, grad, create_graph=True, allow_unused=True,
-                                       materialize_grads=True)[0], None
+            return torch.autograd.grad(
+                out, x, grad, create_graph=True, allow_unused=True, materialize_grads=True
+            )[0], None
         with one_thread():  # retain_graph: a caller's retained outer graph can run this again
-            return torch.autograd.grad(ctx.out, ctx.inner, grad, retain_graph=True, allow_unused=True,
-                                       materialize_grads=True)[0], None
+            return torch.autograd.grad(
+                ctx.out,
+                ctx.inner,
+                grad,
+                retain_graph=True,
+                allow_unused=True,
+                materialize_grads=True,
+            )[0], None
 
 
 #: Prepared bounds per mixture (weak keys: an entry goes with its mixture), then per
@@ -392,7 +483,9 @@ class _OneThreadGradient(torch.autograd.Function):
 _PREPARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> EpistemicLowerBound:
+def prepare_epistemic_lower_bound(
+    mix, idx, alpha: float = 0.5, eps: float = DEFAULT_EPS
+) -> EpistemicLowerBound:
     """The :class:`EpistemicLowerBound` of ``mix`` and ``idx``, built once and cached with the mixture.
 
     The cache is keyed on the mixture object (weakly: the entry is freed with the mixture) and on
@@ -422,18 +515,24 @@ def prepare_epistemic_lower_bound(mix, idx, alpha: float = 0.5, eps: float = DEF
         key = (idx, check_alpha(alpha), _check_eps(eps))
         hash(key)
         entries = _PREPARED.setdefault(mix, {})
-    except TypeError:  # an index that is no sequence of integers, or a mixture not weak-referenceable
+    except (
+        TypeError
+    ):  # an index that is no sequence of integers, or a mixture not weak-referenceable
         return EpistemicLowerBound(mix, idx, alpha, eps)
     # inference tensors keep no version counter (they can only change inside inference mode)
-    stamp = tuple((t.data_ptr(), None if t.is_inference() else t._version, tuple(t.shape), t.dtype, t.device)
-                  for t in sources)
+    stamp = tuple(
+        (t.data_ptr(), None if t.is_inference() else t._version, tuple(t.shape), t.dtype, t.device)
+        for t in sources
+    )
     cached = entries.get(key)
     if cached is None or cached[0] != stamp:
         cached = entries[key] = (stamp, EpistemicLowerBound(mix, idx, alpha, eps))
     return cached[1]
 
 
-def epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> torch.Tensor:
+def epistemic_lower_bound(
+    mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS
+) -> torch.Tensor:
     """``prepare_epistemic_lower_bound(mix, idx, alpha, eps)(x)``: x (..., len(idx)) -> (...).
 
     The per-model set-up is cached with ``mix`` (see :func:`prepare_epistemic_lower_bound` for
@@ -444,7 +543,9 @@ def epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_
     return prepare_epistemic_lower_bound(mix, idx, alpha, eps)(x)
 
 
-def naive_epistemic_lower_bound(mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS) -> torch.Tensor:
+def naive_epistemic_lower_bound(
+    mix, idx, x, alpha: float = 0.5, eps: float = DEFAULT_EPS
+) -> torch.Tensor:
     """Reference path: ``lower_bound(mix.condition(idx, x, "epistemic", eps).moment_match(), alpha)``.
 
     One Cholesky per query, pair and component; O(K² d_o³) per query and memory

@@ -12,5 +12,18 @@ from .figures import LABELS, reproduce, summarise
 from .runner import BACKENDS, ExperimentInterrupted, Job, RepetitionError, run_tasks, write_json
 from .settings import FIGURE_NAMES, OPTIMIZERS, Settings, settings_for
 
-__all__ = ["LABELS", "reproduce", "summarise", "BACKENDS", "ExperimentInterrupted", "Job", "RepetitionError",
-           "run_tasks", "write_json", "FIGURE_NAMES", "OPTIMIZERS", "Settings", "settings_for"]
+__all__ = [
+    "LABELS",
+    "reproduce",
+    "summarise",
+    "BACKENDS",
+    "ExperimentInterrupted",
+    "Job",
+    "RepetitionError",
+    "run_tasks",
+    "write_json",
+    "FIGURE_NAMES",
+    "OPTIMIZERS",
+    "Settings",
+    "settings_for",
+]

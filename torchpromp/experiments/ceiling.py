@@ -33,8 +33,16 @@ from ..task import Task
 from .figures import write_csv
 from .stats import paired_difference, read_rows
 
-__all__ = ["CEILING_STRATEGIES", "arm_task", "ceiling_modality", "ceiling_table", "detectable_effect",
-           "model_floor", "run_ceiling", "xarm_heldout_task"]
+__all__ = [
+    "CEILING_STRATEGIES",
+    "arm_task",
+    "ceiling_modality",
+    "ceiling_table",
+    "detectable_effect",
+    "model_floor",
+    "run_ceiling",
+    "xarm_heldout_task",
+]
 
 #: Strategies of the ceiling experiment (the first is the baseline of the paired differences).
 CEILING_STRATEGIES = ("random", "sobol", "maximin", "il_active", "oracle")
@@ -77,7 +85,9 @@ def arm_task(n_steps: int = 30, n_heldout: int = 64, heldout_seed: int = 7) -> T
     ramp = s**2 * (3 - 2 * s)
     home = torch.tensor(_HOME, dtype=DEFAULT_DTYPE)
     box = torch.tensor([[0.4, 0.0], [1.4, 1.0]], dtype=DEFAULT_DTYPE)
-    heldout = sobol_goals(box, check_int(n_heldout, "n_heldout", 1), check_int(heldout_seed, "heldout_seed"))
+    heldout = sobol_goals(
+        box, check_int(n_heldout, "n_heldout", 1), check_int(heldout_seed, "heldout_seed")
+    )
 
     def demonstrate(goal):
         joints = home + ramp * (_inverse(goal) - home)
@@ -86,9 +96,16 @@ def arm_task(n_steps: int = 30, n_heldout: int = 64, heldout_seed: int = 7) -> T
     def execute(joints):
         return torch.cat([joints, _forward(joints)], -1)
 
-    task = Task(blocks={"joints": 2, "hand": 2}, robot="joints", goal=("hand", (0, 1)),
-                goal_bounds=box, n_steps=n_steps, demonstrate=demonstrate, execute=execute,
-                name="two-link-arm")
+    task = Task(
+        blocks={"joints": 2, "hand": 2},
+        robot="joints",
+        goal=("hand", (0, 1)),
+        goal_bounds=box,
+        n_steps=n_steps,
+        demonstrate=demonstrate,
+        execute=execute,
+        name="two-link-arm",
+    )
 
     def cost(model):
         movement = model.goal_policy(heldout, task)
@@ -114,7 +131,9 @@ def ceiling_modality(task: Task, strategy: str, n_candidates: int = 25, candidat
         return DesignModality(task, strategy)
     if strategy == "oracle":
         return OracleModality(task, "task_cost", candidates=n_candidates, seed=candidate_seed)
-    raise ValueError(f"strategy must be one of {', '.join(map(repr, CEILING_STRATEGIES))}; got {strategy!r}")
+    raise ValueError(
+        f"strategy must be one of {', '.join(map(repr, CEILING_STRATEGIES))}; got {strategy!r}"
+    )
 
 
 def _initial(task: Task, n_init: int, seed: int, rep: int) -> torch.Tensor:
@@ -132,22 +151,40 @@ def _model_options(n_basis: int) -> dict:
 
 def _differences(rows: list[dict], strategies: Sequence[str], iteration: int) -> dict:
     """Mean cost per strategy at ``iteration`` and each one's paired difference with the first."""
-    cost = {s: [r["task_cost"] for r in rows if r["strategy"] == s and r["iteration"] == iteration]
-            for s in strategies}
+    cost = {
+        s: [r["task_cost"] for r in rows if r["strategy"] == s and r["iteration"] == iteration]
+        for s in strategies
+    }
     base = strategies[0]
     base_mean = float(np.mean(cost[base]))
     out = {base: {"mean": base_mean}}
     for s in strategies[1:]:
         d = paired_difference(cost[s], cost[base])
-        out[s] = {"mean": float(np.mean(cost[s])), "of": f"{s} - {base}", "estimate": d.estimate,
-                  "low": d.low, "high": d.high, "n": d.n, "relative": d.estimate / base_mean,
-                  "sd": float(np.std(np.subtract(cost[s], cost[base]), ddof=1))}
+        out[s] = {
+            "mean": float(np.mean(cost[s])),
+            "of": f"{s} - {base}",
+            "estimate": d.estimate,
+            "low": d.low,
+            "high": d.high,
+            "n": d.n,
+            "relative": d.estimate / base_mean,
+            "sd": float(np.std(np.subtract(cost[s], cost[base]), ddof=1)),
+        }
     return out
 
 
-def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_STRATEGIES, reps: int = 10,
-                n_iterations: int = 6, n_init: int = 3, seed: int = 0, n_basis: int = 10,
-                n_candidates: int = 25, out: str | Path | None = None, evaluate_all: bool = True) -> dict:
+def run_ceiling(
+    task: Task | None = None,
+    strategies: Sequence[str] = CEILING_STRATEGIES,
+    reps: int = 10,
+    n_iterations: int = 6,
+    n_init: int = 3,
+    seed: int = 0,
+    n_basis: int = 10,
+    n_candidates: int = 25,
+    out: str | Path | None = None,
+    evaluate_all: bool = True,
+) -> dict:
     """Paired repetitions of ``strategies`` on ``task``; per-repetition costs and paired differences.
 
     Parameters
@@ -185,7 +222,9 @@ def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_ST
     task = arm_task() if task is None else task
     for s in strategies:
         if s not in CEILING_STRATEGIES:
-            raise ValueError(f"strategies must be names of {', '.join(CEILING_STRATEGIES)}; got {s!r}")
+            raise ValueError(
+                f"strategies must be names of {', '.join(CEILING_STRATEGIES)}; got {s!r}"
+            )
     reps, n_iterations = check_int(reps, "reps", 2), check_int(n_iterations, "n_iterations", 1)
     n_init, seed = check_int(n_init, "n_init", 2), check_int(seed, "seed")
     report_at = sorted({max(1, n_iterations // 2), n_iterations})
@@ -196,26 +235,50 @@ def run_ceiling(task: Task | None = None, strategies: Sequence[str] = CEILING_ST
         for strategy in strategies:
             modality = ceiling_modality(task, strategy, n_candidates)
             tic = time.perf_counter()
-            result = learn(task, demos, "imitation", n_iterations, seed + rep,
-                           modalities={"imitation": modality}, **_model_options(n_basis),
-                           evaluate_at=None if evaluate_all else report_at)
+            result = learn(
+                task,
+                demos,
+                "imitation",
+                n_iterations,
+                seed + rep,
+                modalities={"imitation": modality},
+                **_model_options(n_basis),
+                evaluate_at=None if evaluate_all else report_at,
+            )
             seconds = time.perf_counter() - tic
             for rec in result.records:
                 if "task_cost" not in rec:
                     continue
                 query = rec.get("query") or [math.nan] * task.goal_size
-                rows.append({"seed": seed, "rep": rep, "strategy": strategy, "iteration": rec["iteration"],
-                             "n_demos": rec["n_demos"],
-                             **{f"goal_{'xyz'[j] if j < 3 else j}": query[j] for j in range(len(query))},
-                             "task_cost": rec["task_cost"], "seconds": seconds})
+                rows.append(
+                    {
+                        "seed": seed,
+                        "rep": rep,
+                        "strategy": strategy,
+                        "iteration": rec["iteration"],
+                        "n_demos": rec["n_demos"],
+                        **{f"goal_{'xyz'[j] if j < 3 else j}": query[j] for j in range(len(query))},
+                        "task_cost": rec["task_cost"],
+                        "seconds": seconds,
+                    }
+                )
     base = strategies[0]
     differences = {it: _differences(rows, strategies, it) for it in report_at}
-    summary = {"settings": {"task": task.name, "strategies": list(strategies), "reps": reps,
-                            "n_iterations": n_iterations, "n_init": n_init, "seed": seed, "n_basis": n_basis,
-                            "n_candidates": n_candidates},
-               "baseline_mean": {it: d[base]["mean"] for it, d in differences.items()},
-               "differences": differences,
-               "seconds": time.perf_counter() - started}
+    summary = {
+        "settings": {
+            "task": task.name,
+            "strategies": list(strategies),
+            "reps": reps,
+            "n_iterations": n_iterations,
+            "n_init": n_init,
+            "seed": seed,
+            "n_basis": n_basis,
+            "n_candidates": n_candidates,
+        },
+        "baseline_mean": {it: d[base]["mean"] for it, d in differences.items()},
+        "differences": differences,
+        "seconds": time.perf_counter() - started,
+    }
     paths = {}
     if out is not None:
         out = Path(out)
@@ -242,14 +305,21 @@ def xarm_heldout_task(n_heldout: int = 16) -> Task:
 
     def cost(model):
         policy = lambda goals: model.goal_policy(goals, task)  # noqa: E731
-        return {"task_cost": float(reach_cost(policy, "sobol", n_heldout, env=shared_xarm_env()).mean)}
+        return {
+            "task_cost": float(reach_cost(policy, "sobol", n_heldout, env=shared_xarm_env()).mean)
+        }
 
     return task.replace(cost=cost)
 
 
-def model_floor(task: Task | None = None, n_demos: Sequence[int] = (8, 13, 30, 60),
-                n_basis: Sequence[int] = (10, 20), n_components: Sequence[int | str] = ("paper", 1, 2, 8),
-                reps: int = 5, seed: int = 0) -> list[dict]:
+def model_floor(
+    task: Task | None = None,
+    n_demos: Sequence[int] = (8, 13, 30, 60),
+    n_basis: Sequence[int] = (10, 20),
+    n_components: Sequence[int | str] = ("paper", 1, 2, 8),
+    reps: int = 5,
+    seed: int = 0,
+) -> list[dict]:
     """Held-out cost of models fitted to ``n`` uniform random demonstrations, per model size.
 
     What the model itself can reach: if the cost at the experiment's number of demonstrations is
@@ -269,11 +339,21 @@ def model_floor(task: Task | None = None, n_demos: Sequence[int] = (8, 13, 30, 6
                 for rep in range(reps):
                     demos = _initial(task, n, seed + 1000, rep)
                     options = {**PAPER_MODEL, "n_components": k, "random_state": seed + rep}
-                    model = BayesianProMP(RBFBasis(n_basis=m, n_steps=task.n_steps), blocks=dict(task.blocks),
-                                          **options).fit(demos)
+                    model = BayesianProMP(
+                        RBFBasis(n_basis=m, n_steps=task.n_steps),
+                        blocks=dict(task.blocks),
+                        **options,
+                    ).fit(demos)
                     costs.append(task.run_cost(model)["task_cost"])
-                rows.append({"n_demos": n, "n_basis": m, "n_components": k, "task_cost": float(np.mean(costs)),
-                             "reps": reps})
+                rows.append(
+                    {
+                        "n_demos": n,
+                        "n_basis": m,
+                        "n_components": k,
+                        "task_cost": float(np.mean(costs)),
+                        "reps": reps,
+                    }
+                )
     return rows
 
 
@@ -286,11 +366,20 @@ def detectable_effect(sd: float, n: int, level: float = 0.95, power: float = 0.8
     from scipy.stats import t as student_t
 
     n = check_int(n, "n", 2)
-    return float((student_t.ppf(0.5 + level / 2, n - 1) + student_t.ppf(power, n - 1)) * sd / math.sqrt(n))
+    return float(
+        (student_t.ppf(0.5 + level / 2, n - 1) + student_t.ppf(power, n - 1)) * sd / math.sqrt(n)
+    )
 
 
-_PAIRS = (("oracle", "random"), ("maximin", "random"), ("sobol", "random"), ("il_active", "random"),
-          ("maximin", "il_active"), ("sobol", "il_active"), ("oracle", "maximin"))
+_PAIRS = (
+    ("oracle", "random"),
+    ("maximin", "random"),
+    ("sobol", "random"),
+    ("il_active", "random"),
+    ("maximin", "il_active"),
+    ("sobol", "il_active"),
+    ("oracle", "maximin"),
+)
 
 
 def _verdict(intervals: Sequence) -> str:
@@ -305,7 +394,9 @@ def _verdict(intervals: Sequence) -> str:
     return "no difference resolved"
 
 
-def ceiling_table(paths: Sequence[str | Path], iteration: int, pairs: Sequence[tuple[str, str]] = _PAIRS) -> str:
+def ceiling_table(
+    paths: Sequence[str | Path], iteration: int, pairs: Sequence[tuple[str, str]] = _PAIRS
+) -> str:
     """Markdown table of the paired differences ``a - b`` at ``iteration``, one column per sample CSV.
 
     Each cell: the mean paired difference with its 95 % interval, in the task's cost units and
@@ -318,7 +409,11 @@ def ceiling_table(paths: Sequence[str | Path], iteration: int, pairs: Sequence[t
     lines = [head, "|" + "---|" * (len(paths) + 2)]
 
     def per_rep(rows, strategy):
-        return {r["rep"]: r["task_cost"] for r in rows if r["strategy"] == strategy and r["iteration"] == iteration}
+        return {
+            r["rep"]: r["task_cost"]
+            for r in rows
+            if r["strategy"] == strategy and r["iteration"] == iteration
+        }
 
     for a, b in pairs:
         cells, intervals = [], []
@@ -327,13 +422,18 @@ def ceiling_table(paths: Sequence[str | Path], iteration: int, pairs: Sequence[t
             reps = sorted(set(x) & set(y))
             d = paired_difference([x[r] for r in reps], [y[r] for r in reps])
             base = float(np.mean([y[r] for r in reps]))
-            cells.append(f"{d.estimate:+.4f} [{d.low:+.4f}, {d.high:+.4f}] ({d.estimate / base:+.0%}, n={d.n})")
+            cells.append(
+                f"{d.estimate:+.4f} [{d.low:+.4f}, {d.high:+.4f}] ({d.estimate / base:+.0%}, n={d.n})"
+            )
             intervals.append(d)
         lines.append(f"| {a} − {b} | " + " | ".join(cells) + f" | {_verdict(intervals)} |")
     means = []
     for rows in samples:
-        parts = [f"{s} {np.mean(list(per_rep(rows, s).values())):.4f}" for s in CEILING_STRATEGIES
-                 if per_rep(rows, s)]
+        parts = [
+            f"{s} {np.mean(list(per_rep(rows, s).values())):.4f}"
+            for s in CEILING_STRATEGIES
+            if per_rep(rows, s)
+        ]
         means.append(", ".join(parts))
     lines.append("| mean cost | " + " | ".join(means) + " | |")
     effects = []
@@ -355,21 +455,39 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--n-init", type=int, default=3)
     parser.add_argument("--n-basis", type=int, default=10)
     parser.add_argument("--candidates", type=int, default=25)
-    parser.add_argument("--task", choices=("arm", "xarm"), default="arm",
-                        help="the two-link arm, or the xArm reach with 16 held-out Sobol goals")
-    parser.add_argument("--floor", action="store_true", help="also write the model floor (TASK_floor.json)")
+    parser.add_argument(
+        "--task",
+        choices=("arm", "xarm"),
+        default="arm",
+        help="the two-link arm, or the xArm reach with 16 held-out Sobol goals",
+    )
+    parser.add_argument(
+        "--floor", action="store_true", help="also write the model floor (TASK_floor.json)"
+    )
     parser.add_argument("--out", default="results/ceiling")
-    parser.add_argument("--table", nargs="+", metavar="CSV",
-                        help="print the paired-difference table of these sample CSVs at --iterations; run nothing")
+    parser.add_argument(
+        "--table",
+        nargs="+",
+        metavar="CSV",
+        help="print the paired-difference table of these sample CSVs at --iterations; run nothing",
+    )
     args = parser.parse_args(argv)
     if args.table:
         print(ceiling_table(args.table, args.iterations))
         return
     torch.set_num_threads(1)
     task = arm_task() if args.task == "arm" else xarm_heldout_task()
-    result = run_ceiling(task, reps=args.reps, n_iterations=args.iterations, n_init=args.n_init, seed=args.seed,
-                         n_basis=args.n_basis, n_candidates=args.candidates, out=args.out,
-                         evaluate_all=args.task == "arm")
+    result = run_ceiling(
+        task,
+        reps=args.reps,
+        n_iterations=args.iterations,
+        n_init=args.n_init,
+        seed=args.seed,
+        n_basis=args.n_basis,
+        n_candidates=args.candidates,
+        out=args.out,
+        evaluate_all=args.task == "arm",
+    )
     print(json.dumps({k: result[k] for k in ("baseline_mean", "differences", "seconds")}, indent=1))
     if args.floor:
         floor = model_floor(task, seed=args.seed)

@@ -31,9 +31,18 @@ from typing import Any
 
 from .._io import atomic_write
 
-__all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "CheckpointProblem", "CheckpointWarning",
-           "code_version", "read_checkpoint", "set_aside", "source_hash", "task_identity",
-           "write_checkpoint"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "CheckpointProblem",
+    "CheckpointWarning",
+    "code_version",
+    "read_checkpoint",
+    "set_aside",
+    "source_hash",
+    "task_identity",
+    "write_checkpoint",
+]
 
 CHECKPOINT_FORMAT = "torchpromp.checkpoint"
 CHECKPOINT_VERSION = 2
@@ -60,8 +69,11 @@ def source_hash() -> str:
     ``torchpromp/`` (modules and packaged data) counts.
     """
     digest = hashlib.sha256()
-    files = sorted(p for p in _PACKAGE.rglob("*")
-                   if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc")
+    files = sorted(
+        p
+        for p in _PACKAGE.rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc"
+    )
     for path in files:
         digest.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0")
         digest.update(path.read_bytes())
@@ -99,14 +111,21 @@ def task_identity(fn: Callable, kwargs: dict) -> dict:
 
 
 def _digest(envelope: dict) -> str:
-    return hashlib.sha256(_canonical({k: v for k, v in envelope.items() if k != "sha256"})).hexdigest()
+    return hashlib.sha256(
+        _canonical({k: v for k, v in envelope.items() if k != "sha256"})
+    ).hexdigest()
 
 
 def write_checkpoint(path: Path, identity: dict, result: dict, version: str) -> dict:
     """Write ``result`` atomically with its task, code version and hash; return it as read back."""
     result = jsonable(result)
-    envelope = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "code_version": version,
-                "task": identity, "result": result}
+    envelope = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "code_version": version,
+        "task": identity,
+        "result": result,
+    }
     envelope["sha256"] = _digest(envelope)
     with atomic_write(path) as handle:
         handle.write(json.dumps(envelope, indent=1, allow_nan=True))
@@ -133,23 +152,37 @@ def read_checkpoint(path: Path, identity: dict, version: str) -> dict:
     try:
         envelope = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise CheckpointProblem("damaged", f"checkpoint {path} is truncated or not JSON ({exc.msg} at "
-                                           f"character {exc.pos} of {len(text)})") from exc
+        raise CheckpointProblem(
+            "damaged",
+            f"checkpoint {path} is truncated or not JSON ({exc.msg} at "
+            f"character {exc.pos} of {len(text)})",
+        ) from exc
     if not isinstance(envelope, dict) or envelope.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointProblem("foreign", f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file "
-                                           "(an older torchpromp or another program wrote it)")
+        raise CheckpointProblem(
+            "foreign",
+            f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file "
+            "(an older torchpromp or another program wrote it)",
+        )
     if envelope.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointProblem("foreign", f"checkpoint {path} has format version "
-                                           f"{envelope.get('version')!r}, not {CHECKPOINT_VERSION}")
+        raise CheckpointProblem(
+            "foreign",
+            f"checkpoint {path} has format version "
+            f"{envelope.get('version')!r}, not {CHECKPOINT_VERSION}",
+        )
     if envelope.get("sha256") != _digest(envelope) or not isinstance(envelope.get("result"), dict):
-        raise CheckpointProblem("damaged", f"checkpoint {path} fails its content hash "
-                                           "(damaged or edited by hand)")
+        raise CheckpointProblem(
+            "damaged", f"checkpoint {path} fails its content hash (damaged or edited by hand)"
+        )
     if envelope.get("task") != identity:
-        raise CheckpointProblem("foreign", f"checkpoint {path} was made for another task or other "
-                                           "settings")
+        raise CheckpointProblem(
+            "foreign", f"checkpoint {path} was made for another task or other settings"
+        )
     if envelope.get("code_version") != version:
-        raise CheckpointProblem("stale", f"checkpoint {path} was made by code version "
-                                         f"{envelope.get('code_version')}, not {version}")
+        raise CheckpointProblem(
+            "stale",
+            f"checkpoint {path} was made by code version "
+            f"{envelope.get('code_version')}, not {version}",
+        )
     return envelope["result"]
 
 
@@ -158,6 +191,7 @@ def set_aside(path: Path, problem: CheckpointProblem) -> Path:
     path = Path(path)
     target = path.with_name(f"{path.name}.{problem.reason}-{time.time_ns()}")
     os.replace(path, target)
-    warnings.warn(f"{problem}; set aside as {target.name} and recomputed", CheckpointWarning,
-                  stacklevel=3)
+    warnings.warn(
+        f"{problem}; set aside as {target.name} and recomputed", CheckpointWarning, stacklevel=3
+    )
     return target

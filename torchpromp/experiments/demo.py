@@ -52,21 +52,34 @@ def synthetic_task(oracle: SyntheticOracle) -> Task:
     """The synthetic demo as a :class:`~torchpromp.Task`: 7 "joints", an "object" whose final
     (x, y) is the goal."""
     box = torch.tensor(_SYNTHETIC_BOX, dtype=torch.float64)
-    return Task(blocks={"robot": 7, "object": 3}, robot="robot", goal=("object", (0, 1)),
-                goal_bounds=box, n_steps=oracle.profile.numel(), demonstrate=oracle.demonstrate,
-                name="synthetic")
+    return Task(
+        blocks={"robot": 7, "object": 3},
+        robot="robot",
+        goal=("object", (0, 1)),
+        goal_bounds=box,
+        n_steps=oracle.profile.numel(),
+        demonstrate=oracle.demonstrate,
+        name="synthetic",
+    )
 
 
 #: (record key, column header with unit, width, number format, scale) of the printed tables.
-_SIM_COLUMNS = [("iteration", "iteration", 9, "d", 1), ("modality", "modality", 9, "", 1),
-                ("eer_imitation", "EER IL (nats)", 13, ".3f", 1),
-                ("eer_intrinsic", "EER IM (nats)", 13, ".3f", 1),
-                ("margin", "margin (nats)", 13, ".3f", 1),
-                ("task_cost", "task cost (cm)", 14, ".2f", 100), ("elapsed", "time (s)", 8, ".0f", 1)]
-_SYNTHETIC_COLUMNS = [("iteration", "iteration", 9, "d", 1), ("n_demos", "demos", 5, "d", 1),
-                      ("bound_at_goal", "bound at query (nats)", 21, ".3f", 1),
-                      ("mean_epistemic_bound", "mean bound (nats)", 17, ".3f", 1),
-                      ("elapsed", "time (s)", 8, ".0f", 1)]
+_SIM_COLUMNS = [
+    ("iteration", "iteration", 9, "d", 1),
+    ("modality", "modality", 9, "", 1),
+    ("eer_imitation", "EER IL (nats)", 13, ".3f", 1),
+    ("eer_intrinsic", "EER IM (nats)", 13, ".3f", 1),
+    ("margin", "margin (nats)", 13, ".3f", 1),
+    ("task_cost", "task cost (cm)", 14, ".2f", 100),
+    ("elapsed", "time (s)", 8, ".0f", 1),
+]
+_SYNTHETIC_COLUMNS = [
+    ("iteration", "iteration", 9, "d", 1),
+    ("n_demos", "demos", 5, "d", 1),
+    ("bound_at_goal", "bound at query (nats)", 21, ".3f", 1),
+    ("mean_epistemic_bound", "mean bound (nats)", 17, ".3f", 1),
+    ("elapsed", "time (s)", 8, ".0f", 1),
+]
 
 
 def _header(columns) -> str:
@@ -98,8 +111,10 @@ def _simulator(echo):
             import pybullet  # noqa: F401
         from .. import sim
     except ImportError as exc:
-        echo(f"The Panda simulator needs pybullet and pytorch-kinematics ({exc}); install them with "
-             "`pip install 'torchpromp[sim]'`. Running the synthetic demo instead.")
+        echo(
+            f"The Panda simulator needs pybullet and pytorch-kinematics ({exc}); install them with "
+            "`pip install 'torchpromp[sim]'`. Running the synthetic demo instead."
+        )
         return None
     return sim
 
@@ -116,14 +131,18 @@ class _Session:
 
     def fit(self, fit):
         def wrapped(data):
-            self.progress.stage(f"iteration {self._next}: refitting the ProMP on {len(data)} trajectories")
+            self.progress.stage(
+                f"iteration {self._next}: refitting the ProMP on {len(data)} trajectories"
+            )
             return fit(data)
+
         return wrapped
 
     def evaluate(self, evaluate, what: str):
         def wrapped(model):
             self.progress.stage(f"iteration {self._next}: {what}")
             return evaluate(model)
+
         return wrapped
 
     def callback(self, record: dict) -> None:
@@ -131,8 +150,11 @@ class _Session:
         self.progress.row(_row(record, self.columns))
         self.progress.advance()
         self._next = record["iteration"] + 1
-        self.progress.stage(f"iteration {self._next}: choosing the next query"
-                            if self._next <= self.iterations else "drawing demo.png")
+        self.progress.stage(
+            f"iteration {self._next}: choosing the next query"
+            if self._next <= self.iterations
+            else "drawing demo.png"
+        )
 
 
 def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path:
@@ -152,13 +174,31 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path
 
     session = _Session(progress, _SIM_COLUMNS, iterations)
     progress.row(_header(_SIM_COLUMNS))
-    records = run_session(session.fit(lambda d: BayesianProMP(basis, blocks=task.blocks, random_state=seed,
-                                                              **PAPER_MODEL).fit(d)),
-                          torch.as_tensor(np.asarray(db.trajectories)[init]), modalities, "active",
-                          iterations, evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
-                          seed=seed, goal_grid=task.grid(6), callback=session.callback, task=task)
-    return _plot(out, records, np.asarray(db.goals)[init], "task cost (cm)", "task_cost", 100.0,
-                 "Task cost on the 5 × 5 goal grid")
+    records = run_session(
+        session.fit(
+            lambda d: BayesianProMP(
+                basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
+            ).fit(d)
+        ),
+        torch.as_tensor(np.asarray(db.trajectories)[init]),
+        modalities,
+        "active",
+        iterations,
+        evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
+        seed=seed,
+        goal_grid=task.grid(6),
+        callback=session.callback,
+        task=task,
+    )
+    return _plot(
+        out,
+        records,
+        np.asarray(db.goals)[init],
+        "task cost (cm)",
+        "task_cost",
+        100.0,
+        "Task cost on the 5 × 5 goal grid",
+    )
 
 
 def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Path:
@@ -170,7 +210,9 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Pat
     gen = torch.Generator().manual_seed(seed)
     task = synthetic_task(oracle)
     bounds = task.goal_bounds
-    init = bounds[0] + torch.rand(3, 2, generator=gen, dtype=torch.float64) * (bounds[1] - bounds[0])
+    init = bounds[0] + torch.rand(3, 2, generator=gen, dtype=torch.float64) * (
+        bounds[1] - bounds[0]
+    )
     trajs = torch.stack([oracle.demonstrate(g) for g in init])
 
     def evaluate(model) -> dict:
@@ -185,17 +227,40 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Pat
         session.callback(record)
 
     progress.row(_header(_SYNTHETIC_COLUMNS))
-    records = run_session(session.fit(lambda d: BayesianProMP(basis, blocks=task.blocks, random_state=seed,
-                                                              **PAPER_MODEL).fit(d)), trajs,
-                          {"imitation": ImitationModality(task=task)}, "imitation", iterations,
-                          evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
-                          seed=seed, callback=callback)
-    return _plot(out, records, init.numpy(), "mean epistemic lower bound (nats)",
-                 "mean_epistemic_bound", 1.0, "Epistemic entropy lower bound over the goal space")
+    records = run_session(
+        session.fit(
+            lambda d: BayesianProMP(
+                basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
+            ).fit(d)
+        ),
+        trajs,
+        {"imitation": ImitationModality(task=task)},
+        "imitation",
+        iterations,
+        evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
+        seed=seed,
+        callback=callback,
+    )
+    return _plot(
+        out,
+        records,
+        init.numpy(),
+        "mean epistemic lower bound (nats)",
+        "mean_epistemic_bound",
+        1.0,
+        "Epistemic entropy lower bound over the goal space",
+    )
 
 
-def _plot(out: Path, records: list[dict], init_goals: np.ndarray, ylabel: str, key: str,
-          scale: float, title: str) -> Path:
+def _plot(
+    out: Path,
+    records: list[dict],
+    init_goals: np.ndarray,
+    ylabel: str,
+    key: str,
+    scale: float,
+    title: str,
+) -> Path:
     import matplotlib.pyplot as plt
 
     fig = _figure(records, init_goals, ylabel, key, scale, title)
@@ -205,10 +270,12 @@ def _plot(out: Path, records: list[dict], init_goals: np.ndarray, ylabel: str, k
     return path
 
 
-def _figure(records: list[dict], init_goals: np.ndarray, ylabel: str, key: str, scale: float,
-            title: str):
+def _figure(
+    records: list[dict], init_goals: np.ndarray, ylabel: str, key: str, scale: float, title: str
+):
     """Left: the metric per iteration; right: the goal space (cm) and where new data ended."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
@@ -227,12 +294,24 @@ def _figure(records: list[dict], init_goals: np.ndarray, ylabel: str, key: str, 
     ax1.grid(alpha=0.3)
     legend(ax1)
     (x0, y0), (x1, y1) = _SYNTHETIC_BOX
-    ax2.add_patch(Rectangle((x0 * cm, y0 * cm), (x1 - x0) * cm, (y1 - y0) * cm, color="0.9",
-                            label="goal space"))
-    ax2.scatter(init_goals[:, 0] * cm, init_goals[:, 1] * cm, marker="*", s=120, color="0.3",
-                label="initial demonstrations (goal)", zorder=3)
-    styles = {"imitation": ("o", "tab:orange", "demonstration (IL): final object position"),
-              "intrinsic": ("^", "tab:green", "trial (IM): final object position")}
+    ax2.add_patch(
+        Rectangle(
+            (x0 * cm, y0 * cm), (x1 - x0) * cm, (y1 - y0) * cm, color="0.9", label="goal space"
+        )
+    )
+    ax2.scatter(
+        init_goals[:, 0] * cm,
+        init_goals[:, 1] * cm,
+        marker="*",
+        s=120,
+        color="0.3",
+        label="initial demonstrations (goal)",
+        zorder=3,
+    )
+    styles = {
+        "imitation": ("o", "tab:orange", "demonstration (IL): final object position"),
+        "intrinsic": ("^", "tab:green", "trial (IM): final object position"),
+    }
     at: dict = {}  # iterations whose new data landed at the same spot share one annotation
     for r in records[1:]:
         marker, color, label = styles.get(r["modality"], styles["imitation"])
@@ -252,8 +331,14 @@ def _figure(records: list[dict], init_goals: np.ndarray, ylabel: str, key: str, 
     return fig
 
 
-def run_demo(out: str | Path = "demo", iterations: int = 6, seed: int = 0, synthetic: bool = False,
-             echo: Callable[[str], None] = print, progress: bool = True) -> Path:
+def run_demo(
+    out: str | Path = "demo",
+    iterations: int = 6,
+    seed: int = 0,
+    synthetic: bool = False,
+    echo: Callable[[str], None] = print,
+    progress: bool = True,
+) -> Path:
     """Run the demo and return the path of ``out/demo.png``.
 
     Rows of the table (units in the headers; task cost in cm) are printed as each iteration ends,
@@ -264,16 +349,21 @@ def run_demo(out: str | Path = "demo", iterations: int = 6, seed: int = 0, synth
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with Progress(iterations + 1, desc="demo", unit="iteration", echo=echo,
-                  disable=not progress) as bar:
+    with Progress(
+        iterations + 1, desc="demo", unit="iteration", echo=echo, disable=not progress
+    ) as bar:
         sim = None
         if not synthetic:
             bar.stage("loading the simulator (pybullet, pytorch-kinematics)")
             sim = _simulator(bar.row)
         if sim is None:
-            bar.row(f"Synthetic ProMP data (no simulator): active imitation (Alg 1), {iterations} "
-                    "iterations from 3 demonstrations")
+            bar.row(
+                f"Synthetic ProMP data (no simulator): active imitation (Alg 1), {iterations} "
+                "iterations from 3 demonstrations"
+            )
             return _run_synthetic(out, iterations, seed, echo, bar)
-        bar.row(f"Active choice of modality (Alg 3) on the Panda simulator: {iterations} iterations "
-                "from 2 demonstrations; each iteration measures the task cost on 25 goals")
+        bar.row(
+            f"Active choice of modality (Alg 3) on the Panda simulator: {iterations} iterations "
+            "from 2 demonstrations; each iteration measures the task cost on 25 goals"
+        )
         return _run_sim(sim, out, iterations, seed, echo, bar)

@@ -89,7 +89,7 @@ class RepetitionError(RuntimeError):
 class _Failure:
     """An exception raised in a worker, as plain data that pickles anywhere (no tensors)."""
 
-    type: str          # "module.QualifiedName"
+    type: str  # "module.QualifiedName"
     message: str
     args: tuple | None  # the exception's args when they are all plain scalars, else None
     traceback: str
@@ -98,8 +98,12 @@ class _Failure:
     def of(cls, exc: BaseException) -> "_Failure":
         kind = type(exc)
         plain = all(isinstance(a, (str, int, float, bool, type(None))) for a in exc.args)
-        return cls(f"{kind.__module__}.{kind.__qualname__}", str(exc), tuple(exc.args) if plain else None,
-                   "".join(traceback.format_exception(exc)))
+        return cls(
+            f"{kind.__module__}.{kind.__qualname__}",
+            str(exc),
+            tuple(exc.args) if plain else None,
+            "".join(traceback.format_exception(exc)),
+        )
 
     def rebuild(self, task: Job) -> BaseException:
         """The exception to raise in the caller: the built-in type itself, else a ``RepetitionError``."""
@@ -114,9 +118,11 @@ class _Failure:
         if exc is None:
             exc = RepetitionError(f"{self.type}: {self.message}", self.type, self.traceback)
         settings = json.dumps(jsonable(task.kwargs), sort_keys=True, default=str)
-        exc.add_note(f"torchpromp: raised inside the repetition checkpointed at {task.path} "
-                     f"({task.fn.__module__}.{task.fn.__qualname__}) with the settings {settings}; "
-                     "the exception object (and any partial_result) stayed in the worker process")
+        exc.add_note(
+            f"torchpromp: raised inside the repetition checkpointed at {task.path} "
+            f"({task.fn.__module__}.{task.fn.__qualname__}) with the settings {settings}; "
+            "the exception object (and any partial_result) stayed in the worker process"
+        )
         exc.add_note("the worker's traceback:\n" + self.traceback.rstrip())
         return exc
 
@@ -217,7 +223,8 @@ def _run_joblib(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
     from joblib import Parallel, delayed
 
     yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(
-        delayed(_tagged)(i, tasks[i].fn, tasks[i].kwargs) for i in claims)
+        delayed(_tagged)(i, tasks[i].fn, tasks[i].kwargs) for i in claims
+    )
 
 
 def _run_isolated(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
@@ -232,8 +239,8 @@ def _run_isolated(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
     context.set_forkserver_preload([__name__])  # torch imported once, in the fork server
     attempts: dict[int, int] = {}
     retry: list[int] = []
-    running: dict = {}   # receiving end of the pipe -> (task index, process)
-    exiting: dict = {}   # process sentinel -> (task index, process, deadline)
+    running: dict = {}  # receiving end of the pipe -> (task index, process)
+    exiting: dict = {}  # process sentinel -> (task index, process, deadline)
     try:
         while True:
             while len(running) < jobs:
@@ -241,8 +248,11 @@ def _run_isolated(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
                 if i is None:
                     break
                 receive, send = context.Pipe(duplex=False)
-                process = context.Process(target=_child, args=(send, tasks[i].fn, tasks[i].kwargs),
-                                          name=f"torchpromp-{Path(tasks[i].path).name}")
+                process = context.Process(
+                    target=_child,
+                    args=(send, tasks[i].fn, tasks[i].kwargs),
+                    name=f"torchpromp-{Path(tasks[i].path).name}",
+                )
                 process.start()
                 send.close()
                 running[receive] = (i, process)
@@ -268,7 +278,8 @@ def _run_isolated(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
                             f"the worker process of {tasks[i].path} died {attempts[i]} times (last exit "
                             f"code {process.exitcode}); a script that runs repetitions must guard its "
                             "top level with `if __name__ == '__main__':` (each repetition runs in a "
-                            "fresh process)")
+                            "fresh process)"
+                        )
                     retry.append(i)
                     continue
                 exiting[process.sentinel] = (i, process, time.monotonic() + _EXIT_GRACE_S)
@@ -279,7 +290,9 @@ def _run_isolated(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
                     warnings.warn(
                         f"the worker process {process.pid} of {tasks[i].path} sent its result but had "
                         f"not exited {_EXIT_GRACE_S:g} s later; it was killed (the result is kept)",
-                        RuntimeWarning, stacklevel=3)  # the caller of run_tasks
+                        RuntimeWarning,
+                        stacklevel=3,
+                    )  # the caller of run_tasks
                     process.kill()
                     process.join()
                     exiting.pop(sentinel)
@@ -293,7 +306,9 @@ def _run_ray(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
     try:
         import ray
     except ImportError as exc:
-        raise ValueError("backend 'ray' needs the optional dependency ray: pip install 'torchpromp[ray]'") from exc
+        raise ValueError(
+            "backend 'ray' needs the optional dependency ray: pip install 'torchpromp[ray]'"
+        ) from exc
     if not ray.is_initialized():
         ray.init(num_cpus=jobs)
     # max_calls=1: a fresh worker process per repetition; max_retries: a dead worker's task reruns
@@ -312,8 +327,15 @@ def _run_ray(tasks: Sequence[Job], claims: Iterator[int], jobs: int):
         yield pending.pop(done[0]), ray.get(done[0])
 
 
-def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc: str = "repetitions",
-              stop_after: int | None = None, progress: bool = True, isolate: bool = True) -> list[dict]:
+def run_tasks(
+    tasks: Sequence[Job],
+    jobs: int = 1,
+    backend: str = "joblib",
+    desc: str = "repetitions",
+    stop_after: int | None = None,
+    progress: bool = True,
+    isolate: bool = True,
+) -> list[dict]:
     """Run every task that has no valid checkpoint; return all results in task order.
 
     Parameters
@@ -355,7 +377,9 @@ def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc
         A repetition's worker process died three times (it is rerun twice).
     """
     if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {backend!r}")
+        raise ValueError(
+            f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {backend!r}"
+        )
     jobs = check_int(jobs, "jobs", 1)
     if stop_after is not None:
         stop_after = check_int(stop_after, "stop_after", 0)
@@ -363,7 +387,9 @@ def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc
         raise TypeError(f"isolate must be True or False; got {isolate!r}")
     version = code_version()
     identities = [task_identity(t.fn, t.kwargs) for t in tasks]
-    results: list[dict | None] = [_reuse(t, ident, version, False) for t, ident in zip(tasks, identities)]
+    results: list[dict | None] = [
+        _reuse(t, ident, version, False) for t, ident in zip(tasks, identities)
+    ]
     pending = [i for i, r in enumerate(results) if r is None]
     if stop_after is not None:
         pending = pending[:stop_after]
@@ -375,8 +401,13 @@ def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc
         execute = _run_inline if jobs == 1 else _run_joblib
     held: dict[int, FileLock] = {}
     failures: list[tuple[int, _Failure]] = []
-    bar = Progress(len(tasks), desc=desc, unit="repetition", disable=not progress or not pending,
-                   initial=len(tasks) - len(pending))  # ticks between repetitions too
+    bar = Progress(
+        len(tasks),
+        desc=desc,
+        unit="repetition",
+        disable=not progress or not pending,
+        initial=len(tasks) - len(pending),
+    )  # ticks between repetitions too
     bar.stage(f"{len(pending)} to run on {jobs} worker(s)")
     try:
         while pending:
@@ -404,7 +435,9 @@ def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc
                 if status == "error":
                     failures.append((i, outcome))
                 else:
-                    results[i] = write_checkpoint(Path(tasks[i].path), identities[i], outcome, version)
+                    results[i] = write_checkpoint(
+                        Path(tasks[i].path), identities[i], outcome, version
+                    )
                     bar.advance()
                 held.pop(i).release()
             if failures:
@@ -424,6 +457,8 @@ def run_tasks(tasks: Sequence[Job], jobs: int = 1, backend: str = "joblib", desc
         bar.close()
     missing = sum(r is None for r in results)
     if missing:
-        raise ExperimentInterrupted(f"stopped with {missing} of {len(tasks)} repetitions left; "
-                                    "rerun the same command to resume")
+        raise ExperimentInterrupted(
+            f"stopped with {missing} of {len(tasks)} repetitions left; "
+            "rerun the same command to resume"
+        )
     return results  # type: ignore[return-value]

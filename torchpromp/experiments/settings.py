@@ -80,8 +80,11 @@ class Settings:
         reuses the repetitions already made, and figures with equal settings share their curves
         (Fig 8's IL only and Fig 4's active IL; Fig 7 and Fig 8's active choice).
         """
-        fields = {k: v for k, v in self.to_dict().items() if k not in ("figure", "strategies", "n_init",
-                                                                       "n_reps", "panels", "quick")}
+        fields = {
+            k: v
+            for k, v in self.to_dict().items()
+            if k not in ("figure", "strategies", "n_init", "n_reps", "panels", "quick")
+        }
         if strategy != "random_demos":
             fields.pop("n_extra_demos")
         fields["record_marginal"] = self.figure == "fig3"
@@ -118,17 +121,31 @@ def settings_for(figure: str, quick: bool = False, **overrides) -> Settings:
     """The paper's settings of ``figure`` (``quick``: tiny sizes for CI), with ``overrides`` applied."""
     if figure not in _FULL:
         valid = ", ".join(FIGURE_NAMES)
-        raise ValueError(f"figure must be one of {valid} (fig1/fig2 need no learning runs); got {figure!r}")
+        raise ValueError(
+            f"figure must be one of {valid} (fig1/fig2 need no learning runs); got {figure!r}"
+        )
     params = dict(_FULL[figure])
     if quick:
         params.update(_QUICK_COMMON, **_QUICK[figure])
     params.update({k: v for k, v in overrides.items() if v is not None})
     from ..optim import available_methods
+
     if params.get("optimizer", "gradient") not in available_methods():
-        raise ValueError(f"optimizer must be one of {', '.join(available_methods())}; "
-                         f"got {params['optimizer']!r}")
-    for key, low in (("n_reps", 1), ("n_iterations", 0), ("task_grid", 1), ("ee_grid", 1), ("eval_every", 1),
-                     ("n_extra_demos", 0), ("n_basis", 1), ("seed", 0), ("heldout_goals", 0)):
+        raise ValueError(
+            f"optimizer must be one of {', '.join(available_methods())}; "
+            f"got {params['optimizer']!r}"
+        )
+    for key, low in (
+        ("n_reps", 1),
+        ("n_iterations", 0),
+        ("task_grid", 1),
+        ("ee_grid", 1),
+        ("eval_every", 1),
+        ("n_extra_demos", 0),
+        ("n_basis", 1),
+        ("seed", 0),
+        ("heldout_goals", 0),
+    ):
         if key in params:  # counts and seeds: integers (2.5 repetitions or seed -1 mean nothing)
             params[key] = check_int(params[key], key, low)
     if params.get("eval_at") is not None:
@@ -147,7 +164,9 @@ def _check_learning_settings(settings: Settings) -> None:
 
     unknown = [s for s in settings.strategies if s not in STRATEGY_NAMES]
     if unknown:
-        raise ValueError(f"strategies must be among {', '.join(STRATEGY_NAMES)}; got unknown {unknown}")
+        raise ValueError(
+            f"strategies must be among {', '.join(STRATEGY_NAMES)}; got unknown {unknown}"
+        )
     check_acquisition_options(alpha=settings.alpha, beta=settings.beta, density=settings.density)
     if not 0.0 <= settings.p_intrinsic <= 1.0:
         raise ValueError(f"p_intrinsic must lie in [0, 1]; got {settings.p_intrinsic!r}")

@@ -42,9 +42,20 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
-__all__ = ["Interval", "Claim", "ClaimResult", "MissingData", "PAPER_CLAIMS", "BEYOND_CLAIMS",
-           "paired_difference", "bootstrap_interval", "evaluate_claim", "verdict", "read_rows",
-           "identical_queries"]
+__all__ = [
+    "Interval",
+    "Claim",
+    "ClaimResult",
+    "MissingData",
+    "PAPER_CLAIMS",
+    "BEYOND_CLAIMS",
+    "paired_difference",
+    "bootstrap_interval",
+    "evaluate_claim",
+    "verdict",
+    "read_rows",
+    "identical_queries",
+]
 
 
 @dataclass(frozen=True)
@@ -71,7 +82,9 @@ class Interval:
 def _as_vector(values, name: str) -> np.ndarray:
     v = np.asarray(values, dtype=np.float64)
     if v.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional (one value per repetition); got shape {v.shape}")
+        raise ValueError(
+            f"{name} must be one-dimensional (one value per repetition); got shape {v.shape}"
+        )
     if not np.isfinite(v).all():
         raise ValueError(f"{name} must be finite; got {v.tolist()}")
     return v
@@ -102,18 +115,27 @@ def paired_difference(a, b, level: float = 0.95) -> Interval:
 
     a, b = _as_vector(a, "a"), _as_vector(b, "b")
     if a.shape != b.shape:
-        raise ValueError(f"a and b must pair one value per repetition; got {a.size} and {b.size} values")
+        raise ValueError(
+            f"a and b must pair one value per repetition; got {a.size} and {b.size} values"
+        )
     if a.size < 2:
         raise ValueError(f"a paired interval needs at least 2 repetitions; got {a.size}")
     level = _check_level(level)
     d = a - b
-    half = float(student_t.ppf(0.5 + level / 2, d.size - 1)) * float(d.std(ddof=1)) / math.sqrt(d.size)
+    half = (
+        float(student_t.ppf(0.5 + level / 2, d.size - 1)) * float(d.std(ddof=1)) / math.sqrt(d.size)
+    )
     mean = float(d.mean())
     return Interval(mean, mean - half, mean + half, int(d.size), level, "t")
 
 
-def bootstrap_interval(statistic: Callable[..., float], *samples, level: float = 0.95,
-                       n_resamples: int = 4000, seed: int = 0) -> Interval:
+def bootstrap_interval(
+    statistic: Callable[..., float],
+    *samples,
+    level: float = 0.95,
+    n_resamples: int = 4000,
+    seed: int = 0,
+) -> Interval:
     """Percentile bootstrap interval of ``statistic(*samples)``, resampling repetitions jointly.
 
     Parameters
@@ -130,7 +152,9 @@ def bootstrap_interval(statistic: Callable[..., float], *samples, level: float =
         raise ValueError("bootstrap_interval needs at least one sample")
     n = arrays[0].shape[0]
     if any(x.shape[0] != n for x in arrays):
-        raise ValueError(f"samples must share their first (repetition) length; got {[x.shape[0] for x in arrays]}")
+        raise ValueError(
+            f"samples must share their first (repetition) length; got {[x.shape[0] for x in arrays]}"
+        )
     if n < 2:
         raise ValueError(f"a bootstrap interval needs at least 2 repetitions; got {n}")
     level = _check_level(level)
@@ -188,29 +212,124 @@ class Claim:
 def _paper_claims() -> tuple[Claim, ...]:
     claims = []
     for it in (5, 10, 15, 20):
-        claims.append(Claim("fig4", f"active IL beats random goals at iteration {it}", "better", "difference",
-                            "il_active", "il_random", it))
-        claims.append(Claim("fig4", f"active IL beats minimum likelihood at iteration {it}", "better",
-                            "difference", "il_active", "il_min_likelihood", it))
-    claims.append(Claim("fig5", "20 IM trials give about half the gain of 20 more demonstrations", "value",
-                        "gain_share", "im_active", "random_demos", 20, n_init=10, paper_value=0.5))
+        claims.append(
+            Claim(
+                "fig4",
+                f"active IL beats random goals at iteration {it}",
+                "better",
+                "difference",
+                "il_active",
+                "il_random",
+                it,
+            )
+        )
+        claims.append(
+            Claim(
+                "fig4",
+                f"active IL beats minimum likelihood at iteration {it}",
+                "better",
+                "difference",
+                "il_active",
+                "il_min_likelihood",
+                it,
+            )
+        )
+    claims.append(
+        Claim(
+            "fig5",
+            "20 IM trials give about half the gain of 20 more demonstrations",
+            "value",
+            "gain_share",
+            "im_active",
+            "random_demos",
+            20,
+            n_init=10,
+            paper_value=0.5,
+        )
+    )
     for n in (5, 10):
-        claims.append(Claim("fig6", f"active IM cuts the cost by about 20 % after 10 trials (from {n} demos)",
-                            "value", "ratio_to_start", "im_active", None, 10, n_init=n, paper_value=0.8))
-        claims.append(Claim("fig6", f"random IM gets worse after 10 trials (from {n} demos)", "better",
-                            "difference", "im_random", None, 10, n_init=n))
-    claims.append(Claim("fig7", "IM is chosen about 36 % of the time", "value", "im_share", "choice",
-                        iterations=tuple(range(1, 21)), paper_value=0.36))
-    claims.append(Claim("fig8", "active choice beats random choice (p = 0.36) at iteration 5", "better",
-                        "difference", "choice", "random_choice", 5))
+        claims.append(
+            Claim(
+                "fig6",
+                f"active IM cuts the cost by about 20 % after 10 trials (from {n} demos)",
+                "value",
+                "ratio_to_start",
+                "im_active",
+                None,
+                10,
+                n_init=n,
+                paper_value=0.8,
+            )
+        )
+        claims.append(
+            Claim(
+                "fig6",
+                f"random IM gets worse after 10 trials (from {n} demos)",
+                "better",
+                "difference",
+                "im_random",
+                None,
+                10,
+                n_init=n,
+            )
+        )
+    claims.append(
+        Claim(
+            "fig7",
+            "IM is chosen about 36 % of the time",
+            "value",
+            "im_share",
+            "choice",
+            iterations=tuple(range(1, 21)),
+            paper_value=0.36,
+        )
+    )
+    claims.append(
+        Claim(
+            "fig8",
+            "active choice beats random choice (p = 0.36) at iteration 5",
+            "better",
+            "difference",
+            "choice",
+            "random_choice",
+            5,
+        )
+    )
     for it in (5, 10, 15, 20):
-        claims.append(Claim("fig8", f"active choice is on par with IL only at iteration {it}", "on_par",
-                            "difference", "choice", "il_active", it))
+        claims.append(
+            Claim(
+                "fig8",
+                f"active choice is on par with IL only at iteration {it}",
+                "on_par",
+                "difference",
+                "choice",
+                "il_active",
+                it,
+            )
+        )
     for it in (15, 20):
-        claims.append(Claim("fig8", f"active choice beats IL with the same number of demos at iteration {it}",
-                            "better", "difference", "choice", "il_equal_demos", it))
-    claims.append(Claim("fig8", "active choice beats IM only at iteration 20", "better", "difference", "choice",
-                        "im_active", 20))
+        claims.append(
+            Claim(
+                "fig8",
+                f"active choice beats IL with the same number of demos at iteration {it}",
+                "better",
+                "difference",
+                "choice",
+                "il_equal_demos",
+                it,
+            )
+        )
+    claims.append(
+        Claim(
+            "fig8",
+            "active choice beats IM only at iteration 20",
+            "better",
+            "difference",
+            "choice",
+            "im_active",
+            20,
+        )
+    )
     return tuple(claims)
 
 
@@ -221,26 +340,95 @@ PAPER_CLAIMS: tuple[Claim, ...] = _paper_claims()
 def _beyond_claims() -> tuple[Claim, ...]:
     claims = []
     for baseline, name in (("il_active", "active IL (Alg 1)"), ("il_random", "random goals")):
-        claims.append(Claim("fig4", f"look-ahead IL costs at least 10 % less than {name} at iteration 4",
-                            "below", "ratio", "il_lookahead", baseline, 4, paper_value=0.9))
-    claims.append(Claim("fig4", "look-ahead IL is no worse than active IL (Alg 1) at iteration 12 (ratio ≤ 1.05)",
-                        "below", "ratio", "il_lookahead", "il_active", 12, paper_value=1.05))
+        claims.append(
+            Claim(
+                "fig4",
+                f"look-ahead IL costs at least 10 % less than {name} at iteration 4",
+                "below",
+                "ratio",
+                "il_lookahead",
+                baseline,
+                4,
+                paper_value=0.9,
+            )
+        )
+    claims.append(
+        Claim(
+            "fig4",
+            "look-ahead IL is no worse than active IL (Alg 1) at iteration 12 (ratio ≤ 1.05)",
+            "below",
+            "ratio",
+            "il_lookahead",
+            "il_active",
+            12,
+            paper_value=1.05,
+        )
+    )
     for gp in ("il_gp_variance", "il_gp_nipv"):
         for it in (10, 20):
-            claims.append(Claim("fig4", f"active IL (Bayesian ProMP) beats {gp} at iteration {it}", "better",
-                                "difference", "il_active", gp, it))
+            claims.append(
+                Claim(
+                    "fig4",
+                    f"active IL (Bayesian ProMP) beats {gp} at iteration {it}",
+                    "better",
+                    "difference",
+                    "il_active",
+                    gp,
+                    it,
+                )
+            )
     # the look-ahead in the other modality and in the choice (Figs 6 and 8)
     for n in (5, 10):
         for baseline, name in (("im_active", "active IM (Alg 2)"), ("im_random", "random IM")):
-            claims.append(Claim("fig6", f"look-ahead IM costs at least 10 % less than {name} after 10 trials "
-                                f"(from {n} demos)", "below", "ratio", "im_lookahead", baseline, 10, n_init=n,
-                                paper_value=0.9))
-    claims.append(Claim("fig8", "look-ahead choice costs at least 10 % less than Alg 3 at iteration 5", "below",
-                        "ratio", "choice_lookahead", "choice", 5, paper_value=0.9))
-    claims.append(Claim("fig8", "look-ahead choice is no worse than Alg 3 at iteration 20 (ratio ≤ 1.05)", "below",
-                        "ratio", "choice_lookahead", "choice", 20, paper_value=1.05))
-    claims.append(Claim("fig8", "look-ahead choice beats IL only at iteration 20", "better", "difference",
-                        "choice_lookahead", "il_active", 20))
+            claims.append(
+                Claim(
+                    "fig6",
+                    f"look-ahead IM costs at least 10 % less than {name} after 10 trials "
+                    f"(from {n} demos)",
+                    "below",
+                    "ratio",
+                    "im_lookahead",
+                    baseline,
+                    10,
+                    n_init=n,
+                    paper_value=0.9,
+                )
+            )
+    claims.append(
+        Claim(
+            "fig8",
+            "look-ahead choice costs at least 10 % less than Alg 3 at iteration 5",
+            "below",
+            "ratio",
+            "choice_lookahead",
+            "choice",
+            5,
+            paper_value=0.9,
+        )
+    )
+    claims.append(
+        Claim(
+            "fig8",
+            "look-ahead choice is no worse than Alg 3 at iteration 20 (ratio ≤ 1.05)",
+            "below",
+            "ratio",
+            "choice_lookahead",
+            "choice",
+            20,
+            paper_value=1.05,
+        )
+    )
+    claims.append(
+        Claim(
+            "fig8",
+            "look-ahead choice beats IL only at iteration 20",
+            "better",
+            "difference",
+            "choice_lookahead",
+            "il_active",
+            20,
+        )
+    )
     return tuple(claims)
 
 
@@ -262,7 +450,9 @@ def read_rows(path: str | Path) -> list[dict]:
     """Per-repetition rows of a ``figN.csv`` written by ``torchpromp reproduce`` (numbers parsed)."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"path must be a figN.csv file written by `torchpromp reproduce`; {path} does not exist")
+        raise ValueError(
+            f"path must be a figN.csv file written by `torchpromp reproduce`; {path} does not exist"
+        )
     with path.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
     for r in rows:
@@ -278,9 +468,15 @@ def read_rows(path: str | Path) -> list[dict]:
 
 
 def _per_rep(rows: Sequence[dict], strategy: str, n_init: int, iteration: int, metric: str) -> dict:
-    return {int(r["rep"]): float(r[metric]) for r in rows
-            if r["strategy"] == strategy and int(r["n_init"]) == n_init and r.get("iteration") is not None
-            and int(r["iteration"]) == iteration and r.get(metric) is not None}
+    return {
+        int(r["rep"]): float(r[metric])
+        for r in rows
+        if r["strategy"] == strategy
+        and int(r["n_init"]) == n_init
+        and r.get("iteration") is not None
+        and int(r["iteration"]) == iteration
+        and r.get(metric) is not None
+    }
 
 
 def _paired(x: dict, y: dict, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -294,19 +490,25 @@ def _interval(claim: Claim, rows: Sequence[dict], metric: str, level: float) -> 
     c = claim
     if c.statistic == "difference":
         a = _per_rep(rows, c.a, c.n_init, c.iteration, metric)
-        if c.b is None:       # the same strategy at its start: did it get worse?
+        if c.b is None:  # the same strategy at its start: did it get worse?
             b = _per_rep(rows, c.a, c.n_init, 0, metric)
-            x, y = _paired(b, a, c.text)   # start - end < 0 means it got worse
+            x, y = _paired(b, a, c.text)  # start - end < 0 means it got worse
             return paired_difference(x, y, level)
         x, y = _paired(a, _per_rep(rows, c.b, c.n_init, c.iteration, metric), c.text)
         return paired_difference(x, y, level)
     if c.statistic == "ratio_to_start":
-        x, y = _paired(_per_rep(rows, c.a, c.n_init, c.iteration, metric),
-                       _per_rep(rows, c.a, c.n_init, 0, metric), c.text)
+        x, y = _paired(
+            _per_rep(rows, c.a, c.n_init, c.iteration, metric),
+            _per_rep(rows, c.a, c.n_init, 0, metric),
+            c.text,
+        )
         return bootstrap_interval(lambda u, v: u.mean() / v.mean(), x, y, level=level)
     if c.statistic == "ratio":
-        x, y = _paired(_per_rep(rows, c.a, c.n_init, c.iteration, metric),
-                       _per_rep(rows, c.b, c.n_init, c.iteration, metric), c.text)
+        x, y = _paired(
+            _per_rep(rows, c.a, c.n_init, c.iteration, metric),
+            _per_rep(rows, c.b, c.n_init, c.iteration, metric),
+            c.text,
+        )
         return bootstrap_interval(lambda u, v: u.mean() / v.mean(), x, y, level=level)
     if c.statistic == "gain_share":
         start = _per_rep(rows, c.a, c.n_init, 0, metric)
@@ -314,25 +516,36 @@ def _interval(claim: Claim, rows: Sequence[dict], metric: str, level: float) -> 
         demos = _per_rep(rows, c.b, c.n_init, 0, metric)
         reps = sorted(set(start) & set(im) & set(demos))
         if len(reps) < 2:
-            raise MissingData(f"{c.text}: fewer than 2 paired repetitions in the rows (have {len(reps)})")
+            raise MissingData(
+                f"{c.text}: fewer than 2 paired repetitions in the rows (have {len(reps)})"
+            )
         s, i, d = (np.array([m[r] for r in reps]) for m in (start, im, demos))
-        return bootstrap_interval(lambda u, v, w: (u - v).mean() / (u - w).mean(), s, i, d, level=level)
+        return bootstrap_interval(
+            lambda u, v, w: (u - v).mean() / (u - w).mean(), s, i, d, level=level
+        )
     if c.statistic == "im_share":
         chosen: dict = defaultdict(list)
         for r in rows:
-            if (r["strategy"] == c.a and int(r["n_init"]) == c.n_init and r.get("modality")
-                    and int(r["iteration"]) in c.iterations):
+            if (
+                r["strategy"] == c.a
+                and int(r["n_init"]) == c.n_init
+                and r.get("modality")
+                and int(r["iteration"]) in c.iterations
+            ):
                 chosen[int(r["rep"])].append(r["modality"] != "imitation")
         if len(chosen) < 2:
             raise MissingData(f"{c.text}: fewer than 2 repetitions with choices in the rows")
         counts = np.array([[sum(v), len(v)] for _, v in sorted(chosen.items())], dtype=np.float64)
         return bootstrap_interval(lambda m: m[:, 0].sum() / m[:, 1].sum(), counts, level=level)
-    raise ValueError("claim statistic must be one of 'difference', 'ratio', 'ratio_to_start', 'gain_share', "
-                     f"'im_share'; got {c.statistic!r}")
+    raise ValueError(
+        "claim statistic must be one of 'difference', 'ratio', 'ratio_to_start', 'gain_share', "
+        f"'im_share'; got {c.statistic!r}"
+    )
 
 
-def evaluate_claim(claim: Claim, rows: Sequence[dict], metric: str = "task_cost",
-                   level: float = 0.95) -> ClaimResult:
+def evaluate_claim(
+    claim: Claim, rows: Sequence[dict], metric: str = "task_cost", level: float = 0.95
+) -> ClaimResult:
     """Judge ``claim`` on one sample's per-repetition ``rows`` (see :func:`read_rows`)."""
     iv = _interval(claim, rows, metric, level)
     if claim.kind == "better":
@@ -346,7 +559,9 @@ def evaluate_claim(claim: Claim, rows: Sequence[dict], metric: str = "task_cost"
     elif claim.kind == "below":
         holds = iv.high < claim.paper_value
     else:
-        raise ValueError(f"claim kind must be 'better', 'on_par', 'value' or 'below'; got {claim.kind!r}")
+        raise ValueError(
+            f"claim kind must be 'better', 'on_par', 'value' or 'below'; got {claim.kind!r}"
+        )
     return ClaimResult(claim, iv, bool(holds), metric)
 
 
@@ -358,7 +573,9 @@ def verdict(results: Sequence[ClaimResult]) -> str:
     return "reproduced" if held == len(results) else ("partly" if held else "no")
 
 
-def identical_queries(rows: Sequence[dict], a: str, b: str, n_init: int = 2, atol: float = 1e-6) -> list[dict]:
+def identical_queries(
+    rows: Sequence[dict], a: str, b: str, n_init: int = 2, atol: float = 1e-6
+) -> list[dict]:
     """Per iteration, how many repetitions had strategies ``a`` and ``b`` ask for the same query.
 
     Two strategies that start from the same demonstrations and make the same requests see the
@@ -372,11 +589,18 @@ def identical_queries(rows: Sequence[dict], a: str, b: str, n_init: int = 2, ato
     measured at iteration ``i`` asked for the same query there, and ``t`` asked for the same
     queries at every iteration up to ``i``.
     """
+
     def queries(strategy: str) -> dict:
         out: dict = {}
         for r in rows:
-            if r["strategy"] == strategy and int(r["n_init"]) == n_init and r.get("query_0") is not None:
-                keys = sorted((int(k[6:]), k) for k in r if str(k).startswith("query_") and r[k] is not None)
+            if (
+                r["strategy"] == strategy
+                and int(r["n_init"]) == n_init
+                and r.get("query_0") is not None
+            ):
+                keys = sorted(
+                    (int(k[6:]), k) for k in r if str(k).startswith("query_") and r[k] is not None
+                )
                 q = [float(r[k]) for _, k in keys]
                 out[(int(r["rep"]), int(r["iteration"]))] = np.array(q)
         return out

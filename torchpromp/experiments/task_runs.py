@@ -60,44 +60,80 @@ def _initial(task, n_init: int, seed: int, rep: int) -> torch.Tensor:
     return torch.stack([task.run_demonstrate(torch.from_numpy(g)) for g in goals])
 
 
-def _learn(task, strategy: str, demos: torch.Tensor, n_iterations: int, seed: int, evaluate_every: int,
-           callback: Callable[[dict], None]) -> list[dict]:
+def _learn(
+    task,
+    strategy: str,
+    demos: torch.Tensor,
+    n_iterations: int,
+    seed: int,
+    evaluate_every: int,
+    callback: Callable[[dict], None],
+) -> list[dict]:
     from ..active import DESIGNS, DesignModality, learn, make_modality
 
     learn_strategy, modality, selection = TASK_STRATEGIES[strategy]
     if selection in DESIGNS:
         modalities = {modality: DesignModality(task, selection)}
     else:
-        modalities = None if modality is None else {modality: make_modality(modality, task, selection)}
-    result = learn(task, demos, strategy=learn_strategy, n_iterations=n_iterations, seed=seed,
-                   modalities=modalities, evaluate_every=evaluate_every, callback=callback)
+        modalities = (
+            None if modality is None else {modality: make_modality(modality, task, selection)}
+        )
+    result = learn(
+        task,
+        demos,
+        strategy=learn_strategy,
+        n_iterations=n_iterations,
+        seed=seed,
+        modalities=modalities,
+        evaluate_every=evaluate_every,
+        callback=callback,
+    )
     return result.records
 
 
 def _final(rows: list[dict], strategies: Sequence[str], metric: str) -> dict | None:
-    last = max(r["iteration"] for r in rows if r.get(metric) is not None) if any(
-        r.get(metric) is not None for r in rows) else None
+    last = (
+        max(r["iteration"] for r in rows if r.get(metric) is not None)
+        if any(r.get(metric) is not None for r in rows)
+        else None
+    )
     if last is None:
         return None
-    per = {s: {r["rep"]: float(r[metric]) for r in rows if r["strategy"] == s and r["iteration"] == last
-               and r.get(metric) is not None} for s in strategies}
+    per = {
+        s: {
+            r["rep"]: float(r[metric])
+            for r in rows
+            if r["strategy"] == s and r["iteration"] == last and r.get(metric) is not None
+        }
+        for s in strategies
+    }
     out: dict[str, Any] = {"iteration": last}
     for s, values in per.items():
         v = np.array(list(values.values()))
-        out[s] = {"mean": float(v.mean()), "se": float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else 0.0,
-                  "n": int(v.size)}
+        out[s] = {
+            "mean": float(v.mean()),
+            "se": float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else 0.0,
+            "n": int(v.size),
+        }
     if len(strategies) >= 2:
         a, b = strategies[0], strategies[1]
         reps = sorted(set(per[a]) & set(per[b]))
         if len(reps) >= 2:
             interval = paired_difference([per[a][r] for r in reps], [per[b][r] for r in reps])
-            out["paired_difference"] = {"of": f"{a} - {b}", "mean": interval.estimate, "low": interval.low,
-                                        "high": interval.high, "n": interval.n, "level": interval.level}
+            out["paired_difference"] = {
+                "of": f"{a} - {b}",
+                "mean": interval.estimate,
+                "low": interval.low,
+                "high": interval.high,
+                "n": interval.n,
+                "level": interval.level,
+            }
     return out
 
 
 def _plot(rows: list[dict], metrics: list[str], title: str, path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -112,9 +148,18 @@ def _plot(rows: list[dict], metrics: list[str], title: str, path: Path) -> None:
     plt.close(fig)
 
 
-def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), reps: int = 5,
-             n_iterations: int = 8, n_init: int = 2, seed: int = 0, out: str | Path = "results",
-             evaluate_every: int = 1, progress: bool = True, task_options: dict | None = None) -> dict:
+def run_task(
+    task: str,
+    strategies: Sequence[str] = ("il_active", "il_random"),
+    reps: int = 5,
+    n_iterations: int = 8,
+    n_init: int = 2,
+    seed: int = 0,
+    out: str | Path = "results",
+    evaluate_every: int = 1,
+    progress: bool = True,
+    task_options: dict | None = None,
+) -> dict:
     """Run ``reps`` paired repetitions of each strategy on a task and write the results.
 
     Parameters
@@ -153,12 +198,23 @@ def run_task(task: str, strategies: Sequence[str] = ("il_active", "il_random"), 
     the_task = make_task(task, **dict(task_options or {}))
     name = run_name(task)
     out = Path(out)
-    settings = {"task": task, "strategies": list(strategies), "reps": reps, "n_iterations": n_iterations,
-                "n_init": n_init, "seed": seed, "evaluate_every": evaluate_every,
-                "task_options": dict(task_options or {})}
+    settings = {
+        "task": task,
+        "strategies": list(strategies),
+        "reps": reps,
+        "n_iterations": n_iterations,
+        "n_init": n_init,
+        "seed": seed,
+        "evaluate_every": evaluate_every,
+        "task_options": dict(task_options or {}),
+    }
     started = time.perf_counter()
-    with Progress(reps * len(strategies) * n_iterations, desc=f"{name} iterations", unit="iteration",
-                  disable=not progress) as bar:
+    with Progress(
+        reps * len(strategies) * n_iterations,
+        desc=f"{name} iterations",
+        unit="iteration",
+        disable=not progress,
+    ) as bar:
         results = _run_units(the_task, name, settings, out, bar)
     return _report(results, settings, name, out, started)
 
@@ -167,15 +223,22 @@ def _run_units(the_task: Any, name: str, settings: dict, out: Path, bar: Progres
     """The results of every (repetition, strategy) unit of :func:`run_task`'s ``settings``: read
     from its checkpoint in ``out/runs`` where that holds the same unit, else learnt and saved
     there; ``bar`` advances by one per iteration."""
-    strategies, n_iterations, n_init = settings["strategies"], settings["n_iterations"], settings["n_init"]
+    strategies, n_iterations, n_init = (
+        settings["strategies"],
+        settings["n_iterations"],
+        settings["n_init"],
+    )
     seed = settings["seed"]
     results = []
     for rep in range(settings["reps"]):
         demos = None
         for strategy in strategies:
             path = out / "runs" / f"{name}_{strategy}_rep{rep:03d}.json"
-            unit = {**{k: v for k, v in settings.items() if k != "reps"}, "strategy": strategy,
-                    "rep": rep}  # more repetitions reuse the ones already run
+            unit = {
+                **{k: v for k, v in settings.items() if k != "reps"},
+                "strategy": strategy,
+                "rep": rep,
+            }  # more repetitions reuse the ones already run
             if path.exists():
                 stored = json.loads(path.read_text())
                 if stored.get("unit") == unit:
@@ -184,11 +247,22 @@ def _run_units(the_task: Any, name: str, settings: dict, out: Path, bar: Progres
                     continue
             if demos is None:
                 demos = _initial(the_task, n_init, seed, rep)
-            records = _learn(the_task, strategy, demos, n_iterations, seed + rep,
-                             settings["evaluate_every"],
-                             lambda record: bar.advance() if record["iteration"] > 0 else None)
-            result = {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed + rep,
-                      "records": records}
+            records = _learn(
+                the_task,
+                strategy,
+                demos,
+                n_iterations,
+                seed + rep,
+                settings["evaluate_every"],
+                lambda record: bar.advance() if record["iteration"] > 0 else None,
+            )
+            result = {
+                "strategy": strategy,
+                "n_init": n_init,
+                "rep": rep,
+                "seed": seed + rep,
+                "records": records,
+            }
             write_json(path, {"unit": unit, "result": result})
             results.append(result)
     return results
@@ -199,7 +273,9 @@ def _report(results: list[dict], settings: dict, name: str, out: Path, started: 
     and ``.png`` from its ``results``; returns their paths and the final-cost summary."""
     strategies = settings["strategies"]
     rows = result_rows(results)
-    records = [rec for res in results for rec in res["records"]]  # result_rows keeps the figures' scalars
+    records = [
+        rec for res in results for rec in res["records"]
+    ]  # result_rows keeps the figures' scalars
     for row, rec in zip(rows, records):
         row.update({metric: rec.get(metric) for metric in _METRICS})
     metrics = [m for m in _METRICS if any(r.get(m) is not None for r in rows)]
@@ -207,9 +283,20 @@ def _report(results: list[dict], settings: dict, name: str, out: Path, started: 
     summary = [s for m in metrics for s in summarise(rows, m)]
     csv_path, json_path, png_path = out / f"{name}.csv", out / f"{name}.json", out / f"{name}.png"
     write_csv(csv_path, rows)
-    write_json(json_path, {"settings": settings, "labels": {s: LABELS.get(s, s) for s in strategies},
-                           "summary": summary, "final": final,
-                           "seconds": time.perf_counter() - started})
-    _plot(rows, metrics or ["task_cost"],
-          f"{name}: {', '.join(strategies)} ({settings['reps']} repetitions)", png_path)
+    write_json(
+        json_path,
+        {
+            "settings": settings,
+            "labels": {s: LABELS.get(s, s) for s in strategies},
+            "summary": summary,
+            "final": final,
+            "seconds": time.perf_counter() - started,
+        },
+    )
+    _plot(
+        rows,
+        metrics or ["task_cost"],
+        f"{name}: {', '.join(strategies)} ({settings['reps']} repetitions)",
+        png_path,
+    )
     return {"csv": csv_path, "json": json_path, "png": png_path, "final": final}

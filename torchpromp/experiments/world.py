@@ -25,7 +25,10 @@ STRATEGY_NAMES = {
     "im_active": ("intrinsic", {"intrinsic": "active"}),
     "im_random": ("intrinsic", {"intrinsic": "random"}),
     "choice": ("active", {"imitation": "active", "intrinsic": "active"}),
-    "choice_feedback": ("active", {"imitation": "active", "intrinsic": "active", "goal_feedback": "active"}),
+    "choice_feedback": (
+        "active",
+        {"imitation": "active", "intrinsic": "active", "goal_feedback": "active"},
+    ),
     "random_choice": ("random", {"imitation": "active", "intrinsic": "active"}),
     "random_demos": (None, {}),
     # beyond the paper: Alg 3's look-ahead as the IL / IM rule (and in Alg 3), and the GP baselines of [30]
@@ -43,12 +46,14 @@ _GP_RULES = {"il_gp_variance": "variance", "il_gp_nipv": "nipv"}
 @lru_cache(maxsize=2)
 def _database(name: str):
     from .. import sim
+
     return sim.load_database(name)
 
 
 def _env():
     """This process's simulator (the one ``sim`` reuses for its own serial rollouts)."""
     from ..sim.parallel import shared_env
+
     return shared_env()
 
 
@@ -66,6 +71,7 @@ def initial_indices(n_database: int, n: int, seed: int, rep: int) -> np.ndarray:
 def _task(settings: dict, db, env):
     """The Panda throw answered by the database oracle and this process's simulator; the oracle."""
     from .. import sim
+
     oracle = sim.DatabaseOracle(db, exclude_used=settings["exclude_used"])
     return sim.panda_throw_task(demonstrator=oracle, env=env, cost_grid=None), oracle
 
@@ -97,6 +103,7 @@ def heldout_goals(task, n: int, seed: int) -> torch.Tensor:
 
 def _evaluator(settings: dict, record_marginal: bool, task):
     from .. import sim
+
     n = settings["task_grid"]
     n_heldout = settings.get("heldout_goals", 0)
     heldout = heldout_goals(task, n_heldout, settings["seed"]) if n_heldout else None
@@ -107,13 +114,19 @@ def _evaluator(settings: dict, record_marginal: bool, task):
         out = {}
         if n > 0:
             out["task_cost"] = float(sim.task_cost(model, grid=n, env=_env()).mean)
-            out["task_cost_interior"] = float(sim.task_cost(model, grid=n, env=_env(), interior=True).mean)
+            out["task_cost_interior"] = float(
+                sim.task_cost(model, grid=n, env=_env(), interior=True).mean
+            )
         if heldout is not None:
             out["task_cost_heldout"] = float(sim.task_cost(model, env=_env(), goals=heldout).mean)
         if record_marginal:
             marginal = goal_marginal(model, task)
-            out["goal_marginal"] = {"weights": marginal.weights.tolist(), "loc": marginal.loc.tolist(),
-                                    "scale": marginal.scale.tolist(), "df": marginal.df.tolist()}
+            out["goal_marginal"] = {
+                "weights": marginal.weights.tolist(),
+                "loc": marginal.loc.tolist(),
+                "scale": marginal.scale.tolist(),
+                "df": marginal.df.tolist(),
+            }
             out["demo_goals"] = task.goal_of(model.basis.trajectory(model.weights_)).tolist()
         return out
 
@@ -165,7 +178,9 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
     trajs = torch.as_tensor(np.asarray(db.trajectories)[init], dtype=torch.float64)
 
     def make_model(data):
-        return BayesianProMP(basis, blocks=dict(task.blocks), random_state=seed, **PAPER_MODEL).fit(data)
+        return BayesianProMP(basis, blocks=dict(task.blocks), random_state=seed, **PAPER_MODEL).fit(
+            data
+        )
 
     session_strategy, spec = STRATEGY_NAMES[strategy]
     if strategy in _GP_RULES:
@@ -174,17 +189,35 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
         def make_model(data):  # noqa: F811 - the GP baselines regress goal -> weights instead
             return GPGoalPolicy(basis, task.blocks, task.robot, task.goal, seed=seed).fit(data)
 
-        modalities = {"imitation": GPImitationModality(oracle, task.goal_bounds, _GP_RULES[strategy],
-                                                       settings["optimizer"])}
+        modalities = {
+            "imitation": GPImitationModality(
+                oracle, task.goal_bounds, _GP_RULES[strategy], settings["optimizer"]
+            )
+        }
     else:
         modalities = _modalities(spec, settings, task)
     oracle.used.extend(init.tolist())  # only matters with exclude_used
-    records = run_session(make_model, trajs, modalities, session_strategy or "active",
-                          0 if session_strategy is None else settings["n_iterations"],
-                          evaluate=_evaluator(settings, _records_marginal(settings), task),
-                          seed=seed, p_intrinsic=settings["p_intrinsic"],
-                          goal_grid=task.grid(settings["ee_grid"]),
-                          evaluate_every=settings.get("eval_every", 1), task=task,
-                          evaluate_at=settings.get("eval_at"))
-    return {"strategy": strategy, "n_init": n_init, "rep": rep, "seed": seed, "init": init.tolist(),
-            "records": records, "seconds": time.perf_counter() - start, "code_version": code_version()}
+    records = run_session(
+        make_model,
+        trajs,
+        modalities,
+        session_strategy or "active",
+        0 if session_strategy is None else settings["n_iterations"],
+        evaluate=_evaluator(settings, _records_marginal(settings), task),
+        seed=seed,
+        p_intrinsic=settings["p_intrinsic"],
+        goal_grid=task.grid(settings["ee_grid"]),
+        evaluate_every=settings.get("eval_every", 1),
+        task=task,
+        evaluate_at=settings.get("eval_at"),
+    )
+    return {
+        "strategy": strategy,
+        "n_init": n_init,
+        "rep": rep,
+        "seed": seed,
+        "init": init.tolist(),
+        "records": records,
+        "seconds": time.perf_counter() - start,
+        "code_version": code_version(),
+    }

@@ -87,8 +87,10 @@ class OptimizationResult:
     method: str
 
     def __repr__(self) -> str:
-        return (f"OptimizationResult(method={self.method!r}, x={self.x.tolist()}, "
-                f"value={self.value!r}, n_evaluations={self.n_evaluations})")
+        return (
+            f"OptimizationResult(method={self.method!r}, x={self.x.tolist()}, "
+            f"value={self.value!r}, n_evaluations={self.n_evaluations})"
+        )
 
     def __iter__(self) -> Iterator[Any]:
         return iter((self.x, self.value))
@@ -145,8 +147,14 @@ def corners_enabled(corners: bool | None, q: int) -> bool:
     return q <= MAX_CORNER_DIM if corners is None else bool(corners)
 
 
-def sobol_starts(objective: TrackedObjective, bounds: torch.Tensor, seed: int, raw_samples: int,
-                 num_restarts: int, corners: bool | None) -> torch.Tensor:
+def sobol_starts(
+    objective: TrackedObjective,
+    bounds: torch.Tensor,
+    seed: int,
+    raw_samples: int,
+    num_restarts: int,
+    corners: bool | None,
+) -> torch.Tensor:
     """Starts of a multi-start local method, in unit-cube coordinates ``(k, q)``.
 
     ``raw_samples`` points of a scrambled Sobol sequence (seeded), plus the ``2^q`` box corners
@@ -173,7 +181,9 @@ def check_stopping(max_iter: int, xtol: float, ftol: float) -> None:
         raise ValueError(f"need max_iter >= 0, xtol > 0, ftol >= 0; got {max_iter}, {xtol}, {ftol}")
 
 
-def trailing_starts(values: torch.Tensor, gains: torch.Tensor, iterations_left: int) -> torch.Tensor:
+def trailing_starts(
+    values: torch.Tensor, gains: torch.Tensor, iterations_left: int
+) -> torch.Tensor:
     """Starts that cannot catch up with the best one at their current rate of ascent.
 
     Parameters
@@ -195,8 +205,9 @@ def trailing_starts(values: torch.Tensor, gains: torch.Tensor, iterations_left: 
     return values + iterations_left * pace < values.max()
 
 
-def unit_value_and_grad(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor,
-                        method: str) -> tuple[torch.Tensor, torch.Tensor]:
+def unit_value_and_grad(
+    objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor, method: str
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``f`` and its gradient with respect to unit-cube coordinates ``u (n, q)`` -> ``(n,), (n, q)``.
 
     Non-finite gradient entries (``f = -inf`` regions) become 0. ``method`` names the caller in
@@ -206,11 +217,16 @@ def unit_value_and_grad(objective: TrackedObjective, bounds: torch.Tensor, u: to
     with torch.enable_grad():
         value = objective(torch.lerp(bounds[0], bounds[1], u))
         if not value.requires_grad:
-            raise TypeError(f"method {method!r} needs f to be differentiable in torch (its output "
-                            "has no autograd graph); use method='tpe' or 'random' otherwise")
+            raise TypeError(
+                f"method {method!r} needs f to be differentiable in torch (its output "
+                "has no autograd graph); use method='tpe' or 'random' otherwise"
+            )
         (grad,) = torch.autograd.grad(value.sum(), u, allow_unused=True)
-    grad = torch.zeros_like(u) if grad is None else torch.nan_to_num(grad, nan=0.0, posinf=0.0,
-                                                                       neginf=0.0)
+    grad = (
+        torch.zeros_like(u)
+        if grad is None
+        else torch.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)
+    )
     return value.detach(), grad
 
 
@@ -250,16 +266,18 @@ class TrackedObjective:
             raise ValueError(f"objective input must have shape (n, {self.q}); got {tuple(x.shape)}")
         values = self.f(x)
         if not isinstance(values, torch.Tensor):
-            raise TypeError(f"f must return a torch.Tensor of shape (n,); "
-                            f"got {type(values).__name__}")
+            raise TypeError(
+                f"f must return a torch.Tensor of shape (n,); got {type(values).__name__}"
+            )
         if values.shape != (x.shape[0],):
             raise ValueError(
                 f"f must map (n, q) -> (n,); for input {tuple(x.shape)} it returned shape "
                 f"{tuple(values.shape)}"
             )
         if not bool((values < float("inf")).all()):  # NaN and +inf both fail the comparison
-            raise ValueError("f returned NaN or +inf; the objective must be finite (or -inf) "
-                             "in the box")
+            raise ValueError(
+                "f returned NaN or +inf; the objective must be finite (or -inf) in the box"
+            )
         self._record(x.detach(), values.detach())
         return values
 
@@ -290,8 +308,9 @@ class TrackedObjective:
 class Method(Protocol):
     """An optimiser: evaluates ``objective`` inside ``bounds``; the tracker keeps the best point."""
 
-    def __call__(self, objective: TrackedObjective, bounds: torch.Tensor, *, seed: int,
-                 **options: Any) -> None: ...
+    def __call__(
+        self, objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, **options: Any
+    ) -> None: ...
 
 
 _METHODS: dict[str, Method] = {}
@@ -318,16 +337,21 @@ def available_methods() -> tuple[str, ...]:
 
 def _check_options(name: str, fn: Method, options: dict[str, Any]) -> None:
     params = inspect.signature(fn).parameters
-    valid = [p for p, spec in params.items()
-             if spec.kind is inspect.Parameter.KEYWORD_ONLY and p != "seed"]
+    valid = [
+        p
+        for p, spec in params.items()
+        if spec.kind is inspect.Parameter.KEYWORD_ONLY and p != "seed"
+    ]
     unknown = sorted(set(options) - set(valid))
     if unknown:
-        raise TypeError(f"method {name!r} got unknown option(s) {unknown}; "
-                        f"valid options are {valid}")
+        raise TypeError(
+            f"method {name!r} got unknown option(s) {unknown}; valid options are {valid}"
+        )
 
 
-def maximize(f: Objective, bounds: Any, method: str = "newton", seed: int = 0,
-             **options: Any) -> OptimizationResult:
+def maximize(
+    f: Objective, bounds: Any, method: str = "newton", seed: int = 0, **options: Any
+) -> OptimizationResult:
     """Maximise ``f: (n, q) -> (n,)`` over the box ``bounds (2, q)``.
 
     Parameters
@@ -379,5 +403,6 @@ def maximize(f: Objective, bounds: Any, method: str = "newton", seed: int = 0,
         raise RuntimeError(f"method {method!r} evaluated no point")
     if objective.best_value == -float("inf"):
         raise ValueError("f is -inf at every evaluated point; no maximum can be located")
-    return OptimizationResult(objective.best_x, objective.best_value, objective.n_evaluations,
-                              objective.history(), method)
+    return OptimizationResult(
+        objective.best_x, objective.best_value, objective.n_evaluations, objective.history(), method
+    )

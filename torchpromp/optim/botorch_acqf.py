@@ -31,9 +31,16 @@ def _acquisition(objective: TrackedObjective):
 
 
 @register_method("botorch")
-def botorch_optimize(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int,
-                     num_restarts: int = 8, raw_samples: int = 256, maxiter: int = 200,
-                     corners: bool | None = None) -> None:
+def botorch_optimize(
+    objective: TrackedObjective,
+    bounds: torch.Tensor,
+    *,
+    seed: int,
+    num_restarts: int = 8,
+    raw_samples: int = 256,
+    maxiter: int = 200,
+    corners: bool | None = None,
+) -> None:
     """``botorch.optim.optimize_acqf`` with ``q = 1``.
 
     Parameters
@@ -56,14 +63,21 @@ def botorch_optimize(objective: TrackedObjective, bounds: torch.Tensor, *, seed:
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError("method 'botorch' needs botorch: pip install 'torchpromp[bo]'") from exc
     if int(num_restarts) < 1 or int(raw_samples) < int(num_restarts):
-        raise ValueError(f"need 1 <= num_restarts <= raw_samples; "
-                         f"got {num_restarts}, {raw_samples}")
+        raise ValueError(
+            f"need 1 <= num_restarts <= raw_samples; got {num_restarts}, {raw_samples}"
+        )
     devices = [bounds.device] if bounds.device.type == "cuda" else []
     with torch.random.fork_rng(devices=devices), warnings.catch_warnings():
         # a restart that stops at maxiter is normal here: the tracker keeps the best point anyway
         warnings.simplefilter("ignore", OptimizationWarning)
         torch.manual_seed(seed)
-        optimize_acqf(_acquisition(objective), bounds=bounds, q=1, num_restarts=int(num_restarts),
-                      raw_samples=int(raw_samples), options={"maxiter": int(maxiter)})
+        optimize_acqf(
+            _acquisition(objective),
+            bounds=bounds,
+            q=1,
+            num_restarts=int(num_restarts),
+            raw_samples=int(raw_samples),
+            options={"maxiter": int(maxiter)},
+        )
     if corners_enabled(corners, bounds.shape[1]):
         objective.evaluate(box_corners(bounds))

@@ -49,17 +49,23 @@ def _botorch() -> SimpleNamespace:
         from botorch.optim import optimize_acqf
         from gpytorch.mlls import ExactMarginalLogLikelihood
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("method 'gp-bo' needs botorch and gpytorch: "
-                          "pip install 'torchpromp[bo]'") from exc
+        raise ImportError(
+            "method 'gp-bo' needs botorch and gpytorch: pip install 'torchpromp[bo]'"
+        ) from exc
     return SimpleNamespace(
-        LogExpectedImprovement=LogExpectedImprovement, OptimizationWarning=OptimizationWarning,
-        fit_gpytorch_mll=fit_gpytorch_mll, SingleTaskGP=SingleTaskGP, Standardize=Standardize,
-        optimize_acqf=optimize_acqf, ExactMarginalLogLikelihood=ExactMarginalLogLikelihood,
+        LogExpectedImprovement=LogExpectedImprovement,
+        OptimizationWarning=OptimizationWarning,
+        fit_gpytorch_mll=fit_gpytorch_mll,
+        SingleTaskGP=SingleTaskGP,
+        Standardize=Standardize,
+        optimize_acqf=optimize_acqf,
+        ExactMarginalLogLikelihood=ExactMarginalLogLikelihood,
     )
 
 
-def _check_budget(max_evals: int, n_init: int, num_restarts: int, raw_samples: int,
-                  maxiter: int) -> tuple[int, int, int, int, int]:
+def _check_budget(
+    max_evals: int, n_init: int, num_restarts: int, raw_samples: int, maxiter: int
+) -> tuple[int, int, int, int, int]:
     """:func:`gp_bo`'s counts, checked: each ``>= 1``, ``n_init <= max_evals`` and
     ``num_restarts <= raw_samples``."""
     max_evals = check_int(max_evals, "max_evals", minimum=1)
@@ -70,14 +76,21 @@ def _check_budget(max_evals: int, n_init: int, num_restarts: int, raw_samples: i
     if n_init > max_evals:
         raise ValueError(f"n_init must be in [1, max_evals = {max_evals}]; got {n_init}")
     if num_restarts > raw_samples:
-        raise ValueError(f"need 1 <= num_restarts <= raw_samples; "
-                         f"got num_restarts={num_restarts}, raw_samples={raw_samples}")
+        raise ValueError(
+            f"need 1 <= num_restarts <= raw_samples; "
+            f"got num_restarts={num_restarts}, raw_samples={raw_samples}"
+        )
     return max_evals, n_init, num_restarts, raw_samples, maxiter
 
 
-def _propose(bt: SimpleNamespace, unit_x: torch.Tensor, values: torch.Tensor,
-             hyper: dict[str, torch.Tensor] | None, unit_box: torch.Tensor,
-             acqf_options: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+def _propose(
+    bt: SimpleNamespace,
+    unit_x: torch.Tensor,
+    values: torch.Tensor,
+    hyper: dict[str, torch.Tensor] | None,
+    unit_box: torch.Tensor,
+    acqf_options: dict,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """One step of :func:`gp_bo`: fit the GP to the evaluations ``unit_x (n, q)``, ``values (n,)``
     (warm-started from the previous step's ``hyper``-parameters) and maximise the log expected
     improvement over ``unit_box`` with ``optimize_acqf(**acqf_options)``.
@@ -89,18 +102,29 @@ def _propose(bt: SimpleNamespace, unit_x: torch.Tensor, values: torch.Tensor,
     if hyper is not None:  # warm start: the previous step's hyper-parameters
         model.load_state_dict(hyper, strict=False)
     bt.fit_gpytorch_mll(bt.ExactMarginalLogLikelihood(model.likelihood, model))
-    hyper = {k: v.detach().clone() for k, v in model.state_dict().items()
-             if not k.startswith("outcome_transform")}
+    hyper = {
+        k: v.detach().clone()
+        for k, v in model.state_dict().items()
+        if not k.startswith("outcome_transform")
+    }
     acquisition = bt.LogExpectedImprovement(model, best_f=targets.max())
     candidate, _ = bt.optimize_acqf(acquisition, bounds=unit_box, q=1, **acqf_options)
     return candidate.detach().reshape(1, unit_x.shape[1]), hyper
 
 
 @register_method("gp-bo")
-def gp_bo(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, max_evals: int = 100,
-          n_init: int = 10, num_restarts: int = 2, raw_samples: int = 64,
-          maxiter: int = 50,
-          corners: bool | None = None) -> None:
+def gp_bo(
+    objective: TrackedObjective,
+    bounds: torch.Tensor,
+    *,
+    seed: int,
+    max_evals: int = 100,
+    n_init: int = 10,
+    num_restarts: int = 2,
+    raw_samples: int = 64,
+    maxiter: int = 50,
+    corners: bool | None = None,
+) -> None:
     """Sequential GP-based Bayesian optimisation: ``SingleTaskGP`` + ``LogExpectedImprovement``.
 
     ``f`` is treated as a black box: only its values are used, never its gradients, so any
@@ -142,7 +166,8 @@ def gp_bo(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, max_e
     """
     bt = _botorch()
     max_evals, n_init, num_restarts, raw_samples, maxiter = _check_budget(
-        max_evals, n_init, num_restarts, raw_samples, maxiter)
+        max_evals, n_init, num_restarts, raw_samples, maxiter
+    )
     lower, width = bounds[0], bounds[1] - bounds[0]
     q = bounds.shape[1]
 
@@ -159,14 +184,23 @@ def gp_bo(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, max_e
         # normal here; the tracker keeps the best evaluated point anyway
         warnings.simplefilter("ignore", bt.OptimizationWarning)
         warnings.filterwarnings("ignore", message=".*[Ii]nput data is not.*")
-        warnings.filterwarnings("ignore", message="Optimization failed in `gen_candidates",
-                                category=RuntimeWarning)  # BoTorch retries by itself
+        warnings.filterwarnings(
+            "ignore", message="Optimization failed in `gen_candidates", category=RuntimeWarning
+        )  # BoTorch retries by itself
         torch.manual_seed(seed)
         hyper: dict[str, torch.Tensor] | None = None
         while unit_x.shape[0] < max_evals:
-            candidate, hyper = _propose(bt, unit_x, values, hyper, unit_box,
-                                        {"num_restarts": num_restarts,
-                                         "raw_samples": raw_samples,
-                                         "options": {"maxiter": maxiter}})
+            candidate, hyper = _propose(
+                bt,
+                unit_x,
+                values,
+                hyper,
+                unit_box,
+                {
+                    "num_restarts": num_restarts,
+                    "raw_samples": raw_samples,
+                    "options": {"maxiter": maxiter},
+                },
+            )
             unit_x = torch.cat([unit_x, candidate])
             values = torch.cat([values, evaluate(candidate)])

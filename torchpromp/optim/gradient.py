@@ -15,8 +15,14 @@ from __future__ import annotations
 
 import torch
 
-from .base import (TrackedObjective, check_stopping, register_method, sobol_starts, trailing_starts,
-                   unit_value_and_grad)
+from .base import (
+    TrackedObjective,
+    check_stopping,
+    register_method,
+    sobol_starts,
+    trailing_starts,
+    unit_value_and_grad,
+)
 
 __all__ = ["gradient_ascent"]
 
@@ -26,10 +32,19 @@ _MEMORY = 5
 
 
 @register_method("gradient")
-def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int,
-                    raw_samples: int = 256, num_restarts: int = 16, max_iter: int = 100,
-                    xtol: float = 1e-7, ftol: float = 1e-9, corners: bool | None = None,
-                    prune: bool = True) -> None:
+def gradient_ascent(
+    objective: TrackedObjective,
+    bounds: torch.Tensor,
+    *,
+    seed: int,
+    raw_samples: int = 256,
+    num_restarts: int = 16,
+    max_iter: int = 100,
+    xtol: float = 1e-7,
+    ftol: float = 1e-9,
+    corners: bool | None = None,
+    prune: bool = True,
+) -> None:
     """Multi-start projected gradient ascent.
 
     Parameters
@@ -62,11 +77,20 @@ def gradient_ascent(objective: TrackedObjective, bounds: torch.Tensor, *, seed: 
     """
     check_stopping(max_iter, xtol, ftol)
     starts = sobol_starts(objective, bounds, seed, raw_samples, num_restarts, corners)
-    _projected_ascent(objective, bounds, starts, int(max_iter), float(xtol), float(ftol), bool(prune))
+    _projected_ascent(
+        objective, bounds, starts, int(max_iter), float(xtol), float(ftol), bool(prune)
+    )
 
 
-def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torch.Tensor,
-                      max_iter: int, xtol: float, ftol: float, prune: bool) -> None:
+def _projected_ascent(
+    objective: TrackedObjective,
+    bounds: torch.Tensor,
+    u: torch.Tensor,
+    max_iter: int,
+    xtol: float,
+    ftol: float,
+    prune: bool,
+) -> None:
     """Spectral projected gradient ascent of all starts ``u (k, q)`` in the unit cube at once."""
     if max_iter == 0:
         return
@@ -75,7 +99,7 @@ def _projected_ascent(objective: TrackedObjective, bounds: torch.Tensor, u: torc
     step = 0.1 / g.abs().amax(-1).clamp_min(tiny)
     recent = f[:, None].repeat(1, _MEMORY)
     active = torch.ones(u.shape[0], dtype=torch.bool, device=u.device)
-    gains = torch.full_like(recent, float("inf"))   # last _MEMORY accepted gains (inf: not yet seen)
+    gains = torch.full_like(recent, float("inf"))  # last _MEMORY accepted gains (inf: not yet seen)
     for it in range(max_iter):
         idx = active.nonzero().flatten()
         if idx.numel() == 0:

@@ -10,8 +10,15 @@ __all__ = ["random_search"]
 
 
 @register_method("random")
-def random_search(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int,
-                  n_samples: int = 1000, batch_size: int = 1000, corners: bool = False) -> None:
+def random_search(
+    objective: TrackedObjective,
+    bounds: torch.Tensor,
+    *,
+    seed: int,
+    n_samples: int = 1000,
+    batch_size: int = 1000,
+    corners: bool = False,
+) -> None:
     """Evaluate ``n_samples`` points drawn uniformly in the box, ``batch_size`` at a time.
 
     Parameters

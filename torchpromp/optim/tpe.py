@@ -16,8 +16,15 @@ __all__ = ["tpe"]
 
 
 @register_method("tpe")
-def tpe(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, max_evals: int = 100,
-        n_startup_jobs: int = 20, corners: bool = False) -> None:
+def tpe(
+    objective: TrackedObjective,
+    bounds: torch.Tensor,
+    *,
+    seed: int,
+    max_evals: int = 100,
+    n_startup_jobs: int = 20,
+    corners: bool = False,
+) -> None:
     """Sequential TPE search with a uniform prior per dimension, one point per evaluation.
 
     Parameters
@@ -46,8 +53,14 @@ def tpe(objective: TrackedObjective, bounds: torch.Tensor, *, seed: int, max_eva
         value = float(objective.evaluate(x)[0])
         return {"loss": -value if value > -np.inf else np.inf, "status": STATUS_OK}
 
-    fmin(loss, space, algo=partial(hyperopt_tpe.suggest, n_startup_jobs=int(n_startup_jobs)),
-         max_evals=int(max_evals), trials=Trials(), rstate=np.random.default_rng(seed),
-         show_progressbar=False)
+    fmin(
+        loss,
+        space,
+        algo=partial(hyperopt_tpe.suggest, n_startup_jobs=int(n_startup_jobs)),
+        max_evals=int(max_evals),
+        trials=Trials(),
+        rstate=np.random.default_rng(seed),
+        show_progressbar=False,
+    )
     if corners:
         objective.evaluate(box_corners(bounds))

@@ -26,9 +26,16 @@ class JointLimitWarning(UserWarning):
     """A joint trajectory left the URDF joint limits and was clipped to them."""
 
 
-def clip_joint_trajectory(joint_traj: Any, lower: np.ndarray, upper: np.ndarray, n_steps: int,
-                          name: str = "joint_traj", *, batched: bool = False,
-                          robot: str = "robot") -> np.ndarray:
+def clip_joint_trajectory(
+    joint_traj: Any,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    n_steps: int,
+    name: str = "joint_traj",
+    *,
+    batched: bool = False,
+    robot: str = "robot",
+) -> np.ndarray:
     """Validate a joint trajectory and clip it to joint limits.
 
     Parameters
@@ -57,15 +64,20 @@ def clip_joint_trajectory(joint_traj: Any, lower: np.ndarray, upper: np.ndarray,
     tensor = as_float_tensor(joint_traj, name)
     expected = ("n", n_steps, n_joints) if batched else (n_steps, n_joints)
     if tensor.dim() != len(expected) or tuple(tensor.shape[-2:]) != (n_steps, n_joints):
-        raise ValueError(f"{name} must have shape {expected} (steps x {robot} joints); "
-                         f"got {tuple(tensor.shape)}")
+        raise ValueError(
+            f"{name} must have shape {expected} (steps x {robot} joints); got {tuple(tensor.shape)}"
+        )
     check_finite(tensor, name)
     array = tensor.detach().cpu().numpy().astype(np.float64)
     clipped = np.clip(array, lower, upper)
     excess = float(np.abs(clipped - array).max(initial=0.0))
     if excess > 0.0:
-        warnings.warn(f"{name} exceeds the {robot} joint limits by up to {excess:.3g} rad; "
-                      "clipped to the URDF limits", JointLimitWarning, stacklevel=3)
+        warnings.warn(
+            f"{name} exceeds the {robot} joint limits by up to {excess:.3g} rad; "
+            "clipped to the URDF limits",
+            JointLimitWarning,
+            stacklevel=3,
+        )
     return clipped
 
 
@@ -93,7 +105,9 @@ class BulletEnv:
 
     def _build(self) -> None:
         with silenced_fds(1):  # pybullet prints "argv[0]=" to the C-level stdout on connecting
-            client = bullet_client.BulletClient(connection_mode=pybullet.GUI if self.gui else pybullet.DIRECT)
+            client = bullet_client.BulletClient(
+                connection_mode=pybullet.GUI if self.gui else pybullet.DIRECT
+            )
         client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self._populate(client)
         self._client = client

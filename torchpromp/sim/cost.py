@@ -36,6 +36,7 @@ class TaskCost:
     final_positions: (n, 3)
         Final can (or tool point) xyz for each goal.
     """
+
     mean: float
     per_goal: torch.Tensor
     goals: torch.Tensor
@@ -51,19 +52,26 @@ def _policy(model: Any, goal: Goal, output: str) -> Callable[[torch.Tensor], Any
         return model.goal_policy
     if callable(model):
         return model
-    raise TypeError(f"model must have a goal_policy(goals) method or be callable; got {type(model).__name__}")
+    raise TypeError(
+        f"model must have a goal_policy(goals) method or be callable; got {type(model).__name__}"
+    )
 
 
-def policy_movements(model: Any, goals: torch.Tensor, n_steps: int, n_joints: int, goal: Goal,
-                     output: str) -> torch.Tensor:
+def policy_movements(
+    model: Any, goals: torch.Tensor, n_steps: int, n_joints: int, goal: Goal, output: str
+) -> torch.Tensor:
     """The model's joint trajectories for ``goals (G, q)``, validated: ``(G, n_steps, n_joints)``.
 
     ``model`` is a :class:`~torchpromp.BayesianProMP` (its ``goal_policy(goals, goal, output)``:
     the MAP movements of block ``output`` given the values of ``goal``), has ``goal_policy(goals)``
     or is such a callable; a wrong shape or a non-finite entry raises ``ValueError``.
     """
-    trajs = as_float_tensor(_policy(model, goal, output)(goals.clone()), "goal_policy(goals)").detach()
+    trajs = as_float_tensor(
+        _policy(model, goal, output)(goals.clone()), "goal_policy(goals)"
+    ).detach()
     if trajs.shape != (goals.shape[0], n_steps, n_joints):
-        raise ValueError(f"goal_policy(goals) must return shape ({goals.shape[0]}, {n_steps}, {n_joints}); "
-                         f"got {tuple(trajs.shape)}")
+        raise ValueError(
+            f"goal_policy(goals) must return shape ({goals.shape[0]}, {n_steps}, {n_joints}); "
+            f"got {tuple(trajs.shape)}"
+        )
     return check_finite(trajs, "goal_policy(goals)")

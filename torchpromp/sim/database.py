@@ -81,6 +81,7 @@ class Database:
     meta:
         Generation record (e.g. ``generation_seconds``, ``n_workers``).
     """
+
     trajectories: torch.Tensor
     goals: torch.Tensor
     kinds: np.ndarray
@@ -104,15 +105,26 @@ class Database:
             n = len(self)
             if index.dtype == bool:
                 if index.shape != (n,):
-                    raise ValueError(f"index as a boolean mask must have shape ({n},); got {index.shape}")
+                    raise ValueError(
+                        f"index as a boolean mask must have shape ({n},); got {index.shape}"
+                    )
             elif index.size and not np.issubdtype(index.dtype, np.integer):
-                raise TypeError(f"index must hold integers, a slice or a boolean mask; got {index.dtype}")
+                raise TypeError(
+                    f"index must hold integers, a slice or a boolean mask; got {index.dtype}"
+                )
             elif index.size and (index.min() < -n or index.max() >= n):
-                raise ValueError(f"index has entries out of range for a database of {n} "
-                                 f"demonstrations: valid are -{n} … {n - 1}")
+                raise ValueError(
+                    f"index has entries out of range for a database of {n} "
+                    f"demonstrations: valid are -{n} … {n - 1}"
+                )
         return dataclasses.replace(
-            self, trajectories=self.trajectories[index], goals=self.goals[index],
-            kinds=self.kinds[index], targets=self.targets[index], commands=self.commands[index])
+            self,
+            trajectories=self.trajectories[index],
+            goals=self.goals[index],
+            kinds=self.kinds[index],
+            targets=self.targets[index],
+            commands=self.commands[index],
+        )
 
 
 # ---------------------------------------------------------------------------------- storage
@@ -122,8 +134,10 @@ def cache_dir() -> Path:
     if value is None:
         return Path.home() / ".cache" / "torchpromp"
     if not value.strip():
-        raise ValueError("TORCHPROMP_CACHE is set but empty; unset it (default ~/.cache/torchpromp) "
-                         "or name a writable folder")
+        raise ValueError(
+            "TORCHPROMP_CACHE is set but empty; unset it (default ~/.cache/torchpromp) "
+            "or name a writable folder"
+        )
     return Path(value)
 
 
@@ -134,8 +148,10 @@ def _writable_folder(folder: Path) -> Path:
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise DatabaseError(f"the database cache {folder} (TORCHPROMP_CACHE) is not a writable folder "
-                            f"({exc.strerror or exc}); set TORCHPROMP_CACHE to one") from exc
+        raise DatabaseError(
+            f"the database cache {folder} (TORCHPROMP_CACHE) is not a writable folder "
+            f"({exc.strerror or exc}); set TORCHPROMP_CACHE to one"
+        ) from exc
     return folder
 
 
@@ -163,18 +179,29 @@ def _starts_like_zip(path: Path) -> bool:
 def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read and verify an archive written by :func:`_write_npz`; raise :class:`DatabaseError`."""
     if Path(path).is_file() and not _starts_like_zip(Path(path)):
-        raise DatabaseError(f"{path} is not a database file (not a .npz archive written by save_database)")
+        raise DatabaseError(
+            f"{path} is not a database file (not a .npz archive written by save_database)"
+        )
     try:
         with np.load(path, allow_pickle=False) as archive:
             header = json.loads(str(archive["header"]))
             arrays = {name: archive[name] for name in archive.files if name != "header"}
     except (FileNotFoundError, IsADirectoryError) as exc:
         raise DatabaseError(f"no database file at {path}") from exc
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+    except (
+        OSError,
+        ValueError,
+        KeyError,
+        EOFError,
+        zipfile.BadZipFile,
+        json.JSONDecodeError,
+    ) as exc:
         raise DatabaseError(f"database file {path} is truncated or corrupt ({exc})") from exc
     if header.get("format_version") != FORMAT_VERSION:
-        raise DatabaseError(f"database file {path} has format version {header.get('format_version')}; "
-                            f"this torchpromp reads version {FORMAT_VERSION}: regenerate it")
+        raise DatabaseError(
+            f"database file {path} has format version {header.get('format_version')}; "
+            f"this torchpromp reads version {FORMAT_VERSION}: regenerate it"
+        )
     if header.get("checksum") != _checksum(arrays):
         raise DatabaseError(f"database file {path} fails its checksum (corrupt)")
     return arrays, header
@@ -183,18 +210,32 @@ def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
 def save_database(db: Database, path: str | os.PathLike, dtype: str = "float64") -> Path:
     """Write ``db`` atomically to ``path`` (``.npz``), floats stored as ``dtype``."""
     path = Path(path)
-    arrays = {"trajectories": db.trajectories.numpy().astype(dtype), "commands": db.commands.numpy().astype(dtype),
-              "goals": db.goals.numpy().astype(dtype), "targets": db.targets.numpy().astype(dtype),
-              "kinds": np.asarray(db.kinds, dtype="<U5")}
+    arrays = {
+        "trajectories": db.trajectories.numpy().astype(dtype),
+        "commands": db.commands.numpy().astype(dtype),
+        "goals": db.goals.numpy().astype(dtype),
+        "targets": db.targets.numpy().astype(dtype),
+        "kinds": np.asarray(db.kinds, dtype="<U5"),
+    }
     _write_npz(path, arrays, {"seed": int(db.seed), "n": len(db), "meta": db.meta})
     return path
 
 
 def _from_arrays(arrays: dict[str, np.ndarray], header: dict[str, Any]) -> Database:
-    tensor = {k: torch.from_numpy(np.asarray(arrays[k], dtype=np.float64)) for k in _ARRAYS if k != "kinds"}
-    return Database(tensor["trajectories"], tensor["goals"], np.asarray(arrays["kinds"]),
-                    tensor["targets"], tensor["commands"], int(header.get("seed", 0)),
-                    dict(header.get("meta", {})))
+    tensor = {
+        k: torch.from_numpy(np.asarray(arrays[k], dtype=np.float64))
+        for k in _ARRAYS
+        if k != "kinds"
+    }
+    return Database(
+        tensor["trajectories"],
+        tensor["goals"],
+        np.asarray(arrays["kinds"]),
+        tensor["targets"],
+        tensor["commands"],
+        int(header.get("seed", 0)),
+        dict(header.get("meta", {})),
+    )
 
 
 def _check_arrays(path: Any, arrays: dict[str, np.ndarray]) -> None:
@@ -203,16 +244,25 @@ def _check_arrays(path: Any, arrays: dict[str, np.ndarray]) -> None:
     n = traj.shape[0] if traj.ndim else -1
     t = traj.shape[1] if traj.ndim > 1 else -1
     q = arrays["goals"].shape[-1] if arrays["goals"].ndim == 2 else -1
-    expected = {"trajectories": (n, t, traj.shape[-1] if traj.ndim == 3 else -1),
-                "commands": (n, t, commands.shape[-1] if commands.ndim == 3 else -1),
-                "goals": (n, q), "targets": (n, q), "kinds": (n,)}
+    expected = {
+        "trajectories": (n, t, traj.shape[-1] if traj.ndim == 3 else -1),
+        "commands": (n, t, commands.shape[-1] if commands.ndim == 3 else -1),
+        "goals": (n, q),
+        "targets": (n, q),
+        "kinds": (n,),
+    }
     for name, shape in expected.items():
         if arrays[name].shape != shape or -1 in shape or t < 2:
-            raise DatabaseError(f"database file {path}: {name} has shape {arrays[name].shape}; expected "
-                                f"{shape} (trajectories fix N = {n} demos of T = {t} >= 2 steps)")
-        if name != "kinds" and not (np.issubdtype(arrays[name].dtype, np.floating)
-                                    and np.isfinite(arrays[name]).all()):
-            raise DatabaseError(f"database file {path}: {name} holds NaN, infinite or non-float values")
+            raise DatabaseError(
+                f"database file {path}: {name} has shape {arrays[name].shape}; expected "
+                f"{shape} (trajectories fix N = {n} demos of T = {t} >= 2 steps)"
+            )
+        if name != "kinds" and not (
+            np.issubdtype(arrays[name].dtype, np.floating) and np.isfinite(arrays[name]).all()
+        ):
+            raise DatabaseError(
+                f"database file {path}: {name} holds NaN, infinite or non-float values"
+            )
 
 
 def read_database(path: str | os.PathLike) -> Database:
@@ -228,10 +278,16 @@ def read_database(path: str | os.PathLike) -> Database:
 
 
 # ------------------------------------------------------------------------------- generation
-def generate_in_chunks(n: int, make_chunk: Callable[[list[int]], dict[str, np.ndarray]],
-                       settings: dict[str, Any], *, chunk_size: int = 20,
-                       checkpoint_dir: str | os.PathLike | None = None, progress: bool = True,
-                       desc: str = "oracle demonstrations") -> dict[str, np.ndarray]:
+def generate_in_chunks(
+    n: int,
+    make_chunk: Callable[[list[int]], dict[str, np.ndarray]],
+    settings: dict[str, Any],
+    *,
+    chunk_size: int = 20,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool = True,
+    desc: str = "oracle demonstrations",
+) -> dict[str, np.ndarray]:
     """Run ``make_chunk(indices)`` over ``range(n)`` in chunks and concatenate its arrays.
 
     Each chunk's arrays are checkpointed atomically in ``checkpoint_dir`` (if given) with
@@ -243,7 +299,11 @@ def generate_in_chunks(n: int, make_chunk: Callable[[list[int]], dict[str, np.nd
     with tqdm(total=n, desc=desc, disable=not progress) as bar:
         for start in range(0, n, chunk_size):
             chunk = list(range(start, min(n, start + chunk_size)))
-            path = Path(checkpoint_dir) / f"chunk_{start // chunk_size:05d}.npz" if checkpoint_dir else None
+            path = (
+                Path(checkpoint_dir) / f"chunk_{start // chunk_size:05d}.npz"
+                if checkpoint_dir
+                else None
+            )
             arrays = _load_chunk(path, {**settings, "start": start, "chunk": len(chunk)})
             if arrays is None:
                 arrays = make_chunk(chunk)
@@ -262,13 +322,22 @@ def _load_chunk(path: Path | None, header: dict[str, Any]) -> dict[str, np.ndarr
     except DatabaseError:
         return None  # a damaged checkpoint is simply recomputed
     n = header["chunk"]
-    ok = bool(arrays) and all(a.ndim >= 1 and a.shape[0] == n for a in arrays.values()) and all(
-        np.isfinite(a).all() for a in arrays.values() if np.issubdtype(a.dtype, np.floating))
+    ok = (
+        bool(arrays)
+        and all(a.ndim >= 1 and a.shape[0] == n for a in arrays.values())
+        and all(
+            np.isfinite(a).all() for a in arrays.values() if np.issubdtype(a.dtype, np.floating)
+        )
+    )
     return arrays if ok and all(stored.get(k) == v for k, v in header.items()) else None
 
 
-def cached_database(paths: tuple[Path, ...], oracle_version: int, generate: Callable[[], Database],
-                    dtype: str = "float64") -> Database:
+def cached_database(
+    paths: tuple[Path, ...],
+    oracle_version: int,
+    generate: Callable[[], Database],
+    dtype: str = "float64",
+) -> Database:
     """The first of ``paths`` that holds a valid database of ``oracle_version``, else a new one.
 
     A new database comes from ``generate()`` (which may checkpoint into ``paths[-1]`` with the
@@ -305,6 +374,8 @@ def _first_valid(paths, oracle_version: int, problems: list[str]) -> Database | 
                 continue
             if db.meta.get("oracle_version") == oracle_version:
                 return db
-            problems.append(f"{path} was made by oracle version {db.meta.get('oracle_version')}, "
-                            f"not {oracle_version}")
+            problems.append(
+                f"{path} was made by oracle version {db.meta.get('oracle_version')}, "
+                f"not {oracle_version}"
+            )
     return None

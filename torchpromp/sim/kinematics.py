@@ -37,8 +37,12 @@ def _chain(urdf_path: str, end_frame: str, dtype: torch.dtype, device: str) -> A
     return chain.to(dtype=dtype, device=device)
 
 
-def serial_chain(urdf_path: str, end_frame: str, dtype: torch.dtype = torch.float64,
-                 device: torch.device | str = "cpu") -> Any:
+def serial_chain(
+    urdf_path: str,
+    end_frame: str,
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str = "cpu",
+) -> Any:
     """The ``pytorch_kinematics.SerialChain`` from the URDF's base to ``end_frame``.
 
     Parameters

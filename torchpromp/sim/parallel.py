@@ -56,15 +56,18 @@ def _rollout_one(joint_traj: np.ndarray) -> np.ndarray:
 
 def default_workers(n_tasks: int) -> int:
     """Workers used when ``n_workers=None``: one per available core, at most one per task."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cores = (
+        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    )
     return max(1, min(cores, n_tasks))
 
 
 def _pool(n_workers: int) -> ProcessPoolExecutor:
     pool = _POOLS.get(n_workers)
     if pool is None:
-        pool = ProcessPoolExecutor(n_workers, mp_context=multiprocessing.get_context("fork"),
-                                   initializer=_init_worker)
+        pool = ProcessPoolExecutor(
+            n_workers, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker
+        )
         _POOLS[n_workers] = pool
     return pool
 
@@ -117,4 +120,8 @@ def rollout_many(joint_trajs: Any, n_workers: int | None = None) -> torch.Tensor
     """
     trajs = check_joint_trajectory(joint_trajs, "joint_trajs", batched=True)
     states = parallel_map(_rollout_one, list(trajs), n_workers)
-    return torch.from_numpy(np.stack(states)) if states else torch.empty(0, trajs.shape[1], 10, dtype=torch.float64)
+    return (
+        torch.from_numpy(np.stack(states))
+        if states
+        else torch.empty(0, trajs.shape[1], 10, dtype=torch.float64)
+    )

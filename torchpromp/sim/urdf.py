@@ -36,6 +36,7 @@ class JointLimits(NamedTuple):
     effort:
         Effort limits (N m), used as the motors' maximum force.
     """
+
     lower: np.ndarray
     upper: np.ndarray
     velocity: np.ndarray
@@ -58,7 +59,9 @@ def read_joint_limits(path: str | Path, n_joints: int) -> JointLimits:
         limit = joint.find("limit")
         rows.append([float(limit.get(k)) for k in ("lower", "upper", "velocity", "effort")])
     if len(rows) < n_joints:
-        raise ValueError(f"n_joints must be at most the {len(rows)} revolute joints of {path}; got {n_joints}")
+        raise ValueError(
+            f"n_joints must be at most the {len(rows)} revolute joints of {path}; got {n_joints}"
+        )
     columns = [np.array(column) for column in np.asarray(rows[:n_joints], dtype=np.float64).T]
     for column in columns:
         column.setflags(write=False)

@@ -44,8 +44,14 @@ def goal_grid(grid: int = 5, interior: bool = False) -> torch.Tensor:
     return box_grid(bounds, check_int(grid, "grid", 1 if interior else 2), interior)
 
 
-def task_cost(model: Any, grid: int = 5, env: PandaThrowEnv | None = None, interior: bool = False,
-              n_workers: int | None = None, goals: Any = None) -> TaskCost:
+def task_cost(
+    model: Any,
+    grid: int = 5,
+    env: PandaThrowEnv | None = None,
+    interior: bool = False,
+    n_workers: int | None = None,
+    goals: Any = None,
+) -> TaskCost:
     """Execute the model's movement for each goal of a grid and measure where the can lands.
 
     Parameters

@@ -38,8 +38,10 @@ from .oracle import ORACLE_VERSION, is_placeable, place_with_fallback, sample_st
 
 __all__ = ["PRESETS", "generate_database", "load_database", "sample_goals"]
 
-PRESETS = {"full": {"n_place": 200, "n_throw": 260, "seed": 0, "dtype": "float64"},
-           "small": {"n_place": 12, "n_throw": 12, "seed": 1, "dtype": "float32"}}
+PRESETS = {
+    "full": {"n_place": 200, "n_throw": 260, "seed": 0, "dtype": "float64"},
+    "small": {"n_place": 12, "n_throw": 12, "seed": 1, "dtype": "float32"},
+}
 """Settings of the named databases (the paper's 200 + 260, and a small one for tests)."""
 _PACKAGED = Path(__file__).resolve().parent / "data"
 _THROW_TOL, _MAX_SHOTS = 0.005, 8
@@ -60,8 +62,12 @@ def sample_goals(n_place: int, n_throw: int, seed: int) -> tuple[np.ndarray, np.
         place.extend(batch[ok])
         throw.extend(batch[~ok])
     else:
-        raise RuntimeError(f"found only {len(place)} placeable / {len(throw)} other goals in 256000 draws")
-    goals = np.concatenate([np.reshape(place[:n_place], (-1, 2)), np.reshape(throw[:n_throw], (-1, 2))])
+        raise RuntimeError(
+            f"found only {len(place)} placeable / {len(throw)} other goals in 256000 draws"
+        )
+    goals = np.concatenate(
+        [np.reshape(place[:n_place], (-1, 2)), np.reshape(throw[:n_throw], (-1, 2))]
+    )
     return goals, np.array(["place"] * n_place + ["throw"] * n_throw)
 
 
@@ -86,9 +92,16 @@ def _demo_task(task: tuple[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return demo.states, demo.commands
 
 
-def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: int | None = None,
-                      chunk_size: int = 20, checkpoint_dir: str | os.PathLike | None = None,
-                      progress: bool = True) -> Database:
+def generate_database(
+    n_place: int,
+    n_throw: int,
+    seed: int = 0,
+    *,
+    n_workers: int | None = None,
+    chunk_size: int = 20,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool = True,
+) -> Database:
     """Generate ``n_place`` placing and ``n_throw`` throwing demonstrations with the oracle.
 
     Deterministic from ``seed`` (each demo's style is seeded by ``(seed, index)``, so the result
@@ -116,21 +129,45 @@ def generate_database(n_place: int, n_throw: int, seed: int = 0, *, n_workers: i
         raise ValueError("n_place + n_throw must be at least 1")
     chunk_size = check_int(chunk_size, "chunk_size") or 1
     goals, kinds = sample_goals(n_place, n_throw, seed)
-    settings = {"seed": seed, "n_place": n_place, "n_throw": n_throw, "chunk_size": chunk_size,
-                "oracle_version": ORACLE_VERSION}
+    settings = {
+        "seed": seed,
+        "n_place": n_place,
+        "n_throw": n_throw,
+        "chunk_size": chunk_size,
+        "oracle_version": ORACLE_VERSION,
+    }
 
     def make_chunk(chunk: list[int]) -> dict[str, np.ndarray]:
         jobs = [_plan_task(seed, i, goals[i], str(kinds[i])) for i in chunk]
         results = parallel_map(_demo_task, jobs, n_workers)
-        return {"states": np.stack([r[0] for r in results]), "commands": np.stack([r[1] for r in results])}
+        return {
+            "states": np.stack([r[0] for r in results]),
+            "commands": np.stack([r[1] for r in results]),
+        }
 
-    arrays = generate_in_chunks(len(goals), make_chunk, settings, chunk_size=chunk_size,
-                                checkpoint_dir=checkpoint_dir, progress=progress)
+    arrays = generate_in_chunks(
+        len(goals),
+        make_chunk,
+        settings,
+        chunk_size=chunk_size,
+        checkpoint_dir=checkpoint_dir,
+        progress=progress,
+    )
     trajectories = torch.from_numpy(arrays["states"])
-    meta = {"generation_seconds": time.perf_counter() - started, "n_workers": n_workers,
-            "oracle_version": ORACLE_VERSION}
-    return Database(trajectories, trajectories[:, -1, 7:9].clone(), kinds, torch.from_numpy(goals),
-                    torch.from_numpy(arrays["commands"]), seed, meta)
+    meta = {
+        "generation_seconds": time.perf_counter() - started,
+        "n_workers": n_workers,
+        "oracle_version": ORACLE_VERSION,
+    }
+    return Database(
+        trajectories,
+        trajectories[:, -1, 7:9].clone(),
+        kinds,
+        torch.from_numpy(goals),
+        torch.from_numpy(arrays["commands"]),
+        seed,
+        meta,
+    )
 
 
 # ---------------------------------------------------------------------------------- loading
@@ -139,8 +176,9 @@ def _cache_path(name: str, folder: Path | None = None) -> Path:
     return (folder or cache_dir()) / f"{name}_v{FORMAT_VERSION}_seed{preset['seed']}.npz"
 
 
-def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = None,
-                  progress: bool = True) -> Database:
+def load_database(
+    name: str | os.PathLike = "full", *, n_workers: int | None = None, progress: bool = True
+) -> Database:
     """Load a named database, generating and caching it on first use, or read a file.
 
     Parameters
@@ -154,19 +192,29 @@ def load_database(name: str | os.PathLike = "full", *, n_workers: int | None = N
         Passed to :func:`generate_database` when the database must be generated.
     """
     if not isinstance(name, (str, os.PathLike)):
-        raise TypeError(f"name must be one of {sorted(PRESETS)} or the path of a .npz file; got "
-                        f"{type(name).__name__}")
+        raise TypeError(
+            f"name must be one of {sorted(PRESETS)} or the path of a .npz file; got "
+            f"{type(name).__name__}"
+        )
     if isinstance(name, str) and name in PRESETS:
         preset = PRESETS[name]
         target = _cache_path(name)
 
         def generate() -> Database:
-            return generate_database(preset["n_place"], preset["n_throw"], preset["seed"],
-                                     n_workers=n_workers, checkpoint_dir=target.with_suffix(".chunks"),
-                                     progress=progress)
+            return generate_database(
+                preset["n_place"],
+                preset["n_throw"],
+                preset["seed"],
+                n_workers=n_workers,
+                checkpoint_dir=target.with_suffix(".chunks"),
+                progress=progress,
+            )
 
-        return cached_database((_PACKAGED / f"{name}.npz", target), ORACLE_VERSION, generate,
-                               preset["dtype"])
+        return cached_database(
+            (_PACKAGED / f"{name}.npz", target), ORACLE_VERSION, generate, preset["dtype"]
+        )
     if isinstance(name, str) and not name.endswith(".npz") and os.sep not in name:
-        raise ValueError(f"name must be one of {sorted(PRESETS)} or a path to a .npz file; got {name!r}")
+        raise ValueError(
+            f"name must be one of {sorted(PRESETS)} or a path to a .npz file; got {name!r}"
+        )
     return read_database(name)

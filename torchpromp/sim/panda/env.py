@@ -40,21 +40,32 @@ from .constants import (
     URDF_PATH,
 )
 
-__all__ = ["JointLimitWarning", "PandaThrowEnv", "check_joint_trajectory"]  # JointLimitWarning: re-export
+__all__ = [
+    "JointLimitWarning",
+    "PandaThrowEnv",
+    "check_joint_trajectory",
+]  # JointLimitWarning: re-export
 
 _FINGER_JOINTS = (9, 10)
 _FINGER_OPENING = 0.04
 _HAND_COM_Z = 0.04
 """z of the hand's centre of mass in its URDF frame: pybullet reads constraint frames there."""
-_FRICTION = {"lateralFriction": 1.0, "rollingFriction": 0.03, "spinningFriction": 0.01,
-             "restitution": 0.0}
+_FRICTION = {
+    "lateralFriction": 1.0,
+    "rollingFriction": 0.03,
+    "spinningFriction": 0.01,
+    "restitution": 0.0,
+}
 
 
-def check_joint_trajectory(joint_traj: Any, name: str = "joint_traj", *, batched: bool = False) -> np.ndarray:
+def check_joint_trajectory(
+    joint_traj: Any, name: str = "joint_traj", *, batched: bool = False
+) -> np.ndarray:
     """Validate a Panda joint trajectory ``(T, 7)`` (``(n, T, 7)`` when ``batched``, ``T = N_STEPS``)
     and clip it to the URDF joint limits: :func:`~torchpromp.sim.bullet.clip_joint_trajectory`."""
-    return clip_joint_trajectory(joint_traj, JOINT_LOWER, JOINT_UPPER, N_STEPS, name, batched=batched,
-                                 robot="Panda")
+    return clip_joint_trajectory(
+        joint_traj, JOINT_LOWER, JOINT_UPPER, N_STEPS, name, batched=batched, robot="Panda"
+    )
 
 
 class PandaThrowEnv(BulletEnv):
@@ -79,16 +90,27 @@ class PandaThrowEnv(BulletEnv):
         client.setTimeStep(DT)
         self.plane = client.loadURDF("plane.urdf")
         self.robot = client.loadURDF(URDF_PATH, useFixedBase=True)
-        shape = client.createCollisionShape(pybullet.GEOM_CYLINDER, radius=CAN_RADIUS, height=CAN_HEIGHT)
-        visual = client.createVisualShape(pybullet.GEOM_CYLINDER, radius=CAN_RADIUS, length=CAN_HEIGHT,
-                                          rgbaColor=[0.8, 0.1, 0.1, 1.0])
+        shape = client.createCollisionShape(
+            pybullet.GEOM_CYLINDER, radius=CAN_RADIUS, height=CAN_HEIGHT
+        )
+        visual = client.createVisualShape(
+            pybullet.GEOM_CYLINDER,
+            radius=CAN_RADIUS,
+            length=CAN_HEIGHT,
+            rgbaColor=[0.8, 0.1, 0.1, 1.0],
+        )
         self.can = client.createMultiBody(CAN_MASS, shape, visual, basePosition=[0.5, 0.0, 1.0])
         for body in (self.can, self.plane):
             client.changeDynamics(body, -1, **_FRICTION)
         for joint in _FINGER_JOINTS:
             client.resetJointState(self.robot, joint, _FINGER_OPENING)
-        client.setJointMotorControlArray(self.robot, list(_FINGER_JOINTS), pybullet.POSITION_CONTROL,
-                                         targetPositions=[_FINGER_OPENING] * 2, forces=[20.0, 20.0])
+        client.setJointMotorControlArray(
+            self.robot,
+            list(_FINGER_JOINTS),
+            pybullet.POSITION_CONTROL,
+            targetPositions=[_FINGER_OPENING] * 2,
+            forces=[20.0, 20.0],
+        )
 
     # -------------------------------------------------------------------------------- rollouts
     def _reset(self, client: bullet_client.BulletClient, q0: np.ndarray) -> int:
@@ -98,12 +120,21 @@ class PandaThrowEnv(BulletEnv):
             client.resetJointState(self.robot, joint, float(q0[joint]), 0.0)
         link = client.getLinkState(self.robot, HAND_LINK, computeForwardKinematics=True)
         hand_pos, hand_orn = link[4], link[5]
-        can_pos, _ = client.multiplyTransforms(hand_pos, hand_orn, [0.0, 0.0, CAN_OFFSET], [0, 0, 0, 1])
+        can_pos, _ = client.multiplyTransforms(
+            hand_pos, hand_orn, [0.0, 0.0, CAN_OFFSET], [0, 0, 0, 1]
+        )
         client.resetBasePositionAndOrientation(self.can, can_pos, hand_orn)
         client.resetBaseVelocity(self.can, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         return client.createConstraint(
-            self.robot, HAND_LINK, self.can, -1, pybullet.JOINT_FIXED, [0.0, 0.0, 0.0],
-            parentFramePosition=[0.0, 0.0, CAN_OFFSET - _HAND_COM_Z], childFramePosition=[0.0, 0.0, 0.0])
+            self.robot,
+            HAND_LINK,
+            self.can,
+            -1,
+            pybullet.JOINT_FIXED,
+            [0.0, 0.0, 0.0],
+            parentFramePosition=[0.0, 0.0, CAN_OFFSET - _HAND_COM_Z],
+            childFramePosition=[0.0, 0.0, 0.0],
+        )
 
     def _simulate(self, client: bullet_client.BulletClient, q: np.ndarray) -> np.ndarray:
         qd = np.gradient(q, DT, axis=0)
@@ -116,9 +147,14 @@ class PandaThrowEnv(BulletEnv):
         for t in range(1, N_STEPS):
             if t == RELEASE_STEP:
                 client.removeConstraint(constraint)
-            client.setJointMotorControlArray(self.robot, joints, pybullet.POSITION_CONTROL,
-                                             targetPositions=q[t].tolist(),
-                                             targetVelocities=qd[t].tolist(), forces=forces)
+            client.setJointMotorControlArray(
+                self.robot,
+                joints,
+                pybullet.POSITION_CONTROL,
+                targetPositions=q[t].tolist(),
+                targetVelocities=qd[t].tolist(),
+                forces=forces,
+            )
             client.stepSimulation()
             states[t, :N_JOINTS] = [s[0] for s in client.getJointStates(self.robot, joints)]
             states[t, N_JOINTS:] = client.getBasePositionAndOrientation(self.can)[0]

@@ -38,10 +38,21 @@ def figure_fig1(db: Database, n_each: int = 3, seed: int = 0) -> plt.Figure:
             ax.plot(can[:, 0], can[:, 1], can[:, 2], color=colour, label=f"{kind}: can trajectory")
             ax.scatter(*can[-1], color=colour, s=15, label=f"{kind}: final can position")
     (x_lo, x_hi), (y_lo, y_hi) = np.asarray(GOAL_SPACE) * CM
-    ax.plot([x_lo, x_hi, x_hi, x_lo, x_lo], [y_lo, y_lo, y_hi, y_hi, y_lo], 0, color="grey", lw=0.8,
-            label="goal space (floor)")
+    ax.plot(
+        [x_lo, x_hi, x_hi, x_lo, x_lo],
+        [y_lo, y_lo, y_hi, y_hi, y_lo],
+        0,
+        color="grey",
+        lw=0.8,
+        label="goal space (floor)",
+    )
     ax.scatter([0], [0], [0], marker="s", color="k", label="robot base")
-    ax.set(xlabel="x (cm)", ylabel="y (cm)", zlabel="z (cm)", title="Can trajectories of demonstrations")
+    ax.set(
+        xlabel="x (cm)",
+        ylabel="y (cm)",
+        zlabel="z (cm)",
+        title="Can trajectories of demonstrations",
+    )
     legend(ax, loc="upper left")
     return fig
 
@@ -50,12 +61,21 @@ def figure_fig2(db: Database) -> plt.Figure:
     """Final can positions (cm) of every demonstration over the goal-space rectangle."""
     fig, ax = plt.subplots(figsize=(8.2, 4.5), layout="constrained")
     (x_lo, x_hi), (y_lo, y_hi) = np.asarray(GOAL_SPACE) * CM
-    ax.add_patch(Rectangle((x_lo, y_lo), x_hi - x_lo, y_hi - y_lo, fill=False, ec="grey", label="goal space"))
+    ax.add_patch(
+        Rectangle((x_lo, y_lo), x_hi - x_lo, y_hi - y_lo, fill=False, ec="grey", label="goal space")
+    )
     goals = db.goals.numpy() * CM
     for kind, colour in _COLOURS.items():
         mask = db.kinds == kind
-        ax.scatter(goals[mask, 0], goals[mask, 1], s=10, color=colour, label=f"{kind} ({int(mask.sum())})")
-    ax.set(xlabel="x (cm)", ylabel="y (cm)", title="Final can positions of the demonstrations", aspect="equal")
+        ax.scatter(
+            goals[mask, 0], goals[mask, 1], s=10, color=colour, label=f"{kind} ({int(mask.sum())})"
+        )
+    ax.set(
+        xlabel="x (cm)",
+        ylabel="y (cm)",
+        title="Final can positions of the demonstrations",
+        aspect="equal",
+    )
     legend(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return fig
 
@@ -83,7 +103,9 @@ def _save(fig: plt.Figure, path: str | Path) -> Path:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("figure", choices=["fig1", "fig2", "both"], nargs="?", default="both")
-    parser.add_argument("--database", default="full", help='"small", "full" or the path of a .npz file')
+    parser.add_argument(
+        "--database", default="full", help='"small", "full" or the path of a .npz file'
+    )
     parser.add_argument("--out", default=".", help="output folder")
     args = parser.parse_args(argv)
     db = load_database(args.database)

@@ -77,7 +77,9 @@ def can_velocity(q: Any, qd: Any) -> torch.Tensor:
     q = _joints(q)
     q, qd = torch.broadcast_tensors(q, _joints(qd, "qd").to(q.dtype))
     flat = q.reshape(-1, N_JOINTS)
-    point = torch.tensor([0.0, 0.0, CAN_OFFSET], dtype=q.dtype, device=q.device).expand(flat.shape[0], 3)
+    point = torch.tensor([0.0, 0.0, CAN_OFFSET], dtype=q.dtype, device=q.device).expand(
+        flat.shape[0], 3
+    )
     jac = panda_chain(q.dtype, q.device).jacobian(flat, locations=point)  # (n, 6, 7)
     velocity = (jac[:, :3] @ qd.reshape(-1, N_JOINTS, 1)).squeeze(-1)
     return velocity.reshape(*q.shape[:-1], 3)

@@ -73,13 +73,13 @@ tracking controller overshoots by up to ≈7 %, so the *recorded* speeds stay wi
 SWING_SAFETY = 0.95
 """Peak speed of a throwing swing as a fraction of the limits (a single smooth bump: the
 recorded speeds stay within 0.94 of the limits)."""
-_PLANAR = [1, 3, 5]          # joints 2, 4, 6: the arm's plane; joints 3 and 5 stay at 0
+_PLANAR = [1, 3, 5]  # joints 2, 4, 6: the arm's plane; joints 3 and 5 stay at 0
 _WRIST = START_POSE[6]
 _HOLD_START, _HOLD_END = RELEASE_STEP - 12, RELEASE_STEP + 20  # the hand is still in between
-_LIFT = 0.2                  # the hand rises this far after placing (m)
-_SWING_STEPS = 120           # 0.5 s
+_LIFT = 0.2  # the hand rises this far after placing (m)
+_SWING_STEPS = 120  # 0.5 s
 _SWING_SIGNS = np.array([1.0, -1.0, -1.0])
-_RELEASE_POSES = {           # joints 2, 4, 6 at release (measured ranges ≈0.25–2.1, 0.5–1.75, 0.72–1.36 m)
+_RELEASE_POSES = {  # joints 2, 4, 6 at release (measured ranges ≈0.25–2.1, 0.5–1.75, 0.72–1.36 m)
     "high": (-0.4, -0.4, 3.2),
     "mid": (-0.2, -0.7, 3.0),
     "low": (0.0, -1.0, 3.0),
@@ -100,8 +100,10 @@ def check_goals(goal: Any, name: str = "goal") -> torch.Tensor:
     slack = 1e-6  # float32 goals such as 0.35 are 0.3499999940
     outside = (x < x_lo - slack) | (x > x_hi + slack) | (y < y_lo - slack) | (y > y_hi + slack)
     if outside.any():
-        raise ValueError(f"{name} has {int(outside.sum())} point(s) outside the goal space "
-                         f"x in [{x_lo}, {x_hi}], y in [{y_lo}, {y_hi}] m")
+        raise ValueError(
+            f"{name} has {int(outside.sum())} point(s) outside the goal space "
+            f"x in [{x_lo}, {x_hi}], y in [{y_lo}, {y_hi}] m"
+        )
     return tensor
 
 
@@ -112,15 +114,21 @@ def _solve_normal_equations(jac: torch.Tensor, residual: torch.Tensor) -> torch.
     changed its last bit from call to call after pybullet had run, and demonstrations must be
     bit-reproducible."""
     a = (jac.unsqueeze(-1) * jac.unsqueeze(-2)).sum(-3) + 1e-12 * torch.eye(3, dtype=jac.dtype)
-    b = (jac * residual.unsqueeze(-1)).sum(-2)                   # (n, 3)
+    b = (jac * residual.unsqueeze(-1)).sum(-2)  # (n, 3)
     columns = a.unbind(-1)
 
     def det(c0: torch.Tensor, c1: torch.Tensor, c2: torch.Tensor) -> torch.Tensor:
         return (c0 * torch.linalg.cross(c1, c2, dim=-1)).sum(-1)
 
     d = det(*columns)
-    return torch.stack([det(b, columns[1], columns[2]), det(columns[0], b, columns[2]),
-                        det(columns[0], columns[1], b)], -1) / d.unsqueeze(-1)
+    return torch.stack(
+        [
+            det(b, columns[1], columns[2]),
+            det(columns[0], b, columns[2]),
+            det(columns[0], columns[1], b),
+        ],
+        -1,
+    ) / d.unsqueeze(-1)
 
 
 def _down_ik(hand_xyz: torch.Tensor, iters: int = 30) -> tuple[torch.Tensor, torch.Tensor]:
@@ -138,10 +146,14 @@ def _down_ik(hand_xyz: torch.Tensor, iters: int = 30) -> tuple[torch.Tensor, tor
     down = torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64)
     for _ in range(iters):
         pose = chain.forward_kinematics(q).get_matrix()
-        residual = torch.cat([hand_xyz - pose[:, :3, 3], torch.linalg.cross(pose[:, :3, 2], down.expand(n, 3))], -1)
-        jac = chain.jacobian(q)[:, :, _PLANAR]                     # (n, 6, 3)
+        residual = torch.cat(
+            [hand_xyz - pose[:, :3, 3], torch.linalg.cross(pose[:, :3, 2], down.expand(n, 3))], -1
+        )
+        jac = chain.jacobian(q)[:, :, _PLANAR]  # (n, 6, 3)
         step = _solve_normal_equations(jac, residual)
-        q[:, _PLANAR] = torch.minimum(torch.maximum(q[:, _PLANAR] + step, lower[_PLANAR]), upper[_PLANAR])
+        q[:, _PLANAR] = torch.minimum(
+            torch.maximum(q[:, _PLANAR] + step, lower[_PLANAR]), upper[_PLANAR]
+        )
     pose = chain.forward_kinematics(q).get_matrix()
     error = torch.cat([hand_xyz - pose[:, :3, 3], pose[:, :3, 2] - down], -1).norm(dim=-1)
     return q, error
@@ -149,7 +161,9 @@ def _down_ik(hand_xyz: torch.Tensor, iters: int = 30) -> tuple[torch.Tensor, tor
 
 def _release_hand_xyz(goals: torch.Tensor, release_height: torch.Tensor | float) -> torch.Tensor:
     z = CAN_HEIGHT / 2 + release_height + CAN_OFFSET
-    return torch.cat([goals, torch.as_tensor(z, dtype=torch.float64).expand(goals.shape[0]).unsqueeze(-1)], -1)
+    return torch.cat(
+        [goals, torch.as_tensor(z, dtype=torch.float64).expand(goals.shape[0]).unsqueeze(-1)], -1
+    )
 
 
 _PLACE_MARGIN = 0.05  # rad from the joint limits for a goal to count as placeable
@@ -165,11 +179,19 @@ def is_placeable(goals: Any) -> torch.Tensor:
     """
     goals = check_goals(goals, "goals").reshape(-1, 2)
     q, error = _place_keys(goals, _DIRECT)
-    inside = ((q - torch.tensor(JOINT_LOWER) >= _PLACE_MARGIN)
-              & (torch.tensor(JOINT_UPPER) - q >= _PLACE_MARGIN)).all(-1).all(-1)
+    inside = (
+        (
+            (q - torch.tensor(JOINT_LOWER) >= _PLACE_MARGIN)
+            & (torch.tensor(JOINT_UPPER) - q >= _PLACE_MARGIN)
+        )
+        .all(-1)
+        .all(-1)
+    )
     start = np.asarray(START_POSE)
     q_np = q.numpy()
-    in_time = torch.tensor([_min_steps(start, k[0]) + _min_steps(k[0], k[1]) <= _HOLD_START for k in q_np])
+    in_time = torch.tensor(
+        [_min_steps(start, k[0]) + _min_steps(k[0], k[1]) <= _HOLD_START for k in q_np]
+    )
     return (error < 1e-4).all(-1) & inside & in_time
 
 
@@ -193,9 +215,15 @@ def _segment(start: np.ndarray, end: np.ndarray, n: int) -> np.ndarray:
     def ramp(x: np.ndarray) -> np.ndarray:  # progress while accelerating, x in [0, _BLEND]
         return _PEAK * (x / 2 - _BLEND / (2 * np.pi) * np.sin(np.pi * x / _BLEND))
 
-    s = np.where(tau < _BLEND, ramp(np.minimum(tau, _BLEND)),
-                 np.where(tau > 1 - _BLEND, 1 - ramp(np.minimum(1 - tau, _BLEND)),
-                          _PEAK * (_BLEND / 2 + tau - _BLEND)))
+    s = np.where(
+        tau < _BLEND,
+        ramp(np.minimum(tau, _BLEND)),
+        np.where(
+            tau > 1 - _BLEND,
+            1 - ramp(np.minimum(1 - tau, _BLEND)),
+            _PEAK * (_BLEND / 2 + tau - _BLEND),
+        ),
+    )
     return start + (end - start) * s[:, None]
 
 
@@ -206,7 +234,9 @@ def _min_steps(start: np.ndarray, end: np.ndarray) -> float:
     return float(max(by_speed, _MIN_SEGMENT_STEPS))
 
 
-def _keyframe_trajectory(keys: list[np.ndarray], windows: list[tuple[int, int, list[int]]]) -> np.ndarray:
+def _keyframe_trajectory(
+    keys: list[np.ndarray], windows: list[tuple[int, int, list[int]]]
+) -> np.ndarray:
     """Join key poses by smooth :func:`_segment` pieces, holding still between windows.
 
     ``windows`` lists ``(start_step, stop_step, [key indices])``: the keys of a window are visited in
@@ -218,15 +248,17 @@ def _keyframe_trajectory(keys: list[np.ndarray], windows: list[tuple[int, int, l
     cursor = 0
     traj[0] = keys[0]
     for start, stop, idx in windows:
-        traj[cursor:start + 1] = keys[idx[0] - 1]
+        traj[cursor : start + 1] = keys[idx[0] - 1]
         needs = [_min_steps(keys[i - 1], keys[i]) for i in idx]
         if sum(needs) > stop - start:
-            raise ValueError("the movement cannot reach its key poses within the joint velocity limits")
+            raise ValueError(
+                "the movement cannot reach its key poses within the joint velocity limits"
+            )
         scale = (stop - start) / sum(needs)
         t = start
         for i, need in zip(idx, needs):
             n = max(round(need * scale), 1) if i != idx[-1] else stop - t
-            traj[t:t + n + 1] = _segment(keys[i - 1], keys[i], n)
+            traj[t : t + n + 1] = _segment(keys[i - 1], keys[i], n)
             t += n
         cursor = stop
     traj[cursor:] = keys[windows[-1][2][-1]]
@@ -236,8 +268,9 @@ def _keyframe_trajectory(keys: list[np.ndarray], windows: list[tuple[int, int, l
 @dataclasses.dataclass(frozen=True)
 class PlaceStyle:
     """How a placing movement approaches its goal."""
-    via_height: float = 0.08      # hand height above the release pose at the via-point (m)
-    via_lateral: float = 0.0      # sideways offset of the via-point, left > 0 seen from the base (m)
+
+    via_height: float = 0.08  # hand height above the release pose at the via-point (m)
+    via_lateral: float = 0.0  # sideways offset of the via-point, left > 0 seen from the base (m)
     release_height: float = 0.005  # can bottom above the floor at release (m)
 
     @property
@@ -253,6 +286,7 @@ _DIRECT = PlaceStyle()
 @dataclasses.dataclass(frozen=True)
 class ThrowStyle:
     """Which release pose a throw swings through (its height and range), and a small jitter."""
+
     pose: Literal["high", "mid", "low"] = "mid"
     jitter: tuple[float, float] = (0.0, 0.0)  # offsets of joints 2 and 4 at release (rad)
 
@@ -285,8 +319,10 @@ def place_trajectory(goal: Any, style: PlaceStyle = _DIRECT) -> np.ndarray:
     goal = check_goals(goal).reshape(1, 2)
     q, error = _place_keys(goal, style)
     if (error > 1e-4).any():
-        raise ValueError(f"goal {goal[0].tolist()} is out of reach for placing (IK error "
-                         f"{float(error.max()):.3g}); throw instead")
+        raise ValueError(
+            f"goal {goal[0].tolist()} is out of reach for placing (IK error "
+            f"{float(error.max()):.3g}); throw instead"
+        )
     return _keyframe_trajectory([np.asarray(START_POSE), *q[0].numpy()], _PLACE_WINDOWS)
 
 
@@ -303,7 +339,9 @@ def throw_trajectory(yaw: float, amplitude: float, style: ThrowStyle = ThrowStyl
     s = np.clip((np.arange(N_STEPS) - RELEASE_STEP) / _SWING_STEPS, -0.5, 0.5)[:, None]
     traj = release + peak * duration * (s / 2 + np.sin(2 * np.pi * s) / (4 * np.pi))
     swing_start = RELEASE_STEP - _SWING_STEPS // 2
-    approach = _keyframe_trajectory([np.asarray(START_POSE), traj[swing_start]], [(0, swing_start - 10, [1])])
+    approach = _keyframe_trajectory(
+        [np.asarray(START_POSE), traj[swing_start]], [(0, swing_start - 10, [1])]
+    )
     traj[:swing_start] = approach[:swing_start]
     return traj
 
@@ -315,10 +353,15 @@ def sample_style(kind: str, rng: np.random.Generator, goal: Any = None) -> Place
     """
     if kind == "place":
         side = rng.integers(-1, 2)  # right, above, left
-        return PlaceStyle(float(rng.uniform(0.08, 0.25)), float(side * rng.uniform(0.06, 0.15)),
-                          float(rng.uniform(0.005, 0.02)))
+        return PlaceStyle(
+            float(rng.uniform(0.08, 0.25)),
+            float(side * rng.uniform(0.06, 0.15)),
+            float(rng.uniform(0.005, 0.02)),
+        )
     if kind == "throw":
-        distance = float(torch.as_tensor(goal, dtype=torch.float64).norm()) if goal is not None else 1.0
+        distance = (
+            float(torch.as_tensor(goal, dtype=torch.float64).norm()) if goal is not None else 1.0
+        )
         poses = [p for p, (lo, hi) in _SERVED_RANGE.items() if lo <= distance <= hi] or ["high"]
         pose = str(rng.choice(poses))
         return ThrowStyle(pose, (float(rng.uniform(-0.05, 0.05)), float(rng.uniform(-0.05, 0.05))))
@@ -331,8 +374,12 @@ def _range_table(pose: str) -> tuple[np.ndarray, np.ndarray]:
     """Landing distance of 9 swing amplitudes from a release pose (monotonic part kept)."""
     env = PandaThrowEnv()
     amplitudes = np.linspace(*_AMPLITUDE_RANGE[pose], 9)
-    distances = np.array([np.hypot(*env.rollout_numpy(throw_trajectory(0.0, a, ThrowStyle(pose)))[-1, 7:9])
-                          for a in amplitudes])
+    distances = np.array(
+        [
+            np.hypot(*env.rollout_numpy(throw_trajectory(0.0, a, ThrowStyle(pose)))[-1, 7:9])
+            for a in amplitudes
+        ]
+    )
     env.close()
     keep = np.concatenate([[True], np.diff(np.maximum.accumulate(distances)) > 0])
     return amplitudes[keep], distances[keep]
@@ -341,10 +388,11 @@ def _range_table(pose: str) -> tuple[np.ndarray, np.ndarray]:
 @dataclasses.dataclass(frozen=True)
 class Demonstration:
     """One oracle demonstration: commanded joints, recorded states and how it was made."""
-    goal: np.ndarray          # (2,) requested goal
-    kind: str                 # "place" | "throw"
-    commands: np.ndarray      # (T, 7) commanded joint trajectory
-    states: np.ndarray        # (T, 10) recorded joints + can xyz
+
+    goal: np.ndarray  # (2,) requested goal
+    kind: str  # "place" | "throw"
+    commands: np.ndarray  # (T, 7) commanded joint trajectory
+    states: np.ndarray  # (T, 10) recorded joints + can xyz
     style: PlaceStyle | ThrowStyle
     n_rollouts: int
 
@@ -354,7 +402,9 @@ class Demonstration:
         return float(np.hypot(*(self.states[-1, 7:9] - self.goal)))
 
 
-def shoot(env: PandaThrowEnv, goal: np.ndarray, style: ThrowStyle, tol: float, max_shots: int) -> Demonstration:
+def shoot(
+    env: PandaThrowEnv, goal: np.ndarray, style: ThrowStyle, tol: float, max_shots: int
+) -> Demonstration:
     """Throw at ``goal (2,)`` in ``style``, correcting yaw and amplitude after each shot.
 
     The first shot's amplitude comes from the style's range table; each later one is a secant
@@ -378,7 +428,11 @@ def shoot(env: PandaThrowEnv, goal: np.ndarray, style: ThrowStyle, tol: float, m
             break
         landed = states[-1, 7:9]
         distance = float(np.hypot(*landed))
-        if previous is not None and abs(amplitude - previous[0]) > 1e-9 and abs(distance - previous[1]) > 1e-9:
+        if (
+            previous is not None
+            and abs(amplitude - previous[0]) > 1e-9
+            and abs(distance - previous[1]) > 1e-9
+        ):
             slope = (distance - previous[1]) / (amplitude - previous[0])
         previous = (amplitude, distance)
         if slope <= 0:
@@ -413,14 +467,21 @@ class LiveOracle:
         Most simulator rollouts per throw.
     """
 
-    def __init__(self, env: PandaThrowEnv | None = None, seed: int = 0, tol: float = 0.005,
-                 max_shots: int = 8) -> None:
+    def __init__(
+        self,
+        env: PandaThrowEnv | None = None,
+        seed: int = 0,
+        tol: float = 0.005,
+        max_shots: int = 8,
+    ) -> None:
         self.env = env if env is not None else PandaThrowEnv()
         self.rng = np.random.default_rng(seed)
         self.tol = float(tol)
         self.max_shots = int(max_shots)
 
-    def plan(self, goal: Any, kind: str | None = None, style: PlaceStyle | ThrowStyle | None = None) -> Demonstration:
+    def plan(
+        self, goal: Any, kind: str | None = None, style: PlaceStyle | ThrowStyle | None = None
+    ) -> Demonstration:
         """A full :class:`Demonstration` for ``goal`` (2,); ``kind`` defaults to place when reachable."""
         goal_t = check_goals(goal)
         if goal_t.shape != (2,):
@@ -431,7 +492,9 @@ class LiveOracle:
         goal_np = goal_t.numpy()
         if kind == "place":
             commands = place_with_fallback(goal_t, style)
-            return Demonstration(goal_np, kind, commands, self.env.rollout_numpy(commands), style, 1)
+            return Demonstration(
+                goal_np, kind, commands, self.env.rollout_numpy(commands), style, 1
+            )
         return shoot(self.env, goal_np, style, self.tol, self.max_shots)
 
     def demonstrate(self, goal: Any) -> torch.Tensor:

@@ -8,11 +8,19 @@ import numpy as np
 import torch
 
 from ...task import Task
-from .constants import (DT, GOAL_BOUNDS, JOINT_LOWER, JOINT_UPPER, N_STEPS, PANDA_BLOCKS, PANDA_GOAL,
-                        PANDA_ROBOT, VELOCITY_LIMITS)
+from .constants import (
+    DT,
+    GOAL_BOUNDS,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    N_STEPS,
+    PANDA_BLOCKS,
+    PANDA_GOAL,
+    PANDA_ROBOT,
+    VELOCITY_LIMITS,
+)
 
 __all__ = ["PANDA_BLOCKS", "PANDA_GOAL", "PANDA_ROBOT", "panda_throw_task"]
-
 
 
 def _demonstrator(demonstrator: Any):

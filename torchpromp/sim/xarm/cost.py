@@ -50,8 +50,13 @@ def reach_goals(kind: str = "grid", n: int | None = None, seed: int = 0) -> torc
     return goal_set(goal_box(), (64 if kind == "sobol" else 3) if n is None else n, kind, seed)
 
 
-def reach_cost(model: Any, goals: str | Any = "grid", n: int | None = None, seed: int = 0,
-               env: XArmReachEnv | None = None) -> TaskCost:
+def reach_cost(
+    model: Any,
+    goals: str | Any = "grid",
+    n: int | None = None,
+    seed: int = 0,
+    env: XArmReachEnv | None = None,
+) -> TaskCost:
     """Execute the model's movement for each goal and measure the final tool-to-goal distance.
 
     Parameters
@@ -70,7 +75,9 @@ def reach_cost(model: Any, goals: str | Any = "grid", n: int | None = None, seed
     :class:`~torchpromp.sim.TaskCost` with the mean and per-goal 3-D distance (m), the goals and
     the final tool positions ``(G, 3)``.
     """
-    goals = reach_goals(goals, n, seed) if isinstance(goals, str) else check_reach_goals(goals, "goals")
+    goals = (
+        reach_goals(goals, n, seed) if isinstance(goals, str) else check_reach_goals(goals, "goals")
+    )
     if goals.dim() != 2:
         raise ValueError(f"goals must be (G, 3); got shape {tuple(goals.shape)}")
     trajs = policy_movements(model, goals, N_STEPS, N_JOINTS, XARM_GOAL, XARM_ROBOT)

@@ -38,9 +38,14 @@ def sample_reach_goals(n: int, seed: int) -> np.ndarray:
     return rng.uniform(GOAL_LOWER, GOAL_UPPER, size=(check_int(n, "n"), 3))
 
 
-def generate_xarm_database(n: int, seed: int = 0, *, chunk_size: int = 25,
-                           checkpoint_dir: str | os.PathLike | None = None,
-                           progress: bool = True) -> Database:
+def generate_xarm_database(
+    n: int,
+    seed: int = 0,
+    *,
+    chunk_size: int = 25,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool = True,
+) -> Database:
     """Generate ``n`` reaching demonstrations for goals of :func:`sample_reach_goals`.
 
     Deterministic from ``seed``: each demonstration is planned by itself (no batching), so the
@@ -60,22 +65,43 @@ def generate_xarm_database(n: int, seed: int = 0, *, chunk_size: int = 25,
     n = check_int(n, "n", 1)
     targets = sample_reach_goals(n, seed)
     env = XArmReachEnv()
-    settings = {"task": "xarm-reach", "seed": seed, "n": n, "chunk_size": chunk_size,
-                "oracle_version": ORACLE_VERSION}
+    settings = {
+        "task": "xarm-reach",
+        "seed": seed,
+        "n": n,
+        "chunk_size": chunk_size,
+        "oracle_version": ORACLE_VERSION,
+    }
 
     def make_chunk(chunk: list[int]) -> dict[str, np.ndarray]:
         commands = np.stack([reach_trajectory(targets[i]) for i in chunk])
         return {"states": np.stack([env.rollout_numpy(c) for c in commands]), "commands": commands}
 
-    arrays = generate_in_chunks(n, make_chunk, settings, chunk_size=chunk_size,
-                                checkpoint_dir=checkpoint_dir, progress=progress,
-                                desc="xArm demonstrations")
+    arrays = generate_in_chunks(
+        n,
+        make_chunk,
+        settings,
+        chunk_size=chunk_size,
+        checkpoint_dir=checkpoint_dir,
+        progress=progress,
+        desc="xArm demonstrations",
+    )
     env.close()
     states = torch.from_numpy(arrays["states"])
-    meta = {"task": "xarm-reach", "generation_seconds": time.perf_counter() - started,
-            "oracle_version": ORACLE_VERSION}
-    return Database(states, states[:, -1, N_JOINTS:].clone(), np.array(["reach"] * n),
-                    torch.from_numpy(targets), torch.from_numpy(arrays["commands"]), seed, meta)
+    meta = {
+        "task": "xarm-reach",
+        "generation_seconds": time.perf_counter() - started,
+        "oracle_version": ORACLE_VERSION,
+    }
+    return Database(
+        states,
+        states[:, -1, N_JOINTS:].clone(),
+        np.array(["reach"] * n),
+        torch.from_numpy(targets),
+        torch.from_numpy(arrays["commands"]),
+        seed,
+        meta,
+    )
 
 
 def _cache_path(name: str) -> Path:
@@ -100,7 +126,11 @@ def load_xarm_database(name: str = "small", *, progress: bool = True) -> Databas
     preset, target = XARM_PRESETS[name], _cache_path(name)
 
     def generate() -> Database:
-        return generate_xarm_database(preset["n"], preset["seed"], checkpoint_dir=target.with_suffix(".chunks"),
-                                      progress=progress)
+        return generate_xarm_database(
+            preset["n"],
+            preset["seed"],
+            checkpoint_dir=target.with_suffix(".chunks"),
+            progress=progress,
+        )
 
     return cached_database((target,), ORACLE_VERSION, generate)

@@ -101,8 +101,10 @@ def check_reach_goals(goals: Any, name: str = "goal", slack: float = 1e-6) -> to
     box = goal_box()
     outside = ((tensor < box[0] - slack) | (tensor > box[1] + slack)).any(-1)
     if bool(outside.any()):
-        raise ValueError(f"{name} has {int(outside.sum())} point(s) outside the goal box "
-                         f"{GOAL_LOWER} .. {GOAL_UPPER} m")
+        raise ValueError(
+            f"{name} has {int(outside.sum())} point(s) outside the goal box "
+            f"{GOAL_LOWER} .. {GOAL_UPPER} m"
+        )
     return tensor
 
 
@@ -137,11 +139,14 @@ def tool_position(q: Any) -> torch.Tensor:
 
 
 # ------------------------------------------------------------------------------ environment
-def check_xarm_trajectory(joint_traj: Any, name: str = "joint_traj", *, batched: bool = False) -> np.ndarray:
+def check_xarm_trajectory(
+    joint_traj: Any, name: str = "joint_traj", *, batched: bool = False
+) -> np.ndarray:
     """Validate an xArm joint trajectory ``(T, 6)`` (``(n, T, 6)`` when ``batched``, ``T = N_STEPS``)
     and clip it to the URDF joint limits: :func:`~torchpromp.sim.bullet.clip_joint_trajectory`."""
-    return clip_joint_trajectory(joint_traj, JOINT_LOWER, JOINT_UPPER, N_STEPS, name, batched=batched,
-                                 robot="xArm")
+    return clip_joint_trajectory(
+        joint_traj, JOINT_LOWER, JOINT_UPPER, N_STEPS, name, batched=batched, robot="xArm"
+    )
 
 
 class XArmReachEnv(BulletEnv):
@@ -171,13 +176,20 @@ class XArmReachEnv(BulletEnv):
         forces = EFFORTS.tolist()
         for t in range(N_STEPS):
             if t > 0:
-                client.setJointMotorControlArray(self.robot, self.joints, pybullet.POSITION_CONTROL,
-                                                 targetPositions=q[t].tolist(),
-                                                 targetVelocities=qd[t].tolist(), forces=forces)
+                client.setJointMotorControlArray(
+                    self.robot,
+                    self.joints,
+                    pybullet.POSITION_CONTROL,
+                    targetPositions=q[t].tolist(),
+                    targetVelocities=qd[t].tolist(),
+                    forces=forces,
+                )
                 for _ in range(SUBSTEPS):
                     client.stepSimulation()
             states[t, :N_JOINTS] = [s[0] for s in client.getJointStates(self.robot, self.joints)]
-            states[t, N_JOINTS:] = client.getLinkState(self.robot, TOOL_LINK, computeForwardKinematics=True)[4]
+            states[t, N_JOINTS:] = client.getLinkState(
+                self.robot, TOOL_LINK, computeForwardKinematics=True
+            )[4]
         return states
 
     def rollout(self, joint_traj: Any) -> torch.Tensor:
@@ -200,5 +212,8 @@ class XArmReachEnv(BulletEnv):
         """:meth:`rollout` for each of ``(n, T, 6)`` movements, serially: ``(n, T, 9)``."""
         trajs = check_xarm_trajectory(joint_trajs, "joint_trajs", batched=True)
         states = [self.rollout_numpy(traj) for traj in trajs]
-        return torch.from_numpy(np.stack(states)) if states else torch.empty(0, N_STEPS, N_JOINTS + 3,
-                                                                             dtype=torch.float64)
+        return (
+            torch.from_numpy(np.stack(states))
+            if states
+            else torch.empty(0, N_STEPS, N_JOINTS + 3, dtype=torch.float64)
+        )

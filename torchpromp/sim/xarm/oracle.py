@@ -38,8 +38,16 @@ from .env import (
     xarm_chain,
 )
 
-__all__ = ["IK_TOLERANCE", "MOVE_STEPS", "ORACLE_VERSION", "VELOCITY_SAFETY", "XArmOracle",
-           "minimum_jerk", "reach_ik", "reach_trajectory"]
+__all__ = [
+    "IK_TOLERANCE",
+    "MOVE_STEPS",
+    "ORACLE_VERSION",
+    "VELOCITY_SAFETY",
+    "XArmOracle",
+    "minimum_jerk",
+    "reach_ik",
+    "reach_trajectory",
+]
 
 ORACLE_VERSION = 1
 """Bumped whenever a change alters the demonstrations (cached databases are then regenerated)."""
@@ -60,7 +68,7 @@ def minimum_jerk(start: np.ndarray, end: np.ndarray, n_steps: int, move_steps: i
     if not 2 <= move_steps <= n_steps:
         raise ValueError(f"move_steps must be in [2, n_steps={n_steps}]; got {move_steps}")
     s = np.minimum(np.arange(n_steps, dtype=np.float64) / (move_steps - 1), 1.0)[:, None]
-    shape = s ** 3 * (10.0 - 15.0 * s + 6.0 * s ** 2)
+    shape = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
     return np.asarray(start, dtype=np.float64) + (np.asarray(end) - np.asarray(start)) * shape
 
 
@@ -69,9 +77,16 @@ def _solver(dtype: torch.dtype) -> Any:
     import pytorch_kinematics as pk
 
     start = torch.tensor([START_POSE], dtype=dtype)
-    return pk.PseudoInverseIK(xarm_chain(dtype), pos_tolerance=IK_TOLERANCE / 10, rot_tolerance=1e9,
-                              retry_configs=start, orientation_weight=0.0, max_iterations=60,
-                              early_stopping_any_converged=True, lr=1.0)
+    return pk.PseudoInverseIK(
+        xarm_chain(dtype),
+        pos_tolerance=IK_TOLERANCE / 10,
+        rot_tolerance=1e9,
+        retry_configs=start,
+        orientation_weight=0.0,
+        max_iterations=60,
+        early_stopping_any_converged=True,
+        lr=1.0,
+    )
 
 
 def reach_ik(goal: Any) -> torch.Tensor:
@@ -90,8 +105,10 @@ def reach_ik(goal: Any) -> torch.Tensor:
         solution = _solver(torch.float64).solve(pk.Transform3d(pos=goal, dtype=torch.float64))
     error = float(solution.err_pos.reshape(-1)[0])
     if not error <= IK_TOLERANCE:
-        raise ValueError(f"goal {goal[0].tolist()} is not reachable by the xArm's tool point "
-                         f"(IK error {error:.3g} m > {IK_TOLERANCE} m)")
+        raise ValueError(
+            f"goal {goal[0].tolist()} is not reachable by the xArm's tool point "
+            f"(IK error {error:.3g} m > {IK_TOLERANCE} m)"
+        )
     return solution.solutions.reshape(-1, N_JOINTS)[0].clone()
 
 
@@ -107,10 +124,15 @@ def reach_trajectory(goal: Any) -> np.ndarray:
     final = reach_ik(goal).numpy()
     joints = minimum_jerk(np.asarray(START_POSE), final, N_STEPS, MOVE_STEPS)
     speed = np.abs(np.gradient(joints, DT, axis=0)).max(axis=0)
-    if (speed > VELOCITY_SAFETY * VELOCITY_LIMITS).any() or (joints < JOINT_LOWER).any() \
-            or (joints > JOINT_UPPER).any():
-        raise ValueError(f"goal {np.asarray(goal).tolist()} needs joint speeds {speed.round(2).tolist()} "
-                         f"rad/s, above {VELOCITY_SAFETY} x the limits, or leaves the joint limits")
+    if (
+        (speed > VELOCITY_SAFETY * VELOCITY_LIMITS).any()
+        or (joints < JOINT_LOWER).any()
+        or (joints > JOINT_UPPER).any()
+    ):
+        raise ValueError(
+            f"goal {np.asarray(goal).tolist()} needs joint speeds {speed.round(2).tolist()} "
+            f"rad/s, above {VELOCITY_SAFETY} x the limits, or leaves the joint limits"
+        )
     return joints
 
 

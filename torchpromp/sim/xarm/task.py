@@ -51,14 +51,18 @@ def _demonstrator(demonstrator: Any):
         return None
     if isinstance(demonstrator, str):
         if demonstrator != "live":
-            raise ValueError(f"demonstrator must be 'live', an oracle, a callable or None; got {demonstrator!r}")
+            raise ValueError(
+                f"demonstrator must be 'live', an oracle, a callable or None; got {demonstrator!r}"
+            )
         return XArmOracle(shared_xarm_env()).demonstrate
     if hasattr(demonstrator, "demonstrate"):
         return demonstrator.demonstrate
     if callable(demonstrator):
         return demonstrator
-    raise TypeError("demonstrator must be 'live', an oracle with demonstrate(goal), a callable or None; "
-                    f"got {type(demonstrator).__name__}")
+    raise TypeError(
+        "demonstrator must be 'live', an oracle with demonstrate(goal), a callable or None; "
+        f"got {type(demonstrator).__name__}"
+    )
 
 
 def _executor(env: Any):
@@ -70,8 +74,10 @@ def _executor(env: Any):
         return lambda robot_trajectory: shared_xarm_env().rollout(robot_trajectory)
     if hasattr(env, "rollout"):
         return env.rollout
-    raise TypeError(f"env must be 'shared', an environment with rollout(joint_traj) or None; "
-                    f"got {type(env).__name__}")
+    raise TypeError(
+        f"env must be 'shared', an environment with rollout(joint_traj) or None; "
+        f"got {type(env).__name__}"
+    )
 
 
 def _cost(grid: int, sobol: int | None):
@@ -79,8 +85,10 @@ def _cost(grid: int, sobol: int | None):
         """Mean final tool-to-goal distance (m) on the ``grid**3`` goal grid, its interior grid
         and (if asked) ``sobol`` Sobol goals."""
         env, policy = shared_xarm_env(), model
-        out = {"task_cost": reach_cost(policy, "grid", grid, env=env).mean,
-               "task_cost_interior": reach_cost(policy, "interior", grid, env=env).mean}
+        out = {
+            "task_cost": reach_cost(policy, "grid", grid, env=env).mean,
+            "task_cost_interior": reach_cost(policy, "interior", grid, env=env).mean,
+        }
         if sobol is not None:
             out["task_cost_sobol"] = reach_cost(policy, "sobol", sobol, env=env).mean
         return out
@@ -88,8 +96,12 @@ def _cost(grid: int, sobol: int | None):
     return cost
 
 
-def xarm_reach_task(demonstrator: Any = "live", env: Any = "shared", cost_grid: int | None = 3,
-                    cost_sobol: int | None = None) -> Task:
+def xarm_reach_task(
+    demonstrator: Any = "live",
+    env: Any = "shared",
+    cost_grid: int | None = 3,
+    cost_sobol: int | None = None,
+) -> Task:
     """The xArm 6 reaching a 3-D goal with its tool point, as a :class:`~torchpromp.Task`.
 
     Blocks ``joints`` (6 joint angles) and ``tool`` (the tool point's xyz); the goal is the tool
@@ -111,9 +123,18 @@ def xarm_reach_task(demonstrator: Any = "live", env: Any = "shared", cost_grid: 
         Also report ``task_cost_sobol`` on that many Sobol goals (None: not).
     """
     limits = torch.as_tensor(np.stack([JOINT_LOWER, JOINT_UPPER]), dtype=torch.float64)
-    return Task(blocks=dict(XARM_BLOCKS), robot=XARM_ROBOT, goal=XARM_GOAL, goal_bounds=goal_box(),
-                n_steps=N_STEPS, dt=DT, joint_limits=limits,
-                velocity_limits=torch.as_tensor(np.array(VELOCITY_LIMITS), dtype=torch.float64),
-                demonstrate=_demonstrator(demonstrator), execute=_executor(env),
-                cost=None if cost_grid is None else _cost(cost_grid, cost_sobol), name="xarm_reach",
-                limit_policy="clip")  # as the Panda task: trials clipped into the URDF limits
+    return Task(
+        blocks=dict(XARM_BLOCKS),
+        robot=XARM_ROBOT,
+        goal=XARM_GOAL,
+        goal_bounds=goal_box(),
+        n_steps=N_STEPS,
+        dt=DT,
+        joint_limits=limits,
+        velocity_limits=torch.as_tensor(np.array(VELOCITY_LIMITS), dtype=torch.float64),
+        demonstrate=_demonstrator(demonstrator),
+        execute=_executor(env),
+        cost=None if cost_grid is None else _cost(cost_grid, cost_sobol),
+        name="xarm_reach",
+        limit_policy="clip",
+    )  # as the Panda task: trials clipped into the URDF limits
