@@ -147,13 +147,17 @@ def alg1_xarm_problem(seed: int, device: str = "cpu") -> Problem:
     database."""
     from torchpromp import sim
     from torchpromp.active import ImitationObjective
+    from torchpromp.promp import PAPER_MODEL
 
     task = sim.xarm_reach_task(demonstrator=None, env=None, cost_grid=None)
     db = sim.load_xarm_database("small")
     rng = np.random.default_rng(seed)
     idx = rng.choice(len(db), size=int(rng.integers(2, 11)), replace=False)
     trajs = torch.as_tensor(np.asarray(db.trajectories)[idx], dtype=torch.float64, device=device)
-    objective = ImitationObjective(task.make_model(random_state=seed).fit(trajs), task)
+    model = task.make_model(
+        random_state=seed, **PAPER_MODEL
+    )  # the model benchmark 1 was measured on
+    objective = ImitationObjective(model.fit(trajs), task)
     return Problem(objective, objective.bounds)
 
 

@@ -421,20 +421,21 @@ class Task:
     def make_model(self, n_basis: int = 30, random_state: int | None = 0, **options: Any):
         """An unfitted :class:`~torchpromp.BayesianProMP` for this task's blocks and steps.
 
-        ``n_basis`` RBFs per dimension (paper 30) and the paper's model
-        (:data:`~torchpromp.promp.PAPER_MODEL`: its component rule and priors, in metres and
-        radians) unless ``options`` (any :class:`~torchpromp.BayesianProMP` keyword) say otherwise;
-        ``make_model(n_components=None, covariance_prior=None, reg_covar=None)`` gives the
-        defaults of :class:`~torchpromp.BayesianProMP`, which follow the data's units.
+        ``n_basis`` RBFs per dimension (paper 30) and the defaults of
+        :class:`~torchpromp.BayesianProMP` (a component rule and priors taken from the data, so
+        the fit follows the data's units) unless ``options`` (any
+        :class:`~torchpromp.BayesianProMP` keyword) say otherwise; the paper's model is
+        ``make_model(**torchpromp.promp.PAPER_MODEL)`` (its component rule and priors, in metres
+        and radians), as the paper experiments build it.
         """
         from .basis import RBFBasis
-        from .promp import PAPER_MODEL, BayesianProMP
+        from .promp import BayesianProMP
 
         return BayesianProMP(
             RBFBasis(n_basis=n_basis, n_steps=self.n_steps),
             blocks=dict(self.blocks),
             random_state=random_state,
-            **{**PAPER_MODEL, **options},
+            **options,
         )
 
     def replace(self, **changes: Any) -> Task:
