@@ -410,6 +410,45 @@ class RBFBasis:
         w = w.reshape(*w.shape[:-1], -1, self.n_basis)  # (..., D, M)
         return (w @ rows.T).transpose(-1, -2)
 
+    def demo_phases(
+        self, demos: Sequence[Any], times: Sequence[Any] | None = None, name: str = "demos"
+    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Each demo as ``(values (T_i, D), phases (T_i,))``, checked, by the rule of
+        :meth:`fit_demos`: time stamps normalised by the demo's own start and end
+        (:func:`normalised_phases`), or ``T_i`` phases spread uniformly over ``[0, 1]``.
+
+        ``demos`` must be a list (a ``(N, T, D)`` array is split); errors name ``{name}[i]`` and
+        ``times[i]``: fewer than 2 samples, NaN / infinite values, a different width from demo 0,
+        time stamps of the wrong length or not strictly increasing.
+        """
+        out, width = [], None
+        for i, demo in enumerate(demos):
+            traj = as_float_tensor(demo, f"{name}[{i}]", dtype=self.dtype, device=self.device)
+            if traj.dim() != 2:
+                raise ValueError(f"{name}[{i}] must have shape (T_i, D); got {tuple(traj.shape)}")
+            if traj.shape[0] < 2:
+                raise ValueError(f"{name}[{i}] must have at least 2 samples; got {traj.shape[0]}")
+            width = traj.shape[1] if width is None else width
+            if traj.shape[1] != width:
+                raise ValueError(
+                    f"{name}[{i}] has {traj.shape[1]} columns but {name}[0] has {width}; every "
+                    f"demo needs the same state width D"
+                )
+            check_finite(traj, f"{name}[{i}]")
+            if times is None:
+                phase = torch.linspace(
+                    0.0, 1.0, traj.shape[0], dtype=self.dtype, device=self.device
+                )
+            else:
+                phase = normalised_phases(times[i], f"times[{i}]").to(self.dtype).to(self.device)
+                if phase.numel() != traj.shape[0]:
+                    raise ValueError(
+                        f"times[{i}] has {phase.numel()} stamps but {name}[{i}] has "
+                        f"{traj.shape[0]} samples"
+                    )
+            out.append((traj, phase))
+        return out
+
     def fit_demos(self, demos: Sequence[Any], times: Sequence[Any] | None = None) -> torch.Tensor:
         """Least-squares weights of demonstrations of any lengths and time stamps.
 
@@ -449,31 +488,8 @@ class RBFBasis:
                 f"times must be None or a list of {len(demos)} arrays (one per demo); got "
                 f"{type(times).__name__} of length {getattr(times, '__len__', lambda: '?')()}"
             )
-        weights, width = [], None
-        for i, demo in enumerate(demos):
-            traj = as_float_tensor(demo, f"demos[{i}]", dtype=self.dtype, device=self.device)
-            if traj.dim() != 2:
-                raise ValueError(f"demos[{i}] must have shape (T_i, D); got {tuple(traj.shape)}")
-            if traj.shape[0] < 2:
-                raise ValueError(f"demos[{i}] must have at least 2 samples; got {traj.shape[0]}")
-            width = traj.shape[1] if width is None else width
-            if traj.shape[1] != width:
-                raise ValueError(
-                    f"demos[{i}] has {traj.shape[1]} columns but demos[0] has {width}; every demo "
-                    f"needs the same state width D"
-                )
-            check_finite(traj, f"demos[{i}]")
-            if times is None:
-                phase = torch.linspace(
-                    0.0, 1.0, traj.shape[0], dtype=self.dtype, device=self.device
-                )
-            else:
-                phase = normalised_phases(times[i], f"times[{i}]").to(self.dtype).to(self.device)
-                if phase.numel() != traj.shape[0]:
-                    raise ValueError(
-                        f"times[{i}] has {phase.numel()} stamps but demos[{i}] has {traj.shape[0]} "
-                        f"samples"
-                    )
+        weights = []
+        for i, (traj, phase) in enumerate(self.demo_phases(demos, times)):
             rows = self.evaluate(phase)  # (T_i, M)
             gram = rows.T @ rows
             lam = self.ridge * torch.diagonal(gram).sum() / self.n_basis

@@ -944,31 +944,17 @@ class BayesianProMP:
                 f"times must be None or hold one array per demo ({len(demos)}); got {len(times)}"
             )
         out = []
-        for i, demo in enumerate(demos):
-            values = as_float_tensor(
-                demo, f"trajectories[{i}]", dtype=self.basis.dtype, device=self.basis.device
-            )
-            if values.dim() != 2 or values.shape[-1] != self.n_dims or values.shape[0] < 2:
+        for i, (values, phase) in enumerate(self.basis.demo_phases(demos, times, "trajectories")):
+            if values.shape[-1] != self.n_dims:
                 raise ValueError(
                     f"trajectories[{i}] must have shape (T_i >= 2, D = {self.n_dims}); "
                     f"got {tuple(values.shape)}"
                 )
-            check_finite(values, f"trajectories[{i}]")
-            if times is None:
-                phase, duration = (
-                    torch.linspace(0.0, 1.0, values.shape[0], dtype=values.dtype),
-                    None,
-                )
-            else:
+            duration = None
+            if times is not None:
                 stamps = as_float_tensor(times[i], f"times[{i}]", dtype=DEFAULT_DTYPE)
-                phase = normalised_phases(stamps, f"times[{i}]").to(values.dtype)
-                if phase.numel() != values.shape[0]:
-                    raise ValueError(
-                        f"times[{i}] has {phase.numel()} stamps but trajectories[{i}] "
-                        f"has {values.shape[0]} samples"
-                    )
                 duration = float(stamps[-1] - stamps[0])
-            out.append((values, phase.to(values.device), duration))
+            out.append((values, phase, duration))
         return out
 
     def _noise(self, noise: float | None) -> float:
