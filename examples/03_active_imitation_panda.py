@@ -135,7 +135,7 @@ plt.show()
 # %% [markdown]
 # ## A few iterations: active vs random goals
 #
-# `active.run_session` runs the loop: propose a query with the modality, ask the oracle, refit,
+# `active.Learner` runs the loop: propose a query with the modality, ask the oracle, refit,
 # evaluate. `ImitationModality(oracle, selection="active", task=task)` is Alg 1; `selection="random"` is the
 # paper's random-goal baseline. Both start from the same two demonstrations.
 
@@ -144,8 +144,9 @@ records = {}
 for selection in ("active", "random"):
     oracle = sim.DatabaseOracle(db)
     modality = active.ImitationModality(oracle, selection=selection, task=task)
-    records[selection] = active.run_session(make_model, initial, {"imitation": modality}, "imitation",
-                                            N_ITER, evaluate=evaluate, seed=SEED, task=task)
+    learner = active.Learner(task, initial, {"imitation": modality}, "imitation", make_model=make_model,
+                             n_iterations=N_ITER, evaluate=evaluate, seed=SEED)
+    records[selection] = learner.run().records
 
 print("iteration | task cost active | task cost random   (m)")
 for a, r in zip(records["active"], records["random"]):

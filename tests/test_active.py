@@ -479,7 +479,7 @@ def test_choose_modality_consistent_and_price_flips_choice(real):
     )
 
 
-def test_run_session_counts_demos_and_trials(real):
+def test_learner_counts_demos_and_trials(real):
     from torchpromp.promp import BayesianProMP
 
     model, oracle, trajs = real
@@ -488,22 +488,25 @@ def test_run_session_counts_demos_and_trials(real):
         "imitation": active.ImitationModality(oracle, task=REAL_TASK),
         "intrinsic": active.IntrinsicModality(EchoEnv(), task=REAL_TASK),
     }
-    records = active.run_session(
-        make,
+    records = active.Learner(
+        None,
         trajs[:3],
         mods,
         "random",
-        6,
+        make_model=make,
+        n_iterations=6,
         seed=3,
         p_intrinsic=0.5,
         evaluate=lambda m: {"n": int(m.weights_.shape[0])},
-    )
+    ).run().records
     assert [r["iteration"] for r in records] == list(range(7))
     assert [r["n"] for r in records] == list(range(3, 10))
     for r in records[1:]:
         assert r["n_demos"] + r["n_trials"] == r["n"]
     assert {r["modality"] for r in records[1:]} == {"imitation", "intrinsic"}
-    active_records = active.run_session(make, trajs[:3], mods, "active", 1, goal_grid=GRID)
+    active_records = active.Learner(
+        None, trajs[:3], mods, "active", make_model=make, n_iterations=1, goal_grid=GRID
+    ).run().records
     assert {"eer_imitation", "eer_intrinsic", "margin"} <= set(active_records[1])
 
 
@@ -515,31 +518,33 @@ def test_run_session_counts_demos_and_trials(real):
         ({"p_intrinsic": 1.5}, "p_intrinsic"),
     ],
 )
-def test_run_session_bad_input(real, kwargs, match):
+def test_learner_bad_input(real, kwargs, match):
     model, oracle, trajs = real
     args = dict(strategy="imitation", n_init=3, p_intrinsic=0.36) | kwargs
     with pytest.raises(ValueError, match=match):
-        active.run_session(
-            lambda d: None,
+        active.Learner(
+            None,
             trajs[: args["n_init"]],
             {"imitation": active.ImitationModality(oracle, task=REAL_TASK)},
             args["strategy"],
-            2,
+            make_model=lambda d: None,
+            n_iterations=2,
             p_intrinsic=args["p_intrinsic"],
         )
 
 
-def test_run_session_rejects_nan_trajectories(real):
+def test_learner_rejects_nan_trajectories(real):
     model, oracle, trajs = real
     bad = trajs[:3].clone()
     bad[1, 5, 2] = float("nan")
     with pytest.raises(ValueError, match="trajectories"):
-        active.run_session(
-            lambda d: None,
+        active.Learner(
+            None,
             bad,
             {"imitation": active.ImitationModality(oracle, task=REAL_TASK)},
             "imitation",
-            2,
+            make_model=lambda d: None,
+            n_iterations=2,
         )
 
 

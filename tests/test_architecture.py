@@ -232,13 +232,10 @@ def test_the_checks_see_lazy_cycles_and_private_names(toy):
 ROBOT_LITERALS = ("robot", "object", 639)
 #: The packages where a robot may be named.
 ROBOT_PACKAGES = ("sim", "experiments")
-#: (module, literal) that are known: the task file's key named after the field ``Task.robot``, and
-#: ``RBFBasis``'s default ``n_steps`` (the paper's T; changing it changes the basis of every model
-#: built with ``RBFBasis()``, the real-data examples' numbers included). The lead removes an entry
-#: when its fix is merged.
+#: (module, literal) that are known: the teaching task file's key ``robot``, which is the name of
+#: the field ``Task.robot`` it fills (``tp.Task(robot=...)``), not a block name.
 ALLOWED_ROBOT_LITERALS: set[tuple[str, object]] = {
     ("torchpromp.teach", "robot"),
-    ("torchpromp.basis", 639),
 }
 
 

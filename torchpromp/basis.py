@@ -84,7 +84,12 @@ class RBFBasis:
     n_basis:
         Number of basis functions ``M`` per dimension (the paper uses 30).
     n_steps:
-        Number of time steps ``T`` (the paper uses 639).
+        Number of time steps ``T`` of the basis' own grid: the length of the trajectories that
+        :meth:`fit` and :meth:`trajectory` work on step by step (the paper uses 639). Demos
+        recorded with their own time stamps are placed by phase (:meth:`demo_phases`), where the
+        default ``"margin"`` basis does not depend on ``T``: the centres and width scale with
+        ``T - 1``, so in phase they span ``[-2/M, 1 + 2/M]`` with standard deviation ``1/M``
+        for any ``T``.
     centers:
         ``"margin"`` (default, docs/concepts.md#promp-basis): centres evenly spaced in
         ``[-2 sqrt(h), T - 1 + 2 sqrt(h)]``,
@@ -102,7 +107,7 @@ class RBFBasis:
     def __init__(
         self,
         n_basis: int = 30,
-        n_steps: int = 639,
+        n_steps: int = 100,
         centers: Literal["margin", "paper"] | torch.Tensor = "margin",
         width: float | None = None,
         ridge: float = 1e-10,

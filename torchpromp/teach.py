@@ -43,7 +43,7 @@ import torch
 
 from ._imports import import_object
 from ._io import atomic_write
-from .active import Learner, task_modalities
+from .active import Learner, full_weights_given_robot, task_modalities
 from ._validation import check_int
 from .demos import Demonstrations, load_csv
 from .limits import LIMIT_POLICIES, MotionCheck, check_motion
@@ -610,10 +610,11 @@ class _Step:
         model = self.current_model
         expected = None
         if model is not None:
+            # the outcome Alg 3 expects of the trial: the most probable other blocks given the
+            # robot's weights, read at the goal (as the look-ahead rules read it)
             w_robot = model.basis.fit(torch.as_tensor(proposed))
-            cond = model.condition_on_block(task.robot, w_robot, output=task.goal_block)
-            traj = model.basis.trajectory(cond.mean)  # (n_steps, width of the goal block)
-            expected = traj[task.goal_time, list(task.goal_dims)].detach().numpy()
+            weights = full_weights_given_robot(model, w_robot, task)
+            expected = (model.via_point_map(task) @ weights).detach().numpy()
             self.record["expected_goal"] = expected.tolist()
         picture = self._picture(expected, "a robot trial")
         fig = motion_figure(tt, check, proposed, f"{task.name}, step {self.step}: robot movement")

@@ -44,8 +44,13 @@ from .objectives import (
     check_acquisition_options,
     goal_marginal,
 )
-from .session import STRATEGIES, Learner, LearningResult, learn, run_session, task_modalities
-from .lookahead import lookahead_goal, lookahead_movement
+from .session import STRATEGIES, Learner, LearningResult, learn, task_modalities
+from .lookahead import (
+    full_weights_given_goal,
+    full_weights_given_robot,
+    lookahead_goal,
+    lookahead_movement,
+)
 from .gp_baseline import GPGoalPolicy, GPImitationModality, gp_query_objective
 
 __all__ = [
@@ -83,8 +88,9 @@ __all__ = [
     "Learner",
     "LearningResult",
     "learn",
-    "run_session",
     "task_modalities",
+    "full_weights_given_goal",
+    "full_weights_given_robot",
     "lookahead_goal",
     "lookahead_movement",
     "GPGoalPolicy",

@@ -2,8 +2,8 @@
 
 :class:`Learner` runs it one iteration at a time (``step()``), so that an interactive front end
 can drive it; :func:`learn` is the task-first entry point that builds everything from a
-:class:`~torchpromp.Task` and runs a whole session; :func:`run_session` is the older entry point
-with explicit modalities and model factory.
+:class:`~torchpromp.Task` and runs a whole session (a :class:`Learner` with explicit modalities
+and model factory runs any other: ``Learner(task, initial, modalities, make_model=...).run()``).
 
 Examples
 --------
@@ -32,7 +32,7 @@ from .._validation import check_int, check_iterations
 from ..task import Task
 from .modalities import MODALITIES, Modality, choose_modality, make_modality, session_task
 
-__all__ = ["STRATEGIES", "Learner", "LearningResult", "learn", "run_session", "task_modalities"]
+__all__ = ["STRATEGIES", "Learner", "LearningResult", "learn", "task_modalities"]
 
 #: Strategy names; any modality name also works and means "always that modality".
 STRATEGIES = ("active", "random")
@@ -427,54 +427,3 @@ def learn(
         callback=callback,
     )
     return learner.run()
-
-
-# ------------------------------------------------------------------------- older entry point
-
-
-def run_session(
-    make_model: Callable[[torch.Tensor], object],
-    trajectories: torch.Tensor,
-    modalities: Mapping[str, Modality],
-    strategy: str,
-    n_iterations: int,
-    evaluate: Callable[[object], dict] | None = None,
-    seed: int = 0,
-    p_intrinsic: float = 0.36,
-    goal_grid: torch.Tensor | None = None,
-    min_demos: int = 2,
-    callback: Callable[[dict], None] | None = None,
-    evaluate_every: int = 1,
-    *,
-    task: Task | None = None,
-    evaluate_at: Collection[int] | None = None,
-) -> list[dict]:
-    """Run ``n_iterations`` of a learning strategy from initial ``trajectories (N0, T, D)`` -> the records.
-
-    The :class:`Learner` loop with explicit modalities and model factory. ``task`` (default: the
-    modalities' task) gives the goal layout. The other parameters are those of :class:`Learner`.
-
-    Returns
-    -------
-    One record (dict of plain Python values) per iteration ``0 … n_iterations``: ``iteration``,
-    ``n_demos``, ``n_trials``, ``modality``, ``query``, ``value``, ``outcome``, EERs and margin
-    (``active`` only), and the metrics of ``evaluate``.
-    """
-    n_iterations = check_int(n_iterations, "n_iterations", 0)
-    learner = Learner(
-        task,
-        trajectories,
-        modalities,
-        strategy,
-        make_model=make_model,
-        evaluate=evaluate,
-        seed=seed,
-        p_intrinsic=p_intrinsic,
-        goal_grid=goal_grid,
-        n_iterations=n_iterations,
-        evaluate_every=evaluate_every,
-        min_demos=min_demos,
-        callback=callback,
-        evaluate_at=evaluate_at,
-    )
-    return learner.run().records

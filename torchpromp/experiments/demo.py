@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .._io import save_figure
-from ..active import ImitationModality, ImitationObjective, run_session, task_modalities
+from ..active import ImitationModality, ImitationObjective, Learner, task_modalities
 from ..task import Task, box_grid
 
 #: The synthetic task's goal box: the Panda throw's floor rectangle (m), so both demos look alike.
@@ -174,22 +174,22 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path
 
     session = _Session(progress, _SIM_COLUMNS, iterations)
     progress.row(_header(_SIM_COLUMNS))
-    records = run_session(
-        session.fit(
+    records = Learner(
+        task,
+        torch.as_tensor(np.asarray(db.trajectories)[init]),
+        modalities,
+        "active",
+        make_model=session.fit(
             lambda d: BayesianProMP(
                 basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
             ).fit(d)
         ),
-        torch.as_tensor(np.asarray(db.trajectories)[init]),
-        modalities,
-        "active",
-        iterations,
+        n_iterations=iterations,
         evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
         seed=seed,
         goal_grid=task.grid(6),
         callback=session.callback,
-        task=task,
-    )
+    ).run().records
     return _plot(
         out,
         records,
@@ -227,20 +227,21 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Pat
         session.callback(record)
 
     progress.row(_header(_SYNTHETIC_COLUMNS))
-    records = run_session(
-        session.fit(
+    records = Learner(
+        task,
+        trajs,
+        {"imitation": ImitationModality(task=task)},
+        "imitation",
+        make_model=session.fit(
             lambda d: BayesianProMP(
                 basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
             ).fit(d)
         ),
-        trajs,
-        {"imitation": ImitationModality(task=task)},
-        "imitation",
-        iterations,
+        n_iterations=iterations,
         evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
         seed=seed,
         callback=callback,
-    )
+    ).run().records
     return _plot(
         out,
         records,

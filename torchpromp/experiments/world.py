@@ -13,7 +13,7 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-from ..active import goal_marginal, make_modality, run_session
+from ..active import Learner, goal_marginal, make_modality
 
 __all__ = ["STRATEGY_NAMES", "run_repetition", "initial_indices", "heldout_goals", "code_version"]
 
@@ -197,20 +197,20 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
     else:
         modalities = _modalities(spec, settings, task)
     oracle.used.extend(init.tolist())  # only matters with exclude_used
-    records = run_session(
-        make_model,
+    records = Learner(
+        task,
         trajs,
         modalities,
         session_strategy or "active",
-        0 if session_strategy is None else settings["n_iterations"],
+        make_model=make_model,
+        n_iterations=0 if session_strategy is None else settings["n_iterations"],
         evaluate=_evaluator(settings, _records_marginal(settings), task),
         seed=seed,
         p_intrinsic=settings["p_intrinsic"],
         goal_grid=task.grid(settings["ee_grid"]),
         evaluate_every=settings.get("eval_every", 1),
-        task=task,
         evaluate_at=settings.get("eval_at"),
-    )
+    ).run().records
     return {
         "strategy": strategy,
         "n_init": n_init,
