@@ -488,25 +488,33 @@ def test_learner_counts_demos_and_trials(real):
         "imitation": active.ImitationModality(oracle, task=REAL_TASK),
         "intrinsic": active.IntrinsicModality(EchoEnv(), task=REAL_TASK),
     }
-    records = active.Learner(
-        None,
-        trajs[:3],
-        mods,
-        "random",
-        make_model=make,
-        n_iterations=6,
-        seed=3,
-        p_intrinsic=0.5,
-        evaluate=lambda m: {"n": int(m.weights_.shape[0])},
-    ).run().records
+    records = (
+        active.Learner(
+            None,
+            trajs[:3],
+            mods,
+            "random",
+            make_model=make,
+            n_iterations=6,
+            seed=3,
+            p_intrinsic=0.5,
+            evaluate=lambda m: {"n": int(m.weights_.shape[0])},
+        )
+        .run()
+        .records
+    )
     assert [r["iteration"] for r in records] == list(range(7))
     assert [r["n"] for r in records] == list(range(3, 10))
     for r in records[1:]:
         assert r["n_demos"] + r["n_trials"] == r["n"]
     assert {r["modality"] for r in records[1:]} == {"imitation", "intrinsic"}
-    active_records = active.Learner(
-        None, trajs[:3], mods, "active", make_model=make, n_iterations=1, goal_grid=GRID
-    ).run().records
+    active_records = (
+        active.Learner(
+            None, trajs[:3], mods, "active", make_model=make, n_iterations=1, goal_grid=GRID
+        )
+        .run()
+        .records
+    )
     assert {"eer_imitation", "eer_intrinsic", "margin"} <= set(active_records[1])
 
 

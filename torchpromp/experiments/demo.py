@@ -174,22 +174,26 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path
 
     session = _Session(progress, _SIM_COLUMNS, iterations)
     progress.row(_header(_SIM_COLUMNS))
-    records = Learner(
-        task,
-        torch.as_tensor(np.asarray(db.trajectories)[init]),
-        modalities,
-        "active",
-        make_model=session.fit(
-            lambda d: BayesianProMP(
-                basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
-            ).fit(d)
-        ),
-        n_iterations=iterations,
-        evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
-        seed=seed,
-        goal_grid=task.grid(6),
-        callback=session.callback,
-    ).run().records
+    records = (
+        Learner(
+            task,
+            torch.as_tensor(np.asarray(db.trajectories)[init]),
+            modalities,
+            "active",
+            make_model=session.fit(
+                lambda d: BayesianProMP(
+                    basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
+                ).fit(d)
+            ),
+            n_iterations=iterations,
+            evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
+            seed=seed,
+            goal_grid=task.grid(6),
+            callback=session.callback,
+        )
+        .run()
+        .records
+    )
     return _plot(
         out,
         records,
@@ -227,21 +231,25 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Pat
         session.callback(record)
 
     progress.row(_header(_SYNTHETIC_COLUMNS))
-    records = Learner(
-        task,
-        trajs,
-        {"imitation": ImitationModality(task=task)},
-        "imitation",
-        make_model=session.fit(
-            lambda d: BayesianProMP(
-                basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
-            ).fit(d)
-        ),
-        n_iterations=iterations,
-        evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
-        seed=seed,
-        callback=callback,
-    ).run().records
+    records = (
+        Learner(
+            task,
+            trajs,
+            {"imitation": ImitationModality(task=task)},
+            "imitation",
+            make_model=session.fit(
+                lambda d: BayesianProMP(
+                    basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
+                ).fit(d)
+            ),
+            n_iterations=iterations,
+            evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
+            seed=seed,
+            callback=callback,
+        )
+        .run()
+        .records
+    )
     return _plot(
         out,
         records,

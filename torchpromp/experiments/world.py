@@ -197,20 +197,24 @@ def _run_repetition(settings: dict, strategy: str, n_init: int, rep: int) -> dic
     else:
         modalities = _modalities(spec, settings, task)
     oracle.used.extend(init.tolist())  # only matters with exclude_used
-    records = Learner(
-        task,
-        trajs,
-        modalities,
-        session_strategy or "active",
-        make_model=make_model,
-        n_iterations=0 if session_strategy is None else settings["n_iterations"],
-        evaluate=_evaluator(settings, _records_marginal(settings), task),
-        seed=seed,
-        p_intrinsic=settings["p_intrinsic"],
-        goal_grid=task.grid(settings["ee_grid"]),
-        evaluate_every=settings.get("eval_every", 1),
-        evaluate_at=settings.get("eval_at"),
-    ).run().records
+    records = (
+        Learner(
+            task,
+            trajs,
+            modalities,
+            session_strategy or "active",
+            make_model=make_model,
+            n_iterations=0 if session_strategy is None else settings["n_iterations"],
+            evaluate=_evaluator(settings, _records_marginal(settings), task),
+            seed=seed,
+            p_intrinsic=settings["p_intrinsic"],
+            goal_grid=task.grid(settings["ee_grid"]),
+            evaluate_every=settings.get("eval_every", 1),
+            evaluate_at=settings.get("eval_at"),
+        )
+        .run()
+        .records
+    )
     return {
         "strategy": strategy,
         "n_init": n_init,
