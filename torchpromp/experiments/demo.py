@@ -156,10 +156,33 @@ class _Session:
             else "drawing demo.png"
         )
 
+    def learn(self, task, initial, modalities, strategy, basis, seed, evaluate, what, **options):
+        """The session's records: a :class:`~torchpromp.active.Learner` with the paper's model on
+        ``basis``, ``evaluate`` reported as ``what``, one progress row per iteration."""
+        from ..promp import PAPER_MODEL, BayesianProMP
+
+        def fit(data):
+            return BayesianProMP(basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL).fit(
+                data
+            )
+
+        options.setdefault("callback", self.callback)
+        learner = Learner(
+            task,
+            initial,
+            modalities,
+            strategy,
+            make_model=self.fit(fit),
+            n_iterations=self.iterations,
+            evaluate=self.evaluate(evaluate, what),
+            seed=seed,
+            **options,
+        )
+        return learner.run().records
+
 
 def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path:
     from ..basis import RBFBasis
-    from ..promp import PAPER_MODEL, BayesianProMP
 
     progress.stage("loading the demonstration database")
     db = sim.load_database("small")
@@ -174,25 +197,16 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path
 
     session = _Session(progress, _SIM_COLUMNS, iterations)
     progress.row(_header(_SIM_COLUMNS))
-    records = (
-        Learner(
-            task,
-            torch.as_tensor(np.asarray(db.trajectories)[init]),
-            modalities,
-            "active",
-            make_model=session.fit(
-                lambda d: BayesianProMP(
-                    basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
-                ).fit(d)
-            ),
-            n_iterations=iterations,
-            evaluate=session.evaluate(evaluate, "task cost (25 rollouts)"),
-            seed=seed,
-            goal_grid=task.grid(6),
-            callback=session.callback,
-        )
-        .run()
-        .records
+    records = session.learn(
+        task,
+        torch.as_tensor(np.asarray(db.trajectories)[init]),
+        modalities,
+        "active",
+        basis,
+        seed,
+        evaluate,
+        "task cost (25 rollouts)",
+        goal_grid=task.grid(6),
     )
     return _plot(
         out,
@@ -207,7 +221,6 @@ def _run_sim(sim, out: Path, iterations: int, seed: int, echo, progress) -> Path
 
 def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Path:
     from ..basis import RBFBasis
-    from ..promp import PAPER_MODEL, BayesianProMP
 
     oracle = SyntheticOracle(seed=seed)
     basis = RBFBasis(n_basis=8, n_steps=100)
@@ -231,24 +244,16 @@ def _run_synthetic(out: Path, iterations: int, seed: int, echo, progress) -> Pat
         session.callback(record)
 
     progress.row(_header(_SYNTHETIC_COLUMNS))
-    records = (
-        Learner(
-            task,
-            trajs,
-            {"imitation": ImitationModality(task=task)},
-            "imitation",
-            make_model=session.fit(
-                lambda d: BayesianProMP(
-                    basis, blocks=task.blocks, random_state=seed, **PAPER_MODEL
-                ).fit(d)
-            ),
-            n_iterations=iterations,
-            evaluate=session.evaluate(evaluate, "epistemic bound on an 8 × 8 grid"),
-            seed=seed,
-            callback=callback,
-        )
-        .run()
-        .records
+    records = session.learn(
+        task,
+        trajs,
+        {"imitation": ImitationModality(task=task)},
+        "imitation",
+        basis,
+        seed,
+        evaluate,
+        "epistemic bound on an 8 × 8 grid",
+        callback=callback,
     )
     return _plot(
         out,
