@@ -289,6 +289,10 @@ def _set(section, key, value):
             r"config field 'covariance_prior' must be a finite number > 0",
         ),
         (_set(None, "random_state", 1.5), r"config field 'random_state' must be an integer >= 0"),
+        (
+            _set(None, "residual_variance", -0.5),
+            r"config field 'residual_variance' must be a finite number >= 0 or null",
+        ),
         (_set("basis", "ridge", -1e-3), r"config field 'basis.ridge' must be a finite number >= 0"),
         (
             _set("basis", "n_steps", 1),
@@ -417,3 +421,18 @@ def test_a_valid_crafted_edit_still_loads(saved, tmp_path):
     """The checks refuse what is wrong, not what is merely unusual: a recomputed hash of a sound file."""
     path = _crafted(saved, tmp_path, _set(None, "random_state", 7))
     assert tp.BayesianProMP.load(path).random_state == 7
+
+
+def test_recorded_demos_round_trip_keeps_durations_and_residual_variance(tmp_path):
+    """A model fitted to recorded demos scores them the same after save / load: the default
+    ``noise=None`` of ``log_likelihood`` is the stored residual variance."""
+    demos = tp.datasets.load_lasa("Angle")
+    model = tp.BayesianProMP(tp.RBFBasis(8), blocks=demos.blocks, n_components=1).fit(
+        demos.trajectories[:4], demos.times[:4]
+    )
+    assert model.residual_variance_ > 0
+    loaded = tp.BayesianProMP.load(model.save(tmp_path / "angle.safetensors"))
+    assert loaded.residual_variance_ == model.residual_variance_
+    assert loaded.duration_ == model.duration_
+    args = (demos.trajectories[4:], demos.times[4:])
+    assert torch.equal(loaded.log_likelihood(*args), model.log_likelihood(*args))

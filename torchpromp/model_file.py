@@ -11,7 +11,8 @@ leading batch axis ``B`` (``1`` for an unbatched fit): ``means_ (B, K, d)``, the
 ``mean_prior_ (B, d)``, optional ``covariance_prior_ (B, d, d)``, the covariance as
 ``covariances_`` + ``covariance_cholesky_ (B, K, d, d)`` or ``shift (B, K)`` + ``factor (B, K, r, d)``
 + ``capacitance_cholesky (B, K, r, r)``, and ``lower_bound``, ``n_iter``, ``converged (B,)``;
-``d = n_basis · (sum of the block sizes)``.
+``d = n_basis · (sum of the block sizes)``. The config's optional ``residual_variance`` is the
+model's ``residual_variance_`` (null when the model was fitted to weights; absent in older files).
 
 Reading checks, in this order, so that a bad file is refused before anything large is allocated:
 
@@ -136,6 +137,7 @@ def save(model: BayesianProMP, path: str | os.PathLike) -> Path:
         "random_state": model.random_state,
         "bgmm_options": model.bgmm_options,
         "bgmm": bgmm_config,
+        "residual_variance": getattr(model, "residual_variance_", None),
     }
     path = Path(path)
     config_text = json.dumps(config)
@@ -372,6 +374,8 @@ def _check_config(c: _Checker, config: dict) -> dict:
     c.number("mean_precision_prior", config["mean_precision_prior"], 0.0, open_low=True, none=True)
     if config["random_state"] is not None:
         c.integer("random_state", config["random_state"], 0)
+    # optional: files written before it was stored have no residual variance
+    c.number("residual_variance", config.get("residual_variance"), 0.0, none=True)
     options = c.mapping("bgmm_options", config["bgmm_options"])
     _check_bgmm_params(c, "bgmm_options", options)
     g = c.mapping("bgmm", config["bgmm"])
@@ -657,4 +661,5 @@ def load(path: str | os.PathLike, cls: type[BayesianProMP]) -> BayesianProMP:
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path}: the stored model is not valid ({exc})") from exc
     model.durations_ = tensors.get("durations")
+    model.residual_variance_ = config.get("residual_variance")
     return model
