@@ -91,8 +91,7 @@ def test_data_scaled_priors_equal_sklearn_given_the_same_priors(c, covariance_pr
     ).fit(X)
     var = X.var(0, ddof=1)
     scale = var.mean()
-    N, d = X.shape  # spherical: the mean variance along the principal directions, tr S / rank S
-    spherical = scale * d / min(N - 1, d) * np.eye(d)
+    spherical = scale * np.eye(X.shape[1])  # the mean per-dimension variance
     prior = spherical if covariance_prior is None else np.diag(np.maximum(var, 1e-3 * scale))
     sk = BayesianGaussianMixture(
         n_components=3, covariance_prior=prior, reg_covar=1e-6 * scale, random_state=0, tol=1e-8

@@ -248,8 +248,7 @@ class BayesianProMP:
         :func:`paper_n_components` (at most 5, strictly fewer than the demos when fewer than 6).
     covariance_prior:
         W₀⁻¹ of the BGMM, in squared weight units (the trajectories' units squared):
-        ``None`` (default) takes it from the data, ``v̄·d/min(N − 1, d)·I`` (the demos' mean variance
-        along their principal directions) with ``v̄`` the mean per-dimension
+        ``None`` (default) takes it from the data, ``v̄·I`` with ``v̄`` the mean per-dimension
         variance of the demos' weights, so that the fit does not depend on the units; also
         ``"diagonal"``, ``"empirical"``, a float ``c`` (``c·I``) or a matrix
         (:class:`BayesianGMM`). The paper's 0.1²·I is in :data:`PAPER_MODEL`.
