@@ -82,7 +82,8 @@ plt.show()
 # %% [markdown]
 # ## Model, oracle, task cost
 #
-# The model is a `BayesianProMP` with 30 RBFs per dimension (300 weights) and the paper's priors;
+# The model is a `BayesianProMP` with 30 RBFs per dimension (300 weights) and the library's
+# defaults (components chosen by BIC, priors from the data);
 # it is refitted from scratch with the same seed after every new demonstration (deterministic
 # refits). The **task cost** executes the MAP movement for each goal of a 5 × 5 grid over the goal
 # space in the simulator and averages the distance between where the can lands and the goal.
