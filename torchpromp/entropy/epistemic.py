@@ -38,6 +38,7 @@ from .._linalg import exp_or_inf, half_logdet, log1p_ratio, scale_exponent, schu
 from ..distributions.student_t import student_t_log_density
 from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
+from ._screen import PairScreen
 from .bounds import lower_bound
 
 __all__ = [
@@ -226,35 +227,92 @@ class EpistemicLowerBound:
         self.half_logdet_c = half_logdet(tril_c)  # ½ log|C_k|
         K = log_w.shape[-1]
         self.pair_i, self.pair_j = torch.triu_indices(K, K, 1, device=loc.device)
-        self._setup_pairs(tril_c, schur, gain, offset)
+        self._components = (tril_c, gain, offset)  # what a pair's exact terms are built from
+        #: pair -> its generalised eigen data (λ, e, F), computed when a query first needs the
+        #: pair and shared with the restricted copies (``on_affine_inputs``)
+        self._exact: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self._affine = None  # (shift, directions) of a restricted copy
+        self._terms: tuple = ((), None)  # (pairs, their PairTerms, pair_i, pair_j, positions)
+        self._screen = (
+            PairScreen(
+                schur,
+                tril_c,
+                self.half_logdet_c,
+                offset,
+                gain,
+                self.pair_i,
+                self.pair_j,
+                self.alpha,
+            )
+            if K > 1
+            else None
+        )
 
     @property
     def block_size(self) -> int:
         """Queries per block: the ``block_size`` given, else about ``BLOCK_ELEMENTS`` numbers in
-        a block's per-pair tensors (pairs × values per pair × queries), within [64, 2048]."""
+        a block's per-pair tensors (exact pairs × values per pair + screened pairs, × queries),
+        within [64, 2048]."""
         if self._block_size is not None:
             return self._block_size
-        per_query = max(
-            1, math.prod(self.batch_shape) * self.pair_i.numel() * (self.pairs.n_values + 8)
-        )
+        terms = self._terms[1]
+        exact = 0 if terms is None else len(self._terms[0]) * (terms.n_values + 8)
+        per_query = max(1, math.prod(self.batch_shape) * (exact + 8 * self.pair_i.numel()))
         return min(2048, max(64, BLOCK_ELEMENTS // per_query))
 
-    def _setup_pairs(self, tril_c, schur, gain, offset) -> None:
-        """Per pair i < j: eigenvalues λ of ``L_i⁻¹ C_j L_i⁻ᵀ = U Λ Uᵀ`` and the mean difference map
-        ``Uᵀ L_i⁻¹ (μ_i(x) − μ_j(x)) = e + F x``."""
-        pi, pj = self.pair_i, self.pair_j
-        tril_i = tril_c.index_select(-3, pi)
-        # L_i⁻¹ C_j L_i⁻ᵀ = X Xᵀ with X = L_i⁻¹ L_j: one triangular solve and a product per pair
-        half = _tri_solve(tril_i, tril_c.index_select(-3, pj))
-        lam, basis = torch.linalg.eigh(half @ half.mT)
-        check_positive(
-            lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)"
+    @property
+    def pairs(self) -> PairTerms | None:
+        """The exact pair terms of every pair (None for one component), built on first access.
+
+        Queries build them only for the pairs that some query needs (see
+        :mod:`torchpromp.entropy._screen`); this property builds all of them, e.g. to inspect
+        their merged or compressed sums."""
+        return self._pair_terms(tuple(range(self.pair_i.numel())))[1]
+
+    def _pair_data(self, ps: tuple[int, ...]):
+        """``(λ, e, F)`` of the pairs ``ps`` stacked on the pair axis: eigenvalues λ of
+        ``L_i⁻¹ C_j L_i⁻ᵀ = U Λ Uᵀ`` and the mean difference map
+        ``Uᵀ L_i⁻¹ (μ_i(x) − μ_j(x)) = e + F x`` (of ``z`` in a restricted copy)."""
+        missing = [p for p in ps if p not in self._exact]
+        if missing:
+            tril_c, gain, offset = self._components
+            sel = torch.tensor(missing, device=self.pair_i.device)
+            pi, pj = self.pair_i[sel], self.pair_j[sel]
+            tril_i = tril_c.index_select(-3, pi)
+            # L_i⁻¹ C_j L_i⁻ᵀ = X Xᵀ with X = L_i⁻¹ L_j: one triangular solve and a product per pair
+            half = _tri_solve(tril_i, tril_c.index_select(-3, pj))
+            lam, basis = torch.linalg.eigh(half @ half.mT)
+            check_positive(
+                lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)"
+            )
+            rot = basis.mT
+            gain_p = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
+            diff = (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1)
+            e = (rot @ _tri_solve(tril_i, diff)).squeeze(-1)
+            for n, p in enumerate(missing):
+                self._exact[p] = (lam[..., n, :], e[..., n, :], gain_p[..., n, :, :])
+        lam, e, gain_p = (
+            torch.stack([self._exact[p][k] for p in ps], dim)
+            for k, dim in ((0, -2), (1, -2), (2, -3))
         )
-        rot = basis.mT
-        pair_gain = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
-        diff = (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1)
-        self._pair_data = (lam, (rot @ _tri_solve(tril_i, diff)).squeeze(-1), pair_gain)
-        self.pairs = PairTerms(*self._pair_data, compress=self._compress is True)
+        if self._affine is not None:
+            shift, a = self._affine
+            e, gain_p = e + (gain_p @ shift).squeeze(-1), gain_p @ a.unsqueeze(-3)
+        return lam, e, gain_p
+
+    def _pair_terms(self, ps: tuple[int, ...]) -> tuple:
+        """``(ps, PairTerms, pair_i, pair_j, positions)`` of the pairs ``ps`` (sorted), rebuilt
+        when ``ps`` changes; ``positions`` index the flattened (K, K) matrix (pairs ij, then ji)."""
+        if self._terms[0] != ps or (ps and self._terms[1] is None):
+            if not ps:
+                self._terms = ((), None)
+            else:
+                sel = torch.tensor(ps, device=self.pair_i.device)
+                pi, pj = self.pair_i[sel], self.pair_j[sel]
+                K = self.log_w.shape[-1]
+                terms = PairTerms(*self._pair_data(ps), compress=self._compress is True)
+                self._terms = (ps, terms, pi, pj, torch.cat([pi * K + pj, pj * K + pi]))
+        return self._terms
 
     def _count(self, n: int) -> None:
         """Add ``n`` queries to the count; compress the pair sums once it reaches ``COMPRESS_AFTER``
@@ -262,8 +320,9 @@ class EpistemicLowerBound:
         self.n_queries += n
         if self._compress is None and self.n_queries >= COMPRESS_AFTER:
             self._compress = True
-            if self.pairs.compressible:
-                self.pairs = PairTerms(*self._pair_data, compress=True)
+            terms = self._terms[1]
+            if terms is not None and terms.compressible:  # rebuilt compressed when next used
+                self._terms = (self._terms[0], None)
 
     def on_affine_inputs(self, offset, directions) -> "EpistemicLowerBound":
         r"""The bound along the affine input set ``x = offset + directions @ z``, as a bound of ``z``.
@@ -328,19 +387,17 @@ class EpistemicLowerBound:
         z_centre = torch.linalg.lstsq(a, (self.centre - b).unsqueeze(-1)).solution.squeeze(
             -1
         )  # (*B, q)
-        lam, e, gain = self._pair_data
-        shift = (
-            (b + (a @ z_centre.unsqueeze(-1)).squeeze(-1) - self.centre).unsqueeze(-2).unsqueeze(-1)
-        )
-        restricted = copy.copy(self)
+        shift = b + (a @ z_centre.unsqueeze(-1)).squeeze(-1) - self.centre  # (*B, d_i)
+        restricted = copy.copy(self)  # shares the pairs' eigen data (self._exact)
         restricted.d_query, restricted.centre = a.shape[-1], z_centre
         restricted._plane = (rest, projected.squeeze(-1), t_factor)
-        restricted._pair_data = (lam, e + (gain @ shift).squeeze(-1), gain @ a.unsqueeze(-3))
+        restricted._affine = (shift.unsqueeze(-2).unsqueeze(-1), a)
+        restricted._screen = self._screen and self._screen.restricted(shift, a)
+        restricted._terms = ((), None)
         restricted._compress, restricted.n_queries = (
             (None if self._auto_compress else self._compress),
             0,
         )
-        restricted.pairs = PairTerms(*restricted._pair_data, compress=restricted._compress is True)
         return restricted
 
     def _delta(self, xt: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
@@ -382,29 +439,46 @@ class EpistemicLowerBound:
         )
         log_a = log_delta.clamp_min(math.log(self.eps)) - torch.log(df_post - 2.0)  # Σ_k = a_k C_k
         entropy = 0.5 * self.d_out * (LOG_2PI_E + log_a) + self.half_logdet_c.unsqueeze(-1)
-        log_ai = log_a.index_select(-2, self.pair_i)  # (*B, P, N)
-        log_r = log_a.index_select(-2, self.pair_j) - log_ai
         centre = self.centre.unsqueeze(-1)
         xc = xt - (centre if t is None else centre * t)
-        if t is not None:
-            log_ai = log_ai - (2.0 * math.log(2.0)) * k.to(delta.dtype)  # that of t² a_i
-        c_ij = self.pairs.chernoff(xc, log_ai, log_r, self.alpha, self.alpha, t)  # C_α(p_i, p_j)
-        c_ji = (
-            c_ij
-            if self.alpha == 0.5
-            else self.pairs.chernoff(xc, log_ai, log_r, self.alpha, 1.0 - self.alpha, t)
-        )
-        return kolchinsky_tracey(log_pi, entropy, self._pair_matrix(c_ij, c_ji), dim=-2)
-
-    def _pair_matrix(self, c_ij: torch.Tensor, c_ji: torch.Tensor) -> torch.Tensor:
-        """Scatter pair terms (*B, P, N) into the (*B, K, K, N) divergence matrix (zero diagonal)."""
         K = self.log_w.shape[-1]
-        flat = torch.zeros(
-            *c_ij.shape[:-2], K * K, c_ij.shape[-1], dtype=c_ij.dtype, device=c_ij.device
+        # pair terms the screen cannot rule out get their exact values; the others are +inf
+        # (they move the bound by at most 2⁻⁵² in all, see torchpromp.entropy._screen)
+        flat = torch.full(
+            (*log_pi.shape[:-2], K * K, xt.shape[-1]), math.inf, dtype=xt.dtype, device=xt.device
         )
-        position = torch.cat([self.pair_i * K + self.pair_j, self.pair_j * K + self.pair_i])
-        flat = flat.index_copy(-2, position, torch.cat([c_ij, c_ji], -2))
-        return flat.unflatten(-2, (K, K))
+        flat[..., :: K + 1, :] = 0.0
+        ps = self._needed_pairs(xc, log_a, log_pi, t)
+        if ps:
+            _, terms, pi, pj, position = self._pair_terms(ps)
+            log_ai = log_a.index_select(-2, pi)  # (*B, P, N)
+            log_r = log_a.index_select(-2, pj) - log_ai
+            if t is not None:
+                log_ai = log_ai - (2.0 * math.log(2.0)) * k.to(delta.dtype)  # that of t² a_i
+            c_ij = terms.chernoff(xc, log_ai, log_r, self.alpha, self.alpha, t)  # C_α(p_i, p_j)
+            c_ji = (
+                c_ij
+                if self.alpha == 0.5
+                else terms.chernoff(xc, log_ai, log_r, self.alpha, 1.0 - self.alpha, t)
+            )
+            flat = flat.index_copy(-2, position, torch.cat([c_ij, c_ji], -2))
+        return kolchinsky_tracey(log_pi, entropy, flat.unflatten(-2, (K, K)), dim=-2)
+
+    def _needed_pairs(self, xc, log_a, log_pi, t) -> tuple[int, ...]:
+        """The pairs to evaluate exactly for this block: those built already plus those with a
+        term the screen cannot rule out (every pair for scaled, i.e. huge, queries)."""
+        P = self.pair_i.numel()
+        if t is not None:
+            return tuple(range(P))
+        if P == 0:
+            return ()
+        with torch.no_grad():
+            need = self._screen.needed(xc, log_a, log_pi)
+        if not bool(need.any()):
+            return ()
+        built = self._terms[0]
+        wanted = set(need.nonzero().flatten().tolist())
+        return built if wanted <= set(built) else tuple(sorted(wanted | set(built)))
 
     def __call__(self, x) -> torch.Tensor:
         """Bound at queries ``x (..., d_i)`` (``(..., q)`` after ``on_affine_inputs``; ``...``
@@ -431,12 +505,12 @@ class EpistemicLowerBound:
         """Bound at ``flat (N, *B, d_q)`` -> (N, *B), block by block on one thread (a block's ops
         are too small for parallel regions to pay on a busy machine)."""
         with one_thread():
-            return torch.cat(
-                [
-                    self._block(xb.movedim(0, -1)).movedim(-1, 0)
-                    for xb in flat.split(self.block_size)
-                ]
-            )
+            out, start = [], 0
+            while start < flat.shape[0]:  # the size follows the pair terms built so far
+                size = self.block_size
+                out.append(self._block(flat[start : start + size].movedim(0, -1)).movedim(-1, 0))
+                start += size
+            return torch.cat(out)
 
 
 class _OneThreadGradient(torch.autograd.Function):
