@@ -10,8 +10,8 @@ lower bound ``B_ij ≤ C_ij`` (tested through its two upper bounds ``π_j exp(�
 in absolute value. A pair whose two terms are negligible at every query of a block needs no
 exact (generalised-eigen) evaluation there.
 
-The lower bound costs one Cholesky factor and one triangular solve per pair and direction, and
-O(d_i²) per query and pair. With ``Σ_i = a_i C_i``, ``Σ_j = a_j C_j``, ``s = log(a_j / a_i)`` and
+The lower bound costs one Cholesky factor per pair and direction (plus one triangular solve for
+the pairs that the cruder slope bound below cannot rule out), and O(d_i²) per query and pair. With ``Σ_i = a_i C_i``, ``Σ_j = a_j C_j``, ``s = log(a_j / a_i)`` and
 ``C̄ = (1−β) C_i + β C_j`` (β = α for ``C_α(p_i, p_j)``, 1 − α for ``C_α(p_j, p_i)``):
 
 - Mahalanobis part: ``(1−β) a_i C_i + β a_j C_j ≼ max(a_i, a_j) C̄``, so
@@ -20,7 +20,9 @@ O(d_i²) per query and pair. With ``Σ_i = a_i C_i``, ``Σ_j = a_j C_j``, ``s = 
 - log-determinant part ``D(s) = ½ Σ_m [log(1−β + β e^{s + s_m}) − β (s + s_m)] ≥ 0`` over the
   pencil's log eigenvalues ``s_m`` is convex in ``s``, so it lies above its tangent at ``s = 0``,
   ``D(0) = ½ log|C̄| − ½ (1−β) log|C_i| − ½ β log|C_j|`` and
-  ``D′(0) = ½ (1−β) (d_o − tr(C̄⁻¹ C_i))``, and above its Jensen bound
+  ``D′(0) = ½ (1−β) (d_o − tr(C̄⁻¹ C_i))`` (before that slope is computed: above
+  ``D(0) − ½ d_o β s`` for s > 0 and ``D(0) + ½ d_o (1−β) s`` for s < 0, since
+  ``−½ d_o β < D′ < ½ d_o (1−β)``), and above its Jensen bound
   ``½ d_o [log(1−β + β e^{s + s̄}) − β (s + s̄)]`` with ``s̄ = (log|C_j| − log|C_i|) / d_o``.
 
 Where the components barely overlap over the queries (e.g. random scales of 300 dimensions) every
@@ -66,28 +68,31 @@ class PairScreen:
     def __init__(self, schur, tril_c, half_logdet_c, offset, gain, pair_i, pair_j, alpha: float):
         self.pair_i, self.pair_j, self.alpha = pair_i, pair_j, alpha
         K, d_o = schur.shape[-3], schur.shape[-1]
-        self.d_out = d_o
+        self.d_out, self._tril_c = d_o, tril_c
         self.log_tol = math.log(ABS_TOL) - math.log(max(1, K * (K - 1)))
         h_i, h_j = half_logdet_c.index_select(-1, pair_i), half_logdet_c.index_select(-1, pair_j)
         self.s_bar = 2.0 * (h_j - h_i) / d_o  # (*B, P)
-        #: per direction β: (β, R (*B, P, r, 1 + d_i), D(0) (*B, P), D'(0) (*B, P), usable (*B, P))
+        #: per direction β: (β, R (*B, P, r, 1 + d_i), D(0) (*B, P), D'(0) (*B, P), usable
+        #: (*B, P), the P factors L̄); D'(0) is NaN until :meth:`_refine` computes it
         self.directions = []
         for beta in (alpha,) if alpha == 0.5 else (alpha, 1.0 - alpha):
             parts = [
-                self._pair(schur, tril_c, offset, gain, int(i), int(j), beta)
+                self._pair(schur, offset, gain, int(i), int(j), beta)
                 for i, j in zip(pair_i.tolist(), pair_j.tolist())
             ]
-            r, half_logdet_bar, trace, ok = (
-                torch.stack([q[k] for q in parts], -3 if k == 0 else -1) for k in range(4)
+            r, half_logdet_bar, ok = (
+                torch.stack([q[k] for q in parts], -3 if k == 0 else -1) for k in range(3)
             )
             d0 = half_logdet_bar - (1.0 - beta) * h_i - beta * h_j
-            slope = 0.5 * (1.0 - beta) * (d_o - trace)
-            self.directions.append((beta, r, d0, slope, ok & d0.isfinite() & slope.isfinite()))
+            slope = torch.full_like(d0, math.nan)
+            self.directions.append((beta, r, d0, slope, ok & d0.isfinite(), [q[3] for q in parts]))
+        #: pairs whose tangent slopes D'(0) are known (shared with restricted copies)
+        self.refined = torch.zeros(pair_i.shape, dtype=torch.bool, device=pair_i.device)
 
     @staticmethod
-    def _pair(schur, tril_c, offset, gain, i: int, j: int, beta: float):
-        """``R`` of ``L̄⁻¹ [e, F]``, ``½ log|C̄|``, ``tr(C̄⁻¹ C_i)`` and whether ``C̄`` factored,
-        for ``C̄ = (1−β) C_i + β C_j`` (its lower triangle is what the Cholesky reads)."""
+    def _pair(schur, offset, gain, i: int, j: int, beta: float):
+        """``R`` of ``L̄⁻¹ [e, F]``, ``½ log|C̄|``, whether ``C̄`` factored and ``L̄``, for
+        ``C̄ = (1−β) C_i + β C_j`` (its lower triangle is what the Cholesky reads)."""
         tril_bar, info = torch.linalg.cholesky_ex(
             torch.lerp(schur[..., i, :, :], schur[..., j, :, :], beta)
         )
@@ -104,8 +109,17 @@ class PairScreen:
             -1,
         )
         r = torch.linalg.qr(torch.linalg.solve_triangular(tril_bar, lift, upper=False), mode="r").R
-        trace = torch.linalg.solve_triangular(tril_bar, tril_c[..., i, :, :], upper=False)
-        return r, half_logdet(tril_bar), trace.square().sum((-2, -1)), ok
+        return r, half_logdet(tril_bar), ok, tril_bar
+
+    def _refine(self, ps: list[int]) -> None:
+        """Compute the tangent slopes ``D′(0) = ½ (1−β) (d_o − tr(C̄⁻¹ C_i))`` of pairs ``ps``
+        (one triangular solve each), in place."""
+        for beta, _, _, slope, _, trils in self.directions:
+            for p in ps:
+                tril_i = self._tril_c[..., int(self.pair_i[p]), :, :]
+                half = torch.linalg.solve_triangular(trils[p], tril_i, upper=False)
+                slope[..., p] = 0.5 * (1.0 - beta) * (self.d_out - half.square().sum((-2, -1)))
+            self.refined[ps] = True
 
     def restricted(self, shift: torch.Tensor, a: torch.Tensor) -> "PairScreen":
         """The screen for queries ``z`` with ``x = shift + a z``: shift (*B, d_i), a (*B, d_i, q)."""
@@ -120,7 +134,7 @@ class PairScreen:
         ).unsqueeze(-3)  # (*B, 1, 1 + d_i, 1 + q)
         out = object.__new__(PairScreen)
         out.__dict__.update(self.__dict__)
-        out.directions = [(b, r @ lift, d0, s, ok) for b, r, d0, s, ok in self.directions]
+        out.directions = [(b, r @ lift, *rest) for b, r, *rest in self.directions]
         return out
 
     def lower_bounds(self, xc: torch.Tensor, log_a: torch.Tensor) -> list:
@@ -134,10 +148,16 @@ class PairScreen:
         feats = torch.cat([torch.ones_like(xc[..., :1, :]), xc], -2).unsqueeze(-3)
         c = 0.5 * self.alpha * (1.0 - self.alpha)
         out = []
-        for beta, r, d0, slope, ok in self.directions:
+        for beta, r, d0, slope, ok, _ in self.directions:
             maha = c * (r @ feats).square().sum(-2) * inv_max_a
             jensen = 0.5 * self.d_out * _log_mix(beta, s + self.s_bar.unsqueeze(-1))
-            tangent = d0.unsqueeze(-1) + slope.unsqueeze(-1) * s
+            # the tangent at 0 where D'(0) is known, else D'(s) ∈ (−½ d_o β, ½ d_o (1−β))
+            slope_or_bound = torch.where(
+                self.refined.unsqueeze(-1),
+                slope.unsqueeze(-1),
+                torch.where(s > 0, -0.5 * self.d_out * beta, 0.5 * self.d_out * (1.0 - beta)),
+            )
+            tangent = d0.unsqueeze(-1) + slope_or_bound * s
             lb = maha + torch.maximum(jensen, tangent).clamp_min(0.0)
             lb = lb - MARGIN * (1.0 + maha + jensen + tangent.abs())
             out.append((beta, torch.where(ok.unsqueeze(-1), lb, -math.inf)))
@@ -145,7 +165,16 @@ class PairScreen:
 
     def needed(self, xc: torch.Tensor, log_a: torch.Tensor, log_pi: torch.Tensor) -> torch.Tensor:
         """Which pairs have a term that is not negligible at some query: xc (*B, d_q, N) centred
-        queries, log_a and normalised log weights log_pi (*B, K, N) -> (P,) bool."""
+        queries, log_a and normalised log weights log_pi (*B, K, N) -> (P,) bool. Pairs the
+        slope bound cannot rule out get their tangent slopes first (:meth:`_refine`)."""
+        need = self._needed(xc, log_a, log_pi)
+        unknown = (need & ~self.refined).nonzero().flatten().tolist()
+        if unknown:
+            self._refine(unknown)
+            need = self._needed(xc, log_a, log_pi)
+        return need
+
+    def _needed(self, xc, log_a, log_pi) -> torch.Tensor:
         lp_i, lp_j = log_pi.index_select(-2, self.pair_i), log_pi.index_select(-2, self.pair_j)
         need = torch.zeros(self.pair_i.shape, dtype=torch.bool, device=self.pair_i.device)
         for beta, lb in self.lower_bounds(xc, log_a):

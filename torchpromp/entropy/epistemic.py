@@ -32,6 +32,7 @@ from .._validation import (
     check_last_dim,
     check_positive,
     complement_index,
+    safe_cholesky,
 )
 from ..distributions import DELTA_FLOOR
 from .._linalg import exp_or_inf, half_logdet, log1p_ratio, scale_exponent, schur_blocks
@@ -204,9 +205,11 @@ class EpistemicLowerBound:
 
     def _setup(self, log_w, df, loc, scale, out) -> None:
         i, o = self.idx, out
-        self.tril_in, white, schur, tril_c = schur_blocks(
-            scale, i, o, "mix.scale[idx, idx]"
+        self.tril_in, white, schur, _ = schur_blocks(
+            scale, i, o, "mix.scale[idx, idx]", factor=False
         )  # white = L_i⁻¹ S^{io}
+        # the Cholesky reads the lower triangle: no symmetrised copy (a strided pass) needed
+        tril_c = safe_cholesky(schur, "conditional scale (Schur complement)")
         gain = torch.linalg.solve_triangular(
             self.tril_in.mT, white, upper=True
         ).mT  # S^{oi} S^{ii⁻¹}
@@ -455,12 +458,23 @@ class EpistemicLowerBound:
             log_r = log_a.index_select(-2, pj) - log_ai
             if t is not None:
                 log_ai = log_ai - (2.0 * math.log(2.0)) * k.to(delta.dtype)  # that of t² a_i
-            c_ij = terms.chernoff(xc, log_ai, log_r, self.alpha, self.alpha, t)  # C_α(p_i, p_j)
-            c_ji = (
-                c_ij
-                if self.alpha == 0.5
-                else terms.chernoff(xc, log_ai, log_r, self.alpha, 1.0 - self.alpha, t)
-            )
+            betas = (self.alpha,) if self.alpha == 0.5 else (self.alpha, 1.0 - self.alpha)
+            size = self.block_size  # a block sized before these terms were built is split
+            parts = [
+                [
+                    terms.chernoff(
+                        xc[..., n : n + size],
+                        log_ai[..., n : n + size],
+                        log_r[..., n : n + size],
+                        self.alpha,
+                        beta,  # C_α(p_i, p_j), then C_α(p_j, p_i)
+                        None if t is None else t[..., n : n + size],
+                    )
+                    for n in range(0, xt.shape[-1], size)
+                ]
+                for beta in betas
+            ]
+            c_ij, c_ji = (torch.cat(parts[min(b, len(betas) - 1)], -1) for b in (0, 1))
             flat = flat.index_copy(-2, position, torch.cat([c_ij, c_ji], -2))
         return kolchinsky_tracey(log_pi, entropy, flat.unflatten(-2, (K, K)), dim=-2)
 
