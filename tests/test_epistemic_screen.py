@@ -123,3 +123,19 @@ def test_screened_affine_restriction_matches_naive_path():
         rtol=1e-12,
         atol=1e-12,
     )
+
+
+def test_zero_weight_component_drops_out_of_the_screened_bound():
+    mix, idx = mixture(3, 150, 3.0, seed=7), [0, 75]
+    zero = StudentTMixture(
+        torch.tensor([0.4, 0.6, 0.0], dtype=F64), mix.df, mix.loc, mix.scale_tril
+    )
+    two = StudentTMixture(
+        torch.tensor([0.4, 0.6], dtype=F64), mix.df[:2], mix.loc[:2], mix.scale_tril[:2]
+    )
+    x = queries(mix, idx, 30, seed=8)
+    with one_thread():
+        expected = E.naive_epistemic_lower_bound(two, idx, x)
+    torch.testing.assert_close(
+        E.EpistemicLowerBound(zero, idx)(x), expected, rtol=1e-12, atol=1e-12
+    )

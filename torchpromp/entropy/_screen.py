@@ -73,7 +73,7 @@ class PairScreen:
         h_i, h_j = half_logdet_c.index_select(-1, pair_i), half_logdet_c.index_select(-1, pair_j)
         self.s_bar = 2.0 * (h_j - h_i) / d_o  # (*B, P)
         #: per direction β: (β, R (*B, P, r, 1 + d_i), D(0) (*B, P), D'(0) (*B, P), usable
-        #: (*B, P), the P factors L̄); D'(0) is NaN until :meth:`_refine` computes it
+        #: (*B, P) or None where all are, the P factors L̄); D'(0) is NaN until :meth:`_refine` computes it
         self.directions = []
         for beta in (alpha,) if alpha == 0.5 else (alpha, 1.0 - alpha):
             parts = [
@@ -85,7 +85,10 @@ class PairScreen:
             )
             d0 = half_logdet_bar - (1.0 - beta) * h_i - beta * h_j
             slope = torch.full_like(d0, math.nan)
-            self.directions.append((beta, r, d0, slope, ok & d0.isfinite(), [q[3] for q in parts]))
+            ok = ok & d0.isfinite()
+            self.directions.append(
+                (beta, r, d0, slope, None if ok.all() else ok, [q[3] for q in parts])
+            )
         #: pairs whose tangent slopes D'(0) are known (shared with restricted copies)
         self.refined = torch.zeros(pair_i.shape, dtype=torch.bool, device=pair_i.device)
 
@@ -160,7 +163,7 @@ class PairScreen:
             tangent = d0.unsqueeze(-1) + slope_or_bound * s
             lb = maha + torch.maximum(jensen, tangent).clamp_min(0.0)
             lb = lb - MARGIN * (1.0 + maha + jensen + tangent.abs())
-            out.append((beta, torch.where(ok.unsqueeze(-1), lb, -math.inf)))
+            out.append((beta, lb if ok is None else torch.where(ok.unsqueeze(-1), lb, -math.inf)))
         return out
 
     def needed(self, xc: torch.Tensor, log_a: torch.Tensor, log_pi: torch.Tensor) -> torch.Tensor:

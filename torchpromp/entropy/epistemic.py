@@ -59,6 +59,9 @@ BLOCK_ELEMENTS = 1_600_000
 #: measured break-even on a general K = 5, d = 300 model with 2 inputs, one quiet thread —
 #: compression ≈ 46 ms, then ≈ 2.7 µs instead of ≈ 12 µs per query: 4,700 (docs/design_choices.md).
 COMPRESS_AFTER = 5000
+#: Divergence given to a pair term the screen rules out: ``exp(−SKIPPED) = 0`` as for +inf, but
+#: finite, so that a zero-weight component's row stays ``0 · finite``.
+SKIPPED = 1e300
 
 
 def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
@@ -445,37 +448,39 @@ class EpistemicLowerBound:
         centre = self.centre.unsqueeze(-1)
         xc = xt - (centre if t is None else centre * t)
         K = self.log_w.shape[-1]
-        # pair terms the screen cannot rule out get their exact values; the others are +inf
+        # pair terms the screen cannot rule out get their exact values, the others SKIPPED
         # (they move the bound by at most 2⁻⁵² in all, see torchpromp.entropy._screen)
+        ps = self._needed_pairs(xc, log_a, log_pi, t)
+        if not ps:  # Σ_i π_i (H_i − log π_i), as kolchinsky_tracey gives it (a zero weight adds 0)
+            finite_log_pi = log_pi.clamp_min(torch.finfo(log_pi.dtype).min)
+            return (log_pi.exp() * (entropy - finite_log_pi)).sum(-2)
         flat = torch.full(
-            (*log_pi.shape[:-2], K * K, xt.shape[-1]), math.inf, dtype=xt.dtype, device=xt.device
+            (*log_pi.shape[:-2], K * K, xt.shape[-1]), SKIPPED, dtype=xt.dtype, device=xt.device
         )
         flat[..., :: K + 1, :] = 0.0
-        ps = self._needed_pairs(xc, log_a, log_pi, t)
-        if ps:
-            _, terms, pi, pj, position = self._pair_terms(ps)
-            log_ai = log_a.index_select(-2, pi)  # (*B, P, N)
-            log_r = log_a.index_select(-2, pj) - log_ai
-            if t is not None:
-                log_ai = log_ai - (2.0 * math.log(2.0)) * k.to(delta.dtype)  # that of t² a_i
-            betas = (self.alpha,) if self.alpha == 0.5 else (self.alpha, 1.0 - self.alpha)
-            size = self.block_size  # a block sized before these terms were built is split
-            parts = [
-                [
-                    terms.chernoff(
-                        xc[..., n : n + size],
-                        log_ai[..., n : n + size],
-                        log_r[..., n : n + size],
-                        self.alpha,
-                        beta,  # C_α(p_i, p_j), then C_α(p_j, p_i)
-                        None if t is None else t[..., n : n + size],
-                    )
-                    for n in range(0, xt.shape[-1], size)
-                ]
-                for beta in betas
+        _, terms, pi, pj, position = self._pair_terms(ps)
+        log_ai = log_a.index_select(-2, pi)  # (*B, P, N)
+        log_r = log_a.index_select(-2, pj) - log_ai
+        if t is not None:
+            log_ai = log_ai - (2.0 * math.log(2.0)) * k.to(delta.dtype)  # that of t² a_i
+        betas = (self.alpha,) if self.alpha == 0.5 else (self.alpha, 1.0 - self.alpha)
+        size = self.block_size  # a block sized before these terms were built is split
+        parts = [
+            [
+                terms.chernoff(
+                    xc[..., n : n + size],
+                    log_ai[..., n : n + size],
+                    log_r[..., n : n + size],
+                    self.alpha,
+                    beta,  # C_α(p_i, p_j), then C_α(p_j, p_i)
+                    None if t is None else t[..., n : n + size],
+                )
+                for n in range(0, xt.shape[-1], size)
             ]
-            c_ij, c_ji = (torch.cat(parts[min(b, len(betas) - 1)], -1) for b in (0, 1))
-            flat = flat.index_copy(-2, position, torch.cat([c_ij, c_ji], -2))
+            for beta in betas
+        ]
+        c_ij, c_ji = (torch.cat(parts[min(b, len(betas) - 1)], -1) for b in (0, 1))
+        flat = flat.index_copy(-2, position, torch.cat([c_ij, c_ji], -2))
         return kolchinsky_tracey(log_pi, entropy, flat.unflatten(-2, (K, K)), dim=-2)
 
     def _needed_pairs(self, xc, log_a, log_pi, t) -> tuple[int, ...]:
