@@ -2,11 +2,13 @@
 
 A K = 5, d = 300 Student-t mixture conditioned on 2 input dims; the Kolchinsky–Tracey
 (Bhattacharyya) lower bound of its moment-matched epistemic part at a batch of queries. Models:
-``general`` (random SPD scales, no structure: every pair keeps 298 distinct generalised
-eigenvalues and its sums are compressed to a few poles once enough queries have been asked) and
-``BGMM-like`` (prior 0.01·I plus the scatter of 8 smooth demonstrations per component: the
-eigenvalues merge to a few per pair). Timed as users call it, on a new mixture object each time
-(so the per-model set-up, cached with the mixture, is included once):
+``general`` (random SPD scales, no structure: the components are far apart in Chernoff
+divergence, so the certified pair screen drops every pair term), ``BGMM-like`` (prior 0.01·I plus
+the scatter of 8 smooth demonstrations per component: some pairs matter, their eigenvalues merge
+to a few per pair) and ``overlapping`` (scales around one shared matrix, close means: every pair
+matters and keeps 298 distinct generalised eigenvalues, compressed to a few poles once enough
+queries have been asked). Timed as users call it, on a new mixture object each time (so the
+per-model set-up, cached with the mixture, is included once):
 
 - ``tp.entropy.epistemic_lower_bound(mix, idx, x)``: one call of n queries; five calls of 2,000
   (as an optimiser makes them); then 10 queries per call on the prepared (cached) model;
@@ -16,8 +18,9 @@ eigenvalues merge to a few per pair). Timed as users call it, on a new mixture o
   the fit, Alg 1's choice (``ImitationObjective`` + maximise), Alg 2's (``IntrinsicObjective`` +
   maximise) and Alg 3's (``choose_modality``: both proposals and their expected entropy
   reductions, refits included), one new fit per repetition;
-- the prepared kernel's parts (set-up, pole compression, per-query cost with and without it)
-  give the break-even query count of the compression;
+- the prepared kernel's parts on the overlapping model (set-up, exact pair terms, pole
+  compression, per-query cost with and without it) give the break-even query count of the
+  compression;
 - two threads against one with another process holding one core (a busy loop started by this
   script), with the bound's single-thread regions and without them (the previous behaviour).
 
@@ -121,6 +124,26 @@ def lowrank_mixture(seed: int = 0, device: str = "cpu", rank: int = 40) -> Stude
     )
 
 
+def overlapping_mixture(seed: int = 0, device: str = "cpu") -> StudentTMixture:
+    """Components that overlap: scales ``f_k B + 0.05 A_k A_kᵀ / d`` around one random SPD ``B``
+    (``f_k`` in [0.8, 1.2]), means 0.2 ``B``-std apart, df 9. Every pair's Chernoff terms matter
+    (none is screened out) and keep 298 distinct generalised eigenvalues (compressed to poles)."""
+    g = torch.Generator().manual_seed(seed)
+    f64 = torch.float64
+    a = torch.randn(D, D, generator=g, dtype=f64) / math.sqrt(D)
+    base = a @ a.T + 0.1 * torch.eye(D, dtype=f64)
+    p = torch.randn(K, D, D, generator=g, dtype=f64) / math.sqrt(D)
+    scale = (0.8 + 0.4 * torch.rand(K, 1, 1, generator=g, dtype=f64)) * base + 0.05 * (p @ p.mT)
+    weights = torch.rand(K, generator=g, dtype=f64) + 0.5
+    loc = 0.2 * torch.randn(K, D, generator=g, dtype=f64) @ torch.linalg.cholesky(base).T
+    return StudentTMixture(
+        (weights / weights.sum()).to(device),
+        torch.full((K,), 9.0, dtype=f64, device=device),
+        loc.to(device),
+        torch.linalg.cholesky(scale).to(device),
+    )
+
+
 def queries(mix: StudentTMixture, n: int, seed: int = 1) -> torch.Tensor:
     """Uniform queries over the box spanned by the components' input means ± 3 input std."""
     g = torch.Generator().manual_seed(seed)
@@ -205,7 +228,7 @@ def current_call(m, x):
 
 
 def previous_call(m, x):
-    """The functional call before the cache: a new bound per call, compressed at once."""
+    """The functional call before the cache: a new bound per call, compressing its pair sums."""
     return EpistemicLowerBound(m, IDX, ALPHA, compress=True)(x)
 
 
@@ -233,18 +256,23 @@ def user_calls(mix, x, repeat: int) -> dict[str, tuple[float, float]]:
 
 
 def kernel_parts(mix, x, repeat: int) -> dict[str, float]:
-    """Set-up, compression and per-query times of the prepared kernel (s)."""
+    """Set-up, pair preparation, compression and per-query times of the prepared kernel (s)."""
     with torch.no_grad():
         plain = EpistemicLowerBound(mix, IDX, compress=False)
+        plain.pairs  # every pair's exact terms built now  # noqa: B018
         parts = {
-            "set-up (no compression)": best_time(
+            "set-up (components + pair screen)": best_time(
                 lambda: EpistemicLowerBound(mix, IDX, compress=False), repeat=repeat
             ),
-            "set-up with compression": best_time(
-                lambda: EpistemicLowerBound(mix, IDX, compress=True), repeat=repeat
+            "set-up + all pairs' exact terms": best_time(
+                lambda: EpistemicLowerBound(mix, IDX, compress=False).pairs, repeat=repeat
+            ),
+            "set-up + all pairs' terms compressed": best_time(
+                lambda: EpistemicLowerBound(mix, IDX, compress=True).pairs, repeat=repeat
             ),
         }
         compressed = EpistemicLowerBound(mix, IDX, compress=True)
+        compressed.pairs  # noqa: B018
         parts["10,000 queries, exact sums"] = best_time(lambda: plain(x[:10_000]), repeat=repeat)
         parts["10,000 queries, compressed"] = best_time(
             lambda: compressed(x[:10_000]), repeat=repeat
@@ -362,12 +390,16 @@ def main() -> None:
     repeat = 1 if args.quick else 3
     start, load_start = time.perf_counter(), os.getloadavg()[0]
     torch.set_num_threads(threads)
-    models = {"general": random_spd_mixture(), "BGMM-like": realistic_mixture()}
+    models = {
+        "general": random_spd_mixture(),
+        "BGMM-like": realistic_mixture(),
+        "overlapping": overlapping_mixture(),
+    }
     xs = {name: queries(mix, 10_000) for name, mix in models.items()}
     sections = []
     with threadpool_limits(threads):
         calls = {name: user_calls(mix, xs[name], repeat) for name, mix in models.items()}
-        parts, pairs = kernel_parts(models["general"], xs["general"], repeat)
+        parts, pairs = kernel_parts(models["overlapping"], xs["overlapping"], repeat)
         alg1 = [alg1_choice(fresh(models["general"])) for _ in range(repeat)]
         acq, source = (None, "") if args.no_acquisitions else acquisitions(max(1, repeat - 1))
         gen = models["general"]
@@ -384,9 +416,23 @@ def main() -> None:
                     ).abs()
                 ).max()
             )
-            exact = EpistemicLowerBound(gen, IDX, compress=False)(xs["general"])
-            compressed = EpistemicLowerBound(gen, IDX, compress=True)(xs["general"])
+            ovl = models["overlapping"]
+            err_overlapping = float(
+                (
+                    (
+                        epistemic_lower_bound(fresh(ovl), IDX, xs["overlapping"][:10])
+                        - naive_epistemic_lower_bound(ovl, IDX, xs["overlapping"][:10])
+                    ).abs()
+                ).max()
+            )
+            exact = EpistemicLowerBound(ovl, IDX, compress=False)(xs["overlapping"])
+            compressed = EpistemicLowerBound(ovl, IDX, compress=True)(xs["overlapping"])
             err_compressed = float(((compressed - exact) / exact).abs().max())
+            evaluated = {}
+            for name, mix in models.items():
+                bound = EpistemicLowerBound(mix, IDX)
+                bound(xs[name])
+                evaluated[name] = len(bound._terms[0])
     ratios = (
         busy_core_ratios(models["general"], xs["general"], repeat) if os.cpu_count() >= 2 else {}
     )
@@ -420,11 +466,13 @@ def main() -> None:
         )
     )
     saving = (parts["10,000 queries, exact sums"] - parts["10,000 queries, compressed"]) / 10_000
-    compress_cost = parts["set-up with compression"] - parts["set-up (no compression)"]
+    compress_cost = (
+        parts["set-up + all pairs' terms compressed"] - parts["set-up + all pairs' exact terms"]
+    )
     break_even = compress_cost / saving if saving > 0 else math.inf
     sections.append(
         markdown_table(
-            ["prepared kernel, general model", "wall time (ms)"],
+            ["prepared kernel, overlapping model", "wall time (ms)"],
             [[k, v * 1e3] for k, v in parts.items()],
         )
     )
@@ -444,13 +492,20 @@ def main() -> None:
         "per call compressed at construction (run with today's kernels and threads, in the same process); "
         "the per-call set-up is what the cache removes from repeated calls.",
         "",
-        f"The general model's pair sums are compressed to {pairs.n_values} poles (validated to "
+        "Pair screen: a pair's Chernoff terms are evaluated exactly (one generalised "
+        "eigendecomposition per pair, on first need) only where a certified lower bound (one Cholesky "
+        "factor per pair) cannot show that they move the bound by less than 2⁻⁵² in all "
+        "(`torchpromp.entropy._screen`). Pairs evaluated over the 10,000 queries: "
+        + ", ".join(f"{name} {n} of {K * (K - 1) // 2}" for name, n in evaluated.items())
+        + f". Largest difference to the naive per-query path over 10 queries: general "
+        f"{err_naive:.1g}, overlapping {err_overlapping:.1g} (absolute).",
+        "",
+        f"The overlapping model's pair sums are compressed to {pairs.n_values} poles (validated to "
         f"{pairs.rational_error:.1g} relative; over 10,000 queries the compressed and exact sums agree to "
-        f"{err_compressed:.1g} relative, the bound and the naive per-query path to {err_naive:.1g} over 10 "
-        "queries). The functional call compresses once the mixture's bound has been asked for "
-        f"`COMPRESS_AFTER` = {tp.entropy.epistemic.COMPRESS_AFTER:,} queries in all; measured here, the "
-        f"compression costs {compress_cost * 1e3:.0f} ms and saves {saving * 1e6:.2g} µs per query: "
-        f"break-even {break_even:,.0f} queries.",
+        f"{err_compressed:.1g} relative). The functional call compresses once the mixture's bound has "
+        f"been asked for `COMPRESS_AFTER` = {tp.entropy.epistemic.COMPRESS_AFTER:,} queries in all; "
+        f"measured here, compressing every pair costs {compress_cost * 1e3:.0f} ms and saves "
+        f"{saving * 1e6:.2g} µs per query: break-even {break_even:,.0f} queries.",
         "",
         sections[1],
         "",

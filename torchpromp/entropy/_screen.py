@@ -73,7 +73,7 @@ class PairScreen:
         h_i, h_j = half_logdet_c.index_select(-1, pair_i), half_logdet_c.index_select(-1, pair_j)
         self.s_bar = 2.0 * (h_j - h_i) / d_o  # (*B, P)
         #: per direction β: (β, R (*B, P, r, 1 + d_i), D(0) (*B, P), D'(0) (*B, P), usable
-        #: (*B, P) or None where all are, the P factors L̄); D'(0) is NaN until :meth:`_refine` computes it
+        #: (*B, P) or None where all are, the P factors L̄); D'(0) is NaN until :meth:`_refine`
         self.directions = []
         for beta in (alpha,) if alpha == 0.5 else (alpha, 1.0 - alpha):
             parts = [

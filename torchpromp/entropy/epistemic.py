@@ -9,9 +9,12 @@ The moment-matched epistemic part is ``N(μ_k(x), a_k(x) C_k)`` with
 ``C_j v = λ C_i v`` (computed once) turns ``(1−α) a_i C_i + α a_j C_j`` into a diagonal matrix in a
 fixed basis, so the Chernoff term of each pair costs O(d_o) per query after the mean map, and the
 whole bound O(K² d_o) per query (for few inputs; O(K² d_o d_i) otherwise) with no per-query
-factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`. The per-model work is
-cached with the mixture (:func:`prepare_epistemic_lower_bound`), so functional calls and the
-acquisitions share it.
+factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`. A pair's
+eigendecomposition is computed only when some query needs it: a certified lower bound of its
+Chernoff terms (one Cholesky factor per pair, :mod:`torchpromp.entropy._screen`) rules out the
+pairs that move the bound by less than ``2⁻⁵²`` in all, which on components far apart (many
+outputs) is every pair. The per-model work is cached with the mixture
+(:func:`prepare_epistemic_lower_bound`), so functional calls and the acquisitions share it.
 """
 
 from __future__ import annotations
@@ -115,11 +118,15 @@ class EpistemicLowerBound:
 
     ``EpistemicLowerBound(mix, idx)(x)`` equals
     ``lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)`` (to ~1e-12),
-    but the per-model work (input Choleskies, gains, Schur complements, pairwise generalised
-    eigendecompositions) is done once here and a query costs O(K² d_o) plus the O(K d_o d_i) mean
-    map — O(K² G) with G ≤ d_o the number of distinct generalised eigenvalues of a pair, which is
-    small for BGMM predictives (shared prior part; equal eigenvalues are merged, see ``_pairs``). The result is differentiable in ``x`` only: the model's tensors are detached here (use
-    :func:`naive_epistemic_lower_bound` for gradients with respect to the mixture's parameters).
+    but the per-model work (input Choleskies, gains, Schur complements and their factors, the
+    pair screen) is done once here, and a pair's generalised eigendecomposition once when a query
+    first needs it. A query costs O(K² d_i²) for the screen, plus, for the pairs it cannot rule
+    out, O(K² d_o) and the O(K d_o d_i) mean map — O(K² G) with G ≤ d_o the number of distinct
+    generalised eigenvalues of a pair, which is small for BGMM predictives (shared prior part;
+    equal eigenvalues are merged, see ``_pairs``). The screened-out terms move the bound by at
+    most ``2⁻⁵²`` in all (absolute). The result is differentiable in ``x`` only: the model's
+    tensors are detached here (use :func:`naive_epistemic_lower_bound` for gradients with
+    respect to the mixture's parameters).
 
     Parameters
     ----------
@@ -143,10 +150,11 @@ class EpistemicLowerBound:
     compress:
         Whether to compress each pair's two sums over ``G > 64`` distinct generalised eigenvalues
         (general scales, few inputs) to a few poles, validated to ``1e-12`` relative
-        (``_pairs.RationalFit``): a one-off cost (≈45 ms at K = 5, d = 300, one thread) that makes
-        a query ≈5× cheaper. ``None`` (default): once the bound has been asked for
-        ``COMPRESS_AFTER`` queries in all (5,000, the measured break-even), the call that
-        crosses it included; ``True``: now; ``False``: never. Both paths agree to ~1e-12.
+        (``_pairs.RationalFit``): a one-off cost per evaluated pair (≈6–12 ms at d = 300, one
+        thread) that makes its queries ≈5× cheaper. ``None`` (default): once the bound has been
+        asked for ``COMPRESS_AFTER`` queries in all (5,000; the measured break-even is ≈3,000 on
+        a model where every pair is evaluated), the call that crosses it included; ``True``: as
+        the pairs' terms are built; ``False``: never. Both paths agree to ~1e-12.
 
     Notes
     -----
@@ -587,8 +595,9 @@ def prepare_epistemic_lower_bound(
     replaced or changed in place since (its storage or torch's version counter moved); a new or
     ``.to()``-moved mixture, another index set, ``alpha`` or ``eps`` gets its own entry. Every
     functional call and the acquisitions in :mod:`torchpromp.active` share these entries, so
-    the per-model set-up (≈0.12–0.16 s on a general K = 5, d = 300 model, one thread) and the pole
-    compression (after ``COMPRESS_AFTER`` queries in all) are paid once per model. A mixture that
+    the per-model set-up (≈20–60 ms on a K = 5, d = 300 model, one thread), the pairs'
+    eigendecompositions (when first needed) and the pole compression (after ``COMPRESS_AFTER``
+    queries in all) are paid once per model. A mixture that
     cannot be weakly referenced is prepared on every call.
 
     Parameters
