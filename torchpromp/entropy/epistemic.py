@@ -59,8 +59,9 @@ DEFAULT_EPS = DELTA_FLOOR
 BLOCK_ELEMENTS = 1_600_000
 #: With ``compress=None`` a bound compresses its pair sums to a few poles (``_pairs.RationalFit``)
 #: once it has been asked for this many queries in all (the call that crosses it included): the
-#: measured break-even on a general K = 5, d = 300 model with 2 inputs, one quiet thread —
-#: compression ≈ 46 ms, then ≈ 2.7 µs instead of ≈ 12 µs per query: 4,700 (docs/design_choices.md).
+#: measured break-even on K = 5, d = 300 models with 2 inputs whose pairs are all evaluated, one
+#: thread — 4,700 on a quiet core, ≈3,000 under load (docs/design_choices.md); a call of at least
+#: ``COMPRESS_AFTER`` queries that compresses first pays it back within the call.
 COMPRESS_AFTER = 5000
 #: Divergence given to a pair term the screen rules out: ``exp(−SKIPPED) = 0`` as for +inf, but
 #: finite, so that a zero-weight component's row stays ``0 · finite``.
