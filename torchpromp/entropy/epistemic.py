@@ -9,9 +9,12 @@ The moment-matched epistemic part is ``N(μ_k(x), a_k(x) C_k)`` with
 ``C_j v = λ C_i v`` (computed once) turns ``(1−α) a_i C_i + α a_j C_j`` into a diagonal matrix in a
 fixed basis, so the Chernoff term of each pair costs O(d_o) per query after the mean map, and the
 whole bound O(K² d_o) per query (for few inputs; O(K² d_o d_i) otherwise) with no per-query
-factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`. The per-model work is
-cached with the mixture (:func:`prepare_epistemic_lower_bound`), so functional calls and the
-acquisitions share it.
+factorisation. The per-pair sums are in :mod:`torchpromp.entropy._pairs`. A pair's
+eigendecomposition is computed only when some query needs it: a certified lower bound of its
+Chernoff terms (one Cholesky factor per pair, :mod:`torchpromp.entropy._screen`) rules out the
+pairs that move the bound by less than ``2⁻⁵²`` in all, which on components far apart (many
+outputs) is every pair. The per-model work is cached with the mixture
+(:func:`prepare_epistemic_lower_bound`), so functional calls and the acquisitions share it.
 """
 
 from __future__ import annotations
@@ -32,12 +35,14 @@ from .._validation import (
     check_last_dim,
     check_positive,
     complement_index,
+    safe_cholesky,
 )
 from ..distributions import DELTA_FLOOR
 from .._linalg import exp_or_inf, half_logdet, log1p_ratio, scale_exponent, schur_blocks
 from ..distributions.student_t import student_t_log_density
 from ._gaussian import LOG_2PI_E, check_alpha, kolchinsky_tracey
 from ._pairs import PairTerms
+from ._screen import PairScreen
 from .bounds import lower_bound
 
 __all__ = [
@@ -54,9 +59,13 @@ DEFAULT_EPS = DELTA_FLOOR
 BLOCK_ELEMENTS = 1_600_000
 #: With ``compress=None`` a bound compresses its pair sums to a few poles (``_pairs.RationalFit``)
 #: once it has been asked for this many queries in all (the call that crosses it included): the
-#: measured break-even on a general K = 5, d = 300 model with 2 inputs, one quiet thread —
-#: compression ≈ 46 ms, then ≈ 2.7 µs instead of ≈ 12 µs per query: 4,700 (docs/design_choices.md).
+#: measured break-even on K = 5, d = 300 models with 2 inputs whose pairs are all evaluated, one
+#: thread — 4,700 on a quiet core, ≈3,000 under load (docs/design_choices.md); a call of at least
+#: ``COMPRESS_AFTER`` queries that compresses first pays it back within the call.
 COMPRESS_AFTER = 5000
+#: Divergence given to a pair term the screen rules out: ``exp(−SKIPPED) = 0`` as for +inf, but
+#: finite, so that a zero-weight component's row stays ``0 · finite``.
+SKIPPED = 1e300
 
 
 def _tri_solve(tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
@@ -110,11 +119,15 @@ class EpistemicLowerBound:
 
     ``EpistemicLowerBound(mix, idx)(x)`` equals
     ``lower_bound(mix.condition(idx, x, part="epistemic").moment_match(), alpha)`` (to ~1e-12),
-    but the per-model work (input Choleskies, gains, Schur complements, pairwise generalised
-    eigendecompositions) is done once here and a query costs O(K² d_o) plus the O(K d_o d_i) mean
-    map — O(K² G) with G ≤ d_o the number of distinct generalised eigenvalues of a pair, which is
-    small for BGMM predictives (shared prior part; equal eigenvalues are merged, see ``_pairs``). The result is differentiable in ``x`` only: the model's tensors are detached here (use
-    :func:`naive_epistemic_lower_bound` for gradients with respect to the mixture's parameters).
+    but the per-model work (input Choleskies, gains, Schur complements and their factors, the
+    pair screen) is done once here, and a pair's generalised eigendecomposition once when a query
+    first needs it. A query costs O(K² d_i²) for the screen, plus, for the pairs it cannot rule
+    out, O(K² d_o) and the O(K d_o d_i) mean map — O(K² G) with G ≤ d_o the number of distinct
+    generalised eigenvalues of a pair, which is small for BGMM predictives (shared prior part;
+    equal eigenvalues are merged, see ``_pairs``). The screened-out terms move the bound by at
+    most ``2⁻⁵²`` in all (absolute). The result is differentiable in ``x`` only: the model's
+    tensors are detached here (use :func:`naive_epistemic_lower_bound` for gradients with
+    respect to the mixture's parameters).
 
     Parameters
     ----------
@@ -138,10 +151,11 @@ class EpistemicLowerBound:
     compress:
         Whether to compress each pair's two sums over ``G > 64`` distinct generalised eigenvalues
         (general scales, few inputs) to a few poles, validated to ``1e-12`` relative
-        (``_pairs.RationalFit``): a one-off cost (≈45 ms at K = 5, d = 300, one thread) that makes
-        a query ≈5× cheaper. ``None`` (default): once the bound has been asked for
-        ``COMPRESS_AFTER`` queries in all (5,000, the measured break-even), the call that
-        crosses it included; ``True``: now; ``False``: never. Both paths agree to ~1e-12.
+        (``_pairs.RationalFit``): a one-off cost per evaluated pair (≈6–12 ms at d = 300, one
+        thread) that makes its queries ≈5× cheaper. ``None`` (default): once the bound has been
+        asked for ``COMPRESS_AFTER`` queries in all (5,000; the measured break-even is ≈3,000 on
+        a model where every pair is evaluated), the call that crosses it included; ``True``: as
+        the pairs' terms are built; ``False``: never. Both paths agree to ~1e-12.
 
     Notes
     -----
@@ -203,9 +217,11 @@ class EpistemicLowerBound:
 
     def _setup(self, log_w, df, loc, scale, out) -> None:
         i, o = self.idx, out
-        self.tril_in, white, schur, tril_c = schur_blocks(
-            scale, i, o, "mix.scale[idx, idx]"
+        self.tril_in, white, schur, _ = schur_blocks(
+            scale, i, o, "mix.scale[idx, idx]", factor=False
         )  # white = L_i⁻¹ S^{io}
+        # the Cholesky reads the lower triangle: no symmetrised copy (a strided pass) needed
+        tril_c = safe_cholesky(schur, "conditional scale (Schur complement)")
         gain = torch.linalg.solve_triangular(
             self.tril_in.mT, white, upper=True
         ).mT  # S^{oi} S^{ii⁻¹}
@@ -226,35 +242,92 @@ class EpistemicLowerBound:
         self.half_logdet_c = half_logdet(tril_c)  # ½ log|C_k|
         K = log_w.shape[-1]
         self.pair_i, self.pair_j = torch.triu_indices(K, K, 1, device=loc.device)
-        self._setup_pairs(tril_c, schur, gain, offset)
+        self._components = (tril_c, gain, offset)  # what a pair's exact terms are built from
+        #: pair -> its generalised eigen data (λ, e, F), computed when a query first needs the
+        #: pair and shared with the restricted copies (``on_affine_inputs``)
+        self._exact: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self._affine = None  # (shift, directions) of a restricted copy
+        self._terms: tuple = ((), None)  # (pairs, their PairTerms, pair_i, pair_j, positions)
+        self._screen = (
+            PairScreen(
+                schur,
+                tril_c,
+                self.half_logdet_c,
+                offset,
+                gain,
+                self.pair_i,
+                self.pair_j,
+                self.alpha,
+            )
+            if K > 1
+            else None
+        )
 
     @property
     def block_size(self) -> int:
         """Queries per block: the ``block_size`` given, else about ``BLOCK_ELEMENTS`` numbers in
-        a block's per-pair tensors (pairs × values per pair × queries), within [64, 2048]."""
+        a block's per-pair tensors (exact pairs × values per pair + screened pairs, × queries),
+        within [64, 2048]."""
         if self._block_size is not None:
             return self._block_size
-        per_query = max(
-            1, math.prod(self.batch_shape) * self.pair_i.numel() * (self.pairs.n_values + 8)
-        )
+        terms = self._terms[1]
+        exact = 0 if terms is None else len(self._terms[0]) * (terms.n_values + 8)
+        per_query = max(1, math.prod(self.batch_shape) * (exact + 8 * self.pair_i.numel()))
         return min(2048, max(64, BLOCK_ELEMENTS // per_query))
 
-    def _setup_pairs(self, tril_c, schur, gain, offset) -> None:
-        """Per pair i < j: eigenvalues λ of ``L_i⁻¹ C_j L_i⁻ᵀ = U Λ Uᵀ`` and the mean difference map
-        ``Uᵀ L_i⁻¹ (μ_i(x) − μ_j(x)) = e + F x``."""
-        pi, pj = self.pair_i, self.pair_j
-        tril_i = tril_c.index_select(-3, pi)
-        # L_i⁻¹ C_j L_i⁻ᵀ = X Xᵀ with X = L_i⁻¹ L_j: one triangular solve and a product per pair
-        half = _tri_solve(tril_i, tril_c.index_select(-3, pj))
-        lam, basis = torch.linalg.eigh(half @ half.mT)
-        check_positive(
-            lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)"
+    @property
+    def pairs(self) -> PairTerms | None:
+        """The exact pair terms of every pair (None for one component), built on first access.
+
+        Queries build them only for the pairs that some query needs (see
+        :mod:`torchpromp.entropy._screen`); this property builds all of them, e.g. to inspect
+        their merged or compressed sums."""
+        return self._pair_terms(tuple(range(self.pair_i.numel())))[1]
+
+    def _pair_data(self, ps: tuple[int, ...]):
+        """``(λ, e, F)`` of the pairs ``ps`` stacked on the pair axis: eigenvalues λ of
+        ``L_i⁻¹ C_j L_i⁻ᵀ = U Λ Uᵀ`` and the mean difference map
+        ``Uᵀ L_i⁻¹ (μ_i(x) − μ_j(x)) = e + F x`` (of ``z`` in a restricted copy)."""
+        missing = [p for p in ps if p not in self._exact]
+        if missing:
+            tril_c, gain, offset = self._components
+            sel = torch.tensor(missing, device=self.pair_i.device)
+            pi, pj = self.pair_i[sel], self.pair_j[sel]
+            tril_i = tril_c.index_select(-3, pi)
+            # L_i⁻¹ C_j L_i⁻ᵀ = X Xᵀ with X = L_i⁻¹ L_j: one triangular solve and a product per pair
+            half = _tri_solve(tril_i, tril_c.index_select(-3, pj))
+            lam, basis = torch.linalg.eigh(half @ half.mT)
+            check_positive(
+                lam, "generalised eigenvalues of the Schur complements (scales too ill-conditioned)"
+            )
+            rot = basis.mT
+            gain_p = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
+            diff = (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1)
+            e = (rot @ _tri_solve(tril_i, diff)).squeeze(-1)
+            for n, p in enumerate(missing):
+                self._exact[p] = (lam[..., n, :], e[..., n, :], gain_p[..., n, :, :])
+        lam, e, gain_p = (
+            torch.stack([self._exact[p][k] for p in ps], dim)
+            for k, dim in ((0, -2), (1, -2), (2, -3))
         )
-        rot = basis.mT
-        pair_gain = rot @ _tri_solve(tril_i, gain.index_select(-3, pi) - gain.index_select(-3, pj))
-        diff = (offset.index_select(-2, pi) - offset.index_select(-2, pj)).unsqueeze(-1)
-        self._pair_data = (lam, (rot @ _tri_solve(tril_i, diff)).squeeze(-1), pair_gain)
-        self.pairs = PairTerms(*self._pair_data, compress=self._compress is True)
+        if self._affine is not None:
+            shift, a = self._affine
+            e, gain_p = e + (gain_p @ shift).squeeze(-1), gain_p @ a.unsqueeze(-3)
+        return lam, e, gain_p
+
+    def _pair_terms(self, ps: tuple[int, ...]) -> tuple:
+        """``(ps, PairTerms, pair_i, pair_j, positions)`` of the pairs ``ps`` (sorted), rebuilt
+        when ``ps`` changes; ``positions`` index the flattened (K, K) matrix (pairs ij, then ji)."""
+        if self._terms[0] != ps or (ps and self._terms[1] is None):
+            if not ps:
+                self._terms = ((), None)
+            else:
+                sel = torch.tensor(ps, device=self.pair_i.device)
+                pi, pj = self.pair_i[sel], self.pair_j[sel]
+                K = self.log_w.shape[-1]
+                terms = PairTerms(*self._pair_data(ps), compress=self._compress is True)
+                self._terms = (ps, terms, pi, pj, torch.cat([pi * K + pj, pj * K + pi]))
+        return self._terms
 
     def _count(self, n: int) -> None:
         """Add ``n`` queries to the count; compress the pair sums once it reaches ``COMPRESS_AFTER``
@@ -262,8 +335,9 @@ class EpistemicLowerBound:
         self.n_queries += n
         if self._compress is None and self.n_queries >= COMPRESS_AFTER:
             self._compress = True
-            if self.pairs.compressible:
-                self.pairs = PairTerms(*self._pair_data, compress=True)
+            terms = self._terms[1]
+            if terms is not None and terms.compressible:  # rebuilt compressed when next used
+                self._terms = (self._terms[0], None)
 
     def on_affine_inputs(self, offset, directions) -> "EpistemicLowerBound":
         r"""The bound along the affine input set ``x = offset + directions @ z``, as a bound of ``z``.
@@ -328,19 +402,17 @@ class EpistemicLowerBound:
         z_centre = torch.linalg.lstsq(a, (self.centre - b).unsqueeze(-1)).solution.squeeze(
             -1
         )  # (*B, q)
-        lam, e, gain = self._pair_data
-        shift = (
-            (b + (a @ z_centre.unsqueeze(-1)).squeeze(-1) - self.centre).unsqueeze(-2).unsqueeze(-1)
-        )
-        restricted = copy.copy(self)
+        shift = b + (a @ z_centre.unsqueeze(-1)).squeeze(-1) - self.centre  # (*B, d_i)
+        restricted = copy.copy(self)  # shares the pairs' eigen data (self._exact)
         restricted.d_query, restricted.centre = a.shape[-1], z_centre
         restricted._plane = (rest, projected.squeeze(-1), t_factor)
-        restricted._pair_data = (lam, e + (gain @ shift).squeeze(-1), gain @ a.unsqueeze(-3))
+        restricted._affine = (shift.unsqueeze(-2).unsqueeze(-1), a)
+        restricted._screen = self._screen and self._screen.restricted(shift, a)
+        restricted._terms = ((), None)
         restricted._compress, restricted.n_queries = (
             (None if self._auto_compress else self._compress),
             0,
         )
-        restricted.pairs = PairTerms(*restricted._pair_data, compress=restricted._compress is True)
         return restricted
 
     def _delta(self, xt: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
@@ -382,29 +454,59 @@ class EpistemicLowerBound:
         )
         log_a = log_delta.clamp_min(math.log(self.eps)) - torch.log(df_post - 2.0)  # Σ_k = a_k C_k
         entropy = 0.5 * self.d_out * (LOG_2PI_E + log_a) + self.half_logdet_c.unsqueeze(-1)
-        log_ai = log_a.index_select(-2, self.pair_i)  # (*B, P, N)
-        log_r = log_a.index_select(-2, self.pair_j) - log_ai
         centre = self.centre.unsqueeze(-1)
         xc = xt - (centre if t is None else centre * t)
+        K = self.log_w.shape[-1]
+        # pair terms the screen cannot rule out get their exact values, the others SKIPPED
+        # (they move the bound by at most 2⁻⁵² in all, see torchpromp.entropy._screen)
+        ps = self._needed_pairs(xc, log_a, log_pi, t)
+        if not ps:  # Σ_i π_i (H_i − log π_i), as kolchinsky_tracey gives it (a zero weight adds 0)
+            finite_log_pi = log_pi.clamp_min(torch.finfo(log_pi.dtype).min)
+            return (log_pi.exp() * (entropy - finite_log_pi)).sum(-2)
+        flat = torch.full(
+            (*log_pi.shape[:-2], K * K, xt.shape[-1]), SKIPPED, dtype=xt.dtype, device=xt.device
+        )
+        flat[..., :: K + 1, :] = 0.0
+        _, terms, pi, pj, position = self._pair_terms(ps)
+        log_ai = log_a.index_select(-2, pi)  # (*B, P, N)
+        log_r = log_a.index_select(-2, pj) - log_ai
         if t is not None:
             log_ai = log_ai - (2.0 * math.log(2.0)) * k.to(delta.dtype)  # that of t² a_i
-        c_ij = self.pairs.chernoff(xc, log_ai, log_r, self.alpha, self.alpha, t)  # C_α(p_i, p_j)
-        c_ji = (
-            c_ij
-            if self.alpha == 0.5
-            else self.pairs.chernoff(xc, log_ai, log_r, self.alpha, 1.0 - self.alpha, t)
-        )
-        return kolchinsky_tracey(log_pi, entropy, self._pair_matrix(c_ij, c_ji), dim=-2)
-
-    def _pair_matrix(self, c_ij: torch.Tensor, c_ji: torch.Tensor) -> torch.Tensor:
-        """Scatter pair terms (*B, P, N) into the (*B, K, K, N) divergence matrix (zero diagonal)."""
-        K = self.log_w.shape[-1]
-        flat = torch.zeros(
-            *c_ij.shape[:-2], K * K, c_ij.shape[-1], dtype=c_ij.dtype, device=c_ij.device
-        )
-        position = torch.cat([self.pair_i * K + self.pair_j, self.pair_j * K + self.pair_i])
+        betas = (self.alpha,) if self.alpha == 0.5 else (self.alpha, 1.0 - self.alpha)
+        size = self.block_size  # a block sized before these terms were built is split
+        parts = [
+            [
+                terms.chernoff(
+                    xc[..., n : n + size],
+                    log_ai[..., n : n + size],
+                    log_r[..., n : n + size],
+                    self.alpha,
+                    beta,  # C_α(p_i, p_j), then C_α(p_j, p_i)
+                    None if t is None else t[..., n : n + size],
+                )
+                for n in range(0, xt.shape[-1], size)
+            ]
+            for beta in betas
+        ]
+        c_ij, c_ji = (torch.cat(parts[min(b, len(betas) - 1)], -1) for b in (0, 1))
         flat = flat.index_copy(-2, position, torch.cat([c_ij, c_ji], -2))
-        return flat.unflatten(-2, (K, K))
+        return kolchinsky_tracey(log_pi, entropy, flat.unflatten(-2, (K, K)), dim=-2)
+
+    def _needed_pairs(self, xc, log_a, log_pi, t) -> tuple[int, ...]:
+        """The pairs to evaluate exactly for this block: those built already plus those with a
+        term the screen cannot rule out (every pair for scaled, i.e. huge, queries)."""
+        P = self.pair_i.numel()
+        if t is not None:
+            return tuple(range(P))
+        if P == 0:
+            return ()
+        with torch.no_grad():
+            need = self._screen.needed(xc, log_a, log_pi)
+        if not bool(need.any()):
+            return ()
+        built = self._terms[0]
+        wanted = set(need.nonzero().flatten().tolist())
+        return built if wanted <= set(built) else tuple(sorted(wanted | set(built)))
 
     def __call__(self, x) -> torch.Tensor:
         """Bound at queries ``x (..., d_i)`` (``(..., q)`` after ``on_affine_inputs``; ``...``
@@ -431,12 +533,12 @@ class EpistemicLowerBound:
         """Bound at ``flat (N, *B, d_q)`` -> (N, *B), block by block on one thread (a block's ops
         are too small for parallel regions to pay on a busy machine)."""
         with one_thread():
-            return torch.cat(
-                [
-                    self._block(xb.movedim(0, -1)).movedim(-1, 0)
-                    for xb in flat.split(self.block_size)
-                ]
-            )
+            out, start = [], 0
+            while start < flat.shape[0]:  # the size follows the pair terms built so far
+                size = self.block_size
+                out.append(self._block(flat[start : start + size].movedim(0, -1)).movedim(-1, 0))
+                start += size
+            return torch.cat(out)
 
 
 class _OneThreadGradient(torch.autograd.Function):
@@ -494,8 +596,9 @@ def prepare_epistemic_lower_bound(
     replaced or changed in place since (its storage or torch's version counter moved); a new or
     ``.to()``-moved mixture, another index set, ``alpha`` or ``eps`` gets its own entry. Every
     functional call and the acquisitions in :mod:`torchpromp.active` share these entries, so
-    the per-model set-up (≈0.12–0.16 s on a general K = 5, d = 300 model, one thread) and the pole
-    compression (after ``COMPRESS_AFTER`` queries in all) are paid once per model. A mixture that
+    the per-model set-up (≈20–60 ms on a K = 5, d = 300 model, one thread), the pairs'
+    eigendecompositions (when first needed) and the pole compression (after ``COMPRESS_AFTER``
+    queries in all) are paid once per model. A mixture that
     cannot be weakly referenced is prepared on every call.
 
     Parameters
