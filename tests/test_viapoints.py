@@ -254,9 +254,9 @@ def test_velocity_and_acceleration_via_points_match_a_finite_difference_closed_f
     torch.testing.assert_close(held.mean[0, :2], y, atol=1e-8, rtol=0)  # an exact via point holds
 
 
-def test_repeated_via_points_reuse_their_rows_until_the_next_fit():
-    """The basis rows of a via point are cached per place: a second call gives the same result,
-    another value at the same place conditions on that value, and a refit forgets the rows."""
+def test_repeated_via_points_reuse_their_preparation_until_the_next_fit():
+    """The conditioning on via points is prepared once per place: a second call gives the same
+    result, another value at the same place conditions on that value, and a refit forgets it."""
     model, demos = small_model(K=1)
     phase = torch.tensor([0.3], dtype=torch.float64)
     first = model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=0.3)])
@@ -269,9 +269,9 @@ def test_repeated_via_points_reuse_their_rows_until_the_next_fit():
         rtol=0,
         atol=1e-9,
     )
-    assert any(key[0] == "via point rows" for key in model._joint_cache)
+    assert len(model._via_cache) == 1
     model.fit(demos[::-1].copy())
-    assert not any(key[0] == "via point rows" for key in model._joint_cache)
+    assert not model._via_cache
 
 
 def test_mean_trajectory_is_the_mean_of_moments():

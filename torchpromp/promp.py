@@ -50,7 +50,7 @@ from ._validation import (
 from .basis import RBFBasis, normalised_phases
 from .layout import Goal, Layout
 from .trajectory import TrajectoryDistribution, TrajectoryMoments
-from .viapoints import ViaPoint, stack_via_points
+from .viapoints import ViaPoint, check_via_points, stack_values, stack_variances
 
 if TYPE_CHECKING:  # the BGMM (a scikit-learn estimator) is imported on first use
     from .bgmm import BayesianGMM
@@ -67,6 +67,9 @@ __all__ = [
 
 #: The one block of a :class:`BayesianProMP` given no blocks: all ``D`` state dims of its data.
 STATE_BLOCK = "state"
+
+#: Most via-point places (sets of via points) whose conditioning is kept prepared per model.
+_VIA_CACHE_SIZE = 64
 
 #: Default of ``output=`` in the goal methods: the task's robot block (given with a Task).
 _NO_OUTPUT: Any = type("TaskRobot", (), {"__repr__": lambda self: "<the task's robot block>"})()
@@ -306,6 +309,7 @@ class BayesianProMP:
 
         BayesianGMM(**self.bgmm_options)  # unknown option names fail here, not at fit time
         self._joint_cache: dict = {}
+        self._via_cache: dict = {}
 
     def __repr__(self) -> str:
         return (
@@ -572,6 +576,7 @@ class BayesianProMP:
         self.durations_ = None
         self.residual_variance_ = None
         self._joint_cache = {}
+        self._via_cache = {}
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "predictive_"):
@@ -596,6 +601,7 @@ class BayesianProMP:
             self.bgmm_.to(self.basis.device, self.basis.dtype)
             self.predictive_ = self.bgmm_.predictive()
         self._joint_cache = {}
+        self._via_cache = {}
         return self
 
     # ------------------------------------------------------------------ distributions
@@ -855,27 +861,50 @@ class BayesianProMP:
         True
         """
         self._check_fitted()
-        duration = self.duration_ if duration is None else duration
+        via_points = check_via_points(via_points)
         mix = self.predictive_
+        dtype, device = mix.loc.dtype, mix.loc.device
+        places = tuple(self._via_point_place(vp, duration) for vp in via_points)
+        sizes = [len(place[1]) for place in places]
+        var = stack_variances(via_points, sizes, dtype, device)
+        # everything but the values depends on the via points' places (and variances) only:
+        # prepared once per place until the next fit, so repeated calls at one place only whiten
+        # their values
+        key = (places, None if var is None else tuple(var.tolist()))
+        prepared = self._via_cache.pop(key, None)  # re-inserted below: the newest entry
+        if prepared is None:
+            prepared = self._prepare_via_points(places, var)
+            while len(self._via_cache) >= _VIA_CACHE_SIZE:
+                del self._via_cache[next(iter(self._via_cache))]  # the least recently used
+        self._via_cache[key] = prepared
+        observation, constraint = prepared
+        y = stack_values(via_points, sizes, dtype, device)
+        cond = observation.condition(y, validate_args=False)
+        return TrajectoryDistribution(cond, self.basis, self.layout, constraint=constraint)
 
-        def rows_of(vp: ViaPoint):
-            self._check_block(vp.block)
-            local = vp.resolve_dims(self.blocks[vp.block])
-            phase = vp.resolve_phase(self.basis.n_steps, duration)
-            seconds = duration if vp.derivative else None
-            # the rows depend on the via point's place only: cached (with the goal joints) until
-            # the next fit, so repeated calls at one place build them once
-            key = ("via point rows", vp.block, local, phase, vp.derivative, seconds)
-            if key not in self._joint_cache:
-                start = self.layout.offset(vp.block)
-                self._joint_cache[key] = self.basis.phase_map(
-                    phase, [start + j for j in local], self.n_dims, vp.derivative, seconds
+    def _via_point_place(self, vp: ViaPoint, duration: float | None) -> tuple:
+        """``(block, block-relative dims, phase, derivative, seconds or None)`` of a via point,
+        checked against the layout and the basis (``duration`` None: :attr:`duration_`, read only
+        where a time or a derivative needs it)."""
+        self._check_block(vp.block)
+        local = vp.resolve_dims(self.layout[vp.block])
+        if duration is None and (vp.time is not None or vp.derivative):
+            duration = self.duration_
+        phase = vp.resolve_phase(self.basis.n_steps, duration)
+        return vp.block, local, phase, vp.derivative, duration if vp.derivative else None
+
+    def _prepare_via_points(self, places: tuple, var: torch.Tensor | None):
+        """``(AffineObservation of the predictive, exact rows or None)`` for via points at
+        ``places`` with variances ``var (k,)`` (None: all exact)."""
+        rows = []
+        for block, local, phase, derivative, seconds in places:
+            start = self.layout.offset(block)
+            rows.append(
+                self.basis.phase_map(
+                    phase, [start + j for j in local], self.n_dims, derivative, seconds
                 )
-            return self._joint_cache[key], len(local)
-
-        # checked here once: the rows come from the basis at checked phases, the values and
-        # variances from stack_via_points
-        A, y, var = stack_via_points(via_points, rows_of, mix.loc.dtype, mix.loc.device)
+            )
+        A = rows[0] if len(rows) == 1 else torch.cat(rows, 0)
         exact = A if var is None else A[var == 0]
         if exact.shape[0] >= A.shape[1]:
             raise ValueError(
@@ -883,10 +912,9 @@ class BayesianProMP:
                 f"freedom is left); use fewer via points or give them a variance"
             )
         noise = 0.0 if exact.shape[0] == A.shape[0] else var
-        cond = mix.condition_affine(A, y, noise=noise, validate_args=False)
-        return TrajectoryDistribution(
-            cond, self.basis, self.blocks, constraint=exact if exact.shape[0] else None
-        )
+        # the rows come from the basis at checked phases, the variances are checked
+        observation = self.predictive_.observation(A, noise=noise, validate_args=False)
+        return observation, exact if exact.shape[0] else None
 
     # ------------------------------------------------------------------ MAP movements
     def map_weights(

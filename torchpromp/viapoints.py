@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -153,26 +153,25 @@ class ViaPoint:
         return phase
 
 
-def stack_via_points(
-    via_points: Sequence[ViaPoint] | ViaPoint,
-    rows_of: Callable[[ViaPoint], tuple[torch.Tensor, int]],
-    dtype: torch.dtype,
-    device: torch.device,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-    """``A (k, d)``, values ``(..., k)`` and variances ``(k,)`` of a list of via points, checked.
-
-    ``rows_of(via_point) -> (A_j (k_j, d), k_j)`` supplies each via point's rows. The variances
-    are ``None`` where no via point gives one (all exact).
-    """
+def check_via_points(via_points: Sequence[ViaPoint] | ViaPoint) -> list[ViaPoint] | tuple:
+    """``via_points`` as a non-empty list (or tuple) of :class:`ViaPoint` (one is a list of one)."""
     if isinstance(via_points, ViaPoint):
-        via_points = [via_points]
+        return [via_points]
     if not isinstance(via_points, (list, tuple)) or not via_points:
         raise ValueError("via_points must be a non-empty list of ViaPoint")
-    rows, values, variances = [], [], []
     for j, vp in enumerate(via_points):
         if not isinstance(vp, ViaPoint):
             raise TypeError(f"via_points[{j}] must be a ViaPoint; got {type(vp).__name__}")
-        A_j, k_j = rows_of(vp)
+    return via_points
+
+
+def stack_values(
+    via_points: Sequence[ViaPoint], sizes: Sequence[int], dtype: torch.dtype, device: torch.device
+) -> torch.Tensor:
+    """The via points' values ``(..., k)`` (``k = Σ sizes``, their batches broadcast), checked:
+    ``via_points[j].value`` must have trailing size ``sizes[j]`` and finite entries."""
+    values = []
+    for j, (vp, k_j) in enumerate(zip(via_points, sizes)):
         value = as_float_tensor(vp.value, f"via_points[{j}].value", dtype=dtype, device=device)
         value = value.reshape(1) if value.dim() == 0 else value
         if value.shape[-1] != k_j:
@@ -180,44 +179,50 @@ def stack_via_points(
                 f"via_points[{j}].value must have trailing size {k_j} (one per dim); got shape "
                 f"{tuple(value.shape)}"
             )
-        check_finite(value, f"via_points[{j}].value")
-        if vp.variance is None:
-            var = None
-        else:
-            var = as_float_tensor(
-                vp.variance, f"via_points[{j}].variance", dtype=dtype, device=device
-            )
-            if var.shape not in ((), (1,), (k_j,)):
-                raise ValueError(
-                    f"via_points[{j}].variance must be a number or {k_j} numbers (one per dim); "
-                    f"got shape {tuple(var.shape)}"
-                )
-            var = var.expand(k_j)
-            if not bool((torch.isfinite(var) & (var >= 0)).all()):
-                raise ValueError(
-                    f"via_points[{j}].variance must be finite and >= 0 (None or 0 = exact); "
-                    f"got {vp.variance!r}"
-                )
-        rows.append(A_j)
         values.append(value)
+    if len(values) == 1:
+        y = values[0]
+    else:
+        try:
+            batch = broadcast_shapes(*(v.shape[:-1] for v in values))
+        except RuntimeError:
+            shapes = ", ".join(
+                f"via_points[{j}] {tuple(v.shape[:-1])}" for j, v in enumerate(values)
+            )
+            raise ValueError(
+                f"the via points' value batches must have the same (or broadcastable) leading "
+                f"shape: one value set per query; got {shapes}"
+            ) from None
+        y = torch.cat([v.expand(*batch, v.shape[-1]) for v in values], -1)
+    if y.numel() and not math.isfinite(float(y.detach().sum())):  # one check for all of them
+        for j, value in enumerate(values):
+            check_finite(value, f"via_points[{j}].value")
+    return y
+
+
+def stack_variances(
+    via_points: Sequence[ViaPoint], sizes: Sequence[int], dtype: torch.dtype, device: torch.device
+) -> torch.Tensor | None:
+    """The via points' variances ``(k,)`` (0 where a via point gives none: exact), checked; ``None``
+    where no via point gives one (all exact)."""
+    if all(vp.variance is None for vp in via_points):
+        return None
+    variances = []
+    for j, (vp, k_j) in enumerate(zip(via_points, sizes)):
+        if vp.variance is None:
+            variances.append(torch.zeros(k_j, dtype=dtype, device=device))
+            continue
+        var = as_float_tensor(vp.variance, f"via_points[{j}].variance", dtype=dtype, device=device)
+        if var.shape not in ((), (1,), (k_j,)):
+            raise ValueError(
+                f"via_points[{j}].variance must be a number or {k_j} numbers (one per dim); "
+                f"got shape {tuple(var.shape)}"
+            )
+        var = var.expand(k_j)
+        if not bool((torch.isfinite(var) & (var >= 0)).all()):
+            raise ValueError(
+                f"via_points[{j}].variance must be finite and >= 0 (None or 0 = exact); "
+                f"got {vp.variance!r}"
+            )
         variances.append(var)
-    if len(rows) == 1:
-        return rows[0], values[0], variances[0]
-    try:
-        batch = broadcast_shapes(*(v.shape[:-1] for v in values))
-    except RuntimeError:
-        shapes = ", ".join(f"via_points[{j}] {tuple(v.shape[:-1])}" for j, v in enumerate(values))
-        raise ValueError(
-            f"the via points' value batches must have the same (or broadcastable) leading "
-            f"shape: one value set per query; got {shapes}"
-        ) from None
-    y = torch.cat([v.expand(*batch, v.shape[-1]) for v in values], -1)
-    if all(v is None for v in variances):
-        return torch.cat(rows, 0), y, None
-    var = torch.cat(
-        [
-            torch.zeros(A_j.shape[0], dtype=dtype, device=device) if v is None else v
-            for A_j, v in zip(rows, variances)
-        ]
-    )
-    return torch.cat(rows, 0), y, var
+    return variances[0] if len(variances) == 1 else torch.cat(variances)

@@ -57,7 +57,7 @@ from .._linalg import (
 from .._random import categorical, standard_normal, student_t_mixing
 from .student_t import student_t_log_density, t_covariance
 
-__all__ = ["StudentTMixture", "GaussianMixture", "DELTA_FLOOR"]
+__all__ = ["StudentTMixture", "GaussianMixture", "AffineObservation", "DELTA_FLOOR"]
 
 #: Floor on the Mahalanobis distance δ of the epistemic scale ``δ/(ν+d_i)·C``
 #: (docs/concepts.md#aleatoric-and-epistemic-parts): at
@@ -626,7 +626,7 @@ class _Mixture(Distribution):
             gain_t,
             self.loc.index_select(-1, i),
             self.loc.index_select(-1, o),
-            lambda: sub_matrix(scale, o, o),
+            _pending_schur(lambda: sub_matrix(scale, o, o), gain_t),
             self._tril_root,
             part,
             eps,
@@ -657,6 +657,9 @@ class _Mixture(Distribution):
         exist but ``log_prob``, ``sample`` and ``mode`` (which need a factor) raise a ValueError
         (:class:`~torchpromp.TrajectoryDistribution` samples such a conditional in free coordinates).
 
+        ``mix.condition_affine(A, y, b, noise)`` is ``mix.observation(A, b, noise).condition(y)``:
+        to condition on many values of one observation, prepare it once with :meth:`observation`.
+
         Parameters
         ----------
         A: (k, d)
@@ -683,20 +686,48 @@ class _Mixture(Distribution):
         """
         if validate_args:
             _check_part_eps(part, eps)
+        observation = self.observation(A, b, noise, validate_args=validate_args)
+        return observation.condition(y, part, eps, validate_args=validate_args)
+
+    def observation(
+        self,
+        A: torch.Tensor,
+        b: torch.Tensor | None = None,
+        noise: float | torch.Tensor = 0.0,
+        *,
+        validate_args: bool = True,
+    ) -> "AffineObservation":
+        """This mixture prepared for conditioning on ``y = A x + b + ε`` at any values ``y``.
+
+        The part of :meth:`condition_affine` that does not depend on ``y``, computed once: the
+        observed locations ``A m_k + b``, the Cholesky factor ``L_G`` of ``G = A S Aᵀ + Σ_y`` and
+        ``L_G⁻¹ A S`` per component. ``observation(A, b, noise).condition(y)`` equals
+        ``condition_affine(A, y, b, noise)``, number for number.
+
+        Parameters
+        ----------
+        A, b, noise, validate_args:
+            As in :meth:`condition_affine`.
+
+        Returns
+        -------
+        AffineObservation
+            Its :meth:`~AffineObservation.condition` gives the conditional at values ``y``.
+
+        Raises
+        ------
+        ValueError
+            ``A`` not of shape ``(k, d)``, non-finite ``A`` / ``b``, negative variances (when
+            validating), or a ``G`` that is not positive definite (dependent exact rows).
+        """
+        if validate_args:
             A = self._linear_map(A, batched=False)
             noise = _check_noise(noise, A.shape[0], self.loc)
-            y = as_float_tensor(y, "y", dtype=self.loc.dtype, device=self.loc.device, min_dim=1)
         k = A.shape[0]
         if A.dim() != 2 or A.shape[-1] != self.event_shape[0]:
             raise ValueError(
                 f"A must have shape (k, d={self.event_shape[0]}); got {tuple(A.shape)}"
             )
-        if y.dim() == 0 or y.shape[-1] != k:
-            raise ValueError(
-                f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}"
-            )
-        if validate_args:
-            check_finite(y, "y")
         loc_i = self.loc @ A.mT  # (..., K, k)
         if b is not None:
             loc_i = loc_i + self._offset(b, k, batched=False)
@@ -708,7 +739,7 @@ class _Mixture(Distribution):
             "rank or noise > 0)",
         )
         gain_t = torch.linalg.solve_triangular(tril_i, a_scale, upper=False)  # L_G⁻¹ A S
-        return self._conditioned(y, tril_i, gain_t, loc_i, self.loc, prior, root, part, eps)
+        return AffineObservation(self, loc_i, tril_i, gain_t, _pending_schur(prior, gain_t), root)
 
     def _observation_scale(self, A: torch.Tensor, noise: float | torch.Tensor):
         """``(A S, G = A S Aᵀ + Σ_y, S as a callable, root)`` for an observation ``A (k, d)`` with
@@ -734,7 +765,7 @@ class _Mixture(Distribution):
         return a_scale, g, prior, root
 
     def _conditioned(
-        self, x, tril_i, gain_t, loc_i, loc_o, prior_scale, tril_root, part, eps
+        self, x, tril_i, gain_t, loc_i, loc_o, schur, tril_root, part, eps
     ) -> "_Mixture":
         """The conditional given the factor ``L_i`` of the inputs' scale and ``L_i⁻¹ S_io``.
 
@@ -745,8 +776,9 @@ class _Mixture(Distribution):
         gain_t: (..., K, d_i, d_o)
         loc_i, loc_o: (..., K, d_i), (..., K, d_o)
             Component locations of the inputs and the outputs.
-        prior_scale:
-            Callable returning ``S_oo`` (..., K, d_o, d_o): called only if the conditional scale is read.
+        schur:
+            The Schur complement ``S_oo − S_oi S_ii⁻¹ S_io`` (a :func:`_pending_schur`, formed only
+            if the conditional scale is read; shared by every conditional of one observation).
         tril_root: (..., K) or None
             Per-query scalar of factored scales (``S = root² · B``; the blocks above are ``B``'s).
         """
@@ -782,14 +814,7 @@ class _Mixture(Distribution):
             log_w = torch.where(torch.isnan(log_w), torch.log_softmax(limit, -1), log_w)
         root, params = self._conditional_scale(delta, log_delta, d_in, part, eps)
         root = root if tril_root is None else tril_root * root
-        return self._from_parts(
-            log_w,
-            loc,
-            _pending_schur(prior_scale, gain_t),
-            params,
-            root,
-            validate_args=self._validate_args,
-        )
+        return self._from_parts(log_w, loc, schur, params, root, validate_args=self._validate_args)
 
     # ---------------------------------------------------------------- family hooks
     def _component_log_prob(self, maha, half_logdet_scale, d, log_maha=None):  # pragma: no cover
@@ -807,6 +832,51 @@ class _Mixture(Distribution):
     def covariance_matrix(self) -> torch.Tensor:  # pragma: no cover - abstract
         """Component covariances (..., K, d, d)."""
         raise NotImplementedError
+
+
+class AffineObservation:
+    """A mixture prepared for conditioning on ``y = A x + b + ε`` (:meth:`StudentTMixture.observation`).
+
+    Holds what :meth:`StudentTMixture.condition_affine` computes before it reads ``y``: the
+    observed locations ``A m_k + b`` (..., K, k), the Cholesky factors ``L_G`` of
+    ``G = A S Aᵀ + Σ_y`` (..., K, k, k) and ``L_G⁻¹ A S`` (..., K, k, d), and the conditional
+    scale's Schur complement ``S − S Aᵀ G⁻¹ A S``, formed on first read and shared by every
+    conditional it gives. :meth:`condition` does the per-value rest.
+    """
+
+    def __init__(self, mixture, loc_i, tril_i, gain_t, schur, root) -> None:
+        self.mixture = mixture
+        self.loc_i, self.tril_i, self.gain_t = loc_i, tril_i, gain_t
+        self._schur, self._root = schur, root
+
+    @property
+    def k(self) -> int:
+        """Number of observed values."""
+        return self.loc_i.shape[-1]
+
+    def condition(
+        self, y: torch.Tensor, part: Part = "full", eps: float = DELTA_FLOOR, *, validate_args=True
+    ) -> "_Mixture":
+        """The conditional mixture given the observed values ``y (..., k)``, as
+        :meth:`StudentTMixture.condition_affine` gives it (``part``, ``eps`` as there).
+
+        ``validate_args=False`` skips the checks of ``part``, ``eps`` and of the values of ``y``
+        (then a finite tensor of the mixture's dtype and device); its shape is checked either way.
+        """
+        mix = self.mixture
+        if validate_args:
+            _check_part_eps(part, eps)
+            y = as_float_tensor(y, "y", dtype=mix.loc.dtype, device=mix.loc.device, min_dim=1)
+        k = self.loc_i.shape[-1]
+        if y.dim() == 0 or y.shape[-1] != k:
+            raise ValueError(
+                f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}"
+            )
+        if validate_args:
+            check_finite(y, "y")
+        return mix._conditioned(
+            y, self.tril_i, self.gain_t, self.loc_i, mix.loc, self._schur, self._root, part, eps
+        )
 
 
 class StudentTMixture(_Mixture):
