@@ -8,8 +8,9 @@ Side by side in one run, one thread, best of ``--repeat``:
   vs gmr's ``GMM.condition(idx, x).to_probability_density(y)`` in a loop over queries;
 - **the via point as users call it**: ``model.condition_on_via_points([ViaPoint])`` then
   ``.mean_trajectory`` at 100 phases vs movement_primitives' ``condition_position`` then
-  ``mean_trajectory``, on the same Gaussian weight distribution and basis, at 20–210 weights,
-  one-shot (the first call on a freshly fitted model, its set-up included) and repeated;
+  ``mean_trajectory``, on the same Gaussian weight distribution and basis, fitted to the bundled
+  2-D LASA demos at 20–210 weights, one-shot (the first call on a freshly fitted model, its set-up
+  included) and repeated;
 - **import + first fit** of 2-D demos with 20 basis functions, each in a fresh interpreter (median
   of ``--repeat`` processes), with the floors ``import torch`` and ``import torch, sklearn.cluster``
   (what a first fit cannot do without: the BGMM's k-means initialisation is scikit-learn's);
@@ -121,41 +122,36 @@ def conditioning_rows(sizes, queries, repeat: int):
     return rows, ratios
 
 
-def _demos(n_dims: int, T: int = 101, n: int = 10, seed: int = 0):
-    """``(t (T,), [N arrays (T, n_dims)])``: smooth demonstrations of ``n_dims`` dimensions."""
-    g = np.random.default_rng(seed)
-    t = np.linspace(0, 1, T)
-    return t, [
-        np.stack([np.sin((2 + j) * t * (1 + 0.3 * a)) + 0.2 * a * j for j in range(n_dims)], -1)
-        for a in g.normal(size=n)
-    ]
-
-
-def via_point_rows(configs, repeat: int):
+def via_point_rows(weights_per_dim, repeat: int):
     """The via point as users call it: ``condition_on_via_points([ViaPoint])`` then
     ``mean_trajectory`` at 100 phases, against movement_primitives' ``condition_position`` then
-    ``mean_trajectory``, on the same Gaussian weight distribution and the same basis.
+    ``mean_trajectory``, on the same Gaussian weight distribution and the same basis, fitted to
+    the bundled LASA ``CShape`` demos (7 recorded 2-D pen motions, ``tp.datasets.load_lasa``) with
+    ``M`` basis functions per dimension (``2 M`` weights).
 
     *one-shot*: the first call on a freshly fitted model (its set-up included: the model's lazily
-    formed scale matrix, the via point's basis rows); *repeated*: the same call again, at a new
-    value each time (the rows are cached per via-point place)."""
+    formed scale matrix, the via point's basis rows and its prepared observation); *repeated*:
+    the same call again, at a new value each time (the observation is prepared once per
+    via-point place and kept with the model)."""
     from movement_primitives.promp import ProMP
 
     import torchpromp as tp
 
+    demos = tp.datasets.load_lasa("CShape")
+    n_dims, T = 2, demos.trajectories[0].shape[0]
     rows, ratios = [], []
     phases = torch.linspace(0, 1, 100, dtype=F64)
     tt = np.linspace(0, 1, 100)
-    for n_dims, n_weights in configs:
-        t, demos = _demos(n_dims)
-        T = len(t)
+    for n_weights in weights_per_dim:
         # movement_primitives' basis (centres linspace(0, 1, M), its width) in torchpromp's terms
         h = -1.0 / (8.0 * n_weights**2 * np.log(0.7))
         centers = torch.linspace(0, 1, n_weights, dtype=F64) * (T - 1)
 
         def fitted():
-            basis = tp.RBFBasis(n_weights, T, centers=centers, width=h * (T - 1) ** 2, ridge=0.0)
-            return tp.BayesianProMP(basis, blocks={"q": n_dims}, n_components=1).fit(demos)
+            basis = tp.RBFBasis(n_weights, T, centers=centers, width=h * (T - 1) ** 2)
+            return tp.BayesianProMP(basis, blocks={"pen": n_dims}, n_components=1).fit(
+                demos.trajectories, demos.times
+            )
 
         model = fitted()
         mix = model.predictive_
@@ -163,8 +159,10 @@ def via_point_rows(configs, repeat: int):
         # conditional mean does not depend on the scale's overall factor)
         peer = ProMP(n_dims, n_weights)
         peer.from_weight_distribution(mix.loc[0].numpy(), mix.scale[0].numpy())
+        # values near the demos at phase 0.6 (a few mm off the mean)
         g = np.random.default_rng(3)
-        values = [g.normal(size=n_dims) * 0.3 for _ in range(64)]
+        centre = model.trajectory_moments(torch.tensor([0.6], dtype=F64)).mean[0].numpy()
+        values = [centre + 3.0 * g.normal(size=n_dims) for _ in range(64)]
         state = {"i": 0}
 
         def next_value():
@@ -173,7 +171,7 @@ def via_point_rows(configs, repeat: int):
 
         def ours(m=model):
             return m.condition_on_via_points(
-                [tp.ViaPoint("q", next_value(), phase=0.6)]
+                [tp.ViaPoint("pen", next_value(), phase=0.6)]
             ).mean_trajectory(phases)
 
         def theirs():
@@ -199,7 +197,7 @@ def via_point_rows(configs, repeat: int):
         y = values[0]
         diff = float(
             np.abs(
-                model.condition_on_via_points([tp.ViaPoint("q", y, phase=0.6)])
+                model.condition_on_via_points([tp.ViaPoint("pen", y, phase=0.6)])
                 .mean_trajectory(phases)
                 .numpy()
                 - peer.condition_position(y, t=0.6).mean_trajectory(tt)
@@ -338,7 +336,7 @@ def main() -> None:
     torch.set_num_threads(1)
     sizes = [60] if args.quick else [60, 300]
     queries = [10, 1000] if args.quick else [10, 100, 1000, 10_000]
-    via = [(2, 10)] if args.quick else [(1, 20), (2, 20), (7, 10), (7, 30)]
+    via = [10] if args.quick else [10, 20, 35, 105]  # basis functions per dim (2-D LASA demos)
     bgmm = (
         [(300, 10, 3)]
         if args.quick
@@ -388,12 +386,14 @@ def main() -> None:
         f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end on "
         f"{os.cpu_count()} cores — the machine was shared with other jobs, so absolute times are "
         "noisy; each ratio is measured in the same run. K = 5 components for conditioning, 2 input "
-        "dims. The via point: a position via point of every dimension at phase 0.6, then the mean "
-        "trajectory at 100 phases, K = 1 (movement_primitives' ProMP is one Gaussian), "
-        "torchpromp's `BayesianProMP.condition_on_via_points` + `TrajectoryDistribution.mean_trajectory` "
-        "(the one via-point route, `StudentTMixture.condition_affine`); one-shot is the best of 5 first "
-        "calls on freshly fitted models, set-up included, repeated the best of the same call with a new "
-        "value each time. The last column compares the two results (for the via point: the mean "
+        "dims. The via point: on the bundled LASA `CShape` demos (7 recorded 2-D pen motions) with "
+        "M = 10, 20, 35, 105 basis functions per dimension (20–210 weights), a position via point of "
+        "both dimensions at phase 0.6, then the mean trajectory at 100 phases, K = 1 "
+        "(movement_primitives' ProMP is one Gaussian), torchpromp's "
+        "`BayesianProMP.condition_on_via_points` + `TrajectoryDistribution.mean_trajectory` (the one "
+        "via-point route, `StudentTMixture.observation(A).condition(y)`, prepared once per via-point "
+        "place and kept with the model); one-shot is the best of 5 first calls on freshly fitted "
+        "models, set-up included, repeated the best of the same call with a new value each time. The last column compares the two results (for the via point: the mean "
         "trajectories; for the conditional log density: torchpromp against scipy's closed form on the "
         "first 5 queries, because gmr's log density differs from both by a constant).\n\n"
         + markdown_table(header, rows)

@@ -33,6 +33,8 @@ def tril_solve(scale_tril: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
         scale_tril = scale_tril.expand(*shape, *scale_tril.shape[-2:])
         rhs = rhs.expand(*shape, rhs.shape[-1])
         return torch.linalg.solve_triangular(scale_tril, rhs.unsqueeze(-1), upper=False).squeeze(-1)
+    if n_lead == 0:  # one vector per factor
+        return torch.linalg.solve_triangular(scale_tril, rhs.unsqueeze(-1), upper=False).squeeze(-1)
     lead = rhs_batch[:n_lead]
     cols = rhs.reshape(-1, *rhs.shape[n_lead:]).movedim(0, -1)  # (*B, d, Q)
     out = torch.linalg.solve_triangular(scale_tril, cols, upper=False)
@@ -104,9 +106,10 @@ def whiten(scale_tril: torch.Tensor, x: torch.Tensor, loc: torch.Tensor) -> Whit
     """
     white = tril_solve(scale_tril, x - loc)
     maha = white.pow(2).sum(-1)
-    finite = torch.isfinite(maha)
-    if bool(finite.all()):
+    # a finite sum proves every δ finite (one reduction); a non-finite one is looked at entry-wise
+    if math.isfinite(float(maha.detach().sum())) or bool(torch.isfinite(maha).all()):
         return Whitened(white, None, maha, maha.clamp_min(torch.finfo(maha.dtype).tiny).log())
+    finite = torch.isfinite(maha)
     # rescale where δ overflowed from finite inputs; a NaN / infinite input keeps its result
     finite = finite | ~(torch.isfinite(x).all(-1) & torch.isfinite(loc).all(-1))
     k = torch.maximum(scale_exponent(x), scale_exponent(loc)).expand(maha.shape)

@@ -30,6 +30,14 @@ def as_float_tensor(
     Tensors keep their dtype when it is floating (float64 is the library default for everything
     else: numpy arrays, lists, integer tensors).
     """
+    if (
+        isinstance(value, torch.Tensor)
+        and value.is_floating_point()
+        and (dtype is None or value.dtype == dtype)
+        and (device is None or value.device == device)
+        and value.dim() >= min_dim
+    ):
+        return value  # already what is asked for: no conversion, no dispatch
     if _is_boolean(value):
         raise TypeError(
             f"{name} must hold numbers, not booleans; got a boolean {type(value).__name__}"
@@ -53,7 +61,9 @@ def as_float_tensor(
         raise TypeError(
             f"{name} must be a tensor, numpy array or sequence of numbers; got {type(value).__name__}"
         )
-    if dtype is not None or device is not None:
+    if (dtype is not None and tensor.dtype != dtype) or (
+        device is not None and tensor.device != device
+    ):
         tensor = tensor.to(dtype=dtype or tensor.dtype, device=device or tensor.device)
     if tensor.dim() < min_dim:
         raise ValueError(
@@ -188,6 +198,17 @@ def check_last_dim(tensor: torch.Tensor, size: int, name: str, what: str = "even
 
 def as_index(idx: Any, size: int, name: str = "idx") -> torch.LongTensor:
     """Validate an index set into ``range(size)``: unique, in range, 1-D; negative indices wrap."""
+    if isinstance(idx, (list, tuple, range)) and idx and all(type(j) is int for j in idx):
+        # a short Python list of ints (the usual case): checked in Python, one tensor made
+        if not all(-size <= j < size for j in idx):
+            raise ValueError(
+                f"{name} has entries out of range for {size} dimensions: valid are -{size} … "
+                f"{size - 1}"
+            )
+        wrapped = [j + size if j < 0 else j for j in idx]
+        if len(set(wrapped)) != len(wrapped):
+            raise ValueError(f"{name} has repeated entries; each dimension may appear once")
+        return torch.tensor(wrapped, dtype=torch.long)
     if isinstance(idx, torch.Tensor):
         if idx.dtype == torch.bool:
             if idx.shape != (size,):

@@ -270,11 +270,14 @@ class RBFBasis:
     def _check_phase(self, phase: Any) -> torch.Tensor:
         s = as_float_tensor(phase, "phase", dtype=self.dtype, device=self.device)
         s = s.reshape(-1) if s.dim() == 0 else s
-        check_finite(s, "phase")
-        if (s < 0).any() or (s > 1).any():
+        if s.numel() == 0:
+            return s
+        low, high = (float(v) for v in torch.aminmax(s.detach()))  # NaN in either if any is NaN
+        if not (0.0 <= low and high <= 1.0):
+            check_finite(s, "phase")
             raise ValueError(
                 f"phase must lie in [0, 1] (0 = first step, 1 = last step); got values in "
-                f"[{float(s.min()):.6g}, {float(s.max()):.6g}]"
+                f"[{low:.6g}, {high:.6g}]"
             )
         return s
 

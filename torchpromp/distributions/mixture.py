@@ -949,8 +949,9 @@ class StudentTMixture(_Mixture):
         else:
             factor = delta.clamp_min(eps) / denom
         root = factor.sqrt()
-        finite = torch.isfinite(factor)
-        if not bool(finite.all()):  # δ overflowed: the same factor from log δ
+        # a finite sum proves every factor finite (one reduction), else look entry by entry
+        if not (math.isfinite(float(factor.detach().sum())) or bool(torch.isfinite(factor).all())):
+            finite = torch.isfinite(factor)  # δ overflowed: the same factor from log δ
             if log_delta is None:
                 log_delta = delta.clamp_min(torch.finfo(delta.dtype).tiny).log()
             if part == "full":
