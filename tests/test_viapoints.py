@@ -161,6 +161,42 @@ def test_moments_match_monte_carlo_for_position_velocity_acceleration():
         assert rel.max() < 0.05, (r, float(rel.max()))
 
 
+def test_moments_of_a_block_match_the_dense_closed_form():
+    """Per-phase mean and covariance (a batch of conditionals, K = 2, one block or all, a
+    derivative) against numpy on the dense map Ψ (``phase_map``):
+    ``Σ π_k (ν/(ν−2) Ψ S_k Ψᵀ + μ_k μ_kᵀ) − μ μᵀ`` with ``μ_k = Ψ m_k``."""
+    model, _ = small_model(K=2)
+    values = torch.tensor([[0.4, 0.9], [0.1, -0.2]], dtype=torch.float64)
+    cond = model.condition_on_via_points([tp.ViaPoint("arm", values, phase=0.3, variance=1e-2)])
+    phase = torch.tensor([0.1, 0.5, 0.95], dtype=torch.float64)
+    mix = cond.mixture
+    for block, derivative, columns in (
+        (None, 0, [0, 1, 2]),
+        ("object", 1, [2]),
+        ("arm", 2, [0, 1]),
+    ):
+        mom = cond.moments(phase, derivative, 2.0, block)
+        Psi = model.basis.phase_map(phase, columns, 3, derivative, 2.0).numpy()
+        Db = len(columns)
+        for q in range(2):
+            w, m, S = mix.weights[q].numpy(), mix.loc[q].numpy(), mix.scale[q].numpy()
+            nu = mix.df[q].numpy()
+            mu = m @ Psi.T  # (K, n·Db)
+            mean = w @ mu
+            cov = sum(
+                w[k] * (nu[k] / (nu[k] - 2) * Psi @ S[k] @ Psi.T + np.outer(mu[k], mu[k]))
+                for k in range(2)
+            ) - np.outer(mean, mean)
+            np.testing.assert_allclose(
+                mom.mean[q].numpy().reshape(-1), mean, rtol=1e-10, atol=1e-12
+            )
+            for i in range(len(phase)):
+                block_cov = cov[i * Db : (i + 1) * Db, i * Db : (i + 1) * Db]
+                np.testing.assert_allclose(
+                    mom.covariance[q, i].numpy(), block_cov, rtol=1e-9, atol=1e-12
+                )
+
+
 def test_infinite_covariance_is_flagged_never_nan():
     model, _ = small_model()
     mix = random_mixture(model.n_dims * model.basis.n_basis, K=2, df=(1.5, 7.0))

@@ -800,7 +800,7 @@ class BayesianProMP:
         position, velocity and acceleration at any phase.
         """
         self._check_fitted()
-        return TrajectoryDistribution(self.predictive_, self.basis, self.blocks)
+        return TrajectoryDistribution(self.predictive_, self.basis, self.layout)
 
     def trajectory_moments(
         self,

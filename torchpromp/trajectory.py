@@ -167,10 +167,13 @@ class TrajectoryDistribution:
     def batch_shape(self) -> torch.Size:
         return self.mixture.batch_shape
 
-    def _dims(self, block: str | None) -> torch.Tensor:
+    def _dims(self, block: str | None) -> range:
+        """The state dimensions of ``block`` (``None``: all ``D``)."""
         if block is None:
-            return torch.arange(self.n_dims)
-        return self.layout.columns(self.layout.check(block, "block"))
+            return range(self.n_dims)
+        block = self.layout.check(block, "block")
+        start = self.layout.offset(block)
+        return range(start, start + self.layout[block])
 
     def _weight_index(self, block: str | None) -> torch.Tensor:
         if block is None:
@@ -255,9 +258,7 @@ class TrajectoryDistribution:
         """
         if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
             raise ValueError(f"noise must be a finite variance >= 0; got {noise!r}")
-        rows = self.basis.phase_map(
-            phase, torch.arange(self.n_dims), self.n_dims, derivative, duration
-        )
+        rows = self.basis.phase_map(phase, range(self.n_dims), self.n_dims, derivative, duration)
         if values.shape[-2:] != (rows.shape[0] // self.n_dims, self.n_dims):
             raise ValueError(
                 f"values must have shape (..., n = {rows.shape[0] // self.n_dims}, D = "
@@ -359,10 +360,14 @@ class TrajectoryDistribution:
         if not (0.0 <= min_weight < 1.0):
             raise ValueError(f"min_weight must lie in [0, 1); got {min_weight!r}")
         dims = self._dims(block)
-        rows = self.basis.phase_map(phase, dims, self.n_dims, derivative, duration)  # (n·Db, D·M)
-        n, Db = rows.shape[0] // dims.numel(), dims.numel()
+        phi = self.basis.evaluate(phase, derivative, duration)  # (n, M)
+        M, Db = phi.shape[-1], len(dims)
+        # the weights are dimension-major: the rows of Ψ at phase i are φ_i in each block of
+        # ``dims``, so only the block's weights enter: (Ψ_i m)_a = φ_iᵀ m_a, (Ψ_i S Ψ_iᵀ)_ab = φ_iᵀ S_ab φ_i
+        lo, hi = dims.start * M, dims.stop * M
         mix = self.mixture
-        loc = mix.loc @ rows.mT  # (..., K, n·Db)
+        loc_b = mix.loc[..., lo:hi]
+        loc = (loc_b.reshape(*loc_b.shape[:-1], Db, M) @ phi.mT).mT  # (..., K, n, Db)
         weights = mix.weights
         keep = weights > min_weight
         weights = torch.where(keep, weights, torch.zeros_like(weights))
@@ -370,21 +375,20 @@ class TrajectoryDistribution:
         df = mix.df
         infinite = keep & (df <= 2)
         no_mean = keep & (df <= 1)
-        mean = (weights.unsqueeze(-1) * loc).sum(-2)  # (..., n·Db)
-        # Ψ S Ψᵀ per phase from the scale itself (singular for exact via points: no factor needed)
-        scale = mix.scale  # (..., K, D·M, D·M)
-        H = (rows @ scale).reshape(*scale.shape[:-2], n, Db, -1)  # (..., K, n, Db, D·M)
+        mean = (weights[..., None, None] * loc).sum(-3)  # (..., n, Db)
+        # from the scale itself (singular for exact via points: no factor needed)
+        scale = mix.scale[..., lo:hi, lo:hi]  # (..., K, Db·M, Db·M)
+        blocks = scale.reshape(*scale.shape[:-2], Db, M, Db, M) @ phi.mT  # (..., K, Db, M, Db, n)
+        quad = (blocks * phi.mT.unsqueeze(-2)).sum(-3).movedim(-1, -3)  # (..., K, n, Db, Db)
         factor = torch.where(df > 2, df / (df - 2).clamp_min(1e-300), torch.zeros_like(df))
-        comp_cov = factor[..., None, None, None] * (
-            H @ rows.reshape(n, Db, -1).mT
-        )  # (..., K, n, Db, Db)
-        centred = (loc - mean.unsqueeze(-2)).reshape(*loc.shape[:-1], n, Db)
+        comp_cov = factor[..., None, None, None] * quad
+        centred = loc - mean.unsqueeze(-3)
         second = comp_cov + centred.unsqueeze(-1) * centred.unsqueeze(-2)
         cov = (weights[..., None, None, None] * second).sum(-4)  # (..., n, Db, Db)
         finite = ~infinite.any(-1)
         cov = torch.where(finite[..., None, None, None], cov, torch.full_like(cov, float("inf")))
         return TrajectoryMoments(
-            mean=mean.reshape(*mean.shape[:-1], n, Db),
+            mean=mean,
             covariance=cov,
             finite=finite,
             finite_mean=~no_mean.any(-1),
