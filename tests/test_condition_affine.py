@@ -319,3 +319,41 @@ def test_unchecked_conditioning_gives_the_checked_result():
             )
     with pytest.raises(ValueError, match="y must have trailing dimension k=2"):
         mix.condition_affine(A, y[:, :1], validate_args=False)  # shapes are checked either way
+
+
+def test_a_prepared_observation_conditions_as_condition_affine_does():
+    """``observation(A, b, noise).condition(y)`` is ``condition_affine(A, y, b, noise)`` number for
+    number, for t and Gaussian mixtures and for a factored (already conditioned) mixture; one
+    observation serves many values, and its conditionals agree with the closed form."""
+    weights, loc, scale = random_parts(6, 3, seed=31)
+    df = torch.tensor([4.0, 6.0, 9.0], dtype=F64)
+    t_mix = tp.StudentTMixture(weights, df, loc, torch.linalg.cholesky(scale))
+    g_mix = tp.GaussianMixture(weights, loc, scale)
+    factored = t_mix.condition([5], torch.tensor([[0.3], [-0.4]], dtype=F64))  # batch (2,), d = 5
+    gen = torch.Generator().manual_seed(32)
+    for mix in (t_mix, g_mix, factored):
+        d = mix.event_shape[0]
+        A = torch.randn(2, d, generator=gen, dtype=F64)
+        b = torch.randn(2, generator=gen, dtype=F64)
+        for noise in (0.0, 0.1, torch.tensor([0.0, 0.2], dtype=F64)):
+            observation = mix.observation(A, b, noise)
+            assert observation.k == 2
+            for _ in range(2):
+                y = torch.randn(4, 1, 2, generator=gen, dtype=F64)
+                ours = observation.condition(y)
+                ref = mix.condition_affine(A, y, b=b, noise=noise)
+                for name in ("weights", "loc", "scale", "mean"):
+                    torch.testing.assert_close(
+                        getattr(ours, name), getattr(ref, name), rtol=0, atol=0
+                    )
+    y = torch.randn(2, generator=gen, dtype=F64)
+    A = torch.randn(2, 6, generator=gen, dtype=F64)
+    cond = t_mix.observation(A, noise=0.05).condition(y)
+    ref = reference(
+        weights.numpy(), loc.numpy(), scale.numpy(), df.numpy(), A.numpy(), 0.0, y.numpy(), 0.05
+    )
+    check_against_reference(cond, ref)
+    with pytest.raises(ValueError, match="y must have trailing dimension k=2"):
+        t_mix.observation(A).condition(torch.zeros(3, dtype=F64))
+    with pytest.raises(ValueError, match="y contains 1 NaN"):
+        t_mix.observation(A).condition(torch.tensor([0.0, float("nan")], dtype=F64))

@@ -310,6 +310,29 @@ def test_repeated_via_points_reuse_their_preparation_until_the_next_fit():
     assert not model._via_cache
 
 
+def test_the_prepared_via_points_are_the_most_recent_places():
+    """The model keeps the preparation of the 64 most recently used via-point places: one more
+    place evicts the least recently used, and a call at an evicted place prepares it again."""
+    from torchpromp.promp import _VIA_CACHE_SIZE
+
+    model, _ = small_model(K=1)
+    phases = np.linspace(0.05, 0.95, _VIA_CACHE_SIZE + 1)
+    for phase in phases[:-1]:
+        model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=float(phase))])
+    model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=float(phases[0]))])
+    model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=float(phases[-1]))])
+    kept = [key[0][0][2] for key in model._via_cache]
+    assert len(kept) == _VIA_CACHE_SIZE
+    assert float(phases[0]) in kept and float(phases[1]) not in kept  # phase 1 was the oldest
+    again = model.condition_on_via_points([tp.ViaPoint("arm", [-0.2, 0.1], phase=float(phases[1]))])
+    torch.testing.assert_close(
+        again.mean_trajectory(torch.tensor([phases[1]], dtype=torch.float64))[0, :2],
+        torch.tensor([-0.2, 0.1], dtype=torch.float64),
+        rtol=0,
+        atol=1e-9,
+    )
+
+
 def test_mean_trajectory_is_the_mean_of_moments():
     model, _ = small_model(K=2)
     cond = model.condition_on_via_points(
