@@ -829,6 +829,11 @@ class BayesianProMP:
     ) -> TrajectoryDistribution:
         """Condition on any list of via points at once (any blocks, exact by default), batched.
 
+        What does not depend on the values (the basis rows at the via points, ``A S Aᵀ`` and its
+        Cholesky factor per component: :meth:`StudentTMixture.observation`) is prepared once per
+        set of via-point places and kept with the model (the 64 most recent, until the next fit),
+        so conditioning again at the same places on other values only whitens the values.
+
         Parameters
         ----------
         via_points:
@@ -872,7 +877,7 @@ class BayesianProMP:
         # their values
         key = (places, None if var is None else tuple(var.tolist()))
         prepared = self._via_cache.pop(key, None)  # re-inserted below: the newest entry
-        if prepared is None:
+        if prepared is None or prepared[0].mixture is not mix:  # (a predictive set by hand)
             prepared = self._prepare_via_points(places, var)
             while len(self._via_cache) >= _VIA_CACHE_SIZE:
                 del self._via_cache[next(iter(self._via_cache))]  # the least recently used

@@ -11,7 +11,9 @@ Student-t component (df ``ν``, location ``m``, scale ``S``) the conditional is 
 ``StudentTMixture.affine(noise=…)``.
 
 This is ``StudentTMixture.condition_affine`` (the Kalman form: ``[I; A]`` then ``condition``,
-without forming the joint). With ``Σ_y = 0`` (exact, the default) ``S'`` is singular: the weights
+without forming the joint), split into ``observation(A, noise)`` (everything that does not read
+``y``: ``A m``, the factor of ``G``, ``S Aᵀ``; prepared once per set of via-point places by
+:meth:`~torchpromp.BayesianProMP.condition_on_via_points`) and its ``condition(y)``. With ``Σ_y = 0`` (exact, the default) ``S'`` is singular: the weights
 lie on the affine subspace ``A w = y``. Means and covariances need no factor of ``S'``;
 :class:`~torchpromp.trajectory.TrajectoryDistribution` changes to the free coordinates of that
 subspace only for samples, modes and weight mixtures.
