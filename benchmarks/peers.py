@@ -177,9 +177,10 @@ def via_point_rows(weights_per_dim, repeat: int):
         def theirs():
             return peer.condition_position(next_value(), t=0.6).mean_trajectory(tt)
 
-        # one-shot: a fresh model each time (fitting not timed), first call timed
+        # one-shot: a fresh model each time (fitting not timed), first call timed; calls of a
+        # fraction of a millisecond are noisy on a shared machine: the best of many
         one_ours = one_theirs = float("inf")
-        for _ in range(max(repeat, 5)):
+        for _ in range(5 * max(repeat, 3)):
             fresh = fitted()
             start = time.perf_counter()
             ours(fresh)
@@ -191,7 +192,7 @@ def via_point_rows(weights_per_dim, repeat: int):
             one_theirs = min(one_theirs, time.perf_counter() - start)
         # repeated: alternate the two so that both see the same load
         rep_ours = rep_theirs = float("inf")
-        for _ in range(repeat):
+        for _ in range(5 * repeat):
             rep_ours = min(rep_ours, best_time(ours, 1, number="auto"))
             rep_theirs = min(rep_theirs, best_time(theirs, 1, number="auto"))
         y = values[0]
@@ -392,8 +393,9 @@ def main() -> None:
         "(movement_primitives' ProMP is one Gaussian), torchpromp's "
         "`BayesianProMP.condition_on_via_points` + `TrajectoryDistribution.mean_trajectory` (the one "
         "via-point route, `StudentTMixture.observation(A).condition(y)`, prepared once per via-point "
-        "place and kept with the model); one-shot is the best of 5 first calls on freshly fitted "
-        "models, set-up included, repeated the best of the same call with a new value each time. The last column compares the two results (for the via point: the mean "
+        "place and kept with the model); one-shot is the best of 15 first calls on freshly fitted "
+        "models, set-up included, repeated the best of 15 runs of the same call with a new value "
+        "each time, the two libraries alternated. The last column compares the two results (for the via point: the mean "
         "trajectories; for the conditional log density: torchpromp against scipy's closed form on the "
         "first 5 queries, because gmr's log density differs from both by a constant).\n\n"
         + markdown_table(header, rows)
