@@ -161,6 +161,42 @@ def test_moments_match_monte_carlo_for_position_velocity_acceleration():
         assert rel.max() < 0.05, (r, float(rel.max()))
 
 
+def test_moments_of_a_block_match_the_dense_closed_form():
+    """Per-phase mean and covariance (a batch of conditionals, K = 2, one block or all, a
+    derivative) against numpy on the dense map Ψ (``phase_map``):
+    ``Σ π_k (ν/(ν−2) Ψ S_k Ψᵀ + μ_k μ_kᵀ) − μ μᵀ`` with ``μ_k = Ψ m_k``."""
+    model, _ = small_model(K=2)
+    values = torch.tensor([[0.4, 0.9], [0.1, -0.2]], dtype=torch.float64)
+    cond = model.condition_on_via_points([tp.ViaPoint("arm", values, phase=0.3, variance=1e-2)])
+    phase = torch.tensor([0.1, 0.5, 0.95], dtype=torch.float64)
+    mix = cond.mixture
+    for block, derivative, columns in (
+        (None, 0, [0, 1, 2]),
+        ("object", 1, [2]),
+        ("arm", 2, [0, 1]),
+    ):
+        mom = cond.moments(phase, derivative, 2.0, block)
+        Psi = model.basis.phase_map(phase, columns, 3, derivative, 2.0).numpy()
+        Db = len(columns)
+        for q in range(2):
+            w, m, S = mix.weights[q].numpy(), mix.loc[q].numpy(), mix.scale[q].numpy()
+            nu = mix.df[q].numpy()
+            mu = m @ Psi.T  # (K, n·Db)
+            mean = w @ mu
+            cov = sum(
+                w[k] * (nu[k] / (nu[k] - 2) * Psi @ S[k] @ Psi.T + np.outer(mu[k], mu[k]))
+                for k in range(2)
+            ) - np.outer(mean, mean)
+            np.testing.assert_allclose(
+                mom.mean[q].numpy().reshape(-1), mean, rtol=1e-10, atol=1e-12
+            )
+            for i in range(len(phase)):
+                block_cov = cov[i * Db : (i + 1) * Db, i * Db : (i + 1) * Db]
+                np.testing.assert_allclose(
+                    mom.covariance[q, i].numpy(), block_cov, rtol=1e-9, atol=1e-12
+                )
+
+
 def test_infinite_covariance_is_flagged_never_nan():
     model, _ = small_model()
     mix = random_mixture(model.n_dims * model.basis.n_basis, K=2, df=(1.5, 7.0))
@@ -254,9 +290,9 @@ def test_velocity_and_acceleration_via_points_match_a_finite_difference_closed_f
     torch.testing.assert_close(held.mean[0, :2], y, atol=1e-8, rtol=0)  # an exact via point holds
 
 
-def test_repeated_via_points_reuse_their_rows_until_the_next_fit():
-    """The basis rows of a via point are cached per place: a second call gives the same result,
-    another value at the same place conditions on that value, and a refit forgets the rows."""
+def test_repeated_via_points_reuse_their_preparation_until_the_next_fit():
+    """The conditioning on via points is prepared once per place: a second call gives the same
+    result, another value at the same place conditions on that value, and a refit forgets it."""
     model, demos = small_model(K=1)
     phase = torch.tensor([0.3], dtype=torch.float64)
     first = model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=0.3)])
@@ -269,9 +305,32 @@ def test_repeated_via_points_reuse_their_rows_until_the_next_fit():
         rtol=0,
         atol=1e-9,
     )
-    assert any(key[0] == "via point rows" for key in model._joint_cache)
+    assert len(model._via_cache) == 1
     model.fit(demos[::-1].copy())
-    assert not any(key[0] == "via point rows" for key in model._joint_cache)
+    assert not model._via_cache
+
+
+def test_the_prepared_via_points_are_the_most_recent_places():
+    """The model keeps the preparation of the 64 most recently used via-point places: one more
+    place evicts the least recently used, and a call at an evicted place prepares it again."""
+    from torchpromp.promp import _VIA_CACHE_SIZE
+
+    model, _ = small_model(K=1)
+    phases = np.linspace(0.05, 0.95, _VIA_CACHE_SIZE + 1)
+    for phase in phases[:-1]:
+        model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=float(phase))])
+    model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=float(phases[0]))])
+    model.condition_on_via_points([tp.ViaPoint("arm", [0.4, 0.9], phase=float(phases[-1]))])
+    kept = [key[0][0][2] for key in model._via_cache]
+    assert len(kept) == _VIA_CACHE_SIZE
+    assert float(phases[0]) in kept and float(phases[1]) not in kept  # phase 1 was the oldest
+    again = model.condition_on_via_points([tp.ViaPoint("arm", [-0.2, 0.1], phase=float(phases[1]))])
+    torch.testing.assert_close(
+        again.mean_trajectory(torch.tensor([phases[1]], dtype=torch.float64))[0, :2],
+        torch.tensor([-0.2, 0.1], dtype=torch.float64),
+        rtol=0,
+        atol=1e-9,
+    )
 
 
 def test_mean_trajectory_is_the_mean_of_moments():
