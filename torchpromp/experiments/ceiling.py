@@ -7,8 +7,12 @@ measured on held-out goals: Sobol points of the box that are not the oracle's ca
 ``oracle - random`` is the most a one-step choice of goals can win on the task.
 
 The cheap task is :func:`arm_task`, a planar two-link arm whose joint-space movement to a goal
-(inverse kinematics) is a non-linear function of the goal; any :class:`~torchpromp.Task` with a
-demonstrator and a cost of held-out goals (``task_cost``) can be given instead.
+(inverse kinematics) is a non-linear function of the goal; the simulated ones are
+:func:`xarm_heldout_task` and :func:`panda_heldout_task`; any :class:`~torchpromp.Task` with a
+demonstrator and a cost of held-out goals (``task_cost``) can be given instead. The model is the
+library's default :class:`~torchpromp.BayesianProMP` (what :meth:`~torchpromp.Task.make_model`
+builds: priors taken from the data, components chosen by BIC), or the paper's
+(:data:`torchpromp.promp.PAPER_MODEL`) with ``paper_model=True`` / ``--paper-model``.
 
 Examples
 --------
@@ -40,6 +44,7 @@ __all__ = [
     "ceiling_table",
     "detectable_effect",
     "model_floor",
+    "panda_heldout_task",
     "run_ceiling",
     "xarm_heldout_task",
 ]
@@ -143,10 +148,15 @@ def _initial(task: Task, n_init: int, seed: int, rep: int) -> torch.Tensor:
     return torch.stack([task.run_demonstrate(torch.from_numpy(g)) for g in goals])
 
 
-def _model_options(n_basis: int) -> dict:
+def _model_options(paper_model: bool) -> dict:
+    """Keywords of :class:`~torchpromp.BayesianProMP` beyond its defaults: the paper's, or none."""
     from ..promp import PAPER_MODEL
 
-    return {"n_basis": n_basis, "model_options": dict(PAPER_MODEL)}
+    return dict(PAPER_MODEL) if paper_model else {}
+
+
+def _model_name(paper_model: bool) -> str:
+    return "paper (PAPER_MODEL)" if paper_model else "library defaults"
 
 
 def _differences(rows: list[dict], strategies: Sequence[str], iteration: int) -> dict:
@@ -184,6 +194,7 @@ def run_ceiling(
     n_candidates: int = 25,
     out: str | Path | None = None,
     evaluate_all: bool = True,
+    paper_model: bool = False,
 ) -> dict:
     """Paired repetitions of ``strategies`` on ``task``; per-repetition costs and paired differences.
 
@@ -198,8 +209,7 @@ def run_ceiling(
         Repetitions; demonstrations added per repetition; initial (uniform random) demonstrations,
         the same for every strategy of a repetition; repetition ``r`` uses seed ``seed + r``.
     n_basis:
-        RBFs per dimension of the model (the paper's priors and component rule,
-        :data:`torchpromp.promp.PAPER_MODEL`).
+        RBFs per dimension of the model.
     n_candidates:
         The oracle's Sobol candidates.
     out:
@@ -210,6 +220,10 @@ def run_ceiling(
     evaluate_all:
         Measure the cost at every iteration; False: at iteration 0, half-way and the last only
         (for a task whose cost runs a simulator).
+    paper_model:
+        Fit the paper's model (:data:`torchpromp.promp.PAPER_MODEL`: its component rule and
+        priors in squared data units) instead of the library's defaults (priors from the data,
+        components by BIC; what :meth:`~torchpromp.Task.make_model` builds).
 
     Returns
     -------
@@ -242,7 +256,8 @@ def run_ceiling(
                 n_iterations,
                 seed + rep,
                 modalities={"imitation": modality},
-                **_model_options(n_basis),
+                n_basis=n_basis,
+                model_options=_model_options(paper_model),
                 evaluate_at=None if evaluate_all else report_at,
             )
             seconds = time.perf_counter() - tic
@@ -273,6 +288,7 @@ def run_ceiling(
             "n_init": n_init,
             "seed": seed,
             "n_basis": n_basis,
+            "model": _model_name(paper_model),
             "n_candidates": n_candidates,
         },
         "baseline_mean": {it: d[base]["mean"] for it, d in differences.items()},
@@ -312,13 +328,41 @@ def xarm_heldout_task(n_heldout: int = 16) -> Task:
     return task.replace(cost=cost)
 
 
+def panda_heldout_task(n_heldout: int = 16, heldout_seed: int = 7) -> Task:
+    """The Panda throw (:func:`torchpromp.sim.panda_throw_task`) with ``task_cost`` on held-out goals only.
+
+    ``task_cost``: the mean distance (m) between where the can lands and the goal
+    (:func:`torchpromp.sim.panda.cost.task_cost`), over ``n_heldout`` scrambled Sobol goals of
+    the box (seed ``heldout_seed``; the oracle's candidates of :func:`ceiling_modality` are
+    another seed's points), thrown serially in this process's environment. Demonstrations come
+    from the small database (its nearest demonstration to the goal asked for).
+    """
+    from ..active import sobol_goals
+    from ..sim import panda_throw_task
+    from ..sim.panda.cost import task_cost
+    from ..sim.parallel import shared_env
+
+    task = panda_throw_task(cost_grid=None)
+    heldout = sobol_goals(
+        task.goal_bounds,
+        check_int(n_heldout, "n_heldout", 1),
+        check_int(heldout_seed, "heldout_seed"),
+    )
+
+    def cost(model):
+        return {"task_cost": task_cost(model, goals=heldout, env=shared_env()).mean}
+
+    return task.replace(cost=cost)
+
+
 def model_floor(
     task: Task | None = None,
     n_demos: Sequence[int] = (8, 13, 30, 60),
     n_basis: Sequence[int] = (10, 20),
-    n_components: Sequence[int | str] = ("paper", 1, 2, 8),
+    n_components: Sequence[int | str | None] = (None, 1, 2, 8),
     reps: int = 5,
     seed: int = 0,
+    paper_model: bool = False,
 ) -> list[dict]:
     """Held-out cost of models fitted to ``n`` uniform random demonstrations, per model size.
 
@@ -326,30 +370,29 @@ def model_floor(
     close to the cost with many more, no choice of goals can lower it much; if more basis
     functions or components lower it, the model's bias is what limits it. One row per
     (``n``, ``n_basis``, ``n_components``) with the mean ``task_cost`` over ``reps`` draws.
+    ``n_components``: numbers of components or rules (``"bic"``, ``"paper"``); None is the
+    model's own rule (``"paper"`` with ``paper_model``, else ``"bic"``). ``paper_model``: the
+    paper's priors (:data:`torchpromp.promp.PAPER_MODEL`) instead of the library's defaults.
     """
-    from ..basis import RBFBasis
-    from ..promp import PAPER_MODEL, BayesianProMP
 
     task = arm_task() if task is None else task
     rows = []
     for n in n_demos:
         for m in n_basis:
             for k in n_components:
+                rule = ("paper" if paper_model else "bic") if k is None else k
                 costs = []
                 for rep in range(reps):
                     demos = _initial(task, n, seed + 1000, rep)
-                    options = {**PAPER_MODEL, "n_components": k, "random_state": seed + rep}
-                    model = BayesianProMP(
-                        RBFBasis(n_basis=m, n_steps=task.n_steps),
-                        blocks=dict(task.blocks),
-                        **options,
-                    ).fit(demos)
+                    options = {**_model_options(paper_model), "n_components": rule}
+                    model = task.make_model(m, seed + rep, **options).fit(demos)
                     costs.append(task.run_cost(model)["task_cost"])
                 rows.append(
                     {
                         "n_demos": n,
                         "n_basis": m,
-                        "n_components": k,
+                        "n_components": rule,
+                        "model": _model_name(paper_model),
                         "task_cost": float(np.mean(costs)),
                         "reps": reps,
                     }
@@ -457,9 +500,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--candidates", type=int, default=25)
     parser.add_argument(
         "--task",
-        choices=("arm", "xarm"),
+        choices=("arm", "xarm", "panda"),
         default="arm",
-        help="the two-link arm, or the xArm reach with 16 held-out Sobol goals",
+        help="the two-link arm; the xArm reach or the Panda throw with 16 held-out Sobol goals",
+    )
+    parser.add_argument(
+        "--paper-model",
+        action="store_true",
+        help="fit the paper's model (PAPER_MODEL) instead of the library's defaults",
     )
     parser.add_argument(
         "--floor", action="store_true", help="also write the model floor (TASK_floor.json)"
@@ -476,7 +524,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(ceiling_table(args.table, args.iterations))
         return
     torch.set_num_threads(1)
-    task = arm_task() if args.task == "arm" else xarm_heldout_task()
+    task = {"arm": arm_task, "xarm": xarm_heldout_task, "panda": panda_heldout_task}[args.task]()
     result = run_ceiling(
         task,
         reps=args.reps,
@@ -487,10 +535,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         n_candidates=args.candidates,
         out=args.out,
         evaluate_all=args.task == "arm",
+        paper_model=args.paper_model,
     )
     print(json.dumps({k: result[k] for k in ("baseline_mean", "differences", "seconds")}, indent=1))
     if args.floor:
-        floor = model_floor(task, seed=args.seed)
+        floor = model_floor(task, seed=args.seed, paper_model=args.paper_model)
         Path(args.out, f"{task.name}_floor.json").write_text(json.dumps(floor, indent=1) + "\n")
         print(json.dumps(floor, indent=1))
 
