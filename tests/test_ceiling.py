@@ -252,3 +252,44 @@ def test_run_ceiling_can_measure_only_the_reported_iterations():
     )
     assert {r["iteration"] for r in result["rows"]} == {0, 2, 4}
     assert set(result["differences"]) == {2, 4}
+
+
+@pytest.mark.parametrize("paper_model", [False, True])
+def test_run_ceiling_fits_the_library_defaults_unless_asked_for_the_papers_model(paper_model):
+    from torchpromp.promp import PAPER_MODEL
+
+    task = arm_task(n_steps=12, n_heldout=8)
+    result = run_ceiling(
+        task, ("random",), reps=2, n_iterations=1, n_basis=5, seed=3, paper_model=paper_model
+    )
+    assert result["settings"]["model"] == (
+        "paper (PAPER_MODEL)" if paper_model else "library defaults"
+    )
+    box = task.goal_bounds.numpy()
+    for rep in range(2):  # iteration 0: the model of the 3 initial random demonstrations
+        goals = np.random.default_rng([3, rep]).uniform(box[0], box[1], size=(3, 2))
+        demos = torch.stack([task.run_demonstrate(torch.from_numpy(g)) for g in goals])
+        costs = {
+            paper: task.run_cost(task.make_model(5, 3 + rep, **options).fit(demos))["task_cost"]
+            for paper, options in ((False, {}), (True, PAPER_MODEL))
+        }
+        (row,) = [r for r in result["rows"] if r["rep"] == rep and r["iteration"] == 0]
+        assert row["task_cost"] == pytest.approx(costs[paper_model], rel=1e-12)
+        assert row["task_cost"] != pytest.approx(costs[not paper_model], rel=1e-3)
+
+
+def test_panda_heldout_task_throws_at_held_out_sobol_goals_not_the_oracles():
+    pytest.importorskip("pybullet")
+    from torchpromp.experiments.ceiling import ceiling_modality, panda_heldout_task
+    from torchpromp.sim.parallel import shared_env
+
+    task = panda_heldout_task(n_heldout=3)
+    heldout = sobol_goals(task.goal_bounds, 3, seed=7)
+    candidates = ceiling_modality(task, "oracle", n_candidates=25).candidates
+    assert torch.cdist(heldout, candidates).min() > 1e-3
+    # a policy that throws the same way for every goal: the can lands at one point p, and the
+    # cost is the mean distance from p to the held-out goals
+    robot = task.run_demonstrate(task.goal_bounds.mean(0))[:, : task.blocks["robot"]]
+    landed = shared_env().rollout(robot)[-1, 7:9]
+    cost = task.run_cost(lambda goals: robot.expand(len(goals), -1, -1))["task_cost"]
+    assert cost == pytest.approx(float((heldout - landed).norm(dim=-1).mean()), rel=1e-9)

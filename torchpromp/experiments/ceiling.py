@@ -214,7 +214,7 @@ def run_ceiling(
         The oracle's Sobol candidates.
     out:
         Folder of ``TASK_seedS.csv`` (``TASK`` the task's name; one row per repetition, strategy
-        and iteration) and ``TASK_seedS.json`` (settings; per reported iteration — half-way and the last — each
+        and iteration; rewritten after every repetition) and ``TASK_seedS.json`` (settings; per reported iteration — half-way and the last — each
         strategy's mean cost and its paired difference with the baseline; seconds);
         None: write nothing.
     evaluate_all:
@@ -243,6 +243,12 @@ def run_ceiling(
     n_init, seed = check_int(n_init, "n_init", 2), check_int(seed, "seed")
     report_at = sorted({max(1, n_iterations // 2), n_iterations})
     started = time.perf_counter()
+    paths = {}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = f"{task.name}_seed{seed}"
+        paths = {"csv": out / f"{stem}.csv", "json": out / f"{stem}.json"}
     rows = []
     for rep in range(reps):
         demos = _initial(task, n_init, seed, rep)
@@ -277,6 +283,8 @@ def run_ceiling(
                         "seconds": seconds,
                     }
                 )
+        if paths:  # the repetitions so far, so that a run stopped early keeps them
+            write_csv(paths["csv"], rows)
     base = strategies[0]
     differences = {it: _differences(rows, strategies, it) for it in report_at}
     summary = {
@@ -295,13 +303,7 @@ def run_ceiling(
         "differences": differences,
         "seconds": time.perf_counter() - started,
     }
-    paths = {}
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        stem = f"{task.name}_seed{seed}"
-        paths = {"csv": out / f"{stem}.csv", "json": out / f"{stem}.json"}
-        write_csv(paths["csv"], rows)
+    if paths:
         paths["json"].write_text(json.dumps(summary, indent=1) + "\n")
     return {"rows": rows, **summary, **paths}
 
