@@ -204,10 +204,9 @@ class BayesianGMM(DensityMixin, BaseEstimator):
     covariance_prior:
         W₀⁻¹, in squared data units: a ``(d, d)`` (or ``(B, d, d)``) matrix, a positive float ``c``
         meaning ``c·I`` (the paper: 0.1² = 0.01, for metres and radians), or taken from the data:
-        ``"spherical"`` (``None``, the default): ``v̄·d / min(N − 1, d)·I`` with ``v̄`` the mean
-        of the per-dimension variances — the data's mean variance along its principal directions
-        (``tr S / rank S``), assumed for every direction (with few demos of a long weight vector,
-        ``N − 1 < d``, the data span only ``N − 1`` directions); ``"diagonal"``: the per-dimension variances, each floored at
+        ``"spherical"`` (``None``, the default): ``v̄·I`` with ``v̄`` the mean of the
+        per-dimension variances (docs/concepts.md#priors-and-units says why not more);
+        ``"diagonal"``: the per-dimension variances, each floored at
         ``1e-3·v̄``; ``"empirical"``: the data's covariance matrix (sklearn's default; singular
         when ``N <= d``, then only ``reg_covar`` keeps the fit defined). The three follow the
         data's units: fitting ``c·X`` gives means ``× c`` and log densities ``− d log |c|``;
@@ -430,8 +429,8 @@ class BayesianGMM(DensityMixin, BaseEstimator):
         scale = data_scale(X, variances)
         c0 = "spherical" if self.covariance_prior is None else self.covariance_prior
         if isinstance(c0, str):
-            if c0 == "spherical":  # the data's variance per principal direction: tr(S) / rank(S)
-                cov0 = scale * (d / min(N - 1, d))
+            if c0 == "spherical":  # the data's mean per-dimension variance
+                cov0 = scale
             elif c0 == "diagonal":
                 floored = torch.maximum(variances, DIAGONAL_FLOOR * scale[:, None])
                 cov0 = torch.diag_embed(floored)
