@@ -16,8 +16,9 @@ builds: priors taken from the data, components chosen by BIC), or the paper's
 
 Examples
 --------
-``python -m torchpromp.experiments.ceiling --seed 0 --reps 20 --iterations 10 --out docs/figures/ceiling``
-(one core: ``OMP_NUM_THREADS=1``).
+``python -m torchpromp.experiments.ceiling --seed 0 --reps 20 --iterations 10 --out DIR``
+(one core: ``OMP_NUM_THREADS=1``); ``--task xarm`` / ``--task panda`` for the simulated tasks,
+``--paper-model`` for the paper's model; the runs behind docs/reproduction.md are listed there.
 """
 
 from __future__ import annotations
@@ -214,9 +215,9 @@ def run_ceiling(
         The oracle's Sobol candidates.
     out:
         Folder of ``TASK_seedS.csv`` (``TASK`` the task's name; one row per repetition, strategy
-        and iteration; rewritten after every repetition) and ``TASK_seedS.json`` (settings; per reported iteration — half-way and the last — each
-        strategy's mean cost and its paired difference with the baseline; seconds);
-        None: write nothing.
+        and iteration; rewritten after every repetition) and ``TASK_seedS.json`` (settings, the
+        model included; per reported iteration — half-way and the last — each strategy's mean
+        cost and its paired difference with the baseline; seconds); None: write nothing.
     evaluate_all:
         Measure the cost at every iteration; False: at iteration 0, half-way and the last only
         (for a task whose cost runs a simulator).
