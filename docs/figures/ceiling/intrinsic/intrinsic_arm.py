@@ -1,0 +1,23 @@
+"""Issue 30 item 4, small run: 5 iterations of random demonstrations, Alg 2 (intrinsic) and Alg 3
+(active choice) from the same N0 random demonstrations of the two-link arm, held-out cost at 0 and 5.
+
+OMP_NUM_THREADS=1 python docs/figures/ceiling/intrinsic/intrinsic_arm.py SEED REPS N0
+"""
+import json, sys, time, torch
+torch.set_num_threads(1)
+from torchpromp.active import learn, make_modality
+from torchpromp.experiments.ceiling import arm_task, _initial
+task = arm_task()
+seed, reps, n_init = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+rows = []
+t0 = time.perf_counter()
+for rep in range(reps):
+    demos = _initial(task, n_init, seed, rep)
+    for name, strategy, mods in (("random_demos", "imitation", {"imitation": make_modality("imitation", task, "random")}),
+                                 ("alg2_im", "intrinsic", None), ("alg3_active", "active", None)):
+        res = learn(task, demos, strategy, 5, seed + rep, n_basis=10, modalities=mods, evaluate_at=[5])
+        recs = res.records
+        rows.append({"rep": rep, "strategy": name, "cost0": recs[0]["task_cost"], "cost5": recs[-1]["task_cost"],
+                     "modalities": [r.get("modality") for r in recs[1:]]})
+    print(rep, time.perf_counter() - t0, flush=True)
+json.dump(rows, open(f"docs/figures/ceiling/intrinsic/arm_init{n_init}_seed{seed}.json", "w"), indent=1)
