@@ -212,6 +212,37 @@ def test_run_ceiling_pairs_the_initial_demonstrations(tmp_path):
     assert f"{d['estimate']:+.4f} [{d['low']:+.4f}, {d['high']:+.4f}]" in table.splitlines()[2]
 
 
+def test_ceiling_table_verdict_counts_the_samples_it_was_given(tmp_path):
+    """One sample: "lower", not "lower in both samples"; two samples that disagree: "partly"."""
+    from torchpromp.experiments.figures import write_csv
+
+    def sample(name, gap):
+        rng = np.random.default_rng(len(name))
+        rows = [
+            {"rep": rep, "strategy": s, "iteration": 3, "task_cost": c}
+            for rep in range(10)
+            for s, c in (
+                ("random", 1.0 + 0.01 * rng.standard_normal()),
+                ("maximin", 1.0 + 0.01 * rng.standard_normal()),
+                ("oracle", 1.0 - gap),
+            )
+        ]
+        path = tmp_path / f"{name}.csv"
+        write_csv(path, rows)
+        return path
+
+    lower, same = sample("lower", 0.5), sample("same", 0.0)
+    pairs = [("oracle", "random")]
+    assert ceiling_table([lower], 3, pairs).splitlines()[2].endswith("| lower |")
+    both = ceiling_table([lower, lower], 3, pairs).splitlines()[2]
+    assert both.endswith("| lower in both samples |")
+    assert (
+        ceiling_table([lower, same], 3, pairs)
+        .splitlines()[2]
+        .endswith("| partly (1 of 2 samples) |")
+    )
+
+
 @pytest.mark.parametrize("n", [8, 20, 60])
 def test_detectable_effect_has_the_stated_power(n):
     from scipy.stats import nct, t

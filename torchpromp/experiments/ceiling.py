@@ -37,6 +37,7 @@ from .._validation import DEFAULT_DTYPE, check_int
 from ..task import Task
 from .figures import write_csv
 from .stats import paired_difference, read_rows
+from .task_runs import initial_demonstrations
 
 __all__ = [
     "CEILING_STRATEGIES",
@@ -142,13 +143,6 @@ def ceiling_modality(task: Task, strategy: str, n_candidates: int = 25, candidat
     )
 
 
-def _initial(task: Task, n_init: int, seed: int, rep: int) -> torch.Tensor:
-    rng = np.random.default_rng([seed, rep])
-    box = task.goal_bounds.numpy()
-    goals = rng.uniform(box[0], box[1], size=(n_init, task.goal_size))
-    return torch.stack([task.run_demonstrate(torch.from_numpy(g)) for g in goals])
-
-
 def _model_options(paper_model: bool) -> dict:
     """Keywords of :class:`~torchpromp.BayesianProMP` beyond its defaults: the paper's, or none."""
     from ..promp import PAPER_MODEL
@@ -252,7 +246,7 @@ def run_ceiling(
         paths = {"csv": out / f"{stem}.csv", "json": out / f"{stem}.json"}
     rows = []
     for rep in range(reps):
-        demos = _initial(task, n_init, seed, rep)
+        demos = initial_demonstrations(task, n_init, seed, rep)
         for strategy in strategies:
             modality = ceiling_modality(task, strategy, n_candidates)
             tic = time.perf_counter()
@@ -386,7 +380,7 @@ def model_floor(
                 rule = ("paper" if paper_model else "bic") if k is None else k
                 costs = []
                 for rep in range(reps):
-                    demos = _initial(task, n, seed + 1000, rep)
+                    demos = initial_demonstrations(task, n, seed + 1000, rep)
                     options = {**_model_options(paper_model), "n_components": rule}
                     model = task.make_model(m, seed + rep, **options).fit(demos)
                     costs.append(task.run_cost(model)["task_cost"])
@@ -431,12 +425,17 @@ _PAIRS = (
 def _verdict(intervals: Sequence) -> str:
     below = [i.high < 0 for i in intervals]
     above = [i.low > 0 for i in intervals]
+    every = (
+        ""
+        if len(intervals) == 1
+        else (" in both samples" if len(intervals) == 2 else " in every sample")
+    )
     if all(below):
-        return "lower in both samples"
+        return "lower" + every
     if all(above):
-        return "higher in both samples"
+        return "higher" + every
     if any(below) or any(above):
-        return "partly (one sample)"
+        return f"partly ({sum(below) + sum(above)} of {len(intervals)} samples)"
     return "no difference resolved"
 
 

@@ -34,7 +34,7 @@ from .figures import LABELS, plot_bands, result_rows, summarise, write_csv
 from .runner import write_json
 from .stats import paired_difference
 
-__all__ = ["TASK_STRATEGIES", "run_task"]
+__all__ = ["TASK_STRATEGIES", "initial_demonstrations", "run_task"]
 
 TASK_STRATEGIES: dict[str, tuple[str, str | None, str | None]] = {
     "il_active": ("imitation", "imitation", "active"),
@@ -53,7 +53,9 @@ selection); ``None``: the modalities the task supports, chosen by Alg 3 or at ra
 _METRICS = ("task_cost", "task_cost_interior", "task_cost_sobol")
 
 
-def _initial(task, n_init: int, seed: int, rep: int) -> torch.Tensor:
+def initial_demonstrations(task, n_init: int, seed: int, rep: int) -> torch.Tensor:
+    """The ``n_init`` demonstrations ``(n_init, T, D)`` a repetition starts from: goals drawn
+    uniformly over the task's box by ``numpy.random.default_rng([seed, rep])``, demonstrated."""
     rng = np.random.default_rng([seed, rep])
     box = task.goal_bounds.numpy()
     goals = rng.uniform(box[0], box[1], size=(n_init, task.goal_size))
@@ -246,7 +248,7 @@ def _run_units(the_task: Any, name: str, settings: dict, out: Path, bar: Progres
                     bar.advance(n_iterations)
                     continue
             if demos is None:
-                demos = _initial(the_task, n_init, seed, rep)
+                demos = initial_demonstrations(the_task, n_init, seed, rep)
             records = _learn(
                 the_task,
                 strategy,
