@@ -307,8 +307,7 @@ class BayesianProMP:
         from .bgmm import BayesianGMM
 
         BayesianGMM(**self.bgmm_options)  # unknown option names fail here, not at fit time
-        self._joint_cache: dict = {}
-        self._via_cache: dict = {}
+        self._clear_caches()
 
     def __repr__(self) -> str:
         return (
@@ -574,8 +573,13 @@ class BayesianProMP:
         self.predictive_ = bgmm.predictive()
         self.durations_ = None
         self.residual_variance_ = None
-        self._joint_cache = {}
-        self._via_cache = {}
+        self._clear_caches()
+
+    def _clear_caches(self) -> None:
+        """Forget what was prepared from the predictive (goal joints, via-point observations):
+        a new fit, a move to another device or dtype, or construction."""
+        self._joint_cache: dict = {}
+        self._via_cache: dict = {}
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "predictive_"):
@@ -599,8 +603,7 @@ class BayesianProMP:
             self.weights_ = self.weights_.to(device=self.basis.device, dtype=self.basis.dtype)
             self.bgmm_.to(self.basis.device, self.basis.dtype)
             self.predictive_ = self.bgmm_.predictive()
-        self._joint_cache = {}
-        self._via_cache = {}
+        self._clear_caches()
         return self
 
     # ------------------------------------------------------------------ distributions

@@ -867,10 +867,9 @@ class AffineObservation:
         if validate_args:
             _check_part_eps(part, eps)
             y = as_float_tensor(y, "y", dtype=mix.loc.dtype, device=mix.loc.device, min_dim=1)
-        k = self.loc_i.shape[-1]
-        if y.dim() == 0 or y.shape[-1] != k:
+        if y.dim() == 0 or y.shape[-1] != self.k:
             raise ValueError(
-                f"y must have trailing dimension k={k} (rows of A); got shape {tuple(y.shape)}"
+                f"y must have trailing dimension k={self.k} (rows of A); got shape {tuple(y.shape)}"
             )
         if validate_args:
             check_finite(y, "y")
