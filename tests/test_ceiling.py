@@ -11,6 +11,7 @@ from torchpromp.active import (
     DesignModality,
     OracleModality,
     data_goals,
+    energy_goals,
     maximin_goals,
     refit_with,
     sobol_goals,
@@ -64,6 +65,39 @@ def test_maximin_keeps_away_from_existing_goals():
 def test_maximin_rejects_existing_goals_of_another_dimension():
     with pytest.raises(ValueError, match="existing"):
         maximin_goals(BOX, 2, torch.zeros(3, 3))
+
+
+def _energy_distance(x, t):
+    """Energy distance ``2 E|X - T| - E|X - X'| - E|T - T'|`` of point sets, written out in numpy."""
+    d = lambda a, b: np.linalg.norm(a[:, None] - b[None], axis=-1).mean()  # noqa: E731
+    return 2 * d(x, t) - d(x, x) - d(t, t)
+
+
+@pytest.mark.parametrize(
+    "existing", [None, torch.tensor([[-0.8, 0.6], [-0.5, 0.7], [-0.9, 0.9]], dtype=torch.float64)]
+)
+def test_energy_goals_take_the_greedy_minimum_of_the_energy_distance(existing):
+    goals = energy_goals(BOX, 4, existing, n_candidates=128, seed=3)
+    assert goals.shape == (4, 2) and ((goals >= BOX[0]) & (goals <= BOX[1])).all()
+    assert torch.equal(goals, energy_goals(BOX, 4, existing, n_candidates=128, seed=3))
+    target = _unit(sobol_goals(BOX, 128, seed=3))
+    chosen = np.empty((0, 2)) if existing is None else _unit(existing)
+    for goal in _unit(goals):  # each goal: the candidate of least energy distance, given the rest
+        distance = [_energy_distance(np.vstack([chosen, c]), target) for c in target]
+        np.testing.assert_allclose(goal, target[int(np.argmin(distance))], atol=1e-12)
+        chosen = np.vstack([chosen, goal])
+
+
+def test_energy_goals_fill_the_box_where_the_existing_goals_are_not():
+    existing = torch.tensor([[-0.9, 0.6], [-0.7, 0.55], [-0.8, 0.8]], dtype=torch.float64)
+    goals = _unit(energy_goals(BOX, 3, existing, n_candidates=512, seed=0))
+    assert (goals.sum(-1) > 0.8).all()  # away from the corner the existing goals crowd
+    many = energy_goals(BOX, 64, n_candidates=1024, seed=0)
+    uniform = _unit(sobol_goals(BOX, 1024, seed=1))
+    random = np.random.default_rng(0).uniform(size=(64, 2))
+    assert _energy_distance(_unit(many), uniform) < 0.5 * _energy_distance(random, uniform)
+    with pytest.raises(ValueError, match="existing"):
+        energy_goals(BOX, 2, torch.zeros(0, 2))
 
 
 def _toy_task(cost=None):
@@ -147,7 +181,7 @@ def test_data_goals_are_the_demonstrated_goals():
     assert torch.allclose(refit_with(model, model.weights_[0]).weights_[-1], model.weights_[0])
 
 
-@pytest.mark.parametrize("design", ["sobol", "maximin"])
+@pytest.mark.parametrize("design", ["sobol", "maximin", "energy"])
 def test_design_modality_in_a_session_is_seeded_and_asks_for_its_design(design):
     task = _toy_task()
     demos = torch.stack([task.run_demonstrate(g) for g in sobol_goals(task.goal_bounds, 3, seed=1)])
@@ -173,9 +207,10 @@ def test_design_modality_in_a_session_is_seeded_and_asks_for_its_design(design):
     if design == "sobol":
         assert torch.allclose(queries, sobol_goals(task.goal_bounds, 3, seed))
     else:
+        design_goals = maximin_goals if design == "maximin" else energy_goals
         assert torch.allclose(
             queries[0],
-            maximin_goals(task.goal_bounds, 1, task.goal_of(demos), 128, seed)[0],
+            design_goals(task.goal_bounds, 1, task.goal_of(demos), 128, seed)[0],
             atol=0.05,
         )
     with pytest.raises(ValueError, match="design"):

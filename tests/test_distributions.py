@@ -318,3 +318,24 @@ def test_bad_input_messages():
 
 def test_public_names():
     assert tp.StudentTMixture is StudentTMixture and tp.MultivariateStudentT is MultivariateStudentT
+
+
+@pytest.mark.parametrize("d", [3, 70, 301])
+def test_scale_matrices_are_the_products_of_their_factors(d):
+    """The scale formed from the Cholesky factor (blocked past 64 dims) equals ``L Lᵀ`` in numpy."""
+    g = torch.Generator().manual_seed(d)
+    a = torch.randn(2, d, d, generator=g, dtype=torch.float64)
+    tril = torch.linalg.cholesky(a @ a.mT / d + torch.eye(d, dtype=torch.float64))
+    dense = np.einsum("kij,klj->kil", tril.numpy(), tril.numpy())
+    mix = StudentTMixture(
+        torch.tensor([0.4, 0.6], dtype=torch.float64),
+        torch.tensor([5.0, 7.0], dtype=torch.float64),
+        torch.zeros(2, d, dtype=torch.float64),
+        tril,
+    )
+    for scale in (mix.scale, mix.component_distribution.scale):
+        reference = dense
+        np.testing.assert_allclose(
+            scale.numpy(), reference, rtol=0, atol=1e-13 * np.abs(dense).max()
+        )
+        assert torch.equal(scale, scale.mT)

@@ -153,6 +153,48 @@ def gram(factor: torch.Tensor) -> torch.Tensor:
     return 0.5 * (out + out.transpose(-1, -2))
 
 
+#: Column blocks of the triangular products below: ~0.4 of a dense product's flops at d = 300.
+TRIANGULAR_BLOCKS = 4
+
+
+def _column_blocks(n: int) -> list[tuple[int, int]]:
+    edges = [round(n * b / TRIANGULAR_BLOCKS) for b in range(TRIANGULAR_BLOCKS + 1)]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def tril_gram(tril: torch.Tensor) -> torch.Tensor:
+    """``L Lᵀ`` of lower-triangular ``L (..., n, n)`` (symmetrised exactly), skipping its zeros.
+
+    Column block ``[c0, c1)`` of ``L`` is zero above row ``c0``, so it adds ``B Bᵀ`` with
+    ``B = L[c0:, c0:c1]`` to the trailing block ``[c0:, c0:]`` only: about 0.4 of the flops of
+    :func:`gram` for a few blocks. Only the lower triangle of ``L`` is read.
+    """
+    n = tril.shape[-1]
+    if n < 64:  # small: one product is cheaper than the block calls
+        return gram(tril.tril())
+    out = torch.zeros(tril.shape, dtype=tril.dtype, device=tril.device)
+    for c0, c1 in _column_blocks(n):
+        block = tril[..., c0:, c0:c1].tril()  # rows c0.. of columns c0..c1, lower part
+        out[..., c0:, c0:] += block @ block.mT
+    return 0.5 * (out + out.mT)
+
+
+def tril_solve_sq_norm(tril: torch.Tensor, rhs_tril: torch.Tensor) -> torch.Tensor:
+    """``‖L⁻¹ M‖_F²`` for lower-triangular ``L, M (..., n, n)`` -> ``(...)``, skipping zeros.
+
+    ``L⁻¹ M`` is lower triangular: its column block ``[c0, c1)`` solves
+    ``L[c0:, c0:] X = M[c0:, c0:c1]`` (the rows above ``c0`` are 0), ~0.4 of a full solve's flops.
+    """
+    n = tril.shape[-1]
+    total = torch.zeros(tril.shape[:-2], dtype=tril.dtype, device=tril.device)
+    for c0, c1 in _column_blocks(n):
+        x = torch.linalg.solve_triangular(
+            tril[..., c0:, c0:], rhs_tril[..., c0:, c0:c1].tril(), upper=False
+        )
+        total = total + x.square().sum((-2, -1))
+    return total
+
+
 def sub_matrix(matrix: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
     """``matrix[..., rows, :][..., :, cols]`` for index tensors."""
     return matrix.index_select(-2, rows).index_select(-1, cols)

@@ -24,7 +24,15 @@ A toy task whose demonstrator moves the robot and the object together to the goa
 
 from ._space import PCAPlane, box_grid, default_ee_grid, pca_plane
 from .baselines import min_likelihood_goal, random_goal, random_robot_weights
-from .designs import DESIGNS, DesignModality, OracleModality, data_goals, maximin_goals, sobol_goals
+from .designs import (
+    DESIGNS,
+    DesignModality,
+    OracleModality,
+    data_goals,
+    energy_goals,
+    maximin_goals,
+    sobol_goals,
+)
 from .eer import expected_entropy, expected_entropy_reduction, refit_with
 from .modalities import (
     MODALITIES,
@@ -65,6 +73,7 @@ __all__ = [
     "DesignModality",
     "OracleModality",
     "data_goals",
+    "energy_goals",
     "maximin_goals",
     "sobol_goals",
     "expected_entropy",

@@ -3,7 +3,9 @@
 Space-filling designs are the non-adaptive baseline an engineer would use to place demonstrations
 over a goal box: the points of a scrambled Sobol sequence (:func:`sobol_goals`), or maximin
 (:func:`maximin_goals`: greedy farthest-point from a large Sobol candidate set, taking the goals
-already demonstrated into account). :class:`DesignModality` asks a demonstrator for them, one goal
+already demonstrated into account), or support points (:func:`energy_goals`: greedy minimisation
+of the energy distance between the demonstrated goals and the uniform distribution of the box,
+taking the goals already demonstrated into account). :class:`DesignModality` asks a demonstrator for them, one goal
 per iteration, as a drop-in ``"imitation"`` modality.
 
 :class:`OracleModality` is an **analysis tool**, not a strategy for users: at each iteration it
@@ -20,6 +22,8 @@ Examples
 >>> sobol_goals(box, 5, seed=0).shape
 torch.Size([5, 2])
 >>> maximin_goals(box, 3, existing=torch.tensor([[0.5, 1.0]]), seed=0).shape
+torch.Size([3, 2])
+>>> energy_goals(box, 3, existing=torch.tensor([[0.5, 1.0]]), seed=0).shape
 torch.Size([3, 2])
 """
 
@@ -42,12 +46,13 @@ __all__ = [
     "DesignModality",
     "OracleModality",
     "data_goals",
+    "energy_goals",
     "maximin_goals",
     "sobol_goals",
 ]
 
 #: Space-filling designs of :class:`DesignModality`.
-DESIGNS = ("sobol", "maximin")
+DESIGNS = ("sobol", "maximin", "energy")
 
 
 def _unit_sobol(q: int, n: int, seed: int) -> torch.Tensor:
@@ -104,22 +109,74 @@ def maximin_goals(
         chosen = [first]
         near = (candidates - candidates[first]).norm(dim=-1)
     else:
-        given = as_float_tensor(existing, "existing", dtype=DEFAULT_DTYPE)
-        if given.dim() != 2 or given.shape[-1] != box.shape[1]:
-            raise ValueError(
-                f"existing must be goals (E, {box.shape[1]}) of the box's dimension; got "
-                f"{tuple(given.shape)}"
-            )
-        unit = (given - box[0]) / scale
-        if not len(unit):
-            raise ValueError("existing must hold at least one goal (or be None)")
-        near = torch.cdist(candidates, unit).min(dim=-1).values
+        near = torch.cdist(candidates, _unit_existing(existing, box)).min(dim=-1).values
         chosen = []
     while len(chosen) < n:
         best = int(near.argmax())
         chosen.append(best)
         near = torch.minimum(near, (candidates - candidates[best]).norm(dim=-1))
     return box[0] + candidates[chosen] * scale
+
+
+def _unit_existing(existing: Any, box: torch.Tensor) -> torch.Tensor:
+    """``existing (E, q)`` goals in box-normalised coordinates, validated."""
+    given = as_float_tensor(existing, "existing", dtype=DEFAULT_DTYPE)
+    if given.dim() != 2 or given.shape[-1] != box.shape[1]:
+        raise ValueError(
+            f"existing must be goals (E, {box.shape[1]}) of the box's dimension; got "
+            f"{tuple(given.shape)}"
+        )
+    if not len(given):
+        raise ValueError("existing must hold at least one goal (or be None)")
+    return (given - box[0]) / (box[1] - box[0])
+
+
+def energy_goals(
+    bounds: Any, n: int, existing: Any = None, n_candidates: int = 1024, seed: int = 0
+) -> torch.Tensor:
+    """``n`` goals over ``bounds (2, q)`` that make the goals demonstrated look uniform on the box -> ``(n, q)``.
+
+    Greedy support points (Mak & Joseph, *Support points*, Ann. Statist. 2018): each new goal
+    ``c`` is the candidate that minimises the energy distance between the empirical distribution
+    of ``existing`` and the goals chosen so far plus ``c`` and the uniform distribution of the
+    box, represented by ``n_candidates`` scrambled Sobol points ``t``. With ``D`` the ``m`` goals
+    so far, that is the candidate minimising ``mean_t |c - t| - Σ_{x ∈ D} |c - x| / (m + 1)``:
+    near where the box's mass is, far from the goals already there. Where a model's error is
+    dominated by its bias (a few-component mixture over a non-linear goal -> movement map), a
+    design whose goals are distributed like the goals asked for later is the one that minimises
+    the integrated bias (Box & Draper, JASA 1959); unlike a Sobol sequence it accounts for
+    goals already demonstrated (say, random initial ones), and unlike maximin it does not favour
+    the box's edges. Distances are measured in box-normalised coordinates (each axis scaled to
+    ``[0, 1]``).
+
+    Parameters
+    ----------
+    bounds: (2, q)
+        The goal box.
+    n:
+        Goals to choose (at most ``n_candidates``).
+    existing: (E, q) or None
+        Goals already demonstrated; counted in the distribution, not returned.
+    n_candidates, seed:
+        Size and seed of the Sobol candidate set (also the box's uniform sample).
+    """
+    box = as_box(bounds, "bounds")
+    n = check_int(n, "n", 1)
+    n_candidates = check_int(n_candidates, "n_candidates", n)
+    candidates = _unit_sobol(box.shape[1], n_candidates, check_int(seed, "seed"))
+    attraction = torch.cdist(candidates, candidates).mean(dim=-1)  # mean_t |c - t|
+    if existing is None:
+        repulsion, m = torch.zeros_like(attraction), 0
+    else:
+        unit = _unit_existing(existing, box)
+        repulsion, m = torch.cdist(candidates, unit).sum(dim=-1), len(unit)
+    chosen = []
+    while len(chosen) < n:
+        best = int((attraction - repulsion / (m + 1)).argmin())
+        chosen.append(best)
+        repulsion = repulsion + (candidates - candidates[best]).norm(dim=-1)
+        m += 1
+    return box[0] + candidates[chosen] * box[1].sub(box[0])
 
 
 def data_goals(model, task: Task) -> torch.Tensor:
@@ -151,7 +208,7 @@ class DesignModality(ImitationModality):
         Seed of the Sobol sequence / candidates; None: drawn once from the session's generator
         at the first proposal (so a session's seed fixes it).
     n_candidates:
-        Size of maximin's candidate set.
+        Size of maximin's and energy's candidate set.
     oracle, price:
         As for :class:`~torchpromp.active.ImitationModality`.
     """
@@ -159,7 +216,7 @@ class DesignModality(ImitationModality):
     def __init__(
         self,
         task: Task,
-        design: Literal["sobol", "maximin"] = "sobol",
+        design: Literal["sobol", "maximin", "energy"] = "sobol",
         seed: int | None = None,
         n_candidates: int = 1024,
         *,
@@ -184,7 +241,8 @@ class DesignModality(ImitationModality):
         if self.design == "sobol":
             goal = sobol_goals(task.goal_bounds, self.n_done + 1, self.seed)[-1]
         else:
-            goal = maximin_goals(
+            design = maximin_goals if self.design == "maximin" else energy_goals
+            goal = design(
                 task.goal_bounds, 1, data_goals(model, task), self.n_candidates, self.seed
             )[0]
         return goal, float("nan")

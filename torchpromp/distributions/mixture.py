@@ -49,6 +49,7 @@ from .._linalg import (
     add_rowvec_matmul,
     exp_or_inf,
     gram,
+    tril_gram,
     half_logdet,
     mahalanobis,
     sub_matrix,
@@ -366,7 +367,7 @@ class _Mixture(Distribution):
         """``gram`` of the shared factors (batch shape of ``_tril``), computed once."""
         if isinstance(self._tril_value, _PendingCholesky):
             return self._tril_value.matrix
-        return gram(self._tril)
+        return tril_gram(self._tril)
 
     @lazy_property
     def scale(self) -> torch.Tensor:
@@ -758,7 +759,7 @@ class _Mixture(Distribution):
         else:
             tril, root = root[..., None, None] * self._tril, None
             a_scale = (A @ tril) @ tril.mT
-            prior = lambda: gram(tril)  # noqa: E731
+            prior = lambda: tril_gram(tril)  # noqa: E731
         g = a_scale @ A.mT  # the Cholesky factorisation reads its lower triangle only
         if noisy:
             g.diagonal(dim1=-2, dim2=-1).add_(noise)  # g is this call's own tensor

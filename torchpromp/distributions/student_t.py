@@ -19,7 +19,7 @@ from ._contract import (
     resolve_validate,
     split_infinite,
 )
-from .._linalg import gram, half_logdet, log1p_ratio, whiten
+from .._linalg import half_logdet, log1p_ratio, tril_gram, whiten
 from .._random import standard_normal, student_t_mixing
 from ._special import digamma_difference, lgamma_difference
 
@@ -176,7 +176,7 @@ class MultivariateStudentT(Distribution):
     @lazy_property
     def scale(self) -> torch.Tensor:
         """Scale matrix ``S`` (..., d, d)."""
-        return gram(self.scale_tril)
+        return tril_gram(self.scale_tril)
 
     @property
     def mean(self) -> torch.Tensor:

@@ -10,8 +10,8 @@ lower bound ``B_ij ≤ C_ij`` (tested through its two upper bounds ``π_j exp(�
 in absolute value. A pair whose two terms are negligible at every query of a block needs no
 exact (generalised-eigen) evaluation there.
 
-The lower bound costs one Cholesky factor per pair and direction (plus one triangular solve for
-the pairs that the cruder slope bound below cannot rule out), and O(d_i²) per query and pair. With ``Σ_i = a_i C_i``, ``Σ_j = a_j C_j``, ``s = log(a_j / a_i)`` and
+The lower bound costs one Cholesky factor per pair and direction (plus one triangular solve of a
+triangular right-hand side for the pairs that the cruder slope bound below cannot rule out), and O(d_i²) per query and pair. With ``Σ_i = a_i C_i``, ``Σ_j = a_j C_j``, ``s = log(a_j / a_i)`` and
 ``C̄ = (1−β) C_i + β C_j`` (β = α for ``C_α(p_i, p_j)``, 1 − α for ``C_α(p_j, p_i)``):
 
 - Mahalanobis part: ``(1−β) a_i C_i + β a_j C_j ≼ max(a_i, a_j) C̄``, so
@@ -35,7 +35,7 @@ import math
 
 import torch
 
-from .._linalg import half_logdet
+from .._linalg import half_logdet, tril_solve_sq_norm
 
 #: A bound term is dropped where it moves the bound by at most this, all such terms together.
 ABS_TOL = 2.0**-52
@@ -120,8 +120,8 @@ class PairScreen:
         for beta, _, _, slope, _, trils in self.directions:
             for p in ps:
                 tril_i = self._tril_c[..., int(self.pair_i[p]), :, :]
-                half = torch.linalg.solve_triangular(trils[p], tril_i, upper=False)
-                slope[..., p] = 0.5 * (1.0 - beta) * (self.d_out - half.square().sum((-2, -1)))
+                trace = tril_solve_sq_norm(trils[p], tril_i)  # ‖L̄⁻¹ L_i‖² = tr(C̄⁻¹ C_i)
+                slope[..., p] = 0.5 * (1.0 - beta) * (self.d_out - trace)
             self.refined[ps] = True
 
     def restricted(self, shift: torch.Tensor, a: torch.Tensor) -> "PairScreen":

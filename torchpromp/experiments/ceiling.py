@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 #: Strategies of the ceiling experiment (the first is the baseline of the paired differences).
-CEILING_STRATEGIES = ("random", "sobol", "maximin", "il_active", "oracle")
+CEILING_STRATEGIES = ("random", "sobol", "maximin", "energy", "il_active", "oracle")
 
 _LINKS = (1.0, 0.8)
 _HOME = (0.3, 1.2)
@@ -134,7 +134,7 @@ def ceiling_modality(task: Task, strategy: str, n_candidates: int = 25, candidat
         return make_modality("imitation", task, "random")
     if strategy == "il_active":
         return make_modality("imitation", task, "active")
-    if strategy in ("sobol", "maximin"):
+    if strategy in ("sobol", "maximin", "energy"):
         return DesignModality(task, strategy)
     if strategy == "oracle":
         return OracleModality(task, "task_cost", candidates=n_candidates, seed=candidate_seed)
@@ -439,18 +439,46 @@ def _verdict(intervals: Sequence) -> str:
     return "no difference resolved"
 
 
+def _sample_rows(path: str | Path) -> list[dict]:
+    """Rows of one sample: a CSV of :func:`run_ceiling`, or several joined with ``","`` (runs of
+    other strategies on the same seeds and repetitions; a row that two files share must agree to
+    1e-9 relative, and the first file's is kept)."""
+    rows, seen = [], {}
+    for part in str(path).split(","):
+        for r in read_rows(part):
+            key = (r["seed"], r["rep"], r["strategy"], r["iteration"])
+            if key in seen:
+                if not math.isclose(seen[key], r["task_cost"], rel_tol=1e-9, abs_tol=1e-12):
+                    raise ValueError(
+                        f"paths of one sample must agree where they overlap; {part} has task_cost "
+                        f"{r['task_cost']!r} for (seed, rep, strategy, iteration) = {key}, "
+                        f"another file {seen[key]!r}"
+                    )
+                continue
+            seen[key] = r["task_cost"]
+            rows.append(r)
+    return rows
+
+
 def ceiling_table(
     paths: Sequence[str | Path], iteration: int, pairs: Sequence[tuple[str, str]] = _PAIRS
 ) -> str:
     """Markdown table of the paired differences ``a - b`` at ``iteration``, one column per sample CSV.
 
     Each cell: the mean paired difference with its 95 % interval, in the task's cost units and
-    as a share of ``b``'s mean; the verdict says whether the interval lies below (or above) 0 in
-    every sample. A last row per sample gives the smallest effect its repetitions detect
-    (:func:`detectable_effect`, 80 % power) from the paired SD of ``maximin - random``.
+    as a share of ``b``'s mean, over the repetitions both strategies ran; the verdict says whether
+    the interval lies below (or above) 0 in every sample. A last row per sample gives the
+    smallest effect its repetitions detect (:func:`detectable_effect`, 80 % power) from the
+    paired SD of ``maximin - random``. A path may join several CSVs of one sample with ``","``
+    (say, a later run of another strategy with the same seed): their rows are pooled, and rows
+    they share must agree (to 1e-9 relative: rounding of another version of the code).
     """
-    samples = [read_rows(p) for p in paths]
-    head = "| difference | " + " | ".join(f"sample {Path(p).stem}" for p in paths) + " | verdict |"
+    samples = [_sample_rows(p) for p in paths]
+    head = (
+        "| difference | "
+        + " | ".join(f"sample {Path(str(p).split(',')[0]).stem}" for p in paths)
+        + " | verdict |"
+    )
     lines = [head, "|" + "---|" * (len(paths) + 2)]
 
     def per_rep(rows, strategy):
@@ -499,6 +527,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--iterations", type=int, default=6)
     parser.add_argument("--n-init", type=int, default=3)
     parser.add_argument("--n-basis", type=int, default=10)
+    parser.add_argument(
+        "--strategies",
+        nargs="+",
+        choices=CEILING_STRATEGIES,
+        default=list(CEILING_STRATEGIES),
+        help="strategies to run (the first is the baseline of the paired differences)",
+    )
     parser.add_argument("--candidates", type=int, default=25)
     parser.add_argument(
         "--task",
@@ -518,8 +553,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--table",
         nargs="+",
-        metavar="CSV",
-        help="print the paired-difference table of these sample CSVs at --iterations; run nothing",
+        metavar="CSV[,CSV...]",
+        help="print the paired-difference table of these sample CSVs at --iterations (a sample's "
+        "runs of other strategies joined with ','); run nothing",
     )
     args = parser.parse_args(argv)
     if args.table:
@@ -529,6 +565,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     task = {"arm": arm_task, "xarm": xarm_heldout_task, "panda": panda_heldout_task}[args.task]()
     result = run_ceiling(
         task,
+        strategies=args.strategies,
         reps=args.reps,
         n_iterations=args.iterations,
         n_init=args.n_init,
