@@ -295,7 +295,7 @@ def test_the_designs_run_as_task_strategies(tmp_path):
 
     out = run_task(
         "torchpromp.experiments.ceiling:arm_task",
-        strategies=("il_maximin", "il_sobol"),
+        strategies=("il_energy", "il_maximin", "il_sobol"),
         reps=2,
         n_iterations=2,
         n_init=2,
@@ -303,7 +303,7 @@ def test_the_designs_run_as_task_strategies(tmp_path):
         progress=False,
         task_options={"n_steps": 12, "n_heldout": 8},
     )
-    assert out["final"]["task_cost"]["paired_difference"]["of"] == "il_maximin - il_sobol"
+    assert out["final"]["task_cost"]["paired_difference"]["of"] == "il_energy - il_maximin"
     assert out["csv"].exists()
 
 
@@ -359,3 +359,52 @@ def test_panda_heldout_task_throws_at_held_out_sobol_goals_not_the_oracles():
     landed = shared_env().rollout(robot)[-1, 7:9]
     cost = task.run_cost(lambda goals: robot.expand(len(goals), -1, -1))["task_cost"]
     assert cost == pytest.approx(float((heldout - landed).norm(dim=-1).mean()), rel=1e-9)
+
+
+def test_ceiling_table_joins_a_samples_runs_of_other_strategies(tmp_path):
+    """A later run of one more strategy on the same repetitions pairs with the first run's rows."""
+    from torchpromp.experiments.figures import write_csv
+
+    base = {rep: 1.0 + 0.1 * rep for rep in range(6)}
+
+    def run(name, strategy, cost, jitter=0.0):
+        rows = [
+            {"seed": 0, "rep": rep, "strategy": s, "iteration": 2, "task_cost": c}
+            for rep in base
+            for s, c in (("random", base[rep] * (1 + jitter)), (strategy, cost(rep)))
+        ]
+        write_csv(tmp_path / f"{name}.csv", rows)
+        return str(tmp_path / f"{name}.csv")
+
+    first = run("first", "maximin", lambda rep: base[rep] - 0.01)
+    later = run("later", "energy", lambda rep: base[rep] - 0.03 - 0.001 * rep, jitter=1e-12)
+    table = ceiling_table([f"{first},{later}"], 2, pairs=[("energy", "maximin")])
+    # energy - maximin = -0.02 - 0.001 rep: mean -0.0225 over reps 0-5
+    assert "| energy − maximin | -0.0225 [" in table and table.splitlines()[2].endswith("| lower |")
+    clash = run("clash", "energy", lambda rep: base[rep], jitter=1e-3)
+    with pytest.raises(ValueError, match="agree"):
+        ceiling_table([f"{first},{clash}"], 2, pairs=[("energy", "random")])
+
+
+def test_ceiling_figure_draws_one_panel_per_task(tmp_path):
+    import matplotlib.image as mpimg
+
+    from torchpromp.experiments.ceiling import ceiling_figure
+    from torchpromp.experiments.figures import write_csv
+
+    rng = np.random.default_rng(0)
+    rows = [
+        {"seed": 0, "rep": rep, "strategy": s, "iteration": 2, "task_cost": 1.0 + shift + noise}
+        for rep in range(8)
+        for s, shift in (("random", 0.0), ("sobol", -0.1), ("energy", -0.2))
+        for noise in [0.01 * rng.standard_normal()]
+    ]
+    write_csv(tmp_path / "a.csv", rows)
+    sample = str(tmp_path / "a.csv")
+    path = ceiling_figure(
+        {"task 1": ([sample, sample], 2), "task 2": ([sample], 2)},
+        tmp_path / "ceiling.png",
+        strategies=("sobol", "energy", "oracle"),  # no oracle rows: left out
+    )
+    image = mpimg.imread(path)
+    assert image.shape[1] > image.shape[0] > 100

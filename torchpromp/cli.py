@@ -288,7 +288,8 @@ def run(
         "--strategies",
         metavar="A,B,...",
         help="comma-separated strategies, as reproduce --strategies: il_active, il_random, "
-        "il_min_likelihood, il_sobol, il_maximin, im_active, im_random, choice, random_choice "
+        "il_min_likelihood, il_sobol, il_maximin, il_energy, im_active, im_random, choice, "
+        "random_choice "
         "(the JSON reports the paired difference of the first two)",
     ),
     reps: int = typer.Option(5, "--reps", min=1, metavar="N", help="paired repetitions"),

@@ -17,7 +17,7 @@ choosing the goals pay?").
 Examples
 --------
 >>> import torch
->>> from torchpromp.active import maximin_goals, sobol_goals
+>>> from torchpromp.active import energy_goals, maximin_goals, sobol_goals
 >>> box = torch.tensor([[0.0, 0.0], [1.0, 2.0]], dtype=torch.float64)
 >>> sobol_goals(box, 5, seed=0).shape
 torch.Size([5, 2])
@@ -193,8 +193,8 @@ class DesignModality(ImitationModality):
     """Ask a demonstrator for the goals of a space-filling design, one per iteration.
 
     A drop-in ``"imitation"`` modality (``learn(task, demos, "imitation",
-    modalities={"imitation": DesignModality(task, "maximin")})``); not adaptive to the model
-    beyond maximin's use of the goals already demonstrated.
+    modalities={"imitation": DesignModality(task, "energy")})``). It reads the model only for
+    the goals already demonstrated (maximin and energy), never its uncertainty or a cost.
 
     Parameters
     ----------

@@ -42,6 +42,7 @@ from .task_runs import initial_demonstrations
 __all__ = [
     "CEILING_STRATEGIES",
     "arm_task",
+    "ceiling_figure",
     "ceiling_modality",
     "ceiling_table",
     "detectable_effect",
@@ -446,7 +447,7 @@ def _sample_rows(path: str | Path) -> list[dict]:
     rows, seen = [], {}
     for part in str(path).split(","):
         for r in read_rows(part):
-            key = (r["seed"], r["rep"], r["strategy"], r["iteration"])
+            key = (r.get("seed"), r["rep"], r["strategy"], r["iteration"])
             if key in seen:
                 if not math.isclose(seen[key], r["task_cost"], rel_tol=1e-9, abs_tol=1e-12):
                     raise ValueError(
@@ -517,6 +518,74 @@ def ceiling_table(
         effects.append(f"{detectable_effect(sd, len(reps)):.4f} (paired SD {sd:.4f})")
     lines.append("| detectable at 80 % power | " + " | ".join(effects) + " | |")
     return "\n".join(lines)
+
+
+def ceiling_figure(
+    panels: dict[str, tuple[Sequence[str | Path], int]],
+    path: str | Path,
+    strategies: Sequence[str] = ("sobol", "maximin", "energy", "il_active", "oracle"),
+) -> Path:
+    """One panel per task: each strategy's paired difference with random goals, as a share of
+    random's mean cost, with its 95 % interval, one marker per sample.
+
+    ``panels``: title -> (the sample paths, as :func:`ceiling_table` reads them; the iteration).
+    Writes ``path`` (PNG) and returns it.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .._plotting import legend
+
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(3.4 * len(panels), 3.2), sharey=True, squeeze=False
+    )
+    markers = ("o", "s", "^", "D")
+    for ax, (title, (paths, iteration)) in zip(axes[0], panels.items()):
+        for k, sample_path in enumerate(paths):
+            rows = _sample_rows(sample_path)
+
+            def cost(strategy, rows=rows):
+                return {
+                    r["rep"]: r["task_cost"]
+                    for r in rows
+                    if r["strategy"] == strategy and r["iteration"] == iteration
+                }
+
+            random = cost("random")
+            for x, strategy in enumerate(strategies):
+                other = cost(strategy)
+                reps = sorted(set(other) & set(random))
+                if len(reps) < 2:
+                    continue
+                base = float(np.mean([random[r] for r in reps]))
+                d = paired_difference([other[r] for r in reps], [random[r] for r in reps])
+                centre = 100 * d.estimate / base
+                ax.errorbar(
+                    x + 0.18 * (k - (len(paths) - 1) / 2),
+                    centre,
+                    yerr=[[centre - 100 * d.low / base], [100 * d.high / base - centre]],
+                    fmt=markers[k % len(markers)],
+                    color=f"C{k}",
+                    capsize=2,
+                    label=f"sample {k + 1}",
+                )
+        ax.axhline(0.0, color="0.5", lw=0.8)
+        ax.set_xticks(range(len(strategies)))
+        ax.set_xticklabels(
+            [{"il_active": "Alg 1", "energy": "support\npoints"}.get(s, s) for s in strategies],
+            fontsize=8,
+        )
+        ax.set_title(title, fontsize=9)
+    axes[0][0].set_ylabel("held-out cost − random goals (% of random)")
+    legend(axes[0][-1], loc="upper right")
+    fig.suptitle("Does choosing the goals pay? Paired differences with 95 % intervals", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
 
 
 def main(argv: Sequence[str] | None = None) -> None:

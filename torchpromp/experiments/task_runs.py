@@ -42,6 +42,7 @@ TASK_STRATEGIES: dict[str, tuple[str, str | None, str | None]] = {
     "il_min_likelihood": ("imitation", "imitation", "min_likelihood"),
     "il_sobol": ("imitation", "imitation", "sobol"),
     "il_maximin": ("imitation", "imitation", "maximin"),
+    "il_energy": ("imitation", "imitation", "energy"),
     "im_active": ("intrinsic", "intrinsic", "active"),
     "im_random": ("intrinsic", "intrinsic", "random"),
     "choice": ("active", None, None),
