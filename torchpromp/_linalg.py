@@ -195,8 +195,23 @@ def tril_solve_sq_norm(tril: torch.Tensor, rhs_tril: torch.Tensor) -> torch.Tens
     return total
 
 
+def _as_span(index: torch.Tensor) -> slice | None:
+    """``index`` as a slice where it is an ascending run of consecutive integers, else None."""
+    n = index.numel()
+    if n == 0:
+        return None
+    first, last = int(index[0]), int(index[-1])
+    if last - first + 1 != n or (n > 1 and not bool((index[1:] > index[:-1]).all())):
+        return None
+    return slice(first, last + 1)
+
+
 def sub_matrix(matrix: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
-    """``matrix[..., rows, :][..., :, cols]`` for index tensors."""
+    """``matrix[..., rows, :][..., :, cols]`` for index tensors: a view where both are runs of
+    consecutive indices (the usual blocks; no copy), else a copy. Callers must not write to it."""
+    r, c = _as_span(rows), _as_span(cols)
+    if r is not None and c is not None:
+        return matrix[..., r, c]
     return matrix.index_select(-2, rows).index_select(-1, cols)
 
 
