@@ -539,7 +539,7 @@ def ceiling_figure(
     from .._plotting import legend
 
     fig, axes = plt.subplots(
-        1, len(panels), figsize=(3.4 * len(panels), 3.2), sharey=True, squeeze=False
+        1, len(panels), figsize=(3.6 * len(panels), 3.6), sharey=True, squeeze=False
     )
     markers = ("o", "s", "^", "D")
     for ax, (title, (paths, iteration)) in zip(axes[0], panels.items()):
@@ -578,7 +578,7 @@ def ceiling_figure(
             fontsize=8,
         )
         ax.set_title(title, fontsize=9)
-    axes[0][0].set_ylabel("held-out cost − random goals (% of random)")
+    axes[0][0].set_ylabel("held-out cost − random's (% of random's)")
     legend(axes[0][-1], loc="upper right")
     fig.suptitle("Does choosing the goals pay? Paired differences with 95 % intervals", fontsize=10)
     fig.tight_layout()
