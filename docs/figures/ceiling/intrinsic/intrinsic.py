@@ -1,7 +1,8 @@
-"""Issue 30 item 4, small run: 5 iterations of random demonstrations, Alg 2 (intrinsic) and Alg 3
-(active choice) from the same N0 random demonstrations of the two-link arm, held-out cost at 0 and 5.
+"""The robot's own trials on held-out goals: 5 iterations of random demonstrations, Alg 2
+(intrinsic) and Alg 3 (active choice) from the same N0 random demonstrations, held-out cost at 0
+and 5; TASK is ``arm`` (the two-link arm) or ``xarm`` (the xArm reach, 16 held-out goals).
 
-OMP_NUM_THREADS=1 python docs/figures/ceiling/intrinsic/intrinsic_arm.py SEED REPS N0
+OMP_NUM_THREADS=1 python docs/figures/ceiling/intrinsic/intrinsic.py TASK SEED REPS N0
 """
 
 import json
@@ -11,12 +12,13 @@ import time
 import torch
 
 from torchpromp.active import learn, make_modality
-from torchpromp.experiments.ceiling import arm_task
+from torchpromp.experiments.ceiling import arm_task, xarm_heldout_task
 from torchpromp.experiments.task_runs import initial_demonstrations
 
 torch.set_num_threads(1)
-task = arm_task()
-seed, reps, n_init = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+task_name = sys.argv[1]
+task = {"arm": arm_task, "xarm": xarm_heldout_task}[task_name]()
+seed, reps, n_init = int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 rows = []
 t0 = time.perf_counter()
 for rep in range(reps):
@@ -41,5 +43,5 @@ for rep in range(reps):
         )
     print(rep, time.perf_counter() - t0, flush=True)
 json.dump(
-    rows, open(f"docs/figures/ceiling/intrinsic/arm_init{n_init}_seed{seed}.json", "w"), indent=1
+    rows, open(f"docs/figures/ceiling/intrinsic/{task_name}_init{n_init}_seed{seed}.json", "w"), indent=1
 )
