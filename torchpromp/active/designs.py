@@ -99,11 +99,7 @@ def maximin_goals(
     n_candidates, seed:
         Size and seed of the Sobol candidate set.
     """
-    box = as_box(bounds, "bounds")
-    n = check_int(n, "n", 1)
-    n_candidates = check_int(n_candidates, "n_candidates", n)
-    scale = box[1] - box[0]
-    candidates = _unit_sobol(box.shape[1], n_candidates, check_int(seed, "seed"))
+    box, n, candidates = _design_candidates(bounds, n, n_candidates, seed)
     if existing is None:
         first = int((candidates - 0.5).norm(dim=-1).argmin())
         chosen = [first]
@@ -115,7 +111,16 @@ def maximin_goals(
         best = int(near.argmax())
         chosen.append(best)
         near = torch.minimum(near, (candidates - candidates[best]).norm(dim=-1))
-    return box[0] + candidates[chosen] * scale
+    return box[0] + candidates[chosen] * (box[1] - box[0])
+
+
+def _design_candidates(bounds: Any, n: int, n_candidates: int, seed: int):
+    """The validated box ``(2, q)``, ``n`` and ``n_candidates`` scrambled Sobol candidates in
+    box-normalised coordinates ``(n_candidates, q)`` of a greedy design."""
+    box = as_box(bounds, "bounds")
+    n = check_int(n, "n", 1)
+    n_candidates = check_int(n_candidates, "n_candidates", n)
+    return box, n, _unit_sobol(box.shape[1], n_candidates, check_int(seed, "seed"))
 
 
 def _unit_existing(existing: Any, box: torch.Tensor) -> torch.Tensor:
@@ -160,10 +165,7 @@ def energy_goals(
     n_candidates, seed:
         Size and seed of the Sobol candidate set (also the box's uniform sample).
     """
-    box = as_box(bounds, "bounds")
-    n = check_int(n, "n", 1)
-    n_candidates = check_int(n_candidates, "n_candidates", n)
-    candidates = _unit_sobol(box.shape[1], n_candidates, check_int(seed, "seed"))
+    box, n, candidates = _design_candidates(bounds, n, n_candidates, seed)
     attraction = torch.cdist(candidates, candidates).mean(dim=-1)  # mean_t |c - t|
     if existing is None:
         repulsion, m = torch.zeros_like(attraction), 0
@@ -176,7 +178,7 @@ def energy_goals(
         chosen.append(best)
         repulsion = repulsion + (candidates - candidates[best]).norm(dim=-1)
         m += 1
-    return box[0] + candidates[chosen] * box[1].sub(box[0])
+    return box[0] + candidates[chosen] * (box[1] - box[0])
 
 
 def data_goals(model, task: Task) -> torch.Tensor:

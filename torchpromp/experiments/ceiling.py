@@ -440,6 +440,26 @@ def _verdict(intervals: Sequence) -> str:
     return "no difference resolved"
 
 
+def _per_rep(rows: Sequence[dict], strategy: str, iteration: int) -> dict:
+    """Repetition -> held-out cost of ``strategy`` at ``iteration``."""
+    return {
+        r["rep"]: r["task_cost"]
+        for r in rows
+        if r["strategy"] == strategy and r["iteration"] == iteration
+    }
+
+
+def _paired_at(rows: Sequence[dict], a: str, b: str, iteration: int):
+    """``(paired difference a - b, b's mean)`` over the repetitions both ran at ``iteration``;
+    None where they share fewer than 2."""
+    x, y = _per_rep(rows, a, iteration), _per_rep(rows, b, iteration)
+    reps = sorted(set(x) & set(y))
+    if len(reps) < 2:
+        return None
+    d = paired_difference([x[r] for r in reps], [y[r] for r in reps])
+    return d, float(np.mean([y[r] for r in reps]))
+
+
 def _sample_rows(path: str | Path) -> list[dict]:
     """Rows of one sample: a CSV of :func:`run_ceiling`, or several joined with ``","`` (runs of
     other strategies on the same seeds and repetitions; a row that two files share must agree to
@@ -482,20 +502,16 @@ def ceiling_table(
     )
     lines = [head, "|" + "---|" * (len(paths) + 2)]
 
-    def per_rep(rows, strategy):
-        return {
-            r["rep"]: r["task_cost"]
-            for r in rows
-            if r["strategy"] == strategy and r["iteration"] == iteration
-        }
-
     for a, b in pairs:
         cells, intervals = [], []
         for rows in samples:
-            x, y = per_rep(rows, a), per_rep(rows, b)
-            reps = sorted(set(x) & set(y))
-            d = paired_difference([x[r] for r in reps], [y[r] for r in reps])
-            base = float(np.mean([y[r] for r in reps]))
+            paired = _paired_at(rows, a, b, iteration)
+            if paired is None:
+                raise ValueError(
+                    f"paths: every sample must hold at least 2 repetitions of both {a!r} and "
+                    f"{b!r} at iteration {iteration}"
+                )
+            d, base = paired
             cells.append(
                 f"{d.estimate:+.4f} [{d.low:+.4f}, {d.high:+.4f}] ({d.estimate / base:+.0%}, n={d.n})"
             )
@@ -504,15 +520,15 @@ def ceiling_table(
     means = []
     for rows in samples:
         parts = [
-            f"{s} {np.mean(list(per_rep(rows, s).values())):.4f}"
+            f"{s} {np.mean(list(_per_rep(rows, s, iteration).values())):.4f}"
             for s in CEILING_STRATEGIES
-            if per_rep(rows, s)
+            if _per_rep(rows, s, iteration)
         ]
         means.append(", ".join(parts))
     lines.append("| mean cost | " + " | ".join(means) + " | |")
     effects = []
     for rows in samples:
-        x, y = per_rep(rows, "maximin"), per_rep(rows, "random")
+        x, y = _per_rep(rows, "maximin", iteration), _per_rep(rows, "random", iteration)
         reps = sorted(set(x) & set(y))
         sd = float(np.std([x[r] - y[r] for r in reps], ddof=1))
         effects.append(f"{detectable_effect(sd, len(reps)):.4f} (paired SD {sd:.4f})")
@@ -545,22 +561,11 @@ def ceiling_figure(
     for ax, (title, (paths, iteration)) in zip(axes[0], panels.items()):
         for k, sample_path in enumerate(paths):
             rows = _sample_rows(sample_path)
-
-            def cost(strategy, rows=rows):
-                return {
-                    r["rep"]: r["task_cost"]
-                    for r in rows
-                    if r["strategy"] == strategy and r["iteration"] == iteration
-                }
-
-            random = cost("random")
             for x, strategy in enumerate(strategies):
-                other = cost(strategy)
-                reps = sorted(set(other) & set(random))
-                if len(reps) < 2:
+                paired = _paired_at(rows, strategy, "random", iteration)
+                if paired is None:
                     continue
-                base = float(np.mean([random[r] for r in reps]))
-                d = paired_difference([other[r] for r in reps], [random[r] for r in reps])
+                d, base = paired
                 centre = 100 * d.estimate / base
                 ax.errorbar(
                     x + 0.18 * (k - (len(paths) - 1) / 2),
